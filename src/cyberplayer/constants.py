@@ -1,0 +1,29 @@
+"""Constants of the mirror game shared by every layer (REFERENCE.md, "Time, units, bounds")."""
+
+import math
+
+#: Update period of every agent, seconds (VT horizon, CP integration step, signature step).
+DT: float = 0.03
+#: The end effector moves on a track of length 1 centred at 0 (arbitrary units).
+X_MIN: float = -0.5
+X_MAX: float = 0.5
+
+#: Inverse-STFT layout of the original signature generator: frame length and hop (samples).
+FRAME_LEN: int = 60
+HOP: int = 15
+
+
+def n_steps(duration_s: float) -> int:
+    """Number of 0.03 s samples in a trial of ``duration_s`` seconds.
+
+    The original ties the trial length to its signature generator: ``F = ceil((T / DT) / HOP
+    - 3)`` short-time Fourier frames give ``FRAME_LEN + HOP * (F - 1)`` samples
+    (REFERENCE.md, "Motor signature"). Durations too short for one frame give one frame.
+
+    >>> n_steps(60.0), n_steps(15.0)
+    (2010, 510)
+    """
+    if not math.isfinite(duration_s) or duration_s <= 0:
+        raise ValueError(f"duration must be a positive number of seconds, got {duration_s!r}")
+    frames = max(1, math.ceil(round(duration_s / DT, 9) / HOP - 3))
+    return FRAME_LEN + HOP * (frames - 1)
