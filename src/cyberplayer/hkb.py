@@ -1,0 +1,158 @@
+"""The Haken-Kelso-Bunz (HKB) oscillator of paper Eq. 3.
+
+.. math::
+
+    \\ddot x + (\\alpha x^2 + \\beta \\dot x^2 - \\gamma)\\,\\dot x + \\omega^2 x = u
+
+Every player of the mirror game (virtual trainers and the cyber player) moves as an HKB
+oscillator. REFERENCE.md: alpha = 1, beta = 2, gamma = -1 for every agent, so the damping
+``(x^2 + 2 v^2 + 1) v`` is always dissipative and an uncontrolled agent comes to rest; with
+``gamma > 0`` the same equation has a stable limit cycle (Haken et al. 1985).
+
+All functions are pure and vectorised: every argument may be a scalar or an array, and
+arrays broadcast against each other (one element per agent, any leading trial axes).
+
+References
+----------
+Haken, H., Kelso, J. A. S., Bunz, H. (1985). A theoretical model of phase transitions in
+human hand movements. Biol. Cybern. 51, 347-356. doi:10.1007/BF00336922
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .constants import DT, X_MAX, X_MIN
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class HKBParams:
+    """Parameters of one HKB oscillator (paper Eq. 3).
+
+    Attributes
+    ----------
+    omega : float
+        Natural angular frequency, rad/s.
+    alpha, beta, gamma : float
+        Damping coefficients (dimensionless in the game's units); REFERENCE.md gives
+        1, 2 and -1 for every agent.
+    """
+
+    omega: float
+    alpha: float = 1.0
+    beta: float = 2.0
+    gamma: float = -1.0
+
+
+def acceleration(
+    x: ArrayLike,
+    v: ArrayLike,
+    u: ArrayLike,
+    *,
+    omega: ArrayLike,
+    alpha: ArrayLike = 1.0,
+    beta: ArrayLike = 2.0,
+    gamma: ArrayLike = -1.0,
+) -> FloatArray:
+    """Acceleration of the HKB oscillator, ``u - (alpha x^2 + beta v^2 - gamma) v - omega^2 x``.
+
+    Parameters
+    ----------
+    x, v : array_like
+        Position (track units) and velocity (units/s).
+    u : array_like
+        Control input, an acceleration (units/s^2).
+    omega, alpha, beta, gamma : array_like
+        HKB parameters (see :class:`HKBParams`).
+
+    Returns
+    -------
+    ndarray
+        Acceleration, units/s^2, broadcast shape of the inputs.
+
+    Examples
+    --------
+    >>> float(acceleration(0.1, 0.0, 0.0, omega=1.0))
+    -0.1
+    """
+    x = np.asarray(x, dtype=float)
+    v = np.asarray(v, dtype=float)
+    return np.asarray(u - (alpha * x * x + beta * v * v - gamma) * v - omega * omega * x)
+
+
+def rk4_step(
+    x: ArrayLike,
+    v: ArrayLike,
+    u: ArrayLike,
+    *,
+    omega: ArrayLike,
+    alpha: ArrayLike = 1.0,
+    beta: ArrayLike = 2.0,
+    gamma: ArrayLike = -1.0,
+    dt: float = DT,
+) -> tuple[FloatArray, FloatArray]:
+    """One classical Runge-Kutta step of Eq. 3 with the control ``u`` held constant.
+
+    This is how the cyber player moves: REFERENCE.md, one RK4 step of 0.03 s per decision,
+    with the target VT's HKB parameters. The result is *not* clipped to the track; see
+    :func:`clip_to_track`.
+
+    Returns
+    -------
+    (x_next, v_next) : tuple of ndarray
+        State after ``dt`` seconds.
+
+    Examples
+    --------
+    A free oscillator with no damping keeps its energy to RK4 accuracy:
+
+    >>> x, v = 0.3, 0.0
+    >>> for _ in range(1000):
+    ...     x, v = rk4_step(x, v, 0.0, omega=2.0, alpha=0.0, beta=0.0, gamma=0.0, dt=0.01)
+    >>> bool(abs((4.0 * x**2 + v**2) - 4.0 * 0.09) < 1e-8)
+    True
+    """
+    x = np.asarray(x, dtype=float)
+    v = np.asarray(v, dtype=float)
+    kw = {"omega": omega, "alpha": alpha, "beta": beta, "gamma": gamma}
+    a1 = acceleration(x, v, u, **kw)
+    x2, v2 = x + 0.5 * dt * v, v + 0.5 * dt * a1
+    a2 = acceleration(x2, v2, u, **kw)
+    x3, v3 = x + 0.5 * dt * v2, v + 0.5 * dt * a2
+    a3 = acceleration(x3, v3, u, **kw)
+    x4, v4 = x + dt * v3, v + dt * a3
+    a4 = acceleration(x4, v4, u, **kw)
+    x_next = x + dt / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
+    v_next = v + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+    return x_next, v_next
+
+
+def clip_to_track(x: ArrayLike) -> FloatArray:
+    """Clip positions to the track [-0.5, 0.5].
+
+    REFERENCE.md: after each step the position is clipped; the velocity is left unchanged.
+    """
+    return np.clip(np.asarray(x, dtype=float), X_MIN, X_MAX)
+
+
+def limit_cycle_amplitude(omega: float, alpha: float, beta: float, gamma: float) -> float:
+    """First-harmonic estimate of the HKB limit-cycle amplitude (requires ``gamma > 0``).
+
+    Averaging ``x = A cos(omega t)`` over one period balances the energy pumped in by
+    ``gamma`` against the nonlinear damping:
+    ``gamma = alpha A^2 / 4 + 3 beta omega^2 A^2 / 4``, so
+    ``A = 2 sqrt(gamma / (alpha + 3 beta omega^2))``.
+
+    Examples
+    --------
+    >>> round(limit_cycle_amplitude(1.0, 1.0, 1.0, 1.0), 6)
+    1.0
+    """
+    if gamma <= 0:
+        raise ValueError(f"an HKB limit cycle needs gamma > 0, got gamma={gamma}")
+    return float(2.0 * np.sqrt(gamma / (alpha + 3.0 * beta * omega * omega)))

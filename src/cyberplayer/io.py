@@ -1,0 +1,221 @@
+"""Result files: atomic output folders, tidy trajectory CSV, metadata JSON.
+
+Every output folder holds the resolved configuration, the seed and the package version
+beside the data and figures (``meta.json``). Folders are written under a temporary name
+next to the destination and renamed into place only when complete, so an interrupted or
+failed run never leaves a half-written folder behind.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import platform
+import shutil
+import sys
+import tempfile
+from collections.abc import Iterator, Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import __version__
+from .errors import CyberplayerError
+
+TRAJECTORY_COLUMNS = ("trial", "t", "agent", "name", "x", "v", "sigma_v")
+
+
+def provenance() -> dict[str, Any]:
+    """Package, interpreter and library versions, and the time of the run."""
+    import numba
+    import scipy
+
+    return {
+        "cyberplayer": __version__,
+        "python": sys.version.split()[0],
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "numba": numba.__version__,
+        "platform": platform.platform(),
+        "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+    }
+
+
+@contextlib.contextmanager
+def atomic_output_dir(out: str | Path, *, force: bool = False) -> Iterator[Path]:
+    """Yield a temporary folder that becomes ``out`` only if the block succeeds.
+
+    Parameters
+    ----------
+    out : path
+        Destination folder. It must not exist, or be replaced with ``force=True``
+        (the old folder is removed only after the new one is complete).
+
+    Raises
+    ------
+    CyberplayerError
+        If ``out`` exists (without ``force``) or is not a folder, or its parent cannot
+        be created.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise CyberplayerError(f"output path {str(out)!r} exists and is not a folder")
+    if out.exists() and any(out.iterdir()) and not force:
+        raise CyberplayerError(
+            f"output folder {str(out)!r} already exists and is not empty (use --force to replace)"
+        )
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CyberplayerError(f"cannot create {str(out.parent)!r}: {exc.strerror}") from None
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    old = None
+    if out.exists():
+        old = out.with_name(f".{out.name}.old-{os.getpid()}")
+        out.rename(old)
+    tmp.rename(out)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and an atomic rename."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj
+
+
+def write_json(path: str | Path, data: dict[str, Any]) -> None:
+    """Write ``data`` as indented JSON (NumPy values converted, NaN as null)."""
+    atomic_write_text(path, json.dumps(_jsonable(data), indent=2, allow_nan=False) + "\n")
+
+
+def write_trajectories(
+    path: str | Path,
+    t: NDArray[np.float64],
+    x: NDArray[np.float64],
+    v: NDArray[np.float64],
+    names: Sequence[str],
+    sigma_v: NDArray[np.float64] | None = None,
+) -> None:
+    """Write trajectories as a tidy CSV, one row per (trial, sample, agent).
+
+    Columns: ``trial`` (0-based), ``t`` (s), ``agent`` (0-based index), ``name``,
+    ``x`` (position), ``v`` (velocity, units/s), ``sigma_v`` (signature velocity, empty
+    where there is none). Readable by pandas (``read_csv``), R (``read.csv``) and MATLAB
+    (``readtable``).
+
+    Parameters
+    ----------
+    t : ndarray, shape (samples,)
+    x, v, sigma_v : ndarray, shape (trials, agents, samples)
+    """
+    x = np.asarray(x)
+    n_trials, n_agents, n_samples = x.shape
+    if len(names) != n_agents or v.shape != x.shape or t.shape != (n_samples,):
+        raise ValueError("trajectory arrays and names do not have matching shapes")
+    sv = np.full_like(x, np.nan) if sigma_v is None else np.asarray(sigma_v)
+    trial = np.repeat(np.arange(n_trials), n_samples * n_agents)
+    tt = np.tile(np.repeat(t, n_agents), n_trials)
+    agent = np.tile(np.arange(n_agents), n_trials * n_samples)
+    # (trials, samples, agents) order: all agents of one instant are adjacent rows.
+    xs = x.transpose(0, 2, 1).reshape(-1)
+    vs = v.transpose(0, 2, 1).reshape(-1)
+    ss = sv.transpose(0, 2, 1).reshape(-1)
+    name_arr = np.asarray(list(names), dtype=object)[agent]
+    cols = [
+        trial.astype(str),
+        np.char.mod("%.2f", tt),
+        agent.astype(str),
+        name_arr.astype(str),
+        np.char.mod("%.7g", xs),
+        np.char.mod("%.7g", vs),
+        np.where(np.isfinite(ss), np.char.mod("%.7g", ss), ""),
+    ]
+    body = "\n".join(",".join(row) for row in zip(*cols, strict=True))
+    atomic_write_text(path, ",".join(TRAJECTORY_COLUMNS) + "\n" + body + "\n")
+
+
+def read_trajectories(path: str | Path) -> dict[str, Any]:
+    """Read a ``trajectories.csv`` back into arrays.
+
+    Returns
+    -------
+    dict
+        ``t`` (samples,), ``x``, ``v``, ``sigma_v`` (trials, agents, samples) and
+        ``names`` (agents,).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CyberplayerError(f"trajectory file {str(path)!r} not found")
+    with path.open(encoding="utf-8") as fh:
+        header = fh.readline().strip().split(",")
+        missing = [c for c in ("trial", "t", "agent", "x", "v") if c not in header]
+        if missing:
+            raise CyberplayerError(f"{path}: missing column(s) {', '.join(missing)}")
+        rows = [line.rstrip("\n").split(",") for line in fh if line.strip()]
+    if not rows:
+        raise CyberplayerError(f"{path}: no data rows")
+    col = {name: i for i, name in enumerate(header)}
+    try:
+        trial = np.array([int(r[col["trial"]]) for r in rows])
+        agent = np.array([int(r[col["agent"]]) for r in rows])
+        t = np.array([float(r[col["t"]]) for r in rows])
+        xv = np.array([float(r[col["x"]]) for r in rows])
+        vv = np.array([float(r[col["v"]]) for r in rows])
+        sv = (
+            np.array([float(r[col["sigma_v"]]) if r[col["sigma_v"]] else np.nan for r in rows])
+            if "sigma_v" in col
+            else np.full(len(rows), np.nan)
+        )
+    except (ValueError, IndexError) as exc:
+        raise CyberplayerError(f"{path}: malformed row ({exc})") from None
+    n_trials, n_agents = trial.max() + 1, agent.max() + 1
+    n_samples = len(rows) // (n_trials * n_agents)
+    if n_samples * n_trials * n_agents != len(rows):
+        raise CyberplayerError(f"{path}: rows do not form complete trials")
+    shape = (n_trials, n_samples, n_agents)
+    names = (
+        [rows[i][col["name"]] for i in range(n_agents)]
+        if "name" in col
+        else [str(i) for i in range(n_agents)]
+    )
+    return {
+        "t": t.reshape(shape)[0, :, 0],
+        "x": xv.reshape(shape).transpose(0, 2, 1),
+        "v": vv.reshape(shape).transpose(0, 2, 1),
+        "sigma_v": sv.reshape(shape).transpose(0, 2, 1),
+        "names": names,
+    }

@@ -1,0 +1,276 @@
+"""Figures of trials and graphs, written as PNG files.
+
+Built on :class:`matplotlib.figure.Figure` directly, not on ``pyplot``: no global figure
+state, no backend switching, nothing left open, safe in threads and on headless
+machines (saving a PNG renders with Agg whatever backend is active).
+
+Examples
+--------
+>>> import tempfile, pathlib
+>>> t = np.arange(200) * 0.03
+>>> x = 0.3 * np.sin(np.stack([t, t + 0.5]))
+>>> with tempfile.TemporaryDirectory() as tmp:
+...     out = plot_trial(t, x, ["CP", "VT5"], pathlib.Path(tmp) / "trial.png")
+...     out.read_bytes()[:8] == b"\\x89PNG\\r\\n\\x1a\\n"
+True
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from numpy.typing import ArrayLike, NDArray
+
+from cyberplayer.constants import X_MAX, X_MIN
+
+__all__ = ["plot_graph", "plot_trial"]
+
+#: Resolution of the saved figures, dots per inch.
+DPI = 120
+_WIDTH_IN = 9.0
+_HEIGHT_IN = 3.6
+_LINE_WIDTH = 1.2
+_HIGHLIGHT_WIDTH = 2.6
+#: Larger groups get legend entries only for the highlighted agent and the mean.
+_MAX_LEGEND_AGENTS = 12
+
+
+def _resolve_agent(highlight: int | str | None, labels: Sequence[str]) -> int | None:
+    """Index of the highlighted agent, given as an index or a label."""
+    if highlight is None:
+        return None
+    if isinstance(highlight, str):
+        if highlight not in labels:
+            raise ValueError(f"highlight {highlight!r} is not one of the labels {list(labels)}")
+        return list(labels).index(highlight)
+    if isinstance(highlight, bool) or not isinstance(highlight, int | np.integer):
+        raise ValueError(f"highlight must be an agent index or label, got {highlight!r}")
+    if not 0 <= highlight < len(labels):
+        raise ValueError(f"highlight must be an agent in 0..{len(labels) - 1}, got {highlight}")
+    return int(highlight)
+
+
+def _check_labels(labels: Sequence[str], n: int, what: str) -> list[str]:
+    if isinstance(labels, str):
+        raise ValueError(f"labels must be a sequence of {n} strings, got the string {labels!r}")
+    labels = [str(label) for label in labels]
+    if len(labels) != n:
+        raise ValueError(f"got {len(labels)} labels for {n} {what}")
+    return labels
+
+
+def _check_adjacency(A: ArrayLike) -> NDArray[np.bool_]:
+    arr = np.asarray(A)
+    if arr.ndim != 2 or arr.shape[0] != arr.shape[1]:
+        raise ValueError(f"adjacency matrix must have shape (n, n), got shape {arr.shape}")
+    return arr != 0
+
+
+def _save(fig: Figure, path: str | os.PathLike[str]) -> Path:
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=DPI, format="png")
+    return out
+
+
+def _draw_graph(
+    ax: Axes, A: NDArray[np.bool_], labels: Sequence[str], highlight: int | None
+) -> None:
+    """Nodes on a circle (node 0 at the top, clockwise), edges as straight lines."""
+    n = A.shape[0]
+    angle = np.pi / 2 - 2 * np.pi * np.arange(n) / n
+    xy = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+    colours = [f"C{k % 10}" for k in range(n)]
+    for i, j in zip(*np.nonzero(np.triu(A | A.T, k=1)), strict=True):
+        ax.plot(xy[[i, j], 0], xy[[i, j], 1], color="0.45", lw=1.0, zorder=1)
+    size = [420 if k == highlight else 260 for k in range(n)]
+    ax.scatter(xy[:, 0], xy[:, 1], s=size, c=colours, edgecolors="black", zorder=2)
+    for k, label in enumerate(labels):
+        ax.annotate(
+            label,
+            xy[k] * 1.38,
+            ha="center",
+            va="center",
+            fontsize=8,
+            fontweight="bold" if k == highlight else "normal",
+        )
+    ax.set_xlim(-1.6, 1.6)
+    ax.set_ylim(-1.6, 1.6)
+    ax.set_aspect("equal")
+    ax.set_axis_off()
+
+
+def plot_trial(
+    t: ArrayLike,
+    positions: ArrayLike,
+    labels: Sequence[str],
+    path: str | os.PathLike[str],
+    *,
+    title: str | None = None,
+    highlight: int | str | None = None,
+    neighbour_mean: ArrayLike | None = None,
+    neighbour_mean_label: str = "neighbour mean",
+    graph: ArrayLike | None = None,
+) -> Path:
+    """Plot every player's position over a trial, like Figure 3 of the paper.
+
+    Parameters
+    ----------
+    t : array_like, shape (samples,)
+        Time of each sample, seconds.
+    positions : array_like, shape (agents, samples)
+        Position of each player on the track.
+    labels : sequence of str, length agents
+        Legend entry of each player (``"CP"``, ``"VT5"``, ...). Groups of more than 12
+        players list only the highlighted agent and the neighbour mean.
+    path : str or path-like
+        Where to write the PNG; missing parent directories are created.
+    title : str, optional
+        Figure title.
+    highlight : int or str, optional
+        Agent (index or label) drawn with a thicker line on top, e.g. the CP.
+    neighbour_mean : array_like, shape (samples,), optional
+        Drawn as a dashed black line, e.g. the mean position of the highlighted
+        agent's neighbours (the series the CP is compared against).
+    neighbour_mean_label : str, default "neighbour mean"
+        Legend entry of ``neighbour_mean``.
+    graph : array_like, shape (agents, agents), optional
+        Adjacency matrix of the trial, drawn in a small panel on the right.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Raises
+    ------
+    ValueError
+        If the shapes disagree, ``t`` or ``positions`` is empty or not finite, or
+        ``highlight`` names no agent.
+
+    Notes
+    -----
+    The y-axis spans the track, [-0.5, 0.5] (REFERENCE.md, "Time, units, bounds"):
+    positions are clipped to it, so nothing is hidden.
+    """
+    t_arr = np.asarray(t, dtype=float)
+    x = np.asarray(positions, dtype=float)
+    if t_arr.ndim != 1 or t_arr.size == 0:
+        raise ValueError(f"t must have shape (samples,) with samples >= 1, got {t_arr.shape}")
+    if x.ndim != 2:
+        raise ValueError(f"positions must have shape (agents, samples), got shape {x.shape}")
+    if x.shape[1] != t_arr.size:
+        raise ValueError(
+            f"positions has {x.shape[1]} samples per agent but t has {t_arr.size} "
+            f"(positions must have shape (agents, samples) = (?, {t_arr.size}))"
+        )
+    if x.shape[0] == 0:
+        raise ValueError("positions has no agents")
+    if not (np.isfinite(t_arr).all() and np.isfinite(x).all()):
+        raise ValueError("t and positions must be finite")
+    names = _check_labels(labels, x.shape[0], "agents")
+    focus = _resolve_agent(highlight, names)
+    mean = None
+    if neighbour_mean is not None:
+        mean = np.asarray(neighbour_mean, dtype=float)
+        if mean.shape != t_arr.shape:
+            raise ValueError(
+                f"neighbour_mean must have shape (samples,) = {t_arr.shape}, got {mean.shape}"
+            )
+    adj = None
+    if graph is not None:
+        adj = _check_adjacency(graph)
+        if adj.shape[0] != x.shape[0]:
+            raise ValueError(f"graph has {adj.shape[0]} nodes but there are {x.shape[0]} agents")
+
+    fig = Figure(figsize=(_WIDTH_IN + (2.4 if adj is not None else 0.0), _HEIGHT_IN))
+    if adj is not None:
+        grid = fig.add_gridspec(1, 2, width_ratios=[_WIDTH_IN, 2.4])
+        ax = fig.add_subplot(grid[0, 0])
+        _draw_graph(fig.add_subplot(grid[0, 1]), adj, names, focus)
+    else:
+        ax = fig.add_subplot()
+    show_all = len(names) <= _MAX_LEGEND_AGENTS
+    for k, (label, row) in enumerate(zip(names, x, strict=True)):
+        ax.plot(
+            t_arr,
+            row,
+            color=f"C{k % 10}",
+            lw=_HIGHLIGHT_WIDTH if k == focus else _LINE_WIDTH,
+            zorder=3 if k == focus else 2,
+            label=label if show_all or k == focus else "_nolegend_",
+        )
+    if mean is not None:
+        ax.plot(t_arr, mean, "k--", lw=1.4, zorder=4, label=neighbour_mean_label)
+    ax.set_ylim(X_MIN, X_MAX)
+    if t_arr.size > 1 and t_arr[-1] > t_arr[0]:
+        ax.set_xlim(t_arr[0], t_arr[-1])
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("position")
+    ax.grid(True, alpha=0.3)
+    # Above the axes: inside, it would hide the turning points near the track ends.
+    n_entries = len(ax.get_legend_handles_labels()[1])
+    if n_entries:
+        ax.legend(
+            loc="lower right",
+            bbox_to_anchor=(1.0, 1.0),
+            ncol=min(n_entries, 6),
+            fontsize=8,
+            frameon=False,
+        )
+    if title is not None:
+        ax.set_title(title, loc="left")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_graph(
+    A: ArrayLike,
+    labels: Sequence[str],
+    path: str | os.PathLike[str],
+    *,
+    title: str | None = None,
+    highlight: int | str | None = None,
+) -> Path:
+    """Draw an interaction graph: nodes on a circle, edges as lines.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+        Adjacency matrix (nonzero entries are edges).
+    labels : sequence of str, length n
+        Name of each node, in node order.
+    path : str or path-like
+        Where to write the PNG; missing parent directories are created.
+    title : str, optional
+        Figure title.
+    highlight : int or str, optional
+        Node (index or label) drawn larger, e.g. the target VT.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Raises
+    ------
+    ValueError
+        If ``A`` is not square or the labels do not match its size.
+    """
+    adj = _check_adjacency(A)
+    if adj.shape[0] == 0:
+        raise ValueError("graph has no nodes")
+    names = _check_labels(labels, adj.shape[0], "nodes")
+    focus = _resolve_agent(highlight, names)
+    fig = Figure(figsize=(3.6, 3.6))
+    ax = fig.add_subplot()
+    _draw_graph(ax, adj, names, focus)
+    if title is not None:
+        ax.set_title(title)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -1,0 +1,148 @@
+"""Named presets: the seven virtual trainers of the paper and its two groups.
+
+Paper section 4.1 gives each VT_i its (omega, theta_p, theta_s); theta_v = 0.05 and
+eta = 1e-4 for all, alpha = 1, beta = 2, gamma = -1 (REFERENCE.md). The experiments use
+the joint-improviser role for every VT; the leader and follower roles of REFERENCE.md
+override (omega, theta_p, theta_s, theta_v).
+
+Groups (paper section 4.1): training = VT1, VT2, VT3, VT4; validation = VT5, VT6, VT7, VT4.
+In both the target VT4 sits last (index 3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Literal
+
+from .errors import CyberplayerError
+from .signature import MarkovChainSignature, Signature, builtin_signature
+from .trainer import FOLLOWER, LEADER, TrainerParams
+
+Role = Literal["joint_improviser", "leader", "follower"]
+ROLES: tuple[str, ...] = ("joint_improviser", "leader", "follower")
+
+#: Paper section 4.1: VT_i -> (omega rad/s, theta_p, theta_s).
+PAPER_VT: dict[int, tuple[float, float, float]] = {
+    1: (0.75, 0.8, 0.15),
+    2: (0.4, 0.8, 0.15),
+    3: (0.5, 0.8, 0.15),
+    4: (0.75, 0.8, 0.15),
+    5: (1.0, 0.75, 0.2),
+    6: (0.8, 0.85, 0.1),
+    7: (0.5, 0.75, 0.2),
+}
+
+#: Paper section 4.1: the groups, as VT numbers; the target (VT4) is last.
+GROUPS: dict[str, tuple[int, ...]] = {
+    "training": (1, 2, 3, 4),
+    "validation": (5, 6, 7, 4),
+    "all": (1, 2, 3, 5, 6, 7, 4),
+}
+#: The VT the cyber player learns to emulate (paper section 4.1).
+TARGET_VT = 4
+
+
+@dataclass(frozen=True)
+class VirtualTrainerSpec:
+    """One virtual trainer: its control parameters and its motor signature.
+
+    Attributes
+    ----------
+    name : str
+        Label used in files and plots (``"VT4"``).
+    params : TrainerParams
+        HKB and optimal-control parameters.
+    signature : Signature
+        Source of the reference velocity ``v_sigma`` (paper Eq. 4).
+    role : str
+        ``"joint_improviser"`` (the paper's experiments), ``"leader"`` or ``"follower"``.
+    """
+
+    name: str
+    params: TrainerParams
+    signature: Signature
+    role: str = "joint_improviser"
+
+    def describe(self) -> dict[str, object]:
+        """JSON-ready description for ``meta.json``."""
+        return {
+            "name": self.name,
+            "role": self.role,
+            "params": self.params.as_dict(),
+            "signature": getattr(self.signature, "name", type(self.signature).__name__),
+        }
+
+
+def role_params(params: TrainerParams, role: str) -> TrainerParams:
+    """Return ``params`` with the role's overrides of REFERENCE.md applied."""
+    if role == "joint_improviser":
+        return params
+    if role == "leader":
+        return replace(params, **LEADER)
+    if role == "follower":
+        return replace(params, **FOLLOWER)
+    raise CyberplayerError(f"unknown role {role!r}; choose one of {', '.join(ROLES)}")
+
+
+def matlab_signature(k: int, directory: str | Path) -> MarkovChainSignature:
+    """The authors' Markov-chain signature of VT ``k`` from a directory of their files.
+
+    ``directory`` must hold ``trained_MM_player{k}.mat`` and ``codebook256.mat``.
+    """
+    d = Path(directory)
+    return MarkovChainSignature.from_matlab(d / f"trained_MM_player{k}.mat", d / "codebook256.mat")
+
+
+def paper_vt(
+    k: int,
+    *,
+    role: str = "joint_improviser",
+    signature: Signature | None = None,
+    matlab_dir: str | Path | None = None,
+) -> VirtualTrainerSpec:
+    """Virtual trainer ``VT{k}`` of the paper (k = 1..7).
+
+    The motor signature is, in order of precedence, ``signature``, the authors' model
+    ``k`` read from ``matlab_dir``, or the built-in default signature ``k``.
+    """
+    if k not in PAPER_VT:
+        raise CyberplayerError(f"unknown virtual trainer VT{k}; the paper has VT1..VT7")
+    omega, theta_p, theta_s = PAPER_VT[k]
+    params = role_params(TrainerParams(omega=omega, theta_p=theta_p, theta_s=theta_s), role)
+    if signature is None:
+        signature = matlab_signature(k, matlab_dir) if matlab_dir else builtin_signature(k)
+    return VirtualTrainerSpec(name=f"VT{k}", params=params, signature=signature, role=role)
+
+
+def group(
+    name: str = "validation",
+    *,
+    role: str = "joint_improviser",
+    matlab_dir: str | Path | None = None,
+) -> list[VirtualTrainerSpec]:
+    """A named group of paper VTs (``"training"``, ``"validation"`` or ``"all"``).
+
+    Examples
+    --------
+    >>> [vt.name for vt in group("validation")]
+    ['VT5', 'VT6', 'VT7', 'VT4']
+    """
+    if name not in GROUPS:
+        raise CyberplayerError(
+            f"unknown group preset {name!r}; choose one of {', '.join(sorted(GROUPS))}"
+        )
+    return [paper_vt(k, role=role, matlab_dir=matlab_dir) for k in GROUPS[name]]
+
+
+def parse_members(text: str) -> tuple[int, ...]:
+    """Parse a comma-separated list of VT numbers or names, ``"5,6,7,4"`` or ``"VT5,VT4"``."""
+    out = []
+    for item in text.split(","):
+        s = item.strip().upper().removeprefix("VT")
+        if not s.isdigit() or int(s) not in PAPER_VT:
+            raise CyberplayerError(f"unknown virtual trainer {item.strip()!r} in {text!r}")
+        out.append(int(s))
+    if len(out) < 2:
+        raise CyberplayerError(f"a group needs at least two players, got {text!r}")
+    return tuple(out)

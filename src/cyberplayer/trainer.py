@@ -1,0 +1,471 @@
+"""Virtual trainer (VT): an HKB oscillator driven by the optimal control of paper Eq. 4.
+
+At every 0.03 s step each VT solves, on the horizon ``[0, T]`` with ``T = 0.03`` s,
+
+.. math::
+
+    \\min_u J = \\frac{\\theta_p}{2}(x(T) - r_p)^2
+        + \\int_0^T \\frac{\\theta_s}{2}(v - v_\\sigma)^2 + \\frac{\\theta_v}{2}(v - r_v)^2
+        + \\frac{\\eta}{2} u^2 \\, dt
+
+subject to the HKB dynamics of Eq. 3, and moves to the optimal state at ``T``.
+Pontryagin's principle turns this into a two-point boundary value problem (BVP) in the
+state ``(x, v)`` and costate ``(l1, l2)`` with ``u = -l2 / eta`` (REFERENCE.md):
+
+.. math::
+
+    x' &= v \\\\
+    v' &= -(\\alpha x^2 + \\beta v^2 - \\gamma) v - \\omega^2 x - l_2 / \\eta \\\\
+    l_1' &= l_2 (2 \\alpha x v + \\omega^2) \\\\
+    l_2' &= l_2 (\\alpha x^2 + 3 \\beta v^2 - \\gamma) - l_1
+            - \\theta_s (v - v_\\sigma) - \\theta_v (v - r_v)
+
+with ``x(0), v(0)`` given, ``l1(T) = theta_p (x(T) - r_p)`` and ``l2(T) = 0``.
+
+How it is solved
+----------------
+Single shooting on the two unknown initial costates ``(l1(0), l2(0))``: the four
+equations and their 4x2 sensitivities (variational equations) are integrated together
+with ``n_substeps`` classical RK4 steps, and a damped Newton iteration (backtracking on a
+residual merit expressed in velocity units) drives the two terminal conditions to zero.
+The horizon is short (``sqrt(theta / eta) T`` is about 1.3), so single shooting is well
+conditioned; the damping makes Newton globally convergent where a full step would
+overshoot (strong leader-role cases in which ``v`` changes by more than 2 in one step and
+the cubic damping ``beta v^3`` dominates). A case that does not converge is never returned
+silently: it raises :class:`~cyberplayer.errors.SolverError` (or yields NaN on request).
+
+The kernel is compiled with Numba (one scalar solve per agent in a loop), because the
+per-operation overhead of NumPy on small arrays would dominate: a single group of four
+agents is the live-play case and must take far less than the 30 ms tick.
+
+The original solved the same BVP with MATLAB's collocation solver at relative tolerance
+0.1; :func:`optimal_control_step_collocation` reproduces that setting with
+:func:`scipy.integrate.solve_bvp` for comparison (slow; used by tests and benchmarks).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Literal
+
+import numba
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.integrate import solve_bvp
+
+from .constants import DT
+from .errors import SolverError
+
+FloatArray = NDArray[np.float64]
+
+#: RK4 sub-steps per 0.03 s horizon. Chosen by measurement against a 1e-10 collocation
+#: reference: 8 keeps the error below 1e-8 in position and 1e-6 in velocity over the
+#: whole realistic range (see tests/test_trainer.py and benchmarks/bench_trainer.py).
+DEFAULT_SUBSTEPS = 24
+_MAX_NEWTON = 40
+_MAX_HALVINGS = 40
+
+# Status codes of the kernel.
+_OK = 0
+_NOT_CONVERGED = 1
+_NON_FINITE = 2
+
+
+@dataclass(frozen=True)
+class TrainerParams:
+    """Parameters of one virtual trainer (paper Eqs. 3-4, REFERENCE.md).
+
+    Attributes
+    ----------
+    omega : float
+        HKB natural frequency, rad/s.
+    theta_p : float
+        Weight of the terminal position error against the neighbours' predicted mean.
+    theta_s : float
+        Weight of the velocity error against the motor signature ``v_sigma``.
+    theta_v : float
+        Weight of the velocity error against the neighbours' mean velocity.
+    eta : float
+        Weight of the control effort (1e-4 in the paper).
+    alpha, beta, gamma : float
+        HKB damping coefficients (1, 2, -1 for every agent, REFERENCE.md).
+    """
+
+    omega: float
+    theta_p: float
+    theta_s: float
+    theta_v: float = 0.05
+    eta: float = 1e-4
+    alpha: float = 1.0
+    beta: float = 2.0
+    gamma: float = -1.0
+
+    def __post_init__(self) -> None:
+        for name in ("theta_p", "theta_s", "theta_v"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
+        if not self.eta > 0:
+            raise ValueError(f"eta must be positive, got {self.eta}")
+
+    def as_dict(self) -> dict[str, float]:
+        """Keyword arguments for :func:`optimal_control_step`."""
+        return asdict(self)
+
+
+#: Role presets of REFERENCE.md (leader and follower ignore the neighbours' velocity).
+#: The joint-improviser role uses each VT's own parameters (see ``cyberplayer.presets``).
+LEADER = {"theta_p": 0.2, "theta_s": 0.8, "theta_v": 0.0, "omega": 0.8}
+FOLLOWER = {"theta_p": 0.8, "theta_s": 0.2, "theta_v": 0.0, "omega": 0.1}
+
+
+@numba.njit(cache=True)
+def _rhs(x, v, l1, l2, omega, alpha, beta, gamma, eta, ths, thv, vs, rv):  # type: ignore[no-untyped-def]
+    damp = alpha * x * x + beta * v * v - gamma
+    fx = v
+    fv = -damp * v - omega * omega * x - l2 / eta
+    fl1 = l2 * (2.0 * alpha * x * v + omega * omega)
+    fl2 = l2 * (alpha * x * x + 3.0 * beta * v * v - gamma) - l1 - ths * (v - vs) - thv * (v - rv)
+    return fx, fv, fl1, fl2
+
+
+@numba.njit(cache=True)
+def _jvp(x, v, l2, dx, dv, dl1, dl2, omega, alpha, beta, gamma, eta, ths, thv):  # type: ignore[no-untyped-def]
+    # Jacobian of _rhs with respect to (x, v, l1, l2), applied to a tangent vector.
+    w2 = omega * omega
+    d22 = alpha * x * x + 3.0 * beta * v * v - gamma
+    gx = dv
+    gv = (-2.0 * alpha * x * v - w2) * dx - d22 * dv - dl2 / eta
+    gl1 = 2.0 * alpha * l2 * (v * dx + x * dv) + (2.0 * alpha * x * v + w2) * dl2
+    gl2 = 2.0 * alpha * x * l2 * dx + (6.0 * beta * v * l2 - ths - thv) * dv - dl1 + d22 * dl2
+    return gx, gv, gl1, gl2
+
+
+@numba.njit(cache=True)
+def _shoot(x0, v0, p, q, omega, alpha, beta, gamma, eta, ths, thv, vs, rv, horizon, nsub):  # type: ignore[no-untyped-def]
+    """Integrate state, costate and sensitivities to (l1(0), l2(0)) = (p, q) over [0, T].
+
+    Returns the terminal state (x, v, l1, l2) and the 4x2 sensitivity matrix as 12 floats.
+    """
+    h = horizon / nsub
+    x, v, l1, l2 = x0, v0, p, q
+    # Sensitivity columns: a = d/dp, b = d/dq.
+    ax, av, al1, al2 = 0.0, 0.0, 1.0, 0.0
+    bx, bv, bl1, bl2 = 0.0, 0.0, 0.0, 1.0
+    args = (omega, alpha, beta, gamma, eta, ths, thv)
+    for _ in range(nsub):
+        k1 = _rhs(x, v, l1, l2, *args, vs, rv)
+        ka1 = _jvp(x, v, l2, ax, av, al1, al2, *args)
+        kb1 = _jvp(x, v, l2, bx, bv, bl1, bl2, *args)
+
+        x2, v2, l12, l22 = x + 0.5 * h * k1[0], v + 0.5 * h * k1[1], l1 + 0.5 * h * k1[2], l2 + 0.5 * h * k1[3]
+        k2 = _rhs(x2, v2, l12, l22, *args, vs, rv)
+        ka2 = _jvp(x2, v2, l22, ax + 0.5 * h * ka1[0], av + 0.5 * h * ka1[1],
+                   al1 + 0.5 * h * ka1[2], al2 + 0.5 * h * ka1[3], *args)  # fmt: skip
+        kb2 = _jvp(x2, v2, l22, bx + 0.5 * h * kb1[0], bv + 0.5 * h * kb1[1],
+                   bl1 + 0.5 * h * kb1[2], bl2 + 0.5 * h * kb1[3], *args)  # fmt: skip
+
+        x3, v3, l13, l23 = x + 0.5 * h * k2[0], v + 0.5 * h * k2[1], l1 + 0.5 * h * k2[2], l2 + 0.5 * h * k2[3]
+        k3 = _rhs(x3, v3, l13, l23, *args, vs, rv)
+        ka3 = _jvp(x3, v3, l23, ax + 0.5 * h * ka2[0], av + 0.5 * h * ka2[1],
+                   al1 + 0.5 * h * ka2[2], al2 + 0.5 * h * ka2[3], *args)  # fmt: skip
+        kb3 = _jvp(x3, v3, l23, bx + 0.5 * h * kb2[0], bv + 0.5 * h * kb2[1],
+                   bl1 + 0.5 * h * kb2[2], bl2 + 0.5 * h * kb2[3], *args)  # fmt: skip
+
+        x4, v4, l14, l24 = x + h * k3[0], v + h * k3[1], l1 + h * k3[2], l2 + h * k3[3]
+        k4 = _rhs(x4, v4, l14, l24, *args, vs, rv)
+        ka4 = _jvp(x4, v4, l24, ax + h * ka3[0], av + h * ka3[1],
+                   al1 + h * ka3[2], al2 + h * ka3[3], *args)  # fmt: skip
+        kb4 = _jvp(x4, v4, l24, bx + h * kb3[0], bv + h * kb3[1],
+                   bl1 + h * kb3[2], bl2 + h * kb3[3], *args)  # fmt: skip
+
+        c = h / 6.0
+        x += c * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+        v += c * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+        l1 += c * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+        l2 += c * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
+        ax += c * (ka1[0] + 2.0 * ka2[0] + 2.0 * ka3[0] + ka4[0])
+        av += c * (ka1[1] + 2.0 * ka2[1] + 2.0 * ka3[1] + ka4[1])
+        al1 += c * (ka1[2] + 2.0 * ka2[2] + 2.0 * ka3[2] + ka4[2])
+        al2 += c * (ka1[3] + 2.0 * ka2[3] + 2.0 * ka3[3] + ka4[3])
+        bx += c * (kb1[0] + 2.0 * kb2[0] + 2.0 * kb3[0] + kb4[0])
+        bv += c * (kb1[1] + 2.0 * kb2[1] + 2.0 * kb3[1] + kb4[1])
+        bl1 += c * (kb1[2] + 2.0 * kb2[2] + 2.0 * kb3[2] + kb4[2])
+        bl2 += c * (kb1[3] + 2.0 * kb2[3] + 2.0 * kb3[3] + kb4[3])
+    return x, v, l1, l2, ax, av, al1, al2, bx, bv, bl1, bl2
+
+
+@numba.njit(cache=True)
+def _solve_one(x0, v0, rp, rv, vs, omega, thp, ths, thv, alpha, beta, gamma, eta, horizon, nsub):  # type: ignore[no-untyped-def]
+    """Damped-Newton shooting for one agent. Returns (x(T), v(T), l1(0), l2(0), iters, status)."""
+    # Residual weights turn both terminal conditions into velocity units: an error e1 in
+    # l1 moves v(T) by about e1 T^2 / (2 eta), an error e2 in l2 by about e2 T / eta.
+    w1 = horizon * horizon / (2.0 * eta)
+    w2 = horizon / eta
+    # Initial guess from the linear-quadratic problem with the HKB terms dropped
+    # (v' = u, l1 held constant): e = v - v_ref then obeys e'' = k^2 (e + l1 / theta)
+    # with k = sqrt(theta / eta) and l2(T) = 0, so l2(0) = g (l1 + theta e(0)) with
+    # g = tanh(k T) / k (-> T as theta -> 0). l1 from the ballistic terminal position.
+    p = thp * (x0 + v0 * horizon - rp)
+    k = np.sqrt((ths + thv) / eta)
+    g = np.tanh(k * horizon) / k if k * horizon > 1e-8 else horizon
+    q = g * (p + ths * (v0 - vs) + thv * (v0 - rv))
+    args = (omega, alpha, beta, gamma, eta, ths, thv, vs, rv, horizon, nsub)
+    s = _shoot(x0, v0, p, q, *args)
+    r1 = s[2] - thp * (s[0] - rp)
+    r2 = s[3]
+    merit = (w1 * r1) ** 2 + (w2 * r2) ** 2
+    if not np.isfinite(merit):
+        # A guess this far off means extreme inputs; restart from the unforced solution.
+        p, q = 0.0, 0.0
+        s = _shoot(x0, v0, p, q, *args)
+        r1 = s[2] - thp * (s[0] - rp)
+        r2 = s[3]
+        merit = (w1 * r1) ** 2 + (w2 * r2) ** 2
+        if not np.isfinite(merit):
+            return np.nan, np.nan, p, q, 0, _NON_FINITE
+    for it in range(1, _MAX_NEWTON + 1):
+        # Newton step on J [dp, dq] = -[r1, r2] with J from the sensitivities.
+        j11 = s[6] - thp * s[4]
+        j12 = s[10] - thp * s[8]
+        j21 = s[7]
+        j22 = s[11]
+        det = j11 * j22 - j12 * j21
+        if det == 0.0 or not np.isfinite(det):
+            return s[0], s[1], p, q, it, _NOT_CONVERGED
+        dp = (-r1 * j22 + r2 * j12) / det
+        dq = (-j11 * r2 + j21 * r1) / det
+        # Predicted change of the terminal state: the convergence test is on the answer.
+        dxT = s[4] * dp + s[8] * dq
+        dvT = s[5] * dp + s[9] * dq
+        if abs(dxT) <= 1e-13 + 1e-12 * abs(s[0]) and abs(dvT) <= 1e-11 + 1e-11 * abs(s[1]):
+            # Quadratic convergence: the remaining error is of the order of this step
+            # squared, far below rounding of the integration; apply it linearly.
+            return s[0] + dxT, s[1] + dvT, p + dp, q + dq, it, _OK
+        step = 1.0
+        accepted = False
+        for _ in range(_MAX_HALVINGS):
+            pn = p + step * dp
+            qn = q + step * dq
+            sn = _shoot(x0, v0, pn, qn, *args)
+            r1n = sn[2] - thp * (sn[0] - rp)
+            r2n = sn[3]
+            mn = (w1 * r1n) ** 2 + (w2 * r2n) ** 2
+            if np.isfinite(mn) and mn <= (1.0 - 1e-4 * step) * merit:
+                accepted = True
+                break
+            step *= 0.5
+        if not accepted:
+            return s[0], s[1], p, q, it, _NOT_CONVERGED
+        p, q, s, r1, r2, merit = pn, qn, sn, r1n, r2n, mn
+    return s[0], s[1], p, q, _MAX_NEWTON, _NOT_CONVERGED
+
+
+@numba.njit(cache=True)
+def _solve_many(x0, v0, rp, rv, vs, omega, thp, ths, thv, alpha, beta, gamma, eta, horizon, nsub, out):  # type: ignore[no-untyped-def]
+    n = x0.shape[0]
+    for i in range(n):
+        r = _solve_one(x0[i], v0[i], rp[i], rv[i], vs[i], omega[i], thp[i], ths[i], thv[i],
+                       alpha[i], beta[i], gamma[i], eta[i], horizon, nsub)  # fmt: skip
+        out[0, i] = r[0]
+        out[1, i] = r[1]
+        out[2, i] = r[2]
+        out[3, i] = r[3]
+        out[4, i] = r[4]
+        out[5, i] = r[5]
+
+
+@dataclass(frozen=True)
+class StepInfo:
+    """Diagnostics of one call to :func:`optimal_control_step` with ``return_info=True``.
+
+    Attributes
+    ----------
+    l1_0, l2_0 : ndarray
+        Optimal initial costates; ``u(0) = -l2_0 / eta``.
+    iterations : ndarray of int
+        Newton iterations used per agent.
+    converged : ndarray of bool
+        False where the agent's BVP was not solved to tolerance.
+    """
+
+    l1_0: FloatArray
+    l2_0: FloatArray
+    iterations: NDArray[np.int64]
+    converged: NDArray[np.bool_]
+
+
+def optimal_control_step(
+    x: ArrayLike,
+    v: ArrayLike,
+    r_p: ArrayLike,
+    r_v: ArrayLike,
+    v_sigma: ArrayLike,
+    *,
+    omega: ArrayLike,
+    theta_p: ArrayLike,
+    theta_s: ArrayLike,
+    theta_v: ArrayLike,
+    alpha: ArrayLike = 1.0,
+    beta: ArrayLike = 2.0,
+    gamma: ArrayLike = -1.0,
+    eta: ArrayLike = 1e-4,
+    dt: float = DT,
+    n_substeps: int = DEFAULT_SUBSTEPS,
+    on_failure: Literal["raise", "nan"] = "raise",
+    return_info: bool = False,
+) -> tuple[FloatArray, FloatArray] | tuple[FloatArray, FloatArray, StepInfo]:
+    """Advance virtual trainers by one optimal-control step of paper Eq. 4.
+
+    Parameters
+    ----------
+    x, v : array_like
+        Current position (track units) and velocity (units/s) of each agent.
+    r_p : array_like
+        Position reference at the end of the horizon; the simulator passes the neighbours'
+        mean position plus mean velocity times ``dt`` (REFERENCE.md).
+    r_v : array_like
+        Velocity reference: the neighbours' mean velocity, units/s.
+    v_sigma : array_like
+        The agent's motor-signature velocity at this step, units/s.
+    omega, theta_p, theta_s, theta_v, alpha, beta, gamma, eta : array_like
+        Trainer parameters (see :class:`TrainerParams`); may differ per agent.
+    dt : float
+        Horizon and step length, seconds (0.03 in the paper).
+    n_substeps : int
+        RK4 sub-steps of the shooting integration.
+    on_failure : {"raise", "nan"}
+        A BVP that is not solved to tolerance raises :class:`SolverError` naming the
+        failing inputs, or (``"nan"``) returns NaN for those agents.
+    return_info : bool
+        Also return a :class:`StepInfo`.
+
+    Returns
+    -------
+    x_next, v_next : ndarray
+        State at ``t + dt``, broadcast shape of the inputs, *before* clipping to the track.
+
+    Notes
+    -----
+    Every argument may be a scalar or an array; all broadcast to one shape (one element
+    per agent, any number of agents and trials at once).
+
+    Examples
+    --------
+    A follower at rest whose neighbours sit at 0.2 is pulled towards them:
+
+    >>> x1, v1 = optimal_control_step(0.0, 0.0, 0.2, 0.0, 0.0,
+    ...                               omega=0.1, theta_p=0.8, theta_s=0.2, theta_v=0.0)
+    >>> bool(0.0 < float(x1) < 0.2 and float(v1) > 0.0)
+    True
+    """
+    if n_substeps < 1:
+        raise ValueError(f"n_substeps must be at least 1, got {n_substeps}")
+    if not dt > 0:
+        raise ValueError(f"dt must be positive, got {dt}")
+    arrays = np.broadcast_arrays(
+        *(
+            np.asarray(a, dtype=np.float64)
+            for a in (x, v, r_p, r_v, v_sigma, omega, theta_p, theta_s, theta_v, alpha, beta, gamma, eta)
+        )
+    )
+    shape = arrays[0].shape
+    flat = [np.ascontiguousarray(a).reshape(-1) for a in arrays]
+    out = np.empty((6, flat[0].size))
+    _solve_many(*flat, float(dt), int(n_substeps), out)
+    x_next = out[0].reshape(shape)
+    v_next = out[1].reshape(shape)
+    converged = (out[5] == _OK).reshape(shape)
+    if not converged.all():
+        if on_failure == "raise":
+            bad = np.flatnonzero(~converged.reshape(-1))
+            i = int(bad[0])
+            names = ("x", "v", "r_p", "r_v", "v_sigma", "omega", "theta_p", "theta_s", "theta_v")
+            case = ", ".join(f"{n}={flat[k][i]:.6g}" for k, n in enumerate(names))
+            raise SolverError(
+                f"optimal-control BVP not solved for {bad.size} of {converged.size} agents "
+                f"(first: {case})"
+            )
+        x_next = np.where(converged, x_next, np.nan)
+        v_next = np.where(converged, v_next, np.nan)
+    if return_info:
+        info = StepInfo(
+            l1_0=out[2].reshape(shape),
+            l2_0=out[3].reshape(shape),
+            iterations=out[4].astype(np.int64).reshape(shape),
+            converged=converged,
+        )
+        return x_next, v_next, info
+    return x_next, v_next
+
+
+def optimal_control_step_collocation(
+    x: float,
+    v: float,
+    r_p: float,
+    r_v: float,
+    v_sigma: float,
+    *,
+    omega: float,
+    theta_p: float,
+    theta_s: float,
+    theta_v: float,
+    alpha: float = 1.0,
+    beta: float = 2.0,
+    gamma: float = -1.0,
+    eta: float = 1e-4,
+    dt: float = DT,
+    tol: float = 0.1,
+    n_mesh: int = 6,
+    max_nodes: int = 100_000,
+) -> tuple[float, float]:
+    """Solve the same BVP for one agent with :func:`scipy.integrate.solve_bvp`.
+
+    With the defaults this is the original's setting (REFERENCE.md): a collocation solver
+    on a 6-point initial mesh, initial guess ``[x, v, 1, 0]``, relative tolerance 0.1.
+    With ``tol=1e-8`` it is the tight reference the fast solver is tested against.
+
+    Raises
+    ------
+    SolverError
+        If ``solve_bvp`` reports failure.
+    """
+
+    w2 = omega * omega
+
+    def fun(_t: FloatArray, y: FloatArray) -> FloatArray:
+        xs, vs_, l1, l2 = y
+        return np.vstack(
+            (
+                vs_,
+                -(alpha * xs**2 + beta * vs_**2 - gamma) * vs_ - w2 * xs - l2 / eta,
+                l2 * (2 * alpha * xs * vs_ + w2),
+                l2 * (alpha * xs**2 + 3 * beta * vs_**2 - gamma)
+                - l1
+                - theta_s * (vs_ - v_sigma)
+                - theta_v * (vs_ - r_v),
+            )
+        )
+
+    def jac(_t: FloatArray, y: FloatArray) -> FloatArray:
+        xs, vs_, _l1, l2 = y
+        z = np.zeros_like(xs)
+        d22 = alpha * xs**2 + 3 * beta * vs_**2 - gamma
+        return np.array(
+            [
+                [z, z + 1.0, z, z],
+                [-2 * alpha * xs * vs_ - w2, -d22, z, z - 1.0 / eta],
+                [2 * alpha * vs_ * l2, 2 * alpha * xs * l2, z, 2 * alpha * xs * vs_ + w2],
+                [2 * alpha * xs * l2, 6 * beta * vs_ * l2 - theta_s - theta_v, z - 1.0, d22],
+            ]
+        )
+
+    def bc(ya: FloatArray, yb: FloatArray) -> FloatArray:
+        return np.array([ya[0] - x, ya[1] - v, yb[2] - theta_p * (yb[0] - r_p), yb[3]])
+
+    t = np.linspace(0.0, dt, n_mesh)
+    y0 = np.zeros((4, n_mesh))
+    y0[0], y0[1], y0[2] = x, v, 1.0
+    sol = solve_bvp(fun, bc, t, y0, fun_jac=jac, tol=tol, max_nodes=max_nodes)
+    if not sol.success:
+        raise SolverError(f"solve_bvp failed: {sol.message}")
+    return float(sol.y[0, -1]), float(sol.y[1, -1])

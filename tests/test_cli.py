@@ -1,0 +1,140 @@
+"""The command line end to end, on real files, with every bad-input case."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cyberplayer.io import read_trajectories
+
+
+def run_cli(*args, cwd=None):
+    return subprocess.run(
+        [sys.executable, "-m", "cyberplayer", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=300,
+    )
+
+
+def test_simulate_end_to_end(tmp_path):
+    out = tmp_path / "run"
+    r = run_cli("simulate", "--preset", "validation", "--topology", "random", "--duration", "6",
+                "--trials", "2", "--seed", "3", "--out", out)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["meta.json", "trajectories.csv", "trial.png"]
+    assert (out / "trial.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["config"]["seed"] == 3 and meta["config"]["n_trials"] == 2
+    assert meta["provenance"]["cyberplayer"]
+    assert [a["name"] for a in meta["config"]["agents"]] == ["VT5", "VT6", "VT7", "VT4"]
+    graphs = np.array(meta["graphs"])
+    assert graphs.shape == (2, 4, 4)
+    header = (out / "trajectories.csv").read_text().splitlines()[0].split(",")
+    assert header[:3] == ["trial", "t", "agent"] and {"x", "v"} <= set(header)
+    tr = read_trajectories(out / "trajectories.csv")
+    assert tr["x"].shape == (2, 4, 210)
+    np.testing.assert_array_equal(tr["x"][:, :, 0], 0.0)
+    # Same seed, same file.
+    out2 = tmp_path / "run2"
+    assert run_cli("simulate", "--duration", "6", "--trials", "2", "--seed", "3", "--out", out2).returncode == 0
+    assert (out / "trajectories.csv").read_bytes() == (out2 / "trajectories.csv").read_bytes()
+
+
+def test_custom_adjacency_and_fixed_topologies(tmp_path):
+    adj = tmp_path / "ring.csv"
+    adj.write_text("0,1,0,1\n1,0,1,0\n0,1,0,1\n1,0,1,0\n")
+    out = tmp_path / "custom"
+    r = run_cli("simulate", "--topology", "custom", "--adjacency", adj, "--duration", "3", "--out", out)
+    assert r.returncode == 0, r.stderr
+    meta = json.loads((out / "meta.json").read_text())
+    np.testing.assert_array_equal(meta["graphs"][0], np.loadtxt(adj, delimiter=","))
+    for topo in ("star", "path", "ring", "complete"):
+        assert run_cli("simulate", "--topology", topo, "--duration", "2", "--out", tmp_path / topo).returncode == 0
+
+
+def _expect_error(tmp_path, *args, match):
+    out = tmp_path / "out"
+    r = run_cli("simulate", *args, "--out", out)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:"), r.stderr
+    assert "Traceback" not in r.stderr
+    assert match in lines[0], lines[0]
+    assert not out.exists(), "nothing may be written on bad input"
+    assert not list(tmp_path.glob(".out.*")), "no partial folder may be left behind"
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        (("--preset", "nonsense"), "unknown group preset"),
+        (("--topology", "lattice"), "unknown topology"),
+        (("--duration", "-5"), "positive"),
+        (("--duration", "abc"), "not a number"),
+        (("--trials", "0"), "at least 1"),
+        (("--members", "5,9"), "VT9"),
+        (("--role", "boss"), "unknown role"),
+        (("--topology", "custom"), "--adjacency"),
+    ],
+)
+def test_bad_options(tmp_path, args, match):
+    _expect_error(tmp_path, *args, match=match)
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("0,1,1\n1,0,1\n", "square"),
+        ("0,1,0,0\n0,0,1,0\n0,1,0,1\n0,0,1,0\n", "symmetric"),
+        ("1,1,0,0\n1,0,1,0\n0,1,0,1\n0,0,1,0\n", "self loop"),
+        ("0,1,0,0\n1,0,0,0\n0,0,0,0\n0,0,0,0\n", "isolated"),
+        ("0,1,x,0\n1,0,1,0\n0,1,0,1\n0,0,1,0\n", "adj.csv"),
+    ],
+)
+def test_malformed_adjacency(tmp_path, text, match):
+    adj = tmp_path / "adj.csv"
+    adj.write_text(text)
+    _expect_error(tmp_path, "--topology", "custom", "--adjacency", adj, match=match)
+
+
+def test_missing_adjacency_file(tmp_path):
+    _expect_error(tmp_path, "--topology", "custom", "--adjacency", tmp_path / "none.csv", match="none.csv")
+
+
+def test_adjacency_of_wrong_size(tmp_path):
+    adj = tmp_path / "adj.csv"
+    adj.write_text("0,1,1\n1,0,1\n1,1,0\n")
+    _expect_error(tmp_path, "--topology", "custom", "--adjacency", adj, match="3 nodes")
+
+
+def test_missing_and_malformed_matlab_signatures(tmp_path):
+    _expect_error(tmp_path, "--matlab-signatures", tmp_path / "nowhere", match="not found")
+    bad = tmp_path / "models"
+    bad.mkdir()
+    for k in range(1, 8):
+        (bad / f"trained_MM_player{k}.mat").write_bytes(b"not a mat file")
+    (bad / "codebook256.mat").write_bytes(b"nor this")
+    _expect_error(tmp_path, "--matlab-signatures", bad, match=".mat")
+
+
+def test_existing_output_is_not_overwritten(tmp_path):
+    out = tmp_path / "keep"
+    out.mkdir()
+    (out / "precious.txt").write_text("data")
+    r = run_cli("simulate", "--duration", "2", "--out", out)
+    assert r.returncode == 2 and "already exists" in r.stderr
+    assert (out / "precious.txt").read_text() == "data"
+    r = run_cli("simulate", "--duration", "2", "--out", out, "--force")
+    assert r.returncode == 0 and (out / "meta.json").is_file() and not (out / "precious.txt").exists()
+
+
+def test_help_lists_commands():
+    r = run_cli("--help")
+    assert r.returncode == 0 and "simulate" in r.stdout
+    r = run_cli("simulate", "--help")
+    assert "--topology" in r.stdout and "--seed" in r.stdout

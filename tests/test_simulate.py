@@ -1,0 +1,120 @@
+"""The group simulator: synchronous updates, determinism, presets, realism."""
+
+import numpy as np
+import pytest
+import scipy.io as sio
+
+from cyberplayer import presets
+from cyberplayer.constants import DT
+from cyberplayer.errors import CyberplayerError
+from cyberplayer.graphs import neighbour_mean_matrix
+from cyberplayer.simulate import simulate, stack_params, vt_step
+from cyberplayer.trainer import optimal_control_step
+
+
+def test_shapes_start_and_track():
+    res = simulate(presets.group("validation"), duration_s=15.0, n_trials=3, seed=1)
+    assert res.x.shape == (3, 4, 510) and res.v.shape == (3, 4, 510)
+    assert res.names == ("VT5", "VT6", "VT7", "VT4")
+    np.testing.assert_array_equal(res.x[:, :, 0], 0.0)  # all start at rest at 0
+    np.testing.assert_array_equal(res.v[:, :, 0], 0.0)
+    assert res.x.min() >= -0.5 and res.x.max() <= 0.5
+    assert res.t[1] - res.t[0] == pytest.approx(DT)
+    # A new random graph per trial, each without isolated nodes.
+    assert (res.graphs.sum(axis=2) > 0).all()
+
+
+def test_same_seed_same_result_and_trials_independent_of_batch():
+    agents = presets.group("training")
+    a = simulate(agents, duration_s=5.0, n_trials=3, seed=42)
+    b = simulate(agents, duration_s=5.0, n_trials=3, seed=42)
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.graphs, b.graphs)
+    one = simulate(agents, duration_s=5.0, n_trials=1, seed=42)
+    np.testing.assert_array_equal(one.x[0], a.x[0])
+    c = simulate(agents, duration_s=5.0, n_trials=3, seed=43)
+    assert not np.array_equal(a.x, c.x)
+
+
+def test_update_is_synchronous_and_uses_neighbour_predictions():
+    # Re-derive one step by hand from REFERENCE.md's inputs, with the old states only.
+    agents = presets.group("validation")
+    res = simulate(agents, duration_s=3.0, n_trials=1, seed=5, topology="complete")
+    k = 40
+    x, v = res.x[0, :, k], res.v[0, :, k]
+    A = res.graphs[0].astype(float)
+    W = A / A.sum(1, keepdims=True)
+    r_v = W @ v
+    r_p = W @ x + DT * r_v
+    p = stack_params(agents)
+    x1, v1 = optimal_control_step(x, v, r_p, r_v, res.sigma_v[0, :, k], **p)
+    np.testing.assert_allclose(res.x[0, :, k + 1], np.clip(x1, -0.5, 0.5), atol=1e-14)
+    np.testing.assert_allclose(res.v[0, :, k + 1], v1, atol=1e-14)
+    x2, v2 = vt_step(x, v, neighbour_mean_matrix(res.graphs[0]), res.sigma_v[0, :, k], p)
+    np.testing.assert_allclose(x2, res.x[0, :, k + 1], atol=1e-14)
+
+
+def test_group_coordinates():
+    # Players that see each other move together: positions correlate strongly.
+    res = simulate(presets.group("validation"), duration_s=30.0, n_trials=2, seed=3, topology="complete")
+    for tr in range(2):
+        c = np.corrcoef(res.x[tr])
+        assert c[np.triu_indices(4, 1)].min() > 0.5
+
+
+def test_large_group_and_fixed_topologies():
+    agents = [presets.paper_vt(1 + (i % 7)) for i in range(100)]
+    for topo in ("ring", "path", "star", "complete"):
+        res = simulate(agents, duration_s=2.0, topology=topo, seed=0)
+        assert res.x.shape == (1, 100, 90)
+        assert np.isfinite(res.x).all()
+
+
+def test_roles_change_behaviour():
+    lead = simulate(presets.group("validation", role="leader"), duration_s=20.0, seed=2)
+    foll = simulate(presets.group("validation", role="follower"), duration_s=20.0, seed=2)
+    # Followers weigh the neighbours far more than their own signature.
+    def sig_corr(r):
+        return np.mean([np.corrcoef(r.v[0, i], r.sigma_v[0, i])[0, 1] for i in range(4)])
+
+    assert sig_corr(lead) > sig_corr(foll)
+
+
+def test_bad_arguments():
+    agents = presets.group("validation")
+    with pytest.raises(CyberplayerError, match="duration"):
+        simulate(agents, duration_s=-1.0)
+    with pytest.raises(CyberplayerError, match="trials"):
+        simulate(agents, n_trials=0)
+    with pytest.raises(CyberplayerError, match="topology"):
+        simulate(agents, topology="lattice")
+    with pytest.raises(CyberplayerError, match="group preset"):
+        presets.group("nope")
+    with pytest.raises(CyberplayerError, match="VT9"):
+        presets.paper_vt(9)
+
+
+def _dominant_frequency(x):
+    x = x - x.mean()
+    f = np.fft.rfftfreq(x.size, DT)
+    p = np.abs(np.fft.rfft(x)) ** 2
+    return f[1:][np.argmax(p[1:])]
+
+
+def test_vt_group_looks_like_the_authors_trial(markov_dir, example_trial):
+    # The authors' recorded trial (rows 1-4 assumed VT5, VT6, VT7, VT4; REFERENCE.md gives
+    # their statistics: position sd 0.10-0.12, velocity sd 0.22-0.29, 0.23-0.27 Hz).
+    data = sio.loadmat(example_trial, squeeze_me=True)["keep_data"]
+    theirs = data[1:5]
+    agents = presets.group("validation", matlab_dir=markov_dir)
+    res = simulate(agents, duration_s=60.0, n_trials=6, seed=0)
+    ours_sd = res.x.std(axis=2).mean(axis=0)
+    their_sd = theirs.std(axis=1)
+    ours_vsd = res.v.std(axis=2).mean(axis=0)
+    their_vsd = np.gradient(theirs, DT, axis=1).std(axis=1)
+    assert res.x.shape[2] == data.shape[1] == 2010
+    np.testing.assert_allclose(ours_sd, their_sd, rtol=0.35)
+    np.testing.assert_allclose(ours_vsd, their_vsd, rtol=0.35)
+    ours_f = np.median([[_dominant_frequency(res.x[t, i]) for i in range(4)] for t in range(6)])
+    their_f = np.median([_dominant_frequency(r) for r in theirs])
+    assert ours_f == pytest.approx(their_f, abs=0.1)

@@ -1,0 +1,124 @@
+"""Virtual trainer optimal control (paper Eq. 4) against a tight collocation reference."""
+
+import numpy as np
+import pytest
+
+from cyberplayer.errors import SolverError
+from cyberplayer.presets import PAPER_VT
+from cyberplayer.trainer import (
+    FOLLOWER,
+    LEADER,
+    TrainerParams,
+    optimal_control_step,
+    optimal_control_step_collocation,
+)
+
+ROLE_SETS = {
+    "leader": LEADER,
+    "follower": FOLLOWER,
+    **{
+        f"VT{k}": {"omega": w, "theta_p": tp, "theta_s": ts, "theta_v": 0.05}
+        for k, (w, tp, ts) in PAPER_VT.items()
+    },
+}
+
+
+def _cases(rng, n):
+    # Realistic states: |x| <= 0.5, |v| <= 2, references in the same ranges.
+    return np.column_stack(
+        [
+            rng.uniform(-0.5, 0.5, n),
+            rng.uniform(-2, 2, n),
+            rng.uniform(-0.5, 0.5, n),
+            rng.uniform(-2, 2, n),
+            rng.uniform(-2, 2, n),
+        ]
+    )
+
+
+@pytest.mark.parametrize("role", sorted(ROLE_SETS))
+def test_matches_tight_collocation(role):
+    params = ROLE_SETS[role]
+    rng = np.random.default_rng(abs(hash(role)) % 2**32)
+    cases = _cases(rng, 8)
+    # Strongest jumps of the signature velocity at the edges of the track.
+    cases = np.vstack([cases, [[0.5, 2.0, -0.5, -2.0, -2.0], [-0.5, -2.0, 0.5, 2.0, 2.0]]])
+    x1, v1 = optimal_control_step(*cases.T, **params)
+    for i, case in enumerate(cases):
+        xr, vr = optimal_control_step_collocation(*case, **params, tol=1e-8)
+        assert abs(x1[i] - xr) < 1e-6, (case, x1[i], xr)
+        assert abs(v1[i] - vr) < 2e-5, (case, v1[i], vr)
+
+
+def test_much_closer_than_original_tolerance():
+    # The original's setting (tol 0.1) is off by up to ~1e-3 in velocity; ours is not.
+    rng = np.random.default_rng(3)
+    cases = _cases(rng, 10)
+    x1, v1 = optimal_control_step(*cases.T, **LEADER)
+    fast, loose = [], []
+    for i, c in enumerate(cases):
+        xr, vr = optimal_control_step_collocation(*c, **LEADER, tol=1e-8)
+        xl, vl = optimal_control_step_collocation(*c, **LEADER, tol=0.1)
+        fast.append(abs(v1[i] - vr))
+        loose.append(abs(vl - vr))
+    assert max(fast) * 20 < max(loose)
+
+
+def test_converges_on_dense_sample_of_the_range():
+    rng = np.random.default_rng(7)
+    cases = _cases(rng, 20000)
+    for params in ROLE_SETS.values():
+        x1, v1, info = optimal_control_step(*cases.T, **params, return_info=True)
+        assert info.converged.all()
+        assert np.isfinite(x1).all() and np.isfinite(v1).all()
+        assert info.iterations.max() <= 12
+
+
+def test_optimality_conditions_hold_at_the_solution():
+    # Costates returned by the solver, integrated finely, satisfy the terminal conditions.
+    x, v, rp, rv, vs = 0.1, -1.5, 0.3, 1.0, 2.0
+    p = {"omega": 0.8, "theta_p": 0.2, "theta_s": 0.8, "theta_v": 0.0}
+    x1, v1, info = optimal_control_step(x, v, rp, rv, vs, **p, return_info=True)
+    x_fine, v_fine = optimal_control_step(x, v, rp, rv, vs, **p, n_substeps=400)
+    assert abs(x1 - x_fine) < 1e-7 and abs(v1 - v_fine) < 5e-6
+    # u(0) = -l2(0)/eta pushes v towards the signature velocity.
+    assert -info.l2_0 / 1e-4 > 0
+
+
+def test_broadcasts_agents_and_trials():
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-0.5, 0.5, (5, 4))
+    v = rng.uniform(-1, 1, (5, 4))
+    omega = np.array([1.0, 0.8, 0.5, 0.75])
+    thp = np.array([0.75, 0.85, 0.75, 0.8])
+    ths = np.array([0.2, 0.1, 0.2, 0.15])
+    xb, vb = optimal_control_step(x, v, 0.1, 0.2, -0.3, omega=omega, theta_p=thp, theta_s=ths, theta_v=0.05)
+    assert xb.shape == (5, 4)
+    for i in range(5):
+        for j in range(4):
+            xs, vs = optimal_control_step(
+                x[i, j], v[i, j], 0.1, 0.2, -0.3, omega=omega[j], theta_p=thp[j], theta_s=ths[j], theta_v=0.05
+            )
+            assert xb[i, j] == float(xs) and vb[i, j] == float(vs)
+
+
+def test_scalar_in_scalar_out():
+    x1, v1 = optimal_control_step(0.0, 0.0, 0.2, 0.0, 0.0, **FOLLOWER)
+    assert np.ndim(x1) == 0 and np.ndim(v1) == 0
+
+
+def test_unsolvable_case_is_reported_not_returned():
+    # Far outside any physical range the cubic damping overflows: detected, not returned.
+    with pytest.raises(SolverError, match="not solved"):
+        optimal_control_step(0.0, 1e120, 0.0, 0.0, 0.0, **LEADER)
+    x1, v1 = optimal_control_step([0.0, 0.0], [0.0, 1e120], 0.0, 0.0, 0.0, **LEADER, on_failure="nan")
+    assert np.isfinite(x1[0]) and np.isnan(x1[1]) and np.isnan(v1[1])
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="n_substeps"):
+        optimal_control_step(0.0, 0.0, 0.0, 0.0, 0.0, **LEADER, n_substeps=0)
+    with pytest.raises(ValueError, match="eta"):
+        TrainerParams(omega=1.0, theta_p=0.8, theta_s=0.2, eta=0.0)
+    with pytest.raises(ValueError, match="theta_s"):
+        TrainerParams(omega=1.0, theta_p=0.8, theta_s=-0.2)
