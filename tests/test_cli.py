@@ -3,7 +3,6 @@
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -41,7 +40,12 @@ def test_simulate_end_to_end(tmp_path):
     np.testing.assert_array_equal(tr["x"][:, :, 0], 0.0)
     # Same seed, same file.
     out2 = tmp_path / "run2"
-    assert run_cli("simulate", "--duration", "6", "--trials", "2", "--seed", "3", "--out", out2).returncode == 0
+    assert (
+        run_cli(
+            "simulate", "--duration", "6", "--trials", "2", "--seed", "3", "--out", out2
+        ).returncode
+        == 0
+    )
     assert (out / "trajectories.csv").read_bytes() == (out2 / "trajectories.csv").read_bytes()
 
 
@@ -49,12 +53,19 @@ def test_custom_adjacency_and_fixed_topologies(tmp_path):
     adj = tmp_path / "ring.csv"
     adj.write_text("0,1,0,1\n1,0,1,0\n0,1,0,1\n1,0,1,0\n")
     out = tmp_path / "custom"
-    r = run_cli("simulate", "--topology", "custom", "--adjacency", adj, "--duration", "3", "--out", out)
+    r = run_cli(
+        "simulate", "--topology", "custom", "--adjacency", adj, "--duration", "3", "--out", out
+    )
     assert r.returncode == 0, r.stderr
     meta = json.loads((out / "meta.json").read_text())
     np.testing.assert_array_equal(meta["graphs"][0], np.loadtxt(adj, delimiter=","))
     for topo in ("star", "path", "ring", "complete"):
-        assert run_cli("simulate", "--topology", topo, "--duration", "2", "--out", tmp_path / topo).returncode == 0
+        assert (
+            run_cli(
+                "simulate", "--topology", topo, "--duration", "2", "--out", tmp_path / topo
+            ).returncode
+            == 0
+        )
 
 
 def _expect_error(tmp_path, *args, match):
@@ -77,7 +88,7 @@ def _expect_error(tmp_path, *args, match):
         (("--duration", "-5"), "positive"),
         (("--duration", "abc"), "not a number"),
         (("--trials", "0"), "at least 1"),
-        (("--members", "5,9"), "VT9"),
+        (("--members", "5,9"), "unknown virtual trainer"),
         (("--role", "boss"), "unknown role"),
         (("--topology", "custom"), "--adjacency"),
     ],
@@ -103,7 +114,9 @@ def test_malformed_adjacency(tmp_path, text, match):
 
 
 def test_missing_adjacency_file(tmp_path):
-    _expect_error(tmp_path, "--topology", "custom", "--adjacency", tmp_path / "none.csv", match="none.csv")
+    _expect_error(
+        tmp_path, "--topology", "custom", "--adjacency", tmp_path / "none.csv", match="none.csv"
+    )
 
 
 def test_adjacency_of_wrong_size(tmp_path):
@@ -130,7 +143,9 @@ def test_existing_output_is_not_overwritten(tmp_path):
     assert r.returncode == 2 and "already exists" in r.stderr
     assert (out / "precious.txt").read_text() == "data"
     r = run_cli("simulate", "--duration", "2", "--out", out, "--force")
-    assert r.returncode == 0 and (out / "meta.json").is_file() and not (out / "precious.txt").exists()
+    assert (
+        r.returncode == 0 and (out / "meta.json").is_file() and not (out / "precious.txt").exists()
+    )
 
 
 def test_help_lists_commands():

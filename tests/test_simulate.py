@@ -5,7 +5,7 @@ import pytest
 import scipy.io as sio
 
 from cyberplayer import presets
-from cyberplayer.constants import DT
+from cyberplayer.constants import DT, n_steps
 from cyberplayer.errors import CyberplayerError
 from cyberplayer.graphs import neighbour_mean_matrix
 from cyberplayer.simulate import simulate, stack_params, vt_step
@@ -50,13 +50,15 @@ def test_update_is_synchronous_and_uses_neighbour_predictions():
     x1, v1 = optimal_control_step(x, v, r_p, r_v, res.sigma_v[0, :, k], **p)
     np.testing.assert_allclose(res.x[0, :, k + 1], np.clip(x1, -0.5, 0.5), atol=1e-14)
     np.testing.assert_allclose(res.v[0, :, k + 1], v1, atol=1e-14)
-    x2, v2 = vt_step(x, v, neighbour_mean_matrix(res.graphs[0]), res.sigma_v[0, :, k], p)
+    x2, _ = vt_step(x, v, neighbour_mean_matrix(res.graphs[0]), res.sigma_v[0, :, k], p)
     np.testing.assert_allclose(x2, res.x[0, :, k + 1], atol=1e-14)
 
 
 def test_group_coordinates():
     # Players that see each other move together: positions correlate strongly.
-    res = simulate(presets.group("validation"), duration_s=30.0, n_trials=2, seed=3, topology="complete")
+    res = simulate(
+        presets.group("validation"), duration_s=30.0, n_trials=2, seed=3, topology="complete"
+    )
     for tr in range(2):
         c = np.corrcoef(res.x[tr])
         assert c[np.triu_indices(4, 1)].min() > 0.5
@@ -66,13 +68,14 @@ def test_large_group_and_fixed_topologies():
     agents = [presets.paper_vt(1 + (i % 7)) for i in range(100)]
     for topo in ("ring", "path", "star", "complete"):
         res = simulate(agents, duration_s=2.0, topology=topo, seed=0)
-        assert res.x.shape == (1, 100, 90)
+        assert res.x.shape == (1, 100, n_steps(2.0))
         assert np.isfinite(res.x).all()
 
 
 def test_roles_change_behaviour():
     lead = simulate(presets.group("validation", role="leader"), duration_s=20.0, seed=2)
     foll = simulate(presets.group("validation", role="follower"), duration_s=20.0, seed=2)
+
     # Followers weigh the neighbours far more than their own signature.
     def sig_corr(r):
         return np.mean([np.corrcoef(r.v[0, i], r.sigma_v[0, i])[0, 1] for i in range(4)])

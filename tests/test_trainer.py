@@ -54,11 +54,11 @@ def test_much_closer_than_original_tolerance():
     # The original's setting (tol 0.1) is off by up to ~1e-3 in velocity; ours is not.
     rng = np.random.default_rng(3)
     cases = _cases(rng, 10)
-    x1, v1 = optimal_control_step(*cases.T, **LEADER)
+    _, v1 = optimal_control_step(*cases.T, **LEADER)
     fast, loose = [], []
     for i, c in enumerate(cases):
-        xr, vr = optimal_control_step_collocation(*c, **LEADER, tol=1e-8)
-        xl, vl = optimal_control_step_collocation(*c, **LEADER, tol=0.1)
+        _, vr = optimal_control_step_collocation(*c, **LEADER, tol=1e-8)
+        _, vl = optimal_control_step_collocation(*c, **LEADER, tol=0.1)
         fast.append(abs(v1[i] - vr))
         loose.append(abs(vl - vr))
     assert max(fast) * 20 < max(loose)
@@ -92,12 +92,22 @@ def test_broadcasts_agents_and_trials():
     omega = np.array([1.0, 0.8, 0.5, 0.75])
     thp = np.array([0.75, 0.85, 0.75, 0.8])
     ths = np.array([0.2, 0.1, 0.2, 0.15])
-    xb, vb = optimal_control_step(x, v, 0.1, 0.2, -0.3, omega=omega, theta_p=thp, theta_s=ths, theta_v=0.05)
+    xb, vb = optimal_control_step(
+        x, v, 0.1, 0.2, -0.3, omega=omega, theta_p=thp, theta_s=ths, theta_v=0.05
+    )
     assert xb.shape == (5, 4)
     for i in range(5):
         for j in range(4):
             xs, vs = optimal_control_step(
-                x[i, j], v[i, j], 0.1, 0.2, -0.3, omega=omega[j], theta_p=thp[j], theta_s=ths[j], theta_v=0.05
+                x[i, j],
+                v[i, j],
+                0.1,
+                0.2,
+                -0.3,
+                omega=omega[j],
+                theta_p=thp[j],
+                theta_s=ths[j],
+                theta_v=0.05,
             )
             assert xb[i, j] == float(xs) and vb[i, j] == float(vs)
 
@@ -111,7 +121,9 @@ def test_unsolvable_case_is_reported_not_returned():
     # Far outside any physical range the cubic damping overflows: detected, not returned.
     with pytest.raises(SolverError, match="not solved"):
         optimal_control_step(0.0, 1e120, 0.0, 0.0, 0.0, **LEADER)
-    x1, v1 = optimal_control_step([0.0, 0.0], [0.0, 1e120], 0.0, 0.0, 0.0, **LEADER, on_failure="nan")
+    x1, v1 = optimal_control_step(
+        [0.0, 0.0], [0.0, 1e120], 0.0, 0.0, 0.0, **LEADER, on_failure="nan"
+    )
     assert np.isfinite(x1[0]) and np.isnan(x1[1]) and np.isnan(v1[1])
 
 

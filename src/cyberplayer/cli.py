@@ -12,12 +12,15 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import TYPE_CHECKING, NoReturn
 
 import numpy as np
 
 from . import __version__
 from .errors import CyberplayerError
+
+if TYPE_CHECKING:
+    from .presets import VirtualTrainerSpec
 
 EXIT_USAGE = 2
 
@@ -60,17 +63,23 @@ def _add_group_options(p: argparse.ArgumentParser) -> None:
         "VT7, VT4)",
     )
     p.add_argument(
-        "--members", default=None, help="explicit comma-separated VT list, e.g. 5,6,7,4 (overrides --preset)"
+        "--members",
+        default=None,
+        help="explicit comma-separated VT list, e.g. 5,6,7,4 (overrides --preset)",
     )
     p.add_argument(
-        "--role", default="joint_improviser", help=f"VT role: {', '.join(ROLES)} (default: %(default)s)"
+        "--role",
+        default="joint_improviser",
+        help=f"VT role: {', '.join(ROLES)} (default: %(default)s)",
     )
     p.add_argument(
         "--topology",
         default="random",
         help=f"interaction graph: {', '.join(TOPOLOGIES)} (default: random, a new graph per trial)",
     )
-    p.add_argument("--adjacency", type=Path, default=None, help="adjacency matrix file for --topology custom")
+    p.add_argument(
+        "--adjacency", type=Path, default=None, help="adjacency matrix file for --topology custom"
+    )
     p.add_argument("--centre", type=int, default=None, help="centre node of a star (default 0)")
     p.add_argument("--p", type=float, default=None, help="edge probability for erdos-renyi")
     p.add_argument(
@@ -99,22 +108,28 @@ def _build_parser() -> argparse.ArgumentParser:
         "meta.json and trial.png to --out.",
     )
     _add_group_options(sim)
-    sim.add_argument("--duration", type=_positive_float, default=60.0, help="trial length, s (default 60)")
+    sim.add_argument(
+        "--duration", type=_positive_float, default=60.0, help="trial length, s (default 60)"
+    )
     sim.add_argument("--trials", type=_positive_int, default=1, help="number of trials (default 1)")
     sim.add_argument("--seed", type=int, default=0, help="root random seed (default 0)")
     sim.add_argument("--out", type=Path, required=True, help="output folder (must not exist)")
     sim.add_argument("--force", action="store_true", help="replace --out if it exists")
-    sim.add_argument("--plot-trial", type=int, default=0, help="trial drawn in trial.png (default 0)")
+    sim.add_argument(
+        "--plot-trial", type=int, default=0, help="trial drawn in trial.png (default 0)"
+    )
     sim.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     sim.set_defaults(func=_cmd_simulate)
     return parser
 
 
-def _resolve_group(args: argparse.Namespace) -> list:  # type: ignore[type-arg]
+def _resolve_group(args: argparse.Namespace) -> list[VirtualTrainerSpec]:
     from . import presets
 
     if args.role not in presets.ROLES:
-        raise CyberplayerError(f"unknown role {args.role!r}; choose one of {', '.join(presets.ROLES)}")
+        raise CyberplayerError(
+            f"unknown role {args.role!r}; choose one of {', '.join(presets.ROLES)}"
+        )
     if args.matlab_signatures is not None and not args.matlab_signatures.is_dir():
         raise CyberplayerError(f"signature folder {str(args.matlab_signatures)!r} not found")
     if args.members:
@@ -160,7 +175,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     agents = _resolve_group(args)
     opts, adjacency = _resolve_topology(args, len(agents))
     if not 0 <= args.plot_trial < args.trials:
-        raise CyberplayerError(f"--plot-trial must be in 0..{args.trials - 1}, got {args.plot_trial}")
+        raise CyberplayerError(
+            f"--plot-trial must be in 0..{args.trials - 1}, got {args.plot_trial}"
+        )
     start = time.perf_counter()
     with atomic_output_dir(args.out, force=args.force) as tmp:
         result = simulate(

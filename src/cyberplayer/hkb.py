@@ -28,6 +28,8 @@ from numpy.typing import ArrayLike, NDArray
 from .constants import DT, X_MAX, X_MIN
 
 FloatArray = NDArray[np.float64]
+#: A scalar or an array of parameters, one per agent.
+Param = float | FloatArray
 
 
 @dataclass(frozen=True)
@@ -54,10 +56,10 @@ def acceleration(
     v: ArrayLike,
     u: ArrayLike,
     *,
-    omega: ArrayLike,
-    alpha: ArrayLike = 1.0,
-    beta: ArrayLike = 2.0,
-    gamma: ArrayLike = -1.0,
+    omega: Param,
+    alpha: Param = 1.0,
+    beta: Param = 2.0,
+    gamma: Param = -1.0,
 ) -> FloatArray:
     """Acceleration of the HKB oscillator, ``u - (alpha x^2 + beta v^2 - gamma) v - omega^2 x``.
 
@@ -80,9 +82,10 @@ def acceleration(
     >>> float(acceleration(0.1, 0.0, 0.0, omega=1.0))
     -0.1
     """
-    x = np.asarray(x, dtype=float)
-    v = np.asarray(v, dtype=float)
-    return np.asarray(u - (alpha * x * x + beta * v * v - gamma) * v - omega * omega * x)
+    xa = np.asarray(x, dtype=float)
+    va = np.asarray(v, dtype=float)
+    ua = np.asarray(u, dtype=float)
+    return np.asarray(ua - (alpha * xa * xa + beta * va * va - gamma) * va - omega * omega * xa)
 
 
 def rk4_step(
@@ -90,10 +93,10 @@ def rk4_step(
     v: ArrayLike,
     u: ArrayLike,
     *,
-    omega: ArrayLike,
-    alpha: ArrayLike = 1.0,
-    beta: ArrayLike = 2.0,
-    gamma: ArrayLike = -1.0,
+    omega: Param,
+    alpha: Param = 1.0,
+    beta: Param = 2.0,
+    gamma: Param = -1.0,
     dt: float = DT,
 ) -> tuple[FloatArray, FloatArray]:
     """One classical Runge-Kutta step of Eq. 3 with the control ``u`` held constant.
@@ -117,18 +120,21 @@ def rk4_step(
     >>> bool(abs((4.0 * x**2 + v**2) - 4.0 * 0.09) < 1e-8)
     True
     """
-    x = np.asarray(x, dtype=float)
-    v = np.asarray(v, dtype=float)
-    kw = {"omega": omega, "alpha": alpha, "beta": beta, "gamma": gamma}
-    a1 = acceleration(x, v, u, **kw)
-    x2, v2 = x + 0.5 * dt * v, v + 0.5 * dt * a1
-    a2 = acceleration(x2, v2, u, **kw)
-    x3, v3 = x + 0.5 * dt * v2, v + 0.5 * dt * a2
-    a3 = acceleration(x3, v3, u, **kw)
-    x4, v4 = x + dt * v3, v + dt * a3
-    a4 = acceleration(x4, v4, u, **kw)
-    x_next = x + dt / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
-    v_next = v + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+    x0 = np.asarray(x, dtype=float)
+    v0 = np.asarray(v, dtype=float)
+
+    def acc(xs: FloatArray, vs: FloatArray) -> FloatArray:
+        return acceleration(xs, vs, u, omega=omega, alpha=alpha, beta=beta, gamma=gamma)
+
+    a1 = acc(x0, v0)
+    x2, v2 = x0 + 0.5 * dt * v0, v0 + 0.5 * dt * a1
+    a2 = acc(x2, v2)
+    x3, v3 = x0 + 0.5 * dt * v2, v0 + 0.5 * dt * a2
+    a3 = acc(x3, v3)
+    x4, v4 = x0 + dt * v3, v0 + dt * a3
+    a4 = acc(x4, v4)
+    x_next = x0 + dt / 6.0 * (v0 + 2.0 * v2 + 2.0 * v3 + v4)
+    v_next = v0 + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
     return x_next, v_next
 
 

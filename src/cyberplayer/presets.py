@@ -141,7 +141,9 @@ def parse_members(text: str) -> tuple[int, ...]:
     for item in text.split(","):
         s = item.strip().upper().removeprefix("VT")
         if not s.isdigit() or int(s) not in PAPER_VT:
-            raise CyberplayerError(f"unknown virtual trainer {item.strip()!r} in {text!r}")
+            raise CyberplayerError(
+                f"unknown virtual trainer {item.strip()!r} in {text!r} (the paper has VT1..VT7)"
+            )
         out.append(int(s))
     if len(out) < 2:
         raise CyberplayerError(f"a group needs at least two players, got {text!r}")

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -39,7 +40,7 @@ FloatArray = NDArray[np.float64]
 _PARAM_NAMES = ("omega", "theta_p", "theta_s", "theta_v", "alpha", "beta", "gamma", "eta")
 
 
-def stack_params(agents: Sequence[VirtualTrainerSpec]) -> dict[str, FloatArray]:
+def stack_params(agents: Sequence[VirtualTrainerSpec]) -> dict[str, Any]:
     """Per-agent trainer parameters as arrays of shape ``(agents,)``, keyed by name."""
     return {
         name: np.array([getattr(a.params, name) for a in agents], dtype=float)
@@ -75,7 +76,7 @@ def vt_step(
     v: FloatArray,
     W: FloatArray,
     v_sigma: FloatArray,
-    params: dict[str, FloatArray],
+    params: dict[str, Any],
     dt: float = DT,
 ) -> tuple[FloatArray, FloatArray]:
     """One synchronous step of a group of virtual trainers (clipped to the track).
@@ -221,7 +222,7 @@ def simulate(
         "seed": seed,
     }
     return SimulationResult(
-        t=np.arange(steps) * dt,
+        t=np.arange(steps, dtype=np.float64) * dt,
         x=x,
         v=v,
         sigma_x=sigma_x,

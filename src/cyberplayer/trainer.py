@@ -46,7 +46,7 @@ The original solved the same BVP with MATLAB's collocation solver at relative to
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Literal
+from typing import Literal, overload
 
 import numba
 import numpy as np
@@ -119,7 +119,7 @@ FOLLOWER = {"theta_p": 0.8, "theta_s": 0.2, "theta_v": 0.0, "omega": 0.1}
 
 
 @numba.njit(cache=True)
-def _rhs(x, v, l1, l2, omega, alpha, beta, gamma, eta, ths, thv, vs, rv):  # type: ignore[no-untyped-def]
+def _rhs(x, v, l1, l2, omega, alpha, beta, gamma, eta, ths, thv, vs, rv):
     damp = alpha * x * x + beta * v * v - gamma
     fx = v
     fv = -damp * v - omega * omega * x - l2 / eta
@@ -129,7 +129,7 @@ def _rhs(x, v, l1, l2, omega, alpha, beta, gamma, eta, ths, thv, vs, rv):  # typ
 
 
 @numba.njit(cache=True)
-def _jvp(x, v, l2, dx, dv, dl1, dl2, omega, alpha, beta, gamma, eta, ths, thv):  # type: ignore[no-untyped-def]
+def _jvp(x, v, l2, dx, dv, dl1, dl2, omega, alpha, beta, gamma, eta, ths, thv):
     # Jacobian of _rhs with respect to (x, v, l1, l2), applied to a tangent vector.
     w2 = omega * omega
     d22 = alpha * x * x + 3.0 * beta * v * v - gamma
@@ -141,7 +141,7 @@ def _jvp(x, v, l2, dx, dv, dl1, dl2, omega, alpha, beta, gamma, eta, ths, thv): 
 
 
 @numba.njit(cache=True)
-def _shoot(x0, v0, p, q, omega, alpha, beta, gamma, eta, ths, thv, vs, rv, horizon, nsub):  # type: ignore[no-untyped-def]
+def _shoot(x0, v0, p, q, omega, alpha, beta, gamma, eta, ths, thv, vs, rv, horizon, nsub):
     """Integrate state, costate and sensitivities to (l1(0), l2(0)) = (p, q) over [0, T].
 
     Returns the terminal state (x, v, l1, l2) and the 4x2 sensitivity matrix as 12 floats.
@@ -157,14 +157,24 @@ def _shoot(x0, v0, p, q, omega, alpha, beta, gamma, eta, ths, thv, vs, rv, horiz
         ka1 = _jvp(x, v, l2, ax, av, al1, al2, *args)
         kb1 = _jvp(x, v, l2, bx, bv, bl1, bl2, *args)
 
-        x2, v2, l12, l22 = x + 0.5 * h * k1[0], v + 0.5 * h * k1[1], l1 + 0.5 * h * k1[2], l2 + 0.5 * h * k1[3]
+        x2, v2, l12, l22 = (
+            x + 0.5 * h * k1[0],
+            v + 0.5 * h * k1[1],
+            l1 + 0.5 * h * k1[2],
+            l2 + 0.5 * h * k1[3],
+        )
         k2 = _rhs(x2, v2, l12, l22, *args, vs, rv)
         ka2 = _jvp(x2, v2, l22, ax + 0.5 * h * ka1[0], av + 0.5 * h * ka1[1],
                    al1 + 0.5 * h * ka1[2], al2 + 0.5 * h * ka1[3], *args)  # fmt: skip
         kb2 = _jvp(x2, v2, l22, bx + 0.5 * h * kb1[0], bv + 0.5 * h * kb1[1],
                    bl1 + 0.5 * h * kb1[2], bl2 + 0.5 * h * kb1[3], *args)  # fmt: skip
 
-        x3, v3, l13, l23 = x + 0.5 * h * k2[0], v + 0.5 * h * k2[1], l1 + 0.5 * h * k2[2], l2 + 0.5 * h * k2[3]
+        x3, v3, l13, l23 = (
+            x + 0.5 * h * k2[0],
+            v + 0.5 * h * k2[1],
+            l1 + 0.5 * h * k2[2],
+            l2 + 0.5 * h * k2[3],
+        )
         k3 = _rhs(x3, v3, l13, l23, *args, vs, rv)
         ka3 = _jvp(x3, v3, l23, ax + 0.5 * h * ka2[0], av + 0.5 * h * ka2[1],
                    al1 + 0.5 * h * ka2[2], al2 + 0.5 * h * ka2[3], *args)  # fmt: skip
@@ -195,7 +205,7 @@ def _shoot(x0, v0, p, q, omega, alpha, beta, gamma, eta, ths, thv, vs, rv, horiz
 
 
 @numba.njit(cache=True)
-def _solve_one(x0, v0, rp, rv, vs, omega, thp, ths, thv, alpha, beta, gamma, eta, horizon, nsub):  # type: ignore[no-untyped-def]
+def _solve_one(x0, v0, rp, rv, vs, omega, thp, ths, thv, alpha, beta, gamma, eta, horizon, nsub):
     """Damped-Newton shooting for one agent. Returns (x(T), v(T), l1(0), l2(0), iters, status)."""
     # Residual weights turn both terminal conditions into velocity units: an error e1 in
     # l1 moves v(T) by about e1 T^2 / (2 eta), an error e2 in l2 by about e2 T / eta.
@@ -261,7 +271,9 @@ def _solve_one(x0, v0, rp, rv, vs, omega, thp, ths, thv, alpha, beta, gamma, eta
 
 
 @numba.njit(cache=True)
-def _solve_many(x0, v0, rp, rv, vs, omega, thp, ths, thv, alpha, beta, gamma, eta, horizon, nsub, out):  # type: ignore[no-untyped-def]
+def _solve_many(
+    x0, v0, rp, rv, vs, omega, thp, ths, thv, alpha, beta, gamma, eta, horizon, nsub, out
+):
     n = x0.shape[0]
     for i in range(n):
         r = _solve_one(x0[i], v0[i], rp[i], rv[i], vs[i], omega[i], thp[i], ths[i], thv[i],
@@ -292,6 +304,52 @@ class StepInfo:
     l2_0: FloatArray
     iterations: NDArray[np.int64]
     converged: NDArray[np.bool_]
+
+
+@overload
+def optimal_control_step(
+    x: ArrayLike,
+    v: ArrayLike,
+    r_p: ArrayLike,
+    r_v: ArrayLike,
+    v_sigma: ArrayLike,
+    *,
+    omega: ArrayLike,
+    theta_p: ArrayLike,
+    theta_s: ArrayLike,
+    theta_v: ArrayLike,
+    alpha: ArrayLike = 1.0,
+    beta: ArrayLike = 2.0,
+    gamma: ArrayLike = -1.0,
+    eta: ArrayLike = 1e-4,
+    dt: float = DT,
+    n_substeps: int = DEFAULT_SUBSTEPS,
+    on_failure: Literal["raise", "nan"] = "raise",
+    return_info: Literal[False] = False,
+) -> tuple[FloatArray, FloatArray]: ...
+
+
+@overload
+def optimal_control_step(
+    x: ArrayLike,
+    v: ArrayLike,
+    r_p: ArrayLike,
+    r_v: ArrayLike,
+    v_sigma: ArrayLike,
+    *,
+    omega: ArrayLike,
+    theta_p: ArrayLike,
+    theta_s: ArrayLike,
+    theta_v: ArrayLike,
+    alpha: ArrayLike = 1.0,
+    beta: ArrayLike = 2.0,
+    gamma: ArrayLike = -1.0,
+    eta: ArrayLike = 1e-4,
+    dt: float = DT,
+    n_substeps: int = DEFAULT_SUBSTEPS,
+    on_failure: Literal["raise", "nan"] = "raise",
+    return_info: Literal[True],
+) -> tuple[FloatArray, FloatArray, StepInfo]: ...
 
 
 def optimal_control_step(
@@ -365,13 +423,28 @@ def optimal_control_step(
     arrays = np.broadcast_arrays(
         *(
             np.asarray(a, dtype=np.float64)
-            for a in (x, v, r_p, r_v, v_sigma, omega, theta_p, theta_s, theta_v, alpha, beta, gamma, eta)
+            for a in (
+                x,
+                v,
+                r_p,
+                r_v,
+                v_sigma,
+                omega,
+                theta_p,
+                theta_s,
+                theta_v,
+                alpha,
+                beta,
+                gamma,
+                eta,
+            )
         )
     )
     shape = arrays[0].shape
-    flat = [np.ascontiguousarray(a).reshape(-1) for a in arrays]
+    # Copies: broadcast views are read-only (and may have zero strides) for Numba.
+    flat = [np.array(a, dtype=np.float64, order="C").reshape(-1) for a in arrays]
     out = np.empty((6, flat[0].size))
-    _solve_many(*flat, float(dt), int(n_substeps), out)
+    _solve_many(*flat, float(dt), int(n_substeps), out)  # type: ignore[call-arg]
     x_next = out[0].reshape(shape)
     v_next = out[1].reshape(shape)
     converged = (out[5] == _OK).reshape(shape)
