@@ -65,7 +65,9 @@ def run(quick: bool = False) -> dict[str, float]:
 
     # One group of four (live play): whole-call latency including argument handling.
     group = _cases(rng, 4)
-    params = {k: np.array([p[k] for p in ROLES[2:6]]) for k in ("omega", "theta_p", "theta_s", "theta_v")}
+    params = {
+        k: np.array([p[k] for p in ROLES[2:6]]) for k in ("omega", "theta_p", "theta_s", "theta_v")
+    }
     times = []
     for _ in range(300 if quick else 3000):
         t0 = time.perf_counter()

@@ -24,7 +24,9 @@ def main() -> int:
     for name in args.only or BENCHMARKS:
         mod = importlib.import_module(f"benchmarks.{name}")
         for key, value in mod.run(quick=args.quick).items():
-            print(f"{key}: {value:.6g}" if isinstance(value, float) else f"{key}: {value}", flush=True)
+            print(
+                f"{key}: {value:.6g}" if isinstance(value, float) else f"{key}: {value}", flush=True
+            )
     return 0
 
 

@@ -153,3 +153,38 @@ def test_help_lists_commands():
     assert r.returncode == 0 and "simulate" in r.stdout
     r = run_cli("simulate", "--help")
     assert "--topology" in r.stdout and "--seed" in r.stdout
+
+
+def test_signature_from_csv_recording(tmp_path):
+    t = np.arange(0, 20, 0.03)
+    csv = tmp_path / "person.csv"
+    csv.write_text(
+        "t,x\n" + "\n".join(f"{a:.2f},{0.3 * np.sin(2 * np.pi * 0.4 * a):.6f}" for a in t)
+    )
+    out = tmp_path / "rec"
+    r = run_cli("simulate", "--duration", "5", "--signature", f"VT4={csv}", "--out", out)
+    assert r.returncode == 0, r.stderr
+    tr = read_trajectories(out / "trajectories.csv")
+    # VT4 (last) follows the recording's 0.4 Hz sinusoid as its signature velocity.
+    sv = tr["sigma_v"][0, 3]
+    assert np.abs(sv).max() == pytest.approx(0.3 * 2 * np.pi * 0.4, rel=0.05)
+
+
+@pytest.mark.parametrize(
+    ("content", "name", "match"),
+    [
+        ("t,x\n0,0.1\n0.03,nan\n0.06,0.2\n0.09,0.1\n0.12,0.0\n", "nan.csv", "nan.csv"),
+        ("t,x\n0.06,0.1\n0.03,0.1\n0.0,0.2\n0.09,0.1\n0.12,0.0\n", "order.csv", "order.csv"),
+        ("time,pos\n0,0.1\n", "cols.csv", "cols.csv"),
+        ("not a mat file", "broken.mat", "broken.mat"),
+    ],
+)
+def test_malformed_signature_files(tmp_path, content, name, match):
+    f = tmp_path / name
+    f.write_text(content)
+    _expect_error(tmp_path, "--signature", f"VT4={f}", match=match)
+
+
+def test_signature_for_unknown_or_absent_vt(tmp_path):
+    _expect_error(tmp_path, "--signature", f"VT9={tmp_path / 'x.csv'}", match="VT9")
+    _expect_error(tmp_path, "--signature", str(tmp_path / "missing.csv"), match="missing.csv")

@@ -575,7 +575,22 @@ def test_load_errors(tmp_path: Path) -> None:
         MarkovChainSignature.load(wrong_kind)
     mat = tmp_path / "model.mat"
     scipy.io.savemat(mat, {"a": 1})
-    with pytest.raises(CyberplayerError, match="from_matlab"):
+    with pytest.raises(CyberplayerError, match="no struct array with fields 'x' and 'v'"):
         load(mat)
+    model = tmp_path / "trained_MM_player1.mat"
+    scipy.io.savemat(model, {"trained_MM": {"numStates": 2}})
+    with pytest.raises(CyberplayerError, match=r"needs codebook256\.mat"):
+        load(model)
+    with pytest.raises(CyberplayerError, match="recording index"):
+        load(_write_csv(tmp_path / "y.csv", "t,x\n0,0\n"), index=2)
     with pytest.raises(CyberplayerError, match="not a signature file"):
         load(_write_csv(tmp_path / "x.json", "{}"))
+
+
+def test_load_dispatches_on_mat_content() -> None:
+    model = load(_need(CHAINS / "trained_MM_player4.mat"))
+    assert isinstance(model, MarkovChainSignature)
+    rec = load(_need(MIRRORGAME / "reference1.mat"), index=2)
+    assert isinstance(rec, RecordedSignature)
+    x, _ = rec.generate(15.0, np.random.default_rng(0))
+    assert x.shape == (510,)

@@ -8,6 +8,9 @@ Layers (imports point one way only)::
 
     hkb, trainer, signature, graphs      physics and signal models (NumPy/SciPy/Numba)
     simulate                             the group simulator
+    envs                                 Gymnasium environment ``cyberplayer/MirrorGame-v0``
+    policy, interop                      cyber-player policies (NumPy), the authors' network
+    metrics, stats                       validation metrics and statistics (no learning code)
     io, plots, cli                       files, figures and the command line
 """
 
@@ -17,5 +20,7 @@ try:
     __version__ = version("cyberplayer")
 except PackageNotFoundError:  # pragma: no cover - running from a source tree
     __version__ = "0.0.0+unknown"
+
+from . import envs  # noqa: F401  (registers cyberplayer/MirrorGame-v0 with Gymnasium)
 
 __all__ = ["__version__"]

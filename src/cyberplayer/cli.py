@@ -21,6 +21,7 @@ from .errors import CyberplayerError
 
 if TYPE_CHECKING:
     from .presets import VirtualTrainerSpec
+    from .signature import Signature
 
 EXIT_USAGE = 2
 
@@ -90,6 +91,15 @@ def _add_group_options(p: argparse.ArgumentParser) -> None:
         help="use the authors' Markov-chain models from DIR (trained_MM_player*.mat, "
         "codebook256.mat) instead of the built-in signatures",
     )
+    p.add_argument(
+        "--signature",
+        action="append",
+        default=[],
+        metavar="[VTk=]FILE[@INDEX]",
+        help="motor signature from a file for VTk (or for every VT without 'VTk='): a fitted "
+        "model (.npz), a recording (.csv with t,x[,v]), an authors' trained_MM_playerK.mat, or "
+        "a mirror-game struct .mat with @INDEX choosing the recording (0-based); repeatable",
+    )
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -134,8 +144,42 @@ def _resolve_group(args: argparse.Namespace) -> list[VirtualTrainerSpec]:
         raise CyberplayerError(f"signature folder {str(args.matlab_signatures)!r} not found")
     if args.members:
         ks = presets.parse_members(args.members)
-        return [presets.paper_vt(k, role=args.role, matlab_dir=args.matlab_signatures) for k in ks]
-    return presets.group(args.preset, role=args.role, matlab_dir=args.matlab_signatures)
+    elif args.preset in presets.GROUPS:
+        ks = presets.GROUPS[args.preset]
+    else:
+        presets.group(args.preset)  # raises the error naming the valid presets
+    overrides = _parse_signature_specs(args.signature, ks)
+    return [
+        presets.paper_vt(
+            k, role=args.role, matlab_dir=args.matlab_signatures, signature=overrides.get(k)
+        )
+        for k in ks
+    ]
+
+
+def _parse_signature_specs(specs: Sequence[str], members: Sequence[int]) -> dict[int, Signature]:
+    """``[VTk=]FILE[@INDEX]`` options -> {VT number: signature} (all members without VTk=)."""
+    from . import signature as sig
+    from .presets import parse_vt
+
+    out: dict[int, Signature] = {}
+    for spec in specs:
+        target, sep, rest = spec.partition("=")
+        if not sep:
+            target, rest = "", spec
+        path_text, at, index_text = rest.rpartition("@")
+        if not at or not index_text.isdigit():
+            path_text, index = rest, None
+        else:
+            index = int(index_text)
+        if target:
+            k = parse_vt(target)
+            if k not in members:
+                raise CyberplayerError(f"--signature {spec!r}: VT{k} is not in the group")
+            out[k] = sig.load(Path(path_text), index=index)
+        else:
+            out.update(dict.fromkeys(members, sig.load(Path(path_text), index=index)))
+    return out
 
 
 def _resolve_topology(args: argparse.Namespace, n: int) -> tuple[dict[str, object], object]:

@@ -29,6 +29,12 @@ from .errors import CyberplayerError
 TRAJECTORY_COLUMNS = ("trial", "t", "agent", "name", "x", "v", "sigma_v")
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def provenance() -> dict[str, Any]:
     """Package, interpreter and library versions, and the time of the run."""
     import numba
@@ -73,6 +79,7 @@ def atomic_output_dir(out: str | Path, *, force: bool = False) -> Iterator[Path]
     except OSError as exc:
         raise CyberplayerError(f"cannot create {str(out.parent)!r}: {exc.strerror}") from None
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    tmp.chmod(0o777 & ~_umask())  # mkdtemp makes it private; results are ordinary files
     try:
         yield tmp
     except BaseException:
@@ -94,6 +101,7 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
             fh.write(text)
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):

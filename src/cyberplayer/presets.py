@@ -135,16 +135,17 @@ def group(
     return [paper_vt(k, role=role, matlab_dir=matlab_dir) for k in GROUPS[name]]
 
 
+def parse_vt(text: str) -> int:
+    """``"VT4"``, ``"vt4"`` or ``"4"`` -> 4; a one-line error for anything else."""
+    s = text.strip().upper().removeprefix("VT")
+    if not s.isdigit() or int(s) not in PAPER_VT:
+        raise CyberplayerError(f"unknown virtual trainer {text.strip()!r} (the paper has VT1..VT7)")
+    return int(s)
+
+
 def parse_members(text: str) -> tuple[int, ...]:
     """Parse a comma-separated list of VT numbers or names, ``"5,6,7,4"`` or ``"VT5,VT4"``."""
-    out = []
-    for item in text.split(","):
-        s = item.strip().upper().removeprefix("VT")
-        if not s.isdigit() or int(s) not in PAPER_VT:
-            raise CyberplayerError(
-                f"unknown virtual trainer {item.strip()!r} in {text!r} (the paper has VT1..VT7)"
-            )
-        out.append(int(s))
+    out = tuple(parse_vt(item) for item in text.split(","))
     if len(out) < 2:
         raise CyberplayerError(f"a group needs at least two players, got {text!r}")
-    return tuple(out)
+    return out

@@ -58,9 +58,10 @@ from .errors import SolverError
 
 FloatArray = NDArray[np.float64]
 
-#: RK4 sub-steps per 0.03 s horizon. Chosen by measurement against a 1e-10 collocation
-#: reference: 8 keeps the error below 1e-8 in position and 1e-6 in velocity over the
-#: whole realistic range (see tests/test_trainer.py and benchmarks/bench_trainer.py).
+#: RK4 sub-steps per 0.03 s horizon, chosen by measurement against solve_bvp at tol 1e-8
+#: over the realistic range (|x| <= 0.5, |v| <= 2, all role sets): 8 sub-steps leave
+#: errors up to 5e-6 in position and 1.6e-4 in velocity (over the 2e-5 target), 16 about
+#: 3e-7 / 8e-6, 24 about 6e-8 / 1.5e-6 (13x inside the target) at ~5 us per agent-step.
 DEFAULT_SUBSTEPS = 24
 _MAX_NEWTON = 40
 _MAX_HALVINGS = 40

@@ -63,24 +63,35 @@ _NPZ_LOADERS: dict[str, Callable[[Path], Signature]] = {
 }
 
 
-def load(path: str | os.PathLike[str]) -> Signature:
+def load(path: str | os.PathLike[str], index: int | None = None) -> Signature:
     """Open a signature file, recognised by its content.
 
     Parameters
     ----------
     path : path-like
-        A ``.npz`` written by :meth:`MarkovChainSignature.save` or
-        :meth:`RecordedSignature.save` (recognised by its ZIP signature and its
-        ``kind`` tag), or a ``.csv`` recording (:meth:`RecordedSignature.from_csv`).
+        One of:
+
+        - a ``.npz`` written by :meth:`MarkovChainSignature.save` or
+          :meth:`RecordedSignature.save` (recognised by its ZIP signature and ``kind`` tag);
+        - a ``.csv`` recording (:meth:`RecordedSignature.from_csv`);
+        - an authors' model ``trained_MM_playerK.mat``, read with the ``codebook256.mat``
+          of the same folder (:meth:`MarkovChainSignature.from_matlab`);
+        - a mirror-game struct-array recording such as ``reference1.mat``
+          (:meth:`RecordedSignature.from_mirrorgame_mat`).
+    index : int, optional
+        Recording to take from a struct-array ``.mat`` (0-based, default 0); an error for
+        any other kind of file.
 
     Raises
     ------
     CyberplayerError
         Missing file, unknown kind or format, or any problem of the specific loader.
-        The authors' ``.mat`` models need their codebook too: use
-        :meth:`MarkovChainSignature.from_matlab`.
     """
     p = _io.require_file(path)
+    if index is not None and (p.suffix.lower() != ".mat" or index < 0):
+        raise CyberplayerError(
+            f"{p}: a recording index ({index}) needs a struct-array .mat file and must be >= 0"
+        )
     if _io.is_npz(p):
         kind = _io.npz_kind(p)
         loader = _NPZ_LOADERS.get(kind)
@@ -91,9 +102,13 @@ def load(path: str | os.PathLike[str]) -> Signature:
     if p.suffix.lower() in (".csv", ".txt"):
         return RecordedSignature.from_csv(p)
     if p.suffix.lower() == ".mat":
-        raise CyberplayerError(
-            f"{p}: a MATLAB file; read the authors' models with "
-            "MarkovChainSignature.from_matlab(model, codebook) or mirror-game recordings "
-            "with RecordedSignature.from_mirrorgame_mat(path, index)"
-        )
-    raise CyberplayerError(f"{p}: not a signature file (expected a .npz model or a .csv)")
+        variables = _io.read_mat(p)
+        if "trained_MM" in variables:
+            codebook = p.parent / "codebook256.mat"
+            if not codebook.is_file():
+                raise CyberplayerError(
+                    f"{p}: an authors' Markov-chain model needs codebook256.mat beside it"
+                )
+            return MarkovChainSignature.from_matlab(p, codebook)
+        return RecordedSignature.from_mirrorgame_mat(p, 0 if index is None else index)
+    raise CyberplayerError(f"{p}: not a signature file (expected .npz, .csv or .mat)")

@@ -1,0 +1,906 @@
+"""The multi-agent mirror game as a reinforcement-learning environment for the cyber player.
+
+One cyber player (CP) learns to move like a target virtual trainer (VT) of a group
+(paper section 3; REFERENCE.md, "Cyber player (the DQN agent)"). Two classes share one
+implementation:
+
+:class:`MirrorGameEnv`
+    A :class:`gymnasium.Env`, registered as ``cyberplayer/MirrorGame-v0`` by
+    ``import cyberplayer.envs``. Its docstring is the specification of the task.
+:class:`VectorMirrorGame`
+    ``B`` independent trials stepped at once with arrays, for fast training and
+    evaluation. :class:`MirrorGameEnv` is this class with ``B = 1``.
+
+The core is written once as array functions of ``B`` trials: :func:`cp_step` (the CP's
+HKB dynamics, compiled with Numba), :func:`group_step` (one synchronous optimal-control
+step of the VTs, :func:`cyberplayer.trainer.optimal_control_step`),
+:func:`cyberplayer.policy.build_observation` (the observation layout) and
+:func:`tracking_reward` (paper Eq. 1).
+"""
+
+from __future__ import annotations
+
+import operator
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, ClassVar, cast
+
+import gymnasium as gym
+import numba
+import numpy as np
+from gymnasium import spaces
+from gymnasium.error import ResetNeeded
+from gymnasium.utils import seeding
+from numpy.typing import ArrayLike, NDArray
+
+from cyberplayer import graphs as graphs_mod
+from cyberplayer import presets
+from cyberplayer.constants import DT, X_MAX, X_MIN, n_steps
+from cyberplayer.errors import CyberplayerError
+from cyberplayer.policy import ACTIONS, build_observation, observation_size
+from cyberplayer.presets import VirtualTrainerSpec
+from cyberplayer.simulate import neighbour_references, stack_params
+from cyberplayer.trainer import optimal_control_step
+
+__all__ = [
+    "DEFAULT_REWARD_WEIGHTS",
+    "ENV_ID",
+    "MODES",
+    "MirrorGameEnv",
+    "VectorMirrorGame",
+    "cp_step",
+    "group_step",
+    "tracking_reward",
+]
+
+FloatArray = NDArray[np.float64]
+
+#: Gymnasium id under which ``import cyberplayer.envs`` registers :class:`MirrorGameEnv`.
+ENV_ID = "cyberplayer/MirrorGame-v0"
+#: Ways of coupling the CP to the group (see :class:`MirrorGameEnv`, Description).
+MODES: tuple[str, ...] = ("shadow", "closed_loop")
+#: Paper Eq. 1 with the multi-agent weights: (a, b, eta) for position, velocity, effort.
+DEFAULT_REWARD_WEIGHTS: tuple[float, float, float] = (0.7, 0.3, 1e-4)
+
+#: Draws of a random graph before giving up on one whose target has at most N neighbours.
+_MAX_GRAPH_DRAWS = 1000
+
+
+# ------------------------------------------------------------------ array functions
+
+
+@numba.njit(cache=True)
+def _cp_kernel(x, v, u, omega, alpha, beta, gamma, dt, lo, hi, y_tp, v_tp, wx, wv, wu, reward):
+    # One classical RK4 step of paper Eq. 3 per trial, the arithmetic of
+    # cyberplayer.hkb.rk4_step, then the track clip (velocity unchanged) and Eq. 1.
+    # In place, because a NumPy version costs ~30 us per call on a batch of one.
+    for b in range(x.shape[0]):
+        x0 = x[b]
+        v0 = v[b]
+        ub = u[b]
+        w2 = omega * omega
+        a1 = ub - (alpha * x0 * x0 + beta * v0 * v0 - gamma) * v0 - w2 * x0
+        x2 = x0 + 0.5 * dt * v0
+        v2 = v0 + 0.5 * dt * a1
+        a2 = ub - (alpha * x2 * x2 + beta * v2 * v2 - gamma) * v2 - w2 * x2
+        x3 = x0 + 0.5 * dt * v2
+        v3 = v0 + 0.5 * dt * a2
+        a3 = ub - (alpha * x3 * x3 + beta * v3 * v3 - gamma) * v3 - w2 * x3
+        x4 = x0 + dt * v3
+        v4 = v0 + dt * a3
+        a4 = ub - (alpha * x4 * x4 + beta * v4 * v4 - gamma) * v4 - w2 * x4
+        xn = x0 + dt / 6.0 * (v0 + 2.0 * v2 + 2.0 * v3 + v4)
+        vn = v0 + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        if xn < lo:
+            xn = lo
+        elif xn > hi:
+            xn = hi
+        x[b] = xn
+        v[b] = vn
+        ex = xn - y_tp[b]
+        ev = vn - v_tp[b]
+        reward[b] = -wx * ex * ex - wv * ev * ev - wu * ub * ub
+
+
+def cp_step(
+    x: ArrayLike,
+    v: ArrayLike,
+    u: ArrayLike,
+    *,
+    omega: float,
+    alpha: float = 1.0,
+    beta: float = 2.0,
+    gamma: float = -1.0,
+    dt: float = DT,
+) -> tuple[FloatArray, FloatArray]:
+    """Move cyber players by one decision: an RK4 step of paper Eq. 3, then the track clip.
+
+    Parameters
+    ----------
+    x, v : array_like, shape (B,)
+        Positions (track units) and velocities (units/s) of ``B`` cyber players.
+    u : array_like, shape (B,)
+        Accelerations chosen (units/s^2), held constant over the step.
+    omega, alpha, beta, gamma : float
+        HKB parameters; the CP uses the target VT's (REFERENCE.md).
+    dt : float
+        Step, seconds.
+
+    Returns
+    -------
+    x_next, v_next : ndarray, shape (B,)
+        Same numbers as :func:`cyberplayer.hkb.rk4_step` followed by
+        :func:`cyberplayer.hkb.clip_to_track` (the position is clipped to [-0.5, 0.5],
+        the velocity is not changed), from a compiled kernel.
+
+    Examples
+    --------
+    >>> x, v = cp_step([0.0, 0.5], [0.0, 1.0], [4.0, 0.0], omega=0.75)
+    >>> x.round(5).tolist(), v.round(5).tolist()
+    ([0.00178, 0.5], [0.11818, 0.90364])
+    """
+    xa = np.array(x, dtype=np.float64, ndmin=1)
+    va = np.array(v, dtype=np.float64, ndmin=1)
+    if xa.ndim != 1 or va.shape != xa.shape:
+        raise CyberplayerError(f"x and v must have the same shape (B,), got {xa.shape}, {va.shape}")
+    ua = np.ascontiguousarray(np.broadcast_to(np.asarray(u, dtype=np.float64), xa.shape))
+    zeros = np.zeros_like(xa)
+    _cp_kernel(xa, va, ua, float(omega), float(alpha), float(beta), float(gamma), float(dt),
+               X_MIN, X_MAX, zeros, zeros, 0.0, 0.0, 0.0, zeros.copy())  # fmt: skip
+    return xa, va
+
+
+def tracking_reward(
+    x: ArrayLike,
+    v: ArrayLike,
+    u: ArrayLike,
+    y_tp: ArrayLike,
+    v_tp: ArrayLike,
+    weights: Sequence[float] = DEFAULT_REWARD_WEIGHTS,
+) -> FloatArray:
+    """Reward of paper Eq. 1: ``-a (x - y_TP)^2 - b (v - v_TP)^2 - eta u^2``.
+
+    Parameters
+    ----------
+    x, v : array_like
+        The CP's position (units) and velocity (units/s).
+    u : array_like
+        The CP's acceleration (units/s^2).
+    y_tp, v_tp : array_like
+        The target player's position and velocity.
+    weights : (a, b, eta)
+        Default ``(0.7, 0.3, 1e-4)``, the multi-agent weights (paper section 3).
+
+    Returns
+    -------
+    ndarray
+        Broadcast shape of the inputs; always <= 0.
+
+    Examples
+    --------
+    The worked example of :class:`MirrorGameEnv` (Rewards):
+
+    >>> float(tracking_reward(0.10, 0.20, 2.0, 0.05, 0.10).round(8))
+    -0.00515
+    """
+    a, b, eta = (float(w) for w in weights)
+    ex = np.subtract(x, y_tp, dtype=np.float64)
+    ev = np.subtract(v, v_tp, dtype=np.float64)
+    ua = np.asarray(u, dtype=np.float64)
+    return np.asarray(-a * ex * ex - b * ev * ev - eta * ua * ua)
+
+
+def group_step(
+    x_seen: FloatArray,
+    v_seen: FloatArray,
+    x_self: FloatArray,
+    v_self: FloatArray,
+    W: FloatArray,
+    v_sigma: FloatArray,
+    params: Mapping[str, FloatArray],
+    dt: float = DT,
+) -> tuple[FloatArray, FloatArray]:
+    """One synchronous optimal-control step (paper Eq. 4) of the VTs of ``B`` groups.
+
+    Every VT ``i`` steers its own state ``(x_self[..., i], v_self[..., i])`` towards the
+    references of its neighbours, computed from the states the others *see*
+    (``x_seen, v_seen``): ``r_p = W x_seen + dt W v_seen``, ``r_v = W v_seen``
+    (REFERENCE.md, "Virtual trainer"). With ``seen = self`` this is
+    :func:`cyberplayer.simulate.vt_step`. In closed loop the CP's state is written into the
+    target's seat of ``seen`` while the target's shadow copy keeps its own state in
+    ``self``; as the graph has no self loops, nobody sees that copy.
+
+    Parameters
+    ----------
+    x_seen, v_seen, x_self, v_self : ndarray, shape (B, n)
+        Positions (units) and velocities (units/s).
+    W : ndarray, shape (B, n, n)
+        Row-normalised neighbour matrices (:func:`cyberplayer.graphs.neighbour_mean_matrix`).
+    v_sigma : ndarray, shape (B, n)
+        Motor-signature velocities at this step.
+    params : mapping
+        Per-VT parameters, :func:`cyberplayer.simulate.stack_params`.
+    dt : float
+        Step and horizon, seconds.
+
+    Returns
+    -------
+    x_next, v_next : ndarray, shape (B, n)
+        The VTs' states after ``dt``, positions clipped to the track.
+    """
+    r_p, r_v = neighbour_references(W, x_seen, v_seen, dt)
+    x_next, v_next = optimal_control_step(
+        x_self, v_self, r_p, r_v, v_sigma, dt=dt,
+        omega=params["omega"], theta_p=params["theta_p"], theta_s=params["theta_s"],
+        theta_v=params["theta_v"], alpha=params["alpha"], beta=params["beta"],
+        gamma=params["gamma"], eta=params["eta"],
+    )  # fmt: skip
+    return np.clip(x_next, X_MIN, X_MAX), v_next
+
+
+# ---------------------------------------------------------------------- configuration
+
+
+@dataclass(frozen=True, eq=False)
+class _Setup:
+    """Validated options shared by :class:`MirrorGameEnv` and :class:`VectorMirrorGame`."""
+
+    members: tuple[VirtualTrainerSpec, ...]
+    target: int
+    n_slots: int
+    topology: graphs_mod.Topology
+    fixed_graph: NDArray[np.bool_] | None
+    duration_s: float
+    n_samples: int
+    mode: str
+    weights: tuple[float, float, float]
+    params: dict[str, FloatArray]
+
+    @property
+    def n_players(self) -> int:
+        return len(self.members)
+
+
+def _setup(
+    max_neighbours: int,
+    group: str | None,
+    members: Sequence[VirtualTrainerSpec] | None,
+    target: int | None,
+    topology: str | None,
+    adjacency: ArrayLike | None,
+    centre: int | None,
+    p: float | None,
+    duration_s: float,
+    mode: str,
+    reward_weights: Sequence[float],
+) -> _Setup:
+    n_slots = observation_size(max_neighbours) // 4  # validates N >= 1
+    if members is not None and group is not None:
+        raise CyberplayerError("give either a group preset name or a members list, not both")
+    if members is None:
+        agents = tuple(presets.group("training" if group is None else group))
+    else:
+        agents = tuple(members)
+        if not all(isinstance(m, VirtualTrainerSpec) for m in agents):
+            raise CyberplayerError("members must be a list of VirtualTrainerSpec")
+    n = len(agents)
+    if n < 2:
+        raise CyberplayerError(f"a group needs at least two players, got {n}")
+    if target is None:
+        target = n - 1
+    if isinstance(target, bool) or not isinstance(target, int | np.integer):
+        raise CyberplayerError(f"target must be an integer player index, got {target!r}")
+    if not 0 <= target < n:
+        raise CyberplayerError(f"target must be a player index in 0..{n - 1}, got {target}")
+    if mode not in MODES:
+        raise CyberplayerError(f"unknown mode {mode!r}; choose one of {', '.join(MODES)}")
+    if topology is None:
+        topology = "random" if adjacency is None else "custom"
+    if adjacency is not None and topology != "custom":
+        raise CyberplayerError(f"adjacency applies only to topology='custom', not {topology!r}")
+    topo = graphs_mod.Topology(topology, centre=centre, p=p, adjacency=cast(Any, adjacency))
+    fixed = None
+    if not topo.is_random:
+        fixed = topo.graph(n)
+        fixed.setflags(write=False)
+        degree = int(fixed[target].sum())
+        if degree > n_slots:
+            raise CyberplayerError(
+                f"the target (player {target}) has {degree} neighbours in the {topology!r} "
+                f"graph but max_neighbours is {n_slots}; use max_neighbours >= {degree}"
+            )
+    try:
+        samples = n_steps(duration_s)
+    except ValueError as exc:
+        raise CyberplayerError(str(exc)) from None
+    weights = tuple(float(w) for w in reward_weights)
+    if len(weights) != 3 or not all(np.isfinite(w) and w >= 0 for w in weights):
+        raise CyberplayerError(
+            f"reward_weights must be three finite non-negative numbers (a, b, eta), "
+            f"got {tuple(reward_weights)!r}"
+        )
+    return _Setup(
+        members=agents,
+        target=int(target),
+        n_slots=n_slots,
+        topology=topo,
+        fixed_graph=fixed,
+        duration_s=float(duration_s),
+        n_samples=samples,
+        mode=mode,
+        weights=cast(tuple[float, float, float], weights),
+        params=stack_params(agents),
+    )
+
+
+def _observation_bounds(n_slots: int) -> tuple[FloatArray, FloatArray]:
+    """Box bounds of the ``4N`` layout: positions, velocities, position and velocity errors."""
+    low = np.array([X_MIN, -np.inf] * n_slots + [X_MIN - X_MAX, -np.inf] * n_slots)
+    high = np.array([X_MAX, np.inf] * n_slots + [X_MAX - X_MIN, np.inf] * n_slots)
+    return low, high
+
+
+def _draw_trial(setup: _Setup, rng: np.random.Generator) -> tuple[NDArray[np.bool_], FloatArray]:
+    """One trial's graph and signature velocities, from two generators spawned off ``rng``.
+
+    Spawning both children whatever the topology keeps the signatures of a seed the same
+    under every topology.
+    """
+    graph_rng, signature_rng = rng.spawn(2)
+    if setup.fixed_graph is not None:
+        graph = setup.fixed_graph
+    else:
+        for _ in range(_MAX_GRAPH_DRAWS):
+            graph = setup.topology.graph(setup.n_players, graph_rng)
+            if graph[setup.target].sum() <= setup.n_slots:
+                break
+        else:
+            raise CyberplayerError(
+                f"no {setup.topology.name!r} graph in {_MAX_GRAPH_DRAWS} draws gave the target "
+                f"at most max_neighbours = {setup.n_slots} neighbours"
+            )
+    v_sigma = np.empty((setup.n_players, setup.n_samples))
+    for i, member in enumerate(setup.members):
+        _, vel = member.signature.generate(setup.duration_s, signature_rng)
+        if vel.shape[0] < setup.n_samples:
+            raise CyberplayerError(
+                f"signature of {member.name} gave {vel.shape[0]} samples for "
+                f"{setup.duration_s} s, expected {setup.n_samples}"
+            )
+        v_sigma[i] = vel[: setup.n_samples]
+    return graph, v_sigma
+
+
+def _seed_generators(
+    seed: int | Sequence[int] | None, num_envs: int
+) -> list[np.random.Generator] | None:
+    """Per-trial generators as Gymnasium makes them; ``None`` keeps the current ones."""
+    if seed is None:
+        return None
+    if isinstance(seed, int | np.integer):
+        seeds = [int(seed) + b for b in range(num_envs)]
+    else:
+        seeds = [int(s) for s in seed]
+        if len(seeds) != num_envs:
+            raise CyberplayerError(f"got {len(seeds)} seeds for {num_envs} trials")
+    return [seeding.np_random(s)[0] for s in seeds]
+
+
+# ---------------------------------------------------------------------- the game
+
+
+class VectorMirrorGame:
+    """``B`` independent trials of :class:`MirrorGameEnv`, stepped at once with arrays.
+
+    Same options, dynamics, observation and reward as :class:`MirrorGameEnv` (which is
+    this class with ``B = 1``); all trials share the group, target, topology and mode
+    but each draws its own graph and signatures. Every trial has the same length, so all
+    are truncated together; there is no auto-reset: call :meth:`reset` again.
+
+    Parameters
+    ----------
+    num_envs : int
+        Number of trials ``B``, at least 1.
+    **kwargs
+        The arguments of :class:`MirrorGameEnv`.
+
+    Attributes
+    ----------
+    num_envs : int
+        ``B``.
+    single_observation_space, single_action_space : gymnasium.spaces.Space
+        The spaces of one trial (those of :class:`MirrorGameEnv`).
+    observation_space : gymnasium.spaces.Box
+        Shape ``(B, 4N)``, float64.
+    action_space : gymnasium.spaces.MultiDiscrete
+        ``B`` action indices into :data:`cyberplayer.policy.ACTIONS`.
+
+    Notes
+    -----
+    Seeding follows Gymnasium's vector environments: ``reset(seed=s)`` seeds trial ``b``
+    with ``s + b`` (or ``seed[b]`` for a list), so trial ``b`` is the episode that
+    ``MirrorGameEnv.reset(seed=s + b)`` gives, for the same actions. ``reset()`` without a
+    seed continues every trial's generator (fresh entropy the first time).
+
+    Examples
+    --------
+    >>> game = VectorMirrorGame(4, max_neighbours=3, duration_s=2.0)
+    >>> obs, info = game.reset(seed=0)
+    >>> obs.shape, info["n_neighbours"].shape
+    ((4, 12), (4,))
+    >>> obs, reward, terminated, truncated, info = game.step(np.full(4, 8))
+    >>> reward.shape, bool(terminated.any()), bool(truncated.any()), info["step"]
+    ((4,), False, False, 1)
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": [], "render_fps": 1.0 / DT}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        *,
+        max_neighbours: int = 3,
+        group: str | None = None,
+        members: Sequence[VirtualTrainerSpec] | None = None,
+        target: int | None = None,
+        topology: str | None = None,
+        adjacency: ArrayLike | None = None,
+        centre: int | None = None,
+        p: float | None = None,
+        duration_s: float = 15.0,
+        mode: str = "shadow",
+        reward_weights: Sequence[float] = DEFAULT_REWARD_WEIGHTS,
+    ) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer):
+            raise CyberplayerError(f"num_envs must be an integer, got {num_envs!r}")
+        if num_envs < 1:
+            raise CyberplayerError(f"num_envs must be at least 1, got {num_envs}")
+        self.num_envs = int(num_envs)
+        self._setup = s = _setup(
+            max_neighbours, group, members, target, topology, adjacency, centre, p,
+            duration_s, mode, reward_weights,
+        )  # fmt: skip
+        low, high = _observation_bounds(s.n_slots)
+        self.single_observation_space = spaces.Box(low, high, dtype=np.float64)
+        self.single_action_space = spaces.Discrete(len(ACTIONS))
+        B = self.num_envs
+        self.observation_space = spaces.Box(
+            np.tile(low, (B, 1)), np.tile(high, (B, 1)), dtype=np.float64
+        )
+        self.action_space = spaces.MultiDiscrete(np.full(B, len(ACTIONS)))
+        target_params = s.members[s.target].params
+        self._hkb = (
+            float(target_params.omega),
+            float(target_params.alpha),
+            float(target_params.beta),
+            float(target_params.gamma),
+        )
+        self._rngs: list[np.random.Generator] | None = None
+        self._k = -1  # sample index of the current state; -1 before the first reset
+
+    # -------------------------------------------------------------- properties
+
+    @property
+    def mode(self) -> str:
+        """``"shadow"`` or ``"closed_loop"``."""
+        return self._setup.mode
+
+    @property
+    def max_neighbours(self) -> int:
+        """Number of neighbour slots ``N``; observations have ``4 N`` values."""
+        return self._setup.n_slots
+
+    @property
+    def target(self) -> int:
+        """Index of the target VT's seat in the group."""
+        return self._setup.target
+
+    @property
+    def members(self) -> tuple[VirtualTrainerSpec, ...]:
+        """The VTs of the group, in player order."""
+        return self._setup.members
+
+    @property
+    def n_samples(self) -> int:
+        """Samples per trial, ``n_steps(duration_s)``; an episode has one step fewer."""
+        return self._setup.n_samples
+
+    @property
+    def graphs(self) -> NDArray[np.bool_]:
+        """The current episode's graphs, shape ``(B, n, n)``, read-only."""
+        self._require_reset()
+        return self._graphs
+
+    # ----------------------------------------------------------------- episode
+
+    def reset(
+        self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[FloatArray, dict[str, Any]]:
+        """Start new trials: draw graphs and signatures, put every agent at rest at 0.
+
+        Parameters
+        ----------
+        seed : int or sequence of int, optional
+            See the class Notes.
+        options : dict, optional
+            Unused; accepted for Gymnasium compatibility.
+
+        Returns
+        -------
+        obs : ndarray, shape (B, 4N)
+        info : dict
+            See :meth:`step`.
+        """
+        rngs = _seed_generators(seed, self.num_envs)
+        if rngs is not None:
+            self._rngs = rngs
+        elif self._rngs is None:
+            children = np.random.SeedSequence().spawn(self.num_envs)
+            self._rngs = [np.random.default_rng(c) for c in children]
+        return self._start(self._rngs)
+
+    def step(
+        self, actions: ArrayLike
+    ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
+        """Advance every trial by one 0.03 s step.
+
+        Parameters
+        ----------
+        actions : array_like of int, shape (B,)
+            Indices into :data:`cyberplayer.policy.ACTIONS`.
+
+        Returns
+        -------
+        obs : ndarray, shape (B, 4N)
+            Observations of the new state.
+        reward : ndarray, shape (B,)
+            Paper Eq. 1 on the new state.
+        terminated : ndarray of bool, shape (B,)
+            Always False (the task has no terminal state).
+        truncated : ndarray of bool, shape (B,)
+            True for every trial on the last step of the trial.
+        info : dict
+            ``t`` (s) and ``step`` of the new state, and per trial: ``graph``
+            (``(B, n, n)``), ``n_neighbours`` M, ``target_position``,
+            ``target_velocity``, ``neighbour_mean`` (mean position of the target's
+            neighbours), ``cp_position``, ``cp_velocity``.
+        """
+        a = np.asarray(actions)
+        if a.shape != (self.num_envs,) or a.dtype.kind not in "iu":
+            raise CyberplayerError(
+                f"actions must be {self.num_envs} integers, got {a.dtype} array of shape {a.shape}"
+            )
+        if a.size and (a.min() < 0 or a.max() >= len(ACTIONS)):
+            raise CyberplayerError(f"actions must be in 0..{len(ACTIONS) - 1}, got {a.tolist()}")
+        obs, reward = self._advance(ACTIONS[a])
+        done = self._k == self._setup.n_samples - 1
+        B = self.num_envs
+        return obs, reward, np.zeros(B, bool), np.full(B, done), self._info()
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+    # --------------------------------------------------------------- internals
+
+    def _require_reset(self) -> None:
+        if self._k < 0:
+            raise ResetNeeded("call reset() before step()")
+
+    def _start(self, rngs: Sequence[np.random.Generator]) -> tuple[FloatArray, dict[str, Any]]:
+        """Reset from one generator per trial (the single env passes its ``np_random``)."""
+        s = self._setup
+        B, n, N, S, tgt = self.num_envs, s.n_players, s.n_slots, s.n_samples, s.target
+        drawn = [_draw_trial(s, rng) for rng in rngs]
+        graphs = np.stack([g for g, _ in drawn])
+        graphs.setflags(write=False)
+        self._graphs = graphs
+        self._graph0 = graphs[0]
+        self._W = graphs_mod.neighbour_mean_matrix(graphs)
+        self._W_target = np.ascontiguousarray(self._W[:, tgt, :])
+        self._v_sigma = np.stack([vs for _, vs in drawn])
+        # Real neighbours of the target fill the first slots in player order; the padding
+        # index is never read (build_observation puts the CP's state in ghost slots).
+        idx = np.full((B, N), tgt, dtype=np.intp)
+        mask = np.zeros((B, N), dtype=bool)
+        for b in range(B):
+            nb = np.flatnonzero(graphs[b, tgt])
+            idx[b, : nb.size] = nb
+            mask[b, : nb.size] = True
+        self._idx, self._mask = idx, mask
+        self._m = mask.sum(axis=1)
+        self._m.setflags(write=False)
+        self._neighbours0 = tuple(int(j) for j in idx[0, : self._m[0]])
+        self._x = np.zeros(B)
+        self._v = np.zeros(B)
+        self._xg = np.zeros((B, n))
+        self._vg = np.zeros((B, n))
+        if s.mode == "shadow":
+            # Nothing depends on the CP: play the whole VT trial now, all trials at once.
+            X = np.zeros((S, B, n))
+            V = np.zeros((S, B, n))
+            for k in range(S - 1):
+                X[k + 1], V[k + 1] = group_step(
+                    X[k], V[k], X[k], V[k], self._W, self._v_sigma[:, :, k], s.params
+                )
+            rows = np.arange(B)[:, None]
+            self._Y = np.ascontiguousarray(X[:, rows, idx])  # (S, B, N)
+            self._VY = np.ascontiguousarray(V[:, rows, idx])
+            self._Ytp = np.ascontiguousarray(X[:, :, tgt])  # (S, B)
+            self._Vtp = np.ascontiguousarray(V[:, :, tgt])
+            self._mean = np.einsum("sbj,bj->sb", X, self._W_target)
+            self._X, self._V = X, V
+        self._k = 0
+        self._y_tp = np.zeros(B)
+        self._v_tp = np.zeros(B)
+        self._nb_mean = np.zeros(B)
+        y = np.zeros((B, N))
+        return build_observation(self._x, self._v, y, y, mask), self._info()
+
+    def _advance(self, u: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Move every trial from sample ``k`` to ``k + 1`` with CP accelerations ``u``."""
+        k = self._k
+        s = self._setup
+        if k < 0:
+            raise ResetNeeded("call reset() before step()")
+        if k >= s.n_samples - 1:
+            raise ResetNeeded("the trial is over (truncated); call reset()")
+        if s.mode == "shadow":
+            k1 = k + 1
+            y, vy = self._Y[k1], self._VY[k1]
+            self._y_tp, self._v_tp, self._nb_mean = self._Ytp[k1], self._Vtp[k1], self._mean[k1]
+        else:
+            # Synchronous update: the VTs react to the CP's state at k, which the target's
+            # neighbours see in the target's seat; the shadow target keeps its own state.
+            tgt = s.target
+            x_seen = self._xg.copy()
+            v_seen = self._vg.copy()
+            x_seen[:, tgt] = self._x
+            v_seen[:, tgt] = self._v
+            self._xg, self._vg = group_step(
+                x_seen, v_seen, self._xg, self._vg, self._W, self._v_sigma[:, :, k], s.params
+            )
+            y = np.take_along_axis(self._xg, self._idx, axis=1)
+            vy = np.take_along_axis(self._vg, self._idx, axis=1)
+            self._y_tp = self._xg[:, tgt].copy()
+            self._v_tp = self._vg[:, tgt].copy()
+            self._nb_mean = np.einsum("bj,bj->b", self._W_target, self._xg)
+        reward = np.empty(self.num_envs)
+        wx, wv, wu = s.weights
+        _cp_kernel(self._x, self._v, u, *self._hkb, DT, X_MIN, X_MAX,
+                   self._y_tp, self._v_tp, wx, wv, wu, reward)  # fmt: skip
+        self._k = k + 1
+        return build_observation(self._x, self._v, y, vy, self._mask), reward
+
+    def _info(self) -> dict[str, Any]:
+        return {
+            "t": self._k * DT,
+            "step": self._k,
+            "graph": self._graphs.copy(),
+            "n_neighbours": self._m.copy(),
+            "target_position": self._y_tp.copy(),
+            "target_velocity": self._v_tp.copy(),
+            "neighbour_mean": np.array(self._nb_mean),
+            "cp_position": self._x.copy(),
+            "cp_velocity": self._v.copy(),
+        }
+
+
+class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
+    """A cyber player learning to play the multi-agent mirror game like a target VT.
+
+    ## Description
+
+    The mirror game of Lombardi, Liuzza & di Bernardo (2021): players move end effectors
+    along a track ``[-0.5, 0.5]`` and try to move together with the players they see. The
+    group is made of virtual trainers (VTs, HKB oscillators under the optimal control of
+    paper Eq. 4 driven by a motor signature, :mod:`cyberplayer.trainer`) connected by an
+    undirected graph (:mod:`cyberplayer.graphs`). The agent is a cyber player (CP): an HKB
+    oscillator (paper Eq. 3) with the target VT's parameters (``omega = 0.75`` for VT4),
+    moved by one classical RK4 step of 0.03 s per decision under the chosen acceleration;
+    its position is clipped to the track after each step (its velocity is not). It must
+    learn to move like the target VT, seeing only the target's neighbours.
+
+    Two couplings (``mode``):
+
+    * ``"shadow"`` (the paper's training and validation protocol, REFERENCE.md): the VTs,
+      target included, play among themselves and never observe the CP; the CP observes
+      the target's neighbours and is rewarded for matching the target. As nothing
+      depends on the CP, the whole VT trial is simulated at :meth:`reset`.
+    * ``"closed_loop"`` (what playing with people needs): the CP takes the target's seat,
+      so the target's neighbours observe the CP in place of the target; a shadow copy of
+      the target VT still plays, observing the same neighbours and observed by nobody,
+      to provide the reward reference. The VTs are stepped at every :meth:`step`.
+
+    All agents update synchronously: the state at ``t + 0.03`` s is computed from the
+    states at ``t``.
+
+    ## Action Space
+
+    ``Discrete(9)``: the index of the CP's acceleration ``u`` (units/s^2) in
+    :data:`cyberplayer.policy.ACTIONS`:
+
+    | index | 0  | 1  | 2  | 3    | 4 | 5   | 6 | 7 | 8 |
+    |-------|----|----|----|------|---|-----|---|---|---|
+    | u     | -4 | -2 | -1 | -0.5 | 0 | 0.5 | 1 | 2 | 4 |
+
+    ## Observation Space
+
+    ``Box(4N,)`` of float64 (the simulation's precision; cast for a float32 network), for
+    ``N = max_neighbours`` slots (12 values for ``N = 3``), laid out as
+    :func:`cyberplayer.policy.build_observation`: the slot states interleaved, then the
+    errors interleaved. With the CP at ``(x, v)`` and slot ``k = 1..N`` holding
+    ``(y_k, v_k)``:
+
+    | index        | name                                  | min  | max | unit    |
+    |--------------|---------------------------------------|------|-----|---------|
+    | 2k - 2       | ``y_k``, position of slot k           | -0.5 | 0.5 | units   |
+    | 2k - 1       | ``v_k``, velocity of slot k           | -inf | inf | units/s |
+    | 2N + 2k - 2  | ``x - y_k``, position error to slot k | -1   | 1   | units   |
+    | 2N + 2k - 1  | ``v - v_k``, velocity error to slot k | -inf | inf | units/s |
+
+    For ``N = 3``: ``(y1, v1, y2, v2, y3, v3, x - y1, v - v1, x - y2, v - v2, x - y3,
+    v - v3)``. The target's ``M`` real neighbours in the episode's graph fill the first
+    ``M`` slots in player order (increasing index); the other ``N - M`` slots are *ghosts*
+    holding the CP's own ``(x, v)``, so their errors are 0 (paper section 3).
+
+    If the target can have more than ``N`` neighbours: a fixed topology raises at
+    construction; a random topology is redrawn until the target has at most ``N``
+    (which conditions the graph distribution; never needed with
+    ``N >= len(group) - 1``).
+
+    ## Rewards
+
+    Paper Eq. 1 with the multi-agent weights, on the state *after* the step (the CP's
+    new state against the target VT's new state, and the acceleration just applied):
+
+    ``r = -0.7 (x - y_TP)^2 - 0.3 (v - v_TP)^2 - 1e-4 u^2``  (always <= 0),
+
+    where ``(y_TP, v_TP)`` is the target VT's state (its shadow copy in closed loop).
+    Example: CP at ``x = 0.10, v = 0.20``, target at ``y_TP = 0.05, v_TP = 0.10`` after
+    action 7 (``u = 2``): ``r = -0.7 * 0.05^2 - 0.3 * 0.10^2 - 1e-4 * 2^2
+    = -0.00175 - 0.003 - 0.0004 = -0.00515`` (:func:`tracking_reward`).
+
+    ## Starting State
+
+    Every agent at rest at position 0 (REFERENCE.md), so the first observation is all
+    zeros. Each reset draws a new graph (for ``topology="random"``; fixed topologies keep
+    theirs) and new motor signatures for every VT.
+
+    ## Episode End
+
+    * Termination: never (the task has no terminal state).
+    * Truncation: after ``n_steps(duration_s) - 1`` steps, when the trial's last sample
+      is reached: 509 steps for 15 s, 2009 for 60 s. The environment truncates itself
+      (no ``TimeLimit`` wrapper, as the length depends on ``duration_s``); stepping
+      further raises :class:`gymnasium.error.ResetNeeded`.
+
+    ``info`` (after :meth:`reset` and every :meth:`step`): ``t`` (s) and ``step`` of the
+    new state, ``graph`` (a copy of the episode's adjacency, ``(n, n)`` bool),
+    ``neighbours`` (the target's neighbours, player order), ``n_neighbours`` (M),
+    ``target_position``, ``target_velocity``, ``neighbour_mean`` (mean position of the
+    target's neighbours, the series the paper's metrics compare against),
+    ``cp_position``, ``cp_velocity``.
+
+    ## Arguments
+
+    ``gymnasium.make("cyberplayer/MirrorGame-v0", max_neighbours=3, mode="shadow")``
+
+    * ``max_neighbours`` (int, default 3): neighbour slots ``N >= 1``.
+    * ``group`` (str, default ``"training"``): preset of :data:`cyberplayer.presets.GROUPS`
+      (``"training"`` = VT1..VT4, ``"validation"`` = VT5, VT6, VT7, VT4).
+    * ``members`` (list of :class:`~cyberplayer.presets.VirtualTrainerSpec`): a custom
+      group instead of ``group``.
+    * ``target`` (int, default last = the VT4 seat): index of the target VT.
+    * ``topology`` (str, default ``"random"``, or ``"custom"`` when ``adjacency`` is
+      given): a name of :data:`cyberplayer.graphs.TOPOLOGIES`; the random ones draw a new
+      graph every episode, the others are fixed. ``centre`` (star hub), ``p``
+      (Erdos-Renyi edge probability) and ``adjacency`` (custom matrix) as in
+      :class:`cyberplayer.graphs.Topology`.
+    * ``duration_s`` (float, default 15.0): trial length, seconds.
+    * ``mode`` (str, default ``"shadow"``): ``"shadow"`` or ``"closed_loop"``.
+    * ``reward_weights`` ((a, b, eta), default ``(0.7, 0.3, 1e-4)``).
+
+    Bad values raise :class:`~cyberplayer.errors.CyberplayerError` (a ``ValueError``).
+
+    Randomness: :meth:`reset` spawns two generators from ``self.np_random`` (seeded by
+    ``super().reset(seed=seed)``), one for the graph and one for the signatures; the same
+    seed gives the same episode.
+
+    ## Version History
+
+    * v0: initial version.
+
+    Examples
+    --------
+    >>> env = MirrorGameEnv(max_neighbours=3, duration_s=2.0)
+    >>> obs, info = env.reset(seed=1)
+    >>> obs.shape, float(abs(obs).max()), info["t"]
+    ((12,), 0.0, 0.0)
+    >>> obs, reward, terminated, truncated, info = env.step(8)
+    >>> reward <= 0.0, terminated, truncated, round(info["t"], 2)
+    (True, False, False, 0.03)
+    """
+
+    metadata: dict[str, Any] = {"render_modes": [], "render_fps": 1.0 / DT}  # noqa: RUF012
+    observation_space: spaces.Box
+    action_space: spaces.Discrete
+
+    def __init__(
+        self,
+        *,
+        max_neighbours: int = 3,
+        group: str | None = None,
+        members: Sequence[VirtualTrainerSpec] | None = None,
+        target: int | None = None,
+        topology: str | None = None,
+        adjacency: ArrayLike | None = None,
+        centre: int | None = None,
+        p: float | None = None,
+        duration_s: float = 15.0,
+        mode: str = "shadow",
+        reward_weights: Sequence[float] = DEFAULT_REWARD_WEIGHTS,
+        render_mode: str | None = None,
+    ) -> None:
+        if render_mode is not None:
+            raise CyberplayerError(f"MirrorGameEnv has no render modes, got {render_mode!r}")
+        self.render_mode = None
+        self._game = VectorMirrorGame(
+            1,
+            max_neighbours=max_neighbours,
+            group=group,
+            members=members,
+            target=target,
+            topology=topology,
+            adjacency=adjacency,
+            centre=centre,
+            p=p,
+            duration_s=duration_s,
+            mode=mode,
+            reward_weights=reward_weights,
+        )
+        self.observation_space = self._game.single_observation_space
+        self.action_space = self._game.single_action_space
+        self._last = self._game.n_samples - 1
+        self._u = np.zeros(1)
+
+    @property
+    def game(self) -> VectorMirrorGame:
+        """The underlying one-trial :class:`VectorMirrorGame`."""
+        return self._game
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[FloatArray, dict[str, Any]]:
+        """Start a new trial; see the class docstring (Starting State)."""
+        super().reset(seed=seed)
+        obs, _ = self._game._start([self.np_random])
+        return obs[0], self._info()
+
+    def step(
+        self, action: int | np.integer[Any]
+    ) -> tuple[FloatArray, float, bool, bool, dict[str, Any]]:
+        """Apply acceleration ``ACTIONS[action]`` for 0.03 s; see the class docstring."""
+        try:
+            a = operator.index(action)
+        except TypeError:
+            raise CyberplayerError(f"action must be an integer index, got {action!r}") from None
+        if not 0 <= a < 9:
+            raise CyberplayerError(f"action must be in 0..8, got {a}")
+        self._u[0] = ACTIONS[a]
+        obs, reward = self._game._advance(self._u)
+        return obs[0], float(reward[0]), False, self._game._k == self._last, self._info()
+
+    def _info(self) -> dict[str, Any]:
+        g = self._game
+        return {
+            "t": g._k * DT,
+            "step": g._k,
+            "graph": g._graph0.copy(),
+            "neighbours": g._neighbours0,
+            "n_neighbours": int(g._m[0]),
+            "target_position": float(g._y_tp[0]),
+            "target_velocity": float(g._v_tp[0]),
+            "neighbour_mean": float(g._nb_mean[0]),
+            "cp_position": float(g._x[0]),
+            "cp_velocity": float(g._v[0]),
+        }
