@@ -577,6 +577,33 @@ class VectorMirrorGame:
         B = self.num_envs
         return obs, reward, np.zeros(B, bool), np.full(B, done), self._info()
 
+    def step_unchecked(self, actions: NDArray[np.integer[Any]]) -> tuple[FloatArray, FloatArray]:
+        """:meth:`step` without argument checks or ``info``: ``(obs, reward)`` only.
+
+        For tight training loops that produce valid action indices themselves; the
+        trial is over when :attr:`steps_left` reaches 0.
+        """
+        return self._advance(ACTIONS[actions])
+
+    @property
+    def steps_left(self) -> int:
+        """Steps remaining in the current trials."""
+        return self._setup.n_samples - 1 - self._k
+
+    def positions(self) -> tuple[FloatArray, FloatArray]:
+        """Current positions: the CP's ``(B,)`` and every VT's ``(B, n)``.
+
+        In closed-loop mode the target's column holds its shadow copy.
+        """
+        if self._setup.mode == "shadow":
+            return self._x, self._X[self._k]
+        return self._x, self._xg
+
+    @property
+    def target_neighbours(self) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
+        """Slot indices ``(B, N)`` of the target's neighbours and the real-slot mask."""
+        return self._idx, self._mask
+
     def close(self) -> None:
         """Nothing to release."""
 

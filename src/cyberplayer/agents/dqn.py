@@ -1,0 +1,521 @@
+"""Deep-Q training of the cyber player (paper sections 3.2 and 4.1).
+
+The CP plays 15 s trials of the mirror game in a group of virtual trainers (VT1..VT4, a
+new random graph per trial) in *shadow* mode: it observes the target VT4's neighbours and
+is rewarded for moving like VT4 (paper Eq. 1 with a = 0.7, b = 0.3, eta = 1e-4). After every
+step one mini-batch from the replay buffer updates the network (Eq. 2); the target network
+is refreshed every 150 steps; epsilon is multiplied by 0.9 after every trial down to 0.1.
+
+Training stops at the paper's termination criterion, ``|RMS_TP,i - RMS_CP,i| <= epsilon``
+for every real neighbour ``i`` of the target, here averaged over a moving window of
+trials (one trial's RMS values are noisy), or at a trial cap.
+
+Presets (:data:`PRESETS`):
+
+``paper``
+    The original's hyper-parameters (REFERENCE.md): buffer 200,000, batch 32, target
+    refresh 150 steps, discount 0.95, gradient descent with momentum, learning rate 0.1
+    and momentum 0.95 with MATLAB's ``traingdm`` semantics, MATLAB's ``mse`` over all
+    nine outputs, min-max input scaling fitted to [0, 1] as in the published network.
+``default``
+    Same algorithm, environment and network; Adam (lr 1e-3), Huber loss on the taken
+    action, double DQN, inputs scaled by their physical ranges. Trains faster and more
+    reliably (see the README for measurements).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..envs.mirror_game import VectorMirrorGame
+from ..errors import CyberplayerError
+from ..policy import ACTIONS, MinMaxScaling, MLPPolicy, observation_size
+from .fast import LOSSES, OPTIMIZERS, FastQLearner
+from .qnet import HIDDEN, init_params, layer_sizes
+from .replay import ReplayBuffer
+
+
+class TrainingDiverged(CyberplayerError):
+    """Q-values became NaN or exploded; the last good checkpoint is kept."""
+
+
+@dataclass(frozen=True)
+class DQNConfig:
+    """Hyper-parameters of one training run (every field is written to the model's metadata).
+
+    Attributes
+    ----------
+    preset : str
+        Name of the preset this configuration came from.
+    max_neighbours : int
+        Neighbour slots ``N`` of the observation (``4N`` inputs).
+    group : str
+        VT group preset of the training trials (paper: ``training`` = VT1..VT4).
+    topology : str
+        Graph of the training trials (paper: ``random``, new per trial).
+    trial_s : float
+        Trial length, s (paper: 15 s = 510 samples).
+    buffer_size : int
+        Replay capacity, transitions.
+    batch_size : int
+        Mini-batch size.
+    target_update : int
+        Env steps between target-network refreshes.
+    gamma : float
+        Discount factor.
+    optimizer : str
+        ``"sgd"`` (with momentum) or ``"adam"``.
+    lr : float
+        Learning rate as the optimiser's own convention defines it (MATLAB's for the
+        ``paper`` preset, see ``matlab_momentum``).
+    momentum : float
+        SGD momentum.
+    matlab_momentum : bool
+        Interpret ``lr``/``momentum`` as MATLAB ``traingdm`` (``dX = mc dX + lr (1 - mc) g``),
+        i.e. a PyTorch-style learning rate of ``lr (1 - mc)``.
+    loss : str
+        ``"mse"``, ``"huber"`` or ``"mse_all"`` (see :mod:`cyberplayer.agents.fast`).
+    double_dqn : bool
+        Double-DQN targets.
+    input_scaling : str
+        ``"unit"`` (min-max from [0, 1] to [-1, 1], like the published network) or
+        ``"physical"`` (positions from [-0.5, 0.5], velocities from [-2, 2], errors from
+        twice those ranges, to [-1, 1]).
+    epsilon_start, epsilon_decay, epsilon_min : float
+        Exploration: epsilon multiplied by ``epsilon_decay`` after every trial.
+    learning_starts : int
+        Transitions collected before the first update.
+    max_trials : int
+        Trial cap.
+    min_trials : int
+        No stop before this many trials.
+    stop_rms_gap : float
+        ``epsilon`` of the termination criterion (track units).
+    stop_window : int
+        Trials averaged by the termination criterion.
+    checkpoint_every : int
+        Trials between checkpoints.
+    reward_weights : tuple
+        ``(a, b, eta)`` of paper Eq. 1.
+    """
+
+    preset: str = "default"
+    max_neighbours: int = 3
+    group: str = "training"
+    topology: str = "random"
+    trial_s: float = 15.0
+    buffer_size: int = 200_000
+    batch_size: int = 32
+    target_update: int = 150
+    gamma: float = 0.95
+    optimizer: str = "adam"
+    lr: float = 1e-3
+    momentum: float = 0.0
+    matlab_momentum: bool = False
+    loss: str = "huber"
+    double_dqn: bool = True
+    input_scaling: str = "physical"
+    epsilon_start: float = 1.0
+    epsilon_decay: float = 0.9
+    epsilon_min: float = 0.1
+    learning_starts: int = 1000
+    max_trials: int = 1500
+    min_trials: int = 40
+    stop_rms_gap: float = 0.01
+    stop_window: int = 20
+    checkpoint_every: int = 25
+    reward_weights: tuple[float, float, float] = (0.7, 0.3, 1e-4)
+    hidden: tuple[int, ...] = field(default=HIDDEN)
+
+    def __post_init__(self) -> None:
+        if self.max_neighbours < 1:
+            raise CyberplayerError(f"max_neighbours must be at least 1, got {self.max_neighbours}")
+        if self.optimizer not in OPTIMIZERS:
+            raise CyberplayerError(f"unknown optimizer {self.optimizer!r}")
+        if self.loss not in LOSSES:
+            raise CyberplayerError(f"unknown loss {self.loss!r}")
+        if self.input_scaling not in ("unit", "physical"):
+            raise CyberplayerError(f"unknown input scaling {self.input_scaling!r}")
+        for name in ("buffer_size", "batch_size", "target_update", "max_trials", "stop_window"):
+            if getattr(self, name) < 1:
+                raise CyberplayerError(f"{name} must be at least 1, got {getattr(self, name)}")
+        if not 0 < self.gamma < 1:
+            raise CyberplayerError(f"gamma must be in (0, 1), got {self.gamma}")
+        if not self.lr > 0:
+            raise CyberplayerError(f"learning rate must be positive, got {self.lr}")
+
+    @property
+    def torch_lr(self) -> float:
+        """Learning rate in PyTorch's convention."""
+        return self.lr * (1.0 - self.momentum) if self.matlab_momentum else self.lr
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary."""
+        d = asdict(self)
+        d["reward_weights"] = list(self.reward_weights)
+        d["hidden"] = list(self.hidden)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> DQNConfig:
+        """Inverse of :meth:`to_dict` (unknown keys are an error)."""
+        names = {f.name for f in fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise CyberplayerError(f"unknown configuration keys: {', '.join(sorted(unknown))}")
+        d = dict(d)
+        if "reward_weights" in d:
+            d["reward_weights"] = tuple(d["reward_weights"])
+        if "hidden" in d:
+            d["hidden"] = tuple(d["hidden"])
+        return cls(**d)
+
+
+PRESETS: dict[str, DQNConfig] = {
+    "paper": DQNConfig(
+        preset="paper",
+        optimizer="sgd",
+        lr=0.1,
+        momentum=0.95,
+        matlab_momentum=True,
+        loss="mse_all",
+        double_dqn=False,
+        input_scaling="unit",
+        learning_starts=32,
+        max_trials=1500,
+    ),
+    "default": DQNConfig(preset="default"),
+}
+
+
+def preset(name: str, **overrides: Any) -> DQNConfig:
+    """A named preset, with field overrides."""
+    if name not in PRESETS:
+        raise CyberplayerError(f"unknown training preset {name!r}; choose one of {', '.join(PRESETS)}")
+    try:
+        return replace(PRESETS[name], **overrides)
+    except TypeError as exc:
+        raise CyberplayerError(str(exc)) from None
+
+
+def input_scaling(kind: str, n_neighbours: int) -> MinMaxScaling:
+    """The observation scaling of a preset, for ``N`` neighbour slots.
+
+    ``"unit"`` maps [0, 1] to [-1, 1] for every input (the published network's stored
+    settings look fitted to random data in [0, 1], REFERENCE.md); ``"physical"`` maps each
+    input's natural range to [-1, 1]: positions [-0.5, 0.5], velocities [-2, 2], position
+    errors [-1, 1], velocity errors [-4, 4].
+    """
+    n = observation_size(n_neighbours)
+    if kind == "unit":
+        return MinMaxScaling.from_range(np.zeros(n), np.ones(n))
+    half = np.tile([0.5, 2.0], n_neighbours)
+    span = np.concatenate([half, 2 * half])
+    return MinMaxScaling.from_range(-span, span)
+
+
+@dataclass
+class TrialLog:
+    """One row of ``training.csv``."""
+
+    trial: int
+    epsilon: float
+    steps: int
+    total_steps: int
+    mean_reward: float
+    mean_loss: float
+    max_abs_q: float
+    n_neighbours: int
+    rms_vt: list[float]
+    rms_cp: list[float]
+    rms_gap: float
+    moving_gap: float
+    steps_per_s: float
+    wall_s: float
+
+    def row(self, n_slots: int) -> dict[str, Any]:
+        """Flat dictionary for CSV (missing neighbour slots as empty)."""
+        d: dict[str, Any] = {
+            k: getattr(self, k)
+            for k in ("trial", "epsilon", "steps", "total_steps", "mean_reward", "mean_loss",
+                      "max_abs_q", "n_neighbours")
+        }  # fmt: skip
+        for i in range(n_slots):
+            d[f"rms_vt_{i + 1}"] = self.rms_vt[i] if i < len(self.rms_vt) else ""
+            d[f"rms_cp_{i + 1}"] = self.rms_cp[i] if i < len(self.rms_cp) else ""
+        d.update(rms_gap=self.rms_gap, moving_gap=self.moving_gap,
+                 steps_per_s=self.steps_per_s, wall_s=self.wall_s)  # fmt: skip
+        return d
+
+
+def trial_seed(seed: int, trial: int) -> int:
+    """Environment seed of training trial ``trial`` (independent of any other state)."""
+    return int(np.random.SeedSequence([seed, trial]).generate_state(1)[0])
+
+
+class DQNTrainer:
+    """Trains a cyber player with deep Q-learning.
+
+    Parameters
+    ----------
+    config : DQNConfig
+    seed : int
+        Root seed: network initialisation, exploration, replay sampling and trials.
+    """
+
+    def __init__(self, config: DQNConfig, seed: int = 0):
+        self.config = config
+        self.seed = int(seed)
+        N = config.max_neighbours
+        self.n_inputs = observation_size(N)
+        self.sizes = layer_sizes(self.n_inputs, len(ACTIONS), config.hidden)
+        root = np.random.SeedSequence(self.seed)
+        init_ss, self._rng_ss = root.spawn(2)
+        self.rng = np.random.default_rng(self._rng_ss)
+        self.scaling = input_scaling(config.input_scaling, N)
+        self.learner = FastQLearner(
+            self.sizes,
+            init_params(self.sizes, np.random.default_rng(init_ss)),
+            gamma=config.gamma,
+            lr=config.torch_lr,
+            optimizer=config.optimizer,
+            momentum=config.momentum,
+            loss=config.loss,
+            double_dqn=config.double_dqn,
+            in_offset=self.scaling.xoffset,
+            in_gain=self.scaling.gain,
+            in_ymin=self.scaling.ymin,
+        )
+        self.buffer = ReplayBuffer(config.buffer_size, self.n_inputs)
+        self.game = VectorMirrorGame(
+            1,
+            max_neighbours=N,
+            group=config.group,
+            topology=config.topology,
+            duration_s=config.trial_s,
+            mode="shadow",
+            reward_weights=config.reward_weights,
+        )
+        self.epsilon = config.epsilon_start
+        self.trial = 0
+        self.total_steps = 0
+        self.logs: list[TrialLog] = []
+        self.wall_s = 0.0
+
+    # ----------------------------------------------------------------- policy
+    def policy(self) -> MLPPolicy:
+        """The current greedy network as a :class:`~cyberplayer.policy.MLPPolicy`."""
+        arrays = self.learner.online.copy_arrays()
+        return MLPPolicy(
+            weights=[a.astype(np.float64) for a in arrays[0::2]],
+            biases=[a.astype(np.float64) for a in arrays[1::2]],
+            n_neighbours=self.config.max_neighbours,
+            input_scaling=self.scaling,
+            name=f"cyberplayer-dqn-{self.config.preset}",
+            metadata=self.metadata(),
+        )
+
+    def metadata(self) -> dict[str, Any]:
+        """Model metadata (written with the model)."""
+        from .. import __version__
+
+        return {
+            "format": "cyberplayer-dqn",
+            "format_version": 1,
+            "cyberplayer_version": __version__,
+            "n_neighbours": self.config.max_neighbours,
+            "actions": ACTIONS.tolist(),
+            "layer_sizes": self.sizes,
+            "activation": "tanh",
+            "input_scaling": self.scaling.to_dict(),
+            "preset": self.config.preset,
+            "config": self.config.to_dict(),
+            "seed": self.seed,
+            "trials": self.trial,
+            "total_steps": self.total_steps,
+            "train_wall_s": round(self.wall_s, 3),
+        }
+
+    # ----------------------------------------------------------------- training
+    def run_trial(self) -> TrialLog:
+        """Play and learn one training trial; returns its log row."""
+        cfg = self.config
+        t0 = time.perf_counter()
+        game, learner, buf, rng = self.game, self.learner, self.buffer, self.rng
+        obs, _ = game.reset(seed=trial_seed(self.seed, self.trial))
+        idx, mask = game.target_neighbours
+        m = int(mask[0].sum())
+        n_samples = game.n_samples
+        cp_x = np.zeros(n_samples)
+        vt_x = np.zeros((n_samples, len(game.members)))
+        target = game.target
+        act_idx = np.zeros(1, np.int64)
+        rewards = 0.0
+        losses = 0.0
+        n_updates = 0
+        max_q = 0.0
+        eps = self.epsilon
+        k = 0
+        while game.steps_left > 0:
+            if rng.random() < eps:
+                a = int(rng.integers(len(ACTIONS)))
+            else:
+                a = int(np.argmax(learner.q_values(obs)[0]))
+            act_idx[0] = a
+            next_obs, reward = game.step_unchecked(act_idx)
+            k += 1
+            x_cp, x_vt = game.positions()
+            cp_x[k] = x_cp[0]
+            vt_x[k] = x_vt[0]
+            buf.add(obs[0], a, float(reward[0]), next_obs[0])
+            rewards += float(reward[0])
+            obs = next_obs
+            self.total_steps += 1
+            if len(buf) >= max(cfg.learning_starts, cfg.batch_size):
+                b = buf.sample(cfg.batch_size, rng)
+                st = learner.update(b.obs, b.action, b.reward, b.next_obs, b.bootstrap)
+                if not (math.isfinite(st.loss) and math.isfinite(st.max_abs_q)) or st.max_abs_q > 1e4:
+                    raise TrainingDiverged(
+                        f"training diverged at trial {self.trial} (step {k}): loss {st.loss:.3g}, "
+                        f"max |Q| {st.max_abs_q:.3g}"
+                    )
+                losses += st.loss
+                max_q = max(max_q, st.max_abs_q)
+                n_updates += 1
+            if self.total_steps % cfg.target_update == 0:
+                learner.sync_target()
+        # Paper's termination quantities: RMS of the target VT and of the CP against each
+        # of the target's real neighbours over the trial.
+        nbs = idx[0, :m]
+        rms_vt = [float(np.sqrt(np.mean((vt_x[:, target] - vt_x[:, j]) ** 2))) for j in nbs]
+        rms_cp = [float(np.sqrt(np.mean((cp_x - vt_x[:, j]) ** 2))) for j in nbs]
+        gap = max(abs(a - b) for a, b in zip(rms_vt, rms_cp, strict=True))
+        window = [lg.rms_gap for lg in self.logs[-(cfg.stop_window - 1) :]] + [gap]
+        dt = time.perf_counter() - t0
+        self.wall_s += dt
+        log = TrialLog(
+            trial=self.trial,
+            epsilon=eps,
+            steps=k,
+            total_steps=self.total_steps,
+            mean_reward=rewards / max(k, 1),
+            mean_loss=losses / max(n_updates, 1),
+            max_abs_q=max_q,
+            n_neighbours=m,
+            rms_vt=rms_vt,
+            rms_cp=rms_cp,
+            rms_gap=gap,
+            moving_gap=float(np.mean(window)),
+            steps_per_s=k / dt,
+            wall_s=self.wall_s,
+        )
+        self.logs.append(log)
+        self.trial += 1
+        self.epsilon = max(cfg.epsilon_min, eps * cfg.epsilon_decay)
+        return log
+
+    def converged(self) -> bool:
+        """Termination criterion: moving RMS gap within ``stop_rms_gap`` (paper section 3.2)."""
+        cfg = self.config
+        if self.trial < max(cfg.min_trials, cfg.stop_window) or not self.logs:
+            return False
+        return self.logs[-1].moving_gap <= cfg.stop_rms_gap and self.epsilon <= cfg.epsilon_min
+
+    def train(
+        self,
+        *,
+        on_trial: Callable[[TrialLog], None] | None = None,
+        checkpoint: Callable[[DQNTrainer], None] | None = None,
+        max_trials: int | None = None,
+    ) -> str:
+        """Train until the termination criterion or the trial cap; returns why it stopped."""
+        cap = self.config.max_trials if max_trials is None else max_trials
+        while self.trial < cap:
+            log = self.run_trial()
+            if on_trial is not None:
+                on_trial(log)
+            done = self.converged()
+            if checkpoint is not None and (done or self.trial % self.config.checkpoint_every == 0):
+                checkpoint(self)
+            if done:
+                return "converged"
+        return "trial cap"
+
+    # ----------------------------------------------------------------- state
+    def state(self) -> dict[str, Any]:
+        """Everything needed to continue exactly: arrays and a JSON-able header."""
+        header = {
+            "format": "cyberplayer-dqn-checkpoint",
+            "format_version": 1,
+            "config": self.config.to_dict(),
+            "seed": self.seed,
+            "trial": self.trial,
+            "total_steps": self.total_steps,
+            "epsilon": self.epsilon,
+            "wall_s": self.wall_s,
+            "rng": self.rng.bit_generator.state,
+            "logs": [asdict(lg) for lg in self.logs],
+        }
+        arrays: dict[str, NDArray[Any]] = {}
+        for k, v in self.learner.state().items():
+            arrays[f"learner_{k}"] = np.asarray(v)
+        for k, v in self.buffer.state().items():
+            arrays[f"replay_{k}"] = np.asarray(v)
+        arrays["header"] = np.array(json.dumps(header))
+        return arrays
+
+    def save_checkpoint(self, path: str | Path) -> None:
+        """Write the state atomically (temporary file, then rename)."""
+        path = Path(path)
+        tmp = path.with_name(f".{path.name}.tmp")
+        with tmp.open("wb") as fh:
+            np.savez(fh, **self.state())
+        tmp.replace(path)
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path, config: DQNConfig | None = None) -> DQNTrainer:
+        """Continue a run exactly where its checkpoint left it.
+
+        ``config``, when given, must equal the checkpoint's (a checkpoint from another
+        preset or configuration is refused).
+        """
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                data = {k: z[k] for k in z.files}
+            header = json.loads(str(data.pop("header")))
+        except (OSError, ValueError, KeyError) as exc:
+            raise CyberplayerError(f"{path}: not a readable training checkpoint ({exc})") from None
+        if header.get("format") != "cyberplayer-dqn-checkpoint":
+            raise CyberplayerError(f"{path}: not a cyberplayer training checkpoint")
+        saved = DQNConfig.from_dict(header["config"])
+        if config is not None and config != saved:
+            diff = [
+                f"{k}: checkpoint {getattr(saved, k)!r} vs {getattr(config, k)!r}"
+                for k in (f.name for f in fields(DQNConfig))
+                if getattr(saved, k) != getattr(config, k)
+            ]
+            raise CyberplayerError(
+                f"{path}: checkpoint is from another configuration ({'; '.join(diff)})"
+            )
+        tr = cls(saved, seed=int(header["seed"]))
+        tr.learner.load_state({k.removeprefix("learner_"): v for k, v in data.items()
+                               if k.startswith("learner_")})  # fmt: skip
+        tr.buffer.load_state({k.removeprefix("replay_"): v for k, v in data.items()
+                              if k.startswith("replay_")})  # fmt: skip
+        tr.rng.bit_generator.state = header["rng"]
+        tr.trial = int(header["trial"])
+        tr.total_steps = int(header["total_steps"])
+        tr.epsilon = float(header["epsilon"])
+        tr.wall_s = float(header["wall_s"])
+        tr.logs = [TrialLog(**lg) for lg in header["logs"]]
+        return tr
