@@ -14,7 +14,9 @@ Layers (imports point one way only)::
     io, plots, cli                       files, figures and the command line
 """
 
+import os
 from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
 
 try:
     __version__ = version("cyberplayer")
@@ -22,5 +24,22 @@ except PackageNotFoundError:  # pragma: no cover - running from a source tree
     __version__ = "0.0.0+unknown"
 
 from . import envs  # noqa: F401  (registers cyberplayer/MirrorGame-v0 with Gymnasium)
+from .policy import Policy
 
-__all__ = ["__version__"]
+
+def load_policy(path: str | os.PathLike[str], *, n_neighbours: int | None = None) -> Policy:
+    """Load a cyber-player policy: a ``model.pt`` of ``cyberplayer train`` or a MATLAB ``.mat``.
+
+    See :func:`cyberplayer.agents.model_io.load_policy` (PyTorch is imported only here).
+    """
+    from .agents.model_io import load_policy as _load
+
+    return _load(path, n_neighbours=n_neighbours)
+
+
+def pretrained_policy_path() -> Path:
+    """Path of the pretrained cyber player shipped in the package."""
+    return Path(__file__).with_name("data") / "pretrained_cp.pt"
+
+
+__all__ = ["__version__", "load_policy", "pretrained_policy_path"]

@@ -130,6 +130,34 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     sim.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     sim.set_defaults(func=_cmd_simulate)
+
+    tr = sub.add_parser(
+        "train",
+        help="train a cyber player by deep Q-learning against virtual trainers",
+        description="Train a cyber player (DQN) to move like the target VT4 while coordinating "
+        "with its neighbours. Writes model.pt, training.csv, training_curve.png, meta.json and a "
+        "checkpoint (checkpoint.npz) to --out; --resume continues an interrupted run exactly.",
+    )
+    tr.add_argument(
+        "--preset", default="default", help="training preset: default or paper (default: default)"
+    )
+    tr.add_argument("--out", type=Path, required=True, help="output folder")
+    tr.add_argument("--seed", type=int, default=0, help="root random seed (default 0)")
+    tr.add_argument(
+        "--max-trials", type=_positive_int, default=None, help="trial cap (default: the preset's)"
+    )
+    tr.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a configuration field, e.g. --set lr=3e-4 --set max_neighbours=4 "
+        "(repeatable)",
+    )
+    tr.add_argument("--resume", action="store_true", help="continue from --out/checkpoint.npz")
+    tr.add_argument("--force", action="store_true", help="replace an existing --out")
+    tr.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    tr.set_defaults(func=_cmd_train)
     return parser
 
 
@@ -260,6 +288,153 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     print(
         f"simulated {args.trials} trial(s) of {args.duration:g} s with {', '.join(result.names)} "
         f"in {time.perf_counter() - start:.2f} s -> {args.out}"
+    )
+    return 0
+
+
+def _parse_overrides(items: Sequence[str]) -> dict[str, object]:
+    """``KEY=VALUE`` strings -> typed DQNConfig overrides."""
+    import dataclasses
+
+    from .agents.dqn import DQNConfig
+
+    types = {f.name: f.type for f in dataclasses.fields(DQNConfig)}
+    out: dict[str, object] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or key not in types or key == "preset":
+            valid = ", ".join(k for k in types if k != "preset")
+            raise CyberplayerError(f"--set {item!r}: expected KEY=VALUE with KEY one of {valid}")
+        default = getattr(DQNConfig(), key)
+        try:
+            if isinstance(default, bool):
+                if text.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError(text)
+                value: object = text.lower() in ("true", "1")
+            elif isinstance(default, int):
+                value = int(text)
+            elif isinstance(default, float):
+                value = float(text)
+            elif isinstance(default, tuple):
+                value = tuple(type(default[0])(v) for v in text.split(","))
+            else:
+                value = text
+        except ValueError:
+            raise CyberplayerError(f"--set {item!r}: {text!r} is not a valid {key}") from None
+        out[key] = value
+    return out
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    import shutil
+
+    from threadpoolctl import threadpool_limits
+    from tqdm.auto import tqdm
+
+    from .agents.dqn import DQNTrainer, TrainingDiverged, TrialLog, preset
+    from .agents.model_io import save_model
+    from .io import atomic_write_text, provenance, write_json
+    from .plots import plot_training_curve
+
+    overrides = _parse_overrides(args.set)
+    if args.max_trials is not None:
+        overrides["max_trials"] = args.max_trials
+    config = preset(args.preset, **overrides)
+    out: Path = args.out
+    ckpt = out / "checkpoint.npz"
+    if args.resume:
+        if not ckpt.is_file():
+            raise CyberplayerError(f"nothing to resume: {str(ckpt)!r} not found")
+        trainer = DQNTrainer.from_checkpoint(ckpt, config)
+    else:
+        if out.exists() and not out.is_dir():
+            raise CyberplayerError(f"output path {str(out)!r} exists and is not a folder")
+        if out.exists() and any(out.iterdir()):
+            if not args.force:
+                raise CyberplayerError(
+                    f"output folder {str(out)!r} already exists and is not empty "
+                    "(use --resume to continue it or --force to replace it)"
+                )
+            shutil.rmtree(out)
+        trainer = DQNTrainer(config, seed=args.seed)
+    out.mkdir(parents=True, exist_ok=True)
+    n_slots = config.max_neighbours
+
+    def write_log() -> None:
+        rows = [lg.row(n_slots) for lg in trainer.logs]
+        if rows:
+            cols = list(rows[0])
+            lines = [",".join(cols)] + [
+                ",".join(f"{r[c]:.6g}" if isinstance(r[c], float) else str(r[c]) for c in cols)
+                for r in rows
+            ]
+            atomic_write_text(out / "training.csv", "\n".join(lines) + "\n")
+
+    def checkpoint(tr: DQNTrainer) -> None:
+        tr.save_checkpoint(ckpt)
+        write_log()
+
+    bar = tqdm(total=config.max_trials, initial=trainer.trial, unit="trial", desc="training",
+               disable=True if args.no_progress else None)  # fmt: skip
+
+    def on_trial(lg: TrialLog) -> None:
+        bar.update(1)
+        bar.set_postfix(
+            eps=f"{lg.epsilon:.2f}", gap=f"{lg.moving_gap:.3f}", steps_s=f"{lg.steps_per_s:.0f}"
+        )
+
+    start = time.perf_counter()
+    try:
+        with threadpool_limits(1):  # tiny matrices: one BLAS thread is fastest (benchmarks)
+            reason = trainer.train(on_trial=on_trial, checkpoint=checkpoint)
+    except TrainingDiverged as exc:
+        bar.close()
+        kept = f"; last good checkpoint kept at {ckpt}" if ckpt.is_file() else ""
+        raise CyberplayerError(f"{exc}{kept}") from None
+    except KeyboardInterrupt:
+        bar.close()
+        print(f"interrupted; continue with --resume (checkpoint: {ckpt})", file=sys.stderr)
+        return 130
+    bar.close()
+    write_log()
+    metadata = trainer.metadata()
+    metadata["stop_reason"] = reason
+    save_model(out / "model.pt", trainer.policy(), metadata)
+    plot_training_curve(
+        [lg.rms_vt for lg in trainer.logs],
+        [lg.rms_cp for lg in trainer.logs],
+        out / "training_curve.png",
+        title=f"DQN training ({config.preset} preset, seed {trainer.seed}): RMS vs each neighbour",
+        window=config.stop_window,
+    )
+    steps_per_s = trainer.total_steps / trainer.wall_s if trainer.wall_s else float("nan")
+    write_json(
+        out / "meta.json",
+        {
+            "command": "train",
+            "argv": sys.argv[1:],
+            "config": config.to_dict(),
+            "seed": trainer.seed,
+            "stop_reason": reason,
+            "trials": trainer.trial,
+            "total_steps": trainer.total_steps,
+            "train_wall_s": round(trainer.wall_s, 3),
+            "env_steps_per_s": round(steps_per_s, 1),
+            "final_moving_rms_gap": trainer.logs[-1].moving_gap if trainer.logs else None,
+            "files": {
+                "model": "model.pt",
+                "log": "training.csv",
+                "curve": "training_curve.png",
+                "checkpoint": "checkpoint.npz",
+            },
+            "provenance": provenance(),
+        },
+    )
+    print(
+        f"trained {trainer.trial} trials ({trainer.total_steps} steps, {steps_per_s:.0f} steps/s) "
+        f"in {time.perf_counter() - start:.1f} s: {reason}; moving RMS gap "
+        f"{trainer.logs[-1].moving_gap:.4f} -> {out / 'model.pt'}"
     )
     return 0
 

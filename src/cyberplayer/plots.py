@@ -274,3 +274,48 @@ def plot_graph(
         ax.set_title(title)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def plot_training_curve(
+    rms_vt: Sequence[Sequence[float]],
+    rms_cp: Sequence[Sequence[float]],
+    path: str | os.PathLike[str],
+    *,
+    title: str | None = None,
+    window: int = 20,
+) -> Path:
+    """The training curve of paper Figure 2.
+
+    For every training trial, the RMS position error between the target VT and each of
+    its neighbours (blue) and between the CP and the same neighbour (red), with moving
+    averages over ``window`` trials of their per-trial means.
+
+    Parameters
+    ----------
+    rms_vt, rms_cp : sequence of sequences of float
+        Per trial, one value per real neighbour of the target (lengths may vary).
+    """
+    if len(rms_vt) != len(rms_cp) or not len(rms_vt):
+        raise ValueError("need the same, non-zero number of trials for the VT and the CP")
+    fig = Figure(figsize=(_WIDTH_IN, _HEIGHT_IN))
+    ax = fig.add_subplot(1, 1, 1)
+    for vals, colour, label in ((rms_vt, "tab:blue", "VT vs neighbour"),
+                                (rms_cp, "tab:red", "CP vs neighbour")):  # fmt: skip
+        xs = [k for k, v in enumerate(vals) for _ in v]
+        ys = [y for v in vals for y in v]
+        ax.scatter(xs, ys, s=4, color=colour, alpha=0.35, linewidths=0, label=label)
+        means = np.array([np.mean(v) if len(v) else np.nan for v in vals])
+        w = max(1, min(window, means.size))
+        kernel = np.ones(w) / w
+        smooth = np.convolve(np.nan_to_num(means), kernel, mode="valid")
+        ax.plot(np.arange(w - 1, means.size), smooth, color=colour, lw=2,
+                label=f"{label.split()[0]} mean ({w}-trial moving average)")  # fmt: skip
+    ax.set_xlabel("trial")
+    ax.set_ylabel("RMS position error")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8, ncol=2)
+    if title:
+        ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -200,7 +200,9 @@ PRESETS: dict[str, DQNConfig] = {
 def preset(name: str, **overrides: Any) -> DQNConfig:
     """A named preset, with field overrides."""
     if name not in PRESETS:
-        raise CyberplayerError(f"unknown training preset {name!r}; choose one of {', '.join(PRESETS)}")
+        raise CyberplayerError(
+            f"unknown training preset {name!r}; choose one of {', '.join(PRESETS)}"
+        )
     try:
         return replace(PRESETS[name], **overrides)
     except TypeError as exc:
@@ -272,8 +274,9 @@ class DQNTrainer:
         Root seed: network initialisation, exploration, replay sampling and trials.
     """
 
-    def __init__(self, config: DQNConfig, seed: int = 0):
+    def __init__(self, config: DQNConfig, seed: int = 0, backend: str = "numpy"):
         self.config = config
+        self.backend = backend
         self.seed = int(seed)
         N = config.max_neighbours
         self.n_inputs = observation_size(N)
@@ -282,7 +285,14 @@ class DQNTrainer:
         init_ss, self._rng_ss = root.spawn(2)
         self.rng = np.random.default_rng(self._rng_ss)
         self.scaling = input_scaling(config.input_scaling, N)
-        self.learner = FastQLearner(
+        if backend not in ("numpy", "torch"):
+            raise CyberplayerError(f"unknown backend {backend!r}; choose numpy or torch")
+        learner_cls: Any = FastQLearner
+        if backend == "torch":
+            from .torch_learner import TorchQLearner
+
+            learner_cls = TorchQLearner
+        self.learner = learner_cls(
             self.sizes,
             init_params(self.sizes, np.random.default_rng(init_ss)),
             gamma=config.gamma,
@@ -314,7 +324,10 @@ class DQNTrainer:
     # ----------------------------------------------------------------- policy
     def policy(self) -> MLPPolicy:
         """The current greedy network as a :class:`~cyberplayer.policy.MLPPolicy`."""
-        arrays = self.learner.online.copy_arrays()
+        if self.backend == "torch":
+            arrays = self.learner.flat_params()
+        else:
+            arrays = self.learner.online.copy_arrays()
         return MLPPolicy(
             weights=[a.astype(np.float64) for a in arrays[0::2]],
             biases=[a.astype(np.float64) for a in arrays[1::2]],
@@ -383,7 +396,10 @@ class DQNTrainer:
             if len(buf) >= max(cfg.learning_starts, cfg.batch_size):
                 b = buf.sample(cfg.batch_size, rng)
                 st = learner.update(b.obs, b.action, b.reward, b.next_obs, b.bootstrap)
-                if not (math.isfinite(st.loss) and math.isfinite(st.max_abs_q)) or st.max_abs_q > 1e4:
+                if (
+                    not (math.isfinite(st.loss) and math.isfinite(st.max_abs_q))
+                    or st.max_abs_q > 1e4
+                ):
                     raise TrainingDiverged(
                         f"training diverged at trial {self.trial} (step {k}): loss {st.loss:.3g}, "
                         f"max |Q| {st.max_abs_q:.3g}"
@@ -453,6 +469,8 @@ class DQNTrainer:
     # ----------------------------------------------------------------- state
     def state(self) -> dict[str, Any]:
         """Everything needed to continue exactly: arrays and a JSON-able header."""
+        if self.backend != "numpy":
+            raise CyberplayerError("checkpoints are implemented for the numpy backend only")
         header = {
             "format": "cyberplayer-dqn-checkpoint",
             "format_version": 1,

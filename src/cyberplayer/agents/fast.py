@@ -160,7 +160,9 @@ class FastQLearner:
         if loss not in LOSSES:
             raise ValueError(f"unknown loss {loss!r}; choose one of {', '.join(LOSSES)}")
         if optimizer not in OPTIMIZERS:
-            raise ValueError(f"unknown optimizer {optimizer!r}; choose one of {', '.join(OPTIMIZERS)}")
+            raise ValueError(
+                f"unknown optimizer {optimizer!r}; choose one of {', '.join(OPTIMIZERS)}"
+            )
         self.sizes = [int(s) for s in sizes]
         n_in, n_out = self.sizes[0], self.sizes[-1]
         self.online = FlatParams(self.sizes, init)
@@ -177,11 +179,21 @@ class FastQLearner:
         self.double_dqn = bool(double_dqn)
         self.betas = adam_betas
         self.eps = adam_eps
-        self.in_offset = np.zeros(n_in, np.float32) if in_offset is None else np.asarray(in_offset, np.float32)
-        self.in_gain = np.ones(n_in, np.float32) if in_gain is None else np.asarray(in_gain, np.float32)
+        self.in_offset = (
+            np.zeros(n_in, np.float32) if in_offset is None else np.asarray(in_offset, np.float32)
+        )
+        self.in_gain = (
+            np.ones(n_in, np.float32) if in_gain is None else np.asarray(in_gain, np.float32)
+        )
         self.in_ymin = np.float32(in_ymin)
-        self.out_offset = np.zeros(n_out, np.float32) if out_offset is None else np.asarray(out_offset, np.float32)
-        self.out_gain = np.ones(n_out, np.float32) if out_gain is None else np.asarray(out_gain, np.float32)
+        self.out_offset = (
+            np.zeros(n_out, np.float32)
+            if out_offset is None
+            else np.asarray(out_offset, np.float32)
+        )
+        self.out_gain = (
+            np.ones(n_out, np.float32) if out_gain is None else np.asarray(out_gain, np.float32)
+        )
         self.out_ymin = np.float32(out_ymin)
 
     # ------------------------------------------------------------------ inference
@@ -306,6 +318,6 @@ class FastQLearner:
         self.online.flat[...] = st["online"]
         self.target.flat[...] = st["target"]
         self.m[...] = st["m"]
-        self.steps = int(st["steps"])  # type: ignore[arg-type]
+        self.steps = int(st["steps"])
         if self.v is not None:
             self.v[...] = st["v"]

@@ -18,6 +18,7 @@ Two implementations share one flat parameter layout (``W1, b1, W2, b2, ...``, we
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 
 import numpy as np
@@ -37,7 +38,7 @@ def layer_sizes(n_inputs: int, n_actions: int, hidden: Sequence[int] = HIDDEN) -
 def param_shapes(sizes: Sequence[int]) -> list[tuple[int, ...]]:
     """Shapes of ``W1, b1, W2, b2, ...`` in the flat layout."""
     out: list[tuple[int, ...]] = []
-    for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True):
+    for n_in, n_out in itertools.pairwise(sizes):
         out += [(n_out, n_in), (n_out,)]
     return out
 
@@ -47,7 +48,7 @@ def init_params(sizes: Sequence[int], rng: np.random.Generator) -> list[NDArray[
 
     Drawn from ``rng`` (not torch's global generator) so runs are reproducible.
     """
-    out = []
+    out: list[NDArray[np.float32]] = []
     for shape in param_shapes(sizes):
         fan_in = shape[1] if len(shape) == 2 else out[-1].shape[1]
         bound = 1.0 / np.sqrt(fan_in)
@@ -78,9 +79,7 @@ class QNetwork(nn.Module):
     def __init__(self, n_inputs: int, n_actions: int = 9, hidden: Sequence[int] = HIDDEN):
         super().__init__()
         sizes = layer_sizes(n_inputs, n_actions, hidden)
-        self.layers = nn.ModuleList(
-            nn.Linear(a, b) for a, b in zip(sizes[:-1], sizes[1:], strict=True)
-        )
+        self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in itertools.pairwise(sizes))
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
         """Network output for scaled inputs ``z`` of shape ``(batch, n_inputs)``."""
@@ -92,7 +91,7 @@ class QNetwork(nn.Module):
 
     def set_flat(self, params: Sequence[NDArray[np.floating]]) -> None:
         """Load parameters given in the flat layout ``W1, b1, W2, b2, ...``."""
-        tensors = [p for layer in self.layers for p in (layer.weight, layer.bias)]
+        tensors = list(self.parameters())  # W1, b1, W2, b2, ... (nn.Linear order)
         if len(tensors) != len(params):
             raise ValueError(f"expected {len(tensors)} parameter arrays, got {len(params)}")
         with torch.no_grad():
@@ -103,8 +102,4 @@ class QNetwork(nn.Module):
 
     def get_flat(self) -> list[NDArray[np.float32]]:
         """Parameters in the flat layout, as NumPy copies."""
-        return [
-            p.detach().cpu().numpy().astype(np.float32, copy=True)
-            for layer in self.layers
-            for p in (layer.weight, layer.bias)
-        ]
+        return [p.detach().cpu().numpy().astype(np.float32, copy=True) for p in self.parameters()]

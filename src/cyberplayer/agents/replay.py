@@ -97,10 +97,12 @@ class ReplayBuffer:
 
     def load_state(self, st: dict[str, NDArray[np.generic] | int]) -> None:
         """Restore :meth:`state`."""
-        n = int(st["size"])  # type: ignore[arg-type]
+        n = int(st["size"])
         if n > self.capacity:
-            raise ValueError(f"checkpoint holds {n} transitions, buffer capacity is {self.capacity}")
+            raise ValueError(
+                f"checkpoint holds {n} transitions, buffer capacity is {self.capacity}"
+            )
         for name in ("obs", "next_obs", "action", "reward", "bootstrap"):
             getattr(self, name)[:n] = st[name]
-        self.pos = int(st["pos"])  # type: ignore[arg-type]
+        self.pos = int(st["pos"])
         self.size = n

@@ -1,0 +1,150 @@
+"""Saved cyber-player models: ``model.pt`` (PyTorch) with its metadata inside.
+
+The file is ``torch.save`` of a plain dictionary (readable with ``torch.load(...,
+weights_only=True)``)::
+
+    {"format": "cyberplayer-dqn", "format_version": 1,
+     "state_dict": QNetwork.state_dict(),
+     "metadata": {"n_neighbours", "actions", "layer_sizes", "activation",
+                  "input_scaling": {"xoffset", "gain", "ymin"}, "preset", "config",
+                  "seed", "cyberplayer_version", ...}}
+
+:func:`load_policy` turns it into a :class:`~cyberplayer.policy.MLPPolicy`, the NumPy
+policy every consumer uses (validation, the environment, live play).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import CyberplayerError
+from ..policy import ACTIONS, MinMaxScaling, MLPPolicy, Policy
+
+FORMAT = "cyberplayer-dqn"
+
+
+def save_model(path: str | Path, policy: MLPPolicy, metadata: dict[str, Any]) -> Path:
+    """Write ``policy`` (weights, scaling) and ``metadata`` to ``path`` atomically."""
+    import torch
+
+    from .qnet import QNetwork
+
+    sizes = policy.layer_sizes
+    net = QNetwork(sizes[0], sizes[-1], sizes[1:-1])
+    net.set_flat([a for pair in zip(policy.weights, policy.biases, strict=True) for a in pair])
+    meta = dict(metadata)
+    meta.setdefault("n_neighbours", policy.n_neighbours)
+    meta.setdefault("actions", np.asarray(policy.actions).tolist())
+    meta.setdefault("layer_sizes", list(sizes))
+    meta.setdefault("activation", "tanh")
+    if policy.input_scaling is not None:
+        meta["input_scaling"] = policy.input_scaling.to_dict()
+    payload = {
+        "format": FORMAT,
+        "format_version": 1,
+        "state_dict": net.state_dict(),
+        "metadata": meta,
+    }
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            torch.save(payload, fh)
+        os.chmod(tmp, 0o644)  # mkstemp makes it private; a model is an ordinary result file
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_policy(
+    path: str | Path,
+    *,
+    n_neighbours: int | None = None,
+) -> Policy:
+    """Load a cyber-player policy from a file.
+
+    Parameters
+    ----------
+    path : path
+        A ``model.pt`` written by ``cyberplayer train`` (or :func:`save_model`), or the
+        authors' MATLAB network (``.mat``, via :func:`cyberplayer.interop.load_matlab_qnet`).
+    n_neighbours : int, optional
+        Refuse a model made for another number of neighbour slots.
+
+    Returns
+    -------
+    Policy
+        With ``q_values(obs)`` and ``act(obs, rng=None, epsilon=0.0)``.
+
+    Raises
+    ------
+    CyberplayerError
+        Missing, corrupted or foreign file; a model for another ``N`` or another action set.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise CyberplayerError(f"model file {str(p)!r} not found")
+    if p.suffix.lower() == ".mat":
+        from ..interop import load_matlab_qnet
+
+        policy: Policy = load_matlab_qnet(p)
+    else:
+        policy = _load_torch(p)
+    if n_neighbours is not None and policy.n_neighbours != n_neighbours:
+        raise CyberplayerError(
+            f"{p}: model was trained for N = {policy.n_neighbours} neighbour slots, "
+            f"not N = {n_neighbours}"
+        )
+    return policy
+
+
+def _load_torch(p: Path) -> MLPPolicy:
+    import pickle
+    import zipfile
+
+    import torch
+
+    try:
+        payload = torch.load(p, map_location="cpu", weights_only=True)
+    except (RuntimeError, pickle.UnpicklingError, zipfile.BadZipFile, EOFError, ValueError) as exc:
+        reason = str(exc).splitlines()[0][:120] if str(exc) else type(exc).__name__
+        raise CyberplayerError(f"{p}: not a readable model file ({reason})") from None
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise CyberplayerError(f"{p}: not a cyberplayer model (no '{FORMAT}' format tag)")
+    meta = payload.get("metadata", {})
+    sd = payload.get("state_dict", {})
+    try:
+        actions = np.asarray(meta["actions"], dtype=float)
+        n = int(meta["n_neighbours"])
+        sizes = [int(s) for s in meta["layer_sizes"]]
+        scaling = meta.get("input_scaling")
+        n_layers = len(sizes) - 1
+        weights = [sd[f"layers.{k}.weight"].double().numpy() for k in range(n_layers)]
+        biases = [sd[f"layers.{k}.bias"].double().numpy() for k in range(n_layers)]
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise CyberplayerError(
+            f"{p}: model file is incomplete ({exc!r} missing or malformed)"
+        ) from None
+    if actions.shape != ACTIONS.shape or not np.allclose(actions, ACTIONS):
+        raise CyberplayerError(
+            f"{p}: model uses the action set {actions.tolist()}, "
+            f"this version uses {ACTIONS.tolist()}"
+        )
+    if meta.get("activation", "tanh") != "tanh":
+        raise CyberplayerError(f"{p}: unsupported activation {meta.get('activation')!r}")
+    return MLPPolicy(
+        weights=weights,
+        biases=biases,
+        n_neighbours=n,
+        actions=actions,
+        input_scaling=MinMaxScaling(**scaling) if scaling else None,
+        name=str(meta.get("name", f"cyberplayer-dqn:{p.name}")),
+        metadata=dict(meta),
+    )

@@ -1,0 +1,259 @@
+"""Deep-Q learning: the NumPy kernel against PyTorch autograd, TD targets, replay,
+training improvement, determinism, checkpoint/resume, divergence, saved models."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+import cyberplayer
+from cyberplayer.agents import DQNTrainer, TrainingDiverged, preset
+from cyberplayer.agents.fast import FastQLearner
+from cyberplayer.agents.model_io import load_policy, save_model
+from cyberplayer.agents.qnet import QNetwork, init_params, layer_sizes
+from cyberplayer.agents.replay import ReplayBuffer
+from cyberplayer.agents.torch_learner import TorchQLearner
+from cyberplayer.envs.mirror_game import VectorMirrorGame
+from cyberplayer.errors import CyberplayerError
+
+SIZES = layer_sizes(12, 9)
+
+
+def _batch(rng, B=32):
+    return (
+        rng.normal(0, 0.4, (B, 12)).astype(np.float32),
+        rng.integers(0, 9, B),
+        -rng.random(B).astype(np.float32) * 0.1,
+        rng.normal(0, 0.4, (B, 12)).astype(np.float32),
+        np.ones(B, np.float32),
+    )
+
+
+SCALE = {
+    "in_offset": np.linspace(-0.2, 0.2, 12),
+    "in_gain": np.linspace(1.0, 3.0, 12),
+    "in_ymin": -1.0,
+    "out_offset": np.linspace(0.0, 0.2, 9),
+    "out_gain": np.linspace(2.0, 2.9, 9),
+    "out_ymin": -1.0,
+}
+
+
+@pytest.mark.parametrize("loss", ["mse", "huber", "mse_all"])
+@pytest.mark.parametrize("double", [False, True])
+@pytest.mark.parametrize("scaled", [False, True])
+def test_numpy_gradient_equals_torch_autograd(loss, double, scaled):
+    rng = np.random.default_rng(0)
+    init = init_params(SIZES, rng)
+    kw = SCALE if scaled else {}
+    fast = FastQLearner(SIZES, init, loss=loss, double_dqn=double, optimizer="sgd", lr=0.1, **kw)
+    ref = TorchQLearner(SIZES, init, loss=loss, double_dqn=double, optimizer="sgd", lr=0.1, **kw)
+    # Make online and target differ so the TD target depends on both.
+    fast.online.flat[:] += 0.01
+    ref.online.set_flat(fast.online.copy_arrays())
+    obs, act, rew, nxt, boot = _batch(rng)
+    y = fast.td_targets(rew, nxt, boot)
+    fast.gradient(obs, act, y)
+    # Reference gradient by autograd on the same loss.
+    ref.opt.zero_grad()
+    st = ref.update(obs, act, rew, nxt, boot)  # also steps, but grads stay in .grad
+    grads = [p.grad.numpy() for p in ref.online.parameters()]
+    for g_fast, g_ref in zip(fast.grad.views, grads, strict=True):
+        np.testing.assert_allclose(g_fast, g_ref, rtol=2e-4, atol=1e-7)
+    assert np.isfinite(st.loss)
+
+
+@pytest.mark.parametrize(("optimizer", "momentum"), [("sgd", 0.95), ("adam", 0.0)])
+def test_numpy_updates_track_torch_optim(optimizer, momentum):
+    rng = np.random.default_rng(1)
+    init = init_params(SIZES, rng)
+    kw = {"optimizer": optimizer, "momentum": momentum, "lr": 1e-3, "loss": "huber"}
+    fast = FastQLearner(SIZES, init, **kw)
+    ref = TorchQLearner(SIZES, init, **kw)
+    for k in range(20):
+        b = _batch(rng)
+        fast.update(*b)
+        ref.update(*b)
+        if k % 7 == 6:
+            fast.sync_target()
+            ref.sync_target()
+    for a, b in zip(fast.online.copy_arrays(), ref.flat_params(), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-3, atol=2e-6)
+
+
+def test_td_target_on_hand_made_batch():
+    # A network whose output is its last bias only: Q_target(x', .) = [0, 1, ..., 8] / 10.
+    init = [
+        np.zeros(s, np.float32)
+        for s in [(100, 12), (100,), (50, 100), (50,), (50, 50), (50,), (9, 50), (9,)]
+    ]
+    init[-1] = np.arange(9, dtype=np.float32) / 10
+    lr = FastQLearner(SIZES, init, gamma=0.95)
+    r = np.array([-0.1, -0.2], np.float32)
+    y = lr.td_targets(r, np.zeros((2, 12), np.float32), np.array([1.0, 0.0], np.float32))
+    np.testing.assert_allclose(y, [-0.1 + 0.95 * 0.8, -0.2], rtol=1e-6)
+
+
+def test_matlab_momentum_semantics():
+    # traingdm: dX = mc dX + lr (1 - mc) g  ==  torch SGD with lr (1 - mc).
+    cfg = preset("paper")
+    assert cfg.torch_lr == pytest.approx(0.1 * 0.05)
+
+
+def test_replay_buffer_is_circular_and_uniform():
+    buf = ReplayBuffer(100, 2)
+    for k in range(250):
+        buf.add(np.full(2, k), k % 9, -k, np.full(2, k + 1))
+    assert len(buf) == 100
+    assert set(buf.obs[:, 0].astype(int)) == set(range(150, 250))
+    rng = np.random.default_rng(0)
+    counts = np.zeros(100)
+    for _ in range(200):
+        b = buf.sample(32, rng)
+        assert b.obs.dtype == np.float32 and b.obs.shape == (32, 2)
+        np.testing.assert_array_equal(b.next_obs[:, 0], b.obs[:, 0] + 1)
+        np.testing.assert_array_equal(b.reward, -b.obs[:, 0])
+        counts[(b.obs[:, 0] - 150).astype(int)] += 1
+    # 6400 draws over 100 slots: every slot drawn, none far more than expected.
+    assert counts.min() > 20 and counts.max() < 120
+    other = ReplayBuffer(100, 2)
+    other.load_state(buf.state())
+    np.testing.assert_array_equal(other.obs, buf.obs)
+    assert other.pos == buf.pos
+    with pytest.raises(ValueError, match="empty"):
+        ReplayBuffer(3, 2).sample(1, rng)
+
+
+SHORT = {"trial_s": 3.0, "learning_starts": 64, "buffer_size": 5000, "checkpoint_every": 2}
+
+
+def _flat(tr):
+    return np.concatenate([a.ravel() for a in tr.learner.online.copy_arrays()])
+
+
+def test_same_seed_same_training_and_resume_is_exact(tmp_path):
+    cfg = preset("default", **SHORT)
+    a = DQNTrainer(cfg, seed=3)
+    a.train(max_trials=4)
+    b = DQNTrainer(cfg, seed=3)
+    b.train(max_trials=4)
+    np.testing.assert_array_equal(_flat(a), _flat(b))
+    c = DQNTrainer(cfg, seed=4)
+    c.train(max_trials=4)
+    assert not np.array_equal(_flat(a), _flat(c))
+    # Stop after 2 trials, checkpoint, resume in a fresh trainer, finish: identical.
+    d = DQNTrainer(cfg, seed=3)
+    d.train(max_trials=2)
+    d.save_checkpoint(tmp_path / "ck.npz")
+    e = DQNTrainer.from_checkpoint(tmp_path / "ck.npz", cfg)
+    e.train(max_trials=4)
+    np.testing.assert_array_equal(_flat(a), _flat(e))
+    assert [lg.rms_gap for lg in a.logs] == [lg.rms_gap for lg in e.logs]
+    assert e.total_steps == a.total_steps and e.epsilon == a.epsilon
+
+
+def test_checkpoint_from_another_configuration_is_refused(tmp_path):
+    cfg = preset("default", **SHORT)
+    tr = DQNTrainer(cfg, seed=0)
+    tr.train(max_trials=1)
+    tr.save_checkpoint(tmp_path / "ck.npz")
+    with pytest.raises(CyberplayerError, match="another configuration"):
+        DQNTrainer.from_checkpoint(tmp_path / "ck.npz", preset("paper", **SHORT))
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"garbage")
+    with pytest.raises(CyberplayerError, match="not a readable training checkpoint"):
+        DQNTrainer.from_checkpoint(bad)
+
+
+def test_divergence_is_detected_with_trial_number():
+    cfg = preset("default", **SHORT, optimizer="sgd", lr=1e4, loss="mse")
+    tr = DQNTrainer(cfg, seed=0)
+    with pytest.raises(TrainingDiverged, match=r"diverged at trial \d+"):
+        tr.train(max_trials=5)
+
+
+def _greedy_tracking_error(policy, seeds=(101, 102, 103, 104)):
+    g = VectorMirrorGame(len(seeds), max_neighbours=3, group="training", duration_s=15.0)
+    obs, _ = g.reset(seed=list(seeds))
+    total = 0.0
+    while g.steps_left > 0:
+        obs, r = g.step_unchecked(np.argmax(policy.q_values(obs), axis=1))
+        total += r.sum()
+    return -total / len(seeds)
+
+
+def test_short_training_measurably_improves_the_cp():
+    cfg = preset("default", learning_starts=500)
+    tr = DQNTrainer(cfg, seed=0)
+    before = _greedy_tracking_error(tr.policy())
+    tr.train(max_trials=40)
+    after = _greedy_tracking_error(tr.policy())
+    # Accumulated reward cost of the greedy CP against VT4 over held-out trials.
+    assert after < 0.5 * before, (before, after)
+    first = np.mean([lg.rms_gap for lg in tr.logs[:5]])
+    last = np.mean([lg.rms_gap for lg in tr.logs[-10:]])
+    assert last < 0.6 * first, (first, last)
+
+
+def test_model_roundtrip_and_bad_model_files(tmp_path):
+    cfg = preset("default", **SHORT)
+    tr = DQNTrainer(cfg, seed=0)
+    tr.train(max_trials=2)
+    pol = tr.policy()
+    path = save_model(tmp_path / "model.pt", pol, tr.metadata())
+    loaded = cyberplayer.load_policy(path)
+    obs = np.random.default_rng(0).normal(0, 0.3, (50, 12))
+    np.testing.assert_allclose(loaded.q_values(obs), pol.q_values(obs), rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(loaded.q_values(obs), tr.learner.q_values(obs), rtol=1e-4, atol=1e-5)
+    assert loaded.describe()["metadata"]["preset"] == "default"
+    with pytest.raises(CyberplayerError, match="N = 3"):
+        load_policy(path, n_neighbours=4)
+    with pytest.raises(CyberplayerError, match="expects 4N = 12"):
+        loaded.q_values(np.zeros((1, 8)))
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"\x00not a model")
+    with pytest.raises(CyberplayerError, match="not a readable model file"):
+        load_policy(junk)
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"weights": torch.zeros(3)}, foreign)
+    with pytest.raises(CyberplayerError, match="not a cyberplayer model"):
+        load_policy(foreign)
+    other_actions = dict(tr.metadata(), actions=[-1.0, 0.0, 1.0] * 3)
+    odd = save_model(tmp_path / "odd.pt", pol, other_actions)
+    with pytest.raises(CyberplayerError, match="action set"):
+        load_policy(odd)
+    with pytest.raises(CyberplayerError, match="not found"):
+        load_policy(tmp_path / "missing.pt")
+
+
+def test_qnetwork_matches_flat_layout():
+    rng = np.random.default_rng(0)
+    init = init_params(SIZES, rng)
+    net = QNetwork(12, 9)
+    net.set_flat(init)
+    for a, b in zip(net.get_flat(), init, strict=True):
+        np.testing.assert_array_equal(a, b)
+    z = rng.normal(size=(4, 12)).astype(np.float32)
+    fast = FastQLearner(SIZES, init)
+    np.testing.assert_allclose(
+        net(torch.from_numpy(z)).detach().numpy(), fast.q_values(z), rtol=1e-5, atol=1e-6
+    )
+
+
+def test_config_validation():
+    with pytest.raises(CyberplayerError, match="max_neighbours"):
+        preset("default", max_neighbours=0)
+    with pytest.raises(CyberplayerError, match="unknown training preset"):
+        preset("fastest")
+    with pytest.raises(CyberplayerError, match="gamma"):
+        preset("default", gamma=1.5)
+    cfg = preset("paper")
+    assert dataclasses.asdict(cfg)["buffer_size"] == 200_000
+    assert (cfg.batch_size, cfg.target_update, cfg.gamma) == (32, 150, 0.95)
+    assert (cfg.epsilon_start, cfg.epsilon_decay, cfg.epsilon_min, cfg.trial_s) == (
+        1.0,
+        0.9,
+        0.1,
+        15.0,
+    )
