@@ -34,7 +34,7 @@ def load_policy(path: str | os.PathLike[str], *, n_neighbours: int | None = None
     """
     from .agents.model_io import load_policy as _load
 
-    return _load(path, n_neighbours=n_neighbours)
+    return _load(Path(path), n_neighbours=n_neighbours)
 
 
 def pretrained_policy_path() -> Path:

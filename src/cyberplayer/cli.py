@@ -20,6 +20,7 @@ from . import __version__
 from .errors import CyberplayerError
 
 if TYPE_CHECKING:
+    from .policy import Policy
     from .presets import VirtualTrainerSpec
     from .signature import Signature
 
@@ -158,6 +159,53 @@ def _build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--force", action="store_true", help="replace an existing --out")
     tr.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     tr.set_defaults(func=_cmd_train)
+
+    va = sub.add_parser(
+        "validate",
+        help="validate a cyber player against the VT it emulates (paper section 4.2)",
+        description="The paper's validation protocol: group VT5, VT6, VT7, VT4 (target VT4), a "
+        "new random graph per trial, CP in shadow mode with 10%% random actions. Writes "
+        "metrics.csv, summary.json, report.md, boxplots.png, sample_trial.png and "
+        "velocity_distributions.png to --out.",
+    )
+    _add_group_options(va)
+    va.add_argument(
+        "--model",
+        type=Path,
+        default=None,
+        help="model.pt of cyberplayer train (default: the pretrained CP shipped in the package)",
+    )
+    va.add_argument(
+        "--matlab-qnet",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="validate the authors' MATLAB network (Q_nn_1500trials.mat) instead",
+    )
+    va.add_argument("--trials", type=_positive_int, default=60, help="trials (default 60)")
+    va.add_argument(
+        "--duration", type=_positive_float, default=60.0, help="trial length, s (default 60)"
+    )
+    va.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
+    va.add_argument(
+        "--mode", default="shadow", help="shadow (paper) or closed_loop (default shadow)"
+    )
+    va.add_argument(
+        "--epsilon",
+        type=float,
+        default=0.1,
+        help="probability of a random CP action (default 0.1, as the original)",
+    )
+    va.add_argument("--greedy", action="store_true", help="no random actions (same as --epsilon 0)")
+    va.add_argument(
+        "--max-neighbours",
+        type=_positive_int,
+        default=None,
+        help="refuse a model made for another number of neighbour slots",
+    )
+    va.add_argument("--out", type=Path, required=True, help="output folder (must not exist)")
+    va.add_argument("--force", action="store_true", help="replace --out if it exists")
+    va.set_defaults(func=_cmd_validate)
     return parser
 
 
@@ -436,6 +484,67 @@ def _cmd_train(args: argparse.Namespace) -> int:
         f"in {time.perf_counter() - start:.1f} s: {reason}; moving RMS gap "
         f"{trainer.logs[-1].moving_gap:.4f} -> {out / 'model.pt'}"
     )
+    return 0
+
+
+def _load_cp(args: argparse.Namespace) -> tuple[Policy, dict[str, object]]:
+    """The policy named by --model / --matlab-qnet (default: the shipped pretrained CP)."""
+    from . import load_policy, pretrained_policy_path
+
+    if args.model is not None and args.matlab_qnet is not None:
+        raise CyberplayerError("give either --model or --matlab-qnet, not both")
+    if args.matlab_qnet is not None:
+        if not args.matlab_qnet.is_file():
+            raise CyberplayerError(f"MATLAB network {str(args.matlab_qnet)!r} not found")
+        from .interop import load_matlab_qnet
+
+        policy: Policy = load_matlab_qnet(args.matlab_qnet)
+        source = str(args.matlab_qnet)
+    else:
+        path = args.model if args.model is not None else pretrained_policy_path()
+        policy = load_policy(path, n_neighbours=args.max_neighbours)
+        source = str(path)
+    if args.max_neighbours is not None and policy.n_neighbours != args.max_neighbours:
+        raise CyberplayerError(
+            f"{source}: model has N = {policy.n_neighbours} neighbour slots, "
+            f"not {args.max_neighbours}"
+        )
+    info = {k: v for k, v in policy.describe().items() if k not in ("weights", "biases")}
+    info["source"] = source
+    info.setdefault("name", getattr(policy, "name", "cp"))
+    return policy, info
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from .io import atomic_output_dir
+    from .report import write_validation
+    from .validation import ValidationConfig, validate
+
+    policy, info = _load_cp(args)
+    agents = _resolve_group(args)
+    if args.topology not in ("random", "complete", "ring", "path", "star", "erdos-renyi", "custom"):
+        raise CyberplayerError(f"unknown topology {args.topology!r}")
+    cfg = ValidationConfig(
+        n_trials=args.trials,
+        duration_s=args.duration,
+        seed=args.seed,
+        epsilon=0.0 if args.greedy else args.epsilon,
+        mode=args.mode,
+        topology=args.topology,
+        group=args.preset,
+    )
+    with atomic_output_dir(args.out, force=args.force) as tmp:
+        res = validate(policy, cfg, members=agents)
+        write_validation(res, tmp, policy_info=info, extra={"argv": sys.argv[1:]})
+    s = res.summary
+    print(
+        f"validated {info['name']} over {cfg.n_trials} trials of {cfg.duration_s:g} s in "
+        f"{res.wall_time_s:.2f} s: RMS CP {s['rms']['cp']['mean']:.4f} vs "
+        f"{res.names[res.target]} {s['rms']['target']['mean']:.4f}, "
+        f"K {s['max_xcov']['cp']['mean']:.3f}, "
+        f"group sync {s['group_sync']['cp']['mean']:.3f} -> {args.out}"
+    )
+    print(f"wall_time_s: {res.wall_time_s:.3f}")
     return 0
 
 

@@ -319,3 +319,78 @@ def plot_training_curve(
         ax.set_title(title, fontsize=10)
     fig.tight_layout()
     return _save(fig, path)
+
+
+_METRIC_LABELS = {
+    "phase_error": "relative phase error (rad)",
+    "rms": "RMS position error",
+    "time_lag": "time lag (s)",
+    "max_xcov": "max cross-covariance K",
+    "group_sync": "group synchronisation (Eq. 5)",
+    "dyadic_sync": "dyadic synchronisation",
+    "velocity_emd": "velocity EMD to VT4",
+}
+
+
+def plot_metric_boxplots(
+    table: dict[str, dict[str, NDArray[np.float64]]],
+    path: str | os.PathLike[str],
+    *,
+    names: Sequence[str] = ("phase_error", "rms", "time_lag", "max_xcov", "group_sync"),
+    labels: tuple[str, str] = ("CP", "VT4"),
+    p_values: dict[str, float | None] | None = None,
+    title: str | None = None,
+) -> Path:
+    """Boxplots of per-trial metrics, CP against the target (paper Figure 4).
+
+    Parameters
+    ----------
+    table : dict
+        ``{"cp": {metric: (trials,)}, "target": {metric: (trials,)}}``.
+    p_values : dict, optional
+        Wilcoxon p per metric, printed above each panel.
+    """
+    fig = Figure(figsize=(2.3 * len(names), 3.4))
+    for i, name in enumerate(names):
+        ax = fig.add_subplot(1, len(names), i + 1)
+        data = [np.asarray(table[k][name], float) for k in ("cp", "target")]
+        data = [d[np.isfinite(d)] for d in data]
+        ax.boxplot(data, tick_labels=list(labels), widths=0.6)
+        ax.set_title(_METRIC_LABELS.get(name, name), fontsize=8)
+        if p_values and p_values.get(name) is not None:
+            ax.text(0.5, 0.98, f"p = {p_values[name]:.3f}", transform=ax.transAxes,
+                    ha="center", va="top", fontsize=8)  # fmt: skip
+        ax.grid(alpha=0.3, axis="y")
+        ax.tick_params(labelsize=8)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_velocity_distributions(
+    v_cp: ArrayLike,
+    v_target: ArrayLike,
+    path: str | os.PathLike[str],
+    *,
+    labels: tuple[str, str] = ("CP", "VT4"),
+    title: str | None = None,
+    bins: int = 80,
+) -> Path:
+    """Histograms (densities) of the CP's and the target's velocities over all trials."""
+    a = np.asarray(v_cp, float).ravel()
+    b = np.asarray(v_target, float).ravel()
+    lim = float(np.percentile(np.abs(np.concatenate([a, b])), 99.5)) or 1.0
+    edges = np.linspace(-lim, lim, bins + 1).tolist()
+    fig = Figure(figsize=(6.0, 3.6))
+    ax = fig.add_subplot(1, 1, 1)
+    ax.hist(b, bins=edges, density=True, alpha=0.5, color="tab:blue", label=labels[1])
+    ax.hist(a, bins=edges, density=True, histtype="step", lw=1.8, color="tab:red", label=labels[0])
+    ax.set_xlabel("velocity (units/s)")
+    ax.set_ylabel("density")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    if title:
+        ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -599,6 +599,15 @@ class VectorMirrorGame:
             return self._x, self._X[self._k]
         return self._x, self._xg
 
+    def velocities(self) -> tuple[FloatArray, FloatArray]:
+        """Current velocities: the CP's ``(B,)`` and every VT's ``(B, n)``.
+
+        See :meth:`positions` for closed-loop mode.
+        """
+        if self._setup.mode == "shadow":
+            return self._v, self._V[self._k]
+        return self._v, self._vg
+
     @property
     def target_neighbours(self) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
         """Slot indices ``(B, N)`` of the target's neighbours and the real-slot mask."""

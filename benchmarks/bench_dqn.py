@@ -1,0 +1,114 @@
+"""DQN training throughput and CP decision latency.
+
+Throughput: environment steps per second *including* one batch-32 gradient update per
+step, with the paper's network (4N=12 -> 100 -> 50 -> 50 -> 9, tanh) and hyper-parameters
+(buffer 200,000, batch 32, target refresh 150, discount 0.95), on the same environment
+(``cyberplayer/MirrorGame-v0``, shadow mode, 15 s trials, training group), one torch/BLAS
+thread. Three implementations, measured in the same run:
+
+- Stable-Baselines3's DQN (``stable-baselines3`` is a benchmark extra, not a dependency);
+- a plain PyTorch loop (this package's ``torch`` backend: QNetwork + torch.optim + autograd);
+- this package's default NumPy kernel (``cyberplayer train``).
+
+Latency: one greedy decision (``policy.act`` on a batch of one) for N = 1..256 neighbour
+slots, to check the paper's O(N) claim.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+from threadpoolctl import threadpool_limits
+
+from cyberplayer.agents import DQNTrainer, preset
+from cyberplayer.agents.qnet import init_params, layer_sizes
+from cyberplayer.policy import MLPPolicy
+
+
+def _ours(backend: str, trials: int) -> float:
+    cfg = preset("paper", learning_starts=32)
+    tr = DQNTrainer(cfg, seed=0, backend=backend)
+    tr.run_trial()  # warm-up (JIT, caches)
+    t0 = time.perf_counter()
+    steps0 = tr.total_steps
+    for _ in range(trials):
+        tr.run_trial()
+    return (tr.total_steps - steps0) / (time.perf_counter() - t0)
+
+
+def _sb3(steps: int) -> float | None:
+    try:
+        from stable_baselines3 import DQN
+    except ImportError:
+        return None
+    import gymnasium as gym
+
+    import cyberplayer  # noqa: F401  (registers the env)
+
+    env = gym.make("cyberplayer/MirrorGame-v0", max_neighbours=3, mode="shadow")
+    model = DQN(
+        "MlpPolicy",
+        env,
+        learning_rate=0.1 * (1 - 0.95),
+        buffer_size=200_000,
+        learning_starts=32,
+        batch_size=32,
+        gamma=0.95,
+        train_freq=1,
+        gradient_steps=1,
+        target_update_interval=150,
+        exploration_fraction=0.5,
+        policy_kwargs={
+            "net_arch": [100, 50, 50],
+            "activation_fn": torch.nn.Tanh,
+            "optimizer_class": torch.optim.SGD,
+            "optimizer_kwargs": {"momentum": 0.95},
+        },
+        seed=0,
+        device="cpu",
+        verbose=0,
+    )
+    model.learn(total_timesteps=600)  # warm-up
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=steps, reset_num_timesteps=False)
+    return steps / (time.perf_counter() - t0)
+
+
+def _latency(n: int, reps: int) -> float:
+    sizes = layer_sizes(4 * n, 9)
+    arrays = init_params(sizes, np.random.default_rng(0))
+    pol = MLPPolicy(
+        weights=[a.astype(float) for a in arrays[0::2]],
+        biases=[a.astype(float) for a in arrays[1::2]],
+        n_neighbours=n,
+    )
+    obs = np.random.default_rng(1).normal(size=(1, 4 * n))
+    pol.act(obs)
+    times = np.empty(reps)
+    for k in range(reps):
+        t0 = time.perf_counter()
+        pol.act(obs)
+        times[k] = time.perf_counter() - t0
+    return float(np.median(times) * 1e6)
+
+
+def run(quick: bool = False) -> dict[str, float]:
+    torch.set_num_threads(1)
+    out: dict[str, float] = {}
+    with threadpool_limits(1):
+        sb3 = _sb3(1000 if quick else 5000)
+        plain = _ours("torch", 1 if quick else 4)
+        fast = _ours("numpy", 2 if quick else 10)
+        lat = {n: _latency(n, 300 if quick else 3000) for n in (1, 2, 4, 8, 16, 32, 64, 128, 256)}
+    out["dqn_numpy_env_steps_per_s"] = fast
+    out["dqn_plain_torch_env_steps_per_s"] = plain
+    out["dqn_numpy_vs_plain_torch"] = fast / plain
+    if sb3 is not None:
+        out["dqn_sb3_env_steps_per_s"] = sb3
+        out["dqn_numpy_vs_sb3"] = fast / sb3
+    for n, us in lat.items():
+        out[f"cp_decision_latency_us_N{n}"] = us
+    out["cp_latency_ratio_N256_vs_N1"] = lat[256] / lat[1]
+    return out

@@ -1,0 +1,325 @@
+"""Validation of a cyber player against the VT it emulates (paper section 4.2).
+
+Protocol (paper and REFERENCE.md): the validation group VT5, VT6, VT7, VT4 plays 60
+trials of 60 s, a new random graph per trial; the CP runs in *shadow* mode (it observes
+VT4's neighbours, nobody observes it) and still takes a random action with probability
+0.1, as the original did. For every trial, the CP and VT4 are each compared with the mean
+position of VT4's neighbours: relative phase error, RMS error, time lag and maximum
+cross-covariance K, group synchronisation (Eq. 5, the player with the three others), the
+dyadic index that the paper's reported numbers are (REFERENCE.md) and, beyond the paper,
+the distance between the velocity distributions of the CP and VT4.
+
+For that last metric the *target* row compares VT4 in trial k with VT4 in trial k + 1
+(cyclically): VT4's own trial-to-trial variability, the yardstick the CP's distance to VT4
+is tested against.
+
+In ``closed_loop`` mode the CP takes VT4's seat (its neighbours react to it); the VT4 row
+then comes from the same trials (same graphs and signatures) played by VT4 itself.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import metrics as M
+from .constants import DT, n_steps
+from .envs.mirror_game import MODES, VectorMirrorGame
+from .errors import CyberplayerError
+from .policy import Policy
+from .presets import VirtualTrainerSpec
+from .stats import paired_wilcoxon
+
+FloatArray = NDArray[np.float64]
+
+#: Metric names of ``summary.json`` (the first five are the paper's).
+METRICS: tuple[str, ...] = (
+    "phase_error",
+    "rms",
+    "time_lag",
+    "max_xcov",
+    "group_sync",
+    "dyadic_sync",
+    "velocity_emd",
+)
+PAPER_METRICS = METRICS[:5]
+
+#: Paper section 4.2 (60 trials of 60 s): mean, sd for CP and VT4, and W, p, effect size.
+PAPER_RESULTS: dict[str, dict[str, Any]] = {
+    "phase_error": {
+        "cp": (-5.127e-4, 0.032), "target": (-2.506e-4, 0.023),
+        "W": 732, "p": 0.753, "effect_size": -0.049,
+    },
+    "rms": {
+        "cp": (0.062, 0.018), "target": (0.054, 0.006),
+        "W": 606, "p": 0.171, "effect_size": -0.213,
+    },
+    "time_lag": {
+        "cp": (-0.021, 0.031), "target": (-0.034, 0.051),
+        "W": 469.5, "p": 0.096, "effect_size": -0.264,
+    },
+    "max_xcov": {
+        "cp": (0.881, 0.064), "target": (0.887, 0.024),
+        "W": 801, "p": 0.798, "effect_size": -0.040,
+    },
+    "group_sync": {
+        "cp": (0.821, 0.086), "target": (0.804, 0.046),
+        "W": 593, "p": 0.139, "effect_size": -0.230,
+    },
+}  # fmt: skip
+
+#: The minimum trial length: the 1.5 s cross-covariance window and a few oscillations.
+MIN_DURATION_S = 10.0
+
+
+@dataclass(frozen=True)
+class ValidationConfig:
+    """Options of a validation run.
+
+    Attributes
+    ----------
+    n_trials : int
+        Trials (paper: 60).
+    duration_s : float
+        Trial length, s (paper: 60).
+    seed : int
+        Root seed of graphs and signatures (trial ``k`` uses seed ``seed + k``) and of the
+        CP's random actions.
+    epsilon : float
+        Probability of a random CP action (the original: 0.1; 0 for greedy).
+    mode : str
+        ``"shadow"`` (paper) or ``"closed_loop"``.
+    topology : str
+        Graph per trial (paper: ``random``).
+    group : str
+        VT group preset (paper: ``validation``), unless explicit members are given.
+    """
+
+    n_trials: int = 60
+    duration_s: float = 60.0
+    seed: int = 0
+    epsilon: float = 0.1
+    mode: str = "shadow"
+    topology: str = "random"
+    group: str = "validation"
+
+    def __post_init__(self) -> None:
+        if self.n_trials < 2:
+            raise CyberplayerError(f"validation needs at least 2 trials, got {self.n_trials}")
+        if not self.duration_s >= MIN_DURATION_S:
+            raise CyberplayerError(
+                f"trials of {self.duration_s} s are too short for the lag and phase estimates "
+                f"(at least {MIN_DURATION_S:g} s)"
+            )
+        if not 0.0 <= self.epsilon <= 1.0:
+            raise CyberplayerError(f"epsilon must be in [0, 1], got {self.epsilon}")
+        if self.mode not in MODES:
+            raise CyberplayerError(f"unknown mode {self.mode!r}; choose one of {', '.join(MODES)}")
+
+
+@dataclass
+class ValidationResult:
+    """Trajectories, per-trial metrics and statistics of a validation run.
+
+    Attributes
+    ----------
+    t : ndarray (samples,)
+    cp_x, cp_v : ndarray (trials, samples)
+        The CP's position and velocity.
+    vt_x, vt_v : ndarray (trials, players, samples)
+        The VTs' (shadow world: VT4 playing); in closed loop also ``cl_vt_x``.
+    graphs : ndarray of bool (trials, players, players)
+    neighbours : list of tuple of int
+        VT4's neighbours per trial.
+    metrics : dict
+        ``{"cp": {name: (trials,)}, "target": {...}}`` plus ``degenerate`` flags.
+    summary : dict
+        Per metric: cp and target mean/sd/n, W, p, effect size (``summary.json``).
+    """
+
+    config: ValidationConfig
+    names: tuple[str, ...]
+    target: int
+    t: FloatArray
+    cp_x: FloatArray
+    cp_v: FloatArray
+    vt_x: FloatArray
+    vt_v: FloatArray
+    graphs: NDArray[np.bool_]
+    neighbours: list[tuple[int, ...]]
+    neighbour_mean: FloatArray
+    cp_neighbour_mean: FloatArray
+    metrics: dict[str, dict[str, FloatArray]] = field(default_factory=dict)
+    summary: dict[str, Any] = field(default_factory=dict)
+    wall_time_s: float = 0.0
+
+
+def _play(
+    policy: Policy,
+    cfg: ValidationConfig,
+    members: Sequence[VirtualTrainerSpec] | None,
+    mode: str,
+) -> tuple[VectorMirrorGame, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Run all trials at once; returns CP x, v (B, S), VT x, v (B, n, S), neighbour mean."""
+    game = VectorMirrorGame(
+        cfg.n_trials,
+        max_neighbours=policy.n_neighbours,
+        group=None if members is not None else cfg.group,
+        members=members,
+        topology=cfg.topology,
+        duration_s=cfg.duration_s,
+        mode=mode,
+    )
+    obs, _ = game.reset(seed=cfg.seed)
+    B, S, n = cfg.n_trials, game.n_samples, len(game.members)
+    cp_x = np.zeros((B, S))
+    cp_v = np.zeros((B, S))
+    vt_x = np.zeros((B, n, S))
+    vt_v = np.zeros((B, n, S))
+    rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 1]))
+    k = 0
+    while game.steps_left > 0:
+        a = policy.act(obs, rng=rng if cfg.epsilon > 0 else None, epsilon=cfg.epsilon)
+        obs, _ = game.step_unchecked(np.asarray(a, dtype=np.int64))
+        k += 1
+        x, X = game.positions()
+        v, V = game.velocities()
+        cp_x[:, k], vt_x[:, :, k] = x, X
+        cp_v[:, k], vt_v[:, :, k] = v, V
+    idx, mask = game.target_neighbours
+    W = mask / mask.sum(axis=1, keepdims=True)
+    nb = np.take_along_axis(vt_x, idx[:, :, None], axis=1)  # (B, N, S)
+    nb_mean = np.einsum("bjs,bj->bs", nb, W)
+    return game, cp_x, cp_v, vt_x, vt_v, nb_mean
+
+
+def validate(
+    policy: Policy,
+    config: ValidationConfig | None = None,
+    *,
+    members: Sequence[VirtualTrainerSpec] | None = None,
+    progress: bool = False,
+) -> ValidationResult:
+    """Validate ``policy`` against the target VT with the paper's protocol.
+
+    Parameters
+    ----------
+    policy : Policy
+        A trained CP (``cyberplayer.load_policy``) or the authors' network.
+    config : ValidationConfig
+    members : sequence of VirtualTrainerSpec, optional
+        The group (target last); default: ``config.group``.
+
+    Returns
+    -------
+    ValidationResult
+    """
+    cfg = config or ValidationConfig()
+    start = time.perf_counter()
+    game, cp_x, cp_v, vt_x, vt_v, nb_mean = _play(policy, cfg, members, "shadow")
+    tgt = game.target
+    cp_nb_mean = nb_mean
+    if cfg.mode == "closed_loop":
+        # The CP in VT4's seat; VT4's row comes from the shadow world of the same seeds.
+        _, cp_x, cp_v, _, _, cp_nb_mean = _play(policy, cfg, members, "closed_loop")
+    idx, mask = game.target_neighbours
+    neighbours = [tuple(int(j) for j in idx[b, mask[b]]) for b in range(cfg.n_trials)]
+    others = np.delete(vt_x, tgt, axis=1)
+    names = tuple(m.name for m in game.members)
+    # CP's velocity distribution vs VT4's in the same trial; VT4's own yardstick: VT4 in
+    # the next trial (cyclic).
+    m_cp = M.trial_metrics(cp_x, cp_v, cp_nb_mean, others, vt_v[:, tgt])
+    m_vt = M.trial_metrics(vt_x[:, tgt], vt_v[:, tgt], nb_mean, others,
+                           np.roll(vt_v[:, tgt], -1, axis=0))  # fmt: skip
+
+    def table(m: M.TrialMetrics) -> dict[str, FloatArray]:
+        return {
+            "phase_error": np.asarray(m.relative_phase_error, float),
+            "phase_error_plain": np.asarray(m.relative_phase_error_plain, float),
+            "rms": np.asarray(m.rms_error, float),
+            "time_lag": np.asarray(m.time_lag_s, float),
+            "max_xcov": np.asarray(m.max_cross_covariance, float),
+            "group_sync": np.asarray(m.group_synchronization, float),
+            "dyadic_sync": np.asarray(m.dyadic_synchronization, float),
+            "velocity_emd": np.asarray(m.velocity_emd, float),
+            "degenerate": np.asarray(m.degenerate, bool).astype(float),
+        }
+
+    res = ValidationResult(
+        config=cfg,
+        names=names,
+        target=tgt,
+        t=np.arange(game.n_samples, dtype=np.float64) * DT,
+        cp_x=cp_x,
+        cp_v=cp_v,
+        vt_x=vt_x,
+        vt_v=vt_v,
+        graphs=np.asarray(game.graphs).copy(),
+        neighbours=neighbours,
+        neighbour_mean=nb_mean,
+        cp_neighbour_mean=cp_nb_mean,
+        metrics={"cp": table(m_cp), "target": table(m_vt)},
+    )
+    res.summary = summarize(res.metrics)
+    res.wall_time_s = time.perf_counter() - start
+    return res
+
+
+def summarize(table: dict[str, dict[str, FloatArray]]) -> dict[str, Any]:
+    """Per metric: CP and target mean/sd/n after outlier removal, W, p and effect size.
+
+    Degenerate trials (either player without a well-defined phase) are left out of every
+    test and counted in ``n_degenerate``.
+    """
+    bad = (table["cp"]["degenerate"] > 0) | (table["target"]["degenerate"] > 0)
+    out: dict[str, Any] = {}
+    for name in METRICS:
+        cp = table["cp"][name][~bad]
+        tg = table["target"][name][~bad]
+        entry: dict[str, Any] = {"n_degenerate": int(bad.sum())}
+        if cp.size >= 2 and np.isfinite(cp).all() and np.isfinite(tg).all() and np.any(cp != tg):
+            w = paired_wilcoxon(cp, tg)
+            entry.update(
+                cp=asdict(w.cp), target=asdict(w.target), cp_all=asdict(w.cp_all),
+                target_all=asdict(w.target_all), W=w.W, p=w.p, effect_size=w.effect_size,
+                r_z=w.r_z, z=w.z, n_pairs=w.n, method=w.method,
+            )  # fmt: skip
+        else:
+
+            def plain(x: FloatArray) -> dict[str, Any]:
+                return {"mean": float(np.mean(x)) if x.size else None, "sd": None, "n": int(x.size)}
+
+            entry.update(cp=plain(cp), target=plain(tg), W=None, p=None, effect_size=None)
+        out[name] = entry
+    return out
+
+
+def acceptance(summary: dict[str, Any]) -> dict[str, bool]:
+    """The validation criteria of this project (issue "validation"), each True/False.
+
+    No significant CP-VT4 difference on the paper's five metrics (p > 0.05), CP RMS <= 0.075,
+    CP K >= 0.85, CP group synchronisation >= 0.75.
+    """
+    m = summary
+    checks = {
+        f"p>0.05:{k}": bool(m[k]["p"] is not None and m[k]["p"] > 0.05) for k in PAPER_METRICS
+    }
+    checks["cp_rms<=0.075"] = bool(m["rms"]["cp"]["mean"] <= 0.075)
+    checks["cp_K>=0.85"] = bool(m["max_xcov"]["cp"]["mean"] >= 0.85)
+    checks["cp_group_sync>=0.75"] = bool(m["group_sync"]["cp"]["mean"] >= 0.75)
+    return checks
+
+
+def check_duration(duration_s: float) -> int:
+    """Samples of a trial, refusing trials too short for the metrics."""
+    if not duration_s >= MIN_DURATION_S:
+        raise CyberplayerError(
+            f"trials of {duration_s} s are too short for the lag and phase estimates "
+            f"(at least {MIN_DURATION_S:g} s)"
+        )
+    return n_steps(duration_s)
