@@ -536,13 +536,18 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     with atomic_output_dir(args.out, force=args.force) as tmp:
         res = validate(policy, cfg, members=agents)
         write_validation(res, tmp, policy_info=info, extra={"argv": sys.argv[1:]})
-    s = res.summary
+
+    def mean(who: str, name: str) -> float:
+        return float(np.nanmean(res.metrics[who][name]))
+
+    n_bad = int(res.summary["rms"]["n_degenerate"])
     print(
         f"validated {info['name']} over {cfg.n_trials} trials of {cfg.duration_s:g} s in "
-        f"{res.wall_time_s:.2f} s: RMS CP {s['rms']['cp']['mean']:.4f} vs "
-        f"{res.names[res.target]} {s['rms']['target']['mean']:.4f}, "
-        f"K {s['max_xcov']['cp']['mean']:.3f}, "
-        f"group sync {s['group_sync']['cp']['mean']:.3f} -> {args.out}"
+        f"{res.wall_time_s:.2f} s: RMS CP {mean('cp', 'rms'):.4f} vs "
+        f"{res.names[res.target]} {mean('target', 'rms'):.4f}, K {mean('cp', 'max_xcov'):.3f}, "
+        f"group sync {mean('cp', 'group_sync'):.3f}"
+        + (f" ({n_bad} degenerate trials)" if n_bad else "")
+        + f" -> {args.out}"
     )
     print(f"wall_time_s: {res.wall_time_s:.3f}")
     return 0

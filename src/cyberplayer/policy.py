@@ -248,7 +248,9 @@ def build_observation(
     return obs[0] if single else obs
 
 
-def check_observation(obs: ArrayLike, n_neighbours: int) -> NDArray[np.float64]:
+def check_observation(
+    obs: ArrayLike, n_neighbours: int, signature_inputs: int = 0
+) -> NDArray[np.float64]:
     """Return ``obs`` as a float64 ``(batch, 4N)`` array, or raise a clear error.
 
     Parameters
@@ -257,6 +259,9 @@ def check_observation(obs: ArrayLike, n_neighbours: int) -> NDArray[np.float64]:
         Observations laid out as in :func:`build_observation`.
     n_neighbours : int
         Number of neighbour slots ``N`` the policy expects.
+    signature_inputs : int
+        Extra inputs after the ``4N`` neighbour values (the CP's own motor-signature
+        velocity for a signature-driven CP; 0 for the paper's CP).
 
     Raises
     ------
@@ -270,13 +275,14 @@ def check_observation(obs: ArrayLike, n_neighbours: int) -> NDArray[np.float64]:
     (1, 12)
     """
     arr = np.asarray(obs, dtype=np.float64)
-    size = 4 * n_neighbours
+    size = 4 * n_neighbours + signature_inputs
     if arr.ndim == 1:
         arr = arr.reshape(1, -1)
     if arr.ndim != 2 or arr.shape[1] != size:
         k = arr.shape[-1] if arr.ndim else 1
+        extra = f" + {signature_inputs} signature input(s)" if signature_inputs else ""
         raise CyberplayerError(
-            f"observation has {k} values but this policy expects 4N = {size} "
+            f"observation has {k} values but this policy expects 4N{extra} = {size} "
             f"(N = {n_neighbours} neighbours)"
             + ("" if arr.ndim <= 2 else f"; shape {arr.shape} has more than 2 axes")
         )
@@ -502,9 +508,12 @@ class MLPPolicy:
     output_scaling: MinMaxScaling | None = None
     name: str = "mlp"
     metadata: dict[str, Any] = field(default_factory=dict)
+    #: Extra inputs after the ``4N`` neighbour values: 1 for a signature-driven CP (its own
+    #: motor-signature velocity, beyond the paper), 0 for the paper's CP.
+    signature_inputs: int = 0
 
     def __post_init__(self) -> None:
-        size = observation_size(self.n_neighbours)
+        size = observation_size(self.n_neighbours) + int(self.signature_inputs)
         actions = _frozen_vector(self.actions, "actions")
         if len(self.weights) == 0 or len(self.weights) != len(self.biases):
             raise CyberplayerError(
@@ -565,7 +574,7 @@ class MLPPolicy:
         CyberplayerError
             When ``obs`` does not have ``4N`` values per row, or has NaN/inf values.
         """
-        h = check_observation(obs, self.n_neighbours)
+        h = check_observation(obs, self.n_neighbours, self.signature_inputs)
         if self.input_scaling is not None:
             h = self.input_scaling.apply(h)
         last = len(self.weights) - 1
@@ -592,7 +601,8 @@ class MLPPolicy:
             "kind": "MLPPolicy",
             "name": self.name,
             "n_neighbours": self.n_neighbours,
-            "observation_size": 4 * self.n_neighbours,
+            "observation_size": 4 * self.n_neighbours + self.signature_inputs,
+            "signature_inputs": self.signature_inputs,
             "actions": self.actions.tolist(),
             "layer_sizes": self.layer_sizes,
             "hidden_activation": "tanh",

@@ -155,5 +155,5 @@ def write_validation(
         res.cp_v, res.vt_v[:, tgt], out / "velocity_distributions.png",
         labels=("CP", res.names[tgt]),
         title=f"velocity distributions over {res.config.n_trials} trials "
-        f"(EMD CP-{res.names[tgt]} {res.summary['velocity_emd']['cp']['mean']:.3f})",
+        f"(mean EMD CP-{res.names[tgt]} {np.mean(res.metrics['cp']['velocity_emd']):.3f})",
     )  # fmt: skip

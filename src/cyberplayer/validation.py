@@ -174,6 +174,8 @@ def _play(
         topology=cfg.topology,
         duration_s=cfg.duration_s,
         mode=mode,
+        # A signature-driven CP carries its own draw of the target's motor signature.
+        cp_signature="independent" if getattr(policy, "signature_inputs", 0) else None,
     )
     obs, _ = game.reset(seed=cfg.seed)
     B, S, n = cfg.n_trials, game.n_samples, len(game.members)
@@ -306,12 +308,17 @@ def acceptance(summary: dict[str, Any]) -> dict[str, bool]:
     CP K >= 0.85, CP group synchronisation >= 0.75.
     """
     m = summary
+
+    def cp_mean(name: str) -> float:
+        value = m[name]["cp"]["mean"]
+        return float("nan") if value is None else float(value)
+
     checks = {
         f"p>0.05:{k}": bool(m[k]["p"] is not None and m[k]["p"] > 0.05) for k in PAPER_METRICS
     }
-    checks["cp_rms<=0.075"] = bool(m["rms"]["cp"]["mean"] <= 0.075)
-    checks["cp_K>=0.85"] = bool(m["max_xcov"]["cp"]["mean"] >= 0.85)
-    checks["cp_group_sync>=0.75"] = bool(m["group_sync"]["cp"]["mean"] >= 0.75)
+    checks["cp_rms<=0.075"] = bool(cp_mean("rms") <= 0.075)
+    checks["cp_K>=0.85"] = bool(cp_mean("max_xcov") >= 0.85)
+    checks["cp_group_sync>=0.75"] = bool(cp_mean("group_sync") >= 0.75)
     return checks
 
 

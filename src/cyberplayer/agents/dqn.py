@@ -8,7 +8,7 @@ is refreshed every 150 steps; epsilon is multiplied by 0.9 after every trial dow
 
 Training stops at the paper's termination criterion, ``|RMS_TP,i - RMS_CP,i| <= epsilon``
 for every real neighbour ``i`` of the target, here averaged over a moving window of
-trials (one trial's RMS values are noisy), or at a trial cap.
+trials (see :meth:`DQNTrainer.converged`), or at a trial cap.
 
 Presets (:data:`PRESETS`):
 
@@ -106,6 +106,11 @@ class DQNConfig:
         Trials between checkpoints.
     reward_weights : tuple
         ``(a, b, eta)`` of paper Eq. 1.
+    signature_input : bool
+        Beyond the paper: give the CP its own motor-signature velocity as one extra input
+        (the target's own signature during training; an independent draw from the
+        target's signature model in validation and play), so that it can carry the
+        target's individual variability instead of only the group's mean response.
     """
 
     preset: str = "default"
@@ -118,7 +123,7 @@ class DQNConfig:
     target_update: int = 150
     gamma: float = 0.95
     optimizer: str = "adam"
-    lr: float = 1e-3
+    lr: float = 1e-4
     momentum: float = 0.0
     matlab_momentum: bool = False
     loss: str = "huber"
@@ -135,6 +140,7 @@ class DQNConfig:
     checkpoint_every: int = 25
     reward_weights: tuple[float, float, float] = (0.7, 0.3, 1e-4)
     hidden: tuple[int, ...] = field(default=HIDDEN)
+    signature_input: bool = False
 
     def __post_init__(self) -> None:
         if self.max_neighbours < 1:
@@ -209,7 +215,7 @@ def preset(name: str, **overrides: Any) -> DQNConfig:
         raise CyberplayerError(str(exc)) from None
 
 
-def input_scaling(kind: str, n_neighbours: int) -> MinMaxScaling:
+def input_scaling(kind: str, n_neighbours: int, signature_inputs: int = 0) -> MinMaxScaling:
     """The observation scaling of a preset, for ``N`` neighbour slots.
 
     ``"unit"`` maps [0, 1] to [-1, 1] for every input (the published network's stored
@@ -217,11 +223,11 @@ def input_scaling(kind: str, n_neighbours: int) -> MinMaxScaling:
     input's natural range to [-1, 1]: positions [-0.5, 0.5], velocities [-2, 2], position
     errors [-1, 1], velocity errors [-4, 4].
     """
-    n = observation_size(n_neighbours)
+    n = observation_size(n_neighbours) + signature_inputs
     if kind == "unit":
         return MinMaxScaling.from_range(np.zeros(n), np.ones(n))
     half = np.tile([0.5, 2.0], n_neighbours)
-    span = np.concatenate([half, 2 * half])
+    span = np.concatenate([half, 2 * half, np.full(signature_inputs, 2.0)])
     return MinMaxScaling.from_range(-span, span)
 
 
@@ -240,6 +246,7 @@ class TrialLog:
     rms_vt: list[float]
     rms_cp: list[float]
     rms_gap: float
+    rms_gap_max: float
     moving_gap: float
     steps_per_s: float
     wall_s: float
@@ -254,7 +261,7 @@ class TrialLog:
         for i in range(n_slots):
             d[f"rms_vt_{i + 1}"] = self.rms_vt[i] if i < len(self.rms_vt) else ""
             d[f"rms_cp_{i + 1}"] = self.rms_cp[i] if i < len(self.rms_cp) else ""
-        d.update(rms_gap=self.rms_gap, moving_gap=self.moving_gap,
+        d.update(rms_gap=self.rms_gap, rms_gap_max=self.rms_gap_max, moving_gap=self.moving_gap,
                  steps_per_s=self.steps_per_s, wall_s=self.wall_s)  # fmt: skip
         return d
 
@@ -279,12 +286,13 @@ class DQNTrainer:
         self.backend = backend
         self.seed = int(seed)
         N = config.max_neighbours
-        self.n_inputs = observation_size(N)
+        self.signature_inputs = 1 if config.signature_input else 0
+        self.n_inputs = observation_size(N) + self.signature_inputs
         self.sizes = layer_sizes(self.n_inputs, len(ACTIONS), config.hidden)
         root = np.random.SeedSequence(self.seed)
         init_ss, self._rng_ss = root.spawn(2)
         self.rng = np.random.default_rng(self._rng_ss)
-        self.scaling = input_scaling(config.input_scaling, N)
+        self.scaling = input_scaling(config.input_scaling, N, self.signature_inputs)
         if backend not in ("numpy", "torch"):
             raise CyberplayerError(f"unknown backend {backend!r}; choose numpy or torch")
         learner_cls: Any = FastQLearner
@@ -314,6 +322,7 @@ class DQNTrainer:
             duration_s=config.trial_s,
             mode="shadow",
             reward_weights=config.reward_weights,
+            cp_signature="target" if config.signature_input else None,
         )
         self.epsilon = config.epsilon_start
         self.trial = 0
@@ -335,6 +344,7 @@ class DQNTrainer:
             input_scaling=self.scaling,
             name=f"cyberplayer-dqn-{self.config.preset}",
             metadata=self.metadata(),
+            signature_inputs=self.signature_inputs,
         )
 
     def metadata(self) -> dict[str, Any]:
@@ -346,6 +356,7 @@ class DQNTrainer:
             "format_version": 1,
             "cyberplayer_version": __version__,
             "n_neighbours": self.config.max_neighbours,
+            "signature_inputs": self.signature_inputs,
             "actions": ACTIONS.tolist(),
             "layer_sizes": self.sizes,
             "activation": "tanh",
@@ -414,7 +425,9 @@ class DQNTrainer:
         nbs = idx[0, :m]
         rms_vt = [float(np.sqrt(np.mean((vt_x[:, target] - vt_x[:, j]) ** 2))) for j in nbs]
         rms_cp = [float(np.sqrt(np.mean((cp_x - vt_x[:, j]) ** 2))) for j in nbs]
-        gap = max(abs(a - b) for a, b in zip(rms_vt, rms_cp, strict=True))
+        # Signed: positive while the CP is further from the neighbours than the target VT.
+        diffs = [c - v for v, c in zip(rms_vt, rms_cp, strict=True)]
+        gap = float(np.mean(diffs))
         window = [lg.rms_gap for lg in self.logs[-(cfg.stop_window - 1) :]] + [gap]
         dt = time.perf_counter() - t0
         self.wall_s += dt
@@ -430,6 +443,7 @@ class DQNTrainer:
             rms_vt=rms_vt,
             rms_cp=rms_cp,
             rms_gap=gap,
+            rms_gap_max=float(max(abs(d) for d in diffs)),
             moving_gap=float(np.mean(window)),
             steps_per_s=k / dt,
             wall_s=self.wall_s,
@@ -440,11 +454,19 @@ class DQNTrainer:
         return log
 
     def converged(self) -> bool:
-        """Termination criterion: moving RMS gap within ``stop_rms_gap`` (paper section 3.2)."""
+        """Termination criterion of paper section 3.2, on a moving window.
+
+        The paper stops when ``|RMS_TP,i - RMS_CP,i| <= epsilon`` for every real neighbour
+        ``i``: the CP is as close to each neighbour as the target is, no closer and no
+        further (it emulates the target; it does not outperform it). Neighbours change with
+        every random graph and one trial's RMS is noisy, so the criterion is applied to the
+        mean over the last ``stop_window`` trials of the per-trial mean over neighbours of
+        ``RMS_CP,i - RMS_TP,i``; exploration must have reached its floor.
+        """
         cfg = self.config
         if self.trial < max(cfg.min_trials, cfg.stop_window) or not self.logs:
             return False
-        return self.logs[-1].moving_gap <= cfg.stop_rms_gap and self.epsilon <= cfg.epsilon_min
+        return abs(self.logs[-1].moving_gap) <= cfg.stop_rms_gap and self.epsilon <= cfg.epsilon_min
 
     def train(
         self,

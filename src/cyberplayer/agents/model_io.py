@@ -39,6 +39,7 @@ def save_model(path: str | Path, policy: MLPPolicy, metadata: dict[str, Any]) ->
     net.set_flat([a for pair in zip(policy.weights, policy.biases, strict=True) for a in pair])
     meta = dict(metadata)
     meta.setdefault("n_neighbours", policy.n_neighbours)
+    meta.setdefault("signature_inputs", policy.signature_inputs)
     meta.setdefault("actions", np.asarray(policy.actions).tolist())
     meta.setdefault("layer_sizes", list(sizes))
     meta.setdefault("activation", "tanh")
@@ -147,4 +148,5 @@ def _load_torch(p: Path) -> MLPPolicy:
         input_scaling=MinMaxScaling(**scaling) if scaling else None,
         name=str(meta.get("name", f"cyberplayer-dqn:{p.name}")),
         metadata=dict(meta),
+        signature_inputs=int(meta.get("signature_inputs", 0)),
     )

@@ -59,6 +59,11 @@ FloatArray = NDArray[np.float64]
 ENV_ID = "cyberplayer/MirrorGame-v0"
 #: Ways of coupling the CP to the group (see :class:`MirrorGameEnv`, Description).
 MODES: tuple[str, ...] = ("shadow", "closed_loop")
+#: Sources of a signature-driven CP's own signature velocity (an extra observation input,
+#: beyond the paper): None (the paper's CP, no extra input), "target" (the target VT's own
+#: signature in this trial: for training, so the CP can learn the target's control law) or
+#: "independent" (a fresh draw from the target's signature model: for validation and play).
+CP_SIGNATURES: tuple[str | None, ...] = (None, "target", "independent")
 #: Paper Eq. 1 with the multi-agent weights: (a, b, eta) for position, velocity, effort.
 DEFAULT_REWARD_WEIGHTS: tuple[float, float, float] = (0.7, 0.3, 1e-4)
 
@@ -255,6 +260,7 @@ class _Setup:
     mode: str
     weights: tuple[float, float, float]
     params: dict[str, FloatArray]
+    cp_signature: str | None = None
 
     @property
     def n_players(self) -> int:
@@ -273,6 +279,7 @@ def _setup(
     duration_s: float,
     mode: str,
     reward_weights: Sequence[float],
+    cp_signature: str | None = None,
 ) -> _Setup:
     n_slots = observation_size(max_neighbours) // 4  # validates N >= 1
     if members is not None and group is not None:
@@ -294,6 +301,10 @@ def _setup(
         raise CyberplayerError(f"target must be a player index in 0..{n - 1}, got {target}")
     if mode not in MODES:
         raise CyberplayerError(f"unknown mode {mode!r}; choose one of {', '.join(MODES)}")
+    if cp_signature not in CP_SIGNATURES:
+        raise CyberplayerError(
+            f"unknown cp_signature {cp_signature!r}; choose None, 'target' or 'independent'"
+        )
     if topology is None:
         topology = "random" if adjacency is None else "custom"
     if adjacency is not None and topology != "custom":
@@ -330,17 +341,25 @@ def _setup(
         mode=mode,
         weights=cast(tuple[float, float, float], weights),
         params=stack_params(agents),
+        cp_signature=cp_signature,
     )
 
 
-def _observation_bounds(n_slots: int) -> tuple[FloatArray, FloatArray]:
-    """Box bounds of the ``4N`` layout: positions, velocities, position and velocity errors."""
-    low = np.array([X_MIN, -np.inf] * n_slots + [X_MIN - X_MAX, -np.inf] * n_slots)
-    high = np.array([X_MAX, np.inf] * n_slots + [X_MAX - X_MIN, np.inf] * n_slots)
+def _observation_bounds(n_slots: int, extra: int = 0) -> tuple[FloatArray, FloatArray]:
+    """Box bounds of the ``4N`` layout (positions, velocities, position and velocity errors),
+    then ``extra`` unbounded signature inputs."""
+    low = np.array(
+        [X_MIN, -np.inf] * n_slots + [X_MIN - X_MAX, -np.inf] * n_slots + [-np.inf] * extra
+    )
+    high = np.array(
+        [X_MAX, np.inf] * n_slots + [X_MAX - X_MIN, np.inf] * n_slots + [np.inf] * extra
+    )
     return low, high
 
 
-def _draw_trial(setup: _Setup, rng: np.random.Generator) -> tuple[NDArray[np.bool_], FloatArray]:
+def _draw_trial(
+    setup: _Setup, rng: np.random.Generator
+) -> tuple[NDArray[np.bool_], FloatArray, FloatArray | None]:
     """One trial's graph and signature velocities, from two generators spawned off ``rng``.
 
     Spawning both children whatever the topology keeps the signatures of a seed the same
@@ -368,7 +387,16 @@ def _draw_trial(setup: _Setup, rng: np.random.Generator) -> tuple[NDArray[np.boo
                 f"{setup.duration_s} s, expected {setup.n_samples}"
             )
         v_sigma[i] = vel[: setup.n_samples]
-    return graph, v_sigma
+    cp_sigma = None
+    if setup.cp_signature == "target":
+        cp_sigma = v_sigma[setup.target].copy()
+    elif setup.cp_signature == "independent":
+        # A third child, spawned after the first two, leaves graphs and VT signatures as
+        # they are without a CP signature.
+        (cp_rng,) = rng.spawn(1)
+        _, vel = setup.members[setup.target].signature.generate(setup.duration_s, cp_rng)
+        cp_sigma = np.asarray(vel[: setup.n_samples], dtype=float)
+    return graph, v_sigma, cp_sigma
 
 
 def _seed_generators(
@@ -450,6 +478,7 @@ class VectorMirrorGame:
         duration_s: float = 15.0,
         mode: str = "shadow",
         reward_weights: Sequence[float] = DEFAULT_REWARD_WEIGHTS,
+        cp_signature: str | None = None,
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer):
             raise CyberplayerError(f"num_envs must be an integer, got {num_envs!r}")
@@ -458,9 +487,9 @@ class VectorMirrorGame:
         self.num_envs = int(num_envs)
         self._setup = s = _setup(
             max_neighbours, group, members, target, topology, adjacency, centre, p,
-            duration_s, mode, reward_weights,
+            duration_s, mode, reward_weights, cp_signature,
         )  # fmt: skip
-        low, high = _observation_bounds(s.n_slots)
+        low, high = _observation_bounds(s.n_slots, 1 if cp_signature else 0)
         self.single_observation_space = spaces.Box(low, high, dtype=np.float64)
         self.single_action_space = spaces.Discrete(len(ACTIONS))
         B = self.num_envs
@@ -627,13 +656,15 @@ class VectorMirrorGame:
         s = self._setup
         B, n, N, S, tgt = self.num_envs, s.n_players, s.n_slots, s.n_samples, s.target
         drawn = [_draw_trial(s, rng) for rng in rngs]
-        graphs = np.stack([g for g, _ in drawn])
+        graphs = np.stack([g for g, _, _ in drawn])
         graphs.setflags(write=False)
         self._graphs = graphs
         self._graph0 = graphs[0]
         self._W = graphs_mod.neighbour_mean_matrix(graphs)
         self._W_target = np.ascontiguousarray(self._W[:, tgt, :])
-        self._v_sigma = np.stack([vs for _, vs in drawn])
+        self._v_sigma = np.stack([vs for _, vs, _ in drawn])
+        cp_draws = [cs for _, _, cs in drawn if cs is not None]
+        self._cp_sigma = np.stack(cp_draws).T.copy() if cp_draws else None  # (S, B)
         # Real neighbours of the target fill the first slots in player order; the padding
         # index is never read (build_observation puts the CP's state in ghost slots).
         idx = np.full((B, N), tgt, dtype=np.intp)
@@ -670,7 +701,7 @@ class VectorMirrorGame:
         self._v_tp = np.zeros(B)
         self._nb_mean = np.zeros(B)
         y = np.zeros((B, N))
-        return build_observation(self._x, self._v, y, y, mask), self._info()
+        return self._observe(build_observation(self._x, self._v, y, y, mask)), self._info()
 
     def _advance(self, u: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Move every trial from sample ``k`` to ``k + 1`` with CP accelerations ``u``."""
@@ -705,7 +736,13 @@ class VectorMirrorGame:
         _cp_kernel(self._x, self._v, u, *self._hkb, DT, X_MIN, X_MAX,
                    self._y_tp, self._v_tp, wx, wv, wu, reward)  # fmt: skip
         self._k = k + 1
-        return build_observation(self._x, self._v, y, vy, self._mask), reward
+        return self._observe(build_observation(self._x, self._v, y, vy, self._mask)), reward
+
+    def _observe(self, obs: FloatArray) -> FloatArray:
+        """Append the CP's signature velocity at the current sample (signature-driven CP)."""
+        if self._cp_sigma is None:
+            return obs
+        return np.concatenate([obs, self._cp_sigma[self._k][:, None]], axis=1)
 
     def _info(self) -> dict[str, Any]:
         return {
@@ -875,6 +912,7 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
         duration_s: float = 15.0,
         mode: str = "shadow",
         reward_weights: Sequence[float] = DEFAULT_REWARD_WEIGHTS,
+        cp_signature: str | None = None,
         render_mode: str | None = None,
     ) -> None:
         if render_mode is not None:
@@ -893,6 +931,7 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
             duration_s=duration_s,
             mode=mode,
             reward_weights=reward_weights,
+            cp_signature=cp_signature,
         )
         self.observation_space = self._game.single_observation_space
         self.action_space = self._game.single_action_space

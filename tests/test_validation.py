@@ -1,0 +1,155 @@
+"""Validation protocol, summary statistics and report files (paper section 4.2)."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import cyberplayer
+from cyberplayer import presets
+from cyberplayer.agents import DQNTrainer, preset
+from cyberplayer.agents.model_io import save_model
+from cyberplayer.errors import CyberplayerError
+from cyberplayer.policy import ACTIONS, MLPPolicy
+from cyberplayer.report import write_validation
+from cyberplayer.validation import METRICS, ValidationConfig, acceptance, validate
+
+MATLAB_QNET = (
+    __import__("pathlib").Path(__file__).resolve().parents[1].parent
+    / "shared/reference-data/cyberplayer_dqn/Q_nn_1500trials.mat"
+)
+
+
+def constant_policy(action: int) -> MLPPolicy:
+    """A CP that always picks ``action`` (output = bias only)."""
+    W = [np.zeros((9, 12))]
+    b = [np.where(np.arange(9) == action, 1.0, 0.0)]
+    return MLPPolicy(W, b, n_neighbours=3, name=f"always-{ACTIONS[action]:g}")
+
+
+def test_shadow_validation_pairs_cp_and_target_in_the_same_trials():
+    cfg = ValidationConfig(n_trials=6, duration_s=20.0, seed=1, epsilon=0.0)
+    res = validate(constant_policy(4), cfg)  # u = 0: the CP stays at rest at 0
+    assert res.cp_x.shape == (6, res.t.size) and np.all(res.cp_x == 0)
+    # VT4 plays normally; its RMS to its neighbours' mean is what the simulator gives.
+    rms_vt = np.sqrt(np.mean((res.vt_x[:, 3] - res.neighbour_mean) ** 2, axis=1))
+    np.testing.assert_allclose(res.metrics["target"]["rms"], rms_vt)
+    # A CP at rest: its RMS is the neighbour mean's own RMS, and it is flagged degenerate.
+    np.testing.assert_allclose(
+        res.metrics["cp"]["rms"], np.sqrt(np.mean(res.neighbour_mean**2, axis=1))
+    )
+    assert np.all(res.metrics["cp"]["degenerate"] == 1)
+    assert res.summary["rms"]["n_degenerate"] == 6
+    assert not acceptance(res.summary)["p>0.05:rms"]
+
+
+def test_same_seed_same_validation_and_group_is_the_papers():
+    pol = constant_policy(5)
+    cfg = ValidationConfig(n_trials=3, duration_s=15.0, seed=7)
+    a = validate(pol, cfg)
+    b = validate(pol, cfg)
+    np.testing.assert_array_equal(a.vt_x, b.vt_x)
+    np.testing.assert_array_equal(a.cp_x, b.cp_x)
+    assert a.names == ("VT5", "VT6", "VT7", "VT4") and a.target == 3
+    assert all(1 <= len(nb) <= 3 and 3 not in nb for nb in a.neighbours)
+
+
+def test_closed_loop_cp_moves_the_group():
+    pol = constant_policy(8)  # always +4: the CP runs to the end of the track
+    shadow = validate(pol, ValidationConfig(n_trials=3, duration_s=15.0, mode="shadow"))
+    closed = validate(pol, ValidationConfig(n_trials=3, duration_s=15.0, mode="closed_loop"))
+    # The VT4 row is the same world in both; the CP's neighbours are pulled in closed loop.
+    np.testing.assert_allclose(shadow.metrics["target"]["rms"], closed.metrics["target"]["rms"])
+    assert np.abs(closed.cp_neighbour_mean - shadow.neighbour_mean).max() > 0.05
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"n_trials": 0}, "at least 2 trials"),
+        ({"duration_s": 3.0}, "too short"),
+        ({"epsilon": 2.0}, "epsilon"),
+        ({"mode": "open"}, "unknown mode"),
+    ],
+)
+def test_bad_configuration(kwargs, match):
+    with pytest.raises(CyberplayerError, match=match):
+        ValidationConfig(**kwargs)
+
+
+def test_authors_network_in_this_simulator(tmp_path, markov_dir):
+    if not MATLAB_QNET.is_file():
+        pytest.skip("../shared reference data not available")
+    pol = cyberplayer.load_policy(MATLAB_QNET)
+    members = presets.group("validation", matlab_dir=markov_dir)
+    res = validate(pol, ValidationConfig(n_trials=12, duration_s=60.0, seed=0), members=members)
+    s = res.summary
+    # The paper reports CP RMS 0.062 +- 0.018, K 0.881, group sync 0.821 (section 4.2).
+    assert 0.045 < s["rms"]["cp"]["mean"] < 0.08
+    assert s["max_xcov"]["cp"]["mean"] > 0.8
+    assert 0.7 < s["group_sync"]["cp"]["mean"] < 0.95
+    write_validation(res, tmp_path, policy_info=pol.describe())
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    for name in METRICS:
+        entry = summary["metrics"][name]
+        assert {"cp", "target", "W", "p", "effect_size"} <= set(entry)
+        assert {"mean", "sd", "n"} <= set(entry["cp"])
+    rows = (tmp_path / "metrics.csv").read_text().splitlines()
+    assert len(rows) == 1 + 2 * 12 and rows[0].startswith("trial,player,phase_error")
+    for f in ("report.md", "boxplots.png", "sample_trial.png", "velocity_distributions.png"):
+        assert (tmp_path / f).stat().st_size > 500
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "cyberplayer", *map(str, args)],
+                          capture_output=True, text=True, timeout=600)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def small_model(tmp_path_factory):
+    tr = DQNTrainer(preset("default", trial_s=3.0, learning_starts=64, buffer_size=5000), seed=0)
+    tr.train(max_trials=2)
+    return save_model(tmp_path_factory.mktemp("m") / "model.pt", tr.policy(), tr.metadata())
+
+
+def test_validate_cli_end_to_end(tmp_path, small_model):
+    out = tmp_path / "val"
+    r = run_cli(
+        "validate", "--model", small_model, "--trials", "3", "--duration", "12", "--out", out
+    )
+    assert r.returncode == 0, r.stderr
+    assert "wall_time_s:" in r.stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["wall_time_s"] > 0 and summary["config"]["n_trials"] == 3
+    assert set(summary["metrics"]) >= set(METRICS)
+    assert summary["provenance"]["cyberplayer"]
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        (("--trials", "0"), "at least 1"),
+        (("--duration", "2"), "too short"),
+        (("--max-neighbours", "4"), "N = 3"),
+        (("--mode", "open"), "unknown mode"),
+    ],
+)
+def test_validate_cli_bad_input(tmp_path, small_model, args, match):
+    out = tmp_path / "val"
+    r = run_cli("validate", "--model", small_model, *args, "--out", out)
+    assert r.returncode == 2 and match in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert not out.exists()
+
+
+def test_validate_cli_missing_model_and_bad_signature_dir(tmp_path, small_model):
+    r = run_cli("validate", "--model", tmp_path / "none.pt", "--out", tmp_path / "v")
+    assert r.returncode == 2 and "not found" in r.stderr
+    empty = tmp_path / "sigs"
+    empty.mkdir()
+    r = run_cli(
+        "validate", "--model", small_model, "--matlab-signatures", empty, "--out", tmp_path / "v"
+    )
+    assert r.returncode == 2 and "trained_MM_player" in r.stderr, r.stderr
+    assert not (tmp_path / "v").exists()
