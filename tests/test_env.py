@@ -411,3 +411,28 @@ def test_bad_actions_raise() -> None:
     with pytest.raises(CyberplayerError, match="integer"):
         env.step(1.5)  # type: ignore[arg-type]
     env.step(np.int64(3))
+
+
+def test_signature_driven_cp_observation():
+    from cyberplayer.envs.mirror_game import VectorMirrorGame
+
+    base = VectorMirrorGame(2, duration_s=6.0)
+    tgt = VectorMirrorGame(2, duration_s=6.0, cp_signature="target")
+    ind = VectorMirrorGame(2, duration_s=6.0, cp_signature="independent")
+    lead = VectorMirrorGame(2, duration_s=6.0, cp_signature="target", cp_signature_lead=3)
+    obs = [g.reset(seed=5)[0] for g in (base, tgt, ind, lead)]
+    assert obs[0].shape == (2, 12) and all(o.shape == (2, 13) for o in obs[1:])
+    assert tgt.single_observation_space.shape == (13,)
+    # Same graphs and VT signatures whatever the CP's signature source.
+    np.testing.assert_array_equal(base.graphs, ind.graphs)
+    np.testing.assert_array_equal(base._v_sigma, ind._v_sigma)
+    a = np.zeros(2, np.int64)
+    for k in range(1, 5):
+        outs = [g.step_unchecked(a)[0] for g in (base, tgt, ind, lead)]
+        np.testing.assert_array_equal(outs[1][:, :12], outs[0])
+        # "target": the target VT's own signature velocity at this sample.
+        np.testing.assert_array_equal(outs[1][:, 12], tgt._v_sigma[:, tgt.target, k])
+        np.testing.assert_array_equal(outs[3][:, 12], tgt._v_sigma[:, tgt.target, k + 3])
+        assert not np.allclose(outs[2][:, 12], outs[1][:, 12])
+    with pytest.raises(CyberplayerError, match="cp_signature"):
+        VectorMirrorGame(1, cp_signature="mine")

@@ -206,6 +206,21 @@ def _build_parser() -> argparse.ArgumentParser:
     va.add_argument("--out", type=Path, required=True, help="output folder (must not exist)")
     va.add_argument("--force", action="store_true", help="replace --out if it exists")
     va.set_defaults(func=_cmd_validate)
+
+    rp = sub.add_parser(
+        "reproduce",
+        help="train a cyber player and validate it: the paper's section 4 with one command",
+        description="Train a CP with the default preset (--out/train), validate it with the "
+        "paper's protocol (--out/validate) and write --out/report.md. --quick trains fewer "
+        "trials and validates 20 trials, for a first look.",
+    )
+    rp.add_argument("--out", type=Path, required=True, help="output folder (must not exist)")
+    rp.add_argument("--preset", default="default", help="training preset (default: default)")
+    rp.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
+    rp.add_argument("--quick", action="store_true", help="short training and 20 validation trials")
+    rp.add_argument("--force", action="store_true", help="replace --out if it exists")
+    rp.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+    rp.set_defaults(func=_cmd_reproduce)
     return parser
 
 
@@ -550,6 +565,41 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         + f" -> {args.out}"
     )
     print(f"wall_time_s: {res.wall_time_s:.3f}")
+    return 0
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    """Train, validate, report: every file of train and validate under one folder."""
+    from .io import atomic_output_dir, atomic_write_text
+
+    parser = _build_parser()
+    start = time.perf_counter()
+    with atomic_output_dir(args.out, force=args.force) as tmp:
+        train_argv = ["train", "--preset", args.preset, "--out", str(tmp / "train"),
+                      "--seed", str(args.seed)]  # fmt: skip
+        if args.quick:
+            train_argv += ["--max-trials", "200"]
+        if args.no_progress:
+            train_argv.append("--no-progress")
+        targs = parser.parse_args(train_argv)
+        if targs.func(targs) != 0:
+            raise CyberplayerError("training did not finish")
+        val_argv = ["validate", "--model", str(tmp / "train" / "model.pt"), "--out",
+                    str(tmp / "validate"), "--seed", str(args.seed),
+                    "--trials", "20" if args.quick else "60"]  # fmt: skip
+        vargs = parser.parse_args(val_argv)
+        vargs.func(vargs)
+        report = (tmp / "validate" / "report.md").read_text(encoding="utf-8")
+        meta = (tmp / "train" / "meta.json").read_text(encoding="utf-8")
+        atomic_write_text(
+            tmp / "report.md",
+            "# cyberplayer reproduce\n\n"
+            f"Training (`train/`, preset `{args.preset}`, seed {args.seed}"
+            f"{', quick' if args.quick else ''}): see `train/training_curve.png` "
+            "(paper Figure 2) and `train/meta.json`.\n\n"
+            "```json\n" + meta + "```\n\n" + report.replace("# ", "## ", 1),
+        )
+    print(f"reproduced in {time.perf_counter() - start:.1f} s -> {args.out}/report.md")
     return 0
 
 

@@ -176,6 +176,7 @@ def _play(
         mode=mode,
         # A signature-driven CP carries its own draw of the target's motor signature.
         cp_signature="independent" if getattr(policy, "signature_inputs", 0) else None,
+        cp_signature_lead=int(getattr(policy, "metadata", {}).get("signature_lead", 0)),
     )
     obs, _ = game.reset(seed=cfg.seed)
     B, S, n = cfg.n_trials, game.n_samples, len(game.members)

@@ -141,6 +141,8 @@ class DQNConfig:
     reward_weights: tuple[float, float, float] = (0.7, 0.3, 1e-4)
     hidden: tuple[int, ...] = field(default=HIDDEN)
     signature_input: bool = False
+    signature_lead: int = 0
+    signature_training: str = "detached"
 
     def __post_init__(self) -> None:
         if self.max_neighbours < 1:
@@ -322,7 +324,8 @@ class DQNTrainer:
             duration_s=config.trial_s,
             mode="shadow",
             reward_weights=config.reward_weights,
-            cp_signature="target" if config.signature_input else None,
+            cp_signature=config.signature_training if config.signature_input else None,
+            cp_signature_lead=config.signature_lead,
         )
         self.epsilon = config.epsilon_start
         self.trial = 0
@@ -357,6 +360,7 @@ class DQNTrainer:
             "cyberplayer_version": __version__,
             "n_neighbours": self.config.max_neighbours,
             "signature_inputs": self.signature_inputs,
+            "signature_lead": self.config.signature_lead,
             "actions": ACTIONS.tolist(),
             "layer_sizes": self.sizes,
             "activation": "tanh",
@@ -525,8 +529,8 @@ class DQNTrainer:
     def from_checkpoint(cls, path: str | Path, config: DQNConfig | None = None) -> DQNTrainer:
         """Continue a run exactly where its checkpoint left it.
 
-        ``config``, when given, must equal the checkpoint's (a checkpoint from another
-        preset or configuration is refused).
+        ``config``, when given, must equal the checkpoint's but for ``max_trials`` (a
+        checkpoint from another preset or configuration is refused).
         """
         path = Path(path)
         try:
@@ -538,6 +542,9 @@ class DQNTrainer:
         if header.get("format") != "cyberplayer-dqn-checkpoint":
             raise CyberplayerError(f"{path}: not a cyberplayer training checkpoint")
         saved = DQNConfig.from_dict(header["config"])
+        # The trial cap may change on resume (to extend a run); nothing else may.
+        if config is not None:
+            saved = replace(saved, max_trials=config.max_trials)
         if config is not None and config != saved:
             diff = [
                 f"{k}: checkpoint {getattr(saved, k)!r} vs {getattr(config, k)!r}"

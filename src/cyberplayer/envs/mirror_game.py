@@ -63,7 +63,12 @@ MODES: tuple[str, ...] = ("shadow", "closed_loop")
 #: beyond the paper): None (the paper's CP, no extra input), "target" (the target VT's own
 #: signature in this trial: for training, so the CP can learn the target's control law) or
 #: "independent" (a fresh draw from the target's signature model: for validation and play).
-CP_SIGNATURES: tuple[str | None, ...] = (None, "target", "independent")
+#: "detached" (training, shadow mode only): an independent draw, also given to a detached
+#: copy of the target that observes the target's neighbours and is observed by nobody
+#: (as the CP in shadow mode); the reward then compares the CP with that copy, so the CP
+#: learns how the target moves with a given signature without the signature carrying
+#: information about the group (the target's own signature does: its neighbours follow it).
+CP_SIGNATURES: tuple[str | None, ...] = (None, "target", "independent", "detached")
 #: Paper Eq. 1 with the multi-agent weights: (a, b, eta) for position, velocity, effort.
 DEFAULT_REWARD_WEIGHTS: tuple[float, float, float] = (0.7, 0.3, 1e-4)
 
@@ -303,8 +308,11 @@ def _setup(
         raise CyberplayerError(f"unknown mode {mode!r}; choose one of {', '.join(MODES)}")
     if cp_signature not in CP_SIGNATURES:
         raise CyberplayerError(
-            f"unknown cp_signature {cp_signature!r}; choose None, 'target' or 'independent'"
+            f"unknown cp_signature {cp_signature!r}; choose None, 'target', 'independent' "
+            "or 'detached'"
         )
+    if cp_signature == "detached" and mode != "shadow":
+        raise CyberplayerError("cp_signature='detached' needs mode='shadow'")
     if topology is None:
         topology = "random" if adjacency is None else "custom"
     if adjacency is not None and topology != "custom":
@@ -390,7 +398,7 @@ def _draw_trial(
     cp_sigma = None
     if setup.cp_signature == "target":
         cp_sigma = v_sigma[setup.target].copy()
-    elif setup.cp_signature == "independent":
+    elif setup.cp_signature in ("independent", "detached"):
         # A third child, spawned after the first two, leaves graphs and VT signatures as
         # they are without a CP signature.
         (cp_rng,) = rng.spawn(1)
@@ -479,12 +487,16 @@ class VectorMirrorGame:
         mode: str = "shadow",
         reward_weights: Sequence[float] = DEFAULT_REWARD_WEIGHTS,
         cp_signature: str | None = None,
+        cp_signature_lead: int = 0,
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer):
             raise CyberplayerError(f"num_envs must be an integer, got {num_envs!r}")
         if num_envs < 1:
             raise CyberplayerError(f"num_envs must be at least 1, got {num_envs}")
         self.num_envs = int(num_envs)
+        if cp_signature_lead < 0:
+            raise CyberplayerError(f"cp_signature_lead must be >= 0, got {cp_signature_lead}")
+        self._lead = int(cp_signature_lead)
         self._setup = s = _setup(
             max_neighbours, group, members, target, topology, adjacency, centre, p,
             duration_s, mode, reward_weights, cp_signature,
@@ -664,7 +676,12 @@ class VectorMirrorGame:
         self._W_target = np.ascontiguousarray(self._W[:, tgt, :])
         self._v_sigma = np.stack([vs for _, vs, _ in drawn])
         cp_draws = [cs for _, _, cs in drawn if cs is not None]
-        self._cp_sigma = np.stack(cp_draws).T.copy() if cp_draws else None  # (S, B)
+        self._cp_sigma = None
+        if cp_draws:
+            # Seen ``lead`` samples ahead (the CP's own intended motion, known in advance).
+            cs = np.stack(cp_draws).T  # (S, B)
+            ahead = np.minimum(np.arange(S) + self._lead, S - 1)
+            self._cp_sigma = np.ascontiguousarray(cs[ahead])
         # Real neighbours of the target fill the first slots in player order; the padding
         # index is never read (build_observation puts the CP's state in ghost slots).
         idx = np.full((B, N), tgt, dtype=np.intp)
@@ -683,17 +700,28 @@ class VectorMirrorGame:
         self._vg = np.zeros((B, n))
         if s.mode == "shadow":
             # Nothing depends on the CP: play the whole VT trial now, all trials at once.
-            X = np.zeros((S, B, n))
-            V = np.zeros((S, B, n))
+            W, v_sigma, params, m = self._W, self._v_sigma, s.params, n
+            if s.cp_signature == "detached":
+                # One more player: a copy of the target seeing the target's neighbours
+                # (its row of W), seen by nobody (a zero column), with the CP's signature.
+                m = n + 1
+                W = np.zeros((B, m, m))
+                W[:, :n, :n] = self._W
+                W[:, n, :n] = self._W[:, tgt, :]
+                assert cp_draws
+                v_sigma = np.concatenate([self._v_sigma, np.stack(cp_draws)[:, None, :]], axis=1)
+                params = {k: np.append(v, v[tgt]) for k, v in s.params.items()}
+            X = np.zeros((S, B, m))
+            V = np.zeros((S, B, m))
             for k in range(S - 1):
-                X[k + 1], V[k + 1] = group_step(
-                    X[k], V[k], X[k], V[k], self._W, self._v_sigma[:, :, k], s.params
-                )
+                X[k + 1], V[k + 1] = group_step(X[k], V[k], X[k], V[k], W, v_sigma[:, :, k], params)
+            ref = n if s.cp_signature == "detached" else tgt
+            self._Ytp = np.ascontiguousarray(X[:, :, ref])  # (S, B)
+            self._Vtp = np.ascontiguousarray(V[:, :, ref])
+            X, V = X[:, :, :n], V[:, :, :n]
             rows = np.arange(B)[:, None]
             self._Y = np.ascontiguousarray(X[:, rows, idx])  # (S, B, N)
             self._VY = np.ascontiguousarray(V[:, rows, idx])
-            self._Ytp = np.ascontiguousarray(X[:, :, tgt])  # (S, B)
-            self._Vtp = np.ascontiguousarray(V[:, :, tgt])
             self._mean = np.einsum("sbj,bj->sb", X, self._W_target)
             self._X, self._V = X, V
         self._k = 0
