@@ -14,8 +14,10 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/python -m pip install -q --disable-pip-version-check -c constraints.txt -e '.[dev]'
 	@touch $(STAMP)
 
+# The main job on built-in defaults: train a cyber player, validate it, write the report
+# (--quick: at most 400 training trials and 20 validation trials; drop it for the full run).
 demo: $(STAMP)
-	$(BIN)/cyberplayer simulate --preset validation --topology random --duration 60 --trials 1 --seed 0 --out $(DEMO_OUT) --force
+	$(BIN)/cyberplayer reproduce --quick --out $(DEMO_OUT) --force
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks

@@ -13,7 +13,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-BENCHMARKS = ["bench_trainer", "bench_simulate", "bench_dqn"]
+BENCHMARKS = ["bench_trainer", "bench_simulate", "bench_dqn", "bench_validate"]
 
 
 def main() -> int:

@@ -153,3 +153,17 @@ def test_validate_cli_missing_model_and_bad_signature_dir(tmp_path, small_model)
     )
     assert r.returncode == 2 and "trained_MM_player" in r.stderr, r.stderr
     assert not (tmp_path / "v").exists()
+
+
+def test_shipped_pretrained_cp_validates_by_default(tmp_path):
+    path = cyberplayer.pretrained_policy_path()
+    pol = cyberplayer.load_policy(path)
+    assert pol.n_neighbours == 3 and pol.metadata["command"].startswith("cyberplayer train")
+    out = tmp_path / "v"
+    r = run_cli("validate", "--trials", "4", "--duration", "20", "--out", out)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["policy"]["source"].endswith("pretrained_cp.pt")
+    # The pretrained CP coordinates: close to its neighbours, well correlated with them.
+    assert summary["metrics"]["rms"]["cp"]["mean"] < 0.075
+    assert summary["metrics"]["max_xcov"]["cp"]["mean"] > 0.85

@@ -217,7 +217,9 @@ def _build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", type=Path, required=True, help="output folder (must not exist)")
     rp.add_argument("--preset", default="default", help="training preset (default: default)")
     rp.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
-    rp.add_argument("--quick", action="store_true", help="short training and 20 validation trials")
+    rp.add_argument(
+        "--quick", action="store_true", help="at most 400 training trials, 20 validation trials"
+    )
     rp.add_argument("--force", action="store_true", help="replace --out if it exists")
     rp.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     rp.set_defaults(func=_cmd_reproduce)
@@ -463,6 +465,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     write_log()
     metadata = trainer.metadata()
     metadata["stop_reason"] = reason
+    metadata["command"] = "cyberplayer " + " ".join(sys.argv[1:] or ["train"])
     save_model(out / "model.pt", trainer.policy(), metadata)
     plot_training_curve(
         [lg.rms_vt for lg in trainer.logs],
@@ -578,7 +581,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         train_argv = ["train", "--preset", args.preset, "--out", str(tmp / "train"),
                       "--seed", str(args.seed)]  # fmt: skip
         if args.quick:
-            train_argv += ["--max-trials", "200"]
+            train_argv += ["--max-trials", "400"]
         if args.no_progress:
             train_argv.append("--no-progress")
         targs = parser.parse_args(train_argv)

@@ -285,8 +285,13 @@ def summarize(table: dict[str, dict[str, FloatArray]]) -> dict[str, Any]:
         cp = table["cp"][name][~bad]
         tg = table["target"][name][~bad]
         entry: dict[str, Any] = {"n_degenerate": int(bad.sum())}
+        w = None
         if cp.size >= 2 and np.isfinite(cp).all() and np.isfinite(tg).all() and np.any(cp != tg):
-            w = paired_wilcoxon(cp, tg)
+            try:
+                w = paired_wilcoxon(cp, tg)
+            except CyberplayerError as exc:  # too few non-zero differences for the test
+                entry["note"] = str(exc)
+        if w is not None:
             entry.update(
                 cp=asdict(w.cp), target=asdict(w.target), cp_all=asdict(w.cp_all),
                 target_all=asdict(w.target_all), W=w.W, p=w.p, effect_size=w.effect_size,

@@ -134,8 +134,8 @@ class DQNConfig:
     epsilon_min: float = 0.1
     learning_starts: int = 1000
     max_trials: int = 1500
-    min_trials: int = 40
-    stop_rms_gap: float = 0.01
+    min_trials: int = 300
+    stop_rms_gap: float = 0.005
     stop_window: int = 20
     checkpoint_every: int = 25
     reward_weights: tuple[float, float, float] = (0.7, 0.3, 1e-4)
