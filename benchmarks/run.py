@@ -13,7 +13,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-BENCHMARKS = ["bench_trainer", "bench_simulate", "bench_dqn", "bench_validate"]
+BENCHMARKS = [
+    "bench_trainer",
+    "bench_simulate",
+    "bench_dqn",
+    "bench_validate",
+    "bench_signature_fit",
+]
 
 
 def main() -> int:

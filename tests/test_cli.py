@@ -188,3 +188,28 @@ def test_malformed_signature_files(tmp_path, content, name, match):
 def test_signature_for_unknown_or_absent_vt(tmp_path):
     _expect_error(tmp_path, "--signature", f"VT9={tmp_path / 'x.csv'}", match="VT9")
     _expect_error(tmp_path, "--signature", str(tmp_path / "missing.csv"), match="missing.csv")
+
+
+def test_signature_fit_then_simulate_with_the_model(tmp_path):
+    rng = np.random.default_rng(0)
+    t = np.arange(0, 40, 0.03)
+    x = 0.3 * np.sin(2 * np.pi * 0.5 * t + 0.5 * np.sin(2 * np.pi * 0.05 * t)) + 0.01 * rng.normal(
+        size=t.size
+    )
+    csv = tmp_path / "person.csv"
+    csv.write_text("t,x\n" + "\n".join(f"{a:.2f},{b:.6f}" for a, b in zip(t, x, strict=True)))
+    model = tmp_path / "person.npz"
+    r = run_cli("signature", "fit", csv, "--out", model, "--seed", "0")
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "sim"
+    r = run_cli("simulate", "--duration", "10", "--signature", f"VT4={model}", "--out", out)
+    assert r.returncode == 0, r.stderr
+    sv = read_trajectories(out / "trajectories.csv")["sigma_v"][0, 3]
+    # The fitted model reproduces the person's velocity scale (0.3 * 2 pi * 0.5 ~ 0.94 peak).
+    assert 0.3 < np.std(sv) < 1.0
+    bad = tmp_path / "short.csv"
+    bad.write_text("t,x\n0,0.1\n0.03,0.2\n")
+    r = run_cli("signature", "fit", bad, "--out", tmp_path / "m2.npz")
+    assert (
+        r.returncode == 2 and r.stderr.startswith("error:") and not (tmp_path / "m2.npz").exists()
+    )

@@ -223,6 +223,10 @@ def _build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--force", action="store_true", help="replace --out if it exists")
     rp.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     rp.set_defaults(func=_cmd_reproduce)
+
+    from .signature.cli import add_signature_parser
+
+    add_signature_parser(sub, _Parser)
     return parser
 
 

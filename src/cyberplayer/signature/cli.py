@@ -1,0 +1,336 @@
+"""The ``cyberplayer signature`` sub-command: ``fit`` and ``compare``.
+
+``cyberplayer signature fit INPUT... --out MODEL``
+    Learn a Markov-chain signature (:func:`~cyberplayer.signature.fit.fit_signature`)
+    from one or more recordings of the same person and write it as a ``.npz`` readable
+    by :func:`cyberplayer.signature.load` (so ``cyberplayer simulate --signature MODEL``
+    uses it).
+``cyberplayer signature compare A B ... --out DIR``
+    Distances between the velocity (and optionally other kinematic) distributions of
+    recordings and/or models: ``distances.csv``, a ``distances.png`` heat map and
+    ``meta.json``.
+
+Inputs are named ``FILE`` or ``FILE@SEL``: ``SEL`` is the 0-based recording index of a
+struct-array ``.mat`` or the agent (seat number or name) of a ``trajectories.csv``;
+``--index`` / ``--agent`` give a default for every input. Bad input raises
+:class:`~cyberplayer.errors.CyberplayerError` (the main command prints ``error: ...`` and
+exits with status 2) before anything is written; outputs appear atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cyberplayer.errors import CyberplayerError
+
+__all__ = ["add_signature_parser"]
+
+
+def _nonneg_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
+def _pos_int(text: str) -> int:
+    value = _nonneg_int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {text}")
+    return value
+
+
+def _pos_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not np.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return value
+
+
+def add_signature_parser(subparsers: Any, parser_class: type[argparse.ArgumentParser]) -> None:
+    """Add the ``signature`` sub-command (``fit``, ``compare``) to ``subparsers``.
+
+    Parameters
+    ----------
+    subparsers
+        The object returned by ``ArgumentParser.add_subparsers``.
+    parser_class
+        Parser class of the nested sub-commands (the main CLI's one-line-error parser).
+    """
+    from cyberplayer.signature.fit import FEATURES
+
+    sig = subparsers.add_parser(
+        "signature",
+        help="fit a motor-signature model to recordings, compare signatures",
+        description=__doc__.split("\n\n")[0] if __doc__ else None,
+    )
+    sub = sig.add_subparsers(dest="signature_command", required=True, parser_class=parser_class)
+
+    fit = sub.add_parser(
+        "fit",
+        help="learn a Markov-chain signature (STFT codebook + discrete HMM) from recordings",
+        description="Learn a Markov-chain signature from one or more recordings of the same "
+        "person. INPUT: CSV with t,x[,v]; a trajectories.csv (cyberplayer simulate or a live "
+        "game; FILE@AGENT or --agent); a mirror-game struct .mat (FILE@K or --index K); a "
+        "recorded-signature .npz. Time stamps must be uniform and increasing (other steps "
+        "than 0.03 s are resampled); NaN, positions outside [-0.5, 0.5] and recordings "
+        "shorter than one 60-sample frame are refused.",
+    )
+    fit.add_argument("inputs", nargs="+", metavar="INPUT", help="recording file(s)")
+    fit.add_argument("--out", required=True, type=Path, metavar="MODEL", help="output .npz")
+    fit.add_argument(
+        "--index",
+        type=_nonneg_int,
+        default=None,
+        metavar="K",
+        help="recording of a struct-array .mat, 0-based (default 0)",
+    )
+    fit.add_argument(
+        "--agent",
+        default=None,
+        metavar="A",
+        help="seat number (0-based) or name of the agent of a trajectories.csv",
+    )
+    fit.add_argument(
+        "--states",
+        type=_pos_int,
+        default=None,
+        metavar="S",
+        help="hidden states (default: chosen by held-out likelihood)",
+    )
+    fit.add_argument(
+        "--codewords",
+        type=_pos_int,
+        default=None,
+        metavar="K",
+        help="codebook size (default: chosen by held-out likelihood)",
+    )
+    fit.add_argument("--seed", type=_nonneg_int, default=0, help="k-means / Baum-Welch seed")
+    fit.add_argument("--name", default=None, help="name stored in the model")
+    fit.add_argument("--force", action="store_true", help="replace an existing MODEL")
+    fit.set_defaults(func=_cmd_fit)
+
+    cmp_ = sub.add_parser(
+        "compare",
+        help="distances between the velocity distributions of recordings and/or models",
+        description="1-D Wasserstein distances between kinematic feature distributions of "
+        "recordings and/or signature models (models generate --duration seconds). Writes "
+        "distances.csv (velocity; distances_<feature>.csv for other features), a "
+        "distances.png heat map and meta.json to --out DIR.",
+    )
+    cmp_.add_argument(
+        "inputs", nargs="+", metavar="ITEM", help="recording or model file, FILE or FILE@SEL"
+    )
+    cmp_.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
+    cmp_.add_argument(
+        "--feature",
+        action="append",
+        default=None,
+        choices=FEATURES,
+        help="kinematic feature (repeatable; default velocity)",
+    )
+    cmp_.add_argument(
+        "--duration",
+        type=_pos_float,
+        default=180.0,
+        help="seconds generated per model (default %(default)s)",
+    )
+    cmp_.add_argument(
+        "--index",
+        type=_nonneg_int,
+        default=None,
+        metavar="K",
+        help="default recording index of struct-array .mat files",
+    )
+    cmp_.add_argument(
+        "--agent", default=None, metavar="A", help="default agent of trajectories.csv files"
+    )
+    cmp_.add_argument("--seed", type=_nonneg_int, default=0, help="seed of generated motion")
+    cmp_.add_argument("--force", action="store_true", help="replace an existing DIR")
+    cmp_.set_defaults(func=_cmd_compare)
+
+
+# -- helpers ----------------------------------------------------------------------------
+
+
+def _split_spec(spec: str) -> tuple[Path, str | None]:
+    """``FILE@SEL`` -> (FILE, SEL); a path that exists as written is taken whole."""
+    if Path(spec).exists():
+        return Path(spec), None
+    path_text, at, sel = spec.rpartition("@")
+    if at and path_text and sel:
+        return Path(path_text), sel
+    return Path(spec), None
+
+
+def _read_input(spec: str, index: int | None, agent: str | None) -> list[Any]:
+    from cyberplayer.signature.fit import read_recordings
+
+    path, sel = _split_spec(spec)
+    if not path.is_file():
+        raise CyberplayerError(f"input file {str(path)!r} not found")
+    is_mat = path.suffix.lower() == ".mat"
+    if sel is not None:
+        if is_mat:
+            if not sel.isdigit():
+                raise CyberplayerError(f"{spec}: recording index must be a whole number >= 0")
+            index, agent = int(sel), None
+        else:
+            agent, index = sel, None
+    else:
+        if not is_mat:
+            index = None
+        if path.suffix.lower() not in (".csv", ".txt"):
+            agent = None
+    return read_recordings(path, index=index, agent=agent)
+
+
+def _check_defaults(specs: list[str], index: int | None, agent: str | None) -> None:
+    """Refuse ``--index`` / ``--agent`` that no input could use."""
+    paths = [_split_spec(s)[0] for s in specs]
+    if index is not None and not any(p.suffix.lower() == ".mat" for p in paths):
+        raise CyberplayerError(f"--index {index} needs a struct-array .mat input")
+    if agent is not None and not any(p.suffix.lower() in (".csv", ".txt") for p in paths):
+        raise CyberplayerError(f"--agent {agent!r} needs a trajectories.csv input")
+
+
+def _atomic_save(sig: Any, out: Path, force: bool) -> None:
+    if out.exists() and (out.is_dir() or not force):
+        raise CyberplayerError(
+            f"output {str(out)!r} already exists" + ("" if out.is_dir() else " (use --force)")
+        )
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CyberplayerError(f"cannot create {str(out.parent)!r}: {exc.strerror}") from None
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent)
+    os.close(fd)
+    try:
+        sig.save(tmp)
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)
+        os.replace(tmp, out)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+# -- commands ---------------------------------------------------------------------------
+
+
+def _cmd_fit(args: argparse.Namespace) -> int:
+    from cyberplayer.signature.fit import fit_signature
+
+    _check_defaults(args.inputs, args.index, args.agent)
+    recordings = []
+    for spec in args.inputs:
+        recordings.extend(_read_input(spec, args.index, args.agent))
+    t0 = time.perf_counter()
+    name = args.name or args.out.stem
+    res = fit_signature(
+        recordings,
+        n_states=args.states,
+        n_codewords=args.codewords,
+        seed=args.seed,
+        name=name,
+    )
+    _atomic_save(res.signature, args.out, args.force)
+    print(
+        f"fitted {name!r}: {len(recordings)} recording(s), {res.n_frames} frames, "
+        f"{res.n_codewords} codewords, {res.n_states} states, "
+        f"log-likelihood {res.log_likelihood:.3f}/frame, {time.perf_counter() - t0:.1f} s "
+        f"-> {args.out}"
+    )
+    return 0
+
+
+def _compare_item(spec: str, index: int | None, agent: str | None) -> Any:
+    """A model (Signature) or a Recording (trials concatenated) for ``spec``."""
+    from cyberplayer import signature as sigmod
+    from cyberplayer.signature import _io
+    from cyberplayer.signature.fit import Recording
+
+    path, sel = _split_spec(spec)
+    if path.is_file() and sel is None:
+        if _io.is_npz(path) and _io.npz_kind(path) != "recorded":
+            return sigmod.load(path)
+        if path.suffix.lower() == ".mat" and "trained_MM" in _io.read_mat(path):
+            return sigmod.load(path)
+    recs = _read_input(spec, index, agent)
+    if len(recs) == 1:
+        return recs[0]
+    return Recording(
+        spec,
+        np.concatenate([r.position for r in recs]),
+        np.concatenate([r.velocity for r in recs]),
+    )
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from cyberplayer.io import atomic_output_dir, atomic_write_text, provenance, write_json
+    from cyberplayer.signature.fit import Recording, compare_signatures, plot_distance_matrix
+
+    if len(args.inputs) < 2:
+        raise CyberplayerError("compare needs at least two recordings or models")
+    _check_defaults(args.inputs, args.index, args.agent)
+    features = list(dict.fromkeys(args.feature or ["velocity"]))
+    items = [_compare_item(s, args.index, args.agent) for s in args.inputs]
+    labels: list[str] = []
+    for spec in args.inputs:
+        base = Path(spec).name or spec
+        label = base if base not in labels else f"{base}#{len(labels)}"
+        labels.append(label)
+    mats = compare_signatures(items, features=features, duration_s=args.duration, seed=args.seed)
+    with atomic_output_dir(args.out, force=args.force) as tmp:
+        for f in features:
+            m = mats[f]
+            lines = ["," + ",".join(_csv_cell(x) for x in labels)]
+            lines += [
+                _csv_cell(lab) + "," + ",".join(f"{d:.6g}" for d in row)
+                for lab, row in zip(labels, m, strict=True)
+            ]
+            fname = "distances.csv" if f == features[0] else f"distances_{f}.csv"
+            atomic_write_text(tmp / fname, "\n".join(lines) + "\n")
+        plot_distance_matrix(
+            mats[features[0]],
+            labels,
+            tmp / "distances.png",
+            title=f"{features[0]} distribution distance (1-D Wasserstein)",
+        )
+        write_json(
+            tmp / "meta.json",
+            {
+                "command": "signature compare",
+                "inputs": list(args.inputs),
+                "labels": labels,
+                "kinds": ["recording" if isinstance(i, Recording) else "model" for i in items],
+                "features": features,
+                "distance": "1-D Wasserstein",
+                "duration_s": args.duration,
+                "seed": args.seed,
+                "distances": {f: mats[f] for f in features},
+                "provenance": provenance(),
+            },
+        )
+    print(f"compared {len(items)} signatures ({', '.join(features)}) -> {args.out}")
+    return 0
+
+
+def _csv_cell(text: str) -> str:
+    return '"' + text.replace('"', '""') + '"' if any(c in text for c in ',"\n') else text
