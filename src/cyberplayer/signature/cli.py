@@ -29,36 +29,15 @@ from typing import Any
 
 import numpy as np
 
+from cyberplayer.argtypes import non_negative_int, positive_float, positive_int
 from cyberplayer.errors import CyberplayerError
 
 __all__ = ["add_signature_parser"]
 
 
-def _nonneg_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
-    return value
-
-
-def _pos_int(text: str) -> int:
-    value = _nonneg_int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {text}")
-    return value
-
-
-def _pos_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not np.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
-    return value
+_nonneg_int = non_negative_int
+_pos_int = positive_int
+_pos_float = positive_float
 
 
 def add_signature_parser(subparsers: Any, parser_class: type[argparse.ArgumentParser]) -> None:
