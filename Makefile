@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 DEMO_OUT ?= demo-output
 
-.PHONY: demo test bench lint typecheck clean install
+.PHONY: demo test bench lint typecheck clean install browser
 
 install: $(STAMP)
 
@@ -26,7 +26,15 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy
 
-test: $(STAMP) lint typecheck
+# The browser test drives Debian's chromium with Playwright (no browser download). As root
+# with apt-get (CI), install it when missing; elsewhere that test skips itself.
+browser:
+	@if [ ! -x /usr/bin/chromium ] && [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+		echo "installing Debian's chromium for the browser test"; \
+		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
+	fi
+
+test: $(STAMP) lint typecheck browser
 	$(BIN)/python -m pytest src tests
 
 BENCH_STAMP := $(VENV)/.bench-stamp

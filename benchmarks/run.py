@@ -19,6 +19,7 @@ BENCHMARKS = [
     "bench_dqn",
     "bench_validate",
     "bench_signature_fit",
+    "bench_live",
 ]
 
 

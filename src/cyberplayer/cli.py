@@ -212,6 +212,10 @@ def _build_parser() -> argparse.ArgumentParser:
     from .signature.cli import add_signature_parser
 
     add_signature_parser(sub, _Parser)
+
+    from .live.cli import add_serve_parser
+
+    add_serve_parser(sub, _Parser)
     return parser
 
 

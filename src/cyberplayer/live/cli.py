@@ -1,0 +1,117 @@
+"""The ``cyberplayer serve`` sub-command (wired into :mod:`cyberplayer.cli` by the lead)."""
+
+from __future__ import annotations
+
+import argparse
+import ipaddress
+import math
+from pathlib import Path
+from typing import Any
+
+from ..errors import CyberplayerError
+
+
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text}")
+    return value
+
+
+def add_serve_parser(subparsers: Any, parser_class: type[argparse.ArgumentParser]) -> None:
+    """Add ``serve`` to ``subparsers`` (an ``add_subparsers`` result); ``func`` returns int."""
+    del parser_class  # the sub-parser class is set by add_subparsers(parser_class=...)
+    p = subparsers.add_parser(
+        "serve",
+        help="serve a live mirror game to people in web browsers",
+        description="Start a web server for one room of the multi-agent mirror game: human "
+        "seats played in browsers, cyber players and virtual trainers on the server. Prints "
+        "one join URL per human seat (with its secret token) and the experimenter URL.",
+    )
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    p.add_argument("--port", type=_count, default=8000, help="port (default 8000; 0 = any)")
+    p.add_argument("--humans", type=_count, default=2, help="human seats (default 2)")
+    p.add_argument("--cp", type=_count, default=1, help="cyber players (default 1)")
+    p.add_argument("--vt", type=_count, default=1, help="virtual trainers (default 1)")
+    p.add_argument("--topology", default="complete", help="interaction graph (default complete)")
+    p.add_argument("--duration", type=_seconds, default=60.0, help="trial length, s (default 60)")
+    p.add_argument("--countdown", type=_seconds, default=3.0, help="countdown, s (default 3)")
+    p.add_argument("--seed", type=int, default=0, help="root random seed (default 0)")
+    p.add_argument("--model", type=Path, default=None, help="CP policy (default: pretrained CP)")
+    p.add_argument("--room", default=None, help="room name in the URLs (default: random)")
+    p.add_argument("--record", type=Path, default=None, metavar="DIR",
+                   help="recording folder (new or empty)")  # fmt: skip
+    p.add_argument("--manual-start", action="store_true",
+                   help="the experimenter starts the first trial (default: it starts when "
+                   "every human seat is connected)")  # fmt: skip
+    p.set_defaults(func=_cmd_serve)
+
+
+def config_from_args(args: argparse.Namespace) -> Any:
+    from .game import LiveConfig
+    from .record import check_record_dir
+
+    try:
+        ipaddress.ip_address(args.host)
+    except ValueError:
+        if args.host != "localhost":
+            raise CyberplayerError(f"--host must be an IP address, got {args.host!r}") from None
+    if args.room is not None and not (args.room.replace("-", "").replace("_", "").isalnum()):
+        raise CyberplayerError(f"--room must be letters, digits, '-' or '_', got {args.room!r}")
+    if args.model is not None and not args.model.is_file():
+        raise CyberplayerError(f"model file {str(args.model)!r} not found")
+    if args.record is not None:
+        check_record_dir(args.record)
+    config = LiveConfig(
+        humans=args.humans, cp=args.cp, vt=args.vt, topology=args.topology,
+        duration_s=args.duration, countdown_s=args.countdown, seed=args.seed,
+        model=args.model, record=args.record, host=args.host, port=args.port,
+        room=args.room, auto_start=not args.manual_start,
+    )  # fmt: skip
+    config.validate()
+    if args.duration <= 0:
+        raise CyberplayerError("--duration must be positive")
+    return config
+
+
+def _cmd_serve(args: argparse.Namespace) -> int:
+    import socket
+
+    import uvicorn
+
+    from .server import create_app, uvicorn_config
+
+    config = config_from_args(args)
+    sock = socket.socket(socket.AF_INET6 if ":" in config.host else socket.AF_INET)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((config.host, config.port))
+    except OSError as exc:
+        raise CyberplayerError(f"cannot listen on {config.host}:{config.port}: {exc}") from None
+    from dataclasses import replace
+
+    config = replace(config, port=sock.getsockname()[1])
+    app = create_app(config)
+    room = app.state.room
+    for seat, url in room.join_urls().items():
+        print(f"seat {seat} ({room.names[seat]}): {url}")
+    print(f"experimenter: {room.experimenter_url()}")
+    if config.record is not None:
+        print(f"recording to {config.record}")
+    print("press Ctrl-C to stop", flush=True)
+    server = uvicorn.Server(uvicorn_config(app, config.host, config.port))
+    server.run(sockets=[sock])
+    return 0

@@ -1,0 +1,410 @@
+"""The live game's state and its 0.03 s step: pure logic, no I/O, no clock.
+
+A :class:`LiveGame` holds the seats of one room (humans first, then cyber players, then
+virtual trainers), the interaction graph and every player's state. :meth:`LiveGame.step`
+advances the whole group by one sample, synchronously (every new state is computed from
+the current states of all, as in :mod:`cyberplayer.simulate`):
+
+* a connected human seat takes the latest position the person sent (held when nothing
+  new arrived); its velocity is estimated from the position change over the tick,
+  smoothed by an exponential moving average (:data:`VELOCITY_SMOOTHING`) and bounded by
+  :data:`MAX_HUMAN_SPEED`;
+* a disconnected human seat is played by a virtual trainer (:data:`TAKEOVER_VT`) that
+  starts from the seat's current state, until the person reconnects;
+* cyber players observe their neighbours (:func:`cyberplayer.policy.fill_slots`) and
+  move by one RK4 step of the HKB oscillator with the chosen acceleration
+  (:func:`cyberplayer.envs.mirror_game.cp_step`, the target VT4's parameters);
+* virtual trainers take one optimal-control step towards their neighbours
+  (as :func:`cyberplayer.envs.mirror_game.group_step`, solved for the VT-played seats
+  only) driven by their motor signature; a VT whose control problem has no solution in a
+  step (extreme human motion) holds its position for that step (counted).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..constants import DT, X_MAX, X_MIN, n_steps
+from ..envs.mirror_game import cp_step
+from ..errors import CyberplayerError
+from ..graphs import TOPOLOGIES, make_topology, neighbour_lists, neighbour_mean_matrix
+from ..policy import ACTIONS, Policy, build_observation, fill_slots
+from ..presets import GROUPS, TARGET_VT, VirtualTrainerSpec, paper_vt
+from ..simulate import neighbour_references, stack_params
+from ..trainer import optimal_control_step
+
+FloatArray = NDArray[np.float64]
+
+#: Paper VT that plays a human seat while its person is disconnected.
+TAKEOVER_VT = TARGET_VT
+#: Weight of the newest finite-difference velocity in a human's velocity estimate.
+VELOCITY_SMOOTHING = 0.5
+#: Bound of a human's estimated velocity, units/s (the CP's input scaling covers +-2).
+MAX_HUMAN_SPEED = 2.0
+#: Virtual trainers given to VT seats, in turn (the validation group, target last).
+VT_ORDER: tuple[int, ...] = GROUPS["validation"]
+KINDS = ("human", "cp", "vt")
+
+
+@dataclass(frozen=True)
+class LiveConfig:
+    """Options of one live room (the ``cyberplayer serve`` command line).
+
+    Attributes
+    ----------
+    humans, cp, vt : int
+        Number of seats of each kind; seats are numbered humans first, then CPs, then VTs.
+    topology : str
+        One of :data:`cyberplayer.graphs.TOPOLOGIES` except ``custom``; random ones draw a
+        new graph for every trial.
+    duration_s : float
+        Trial length; the trial has :func:`cyberplayer.constants.n_steps` samples.
+    countdown_s : float
+        Countdown before each trial starts.
+    seed : int
+        Root seed (graphs, signatures).
+    model : path or None
+        CP policy file; ``None`` is the pretrained CP.
+    record : path or None
+        Recording folder.
+    host, port : str, int
+        Where the server listens (used to print join URLs).
+    room : str or None
+        Room name in the URLs; ``None`` draws a random one.
+    auto_start : bool
+        Start the first trial's countdown as soon as every human seat is connected.
+    """
+
+    humans: int = 2
+    cp: int = 1
+    vt: int = 1
+    topology: str = "complete"
+    duration_s: float = 60.0
+    countdown_s: float = 3.0
+    seed: int = 0
+    model: Path | None = None
+    record: Path | None = None
+    host: str = "127.0.0.1"
+    port: int = 8000
+    room: str | None = None
+    auto_start: bool = True
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def validate(self) -> None:
+        """Raise :class:`CyberplayerError` for an unusable configuration."""
+        for name in ("humans", "cp", "vt"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise CyberplayerError(f"--{name} must be a whole number >= 0, got {value!r}")
+        if self.humans + self.cp + self.vt < 2:
+            raise CyberplayerError("a group needs at least two players in all")
+        if self.topology not in TOPOLOGIES or self.topology == "custom":
+            options = ", ".join(t for t in TOPOLOGIES if t != "custom")
+            raise CyberplayerError(f"unknown topology {self.topology!r}; choose one of {options}")
+        if not (math.isfinite(self.duration_s) and self.duration_s > 0):
+            raise CyberplayerError(f"--duration must be a positive number, got {self.duration_s}")
+        if not (math.isfinite(self.countdown_s) and self.countdown_s >= 0):
+            raise CyberplayerError(f"countdown must be >= 0 s, got {self.countdown_s}")
+        if not 0 <= self.port <= 65535:
+            raise CyberplayerError(f"--port must be in 0..65535, got {self.port}")
+
+
+@dataclass(frozen=True)
+class Seat:
+    """One player of the room."""
+
+    index: int
+    kind: str  # "human", "cp" or "vt"
+    name: str
+    vt: VirtualTrainerSpec  # the VT of a VT seat, the stand-in of a human seat, the CP's HKB
+
+
+def make_seats(config: LiveConfig) -> list[Seat]:
+    """Seats of the room: humans ``H0..``, cyber players ``CP0..``, VTs from :data:`VT_ORDER`."""
+    seats: list[Seat] = []
+    for h in range(config.humans):
+        seats.append(Seat(len(seats), "human", f"H{h}", paper_vt(TAKEOVER_VT)))
+    for c in range(config.cp):
+        seats.append(Seat(len(seats), "cp", f"CP{c}", paper_vt(TARGET_VT)))
+    used: dict[int, int] = {}
+    for k in range(config.vt):
+        number = VT_ORDER[k % len(VT_ORDER)]
+        used[number] = used.get(number, 0) + 1
+        suffix = "" if used[number] == 1 else f"_{used[number]}"
+        seats.append(Seat(len(seats), "vt", f"VT{number}{suffix}", paper_vt(number)))
+    return seats
+
+
+@dataclass
+class InputStats:
+    """What a human seat's client sent, for the recording."""
+
+    messages: int = 0
+    malformed: int = 0
+    clipped: int = 0
+    oversized: int = 0
+    throttled: int = 0
+    connects: int = 0
+    disconnects: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return dict(self.__dict__)
+
+
+def parse_position(payload: Any) -> tuple[float | None, bool]:
+    """Validate a decoded client message ``{"x": <float>}``.
+
+    Returns ``(x, clipped)``: ``x`` is ``None`` when the message is malformed (not an
+    object, no ``x``, not a finite number); otherwise clipped to the track, with
+    ``clipped`` telling whether it had to be.
+
+    >>> parse_position({"x": 0.2}), parse_position({"x": 3}), parse_position({"x": "a"})
+    ((0.2, False), (0.5, True), (None, False))
+    """
+    if not isinstance(payload, dict) or "x" not in payload:
+        return None, False
+    x = payload["x"]
+    if isinstance(x, bool) or not isinstance(x, int | float):
+        return None, False
+    x = float(x)
+    if not math.isfinite(x):
+        return None, False
+    clipped = min(max(x, X_MIN), X_MAX)
+    return clipped, clipped != x
+
+
+class LiveGame:
+    """State of one room: seats, graph, positions; steps the group by one sample.
+
+    Parameters
+    ----------
+    config : LiveConfig
+    policy : Policy or None
+        The cyber players' policy (needed when ``config.cp > 0``).
+    """
+
+    def __init__(self, config: LiveConfig, policy: Policy | None = None) -> None:
+        config.validate()
+        if config.cp and policy is None:
+            raise CyberplayerError("cyber player seats need a policy")
+        self.config = config
+        self.policy = policy
+        self.seats = make_seats(config)
+        self.n = len(self.seats)
+        self.kinds = np.array([s.kind for s in self.seats])
+        self.humans = [s.index for s in self.seats if s.kind == "human"]
+        self.cps = np.array([s.index for s in self.seats if s.kind == "cp"], dtype=np.intp)
+        self.params = stack_params([s.vt for s in self.seats])
+        self.n_samples = n_steps(config.duration_s)
+        self._root = np.random.SeedSequence(config.seed)
+        self.trial = -1
+        self.k = 0
+        self.x = np.zeros(self.n)
+        self.v = np.zeros(self.n)
+        self.connected = np.zeros(self.n, dtype=bool)
+        self.latest = np.zeros(self.n)  # latest position each human sent
+        self.stats = {i: InputStats() for i in self.humans}
+        self.solver_failures = 0
+        self.new_trial()
+
+    # ----------------------------------------------------------------- set-up
+
+    def new_trial(self) -> None:
+        """Draw the next trial's graph and signatures; every non-human seat back to rest at 0.
+
+        Humans keep their current position (they hold their own dot).
+        """
+        self.trial += 1
+        g_seq, s_seq = self._root.spawn(1)[0].spawn(2)
+        g_rng, s_rng = np.random.default_rng(g_seq), np.random.default_rng(s_seq)
+        graph = make_topology(self.config.topology, self.n, rng=g_rng).astype(bool)
+        self.graph = graph
+        self.W = neighbour_mean_matrix(graph[None])  # (1, n, n)
+        self.neighbours = neighbour_lists(graph)
+        if self.policy is not None:
+            slots = self.policy.n_neighbours
+            for c in self.cps:
+                if len(self.neighbours[c]) > slots:
+                    raise CyberplayerError(
+                        f"cyber player {self.seats[c].name} has {len(self.neighbours[c])} "
+                        f"neighbours in this {self.config.topology} graph but the policy has "
+                        f"only {slots} neighbour slots; use fewer players or another topology"
+                    )
+        sigma = np.zeros((self.n, self.n_samples))
+        for s in self.seats:
+            if s.kind != "cp":
+                _, vs = s.vt.signature.generate(self.config.duration_s, s_rng)
+                sigma[s.index] = vs[: self.n_samples]
+        self.sigma_v = sigma
+        self.k = 0
+        for i in range(self.n):
+            if self.seats[i].kind != "human":
+                self.x[i] = 0.0
+                self.v[i] = 0.0
+            else:
+                self.x[i] = self.latest[i]
+                self.v[i] = 0.0
+
+    # ------------------------------------------------------------------ inputs
+
+    def set_input(self, seat: int, x: float) -> None:
+        """The latest position a human seat's client sent (already validated)."""
+        self.latest[seat] = x
+
+    def set_connected(self, seat: int, connected: bool) -> None:
+        """Mark a human seat connected (the person plays it) or not (a VT plays it)."""
+        self.connected[seat] = connected
+        if connected:
+            # Resume from where the stand-in left the dot until the person moves.
+            self.latest[seat] = self.x[seat]
+
+    def controller(self, seat: int) -> str:
+        """Who moves ``seat`` now: ``"human"``, ``"cp"`` or ``"vt"``."""
+        kind = self.seats[seat].kind
+        if kind == "human" and not self.connected[seat]:
+            return "vt"
+        return kind
+
+    # ------------------------------------------------------------------- steps
+
+    @property
+    def done(self) -> bool:
+        """True when the trial has all its samples."""
+        return self.k >= self.n_samples - 1
+
+    def hold(self) -> None:
+        """Outside a trial: connected humans' dots follow their input, others stay."""
+        for i in self.humans:
+            if self.connected[i]:
+                self.x[i] = self.latest[i]
+                self.v[i] = 0.0
+
+    def warm_up(self) -> None:
+        """Run one step and undo it, so compiled kernels are ready before the first tick."""
+        saved = (self.x.copy(), self.v.copy(), self.k)
+        self.step()
+        self.x, self.v, self.k = saved
+
+    def step(self) -> None:
+        """Advance every player from sample ``k`` to ``k + 1`` (synchronous update)."""
+        if self.done:
+            raise RuntimeError("the trial is over; call new_trial()")
+        k = self.k
+        x, v = self.x, self.v
+        x_next = x.copy()
+        v_next = v.copy()
+        vt_rows = np.array([self.controller(i) == "vt" for i in range(self.n)])
+        if vt_rows.any():
+            r_p, r_v = neighbour_references(self.W[0], x, v)
+            rows = np.flatnonzero(vt_rows)
+            xs, vs = optimal_control_step(
+                x[rows], v[rows], r_p[rows], r_v[rows], self.sigma_v[rows, k],
+                on_failure="nan", **{name: p[rows] for name, p in self.params.items()},
+            )  # fmt: skip
+            bad = ~(np.isfinite(xs) & np.isfinite(vs))
+            if bad.any():  # hold a VT whose control problem has no solution this step
+                self.solver_failures += int(bad.sum())
+                xs[bad], vs[bad] = x[rows][bad], 0.0
+            x_next[rows] = np.clip(xs, X_MIN, X_MAX)
+            v_next[rows] = vs
+        if self.cps.size:
+            assert self.policy is not None
+            c = self.cps
+            slots = fill_slots(x[c], v[c], x, v, [self.neighbours[i] for i in c],
+                               self.policy.n_neighbours)  # fmt: skip
+            obs = build_observation(x[c], v[c], slots.y, slots.vy, slots.mask)
+            action = self.policy.act(obs)
+            accel = np.asarray(getattr(self.policy, "actions", ACTIONS))[action]
+            xc, vc = cp_step(x[c], v[c], accel, omega=float(self.params["omega"][c[0]]))
+            x_next[c], v_next[c] = xc, vc
+        for i in self.humans:
+            if self.connected[i]:
+                xi = float(self.latest[i])
+                dv = (xi - x[i]) / DT
+                x_next[i] = xi
+                v_new = VELOCITY_SMOOTHING * dv + (1 - VELOCITY_SMOOTHING) * v[i]
+                v_next[i] = min(max(v_new, -MAX_HUMAN_SPEED), MAX_HUMAN_SPEED)
+        self.x, self.v = x_next, v_next
+        self.k = k + 1
+
+    def sample_sigma(self) -> FloatArray:
+        """Signature velocity of every seat at the current sample (NaN where none is used)."""
+        out = np.full(self.n, np.nan)
+        k = min(self.k, self.n_samples - 1)
+        for i in range(self.n):
+            if self.controller(i) == "vt":
+                out[i] = self.sigma_v[i, k]
+        return out
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-ready description of the room for ``meta.json``."""
+        return {
+            "seats": [
+                {
+                    "seat": s.index,
+                    "kind": s.kind,
+                    "name": s.name,
+                    **({"vt": s.vt.describe()} if s.kind != "cp" else {"hkb_of": s.vt.name}),
+                }
+                for s in self.seats
+            ],
+            "takeover_vt": f"VT{TAKEOVER_VT}",
+            "velocity_smoothing": VELOCITY_SMOOTHING,
+            "policy": None if self.policy is None else self.policy.describe(),
+        }
+
+
+# ---------------------------------------------------------------------- metrics
+
+
+def trial_summary(
+    x: FloatArray, graph: NDArray[np.bool_], names: list[str], kinds: list[str]
+) -> dict[str, Any]:
+    """Metrics of one finished trial: group synchronisation and, per player, RMS, lag, K.
+
+    ``x`` has shape ``(players, samples)``. Each player is compared with the mean position
+    of its neighbours. A metric that cannot be computed (too short a trial, a player that
+    did not move) is ``None`` with the reason in ``notes``.
+    """
+    from ..metrics import cross_covariance, group_synchronization_from_positions, rms_error
+
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore")
+        return _trial_summary(x, graph, names, kinds, cross_covariance,
+                              group_synchronization_from_positions, rms_error)  # fmt: skip
+
+
+def _trial_summary(x, graph, names, kinds, cross_covariance, group_sync, rms_error):
+    notes: list[str] = []
+    out: dict[str, Any] = {"n_samples": int(x.shape[1]), "duration_s": x.shape[1] * DT}
+    try:
+        rho_t, rho = group_sync(x)
+        out["group_synchronization"] = float(rho)
+        out["group_synchronization_t"] = rho_t[:: max(1, len(rho_t) // 200)].round(4).tolist()
+    except (CyberplayerError, ValueError, FloatingPointError) as exc:
+        out["group_synchronization"] = None
+        notes.append(f"group synchronisation: {exc}")
+    W = neighbour_mean_matrix(graph)
+    players = []
+    for i, name in enumerate(names):
+        ref = W[i] @ x
+        entry: dict[str, Any] = {"seat": i, "name": name, "kind": kinds[i]}
+        entry["rms"] = float(rms_error(x[i], ref))
+        try:
+            xc = cross_covariance(ref, x[i])
+            entry["lag_s"] = None if not np.isfinite(xc.lag_s) else float(xc.lag_s)
+            entry["K"] = None if not np.isfinite(xc.K) else float(xc.K)
+        except CyberplayerError as exc:
+            entry["lag_s"] = entry["K"] = None
+            notes.append(f"{name} lag/K: {exc}")
+        players.append(entry)
+    out["players"] = players
+    out["notes"] = notes
+    return out
