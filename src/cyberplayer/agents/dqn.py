@@ -111,6 +111,10 @@ class DQNConfig:
         (the target's own signature during training; an independent draw from the
         target's signature model in validation and play), so that it can carry the
         target's individual variability instead of only the group's mean response.
+    target_signature : str
+        A signature file (fitted ``.npz``, ``.csv`` recording, ...; see
+        :func:`cyberplayer.signature.load`) for the target VT instead of its built-in
+        signature: a CP that emulates a VT built from a person's recording.
     """
 
     preset: str = "default"
@@ -143,6 +147,7 @@ class DQNConfig:
     signature_input: bool = False
     signature_lead: int = 0
     signature_training: str = "detached"
+    target_signature: str = ""
 
     def __post_init__(self) -> None:
         if self.max_neighbours < 1:
@@ -268,6 +273,12 @@ class TrialLog:
         return d
 
 
+def _sha256(path: str) -> str:
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
 def trial_seed(seed: int, trial: int) -> int:
     """Environment seed of training trial ``trial`` (independent of any other state)."""
     return int(np.random.SeedSequence([seed, trial]).generate_state(1)[0])
@@ -316,10 +327,19 @@ class DQNTrainer:
             in_ymin=self.scaling.ymin,
         )
         self.buffer = ReplayBuffer(config.buffer_size, self.n_inputs)
+        members = None
+        if config.target_signature:
+            from .. import presets
+            from ..signature import load as load_signature
+
+            members = presets.group(config.group)
+            sig = load_signature(config.target_signature)
+            members[-1] = replace(members[-1], signature=sig)
         self.game = VectorMirrorGame(
             1,
             max_neighbours=N,
-            group=config.group,
+            group=None if members is not None else config.group,
+            members=members,
             topology=config.topology,
             duration_s=config.trial_s,
             mode="shadow",
@@ -371,6 +391,11 @@ class DQNTrainer:
             "trials": self.trial,
             "total_steps": self.total_steps,
             "train_wall_s": round(self.wall_s, 3),
+            **(
+                {"target_signature_sha256": _sha256(self.config.target_signature)}
+                if self.config.target_signature
+                else {}
+            ),
         }
 
     # ----------------------------------------------------------------- training
