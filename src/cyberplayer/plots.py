@@ -224,7 +224,8 @@ def plot_trial(
             frameon=False,
         )
     if title is not None:
-        ax.set_title(title, loc="left")
+        # A figure title sits above the legend row instead of colliding with it.
+        fig.suptitle(title, x=0.01, ha="left", fontsize=10)
     fig.tight_layout()
     return _save(fig, path)
 
