@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import metrics as M
-from .constants import DT, n_steps
+from .constants import DT
 from .envs.mirror_game import MODES, VectorMirrorGame
 from .errors import CyberplayerError
 from .policy import Policy
@@ -326,13 +326,3 @@ def acceptance(summary: dict[str, Any]) -> dict[str, bool]:
     checks["cp_K>=0.85"] = bool(cp_mean("max_xcov") >= 0.85)
     checks["cp_group_sync>=0.75"] = bool(cp_mean("group_sync") >= 0.75)
     return checks
-
-
-def check_duration(duration_s: float) -> int:
-    """Samples of a trial, refusing trials too short for the metrics."""
-    if not duration_s >= MIN_DURATION_S:
-        raise CyberplayerError(
-            f"trials of {duration_s} s are too short for the lag and phase estimates "
-            f"(at least {MIN_DURATION_S:g} s)"
-        )
-    return n_steps(duration_s)
