@@ -900,6 +900,13 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
     * ``duration_s`` (float, default 15.0): trial length, seconds.
     * ``mode`` (str, default ``"shadow"``): ``"shadow"`` or ``"closed_loop"``.
     * ``reward_weights`` ((a, b, eta), default ``(0.7, 0.3, 1e-4)``).
+    * ``cp_signature`` (default ``None``, the paper's CP): beyond the paper, append the
+      CP's own motor-signature velocity (units/s) as observation index ``4N``:
+      ``"target"`` (the target VT's own signature this trial), ``"independent"`` (a fresh
+      draw from the target's signature model: validation and play) or ``"detached"``
+      (training, shadow mode: the same fresh draw also drives a detached copy of the
+      target, observing the target's neighbours and observed by nobody, which replaces
+      the target as the reward reference). See :data:`CP_SIGNATURES`.
 
     Bad values raise :class:`~cyberplayer.errors.CyberplayerError` (a ``ValueError``).
 
