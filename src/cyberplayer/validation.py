@@ -19,6 +19,7 @@ then comes from the same trials (same graphs and signatures) played by VT4 itsel
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
@@ -33,7 +34,7 @@ from .envs.mirror_game import MODES, VectorMirrorGame
 from .errors import CyberplayerError
 from .policy import Policy
 from .presets import VirtualTrainerSpec
-from .stats import paired_wilcoxon
+from .stats import paired_wilcoxon, power_analysis
 
 FloatArray = NDArray[np.float64]
 
@@ -292,6 +293,12 @@ def summarize(table: dict[str, dict[str, FloatArray]]) -> dict[str, Any]:
             except CyberplayerError as exc:  # too few non-zero differences for the test
                 entry["note"] = str(exc)
         if w is not None:
+            with contextlib.suppress(CyberplayerError, ValueError, ZeroDivisionError):
+                pa = power_analysis(cp, tg, power=0.9)
+                # The paper chose its 60 trials by a power analysis at power 0.9.
+                entry["power_0.9"] = {"effect_size_dz": pa.effect_size,
+                                      "n_trials_needed": pa.n_trials,
+                                      "observed_power": pa.observed_power}  # fmt: skip
             entry.update(
                 cp=asdict(w.cp), target=asdict(w.target), cp_all=asdict(w.cp_all),
                 target_all=asdict(w.target_all), W=w.W, p=w.p, effect_size=w.effect_size,
