@@ -436,3 +436,22 @@ def test_signature_driven_cp_observation():
         assert not np.allclose(outs[2][:, 12], outs[1][:, 12])
     with pytest.raises(CyberplayerError, match="cp_signature"):
         VectorMirrorGame(1, cp_signature="mine")
+
+
+def test_target_lead_shifts_the_reward_reference():
+    from cyberplayer.envs.mirror_game import VectorMirrorGame
+
+    now = VectorMirrorGame(1, duration_s=6.0)
+    ahead = VectorMirrorGame(1, duration_s=6.0, target_lead=4)
+    now.reset(seed=2)
+    ahead.reset(seed=2)
+    a = np.array([4])  # u = 0: the CP's state is the same in both games
+    for k in range(1, 10):
+        _, r0 = now.step_unchecked(a)
+        _, r1 = ahead.step_unchecked(a)
+        x = now._x[0]
+        v = now._v[0]
+        y, vy = now._X[k + 4, 0, now.target], now._V[k + 4, 0, now.target]
+        assert r1[0] == pytest.approx(-0.7 * (x - y) ** 2 - 0.3 * (v - vy) ** 2)
+    with pytest.raises(CyberplayerError, match="target_lead"):
+        VectorMirrorGame(1, mode="closed_loop", target_lead=2)

@@ -111,6 +111,15 @@ class DQNConfig:
         (the target's own signature during training; an independent draw from the
         target's signature model in validation and play), so that it can carry the
         target's individual variability instead of only the group's mean response.
+    signature_lead : int
+        The signature input is the CP's signature velocity this many samples ahead (its
+        own intended motion, known in advance).
+    signature_training : str
+        Source of the CP's signature during training: ``"detached"`` (default; see
+        :data:`cyberplayer.envs.mirror_game.CP_SIGNATURES`) or ``"target"``.
+    target_lead : int
+        Reward against the target's state this many samples ahead (anticipation; 0 in
+        the paper).
     target_signature : str
         A signature file (fitted ``.npz``, ``.csv`` recording, ...; see
         :func:`cyberplayer.signature.load`) for the target VT instead of its built-in
@@ -148,6 +157,7 @@ class DQNConfig:
     signature_lead: int = 0
     signature_training: str = "detached"
     target_signature: str = ""
+    target_lead: int = 0
 
     def __post_init__(self) -> None:
         if self.max_neighbours < 1:
@@ -346,6 +356,7 @@ class DQNTrainer:
             reward_weights=config.reward_weights,
             cp_signature=config.signature_training if config.signature_input else None,
             cp_signature_lead=config.signature_lead,
+            target_lead=config.target_lead,
         )
         self.epsilon = config.epsilon_start
         self.trial = 0

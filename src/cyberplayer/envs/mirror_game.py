@@ -488,6 +488,7 @@ class VectorMirrorGame:
         reward_weights: Sequence[float] = DEFAULT_REWARD_WEIGHTS,
         cp_signature: str | None = None,
         cp_signature_lead: int = 0,
+        target_lead: int = 0,
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer):
             raise CyberplayerError(f"num_envs must be an integer, got {num_envs!r}")
@@ -497,6 +498,11 @@ class VectorMirrorGame:
         if cp_signature_lead < 0:
             raise CyberplayerError(f"cp_signature_lead must be >= 0, got {cp_signature_lead}")
         self._lead = int(cp_signature_lead)
+        if target_lead < 0 or (target_lead and mode != "shadow"):
+            raise CyberplayerError(
+                f"target_lead must be >= 0 and needs mode='shadow', got {target_lead} ({mode})"
+            )
+        self._target_lead = int(target_lead)
         self._setup = s = _setup(
             max_neighbours, group, members, target, topology, adjacency, centre, p,
             duration_s, mode, reward_weights, cp_signature,
@@ -716,8 +722,10 @@ class VectorMirrorGame:
             for k in range(S - 1):
                 X[k + 1], V[k + 1] = group_step(X[k], V[k], X[k], V[k], W, v_sigma[:, :, k], params)
             ref = n if s.cp_signature == "detached" else tgt
-            self._Ytp = np.ascontiguousarray(X[:, :, ref])  # (S, B)
-            self._Vtp = np.ascontiguousarray(V[:, :, ref])
+            # Reward reference, optionally ``target_lead`` samples ahead (anticipation).
+            ahead = np.minimum(np.arange(S) + self._target_lead, S - 1)
+            self._Ytp = np.ascontiguousarray(X[ahead, :, ref])  # (S, B)
+            self._Vtp = np.ascontiguousarray(V[ahead, :, ref])
             X, V = X[:, :, :n], V[:, :, :n]
             rows = np.arange(B)[:, None]
             self._Y = np.ascontiguousarray(X[:, rows, idx])  # (S, B, N)
