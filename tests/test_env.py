@@ -447,7 +447,7 @@ def test_target_lead_shifts_the_reward_reference():
     ahead.reset(seed=2)
     a = np.array([4])  # u = 0: the CP's state is the same in both games
     for k in range(1, 10):
-        _, r0 = now.step_unchecked(a)
+        now.step_unchecked(a)
         _, r1 = ahead.step_unchecked(a)
         x = now._x[0]
         v = now._v[0]
