@@ -327,3 +327,27 @@ def test_experimenter_starts_trials(tmp_path: Path, policy: Any) -> None:
     traj = read_trajectories(rec / "trajectories.csv")
     assert traj["x"].shape == (2, 3, n_steps(3.0))
     assert len(json.loads((rec / "summary.json").read_text())["trials"]) == 2
+
+
+def test_signature_driven_cp_gets_its_own_signature_input() -> None:
+    # A policy with one signature input: the live game appends the CP's own draw of its
+    # target's signature (seen `signature_lead` samples ahead) to the 4N observation.
+    rng = np.random.default_rng(1)
+    sizes = [13, 16, 9]
+    pol = MLPPolicy(
+        [rng.normal(0, 0.3, (b, a)) for a, b in itertools.pairwise(sizes)],
+        [np.zeros(b) for b in sizes[1:]],
+        n_neighbours=3,
+        signature_inputs=1,
+        metadata={"signature_lead": 2, "config": {}},
+    )
+    g = LiveGame(LiveConfig(humans=1, cp=1, vt=1, duration_s=6.0), pol)
+    assert g.cp_sigma is not None and g.cp_sigma.shape == (1, n_steps(6.0))
+    # A velocity signal of VT4's signature model (built-in: sd about 0.4 units/s).
+    assert 0.1 < g.cp_sigma.std() < 1.0
+    cp = [i for i, s in enumerate(g.seats) if s.kind == "cp"][0]
+    xs = []
+    while not g.done:
+        g.step()  # a 4N observation would be refused by this 13-input policy
+        xs.append(g.x[cp])
+    assert np.ptp(xs) > 0.01 and np.isfinite(xs).all()

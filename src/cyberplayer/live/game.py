@@ -37,6 +37,7 @@ from ..errors import CyberplayerError
 from ..graphs import TOPOLOGIES, make_topology, neighbour_lists, neighbour_mean_matrix
 from ..policy import ACTIONS, Policy, build_observation, fill_slots
 from ..presets import GROUPS, TARGET_VT, VirtualTrainerSpec, paper_vt
+from ..signature import load as load_signature
 from ..simulate import neighbour_references, stack_params
 from ..trainer import optimal_control_step
 
@@ -243,6 +244,20 @@ class LiveGame:
                 _, vs = s.vt.signature.generate(self.config.duration_s, s_rng)
                 sigma[s.index] = vs[: self.n_samples]
         self.sigma_v = sigma
+        # A signature-driven CP (beyond the paper) carries its own draw of its target's
+        # motor signature (VT4's, or the model it was trained against), seen ``lead``
+        # samples ahead; drawn after the VTs' so their signatures do not change.
+        self.cp_sigma: NDArray[np.float64] | None = None
+        if self.policy is not None and int(getattr(self.policy, "signature_inputs", 0)) > 0:
+            meta = getattr(self.policy, "metadata", {})
+            trained_on = meta.get("config", {}).get("target_signature")
+            source = load_signature(trained_on) if trained_on else None
+            lead = int(meta.get("signature_lead", 0))
+            ahead = np.minimum(np.arange(self.n_samples) + lead, self.n_samples - 1)
+            self.cp_sigma = np.stack(
+                [(source or self.seats[c].vt.signature).generate(self.config.duration_s, s_rng)[1][
+                    : self.n_samples][ahead] for c in self.cps]
+            )  # fmt: skip
         self.k = 0
         for i in range(self.n):
             if self.seats[i].kind != "human":
@@ -320,6 +335,8 @@ class LiveGame:
             slots = fill_slots(x[c], v[c], x, v, [self.neighbours[i] for i in c],
                                self.policy.n_neighbours)  # fmt: skip
             obs = build_observation(x[c], v[c], slots.y, slots.vy, slots.mask)
+            if self.cp_sigma is not None:
+                obs = np.concatenate([obs, self.cp_sigma[:, min(k, self.n_samples - 1), None]], 1)
             action = self.policy.act(obs)
             accel = np.asarray(getattr(self.policy, "actions", ACTIONS))[action]
             xc, vc = cp_step(x[c], v[c], accel, omega=float(self.params["omega"][c[0]]))
