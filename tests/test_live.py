@@ -345,7 +345,7 @@ def test_signature_driven_cp_gets_its_own_signature_input() -> None:
     assert g.cp_sigma is not None and g.cp_sigma.shape == (1, n_steps(6.0))
     # A velocity signal of VT4's signature model (built-in: sd about 0.4 units/s).
     assert 0.1 < g.cp_sigma.std() < 1.0
-    cp = [i for i, s in enumerate(g.seats) if s.kind == "cp"][0]
+    cp = next(i for i, s in enumerate(g.seats) if s.kind == "cp")
     xs = []
     while not g.done:
         g.step()  # a 4N observation would be refused by this 13-input policy
