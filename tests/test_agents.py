@@ -184,7 +184,8 @@ def _greedy_tracking_error(policy, seeds=(101, 102, 103, 104)):
 
 
 def test_short_training_measurably_improves_the_cp():
-    cfg = preset("default", learning_starts=500)
+    # The paper's observation (4N inputs) with the default optimiser settings.
+    cfg = preset("default", learning_starts=500, signature_input=False, target_lead=0)
     tr = DQNTrainer(cfg, seed=0)
     before = _greedy_tracking_error(tr.policy())
     tr.train(max_trials=40)
@@ -203,14 +204,15 @@ def test_model_roundtrip_and_bad_model_files(tmp_path):
     pol = tr.policy()
     path = save_model(tmp_path / "model.pt", pol, tr.metadata())
     loaded = cyberplayer.load_policy(path)
-    obs = np.random.default_rng(0).normal(0, 0.3, (50, 12))
+    obs = np.random.default_rng(0).normal(0, 0.3, (50, 13))  # 4N + the signature input
+    assert loaded.signature_inputs == 1 and loaded.metadata["signature_lead"] == 6
     np.testing.assert_allclose(loaded.q_values(obs), pol.q_values(obs), rtol=1e-6, atol=1e-7)
     np.testing.assert_allclose(loaded.q_values(obs), tr.learner.q_values(obs), rtol=1e-4, atol=1e-5)
     assert loaded.describe()["metadata"]["preset"] == "default"
     with pytest.raises(CyberplayerError, match="N = 3"):
         load_policy(path, n_neighbours=4)
-    with pytest.raises(CyberplayerError, match="expects 4N = 12"):
-        loaded.q_values(np.zeros((1, 8)))
+    with pytest.raises(CyberplayerError, match="expects 4N"):
+        loaded.q_values(np.zeros((1, 12)))
     junk = tmp_path / "junk.pt"
     junk.write_bytes(b"\x00not a model")
     with pytest.raises(CyberplayerError, match="not a readable model file"):

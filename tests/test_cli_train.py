@@ -33,7 +33,7 @@ def test_train_writes_everything_and_resume_is_exact(tmp_path):
     assert run_cli("train", "--out", part, "--max-trials", "2", *QUICK).returncode == 0
     r = run_cli("train", "--out", part, "--max-trials", "4", "--resume", *QUICK)
     assert r.returncode == 0, r.stderr
-    obs = np.random.default_rng(0).normal(0, 0.3, (20, 12))
+    obs = np.random.default_rng(0).normal(0, 0.3, (20, 13))  # 4N + the signature input
     a = cyberplayer.load_policy(full / "model.pt").q_values(obs)
     b = cyberplayer.load_policy(part / "model.pt").q_values(obs)
     np.testing.assert_array_equal(a, b)

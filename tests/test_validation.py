@@ -160,10 +160,12 @@ def test_shipped_pretrained_cp_validates_by_default(tmp_path):
     pol = cyberplayer.load_policy(path)
     assert pol.n_neighbours == 3 and pol.metadata["command"].startswith("cyberplayer train")
     out = tmp_path / "v"
-    r = run_cli("validate", "--trials", "4", "--duration", "20", "--out", out)
+    r = run_cli("validate", "--trials", "8", "--duration", "30", "--out", out)
     assert r.returncode == 0, r.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["policy"]["source"].endswith("pretrained_cp.pt")
-    # The pretrained CP coordinates: close to its neighbours, well correlated with them.
-    assert summary["metrics"]["rms"]["cp"]["mean"] < 0.075
-    assert summary["metrics"]["max_xcov"]["cp"]["mean"] > 0.85
+    assert summary["policy"]["signature_inputs"] == 1  # the signature-driven default
+    # The pretrained CP coordinates: close to its neighbours, well correlated with them
+    # (full 60 x 60 s figures: README; this is a short smoke-size check).
+    assert summary["metrics"]["rms"]["cp"]["mean"] < 0.085
+    assert summary["metrics"]["max_xcov"]["cp"]["mean"] > 0.8

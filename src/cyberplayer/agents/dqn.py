@@ -18,9 +18,14 @@ Presets (:data:`PRESETS`):
     and momentum 0.95 with MATLAB's ``traingdm`` semantics, MATLAB's ``mse`` over all
     nine outputs, min-max input scaling fitted to [0, 1] as in the published network.
 ``default``
-    Same algorithm, environment and network; Adam (lr 1e-3), Huber loss on the taken
-    action, double DQN, inputs scaled by their physical ranges. Trains faster and more
-    reliably (see the README for measurements).
+    Same algorithm and network; Adam (lr 1e-4), Huber loss on the taken action, double
+    DQN, inputs scaled by their physical ranges, a fixed budget of 1000 trials, and a
+    *signature-driven* CP (beyond the paper): one extra input, the CP's own draw of the
+    target's motor signature seen 0.18 s ahead, learnt against a detached copy of the
+    target carrying that signature, with the reward taken 0.18 s ahead. A CP of the
+    paper's architecture, trained well, coordinates *better* than the target (it cannot
+    see the target's signature-driven deviations); this one is statistically
+    indistinguishable from it (README, docs/experiments.md).
 """
 
 from __future__ import annotations
@@ -216,7 +221,19 @@ PRESETS: dict[str, DQNConfig] = {
         learning_starts=32,
         max_trials=1500,
     ),
-    "default": DQNConfig(preset="default"),
+    # Beyond the paper: the CP carries its own draw of the target's motor signature (seen
+    # 6 samples = 0.18 s ahead) and learns from a detached copy of the target with that
+    # signature, rewarded against the copy's state 0.18 s ahead (anticipation: in shadow
+    # mode nobody follows the CP, while the target's neighbours follow the target). See
+    # docs/experiments.md for what this changes in validation.
+    "default": DQNConfig(
+        preset="default",
+        signature_input=True,
+        signature_lead=6,
+        target_lead=6,
+        max_trials=1000,
+        min_trials=1000,
+    ),
 }
 
 
