@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 from scipy.signal import butter, filtfilt
@@ -381,19 +379,7 @@ def test_trial_metrics_shape_errors() -> None:
         m.trial_metrics(x, x, x[:1], np.zeros((2, 3, N)), x)
 
 
-def test_validation_speed() -> None:
-    """60 trials x 2010 samples, metrics for two players: well under 2 s on one core."""
-    rng = np.random.default_rng(14)
-    g = _group(rng, 60)
-    pos, vel = g["pos"], g["vel"]
-    ref = pos[:, 1:3].mean(axis=1)
-    # CPU time of this process (all its threads), not wall-clock time, so that other jobs
-    # on a shared machine do not make the test flaky; about 0.65 s wall, 1.2 s CPU here.
-    start = time.process_time()
-    for player in (0, 4):
-        m.trial_metrics(pos[:, player], vel[:, player], ref, pos[:, 1:4], vel[:, 4])
-    elapsed = time.process_time() - start
-    assert elapsed < 6.0
+# Speed: benchmarks/bench_validate.py (make bench), not a timed unit test.
 
 
 # --------------------------------------------------------------------------- bad input

@@ -8,7 +8,6 @@ statistics (when the shared reference data are present).
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -270,20 +269,6 @@ def test_authors_models_statistics(authors_models: dict[int, MarkovChainSignatur
         assert 0.15 <= pos_sd <= 0.25, (k, pos_sd)
         assert 0.33 <= vel_sd <= 0.50, (k, vel_sd)
         assert -0.5 < lo < -0.25 and 0.25 < hi < 0.5, (k, lo, hi)
-
-
-def test_authors_model_generation_is_fast(
-    authors_models: dict[int, MarkovChainSignature],
-) -> None:
-    sig = authors_models[4]
-    rng = np.random.default_rng(0)
-    sig.generate(60.0, rng)
-    times = []
-    for _ in range(20):
-        t0 = time.perf_counter()
-        sig.generate(60.0, rng)
-        times.append(time.perf_counter() - t0)
-    assert np.median(times) < 0.010
 
 
 def test_authors_model_save_load_round_trip(

@@ -248,7 +248,11 @@ class LiveGame:
         # motor signature (VT4's, or the model it was trained against), seen ``lead``
         # samples ahead; drawn after the VTs' so their signatures do not change.
         self.cp_sigma: NDArray[np.float64] | None = None
-        if self.policy is not None and int(getattr(self.policy, "signature_inputs", 0)) > 0:
+        if (
+            self.cps.size
+            and self.policy is not None
+            and int(getattr(self.policy, "signature_inputs", 0)) > 0
+        ):
             meta = getattr(self.policy, "metadata", {})
             trained_on = meta.get("config", {}).get("target_signature")
             source = load_signature(trained_on) if trained_on else None
