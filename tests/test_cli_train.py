@@ -75,3 +75,16 @@ def test_divergence_is_reported_and_checkpoint_kept(tmp_path):
     assert r.returncode == 2, r.stderr
     assert "diverged at trial" in r.stderr and "checkpoint kept" in r.stderr
     assert (out / "checkpoint.npz").is_file() and not (out / "model.pt").exists()
+
+
+def test_reproduce_trains_validates_and_reports(tmp_path):
+    out = tmp_path / "paper"
+    r = run_cli("reproduce", "--quick", "--out", out, *QUICK)
+    assert r.returncode == 0, r.stderr
+    assert ".partial" not in r.stdout and str(out) in r.stdout
+    for f in ("report.md", "train/model.pt", "train/training_curve.png", "validate/summary.json",
+              "validate/boxplots.png", "validate/metrics.csv"):  # fmt: skip
+        assert (out / f).is_file(), f
+    summary = json.loads((out / "validate" / "summary.json").read_text())
+    assert summary["config"]["n_trials"] == 20 and summary["policy"]["source"].endswith("model.pt")
+    assert "## Validation" in (out / "report.md").read_text()

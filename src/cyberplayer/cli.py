@@ -8,6 +8,8 @@ unless the whole run succeeds.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import sys
 import time
 from collections.abc import Sequence
@@ -207,6 +209,8 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     rp.add_argument("--force", action="store_true", help="replace --out if it exists")
     rp.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+    rp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="training configuration override, as for train (repeatable)")  # fmt: skip
     rp.set_defaults(func=_cmd_reproduce)
 
     from .signature.cli import add_signature_parser
@@ -577,14 +581,24 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             train_argv += ["--max-trials", "400"]
         if args.no_progress:
             train_argv.append("--no-progress")
+        for item in args.set:
+            train_argv += ["--set", item]
         targs = parser.parse_args(train_argv)
-        if targs.func(targs) != 0:
+        # The sub-commands name the temporary folder; show the final one instead.
+        buf = io.StringIO()
+        with contextlib.redirect_stdout(buf):
+            status = targs.func(targs)
+        print(buf.getvalue().replace(str(tmp), str(args.out)), end="", flush=True)
+        if status != 0:
             raise CyberplayerError("training did not finish")
         val_argv = ["validate", "--model", str(tmp / "train" / "model.pt"), "--out",
                     str(tmp / "validate"), "--seed", str(args.seed),
                     "--trials", "20" if args.quick else "60"]  # fmt: skip
         vargs = parser.parse_args(val_argv)
-        vargs.func(vargs)
+        buf = io.StringIO()
+        with contextlib.redirect_stdout(buf):
+            vargs.func(vargs)
+        print(buf.getvalue().replace(str(tmp), str(args.out)), end="", flush=True)
         report = (tmp / "validate" / "report.md").read_text(encoding="utf-8")
         meta = (tmp / "train" / "meta.json").read_text(encoding="utf-8")
         atomic_write_text(
