@@ -915,6 +915,9 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
       (training, shadow mode: the same fresh draw also drives a detached copy of the
       target, observing the target's neighbours and observed by nobody, which replaces
       the target as the reward reference). See :data:`CP_SIGNATURES`.
+    * ``cp_signature_lead`` (int, default 0): the signature input is taken this many
+      samples ahead. ``target_lead`` (int, default 0, shadow mode): the reward compares
+      the CP with the target's state this many samples ahead (anticipation).
 
     Bad values raise :class:`~cyberplayer.errors.CyberplayerError` (a ``ValueError``).
 
@@ -956,6 +959,8 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
         mode: str = "shadow",
         reward_weights: Sequence[float] = DEFAULT_REWARD_WEIGHTS,
         cp_signature: str | None = None,
+        cp_signature_lead: int = 0,
+        target_lead: int = 0,
         render_mode: str | None = None,
     ) -> None:
         if render_mode is not None:
@@ -975,6 +980,8 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
             mode=mode,
             reward_weights=reward_weights,
             cp_signature=cp_signature,
+            cp_signature_lead=cp_signature_lead,
+            target_lead=target_lead,
         )
         self.observation_space = self._game.single_observation_space
         self.action_space = self._game.single_action_space
