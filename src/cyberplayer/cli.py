@@ -548,7 +548,10 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         topology=args.topology,
         group=args.preset,
     )
-    with atomic_output_dir(args.out, force=args.force) as tmp:
+    from threadpoolctl import threadpool_limits
+
+    # One BLAS thread: two collapse when the other core is busy (and gain little here).
+    with atomic_output_dir(args.out, force=args.force) as tmp, threadpool_limits(1):
         res = validate(policy, cfg, members=agents)
         write_validation(res, tmp, policy_info=info, extra={"argv": sys.argv[1:]})
 
