@@ -537,8 +537,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
     policy, info = _load_cp(args)
     agents = _resolve_group(args)
-    if args.topology not in ("random", "complete", "ring", "path", "star", "erdos-renyi", "custom"):
-        raise CyberplayerError(f"unknown topology {args.topology!r}")
+    _resolve_topology(args, len(agents))  # the same checks as simulate
     cfg = ValidationConfig(
         n_trials=args.trials,
         duration_s=args.duration,

@@ -78,13 +78,20 @@ def vt_step(
     v_sigma: FloatArray,
     params: dict[str, Any],
     dt: float = DT,
+    *,
+    x_seen: FloatArray | None = None,
+    v_seen: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """One synchronous step of a group of virtual trainers (clipped to the track).
 
     ``x, v, v_sigma`` have shape ``(..., n)``; ``W`` shape ``(..., n, n)``; each entry of
-    ``params`` broadcasts against ``(..., n)``.
+    ``params`` broadcasts against ``(..., n)``. Every VT steers its own state ``(x, v)``
+    towards references computed from the states the others *see*, ``(x_seen, v_seen)``
+    (default: ``(x, v)``); closed-loop play writes the CP's state into a seat of ``seen``.
     """
-    r_p, r_v = neighbour_references(W, x, v, dt)
+    r_p, r_v = neighbour_references(
+        W, x if x_seen is None else x_seen, v if v_seen is None else v_seen, dt
+    )
     x_next, v_next = optimal_control_step(x, v, r_p, r_v, v_sigma, dt=dt, **params)
     return np.clip(x_next, X_MIN, X_MAX), v_next
 

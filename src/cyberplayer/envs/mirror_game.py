@@ -39,8 +39,7 @@ from cyberplayer.constants import DT, X_MAX, X_MIN, n_steps
 from cyberplayer.errors import CyberplayerError
 from cyberplayer.policy import ACTIONS, build_observation, observation_size
 from cyberplayer.presets import VirtualTrainerSpec
-from cyberplayer.simulate import neighbour_references, stack_params
-from cyberplayer.trainer import optimal_control_step
+from cyberplayer.simulate import stack_params, vt_step
 
 __all__ = [
     "DEFAULT_REWARD_WEIGHTS",
@@ -238,14 +237,7 @@ def group_step(
     x_next, v_next : ndarray, shape (B, n)
         The VTs' states after ``dt``, positions clipped to the track.
     """
-    r_p, r_v = neighbour_references(W, x_seen, v_seen, dt)
-    x_next, v_next = optimal_control_step(
-        x_self, v_self, r_p, r_v, v_sigma, dt=dt,
-        omega=params["omega"], theta_p=params["theta_p"], theta_s=params["theta_s"],
-        theta_v=params["theta_v"], alpha=params["alpha"], beta=params["beta"],
-        gamma=params["gamma"], eta=params["eta"],
-    )  # fmt: skip
-    return np.clip(x_next, X_MIN, X_MAX), v_next
+    return vt_step(x_self, v_self, W, v_sigma, dict(params), dt, x_seen=x_seen, v_seen=v_seen)
 
 
 # ---------------------------------------------------------------------- configuration
