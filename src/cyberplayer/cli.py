@@ -437,6 +437,15 @@ def _cmd_train(args: argparse.Namespace) -> int:
         tr.save_checkpoint(ckpt)
         write_log()
 
+    if trainer.calibration is not None:
+        from .constants import DT
+
+        cal = trainer.calibration
+        print(
+            f"anticipation lead {cal.lead} samples ({cal.lead * DT:.2f} s): the detached copy "
+            f"of the target lags it by {cal.copy_delay:.2f} samples (calibrated)",
+            file=sys.stderr,
+        )
     bar = tqdm(total=config.max_trials, initial=trainer.trial, unit="trial", desc="training",
                disable=True if args.no_progress else None)  # fmt: skip
 
@@ -480,6 +489,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
             "config": config.to_dict(),
             "seed": trainer.seed,
             "stop_reason": reason,
+            "target_lead": trainer.target_lead,
+            "signature_lead": trainer.signature_lead,
+            "lead_calibration": trainer.calibration.to_dict() if trainer.calibration else None,
             "trials": trainer.trial,
             "total_steps": trainer.total_steps,
             "train_wall_s": round(trainer.wall_s, 3),

@@ -44,6 +44,7 @@ from numpy.typing import NDArray
 from ..envs.mirror_game import VectorMirrorGame
 from ..errors import CyberplayerError
 from ..policy import ACTIONS, MinMaxScaling, MLPPolicy, observation_size
+from .anticipation import LeadCalibration, calibrate_lead
 from .fast import LOSSES, OPTIMIZERS, FastQLearner
 from .qnet import HIDDEN, init_params, layer_sizes
 from .replay import ReplayBuffer
@@ -51,6 +52,10 @@ from .replay import ReplayBuffer
 
 class TrainingDiverged(CyberplayerError):
     """Q-values became NaN or exploded; the last good checkpoint is kept."""
+
+
+#: Choices of :attr:`DQNConfig.anticipation`.
+ANTICIPATION = ("fixed", "calibrated")
 
 
 @dataclass(frozen=True)
@@ -125,6 +130,12 @@ class DQNConfig:
     target_lead : int
         Reward against the target's state this many samples ahead (anticipation; 0 in
         the paper).
+    anticipation : str
+        ``"fixed"``: use ``target_lead`` and ``signature_lead`` as given; ``"calibrated"``:
+        set both to the lead :func:`cyberplayer.agents.anticipation.calibrate_lead`
+        measures for this target and group (recorded in the model's metadata; only for a
+        signature-driven CP learning from a detached copy, else as ``"fixed"``). Setting
+        either lead in :func:`preset` overrides implies ``"fixed"``.
     target_signature : str
         A signature file (fitted ``.npz``, ``.csv`` recording, ...; see
         :func:`cyberplayer.signature.load`) for the target VT instead of its built-in
@@ -163,8 +174,19 @@ class DQNConfig:
     signature_training: str = "detached"
     target_signature: str = ""
     target_lead: int = 0
+    anticipation: str = "fixed"
 
     def __post_init__(self) -> None:
+        if self.anticipation not in ANTICIPATION:
+            choices = ", ".join(ANTICIPATION)
+            raise CyberplayerError(
+                f"unknown anticipation {self.anticipation!r}; choose one of {choices}"
+            )
+        if self.target_lead < 0 or self.signature_lead < 0:
+            raise CyberplayerError(
+                f"leads must be >= 0, got target_lead={self.target_lead}, "
+                f"signature_lead={self.signature_lead}"
+            )
         if self.max_neighbours < 1:
             raise CyberplayerError(f"max_neighbours must be at least 1, got {self.max_neighbours}")
         if self.optimizer not in OPTIMIZERS:
@@ -221,16 +243,18 @@ PRESETS: dict[str, DQNConfig] = {
         learning_starts=32,
         max_trials=1500,
     ),
-    # Beyond the paper: the CP carries its own draw of the target's motor signature (seen
-    # 6 samples = 0.18 s ahead) and learns from a detached copy of the target with that
-    # signature, rewarded against the copy's state 0.18 s ahead (anticipation: in shadow
-    # mode nobody follows the CP, while the target's neighbours follow the target). See
-    # docs/experiments.md for what this changes in validation.
+    # Beyond the paper: the CP carries its own draw of the target's motor signature and
+    # learns from a detached copy of the target with that signature, rewarded against the
+    # copy's state a few samples ahead (anticipation: in shadow mode nobody follows the CP,
+    # while the target's neighbours follow the target), the signature seen as far ahead.
+    # The lead is calibrated per target (agents/anticipation.py): 6 samples = 0.18 s for
+    # the built-in VT4. See docs/experiments.md for what this changes in validation.
     "default": DQNConfig(
         preset="default",
         signature_input=True,
         signature_lead=6,
         target_lead=6,
+        anticipation="calibrated",
         max_trials=1000,
         min_trials=1000,
     ),
@@ -243,6 +267,10 @@ def preset(name: str, **overrides: Any) -> DQNConfig:
         raise CyberplayerError(
             f"unknown training preset {name!r}; choose one of {', '.join(PRESETS)}"
         )
+    if ("target_lead" in overrides or "signature_lead" in overrides) and (
+        "anticipation" not in overrides
+    ):
+        overrides = {**overrides, "anticipation": "fixed"}  # an explicit lead is meant
     try:
         return replace(PRESETS[name], **overrides)
     except TypeError as exc:
@@ -306,6 +334,30 @@ def _sha256(path: str) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+_CALIBRATIONS: dict[tuple[Any, ...], LeadCalibration] = {}
+
+
+def lead_calibration(config: DQNConfig) -> LeadCalibration:
+    """The calibrated anticipation lead for ``config``'s target and group (memoised).
+
+    Depends on the group, topology, neighbour slots and target signature (its file's
+    content), not on the training seed.
+    """
+    from .. import presets
+    from ..signature import load as load_signature
+
+    sig_key = _sha256(config.target_signature) if config.target_signature else ""
+    key = (config.group, config.topology, config.max_neighbours, sig_key)
+    if key not in _CALIBRATIONS:
+        members = presets.group(config.group)
+        if config.target_signature:
+            members[-1] = replace(members[-1], signature=load_signature(config.target_signature))
+        _CALIBRATIONS[key] = calibrate_lead(
+            members, topology=config.topology, max_neighbours=config.max_neighbours
+        )
+    return _CALIBRATIONS[key]
+
+
 def trial_seed(seed: int, trial: int) -> int:
     """Environment seed of training trial ``trial`` (independent of any other state)."""
     return int(np.random.SeedSequence([seed, trial]).generate_state(1)[0])
@@ -354,6 +406,17 @@ class DQNTrainer:
             in_ymin=self.scaling.ymin,
         )
         self.buffer = ReplayBuffer(config.buffer_size, self.n_inputs)
+        #: The leads in use (``config``'s, or the calibrated one) and the calibration.
+        self.calibration: LeadCalibration | None = None
+        self.target_lead, self.signature_lead = config.target_lead, config.signature_lead
+        # The calibration measures the lag of the detached copy the CP learns from.
+        if (
+            config.anticipation == "calibrated"
+            and config.signature_input
+            and config.signature_training == "detached"
+        ):
+            self.calibration = lead_calibration(config)
+            self.target_lead = self.signature_lead = self.calibration.lead
         members = None
         if config.target_signature:
             from .. import presets
@@ -372,8 +435,8 @@ class DQNTrainer:
             mode="shadow",
             reward_weights=config.reward_weights,
             cp_signature=config.signature_training if config.signature_input else None,
-            cp_signature_lead=config.signature_lead,
-            target_lead=config.target_lead,
+            cp_signature_lead=self.signature_lead,
+            target_lead=self.target_lead,
         )
         self.epsilon = config.epsilon_start
         self.trial = 0
@@ -408,7 +471,9 @@ class DQNTrainer:
             "cyberplayer_version": __version__,
             "n_neighbours": self.config.max_neighbours,
             "signature_inputs": self.signature_inputs,
-            "signature_lead": self.config.signature_lead,
+            "signature_lead": self.signature_lead,
+            "target_lead": self.target_lead,
+            **({"lead_calibration": self.calibration.to_dict()} if self.calibration else {}),
             "actions": ACTIONS.tolist(),
             "layer_sizes": self.sizes,
             "activation": "tanh",

@@ -647,6 +647,24 @@ class VectorMirrorGame:
             return self._v, self._V[self._k]
         return self._v, self._vg
 
+    def shadow_trajectories(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The whole shadow-mode trial, played at reset.
+
+        Returns
+        -------
+        positions : ndarray (B, n, S)
+            Every VT's position.
+        reference : ndarray (B, S)
+            The reward reference: the target's position (or, with
+            ``cp_signature="detached"``, its detached copy's), ``target_lead`` samples ahead.
+        neighbour_mean : ndarray (B, S)
+            Mean position of the target's neighbours.
+        """
+        self._require_reset()
+        if self._setup.mode != "shadow":
+            raise CyberplayerError("shadow_trajectories() needs mode='shadow'")
+        return self._X.transpose(1, 2, 0), self._Ytp.T, self._mean.T
+
     @property
     def target_neighbours(self) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
         """Slot indices ``(B, N)`` of the target's neighbours and the real-slot mask."""
