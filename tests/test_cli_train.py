@@ -88,3 +88,55 @@ def test_reproduce_trains_validates_and_reports(tmp_path):
     summary = json.loads((out / "validate" / "summary.json").read_text())
     assert summary["config"]["n_trials"] == 20 and summary["policy"]["source"].endswith("model.pt")
     assert "## Validation" in (out / "report.md").read_text()
+
+
+def _person_csv(path, seconds=120.0, seed=3):
+    """A synthetic person: a 0.35 Hz oscillation with slow amplitude and phase wander."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, seconds, 0.03)
+    wander = np.cumsum(rng.normal(0, 0.02, t.size))
+    x = 0.3 * (1 + 0.2 * np.sin(0.1 * t)) * np.sin(2 * np.pi * 0.35 * t + wander)
+    path.write_text("t,x\n" + "".join(f"{a:.4f},{b:.6f}\n" for a, b in zip(t, x, strict=True)))
+    return path
+
+
+def test_emulate_fits_trains_validates_and_resumes(tmp_path):
+    rec = _person_csv(tmp_path / "person.csv")
+    out = tmp_path / "em"
+    tiny = ["--set", "max_trials=3", "--set", "min_trials=1", *QUICK]
+    r = run_cli("emulate", rec, "--out", out, *tiny)
+    assert r.returncode == 0, r.stderr
+    assert "validation criteria" in r.stdout and "anticipation lead" in r.stderr
+    for f in ("signature.npz", "train/model.pt", "train/meta.json", "validate/summary.json",
+              "validate/boxplots.png", "report.md", "meta.json"):  # fmt: skip
+        assert (out / f).is_file(), f
+    meta = json.loads((out / "meta.json").read_text())
+    train_meta = json.loads((out / "train" / "meta.json").read_text())
+    summary = json.loads((out / "validate" / "summary.json").read_text())
+    # The CP was trained against, and validated against, the fitted person.
+    assert train_meta["config"]["target_signature"] == str(out.resolve() / "signature.npz")
+    assert train_meta["config"]["anticipation"] == "calibrated" and train_meta["trials"] == 3
+    assert meta["target_lead"] == train_meta["target_lead"] == meta["lead_calibration"]["lead"]
+    assert summary["config"]["n_trials"] == 60
+    assert meta["passes"] == summary["all_accepted"] and meta["provenance"]["cyberplayer"]
+    report = (out / "report.md").read_text()
+    assert ("**passes**" in report) == meta["passes"] and "| p>0.05:rms |" in report
+    # Everything done: --resume redoes nothing and keeps the model.
+    before = (out / "train" / "model.pt").read_bytes()
+    r = run_cli("emulate", rec, "--out", out, "--resume", *tiny)
+    assert r.returncode == 0, r.stderr
+    assert "trained" not in r.stdout and (out / "train" / "model.pt").read_bytes() == before
+    # An existing folder without --resume/--force, a target of its own: refused.
+    r = run_cli("emulate", rec, "--out", out, *tiny)
+    assert r.returncode == 2 and "already exists" in r.stderr
+    r = run_cli("emulate", rec, "--out", tmp_path / "x", "--set", f"target_signature={rec}")
+    assert r.returncode == 2 and "emulate fits the signature itself" in r.stderr
+
+
+def test_emulate_refuses_a_bad_recording_and_leaves_nothing(tmp_path):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,x\n0,0.1\n0.03,nan\n0.06,0.2\n")
+    out = tmp_path / "em"
+    r = run_cli("emulate", bad, "--out", out, *QUICK)
+    assert r.returncode == 2 and "Traceback" not in r.stderr and r.stderr.count("\n") == 1
+    assert not out.exists()

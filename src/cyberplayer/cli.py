@@ -213,6 +213,35 @@ def _build_parser() -> argparse.ArgumentParser:
                     help="training configuration override, as for train (repeatable)")  # fmt: skip
     rp.set_defaults(func=_cmd_reproduce)
 
+    em = sub.add_parser(
+        "emulate",
+        help="a cyber player that moves like a person: fit, train, validate from recordings",
+        description="From one person's recordings to a validated CP: fit their motor "
+        "signature (--out/signature.npz, as signature fit), train a CP to emulate VT4 "
+        "carrying it (--out/train, default preset, anticipation lead calibrated for this "
+        "VT), validate it against that VT with the paper's protocol (--out/validate) and "
+        "write --out/report.md. Each step's files are written atomically; --resume "
+        "continues an interrupted run from its last finished step or training checkpoint.",
+    )
+    em.add_argument(
+        "inputs", nargs="+", metavar="INPUT", help="recording file(s), as for signature fit"
+    )
+    em.add_argument("--out", type=Path, required=True, help="output folder (must not exist)")
+    em.add_argument("--index", type=int, default=None, metavar="K",
+                    help="recording of a struct-array .mat, 0-based")  # fmt: skip
+    em.add_argument("--agent", default=None, metavar="A",
+                    help="agent of a trajectories.csv (seat or name)")  # fmt: skip
+    em.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
+    em.add_argument(
+        "--quick", action="store_true", help="at most 400 training trials, 20 validation trials"
+    )
+    em.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="training configuration override, as for train (repeatable)")  # fmt: skip
+    em.add_argument("--resume", action="store_true", help="continue an interrupted run")
+    em.add_argument("--force", action="store_true", help="replace --out if it exists")
+    em.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+    em.set_defaults(func=_cmd_emulate)
+
     from .signature.cli import add_signature_parser
 
     add_signature_parser(sub, _Parser)
@@ -624,6 +653,132 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             "```json\n" + meta + "```\n\n" + report.replace("# ", "## ", 1),
         )
     print(f"reproduced in {time.perf_counter() - start:.1f} s -> {args.out}/report.md")
+    return 0
+
+
+def _cmd_emulate(args: argparse.Namespace) -> int:
+    """Fit a person's signature, train a CP to emulate a VT carrying it, validate it."""
+    import json
+    import shutil
+
+    from .io import atomic_write_text, provenance, write_json
+
+    out: Path = args.out
+    if any(item.partition("=")[0].strip().replace("-", "_") == "target_signature"
+           for item in args.set):  # fmt: skip
+        raise CyberplayerError("--set target_signature: emulate fits the signature itself")
+    if out.exists() and not out.is_dir():
+        raise CyberplayerError(f"output path {str(out)!r} exists and is not a folder")
+    if out.exists() and any(out.iterdir()) and not args.resume:
+        if not args.force:
+            raise CyberplayerError(
+                f"output folder {str(out)!r} already exists and is not empty "
+                "(use --resume to continue it or --force to replace it)"
+            )
+        shutil.rmtree(out)
+    if args.resume and not out.is_dir():
+        raise CyberplayerError(f"nothing to resume: {str(out)!r} not found")
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    out = out.resolve()
+    parser = _build_parser()
+    start = time.perf_counter()
+
+    def run(argv: list[str]) -> None:
+        sub_args = parser.parse_args(argv)
+        try:
+            status = sub_args.func(sub_args)
+        except (CyberplayerError, SystemExit):
+            if created and not any(out.iterdir()):
+                out.rmdir()  # refused before anything was written: leave nothing behind
+            raise
+        if status != 0:
+            raise CyberplayerError(f"{argv[0]} did not finish (exit status {status})")
+
+    model = out / "signature.npz"
+    if not model.is_file():
+        fit = ["signature", "fit", *args.inputs, "--out", str(model), "--seed", str(args.seed)]
+        fit += ["--index", str(args.index)] if args.index is not None else []
+        fit += ["--agent", args.agent] if args.agent is not None else []
+        run(fit)
+    train_dir = out / "train"
+    if not (train_dir / "model.pt").is_file():
+        train = ["train", "--out", str(train_dir), "--seed", str(args.seed),
+                 "--set", f"target_signature={model}"]  # fmt: skip
+        if (train_dir / "checkpoint.npz").is_file():
+            train.append("--resume")
+        elif train_dir.exists():
+            train.append("--force")
+        train += ["--max-trials", "400"] if args.quick else []
+        train += ["--no-progress"] if args.no_progress else []
+        for item in args.set:
+            train += ["--set", item]
+        run(train)
+    val_dir = out / "validate"
+    if not (val_dir / "summary.json").is_file():
+        run(["validate", "--model", str(train_dir / "model.pt"), "--signature",
+             f"VT4={model}", "--out", str(val_dir), "--seed", str(args.seed),
+             "--trials", "20" if args.quick else "60", "--force"])  # fmt: skip
+    summary = json.loads((val_dir / "summary.json").read_text(encoding="utf-8"))
+    meta = json.loads((train_dir / "meta.json").read_text(encoding="utf-8"))
+    checks = summary.get("acceptance", {})
+    passed = bool(checks) and all(checks.values())
+    cal = meta.get("lead_calibration") or {}
+    lead = meta.get("target_lead")
+    calibrated = (
+        f", calibrated: the detached copy lags the VT by {cal['copy_delay']:.2f} samples"
+        if cal
+        else ""
+    )
+    lines = [
+        "# cyberplayer emulate",
+        "",
+        f"Recordings: {', '.join(f'`{i}`' for i in args.inputs)}"
+        + (f" (index {args.index})" if args.index is not None else "")
+        + (f" (agent {args.agent})" if args.agent is not None else ""),
+        "",
+        "- `signature.npz`: the fitted motor signature (`cyberplayer signature fit`).",
+        f"- `train/`: the CP (seed {args.seed}, {meta.get('trials')} trials, anticipation lead "
+        f"{lead} samples" + calibrated + ").",
+        f"- `validate/`: the paper's protocol against VT4 carrying this signature: "
+        f"**{'passes' if passed else 'does not pass'}** the validation criteria.",
+        "",
+        "| check | result |",
+        "| --- | --- |",
+        *(f"| {k} | {'pass' if v else 'FAIL'} |" for k, v in checks.items()),
+        "",
+        (val_dir / "report.md").read_text(encoding="utf-8").replace("# ", "## ", 1),
+    ]
+    atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
+    write_json(
+        out / "meta.json",
+        {
+            "command": "emulate",
+            "argv": sys.argv[1:],
+            "inputs": list(args.inputs),
+            "index": args.index,
+            "agent": args.agent,
+            "seed": args.seed,
+            "quick": args.quick,
+            "set": list(args.set),
+            "target_lead": lead,
+            "lead_calibration": cal or None,
+            "passes": passed,
+            "acceptance": checks,
+            "files": {
+                "signature": "signature.npz",
+                "train": "train/",
+                "validate": "validate/",
+                "report": "report.md",
+            },
+            "provenance": provenance(),
+        },
+    )
+    verdict = "passes" if passed else "does not pass"
+    print(
+        f"emulated in {time.perf_counter() - start:.1f} s: the CP {verdict} the validation "
+        f"criteria against the person's VT -> {out / 'report.md'}"
+    )
     return 0
 
 
