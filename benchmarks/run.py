@@ -17,6 +17,7 @@ BENCHMARKS = [
     "bench_trainer",
     "bench_simulate",
     "bench_dqn",
+    "bench_anticipation",
     "bench_validate",
     "bench_signature_fit",
     "bench_live",
