@@ -471,7 +471,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
         cal = trainer.calibration
         print(
-            f"anticipation lead {cal.lead} samples ({cal.lead * DT:.2f} s): the detached copy "
+            f"anticipation lead {_samples(cal.lead)} ({cal.lead * DT:.2f} s): the detached copy "
             f"of the target lags it by {cal.copy_delay:.2f} samples (calibrated)",
             file=sys.stderr,
         )
@@ -656,6 +656,11 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _samples(n: object) -> str:
+    """``"1 sample"``, ``"6 samples"``."""
+    return f"{n} sample" if n == 1 else f"{n} samples"
+
+
 def _cmd_emulate(args: argparse.Namespace) -> int:
     """Fit a person's signature, train a CP to emulate a VT carrying it, validate it."""
     import json
@@ -739,7 +744,7 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
         "",
         "- `signature.npz`: the fitted motor signature (`cyberplayer signature fit`).",
         f"- `train/`: the CP (seed {args.seed}, {meta.get('trials')} trials, anticipation lead "
-        f"{lead} samples" + calibrated + ").",
+        f"{_samples(lead)}" + calibrated + ").",
         f"- `validate/`: the paper's protocol against VT4 carrying this signature: "
         f"**{'passes' if passed else 'does not pass'}** the validation criteria.",
         "",
