@@ -133,10 +133,23 @@ def test_emulate_fits_trains_validates_and_resumes(tmp_path):
     assert r.returncode == 2 and "emulate fits the signature itself" in r.stderr
 
 
-def test_emulate_refuses_a_bad_recording_and_leaves_nothing(tmp_path):
+NAN_CSV = "t,x\n" + "".join(f"{0.03 * k:.2f},{'nan' if k == 3 else 0.1}\n" for k in range(90))
+
+
+@pytest.mark.parametrize(
+    ("content", "extra", "match"),
+    [
+        (NAN_CSV, (), "NaN"),
+        (None, (), "not found"),
+        ("t,x\n0,0.1\n", ("--index", "-1"), "must be >= 0"),
+    ],
+)
+def test_emulate_refuses_a_bad_recording_and_leaves_nothing(tmp_path, content, extra, match):
     bad = tmp_path / "bad.csv"
-    bad.write_text("t,x\n0,0.1\n0.03,nan\n0.06,0.2\n")
+    if content is not None:
+        bad.write_text(content)
     out = tmp_path / "em"
-    r = run_cli("emulate", bad, "--out", out, *QUICK)
+    r = run_cli("emulate", bad, "--out", out, *extra, *QUICK)
     assert r.returncode == 2 and "Traceback" not in r.stderr and r.stderr.count("\n") == 1
+    assert match in r.stderr, r.stderr
     assert not out.exists()

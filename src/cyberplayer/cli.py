@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, NoReturn
 import numpy as np
 
 from . import __version__
-from .argtypes import positive_float, positive_int
+from .argtypes import non_negative_int, positive_float, positive_int
 from .errors import CyberplayerError
 
 if TYPE_CHECKING:
@@ -227,11 +227,11 @@ def _build_parser() -> argparse.ArgumentParser:
         "inputs", nargs="+", metavar="INPUT", help="recording file(s), as for signature fit"
     )
     em.add_argument("--out", type=Path, required=True, help="output folder (must not exist)")
-    em.add_argument("--index", type=int, default=None, metavar="K",
+    em.add_argument("--index", type=non_negative_int, default=None, metavar="K",
                     help="recording of a struct-array .mat, 0-based")  # fmt: skip
     em.add_argument("--agent", default=None, metavar="A",
                     help="agent of a trajectories.csv (seat or name)")  # fmt: skip
-    em.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
+    em.add_argument("--seed", type=non_negative_int, default=0, help="root seed (default 0)")
     em.add_argument(
         "--quick", action="store_true", help="at most 400 training trials, 20 validation trials"
     )
@@ -690,8 +690,8 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
     start = time.perf_counter()
 
     def run(argv: list[str]) -> None:
-        sub_args = parser.parse_args(argv)
         try:
+            sub_args = parser.parse_args(argv)
             status = sub_args.func(sub_args)
         except (CyberplayerError, SystemExit):
             if created and not any(out.iterdir()):
