@@ -121,6 +121,25 @@ def test_emulate_fits_trains_validates_and_resumes(tmp_path):
     assert meta["passes"] == summary["all_accepted"] and meta["provenance"]["cyberplayer"]
     report = (out / "report.md").read_text()
     assert ("**passes**" in report) == meta["passes"] and "| p>0.05:rms |" in report
+    # The validated CP is the snapshot that did best on calibration trials of other seeds.
+    rows = (out / "selection.csv").read_text().splitlines()
+    assert rows[0].startswith("trial,n_pass,n_checks,min_p,p_phase_error") and len(rows) == 4
+    table = [dict(zip(rows[0].split(","), r.split(","), strict=True)) for r in rows[1:]]
+    assert [r["trial"] for r in table] == ["1", "2", "3"]
+    best = [r for r in table if r["selected"] == "1"]
+    assert len(best) == 1
+    ranked = max(table, key=lambda r: (int(r["n_pass"]), float(r["min_p"]), int(r["trial"])))
+    assert best[0] is ranked
+    trial = int(best[0]["trial"])
+    src = out / "train" / ("model.pt" if trial == 3 else f"snapshots/trial_{trial:05d}.pt")
+    assert (out / "model.pt").read_bytes() == src.read_bytes()
+    sel = json.loads((out / "selection.json").read_text())
+    assert (
+        sel["trial"] == trial
+        and sel["calibration_seed"] == 100_000 == meta["selection"]["calibration_seed"]
+    )
+    assert summary["policy"]["source"] == str(out.resolve() / "model.pt")
+    assert f"trial {trial} of 3" in report
     # Everything done: --resume redoes nothing and keeps the model.
     before = (out / "train" / "model.pt").read_bytes()
     r = run_cli("emulate", rec, "--out", out, "--resume", *tiny)
@@ -131,6 +150,11 @@ def test_emulate_fits_trains_validates_and_resumes(tmp_path):
     assert r.returncode == 2 and "already exists" in r.stderr
     r = run_cli("emulate", rec, "--out", tmp_path / "x", "--set", f"target_signature={rec}")
     assert r.returncode == 2 and "emulate fits the signature itself" in r.stderr
+    # --select last: the final model, no calibration runs.
+    last = tmp_path / "last"
+    assert run_cli("emulate", rec, "--out", last, "--select", "last", *tiny).returncode == 0
+    assert (last / "model.pt").read_bytes() == (last / "train" / "model.pt").read_bytes()
+    assert len((last / "selection.csv").read_text().splitlines()) == 1
 
 
 NAN_CSV = "t,x\n" + "".join(f"{0.03 * k:.2f},{'nan' if k == 3 else 0.1}\n" for k in range(90))

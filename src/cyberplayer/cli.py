@@ -142,6 +142,13 @@ def _build_parser() -> argparse.ArgumentParser:
         help="override a configuration field, e.g. --set lr=3e-4 --set max_neighbours=4 "
         "(repeatable)",
     )
+    tr.add_argument(
+        "--snapshot-every",
+        type=non_negative_int,
+        default=0,
+        metavar="N",
+        help="also save the model every N trials to --out/snapshots/trial_NNNNN.pt (default: no)",
+    )
     tr.add_argument("--resume", action="store_true", help="continue from --out/checkpoint.npz")
     tr.add_argument("--force", action="store_true", help="replace an existing --out")
     tr.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -219,9 +226,11 @@ def _build_parser() -> argparse.ArgumentParser:
         description="From one person's recordings to a validated CP: fit their motor "
         "signature (--out/signature.npz, as signature fit), train a CP to emulate VT4 "
         "carrying it (--out/train, default preset, anticipation lead calibrated for this "
-        "VT), validate it against that VT with the paper's protocol (--out/validate) and "
-        "write --out/report.md. Each step's files are written atomically; --resume "
-        "continues an interrupted run from its last finished step or training checkpoint.",
+        "VT), pick the training snapshot that does best on calibration trials "
+        "(--out/model.pt, selection.csv), validate it against that VT with the paper's "
+        "protocol on other trials (--out/validate) and write --out/report.md. Each step's "
+        "files are written atomically; --resume continues an interrupted run from its last "
+        "finished step or training checkpoint.",
     )
     em.add_argument(
         "inputs", nargs="+", metavar="INPUT", help="recording file(s), as for signature fit"
@@ -237,6 +246,13 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     em.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="training configuration override, as for train (repeatable)")  # fmt: skip
+    em.add_argument(
+        "--select",
+        choices=("calibration", "last"),
+        default="calibration",
+        help="which CP to validate: the training snapshot that does best on calibration "
+        "trials the final validation never sees (default), or the last one",
+    )
     em.add_argument("--resume", action="store_true", help="continue an interrupted run")
     em.add_argument("--force", action="store_true", help="replace --out if it exists")
     em.add_argument("--no-progress", action="store_true", help="hide the progress bars")
@@ -479,6 +495,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
                disable=True if args.no_progress else None)  # fmt: skip
 
     def on_trial(lg: TrialLog) -> None:
+        if args.snapshot_every and trainer.trial % args.snapshot_every == 0:
+            snap = out / "snapshots" / f"trial_{trainer.trial:05d}.pt"
+            snap.parent.mkdir(exist_ok=True)
+            save_model(snap, trainer.policy(), {**trainer.metadata(), "snapshot": True})
         bar.update(1)
         bar.set_postfix(
             eps=f"{lg.epsilon:.2f}", gap=f"{lg.moving_gap:.3f}", steps_s=f"{lg.steps_per_s:.0f}"
@@ -661,6 +681,80 @@ def _samples(n: object) -> str:
     return f"{n} sample" if n == 1 else f"{n} samples"
 
 
+#: Offset of the calibration trials' seed from the final validation's (no shared trials).
+SELECTION_SEED_OFFSET = 100_000
+
+
+def _emulate_select(
+    args: argparse.Namespace, out: Path, signature: Path, train_dir: Path, cap: int, n_val: int
+) -> None:
+    """Pick the CP that ``emulate`` validates: a snapshot chosen on calibration trials.
+
+    DQN policies keep changing from snapshot to snapshot (docs/experiments.md), so with
+    ``--select calibration`` every snapshot of the second half of training is validated on
+    trials the final validation never sees (seed + 100000) and the best is kept
+    (:func:`cyberplayer.validation.select_snapshot`); ``--select last`` keeps the final one.
+    Writes ``model.pt``, ``selection.csv`` and ``selection.json`` atomically.
+    """
+    import json
+    import os
+    import shutil
+    import tempfile
+    from dataclasses import replace
+
+    from threadpoolctl import threadpool_limits
+
+    from . import presets
+    from .io import atomic_write_text, write_json
+    from .signature import load as load_signature
+    from .validation import PAPER_METRICS, ValidationConfig, select_snapshot
+
+    final = train_dir / "model.pt"
+    trials = int(json.loads((train_dir / "meta.json").read_text(encoding="utf-8"))["trials"])
+    snaps = {int(p.stem.split("_")[1]): p for p in (train_dir / "snapshots").glob("trial_*.pt")}
+    cands = {t: p for t, p in snaps.items() if t >= cap // 2 and t <= trials}
+    cands[trials] = final  # the final model (== its snapshot when there is one)
+    order = sorted(cands)
+    seed = args.seed + SELECTION_SEED_OFFSET
+    rows = []
+    if args.select == "calibration" and len(order) > 1:
+        members = presets.group("validation")
+        members[-1] = replace(members[-1], signature=load_signature(signature))
+        cfg = ValidationConfig(n_trials=n_val, seed=seed)
+        with threadpool_limits(1):
+            best, scores = select_snapshot([str(cands[t]) for t in order], cfg, members=members)
+        chosen_trial = order[best]
+        rows = [
+            {"trial": t, "n_pass": sc.n_pass, "n_checks": sc.n_checks, "min_p": sc.min_p,
+             **{f"p_{k}": v for k, v in sc.p.items()}, "selected": int(i == best)}
+            for i, (t, sc) in enumerate(zip(order, scores, strict=True))
+        ]  # fmt: skip
+        summary = (
+            f"the snapshot of trial {chosen_trial} of {trials}, selected among {len(order)} "
+            f"(trials {order[0]}-{order[-1]}) on calibration trials with seeds {seed}-"
+            f"{seed + n_val - 1}, where it passes {scores[best].n_pass} of "
+            f"{scores[best].n_checks} criteria (`selection.csv`)."
+        )
+    else:
+        chosen_trial = trials
+        summary = f"the final model of training (trial {trials})."
+    header = ["trial", "n_pass", "n_checks", "min_p"] + [f"p_{k}" for k in PAPER_METRICS]
+    lines = [",".join([*header, "selected"])] + [
+        ",".join(f"{r[c]:.6g}" if isinstance(r[c], float) else str(r[c]) for c in [*header,
+                 "selected"]) for r in rows
+    ]  # fmt: skip
+    atomic_write_text(out / "selection.csv", "\n".join(lines) + "\n")
+    fd, tmp = tempfile.mkstemp(prefix=".model.pt.", dir=out)
+    os.close(fd)
+    shutil.copyfile(cands[chosen_trial], tmp)
+    os.chmod(tmp, 0o644)
+    info = {"method": args.select, "trial": chosen_trial, "calibration_seed": seed,
+            "n_candidates": len(order), "summary": summary}  # fmt: skip
+    write_json(out / "selection.json", info)
+    os.replace(tmp, out / "model.pt")
+    print(f"selected: {summary}")
+
+
 def _cmd_emulate(args: argparse.Namespace) -> int:
     """Fit a person's signature, train a CP to emulate a VT carrying it, validate it."""
     import json
@@ -706,10 +800,14 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
         fit += ["--index", str(args.index)] if args.index is not None else []
         fit += ["--agent", args.agent] if args.agent is not None else []
         run(fit)
+    from .agents.dqn import preset
+
+    cap = 400 if args.quick else preset("default", **_parse_overrides(args.set)).max_trials
+    every = max(1, cap // 20)
     train_dir = out / "train"
     if not (train_dir / "model.pt").is_file():
         train = ["train", "--out", str(train_dir), "--seed", str(args.seed),
-                 "--set", f"target_signature={model}"]  # fmt: skip
+                 "--set", f"target_signature={model}", "--snapshot-every", str(every)]  # fmt: skip
         if (train_dir / "checkpoint.npz").is_file():
             train.append("--resume")
         elif train_dir.exists():
@@ -719,11 +817,16 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
         for item in args.set:
             train += ["--set", item]
         run(train)
+    n_val = 20 if args.quick else 60
+    chosen = out / "model.pt"
+    if not chosen.is_file():
+        _emulate_select(args, out, model, train_dir, cap, n_val)
+    selection = json.loads((out / "selection.json").read_text(encoding="utf-8"))
     val_dir = out / "validate"
     if not (val_dir / "summary.json").is_file():
-        run(["validate", "--model", str(train_dir / "model.pt"), "--signature",
+        run(["validate", "--model", str(chosen), "--signature",
              f"VT4={model}", "--out", str(val_dir), "--seed", str(args.seed),
-             "--trials", "20" if args.quick else "60", "--force"])  # fmt: skip
+             "--trials", str(n_val), "--force"])  # fmt: skip
     summary = json.loads((val_dir / "summary.json").read_text(encoding="utf-8"))
     meta = json.loads((train_dir / "meta.json").read_text(encoding="utf-8"))
     checks = summary.get("acceptance", {})
@@ -745,6 +848,7 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
         "- `signature.npz`: the fitted motor signature (`cyberplayer signature fit`).",
         f"- `train/`: the CP (seed {args.seed}, {meta.get('trials')} trials, anticipation lead "
         f"{_samples(lead)}" + calibrated + ").",
+        f"- `model.pt`: {selection['summary']}",
         f"- `validate/`: the paper's protocol against VT4 carrying this signature: "
         f"**{'passes' if passed else 'does not pass'}** the validation criteria.",
         "",
@@ -768,11 +872,14 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
             "set": list(args.set),
             "target_lead": lead,
             "lead_calibration": cal or None,
+            "selection": selection,
             "passes": passed,
             "acceptance": checks,
             "files": {
                 "signature": "signature.npz",
                 "train": "train/",
+                "model": "model.pt",
+                "selection": "selection.csv",
                 "validate": "validate/",
                 "report": "report.md",
             },

@@ -333,3 +333,45 @@ def acceptance(summary: dict[str, Any]) -> dict[str, bool]:
     checks["cp_K>=0.85"] = bool(cp_mean("max_xcov") >= 0.85)
     checks["cp_group_sync>=0.75"] = bool(cp_mean("group_sync") >= 0.75)
     return checks
+
+
+@dataclass(frozen=True)
+class SnapshotScore:
+    """How well one training snapshot passes the criteria on calibration trials.
+
+    ``n_pass`` of the :func:`acceptance` checks pass; ``min_p`` is the smallest of the five
+    paper-metric p-values; ``p`` holds each of them.
+    """
+
+    path: str
+    n_pass: int
+    n_checks: int
+    min_p: float
+    p: dict[str, float]
+
+
+def select_snapshot(
+    paths: Sequence[str],
+    config: ValidationConfig,
+    *,
+    members: Sequence[VirtualTrainerSpec] | None = None,
+) -> tuple[int, list[SnapshotScore]]:
+    """Validate each model on calibration trials; the best one's index and every score.
+
+    Best: the most criteria passed, then the largest smallest p-value (the snapshot least
+    distinguishable from the target), then the later snapshot. ``config.seed`` must give
+    trials that the final validation does not use (its trials are ``seed .. seed + n - 1``).
+    """
+    from .agents.model_io import load_policy
+
+    if not paths:
+        raise CyberplayerError("no snapshot to select from")
+    scores = []
+    for path in paths:
+        res = validate(load_policy(path), config, members=members)
+        checks = acceptance(res.summary)
+        p = {k: float(res.summary[k]["p"] or 0.0) for k in PAPER_METRICS}
+        n_pass = sum(checks.values())
+        scores.append(SnapshotScore(str(path), n_pass, len(checks), min(p.values()), p))
+    best = max(range(len(scores)), key=lambda i: (scores[i].n_pass, scores[i].min_p, i))
+    return best, scores
