@@ -150,3 +150,40 @@ def _load_torch(p: Path) -> MLPPolicy:
         metadata=dict(meta),
         signature_inputs=int(meta.get("signature_inputs", 0)),
     )
+
+
+def trained_target_signature(metadata: dict[str, Any], model_path: str | Path | None = None) -> Any:
+    """The motor signature a CP was trained to emulate, or ``None`` for a built-in target.
+
+    A signature-driven CP needs its own draws of that signature when it plays. The model
+    stores the signature's path (``config.target_signature``) and its SHA-256; when the
+    path is gone (the folder was moved or copied), a file with the same content is looked
+    for beside the model: ``signature.npz`` or the original file name, in the model's
+    folder or its parent (the layout of ``cyberplayer emulate``).
+
+    Raises
+    ------
+    CyberplayerError
+        If no file with the recorded content is found.
+    """
+    import hashlib
+
+    from ..signature import load as load_signature
+
+    recorded = metadata.get("config", {}).get("target_signature") or ""
+    if not recorded:
+        return None
+    sha = metadata.get("target_signature_sha256")
+    candidates = [Path(recorded)]
+    if model_path is not None:
+        here = Path(model_path).resolve().parent
+        for folder in (here, here.parent):
+            candidates += [folder / "signature.npz", folder / Path(recorded).name]
+    for c in candidates:
+        if c.is_file() and (sha is None or hashlib.sha256(c.read_bytes()).hexdigest() == sha):
+            return load_signature(c)
+    raise CyberplayerError(
+        f"the cyber player was trained against the signature {recorded!r}, which is not there "
+        "any more (nor, with the same content, as signature.npz beside the model): put it back "
+        "or copy it beside the model"
+    )

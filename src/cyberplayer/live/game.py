@@ -31,13 +31,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..agents.model_io import trained_target_signature
 from ..constants import DT, X_MAX, X_MIN, n_steps
 from ..envs.mirror_game import cp_step
 from ..errors import CyberplayerError
 from ..graphs import TOPOLOGIES, make_topology, neighbour_lists, neighbour_mean_matrix
 from ..policy import ACTIONS, Policy, build_observation, fill_slots
 from ..presets import GROUPS, TARGET_VT, VirtualTrainerSpec, paper_vt
-from ..signature import load as load_signature
 from ..simulate import neighbour_references, stack_params
 from ..trainer import optimal_control_step
 
@@ -197,6 +197,12 @@ class LiveGame:
             raise CyberplayerError("cyber player seats need a policy")
         self.config = config
         self.policy = policy
+        # The signature a signature-driven CP was trained to emulate (None: its seat's VT's).
+        self._cp_source = (
+            trained_target_signature(getattr(policy, "metadata", {}), config.model)
+            if policy is not None
+            else None
+        )
         self.seats = make_seats(config)
         self.n = len(self.seats)
         self.kinds = np.array([s.kind for s in self.seats])
@@ -254,8 +260,7 @@ class LiveGame:
             and int(getattr(self.policy, "signature_inputs", 0)) > 0
         ):
             meta = getattr(self.policy, "metadata", {})
-            trained_on = meta.get("config", {}).get("target_signature")
-            source = load_signature(trained_on) if trained_on else None
+            source = self._cp_source
             lead = int(meta.get("signature_lead", 0))
             ahead = np.minimum(np.arange(self.n_samples) + lead, self.n_samples - 1)
             self.cp_sigma = np.stack(
