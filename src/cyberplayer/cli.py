@@ -722,7 +722,8 @@ def _emulate_select(
         members[-1] = replace(members[-1], signature=load_signature(signature))
         cfg = ValidationConfig(n_trials=n_val, seed=seed)
         with threadpool_limits(1):
-            best, scores = select_snapshot([str(cands[t]) for t in order], cfg, members=members)
+            best, scores = select_snapshot([str(cands[t]) for t in order], cfg, members=members,
+                                           progress=not args.no_progress)  # fmt: skip
         chosen_trial = order[best]
         rows = [
             {"trial": t, "n_pass": sc.n_pass, "n_checks": sc.n_checks, "min_p": sc.min_p,

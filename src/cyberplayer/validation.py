@@ -355,6 +355,7 @@ def select_snapshot(
     config: ValidationConfig,
     *,
     members: Sequence[VirtualTrainerSpec] | None = None,
+    progress: bool = False,
 ) -> tuple[int, list[SnapshotScore]]:
     """Validate each model on calibration trials; the best one's index and every score.
 
@@ -366,8 +367,10 @@ def select_snapshot(
 
     if not paths:
         raise CyberplayerError("no snapshot to select from")
+    from tqdm.auto import tqdm
+
     scores = []
-    for path in paths:
+    for path in tqdm(paths, desc="selecting", unit="snapshot", disable=None if progress else True):
         res = validate(load_policy(path), config, members=members)
         checks = acceptance(res.summary)
         p = {k: float(res.summary[k]["p"] or 0.0) for k in PAPER_METRICS}
