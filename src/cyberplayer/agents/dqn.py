@@ -21,8 +21,10 @@ Presets (:data:`PRESETS`):
     Same algorithm and network; Adam (lr 1e-4), Huber loss on the taken action, double
     DQN, inputs scaled by their physical ranges, a fixed budget of 1000 trials, and a
     *signature-driven* CP (beyond the paper): one extra input, the CP's own draw of the
-    target's motor signature seen 0.18 s ahead, learnt against a detached copy of the
-    target carrying that signature, with the reward taken 0.18 s ahead. A CP of the
+    target's motor signature seen a few samples ahead, learnt against a detached copy of
+    the target carrying that signature, with the reward taken as far ahead (the lead is
+    calibrated per target, :mod:`cyberplayer.agents.anticipation`: 0.18 s for the
+    built-in VT4, 0.03-0.09 s for slow human movers). A CP of the
     paper's architecture, trained well, coordinates *better* than the target (it cannot
     see the target's signature-driven deviations); this one is statistically
     indistinguishable from it (README, docs/experiments.md).
