@@ -11,6 +11,9 @@ import cyberplayer
 
 QUICK = ["--set", "trial_s=3", "--set", "learning_starts=64", "--set", "buffer_size=5000",
          "--set", "checkpoint_every=2", "--no-progress"]  # fmt: skip
+# The default preset's leads without the 8 s calibration (its tests: test_anticipation.py
+# and the emulate tests below).
+FIXED = [*QUICK, "--set", "anticipation=fixed"]
 
 
 def run_cli(*args):
@@ -20,7 +23,7 @@ def run_cli(*args):
 
 def test_train_writes_everything_and_resume_is_exact(tmp_path):
     full = tmp_path / "full"
-    r = run_cli("train", "--out", full, "--max-trials", "4", *QUICK)
+    r = run_cli("train", "--out", full, "--max-trials", "4", *FIXED)
     assert r.returncode == 0, r.stderr
     for f in ("model.pt", "training.csv", "training_curve.png", "meta.json", "checkpoint.npz"):
         assert (full / f).is_file(), f
@@ -30,8 +33,8 @@ def test_train_writes_everything_and_resume_is_exact(tmp_path):
     assert len(rows) == 5 and rows[0].startswith("trial,epsilon")
     # Interrupted after 2 trials, then resumed to 4: the same model.
     part = tmp_path / "part"
-    assert run_cli("train", "--out", part, "--max-trials", "2", *QUICK).returncode == 0
-    r = run_cli("train", "--out", part, "--max-trials", "4", "--resume", *QUICK)
+    assert run_cli("train", "--out", part, "--max-trials", "2", *FIXED).returncode == 0
+    r = run_cli("train", "--out", part, "--max-trials", "4", "--resume", *FIXED)
     assert r.returncode == 0, r.stderr
     obs = np.random.default_rng(0).normal(0, 0.3, (20, 13))  # 4N + the signature input
     a = cyberplayer.load_policy(full / "model.pt").q_values(obs)
@@ -58,7 +61,7 @@ def test_train_bad_input(tmp_path, args, match):
 
 def test_resume_with_another_preset_or_existing_output_is_refused(tmp_path):
     out = tmp_path / "t"
-    assert run_cli("train", "--out", out, "--max-trials", "2", *QUICK).returncode == 0
+    assert run_cli("train", "--out", out, "--max-trials", "2", *FIXED).returncode == 0
     before = (out / "model.pt").read_bytes()
     r = run_cli("train", "--out", out, "--preset", "paper", "--resume", "--max-trials", "3", *QUICK)
     assert r.returncode == 2 and "another configuration" in r.stderr
@@ -69,7 +72,7 @@ def test_resume_with_another_preset_or_existing_output_is_refused(tmp_path):
 
 def test_divergence_is_reported_and_checkpoint_kept(tmp_path):
     out = tmp_path / "d"
-    r = run_cli("train", "--out", out, "--max-trials", "6", *QUICK, "--set", "optimizer=sgd",
+    r = run_cli("train", "--out", out, "--max-trials", "6", *FIXED, "--set", "optimizer=sgd",
                 "--set", "lr=10000", "--set", "loss=mse", "--set", "checkpoint_every=1",
                 "--set", "learning_starts=200")  # fmt: skip
     assert r.returncode == 2, r.stderr
