@@ -433,15 +433,28 @@ def _parse_overrides(items: Sequence[str]) -> dict[str, object]:
     return out
 
 
-def _cmd_train(args: argparse.Namespace) -> int:
+def _claim_output_dir(out: Path, *, force: bool) -> None:
+    """Refuse an existing file or non-empty folder at ``out``; with ``force``, remove it."""
     import shutil
 
+    if out.exists() and not out.is_dir():
+        raise CyberplayerError(f"output path {str(out)!r} exists and is not a folder")
+    if out.exists() and any(out.iterdir()):
+        if not force:
+            raise CyberplayerError(
+                f"output folder {str(out)!r} already exists and is not empty "
+                "(use --resume to continue it or --force to replace it)"
+            )
+        shutil.rmtree(out)
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
     from threadpoolctl import threadpool_limits
     from tqdm.auto import tqdm
 
     from .agents.dqn import DQNTrainer, TrainingDiverged, TrialLog, preset
     from .agents.model_io import save_model
-    from .io import atomic_write_text, provenance, write_json
+    from .io import atomic_write_text, csv_text, provenance, write_json
     from .plots import plot_training_curve
 
     overrides = _parse_overrides(args.set)
@@ -455,15 +468,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             raise CyberplayerError(f"nothing to resume: {str(ckpt)!r} not found")
         trainer = DQNTrainer.from_checkpoint(ckpt, config)
     else:
-        if out.exists() and not out.is_dir():
-            raise CyberplayerError(f"output path {str(out)!r} exists and is not a folder")
-        if out.exists() and any(out.iterdir()):
-            if not args.force:
-                raise CyberplayerError(
-                    f"output folder {str(out)!r} already exists and is not empty "
-                    "(use --resume to continue it or --force to replace it)"
-                )
-            shutil.rmtree(out)
+        _claim_output_dir(out, force=args.force)
         trainer = DQNTrainer(config, seed=args.seed)
     out.mkdir(parents=True, exist_ok=True)
     n_slots = config.max_neighbours
@@ -471,12 +476,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     def write_log() -> None:
         rows = [lg.row(n_slots) for lg in trainer.logs]
         if rows:
-            cols = list(rows[0])
-            lines = [",".join(cols)] + [
-                ",".join(f"{r[c]:.6g}" if isinstance(r[c], float) else str(r[c]) for c in cols)
-                for r in rows
-            ]
-            atomic_write_text(out / "training.csv", "\n".join(lines) + "\n")
+            atomic_write_text(out / "training.csv", csv_text(rows, list(rows[0])))
 
     def checkpoint(tr: DQNTrainer) -> None:
         tr.save_checkpoint(ckpt)
@@ -697,15 +697,12 @@ def _emulate_select(
     Writes ``model.pt``, ``selection.csv`` and ``selection.json`` atomically.
     """
     import json
-    import os
-    import shutil
-    import tempfile
     from dataclasses import replace
 
     from threadpoolctl import threadpool_limits
 
     from . import presets
-    from .io import atomic_write_text, write_json
+    from .io import atomic_write_bytes, atomic_write_text, csv_text, write_json
     from .signature import load as load_signature
     from .validation import PAPER_METRICS, ValidationConfig, select_snapshot
 
@@ -739,27 +736,20 @@ def _emulate_select(
     else:
         chosen_trial = trials
         summary = f"the final model of training (trial {trials})."
-    header = ["trial", "n_pass", "n_checks", "min_p"] + [f"p_{k}" for k in PAPER_METRICS]
-    lines = [",".join([*header, "selected"])] + [
-        ",".join(f"{r[c]:.6g}" if isinstance(r[c], float) else str(r[c]) for c in [*header,
-                 "selected"]) for r in rows
-    ]  # fmt: skip
-    atomic_write_text(out / "selection.csv", "\n".join(lines) + "\n")
-    fd, tmp = tempfile.mkstemp(prefix=".model.pt.", dir=out)
-    os.close(fd)
-    shutil.copyfile(cands[chosen_trial], tmp)
-    os.chmod(tmp, 0o644)
+    columns = ["trial", "n_pass", "n_checks", "min_p", *(f"p_{k}" for k in PAPER_METRICS),
+               "selected"]  # fmt: skip
+    atomic_write_text(out / "selection.csv", csv_text(rows, columns))
     info = {"method": args.select, "trial": chosen_trial, "calibration_seed": seed,
             "n_candidates": len(order), "summary": summary}  # fmt: skip
     write_json(out / "selection.json", info)
-    os.replace(tmp, out / "model.pt")
+    # Last: emulate takes an existing model.pt for a finished selection (--resume).
+    atomic_write_bytes(out / "model.pt", cands[chosen_trial].read_bytes())
     print(f"selected: {summary}")
 
 
 def _cmd_emulate(args: argparse.Namespace) -> int:
     """Fit a person's signature, train a CP to emulate a VT carrying it, validate it."""
     import json
-    import shutil
 
     from .io import atomic_write_text, provenance, write_json
 
@@ -767,16 +757,9 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
     if any(item.partition("=")[0].strip().replace("-", "_") == "target_signature"
            for item in args.set):  # fmt: skip
         raise CyberplayerError("--set target_signature: emulate fits the signature itself")
-    if out.exists() and not out.is_dir():
-        raise CyberplayerError(f"output path {str(out)!r} exists and is not a folder")
-    if out.exists() and any(out.iterdir()) and not args.resume:
-        if not args.force:
-            raise CyberplayerError(
-                f"output folder {str(out)!r} already exists and is not empty "
-                "(use --resume to continue it or --force to replace it)"
-            )
-        shutil.rmtree(out)
-    if args.resume and not out.is_dir():
+    if not args.resume:
+        _claim_output_dir(out, force=args.force)
+    elif not out.is_dir():
         raise CyberplayerError(f"nothing to resume: {str(out)!r} not found")
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)

@@ -45,6 +45,7 @@ from numpy.typing import NDArray
 
 from ..envs.mirror_game import VectorMirrorGame
 from ..errors import CyberplayerError
+from ..io import sha256_file
 from ..policy import ACTIONS, MinMaxScaling, MLPPolicy, observation_size
 from .anticipation import LeadCalibration, calibrate_lead
 from .fast import LOSSES, OPTIMIZERS, FastQLearner
@@ -330,12 +331,6 @@ class TrialLog:
         return d
 
 
-def _sha256(path: str) -> str:
-    import hashlib
-
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 _CALIBRATIONS: dict[tuple[Any, ...], LeadCalibration] = {}
 
 
@@ -348,7 +343,7 @@ def lead_calibration(config: DQNConfig) -> LeadCalibration:
     from .. import presets
     from ..signature import load as load_signature
 
-    sig_key = _sha256(config.target_signature) if config.target_signature else ""
+    sig_key = sha256_file(config.target_signature) if config.target_signature else ""
     key = (config.group, config.topology, config.max_neighbours, sig_key)
     if key not in _CALIBRATIONS:
         members = presets.group(config.group)
@@ -487,7 +482,7 @@ class DQNTrainer:
             "total_steps": self.total_steps,
             "train_wall_s": round(self.wall_s, 3),
             **(
-                {"target_signature_sha256": _sha256(self.config.target_signature)}
+                {"target_signature_sha256": sha256_file(self.config.target_signature)}
                 if self.config.target_signature
                 else {}
             ),

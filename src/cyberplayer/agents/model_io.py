@@ -166,8 +166,7 @@ def trained_target_signature(metadata: dict[str, Any], model_path: str | Path | 
     CyberplayerError
         If no file with the recorded content is found.
     """
-    import hashlib
-
+    from ..io import sha256_file
     from ..signature import load as load_signature
 
     recorded = metadata.get("config", {}).get("target_signature") or ""
@@ -180,7 +179,7 @@ def trained_target_signature(metadata: dict[str, Any], model_path: str | Path | 
         for folder in (here, here.parent):
             candidates += [folder / "signature.npz", folder / Path(recorded).name]
     for c in candidates:
-        if c.is_file() and (sha is None or hashlib.sha256(c.read_bytes()).hexdigest() == sha):
+        if c.is_file() and (sha is None or sha256_file(c) == sha):
             return load_signature(c)
     raise CyberplayerError(
         f"the cyber player was trained against the signature {recorded!r}, which is not there "

@@ -200,7 +200,7 @@ class LiveGame:
         # The signature a signature-driven CP was trained to emulate (None: its seat's VT's).
         self._cp_source = (
             trained_target_signature(getattr(policy, "metadata", {}), config.model)
-            if policy is not None
+            if policy is not None and int(getattr(policy, "signature_inputs", 0)) > 0
             else None
         )
         self.seats = make_seats(config)
