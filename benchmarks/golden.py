@@ -33,10 +33,10 @@ COMMANDS: dict[str, tuple[list[str], list[str]]] = {
         ["trajectories.csv"],
     ),
     "simulate_er_all": (
-        ["simulate", "--preset", "all", "--topology", "erdos-renyi", "--p", "0.5",
-         "--trials", "2", "--duration", "20", "--seed", "11", "--role", "leader"],
+        "simulate --preset all --topology erdos-renyi --p 0.5 --trials 2 --duration 20 "
+        "--seed 11 --role leader".split(),
         ["trajectories.csv"],
-    ),  # fmt: skip
+    ),
     "validate_shadow": (
         ["validate", "--trials", "8", "--duration", "20", "--seed", "5"],
         ["metrics.csv"],
