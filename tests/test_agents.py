@@ -9,8 +9,8 @@ import torch
 
 import cyberplayer
 from cyberplayer.agents import DQNTrainer, TrainingDiverged, preset
-from cyberplayer.agents.fast import FastQLearner
 from cyberplayer.agents.model_io import load_policy, save_model
+from cyberplayer.agents.numpy_learner import FastQLearner
 from cyberplayer.agents.qnet import QNetwork, init_params, layer_sizes
 from cyberplayer.agents.replay import ReplayBuffer
 from cyberplayer.agents.torch_learner import TorchQLearner

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from cyberplayer.io import read_trajectories
+from cyberplayer.files import read_trajectories
 
 
 def run_cli(*args, cwd=None):

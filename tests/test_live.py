@@ -23,7 +23,7 @@ from websockets.exceptions import ConnectionClosed  # noqa: E402
 import cyberplayer  # noqa: E402
 from cyberplayer.constants import DT, n_steps  # noqa: E402
 from cyberplayer.errors import CyberplayerError  # noqa: E402
-from cyberplayer.io import read_trajectories  # noqa: E402
+from cyberplayer.files import read_trajectories  # noqa: E402
 from cyberplayer.live.game import LiveConfig, LiveGame, parse_position  # noqa: E402
 from cyberplayer.live.server import ServerThread, create_app  # noqa: E402
 from cyberplayer.policy import MLPPolicy  # noqa: E402

@@ -32,7 +32,7 @@ def test_two_browsers_play_a_game(tmp_path: Path) -> None:
 
     import cyberplayer
     from cyberplayer.constants import n_steps
-    from cyberplayer.io import read_trajectories
+    from cyberplayer.files import read_trajectories
     from cyberplayer.live.game import LiveConfig
     from cyberplayer.live.server import ServerThread, create_app
 

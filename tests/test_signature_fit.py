@@ -192,7 +192,7 @@ def test_cli_fit_resamples_a_uniform_csv_with_another_step(tmp_path: Path) -> No
 
 
 def test_cli_fit_trajectories_csv(tmp_path: Path) -> None:
-    from cyberplayer.io import write_trajectories
+    from cyberplayer.files import write_trajectories
 
     recs = [_noisy_recording(0), _noisy_recording(1)]
     n = recs[0].position.size

@@ -6,7 +6,7 @@ doi:10.3389/frobt.2021.665301.
 
 Layers (imports point one way only)::
 
-    hkb, trainer, signature, graphs      physics and signal models (NumPy/SciPy/Numba)
+    hkb, optimal_control, signature, graphs    physics and signal models (NumPy/SciPy/Numba)
     simulate                             the group simulator
     envs                                 Gymnasium environment ``cyberplayer/MirrorGame-v0``
     policy, interop                      cyber-player policies (NumPy), the authors' network

@@ -347,7 +347,7 @@ def _resolve_topology(args: argparse.Namespace, n: int) -> tuple[dict[str, objec
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from .io import atomic_output_dir, provenance, write_json, write_trajectories
+    from .files import atomic_output_dir, provenance, write_json, write_trajectories
     from .plots import plot_trial
     from .simulate import simulate
 
@@ -454,7 +454,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
     from .agents.dqn import DQNTrainer, TrainingDiverged, TrialLog, preset
     from .agents.model_io import save_model
-    from .io import atomic_write_text, csv_text, provenance, write_json
+    from .files import atomic_write_text, csv_text, provenance, write_json
     from .plots import plot_training_curve
 
     overrides = _parse_overrides(args.set)
@@ -592,7 +592,7 @@ def _load_cp(args: argparse.Namespace) -> tuple[Policy, dict[str, object]]:
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
-    from .io import atomic_output_dir
+    from .files import atomic_output_dir
     from .report import write_validation
     from .validation import ValidationConfig, validate
 
@@ -633,7 +633,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     """Train, validate, report: every file of train and validate under one folder."""
-    from .io import atomic_output_dir, atomic_write_text
+    from .files import atomic_output_dir, atomic_write_text
 
     parser = _build_parser()
     start = time.perf_counter()
@@ -702,7 +702,7 @@ def _emulate_select(
     from threadpoolctl import threadpool_limits
 
     from . import presets
-    from .io import atomic_write_bytes, atomic_write_text, csv_text, write_json
+    from .files import atomic_write_bytes, atomic_write_text, csv_text, write_json
     from .signature import load as load_signature
     from .validation import PAPER_METRICS, ValidationConfig, select_snapshot
 
@@ -751,7 +751,7 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
     """Fit a person's signature, train a CP to emulate a VT carrying it, validate it."""
     import json
 
-    from .io import atomic_write_text, provenance, write_json
+    from .files import atomic_write_text, provenance, write_json
 
     out: Path = args.out
     if any(item.partition("=")[0].strip().replace("-", "_") == "target_signature"

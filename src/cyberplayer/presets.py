@@ -16,8 +16,8 @@ from pathlib import Path
 from typing import Literal
 
 from .errors import CyberplayerError
+from .optimal_control import FOLLOWER, LEADER, VTParams
 from .signature import MarkovChainSignature, Signature, builtin_signature
-from .trainer import FOLLOWER, LEADER, TrainerParams
 
 Role = Literal["joint_improviser", "leader", "follower"]
 ROLES: tuple[str, ...] = ("joint_improviser", "leader", "follower")
@@ -51,7 +51,7 @@ class VirtualTrainerSpec:
     ----------
     name : str
         Label used in files and plots (``"VT4"``).
-    params : TrainerParams
+    params : VTParams
         HKB and optimal-control parameters.
     signature : Signature
         Source of the reference velocity ``v_sigma`` (paper Eq. 4).
@@ -60,7 +60,7 @@ class VirtualTrainerSpec:
     """
 
     name: str
-    params: TrainerParams
+    params: VTParams
     signature: Signature
     role: str = "joint_improviser"
 
@@ -74,7 +74,7 @@ class VirtualTrainerSpec:
         }
 
 
-def role_params(params: TrainerParams, role: str) -> TrainerParams:
+def role_params(params: VTParams, role: str) -> VTParams:
     """Return ``params`` with the role's overrides of REFERENCE.md applied."""
     if role == "joint_improviser":
         return params
@@ -109,7 +109,7 @@ def paper_vt(
     if k not in PAPER_VT:
         raise CyberplayerError(f"unknown virtual trainer VT{k}; the paper has VT1..VT7")
     omega, theta_p, theta_s = PAPER_VT[k]
-    params = role_params(TrainerParams(omega=omega, theta_p=theta_p, theta_s=theta_s), role)
+    params = role_params(VTParams(omega=omega, theta_p=theta_p, theta_s=theta_s), role)
     if signature is None:
         signature = matlab_signature(k, matlab_dir) if matlab_dir else builtin_signature(k)
     return VirtualTrainerSpec(name=f"VT{k}", params=params, signature=signature, role=role)

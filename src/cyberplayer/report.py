@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from .io import atomic_write_text, provenance, write_json
+from .files import atomic_write_text, provenance, write_json
 from .plots import plot_metric_boxplots, plot_trial, plot_velocity_distributions
 from .validation import METRICS, PAPER_METRICS, PAPER_RESULTS, ValidationResult, acceptance
 

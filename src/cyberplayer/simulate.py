@@ -32,8 +32,8 @@ from tqdm.auto import tqdm
 from . import graphs as graphs_mod
 from .constants import DT, X_MAX, X_MIN, n_steps
 from .errors import CyberplayerError
+from .optimal_control import optimal_control_step
 from .presets import VirtualTrainerSpec
-from .trainer import optimal_control_step
 
 FloatArray = NDArray[np.float64]
 

@@ -45,10 +45,10 @@ from numpy.typing import NDArray
 
 from ..envs.mirror_game import VectorMirrorGame
 from ..errors import CyberplayerError
-from ..io import sha256_file
+from ..files import sha256_file
 from ..policy import ACTIONS, MinMaxScaling, MLPPolicy, observation_size
 from .anticipation import LeadCalibration, calibrate_lead
-from .fast import LOSSES, OPTIMIZERS, FastQLearner
+from .numpy_learner import LOSSES, OPTIMIZERS, FastQLearner
 from .qnet import HIDDEN, init_params, layer_sizes
 from .replay import ReplayBuffer
 
@@ -96,7 +96,7 @@ class DQNConfig:
         Interpret ``lr``/``momentum`` as MATLAB ``traingdm`` (``dX = mc dX + lr (1 - mc) g``),
         i.e. a PyTorch-style learning rate of ``lr (1 - mc)``.
     loss : str
-        ``"mse"``, ``"huber"`` or ``"mse_all"`` (see :mod:`cyberplayer.agents.fast`).
+        ``"mse"``, ``"huber"`` or ``"mse_all"`` (see :mod:`cyberplayer.agents.numpy_learner`).
     double_dqn : bool
         Double-DQN targets.
     input_scaling : str

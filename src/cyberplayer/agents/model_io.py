@@ -166,7 +166,7 @@ def trained_target_signature(metadata: dict[str, Any], model_path: str | Path | 
     CyberplayerError
         If no file with the recorded content is found.
     """
-    from ..io import sha256_file
+    from ..files import sha256_file
     from ..signature import load as load_signature
 
     recorded = metadata.get("config", {}).get("target_signature") or ""

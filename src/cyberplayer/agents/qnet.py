@@ -9,7 +9,7 @@ Two implementations share one flat parameter layout (``W1, b1, W2, b2, ...``, we
 
 - :class:`QNetwork`, a ``torch.nn.Module``: the reference, the saved format and the
   ``torch`` training backend;
-- :class:`cyberplayer.agents.fast.FastQLearner`, a NumPy implementation of the same
+- :class:`cyberplayer.agents.numpy_learner.FastQLearner`, a NumPy implementation of the same
   forward pass, backward pass and optimiser steps, which the default training backend
   uses because a batch-32 update of this ~11k-parameter network is some 70 tiny
   operations whose fixed per-operation cost in PyTorch dominates (see

@@ -1,6 +1,6 @@
 """Plain PyTorch DQN update: the reference for the NumPy kernel, and the ``torch`` backend.
 
-Same interface and semantics as :class:`cyberplayer.agents.fast.FastQLearner`
+Same interface and semantics as :class:`cyberplayer.agents.numpy_learner.FastQLearner`
 (losses, optimisers, scaling, double DQN), written the usual way: a ``QNetwork``
 module, ``torch.optim``, autograd. Slower for this tiny network (see
 ``benchmarks/bench_dqn.py``) but easy to modify, e.g. for another architecture.
@@ -15,7 +15,7 @@ import torch
 import torch.nn.functional as F
 from numpy.typing import NDArray
 
-from .fast import LOSSES, OPTIMIZERS, UpdateStats
+from .numpy_learner import LOSSES, OPTIMIZERS, UpdateStats
 from .qnet import QNetwork
 
 

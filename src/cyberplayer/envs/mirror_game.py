@@ -13,7 +13,7 @@ implementation:
 
 The core is written once as array functions of ``B`` trials: :func:`cp_step` (the CP's
 HKB dynamics, compiled with Numba), :func:`group_step` (one synchronous optimal-control
-step of the VTs, :func:`cyberplayer.trainer.optimal_control_step`),
+step of the VTs, :func:`cyberplayer.optimal_control.optimal_control_step`),
 :func:`cyberplayer.policy.build_observation` (the observation layout) and
 :func:`tracking_reward` (paper Eq. 1).
 """
@@ -812,7 +812,7 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
     The mirror game of Lombardi, Liuzza & di Bernardo (2021): players move end effectors
     along a track ``[-0.5, 0.5]`` and try to move together with the players they see. The
     group is made of virtual trainers (VTs, HKB oscillators under the optimal control of
-    paper Eq. 4 driven by a motor signature, :mod:`cyberplayer.trainer`) connected by an
+    paper Eq. 4 driven by a motor signature, :mod:`cyberplayer.optimal_control`) connected by an
     undirected graph (:mod:`cyberplayer.graphs`). The agent is a cyber player (CP): an HKB
     oscillator (paper Eq. 3) with the target VT's parameters (``omega = 0.75`` for VT4),
     moved by one classical RK4 step of 0.03 s per decision under the chosen acceleration;

@@ -36,10 +36,10 @@ from ..constants import DT, X_MAX, X_MIN, n_steps
 from ..envs.mirror_game import cp_step
 from ..errors import CyberplayerError
 from ..graphs import TOPOLOGIES, make_topology, neighbour_lists, neighbour_mean_matrix
+from ..optimal_control import optimal_control_step
 from ..policy import ACTIONS, Policy, build_observation, fill_slots
 from ..presets import GROUPS, TARGET_VT, VirtualTrainerSpec, paper_vt
 from ..simulate import neighbour_references, stack_params
-from ..trainer import optimal_control_step
 
 FloatArray = NDArray[np.float64]
 

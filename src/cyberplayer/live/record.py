@@ -1,7 +1,7 @@
 """Incremental recording of live games in the ``cyberplayer simulate`` file format.
 
 ``trajectories.csv`` (columns trial, t, agent, name, x, v, sigma_v, one row per
-sample and player, as :func:`cyberplayer.io.write_trajectories`) is appended sample by
+sample and player, as :func:`cyberplayer.files.write_trajectories`) is appended sample by
 sample and flushed to the operating system at least every :data:`FLUSH_EVERY_S` seconds, so
 a crash of the server loses at most that much. ``meta.json`` is written when the room
 opens and rewritten after every trial; ``summary.json`` after every trial.
@@ -18,7 +18,7 @@ import numpy as np
 
 from ..constants import DT
 from ..errors import CyberplayerError
-from ..io import TRAJECTORY_COLUMNS, write_json
+from ..files import TRAJECTORY_COLUMNS, write_json
 
 #: Longest time, in seconds of game, between two flushes of ``trajectories.csv``.
 FLUSH_EVERY_S = 0.5

@@ -35,7 +35,7 @@ from starlette.websockets import WebSocket
 
 from .. import __version__
 from ..constants import DT, X_MAX, X_MIN
-from ..io import provenance
+from ..files import provenance
 from ..policy import Policy
 from .game import LiveConfig, LiveGame, parse_position, trial_summary
 from .record import Recorder

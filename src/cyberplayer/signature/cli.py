@@ -262,7 +262,7 @@ def _compare_item(spec: str, index: int | None, agent: str | None) -> Any:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from cyberplayer.io import atomic_output_dir, atomic_write_text, provenance, write_json
+    from cyberplayer.files import atomic_output_dir, atomic_write_text, provenance, write_json
     from cyberplayer.signature.fit import Recording, compare_signatures, plot_distance_matrix
 
     if len(args.inputs) < 2:

@@ -216,7 +216,7 @@ def _is_trajectory_csv(p: Path) -> bool:
 
 
 def _read_trajectory_csv(p: Path, agent: str | None) -> list[Recording]:
-    from cyberplayer.io import read_trajectories
+    from cyberplayer.files import read_trajectories
 
     data = read_trajectories(p)
     names = [str(n) for n in data["names"]]

@@ -4,14 +4,14 @@ import numpy as np
 import pytest
 
 from cyberplayer.errors import SolverError
-from cyberplayer.presets import PAPER_VT
-from cyberplayer.trainer import (
+from cyberplayer.optimal_control import (
     FOLLOWER,
     LEADER,
-    TrainerParams,
+    VTParams,
     optimal_control_step,
     optimal_control_step_collocation,
 )
+from cyberplayer.presets import PAPER_VT
 
 ROLE_SETS = {
     "leader": LEADER,
@@ -131,6 +131,6 @@ def test_bad_arguments():
     with pytest.raises(ValueError, match="n_substeps"):
         optimal_control_step(0.0, 0.0, 0.0, 0.0, 0.0, **LEADER, n_substeps=0)
     with pytest.raises(ValueError, match="eta"):
-        TrainerParams(omega=1.0, theta_p=0.8, theta_s=0.2, eta=0.0)
+        VTParams(omega=1.0, theta_p=0.8, theta_s=0.2, eta=0.0)
     with pytest.raises(ValueError, match="theta_s"):
-        TrainerParams(omega=1.0, theta_p=0.8, theta_s=-0.2)
+        VTParams(omega=1.0, theta_p=0.8, theta_s=-0.2)

@@ -73,7 +73,7 @@ _NON_FINITE = 2
 
 
 @dataclass(frozen=True)
-class TrainerParams:
+class VTParams:
     """Parameters of one virtual trainer (paper Eqs. 3-4, REFERENCE.md).
 
     Attributes
@@ -387,7 +387,7 @@ def optimal_control_step(
     v_sigma : array_like
         The agent's motor-signature velocity at this step, units/s.
     omega, theta_p, theta_s, theta_v, alpha, beta, gamma, eta : array_like
-        Trainer parameters (see :class:`TrainerParams`); may differ per agent.
+        Trainer parameters (see :class:`VTParams`); may differ per agent.
     dt : float
         Horizon and step length, seconds (0.03 in the paper).
     n_substeps : int
