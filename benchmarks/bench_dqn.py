@@ -82,7 +82,7 @@ def _latency(n: int, reps: int) -> float:
     pol = MLPPolicy(
         weights=[a.astype(float) for a in arrays[0::2]],
         biases=[a.astype(float) for a in arrays[1::2]],
-        n_neighbours=n,
+        max_neighbours=n,
     )
     obs = np.random.default_rng(1).normal(size=(1, 4 * n))
     pol.act(obs)

@@ -7,7 +7,7 @@ import time
 import numpy as np
 
 from cyberplayer import presets
-from cyberplayer.simulate import simulate
+from cyberplayer.simulation import simulate
 
 
 def run(quick: bool = False) -> dict[str, float]:

@@ -95,7 +95,12 @@ def _file_hash(path: Path) -> str:
 
 
 def _live_hash() -> str:
-    """Positions of a live room (2 humans replayed, 1 CP, 1 VT) over 300 ticks."""
+    """States of a live room (2 humans replayed, 1 CP, 1 VT) over 300 ticks.
+
+    Hashed as the live recording writes them (``%.7g``, as ``trajectories.csv``): the VT's
+    float64 state may move by one unit in the last place when the order of its floating-
+    point operations changes, which no written result shows.
+    """
     import numpy as np
 
     import cyberplayer
@@ -116,8 +121,7 @@ def _live_hash() -> str:
         if game.done:
             game.new_trial()
         game.step()
-        h.update(game.x.tobytes())
-        h.update(game.v.tobytes())
+        h.update(",".join(np.char.mod("%.7g", np.concatenate([game.x, game.v]))).encode())
     return h.hexdigest()
 
 

@@ -210,7 +210,7 @@ def test_model_roundtrip_and_bad_model_files(tmp_path):
     np.testing.assert_allclose(loaded.q_values(obs), tr.learner.q_values(obs), rtol=1e-4, atol=1e-5)
     assert loaded.describe()["metadata"]["preset"] == "default"
     with pytest.raises(CyberplayerError, match="N = 3"):
-        load_policy(path, n_neighbours=4)
+        load_policy(path, max_neighbours=4)
     with pytest.raises(CyberplayerError, match="expects 4N"):
         loaded.q_values(np.zeros((1, 12)))
     junk = tmp_path / "junk.pt"

@@ -19,7 +19,7 @@ from cyberplayer.envs import ENV_ID, MirrorGameEnv, VectorMirrorGame, cp_step, t
 from cyberplayer.errors import CyberplayerError
 from cyberplayer.hkb import clip_to_track, rk4_step
 from cyberplayer.policy import ACTIONS
-from cyberplayer.simulate import simulate
+from cyberplayer.simulation import simulate
 
 SHORT = 2.0  # seconds: n_steps(2.0) = 75 samples, 74 steps
 

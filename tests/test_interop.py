@@ -65,7 +65,7 @@ def matlab_sim(net: Any, p: np.ndarray) -> np.ndarray:
 
 
 def test_published_network_structure(policy: MLPPolicy, qnet_path: Path) -> None:
-    assert policy.n_neighbours == 3
+    assert policy.max_neighbours == 3
     assert policy.layer_sizes == [12, 100, 50, 50, 9]
     np.testing.assert_array_equal(policy.actions, ACTIONS)
     assert policy.input_scaling is not None and policy.output_scaling is not None
@@ -208,7 +208,7 @@ def test_small_network_round_trip(tmp_path: Path) -> None:
     path = tmp_path / "small.mat"
     scipy.io.savemat(path, {"Q_small": net, "other": np.arange(3)})
     policy = load_matlab_qnet(path)
-    assert policy.n_neighbours == 2
+    assert policy.max_neighbours == 2
     assert policy.layer_sizes == [8, 5, 9]
     w1, w2 = net["IW"][0, 0], net["LW"][1, 0]
     b1, b2 = net["b"][0, 0][:, 0], net["b"][1, 0][:, 0]
@@ -256,7 +256,7 @@ def test_variable_choice(tmp_path: Path) -> None:
     )
     with pytest.raises(CyberplayerError, match=r"several networks \(a, b\)"):
         load_matlab_qnet(path)
-    assert load_matlab_qnet(path, variable="b").n_neighbours == 3
+    assert load_matlab_qnet(path, variable="b").max_neighbours == 3
     with pytest.raises(CyberplayerError, match="no variable 'c'"):
         load_matlab_qnet(path, variable="c")
 

@@ -39,7 +39,7 @@ def policy() -> Any:
     return MLPPolicy(
         [rng.normal(0, 0.3, (b, a)) for a, b in itertools.pairwise(sizes)],
         [np.zeros(b) for b in sizes[1:]],
-        n_neighbours=3,
+        max_neighbours=3,
     )
 
 
@@ -337,7 +337,7 @@ def test_signature_driven_cp_gets_its_own_signature_input() -> None:
     pol = MLPPolicy(
         [rng.normal(0, 0.3, (b, a)) for a, b in itertools.pairwise(sizes)],
         [np.zeros(b) for b in sizes[1:]],
-        n_neighbours=3,
+        max_neighbours=3,
         signature_inputs=1,
         metadata={"signature_lead": 2, "config": {}},
     )
@@ -381,7 +381,7 @@ def test_a_cp_trained_on_a_person_plays_with_that_persons_signature_after_a_move
     meta = {"signature_lead": 1, "config": {"target_signature": str(sig_path)},
             "target_signature_sha256": sha}  # fmt: skip
     pol = MLPPolicy([rng.normal(0, 0.3, (b, a)) for a, b in itertools.pairwise(sizes)],
-                    [np.zeros(b) for b in sizes[1:]], n_neighbours=3, signature_inputs=1,
+                    [np.zeros(b) for b in sizes[1:]], max_neighbours=3, signature_inputs=1,
                     metadata=meta)  # fmt: skip
     # The emulate layout, moved elsewhere: DIR/signature.npz beside DIR/model.pt.
     moved = tmp_path / "moved"

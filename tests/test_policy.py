@@ -138,7 +138,7 @@ Q_KNOWN = 0.5 * np.arange(9) - 0.5 + 0.1 * np.arange(9)  # 0.6 k - 0.5
 
 
 def small_policy(**kwargs: object) -> MLPPolicy:
-    return MLPPolicy([W1, W2], [B1, B2], n_neighbours=1, **kwargs)  # type: ignore[arg-type]
+    return MLPPolicy([W1, W2], [B1, B2], max_neighbours=1, **kwargs)  # type: ignore[arg-type]
 
 
 def test_mlp_known_outputs() -> None:
@@ -197,7 +197,7 @@ def test_mlp_is_a_policy_and_describes_itself_in_json() -> None:
 def test_mlp_does_not_modify_inputs_and_holds_read_only_weights() -> None:
     obs = OBS.copy()
     w1 = W1.copy()
-    policy = MLPPolicy([w1, W2], [B1, B2], n_neighbours=1)
+    policy = MLPPolicy([w1, W2], [B1, B2], max_neighbours=1)
     policy.q_values(obs)
     np.testing.assert_array_equal(obs, OBS)
     w1[0, 0] = 99.0  # the policy holds its own copy
@@ -209,21 +209,21 @@ def test_mlp_does_not_modify_inputs_and_holds_read_only_weights() -> None:
 
 def test_mlp_rejects_inconsistent_layers() -> None:
     with pytest.raises(CyberplayerError, match=r"layer 1 weights have shape \(2, 4\)"):
-        MLPPolicy([W1, W2], [B1, B2], n_neighbours=2)
+        MLPPolicy([W1, W2], [B1, B2], max_neighbours=2)
     with pytest.raises(CyberplayerError, match="layer 2 bias has 8 values"):
-        MLPPolicy([W1, W2], [B1, B2[:8]], n_neighbours=1)
+        MLPPolicy([W1, W2], [B1, B2[:8]], max_neighbours=1)
     with pytest.raises(CyberplayerError, match="8 outputs but there are 9 actions"):
-        MLPPolicy([W1, W2[:8]], [B1, B2[:8]], n_neighbours=1)
+        MLPPolicy([W1, W2[:8]], [B1, B2[:8]], max_neighbours=1)
     with pytest.raises(CyberplayerError, match="as many bias vectors"):
-        MLPPolicy([W1, W2], [B1], n_neighbours=1)
+        MLPPolicy([W1, W2], [B1], max_neighbours=1)
     with pytest.raises(CyberplayerError, match="input scaling has 3 elements"):
         small_policy(input_scaling=MinMaxScaling(np.zeros(3), np.ones(3)))
     with pytest.raises(CyberplayerError, match="NaN"):
-        MLPPolicy([W1, W2 * np.nan], [B1, B2], n_neighbours=1)
+        MLPPolicy([W1, W2 * np.nan], [B1, B2], max_neighbours=1)
 
 
 def test_wrong_observation_size_names_the_sizes() -> None:
-    policy = MLPPolicy([np.zeros((9, 12))], [np.zeros(9)], n_neighbours=3)
+    policy = MLPPolicy([np.zeros((9, 12))], [np.zeros(9)], max_neighbours=3)
     msg = r"observation has 11 values but this policy expects 4N = 12 \(N = 3 neighbours\)"
     with pytest.raises(CyberplayerError, match=msg):
         policy.q_values(np.zeros(11))
@@ -247,7 +247,7 @@ def test_greedy_ties_go_to_the_lowest_index() -> None:
         ]
     )
     assert epsilon_greedy(q).tolist() == [0, 3, 8, 0]
-    policy = MLPPolicy([np.zeros((9, 4))], [np.zeros(9)], n_neighbours=1)
+    policy = MLPPolicy([np.zeros((9, 4))], [np.zeros(9)], max_neighbours=1)
     assert policy.act(np.ones((3, 4))).tolist() == [0, 0, 0]
 
 

@@ -9,7 +9,7 @@ from cyberplayer.constants import DT, n_steps
 from cyberplayer.errors import CyberplayerError
 from cyberplayer.graphs import neighbour_mean_matrix
 from cyberplayer.optimal_control import optimal_control_step
-from cyberplayer.simulate import simulate, stack_params, vt_step
+from cyberplayer.simulation import simulate, stack_params, vt_step
 
 
 def test_shapes_start_and_track():

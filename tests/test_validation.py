@@ -26,7 +26,7 @@ def constant_policy(action: int) -> MLPPolicy:
     """A CP that always picks ``action`` (output = bias only)."""
     W = [np.zeros((9, 12))]
     b = [np.where(np.arange(9) == action, 1.0, 0.0)]
-    return MLPPolicy(W, b, n_neighbours=3, name=f"always-{ACTIONS[action]:g}")
+    return MLPPolicy(W, b, max_neighbours=3, name=f"always-{ACTIONS[action]:g}")
 
 
 def test_shadow_validation_pairs_cp_and_target_in_the_same_trials():
@@ -158,7 +158,7 @@ def test_validate_cli_missing_model_and_bad_signature_dir(tmp_path, small_model)
 def test_shipped_pretrained_cp_validates_by_default(tmp_path):
     path = cyberplayer.pretrained_policy_path()
     pol = cyberplayer.load_policy(path)
-    assert pol.n_neighbours == 3 and pol.metadata["command"].startswith("cyberplayer train")
+    assert pol.max_neighbours == 3 and pol.metadata["command"].startswith("cyberplayer train")
     out = tmp_path / "v"
     r = run_cli("validate", "--trials", "8", "--duration", "30", "--out", out)
     assert r.returncode == 0, r.stderr

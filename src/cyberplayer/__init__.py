@@ -4,37 +4,114 @@ Implements Lombardi, Liuzza & di Bernardo (2021), "Dynamic Input Deep Learning C
 Artificial Avatars in a Multi-Agent Joint Motor Task", Front. Robot. AI 8:665301,
 doi:10.3389/frobt.2021.665301.
 
-Layers (imports point one way only)::
+The main verbs are available at the top level and imported on first use, so
+``import cyberplayer`` stays fast::
 
-    hkb, optimal_control, signature, graphs    physics and signal models (NumPy/SciPy/Numba)
-    simulate                             the group simulator
-    envs                                 Gymnasium environment ``cyberplayer/MirrorGame-v0``
-    policy, interop                      cyber-player policies (NumPy), the authors' network
-    metrics, stats                       validation metrics and statistics (no learning code)
-    io, plots, cli                       files, figures and the command line
+    import cyberplayer
+    res = cyberplayer.simulate(cyberplayer.group("validation"), n_trials=2, duration_s=15)
+    cp = cyberplayer.load_policy(cyberplayer.pretrained_policy_path())
+    out = cyberplayer.validate(cp, cyberplayer.ValidationConfig(n_trials=10))
+
+``import cyberplayer`` also registers the Gymnasium environment
+``cyberplayer/MirrorGame-v0`` (as soon as Gymnasium is imported, without importing the
+environment). The layers and what each module owns: ``docs/architecture.md``.
 """
 
-import os
+from __future__ import annotations
+
+import importlib
+import sys
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 try:
     __version__ = version("cyberplayer")
 except PackageNotFoundError:  # pragma: no cover - running from a source tree
     __version__ = "0.0.0+unknown"
 
-from . import envs  # noqa: F401  (registers cyberplayer/MirrorGame-v0 with Gymnasium)
-from .policy import Policy
+if TYPE_CHECKING:
+    from .agents.dqn import DQNConfig, DQNTrainer
+    from .agents.model_io import load_policy
+    from .engine import step
+    from .envs import ENV_ID, MirrorGameEnv, VectorMirrorGame
+    from .errors import CyberplayerError, SolverError
+    from .optimal_control import VTParams, optimal_control_step
+    from .policy import MLPPolicy, Policy
+    from .presets import VirtualTrainerSpec, group, paper_vt
+    from .simulation import SimulationResult, simulate
+    from .validation import ValidationConfig, ValidationResult, validate
+    from .workflows import emulate, reproduce, train
+
+#: Public name -> module that defines it (imported on first access).
+_LAZY: dict[str, str] = {
+    "simulate": "simulation",
+    "SimulationResult": "simulation",
+    "validate": "validation",
+    "ValidationConfig": "validation",
+    "ValidationResult": "validation",
+    "train": "workflows",
+    "reproduce": "workflows",
+    "emulate": "workflows",
+    "DQNConfig": "agents.dqn",
+    "DQNTrainer": "agents.dqn",
+    "load_policy": "agents.model_io",
+    "Policy": "policy",
+    "MLPPolicy": "policy",
+    "VTParams": "optimal_control",
+    "optimal_control_step": "optimal_control",
+    "step": "engine",
+    "VirtualTrainerSpec": "presets",
+    "paper_vt": "presets",
+    "group": "presets",
+    "MirrorGameEnv": "envs",
+    "VectorMirrorGame": "envs",
+    "ENV_ID": "envs",
+    "CyberplayerError": "errors",
+    "SolverError": "errors",
+}
+
+__all__ = [
+    "ENV_ID",
+    "CyberplayerError",
+    "DQNConfig",
+    "DQNTrainer",
+    "MLPPolicy",
+    "MirrorGameEnv",
+    "Policy",
+    "SimulationResult",
+    "SolverError",
+    "VTParams",
+    "ValidationConfig",
+    "ValidationResult",
+    "VectorMirrorGame",
+    "VirtualTrainerSpec",
+    "__version__",
+    "emulate",
+    "group",
+    "load_policy",
+    "optimal_control_step",
+    "paper_vt",
+    "pretrained_policy_path",
+    "reproduce",
+    "simulate",
+    "step",
+    "train",
+    "validate",
+]
 
 
-def load_policy(path: str | os.PathLike[str], *, n_neighbours: int | None = None) -> Policy:
-    """Load a cyber-player policy: a ``model.pt`` of ``cyberplayer train`` or a MATLAB ``.mat``.
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'cyberplayer' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
 
-    See :func:`cyberplayer.agents.model_io.load_policy` (PyTorch is imported only here).
-    """
-    from .agents.model_io import load_policy as _load
 
-    return _load(Path(path), n_neighbours=n_neighbours)
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
 
 
 def pretrained_policy_path() -> Path:
@@ -42,4 +119,41 @@ def pretrained_policy_path() -> Path:
     return Path(__file__).with_name("data") / "pretrained_cp.pt"
 
 
-__all__ = ["__version__", "load_policy", "pretrained_policy_path"]
+# ------------------------------------------------------------ Gymnasium registration
+
+_ENV_ID = "cyberplayer/MirrorGame-v0"
+
+
+def _register_env() -> None:
+    gymnasium = sys.modules["gymnasium"]
+    if _ENV_ID not in gymnasium.registry:
+        gymnasium.register(id=_ENV_ID, entry_point="cyberplayer.envs.mirror_game:MirrorGameEnv")
+
+
+class _RegisterWhenImported:
+    """Import hook: register the environment right after Gymnasium finishes importing."""
+
+    def find_spec(self, fullname: str, path: Any = None, target: Any = None) -> Any:
+        if fullname != "gymnasium":
+            return None
+        from importlib.machinery import PathFinder
+
+        spec = PathFinder.find_spec(fullname, path)
+        if spec is None or spec.loader is None:
+            return None
+        loader = spec.loader
+        exec_module = loader.exec_module
+
+        def exec_and_register(module: Any) -> None:
+            exec_module(module)
+            sys.meta_path[:] = [f for f in sys.meta_path if f is not self]
+            _register_env()
+
+        loader.exec_module = exec_and_register  # type: ignore[method-assign]
+        return spec
+
+
+if "gymnasium" in sys.modules:
+    _register_env()
+elif not any(isinstance(f, _RegisterWhenImported) for f in sys.meta_path):
+    sys.meta_path.insert(0, _RegisterWhenImported())

@@ -94,24 +94,54 @@ def atomic_output_dir(out: str | Path, *, force: bool = False) -> Iterator[Path]
         shutil.rmtree(old, ignore_errors=True)
 
 
-def atomic_write_text(path: str | Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file and an atomic rename."""
-    atomic_write_bytes(path, text.encode("utf-8"))
+@contextlib.contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary path beside ``path`` that replaces ``path`` if the block succeeds.
 
-
-def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file and an atomic rename."""
+    The one atomic writer of the package: whatever the block writes to the yielded path
+    appears at ``path`` in one rename (an ordinary file mode, as the umask allows), or not
+    at all when the block raises (the temporary file is removed).
+    """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
+        yield Path(tmp)
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def claim_output_dir(out: str | Path, *, force: bool) -> None:
+    """Refuse an existing file or non-empty folder at ``out``; with ``force``, remove it.
+
+    For commands that write their folder as they go (``train``, ``emulate``) rather than
+    atomically at the end (:func:`atomic_output_dir`).
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise CyberplayerError(f"output path {str(out)!r} exists and is not a folder")
+    if out.exists() and any(out.iterdir()):
+        if not force:
+            raise CyberplayerError(
+                f"output folder {str(out)!r} already exists and is not empty "
+                "(use --resume to continue it or --force to replace it)"
+            )
+        shutil.rmtree(out)
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (:func:`atomic_path`)."""
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (:func:`atomic_path`)."""
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
 
 
 def csv_text(rows: Sequence[dict[str, Any]], columns: Sequence[str]) -> str:

@@ -1,16 +1,20 @@
-"""The Haken-Kelso-Bunz (HKB) oscillator of paper Eq. 3.
+"""The Haken-Kelso-Bunz (HKB) oscillator of paper Eq. 3, written once.
 
 .. math::
 
     \\ddot x + (\\alpha x^2 + \\beta \\dot x^2 - \\gamma)\\,\\dot x + \\omega^2 x = u
 
 Every player of the mirror game (virtual trainers and the cyber player) moves as an HKB
-oscillator. REFERENCE.md: alpha = 1, beta = 2, gamma = -1 for every agent, so the damping
-``(x^2 + 2 v^2 + 1) v`` is always dissipative and an uncontrolled agent comes to rest; with
-``gamma > 0`` the same equation has a stable limit cycle (Haken et al. 1985).
+oscillator. The original uses alpha = 1, beta = 2, gamma = -1 for every agent
+(docs/original.md, "HKB dynamics (paper Eq. 3)"), so the damping ``(x^2 + 2 v^2 + 1) v``
+is always dissipative and an uncontrolled agent comes to rest; with ``gamma > 0`` the
+same equation has a stable limit cycle (Haken et al. 1985).
 
-All functions are pure and vectorised: every argument may be a scalar or an array, and
-arrays broadcast against each other (one element per agent, any leading trial axes).
+:func:`hkb_acceleration` is the right-hand side, compiled with Numba; it is the one
+place the equation is written. The VT's optimal-control kernel
+(:mod:`cyberplayer.optimal_control`), the CP's RK4 step (:func:`rk4_kernel`, used by the
+group engine :mod:`cyberplayer.engine`) and the NumPy function :func:`acceleration` all
+call it.
 
 References
 ----------
@@ -20,8 +24,7 @@ human hand movements. Biol. Cybern. 51, 347-356. doi:10.1007/BF00336922
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -32,23 +35,48 @@ FloatArray = NDArray[np.float64]
 Param = float | FloatArray
 
 
-@dataclass(frozen=True)
-class HKBParams:
-    """Parameters of one HKB oscillator (paper Eq. 3).
+@numba.njit(cache=True, inline="always")
+def hkb_acceleration(x, v, u, omega, alpha, beta, gamma):
+    """Paper Eq. 3 solved for the acceleration (scalars): ``u - (a x^2 + b v^2 - g) v - w^2 x``."""
+    return u - (alpha * x * x + beta * v * v - gamma) * v - omega * omega * x
 
-    Attributes
-    ----------
-    omega : float
-        Natural angular frequency, rad/s.
-    alpha, beta, gamma : float
-        Damping coefficients (dimensionless in the game's units); REFERENCE.md gives
-        1, 2 and -1 for every agent.
+
+@numba.njit(cache=True, inline="always")
+def rk4_scalar(x0, v0, u, omega, alpha, beta, gamma, dt):
+    """One classical RK4 step of Eq. 3 with ``u`` held constant (scalars); no clipping."""
+    a1 = hkb_acceleration(x0, v0, u, omega, alpha, beta, gamma)
+    x2 = x0 + 0.5 * dt * v0
+    v2 = v0 + 0.5 * dt * a1
+    a2 = hkb_acceleration(x2, v2, u, omega, alpha, beta, gamma)
+    x3 = x0 + 0.5 * dt * v2
+    v3 = v0 + 0.5 * dt * a2
+    a3 = hkb_acceleration(x3, v3, u, omega, alpha, beta, gamma)
+    x4 = x0 + dt * v3
+    v4 = v0 + dt * a3
+    a4 = hkb_acceleration(x4, v4, u, omega, alpha, beta, gamma)
+    xn = x0 + dt / 6.0 * (v0 + 2.0 * v2 + 2.0 * v3 + v4)
+    vn = v0 + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+    return xn, vn
+
+
+@numba.njit(cache=True)
+def rk4_kernel(x, v, u, omega, alpha, beta, gamma, dt, lo, hi):
+    """RK4 steps of Eq. 3 in place over 1-D arrays (parameters per element), then the clip.
+
+    ``lo >= hi`` disables the clip. The velocity is never changed by the clip.
     """
+    for b in range(x.shape[0]):
+        xn, vn = rk4_scalar(x[b], v[b], u[b], omega[b], alpha[b], beta[b], gamma[b], dt)
+        if lo < hi:
+            if xn < lo:
+                xn = lo
+            elif xn > hi:
+                xn = hi
+        x[b] = xn
+        v[b] = vn
 
-    omega: float
-    alpha: float = 1.0
-    beta: float = 2.0
-    gamma: float = -1.0
+
+_acceleration_ufunc = numba.vectorize(cache=True)(hkb_acceleration.py_func)
 
 
 def acceleration(
@@ -70,7 +98,7 @@ def acceleration(
     u : array_like
         Control input, an acceleration (units/s^2).
     omega, alpha, beta, gamma : array_like
-        HKB parameters (see :class:`HKBParams`).
+        HKB parameters (:class:`cyberplayer.optimal_control.VTParams`).
 
     Returns
     -------
@@ -82,10 +110,8 @@ def acceleration(
     >>> float(acceleration(0.1, 0.0, 0.0, omega=1.0))
     -0.1
     """
-    xa = np.asarray(x, dtype=float)
-    va = np.asarray(v, dtype=float)
-    ua = np.asarray(u, dtype=float)
-    return np.asarray(ua - (alpha * xa * xa + beta * va * va - gamma) * va - omega * omega * xa)
+    args = (x, v, u, omega, alpha, beta, gamma)
+    return np.asarray(_acceleration_ufunc(*(np.asarray(a, dtype=np.float64) for a in args)))
 
 
 def rk4_step(
@@ -98,12 +124,14 @@ def rk4_step(
     beta: Param = 2.0,
     gamma: Param = -1.0,
     dt: float = DT,
+    clip: bool = False,
 ) -> tuple[FloatArray, FloatArray]:
     """One classical Runge-Kutta step of Eq. 3 with the control ``u`` held constant.
 
-    This is how the cyber player moves: REFERENCE.md, one RK4 step of 0.03 s per decision,
-    with the target VT's HKB parameters. The result is *not* clipped to the track; see
-    :func:`clip_to_track`.
+    This is how the cyber player moves: one RK4 step of 0.03 s per decision, with the
+    target VT's HKB parameters (docs/original.md, "Cyber player (the DQN agent)"). Every
+    argument broadcasts against the others. Without ``clip`` the result is *not* clipped
+    to the track (see :func:`clip_to_track`).
 
     Returns
     -------
@@ -120,28 +148,21 @@ def rk4_step(
     >>> bool(abs((4.0 * x**2 + v**2) - 4.0 * 0.09) < 1e-8)
     True
     """
-    x0 = np.asarray(x, dtype=float)
-    v0 = np.asarray(v, dtype=float)
-
-    def acc(xs: FloatArray, vs: FloatArray) -> FloatArray:
-        return acceleration(xs, vs, u, omega=omega, alpha=alpha, beta=beta, gamma=gamma)
-
-    a1 = acc(x0, v0)
-    x2, v2 = x0 + 0.5 * dt * v0, v0 + 0.5 * dt * a1
-    a2 = acc(x2, v2)
-    x3, v3 = x0 + 0.5 * dt * v2, v0 + 0.5 * dt * a2
-    a3 = acc(x3, v3)
-    x4, v4 = x0 + dt * v3, v0 + dt * a3
-    a4 = acc(x4, v4)
-    x_next = x0 + dt / 6.0 * (v0 + 2.0 * v2 + 2.0 * v3 + v4)
-    v_next = v0 + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-    return x_next, v_next
+    arrays = np.broadcast_arrays(
+        *(np.asarray(a, dtype=np.float64) for a in (x, v, u, omega, alpha, beta, gamma))
+    )
+    shape = arrays[0].shape
+    xs, vs, us, w, a, b, g = (np.array(arr, dtype=np.float64).reshape(-1) for arr in arrays)
+    lo, hi = (X_MIN, X_MAX) if clip else (1.0, 0.0)
+    rk4_kernel(xs, vs, us, w, a, b, g, float(dt), lo, hi)
+    return xs.reshape(shape), vs.reshape(shape)
 
 
 def clip_to_track(x: ArrayLike) -> FloatArray:
-    """Clip positions to the track [-0.5, 0.5].
+    """Clip positions to the track [-0.5, 0.5]; velocities are left unchanged.
 
-    REFERENCE.md: after each step the position is clipped; the velocity is left unchanged.
+    The original clips the position after every step and leaves the velocity as it is
+    (docs/original.md, "Time, units, bounds").
     """
     return np.clip(np.asarray(x, dtype=float), X_MIN, X_MAX)
 

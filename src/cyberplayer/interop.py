@@ -54,7 +54,7 @@ def load_matlab_qnet(path: str | os.PathLike[str], variable: str | None = None) 
     Returns
     -------
     MLPPolicy
-        ``n_neighbours = (input size) / 4``, :data:`~cyberplayer.policy.ACTIONS` as the
+        ``max_neighbours = (input size) / 4``, :data:`~cyberplayer.policy.ACTIONS` as the
         action set, the stored ``mapminmax`` input scaling (applied without clipping) and
         output un-scaling, ``tanh`` hidden layers (MATLAB ``tansig``), linear output.
         ``metadata`` records the file, the variable and the MATLAB training settings.
@@ -84,7 +84,7 @@ def load_matlab_qnet(path: str | os.PathLike[str], variable: str | None = None) 
     With the authors' file (``../shared/reference-data/cyberplayer_dqn/``):
 
     >>> policy = load_matlab_qnet("Q_nn_1500trials.mat")  # doctest: +SKIP
-    >>> policy.n_neighbours, policy.layer_sizes  # doctest: +SKIP
+    >>> policy.max_neighbours, policy.layer_sizes  # doctest: +SKIP
     (3, [12, 100, 50, 50, 9])
 
     Problems come back as one line naming the file:
@@ -168,7 +168,7 @@ def load_matlab_qnet(path: str | os.PathLike[str], variable: str | None = None) 
         return MLPPolicy(
             weights,
             biases,
-            n_neighbours=n_in // 4,
+            max_neighbours=n_in // 4,
             actions=ACTIONS,
             input_scaling=input_scaling,
             output_scaling=output_scaling,

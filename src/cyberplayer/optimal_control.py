@@ -45,16 +45,17 @@ The original solved the same BVP with MATLAB's collocation solver at relative to
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-from typing import Literal, overload
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any, Literal
 
 import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.integrate import solve_bvp
 
 from .constants import DT
 from .errors import SolverError
+from .hkb import acceleration, hkb_acceleration
 
 FloatArray = NDArray[np.float64]
 
@@ -74,7 +75,11 @@ _NON_FINITE = 2
 
 @dataclass(frozen=True)
 class VTParams:
-    """Parameters of one virtual trainer (paper Eqs. 3-4, REFERENCE.md).
+    """Parameters of virtual trainers (paper Eqs. 3-4, docs/original.md).
+
+    One object carries a VT's parameters from the presets and the command line to the
+    solver kernel; the kernel's positional order is the order of these fields. Each
+    field is a number (one VT) or an array (one value per VT, :meth:`stack`).
 
     Attributes
     ----------
@@ -89,27 +94,53 @@ class VTParams:
     eta : float
         Weight of the control effort (1e-4 in the paper).
     alpha, beta, gamma : float
-        HKB damping coefficients (1, 2, -1 for every agent, REFERENCE.md).
+        HKB damping coefficients (1, 2, -1 for every agent in the original).
     """
 
-    omega: float
-    theta_p: float
-    theta_s: float
-    theta_v: float = 0.05
-    eta: float = 1e-4
-    alpha: float = 1.0
-    beta: float = 2.0
-    gamma: float = -1.0
+    omega: Any
+    theta_p: Any
+    theta_s: Any
+    theta_v: Any = 0.05
+    eta: Any = 1e-4
+    alpha: Any = 1.0
+    beta: Any = 2.0
+    gamma: Any = -1.0
 
     def __post_init__(self) -> None:
         for name in ("theta_p", "theta_s", "theta_v"):
-            if not getattr(self, name) >= 0:
+            if not np.all(np.asarray(getattr(self, name)) >= 0):
                 raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
-        if not self.eta > 0:
+        if not np.all(np.asarray(self.eta) > 0):
             raise ValueError(f"eta must be positive, got {self.eta}")
 
-    def as_dict(self) -> dict[str, float]:
-        """Keyword arguments for :func:`optimal_control_step`."""
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """Field names, in the kernel's order."""
+        return tuple(f.name for f in fields(cls))
+
+    @classmethod
+    def stack(cls, params: Sequence[VTParams]) -> VTParams:
+        """One object of arrays, shape ``(len(params),)``, from per-VT parameters."""
+        return cls(**{n: np.array([getattr(p, n) for p in params], dtype=float)
+                      for n in cls.names()})  # fmt: skip
+
+    def arrays(self) -> tuple[FloatArray, ...]:
+        """Every field as a float64 array, in the kernel's order."""
+        return tuple(np.asarray(getattr(self, n), dtype=np.float64) for n in self.names())
+
+    def take(self, rows: Any) -> VTParams:
+        """The parameters of some VTs of a stacked object (``rows`` indexes every field)."""
+        return replace(self, **{n: a[rows] for n, a in zip(self.names(), self.arrays(),
+                                                            strict=True)})  # fmt: skip
+
+    def append(self, row: int) -> VTParams:
+        """A stacked object with VT ``row`` repeated at the end (a detached copy of it)."""
+        return replace(self, **{n: np.append(a, a[row]) for n, a in zip(self.names(),
+                                                                       self.arrays(),
+                                                                       strict=True)})  # fmt: skip
+
+    def as_dict(self) -> dict[str, Any]:
+        """The fields by name (JSON-ready for one VT)."""
         return asdict(self)
 
 
@@ -121,9 +152,9 @@ FOLLOWER = {"theta_p": 0.8, "theta_s": 0.2, "theta_v": 0.0, "omega": 0.1}
 
 @numba.njit(cache=True)
 def _rhs(x, v, l1, l2, omega, alpha, beta, gamma, eta, ths, thv, vs, rv):
-    damp = alpha * x * x + beta * v * v - gamma
+    # State (Eq. 3 with u = -l2 / eta) and costate equations of the Pontryagin system.
     fx = v
-    fv = -damp * v - omega * omega * x - l2 / eta
+    fv = hkb_acceleration(x, v, -l2 / eta, omega, alpha, beta, gamma)
     fl1 = l2 * (2.0 * alpha * x * v + omega * omega)
     fl2 = l2 * (alpha * x * x + 3.0 * beta * v * v - gamma) - l1 - ths * (v - vs) - thv * (v - rv)
     return fx, fv, fl1, fl2
@@ -206,7 +237,7 @@ def _shoot(x0, v0, p, q, omega, alpha, beta, gamma, eta, ths, thv, vs, rv, horiz
 
 
 @numba.njit(cache=True)
-def _solve_one(x0, v0, rp, rv, vs, omega, thp, ths, thv, alpha, beta, gamma, eta, horizon, nsub):
+def _solve_one(x0, v0, rp, rv, vs, omega, thp, ths, thv, eta, alpha, beta, gamma, horizon, nsub):
     """Damped-Newton shooting for one agent. Returns (x(T), v(T), l1(0), l2(0), iters, status)."""
     # Residual weights turn both terminal conditions into velocity units: an error e1 in
     # l1 moves v(T) by about e1 T^2 / (2 eta), an error e2 in l2 by about e2 T / eta.
@@ -273,12 +304,13 @@ def _solve_one(x0, v0, rp, rv, vs, omega, thp, ths, thv, alpha, beta, gamma, eta
 
 @numba.njit(cache=True)
 def _solve_many(
-    x0, v0, rp, rv, vs, omega, thp, ths, thv, alpha, beta, gamma, eta, horizon, nsub, out
+    x0, v0, rp, rv, vs, omega, thp, ths, thv, eta, alpha, beta, gamma, horizon, nsub, out
 ):
+    # The parameters arrive in the field order of VTParams.
     n = x0.shape[0]
     for i in range(n):
         r = _solve_one(x0[i], v0[i], rp[i], rv[i], vs[i], omega[i], thp[i], ths[i], thv[i],
-                       alpha[i], beta[i], gamma[i], eta[i], horizon, nsub)  # fmt: skip
+                       eta[i], alpha[i], beta[i], gamma[i], horizon, nsub)  # fmt: skip
         out[0, i] = r[0]
         out[1, i] = r[1]
         out[2, i] = r[2]
@@ -289,7 +321,7 @@ def _solve_many(
 
 @dataclass(frozen=True)
 class StepInfo:
-    """Diagnostics of one call to :func:`optimal_control_step` with ``return_info=True``.
+    """Diagnostics of one call to :func:`optimal_control_solve`.
 
     Attributes
     ----------
@@ -307,72 +339,19 @@ class StepInfo:
     converged: NDArray[np.bool_]
 
 
-@overload
 def optimal_control_step(
     x: ArrayLike,
     v: ArrayLike,
     r_p: ArrayLike,
     r_v: ArrayLike,
     v_sigma: ArrayLike,
+    params: VTParams | None = None,
     *,
-    omega: ArrayLike,
-    theta_p: ArrayLike,
-    theta_s: ArrayLike,
-    theta_v: ArrayLike,
-    alpha: ArrayLike = 1.0,
-    beta: ArrayLike = 2.0,
-    gamma: ArrayLike = -1.0,
-    eta: ArrayLike = 1e-4,
     dt: float = DT,
     n_substeps: int = DEFAULT_SUBSTEPS,
     on_failure: Literal["raise", "nan"] = "raise",
-    return_info: Literal[False] = False,
-) -> tuple[FloatArray, FloatArray]: ...
-
-
-@overload
-def optimal_control_step(
-    x: ArrayLike,
-    v: ArrayLike,
-    r_p: ArrayLike,
-    r_v: ArrayLike,
-    v_sigma: ArrayLike,
-    *,
-    omega: ArrayLike,
-    theta_p: ArrayLike,
-    theta_s: ArrayLike,
-    theta_v: ArrayLike,
-    alpha: ArrayLike = 1.0,
-    beta: ArrayLike = 2.0,
-    gamma: ArrayLike = -1.0,
-    eta: ArrayLike = 1e-4,
-    dt: float = DT,
-    n_substeps: int = DEFAULT_SUBSTEPS,
-    on_failure: Literal["raise", "nan"] = "raise",
-    return_info: Literal[True],
-) -> tuple[FloatArray, FloatArray, StepInfo]: ...
-
-
-def optimal_control_step(
-    x: ArrayLike,
-    v: ArrayLike,
-    r_p: ArrayLike,
-    r_v: ArrayLike,
-    v_sigma: ArrayLike,
-    *,
-    omega: ArrayLike,
-    theta_p: ArrayLike,
-    theta_s: ArrayLike,
-    theta_v: ArrayLike,
-    alpha: ArrayLike = 1.0,
-    beta: ArrayLike = 2.0,
-    gamma: ArrayLike = -1.0,
-    eta: ArrayLike = 1e-4,
-    dt: float = DT,
-    n_substeps: int = DEFAULT_SUBSTEPS,
-    on_failure: Literal["raise", "nan"] = "raise",
-    return_info: bool = False,
-) -> tuple[FloatArray, FloatArray] | tuple[FloatArray, FloatArray, StepInfo]:
+    **param_fields: Any,
+) -> tuple[FloatArray, FloatArray]:
     """Advance virtual trainers by one optimal-control step of paper Eq. 4.
 
     Parameters
@@ -380,14 +359,16 @@ def optimal_control_step(
     x, v : array_like
         Current position (track units) and velocity (units/s) of each agent.
     r_p : array_like
-        Position reference at the end of the horizon; the simulator passes the neighbours'
-        mean position plus mean velocity times ``dt`` (REFERENCE.md).
+        Position reference at the end of the horizon; the group engine passes the
+        neighbours' mean position plus mean velocity times ``dt`` (docs/original.md,
+        "Virtual trainer: optimal control (paper Eq. 4)").
     r_v : array_like
         Velocity reference: the neighbours' mean velocity, units/s.
     v_sigma : array_like
         The agent's motor-signature velocity at this step, units/s.
-    omega, theta_p, theta_s, theta_v, alpha, beta, gamma, eta : array_like
-        Trainer parameters (see :class:`VTParams`); may differ per agent.
+    params : VTParams, optional
+        Trainer parameters (numbers, or arrays that broadcast against ``x``). Instead,
+        the fields may be given as keywords (``omega=0.75, theta_p=0.8, theta_s=0.15``).
     dt : float
         Horizon and step length, seconds (0.03 in the paper).
     n_substeps : int
@@ -395,8 +376,6 @@ def optimal_control_step(
     on_failure : {"raise", "nan"}
         A BVP that is not solved to tolerance raises :class:`SolverError` naming the
         failing inputs, or (``"nan"``) returns NaN for those agents.
-    return_info : bool
-        Also return a :class:`StepInfo`.
 
     Returns
     -------
@@ -406,7 +385,8 @@ def optimal_control_step(
     Notes
     -----
     Every argument may be a scalar or an array; all broadcast to one shape (one element
-    per agent, any number of agents and trials at once).
+    per agent, any number of agents and trials at once). :func:`optimal_control_solve`
+    also returns the costates and iteration counts.
 
     Examples
     --------
@@ -417,29 +397,38 @@ def optimal_control_step(
     >>> bool(0.0 < float(x1) < 0.2 and float(v1) > 0.0)
     True
     """
+    x_next, v_next, _ = optimal_control_solve(
+        x, v, r_p, r_v, v_sigma, params, dt=dt, n_substeps=n_substeps, on_failure=on_failure,
+        **param_fields,
+    )  # fmt: skip
+    return x_next, v_next
+
+
+def optimal_control_solve(
+    x: ArrayLike,
+    v: ArrayLike,
+    r_p: ArrayLike,
+    r_v: ArrayLike,
+    v_sigma: ArrayLike,
+    params: VTParams | None = None,
+    *,
+    dt: float = DT,
+    n_substeps: int = DEFAULT_SUBSTEPS,
+    on_failure: Literal["raise", "nan"] = "raise",
+    **param_fields: Any,
+) -> tuple[FloatArray, FloatArray, StepInfo]:
+    """:func:`optimal_control_step` that also returns a :class:`StepInfo`."""
+    if params is None:
+        params = VTParams(**param_fields)
+    elif param_fields:
+        raise TypeError("give the VT parameters either as a VTParams or as keywords, not both")
     if n_substeps < 1:
         raise ValueError(f"n_substeps must be at least 1, got {n_substeps}")
     if not dt > 0:
         raise ValueError(f"dt must be positive, got {dt}")
+    state = (x, v, r_p, r_v, v_sigma)
     arrays = np.broadcast_arrays(
-        *(
-            np.asarray(a, dtype=np.float64)
-            for a in (
-                x,
-                v,
-                r_p,
-                r_v,
-                v_sigma,
-                omega,
-                theta_p,
-                theta_s,
-                theta_v,
-                alpha,
-                beta,
-                gamma,
-                eta,
-            )
-        )
+        *(np.asarray(a, dtype=np.float64) for a in state), *params.arrays()
     )
     shape = arrays[0].shape
     # Copies: broadcast views are read-only (and may have zero strides) for Numba.
@@ -453,7 +442,7 @@ def optimal_control_step(
         if on_failure == "raise":
             bad = np.flatnonzero(~converged.reshape(-1))
             i = int(bad[0])
-            names = ("x", "v", "r_p", "r_v", "v_sigma", "omega", "theta_p", "theta_s", "theta_v")
+            names = ("x", "v", "r_p", "r_v", "v_sigma", *VTParams.names()[:4])
             case = ", ".join(f"{n}={flat[k][i]:.6g}" for k, n in enumerate(names))
             raise SolverError(
                 f"optimal-control BVP not solved for {bad.size} of {converged.size} agents "
@@ -461,15 +450,13 @@ def optimal_control_step(
             )
         x_next = np.where(converged, x_next, np.nan)
         v_next = np.where(converged, v_next, np.nan)
-    if return_info:
-        info = StepInfo(
-            l1_0=out[2].reshape(shape),
-            l2_0=out[3].reshape(shape),
-            iterations=out[4].astype(np.int64).reshape(shape),
-            converged=converged,
-        )
-        return x_next, v_next, info
-    return x_next, v_next
+    info = StepInfo(
+        l1_0=out[2].reshape(shape),
+        l2_0=out[3].reshape(shape),
+        iterations=out[4].astype(np.int64).reshape(shape),
+        converged=converged,
+    )
+    return x_next, v_next, info
 
 
 def optimal_control_step_collocation(
@@ -478,19 +465,13 @@ def optimal_control_step_collocation(
     r_p: float,
     r_v: float,
     v_sigma: float,
+    params: VTParams | None = None,
     *,
-    omega: float,
-    theta_p: float,
-    theta_s: float,
-    theta_v: float,
-    alpha: float = 1.0,
-    beta: float = 2.0,
-    gamma: float = -1.0,
-    eta: float = 1e-4,
     dt: float = DT,
     tol: float = 0.1,
     n_mesh: int = 6,
     max_nodes: int = 100_000,
+    **param_fields: float,
 ) -> tuple[float, float]:
     """Solve the same BVP for one agent with :func:`scipy.integrate.solve_bvp`.
 
@@ -503,7 +484,10 @@ def optimal_control_step_collocation(
     SolverError
         If ``solve_bvp`` reports failure.
     """
+    from scipy.integrate import solve_bvp
 
+    p = VTParams(**param_fields) if params is None else params
+    omega, theta_p, theta_s, theta_v, eta, alpha, beta, gamma = (float(a) for a in p.arrays())
     w2 = omega * omega
 
     def fun(_t: FloatArray, y: FloatArray) -> FloatArray:
@@ -511,7 +495,7 @@ def optimal_control_step_collocation(
         return np.vstack(
             (
                 vs_,
-                -(alpha * xs**2 + beta * vs_**2 - gamma) * vs_ - w2 * xs - l2 / eta,
+                acceleration(xs, vs_, -l2 / eta, omega=omega, alpha=alpha, beta=beta, gamma=gamma),
                 l2 * (2 * alpha * xs * vs_ + w2),
                 l2 * (alpha * xs**2 + 3 * beta * vs_**2 - gamma)
                 - l1

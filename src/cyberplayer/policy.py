@@ -62,31 +62,33 @@ ACTIONS: NDArray[np.float64] = np.array([-4, -2, -1, -0.5, 0, 0.5, 1, 2, 4], flo
 ACTIONS.setflags(write=False)
 
 
-def observation_size(n_neighbours: int) -> int:
+def observation_size(max_neighbours: int) -> int:
     """Length ``4 N`` of the observation for ``N`` neighbour slots.
 
     Parameters
     ----------
-    n_neighbours : int
+    max_neighbours : int
         Number of neighbour slots ``N`` (at least 1).
 
     Returns
     -------
     int
-        ``4 * n_neighbours``: ``N`` (position, velocity) pairs, then ``N`` error pairs.
+        ``4 * max_neighbours``: ``N`` (position, velocity) pairs, then ``N`` error pairs.
 
     Examples
     --------
     >>> observation_size(3)
     12
     """
-    if isinstance(n_neighbours, bool) or not isinstance(n_neighbours, int | np.integer):
+    if isinstance(max_neighbours, bool) or not isinstance(max_neighbours, int | np.integer):
         raise CyberplayerError(
-            f"number of neighbour slots must be an integer, got {n_neighbours!r}"
+            f"number of neighbour slots must be an integer, got {max_neighbours!r}"
         )
-    if n_neighbours < 1:
-        raise CyberplayerError(f"number of neighbour slots must be at least 1, got {n_neighbours}")
-    return 4 * int(n_neighbours)
+    if max_neighbours < 1:
+        raise CyberplayerError(
+            f"number of neighbour slots must be at least 1, got {max_neighbours}"
+        )
+    return 4 * int(max_neighbours)
 
 
 class NeighbourSlots(NamedTuple):
@@ -106,7 +108,7 @@ def fill_slots(
     positions: ArrayLike,
     velocities: ArrayLike,
     neighbours: Sequence[Sequence[int] | NDArray[np.integer]],
-    n_neighbours: int,
+    max_neighbours: int,
 ) -> NeighbourSlots:
     """Put each CP's neighbours into ``N`` slots, padding with ghosts.
 
@@ -120,7 +122,7 @@ def fill_slots(
     neighbours : sequence of B sequences of int
         For each row, the indices (into the ``P`` players) of the CP's neighbours, in the
         order they take the slots (player order in the original).
-    n_neighbours : int
+    max_neighbours : int
         Number of slots ``N``.
 
     Returns
@@ -141,7 +143,7 @@ def fill_slots(
     >>> slots.y.tolist(), slots.vy.tolist(), slots.mask.tolist()
     ([[0.2, -0.1, 0.1]], [[1.0, 3.0, 0.0]], [[True, True, False]])
     """
-    n_slots = observation_size(n_neighbours) // 4
+    n_slots = observation_size(max_neighbours) // 4
     xa = np.asarray(x, dtype=np.float64)
     va = np.asarray(v, dtype=np.float64)
     if xa.ndim != 1 or va.shape != xa.shape:
@@ -249,7 +251,7 @@ def build_observation(
 
 
 def check_observation(
-    obs: ArrayLike, n_neighbours: int, signature_inputs: int = 0
+    obs: ArrayLike, max_neighbours: int, signature_inputs: int = 0
 ) -> NDArray[np.float64]:
     """Return ``obs`` as a float64 ``(batch, 4N)`` array, or raise a clear error.
 
@@ -257,7 +259,7 @@ def check_observation(
     ----------
     obs : array_like, shape (batch, 4N) or (4N,)
         Observations laid out as in :func:`build_observation`.
-    n_neighbours : int
+    max_neighbours : int
         Number of neighbour slots ``N`` the policy expects.
     signature_inputs : int
         Extra inputs after the ``4N`` neighbour values (the CP's own motor-signature
@@ -275,7 +277,7 @@ def check_observation(
     (1, 12)
     """
     arr = np.asarray(obs, dtype=np.float64)
-    size = 4 * n_neighbours + signature_inputs
+    size = 4 * max_neighbours + signature_inputs
     if arr.ndim == 1:
         arr = arr.reshape(1, -1)
     if arr.ndim != 2 or arr.shape[1] != size:
@@ -283,7 +285,7 @@ def check_observation(
         extra = f" + {signature_inputs} signature input(s)" if signature_inputs else ""
         raise CyberplayerError(
             f"observation has {k} values but this policy expects 4N{extra} = {size} "
-            f"(N = {n_neighbours} neighbours)"
+            f"(N = {max_neighbours} neighbours)"
             + ("" if arr.ndim <= 2 else f"; shape {arr.shape} has more than 2 axes")
         )
     if not np.isfinite(arr).all():
@@ -350,8 +352,23 @@ class Policy(Protocol):
     """
 
     @property
-    def n_neighbours(self) -> int:
-        """Number of neighbour slots ``N``; observations have ``4 N`` values."""
+    def max_neighbours(self) -> int:
+        """Number of neighbour slots ``N``; observations have ``4 N`` values (+ signature)."""
+        ...
+
+    @property
+    def signature_inputs(self) -> int:
+        """Inputs after the ``4 N`` neighbour values: 1 for a signature-driven CP, else 0."""
+        ...
+
+    @property
+    def signature_lead(self) -> int:
+        """Samples ahead at which a signature-driven CP sees its own signature (0 if none)."""
+        ...
+
+    @property
+    def metadata(self) -> dict[str, Any]:
+        """What the policy's file says about it (training configuration, provenance)."""
         ...
 
     @property
@@ -466,7 +483,7 @@ class MLPPolicy:
         ``out_last = len(actions)``.
     biases : sequence of ndarray
         ``b_k`` of shape ``(out_k,)``.
-    n_neighbours : int
+    max_neighbours : int
         Number of neighbour slots ``N``.
     actions : ndarray, optional
         Acceleration of each output, units/s^2 (default :data:`ACTIONS`).
@@ -493,7 +510,7 @@ class MLPPolicy:
     except the last, which gets its velocity:
 
     >>> W = np.zeros((9, 4)); W[:8, 0] = 1.0; W[8, 1] = 1.0
-    >>> p = MLPPolicy([W], [np.zeros(9)], n_neighbours=1)
+    >>> p = MLPPolicy([W], [np.zeros(9)], max_neighbours=1)
     >>> p.q_values([0.2, 0.5, 0.0, 0.0]).round(2).tolist()
     [[0.2, 0.2, 0.2, 0.2, 0.2, 0.2, 0.2, 0.2, 0.5]]
     >>> p.act([0.2, 0.5, 0.0, 0.0]).tolist(), float(p.actions[8])
@@ -502,7 +519,7 @@ class MLPPolicy:
 
     weights: Sequence[NDArray[np.float64]]
     biases: Sequence[NDArray[np.float64]]
-    n_neighbours: int
+    max_neighbours: int
     actions: NDArray[np.float64] = field(default_factory=lambda: ACTIONS)
     input_scaling: MinMaxScaling | None = None
     output_scaling: MinMaxScaling | None = None
@@ -513,7 +530,7 @@ class MLPPolicy:
     signature_inputs: int = 0
 
     def __post_init__(self) -> None:
-        size = observation_size(self.n_neighbours) + int(self.signature_inputs)
+        size = observation_size(self.max_neighbours) + int(self.signature_inputs)
         actions = _frozen_vector(self.actions, "actions")
         if len(self.weights) == 0 or len(self.weights) != len(self.biases):
             raise CyberplayerError(
@@ -554,11 +571,16 @@ class MLPPolicy:
                 f"output scaling has {self.output_scaling.size} elements "
                 f"but the network has {n_in} outputs"
             )
-        object.__setattr__(self, "n_neighbours", int(self.n_neighbours))
+        object.__setattr__(self, "max_neighbours", int(self.max_neighbours))
         object.__setattr__(self, "actions", actions)
         object.__setattr__(self, "weights", tuple(weights))
         object.__setattr__(self, "biases", tuple(biases))
         object.__setattr__(self, "metadata", dict(self.metadata))
+
+    @property
+    def signature_lead(self) -> int:
+        """Samples ahead at which the CP sees its own signature (from its metadata)."""
+        return int(self.metadata.get("signature_lead", 0)) if self.signature_inputs else 0
 
     @property
     def layer_sizes(self) -> list[int]:
@@ -574,7 +596,7 @@ class MLPPolicy:
         CyberplayerError
             When ``obs`` does not have ``4N`` values per row, or has NaN/inf values.
         """
-        h = check_observation(obs, self.n_neighbours, self.signature_inputs)
+        h = check_observation(obs, self.max_neighbours, self.signature_inputs)
         if self.input_scaling is not None:
             h = self.input_scaling.apply(h)
         last = len(self.weights) - 1
@@ -600,8 +622,8 @@ class MLPPolicy:
         return {
             "kind": "MLPPolicy",
             "name": self.name,
-            "n_neighbours": self.n_neighbours,
-            "observation_size": 4 * self.n_neighbours + self.signature_inputs,
+            "max_neighbours": self.max_neighbours,
+            "observation_size": 4 * self.max_neighbours + self.signature_inputs,
             "signature_inputs": self.signature_inputs,
             "actions": self.actions.tolist(),
             "layer_sizes": self.layer_sizes,

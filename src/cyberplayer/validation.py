@@ -30,8 +30,10 @@ from numpy.typing import NDArray
 
 from . import metrics as M
 from .constants import DT
+from .engine import neighbour_mean_series
 from .envs.mirror_game import MODES, VectorMirrorGame
 from .errors import CyberplayerError
+from .graphs import neighbour_mean_matrix
 from .policy import Policy
 from .presets import VirtualTrainerSpec
 from .stats import paired_wilcoxon, power_analysis
@@ -169,15 +171,15 @@ def _play(
     """Run all trials at once; returns CP x, v (B, S), VT x, v (B, n, S), neighbour mean."""
     game = VectorMirrorGame(
         cfg.n_trials,
-        max_neighbours=policy.n_neighbours,
+        max_neighbours=policy.max_neighbours,
         group=None if members is not None else cfg.group,
         members=members,
         topology=cfg.topology,
         duration_s=cfg.duration_s,
         mode=mode,
         # A signature-driven CP carries its own draw of the target's motor signature.
-        cp_signature="independent" if getattr(policy, "signature_inputs", 0) else None,
-        cp_signature_lead=int(getattr(policy, "metadata", {}).get("signature_lead", 0)),
+        cp_signature="independent" if policy.signature_inputs else None,
+        cp_signature_lead=policy.signature_lead,
     )
     obs, _ = game.reset(seed=cfg.seed)
     B, S, n = cfg.n_trials, game.n_samples, len(game.members)
@@ -195,11 +197,8 @@ def _play(
         v, V = game.velocities()
         cp_x[:, k], vt_x[:, :, k] = x, X
         cp_v[:, k], vt_v[:, :, k] = v, V
-    idx, mask = game.target_neighbours
-    W = mask / mask.sum(axis=1, keepdims=True)
-    nb = np.take_along_axis(vt_x, idx[:, :, None], axis=1)  # (B, N, S)
-    nb_mean = np.einsum("bjs,bj->bs", nb, W)
-    return game, cp_x, cp_v, vt_x, vt_v, nb_mean
+    W = neighbour_mean_matrix(game.graphs)[:, game.target, :]
+    return game, cp_x, cp_v, vt_x, vt_v, neighbour_mean_series(W, vt_x)
 
 
 def validate(

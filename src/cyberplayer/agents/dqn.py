@@ -35,7 +35,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -280,7 +280,38 @@ def preset(name: str, **overrides: Any) -> DQNConfig:
         raise CyberplayerError(str(exc)) from None
 
 
-def input_scaling(kind: str, n_neighbours: int, signature_inputs: int = 0) -> MinMaxScaling:
+def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` strings (``--set``) -> typed :class:`DQNConfig` overrides."""
+    types = {f.name: f.type for f in fields(DQNConfig)}
+    defaults = DQNConfig()
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or key not in types or key == "preset":
+            valid = ", ".join(k for k in types if k != "preset")
+            raise CyberplayerError(f"--set {item!r}: expected KEY=VALUE with KEY one of {valid}")
+        default = getattr(defaults, key)
+        try:
+            if isinstance(default, bool):
+                if text.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError(text)
+                value: Any = text.lower() in ("true", "1")
+            elif isinstance(default, int):
+                value = int(text)
+            elif isinstance(default, float):
+                value = float(text)
+            elif isinstance(default, tuple):
+                value = tuple(type(default[0])(v) for v in text.split(","))
+            else:
+                value = text
+        except ValueError:
+            raise CyberplayerError(f"--set {item!r}: {text!r} is not a valid {key}") from None
+        out[key] = value
+    return out
+
+
+def input_scaling(kind: str, max_neighbours: int, signature_inputs: int = 0) -> MinMaxScaling:
     """The observation scaling of a preset, for ``N`` neighbour slots.
 
     ``"unit"`` maps [0, 1] to [-1, 1] for every input (the published network's stored
@@ -288,10 +319,10 @@ def input_scaling(kind: str, n_neighbours: int, signature_inputs: int = 0) -> Mi
     input's natural range to [-1, 1]: positions [-0.5, 0.5], velocities [-2, 2], position
     errors [-1, 1], velocity errors [-4, 4].
     """
-    n = observation_size(n_neighbours) + signature_inputs
+    n = observation_size(max_neighbours) + signature_inputs
     if kind == "unit":
         return MinMaxScaling.from_range(np.zeros(n), np.ones(n))
-    half = np.tile([0.5, 2.0], n_neighbours)
+    half = np.tile([0.5, 2.0], max_neighbours)
     span = np.concatenate([half, 2 * half, np.full(signature_inputs, 2.0)])
     return MinMaxScaling.from_range(-span, span)
 
@@ -451,7 +482,7 @@ class DQNTrainer:
         return MLPPolicy(
             weights=[a.astype(np.float64) for a in arrays[0::2]],
             biases=[a.astype(np.float64) for a in arrays[1::2]],
-            n_neighbours=self.config.max_neighbours,
+            max_neighbours=self.config.max_neighbours,
             input_scaling=self.scaling,
             name=f"cyberplayer-dqn-{self.config.preset}",
             metadata=self.metadata(),
@@ -466,7 +497,7 @@ class DQNTrainer:
             "format": "cyberplayer-dqn",
             "format_version": 1,
             "cyberplayer_version": __version__,
-            "n_neighbours": self.config.max_neighbours,
+            "max_neighbours": self.config.max_neighbours,
             "signature_inputs": self.signature_inputs,
             "signature_lead": self.signature_lead,
             "target_lead": self.target_lead,
@@ -634,11 +665,10 @@ class DQNTrainer:
 
     def save_checkpoint(self, path: str | Path) -> None:
         """Write the state atomically (temporary file, then rename)."""
-        path = Path(path)
-        tmp = path.with_name(f".{path.name}.tmp")
-        with tmp.open("wb") as fh:
+        from ..files import atomic_path
+
+        with atomic_path(path) as tmp, tmp.open("wb") as fh:
             np.savez(fh, **self.state())
-        tmp.replace(path)
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, config: DQNConfig | None = None) -> DQNTrainer:

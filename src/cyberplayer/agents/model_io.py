@@ -5,7 +5,7 @@ weights_only=True)``)::
 
     {"format": "cyberplayer-dqn", "format_version": 1,
      "state_dict": QNetwork.state_dict(),
-     "metadata": {"n_neighbours", "actions", "layer_sizes", "activation",
+     "metadata": {"max_neighbours", "actions", "layer_sizes", "activation",
                   "input_scaling": {"xoffset", "gain", "ymin"}, "preset", "config",
                   "seed", "cyberplayer_version", ...}}
 
@@ -15,14 +15,15 @@ policy every consumer uses (validation, the environment, live play).
 
 from __future__ import annotations
 
+import io
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..errors import CyberplayerError
+from ..files import atomic_write_bytes
 from ..policy import ACTIONS, MinMaxScaling, MLPPolicy, Policy
 
 FORMAT = "cyberplayer-dqn"
@@ -38,7 +39,7 @@ def save_model(path: str | Path, policy: MLPPolicy, metadata: dict[str, Any]) ->
     net = QNetwork(sizes[0], sizes[-1], sizes[1:-1])
     net.set_flat([a for pair in zip(policy.weights, policy.biases, strict=True) for a in pair])
     meta = dict(metadata)
-    meta.setdefault("n_neighbours", policy.n_neighbours)
+    meta.setdefault("max_neighbours", policy.max_neighbours)
     meta.setdefault("signature_inputs", policy.signature_inputs)
     meta.setdefault("actions", np.asarray(policy.actions).tolist())
     meta.setdefault("layer_sizes", list(sizes))
@@ -51,23 +52,17 @@ def save_model(path: str | Path, policy: MLPPolicy, metadata: dict[str, Any]) ->
         "state_dict": net.state_dict(),
         "metadata": meta,
     }
+    buf = io.BytesIO()
+    torch.save(payload, buf)
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            torch.save(payload, fh)
-        os.chmod(tmp, 0o644)  # mkstemp makes it private; a model is an ordinary result file
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write_bytes(path, buf.getvalue())
     return path
 
 
 def load_policy(
-    path: str | Path,
+    path: str | os.PathLike[str],
     *,
-    n_neighbours: int | None = None,
+    max_neighbours: int | None = None,
 ) -> Policy:
     """Load a cyber-player policy from a file.
 
@@ -76,8 +71,8 @@ def load_policy(
     path : path
         A ``model.pt`` written by ``cyberplayer train`` (or :func:`save_model`), or the
         authors' MATLAB network (``.mat``, via :func:`cyberplayer.interop.load_matlab_qnet`).
-    n_neighbours : int, optional
-        Refuse a model made for another number of neighbour slots.
+    max_neighbours : int, optional
+        Refuse a model made for another number of neighbour slots ``N``.
 
     Returns
     -------
@@ -98,10 +93,10 @@ def load_policy(
         policy: Policy = load_matlab_qnet(p)
     else:
         policy = _load_torch(p)
-    if n_neighbours is not None and policy.n_neighbours != n_neighbours:
+    if max_neighbours is not None and policy.max_neighbours != max_neighbours:
         raise CyberplayerError(
-            f"{p}: model was trained for N = {policy.n_neighbours} neighbour slots, "
-            f"not N = {n_neighbours}"
+            f"{p}: model was trained for N = {policy.max_neighbours} neighbour slots, "
+            f"not N = {max_neighbours}"
         )
     return policy
 
@@ -123,7 +118,8 @@ def _load_torch(p: Path) -> MLPPolicy:
     sd = payload.get("state_dict", {})
     try:
         actions = np.asarray(meta["actions"], dtype=float)
-        n = int(meta["n_neighbours"])
+        # Files written before version 0.2 name the slot count N "n_neighbours".
+        n = int(meta["max_neighbours"] if "max_neighbours" in meta else meta["n_neighbours"])
         sizes = [int(s) for s in meta["layer_sizes"]]
         scaling = meta.get("input_scaling")
         n_layers = len(sizes) - 1
@@ -143,7 +139,7 @@ def _load_torch(p: Path) -> MLPPolicy:
     return MLPPolicy(
         weights=weights,
         biases=biases,
-        n_neighbours=n,
+        max_neighbours=n,
         actions=actions,
         input_scaling=MinMaxScaling(**scaling) if scaling else None,
         name=str(meta.get("name", f"cyberplayer-dqn:{p.name}")),

@@ -11,50 +11,44 @@ implementation:
     ``B`` independent trials stepped at once with arrays, for fast training and
     evaluation. :class:`MirrorGameEnv` is this class with ``B = 1``.
 
-The core is written once as array functions of ``B`` trials: :func:`cp_step` (the CP's
-HKB dynamics, compiled with Numba), :func:`group_step` (one synchronous optimal-control
-step of the VTs, :func:`cyberplayer.optimal_control.optimal_control_step`),
-:func:`cyberplayer.policy.build_observation` (the observation layout) and
-:func:`tracking_reward` (paper Eq. 1).
+The group is moved by the group engine (:func:`cyberplayer.engine.step`), the CP's
+observation built by :func:`cyberplayer.engine.observe` and its reward is paper Eq. 1
+(:func:`cyberplayer.engine.tracking_reward`), all on arrays of ``B`` trials.
 """
 
 from __future__ import annotations
 
 import operator
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar, cast
 
 import gymnasium as gym
-import numba
 import numpy as np
 from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 from gymnasium.utils import seeding
 from numpy.typing import ArrayLike, NDArray
 
+from cyberplayer import engine, presets
 from cyberplayer import graphs as graphs_mod
-from cyberplayer import presets
 from cyberplayer.constants import DT, X_MAX, X_MIN, n_steps
+from cyberplayer.engine import DEFAULT_REWARD_WEIGHTS
 from cyberplayer.errors import CyberplayerError
-from cyberplayer.policy import ACTIONS, build_observation, observation_size
+from cyberplayer.optimal_control import VTParams
+from cyberplayer.policy import ACTIONS, observation_size
 from cyberplayer.presets import VirtualTrainerSpec
-from cyberplayer.simulate import stack_params, vt_step
 
 __all__ = [
-    "DEFAULT_REWARD_WEIGHTS",
     "ENV_ID",
     "MODES",
     "MirrorGameEnv",
     "VectorMirrorGame",
-    "cp_step",
-    "group_step",
-    "tracking_reward",
 ]
 
 FloatArray = NDArray[np.float64]
 
-#: Gymnasium id under which ``import cyberplayer.envs`` registers :class:`MirrorGameEnv`.
+#: Gymnasium id under which ``import cyberplayer`` registers :class:`MirrorGameEnv`.
 ENV_ID = "cyberplayer/MirrorGame-v0"
 #: Ways of coupling the CP to the group (see :class:`MirrorGameEnv`, Description).
 MODES: tuple[str, ...] = ("shadow", "closed_loop")
@@ -68,176 +62,9 @@ MODES: tuple[str, ...] = ("shadow", "closed_loop")
 #: learns how the target moves with a given signature without the signature carrying
 #: information about the group (the target's own signature does: its neighbours follow it).
 CP_SIGNATURES: tuple[str | None, ...] = (None, "target", "independent", "detached")
-#: Paper Eq. 1 with the multi-agent weights: (a, b, eta) for position, velocity, effort.
-DEFAULT_REWARD_WEIGHTS: tuple[float, float, float] = (0.7, 0.3, 1e-4)
 
 #: Draws of a random graph before giving up on one whose target has at most N neighbours.
 _MAX_GRAPH_DRAWS = 1000
-
-
-# ------------------------------------------------------------------ array functions
-
-
-@numba.njit(cache=True)
-def _cp_kernel(x, v, u, omega, alpha, beta, gamma, dt, lo, hi, y_tp, v_tp, wx, wv, wu, reward):
-    # One classical RK4 step of paper Eq. 3 per trial, the arithmetic of
-    # cyberplayer.hkb.rk4_step, then the track clip (velocity unchanged) and Eq. 1.
-    # In place, because a NumPy version costs ~30 us per call on a batch of one.
-    for b in range(x.shape[0]):
-        x0 = x[b]
-        v0 = v[b]
-        ub = u[b]
-        w2 = omega * omega
-        a1 = ub - (alpha * x0 * x0 + beta * v0 * v0 - gamma) * v0 - w2 * x0
-        x2 = x0 + 0.5 * dt * v0
-        v2 = v0 + 0.5 * dt * a1
-        a2 = ub - (alpha * x2 * x2 + beta * v2 * v2 - gamma) * v2 - w2 * x2
-        x3 = x0 + 0.5 * dt * v2
-        v3 = v0 + 0.5 * dt * a2
-        a3 = ub - (alpha * x3 * x3 + beta * v3 * v3 - gamma) * v3 - w2 * x3
-        x4 = x0 + dt * v3
-        v4 = v0 + dt * a3
-        a4 = ub - (alpha * x4 * x4 + beta * v4 * v4 - gamma) * v4 - w2 * x4
-        xn = x0 + dt / 6.0 * (v0 + 2.0 * v2 + 2.0 * v3 + v4)
-        vn = v0 + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-        if xn < lo:
-            xn = lo
-        elif xn > hi:
-            xn = hi
-        x[b] = xn
-        v[b] = vn
-        ex = xn - y_tp[b]
-        ev = vn - v_tp[b]
-        reward[b] = -wx * ex * ex - wv * ev * ev - wu * ub * ub
-
-
-def cp_step(
-    x: ArrayLike,
-    v: ArrayLike,
-    u: ArrayLike,
-    *,
-    omega: float,
-    alpha: float = 1.0,
-    beta: float = 2.0,
-    gamma: float = -1.0,
-    dt: float = DT,
-) -> tuple[FloatArray, FloatArray]:
-    """Move cyber players by one decision: an RK4 step of paper Eq. 3, then the track clip.
-
-    Parameters
-    ----------
-    x, v : array_like, shape (B,)
-        Positions (track units) and velocities (units/s) of ``B`` cyber players.
-    u : array_like, shape (B,)
-        Accelerations chosen (units/s^2), held constant over the step.
-    omega, alpha, beta, gamma : float
-        HKB parameters; the CP uses the target VT's (REFERENCE.md).
-    dt : float
-        Step, seconds.
-
-    Returns
-    -------
-    x_next, v_next : ndarray, shape (B,)
-        Same numbers as :func:`cyberplayer.hkb.rk4_step` followed by
-        :func:`cyberplayer.hkb.clip_to_track` (the position is clipped to [-0.5, 0.5],
-        the velocity is not changed), from a compiled kernel.
-
-    Examples
-    --------
-    >>> x, v = cp_step([0.0, 0.5], [0.0, 1.0], [4.0, 0.0], omega=0.75)
-    >>> x.round(5).tolist(), v.round(5).tolist()
-    ([0.00178, 0.5], [0.11818, 0.90364])
-    """
-    xa = np.array(x, dtype=np.float64, ndmin=1)
-    va = np.array(v, dtype=np.float64, ndmin=1)
-    if xa.ndim != 1 or va.shape != xa.shape:
-        raise CyberplayerError(f"x and v must have the same shape (B,), got {xa.shape}, {va.shape}")
-    ua = np.ascontiguousarray(np.broadcast_to(np.asarray(u, dtype=np.float64), xa.shape))
-    zeros = np.zeros_like(xa)
-    _cp_kernel(xa, va, ua, float(omega), float(alpha), float(beta), float(gamma), float(dt),
-               X_MIN, X_MAX, zeros, zeros, 0.0, 0.0, 0.0, zeros.copy())  # fmt: skip
-    return xa, va
-
-
-def tracking_reward(
-    x: ArrayLike,
-    v: ArrayLike,
-    u: ArrayLike,
-    y_tp: ArrayLike,
-    v_tp: ArrayLike,
-    weights: Sequence[float] = DEFAULT_REWARD_WEIGHTS,
-) -> FloatArray:
-    """Reward of paper Eq. 1: ``-a (x - y_TP)^2 - b (v - v_TP)^2 - eta u^2``.
-
-    Parameters
-    ----------
-    x, v : array_like
-        The CP's position (units) and velocity (units/s).
-    u : array_like
-        The CP's acceleration (units/s^2).
-    y_tp, v_tp : array_like
-        The target player's position and velocity.
-    weights : (a, b, eta)
-        Default ``(0.7, 0.3, 1e-4)``, the multi-agent weights (paper section 3).
-
-    Returns
-    -------
-    ndarray
-        Broadcast shape of the inputs; always <= 0.
-
-    Examples
-    --------
-    The worked example of :class:`MirrorGameEnv` (Rewards):
-
-    >>> float(tracking_reward(0.10, 0.20, 2.0, 0.05, 0.10).round(8))
-    -0.00515
-    """
-    a, b, eta = (float(w) for w in weights)
-    ex = np.subtract(x, y_tp, dtype=np.float64)
-    ev = np.subtract(v, v_tp, dtype=np.float64)
-    ua = np.asarray(u, dtype=np.float64)
-    return np.asarray(-a * ex * ex - b * ev * ev - eta * ua * ua)
-
-
-def group_step(
-    x_seen: FloatArray,
-    v_seen: FloatArray,
-    x_self: FloatArray,
-    v_self: FloatArray,
-    W: FloatArray,
-    v_sigma: FloatArray,
-    params: Mapping[str, FloatArray],
-    dt: float = DT,
-) -> tuple[FloatArray, FloatArray]:
-    """One synchronous optimal-control step (paper Eq. 4) of the VTs of ``B`` groups.
-
-    Every VT ``i`` steers its own state ``(x_self[..., i], v_self[..., i])`` towards the
-    references of its neighbours, computed from the states the others *see*
-    (``x_seen, v_seen``): ``r_p = W x_seen + dt W v_seen``, ``r_v = W v_seen``
-    (REFERENCE.md, "Virtual trainer"). With ``seen = self`` this is
-    :func:`cyberplayer.simulate.vt_step`. In closed loop the CP's state is written into the
-    target's seat of ``seen`` while the target's shadow copy keeps its own state in
-    ``self``; as the graph has no self loops, nobody sees that copy.
-
-    Parameters
-    ----------
-    x_seen, v_seen, x_self, v_self : ndarray, shape (B, n)
-        Positions (units) and velocities (units/s).
-    W : ndarray, shape (B, n, n)
-        Row-normalised neighbour matrices (:func:`cyberplayer.graphs.neighbour_mean_matrix`).
-    v_sigma : ndarray, shape (B, n)
-        Motor-signature velocities at this step.
-    params : mapping
-        Per-VT parameters, :func:`cyberplayer.simulate.stack_params`.
-    dt : float
-        Step and horizon, seconds.
-
-    Returns
-    -------
-    x_next, v_next : ndarray, shape (B, n)
-        The VTs' states after ``dt``, positions clipped to the track.
-    """
-    return vt_step(x_self, v_self, W, v_sigma, dict(params), dt, x_seen=x_seen, v_seen=v_seen)
 
 
 # ---------------------------------------------------------------------- configuration
@@ -256,7 +83,7 @@ class _Setup:
     n_samples: int
     mode: str
     weights: tuple[float, float, float]
-    params: dict[str, FloatArray]
+    params: VTParams
     cp_signature: str | None = None
 
     @property
@@ -340,7 +167,7 @@ def _setup(
         n_samples=samples,
         mode=mode,
         weights=cast(tuple[float, float, float], weights),
-        params=stack_params(agents),
+        params=VTParams.stack([m.params for m in agents]),
         cp_signature=cp_signature,
     )
 
@@ -508,11 +335,9 @@ class VectorMirrorGame:
         )
         self.action_space = spaces.MultiDiscrete(np.full(B, len(ACTIONS)))
         target_params = s.members[s.target].params
-        self._hkb = (
-            float(target_params.omega),
-            float(target_params.alpha),
-            float(target_params.beta),
-            float(target_params.gamma),
+        self._hkb = cast(
+            tuple[float, float, float, float],
+            tuple(float(getattr(target_params, n)) for n in ("omega", "alpha", "beta", "gamma")),
         )
         self._rngs: list[np.random.Generator] | None = None
         self._k = -1  # sample index of the current state; -1 before the first reset
@@ -695,17 +520,9 @@ class VectorMirrorGame:
         self._cp_sigma = None
         if cp_draws:
             # Seen ``lead`` samples ahead (the CP's own intended motion, known in advance).
-            cs = np.stack(cp_draws).T  # (S, B)
-            ahead = np.minimum(np.arange(S) + self._lead, S - 1)
-            self._cp_sigma = np.ascontiguousarray(cs[ahead])
-        # Real neighbours of the target fill the first slots in player order; the padding
-        # index is never read (build_observation puts the CP's state in ghost slots).
-        idx = np.full((B, N), tgt, dtype=np.intp)
-        mask = np.zeros((B, N), dtype=bool)
-        for b in range(B):
-            nb = np.flatnonzero(graphs[b, tgt])
-            idx[b, : nb.size] = nb
-            mask[b, : nb.size] = True
+            cs = engine.signature_ahead(np.stack(cp_draws), self._lead)  # (B, S)
+            self._cp_sigma = np.ascontiguousarray(cs.T)  # (S, B)
+        idx, mask = engine.neighbour_slots(graphs, tgt, N)
         self._idx, self._mask = idx, mask
         self._m = mask.sum(axis=1)
         self._m.setflags(write=False)
@@ -726,11 +543,12 @@ class VectorMirrorGame:
                 W[:, n, :n] = self._W[:, tgt, :]
                 assert cp_draws
                 v_sigma = np.concatenate([self._v_sigma, np.stack(cp_draws)[:, None, :]], axis=1)
-                params = {k: np.append(v, v[tgt]) for k, v in s.params.items()}
+                params = s.params.append(tgt)
             X = np.zeros((S, B, m))
             V = np.zeros((S, B, m))
             for k in range(S - 1):
-                X[k + 1], V[k + 1] = group_step(X[k], V[k], X[k], V[k], W, v_sigma[:, :, k], params)
+                nxt = engine.step(X[k], V[k], W, v_sigma[:, :, k], params)
+                X[k + 1], V[k + 1] = nxt.x, nxt.v
             ref = n if s.cp_signature == "detached" else tgt
             # Reward reference, optionally ``target_lead`` samples ahead (anticipation).
             ahead = np.minimum(np.arange(S) + self._target_lead, S - 1)
@@ -740,14 +558,14 @@ class VectorMirrorGame:
             rows = np.arange(B)[:, None]
             self._Y = np.ascontiguousarray(X[:, rows, idx])  # (S, B, N)
             self._VY = np.ascontiguousarray(V[:, rows, idx])
-            self._mean = np.einsum("sbj,bj->sb", X, self._W_target)
+            self._mean = engine.neighbour_mean_series(self._W_target, X.transpose(1, 2, 0)).T
             self._X, self._V = X, V
         self._k = 0
         self._y_tp = np.zeros(B)
         self._v_tp = np.zeros(B)
         self._nb_mean = np.zeros(B)
         y = np.zeros((B, N))
-        return self._observe(build_observation(self._x, self._v, y, y, mask)), self._info()
+        return self._observe(self._x, self._v, y, y), self._info()
 
     def _advance(self, u: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Move every trial from sample ``k`` to ``k + 1`` with CP accelerations ``u``."""
@@ -769,26 +587,24 @@ class VectorMirrorGame:
             v_seen = self._vg.copy()
             x_seen[:, tgt] = self._x
             v_seen[:, tgt] = self._v
-            self._xg, self._vg = group_step(
-                x_seen, v_seen, self._xg, self._vg, self._W, self._v_sigma[:, :, k], s.params
-            )
+            nxt = engine.step(self._xg, self._vg, self._W, self._v_sigma[:, :, k], s.params,
+                              seen=(x_seen, v_seen))  # fmt: skip
+            self._xg, self._vg = nxt.x, nxt.v
             y = np.take_along_axis(self._xg, self._idx, axis=1)
             vy = np.take_along_axis(self._vg, self._idx, axis=1)
             self._y_tp = self._xg[:, tgt].copy()
             self._v_tp = self._vg[:, tgt].copy()
-            self._nb_mean = np.einsum("bj,bj->b", self._W_target, self._xg)
+            self._nb_mean = engine.neighbour_mean_series(self._W_target, self._xg)
         reward = np.empty(self.num_envs)
-        wx, wv, wu = s.weights
-        _cp_kernel(self._x, self._v, u, *self._hkb, DT, X_MIN, X_MAX,
-                   self._y_tp, self._v_tp, wx, wv, wu, reward)  # fmt: skip
+        engine.cp_step_with_reward(self._x, self._v, u, self._hkb, self._y_tp, self._v_tp,
+                                   s.weights, reward)  # fmt: skip
         self._k = k + 1
-        return self._observe(build_observation(self._x, self._v, y, vy, self._mask)), reward
+        return self._observe(self._x, self._v, y, vy), reward
 
-    def _observe(self, obs: FloatArray) -> FloatArray:
-        """Append the CP's signature velocity at the current sample (signature-driven CP)."""
-        if self._cp_sigma is None:
-            return obs
-        return np.concatenate([obs, self._cp_sigma[self._k][:, None]], axis=1)
+    def _observe(self, x: FloatArray, v: FloatArray, y: FloatArray, vy: FloatArray) -> FloatArray:
+        """The CP's observation at the current sample (:func:`cyberplayer.engine.observe`)."""
+        sigma = None if self._cp_sigma is None else self._cp_sigma[self._k]
+        return engine.observe(x, v, y, vy, self._mask, sigma)
 
     def _info(self) -> dict[str, Any]:
         return {
@@ -877,7 +693,7 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
     where ``(y_TP, v_TP)`` is the target VT's state (its shadow copy in closed loop).
     Example: CP at ``x = 0.10, v = 0.20``, target at ``y_TP = 0.05, v_TP = 0.10`` after
     action 7 (``u = 2``): ``r = -0.7 * 0.05^2 - 0.3 * 0.10^2 - 1e-4 * 2^2
-    = -0.00175 - 0.003 - 0.0004 = -0.00515`` (:func:`tracking_reward`).
+    = -0.00175 - 0.003 - 0.0004 = -0.00515`` (:func:`cyberplayer.engine.tracking_reward`).
 
     ## Starting State
 

@@ -3,7 +3,7 @@
 A :class:`LiveGame` holds the seats of one room (humans first, then cyber players, then
 virtual trainers), the interaction graph and every player's state. :meth:`LiveGame.step`
 advances the whole group by one sample, synchronously (every new state is computed from
-the current states of all, as in :mod:`cyberplayer.simulate`):
+the current states of all, as in :mod:`cyberplayer.simulation`):
 
 * a connected human seat takes the latest position the person sent (held when nothing
   new arrived); its velocity is estimated from the position change over the tick,
@@ -11,35 +11,36 @@ the current states of all, as in :mod:`cyberplayer.simulate`):
   :data:`MAX_HUMAN_SPEED`;
 * a disconnected human seat is played by a virtual trainer (:data:`TAKEOVER_VT`) that
   starts from the seat's current state, until the person reconnects;
-* cyber players observe their neighbours (:func:`cyberplayer.policy.fill_slots`) and
-  move by one RK4 step of the HKB oscillator with the chosen acceleration
-  (:func:`cyberplayer.envs.mirror_game.cp_step`, the target VT4's parameters);
-* virtual trainers take one optimal-control step towards their neighbours
-  (as :func:`cyberplayer.envs.mirror_game.group_step`, solved for the VT-played seats
-  only) driven by their motor signature; a VT whose control problem has no solution in a
-  step (extreme human motion) holds its position for that step (counted).
+* cyber players observe their neighbours (:func:`cyberplayer.engine.observe`) and
+  move by one RK4 step of the HKB oscillator with the chosen acceleration (the target
+  VT4's parameters);
+* virtual trainers take one optimal-control step towards their neighbours driven by
+  their motor signature; a VT whose control problem has no solution in a step (extreme
+  human motion) holds its position for that step (counted).
+
+The VTs and CPs are moved by the group engine, :func:`cyberplayer.engine.step`, as in
+simulation, training and validation.
 """
 
 from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .. import engine
 from ..agents.model_io import trained_target_signature
 from ..constants import DT, X_MAX, X_MIN, n_steps
-from ..envs.mirror_game import cp_step
 from ..errors import CyberplayerError
 from ..graphs import TOPOLOGIES, make_topology, neighbour_lists, neighbour_mean_matrix
-from ..optimal_control import optimal_control_step
-from ..policy import ACTIONS, Policy, build_observation, fill_slots
+from ..optimal_control import VTParams
+from ..policy import Policy
 from ..presets import GROUPS, TARGET_VT, VirtualTrainerSpec, paper_vt
-from ..simulate import neighbour_references, stack_params
 
 FloatArray = NDArray[np.float64]
 
@@ -51,7 +52,6 @@ VELOCITY_SMOOTHING = 0.5
 MAX_HUMAN_SPEED = 2.0
 #: Virtual trainers given to VT seats, in turn (the validation group, target last).
 VT_ORDER: tuple[int, ...] = GROUPS["validation"]
-KINDS = ("human", "cp", "vt")
 
 
 @dataclass(frozen=True)
@@ -96,7 +96,6 @@ class LiveConfig:
     port: int = 8000
     room: str | None = None
     auto_start: bool = True
-    extra: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
         """Raise :class:`CyberplayerError` for an unusable configuration."""
@@ -199,8 +198,8 @@ class LiveGame:
         self.policy = policy
         # The signature a signature-driven CP was trained to emulate (None: its seat's VT's).
         self._cp_source = (
-            trained_target_signature(getattr(policy, "metadata", {}), config.model)
-            if policy is not None and int(getattr(policy, "signature_inputs", 0)) > 0
+            trained_target_signature(policy.metadata, config.model)
+            if policy is not None and policy.signature_inputs > 0
             else None
         )
         self.seats = make_seats(config)
@@ -208,7 +207,7 @@ class LiveGame:
         self.kinds = np.array([s.kind for s in self.seats])
         self.humans = [s.index for s in self.seats if s.kind == "human"]
         self.cps = np.array([s.index for s in self.seats if s.kind == "cp"], dtype=np.intp)
-        self.params = stack_params([s.vt for s in self.seats])
+        self.params = VTParams.stack([s.vt.params for s in self.seats])
         self.n_samples = n_steps(config.duration_s)
         self._root = np.random.SeedSequence(config.seed)
         self.trial = -1
@@ -236,7 +235,7 @@ class LiveGame:
         self.W = neighbour_mean_matrix(graph[None])  # (1, n, n)
         self.neighbours = neighbour_lists(graph)
         if self.policy is not None:
-            slots = self.policy.n_neighbours
+            slots = self.policy.max_neighbours
             for c in self.cps:
                 if len(self.neighbours[c]) > slots:
                     raise CyberplayerError(
@@ -244,6 +243,10 @@ class LiveGame:
                         f"neighbours in this {self.config.topology} graph but the policy has "
                         f"only {slots} neighbour slots; use fewer players or another topology"
                     )
+            pairs = [engine.neighbour_slots(graph, int(c), slots) for c in self.cps]
+            if pairs:
+                self._slots = (np.concatenate([i for i, _ in pairs]),
+                               np.concatenate([m for _, m in pairs]))  # fmt: skip
         sigma = np.zeros((self.n, self.n_samples))
         for s in self.seats:
             if s.kind != "cp":
@@ -254,19 +257,10 @@ class LiveGame:
         # motor signature (VT4's, or the model it was trained against), seen ``lead``
         # samples ahead; drawn after the VTs' so their signatures do not change.
         self.cp_sigma: NDArray[np.float64] | None = None
-        if (
-            self.cps.size
-            and self.policy is not None
-            and int(getattr(self.policy, "signature_inputs", 0)) > 0
-        ):
-            meta = getattr(self.policy, "metadata", {})
-            source = self._cp_source
-            lead = int(meta.get("signature_lead", 0))
-            ahead = np.minimum(np.arange(self.n_samples) + lead, self.n_samples - 1)
-            self.cp_sigma = np.stack(
-                [(source or self.seats[c].vt.signature).generate(self.config.duration_s, s_rng)[1][
-                    : self.n_samples][ahead] for c in self.cps]
-            )  # fmt: skip
+        if self.cps.size and self.policy is not None and self.policy.signature_inputs > 0:
+            draws = [(self._cp_source or self.seats[c].vt.signature).generate(
+                self.config.duration_s, s_rng)[1][: self.n_samples] for c in self.cps]  # fmt: skip
+            self.cp_sigma = engine.signature_ahead(np.stack(draws), self.policy.signature_lead)
         self.k = 0
         for i in range(self.n):
             if self.seats[i].kind != "human":
@@ -322,34 +316,19 @@ class LiveGame:
             raise RuntimeError("the trial is over; call new_trial()")
         k = self.k
         x, v = self.x, self.v
-        x_next = x.copy()
-        v_next = v.copy()
         vt_rows = np.array([self.controller(i) == "vt" for i in range(self.n)])
-        if vt_rows.any():
-            r_p, r_v = neighbour_references(self.W[0], x, v)
-            rows = np.flatnonzero(vt_rows)
-            xs, vs = optimal_control_step(
-                x[rows], v[rows], r_p[rows], r_v[rows], self.sigma_v[rows, k],
-                on_failure="nan", **{name: p[rows] for name, p in self.params.items()},
-            )  # fmt: skip
-            bad = ~(np.isfinite(xs) & np.isfinite(vs))
-            if bad.any():  # hold a VT whose control problem has no solution this step
-                self.solver_failures += int(bad.sum())
-                xs[bad], vs[bad] = x[rows][bad], 0.0
-            x_next[rows] = np.clip(xs, X_MIN, X_MAX)
-            v_next[rows] = vs
+        accel = None
         if self.cps.size:
             assert self.policy is not None
             c = self.cps
-            slots = fill_slots(x[c], v[c], x, v, [self.neighbours[i] for i in c],
-                               self.policy.n_neighbours)  # fmt: skip
-            obs = build_observation(x[c], v[c], slots.y, slots.vy, slots.mask)
-            if self.cp_sigma is not None:
-                obs = np.concatenate([obs, self.cp_sigma[:, min(k, self.n_samples - 1), None]], 1)
-            action = self.policy.act(obs)
-            accel = np.asarray(getattr(self.policy, "actions", ACTIONS))[action]
-            xc, vc = cp_step(x[c], v[c], accel, omega=float(self.params["omega"][c[0]]))
-            x_next[c], v_next[c] = xc, vc
+            idx, mask = self._slots
+            sigma = None if self.cp_sigma is None else self.cp_sigma[:, min(k, self.n_samples - 1)]
+            obs = engine.observe(x[c], v[c], x[idx], v[idx], mask, sigma)
+            accel = np.asarray(self.policy.actions)[self.policy.act(obs)]
+        nxt = engine.step(x[None], v[None], self.W, self.sigma_v[None, :, k], self.params,
+                          vt=vt_rows, cp=self.cps, cp_accel=accel, on_failure="hold")  # fmt: skip
+        self.solver_failures += int(nxt.failed.sum())
+        x_next, v_next = nxt.x[0], nxt.v[0]
         for i in self.humans:
             if self.connected[i]:
                 xi = float(self.latest[i])

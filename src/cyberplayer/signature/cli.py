@@ -20,10 +20,8 @@ exits with status 2) before anything is written; outputs appear atomically.
 from __future__ import annotations
 
 import argparse
-import contextlib
-import os
-import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +30,7 @@ import numpy as np
 from cyberplayer.argtypes import non_negative_int, positive_float, positive_int
 from cyberplayer.errors import CyberplayerError
 
-__all__ = ["add_signature_parser"]
+__all__ = ["add_signature_parser", "read_inputs", "save_signature"]
 
 
 _nonneg_int = non_negative_int
@@ -187,7 +185,17 @@ def _check_defaults(specs: list[str], index: int | None, agent: str | None) -> N
         raise CyberplayerError(f"--agent {agent!r} needs a trajectories.csv input")
 
 
-def _atomic_save(sig: Any, out: Path, force: bool) -> None:
+def read_inputs(specs: Sequence[str], index: int | None, agent: str | None) -> list[Any]:
+    """The recordings named by ``FILE[@SEL]`` specs (``--index`` / ``--agent`` defaults)."""
+    _check_defaults(list(specs), index, agent)
+    recordings = []
+    for spec in specs:
+        recordings.extend(_read_input(spec, index, agent))
+    return recordings
+
+
+def save_signature(sig: Any, out: Path, force: bool) -> None:
+    """Save a fitted signature atomically; refuse an existing ``out`` without ``force``."""
     if out.exists() and (out.is_dir() or not force):
         raise CyberplayerError(
             f"output {str(out)!r} already exists" + ("" if out.is_dir() else " (use --force)")
@@ -196,18 +204,10 @@ def _atomic_save(sig: Any, out: Path, force: bool) -> None:
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise CyberplayerError(f"cannot create {str(out.parent)!r}: {exc.strerror}") from None
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent)
-    os.close(fd)
-    try:
+    from cyberplayer.files import atomic_path
+
+    with atomic_path(out) as tmp:
         sig.save(tmp)
-        mask = os.umask(0)
-        os.umask(mask)
-        os.chmod(tmp, 0o666 & ~mask)
-        os.replace(tmp, out)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
 
 
 # -- commands ---------------------------------------------------------------------------
@@ -216,10 +216,7 @@ def _atomic_save(sig: Any, out: Path, force: bool) -> None:
 def _cmd_fit(args: argparse.Namespace) -> int:
     from cyberplayer.signature.fit import fit_signature
 
-    _check_defaults(args.inputs, args.index, args.agent)
-    recordings = []
-    for spec in args.inputs:
-        recordings.extend(_read_input(spec, args.index, args.agent))
+    recordings = read_inputs(args.inputs, args.index, args.agent)
     t0 = time.perf_counter()
     name = args.name or args.out.stem
     res = fit_signature(
@@ -229,7 +226,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         seed=args.seed,
         name=name,
     )
-    _atomic_save(res.signature, args.out, args.force)
+    save_signature(res.signature, args.out, args.force)
     print(
         f"fitted {name!r}: {len(recordings)} recording(s), {res.n_frames} frames, "
         f"{res.n_codewords} codewords, {res.n_states} states, "

@@ -1,15 +1,9 @@
 """The group simulator: virtual trainers playing the multi-agent mirror game.
 
-Every agent is updated every 0.03 s, synchronously: each agent's next state is computed
-from the current states of all agents, then all are replaced at once (REFERENCE.md).
-A virtual trainer's inputs at each step are (REFERENCE.md, "Virtual trainer")::
-
-    r_p     = mean neighbour position + mean neighbour velocity * dt
-    r_v     = mean neighbour velocity
-    v_sigma = the VT's own signature velocity at this step
-
-with unweighted means over the VT's graph neighbours. All agents start at rest at 0; the
-position is clipped to the track after every step.
+Every agent is updated every 0.03 s, synchronously, by the group engine
+(:func:`cyberplayer.engine.step`): each agent's next state is computed from the current
+states of all, then all are replaced at once. All agents start at rest at 0; the position
+is clipped to the track after every step (docs/original.md, "Time, units, bounds").
 
 Arrays follow one convention: ``(trials, agents, samples)`` for trajectories and
 ``(trials, agents, agents)`` for graphs; many trials are stepped at once.
@@ -23,77 +17,24 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from tqdm.auto import tqdm
 
+from . import engine
 from . import graphs as graphs_mod
-from .constants import DT, X_MAX, X_MIN, n_steps
+from .constants import DT, n_steps
 from .errors import CyberplayerError
-from .optimal_control import optimal_control_step
+from .optimal_control import VTParams
 from .presets import VirtualTrainerSpec
 
 FloatArray = NDArray[np.float64]
 
-_PARAM_NAMES = ("omega", "theta_p", "theta_s", "theta_v", "alpha", "beta", "gamma", "eta")
 
-
-def stack_params(agents: Sequence[VirtualTrainerSpec]) -> dict[str, Any]:
-    """Per-agent trainer parameters as arrays of shape ``(agents,)``, keyed by name."""
-    return {
-        name: np.array([getattr(a.params, name) for a in agents], dtype=float)
-        for name in _PARAM_NAMES
-    }
-
-
-def neighbour_references(
-    W: FloatArray, x: FloatArray, v: FloatArray, dt: float = DT
-) -> tuple[FloatArray, FloatArray]:
-    """Position and velocity references of every agent from its neighbours.
-
-    Parameters
-    ----------
-    W : ndarray, shape (..., n, n)
-        Row-normalised neighbour matrix (``W[i, j] = 1 / deg(i)`` for neighbours).
-    x, v : ndarray, shape (..., n)
-        Current positions and velocities.
-
-    Returns
-    -------
-    r_p, r_v : ndarray, shape (..., n)
-        ``r_v = W v`` and ``r_p = W x + dt W v``: the neighbours' mean position predicted
-        at the end of the horizon (REFERENCE.md).
-    """
-    mean_x = np.einsum("...ij,...j->...i", W, x)
-    mean_v = np.einsum("...ij,...j->...i", W, v)
-    return mean_x + dt * mean_v, mean_v
-
-
-def vt_step(
-    x: FloatArray,
-    v: FloatArray,
-    W: FloatArray,
-    v_sigma: FloatArray,
-    params: dict[str, Any],
-    dt: float = DT,
-    *,
-    x_seen: FloatArray | None = None,
-    v_seen: FloatArray | None = None,
-) -> tuple[FloatArray, FloatArray]:
-    """One synchronous step of a group of virtual trainers (clipped to the track).
-
-    ``x, v, v_sigma`` have shape ``(..., n)``; ``W`` shape ``(..., n, n)``; each entry of
-    ``params`` broadcasts against ``(..., n)``. Every VT steers its own state ``(x, v)``
-    towards references computed from the states the others *see*, ``(x_seen, v_seen)``
-    (default: ``(x, v)``); closed-loop play writes the CP's state into a seat of ``seen``.
-    """
-    r_p, r_v = neighbour_references(
-        W, x if x_seen is None else x_seen, v if v_seen is None else v_seen, dt
-    )
-    x_next, v_next = optimal_control_step(x, v, r_p, r_v, v_sigma, dt=dt, **params)
-    return np.clip(x_next, X_MIN, X_MAX), v_next
+def stack_params(members: Sequence[VirtualTrainerSpec]) -> VTParams:
+    """The members' parameters as one :class:`VTParams` of arrays, shape ``(members,)``."""
+    return VTParams.stack([m.params for m in members])
 
 
 @dataclass
@@ -135,8 +76,8 @@ class SimulationResult:
 
     def neighbour_mean(self, agent: int) -> FloatArray:
         """Mean position of ``agent``'s neighbours in each trial, shape (trials, samples)."""
-        A = self.graphs[:, agent, :].astype(float)
-        return np.einsum("tj,tjs->ts", A / A.sum(axis=1, keepdims=True), self.x)
+        W = graphs_mod.neighbour_mean_matrix(self.graphs)
+        return engine.neighbour_mean_series(W[:, agent, :], self.x)
 
 
 def trial_seeds(seed: int, n_trials: int) -> list[tuple[np.random.Generator, np.random.Generator]]:
@@ -150,7 +91,7 @@ def trial_seeds(seed: int, n_trials: int) -> list[tuple[np.random.Generator, np.
 
 
 def simulate(
-    agents: Sequence[VirtualTrainerSpec],
+    members: Sequence[VirtualTrainerSpec],
     *,
     duration_s: float = 60.0,
     n_trials: int = 1,
@@ -165,7 +106,7 @@ def simulate(
 
     Parameters
     ----------
-    agents : sequence of VirtualTrainerSpec
+    members : sequence of VirtualTrainerSpec
         The players (at least two).
     duration_s : float
         Trial length in seconds; the number of samples is :func:`cyberplayer.constants.n_steps`
@@ -184,7 +125,7 @@ def simulate(
     -------
     SimulationResult
     """
-    n = len(agents)
+    n = len(members)
     if n < 2:
         raise CyberplayerError(f"a group needs at least two players, got {n}")
     if n_trials < 1:
@@ -206,20 +147,19 @@ def simulate(
     sigma_x = np.empty((n_trials, n, steps))
     sigma_v = np.empty((n_trials, n, steps))
     for k, (_, s_rng) in enumerate(rngs):
-        for i, agent in enumerate(agents):
-            px, pv = agent.signature.generate(duration_s, s_rng)
+        for i, member in enumerate(members):
+            px, pv = member.signature.generate(duration_s, s_rng)
             sigma_x[k, i], sigma_v[k, i] = px[:steps], pv[:steps]
 
-    params = stack_params(agents)
+    params = stack_params(members)
     x = np.zeros((n_trials, n, steps))
     v = np.zeros((n_trials, n, steps))
     for s in tqdm(range(steps - 1), disable=not progress if progress is not None else None,
                   desc="simulating", unit="step", leave=False):  # fmt: skip
-        x[:, :, s + 1], v[:, :, s + 1] = vt_step(
-            x[:, :, s], v[:, :, s], W, sigma_v[:, :, s], params, dt
-        )
+        nxt = engine.step(x[:, :, s], v[:, :, s], W, sigma_v[:, :, s], params, dt=dt)
+        x[:, :, s + 1], v[:, :, s + 1] = nxt.x, nxt.v
     config: dict[str, object] = {
-        "agents": [a.describe() for a in agents],
+        "agents": [m.describe() for m in members],
         "duration_s": duration_s,
         "n_samples": steps,
         "dt": dt,
@@ -235,7 +175,7 @@ def simulate(
         sigma_x=sigma_x,
         sigma_v=sigma_v,
         graphs=graphs,
-        names=tuple(a.name for a in agents),
+        names=tuple(m.name for m in members),
         seed=seed,
         config=config,
     )

@@ -1,0 +1,583 @@
+"""The pipelines behind the commands, as library functions that write their folders.
+
+Each function does one command's work, writes its output folder (atomically, or as it
+goes with atomic files and checkpoints for the long ones) and returns a result object;
+the command line (:mod:`cyberplayer.cli`) only parses arguments, calls them and prints.
+
+:func:`run_simulate`
+    ``cyberplayer simulate``: trajectories of a group of VTs.
+:func:`train`
+    ``cyberplayer train``: a cyber player by deep Q-learning, resumable.
+:func:`run_validate`
+    ``cyberplayer validate``: the paper's validation protocol.
+:func:`reproduce`
+    ``cyberplayer reproduce``: train, validate, report.
+:func:`emulate`
+    ``cyberplayer emulate``: from a person's recordings to a validated CP (fit, train,
+    snapshot selection on calibration trials, validation, report), resumable.
+
+Messages about work in progress go to stderr (:func:`say`); progress bars appear on a
+terminal unless ``progress=False``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from .errors import CyberplayerError
+
+if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import NDArray
+
+    from .agents.dqn import DQNConfig, DQNTrainer
+    from .policy import Policy
+    from .presets import VirtualTrainerSpec
+    from .simulation import SimulationResult
+    from .validation import ValidationConfig, ValidationResult
+
+#: Offset of the calibration trials' seed from the final validation's (no shared trials).
+SELECTION_SEED_OFFSET = 100_000
+#: Training-trial cap and validation trials of ``--quick`` runs.
+QUICK_TRIALS = 400
+QUICK_VALIDATION_TRIALS = 20
+
+
+def say(message: str) -> None:
+    """A message about work in progress (stderr, so stdout stays the results)."""
+    print(message, file=sys.stderr, flush=True)
+
+
+def _samples(n: object) -> str:
+    """``"1 sample"``, ``"6 samples"``."""
+    return f"{n} sample" if n == 1 else f"{n} samples"
+
+
+# --------------------------------------------------------------------------- simulate
+
+
+def run_simulate(
+    members: Sequence[VirtualTrainerSpec],
+    out: str | Path,
+    *,
+    duration_s: float = 60.0,
+    n_trials: int = 1,
+    topology: str = "random",
+    seed: int = 0,
+    adjacency: NDArray[np.bool_] | None = None,
+    topology_options: dict[str, object] | None = None,
+    plot_trial: int = 0,
+    force: bool = False,
+    progress: bool | None = None,
+    argv: Sequence[str] | None = None,
+) -> SimulationResult:
+    """Simulate a group and write ``trajectories.csv``, ``meta.json`` and ``trial.png``."""
+    from .files import atomic_output_dir, provenance, write_json, write_trajectories
+    from .plots import plot_trial as draw_trial
+    from .simulation import simulate
+
+    if not 0 <= plot_trial < n_trials:
+        raise CyberplayerError(f"--plot-trial must be in 0..{n_trials - 1}, got {plot_trial}")
+    start = time.perf_counter()
+    with atomic_output_dir(out, force=force) as tmp:
+        result = simulate(members, duration_s=duration_s, n_trials=n_trials, topology=topology,
+                          seed=seed, adjacency=adjacency, topology_options=topology_options,
+                          progress=progress)  # fmt: skip
+        write_trajectories(tmp / "trajectories.csv", result.t, result.x, result.v, result.names,
+                           result.sigma_v)  # fmt: skip
+        k = plot_trial
+        draw_trial(
+            result.t, result.x[k], list(result.names), tmp / "trial.png",
+            title=f"{', '.join(result.names)}: {topology} graph, trial {k}, seed {seed}",
+            graph=result.graphs[k], highlight="VT4" if "VT4" in result.names else None,
+        )  # fmt: skip
+        write_json(tmp / "meta.json", {
+            "command": "simulate",
+            "argv": list(argv or []),
+            "config": result.config,
+            "graphs": result.graphs.astype(int),
+            "files": {"trajectories": "trajectories.csv", "plot": "trial.png"},
+            "wall_time_s": round(time.perf_counter() - start, 3),
+            "provenance": provenance(),
+        })  # fmt: skip
+    return result
+
+
+# ------------------------------------------------------------------------------ train
+
+
+@dataclass
+class TrainRun:
+    """What :func:`train` did: the trainer (logs, policy), why it stopped, where."""
+
+    trainer: DQNTrainer
+    stop_reason: str
+    out: Path
+    wall_s: float
+
+    @property
+    def steps_per_s(self) -> float:
+        """Environment steps per second of training."""
+        tr = self.trainer
+        return tr.total_steps / tr.wall_s if tr.wall_s else float("nan")
+
+
+def train(
+    config: DQNConfig,
+    out: str | Path,
+    *,
+    seed: int = 0,
+    resume: bool = False,
+    force: bool = False,
+    snapshot_every: int = 0,
+    progress: bool | None = None,
+    argv: Sequence[str] | None = None,
+) -> TrainRun:
+    """Train a cyber player into ``out`` (``cyberplayer train``).
+
+    Writes ``model.pt``, ``training.csv``, ``training_curve.png``, ``meta.json`` and an
+    atomic ``checkpoint.npz`` every ``config.checkpoint_every`` trials; ``resume``
+    continues from that checkpoint bit for bit. ``snapshot_every`` also saves the model
+    every N trials (``snapshots/trial_NNNNN.pt``).
+    """
+    from threadpoolctl import threadpool_limits
+    from tqdm.auto import tqdm
+
+    from .agents.dqn import DQNTrainer, TrainingDiverged, TrialLog
+    from .agents.model_io import save_model
+    from .files import atomic_write_text, claim_output_dir, csv_text
+
+    out = Path(out)
+    ckpt = out / "checkpoint.npz"
+    if resume:
+        if not ckpt.is_file():
+            raise CyberplayerError(f"nothing to resume: {str(ckpt)!r} not found")
+        trainer = DQNTrainer.from_checkpoint(ckpt, config)
+    else:
+        claim_output_dir(out, force=force)
+        trainer = DQNTrainer(config, seed=seed)
+    out.mkdir(parents=True, exist_ok=True)
+
+    def write_log() -> None:
+        rows = [lg.row(config.max_neighbours) for lg in trainer.logs]
+        if rows:
+            atomic_write_text(out / "training.csv", csv_text(rows, list(rows[0])))
+
+    def checkpoint(tr: DQNTrainer) -> None:
+        tr.save_checkpoint(ckpt)
+        write_log()
+
+    if trainer.calibration is not None:
+        from .constants import DT
+
+        cal = trainer.calibration
+        say(f"anticipation lead {_samples(cal.lead)} ({cal.lead * DT:.2f} s): the detached copy "
+            f"of the target lags it by {cal.copy_delay:.2f} samples (calibrated)")  # fmt: skip
+    bar = tqdm(total=config.max_trials, initial=trainer.trial, unit="trial", desc="training",
+               disable=True if progress is False else None)  # fmt: skip
+
+    def on_trial(lg: TrialLog) -> None:
+        if snapshot_every and trainer.trial % snapshot_every == 0:
+            snap = out / "snapshots" / f"trial_{trainer.trial:05d}.pt"
+            snap.parent.mkdir(exist_ok=True)
+            save_model(snap, trainer.policy(), {**trainer.metadata(), "snapshot": True})
+        bar.update(1)
+        bar.set_postfix(eps=f"{lg.epsilon:.2f}", gap=f"{lg.moving_gap:.3f}",
+                        steps_s=f"{lg.steps_per_s:.0f}")  # fmt: skip
+
+    start = time.perf_counter()
+    try:
+        with threadpool_limits(1):  # tiny matrices: one BLAS thread is fastest (benchmarks)
+            reason = trainer.train(on_trial=on_trial, checkpoint=checkpoint)
+    except TrainingDiverged as exc:
+        kept = f"; last good checkpoint kept at {ckpt}" if ckpt.is_file() else ""
+        raise CyberplayerError(f"{exc}{kept}") from None
+    finally:
+        bar.close()
+    write_log()
+    _write_training_results(trainer, out, reason, argv)
+    return TrainRun(trainer, reason, out, time.perf_counter() - start)
+
+
+def _write_training_results(
+    trainer: DQNTrainer, out: Path, reason: str, argv: Sequence[str] | None
+) -> None:
+    """``model.pt``, ``training_curve.png`` and ``meta.json`` of a finished training."""
+    from .agents.model_io import save_model
+    from .files import provenance, write_json
+    from .plots import plot_training_curve
+
+    config = trainer.config
+    metadata = trainer.metadata()
+    metadata["stop_reason"] = reason
+    metadata["command"] = "cyberplayer " + " ".join(list(argv or []) or ["train"])
+    save_model(out / "model.pt", trainer.policy(), metadata)
+    plot_training_curve(
+        [lg.rms_vt for lg in trainer.logs], [lg.rms_cp for lg in trainer.logs],
+        out / "training_curve.png",
+        title=f"DQN training ({config.preset} preset, seed {trainer.seed}): RMS vs each neighbour",
+        window=config.stop_window,
+    )  # fmt: skip
+    steps_per_s = trainer.total_steps / trainer.wall_s if trainer.wall_s else float("nan")
+    write_json(out / "meta.json", {
+        "command": "train",
+        "argv": list(argv or []),
+        "config": config.to_dict(),
+        "seed": trainer.seed,
+        "stop_reason": reason,
+        "target_lead": trainer.target_lead,
+        "signature_lead": trainer.signature_lead,
+        "lead_calibration": trainer.calibration.to_dict() if trainer.calibration else None,
+        "trials": trainer.trial,
+        "total_steps": trainer.total_steps,
+        "train_wall_s": round(trainer.wall_s, 3),
+        "env_steps_per_s": round(steps_per_s, 1),
+        "final_moving_rms_gap": trainer.logs[-1].moving_gap if trainer.logs else None,
+        "files": {"model": "model.pt", "log": "training.csv", "curve": "training_curve.png",
+                  "checkpoint": "checkpoint.npz"},
+        "provenance": provenance(),
+    })  # fmt: skip
+
+
+# --------------------------------------------------------------------------- validate
+
+
+def policy_info(policy: Policy, source: str) -> dict[str, Any]:
+    """What ``summary.json`` records about the validated policy (no weights)."""
+    info = {k: v for k, v in policy.describe().items() if k not in ("weights", "biases")}
+    info["source"] = source
+    info.setdefault("name", getattr(policy, "name", "cp"))
+    return info
+
+
+def run_validate(
+    policy: Policy,
+    out: str | Path,
+    config: ValidationConfig | None = None,
+    *,
+    members: Sequence[VirtualTrainerSpec] | None = None,
+    source: str = "",
+    force: bool = False,
+    argv: Sequence[str] | None = None,
+) -> ValidationResult:
+    """Validate ``policy`` and write ``metrics.csv``, ``summary.json``, ``report.md``, figures."""
+    from threadpoolctl import threadpool_limits
+
+    from .files import atomic_output_dir
+    from .report import write_validation
+    from .validation import validate
+
+    # One BLAS thread: two collapse when the other core is busy (and gain little here).
+    with atomic_output_dir(out, force=force) as tmp, threadpool_limits(1):
+        res = validate(policy, config, members=members)
+        write_validation(res, tmp, policy_info=policy_info(policy, source),
+                         extra={"argv": list(argv or [])})  # fmt: skip
+    return res
+
+
+# -------------------------------------------------------------------------- reproduce
+
+
+@dataclass
+class ReproduceRun:
+    """What :func:`reproduce` did: the training, the validation and the report's path."""
+
+    training: TrainRun
+    validation: ValidationResult
+    report: Path
+    wall_s: float
+
+
+def reproduce(
+    out: str | Path,
+    *,
+    preset: str = "default",
+    seed: int = 0,
+    quick: bool = False,
+    overrides: dict[str, Any] | None = None,
+    force: bool = False,
+    progress: bool | None = None,
+) -> ReproduceRun:
+    """Train a CP (``out/train``), validate it (``out/validate``), write ``out/report.md``."""
+    from .agents.dqn import preset as dqn_preset
+    from .agents.model_io import load_policy
+    from .files import atomic_output_dir, atomic_write_text
+    from .validation import ValidationConfig
+
+    out = Path(out)
+    over = dict(overrides or {})
+    if quick:
+        over["max_trials"] = QUICK_TRIALS
+    config = dqn_preset(preset, **over)
+    start = time.perf_counter()
+    with atomic_output_dir(out, force=force) as tmp:
+        run = train(config, tmp / "train", seed=seed, progress=progress)
+        policy = load_policy(tmp / "train" / "model.pt")
+        n_val = QUICK_VALIDATION_TRIALS if quick else 60
+        res = run_validate(policy, tmp / "validate", ValidationConfig(n_trials=n_val, seed=seed),
+                           source=str(out / "train" / "model.pt"))  # fmt: skip
+        report = (tmp / "validate" / "report.md").read_text(encoding="utf-8")
+        meta = (tmp / "train" / "meta.json").read_text(encoding="utf-8")
+        atomic_write_text(
+            tmp / "report.md",
+            "# cyberplayer reproduce\n\n"
+            f"Training (`train/`, preset `{preset}`, seed {seed}{', quick' if quick else ''}): "
+            "see `train/training_curve.png` (paper Figure 2) and `train/meta.json`.\n\n"
+            "```json\n" + meta + "```\n\n" + report.replace("# ", "## ", 1),
+        )
+    run.out = out / "train"
+    return ReproduceRun(run, res, out / "report.md", time.perf_counter() - start)
+
+
+# ---------------------------------------------------------------------------- emulate
+
+
+@dataclass
+class EmulateRun:
+    """What :func:`emulate` did; ``passed`` is the paper's gate on the final validation."""
+
+    out: Path
+    passed: bool
+    acceptance: dict[str, bool]
+    selection: dict[str, Any]
+    wall_s: float
+    meta: dict[str, Any] = field(default_factory=dict)
+
+
+def select_emulation_model(
+    out: Path,
+    signature: Path,
+    train_dir: Path,
+    *,
+    cap: int,
+    n_val: int,
+    seed: int,
+    method: str = "calibration",
+    progress: bool | None = None,
+) -> dict[str, Any]:
+    """Pick the CP that :func:`emulate` validates: a snapshot chosen on calibration trials.
+
+    DQN policies keep changing from snapshot to snapshot (docs/experiments.md), so with
+    ``method="calibration"`` every snapshot of the second half of training is validated on
+    trials the final validation never sees (seed + :data:`SELECTION_SEED_OFFSET`) and the
+    best is kept (:func:`cyberplayer.validation.select_snapshot`); ``"last"`` keeps the
+    final one. Writes ``model.pt``, ``selection.csv`` and ``selection.json`` atomically and
+    returns what ``selection.json`` holds.
+    """
+    from threadpoolctl import threadpool_limits
+
+    from . import presets
+    from .files import atomic_write_bytes, atomic_write_text, csv_text, write_json
+    from .signature import load as load_signature
+    from .validation import PAPER_METRICS, ValidationConfig, select_snapshot
+
+    final = train_dir / "model.pt"
+    trials = int(json.loads((train_dir / "meta.json").read_text(encoding="utf-8"))["trials"])
+    snaps = {int(p.stem.split("_")[1]): p for p in (train_dir / "snapshots").glob("trial_*.pt")}
+    cands = {t: p for t, p in snaps.items() if cap // 2 <= t <= trials}
+    cands[trials] = final  # the final model (== its snapshot when there is one)
+    order = sorted(cands)
+    cal_seed = seed + SELECTION_SEED_OFFSET
+    rows = []
+    if method == "calibration" and len(order) > 1:
+        members = presets.group("validation")
+        members[-1] = replace(members[-1], signature=load_signature(signature))
+        with threadpool_limits(1):
+            best, scores = select_snapshot([str(cands[t]) for t in order],
+                                           ValidationConfig(n_trials=n_val, seed=cal_seed),
+                                           members=members,
+                                           progress=progress is not False)  # fmt: skip
+        chosen = order[best]
+        rows = [
+            {"trial": t, "n_pass": sc.n_pass, "n_checks": sc.n_checks, "min_p": sc.min_p,
+             **{f"p_{k}": v for k, v in sc.p.items()}, "selected": int(i == best)}
+            for i, (t, sc) in enumerate(zip(order, scores, strict=True))
+        ]  # fmt: skip
+        summary = (
+            f"the snapshot of trial {chosen} of {trials}, selected among {len(order)} "
+            f"(trials {order[0]}-{order[-1]}) on calibration trials with seeds {cal_seed}-"
+            f"{cal_seed + n_val - 1}, where it passes {scores[best].n_pass} of "
+            f"{scores[best].n_checks} criteria (`selection.csv`)."
+        )
+    else:
+        chosen = trials
+        summary = f"the final model of training (trial {trials})."
+    columns = ["trial", "n_pass", "n_checks", "min_p", *(f"p_{k}" for k in PAPER_METRICS),
+               "selected"]  # fmt: skip
+    atomic_write_text(out / "selection.csv", csv_text(rows, columns))
+    info = {"method": method, "trial": chosen, "calibration_seed": cal_seed,
+            "n_candidates": len(order), "summary": summary}  # fmt: skip
+    write_json(out / "selection.json", info)
+    # Last: emulate takes an existing model.pt for a finished selection (resume).
+    atomic_write_bytes(out / "model.pt", cands[chosen].read_bytes())
+    say(f"selected: {summary}")
+    return info
+
+
+def emulate(
+    inputs: Sequence[str],
+    out: str | Path,
+    *,
+    index: int | None = None,
+    agent: str | None = None,
+    seed: int = 0,
+    quick: bool = False,
+    overrides: dict[str, Any] | None = None,
+    select: str = "calibration",
+    resume: bool = False,
+    force: bool = False,
+    progress: bool | None = None,
+    argv: Sequence[str] | None = None,
+) -> EmulateRun:
+    """From one person's recordings to a validated CP (``cyberplayer emulate``).
+
+    Steps, each written atomically and skipped by ``resume`` when finished: fit the
+    person's signature (``signature.npz``), train a CP to emulate VT4 carrying it
+    (``train/``, the default preset with its calibrated anticipation lead, a snapshot
+    every 1/20 of the trial cap), select the CP on calibration trials
+    (:func:`select_emulation_model`), validate it on other trials (``validate/``), and
+    write ``report.md`` and ``meta.json``. A refused input leaves no folder behind.
+    """
+    from .agents.dqn import preset as dqn_preset
+    from .files import claim_output_dir
+
+    out = Path(out)
+    over = dict(overrides or {})
+    if "target_signature" in over:
+        raise CyberplayerError("--set target_signature: emulate fits the signature itself")
+    if select not in ("calibration", "last"):
+        raise CyberplayerError(f"unknown selection {select!r}; choose calibration or last")
+    if not resume:
+        claim_output_dir(out, force=force)
+    elif not out.is_dir():
+        raise CyberplayerError(f"nothing to resume: {str(out)!r} not found")
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    out = out.resolve()
+    start = time.perf_counter()
+    try:
+        model = out / "signature.npz"
+        if not model.is_file():
+            fit_signature_file(inputs, model, index=index, agent=agent, seed=seed)
+        cap = QUICK_TRIALS if quick else dqn_preset("default", **over).max_trials
+        if quick:
+            over["max_trials"] = QUICK_TRIALS
+        config = dqn_preset("default", **over, target_signature=str(model))
+    except BaseException:
+        if created and not any(out.iterdir()):
+            out.rmdir()  # refused before anything was written: leave nothing behind
+        raise
+    train_dir = out / "train"
+    if not (train_dir / "model.pt").is_file():
+        train(config, train_dir, seed=seed, resume=(train_dir / "checkpoint.npz").is_file(),
+              force=True, snapshot_every=max(1, cap // 20), progress=progress)  # fmt: skip
+    n_val = QUICK_VALIDATION_TRIALS if quick else 60
+    chosen = out / "model.pt"
+    if not chosen.is_file():
+        select_emulation_model(out, model, train_dir, cap=cap, n_val=n_val, seed=seed,
+                               method=select, progress=progress)  # fmt: skip
+    selection = json.loads((out / "selection.json").read_text(encoding="utf-8"))
+    val_dir = out / "validate"
+    if not (val_dir / "summary.json").is_file():
+        _validate_emulation(chosen, model, val_dir, seed=seed, n_val=n_val)
+    run = _write_emulation_report(out, inputs, index, agent, seed, quick, over, selection, argv)
+    run.wall_s = time.perf_counter() - start
+    return run
+
+
+def fit_signature_file(
+    inputs: Sequence[str],
+    out: Path,
+    *,
+    index: int | None = None,
+    agent: str | None = None,
+    seed: int = 0,
+    n_states: int | None = None,
+    n_codewords: int | None = None,
+    name: str | None = None,
+    force: bool = False,
+) -> Any:
+    """Fit a motor signature to recordings (``signature fit``) and save it atomically."""
+    from .signature.cli import read_inputs, save_signature
+    from .signature.fit import fit_signature
+
+    recordings = read_inputs(inputs, index, agent)
+    res = fit_signature(recordings, n_states=n_states, n_codewords=n_codewords, seed=seed,
+                        name=name or out.stem)  # fmt: skip
+    save_signature(res.signature, out, force)
+    return res
+
+
+def _validate_emulation(model: Path, signature: Path, out: Path, *, seed: int, n_val: int) -> None:
+    from . import presets
+    from .agents.model_io import load_policy
+    from .signature import load as load_signature
+    from .validation import ValidationConfig
+
+    members = presets.group("validation")
+    members[-1] = replace(members[-1], signature=load_signature(signature))
+    run_validate(load_policy(model), out, ValidationConfig(n_trials=n_val, seed=seed),
+                 members=members, source=str(model), force=True)  # fmt: skip
+
+
+def _write_emulation_report(
+    out: Path,
+    inputs: Sequence[str],
+    index: int | None,
+    agent: str | None,
+    seed: int,
+    quick: bool,
+    overrides: dict[str, Any],
+    selection: dict[str, Any],
+    argv: Sequence[str] | None,
+) -> EmulateRun:
+    from .files import atomic_write_text, provenance, write_json
+
+    val_dir, train_dir = out / "validate", out / "train"
+    summary = json.loads((val_dir / "summary.json").read_text(encoding="utf-8"))
+    meta = json.loads((train_dir / "meta.json").read_text(encoding="utf-8"))
+    checks = summary.get("acceptance", {})
+    passed = bool(checks) and all(checks.values())
+    cal = meta.get("lead_calibration") or {}
+    lead = meta.get("target_lead")
+    calibrated = (f", calibrated: the detached copy lags the VT by {cal['copy_delay']:.2f} "
+                  "samples" if cal else "")  # fmt: skip
+    lines = [
+        "# cyberplayer emulate",
+        "",
+        f"Recordings: {', '.join(f'`{i}`' for i in inputs)}"
+        + (f" (index {index})" if index is not None else "")
+        + (f" (agent {agent})" if agent is not None else ""),
+        "",
+        "- `signature.npz`: the fitted motor signature (`cyberplayer signature fit`).",
+        f"- `train/`: the CP (seed {seed}, {meta.get('trials')} trials, anticipation lead "
+        f"{_samples(lead)}" + calibrated + ").",
+        f"- `model.pt`: {selection['summary']}",
+        f"- `validate/`: the paper's protocol against VT4 carrying this signature: "
+        f"**{'passes' if passed else 'does not pass'}** the validation criteria.",
+        "",
+        "| check | result |",
+        "| --- | --- |",
+        *(f"| {k} | {'pass' if v else 'FAIL'} |" for k, v in checks.items()),
+        "",
+        (val_dir / "report.md").read_text(encoding="utf-8").replace("# ", "## ", 1),
+    ]
+    atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
+    info = {
+        "command": "emulate", "argv": list(argv or []), "inputs": list(inputs), "index": index,
+        "agent": agent, "seed": seed, "quick": quick,
+        "set": [f"{k}={v}" for k, v in overrides.items() if k != "max_trials"],
+        "target_lead": lead, "lead_calibration": cal or None, "selection": selection,
+        "passes": passed, "acceptance": checks,
+        "files": {"signature": "signature.npz", "train": "train/", "model": "model.pt",
+                  "selection": "selection.csv", "validate": "validate/", "report": "report.md"},
+        "provenance": provenance(),
+    }  # fmt: skip
+    write_json(out / "meta.json", info)
+    return EmulateRun(out, passed, checks, selection, 0.0, info)
