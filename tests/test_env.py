@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import gymnasium
 import numpy as np
@@ -13,11 +13,13 @@ from gymnasium.utils.env_checker import check_env
 from numpy.typing import NDArray
 
 import cyberplayer.envs  # registers the environment
-from cyberplayer import graphs, presets
+from cyberplayer import engine, graphs, presets
 from cyberplayer.constants import DT, n_steps
-from cyberplayer.envs import ENV_ID, MirrorGameEnv, VectorMirrorGame, cp_step, tracking_reward
+from cyberplayer.engine import tracking_reward
+from cyberplayer.envs import ENV_ID, MirrorGameEnv, VectorMirrorGame
 from cyberplayer.errors import CyberplayerError
 from cyberplayer.hkb import clip_to_track, rk4_step
+from cyberplayer.optimal_control import VTParams, optimal_control_step
 from cyberplayer.policy import ACTIONS
 from cyberplayer.simulation import simulate
 
@@ -181,16 +183,37 @@ def test_observation_layout_with_ghosts(
         assert (info["cp_position"], info["cp_velocity"]) == pytest.approx((x, v), abs=1e-15)
 
 
-def test_cp_step_matches_hkb_rk4() -> None:
+def _rk4_by_hand(x, v, u, omega, dt=DT):
+    # Classical RK4 of x'' = u - (x^2 + 2 v^2 + 1) v - omega^2 x, written out here.
+    def f(x, v):
+        return u - (x * x + 2.0 * v * v + 1.0) * v - omega * omega * x
+
+    k1x, k1v = v, f(x, v)
+    k2x, k2v = v + 0.5 * dt * k1v, f(x + 0.5 * dt * k1x, v + 0.5 * dt * k1v)
+    k3x, k3v = v + 0.5 * dt * k2v, f(x + 0.5 * dt * k2x, v + 0.5 * dt * k2v)
+    k4x, k4v = v + dt * k3v, f(x + dt * k3x, v + dt * k3v)
+    return (x + dt / 6 * (k1x + 2 * k2x + 2 * k3x + k4x),
+            v + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v))  # fmt: skip
+
+
+def test_cp_rows_of_the_engine_move_by_rk4_and_are_clipped() -> None:
     rng = np.random.default_rng(4)
-    x = rng.uniform(-0.5, 0.5, 200)
-    v = rng.uniform(-2.0, 2.0, 200)
+    x = rng.uniform(-0.5, 0.5, (200, 2))
+    v = rng.uniform(-2.0, 2.0, (200, 2))
     u = rng.choice(ACTIONS, 200)
-    xr, vr = rk4_step(x, v, u, omega=0.4)
-    xn, vn = cp_step(x, v, u, omega=0.4)
-    np.testing.assert_allclose(xn, clip_to_track(xr), rtol=1e-14, atol=1e-16)
-    np.testing.assert_allclose(vn, vr, rtol=1e-14, atol=1e-16)
+    members = presets.group("validation")[:2]
+    params = VTParams.stack([replace(m.params, omega=0.4) for m in members])
+    W = np.tile([[0.0, 1.0], [1.0, 0.0]], (200, 1, 1))
+    nxt = engine.step(x, v, W, np.zeros((200, 2)), params, cp=np.array([1]), cp_accel=u[:, None])
+    xr, vr = _rk4_by_hand(x[:, 1], v[:, 1], u, 0.4)
+    np.testing.assert_allclose(nxt.x[:, 1], np.clip(xr, -0.5, 0.5), rtol=1e-14, atol=1e-16)
+    np.testing.assert_allclose(nxt.v[:, 1], vr, rtol=1e-14, atol=1e-16)
     assert (np.abs(xr) > 0.5).any()  # the clip was exercised
+    # The VT row took its optimal-control step towards the CP's state it saw.
+    xv, vv = optimal_control_step(x[:, 0], v[:, 0], x[:, 1] + DT * v[:, 1], v[:, 1], 0.0,
+                                  replace(members[0].params, omega=0.4))  # fmt: skip
+    np.testing.assert_array_equal(nxt.x[:, 0], np.clip(xv, -0.5, 0.5))
+    np.testing.assert_array_equal(nxt.v[:, 0], vv)
 
 
 # ------------------------------------------------------------------------ reward

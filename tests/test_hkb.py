@@ -36,7 +36,7 @@ def test_limit_cycle_period_close_to_natural_frequency():
 
 
 def test_paper_parameters_are_dissipative():
-    # REFERENCE.md: gamma = -1, so (x^2 + 2 v^2 + 1) v always removes energy.
+    # docs/original.md: gamma = -1, so (x^2 + 2 v^2 + 1) v always removes energy.
     xs, v = _run(0.4, 0.0, 3000, 0.03, omega=0.75)
     assert abs(xs[-1]) < 1e-6 and abs(v) < 1e-6
 

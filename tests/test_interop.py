@@ -37,7 +37,7 @@ def policy(qnet_path: Path) -> MLPPolicy:
 
 
 def realistic_observations(n: int, seed: int = 0) -> np.ndarray:
-    """CP states like those of a group trial (REFERENCE.md: position sd 0.1-0.23 within
+    """CP states like those of a group trial (docs/original.md: position sd 0.1-0.23 within
     +-0.5, velocity sd 0.2-0.5 units/s), with 1 to 3 real neighbours."""
     rng = np.random.default_rng(seed)
     x = rng.uniform(-0.4, 0.4, n)

@@ -8,6 +8,7 @@ from cyberplayer.optimal_control import (
     FOLLOWER,
     LEADER,
     VTParams,
+    optimal_control_solve,
     optimal_control_step,
     optimal_control_step_collocation,
 )
@@ -68,7 +69,7 @@ def test_converges_on_dense_sample_of_the_range():
     rng = np.random.default_rng(7)
     cases = _cases(rng, 20000)
     for params in ROLE_SETS.values():
-        x1, v1, info = optimal_control_step(*cases.T, **params, return_info=True)
+        x1, v1, info = optimal_control_solve(*cases.T, **params)
         assert info.converged.all()
         assert np.isfinite(x1).all() and np.isfinite(v1).all()
         assert info.iterations.max() <= 12
@@ -78,7 +79,7 @@ def test_optimality_conditions_hold_at_the_solution():
     # Costates returned by the solver, integrated finely, satisfy the terminal conditions.
     x, v, rp, rv, vs = 0.1, -1.5, 0.3, 1.0, 2.0
     p = {"omega": 0.8, "theta_p": 0.2, "theta_s": 0.8, "theta_v": 0.0}
-    x1, v1, info = optimal_control_step(x, v, rp, rv, vs, **p, return_info=True)
+    x1, v1, info = optimal_control_solve(x, v, rp, rv, vs, **p)
     x_fine, v_fine = optimal_control_step(x, v, rp, rv, vs, **p, n_substeps=400)
     assert abs(x1 - x_fine) < 1e-7 and abs(v1 - v_fine) < 5e-6
     # u(0) = -l2(0)/eta pushes v towards the signature velocity.

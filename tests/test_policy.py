@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 
+from cyberplayer import engine
 from cyberplayer.errors import CyberplayerError
 from cyberplayer.policy import (
     ACTIONS,
@@ -16,7 +17,6 @@ from cyberplayer.policy import (
     Policy,
     build_observation,
     epsilon_greedy,
-    fill_slots,
     observation_size,
 )
 
@@ -64,11 +64,28 @@ def test_actions_and_sizes() -> None:
             observation_size(bad)  # type: ignore[arg-type]
 
 
+def _graph_with_cp(neighbours: list[list[int]]) -> np.ndarray:
+    """Graphs of players 0..3 and the CP (player 4), one per row of ``neighbours``."""
+    g = np.zeros((len(neighbours), 5, 5), dtype=bool)
+    for b, nbs in enumerate(neighbours):
+        for j in nbs:
+            g[b, 4, j] = g[b, j, 4] = True
+    return g
+
+
+def _observe(neighbours: list[list[int]], n: int) -> np.ndarray:
+    idx, mask = engine.neighbour_slots(_graph_with_cp(neighbours), 4, n)
+    pos = np.append(POSITIONS, X)
+    vel = np.append(VELOCITIES, V)
+    B = len(neighbours)
+    return engine.observe(np.full(B, X), np.full(B, V), pos[idx], vel[idx], mask)
+
+
 @pytest.mark.parametrize(("n", "m"), CASES)
-def test_observation_layout_via_fill_slots(n: int, m: int) -> None:
-    slots = fill_slots([X], [V], POSITIONS, VELOCITIES, [list(range(m))], n)
-    assert slots.mask.tolist() == [[k < m for k in range(n)]]
-    obs = build_observation(np.array([X]), np.array([V]), slots.y, slots.vy, slots.mask)
+def test_observation_layout_via_the_engine(n: int, m: int) -> None:
+    _, mask = engine.neighbour_slots(_graph_with_cp([list(range(m))]), 4, n)
+    assert mask.tolist() == [[k < m for k in range(n)]]
+    obs = _observe([list(range(m))], n)
     assert obs.shape == (1, 4 * n)
     assert obs.dtype == np.float64
     np.testing.assert_array_equal(obs[0], EXPECTED[n][m])
@@ -88,33 +105,35 @@ def test_ghost_slots_ignore_their_contents(n: int, m: int) -> None:
 
 
 def test_batch_of_rows_with_different_neighbour_counts() -> None:
-    n = 3
-    # Row b is a CP whose neighbours are players 0..b-1 (rows share the player states).
-    slots = fill_slots([X] * 4, [V] * 4, POSITIONS, VELOCITIES, [[], [0], [0, 1], [0, 1, 2]], n)
-    obs = build_observation(np.full(4, X), np.full(4, V), *slots)
-    np.testing.assert_array_equal(obs, [EXPECTED[n][m] for m in range(4)])
+    # Row b is a CP whose neighbours are players 0..b-1.
+    obs = _observe([[], [0], [0, 1], [0, 1, 2]], 3)
+    np.testing.assert_array_equal(obs, [EXPECTED[3][m] for m in range(4)])
 
 
-def test_fill_slots_keeps_the_given_order_and_per_row_players() -> None:
-    pos = np.array([[0.1, 0.2, 0.3], [-0.1, -0.2, -0.3]])
-    vel = np.array([[1.0, 2.0, 3.0], [-1.0, -2.0, -3.0]])
-    slots = fill_slots([0.0, 0.05], [0.5, 0.0], pos, vel, [[2, 0], np.array([1])], 3)
-    assert slots.y.tolist() == [[0.3, 0.1, 0.0], [-0.2, 0.05, 0.05]]
-    assert slots.vy.tolist() == [[3.0, 1.0, 0.5], [-2.0, 0.0, 0.0]]
-    assert slots.mask.tolist() == [[True, True, False], [True, False, False]]
+def test_slots_follow_player_order_and_the_signature_input_comes_last() -> None:
+    idx, mask = engine.neighbour_slots(_graph_with_cp([[2, 0], [1]]), 4, 3)
+    assert idx[mask].tolist() == [0, 2, 1]  # increasing player index within each row
+    assert mask.tolist() == [[True, True, False], [True, False, False]]
+    pos = np.append(POSITIONS, X)
+    vel = np.append(VELOCITIES, V)
+    obs = engine.observe(np.full(2, X), np.full(2, V), pos[idx], vel[idx], mask,
+                         np.array([0.25, -0.5]))  # fmt: skip
+    assert obs.shape == (2, 13)
+    assert obs[:, -1].tolist() == [0.25, -0.5]
+    np.testing.assert_array_equal(obs[1, :12], [20, 200, 1, 2, 1, 2, -19, -198, 0, 0, 0, 0])
 
 
-def test_fill_slots_rejects_too_many_and_bad_neighbours() -> None:
-    with pytest.raises(CyberplayerError, match=r"M = 4 neighbours .* N = 3 slots"):
-        fill_slots([X], [V], POSITIONS, VELOCITIES, [[0, 1, 2, 3]], 3)
-    with pytest.raises(CyberplayerError, match=r"outside 0\.\.3"):
-        fill_slots([X], [V], POSITIONS, VELOCITIES, [[4]], 3)
-    with pytest.raises(CyberplayerError, match="outside"):
-        fill_slots([X], [V], POSITIONS, VELOCITIES, [[-1]], 3)
-    with pytest.raises(CyberplayerError, match="repeated"):
-        fill_slots([X], [V], POSITIONS, VELOCITIES, [[1, 1]], 3)
-    with pytest.raises(CyberplayerError, match="2 neighbour lists for 1 rows"):
-        fill_slots([X], [V], POSITIONS, VELOCITIES, [[0], [1]], 3)
+def test_too_many_neighbours_for_the_slots_is_refused() -> None:
+    with pytest.raises(CyberplayerError, match=r"4 neighbours .* 3 neighbour slots"):
+        engine.neighbour_slots(_graph_with_cp([[0, 1, 2, 3]]), 4, 3)
+
+
+def test_signature_look_ahead_holds_the_last_sample() -> None:
+    sigma = np.arange(6.0)[None]
+    assert engine.signature_ahead(sigma, 2).tolist() == [[2, 3, 4, 5, 5, 5]]
+    assert engine.signature_ahead(sigma, 0).tolist() == [[0, 1, 2, 3, 4, 5]]
+    with pytest.raises(CyberplayerError, match=">= 0"):
+        engine.signature_ahead(sigma, -1)
 
 
 def test_build_observation_rejects_mismatched_shapes() -> None:

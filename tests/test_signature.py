@@ -2,7 +2,7 @@
 
 Known answers: a deterministic hidden Markov chain with a known symbol sequence, the
 inverse STFT of single codewords and exact reconstruction of an analysed signal, the
-finite differences on a quartic, and the authors' models against REFERENCE.md's
+finite differences on a quartic, and the authors' models against docs/original.md's
 statistics (when the shared reference data are present).
 """
 
@@ -17,6 +17,7 @@ import scipy.signal as ss
 
 from cyberplayer.constants import DT, n_steps
 from cyberplayer.errors import CyberplayerError
+from cyberplayer.presets import matlab_signature
 from cyberplayer.signature import (
     BUILTIN_NAMES,
     MarkovChainSignature,
@@ -55,7 +56,7 @@ def _cycle_model(n: int = 3, codebook: np.ndarray | None = None) -> MarkovChainS
 @pytest.fixture(scope="module")
 def authors_models() -> dict[int, MarkovChainSignature]:
     _need(CHAINS / "codebook256.mat")
-    return {k: MarkovChainSignature.from_matlab_folder(CHAINS, k) for k in range(1, 8)}
+    return {k: matlab_signature(k, CHAINS) for k in range(1, 8)}
 
 
 def _matlab_hmmgenerate(tr, e, u_state, u_emit):
@@ -255,7 +256,7 @@ def test_smooth_noise_variance_and_determinism() -> None:
 
 
 def test_authors_models_statistics(authors_models: dict[int, MarkovChainSignature]) -> None:
-    # REFERENCE.md: models 4..7 give position sd about 0.17-0.23 (range about +-0.4) and
+    # docs/original.md: models 4..7 give position sd about 0.17-0.23 (range about +-0.4) and
     # velocity sd about 0.39-0.47. This implementation measures 0.17-0.22 and 0.35-0.47
     # (model 5: 0.36) over many seeds; the bounds allow for "about" and 4 seeds.
     for k in (4, 5, 6, 7):

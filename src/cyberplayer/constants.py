@@ -1,4 +1,4 @@
-"""Constants of the mirror game shared by every layer (REFERENCE.md, "Time, units, bounds")."""
+"""Constants of the mirror game shared by every layer (docs/original.md, "Time, units, bounds")."""
 
 import math
 
@@ -18,7 +18,7 @@ def n_steps(duration_s: float) -> int:
 
     The original ties the trial length to its signature generator: ``F = ceil((T / DT) / HOP
     - 3)`` short-time Fourier frames give ``FRAME_LEN + HOP * (F - 1)`` samples
-    (REFERENCE.md, "Motor signature"). Durations too short for one frame give one frame.
+    (docs/original.md, "Motor signature"). Durations too short for one frame give one frame.
 
     >>> n_steps(60.0), n_steps(15.0)
     (2010, 510)

@@ -8,7 +8,7 @@ one per trial, has shape ``(n_trials, n, n)``.
 Topologies (:data:`TOPOLOGIES`)
 -------------------------------
 ``"complete"``, ``"ring"``, ``"path"``, ``"star"``
-    The fixed topologies of the original configuration (REFERENCE.md, "Group and
+    The fixed topologies of the original configuration (docs/original.md, "Group and
     graphs"); the star's centre is the target or another node.
 ``"random"``
     The authors' random graph, :func:`original_random`: every pair an edge with
@@ -21,7 +21,7 @@ Topologies (:data:`TOPOLOGIES`)
     A user-supplied adjacency matrix (:func:`from_adjacency`, :func:`load_adjacency`),
     the same graph every trial.
 
-Neighbour means are unweighted over the graph neighbours (REFERENCE.md, "Virtual
+Neighbour means are unweighted over the graph neighbours (docs/original.md, "Virtual
 trainer"), so they are a product with the row-normalised matrix of
 :func:`neighbour_mean_matrix`.
 
@@ -270,7 +270,7 @@ def original_random(n: int, rng: np.random.Generator, *, max_tries: int = _MAX_T
 
     Every off-diagonal pair ``(i, j)``, ``i < j``, is an edge with probability 1/2,
     mirrored to ``(j, i)``; the draw is repeated until every node has at least one
-    neighbour (REFERENCE.md, "Group and graphs").
+    neighbour (docs/original.md, "Group and graphs").
 
     Parameters
     ----------

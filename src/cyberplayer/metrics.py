@@ -4,7 +4,7 @@ Every function takes signals as arrays of shape ``(..., n_samples)`` sampled eve
 ``dt`` = :data:`cyberplayer.constants.DT` = 0.03 s and is vectorised over the leading
 axes (trials, players). Group functions take ``(..., n_players, n_samples)``.
 
-The compared series (REFERENCE.md, "Validation metrics") are the position of the player
+The compared series (docs/original.md, "Validation metrics") are the position of the player
 (the cyber player CP, or the target virtual trainer VT4) and the mean position of VT4's
 neighbours, over the whole trial:
 
@@ -74,12 +74,12 @@ FloatOrArray: TypeAlias = Any
 BoolOrArray: TypeAlias = Any
 
 _TWO_PI = 2.0 * math.pi
-#: Default lag window of the cross-covariance (REFERENCE.md: 1.5 s = 50 samples).
+#: Default lag window of the cross-covariance (docs/original.md: 1.5 s = 50 samples).
 MAX_LAG_S = 1.5
 #: DAMOCO's ``co_fbtrT`` searches up to 1000 harmonics.
 MAX_HARMONICS = 1000
 #: Default threshold of :func:`motion_is_degenerate`: a position sd of 0.01 is a tenth of a
-#: VT's typical 0.10-0.12 (REFERENCE.md, "Motor signature").
+#: VT's typical 0.10-0.12 (docs/original.md, "Motor signature").
 MIN_MOTION_SD = 0.01
 #: A phase needs at least this many full protophase cycles to be trusted.
 MIN_CYCLES = 2.0
@@ -177,7 +177,7 @@ def rms_error(player: ArrayLike, reference: ArrayLike) -> FloatOrArray:
     .. math:: \mathrm{RMS} = \sqrt{\frac{1}{T}\sum_{t=1}^{T} (x(t) - \bar y(t))^2}
 
     over the whole trial; the error to the neighbour *mean*, not an average of
-    per-neighbour RMS values (REFERENCE.md, "Validation metrics").
+    per-neighbour RMS values (docs/original.md, "Validation metrics").
 
     References
     ----------
@@ -271,7 +271,7 @@ def cross_covariance(
     :math:`c = 1` only at perfect correlation). :math:`K = \max_m c(m)` and the lag is
     :math:`m^\ast dt` with :math:`m^\ast = \arg\max_m c(m)`. If the player repeats the
     reference ``d`` samples later, :math:`x(n) = y(n - d)`, the maximum is at
-    :math:`m = -d`: the lag is negative when the player lags behind (REFERENCE.md). A signal
+    :math:`m = -d`: the lag is negative when the player lags behind (docs/original.md). A signal
     with zero variance gives ``nan`` (flag it with :func:`motion_is_degenerate`).
 
     References
@@ -610,7 +610,7 @@ def phase(x: ArrayLike, max_harmonics: int = MAX_HARMONICS) -> FloatArray:
     Notes
     -----
     ``protophase_to_phase(hilbert_protophase(x))``: the authors' ``co_hilbproto`` followed
-    by ``co_fbtrT`` (REFERENCE.md, "Validation metrics").
+    by ``co_fbtrT`` (docs/original.md, "Validation metrics").
 
     References
     ----------
@@ -731,7 +731,7 @@ def relative_phase_error(
     difference hovers around :math:`\pm\pi` has a plain mean near 0 however good or bad
     it is, and a single excursion across :math:`\pm\pi` shifts the plain mean by up to
     :math:`2\pi/T` per sample, while the circular mean is unaffected. Positive values mean
-    the player's phase is behind the reference (it lags). REFERENCE.md reports that the
+    the player's phase is behind the reference (it lags). docs/original.md reports that the
     authors' values are centred on 0 with a spread of about 0.03 and that the plain mean
     spreads about four times wider; neither definition is guaranteed to reproduce their
     exact numbers (a player that lags by ``tau`` seconds at frequency ``f`` has a circular
@@ -779,7 +779,7 @@ def group_synchronization(phases: ArrayLike) -> tuple[FloatArray, FloatOrArray]:
 
     Notes
     -----
-    Richardson et al. (2012), with circular means (REFERENCE.md):
+    Richardson et al. (2012), with circular means (docs/original.md):
 
     .. math::
 
@@ -893,7 +893,7 @@ def dyadic_synchronization(reference_phase: ArrayLike, player_phase: ArrayLike) 
 
     The paper labels its reported numbers (0.821 +- 0.086 / 0.804 +- 0.046) as the group
     synchronisation of Eq. 5, but in the authors' per-trial results they equal this
-    dyadic index (REFERENCE.md, "Validation metrics"); report both.
+    dyadic index (docs/original.md, "Validation metrics"); report both.
 
     References
     ----------

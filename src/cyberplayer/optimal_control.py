@@ -10,7 +10,7 @@ At every 0.03 s step each VT solves, on the horizon ``[0, T]`` with ``T = 0.03``
 
 subject to the HKB dynamics of Eq. 3, and moves to the optimal state at ``T``.
 Pontryagin's principle turns this into a two-point boundary value problem (BVP) in the
-state ``(x, v)`` and costate ``(l1, l2)`` with ``u = -l2 / eta`` (REFERENCE.md):
+state ``(x, v)`` and costate ``(l1, l2)`` with ``u = -l2 / eta`` (docs/original.md):
 
 .. math::
 
@@ -144,7 +144,7 @@ class VTParams:
         return asdict(self)
 
 
-#: Role presets of REFERENCE.md (leader and follower ignore the neighbours' velocity).
+#: Role presets of docs/original.md (leader and follower ignore the neighbours' velocity).
 #: The joint-improviser role uses each VT's own parameters (see ``cyberplayer.presets``).
 LEADER = {"theta_p": 0.2, "theta_s": 0.8, "theta_v": 0.0, "omega": 0.8}
 FOLLOWER = {"theta_p": 0.8, "theta_s": 0.2, "theta_v": 0.0, "omega": 0.1}
@@ -475,7 +475,7 @@ def optimal_control_step_collocation(
 ) -> tuple[float, float]:
     """Solve the same BVP for one agent with :func:`scipy.integrate.solve_bvp`.
 
-    With the defaults this is the original's setting (REFERENCE.md): a collocation solver
+    With the defaults this is the original's setting (docs/original.md): a collocation solver
     on a 6-point initial mesh, initial guess ``[x, v, 1, 0]``, relative tolerance 0.1.
     With ``tol=1e-8`` it is the tight reference the fast solver is tested against.
 

@@ -155,7 +155,7 @@ def plot_trial(
 
     Notes
     -----
-    The y-axis spans the track, [-0.5, 0.5] (REFERENCE.md, "Time, units, bounds"):
+    The y-axis spans the track, [-0.5, 0.5] (docs/original.md, "Time, units, bounds"):
     positions are clipped to it, so nothing is hidden.
     """
     t_arr = np.asarray(t, dtype=float)

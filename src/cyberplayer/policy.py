@@ -7,7 +7,7 @@ weights into an :class:`MLPPolicy`.
 
 Action space
 ------------
-Nine accelerations (units/s^2) indexed 0..8 (REFERENCE.md, "Cyber player")::
+Nine accelerations (units/s^2) indexed 0..8 (docs/original.md, "Cyber player")::
 
     index          0    1    2     3    4    5    6    7    8
     acceleration  -4   -2   -1  -0.5    0  0.5    1    2    4
@@ -37,7 +37,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple, Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -48,12 +48,10 @@ __all__ = [
     "ACTIONS",
     "MLPPolicy",
     "MinMaxScaling",
-    "NeighbourSlots",
     "Policy",
     "build_observation",
     "check_observation",
     "epsilon_greedy",
-    "fill_slots",
     "observation_size",
 ]
 
@@ -89,102 +87,6 @@ def observation_size(max_neighbours: int) -> int:
             f"number of neighbour slots must be at least 1, got {max_neighbours}"
         )
     return 4 * int(max_neighbours)
-
-
-class NeighbourSlots(NamedTuple):
-    """Neighbour slot states of a batch of cyber players (output of :func:`fill_slots`)."""
-
-    #: Slot positions, units, shape ``(B, N)``; ghost slots hold the CP's own position.
-    y: NDArray[np.float64]
-    #: Slot velocities, units/s, shape ``(B, N)``; ghost slots hold the CP's own velocity.
-    vy: NDArray[np.float64]
-    #: ``True`` for real neighbours, shape ``(B, N)``; real slots come first.
-    mask: NDArray[np.bool_]
-
-
-def fill_slots(
-    x: ArrayLike,
-    v: ArrayLike,
-    positions: ArrayLike,
-    velocities: ArrayLike,
-    neighbours: Sequence[Sequence[int] | NDArray[np.integer]],
-    max_neighbours: int,
-) -> NeighbourSlots:
-    """Put each CP's neighbours into ``N`` slots, padding with ghosts.
-
-    Parameters
-    ----------
-    x, v : array_like, shape (B,)
-        The CP's own position (units) and velocity (units/s) in each of ``B`` rows.
-    positions, velocities : array_like, shape (B, P) or (P,)
-        Positions (units) and velocities (units/s) of the ``P`` players the neighbour
-        indices refer to; a 1-D array is shared by every row.
-    neighbours : sequence of B sequences of int
-        For each row, the indices (into the ``P`` players) of the CP's neighbours, in the
-        order they take the slots (player order in the original).
-    max_neighbours : int
-        Number of slots ``N``.
-
-    Returns
-    -------
-    NeighbourSlots
-        ``(y, vy, mask)``, each of shape ``(B, N)``: the first ``M_b`` slots of row ``b``
-        hold its ``M_b`` neighbours (``mask`` True), the others hold ``(x_b, v_b)``.
-
-    Raises
-    ------
-    CyberplayerError
-        When a row has more than ``N`` neighbours, repeats a neighbour, or names a player
-        outside ``0 .. P - 1``; or when the shapes disagree.
-
-    Examples
-    --------
-    >>> slots = fill_slots([0.1], [0.0], [0.2, 0.3, -0.1], [1.0, 2.0, 3.0], [[0, 2]], 3)
-    >>> slots.y.tolist(), slots.vy.tolist(), slots.mask.tolist()
-    ([[0.2, -0.1, 0.1]], [[1.0, 3.0, 0.0]], [[True, True, False]])
-    """
-    n_slots = observation_size(max_neighbours) // 4
-    xa = np.asarray(x, dtype=np.float64)
-    va = np.asarray(v, dtype=np.float64)
-    if xa.ndim != 1 or va.shape != xa.shape:
-        raise CyberplayerError(
-            f"x and v must be 1-D arrays of the same length, got shapes {xa.shape} and {va.shape}"
-        )
-    batch = xa.shape[0]
-    pos = np.asarray(positions, dtype=np.float64)
-    vel = np.asarray(velocities, dtype=np.float64)
-    if pos.ndim == 1:
-        pos = np.broadcast_to(pos, (batch, pos.shape[0]))
-    if vel.ndim == 1:
-        vel = np.broadcast_to(vel, (batch, vel.shape[0]))
-    if pos.ndim != 2 or pos.shape != vel.shape or pos.shape[0] != batch:
-        raise CyberplayerError(
-            f"positions and velocities must have shape (B, P) with B = {batch}, "
-            f"got {np.shape(positions)} and {np.shape(velocities)}"
-        )
-    if len(neighbours) != batch:
-        raise CyberplayerError(f"got {len(neighbours)} neighbour lists for {batch} rows")
-    n_players = pos.shape[1]
-    y = np.repeat(xa[:, None], n_slots, axis=1)
-    vy = np.repeat(va[:, None], n_slots, axis=1)
-    mask = np.zeros((batch, n_slots), dtype=bool)
-    for row, idx in enumerate(neighbours):
-        ids = np.asarray(idx, dtype=np.intp).reshape(-1)
-        m = ids.shape[0]
-        if m > n_slots:
-            raise CyberplayerError(
-                f"row {row} has M = {m} neighbours but the policy has only N = {n_slots} slots"
-            )
-        if m and (ids.min() < 0 or ids.max() >= n_players):
-            raise CyberplayerError(
-                f"row {row}: neighbour indices {ids.tolist()} outside 0..{n_players - 1}"
-            )
-        if np.unique(ids).shape[0] != m:
-            raise CyberplayerError(f"row {row}: repeated neighbour in {ids.tolist()}")
-        y[row, :m] = pos[row, ids]
-        vy[row, :m] = vel[row, ids]
-        mask[row, :m] = True
-    return NeighbourSlots(y, vy, mask)
 
 
 def build_observation(

@@ -1,8 +1,8 @@
 """Named presets: the seven virtual trainers of the paper and its two groups.
 
 Paper section 4.1 gives each VT_i its (omega, theta_p, theta_s); theta_v = 0.05 and
-eta = 1e-4 for all, alpha = 1, beta = 2, gamma = -1 (REFERENCE.md). The experiments use
-the joint-improviser role for every VT; the leader and follower roles of REFERENCE.md
+eta = 1e-4 for all, alpha = 1, beta = 2, gamma = -1 (docs/original.md). The experiments use
+the joint-improviser role for every VT; the leader and follower roles of docs/original.md
 override (omega, theta_p, theta_s, theta_v).
 
 Groups (paper section 4.1): training = VT1, VT2, VT3, VT4; validation = VT5, VT6, VT7, VT4.
@@ -13,13 +13,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Literal
 
 from .errors import CyberplayerError
 from .optimal_control import FOLLOWER, LEADER, VTParams
 from .signature import MarkovChainSignature, Signature, builtin_signature
 
-Role = Literal["joint_improviser", "leader", "follower"]
 ROLES: tuple[str, ...] = ("joint_improviser", "leader", "follower")
 
 #: Paper section 4.1: VT_i -> (omega rad/s, theta_p, theta_s).
@@ -75,7 +73,7 @@ class VirtualTrainerSpec:
 
 
 def role_params(params: VTParams, role: str) -> VTParams:
-    """Return ``params`` with the role's overrides of REFERENCE.md applied."""
+    """Return ``params`` with the role's overrides of docs/original.md applied."""
     if role == "joint_improviser":
         return params
     if role == "leader":

@@ -81,7 +81,7 @@ def report_markdown(res: ValidationResult, title: str, policy_name: str) -> str:
         "(Hilbert protophase, Kralemann et al. 2008 transformation), radians. "
         "`group_sync` is Eq. 5 (cluster phase, the player with the three other VTs); "
         "`dyadic_sync` is |mean exp(i (phase of the neighbour mean - phase of the player))|, "
-        "what the paper's reported group synchronisation equals (REFERENCE.md); "
+        "what the paper's reported group synchronisation equals (docs/original.md); "
         "`velocity_emd` is the earth mover's distance between the player's velocity "
         "distribution and VT4's (the VT4 row: VT4 against itself in the next trial).",
         "",

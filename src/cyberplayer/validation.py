@@ -1,12 +1,12 @@
 """Validation of a cyber player against the VT it emulates (paper section 4.2).
 
-Protocol (paper and REFERENCE.md): the validation group VT5, VT6, VT7, VT4 plays 60
+Protocol (paper and docs/original.md): the validation group VT5, VT6, VT7, VT4 plays 60
 trials of 60 s, a new random graph per trial; the CP runs in *shadow* mode (it observes
 VT4's neighbours, nobody observes it) and still takes a random action with probability
 0.1, as the original did. For every trial, the CP and VT4 are each compared with the mean
 position of VT4's neighbours: relative phase error, RMS error, time lag and maximum
 cross-covariance K, group synchronisation (Eq. 5, the player with the three others), the
-dyadic index that the paper's reported numbers are (REFERENCE.md) and, beyond the paper,
+dyadic index that the paper's reported numbers are (docs/original.md) and, beyond the paper,
 the distance between the velocity distributions of the CP and VT4.
 
 For that last metric the *target* row compares VT4 in trial k with VT4 in trial k + 1

@@ -13,7 +13,7 @@ trials (see :meth:`DQNTrainer.converged`), or at a trial cap.
 Presets (:data:`PRESETS`):
 
 ``paper``
-    The original's hyper-parameters (REFERENCE.md): buffer 200,000, batch 32, target
+    The original's hyper-parameters (docs/original.md): buffer 200,000, batch 32, target
     refresh 150 steps, discount 0.95, gradient descent with momentum, learning rate 0.1
     and momentum 0.95 with MATLAB's ``traingdm`` semantics, MATLAB's ``mse`` over all
     nine outputs, min-max input scaling fitted to [0, 1] as in the published network.
@@ -315,7 +315,7 @@ def input_scaling(kind: str, max_neighbours: int, signature_inputs: int = 0) -> 
     """The observation scaling of a preset, for ``N`` neighbour slots.
 
     ``"unit"`` maps [0, 1] to [-1, 1] for every input (the published network's stored
-    settings look fitted to random data in [0, 1], REFERENCE.md); ``"physical"`` maps each
+    settings look fitted to random data in [0, 1], docs/original.md); ``"physical"`` maps each
     input's natural range to [-1, 1]: positions [-0.5, 0.5], velocities [-2, 2], position
     errors [-1, 1], velocity errors [-4, 4].
     """

@@ -1,7 +1,7 @@
 """The cyber player's Q-network: 4N -> 100 -> 50 -> 50 -> 9, tanh hidden layers.
 
 Paper section 3.1: three sigmoidal hidden layers of 100, 50 and 50 nodes and one output
-per action; REFERENCE.md: MATLAB ``tansig`` (= tanh) hidden layers, linear output, with
+per action; docs/original.md: MATLAB ``tansig`` (= tanh) hidden layers, linear output, with
 min-max input scaling before the first layer and output un-scaling after the last.
 
 Two implementations share one flat parameter layout (``W1, b1, W2, b2, ...``, weights as
@@ -71,7 +71,7 @@ class QNetwork(nn.Module):
     Notes
     -----
     ``forward`` maps *scaled* inputs to *unscaled-space* network outputs; the min-max
-    input scaling and output un-scaling of REFERENCE.md are applied outside the module
+    input scaling and output un-scaling of docs/original.md are applied outside the module
     (:class:`cyberplayer.policy.MLPPolicy` does both) so that the module is exactly the
     MATLAB network's layer stack.
     """

@@ -1,7 +1,7 @@
 """The multi-agent mirror game as a reinforcement-learning environment for the cyber player.
 
 One cyber player (CP) learns to move like a target virtual trainer (VT) of a group
-(paper section 3; REFERENCE.md, "Cyber player (the DQN agent)"). Two classes share one
+(paper section 3; docs/original.md, "Cyber player (the DQN agent)"). Two classes share one
 implementation:
 
 :class:`MirrorGameEnv`
@@ -637,7 +637,7 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
 
     Two couplings (``mode``):
 
-    * ``"shadow"`` (the paper's training and validation protocol, REFERENCE.md): the VTs,
+    * ``"shadow"`` (the paper's training and validation protocol, docs/original.md): the VTs,
       target included, play among themselves and never observe the CP; the CP observes
       the target's neighbours and is rewarded for matching the target. As nothing
       depends on the CP, the whole VT trial is simulated at :meth:`reset`.
@@ -697,7 +697,7 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
 
     ## Starting State
 
-    Every agent at rest at position 0 (REFERENCE.md), so the first observation is all
+    Every agent at rest at position 0 (docs/original.md), so the first observation is all
     zeros. Each reset draws a new graph (for ``topology="random"``; fixed topologies keep
     theirs) and new motor signatures for every VT.
 

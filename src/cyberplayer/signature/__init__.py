@@ -2,7 +2,7 @@
 
 A signature (:class:`Signature`) turns a trial duration and a random generator into a
 reference position and velocity, every 0.03 s, ``n_steps(duration_s)`` samples long
-(REFERENCE.md, "Motor signature: Markov chain"). Three kinds:
+(docs/original.md, "Motor signature: Markov chain"). Three kinds:
 
 :class:`MarkovChainSignature`
     The authors' hidden Markov model over STFT codewords, read from their MATLAB files

@@ -1,6 +1,6 @@
 """Signal-processing helpers of the signature layer (NumPy/SciPy only).
 
-The original signature pipeline (REFERENCE.md, "Motor signature: Markov chain") is
+The original signature pipeline (docs/original.md, "Motor signature: Markov chain") is
 
 1. a sequence of short-time Fourier frames (codewords of 60 real numbers),
 2. an inverse STFT by weighted overlap-add (:func:`istft`),
@@ -37,7 +37,7 @@ __all__ = [
     "synthesis_frames",
 ]
 
-#: Order of the original low-pass filter (REFERENCE.md).
+#: Order of the original low-pass filter (docs/original.md).
 FILTER_ORDER: int = 2
 #: Cut-off of the original low-pass filter as a fraction of Nyquist (0.6 x 16.7 Hz = 10 Hz).
 FILTER_CUTOFF: float = 0.6
@@ -106,7 +106,7 @@ def codewords_to_spectra(codewords: ArrayLike) -> NDArray[np.complex128]:
 
     Notes
     -----
-    REFERENCE.md: entries 1..31 (MATLAB) are the real parts of bins 0..30 and entries
+    docs/original.md: entries 1..31 (MATLAB) are the real parts of bins 0..30 and entries
     32..60 the imaginary parts of bins 1..29; the DC and Nyquist bins of a real frame
     are real, so 31 + 29 = 60 numbers describe the frame exactly.
 
@@ -258,7 +258,7 @@ def butter_filtfilt(
         i.e. 10 Hz at 33.3 samples per second).
     padlen : int
         Samples of odd extension at each end. MATLAB pads ``3 * order`` = 6 samples;
-        SciPy's default of 9 would change the first and last samples (REFERENCE.md).
+        SciPy's default of 9 would change the first and last samples (docs/original.md).
         Reduced automatically for signals shorter than ``padlen + 1`` samples.
 
     Returns
@@ -294,7 +294,7 @@ def finite_difference_velocity(position: ArrayLike, dt: float = DT) -> NDArray[n
     -----
     Inside, the 5-point central stencil
     ``v[i] = (x[i-2] - 8 x[i-1] + 8 x[i+1] - x[i+2]) / (12 dt)``; at the two first and
-    two last samples the one-sided 5-point stencils (REFERENCE.md)::
+    two last samples the one-sided 5-point stencils (docs/original.md)::
 
         v[0]  = (-25 x[0] + 48 x[1] - 36 x[2] + 16 x[3] - 3 x[4]) / (12 dt)
         v[1]  = ( -3 x[0] - 10 x[1] + 18 x[2] -  6 x[3] +   x[4]) / (12 dt)
@@ -340,7 +340,7 @@ def signature_tail(
     order, cutoff, padlen
         See :func:`butter_filtfilt`.
     clip : bool
-        Clip the filtered position to the track [-0.5, 0.5] (REFERENCE.md: every
+        Clip the filtered position to the track [-0.5, 0.5] (docs/original.md: every
         position in the game is clipped to the track). The original did not clip its
         signature; its positions stay within about +-0.45 anyway.
 

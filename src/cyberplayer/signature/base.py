@@ -3,7 +3,7 @@
 A motor signature is a stochastic generator of a reference movement on the track: given a
 trial duration and a random generator, it returns the reference position and velocity,
 sampled every 0.03 s, ``n_steps(duration_s)`` samples long (2010 for 60 s, 510 for
-15 s; REFERENCE.md, "Time, units, bounds"). The virtual trainer tracks the velocity as
+15 s; docs/original.md, "Time, units, bounds"). The virtual trainer tracks the velocity as
 ``v_sigma`` (paper Eq. 4).
 
 Implementations in this package:

@@ -5,7 +5,7 @@ The paper's VTs are driven by Markov chains trained on seven people
 that the library works without those files, this module offers seven signatures of its
 own design: smooth random oscillations with per-VT frequency, amplitude, waveform,
 regularity, pauses and direction changes, chosen so that each has the summary
-statistics of the authors' generated references (REFERENCE.md, "Motor signature"):
+statistics of the authors' generated references (docs/original.md, "Motor signature"):
 position within [-0.5, 0.5], position standard deviation about 0.17-0.23, velocity
 standard deviation about 0.39-0.47, dominant frequency 0.15-1.5 Hz. They are *not*
 copies of the authors' models, and the seven differ as seven people would.

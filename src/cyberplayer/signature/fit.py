@@ -1,7 +1,7 @@
 """Fitting a Markov-chain motor signature to recordings, and comparing signatures.
 
 A fitted model is a :class:`~cyberplayer.signature.markov.MarkovChainSignature`, so it
-generates motion through the authors' pipeline (REFERENCE.md, "Motor signature: Markov
+generates motion through the authors' pipeline (docs/original.md, "Motor signature: Markov
 chain"): hidden Markov chain -> codewords -> inverse STFT -> low-pass -> velocity.
 
 Fitting (:func:`fit_signature`)
@@ -81,7 +81,6 @@ __all__ = [
     "FEATURES",
     "FitResult",
     "Recording",
-    "codewords_to_frames",
     "compare_signatures",
     "feature_values",
     "fidelity_check",
@@ -174,14 +173,6 @@ def stft_codewords(x: ArrayLike, hop: int = HOP) -> NDArray[np.float64]:
     return np.ascontiguousarray(
         np.concatenate([spectra.real, spectra.imag[:, 1 : n_bins - 1]], axis=1)
     )
-
-
-def codewords_to_frames(codewords: ArrayLike) -> NDArray[np.float64]:
-    """Codebook ``(60, K)`` as windowed time-domain frames ``(K, 60)`` (for inspection)."""
-    return _dsp.synthesis_frames(_dsp.codewords_to_spectra(codewords))
-
-
-# -- reading ----------------------------------------------------------------------------
 
 
 def _check_series(name: str, x: NDArray[np.float64], v: NDArray[np.float64] | None) -> None:

@@ -1,6 +1,6 @@
 """The authors' motor signature: a discrete hidden Markov model over STFT codewords.
 
-Pipeline of one trial of ``T`` seconds (REFERENCE.md, "Motor signature: Markov chain"):
+Pipeline of one trial of ``T`` seconds (docs/original.md, "Motor signature: Markov chain"):
 
 1. ``F = ceil((T / 0.03) / 15 - 3)`` frames (131 for 60 s, 31 for 15 s);
 2. ``F`` symbols from the hidden Markov model, exactly as MATLAB's ``hmmgenerate``:
@@ -343,18 +343,6 @@ class MarkovChainSignature:
             )
         except CyberplayerError as exc:
             raise CyberplayerError(f"{model_mat_path} with {codebook_mat_path}: {exc}") from exc
-
-    @classmethod
-    def from_matlab_folder(
-        cls, folder: str | os.PathLike[str], player: int
-    ) -> MarkovChainSignature:
-        """Read model ``player`` (1..7) from the authors' ``MarkovChains`` folder.
-
-        The folder holds ``trained_MM_player1.mat`` .. ``trained_MM_player7.mat`` and
-        ``codebook256.mat``; the paper's VT ``k`` uses model ``k``.
-        """
-        d = Path(folder)
-        return cls.from_matlab(d / f"trained_MM_player{int(player)}.mat", d / "codebook256.mat")
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write the model to a compressed ``.npz`` (read back by :meth:`load`).

@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 import scipy.io as sio
 
-from cyberplayer import presets
+from cyberplayer import engine, presets
 from cyberplayer.constants import DT, n_steps
 from cyberplayer.errors import CyberplayerError
 from cyberplayer.graphs import neighbour_mean_matrix
 from cyberplayer.optimal_control import optimal_control_step
-from cyberplayer.simulation import simulate, stack_params, vt_step
+from cyberplayer.simulation import simulate, stack_params
 
 
 def test_shapes_start_and_track():
@@ -37,7 +37,7 @@ def test_same_seed_same_result_and_trials_independent_of_batch():
 
 
 def test_update_is_synchronous_and_uses_neighbour_predictions():
-    # Re-derive one step by hand from REFERENCE.md's inputs, with the old states only.
+    # Re-derive one step by hand from docs/original.md's inputs, with the old states only.
     agents = presets.group("validation")
     res = simulate(agents, duration_s=3.0, n_trials=1, seed=5, topology="complete")
     k = 40
@@ -47,11 +47,11 @@ def test_update_is_synchronous_and_uses_neighbour_predictions():
     r_v = W @ v
     r_p = W @ x + DT * r_v
     p = stack_params(agents)
-    x1, v1 = optimal_control_step(x, v, r_p, r_v, res.sigma_v[0, :, k], **p)
+    x1, v1 = optimal_control_step(x, v, r_p, r_v, res.sigma_v[0, :, k], p)
     np.testing.assert_allclose(res.x[0, :, k + 1], np.clip(x1, -0.5, 0.5), atol=1e-14)
     np.testing.assert_allclose(res.v[0, :, k + 1], v1, atol=1e-14)
-    x2, _ = vt_step(x, v, neighbour_mean_matrix(res.graphs[0]), res.sigma_v[0, :, k], p)
-    np.testing.assert_allclose(x2, res.x[0, :, k + 1], atol=1e-14)
+    nxt = engine.step(x, v, neighbour_mean_matrix(res.graphs[0]), res.sigma_v[0, :, k], p)
+    np.testing.assert_allclose(nxt.x, res.x[0, :, k + 1], atol=1e-14)
 
 
 def test_group_coordinates():
@@ -105,7 +105,7 @@ def _dominant_frequency(x):
 
 
 def test_vt_group_looks_like_the_authors_trial(markov_dir, example_trial):
-    # The authors' recorded trial (rows 1-4 assumed VT5, VT6, VT7, VT4; REFERENCE.md gives
+    # The authors' recorded trial (rows 1-4 assumed VT5, VT6, VT7, VT4; docs/original.md gives
     # their statistics: position sd 0.10-0.12, velocity sd 0.22-0.29, 0.23-0.27 Hz).
     data = sio.loadmat(example_trial, squeeze_me=True)["keep_data"]
     theirs = data[1:5]
