@@ -41,7 +41,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .constants import DT, X_MAX, X_MIN
 from .errors import CyberplayerError
-from .hkb import rk4_kernel, rk4_scalar
+from .hkb import rk4_clipped, rk4_kernel
 from .optimal_control import VTParams, optimal_control_step
 from .policy import build_observation
 
@@ -140,14 +140,8 @@ def _cp_reward_kernel(x, v, u, omega, alpha, beta, gamma, dt, y_tp, v_tp, wx, wv
     # The CP's RK4 step, the track clip (velocity unchanged) and Eq. 1 in one pass, in
     # place: a NumPy version costs ~30 us per call on a batch of one.
     for b in range(x.shape[0]):
-        xn, vn = rk4_scalar(x[b], v[b], u[b], omega, alpha, beta, gamma, dt)
-        if xn < X_MIN:
-            xn = X_MIN
-        elif xn > X_MAX:
-            xn = X_MAX
-        x[b] = xn
-        v[b] = vn
-        reward[b] = _reward(xn, vn, u[b], y_tp[b], v_tp[b], wx, wv, wu)
+        x[b], v[b] = rk4_clipped(x[b], v[b], u[b], omega, alpha, beta, gamma, dt, X_MIN, X_MAX)
+        reward[b] = _reward(x[b], v[b], u[b], y_tp[b], v_tp[b], wx, wv, wu)
 
 
 def cp_step_with_reward(

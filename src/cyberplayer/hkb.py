@@ -59,21 +59,27 @@ def rk4_scalar(x0, v0, u, omega, alpha, beta, gamma, dt):
     return xn, vn
 
 
+@numba.njit(cache=True, inline="always")
+def rk4_clipped(x0, v0, u, omega, alpha, beta, gamma, dt, lo, hi):
+    """:func:`rk4_scalar`, then the position clipped to ``[lo, hi]`` (``lo >= hi``: no clip).
+
+    The velocity is never changed by the clip.
+    """
+    xn, vn = rk4_scalar(x0, v0, u, omega, alpha, beta, gamma, dt)
+    if lo < hi:
+        if xn < lo:
+            xn = lo
+        elif xn > hi:
+            xn = hi
+    return xn, vn
+
+
 @numba.njit(cache=True)
 def rk4_kernel(x, v, u, omega, alpha, beta, gamma, dt, lo, hi):
-    """RK4 steps of Eq. 3 in place over 1-D arrays (parameters per element), then the clip.
-
-    ``lo >= hi`` disables the clip. The velocity is never changed by the clip.
-    """
+    """:func:`rk4_clipped` in place over 1-D arrays, parameters per element."""
     for b in range(x.shape[0]):
-        xn, vn = rk4_scalar(x[b], v[b], u[b], omega[b], alpha[b], beta[b], gamma[b], dt)
-        if lo < hi:
-            if xn < lo:
-                xn = lo
-            elif xn > hi:
-                xn = hi
-        x[b] = xn
-        v[b] = vn
+        x[b], v[b] = rk4_clipped(x[b], v[b], u[b], omega[b], alpha[b], beta[b], gamma[b], dt,
+                                 lo, hi)  # fmt: skip
 
 
 _acceleration_ufunc = numba.vectorize(cache=True)(hkb_acceleration.py_func)

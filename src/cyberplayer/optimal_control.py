@@ -172,6 +172,32 @@ def _jvp(x, v, l2, dx, dv, dl1, dl2, omega, alpha, beta, gamma, eta, ths, thv):
     return gx, gv, gl1, gl2
 
 
+@numba.njit(cache=True, inline="always")
+def _shift(y, k, s):
+    # y + s k for 4-vectors held as tuples (one RK4 stage's argument).
+    return y[0] + s * k[0], y[1] + s * k[1], y[2] + s * k[2], y[3] + s * k[3]
+
+
+@numba.njit(cache=True, inline="always")
+def _combine(y, k1, k2, k3, k4, c):
+    # The RK4 update y + c (k1 + 2 k2 + 2 k3 + k4) of a 4-vector.
+    return (
+        y[0] + c * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+        y[1] + c * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+        y[2] + c * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+        y[3] + c * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
+    )
+
+
+@numba.njit(cache=True, inline="always")
+def _derivatives(y, a, b, args, vs, rv):
+    # State-costate derivative at y and the two sensitivity columns' derivatives.
+    k = _rhs(y[0], y[1], y[2], y[3], *args, vs, rv)  # type: ignore[call-arg]
+    ka = _jvp(y[0], y[1], y[3], a[0], a[1], a[2], a[3], *args)
+    kb = _jvp(y[0], y[1], y[3], b[0], b[1], b[2], b[3], *args)
+    return k, ka, kb
+
+
 @numba.njit(cache=True)
 def _shoot(x0, v0, p, q, omega, alpha, beta, gamma, eta, ths, thv, vs, rv, horizon, nsub):
     """Integrate state, costate and sensitivities to (l1(0), l2(0)) = (p, q) over [0, T].
@@ -179,61 +205,25 @@ def _shoot(x0, v0, p, q, omega, alpha, beta, gamma, eta, ths, thv, vs, rv, horiz
     Returns the terminal state (x, v, l1, l2) and the 4x2 sensitivity matrix as 12 floats.
     """
     h = horizon / nsub
-    x, v, l1, l2 = x0, v0, p, q
+    half = 0.5 * h
+    c = h / 6.0
+    y = (x0, v0, p, q)
     # Sensitivity columns: a = d/dp, b = d/dq.
-    ax, av, al1, al2 = 0.0, 0.0, 1.0, 0.0
-    bx, bv, bl1, bl2 = 0.0, 0.0, 0.0, 1.0
+    a = (0.0, 0.0, 1.0, 0.0)
+    b = (0.0, 0.0, 0.0, 1.0)
     args = (omega, alpha, beta, gamma, eta, ths, thv)
     for _ in range(nsub):
-        k1 = _rhs(x, v, l1, l2, *args, vs, rv)
-        ka1 = _jvp(x, v, l2, ax, av, al1, al2, *args)
-        kb1 = _jvp(x, v, l2, bx, bv, bl1, bl2, *args)
-
-        x2, v2, l12, l22 = (
-            x + 0.5 * h * k1[0],
-            v + 0.5 * h * k1[1],
-            l1 + 0.5 * h * k1[2],
-            l2 + 0.5 * h * k1[3],
-        )
-        k2 = _rhs(x2, v2, l12, l22, *args, vs, rv)
-        ka2 = _jvp(x2, v2, l22, ax + 0.5 * h * ka1[0], av + 0.5 * h * ka1[1],
-                   al1 + 0.5 * h * ka1[2], al2 + 0.5 * h * ka1[3], *args)  # fmt: skip
-        kb2 = _jvp(x2, v2, l22, bx + 0.5 * h * kb1[0], bv + 0.5 * h * kb1[1],
-                   bl1 + 0.5 * h * kb1[2], bl2 + 0.5 * h * kb1[3], *args)  # fmt: skip
-
-        x3, v3, l13, l23 = (
-            x + 0.5 * h * k2[0],
-            v + 0.5 * h * k2[1],
-            l1 + 0.5 * h * k2[2],
-            l2 + 0.5 * h * k2[3],
-        )
-        k3 = _rhs(x3, v3, l13, l23, *args, vs, rv)
-        ka3 = _jvp(x3, v3, l23, ax + 0.5 * h * ka2[0], av + 0.5 * h * ka2[1],
-                   al1 + 0.5 * h * ka2[2], al2 + 0.5 * h * ka2[3], *args)  # fmt: skip
-        kb3 = _jvp(x3, v3, l23, bx + 0.5 * h * kb2[0], bv + 0.5 * h * kb2[1],
-                   bl1 + 0.5 * h * kb2[2], bl2 + 0.5 * h * kb2[3], *args)  # fmt: skip
-
-        x4, v4, l14, l24 = x + h * k3[0], v + h * k3[1], l1 + h * k3[2], l2 + h * k3[3]
-        k4 = _rhs(x4, v4, l14, l24, *args, vs, rv)
-        ka4 = _jvp(x4, v4, l24, ax + h * ka3[0], av + h * ka3[1],
-                   al1 + h * ka3[2], al2 + h * ka3[3], *args)  # fmt: skip
-        kb4 = _jvp(x4, v4, l24, bx + h * kb3[0], bv + h * kb3[1],
-                   bl1 + h * kb3[2], bl2 + h * kb3[3], *args)  # fmt: skip
-
-        c = h / 6.0
-        x += c * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
-        v += c * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
-        l1 += c * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
-        l2 += c * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
-        ax += c * (ka1[0] + 2.0 * ka2[0] + 2.0 * ka3[0] + ka4[0])
-        av += c * (ka1[1] + 2.0 * ka2[1] + 2.0 * ka3[1] + ka4[1])
-        al1 += c * (ka1[2] + 2.0 * ka2[2] + 2.0 * ka3[2] + ka4[2])
-        al2 += c * (ka1[3] + 2.0 * ka2[3] + 2.0 * ka3[3] + ka4[3])
-        bx += c * (kb1[0] + 2.0 * kb2[0] + 2.0 * kb3[0] + kb4[0])
-        bv += c * (kb1[1] + 2.0 * kb2[1] + 2.0 * kb3[1] + kb4[1])
-        bl1 += c * (kb1[2] + 2.0 * kb2[2] + 2.0 * kb3[2] + kb4[2])
-        bl2 += c * (kb1[3] + 2.0 * kb2[3] + 2.0 * kb3[3] + kb4[3])
-    return x, v, l1, l2, ax, av, al1, al2, bx, bv, bl1, bl2
+        k1, ka1, kb1 = _derivatives(y, a, b, args, vs, rv)
+        k2, ka2, kb2 = _derivatives(_shift(y, k1, half), _shift(a, ka1, half),
+                                    _shift(b, kb1, half), args, vs, rv)  # fmt: skip
+        k3, ka3, kb3 = _derivatives(_shift(y, k2, half), _shift(a, ka2, half),
+                                    _shift(b, kb2, half), args, vs, rv)  # fmt: skip
+        k4, ka4, kb4 = _derivatives(_shift(y, k3, h), _shift(a, ka3, h), _shift(b, kb3, h),
+                                    args, vs, rv)  # fmt: skip
+        y = _combine(y, k1, k2, k3, k4, c)
+        a = _combine(a, ka1, ka2, ka3, ka4, c)
+        b = _combine(b, kb1, kb2, kb3, kb4, c)
+    return y[0], y[1], y[2], y[3], a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]
 
 
 @numba.njit(cache=True)

@@ -273,20 +273,7 @@ class OscillatorSignature:
     def generate(
         self, duration_s: float, rng: np.random.Generator
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Generate one trial's reference position and velocity.
-
-        Parameters
-        ----------
-        duration_s : float
-            Trial duration in seconds.
-        rng : numpy.random.Generator
-            The only source of randomness.
-
-        Returns
-        -------
-        position, velocity : ndarray, shape (n_steps(duration_s),)
-            Track units and track units per second, every 0.03 s.
-        """
+        """One trial's reference position and velocity (:meth:`Signature.generate`)."""
         n = n_steps(duration_s)
         return _dsp.signature_tail(self.raw_position(n, rng), clip=True)
 

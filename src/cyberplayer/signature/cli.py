@@ -56,7 +56,11 @@ def add_signature_parser(subparsers: Any, parser_class: type[argparse.ArgumentPa
         description=__doc__.split("\n\n")[0] if __doc__ else None,
     )
     sub = sig.add_subparsers(dest="signature_command", required=True, parser_class=parser_class)
+    _add_fit_parser(sub)
+    _add_compare_parser(sub, FEATURES)
 
+
+def _add_fit_parser(sub: Any) -> None:
     fit = sub.add_parser(
         "fit",
         help="learn a Markov-chain signature (STFT codebook + discrete HMM) from recordings",
@@ -101,6 +105,8 @@ def add_signature_parser(subparsers: Any, parser_class: type[argparse.ArgumentPa
     fit.add_argument("--force", action="store_true", help="replace an existing MODEL")
     fit.set_defaults(func=_cmd_fit)
 
+
+def _add_compare_parser(sub: Any, features: Any) -> None:
     cmp_ = sub.add_parser(
         "compare",
         help="distances between the velocity distributions of recordings and/or models",
@@ -117,7 +123,7 @@ def add_signature_parser(subparsers: Any, parser_class: type[argparse.ArgumentPa
         "--feature",
         action="append",
         default=None,
-        choices=FEATURES,
+        choices=features,
         help="kinematic feature (repeatable; default velocity)",
     )
     cmp_.add_argument(

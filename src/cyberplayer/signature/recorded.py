@@ -253,17 +253,8 @@ class RecordedSignature:
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Replay ``n_steps(duration_s)`` samples from a random (or zero) offset.
 
-        Parameters
-        ----------
-        duration_s : float
-            Trial duration in seconds.
-        rng : numpy.random.Generator
-            Draws the offset, uniform on ``0 .. P - 1`` (one ``rng.integers`` call) when
-            ``random_start``.
-
-        Returns
-        -------
-        position, velocity : ndarray, shape (n_steps(duration_s),)
+        ``rng`` draws the offset, uniform on ``0 .. P - 1`` (one ``rng.integers`` call),
+        when ``random_start``; see :meth:`Signature.generate`.
         """
         n = n_steps(duration_s)
         offset = int(rng.integers(self.loop_length)) if self.random_start else 0
