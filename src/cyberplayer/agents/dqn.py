@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..constants import n_steps
 from ..envs.mirror_game import VectorMirrorGame
 from ..errors import CyberplayerError
 from ..files import sha256_file
@@ -180,31 +181,33 @@ class DQNConfig:
     anticipation: str = "fixed"
 
     def __post_init__(self) -> None:
-        if self.anticipation not in ANTICIPATION:
-            choices = ", ".join(ANTICIPATION)
-            raise CyberplayerError(
-                f"unknown anticipation {self.anticipation!r}; choose one of {choices}"
-            )
-        if self.target_lead < 0 or self.signature_lead < 0:
-            raise CyberplayerError(
-                f"leads must be >= 0, got target_lead={self.target_lead}, "
-                f"signature_lead={self.signature_lead}"
-            )
-        if self.max_neighbours < 1:
-            raise CyberplayerError(f"max_neighbours must be at least 1, got {self.max_neighbours}")
-        if self.optimizer not in OPTIMIZERS:
-            raise CyberplayerError(f"unknown optimizer {self.optimizer!r}")
-        if self.loss not in LOSSES:
-            raise CyberplayerError(f"unknown loss {self.loss!r}")
-        if self.input_scaling not in ("unit", "physical"):
-            raise CyberplayerError(f"unknown input scaling {self.input_scaling!r}")
-        for name in ("buffer_size", "batch_size", "target_update", "max_trials", "stop_window"):
-            if getattr(self, name) < 1:
-                raise CyberplayerError(f"{name} must be at least 1, got {getattr(self, name)}")
-        if not 0 < self.gamma < 1:
-            raise CyberplayerError(f"gamma must be in (0, 1), got {self.gamma}")
-        if not self.lr > 0:
-            raise CyberplayerError(f"learning rate must be positive, got {self.lr}")
+        # Every field is checked here, before any work starts: one line naming the field,
+        # its value and its valid range (the table is _RANGES, the choices _CHOICES).
+        for name, choices in _choices().items():
+            if getattr(self, name) not in choices:
+                raise CyberplayerError(f"unknown {name} {getattr(self, name)!r}; choose one of "
+                                       f"{', '.join(map(str, choices))}")  # fmt: skip
+        for name, (lo, hi, kind) in _RANGES.items():
+            _check_range(name, getattr(self, name), lo, hi, kind)
+        if not self.epsilon_min <= self.epsilon_start:
+            raise CyberplayerError(f"epsilon_min ({self.epsilon_min}) must not exceed "
+                                   f"epsilon_start ({self.epsilon_start})")  # fmt: skip
+        if self.batch_size > self.buffer_size:
+            raise CyberplayerError(f"batch_size ({self.batch_size}) must not exceed buffer_size "
+                                   f"({self.buffer_size})")  # fmt: skip
+        weights = tuple(self.reward_weights)
+        if len(weights) != 3 or not all(_is_number(w) and 0 <= w < 1e6 for w in weights):
+            raise CyberplayerError(f"reward_weights must be three numbers in [0, 1e6) (a, b, "
+                                   f"eta), got {self.reward_weights!r}")  # fmt: skip
+        hidden = tuple(self.hidden)
+        if not 1 <= len(hidden) <= 8 or not all(_is_int(h) and 1 <= h <= 4096 for h in hidden):
+            raise CyberplayerError(f"hidden must be 1 to 8 layer sizes in 1..4096, got "
+                                   f"{self.hidden!r}")  # fmt: skip
+        samples = n_steps(self.trial_s)
+        for name in ("target_lead", "signature_lead"):
+            if getattr(self, name) >= samples:
+                raise CyberplayerError(f"{name} must be below the trial's {samples} samples, "
+                                       f"got {getattr(self, name)}")  # fmt: skip
 
     @property
     def torch_lr(self) -> float:
@@ -231,6 +234,67 @@ class DQNConfig:
         if "hidden" in d:
             d["hidden"] = tuple(d["hidden"])
         return cls(**d)
+
+
+#: Valid range of every numeric field of DQNConfig: (low, high, kind), bounds included;
+#: kind "int" (a whole number), "float" (finite) or "open" (finite, bounds excluded).
+_RANGES: dict[str, tuple[float, float, str]] = {
+    "max_neighbours": (1, 256, "int"),
+    "trial_s": (1.0, 600.0, "float"),
+    "buffer_size": (1, 10_000_000, "int"),
+    "batch_size": (1, 4096, "int"),
+    "target_update": (1, 10_000_000, "int"),
+    "gamma": (0.0, 1.0, "open"),
+    "lr": (0.0, 10.0, "open"),
+    "momentum": (0.0, 0.999, "float"),
+    "epsilon_start": (0.0, 1.0, "float"),
+    "epsilon_decay": (1e-6, 1.0, "float"),
+    "epsilon_min": (0.0, 1.0, "float"),
+    "learning_starts": (0, 100_000_000, "int"),
+    "max_trials": (1, 1_000_000, "int"),
+    "min_trials": (0, 1_000_000, "int"),
+    "stop_rms_gap": (0.0, 1.0, "float"),
+    "stop_window": (1, 10_000, "int"),
+    "checkpoint_every": (1, 1_000_000, "int"),
+    "signature_lead": (0, 20_000, "int"),
+    "target_lead": (0, 20_000, "int"),
+}
+
+
+def _choices() -> dict[str, tuple[Any, ...]]:
+    from ..graphs import TOPOLOGIES
+    from ..presets import GROUPS
+
+    return {
+        "anticipation": tuple(ANTICIPATION),
+        "optimizer": tuple(OPTIMIZERS),
+        "loss": tuple(LOSSES),
+        "input_scaling": ("unit", "physical"),
+        "group": tuple(GROUPS),
+        "topology": tuple(t for t in TOPOLOGIES if t != "custom"),
+        "signature_training": ("detached", "target"),
+        "matlab_momentum": (True, False),
+        "double_dqn": (True, False),
+        "signature_input": (True, False),
+    }
+
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _is_int(x: Any) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _check_range(name: str, value: Any, lo: float, hi: float, kind: str) -> None:
+    ok = _is_int(value) if kind == "int" else _is_number(value)
+    if ok:
+        ok = lo < value < hi if kind == "open" else lo <= value <= hi
+    if not ok:
+        what = "a whole number" if kind == "int" else "a number"
+        span = f"({lo:g}, {hi:g})" if kind == "open" else f"[{lo:g}, {hi:g}]"
+        raise CyberplayerError(f"{name} must be {what} in {span}, got {value!r}")
 
 
 PRESETS: dict[str, DQNConfig] = {

@@ -1,0 +1,57 @@
+"""Every training configuration field has a stated range, checked before any work starts."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from cyberplayer.agents.dqn import preset
+from cyberplayer.cli import main
+from cyberplayer.errors import CyberplayerError
+
+# (--set item, the words of the one-line error)
+BAD = [
+    ("checkpoint_every=0", "checkpoint_every must be a whole number in [1,"),
+    ("hidden=0", "hidden must be 1 to 8 layer sizes"),
+    ("hidden=-3", "hidden must be 1 to 8 layer sizes"),
+    ("epsilon_start=5", "epsilon_start must be a number in [0, 1]"),
+    ("epsilon_min=-1", "epsilon_min must be a number in [0, 1]"),
+    ("epsilon_decay=nan", "epsilon_decay must be a number"),
+    ("momentum=nan", "momentum must be a number"),
+    ("stop_rms_gap=nan", "stop_rms_gap must be a number"),
+    ("learning_starts=-5", "learning_starts must be a whole number"),
+    ("target_lead=100000", "target_lead must be a whole number"),
+    ("signature_lead=1000000000", "signature_lead must be a whole number"),
+    ("batch_size=1000000000", "batch_size must be a whole number in [1, 4096]"),
+    ("trial_s=0.01", "trial_s must be a number in [1, 600]"),
+    ("gamma=1", "gamma must be a number in (0, 1)"),
+    ("lr=0", "lr must be a number in (0, 10)"),
+    ("group=nobody", "unknown group 'nobody'"),
+    ("topology=custom", "unknown topology 'custom'"),
+    ("signature_training=maybe", "unknown signature_training"),
+]
+
+
+@pytest.mark.parametrize(("item", "words"), BAD)
+def test_train_refuses_each_out_of_range_field(
+    item: str, words: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "run"
+    status = main(["train", "--out", str(out), "--set", item, "--no-progress"])
+    err = capsys.readouterr().err
+    assert status == 2
+    assert err.startswith("error: ") and words in err and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_ranges_that_depend_on_each_other() -> None:
+    with pytest.raises(CyberplayerError, match=r"epsilon_min .* must not exceed epsilon_start"):
+        preset("default", epsilon_start=0.5, epsilon_min=0.9)
+    with pytest.raises(CyberplayerError, match=r"batch_size .* must not exceed buffer_size"):
+        preset("default", batch_size=64, buffer_size=32)
+    with pytest.raises(CyberplayerError, match="below the trial's 510 samples"):
+        preset("default", target_lead=510)
+    # The presets themselves are valid, and so are the bounds.
+    assert preset("paper").lr == pytest.approx(0.1)
+    assert preset("default", target_lead=509, epsilon_min=1.0).target_lead == 509
