@@ -55,3 +55,27 @@ def test_ranges_that_depend_on_each_other() -> None:
     # The presets themselves are valid, and so are the bounds.
     assert preset("paper").lr == pytest.approx(0.1)
     assert preset("default", target_lead=509, epsilon_min=1.0).target_lead == 509
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["simulate", "--out", "X", "--seed", "-1"],
+        ["train", "--out", "X", "--seed", "-1"],
+        ["validate", "--out", "X", "--seed", "-1"],
+        ["reproduce", "--out", "X", "--seed", "-1"],
+        ["serve", "--seed", "-1"],
+    ],
+)
+def test_a_negative_seed_is_refused(
+    argv: list[str],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    assert "argument --seed: must be >= 0, got -1" in capsys.readouterr().err
+    assert not (tmp_path / "X").exists()

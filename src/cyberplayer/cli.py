@@ -169,7 +169,7 @@ def add_simulate_parser(sub: Any) -> None:
     p.add_argument("--duration", type=positive_float, default=60.0,
                    help="trial length, s (default 60)")  # fmt: skip
     p.add_argument("--trials", type=positive_int, default=1, help="number of trials (default 1)")
-    p.add_argument("--seed", type=int, default=0, help="root random seed (default 0)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="root random seed (default 0)")
     _add_out(p)
     p.add_argument("--plot-trial", type=int, default=0, help="trial drawn in trial.png (default 0)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -207,7 +207,7 @@ def add_train_parser(sub: Any) -> None:
     p.add_argument("--preset", default="default",
                    help="training preset: default or paper (default: default)")  # fmt: skip
     p.add_argument("--out", type=Path, required=True, help="output folder")
-    p.add_argument("--seed", type=int, default=0, help="root random seed (default 0)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="root random seed (default 0)")
     p.add_argument("--max-trials", type=positive_int, default=None,
                    help="trial cap (default: the preset's)")  # fmt: skip
     _add_set(p)
@@ -265,7 +265,7 @@ def add_validate_parser(sub: Any) -> None:
     p.add_argument("--trials", type=positive_int, default=60, help="trials (default 60)")
     p.add_argument("--duration", type=positive_float, default=60.0,
                    help="trial length, s (default 60)")  # fmt: skip
-    p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="root seed (default 0)")
     p.add_argument(
         "--mode", default="shadow", help="shadow (paper) or closed_loop (default shadow)"
     )
@@ -347,7 +347,7 @@ def add_reproduce_parser(sub: Any) -> None:
     )  # fmt: skip
     _add_out(p)
     p.add_argument("--preset", default="default", help="training preset (default: default)")
-    p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="root seed (default 0)")
     p.add_argument("--quick", action="store_true",
                    help="at most 400 training trials, 20 validation trials")  # fmt: skip
     p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
