@@ -1,5 +1,13 @@
-"""Shared fixtures: the read-only reference data beside the repository (may be absent)."""
+"""Shared fixtures: the read-only reference data beside the repository (may be absent), and
+the ``cyberplayer`` command, run in-process (``cli``) or as the installed script
+(``entry_point``)."""
 
+import contextlib
+import io
+import subprocess
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -24,3 +32,59 @@ def example_trial() -> Path:
     if not EXAMPLE_TRIAL.is_file():
         pytest.skip("../shared reference data not available")
     return EXAMPLE_TRIAL
+
+
+@dataclass
+class CliResult:
+    """What a run of the ``cyberplayer`` command gave (as ``subprocess.CompletedProcess``)."""
+
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+def run_cli(*args: object) -> CliResult:
+    """Run ``cyberplayer ARGS...`` in this process: :func:`cyberplayer.cli.main`.
+
+    The exit status is main's return value, or the code of a ``SystemExit`` (argparse errors,
+    ``--help``); stdout and stderr are captured. ``sys.argv`` is the command's, as it would
+    be in a real run (the commands record it in their metadata). An unexpected exception
+    propagates, failing the test with its traceback (a subprocess would print it and exit 1).
+    """
+    from cyberplayer.cli import main
+
+    argv = [str(a) for a in args]
+    out, err = io.StringIO(), io.StringIO()
+    saved_argv = sys.argv
+    sys.argv = ["cyberplayer", *argv]
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                status = main(argv)
+            except SystemExit as exc:
+                code = exc.code
+                status = code if isinstance(code, int) else (0 if code is None else 1)
+                if isinstance(code, str):
+                    print(code, file=sys.stderr)
+    finally:
+        sys.argv = saved_argv
+    return CliResult(status, out.getvalue(), err.getvalue())
+
+
+@pytest.fixture(scope="session")
+def cli() -> Callable[..., CliResult]:
+    """:func:`run_cli`: the ``cyberplayer`` command run in-process (no interpreter start-up)."""
+    return run_cli
+
+
+def run_entry_point(*args: object, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    """Run the installed ``cyberplayer`` console script in a subprocess (the real entry point)."""
+    script = Path(sys.executable).with_name("cyberplayer")
+    cmd = [str(script)] if script.is_file() else [sys.executable, "-m", "cyberplayer"]
+    return subprocess.run([*cmd, *map(str, args)], capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="session")
+def entry_point() -> Callable[..., subprocess.CompletedProcess[str]]:
+    """:func:`run_entry_point`: the installed ``cyberplayer`` command in a subprocess."""
+    return run_entry_point

@@ -71,7 +71,7 @@ def test_the_default_preset_calibrates_and_an_explicit_lead_fixes_it():
     assert tr3.calibration is None
     with pytest.raises(CyberplayerError, match="unknown anticipation"):
         preset("default", anticipation="psychic")
-    with pytest.raises(CyberplayerError, match="leads must be >= 0"):
+    with pytest.raises(CyberplayerError, match=r"target_lead must be a whole number in \[0,"):
         preset("default", target_lead=-1)
 
 

@@ -1,13 +1,13 @@
 """cyberplayer train and reproduce end to end, on real files."""
 
 import json
-import subprocess
-import sys
+import shutil
 
 import numpy as np
 import pytest
 
 import cyberplayer
+from cyberplayer import workflows
 
 QUICK = ["--set", "trial_s=3", "--set", "learning_starts=64", "--set", "buffer_size=5000",
          "--set", "checkpoint_every=2", "--no-progress"]  # fmt: skip
@@ -16,14 +16,9 @@ QUICK = ["--set", "trial_s=3", "--set", "learning_starts=64", "--set", "buffer_s
 FIXED = [*QUICK, "--set", "anticipation=fixed"]
 
 
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "cyberplayer", *map(str, args)],
-                          capture_output=True, text=True, timeout=600)  # fmt: skip
-
-
-def test_train_writes_everything_and_resume_is_exact(tmp_path):
+def test_train_writes_everything_and_resume_is_exact(cli, tmp_path):
     full = tmp_path / "full"
-    r = run_cli("train", "--out", full, "--max-trials", "4", *FIXED)
+    r = cli("train", "--out", full, "--max-trials", "4", *FIXED)
     assert r.returncode == 0, r.stderr
     for f in ("model.pt", "training.csv", "training_curve.png", "meta.json", "checkpoint.npz"):
         assert (full / f).is_file(), f
@@ -33,8 +28,8 @@ def test_train_writes_everything_and_resume_is_exact(tmp_path):
     assert len(rows) == 5 and rows[0].startswith("trial,epsilon")
     # Interrupted after 2 trials, then resumed to 4: the same model.
     part = tmp_path / "part"
-    assert run_cli("train", "--out", part, "--max-trials", "2", *FIXED).returncode == 0
-    r = run_cli("train", "--out", part, "--max-trials", "4", "--resume", *FIXED)
+    assert cli("train", "--out", part, "--max-trials", "2", *FIXED).returncode == 0
+    r = cli("train", "--out", part, "--max-trials", "4", "--resume", *FIXED)
     assert r.returncode == 0, r.stderr
     obs = np.random.default_rng(0).normal(0, 0.3, (20, 13))  # 4N + the signature input
     a = cyberplayer.load_policy(full / "model.pt").q_values(obs)
@@ -47,32 +42,32 @@ def test_train_writes_everything_and_resume_is_exact(tmp_path):
     [
         (("--preset", "turbo"), "unknown training preset"),
         (("--set", "nonsense=1"), "expected KEY=VALUE"),
-        (("--set", "max_neighbours=0"), "max_neighbours must be at least 1"),
+        (("--set", "max_neighbours=0"), "max_neighbours must be a whole number in [1, 256]"),
         (("--set", "lr=fast"), "not a valid lr"),
         (("--resume",), "nothing to resume"),
     ],
 )
-def test_train_bad_input(tmp_path, args, match):
+def test_train_bad_input(cli, tmp_path, args, match):
     out = tmp_path / "t"
-    r = run_cli("train", "--out", out, *args, *QUICK)
+    r = cli("train", "--out", out, *args, *QUICK)
     assert r.returncode == 2 and match in r.stderr and "Traceback" not in r.stderr, r.stderr
     assert not out.exists() or not any(out.iterdir())
 
 
-def test_resume_with_another_preset_or_existing_output_is_refused(tmp_path):
+def test_resume_with_another_preset_or_existing_output_is_refused(cli, tmp_path):
     out = tmp_path / "t"
-    assert run_cli("train", "--out", out, "--max-trials", "2", *FIXED).returncode == 0
+    assert cli("train", "--out", out, "--max-trials", "2", *FIXED).returncode == 0
     before = (out / "model.pt").read_bytes()
-    r = run_cli("train", "--out", out, "--preset", "paper", "--resume", "--max-trials", "3", *QUICK)
+    r = cli("train", "--out", out, "--preset", "paper", "--resume", "--max-trials", "3", *QUICK)
     assert r.returncode == 2 and "another configuration" in r.stderr
-    r = run_cli("train", "--out", out, "--max-trials", "3", *QUICK)
+    r = cli("train", "--out", out, "--max-trials", "3", *QUICK)
     assert r.returncode == 2 and "already exists" in r.stderr
     assert (out / "model.pt").read_bytes() == before  # nothing overwritten
 
 
-def test_divergence_is_reported_and_checkpoint_kept(tmp_path):
+def test_divergence_is_reported_and_checkpoint_kept(cli, tmp_path):
     out = tmp_path / "d"
-    r = run_cli("train", "--out", out, "--max-trials", "6", *FIXED, "--set", "optimizer=sgd",
+    r = cli("train", "--out", out, "--max-trials", "6", *FIXED, "--set", "optimizer=sgd",
                 "--set", "lr=10000", "--set", "loss=mse", "--set", "checkpoint_every=1",
                 "--set", "learning_starts=200")  # fmt: skip
     assert r.returncode == 2, r.stderr
@@ -80,10 +75,13 @@ def test_divergence_is_reported_and_checkpoint_kept(tmp_path):
     assert (out / "checkpoint.npz").is_file() and not (out / "model.pt").exists()
 
 
-def test_reproduce_trains_validates_and_reports(tmp_path):
+def test_reproduce_trains_validates_and_reports(cli, tmp_path, monkeypatch):
+    # --quick caps the training at workflows.QUICK_TRIALS (400): a handful checks the pipeline.
+    monkeypatch.setattr(workflows, "QUICK_TRIALS", 4)
     out = tmp_path / "paper"
-    r = run_cli("reproduce", "--quick", "--out", out, *QUICK)
+    r = cli("reproduce", "--quick", "--out", out, *FIXED)
     assert r.returncode == 0, r.stderr
+    assert json.loads((out / "train" / "meta.json").read_text())["trials"] == 4
     assert ".partial" not in r.stdout and str(out) in r.stdout
     for f in ("report.md", "train/model.pt", "train/training_curve.png", "validate/summary.json",
               "validate/boxplots.png", "validate/metrics.csv"):  # fmt: skip
@@ -103,11 +101,11 @@ def _person_csv(path, seconds=120.0, seed=3):
     return path
 
 
-def test_emulate_fits_trains_validates_and_resumes(tmp_path):
+def test_emulate_fits_trains_validates_and_resumes(cli, tmp_path):
     rec = _person_csv(tmp_path / "person.csv")
     out = tmp_path / "em"
     tiny = ["--set", "max_trials=3", "--set", "min_trials=1", *QUICK]
-    r = run_cli("emulate", rec, "--out", out, *tiny)
+    r = cli("emulate", rec, "--out", out, *tiny)
     assert r.returncode == 0, r.stderr
     assert "validation criteria" in r.stdout and "anticipation lead" in r.stderr
     for f in ("signature.npz", "train/model.pt", "train/meta.json", "validate/summary.json",
@@ -145,19 +143,28 @@ def test_emulate_fits_trains_validates_and_resumes(tmp_path):
     assert f"trial {trial} of 3" in report
     # Everything done: --resume redoes nothing and keeps the model.
     before = (out / "train" / "model.pt").read_bytes()
-    r = run_cli("emulate", rec, "--out", out, "--resume", *tiny)
+    r = cli("emulate", rec, "--out", out, "--resume", *tiny)
     assert r.returncode == 0, r.stderr
     assert "trained" not in r.stdout and (out / "train" / "model.pt").read_bytes() == before
+    assert "anticipation lead" not in r.stderr and "selected:" not in r.stderr
     # An existing folder without --resume/--force, a target of its own: refused.
-    r = run_cli("emulate", rec, "--out", out, *tiny)
+    r = cli("emulate", rec, "--out", out, *tiny)
     assert r.returncode == 2 and "already exists" in r.stderr
-    r = run_cli("emulate", rec, "--out", tmp_path / "x", "--set", f"target_signature={rec}")
+    r = cli("emulate", rec, "--out", tmp_path / "x", "--set", f"target_signature={rec}")
     assert r.returncode == 2 and "emulate fits the signature itself" in r.stderr
-    # --select last: the final model, no calibration runs.
+    # --select last: the final model, no calibration runs. Its fit and training would be those
+    # above (same recording, seed and settings): copied, and --resume goes on from there.
     last = tmp_path / "last"
-    assert run_cli("emulate", rec, "--out", last, "--select", "last", *tiny).returncode == 0
+    last.mkdir()
+    shutil.copy2(out / "signature.npz", last / "signature.npz")
+    shutil.copytree(out / "train", last / "train")
+    r = cli("emulate", rec, "--out", last, "--select", "last", "--resume", *tiny)
+    assert r.returncode == 0, r.stderr
+    assert "anticipation lead" not in r.stderr  # nothing retrained
     assert (last / "model.pt").read_bytes() == (last / "train" / "model.pt").read_bytes()
     assert len((last / "selection.csv").read_text().splitlines()) == 1
+    assert json.loads((last / "selection.json").read_text())["method"] == "last"
+    assert json.loads((last / "validate" / "summary.json").read_text())["config"]["n_trials"] == 60
 
 
 NAN_CSV = "t,x\n" + "".join(f"{0.03 * k:.2f},{'nan' if k == 3 else 0.1}\n" for k in range(90))
@@ -171,12 +178,12 @@ NAN_CSV = "t,x\n" + "".join(f"{0.03 * k:.2f},{'nan' if k == 3 else 0.1}\n" for k
         ("t,x\n0,0.1\n", ("--index", "-1"), "must be >= 0"),
     ],
 )
-def test_emulate_refuses_a_bad_recording_and_leaves_nothing(tmp_path, content, extra, match):
+def test_emulate_refuses_a_bad_recording_and_leaves_nothing(cli, tmp_path, content, extra, match):
     bad = tmp_path / "bad.csv"
     if content is not None:
         bad.write_text(content)
     out = tmp_path / "em"
-    r = run_cli("emulate", bad, "--out", out, *extra, *QUICK)
+    r = cli("emulate", bad, "--out", out, *extra, *QUICK)
     assert r.returncode == 2 and "Traceback" not in r.stderr and r.stderr.count("\n") == 1
     assert match in r.stderr, r.stderr
     assert not out.exists()

@@ -320,12 +320,12 @@ async def _two_trials(srv: ServerThread) -> list[int]:
 
 def test_experimenter_starts_trials(tmp_path: Path, policy: Any) -> None:
     rec = tmp_path / "rec"
-    config = LiveConfig(humans=1, cp=1, vt=1, duration_s=3.0, countdown_s=0.1, record=rec,
+    config = LiveConfig(humans=1, cp=1, vt=1, duration_s=1.5, countdown_s=0.1, record=rec,
                         auto_start=False)  # fmt: skip
     with ServerThread(create_app(config, policy=policy)) as srv:
         assert asyncio.run(_two_trials(srv)) == [0, 1]
     traj = read_trajectories(rec / "trajectories.csv")
-    assert traj["x"].shape == (2, 3, n_steps(3.0))
+    assert traj["x"].shape == (2, 3, n_steps(1.5))
     assert len(json.loads((rec / "summary.json").read_text())["trials"]) == 2
 
 

@@ -1,8 +1,6 @@
 """Validation protocol, summary statistics and report files (paper section 4.2)."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -102,23 +100,18 @@ def test_authors_network_in_this_simulator(tmp_path, markov_dir):
         assert (tmp_path / f).stat().st_size > 500
 
 
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "cyberplayer", *map(str, args)],
-                          capture_output=True, text=True, timeout=600)  # fmt: skip
-
-
 @pytest.fixture(scope="module")
 def small_model(tmp_path_factory):
-    tr = DQNTrainer(preset("default", trial_s=3.0, learning_starts=64, buffer_size=5000), seed=0)
+    # The default preset's leads, without their 8 s calibration (not what these tests check).
+    cfg = preset("default", trial_s=3.0, learning_starts=64, buffer_size=5000, anticipation="fixed")
+    tr = DQNTrainer(cfg, seed=0)
     tr.train(max_trials=2)
     return save_model(tmp_path_factory.mktemp("m") / "model.pt", tr.policy(), tr.metadata())
 
 
-def test_validate_cli_end_to_end(tmp_path, small_model):
+def test_validate_cli_end_to_end(cli, tmp_path, small_model):
     out = tmp_path / "val"
-    r = run_cli(
-        "validate", "--model", small_model, "--trials", "3", "--duration", "12", "--out", out
-    )
+    r = cli("validate", "--model", small_model, "--trials", "3", "--duration", "12", "--out", out)
     assert r.returncode == 0, r.stderr
     assert "wall_time_s:" in r.stdout
     summary = json.loads((out / "summary.json").read_text())
@@ -136,31 +129,31 @@ def test_validate_cli_end_to_end(tmp_path, small_model):
         (("--mode", "open"), "unknown mode"),
     ],
 )
-def test_validate_cli_bad_input(tmp_path, small_model, args, match):
+def test_validate_cli_bad_input(cli, tmp_path, small_model, args, match):
     out = tmp_path / "val"
-    r = run_cli("validate", "--model", small_model, *args, "--out", out)
+    r = cli("validate", "--model", small_model, *args, "--out", out)
     assert r.returncode == 2 and match in r.stderr and "Traceback" not in r.stderr, r.stderr
     assert not out.exists()
 
 
-def test_validate_cli_missing_model_and_bad_signature_dir(tmp_path, small_model):
-    r = run_cli("validate", "--model", tmp_path / "none.pt", "--out", tmp_path / "v")
+def test_validate_cli_missing_model_and_bad_signature_dir(cli, tmp_path, small_model):
+    r = cli("validate", "--model", tmp_path / "none.pt", "--out", tmp_path / "v")
     assert r.returncode == 2 and "not found" in r.stderr
     empty = tmp_path / "sigs"
     empty.mkdir()
-    r = run_cli(
+    r = cli(
         "validate", "--model", small_model, "--matlab-signatures", empty, "--out", tmp_path / "v"
     )
     assert r.returncode == 2 and "trained_MM_player" in r.stderr, r.stderr
     assert not (tmp_path / "v").exists()
 
 
-def test_shipped_pretrained_cp_validates_by_default(tmp_path):
+def test_shipped_pretrained_cp_validates_by_default(cli, tmp_path):
     path = cyberplayer.pretrained_policy_path()
     pol = cyberplayer.load_policy(path)
     assert pol.max_neighbours == 3 and pol.metadata["command"].startswith("cyberplayer train")
     out = tmp_path / "v"
-    r = run_cli("validate", "--trials", "8", "--duration", "30", "--out", out)
+    r = cli("validate", "--trials", "8", "--duration", "30", "--out", out)
     assert r.returncode == 0, r.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["policy"]["source"].endswith("pretrained_cp.pt")

@@ -245,7 +245,7 @@ _RANGES: dict[str, tuple[float, float, str]] = {
     "batch_size": (1, 4096, "int"),
     "target_update": (1, 10_000_000, "int"),
     "gamma": (0.0, 1.0, "open"),
-    "lr": (0.0, 10.0, "open"),
+    "lr": (0.0, 1e6, "open"),
     "momentum": (0.0, 0.999, "float"),
     "epsilon_start": (0.0, 1.0, "float"),
     "epsilon_decay": (1e-6, 1.0, "float"),
