@@ -412,9 +412,6 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
     from .agents.dqn import parse_overrides
     from .workflows import emulate
 
-    if any(item.partition("=")[0].strip().replace("-", "_") == "target_signature"
-           for item in args.set):  # fmt: skip
-        raise CyberplayerError("--set target_signature: emulate fits the signature itself")
     run = emulate(args.inputs, args.out, index=args.index, agent=args.agent, seed=args.seed,
                   quick=args.quick, overrides=parse_overrides(args.set), select=args.select,
                   resume=args.resume, force=args.force, progress=_progress(args),
