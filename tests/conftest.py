@@ -88,3 +88,11 @@ def run_entry_point(*args: object, timeout: float = 300) -> subprocess.Completed
 def entry_point() -> Callable[..., subprocess.CompletedProcess[str]]:
     """:func:`run_entry_point`: the installed ``cyberplayer`` command in a subprocess."""
     return run_entry_point
+
+
+@pytest.fixture(scope="session")
+def pretrained():  # type: ignore[no-untyped-def]
+    """The shipped shadow-mode cyber player."""
+    import cyberplayer
+
+    return cyberplayer.load_policy(cyberplayer.pretrained_policy_path())

@@ -126,7 +126,7 @@ def test_validate_cli_end_to_end(cli, tmp_path, small_model):
         (("--trials", "0"), "at least 1"),
         (("--duration", "2"), "too short"),
         (("--max-neighbours", "4"), "N = 3"),
-        (("--mode", "open"), "unknown mode"),
+        (("--mode", "open"), "invalid choice: 'open'"),
     ],
 )
 def test_validate_cli_bad_input(cli, tmp_path, small_model, args, match):

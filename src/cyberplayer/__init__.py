@@ -114,9 +114,20 @@ def __dir__() -> list[str]:
     return sorted(set(globals()) | set(__all__))
 
 
-def pretrained_policy_path() -> Path:
-    """Path of the pretrained cyber player shipped in the package."""
-    return Path(__file__).with_name("data") / "pretrained_cp.pt"
+#: The shipped cyber players, one per coupling (docs/experiments.md, "Assessment"): in shadow
+#: mode (the paper's validation protocol: nobody follows the CP) a faithful copy of VT4 lags
+#: VT4, and the anticipation that fixes that makes a CP lead when its neighbours follow it
+#: (closed loop, as in play with people).
+PRETRAINED = {"shadow": "pretrained_cp.pt", "closed_loop": "pretrained_cp_closed_loop.pt"}
+
+
+def pretrained_policy_path(mode: str = "shadow") -> Path:
+    """Path of the pretrained cyber player shipped for ``mode`` (``shadow``/``closed_loop``)."""
+    if mode not in PRETRAINED:
+        from .errors import CyberplayerError
+
+        raise CyberplayerError(f"unknown mode {mode!r}; choose one of {', '.join(PRETRAINED)}")
+    return Path(__file__).with_name("data") / PRETRAINED[mode]
 
 
 # ------------------------------------------------------------ Gymnasium registration

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any, NoReturn
 
 from . import __version__
 from .argtypes import non_negative_int, positive_float, positive_int
+from .constants import MODES
 from .errors import CyberplayerError
 
 if TYPE_CHECKING:
@@ -266,9 +267,10 @@ def add_validate_parser(sub: Any) -> None:
     p.add_argument("--duration", type=positive_float, default=60.0,
                    help="trial length, s (default 60)")  # fmt: skip
     p.add_argument("--seed", type=non_negative_int, default=0, help="root seed (default 0)")
-    p.add_argument(
-        "--mode", default="shadow", help="shadow (paper) or closed_loop (default shadow)"
-    )
+    p.add_argument("--mode", default="shadow", choices=MODES,
+                   help="shadow (the paper's protocol) or closed_loop (the CP in VT4's seat, as "
+                   "in play with people); without --model the shipped CP made for that mode is "
+                   "validated (default shadow)")  # fmt: skip
     p.add_argument("--epsilon", type=float, default=0.1,
                    help="probability of a random CP action (default 0.1, as the "
                    "original)")  # fmt: skip
@@ -280,8 +282,8 @@ def add_validate_parser(sub: Any) -> None:
     p.set_defaults(func=_cmd_validate)
 
 
-def load_cp(args: argparse.Namespace) -> tuple[Policy, str]:
-    """The policy named by --model / --matlab-qnet (default: the shipped pretrained CP)."""
+def load_cp(args: argparse.Namespace, mode: str = "shadow") -> tuple[Policy, str]:
+    """The policy named by --model / --matlab-qnet (default: the shipped CP for ``mode``)."""
     from . import pretrained_policy_path
     from .agents.model_io import load_policy
 
@@ -295,7 +297,7 @@ def load_cp(args: argparse.Namespace) -> tuple[Policy, str]:
         policy: Policy = load_matlab_qnet(args.matlab_qnet)
         source = str(args.matlab_qnet)
     else:
-        path = args.model if args.model is not None else pretrained_policy_path()
+        path = args.model if args.model is not None else pretrained_policy_path(mode)
         policy = load_policy(path)
         source = str(path)
     if args.max_neighbours is not None and policy.max_neighbours != args.max_neighbours:
@@ -310,7 +312,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     from .validation import ValidationConfig
     from .workflows import run_validate
 
-    policy, source = load_cp(args)
+    policy, source = load_cp(args, args.mode)
     members = resolve_group(args)
     resolve_topology(args, len(members))  # the same checks as simulate
     cfg = ValidationConfig(n_trials=args.trials, duration_s=args.duration, seed=args.seed,
@@ -324,12 +326,88 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
     n_bad = int(res.summary["rms"]["n_degenerate"])
     name = getattr(policy, "name", "cp")
-    print(f"validated {name} over {cfg.n_trials} trials of {cfg.duration_s:g} s in "
+    print(f"validated {name} ({source}) in {cfg.mode} mode over {cfg.n_trials} trials of "
+          f"{cfg.duration_s:g} s in "
           f"{res.wall_time_s:.2f} s: RMS CP {mean('cp', 'rms'):.4f} vs "
           f"{res.names[res.target]} {mean('target', 'rms'):.4f}, K {mean('cp', 'max_xcov'):.3f}, "
           f"group sync {mean('cp', 'group_sync'):.3f}"
           + (f" ({n_bad} degenerate trials)" if n_bad else "") + f" -> {args.out}")  # fmt: skip
     print(f"wall_time_s: {res.wall_time_s:.3f}")
+    return 0
+
+
+# ------------------------------------------------------------------------ assess
+
+
+def add_assess_parser(sub: Any) -> None:
+    """``cyberplayer assess``."""
+    p = sub.add_parser(
+        "assess", help="is the CP equivalent to the VT it emulates? many validations on "
+        "disjoint seed blocks, equivalence tests over all their trials",
+        description="Runs --blocks validations of the paper's protocol (--trials trials each, "
+        "block j on seeds SEED + j * TRIALS) per mode; per block the paper's gate, pooled over "
+        "every paired trial the mean CP - target difference of each paper metric in target sd "
+        "units with its 90%% CI and an equivalence verdict (two one-sided tests against "
+        "+-MARGIN sd). Without --model each mode assesses the shipped CP made for it. Writes "
+        "summary.json, blocks.csv, trials.csv, report.md and equivalence.png to --out.",
+    )  # fmt: skip
+    _add_group_options(p)
+    p.add_argument("--model", type=Path, default=None,
+                   help="model.pt of cyberplayer train, used in every mode (default: the "
+                   "shipped CP of each mode)")  # fmt: skip
+    p.add_argument("--matlab-qnet", type=Path, default=None, metavar="FILE",
+                   help="assess the authors' MATLAB network instead")  # fmt: skip
+    p.add_argument("--blocks", type=positive_int, default=20, help="seed blocks (default 20)")
+    p.add_argument("--trials", type=positive_int, default=60, help="trials per block (default 60)")
+    p.add_argument("--duration", type=positive_float, default=60.0,
+                   help="trial length, s (default 60)")  # fmt: skip
+    p.add_argument("--seed", type=non_negative_int, default=0, help="first seed (default 0)")
+    p.add_argument("--modes", default=",".join(MODES),
+                   help="comma-separated modes (default: shadow,closed_loop)")  # fmt: skip
+    p.add_argument("--margin", type=positive_float, default=0.2,
+                   help="equivalence margin, target sd units (default 0.2)")  # fmt: skip
+    p.add_argument("--epsilon", type=float, default=0.1,
+                   help="probability of a random CP action (default 0.1)")  # fmt: skip
+    p.add_argument("--workers", type=positive_int, default=2,
+                   help="processes (default 2; the result does not depend on it)")  # fmt: skip
+    p.add_argument("--max-neighbours", type=positive_int, default=None,
+                   help="refuse a model made for another number of neighbour "
+                   "slots")  # fmt: skip
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    _add_out(p)
+    p.set_defaults(func=_cmd_assess)
+
+
+def _cmd_assess(args: argparse.Namespace) -> int:
+    from .assessment import AssessConfig
+    from .workflows import run_assess
+
+    modes = tuple(m.strip() for m in args.modes.split(",") if m.strip())
+    cfg = AssessConfig(blocks=args.blocks, trials=args.trials, duration_s=args.duration,
+                       seed=args.seed, modes=modes, margin=args.margin, epsilon=args.epsilon,
+                       topology=args.topology, group=args.preset)  # fmt: skip
+    members = resolve_group(args)
+    resolve_topology(args, len(members))
+    loaded = {m: load_cp(args, m) for m in cfg.modes}
+    for policy, source in loaded.values():
+        if policy.max_neighbours < len(members) - 1:
+            raise CyberplayerError(f"{source}: the CP has {policy.max_neighbours} neighbour "
+                                   f"slots, but in a group of {len(members)} the target can "
+                                   f"have {len(members) - 1} neighbours")  # fmt: skip
+    res = run_assess({m: p for m, (p, _) in loaded.items()}, args.out, cfg, members=members,
+                     source={m: s for m, (_, s) in loaded.items()}, workers=args.workers,
+                     force=args.force, progress=not args.no_progress,
+                     argv=sys.argv[1:])  # fmt: skip
+    for mode, ma in res.modes.items():
+        eq = ", ".join(f"{k} {e.diff_sd:+.2f} [{e.ci90_sd[0]:+.2f}, {e.ci90_sd[1]:+.2f}]"
+                       f"{'' if e.equivalent else '*'}"
+                       for k, e in ma.equivalence.items())  # fmt: skip
+        print(
+            f"{mode} ({loaded[mode][1]}): gate {ma.gate_pass_fraction:.0%} of "
+            f"{len(ma.blocks)} blocks; equivalent {'yes' if ma.all_equivalent else 'NO'} "
+            f"(CP - {res.target_name} in sd, 90% CI, * outside +-{cfg.margin:g}): {eq}"
+        )
+    print(f"wall_time_s: {res.wall_time_s:.3f} -> {args.out}")
     return 0
 
 
@@ -438,6 +516,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_simulate_parser(sub)
     add_train_parser(sub)
     add_validate_parser(sub)
+    add_assess_parser(sub)
     add_reproduce_parser(sub)
     add_emulate_parser(sub)
     add_signature_parser(sub, _Parser)

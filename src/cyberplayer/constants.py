@@ -8,6 +8,11 @@ DT: float = 0.03
 X_MIN: float = -0.5
 X_MAX: float = 0.5
 
+#: Ways of coupling the CP to the group: ``shadow`` (the paper's protocol: the CP observes
+#: the target's neighbours, nobody observes the CP) and ``closed_loop`` (the CP in the
+#: target's seat, observed by the target's neighbours, as in play with people).
+MODES: tuple[str, ...] = ("shadow", "closed_loop")
+
 #: Inverse-STFT layout of the original signature generator: frame length and hop (samples).
 FRAME_LEN: int = 60
 HOP: int = 15

@@ -395,3 +395,47 @@ def plot_velocity_distributions(
         ax.set_title(title, fontsize=10)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def plot_equivalence(
+    intervals: dict[str, dict[str, tuple[float, float, float]]],
+    margin: float,
+    path: str | os.PathLike[str],
+    *,
+    title: str | None = None,
+) -> Path:
+    """Forest plot: each metric's CP - target difference and 90% CI per mode, in sd units.
+
+    Parameters
+    ----------
+    intervals : dict
+        ``{mode: {metric: (difference, ci_low, ci_high)}}`` in target sd units.
+    margin : float
+        The equivalence margin, drawn as a shaded band ``(-margin, margin)``.
+    """
+    modes = list(intervals)
+    metrics = list(next(iter(intervals.values()))) if modes else []
+    fig = Figure(figsize=(6.4, 0.55 * len(metrics) * max(len(modes), 1) + 1.4))
+    ax = fig.add_subplot(1, 1, 1)
+    ax.axvspan(-margin, margin, color="tab:green", alpha=0.15, label=f"margin ±{margin:g} sd")
+    ax.axvline(0.0, color="0.4", lw=0.8)
+    colours = ("tab:blue", "tab:orange", "tab:purple", "tab:red")
+    ticks, labels = [], []
+    for i, name in enumerate(metrics):
+        for j, mode in enumerate(modes):
+            y = -(i * (len(modes) + 0.6) + j)
+            d, lo, hi = intervals[mode][name]
+            inside = -margin < lo and hi < margin
+            ax.errorbar([d], [y], xerr=[[d - lo], [hi - d]], fmt="o" if inside else "s",
+                        color=colours[j % len(colours)], capsize=3,
+                        label=mode if i == 0 else None)  # fmt: skip
+            ticks.append(y)
+            labels.append(f"{_METRIC_LABELS.get(name, name)} ({mode})")
+    ax.set_yticks(ticks, labels, fontsize=7)
+    ax.set_xlabel("CP - target, in target between-trial sd (mean, 90% CI)", fontsize=8)
+    ax.grid(alpha=0.3, axis="x")
+    ax.legend(fontsize=7, loc="best")
+    if title:
+        ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -1,14 +1,18 @@
-"""Files of a validation run: ``metrics.csv``, ``summary.json``, ``report.md`` and figures."""
+"""Files of a validation run (``metrics.csv``, ``summary.json``, ``report.md``, figures) and
+of an assessment (``summary.json``, ``blocks.csv``, ``trials.csv``, ``report.md``,
+``equivalence.png``)."""
 
 from __future__ import annotations
 
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .assessment import AssessResult
 from .files import atomic_write_text, provenance, write_json
-from .plots import plot_metric_boxplots, plot_trial, plot_velocity_distributions
+from .plots import plot_equivalence, plot_metric_boxplots, plot_trial, plot_velocity_distributions
 from .validation import METRICS, PAPER_METRICS, PAPER_RESULTS, ValidationResult, acceptance
 
 _CSV_METRICS = (*METRICS[:1], "phase_error_plain", *METRICS[1:])
@@ -157,3 +161,127 @@ def write_validation(
         title=f"velocity distributions over {res.config.n_trials} trials "
         f"(mean EMD CP-{res.names[tgt]} {np.mean(res.metrics['cp']['velocity_emd']):.3f})",
     )  # fmt: skip
+
+
+# ------------------------------------------------------------------------- assessment
+
+
+def assessment_summary(res: AssessResult) -> dict[str, Any]:
+    """The ``summary.json`` body of an assessment (without provenance)."""
+    modes = {}
+    for mode, ma in res.modes.items():
+        modes[mode] = {
+            "gate_pass_fraction": ma.gate_pass_fraction,
+            "all_equivalent": ma.all_equivalent,
+            "n_blocks": len(ma.blocks),
+            "n_pairs": ma.equivalence[PAPER_METRICS[0]].n,
+            "blocks": [
+                {
+                    "block": b.index,
+                    "seed": b.seed,
+                    "gate": b.passed,
+                    "checks": b.checks,
+                    "p": b.p,
+                    "cp_mean": b.cp_mean,
+                }
+                for b in ma.blocks
+            ],
+            "equivalence": {k: e.as_dict() for k, e in ma.equivalence.items()},
+        }
+    return {"modes": modes, "target": res.target_name, "config": asdict(res.config),
+            "wall_time_s": round(res.wall_time_s, 3)}  # fmt: skip
+
+
+def _cell(value: float | None) -> str:
+    return "" if value is None or not np.isfinite(value) else f"{value:.6g}"
+
+
+def blocks_csv(res: AssessResult) -> str:
+    """One row per mode and block: seed, gate, the five p-values and the CP's means."""
+    cols = ["mode", "block", "seed", "gate", *(f"p_{k}" for k in PAPER_METRICS),
+            *(f"cp_{k}" for k in PAPER_METRICS)]  # fmt: skip
+    lines = [",".join(cols)]
+    for mode, ma in res.modes.items():
+        for b in ma.blocks:
+            lines.append(",".join([
+                mode, str(b.index), str(b.seed), str(int(b.passed)),
+                *(_cell(b.p[k]) for k in PAPER_METRICS),
+                *(_cell(b.cp_mean[k]) for k in PAPER_METRICS),
+            ]))  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def assessment_trials_csv(res: AssessResult) -> str:
+    """Tidy per-trial table: mode, block, trial seed, player (cp/target) and every metric."""
+    names = ("phase_error", "rms", "time_lag", "max_xcov", "group_sync", "dyadic_sync",
+             "velocity_emd")  # fmt: skip
+    lines = [",".join(["mode", "block", "trial_seed", "player", *names, "degenerate"])]
+    for mode, ma in res.modes.items():
+        for b in ma.blocks:
+            n = b.metrics["cp"]["rms"].size
+            for i in range(n):
+                for who in ("cp", "target"):
+                    m = b.metrics[who]
+                    lines.append(",".join([mode, str(b.index), str(b.seed + i), who,
+                                           *(_cell(float(m[k][i])) for k in names),
+                                           str(int(m["degenerate"][i]))]))  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def assessment_markdown(res: AssessResult, policy_name: str) -> str:
+    """``report.md``: the gate per block and the pooled equivalence tests, per mode."""
+    c = res.config
+    last = c.seed + c.blocks * c.trials - 1
+    lines = [
+        "# Assessment of the cyber player",
+        "",
+        f"Cyber player `{policy_name}` against {res.target_name}: {c.blocks} blocks of "
+        f"{c.trials} trials of {c.duration_s:g} s per mode (validation seeds {c.seed}..{last}, "
+        f"block j starting at {c.seed} + {c.trials} j), {c.topology} graph per trial, random "
+        f"actions with probability {c.epsilon:g}. Wall time {res.wall_time_s:.1f} s.",
+        "",
+        "Gate (per block): five paired Wilcoxon p > 0.05, CP RMS <= 0.075, K >= 0.85, group "
+        "synchronisation >= 0.75. Equivalence (pooled over every paired trial): mean CP - "
+        "target difference in units of the target's between-trial sd, 90% t interval, "
+        f"equivalent when the interval lies inside ±{c.margin:g} sd (two one-sided tests, "
+        "alpha 0.05 each).",
+        "",
+    ]
+    for mode, ma in res.modes.items():
+        lines += [
+            f"## {mode}",
+            "",
+            f"Gate passed in {sum(b.passed for b in ma.blocks)} of {len(ma.blocks)} blocks "
+            f"({ma.gate_pass_fraction:.0%}); equivalent on "
+            f"{sum(e.equivalent for e in ma.equivalence.values())} of {len(ma.equivalence)} "
+            f"metrics ({ma.equivalence[PAPER_METRICS[0]].n} paired trials).",
+            "",
+            "| metric | CP - target (sd) | 90% CI (sd) | TOST p | equivalent |",
+            "| --- | --- | --- | --- | --- |",
+        ]
+        for name, e in ma.equivalence.items():
+            lines.append(f"| {name} | {e.diff_sd:+.3f} | [{e.ci90_sd[0]:+.3f}, "
+                         f"{e.ci90_sd[1]:+.3f}] | {e.p:.3g} | "
+                         f"{'yes' if e.equivalent else 'NO'} |")  # fmt: skip
+        lines.append("")
+    lines += ["Files: `summary.json`, `blocks.csv` (one row per block), `trials.csv` (one row "
+              "per trial and player), `equivalence.png` (forest plot).", ""]  # fmt: skip
+    return "\n".join(lines)
+
+
+def write_assessment(
+    res: AssessResult, out: Path, *, policy_info: dict[str, Any], extra: dict[str, Any]
+) -> None:
+    """Write every assessment output into the folder ``out`` (``policy_info``: per mode)."""
+    write_json(out / "summary.json", {**assessment_summary(res), "policy": policy_info,
+                                      "provenance": provenance(), **extra})  # fmt: skip
+    atomic_write_text(out / "blocks.csv", blocks_csv(res))
+    atomic_write_text(out / "trials.csv", assessment_trials_csv(res))
+    # One CP, or one per mode: name each distinct one.
+    name = ", ".join(dict.fromkeys(str(i.get("name", "cp")) for i in policy_info.values()))
+    atomic_write_text(out / "report.md", assessment_markdown(res, name))
+    intervals = {mode: {k: (e.diff_sd, *e.ci90_sd) for k, e in ma.equivalence.items()}
+                 for mode, ma in res.modes.items()}  # fmt: skip
+    plot_equivalence(intervals, res.config.margin, out / "equivalence.png",
+                     title=f"{name} vs {res.target_name}: {res.config.blocks} blocks x "
+                     f"{res.config.trials} trials per mode")  # fmt: skip

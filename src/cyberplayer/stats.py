@@ -42,10 +42,12 @@ from cyberplayer.errors import CyberplayerError
 
 __all__ = [
     "WILCOXON_ARE",
+    "Equivalence",
     "GroupSummary",
     "OutlierRemoval",
     "PowerAnalysis",
     "WilcoxonResult",
+    "equivalence_test",
     "paired_power",
     "paired_wilcoxon",
     "power_analysis",
@@ -661,3 +663,105 @@ def power_analysis(
         observed_power=paired_power(int(d.size), dz, alpha, test, method),
         n_observed=int(d.size),
     )
+
+
+# ------------------------------------------------------------------------- equivalence
+
+
+@dataclass(frozen=True)
+class Equivalence:
+    """Two one-sided tests (TOST) of a paired difference against a margin in sd units.
+
+    Attributes
+    ----------
+    n : int
+        Paired trials used.
+    diff : float
+        Mean paired difference ``cp - target``, in the metric's units.
+    scale : float
+        The target's between-trial standard deviation (the unit of ``diff_sd``).
+    diff_sd : float
+        ``diff / scale``.
+    ci90_sd : (float, float)
+        The ``1 - 2 alpha`` (90%) t confidence interval of the mean difference, in units
+        of ``scale``.
+    margin : float
+        Equivalence margin, in units of ``scale``.
+    p : float
+        The larger of the two one-sided p-values (H0: difference <= -margin; H0:
+        difference >= +margin).
+    equivalent : bool
+        Both null hypotheses rejected at ``alpha``: the 90% interval lies inside
+        ``(-margin, +margin)``.
+    """
+
+    n: int
+    diff: float
+    scale: float
+    diff_sd: float
+    ci90_sd: tuple[float, float]
+    margin: float
+    alpha: float
+    p: float
+    equivalent: bool
+
+    def as_dict(self) -> dict[str, object]:
+        """JSON-ready fields (``ci90_sd`` as a list)."""
+        return {
+            "n": self.n, "diff": self.diff, "scale": self.scale, "diff_sd": self.diff_sd,
+            "ci90_sd": list(self.ci90_sd), "margin": self.margin, "alpha": self.alpha,
+            "p_tost": self.p, "equivalent": self.equivalent,
+        }  # fmt: skip
+
+
+def equivalence_test(
+    cp: ArrayLike, target: ArrayLike, margin: float = 0.2, alpha: float = 0.05
+) -> Equivalence:
+    """Is the CP equivalent to its target within ``margin`` target standard deviations?
+
+    The paired differences ``d = cp - target`` are scaled by the target's between-trial
+    standard deviation ``s``; the CP is declared equivalent when the paired t test rejects
+    both ``mean(d) <= -margin s`` and ``mean(d) >= +margin s`` at level ``alpha`` (Schuirmann's
+    two one-sided tests), which is the same as the ``1 - 2 alpha`` confidence interval of
+    ``mean(d) / s`` lying inside ``(-margin, margin)``. ``s`` is treated as known: with the
+    hundreds of trials an equivalence claim needs its relative standard error is a few
+    percent. Absence of a significant difference is *not* equivalence: with few trials the
+    interval is wide and the verdict is "not equivalent".
+
+    Parameters
+    ----------
+    cp, target : array_like (n,)
+        Paired per-trial values (finite; at least 2 pairs).
+    margin : float
+        Equivalence margin in units of ``s`` (> 0).
+    alpha : float
+        Level of each one-sided test, in (0, 0.5).
+    """
+    a = _values(cp, "cp", min_n=2)
+    b = _values(target, "target", min_n=2)
+    if a.shape != b.shape:
+        raise CyberplayerError(f"paired samples differ in length: {a.size} vs {b.size}")
+    if not (math.isfinite(margin) and margin > 0):
+        raise CyberplayerError(f"the equivalence margin must be > 0, got {margin}")
+    if not 0 < alpha < 0.5:
+        raise CyberplayerError(f"alpha must be in (0, 0.5), got {alpha}")
+    n = a.size
+    scale = float(np.std(b, ddof=1))
+    if not scale > 0:
+        raise CyberplayerError("the target does not vary between trials: no scale for the margin")
+    d = a - b
+    mean = float(np.mean(d))
+    se = float(np.std(d, ddof=1)) / math.sqrt(n)
+    t_crit = float(sps.t.ppf(1 - alpha, n - 1))
+    lo, hi = (mean - t_crit * se) / scale, (mean + t_crit * se) / scale
+    bound = margin * scale
+    if se > 0:
+        p_low = float(sps.t.sf((mean + bound) / se, n - 1))  # H0: mean <= -bound
+        p_high = float(sps.t.cdf((mean - bound) / se, n - 1))  # H0: mean >= +bound
+        p = max(p_low, p_high)
+    else:  # identical differences: the interval is a point
+        p = 0.0 if abs(mean) < bound else 1.0
+    return Equivalence(
+        n=n, diff=mean, scale=scale, diff_sd=mean / scale, ci90_sd=(lo, hi), margin=margin,
+        alpha=alpha, p=p, equivalent=bool(p < alpha),
+    )  # fmt: skip

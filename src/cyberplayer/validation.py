@@ -21,14 +21,15 @@ from __future__ import annotations
 
 import contextlib
 import time
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from . import metrics as M
+from .agents.vt_player import VirtualTrainerPlayer
 from .constants import DT
 from .engine import neighbour_mean_series
 from .envs.mirror_game import MODES, VectorMirrorGame
@@ -36,7 +37,7 @@ from .errors import CyberplayerError
 from .graphs import neighbour_mean_matrix
 from .policy import Policy
 from .presets import VirtualTrainerSpec
-from .stats import paired_wilcoxon, power_analysis
+from .stats import equivalence_test, paired_wilcoxon, power_analysis
 
 FloatArray = NDArray[np.float64]
 
@@ -75,6 +76,10 @@ PAPER_RESULTS: dict[str, dict[str, Any]] = {
         "W": 593, "p": 0.139, "effect_size": -0.230,
     },
 }  # fmt: skip
+
+#: Equivalence margin of the CP-target comparison, in units of the target's between-trial
+#: standard deviation (see :func:`cyberplayer.stats.equivalence_test`).
+EQUIVALENCE_MARGIN = 0.2
 
 #: The minimum trial length: the 1.5 s cross-covariance window and a few oscillations.
 MIN_DURATION_S = 10.0
@@ -190,8 +195,11 @@ def _play(
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 1]))
     k = 0
     while game.steps_left > 0:
-        a = policy.act(obs, rng=rng if cfg.epsilon > 0 else None, epsilon=cfg.epsilon)
-        obs, _ = game.step_unchecked(np.asarray(a, dtype=np.int64))
+        if isinstance(policy, VirtualTrainerPlayer):  # moves by accelerations, no epsilon
+            obs, _ = game.step_accelerations(policy.accelerations(obs))
+        else:
+            a = policy.act(obs, rng=rng if cfg.epsilon > 0 else None, epsilon=cfg.epsilon)
+            obs, _ = game.step_unchecked(np.asarray(a, dtype=np.int64))
         k += 1
         x, X = game.positions()
         v, V = game.velocities()
@@ -223,54 +231,76 @@ def validate(
     ValidationResult
     """
     cfg = config or ValidationConfig()
+    return validate_modes(policy, cfg, (cfg.mode,), members=members)[cfg.mode]
+
+
+def validate_modes(
+    policy: Policy | Mapping[str, Policy],
+    config: ValidationConfig,
+    modes: Sequence[str],
+    *,
+    members: Sequence[VirtualTrainerSpec] | None = None,
+) -> dict[str, ValidationResult]:
+    """:func:`validate` in each of ``modes`` on the same trials (``config.mode`` ignored).
+
+    ``policy`` is one CP for every mode or ``{mode: CP}``. The shadow world (the VTs
+    playing, the target in its seat) does not depend on the CP: it is played once and is
+    the target's row in every mode; only a closed-loop CP needs a second play.
+    """
+    cfg = config
+    for mode in modes:
+        if mode not in MODES:
+            raise CyberplayerError(f"unknown mode {mode!r}; choose one of {', '.join(MODES)}")
+    policies = dict(policy) if isinstance(policy, Mapping) else dict.fromkeys(modes, policy)
+    if missing := [m for m in modes if m not in policies]:
+        raise CyberplayerError(f"no CP given for mode {missing[0]!r}")
     start = time.perf_counter()
-    game, cp_x, cp_v, vt_x, vt_v, nb_mean = _play(policy, cfg, members, "shadow")
+    shadow_cp = policies.get("shadow", policies[modes[0]])
+    game, cp_x, cp_v, vt_x, vt_v, nb_mean = _play(shadow_cp, cfg, members, "shadow")
     tgt = game.target
-    cp_nb_mean = nb_mean
-    if cfg.mode == "closed_loop":
-        # The CP in VT4's seat; VT4's row comes from the shadow world of the same seeds.
-        _, cp_x, cp_v, _, _, cp_nb_mean = _play(policy, cfg, members, "closed_loop")
     idx, mask = game.target_neighbours
     neighbours = [tuple(int(j) for j in idx[b, mask[b]]) for b in range(cfg.n_trials)]
     others = np.delete(vt_x, tgt, axis=1)
-    names = tuple(m.name for m in game.members)
-    # CP's velocity distribution vs VT4's in the same trial; VT4's own yardstick: VT4 in
-    # the next trial (cyclic).
-    m_cp = M.trial_metrics(cp_x, cp_v, cp_nb_mean, others, vt_v[:, tgt])
-    m_vt = M.trial_metrics(vt_x[:, tgt], vt_v[:, tgt], nb_mean, others,
-                           np.roll(vt_v[:, tgt], -1, axis=0))  # fmt: skip
+    # VT4's own yardstick for the velocity distributions: VT4 in the next trial (cyclic).
+    m_vt = _table(M.trial_metrics(vt_x[:, tgt], vt_v[:, tgt], nb_mean, others,
+                                  np.roll(vt_v[:, tgt], -1, axis=0)))  # fmt: skip
+    shared = time.perf_counter() - start
+    out = {}
+    for mode in modes:
+        t0 = time.perf_counter()
+        x, v, cp_nb_mean, cp_others = cp_x, cp_v, nb_mean, others
+        if mode == "closed_loop":
+            # The CP in VT4's seat, with the others reacting to it (its group); VT4's row
+            # comes from the shadow world of the same seeds.
+            _, x, v, cl_x, _, cp_nb_mean = _play(policies[mode], cfg, members, "closed_loop")
+            cp_others = np.delete(cl_x, tgt, axis=1)
+        m_cp = _table(M.trial_metrics(x, v, cp_nb_mean, cp_others, vt_v[:, tgt]))
+        res = ValidationResult(
+            config=replace(cfg, mode=mode), names=tuple(m.name for m in game.members),
+            target=tgt, t=np.arange(game.n_samples, dtype=np.float64) * DT, cp_x=x, cp_v=v,
+            vt_x=vt_x, vt_v=vt_v, graphs=np.asarray(game.graphs).copy(), neighbours=neighbours,
+            neighbour_mean=nb_mean, cp_neighbour_mean=cp_nb_mean,
+            metrics={"cp": m_cp, "target": m_vt},
+        )  # fmt: skip
+        res.summary = summarize(res.metrics)
+        res.wall_time_s = shared + time.perf_counter() - t0
+        out[mode] = res
+    return out
 
-    def table(m: M.TrialMetrics) -> dict[str, FloatArray]:
-        return {
-            "phase_error": np.asarray(m.relative_phase_error, float),
-            "phase_error_plain": np.asarray(m.relative_phase_error_plain, float),
-            "rms": np.asarray(m.rms_error, float),
-            "time_lag": np.asarray(m.time_lag_s, float),
-            "max_xcov": np.asarray(m.max_cross_covariance, float),
-            "group_sync": np.asarray(m.group_synchronization, float),
-            "dyadic_sync": np.asarray(m.dyadic_synchronization, float),
-            "velocity_emd": np.asarray(m.velocity_emd, float),
-            "degenerate": np.asarray(m.degenerate, bool).astype(float),
-        }
 
-    res = ValidationResult(
-        config=cfg,
-        names=names,
-        target=tgt,
-        t=np.arange(game.n_samples, dtype=np.float64) * DT,
-        cp_x=cp_x,
-        cp_v=cp_v,
-        vt_x=vt_x,
-        vt_v=vt_v,
-        graphs=np.asarray(game.graphs).copy(),
-        neighbours=neighbours,
-        neighbour_mean=nb_mean,
-        cp_neighbour_mean=cp_nb_mean,
-        metrics={"cp": table(m_cp), "target": table(m_vt)},
-    )
-    res.summary = summarize(res.metrics)
-    res.wall_time_s = time.perf_counter() - start
-    return res
+def _table(m: M.TrialMetrics) -> dict[str, FloatArray]:
+    """Per-trial metrics by name (``degenerate`` as 0/1)."""
+    return {
+        "phase_error": np.asarray(m.relative_phase_error, float),
+        "phase_error_plain": np.asarray(m.relative_phase_error_plain, float),
+        "rms": np.asarray(m.rms_error, float),
+        "time_lag": np.asarray(m.time_lag_s, float),
+        "max_xcov": np.asarray(m.max_cross_covariance, float),
+        "group_sync": np.asarray(m.group_synchronization, float),
+        "dyadic_sync": np.asarray(m.dyadic_synchronization, float),
+        "velocity_emd": np.asarray(m.velocity_emd, float),
+        "degenerate": np.asarray(m.degenerate, bool).astype(float),
+    }
 
 
 def summarize(table: dict[str, dict[str, FloatArray]]) -> dict[str, Any]:
@@ -309,8 +339,19 @@ def summarize(table: dict[str, dict[str, FloatArray]]) -> dict[str, Any]:
                 return {"mean": float(np.mean(x)) if x.size else None, "sd": None, "n": int(x.size)}
 
             entry.update(cp=plain(cp), target=plain(tg), W=None, p=None, effect_size=None)
+        if name in PAPER_METRICS:
+            entry["equivalence"] = _equivalence(cp, tg)
         out[name] = entry
     return out
+
+
+def _equivalence(cp: FloatArray, target: FloatArray) -> dict[str, Any] | None:
+    """:func:`cyberplayer.stats.equivalence_test` at the default margin, or None."""
+    ok = np.isfinite(cp) & np.isfinite(target)
+    try:
+        return equivalence_test(cp[ok], target[ok], EQUIVALENCE_MARGIN).as_dict()
+    except CyberplayerError:  # fewer than 2 pairs, or a constant target
+        return None
 
 
 def acceptance(summary: dict[str, Any]) -> dict[str, bool]:

@@ -10,6 +10,9 @@ the command line (:mod:`cyberplayer.cli`) only parses arguments, calls them and 
     ``cyberplayer train``: a cyber player by deep Q-learning, resumable.
 :func:`run_validate`
     ``cyberplayer validate``: the paper's validation protocol.
+:func:`run_assess`
+    ``cyberplayer assess``: many validations on disjoint seed blocks and the equivalence
+    tests over all their trials.
 :func:`reproduce`
     ``cyberplayer reproduce``: train, validate, report.
 :func:`emulate`
@@ -25,7 +28,7 @@ from __future__ import annotations
 import json
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -37,6 +40,7 @@ if TYPE_CHECKING:
     from numpy.typing import NDArray
 
     from .agents.dqn import DQNConfig, DQNTrainer
+    from .assessment import AssessConfig, AssessResult
     from .policy import Policy
     from .presets import VirtualTrainerSpec
     from .simulation import SimulationResult
@@ -278,6 +282,47 @@ def run_validate(
         res = validate(policy, config, members=members)
         write_validation(res, tmp, policy_info=policy_info(policy, source),
                          extra={"argv": list(argv or [])})  # fmt: skip
+    return res
+
+
+# ----------------------------------------------------------------------------- assess
+
+
+def run_assess(
+    policy: Policy | Mapping[str, Policy],
+    out: str | Path,
+    config: AssessConfig | None = None,
+    *,
+    members: Sequence[VirtualTrainerSpec] | None = None,
+    source: str | Mapping[str, str] = "",
+    workers: int = 1,
+    force: bool = False,
+    progress: bool = True,
+    argv: Sequence[str] | None = None,
+) -> AssessResult:
+    """Assess ``policy`` (one CP, or one per mode) and write the assessment folder.
+
+    Files: ``summary.json``, ``blocks.csv``, ``trials.csv``, ``report.md`` and
+    ``equivalence.png`` (:func:`cyberplayer.report.write_assessment`).
+    """
+    from tqdm.auto import tqdm
+
+    from .assessment import AssessConfig, assess
+    from .files import atomic_output_dir
+    from .report import write_assessment
+
+    cfg = config or AssessConfig()
+    policies = dict(policy) if isinstance(policy, Mapping) else dict.fromkeys(cfg.modes, policy)
+    sources = dict(source) if isinstance(source, Mapping) else dict.fromkeys(cfg.modes, source)
+    with atomic_output_dir(out, force=force) as tmp:
+        bar = tqdm(total=cfg.blocks, unit="block", desc="assessing",
+                   disable=None if progress else True)  # fmt: skip
+        with bar:
+            res = assess(policies, cfg, members=members, workers=workers,
+                         on_block=lambda k: bar.update(k - bar.n))  # fmt: skip
+        info = {m: policy_info(policies[m], sources.get(m, "")) for m in cfg.modes}
+        write_assessment(res, tmp, policy_info=info,
+                         extra={"argv": list(argv or []), "workers": workers})  # fmt: skip
     return res
 
 

@@ -44,7 +44,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..constants import n_steps
-from ..envs.mirror_game import VectorMirrorGame
+from ..envs.mirror_game import MODES, VectorMirrorGame
 from ..errors import CyberplayerError
 from ..files import sha256_file
 from ..policy import ACTIONS, MinMaxScaling, MLPPolicy, observation_size
@@ -140,6 +140,12 @@ class DQNConfig:
         measures for this target and group (recorded in the model's metadata; only for a
         signature-driven CP learning from a detached copy, else as ``"fixed"``). Setting
         either lead in :func:`preset` overrides implies ``"fixed"``.
+    mode : str
+        Coupling of the training trials (:data:`cyberplayer.envs.mirror_game.MODES`):
+        ``"shadow"`` (the paper: nobody observes the CP) or ``"closed_loop"`` (the CP in the
+        target's seat, observed by the target's neighbours, as when people play with it;
+        the reward reference is then the shadow target; ``target_lead`` must be 0 and
+        ``"calibrated"`` anticipation leaves the leads as given).
     target_signature : str
         A signature file (fitted ``.npz``, ``.csv`` recording, ...; see
         :func:`cyberplayer.signature.load`) for the target VT instead of its built-in
@@ -179,6 +185,7 @@ class DQNConfig:
     target_signature: str = ""
     target_lead: int = 0
     anticipation: str = "fixed"
+    mode: str = "shadow"
 
     def __post_init__(self) -> None:
         # Every field is checked here, before any work starts: one line naming the field,
@@ -203,6 +210,9 @@ class DQNConfig:
         if not 1 <= len(hidden) <= 8 or not all(_is_int(h) and 1 <= h <= 4096 for h in hidden):
             raise CyberplayerError(f"hidden must be 1 to 8 layer sizes in 1..4096, got "
                                    f"{self.hidden!r}")  # fmt: skip
+        if self.mode == "closed_loop" and self.target_lead:
+            raise CyberplayerError(f"target_lead must be 0 in closed_loop mode (the future "
+                                   f"depends on the CP), got {self.target_lead}")  # fmt: skip
         samples = n_steps(self.trial_s)
         for name in ("target_lead", "signature_lead"):
             if getattr(self, name) >= samples:
@@ -267,6 +277,7 @@ def _choices() -> dict[str, tuple[Any, ...]]:
 
     return {
         "anticipation": tuple(ANTICIPATION),
+        "mode": MODES,
         "optimizer": tuple(OPTIMIZERS),
         "loss": tuple(LOSSES),
         "input_scaling": ("unit", "physical"),
@@ -322,6 +333,16 @@ PRESETS: dict[str, DQNConfig] = {
         signature_lead=6,
         target_lead=6,
         anticipation="calibrated",
+        max_trials=1000,
+        min_trials=1000,
+    ),
+    # The same CP trained in closed loop (the CP in VT4's seat, its neighbours following
+    # it, as in play with people): the reference is the shadow VT4 with the CP's signature,
+    # which is followed by nobody, so no anticipation is needed.
+    "closed_loop": DQNConfig(
+        preset="closed_loop",
+        mode="closed_loop",
+        signature_input=True,
         max_trials=1000,
         min_trials=1000,
     ),
@@ -506,6 +527,7 @@ class DQNTrainer:
             config.anticipation == "calibrated"
             and config.signature_input
             and config.signature_training == "detached"
+            and config.mode == "shadow"
         ):
             self.calibration = lead_calibration(config)
             self.target_lead = self.signature_lead = self.calibration.lead
@@ -524,7 +546,7 @@ class DQNTrainer:
             members=members,
             topology=config.topology,
             duration_s=config.trial_s,
-            mode="shadow",
+            mode=config.mode,
             reward_weights=config.reward_weights,
             cp_signature=config.signature_training if config.signature_input else None,
             cp_signature_lead=self.signature_lead,

@@ -32,7 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from cyberplayer import engine, presets
 from cyberplayer import graphs as graphs_mod
-from cyberplayer.constants import DT, X_MAX, X_MIN, n_steps
+from cyberplayer.constants import DT, MODES, X_MAX, X_MIN, n_steps
 from cyberplayer.engine import DEFAULT_REWARD_WEIGHTS
 from cyberplayer.errors import CyberplayerError
 from cyberplayer.optimal_control import VTParams
@@ -50,17 +50,16 @@ FloatArray = NDArray[np.float64]
 
 #: Gymnasium id under which ``import cyberplayer`` registers :class:`MirrorGameEnv`.
 ENV_ID = "cyberplayer/MirrorGame-v0"
-#: Ways of coupling the CP to the group (see :class:`MirrorGameEnv`, Description).
-MODES: tuple[str, ...] = ("shadow", "closed_loop")
 #: Sources of a signature-driven CP's own signature velocity (an extra observation input,
 #: beyond the paper): None (the paper's CP, no extra input), "target" (the target VT's own
 #: signature in this trial: for training, so the CP can learn the target's control law) or
 #: "independent" (a fresh draw from the target's signature model: for validation and play).
-#: "detached" (training, shadow mode only): an independent draw, also given to a detached
-#: copy of the target that observes the target's neighbours and is observed by nobody
-#: (as the CP in shadow mode); the reward then compares the CP with that copy, so the CP
-#: learns how the target moves with a given signature without the signature carrying
-#: information about the group (the target's own signature does: its neighbours follow it).
+#: "detached" (training): an independent draw, also given to a detached copy of the
+#: target that observes the target's neighbours and is observed by nobody (in shadow mode
+#: an extra player, as the CP; in closed loop the shadow target itself, whose neighbours
+#: then follow the CP); the reward compares the CP with that copy, so the CP learns how the
+#: target moves with a given signature without the signature carrying information about
+#: the group (the target's own signature does in shadow mode: its neighbours follow it).
 CP_SIGNATURES: tuple[str | None, ...] = (None, "target", "independent", "detached")
 
 #: Draws of a random graph before giving up on one whose target has at most N neighbours.
@@ -130,8 +129,6 @@ def _setup(
             f"unknown cp_signature {cp_signature!r}; choose None, 'target', 'independent' "
             "or 'detached'"
         )
-    if cp_signature == "detached" and mode != "shadow":
-        raise CyberplayerError("cp_signature='detached' needs mode='shadow'")
     if topology is None:
         topology = "random" if adjacency is None else "custom"
     if adjacency is not None and topology != "custom":
@@ -449,6 +446,15 @@ class VectorMirrorGame:
         """
         return self._advance(ACTIONS[actions])
 
+    def step_accelerations(self, u: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """:meth:`step_unchecked` with the CP's accelerations ``(B,)`` (units/s^2) instead of
+        action indices: for players outside the discrete action set (e.g.
+        :class:`cyberplayer.agents.vt_player.VirtualTrainerPlayer`)."""
+        a = np.asarray(u, dtype=np.float64).reshape(self.num_envs)
+        if not np.isfinite(a).all():
+            raise CyberplayerError("CP accelerations must be finite")
+        return self._advance(a)
+
     @property
     def steps_left(self) -> int:
         """Steps remaining in the current trials."""
@@ -522,6 +528,9 @@ class VectorMirrorGame:
             # Seen ``lead`` samples ahead (the CP's own intended motion, known in advance).
             cs = engine.signature_ahead(np.stack(cp_draws), self._lead)  # (B, S)
             self._cp_sigma = np.ascontiguousarray(cs.T)  # (S, B)
+            if s.cp_signature == "detached" and s.mode == "closed_loop":
+                # The shadow target, seen by nobody, becomes the detached copy.
+                self._v_sigma[:, tgt] = np.stack(cp_draws)
         idx, mask = engine.neighbour_slots(graphs, tgt, N)
         self._idx, self._mask = idx, mask
         self._m = mask.sum(axis=1)
@@ -738,9 +747,10 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
       CP's own motor-signature velocity (units/s) as observation index ``4N``:
       ``"target"`` (the target VT's own signature this trial), ``"independent"`` (a fresh
       draw from the target's signature model: validation and play) or ``"detached"``
-      (training, shadow mode: the same fresh draw also drives a detached copy of the
-      target, observing the target's neighbours and observed by nobody, which replaces
-      the target as the reward reference). See :data:`CP_SIGNATURES`.
+      (training: the same fresh draw also drives a detached copy of the target, observing
+      the target's neighbours and observed by nobody, which replaces the target as the
+      reward reference; in closed loop that copy is the shadow target). See
+      :data:`CP_SIGNATURES`.
     * ``cp_signature_lead`` (int, default 0): the signature input is taken this many
       samples ahead. ``target_lead`` (int, default 0, shadow mode): the reward compares
       the CP with the target's state this many samples ahead (anticipation).

@@ -1,0 +1,91 @@
+"""A stand-in cyber player that *is* a virtual trainer: the yardstick of the assessment.
+
+:class:`VirtualTrainerPlayer` plays the CP's part with the target VT's own control law
+(paper Eq. 4): from the CP's observation it takes the mean state of its real neighbours
+(ghost slots hold the CP's own state, so their errors are exactly zero) and its own
+signature input, solves the VT's optimal-control problem and applies the optimal
+acceleration at the start of the step, held over the 0.03 s step (the CP's RK4 step).
+Given an independent draw of the target's signature, in closed loop it is the target
+itself playing another trial with the same group: an assessment must find it equivalent
+to the target. It is not a trained CP and is never saved as one.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..constants import DT
+from ..errors import CyberplayerError
+from ..optimal_control import VTParams, optimal_control_solve
+from ..policy import ACTIONS
+
+FloatArray = NDArray[np.float64]
+
+
+class VirtualTrainerPlayer:
+    """The target VT's control law behind the CP's observation (``accelerations``).
+
+    Parameters
+    ----------
+    params : VTParams
+        The target VT's parameters (scalars).
+    max_neighbours : int
+        Neighbour slots of the observation.
+    name : str
+        Label in outputs.
+    """
+
+    signature_inputs = 1
+    signature_lead = 0
+
+    def __init__(self, params: VTParams, max_neighbours: int = 3, name: str = "vt-player"):
+        if max_neighbours < 1:
+            raise CyberplayerError(f"max_neighbours must be >= 1, got {max_neighbours}")
+        self.params = params
+        self._n = int(max_neighbours)
+        self.name = name
+
+    @property
+    def max_neighbours(self) -> int:
+        return self._n
+
+    @property
+    def metadata(self) -> dict[str, Any]:
+        return {"kind": "virtual-trainer-player", "params": self.params.as_dict()}
+
+    @property
+    def actions(self) -> FloatArray:
+        return ACTIONS
+
+    def accelerations(self, obs: ArrayLike) -> FloatArray:
+        """The VT's optimal acceleration at the start of the step, shape ``(batch,)``."""
+        o = np.atleast_2d(np.asarray(obs, dtype=np.float64))
+        N = self._n
+        if o.shape[1] != 4 * N + 1:
+            raise CyberplayerError(f"observation has {o.shape[1]} values, expected {4 * N + 1}")
+        y, vy = o[:, 0 : 2 * N : 2], o[:, 1 : 2 * N : 2]
+        ex, ev = o[:, 2 * N : 4 * N : 2], o[:, 2 * N + 1 : 4 * N : 2]
+        x, v = y[:, 0] + ex[:, 0], vy[:, 0] + ev[:, 0]  # slot 1 and its error give the CP
+        real = (ex != 0.0) | (ev != 0.0)
+        m = real.sum(axis=1)
+        # No real neighbour seen (at rest at the start): the VT sees itself.
+        r_p = np.where(m > 0, (y * real).sum(axis=1) / np.maximum(m, 1), x)
+        r_v = np.where(m > 0, (vy * real).sum(axis=1) / np.maximum(m, 1), v)
+        # The VT's reference: the neighbours' mean position one step ahead (engine.step).
+        _, _, info = optimal_control_solve(x, v, r_p + DT * r_v, r_v, o[:, 4 * N], self.params)
+        return np.asarray(-info.l2_0 / self.params.eta, dtype=np.float64)
+
+    def q_values(self, obs: ArrayLike) -> FloatArray:
+        raise CyberplayerError("a virtual-trainer player has no action values")
+
+    def act(
+        self, obs: ArrayLike, rng: np.random.Generator | None = None, epsilon: float = 0.0
+    ) -> NDArray[np.intp]:
+        raise CyberplayerError("a virtual-trainer player moves by accelerations(), not actions")
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "virtual-trainer-player", "name": self.name,
+                "max_neighbours": self._n, "params": self.params.as_dict()}  # fmt: skip

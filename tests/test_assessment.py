@@ -1,0 +1,204 @@
+"""The equivalence test and ``cyberplayer assess``: known answers on synthetic and real data."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from cyberplayer import presets
+from cyberplayer.agents.vt_player import VirtualTrainerPlayer
+from cyberplayer.assessment import AssessConfig, assess
+from cyberplayer.errors import CyberplayerError
+from cyberplayer.stats import equivalence_test
+
+# ----------------------------------------------------------------- synthetic paired data
+
+
+def _pairs(n: int, shift_sd: float, noise_sd: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    target = rng.normal(0.05, 0.01, n)  # sd 0.01: the unit of the margin
+    cp = target + shift_sd * 0.01 + rng.normal(0.0, noise_sd * 0.01, n)
+    return cp, target
+
+
+def test_equivalent_when_the_difference_is_small_and_the_trials_many() -> None:
+    cp, target = _pairs(1200, 0.0, 1.0, 1)
+    e = equivalence_test(cp, target, margin=0.2)
+    assert e.equivalent
+    assert -0.2 < e.ci90_sd[0] < e.diff_sd < e.ci90_sd[1] < 0.2
+    assert e.n == 1200 and e.p < 0.05
+    assert e.scale == pytest.approx(np.std(target, ddof=1))
+
+
+def test_not_equivalent_when_the_difference_exceeds_the_margin() -> None:
+    cp, target = _pairs(1200, 0.5, 1.0, 2)
+    e = equivalence_test(cp, target, margin=0.2)
+    assert not e.equivalent
+    assert e.diff_sd == pytest.approx(0.5, abs=0.1)
+    assert e.ci90_sd[0] > 0.2  # the whole interval beyond the margin
+    assert e.p > 0.5
+
+
+def test_too_few_trials_are_not_evidence_of_equivalence() -> None:
+    # The same CP as in the first test, 12 trials: no significant difference, yet the
+    # interval is far wider than the margin.
+    from scipy import stats
+
+    cp, target = _pairs(12, 0.0, 1.0, 3)
+    assert stats.wilcoxon(cp, target).pvalue > 0.05
+    e = equivalence_test(cp, target, margin=0.2)
+    assert not e.equivalent
+    assert e.ci90_sd[1] - e.ci90_sd[0] > 0.4
+
+
+def test_tost_size_at_the_margin_is_alpha() -> None:
+    # True difference exactly at the margin: the verdict "equivalent" is a type I error,
+    # which two one-sided tests at alpha = 0.05 make in at most (about) 5% of samples.
+    # The scale is fixed (target values with sd exactly 1) so the margin is exact.
+    rng = np.random.default_rng(4)
+    base = rng.normal(size=40)
+    base = (base - base.mean()) / base.std(ddof=1)
+    hits = sum(
+        equivalence_test(base + 0.2 + rng.normal(0, 0.5, 40), base, margin=0.2).equivalent
+        for _ in range(2000)
+    )
+    assert 0.03 < hits / 2000 < 0.07
+
+
+def test_interval_duality_with_the_t_distribution() -> None:
+    from scipy import stats
+
+    cp, target = _pairs(50, 0.1, 1.0, 5)
+    e = equivalence_test(cp, target, margin=0.3)
+    d = cp - target
+    lo, hi = stats.t.interval(0.9, 49, loc=d.mean(), scale=stats.sem(d))
+    s = np.std(target, ddof=1)
+    assert e.ci90_sd == pytest.approx((lo / s, hi / s))
+    assert e.equivalent == (-0.3 < lo / s and hi / s < 0.3)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"margin": 0.0}, "margin must be > 0"),
+        ({"margin": float("nan")}, "margin must be > 0"),
+        ({"alpha": 0.5}, "alpha must be in"),
+    ],
+)
+def test_bad_arguments_are_refused(kwargs: dict[str, float], message: str) -> None:
+    cp, target = _pairs(20, 0.0, 1.0, 6)
+    with pytest.raises(CyberplayerError, match=message):
+        equivalence_test(cp, target, **kwargs)
+
+
+def test_a_constant_target_has_no_scale() -> None:
+    with pytest.raises(CyberplayerError, match="does not vary"):
+        equivalence_test([1.0, 2.0, 3.0], [1.0, 1.0, 1.0])
+
+
+# -------------------------------------------------------------------- the assessment
+
+
+def test_vt4_itself_in_closed_loop_is_equivalent_and_the_detached_copy_is_not() -> None:
+    # A "CP" that is VT4's control law with an independent signature draw: in closed loop
+    # (its neighbours follow it) it is VT4 playing another trial and must come out
+    # equivalent; in shadow mode (followed by nobody) it is the detached copy, which lags.
+    vt4 = VirtualTrainerPlayer(presets.group("validation")[-1].params)
+    cfg = AssessConfig(blocks=3, trials=40, duration_s=30.0, seed=31_000, margin=0.35)
+    res = assess(vt4, cfg, workers=2)
+    closed, shadow = res.modes["closed_loop"], res.modes["shadow"]
+    assert closed.equivalence["phase_error"].n == 120
+    assert closed.all_equivalent, {k: e.ci90_sd for k, e in closed.equivalence.items()}
+    lag = shadow.equivalence["time_lag"]
+    assert not lag.equivalent and lag.ci90_sd[1] < -0.5
+
+
+def test_blocks_are_disjoint_and_the_result_does_not_depend_on_workers(pretrained) -> None:
+    cfg = AssessConfig(blocks=2, trials=4, duration_s=12.0, seed=7, modes=("closed_loop",))
+    one = assess(pretrained, cfg, workers=1)
+    two = assess(pretrained, cfg, workers=2)
+    blocks = one.modes["closed_loop"].blocks
+    assert [b.seed for b in blocks] == [7, 11]
+    for name, e in one.modes["closed_loop"].equivalence.items():
+        assert e == two.modes["closed_loop"].equivalence[name]
+    # Block 1 is exactly a validation run on seed 11.
+    from cyberplayer.validation import ValidationConfig, validate
+
+    v = validate(pretrained, ValidationConfig(n_trials=4, duration_s=12.0, seed=11,
+                                              mode="closed_loop"))  # fmt: skip
+    np.testing.assert_array_equal(blocks[1].metrics["cp"]["rms"], v.metrics["cp"]["rms"])
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"blocks": 0}, "blocks must be an integer >= 1"),
+        ({"margin": -0.1}, "margin must be > 0"),
+        ({"modes": ("shadow", "sideways")}, "unknown mode 'sideways'"),
+        ({"modes": ()}, "at least one mode"),
+        ({"trials": 1}, "at least 2 trials"),
+    ],
+)
+def test_bad_config_is_refused(kwargs: dict[str, object], message: str) -> None:
+    with pytest.raises(CyberplayerError, match=message):
+        AssessConfig(**kwargs)  # type: ignore[arg-type]
+
+
+# ------------------------------------------------------------------- the command line
+
+
+def test_assess_command_writes_every_file(cli, tmp_path) -> None:
+    out = tmp_path / "a"
+    r = cli("assess", "--blocks", "2", "--trials", "3", "--duration", "12", "--seed", "50",
+            "--workers", "1", "--no-progress", "--out", str(out))  # fmt: skip
+    assert r.status == 0, r.stderr
+    for name in ("summary.json", "blocks.csv", "trials.csv", "report.md", "equivalence.png"):
+        assert (out / name).is_file(), name
+    s = json.loads((out / "summary.json").read_text())
+    assert set(s["modes"]) == {"shadow", "closed_loop"}
+    eq = s["modes"]["shadow"]["equivalence"]["rms"]
+    assert len(eq["ci90_sd"]) == 2 and isinstance(eq["equivalent"], bool)
+    assert s["policy"]["closed_loop"]["source"].endswith("pretrained_cp_closed_loop.pt")
+    assert s["policy"]["shadow"]["source"].endswith("pretrained_cp.pt")
+    rows = (out / "blocks.csv").read_text().splitlines()
+    assert rows[0].startswith("mode,block,seed,gate,p_phase_error") and len(rows) == 5
+    trials = (out / "trials.csv").read_text().splitlines()
+    assert len(trials) == 1 + 2 * 2 * 3 * 2  # modes x blocks x trials x players
+    assert "shadow" in r.stdout and "closed_loop" in r.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--model", "missing.pt"], "missing.pt"),
+        (["--margin", "0"], "must be > 0"),
+        (["--margin", "-1"], "must be > 0"),
+        (["--blocks", "0"], "blocks"),
+        (["--modes", "shadow,upside_down"], "unknown mode 'upside_down'"),
+        (["--max-neighbours", "2"], "neighbour slots, not 2"),
+    ],
+)
+def test_assess_bad_input_exits_2_and_writes_nothing(cli, tmp_path, args, message) -> None:
+    out = tmp_path / "a"
+    r = cli("assess", *args, "--blocks" if "--blocks" not in args else "--trials",
+            "1" if "--blocks" not in args else "3", "--out", str(out))  # fmt: skip
+    assert r.status == 2
+    assert message in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_assess_refuses_a_file_that_is_not_a_cp(cli, tmp_path) -> None:
+    bogus = tmp_path / "model.pt"
+    bogus.write_text("t,x\n0,0\n")
+    r = cli("assess", "--model", str(bogus), "--blocks", "1", "--out", str(tmp_path / "a"))
+    assert r.status == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "a").exists()
+
+
+def test_assess_refuses_a_cp_with_too_few_slots_for_the_group(cli, tmp_path) -> None:
+    r = cli("assess", "--members", "1,2,3,5,4", "--blocks", "1", "--out", str(tmp_path / "a"))
+    assert r.status == 2
+    assert "target can have 4 neighbours" in r.stderr
