@@ -206,7 +206,10 @@ def add_train_parser(sub: Any) -> None:
         "a checkpoint (checkpoint.npz) to --out; --resume continues an interrupted run exactly.",
     )  # fmt: skip
     p.add_argument("--preset", default="default",
-                   help="training preset: default or paper (default: default)")  # fmt: skip
+                   help="training preset: default (a CP for shadow mode, the paper's validation "
+                   "protocol), closed_loop (a CP for closed loop, where its neighbours follow "
+                   "it: live play with people; same as --set mode=closed_loop with no "
+                   "anticipation lead) or paper (default: default)")  # fmt: skip
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--seed", type=non_negative_int, default=0, help="root random seed (default 0)")
     p.add_argument("--max-trials", type=positive_int, default=None,

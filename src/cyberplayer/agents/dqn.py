@@ -49,9 +49,11 @@ from ..errors import CyberplayerError
 from ..files import sha256_file
 from ..policy import ACTIONS, MinMaxScaling, MLPPolicy, observation_size
 from .anticipation import LeadCalibration, calibrate_lead
+from .imitation import expert_scores
 from .numpy_learner import LOSSES, OPTIMIZERS, FastQLearner
 from .qnet import HIDDEN, init_params, layer_sizes
 from .replay import ReplayBuffer
+from .vt_player import VirtualTrainerPlayer
 
 
 class TrainingDiverged(CyberplayerError):
@@ -146,6 +148,10 @@ class DQNConfig:
         target's seat, observed by the target's neighbours, as when people play with it;
         the reward reference is then the shadow target; ``target_lead`` must be 0 and
         ``"calibrated"`` anticipation leaves the leads as given).
+    imitation_trials : int
+        Beyond the paper: the first this many trials learn by imitation of the target VT's
+        control law at the states the CP visits (:mod:`cyberplayer.agents.imitation`)
+        instead of by Q-learning; needs ``signature_input`` and a signature lead of 0.
     target_signature : str
         A signature file (fitted ``.npz``, ``.csv`` recording, ...; see
         :func:`cyberplayer.signature.load`) for the target VT instead of its built-in
@@ -186,6 +192,7 @@ class DQNConfig:
     target_lead: int = 0
     anticipation: str = "fixed"
     mode: str = "shadow"
+    imitation_trials: int = 0
 
     def __post_init__(self) -> None:
         # Every field is checked here, before any work starts: one line naming the field,
@@ -268,6 +275,7 @@ _RANGES: dict[str, tuple[float, float, str]] = {
     "checkpoint_every": (1, 1_000_000, "int"),
     "signature_lead": (0, 20_000, "int"),
     "target_lead": (0, 20_000, "int"),
+    "imitation_trials": (0, 1_000_000, "int"),
 }
 
 
@@ -531,6 +539,11 @@ class DQNTrainer:
         ):
             self.calibration = lead_calibration(config)
             self.target_lead = self.signature_lead = self.calibration.lead
+        if config.imitation_trials and backend != "numpy":
+            raise CyberplayerError("imitation_trials need the numpy backend")
+        if config.imitation_trials and not (config.signature_input and self.signature_lead == 0):
+            raise CyberplayerError("imitation_trials need signature_input=true and a signature "
+                                   f"lead of 0 (got {self.signature_lead})")  # fmt: skip
         members = None
         if config.target_signature:
             from .. import presets
@@ -552,6 +565,8 @@ class DQNTrainer:
             cp_signature_lead=self.signature_lead,
             target_lead=self.target_lead,
         )
+        #: The target's control law, for imitation trials.
+        self.expert = VirtualTrainerPlayer(self.game.members[self.game.target].params, N)
         self.epsilon = config.epsilon_start
         self.trial = 0
         self.total_steps = 0
@@ -624,6 +639,7 @@ class DQNTrainer:
         n_updates = 0
         max_q = 0.0
         eps = self.epsilon
+        imitating = self.trial < cfg.imitation_trials
         k = 0
         while game.steps_left > 0:
             if rng.random() < eps:
@@ -642,7 +658,10 @@ class DQNTrainer:
             self.total_steps += 1
             if len(buf) >= max(cfg.learning_starts, cfg.batch_size):
                 b = buf.sample(cfg.batch_size, rng)
-                st = learner.update(b.obs, b.action, b.reward, b.next_obs, b.bootstrap)
+                if imitating:
+                    st = learner.regression_update(b.obs, expert_scores(self.expert, b.obs))
+                else:
+                    st = learner.update(b.obs, b.action, b.reward, b.next_obs, b.bootstrap)
                 if (
                     not (math.isfinite(st.loss) and math.isfinite(st.max_abs_q))
                     or st.max_abs_q > 1e4

@@ -256,6 +256,12 @@ class FastQLearner:
             derr = err * (2.0 / n)
         g = np.zeros_like(o)
         g[rows, action] = derr
+        self._backprop(g, hs)
+        max_q = float(np.abs(self.unscale(o)).max())
+        return UpdateStats(loss=value, max_abs_q=max_q)
+
+    def _backprop(self, g: F32, hs: list[F32]) -> None:
+        """Fill :attr:`grad` from the loss gradient ``g`` at the (scaled) outputs."""
         Ws = self.online.weights
         gW, gb = self.grad.weights, self.grad.biases
         for k in range(len(Ws) - 1, -1, -1):
@@ -264,8 +270,16 @@ class FastQLearner:
             if k > 0:
                 g = g @ Ws[k]
                 g *= 1.0 - hs[k] * hs[k]
-        max_q = float(np.abs(self.unscale(o)).max())
-        return UpdateStats(loss=value, max_abs_q=max_q)
+
+    def regression_update(self, obs: F32, y: F32) -> UpdateStats:
+        """One optimiser step of mean-squared regression of *every* output to ``y``
+        ``(batch, n_actions)`` in Q units (imitation, :mod:`cyberplayer.agents.imitation`)."""
+        o, hs = forward(self.online, self.scale_inputs(obs), keep=True)
+        err = o - ((y - self.out_offset) * self.out_gain + self.out_ymin)
+        self._backprop(err * (2.0 / err.size), hs)
+        self.apply_gradient()
+        return UpdateStats(loss=float((err * err).mean()),
+                           max_abs_q=float(np.abs(self.unscale(o)).max()))  # fmt: skip
 
     def apply_gradient(self) -> None:
         """One optimiser step with :attr:`grad` on the flat buffer."""

@@ -1,0 +1,33 @@
+"""Imitation of the target VT's control law: pre-training targets for the Q-network.
+
+In simulation the target's control law is known: at any state the CP visits, the VT's
+optimal acceleration (paper Eq. 4) given the CP's position and velocity, the mean state of
+its neighbours and its signature is what the target would do there
+(:class:`cyberplayer.agents.vt_player.VirtualTrainerPlayer`). Imitation trials
+(``DQNConfig.imitation_trials``) regress every output of the Q-network to a score that
+is highest for the action nearest that acceleration, on the states the CP itself visits
+(the replay buffer of its own play, so the learner sees the consequences of its own
+mistakes, as in DAgger). The network keeps the DQN's architecture and file format, and
+deep Q-learning can continue from it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..policy import ACTIONS
+from .vt_player import VirtualTrainerPlayer
+
+F32 = NDArray[np.float32]
+
+#: Scale of the scores: ``-((a - u*) / SCORE_SCALE)^2`` lies in [-1, 0] for |u*| <= 4.
+SCORE_SCALE = 8.0
+
+
+def expert_scores(expert: VirtualTrainerPlayer, obs: NDArray[np.floating]) -> F32:
+    """Per-action scores ``(batch, n_actions)``: highest for the action nearest the VT's
+    optimal acceleration at ``obs`` (clipped to the action range)."""
+    u = np.clip(expert.accelerations(obs), ACTIONS[0], ACTIONS[-1])
+    d = (ACTIONS[None, :] - u[:, None]) / SCORE_SCALE
+    return np.asarray(-(d * d), dtype=np.float32)

@@ -1,0 +1,120 @@
+"""The VT stand-in player, the imitation targets and the learner's regression update."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cyberplayer import engine, presets
+from cyberplayer.agents.dqn import DQNTrainer, preset
+from cyberplayer.agents.imitation import expert_scores
+from cyberplayer.agents.vt_player import VirtualTrainerPlayer
+from cyberplayer.constants import DT
+from cyberplayer.envs.mirror_game import VectorMirrorGame
+from cyberplayer.errors import CyberplayerError
+from cyberplayer.optimal_control import optimal_control_solve
+from cyberplayer.policy import ACTIONS
+
+VT4 = presets.group("validation")[-1].params
+
+
+def test_vt_player_reads_the_vt_reference_from_the_observation() -> None:
+    # CP at (0.1, 0.3); two real neighbours at (0.2, 0.5) and (-0.1, 0.1); one ghost.
+    x, v = np.array([0.1]), np.array([0.3])
+    y, vy = np.array([[0.2, -0.1, 9.0]]), np.array([[0.5, 0.1, 9.0]])
+    mask = np.array([[True, True, False]])
+    obs = engine.observe(x, v, y, vy, mask, np.array([0.7]))
+    u = VirtualTrainerPlayer(VT4).accelerations(obs)
+    # The VT's own step: reference = the neighbours' mean one step ahead.
+    r_v = 0.3
+    _, _, info = optimal_control_solve(0.1, 0.3, 0.05 + DT * r_v, r_v, 0.7, VT4)
+    assert u[0] == pytest.approx(-float(info.l2_0) / VT4.eta)
+
+
+def test_vt_player_without_neighbours_follows_itself() -> None:
+    x, v = np.array([0.0]), np.array([0.0])
+    obs = engine.observe(x, v, np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3), bool),
+                         np.array([0.0]))  # fmt: skip
+    assert VirtualTrainerPlayer(VT4).accelerations(obs)[0] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_vt_player_refuses_an_observation_without_signature() -> None:
+    with pytest.raises(CyberplayerError, match="expected 13"):
+        VirtualTrainerPlayer(VT4).accelerations(np.zeros((1, 12)))
+
+
+def test_expert_scores_peak_at_the_nearest_action() -> None:
+    game = VectorMirrorGame(4, mode="closed_loop", cp_signature="independent", duration_s=12)
+    obs, _ = game.reset(seed=3)
+    expert = VirtualTrainerPlayer(VT4)
+    rows = []
+    for _ in range(60):
+        obs, _ = game.step_accelerations(expert.accelerations(obs))
+        rows.append(obs)
+    o = np.concatenate(rows)
+    s = expert_scores(expert, o)
+    u = np.clip(expert.accelerations(o), -4, 4)
+    nearest = np.abs(u[:, None] - ACTIONS[None, :]).argmin(axis=1)
+    np.testing.assert_array_equal(s.argmax(axis=1), nearest)
+    assert (s <= 0).all() and (s >= -1).all()
+
+
+def _vt_states(n_trials: int, seed: int) -> np.ndarray:
+    game = VectorMirrorGame(n_trials, mode="closed_loop", cp_signature="independent",
+                            duration_s=15)  # fmt: skip
+    obs, _ = game.reset(seed=seed)
+    expert = VirtualTrainerPlayer(VT4)
+    out = []
+    while game.steps_left > 0:
+        obs, _ = game.step_accelerations(expert.accelerations(obs))
+        out.append(obs)
+    return np.concatenate(out)
+
+
+def test_regression_update_teaches_the_network_the_vt_law() -> None:
+    # Imitation targets on VT4's own closed-loop states: after training, the greedy action
+    # agrees with VT4's rounded law on most held-out states (untrained: about 1 in 9).
+    tr = DQNTrainer(preset("closed_loop", imitation_trials=1, max_trials=1), seed=5)
+    train, held = _vt_states(6, 1), _vt_states(4, 999)
+    y = expert_scores(tr.expert, train)
+    want = expert_scores(tr.expert, held).argmax(axis=1)
+    before = float(np.mean(tr.policy().act(held) == want))
+    rng = np.random.default_rng(0)
+    tr.learner.lr = 1e-3
+    for _ in range(10000):
+        b = rng.integers(0, len(train), 64)
+        st = tr.learner.regression_update(train[b].astype(np.float32), y[b])
+    after = float(np.mean(tr.policy().act(held) == want))
+    assert before < 0.35
+    assert after > 0.6, (before, after)
+    assert st.loss < 0.01
+
+
+def test_imitation_trials_update_by_regression_then_q_learning() -> None:
+    cfg = preset("closed_loop", imitation_trials=1, max_trials=2, min_trials=0,
+                 trial_s=6.0, learning_starts=64)  # fmt: skip
+    tr = DQNTrainer(cfg, seed=2)
+    calls = {"regression": 0, "td": 0}
+    reg, td = tr.learner.regression_update, tr.learner.update
+
+    def counting(name, fn):  # type: ignore[no-untyped-def]
+        def inner(*a):  # type: ignore[no-untyped-def]
+            calls[name] += 1
+            return fn(*a)
+
+        return inner
+
+    tr.learner.regression_update = counting("regression", reg)  # type: ignore[method-assign]
+    tr.learner.update = counting("td", td)  # type: ignore[method-assign]
+    tr.run_trial()
+    assert calls == {"regression": tr.total_steps - 64 + 1, "td": 0}
+    tr.run_trial()
+    assert calls["td"] == tr.logs[-1].steps
+
+
+def test_imitation_needs_the_signature_input_at_lead_zero() -> None:
+    with pytest.raises(CyberplayerError, match="imitation_trials need"):
+        DQNTrainer(preset("default", imitation_trials=5, anticipation="fixed", target_lead=0,
+                          signature_lead=3), seed=0)  # fmt: skip
+    with pytest.raises(CyberplayerError, match="imitation_trials must be"):
+        preset("closed_loop", imitation_trials=-1)
