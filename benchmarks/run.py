@@ -21,6 +21,7 @@ BENCHMARKS = [
     "bench_validate",
     "bench_signature_fit",
     "bench_live",
+    "bench_live_attack",
 ]
 
 

@@ -55,6 +55,9 @@ def add_serve_parser(subparsers: Any, parser_class: type[argparse.ArgumentParser
     p.add_argument("--room", default=None, help="room name in the URLs (default: random)")
     p.add_argument("--record", type=Path, default=None, metavar="DIR",
                    help="recording folder (new or empty)")  # fmt: skip
+    p.add_argument("--allow-origin", action="append", default=[], metavar="URL",
+                   help="also let pages of this origin (http://host:port) open the WebSockets; "
+                   "repeatable (default: only the server's own pages)")  # fmt: skip
     p.add_argument("--manual-start", action="store_true",
                    help="the experimenter starts the first trial (default: it starts when "
                    "every human seat is connected)")  # fmt: skip
@@ -63,6 +66,7 @@ def add_serve_parser(subparsers: Any, parser_class: type[argparse.ArgumentParser
 
 def config_from_args(args: argparse.Namespace) -> Any:
     from .game import LiveConfig
+    from .guard import check_origin_url
     from .record import check_record_dir
 
     try:
@@ -81,6 +85,7 @@ def config_from_args(args: argparse.Namespace) -> Any:
         duration_s=args.duration, countdown_s=args.countdown, seed=args.seed,
         model=args.model, record=args.record, host=args.host, port=args.port,
         room=args.room, auto_start=not args.manual_start,
+        allow_origins=tuple(check_origin_url(o) for o in args.allow_origin),
     )  # fmt: skip
     config.validate()
     if args.duration <= 0:
@@ -91,8 +96,7 @@ def config_from_args(args: argparse.Namespace) -> Any:
 def _cmd_serve(args: argparse.Namespace) -> int:
     import socket
 
-    import uvicorn
-
+    from .guard import LiveServer
     from .server import create_app, uvicorn_config
 
     config = config_from_args(args)
@@ -113,6 +117,6 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     if config.record is not None:
         print(f"recording to {config.record}")
     print("press Ctrl-C to stop", flush=True)
-    server = uvicorn.Server(uvicorn_config(app, config.host, config.port))
+    server = LiveServer(uvicorn_config(app, config.host, config.port))
     server.run(sockets=[sock])
     return 0

@@ -52,6 +52,15 @@ VELOCITY_SMOOTHING = 0.5
 MAX_HUMAN_SPEED = 2.0
 #: Virtual trainers given to VT seats, in turn (the validation group, target last).
 VT_ORDER: tuple[int, ...] = GROUPS["validation"]
+#: Most players in one room (humans + cyber players + virtual trainers).
+MAX_SEATS = 64
+#: Most memory a room may need for one trial (its estimate, :func:`room_bytes`), bytes.
+MAX_ROOM_BYTES = 2 * 2**30
+
+
+def room_bytes(players: int, samples: int) -> int:
+    """Estimated memory of a room's trial: signatures, history, summary copies (bytes)."""
+    return samples * (players * 8 * 8 + 128) + players * players * 64
 
 
 @dataclass(frozen=True)
@@ -81,6 +90,9 @@ class LiveConfig:
         Room name in the URLs; ``None`` draws a random one.
     auto_start : bool
         Start the first trial's countdown as soon as every human seat is connected.
+    allow_origins : tuple of str
+        Web origins (``http://host:port``) besides the server's own whose pages may open
+        its WebSockets (``serve --allow-origin``).
     """
 
     humans: int = 2
@@ -96,6 +108,7 @@ class LiveConfig:
     port: int = 8000
     room: str | None = None
     auto_start: bool = True
+    allow_origins: tuple[str, ...] = ()
 
     def validate(self) -> None:
         """Raise :class:`CyberplayerError` for an unusable configuration."""
@@ -103,17 +116,41 @@ class LiveConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise CyberplayerError(f"--{name} must be a whole number >= 0, got {value!r}")
-        if self.humans + self.cp + self.vt < 2:
+            if value > MAX_SEATS:
+                raise CyberplayerError(f"--{name} must be at most {MAX_SEATS}, got {value}")
+        players = self.humans + self.cp + self.vt
+        if players < 2:
             raise CyberplayerError("a group needs at least two players in all")
+        if players > MAX_SEATS:
+            raise CyberplayerError(f"a room has at most {MAX_SEATS} players in all, got {players}")
         if self.topology not in TOPOLOGIES or self.topology == "custom":
             options = ", ".join(t for t in TOPOLOGIES if t != "custom")
             raise CyberplayerError(f"unknown topology {self.topology!r}; choose one of {options}")
         if not (math.isfinite(self.duration_s) and self.duration_s > 0):
             raise CyberplayerError(f"--duration must be a positive number, got {self.duration_s}")
+        need = room_bytes(players, n_steps(self.duration_s))
+        if need > MAX_ROOM_BYTES:
+            raise CyberplayerError(
+                f"{players} players with trials of {self.duration_s:g} s would need about "
+                f"{need / 2**30:.1f} GiB of memory (at most {MAX_ROOM_BYTES // 2**30} GiB): "
+                "use shorter trials or fewer players"
+            )
         if not (math.isfinite(self.countdown_s) and self.countdown_s >= 0):
             raise CyberplayerError(f"countdown must be >= 0 s, got {self.countdown_s}")
         if not 0 <= self.port <= 65535:
             raise CyberplayerError(f"--port must be in 0..65535, got {self.port}")
+
+
+def _check_lead(policy: Policy) -> None:
+    try:
+        lead = policy.signature_lead
+    except (TypeError, ValueError, OverflowError):
+        lead = -1
+    if lead < 0 or lead > 20_000:
+        raise CyberplayerError(
+            f"the model's signature_lead ({policy.metadata.get('signature_lead')!r} in its "
+            "metadata) must be a whole number of samples in 0..20000"
+        )
 
 
 @dataclass(frozen=True)
@@ -173,7 +210,10 @@ def parse_position(payload: Any) -> tuple[float | None, bool]:
     x = payload["x"]
     if isinstance(x, bool) or not isinstance(x, int | float):
         return None, False
-    x = float(x)
+    try:
+        x = float(x)
+    except OverflowError:  # an integer of hundreds of digits
+        return None, False
     if not math.isfinite(x):
         return None, False
     clipped = min(max(x, X_MIN), X_MAX)
@@ -196,6 +236,8 @@ class LiveGame:
             raise CyberplayerError("cyber player seats need a policy")
         self.config = config
         self.policy = policy
+        if policy is not None:
+            _check_lead(policy)
         # The signature a signature-driven CP was trained to emulate (None: its seat's VT's).
         self._cp_source = (
             trained_target_signature(policy.metadata, config.model)

@@ -9,10 +9,11 @@ opens and rewritten after every trial; ``summary.json`` after every trial.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any
 
 import numpy as np
 
@@ -37,7 +38,15 @@ def _num(value: float) -> str:
 
 
 class Recorder:
-    """Append-only writer of one room's recording folder."""
+    """Append-only writer of one room's recording folder.
+
+    A failed write (a full disk, ``ENOSPC``; any ``OSError``) stops the recording without
+    raising: ``trajectories.csv`` is cut back to its last complete sample (every player's
+    row of that instant), so it stays readable; ``error`` tells what happened and later
+    samples are not written. ``meta.json`` and ``summary.json`` are still tried (small, they
+    may fit in the space the cut freed) and are replaced atomically, so a failed rewrite
+    leaves the previous version.
+    """
 
     def __init__(self, directory: str | os.PathLike[str]) -> None:
         self.dir = Path(directory)
@@ -47,12 +56,15 @@ class Recorder:
         except OSError as exc:
             raise CyberplayerError(f"cannot create {str(self.dir)!r}: {exc.strerror}") from None
         self.csv_path = self.dir / "trajectories.csv"
-        self._fh: TextIO | None = self.csv_path.open("w", encoding="utf-8", newline="\n")
-        self._fh.write(",".join(TRAJECTORY_COLUMNS) + "\n")
-        self._fh.flush()
+        self.error: str | None = None
+        self._fd: int | None = os.open(self.csv_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
+        self._size = 0  # bytes of complete samples in the file
         self._pending: list[str] = []
         self._every = max(1, round(FLUSH_EVERY_S / DT))
         self.rows = 0
+        self._write((",".join(TRAJECTORY_COLUMNS) + "\n").encode())
+        if self.error is not None:
+            raise CyberplayerError(f"cannot record to {str(self.dir)!r}: {self.error}")
 
     def sample(
         self,
@@ -64,6 +76,8 @@ class Recorder:
         sigma_v: np.ndarray,
     ) -> None:
         """Append sample ``k`` (time ``k * DT``) of every player."""
+        if self._fd is None:
+            return
         t = "%.2f" % (k * DT)
         for i, name in enumerate(names):
             self._pending.append(
@@ -73,29 +87,64 @@ class Recorder:
         if len(self._pending) >= self._every * len(names):
             self.flush()
 
+    def _write(self, data: bytes) -> None:
+        if self._fd is None:
+            return
+        view = memoryview(data)
+        try:
+            while view:
+                view = view[os.write(self._fd, view) :]
+        except OSError as exc:
+            self._fail(exc, self.csv_path)
+            return
+        self._size += len(data)
+
+    def _fail(self, exc: OSError, path: Path) -> None:
+        """Stop recording: cut the CSV back to its last complete sample and close it."""
+        if self.error is None:
+            self.error = f"{path.name}: {exc.strerror or exc}"
+        self._pending.clear()
+        if self._fd is not None:
+            fd, self._fd = self._fd, None
+            with contextlib.suppress(OSError):
+                os.ftruncate(fd, self._size)  # frees space, so it works on a full disk
+            with contextlib.suppress(OSError):
+                os.fsync(fd)
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
     def flush(self) -> None:
         """Hand the pending rows to the operating system."""
-        if self._fh is None:
-            return
         if self._pending:
-            self._fh.write("".join(self._pending))
+            data = "".join(self._pending).encode()
             self._pending.clear()
-        self._fh.flush()
+            self._write(data)
 
     def sync(self) -> None:
         """Flush and ``fsync`` (end of a trial)."""
         self.flush()
-        if self._fh is not None:
-            os.fsync(self._fh.fileno())
+        if self._fd is not None:
+            try:
+                os.fsync(self._fd)
+            except OSError as exc:
+                self._fail(exc, self.csv_path)
 
     def write_meta(self, meta: dict[str, Any]) -> None:
-        write_json(self.dir / "meta.json", meta)
+        self._write_json("meta.json", meta)
 
     def write_summary(self, summary: dict[str, Any]) -> None:
-        write_json(self.dir / "summary.json", summary)
+        self._write_json("summary.json", summary)
+
+    def _write_json(self, name: str, data: dict[str, Any]) -> None:
+        try:
+            write_json(self.dir / name, data)
+        except OSError as exc:
+            self._fail(exc, self.dir / name)
 
     def close(self) -> None:
-        if self._fh is not None:
+        if self._fd is not None:
             self.sync()
-            self._fh.close()
-            self._fh = None
+        if self._fd is not None:
+            fd, self._fd = self._fd, None
+            with contextlib.suppress(OSError):
+                os.close(fd)

@@ -17,12 +17,14 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import json
+import logging
 import math
 import secrets
 import time
 from collections import deque
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Mapping
 from importlib import resources
 from typing import Any
 
@@ -35,9 +37,23 @@ from starlette.websockets import WebSocket
 
 from .. import __version__
 from ..constants import DT, X_MAX, X_MIN
+from ..errors import CyberplayerError
 from ..files import provenance
 from ..policy import Policy
 from .game import LiveConfig, LiveGame, parse_position, trial_summary
+from .guard import (
+    ACCEPT_BATCH,
+    HANDSHAKE_TIMEOUT_S,
+    PING_INTERVAL_S,
+    ConnectionGuard,
+    GuardedH11Protocol,
+    GuardedWSProtocol,
+    LiveServer,
+    MessageRate,
+    host_allowed,
+    install_log_limits,
+    origin_allowed,
+)
 from .record import Recorder
 
 #: Largest client message, bytes; a bigger one closes that connection with code 1009.
@@ -50,6 +66,14 @@ DROP_RATE = 2 * MAX_RATE
 SEND_QUEUE = 16
 #: Window of the live group-synchronisation estimate on the experimenter page, s.
 SYNC_WINDOW_S = 10.0
+#: Messages an experimenter connection may send per second (more are answered with an
+#: error and dropped), and the rate that closes it (1008).
+EXPERIMENTER_RATE = 10
+EXPERIMENTER_DROP_RATE = 50
+#: Experimenter connections open at once; a new one closes the oldest.
+MAX_EXPERIMENTERS = 8
+#: Longest seat number in a URL (digits).
+MAX_SEAT_DIGITS = 4
 
 CLOSE_POLICY = 1008
 CLOSE_TOO_BIG = 1009
@@ -72,9 +96,15 @@ class Client:
     def __init__(self, ws: WebSocket) -> None:
         self.ws = ws
         self.queue: asyncio.Queue[str | None] = asyncio.Queue(maxsize=SEND_QUEUE)
-        self.window_start = 0.0
-        self.window_count = 0
+        self.rate = MessageRate()
         self.dropped_frames = 0
+        self.last_error = -math.inf
+
+    def error(self, reason: str, now: float) -> None:
+        """Tell the client what was wrong with its message (at most once a second)."""
+        if now - self.last_error >= 1.0:
+            self.last_error = now
+            self.push(json.dumps({"type": "error", "reason": reason}))
 
     def push(self, text: str | None) -> None:
         """Queue a frame; drop the oldest one if the client is not keeping up."""
@@ -106,7 +136,7 @@ class Room:
         self.tokens = {i: secrets.token_urlsafe(16) for i in self.game.humans}
         self.experimenter_token = secrets.token_urlsafe(16)
         self.players: dict[int, Client] = {}
-        self.experimenters: set[Client] = set()
+        self.experimenters: dict[Client, None] = {}  # oldest first
         self.phase = "waiting"  # waiting, countdown, running, ended
         self.countdown_end = 0.0
         self.started_trials = 0
@@ -118,11 +148,14 @@ class Room:
         self._summary_task: asyncio.Task[None] | None = None
         self._task: asyncio.Task[None] | None = None
         self.recorder = Recorder(config.record) if config.record is not None else None
+        self.recording_error: str | None = None  # set when the recording stopped
         self.game.warm_up()
         self.names = [s.name for s in self.game.seats]
         self.kinds = [s.kind for s in self.game.seats]
         if self.recorder is not None:
             self.recorder.write_meta(self.meta())
+            if self.recorder.error is not None:
+                raise CyberplayerError(f"cannot record to {config.record}: {self.recorder.error}")
 
     # --------------------------------------------------------------- URLs, auth
 
@@ -144,13 +177,53 @@ class Room:
 
     def check_seat(self, room: str, seat: str | None, token: str | None) -> int | None:
         """The seat index if ``room``, ``seat`` and ``token`` are right, else None."""
-        if room != self.id or seat is None or token is None or not seat.isdigit():
+        if room != self.id or seat is None or token is None:
             return None
+        if not (seat.isascii() and seat.isdigit() and len(seat) <= MAX_SEAT_DIGITS):
+            return None  # also '²' (a digit to str.isdigit) and 5,000-digit numbers
         k = int(seat)
         expected = self.tokens.get(k)
         if expected is None or not secrets.compare_digest(expected.encode(), token.encode()):
             return None
         return k
+
+    def check_web(self, headers: Any, scheme: str, websocket: bool) -> str | None:
+        """Why a request's ``Host`` (and a WebSocket's ``Origin``) is refused, or None."""
+        host = headers.get("host")
+        if not host_allowed(host, self.config.allow_origins):
+            return "host not allowed"
+        if websocket and not origin_allowed(
+            headers.get("origin"), host, scheme, self.config.allow_origins
+        ):
+            return "origin not allowed"
+        return None
+
+    def ws_precheck(self, scope: Mapping[str, Any]) -> str | None:
+        """Why a WebSocket upgrade to ``/ws/...`` would be refused by its handler, or None.
+
+        Run by the HTTP protocol before the handshake (:mod:`.guard`); the handlers check
+        again. None also for paths it does not know (routing answers those).
+        """
+        from urllib.parse import parse_qs
+
+        from starlette.datastructures import Headers
+
+        parts = str(scope.get("path", "")).split("/")
+        if len(parts) not in (3, 4) or parts[1] != "ws" or parts[3:] not in ([], ["experimenter"]):
+            return None
+        try:
+            query = parse_qs(bytes(scope.get("query_string", b"")).decode("latin-1"))
+        except ValueError:
+            return None
+        token = query.get("token", [None])[-1]
+        reason = self.check_web(Headers(raw=list(scope.get("headers", []))), "ws", True)
+        if reason is not None:
+            return reason
+        if len(parts) == 4:
+            ok = self.check_experimenter(parts[2], token)
+            return None if ok else "unknown room or wrong token"
+        seat = self.check_seat(parts[2], query.get("seat", [None])[-1], token)
+        return None if seat is not None else "unknown room or seat, or wrong token"
 
     def check_experimenter(self, room: str, token: str | None) -> bool:
         return (
@@ -224,20 +297,23 @@ class Room:
             try:
                 self.tick(now)
             except Exception:  # pragma: no cover - keep the room alive, log the cause
-                import logging
-
                 logging.getLogger("cyberplayer.live").exception("tick failed")
 
-    def request_start(self) -> bool:
-        """Begin the countdown of the next trial (from waiting or after a trial)."""
+    def request_start(self) -> str | None:
+        """Begin the countdown of the next trial (from waiting or after a trial).
+
+        Returns None when it began, else why not.
+        """
+        if self.recording_error is not None:
+            return f"recording stopped ({self.recording_error}): no more trials"
         if self.phase not in ("waiting", "ended") or self._summary_task is not None:
-            return False
+            return f"a trial can start only after the last one ended (now: {self.phase})"
         if self.started_trials > 0:
             self.game.new_trial()
         self.started_trials += 1
         self.phase = "countdown"
         self.countdown_end = asyncio.get_running_loop().time() + self.config.countdown_s
-        return True
+        return None
 
     def tick(self, now: float) -> None:
         g = self.game
@@ -261,7 +337,7 @@ class Room:
             self._record()
             if g.k % round(1 / DT) == 0:
                 self._live_sync()
-            if g.done:
+            if g.done or self.recording_error is not None:
                 self._end_trial()
         elif self.phase == "ended":
             g.hold()
@@ -271,6 +347,25 @@ class Room:
         if self.recorder is not None:
             g = self.game
             self.recorder.sample(g.trial, g.k, self.names, g.x, g.v, g.sample_sigma())
+            self._check_recorder()
+
+    def _check_recorder(self) -> None:
+        """After a failed write: tell the experimenters (once); the trial then ends."""
+        if self.recorder is None or self.recorder.error is None or self.recording_error:
+            return
+        self.recording_error = self.recorder.error
+        g = self.game
+        where = f"trial {g.trial}, t = {g.k * DT:.2f} s"
+        if self.phase != "running":
+            where = "between trials"
+        logging.getLogger("cyberplayer.live").error(
+            "recording stopped at %s: %s", where, self.recording_error
+        )
+        msg = json.dumps({"type": "error", "recording": False, "reason":
+                          f"recording stopped at {where}: {self.recording_error}; the "
+                          "samples before are kept in trajectories.csv"})  # fmt: skip
+        for c in list(self.experimenters):
+            c.push(msg)
 
     def _live_sync(self) -> None:
         if self._sync_busy or not self.experimenters:
@@ -310,6 +405,7 @@ class Room:
         x = np.array(self.history).T  # (players, samples)
         graph = g.graph.copy()
         trial = g.trial
+        stopped = self.recording_error
         if self.recorder is not None:
             self.recorder.sync()
 
@@ -319,12 +415,15 @@ class Room:
             except Exception as exc:  # pragma: no cover - metrics must not kill the room
                 summary = {"error": str(exc), "players": []}
             summary["trial"] = trial
+            if stopped is not None:
+                summary.setdefault("notes", []).append(f"ended early, recording stopped: {stopped}")
             summary["graph"] = graph.astype(int).tolist()
             summary["input"] = {str(k): v.as_dict() for k, v in g.stats.items()}
             self.summaries.append(summary)
             if self.recorder is not None:
                 self.recorder.write_summary({"trials": self.summaries, "names": self.names})
                 self.recorder.write_meta(self.meta())
+                self._check_recorder()
             for seat, client in list(self.players.items()):
                 own = next((p for p in summary.get("players", []) if p["seat"] == seat), None)
                 client.push(json.dumps({"type": "end", "summary": {
@@ -413,16 +512,53 @@ async def _close(ws: WebSocket, code: int, reason: str) -> None:
 # ------------------------------------------------------------------ handlers
 
 
-async def _player_ws(ws: WebSocket) -> None:
+async def _admit(ws: WebSocket, authorised: bool, refusal: str) -> bool:
+    """Accept ``ws``; close it (1008, with the reason) unless its Host, Origin and token
+    are right. An accepted one is trusted by the connection guard (no deadline)."""
     room: Room = ws.app.state.room
     await ws.accept()
+    reason = room.check_web(ws.headers, ws.url.scheme, websocket=True)
+    if reason is None and not authorised:
+        reason = refusal
+    if reason is not None:
+        await _close(ws, CLOSE_POLICY, reason)
+        return False
+    ws.app.state.guard.trust(ws.client)
+    return True
+
+
+def _decode(message: Mapping[str, Any]) -> tuple[Any, str | None]:
+    """The JSON value of a text or bytes message, or (None, why it is not one)."""
+    data = message.get("text")
+    try:
+        payload = json.loads(data if data is not None else (message.get("bytes") or b""),
+                             parse_constant=_no_constant)  # fmt: skip
+    except RecursionError:
+        return None, "message nested too deeply"
+    except (ValueError, UnicodeDecodeError):  # also ints of over 4,300 digits
+        return None, "not a JSON message"
+    return payload, None
+
+
+def _no_constant(name: str) -> None:
+    raise ValueError(f"{name} is not a number")
+
+
+def _size(message: Mapping[str, Any]) -> int:
+    data = message.get("text")
+    if data is None:
+        return len(message.get("bytes") or b"")
+    return len(data.encode()) if len(data) * 4 > MAX_MESSAGE_BYTES else len(data)
+
+
+async def _player_ws(ws: WebSocket) -> None:
+    room: Room = ws.app.state.room
     seat = room.check_seat(ws.path_params["room"], ws.query_params.get("seat"),
                            ws.query_params.get("token"))  # fmt: skip
-    if seat is None:
-        await _close(ws, CLOSE_POLICY, "unknown room or seat, or wrong token")
+    if not await _admit(ws, seat is not None, "unknown room or seat, or wrong token"):
         return
+    assert seat is not None
     client = Client(ws)
-    stats = room.game.stats[seat]
     g = room.game
     room.attach(seat, client)
     client.push(json.dumps({
@@ -431,48 +567,8 @@ async def _player_ws(ws: WebSocket) -> None:
         "duration": g.n_samples * DT, "track": [X_MIN, X_MAX], "x": float(g.x[seat]),
     }))  # fmt: skip
     sender = asyncio.get_running_loop().create_task(client.sender())
-    loop = asyncio.get_running_loop()
     try:
-        while True:
-            message = await ws.receive()
-            if message["type"] == "websocket.disconnect":
-                if message.get("code") == CLOSE_TOO_BIG:
-                    stats.oversized += 1
-                break
-            data = message.get("text")
-            if data is None:
-                raw = message.get("bytes") or b""
-                size = len(raw)
-            else:
-                size = len(data.encode()) if len(data) * 4 > MAX_MESSAGE_BYTES else len(data)
-            stats.messages += 1
-            if size > MAX_MESSAGE_BYTES:
-                stats.oversized += 1
-                await _close(ws, CLOSE_TOO_BIG, "message over 1 KiB")
-                break
-            now = loop.time()
-            if now - client.window_start >= 1.0:
-                client.window_start, client.window_count = now, 0
-            client.window_count += 1
-            if client.window_count > MAX_RATE:
-                stats.throttled += 1
-                if client.window_count > DROP_RATE:
-                    await _close(ws, CLOSE_POLICY, "too many messages")
-                    break
-                continue
-            try:
-                payload = json.loads(data if data is not None else raw)
-            except (ValueError, UnicodeDecodeError):
-                stats.malformed += 1
-                continue
-            x, clipped = parse_position(payload)
-            if x is None:
-                stats.malformed += 1
-                continue
-            if clipped:
-                stats.clipped += 1
-            if room.players.get(seat) is client:
-                g.set_input(seat, x)
+        await _player_messages(room, seat, client)
     finally:
         room.detach(seat, client)
         client.push(None)
@@ -481,44 +577,95 @@ async def _player_ws(ws: WebSocket) -> None:
             await sender
 
 
+async def _player_messages(room: Room, seat: int, client: Client) -> None:
+    """A seat's messages until its connection ends (contract in the README)."""
+    ws, stats, loop = client.ws, room.game.stats[seat], asyncio.get_running_loop()
+    while True:
+        message = await ws.receive()
+        if message["type"] == "websocket.disconnect":
+            if message.get("code") == CLOSE_TOO_BIG:
+                stats.oversized += 1
+            return
+        stats.messages += 1
+        if _size(message) > MAX_MESSAGE_BYTES:
+            stats.oversized += 1
+            await _close(ws, CLOSE_TOO_BIG, "message over 1 KiB")
+            return
+        now = loop.time()
+        count = client.rate.hit(now)
+        if count > MAX_RATE:
+            stats.throttled += 1
+            if count > DROP_RATE:
+                await _close(ws, CLOSE_POLICY, "too many messages")
+                return
+            continue
+        payload, why = _decode(message)
+        x, clipped = (None, False) if why is not None else parse_position(payload)
+        if x is None:  # ignored and counted (the contract: no reply, the seat plays on)
+            stats.malformed += 1
+            continue
+        if clipped:
+            stats.clipped += 1
+        if room.players.get(seat) is client:
+            room.game.set_input(seat, x)
+
+
 async def _experimenter_ws(ws: WebSocket) -> None:
     room: Room = ws.app.state.room
-    await ws.accept()
-    if not room.check_experimenter(ws.path_params["room"], ws.query_params.get("token")):
-        await _close(ws, CLOSE_POLICY, "unknown room or wrong token")
+    ok = room.check_experimenter(ws.path_params["room"], ws.query_params.get("token"))
+    if not await _admit(ws, ok, "unknown room or wrong token"):
         return
     client = Client(ws)
-    room.experimenters.add(client)
+    while len(room.experimenters) >= MAX_EXPERIMENTERS:
+        oldest = next(iter(room.experimenters))
+        room.experimenters.pop(oldest)
+        oldest.push(None)
+        asyncio.get_running_loop().create_task(_close(oldest.ws, CLOSE_REPLACED, "replaced"))
+    room.experimenters[client] = None
     client.push(json.dumps({
         "type": "welcome", "names": room.names, "kinds": room.kinds,
         "graph": room.game.graph.astype(int).tolist(), "summaries": room.summaries,
         "sync": room.sync_t[-300:], "join_urls": room.join_urls(),
+        "recording_error": room.recording_error,
     }))  # fmt: skip
     sender = asyncio.get_running_loop().create_task(client.sender())
     try:
-        while True:
-            message = await ws.receive()
-            if message["type"] == "websocket.disconnect":
-                break
-            text = message.get("text") or ""
-            if len(text) > MAX_MESSAGE_BYTES:
-                await _close(ws, CLOSE_TOO_BIG, "message over 1 KiB")
-                break
-            try:
-                payload = json.loads(text)
-            except ValueError:
-                continue
-            if isinstance(payload, dict) and payload.get("type") == "start":
-                ok = room.request_start()
-                client.push(json.dumps({"type": "start", "ok": ok, "trial": room.game.trial}))
+        await _experimenter_messages(room, client)
     finally:
-        room.experimenters.discard(client)
+        room.experimenters.pop(client, None)
         client.push(None)
         sender.cancel()
         with contextlib.suppress(BaseException):
             await sender
 
 
+async def _experimenter_messages(room: Room, client: Client) -> None:
+    ws, loop = client.ws, asyncio.get_running_loop()
+    while True:
+        message = await ws.receive()
+        if message["type"] == "websocket.disconnect":
+            return
+        if _size(message) > MAX_MESSAGE_BYTES:
+            await _close(ws, CLOSE_TOO_BIG, "message over 1 KiB")
+            return
+        now = loop.time()
+        count = client.rate.hit(now)
+        if count > EXPERIMENTER_RATE:
+            if count > EXPERIMENTER_DROP_RATE:
+                await _close(ws, CLOSE_POLICY, "too many messages")
+                return
+            client.error(f"over {EXPERIMENTER_RATE} messages/s: dropped", now)
+            continue
+        payload, why = _decode(message)
+        if not (isinstance(payload, dict) and payload.get("type") == "start"):
+            client.error(why or 'expected {"type": "start"}', now)
+            continue
+        refused = room.request_start()
+        reply = {"type": "start", "ok": refused is None, "trial": room.game.trial}
+        client.push(json.dumps(reply if refused is None else {**reply, "reason": refused}))
+
+
+@functools.cache
 def _page(name: str) -> str:
     return resources.files("cyberplayer.live").joinpath("static", name).read_text("utf-8")
 
@@ -530,28 +677,44 @@ _HEADERS = {
 }
 
 
-async def _play_page(request: Request) -> Response:
+def _refused(request: Request) -> Response | None:
+    """A 400 response for a request to a ``Host`` not of this server, else None."""
+    reason = request.app.state.room.check_web(request.headers, request.url.scheme, False)
+    return None if reason is None else PlainTextResponse(reason, status_code=400)
+
+
+async def _room_page(request: Request, name: str) -> Response:
     room: Room = request.app.state.room
+    refused = _refused(request)
+    if refused is not None:
+        return refused
     if request.path_params["room"] != room.id:
         return PlainTextResponse("unknown room", status_code=404)
-    return HTMLResponse(_page("play.html"), headers=_HEADERS)
+    return HTMLResponse(_page(name), headers=_HEADERS)
+
+
+async def _play_page(request: Request) -> Response:
+    return await _room_page(request, "play.html")
 
 
 async def _experimenter_page(request: Request) -> Response:
-    room: Room = request.app.state.room
-    if request.path_params["room"] != room.id:
-        return PlainTextResponse("unknown room", status_code=404)
-    return HTMLResponse(_page("experimenter.html"), headers=_HEADERS)
+    return await _room_page(request, "experimenter.html")
 
 
 async def _stats(request: Request) -> Response:
     room: Room = request.app.state.room
+    refused = _refused(request)
+    if refused is not None:
+        return refused
     if not room.check_experimenter(request.path_params["room"], request.query_params.get("token")):
         return PlainTextResponse("forbidden", status_code=403)
     return JSONResponse(room.stats())
 
 
 async def _index(request: Request) -> Response:
+    refused = _refused(request)
+    if refused is not None:
+        return refused
     return PlainTextResponse("cyberplayer live server: open the join URL printed by `serve`\n")
 
 
@@ -585,17 +748,28 @@ def create_app(config: LiveConfig, *, policy: Policy | None = None) -> Starlette
         lifespan=lifespan,
     )
     app.state.room = room
+    app.state.guard = ConnectionGuard()
+    app.state.ws_precheck = room.ws_precheck
     return app
 
 
 def uvicorn_config(app: Starlette, host: str, port: int, **kwargs: Any) -> Any:
-    """The uvicorn settings the live server needs (small frames, no compression)."""
+    """The uvicorn settings the live server needs.
+
+    Small frames, no compression; the guarded protocols (deadlines and caps of
+    :mod:`cyberplayer.live.guard`), a few accepts per event-loop turn, pings every
+    :data:`~cyberplayer.live.guard.PING_INTERVAL_S`; client addresses from the TCP peer,
+    never from ``X-Forwarded-For`` (which anyone may send).
+    """
     import uvicorn
 
+    install_log_limits()
     return uvicorn.Config(
         app, host=host, port=port, ws_max_size=4 * MAX_MESSAGE_BYTES,
         ws_per_message_deflate=False, log_level=kwargs.pop("log_level", "warning"),
-        lifespan="on", **kwargs,
+        lifespan="on", http=GuardedH11Protocol, ws=GuardedWSProtocol, backlog=ACCEPT_BATCH,
+        ws_ping_interval=PING_INTERVAL_S, ws_ping_timeout=PING_INTERVAL_S,
+        timeout_keep_alive=int(HANDSHAKE_TIMEOUT_S), proxy_headers=False, **kwargs,
     )  # fmt: skip
 
 
@@ -611,8 +785,6 @@ class ServerThread:
         import socket
         import threading
 
-        import uvicorn
-
         self.app = app
         self.sock = socket.socket(socket.AF_INET)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -621,7 +793,7 @@ class ServerThread:
         self.host = host
         self.url = f"http://{host}:{self.port}"
         app.state.room.port = self.port
-        self.server = uvicorn.Server(uvicorn_config(app, host, self.port))
+        self.server = LiveServer(uvicorn_config(app, host, self.port))
         self.thread = threading.Thread(
             target=self.server.run, kwargs={"sockets": [self.sock]}, daemon=True
         )
