@@ -97,3 +97,38 @@ def test_two_browsers_play_a_game(tmp_path: Path) -> None:
     stats = json.loads((rec / "summary.json").read_text())["trials"][0]["input"]
     assert stats["0"]["messages"] > 10 and stats["1"]["messages"] > 10
     assert stats["0"]["disconnects"] == 0 and stats["1"]["disconnects"] == 0
+
+
+def test_the_experimenter_page_shows_a_full_disk(tmp_path: Path, monkeypatch) -> None:
+    sync_api = pytest.importorskip("playwright.sync_api")
+    if not CHROMIUM.is_file():
+        pytest.skip("/usr/bin/chromium not installed")
+    import errno
+    import os
+
+    from cyberplayer.live.game import LiveConfig
+    from cyberplayer.live.record import Recorder
+    from cyberplayer.live.server import ServerThread, create_app
+
+    calls = {"n": 0}
+
+    def write(fd: int, data: object) -> int:  # ENOSPC from the fourth write on (simulated)
+        calls["n"] += 1
+        if calls["n"] >= 4:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return os.write(fd, data)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(Recorder, "_write_some", staticmethod(write))
+    config = LiveConfig(humans=0, cp=0, vt=2, duration_s=30.0, countdown_s=0.5,
+                        record=tmp_path / "rec")  # fmt: skip
+    with ServerThread(create_app(config)) as srv, sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+        try:
+            page = browser.new_page()
+            page.goto(srv.app.state.room.experimenter_url())
+            alert = page.locator("#alert")
+            alert.wait_for(state="visible", timeout=15_000)
+            assert "recording stopped" in alert.inner_text()
+            assert "No space left on device" in alert.inner_text()
+        finally:
+            browser.close()

@@ -261,11 +261,8 @@ def read_trajectories(path: str | Path) -> dict[str, Any]:
         )
     except (ValueError, IndexError) as exc:
         raise CyberplayerError(f"{path}: malformed row ({exc})") from None
-    n_trials, n_agents = trial.max() + 1, agent.max() + 1
-    n_samples = len(rows) // (n_trials * n_agents)
-    if n_samples * n_trials * n_agents != len(rows):
-        raise CyberplayerError(f"{path}: rows do not form complete trials")
-    shape = (n_trials, n_samples, n_agents)
+    shape = _trial_shape(path, trial, agent, t)
+    n_agents = shape[2]
     names = (
         [rows[i][col["name"]] for i in range(n_agents)]
         if "name" in col
@@ -278,3 +275,37 @@ def read_trajectories(path: str | Path) -> dict[str, Any]:
         "sigma_v": sv.reshape(shape).transpose(0, 2, 1),
         "names": names,
     }
+
+
+def _trial_shape(
+    path: Path, trial: NDArray[np.int_], agent: NDArray[np.int_], t: NDArray[np.float64]
+) -> tuple[int, int, int]:
+    """``(trials, samples, agents)`` of the rows, or CyberplayerError if they are not every
+    agent's row of every sample of every trial, in that order, with one time base."""
+    if trial.min() < 0 or agent.min() < 0:
+        raise CyberplayerError(f"{path}: negative trial or agent number")
+    n_trials, n_agents = int(trial.max()) + 1, int(agent.max()) + 1
+    rows = np.bincount(trial, minlength=n_trials)
+    if np.any(rows % n_agents) or np.any(rows == 0):
+        bad = int(np.flatnonzero((rows % n_agents) | (rows == 0))[0])
+        raise CyberplayerError(
+            f"{path}: trial {bad} has {rows[bad]} rows, not whole samples of {n_agents} agents "
+            "(the file was cut short, e.g. a recording that stopped, or rows are missing)"
+        )
+    samples = rows // n_agents
+    if np.any(samples != samples[0]):
+        bad = int(np.flatnonzero(samples != samples[0])[0])
+        raise CyberplayerError(
+            f"{path}: trial {bad} has {samples[bad]} samples but trial 0 has {samples[0]} "
+            "(the file was cut short, e.g. a recording that stopped mid-trial); keep only "
+            "trials of equal length to read it"
+        )
+    shape = (n_trials, int(samples[0]), n_agents)
+    want_trial = np.repeat(np.arange(n_trials), shape[1] * n_agents)
+    want_agent = np.tile(np.arange(n_agents), n_trials * shape[1])
+    if not (np.array_equal(trial, want_trial) and np.array_equal(agent, want_agent)):
+        raise CyberplayerError(f"{path}: rows are not in (trial, t, agent) order")
+    tt = t.reshape(shape)
+    if not np.allclose(tt, tt[:1, :, :1], rtol=0, atol=1e-6):
+        raise CyberplayerError(f"{path}: the agents or trials do not share one time base")
+    return shape

@@ -16,6 +16,8 @@
 * :class:`RateLimitFilter`: at most :data:`LOG_BURST` identical log records per
   :data:`LOG_WINDOW_S` (no flood of identical tracebacks), then one count of the rest.
 * :func:`host_allowed`, :func:`origin_allowed`: the ``Host`` and ``Origin`` checks.
+* :func:`uvicorn_config`, :class:`ServerThread`: uvicorn set up with all of the above (the
+  ``serve`` command, tests, benchmarks).
 """
 
 from __future__ import annotations
@@ -24,16 +26,19 @@ import asyncio
 import base64
 import hashlib
 import ipaddress
+import json
 import logging
 import resource
 import socket
 import struct
 import time
 from collections import OrderedDict
+from collections.abc import Mapping
 from typing import Any
 from urllib.parse import urlsplit
 
 import uvicorn
+from starlette.applications import Starlette
 from uvicorn.protocols.http.h11_impl import H11Protocol
 from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
 
@@ -55,6 +60,9 @@ PING_INTERVAL_S = 5.0
 #: Identical log records let through per window, and the window, s.
 LOG_BURST = 5
 LOG_WINDOW_S = 10.0
+
+#: Largest client message, bytes; a bigger one closes that connection with code 1009.
+MAX_MESSAGE_BYTES = 1024
 
 _LOGGERS = ("asyncio", "uvicorn.error", "cyberplayer.live")
 
@@ -342,3 +350,93 @@ def origin_allowed(
         if origin == f"{page}://{host.strip().lower()}":
             return True
     return origin in allow_origins
+
+
+# ------------------------------------------------------------------ messages
+
+
+def decode_message(message: Mapping[str, Any]) -> tuple[Any, str | None]:
+    """The JSON value of a text or bytes message, or (None, why it is not one)."""
+    data = message.get("text")
+    try:
+        payload = json.loads(data if data is not None else (message.get("bytes") or b""),
+                             parse_constant=_no_constant)  # fmt: skip
+    except RecursionError:
+        return None, "message nested too deeply"
+    except (ValueError, UnicodeDecodeError):  # also ints of over 4,300 digits
+        return None, "not a JSON message"
+    return payload, None
+
+
+def _no_constant(name: str) -> None:
+    raise ValueError(f"{name} is not a number")
+
+
+def message_size(message: Mapping[str, Any]) -> int:
+    data = message.get("text")
+    if data is None:
+        return len(message.get("bytes") or b"")
+    return len(data.encode()) if len(data) * 4 > MAX_MESSAGE_BYTES else len(data)
+
+
+# ------------------------------------------------------------------ serving
+
+
+def uvicorn_config(app: Starlette, host: str, port: int, **kwargs: Any) -> Any:
+    """The uvicorn settings the live server needs.
+
+    Small frames, no compression; the guarded protocols (deadlines and caps of
+    :mod:`cyberplayer.live.guard`), a few accepts per event-loop turn, pings every
+    :data:`~cyberplayer.live.guard.PING_INTERVAL_S`; client addresses from the TCP peer,
+    never from ``X-Forwarded-For`` (which anyone may send).
+    """
+    import uvicorn
+
+    install_log_limits()
+    return uvicorn.Config(
+        app, host=host, port=port, ws_max_size=4 * MAX_MESSAGE_BYTES,
+        ws_per_message_deflate=False, log_level=kwargs.pop("log_level", "warning"),
+        lifespan="on", http=GuardedH11Protocol, ws=GuardedWSProtocol, backlog=ACCEPT_BATCH,
+        ws_ping_interval=PING_INTERVAL_S, ws_ping_timeout=PING_INTERVAL_S,
+        timeout_keep_alive=int(HANDSHAKE_TIMEOUT_S), proxy_headers=False, **kwargs,
+    )  # fmt: skip
+
+
+class ServerThread:
+    """Run a live app on uvicorn in a background thread (tests, benchmarks).
+
+    Binds ``host`` on a free port; use as a context manager. ``url`` is the base URL.
+
+    >>> # with ServerThread(create_app(config)) as srv: print(srv.url)
+    """
+
+    def __init__(self, app: Starlette, host: str = "127.0.0.1", port: int = 0) -> None:
+        import socket
+        import threading
+
+        self.app = app
+        self.sock = socket.socket(socket.AF_INET)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.sock.bind((host, port))
+        self.port = int(self.sock.getsockname()[1])
+        self.host = host
+        self.url = f"http://{host}:{self.port}"
+        app.state.room.port = self.port
+        self.server = LiveServer(uvicorn_config(app, host, self.port))
+        self.thread = threading.Thread(
+            target=self.server.run, kwargs={"sockets": [self.sock]}, daemon=True
+        )
+
+    def __enter__(self) -> ServerThread:
+        self.thread.start()
+        deadline = time.monotonic() + 20
+        while not self.server.started:
+            if time.monotonic() > deadline or not self.thread.is_alive():
+                raise RuntimeError("the live server did not start")
+            time.sleep(0.01)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.server.should_exit = True
+        self.thread.join(timeout=10)
+        self.sock.close()

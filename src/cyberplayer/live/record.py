@@ -48,6 +48,8 @@ class Recorder:
     leaves the previous version.
     """
 
+    _write_some = staticmethod(os.write)  # the one call that writes the CSV's bytes
+
     def __init__(self, directory: str | os.PathLike[str]) -> None:
         self.dir = Path(directory)
         check_record_dir(self.dir)
@@ -93,7 +95,7 @@ class Recorder:
         view = memoryview(data)
         try:
             while view:
-                view = view[os.write(self._fd, view) :]
+                view = view[self._write_some(self._fd, view) :]
         except OSError as exc:
             self._fail(exc, self.csv_path)
             return

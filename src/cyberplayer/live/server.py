@@ -22,7 +22,6 @@ import json
 import logging
 import math
 import secrets
-import time
 from collections import deque
 from collections.abc import AsyncIterator, Mapping
 from importlib import resources
@@ -41,23 +40,19 @@ from ..errors import CyberplayerError
 from ..files import provenance
 from ..policy import Policy
 from .game import LiveConfig, LiveGame, parse_position, trial_summary
+from .guard import MAX_MESSAGE_BYTES as MAX_MESSAGE_BYTES
 from .guard import (
-    ACCEPT_BATCH,
-    HANDSHAKE_TIMEOUT_S,
-    PING_INTERVAL_S,
     ConnectionGuard,
-    GuardedH11Protocol,
-    GuardedWSProtocol,
-    LiveServer,
     MessageRate,
+    decode_message,
     host_allowed,
-    install_log_limits,
+    message_size,
     origin_allowed,
 )
+from .guard import ServerThread as ServerThread
+from .guard import uvicorn_config as uvicorn_config
 from .record import Recorder
 
-#: Largest client message, bytes; a bigger one closes that connection with code 1009.
-MAX_MESSAGE_BYTES = 1024
 #: Messages a client may send per second; more are dropped (counted as throttled) ...
 MAX_RATE = 200
 #: ... and a client sending more than this many in one second is disconnected (1008).
@@ -527,30 +522,6 @@ async def _admit(ws: WebSocket, authorised: bool, refusal: str) -> bool:
     return True
 
 
-def _decode(message: Mapping[str, Any]) -> tuple[Any, str | None]:
-    """The JSON value of a text or bytes message, or (None, why it is not one)."""
-    data = message.get("text")
-    try:
-        payload = json.loads(data if data is not None else (message.get("bytes") or b""),
-                             parse_constant=_no_constant)  # fmt: skip
-    except RecursionError:
-        return None, "message nested too deeply"
-    except (ValueError, UnicodeDecodeError):  # also ints of over 4,300 digits
-        return None, "not a JSON message"
-    return payload, None
-
-
-def _no_constant(name: str) -> None:
-    raise ValueError(f"{name} is not a number")
-
-
-def _size(message: Mapping[str, Any]) -> int:
-    data = message.get("text")
-    if data is None:
-        return len(message.get("bytes") or b"")
-    return len(data.encode()) if len(data) * 4 > MAX_MESSAGE_BYTES else len(data)
-
-
 async def _player_ws(ws: WebSocket) -> None:
     room: Room = ws.app.state.room
     seat = room.check_seat(ws.path_params["room"], ws.query_params.get("seat"),
@@ -587,7 +558,7 @@ async def _player_messages(room: Room, seat: int, client: Client) -> None:
                 stats.oversized += 1
             return
         stats.messages += 1
-        if _size(message) > MAX_MESSAGE_BYTES:
+        if message_size(message) > MAX_MESSAGE_BYTES:
             stats.oversized += 1
             await _close(ws, CLOSE_TOO_BIG, "message over 1 KiB")
             return
@@ -599,7 +570,7 @@ async def _player_messages(room: Room, seat: int, client: Client) -> None:
                 await _close(ws, CLOSE_POLICY, "too many messages")
                 return
             continue
-        payload, why = _decode(message)
+        payload, why = decode_message(message)
         x, clipped = (None, False) if why is not None else parse_position(payload)
         if x is None:  # ignored and counted (the contract: no reply, the seat plays on)
             stats.malformed += 1
@@ -645,7 +616,7 @@ async def _experimenter_messages(room: Room, client: Client) -> None:
         message = await ws.receive()
         if message["type"] == "websocket.disconnect":
             return
-        if _size(message) > MAX_MESSAGE_BYTES:
+        if message_size(message) > MAX_MESSAGE_BYTES:
             await _close(ws, CLOSE_TOO_BIG, "message over 1 KiB")
             return
         now = loop.time()
@@ -656,7 +627,7 @@ async def _experimenter_messages(room: Room, client: Client) -> None:
                 return
             client.error(f"over {EXPERIMENTER_RATE} messages/s: dropped", now)
             continue
-        payload, why = _decode(message)
+        payload, why = decode_message(message)
         if not (isinstance(payload, dict) and payload.get("type") == "start"):
             client.error(why or 'expected {"type": "start"}', now)
             continue
@@ -751,63 +722,3 @@ def create_app(config: LiveConfig, *, policy: Policy | None = None) -> Starlette
     app.state.guard = ConnectionGuard()
     app.state.ws_precheck = room.ws_precheck
     return app
-
-
-def uvicorn_config(app: Starlette, host: str, port: int, **kwargs: Any) -> Any:
-    """The uvicorn settings the live server needs.
-
-    Small frames, no compression; the guarded protocols (deadlines and caps of
-    :mod:`cyberplayer.live.guard`), a few accepts per event-loop turn, pings every
-    :data:`~cyberplayer.live.guard.PING_INTERVAL_S`; client addresses from the TCP peer,
-    never from ``X-Forwarded-For`` (which anyone may send).
-    """
-    import uvicorn
-
-    install_log_limits()
-    return uvicorn.Config(
-        app, host=host, port=port, ws_max_size=4 * MAX_MESSAGE_BYTES,
-        ws_per_message_deflate=False, log_level=kwargs.pop("log_level", "warning"),
-        lifespan="on", http=GuardedH11Protocol, ws=GuardedWSProtocol, backlog=ACCEPT_BATCH,
-        ws_ping_interval=PING_INTERVAL_S, ws_ping_timeout=PING_INTERVAL_S,
-        timeout_keep_alive=int(HANDSHAKE_TIMEOUT_S), proxy_headers=False, **kwargs,
-    )  # fmt: skip
-
-
-class ServerThread:
-    """Run a live app on uvicorn in a background thread (tests, benchmarks).
-
-    Binds ``host`` on a free port; use as a context manager. ``url`` is the base URL.
-
-    >>> # with ServerThread(create_app(config)) as srv: print(srv.url)
-    """
-
-    def __init__(self, app: Starlette, host: str = "127.0.0.1", port: int = 0) -> None:
-        import socket
-        import threading
-
-        self.app = app
-        self.sock = socket.socket(socket.AF_INET)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self.sock.bind((host, port))
-        self.port = int(self.sock.getsockname()[1])
-        self.host = host
-        self.url = f"http://{host}:{self.port}"
-        app.state.room.port = self.port
-        self.server = LiveServer(uvicorn_config(app, host, self.port))
-        self.thread = threading.Thread(
-            target=self.server.run, kwargs={"sockets": [self.sock]}, daemon=True
-        )
-
-    def __enter__(self) -> ServerThread:
-        self.thread.start()
-        deadline = time.monotonic() + 20
-        while not self.server.started:
-            if time.monotonic() > deadline or not self.thread.is_alive():
-                raise RuntimeError("the live server did not start")
-            time.sleep(0.01)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.server.should_exit = True
-        self.thread.join(timeout=10)
-        self.sock.close()
