@@ -72,21 +72,24 @@ def _vt_states(n_trials: int, seed: int) -> np.ndarray:
 
 
 def test_regression_update_teaches_the_network_the_vt_law() -> None:
-    # Imitation targets on VT4's own closed-loop states: after training, the greedy action
-    # agrees with VT4's rounded law on most held-out states (untrained: about 1 in 9).
+    # Imitation targets on VT4's own closed-loop states: after training, the greedy
+    # acceleration is much nearer VT4's (clipped) optimal acceleration on held-out states.
     tr = DQNTrainer(preset("closed_loop", imitation_trials=1, max_trials=1), seed=5)
     train, held = _vt_states(6, 1), _vt_states(4, 999)
     y = expert_scores(tr.expert, train)
-    want = expert_scores(tr.expert, held).argmax(axis=1)
-    before = float(np.mean(tr.policy().act(held) == want))
+    u_held = np.clip(tr.expert.accelerations(held), -4, 4)
+
+    def error() -> float:
+        return float(np.mean(np.abs(ACTIONS[tr.policy().act(held)] - u_held)))
+
+    before = error()
     rng = np.random.default_rng(0)
     tr.learner.lr = 1e-3
-    for _ in range(10000):
+    for _ in range(6000):
         b = rng.integers(0, len(train), 64)
         st = tr.learner.regression_update(train[b].astype(np.float32), y[b])
-    after = float(np.mean(tr.policy().act(held) == want))
-    assert before < 0.35
-    assert after > 0.6, (before, after)
+    after = error()
+    assert after < 0.6 * before and after < 0.45, (before, after)
     assert st.loss < 0.01
 
 
@@ -113,7 +116,10 @@ def test_imitation_trials_update_by_regression_then_q_learning() -> None:
 
 
 def test_imitation_needs_the_signature_input_at_lead_zero() -> None:
-    with pytest.raises(CyberplayerError, match="imitation_trials need"):
+    with pytest.raises(
+        CyberplayerError,
+        match="a signature lead of imitation_lead = 0",
+    ):
         DQNTrainer(preset("default", imitation_trials=5, anticipation="fixed", target_lead=0,
                           signature_lead=3), seed=0)  # fmt: skip
     with pytest.raises(CyberplayerError, match="imitation_trials must be"):

@@ -407,3 +407,10 @@ def test_a_cp_trained_on_a_person_plays_with_that_persons_signature_after_a_move
         trained_target_signature(meta, moved / "model.pt")
     # A CP of the built-in target needs no file.
     assert trained_target_signature({"config": {}}, moved / "model.pt") is None
+
+
+def test_serve_uses_the_closed_loop_cp_by_default() -> None:
+    from cyberplayer.live.server import load_policy_for
+
+    p = load_policy_for(LiveConfig())
+    assert p is not None and p.metadata["config"]["mode"] == "closed_loop"

@@ -151,7 +151,15 @@ class DQNConfig:
     imitation_trials : int
         Beyond the paper: the first this many trials learn by imitation of the target VT's
         control law at the states the CP visits (:mod:`cyberplayer.agents.imitation`)
-        instead of by Q-learning; needs ``signature_input`` and a signature lead of 0.
+        instead of by Q-learning; needs ``signature_input``, with the signature lead equal
+        to ``imitation_lead``.
+    imitation_lead : int
+        The imitated law anticipates: it sees the signature and the neighbours' mean
+        position (extrapolated) this many samples ahead (0: the target's own law; shadow
+        mode needs a lead, see docs/experiments.md).
+    imitation_signature_gain : float
+        The imitated law's signature weight ``theta_s`` is the target's times this
+        (1: the target's own law).
     target_signature : str
         A signature file (fitted ``.npz``, ``.csv`` recording, ...; see
         :func:`cyberplayer.signature.load`) for the target VT instead of its built-in
@@ -193,6 +201,8 @@ class DQNConfig:
     anticipation: str = "fixed"
     mode: str = "shadow"
     imitation_trials: int = 0
+    imitation_lead: int = 0
+    imitation_signature_gain: float = 1.0
 
     def __post_init__(self) -> None:
         # Every field is checked here, before any work starts: one line naming the field,
@@ -276,6 +286,8 @@ _RANGES: dict[str, tuple[float, float, str]] = {
     "signature_lead": (0, 20_000, "int"),
     "target_lead": (0, 20_000, "int"),
     "imitation_trials": (0, 1_000_000, "int"),
+    "imitation_lead": (0, 200, "int"),
+    "imitation_signature_gain": (0.0, 10.0, "float"),
 }
 
 
@@ -344,15 +356,17 @@ PRESETS: dict[str, DQNConfig] = {
         max_trials=1000,
         min_trials=1000,
     ),
-    # The same CP trained in closed loop (the CP in VT4's seat, its neighbours following
-    # it, as in play with people): the reference is the shadow VT4 with the CP's signature,
-    # which is followed by nobody, so no anticipation is needed.
+    # A CP for closed loop (the CP in VT4's seat, its neighbours following it, as in play
+    # with people), learnt by imitation of VT4's control law at the states it visits
+    # (agents/imitation.py); no anticipation lead. docs/experiments.md, "Towards
+    # equivalence", for why (Q-learning in closed loop gives a CP more coordinated than VT4).
     "closed_loop": DQNConfig(
         preset="closed_loop",
         mode="closed_loop",
         signature_input=True,
-        max_trials=1000,
-        min_trials=1000,
+        imitation_trials=300,
+        max_trials=300,
+        min_trials=300,
     ),
 }
 
@@ -541,9 +555,12 @@ class DQNTrainer:
             self.target_lead = self.signature_lead = self.calibration.lead
         if config.imitation_trials and backend != "numpy":
             raise CyberplayerError("imitation_trials need the numpy backend")
-        if config.imitation_trials and not (config.signature_input and self.signature_lead == 0):
+        if config.imitation_trials and not (
+            config.signature_input and self.signature_lead == config.imitation_lead
+        ):
             raise CyberplayerError("imitation_trials need signature_input=true and a signature "
-                                   f"lead of 0 (got {self.signature_lead})")  # fmt: skip
+                                   f"lead of imitation_lead = {config.imitation_lead} (got "
+                                   f"{self.signature_lead})")  # fmt: skip
         members = None
         if config.target_signature:
             from .. import presets
@@ -566,7 +583,12 @@ class DQNTrainer:
             target_lead=self.target_lead,
         )
         #: The target's control law, for imitation trials.
-        self.expert = VirtualTrainerPlayer(self.game.members[self.game.target].params, N)
+        target_params = self.game.members[self.game.target].params
+        self.expert = VirtualTrainerPlayer(
+            replace(target_params,
+                    theta_s=target_params.theta_s * config.imitation_signature_gain),
+            N, lead=config.imitation_lead,
+        )  # fmt: skip
         self.epsilon = config.epsilon_start
         self.trial = 0
         self.total_steps = 0

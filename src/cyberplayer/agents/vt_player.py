@@ -36,17 +36,33 @@ class VirtualTrainerPlayer:
         Neighbour slots of the observation.
     name : str
         Label in outputs.
+    lead : int
+        Anticipation, samples: the signature is seen ``lead`` samples ahead and the
+        neighbours' mean position extrapolated as far (0: the VT itself).
     """
 
     signature_inputs = 1
-    signature_lead = 0
 
-    def __init__(self, params: VTParams, max_neighbours: int = 3, name: str = "vt-player"):
+    def __init__(
+        self,
+        params: VTParams,
+        max_neighbours: int = 3,
+        name: str = "vt-player",
+        lead: int = 0,
+    ):
         if max_neighbours < 1:
             raise CyberplayerError(f"max_neighbours must be >= 1, got {max_neighbours}")
+        if lead < 0:
+            raise CyberplayerError(f"lead must be >= 0, got {lead}")
         self.params = params
         self._n = int(max_neighbours)
         self.name = name
+        self.lead = int(lead)
+
+    @property
+    def signature_lead(self) -> int:
+        """An anticipating player sees its signature ``lead`` samples ahead."""
+        return self.lead
 
     @property
     def max_neighbours(self) -> int:
@@ -74,8 +90,10 @@ class VirtualTrainerPlayer:
         # No real neighbour seen (at rest at the start): the VT sees itself.
         r_p = np.where(m > 0, (y * real).sum(axis=1) / np.maximum(m, 1), x)
         r_v = np.where(m > 0, (vy * real).sum(axis=1) / np.maximum(m, 1), v)
-        # The VT's reference: the neighbours' mean position one step ahead (engine.step).
-        _, _, info = optimal_control_solve(x, v, r_p + DT * r_v, r_v, o[:, 4 * N], self.params)
+        # The VT's reference: the neighbours' mean position one step ahead (engine.step);
+        # an anticipating player (lead L) extrapolates it L samples further.
+        r_p = r_p + (1 + self.lead) * DT * r_v
+        _, _, info = optimal_control_solve(x, v, r_p, r_v, o[:, 4 * N], self.params)
         return np.asarray(-info.l2_0 / self.params.eta, dtype=np.float64)
 
     def q_values(self, obs: ArrayLike) -> FloatArray:

@@ -51,7 +51,13 @@ def add_serve_parser(subparsers: Any, parser_class: type[argparse.ArgumentParser
     p.add_argument("--duration", type=_seconds, default=60.0, help="trial length, s (default 60)")
     p.add_argument("--countdown", type=_seconds, default=3.0, help="countdown, s (default 3)")
     p.add_argument("--seed", type=non_negative_int, default=0, help="root random seed (default 0)")
-    p.add_argument("--model", type=Path, default=None, help="CP policy (default: pretrained CP)")
+    p.add_argument(
+        "--model",
+        type=Path,
+        default=None,
+        help="CP policy (default: the shipped closed-loop CP, "
+        "made for play where its neighbours follow it)",
+    )
     p.add_argument("--room", default=None, help="room name in the URLs (default: random)")
     p.add_argument("--record", type=Path, default=None, metavar="DIR",
                    help="recording folder (new or empty)")  # fmt: skip

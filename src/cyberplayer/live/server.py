@@ -76,12 +76,13 @@ CLOSE_REPLACED = 4001
 
 
 def load_policy_for(config: LiveConfig) -> Policy | None:
-    """The CP policy of ``config`` (``--model`` or the pretrained CP), or None without CPs."""
+    """The CP policy of ``config`` (``--model``, else the shipped closed-loop CP: with people
+    the CP is always in the loop), or None without CPs."""
     if config.cp == 0:
         return None
     from .. import load_policy, pretrained_policy_path
 
-    path = config.model if config.model is not None else pretrained_policy_path()
+    path = config.model if config.model is not None else pretrained_policy_path("closed_loop")
     return load_policy(path)
 
 
