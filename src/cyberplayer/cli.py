@@ -10,6 +10,7 @@ folder unless the whole run succeeds.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -237,8 +238,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
                     snapshot_every=args.snapshot_every, progress=_progress(args),
                     argv=sys.argv[1:])  # fmt: skip
     except KeyboardInterrupt:
-        print(f"interrupted; continue with --resume (checkpoint: {args.out / 'checkpoint.npz'})",
-              file=sys.stderr)  # fmt: skip
+        ck = args.out / "checkpoint.npz"
+        msg = f"continue with --resume (checkpoint: {ck})" if ck.is_file() else "no checkpoint yet"
+        print(f"interrupted; {msg}", file=sys.stderr)
         return 130
     tr = run.trainer
     print(f"trained {tr.trial} trials ({tr.total_steps} steps, {run.steps_per_s:.0f} steps/s) "
@@ -527,9 +529,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _interrupt_on_sigterm() -> None:
+    """SIGTERM (``timeout``, ``kill``) interrupts like Ctrl-C, so that temporary folders and
+    files are removed on the way out."""
+    import signal
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    with contextlib.suppress(ValueError):  # not the main thread (in-process callers)
+        signal.signal(signal.SIGTERM, interrupt)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``cyberplayer`` command; returns the exit status."""
     args = build_parser().parse_args(argv)
+    _interrupt_on_sigterm()
     try:
         return int(args.func(args))
     except CyberplayerError as exc:
@@ -538,6 +553,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:  # a fault of the machine during the run (disk full, I/O error)
+        where = f" ({exc.filename})" if exc.filename else ""
+        print(f"error: {exc.strerror or exc}{where}; the output folder was not completed",
+              file=sys.stderr)  # fmt: skip
+        return 1
     except BrokenPipeError:  # output piped into e.g. `head`: not an error of the run
         sys.stderr.close()
         return 0

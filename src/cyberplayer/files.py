@@ -78,7 +78,10 @@ def atomic_output_dir(out: str | Path, *, force: bool = False) -> Iterator[Path]
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise CyberplayerError(f"cannot create {str(out.parent)!r}: {exc.strerror}") from None
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    except OSError as exc:
+        raise CyberplayerError(f"cannot write in {str(out.parent)!r}: {exc.strerror}") from None
     tmp.chmod(0o777 & ~_umask())  # mkdtemp makes it private; results are ordinary files
     try:
         yield tmp
@@ -131,6 +134,12 @@ def claim_output_dir(out: str | Path, *, force: bool) -> None:
                 "(use --resume to continue it or --force to replace it)"
             )
         shutil.rmtree(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):  # can files be written there?
+            pass
+    except OSError as exc:
+        raise CyberplayerError(f"cannot write in {str(out)!r}: {exc.strerror}") from None
 
 
 def atomic_write_text(path: str | Path, text: str) -> None:

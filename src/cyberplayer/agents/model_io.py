@@ -46,17 +46,34 @@ def save_model(path: str | Path, policy: MLPPolicy, metadata: dict[str, Any]) ->
     meta.setdefault("activation", "tanh")
     if policy.input_scaling is not None:
         meta["input_scaling"] = policy.input_scaling.to_dict()
+    state = net.state_dict()
     payload = {
         "format": FORMAT,
         "format_version": 1,
-        "state_dict": net.state_dict(),
+        "state_dict": state,
         "metadata": meta,
+        "sha256": content_hash(state, meta),
     }
     buf = io.BytesIO()
     torch.save(payload, buf)
     path = Path(path)
     atomic_write_bytes(path, buf.getvalue())
     return path
+
+
+def content_hash(state_dict: dict[str, Any], metadata: dict[str, Any]) -> str:
+    """SHA-256 of a model's weights (float32 bytes, in key order) and metadata (canonical
+    JSON): written into ``model.pt`` and checked on load, so a changed byte is refused
+    even where the zip container's CRC does not catch it."""
+    import hashlib
+    import json
+
+    h = hashlib.sha256()
+    for key in sorted(state_dict):
+        h.update(key.encode())
+        h.update(np.ascontiguousarray(state_dict[key].detach().cpu().numpy(), np.float32).tobytes())
+    h.update(json.dumps(metadata, sort_keys=True, default=str).encode())
+    return h.hexdigest()
 
 
 def load_policy(
@@ -109,13 +126,24 @@ def _load_torch(p: Path) -> MLPPolicy:
 
     try:
         payload = torch.load(p, map_location="cpu", weights_only=True)
-    except (RuntimeError, pickle.UnpicklingError, zipfile.BadZipFile, EOFError, ValueError) as exc:
+    except (RuntimeError, pickle.UnpicklingError, zipfile.BadZipFile, EOFError, ValueError,
+            OSError, IndexError, KeyError, TypeError) as exc:  # fmt: skip
         reason = str(exc).splitlines()[0][:120] if str(exc) else type(exc).__name__
         raise CyberplayerError(f"{p}: not a readable model file ({reason})") from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CyberplayerError(f"{p}: not a cyberplayer model (no '{FORMAT}' format tag)")
     meta = payload.get("metadata", {})
     sd = payload.get("state_dict", {})
+    if not isinstance(meta, dict) or not isinstance(sd, dict):
+        raise CyberplayerError(f"{p}: model file is incomplete (no metadata or weights)")
+    stored = payload.get("sha256")  # files of versions before 0.3 carry none
+    if stored is not None:
+        try:
+            ok = content_hash(sd, meta) == stored
+        except (AttributeError, TypeError, ValueError, RuntimeError):
+            ok = False
+        if not ok:
+            raise CyberplayerError(f"{p}: model file is corrupted (content hash mismatch)")
     try:
         actions = np.asarray(meta["actions"], dtype=float)
         # Files written before version 0.2 name the slot count N "n_neighbours".
@@ -136,6 +164,7 @@ def _load_torch(p: Path) -> MLPPolicy:
         )
     if meta.get("activation", "tanh") != "tanh":
         raise CyberplayerError(f"{p}: unsupported activation {meta.get('activation')!r}")
+    _check_model(p, meta, n, sizes, weights, biases)
     return MLPPolicy(
         weights=weights,
         biases=biases,
@@ -146,6 +175,27 @@ def _load_torch(p: Path) -> MLPPolicy:
         metadata=dict(meta),
         signature_inputs=int(meta.get("signature_inputs", 0)),
     )
+
+
+def _check_model(
+    p: Path, meta: dict[str, Any], n: int, sizes: list[int], weights: list[Any], biases: list[Any]
+) -> None:
+    """Shapes, values and leads of a loaded model agree with each other (one line if not)."""
+    lead = meta.get("signature_lead", 0)
+    sig = meta.get("signature_inputs", 0)
+    if not (isinstance(lead, int) and not isinstance(lead, bool) and 0 <= lead <= 20_000):
+        raise CyberplayerError(f"{p}: signature_lead must be a whole number >= 0, got {lead!r}")
+    if sig not in (0, 1, True, False) or not 1 <= n <= 1024:
+        raise CyberplayerError(f"{p}: bad signature_inputs {sig!r} or max_neighbours {n}")
+    if sizes[0] != 4 * n + int(sig) or sizes[-1] != ACTIONS.size:
+        raise CyberplayerError(f"{p}: layer sizes {sizes} do not fit N = {n} and "
+                               f"{ACTIONS.size} actions")  # fmt: skip
+    for k, (w, b) in enumerate(zip(weights, biases, strict=True)):
+        if w.shape != (sizes[k + 1], sizes[k]) or b.shape != (sizes[k + 1],):
+            raise CyberplayerError(f"{p}: layer {k} has shape {w.shape}, expected "
+                                   f"{(sizes[k + 1], sizes[k])}")  # fmt: skip
+        if not (np.isfinite(w).all() and np.isfinite(b).all()):
+            raise CyberplayerError(f"{p}: layer {k} has non-finite weights")
 
 
 def trained_target_signature(metadata: dict[str, Any], model_path: str | Path | None = None) -> Any:
