@@ -153,7 +153,7 @@ def test_assess_command_writes_every_file(cli, tmp_path) -> None:
     out = tmp_path / "a"
     r = cli("assess", "--blocks", "2", "--trials", "3", "--duration", "12", "--seed", "50",
             "--workers", "1", "--no-progress", "--out", str(out))  # fmt: skip
-    assert r.status == 0, r.stderr
+    assert r.returncode == 0, r.stderr
     for name in ("summary.json", "blocks.csv", "trials.csv", "report.md", "equivalence.png"):
         assert (out / name).is_file(), name
     s = json.loads((out / "summary.json").read_text())
@@ -173,8 +173,8 @@ def test_assess_command_writes_every_file(cli, tmp_path) -> None:
     ("args", "message"),
     [
         (["--model", "missing.pt"], "missing.pt"),
-        (["--margin", "0"], "must be > 0"),
-        (["--margin", "-1"], "must be > 0"),
+        (["--margin", "0"], "must be a positive number"),
+        (["--margin", "-1"], "must be a positive number"),
         (["--blocks", "0"], "blocks"),
         (["--modes", "shadow,upside_down"], "unknown mode 'upside_down'"),
         (["--max-neighbours", "2"], "neighbour slots, not 2"),
@@ -184,7 +184,7 @@ def test_assess_bad_input_exits_2_and_writes_nothing(cli, tmp_path, args, messag
     out = tmp_path / "a"
     r = cli("assess", *args, "--blocks" if "--blocks" not in args else "--trials",
             "1" if "--blocks" not in args else "3", "--out", str(out))  # fmt: skip
-    assert r.status == 2
+    assert r.returncode == 2
     assert message in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     assert not out.exists()
@@ -194,11 +194,11 @@ def test_assess_refuses_a_file_that_is_not_a_cp(cli, tmp_path) -> None:
     bogus = tmp_path / "model.pt"
     bogus.write_text("t,x\n0,0\n")
     r = cli("assess", "--model", str(bogus), "--blocks", "1", "--out", str(tmp_path / "a"))
-    assert r.status == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "a").exists()
 
 
 def test_assess_refuses_a_cp_with_too_few_slots_for_the_group(cli, tmp_path) -> None:
     r = cli("assess", "--members", "1,2,3,5,4", "--blocks", "1", "--out", str(tmp_path / "a"))
-    assert r.status == 2
+    assert r.returncode == 2
     assert "target can have 4 neighbours" in r.stderr

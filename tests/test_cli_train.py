@@ -187,3 +187,82 @@ def test_emulate_refuses_a_bad_recording_and_leaves_nothing(cli, tmp_path, conte
     assert r.returncode == 2 and "Traceback" not in r.stderr and r.stderr.count("\n") == 1
     assert match in r.stderr, r.stderr
     assert not out.exists()
+
+
+def test_resume_keeps_the_interrupted_runs_trial_cap(cli, tmp_path):
+    out = tmp_path / "t"
+    assert cli("train", "--out", out, "--max-trials", "2", *FIXED).returncode == 0
+    # The run is complete at its cap of 2: resuming without --max-trials does no more.
+    r = cli("train", "--out", out, "--resume", "--no-progress")
+    assert r.returncode == 0, r.stderr
+    assert json.loads((out / "meta.json").read_text())["trials"] == 2
+    r = cli("train", "--out", out, "--resume", "--max-trials", "1", "--no-progress")
+    assert r.returncode == 2 and "beyond the cap of 1" in r.stderr
+
+
+def _corruptions(good: bytes, tmp_path):
+    """(name, bytes) of corrupted checkpoints."""
+    import io
+    import zipfile
+
+    z = zipfile.ZipFile(io.BytesIO(good))
+    members = {i.filename: z.read(i.filename) for i in z.infolist()}
+
+    def rezip(change):
+        buf = io.BytesIO()
+        with zipfile.ZipFile(buf, "w") as out:
+            for name, data in change(dict(members)).items():
+                out.writestr(name, data)
+        return buf.getvalue()
+
+    def header_edit(edit):
+        def change(m):
+            h = json.loads(str(np.load(io.BytesIO(m["header.npy"]))))
+            edit(h)
+            b = io.BytesIO()
+            np.save(b, np.array(json.dumps(h)))
+            m["header.npy"] = b.getvalue()
+            return m
+
+        return change
+
+    flipped = bytearray(good)
+    for k in range(64):
+        flipped[len(good) // 3 + 7 * k] ^= 0x5A
+    weight = next(n for n in members if n.startswith("learner_"))
+    return [
+        ("empty", b""),
+        ("truncated", good[: len(good) // 2]),
+        ("flipped", bytes(flipped)),
+        ("random", bytes(np.random.default_rng(1).integers(0, 256, 5000, dtype=np.uint8))),
+        ("missing_key", rezip(lambda m: {k: v for k, v in m.items() if k != weight})),
+        ("trial_1e9", rezip(header_edit(lambda h: h.update(trial=10**9)))),
+        ("nan_epsilon", rezip(header_edit(lambda h: h.update(epsilon=float("nan"))))),
+        ("weights_as_strings", rezip(lambda m: {**m, weight: _npy(np.array(["a", "b"]))})),
+    ]
+
+
+def _npy(a):
+    import io
+
+    b = io.BytesIO()
+    np.save(b, a)
+    return b.getvalue()
+
+
+def test_every_corrupted_checkpoint_is_refused_with_one_line(cli, tmp_path):
+    src = tmp_path / "src"
+    assert cli("train", "--out", src, "--max-trials", "2", *FIXED).returncode == 0
+    good = (src / "checkpoint.npz").read_bytes()
+    for name, data in _corruptions(good, tmp_path):
+        out = tmp_path / name
+        out.mkdir()
+        (out / "checkpoint.npz").write_bytes(data)
+        r = cli("train", "--out", out, "--resume", "--max-trials", "3", "--no-progress")
+        lines = r.stderr.strip().splitlines()
+        assert r.returncode == 2 and len(lines) == 1 and "Traceback" not in r.stderr, (
+            name,
+            r.stderr,
+        )
+        assert "checkpoint" in lines[0], (name, lines[0])
+        assert not (out / "model.pt").exists()

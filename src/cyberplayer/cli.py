@@ -232,9 +232,11 @@ def _cmd_train(args: argparse.Namespace) -> int:
     overrides = parse_overrides(args.set)
     if args.max_trials is not None:
         overrides["max_trials"] = args.max_trials
-    config = preset(args.preset, **overrides)
+    # On --resume the checkpoint's configuration (and trial cap) holds unless --set is given.
+    config = None if args.resume and not args.set else preset(args.preset, **overrides)
     try:
         run = train(config, args.out, seed=args.seed, resume=args.resume, force=args.force,
+                    max_trials=args.max_trials,
                     snapshot_every=args.snapshot_every, progress=_progress(args),
                     argv=sys.argv[1:])  # fmt: skip
     except KeyboardInterrupt:

@@ -134,12 +134,17 @@ def claim_output_dir(out: str | Path, *, force: bool) -> None:
                 "(use --resume to continue it or --force to replace it)"
             )
         shutil.rmtree(out)
+    # Can files be written there? Probe the nearest existing folder (nothing is created).
+    probe = out
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=out):  # can files be written there?
+        if not probe.is_dir():
+            raise NotADirectoryError(20, "Not a directory")
+        with tempfile.TemporaryFile(dir=probe):
             pass
     except OSError as exc:
-        raise CyberplayerError(f"cannot write in {str(out)!r}: {exc.strerror}") from None
+        raise CyberplayerError(f"cannot write in {str(probe)!r}: {exc.strerror}") from None
 
 
 def atomic_write_text(path: str | Path, text: str) -> None:

@@ -47,6 +47,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cyberplayer.errors import CyberplayerError
+from cyberplayer.limits import require_memory
 
 __all__ = [
     "TOPOLOGIES",
@@ -478,9 +479,17 @@ def load_adjacency(path: str | os.PathLike[str]) -> BoolMatrix:
     try:
         if file.suffix.lower() == ".npy":
             try:
-                data: ArrayLike = np.load(file, allow_pickle=False)
-            except ValueError as exc:
-                raise CyberplayerError(f"{file}: not a numeric .npy array ({exc})") from None
+                # Memory-mapped first: the header's shape is checked before anything is read.
+                data: ArrayLike = np.load(file, allow_pickle=False, mmap_mode="r")
+            except (ValueError, EOFError) as exc:
+                raise CyberplayerError(f"{file}: not a numeric .npy array ({exc or 'empty'})"
+                                       ) from None  # fmt: skip
+            shape = np.shape(data)
+            if len(shape) != 2:
+                raise CyberplayerError(f"{file}: an adjacency matrix must be 2-D, got shape "
+                                       f"{shape}")  # fmt: skip
+            require_memory(2.0 * np.asarray(data).nbytes, f"{file}: a {shape} matrix")
+            data = np.array(data)
         else:
             data = _parse_text_matrix(file, file.read_text(encoding="utf-8"))
     except OSError as exc:

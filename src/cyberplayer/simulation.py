@@ -26,6 +26,7 @@ from . import engine
 from . import graphs as graphs_mod
 from .constants import DT, n_steps
 from .errors import CyberplayerError
+from .limits import require_memory
 from .optimal_control import VTParams
 from .presets import VirtualTrainerSpec
 
@@ -134,6 +135,9 @@ def simulate(
         steps = n_steps(duration_s)
     except ValueError as exc:
         raise CyberplayerError(str(exc)) from None
+    # x, v, signature position and velocity per trial, player and sample, plus the graphs.
+    require_memory(8.0 * n_trials * n * (4 * steps + n), f"simulating {n_trials} trial(s) of "
+                   f"{steps} samples with {n} players")  # fmt: skip
     rngs = trial_seeds(seed, n_trials)
     opts = dict(topology_options or {})
     graphs = np.stack(

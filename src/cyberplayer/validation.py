@@ -30,11 +30,12 @@ from numpy.typing import NDArray
 
 from . import metrics as M
 from .agents.vt_player import VirtualTrainerPlayer
-from .constants import DT
+from .constants import DT, n_steps
 from .engine import neighbour_mean_series
 from .envs.mirror_game import MODES, VectorMirrorGame
 from .errors import CyberplayerError
 from .graphs import neighbour_mean_matrix
+from .limits import require_memory
 from .policy import Policy
 from .presets import VirtualTrainerSpec
 from .stats import equivalence_test, paired_wilcoxon, power_analysis
@@ -174,6 +175,11 @@ def _play(
     mode: str,
 ) -> tuple[VectorMirrorGame, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """Run all trials at once; returns CP x, v (B, S), VT x, v (B, n, S), neighbour mean."""
+    n_players = len(members) if members is not None else 4
+    samples = n_steps(cfg.duration_s)
+    # The shadow world (x, v, slots and references per sample) and the recorded states.
+    require_memory(8.0 * cfg.n_trials * samples * (6 * n_players + 12),
+                   f"validating {cfg.n_trials} trials of {samples} samples")  # fmt: skip
     game = VectorMirrorGame(
         cfg.n_trials,
         max_neighbours=policy.max_neighbours,

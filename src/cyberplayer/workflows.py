@@ -133,10 +133,11 @@ class TrainRun:
 
 
 def train(
-    config: DQNConfig,
+    config: DQNConfig | None,
     out: str | Path,
     *,
     seed: int = 0,
+    max_trials: int | None = None,
     resume: bool = False,
     force: bool = False,
     snapshot_every: int = 0,
@@ -148,7 +149,8 @@ def train(
     Writes ``model.pt``, ``training.csv``, ``training_curve.png``, ``meta.json`` and an
     atomic ``checkpoint.npz`` every ``config.checkpoint_every`` trials; ``resume``
     continues from that checkpoint bit for bit. ``snapshot_every`` also saves the model
-    every N trials (``snapshots/trial_NNNNN.pt``).
+    every N trials (``snapshots/trial_NNNNN.pt``). On resume ``config`` may be None (the
+    checkpoint's, with the trial cap ``max_trials`` if given); a config given must equal it.
     """
     from threadpoolctl import threadpool_limits
     from tqdm.auto import tqdm
@@ -162,10 +164,13 @@ def train(
     if resume:
         if not ckpt.is_file():
             raise CyberplayerError(f"nothing to resume: {str(ckpt)!r} not found")
-        trainer = DQNTrainer.from_checkpoint(ckpt, config)
+        trainer = DQNTrainer.from_checkpoint(ckpt, config, max_trials=max_trials)
     else:
+        if config is None:
+            raise CyberplayerError("a new training run needs a configuration")
         claim_output_dir(out, force=force)
         trainer = DQNTrainer(config, seed=seed)
+    config = trainer.config
     out.mkdir(parents=True, exist_ok=True)
 
     def write_log() -> None:

@@ -493,6 +493,40 @@ def lead_calibration(config: DQNConfig) -> LeadCalibration:
     return _CALIBRATIONS[key]
 
 
+def _checkpoint_hash(arrays: dict[str, NDArray[Any]], header: dict[str, Any]) -> str:
+    """SHA-256 of a checkpoint's arrays (name, dtype, shape, bytes) and header (without the
+    hash itself), stored in the header and checked on resume."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for k in sorted(arrays):
+        if k == "header":
+            continue
+        a = np.ascontiguousarray(arrays[k])
+        h.update(f"{k}:{a.dtype.str}:{a.shape}".encode())
+        h.update(a.tobytes())
+    h.update(json.dumps({k: v for k, v in header.items() if k != "sha256"},
+                        sort_keys=True).encode())  # fmt: skip
+    return h.hexdigest()
+
+
+def _read_checkpoint(path: Path) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
+    """A checkpoint's arrays and header, its integrity checked (one line if not)."""
+    import zipfile
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+        header = json.loads(str(data.pop("header")))
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        raise CyberplayerError(f"{path}: not a readable training checkpoint ({exc})") from None
+    if not isinstance(header, dict) or header.get("format") != "cyberplayer-dqn-checkpoint":
+        raise CyberplayerError(f"{path}: not a cyberplayer training checkpoint")
+    if "sha256" not in header or _checkpoint_hash(data, header) != header["sha256"]:
+        raise CyberplayerError(f"{path}: checkpoint is corrupted (content hash mismatch)")
+    return data, header
+
+
 def trial_seed(seed: int, trial: int) -> int:
     """Environment seed of training trial ``trial`` (independent of any other state)."""
     return int(np.random.SeedSequence([seed, trial]).generate_state(1)[0])
@@ -787,6 +821,7 @@ class DQNTrainer:
             arrays[f"learner_{k}"] = np.asarray(v)
         for k, v in self.buffer.state().items():
             arrays[f"replay_{k}"] = np.asarray(v)
+        header["sha256"] = _checkpoint_hash(arrays, header)
         arrays["header"] = np.array(json.dumps(header))
         return arrays
 
@@ -798,25 +833,27 @@ class DQNTrainer:
             np.savez(fh, **self.state())
 
     @classmethod
-    def from_checkpoint(cls, path: str | Path, config: DQNConfig | None = None) -> DQNTrainer:
+    def from_checkpoint(
+        cls, path: str | Path, config: DQNConfig | None = None, *, max_trials: int | None = None
+    ) -> DQNTrainer:
         """Continue a run exactly where its checkpoint left it.
 
         ``config``, when given, must equal the checkpoint's but for ``max_trials`` (a
-        checkpoint from another preset or configuration is refused).
+        checkpoint from another preset or configuration is refused). The trial cap is the
+        checkpoint's unless ``max_trials`` (or ``config``) gives another, to extend a run.
         """
         path = Path(path)
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                data = {k: z[k] for k in z.files}
-            header = json.loads(str(data.pop("header")))
-        except (OSError, ValueError, KeyError) as exc:
-            raise CyberplayerError(f"{path}: not a readable training checkpoint ({exc})") from None
-        if header.get("format") != "cyberplayer-dqn-checkpoint":
-            raise CyberplayerError(f"{path}: not a cyberplayer training checkpoint")
+        data, header = _read_checkpoint(path)
         saved = DQNConfig.from_dict(header["config"])
         # The trial cap may change on resume (to extend a run); nothing else may.
+        if max_trials is not None or config is not None:
+            cap = max_trials if max_trials is not None else config.max_trials  # type: ignore[union-attr]
+            if cap < int(header["trial"]):
+                raise CyberplayerError(f"{path}: the run is at trial {header['trial']}, beyond "
+                                       f"the cap of {cap} trials")  # fmt: skip
+            saved = replace(saved, max_trials=cap)
         if config is not None:
-            saved = replace(saved, max_trials=config.max_trials)
+            config = replace(config, max_trials=saved.max_trials)
         if config is not None and config != saved:
             diff = [
                 f"{k}: checkpoint {getattr(saved, k)!r} vs {getattr(config, k)!r}"
@@ -827,14 +864,21 @@ class DQNTrainer:
                 f"{path}: checkpoint is from another configuration ({'; '.join(diff)})"
             )
         tr = cls(saved, seed=int(header["seed"]))
-        tr.learner.load_state({k.removeprefix("learner_"): v for k, v in data.items()
-                               if k.startswith("learner_")})  # fmt: skip
-        tr.buffer.load_state({k.removeprefix("replay_"): v for k, v in data.items()
-                              if k.startswith("replay_")})  # fmt: skip
-        tr.rng.bit_generator.state = header["rng"]
-        tr.trial = int(header["trial"])
-        tr.total_steps = int(header["total_steps"])
-        tr.epsilon = float(header["epsilon"])
-        tr.wall_s = float(header["wall_s"])
-        tr.logs = [TrialLog(**lg) for lg in header["logs"]]
+        try:
+            tr.learner.load_state({k.removeprefix("learner_"): v for k, v in data.items()
+                                   if k.startswith("learner_")})  # fmt: skip
+            tr.buffer.load_state({k.removeprefix("replay_"): v for k, v in data.items()
+                                  if k.startswith("replay_")})  # fmt: skip
+            tr.rng.bit_generator.state = header["rng"]
+            tr.trial = int(header["trial"])
+            tr.total_steps = int(header["total_steps"])
+            tr.epsilon = float(header["epsilon"])
+            tr.wall_s = float(header["wall_s"])
+            tr.logs = [TrialLog(**lg) for lg in header["logs"]]
+        except (KeyError, TypeError, ValueError) as exc:
+            raise CyberplayerError(f"{path}: checkpoint is incomplete ({exc!r})") from None
+        if not (0 <= tr.trial <= saved.max_trials and len(tr.logs) == tr.trial
+                and 0.0 <= tr.epsilon <= 1.0 and tr.total_steps >= 0):  # fmt: skip
+            raise CyberplayerError(f"{path}: checkpoint state is inconsistent (trial "
+                                   f"{tr.trial}, epsilon {tr.epsilon})")  # fmt: skip
         return tr

@@ -276,7 +276,7 @@ class FastQLearner:
         ``(batch, n_actions)`` in Q units (imitation, :mod:`cyberplayer.agents.imitation`)."""
         o, hs = forward(self.online, self.scale_inputs(obs), keep=True)
         err = o - ((y - self.out_offset) * self.out_gain + self.out_ymin)
-        self._backprop(err * (2.0 / err.size), hs)
+        self._backprop(err * np.float32(2.0 / err.size), hs)
         self.apply_gradient()
         return UpdateStats(loss=float((err * err).mean()),
                            max_abs_q=float(np.abs(self.unscale(o)).max()))  # fmt: skip

@@ -49,6 +49,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from cyberplayer.constants import DT, X_MAX, n_steps
 from cyberplayer.errors import CyberplayerError
+from cyberplayer.limits import require_memory
 from cyberplayer.signature import _dsp, _io
 
 __all__ = ["MIN_SAMPLES", "MIRRORGAME_SAMPLE_PERIOD", "RecordedSignature"]
@@ -65,8 +66,17 @@ _TRACK_TOL: float = 1e-9
 _NPZ_KIND = "recorded"
 
 
+def _cells(p: Path, lineno: int, line: str) -> list[str]:
+    """The comma-separated fields of one CSV line (a malformed line: one clear error)."""
+    try:
+        return next(csv.reader([line]))
+    except csv.Error as exc:
+        raise CyberplayerError(f"{p}: line {lineno} is not a CSV row ({exc})") from None
+
+
 def _resample(values: NDArray[np.float64], period: float, n_out: int) -> NDArray[np.float64]:
     """Linear interpolation from a ``period`` grid onto the first ``n_out`` 0.03 s steps."""
+    require_memory(32.0 * n_out, f"resampling a recording of {n_out * DT:.4g} s to 0.03 s steps")
     t_in = np.arange(values.size) * period
     return np.interp(np.arange(n_out) * DT, t_in, values)
 
@@ -418,7 +428,7 @@ class RecordedSignature:
         if not lines:
             raise CyberplayerError(f"{p}: empty file (expected a header t,x[,v])")
         header_line, header = lines[0]
-        names = [h.strip().lower() for h in next(csv.reader([header]))]
+        names = [h.strip().lower() for h in _cells(p, header_line, header)]
         columns: dict[str, int] = {}
         for col in ("t", "x", "v"):
             if names.count(col) > 1:
@@ -434,7 +444,7 @@ class RecordedSignature:
         width = max(columns.values()) + 1
         rows: list[list[float]] = []
         for lineno, line in lines[1:]:
-            cells = next(csv.reader([line]))
+            cells = _cells(p, lineno, line)
             if len(cells) < width:
                 raise CyberplayerError(f"{p}: line {lineno} has {len(cells)} fields, need {width}")
             try:

@@ -1,0 +1,151 @@
+"""Bad input to every command: one line ``error: ...``, exit status 2, nothing written.
+
+One table per command; each case names the arguments and words of the expected message.
+Files the cases need (``{tmp}`` in an argument) are made by :func:`_files`. Each case runs
+the command in-process with ``--out`` inside a fresh folder, then checks that folder holds
+nothing at all (no output, no hidden ``.partial`` leftovers).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+
+def _files(tmp: Path) -> None:
+    (tmp / "afile").write_text("x")
+    (tmp / "empty.npy").write_bytes(b"")
+    with open(tmp / "big.npy", "wb") as f:  # a header promising 100000 x 100000 doubles
+        np.lib.format.write_array_header_1_0(
+            f, {"descr": "<f8", "fortran_order": False, "shape": (100_000, 100_000)}
+        )
+    (tmp / "ring3.csv").write_text("0,1,1\n1,0,1\n1,1,0\n")
+    (tmp / "model.csv").write_text("t,x\n0,0\n0.03,0.1\n")
+    (tmp / "model.pt").write_bytes(b"PK\x03\x04 not really a zip")
+    rows = "".join(f"{i * 1e6},{0.3 * math.sin(i):.4f}\n" for i in range(200))
+    (tmp / "slow.csv").write_text("t,x\n" + rows)
+    (tmp / "long.csv").write_text("t,x\n0," + "1" * 200_000 + "\n0.03,0.1\n")
+    (tmp / "nan.csv").write_text("t,x\n" + "".join(f"{i * 0.03},nan\n" for i in range(50)))
+
+
+SIMULATE = [
+    (["--duration", "1e12"], "needs about"),
+    (["--trials", "10000000"], "needs about"),
+    (["--duration", "-1"], "--duration"),
+    (["--duration", "nan"], "--duration"),
+    (["--trials", "0"], "--trials"),
+    (["--seed", "-1"], "--seed"),
+    (["--members", "99"], "99"),
+    (["--topology", "moebius"], "moebius"),
+    (["--topology", "custom"], "adjacency"),
+    (["--topology", "custom", "--adjacency", "{tmp}/empty.npy"], "empty"),
+    (["--topology", "custom", "--adjacency", "{tmp}/big.npy"], "big.npy"),
+    (["--topology", "custom", "--adjacency", "{tmp}/ring3.csv"], "3"),
+    (["--role", "dancer"], "dancer"),
+    (["--signature", "VT4={tmp}/nan.csv"], "nan.csv"),
+    (["--signature", "VT4={tmp}/long.csv"], "line 2 is not a CSV row"),
+    (["--signature", "VT4={tmp}/slow.csv"], "needs about"),
+    (["--signature", "VT9={tmp}/nan.csv"], "VT9"),
+    (["--matlab-signatures", "{tmp}/nowhere"], "not found"),
+]
+
+TRAIN = [
+    (["--set", "bogus=1"], "bogus"),
+    (["--set", "checkpoint_every=0"], "checkpoint_every"),
+    (["--set", "imitation_trials=-2"], "imitation_trials"),
+    (["--set", "mode=sideways"], "unknown mode"),
+    (["--preset", "closed_loop", "--set", "target_lead=3"], "target_lead must be 0"),
+    (["--preset", "nonsense"], "unknown training preset"),
+    (["--seed", "-1"], "--seed"),
+    (["--max-trials", "0"], "--max-trials"),
+]
+
+VALIDATE = [
+    (["--model", "{tmp}/missing.pt"], "not found"),
+    (["--model", "{tmp}/model.csv"], "not a readable model file"),
+    (["--model", "{tmp}/model.pt"], "not a readable model file"),
+    (["--trials", "1"], "at least 2 trials"),
+    (["--trials", "10000000"], "needs about"),
+    (["--duration", "5"], "too short"),
+    (["--mode", "open"], "invalid choice"),
+    (["--epsilon", "2"], "epsilon"),
+    (["--max-neighbours", "4"], "N = 3"),
+    (["--seed", "-5"], "--seed"),
+]
+
+ASSESS = [
+    (["--model", "{tmp}/missing.pt"], "not found"),
+    (["--model", "{tmp}/model.csv"], "not a readable model file"),
+    (["--margin", "0"], "must be a positive number"),
+    (["--blocks", "0"], "--blocks"),
+    (["--modes", "shadow,upside_down"], "unknown mode 'upside_down'"),
+    (["--modes", "shadow,shadow"], "given twice"),
+    (["--max-neighbours", "2"], "not 2"),
+]
+
+EMULATE = [
+    (["{tmp}/nan.csv"], "nan.csv"),
+    (["{tmp}/missing.csv"], "missing.csv"),
+    (["{tmp}/long.csv"], "line 2 is not a CSV row"),
+]
+
+SIGNATURE_FIT = [
+    (["{tmp}/missing.csv"], "missing.csv"),
+    (["{tmp}/long.csv"], "line 2 is not a CSV row"),
+    (["{tmp}/slow.csv"], "needs about"),
+    (["{tmp}/nan.csv"], "nan.csv"),
+]
+
+OUTPUT_PATHS = [
+    (["simulate", "--duration", "1", "--out", "{tmp}/afile/sub"], "cannot create"),
+    (["simulate", "--duration", "1", "--out", "/proc/cyberplayer-test"], "cannot write in"),
+    (["validate", "--trials", "2", "--duration", "10", "--out", "/proc/x"], "cannot write in"),
+    (["train", "--out", "/proc/cyberplayer-test"], "cannot"),
+]
+
+
+def _run(cli, tmp_path: Path, argv: list[str], words: str) -> None:  # type: ignore[no-untyped-def]
+    _files(tmp_path)
+    before = set(tmp_path.iterdir())
+    args = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    r = cli(*args)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2, (args, r.stderr)
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    assert words in lines[0], (words, lines[0])
+    assert "Traceback" not in r.stderr
+    assert set(tmp_path.iterdir()) == before, "files left behind"
+
+
+def _case(command: list[str], table: list[tuple[list[str], str]], out: bool = True):  # type: ignore[no-untyped-def]
+    return [
+        pytest.param(
+            [*command, *args, *(["--out", "{tmp}/out"] if out else [])],
+            words,
+            id=f"{command[-1]}:{' '.join(args)[:60]}",
+        )  # fmt: skip
+        for args, words in table
+    ]
+
+
+CASES = [
+    *_case(["simulate"], SIMULATE),
+    *_case(["train"], TRAIN),
+    *_case(["validate"], VALIDATE),
+    *_case(["assess", "--blocks", "1"], ASSESS),
+    *_case(["emulate"], EMULATE),
+    *_case(
+        ["signature", "fit"],
+        [(a[:1] + ["--out", "{tmp}/s.npz"], w) for a, w in SIGNATURE_FIT],
+        out=False,
+    ),  # fmt: skip
+    *[pytest.param(a, w, id=f"out:{' '.join(a[:1] + a[-1:])}") for a, w in OUTPUT_PATHS],
+]
+
+
+@pytest.mark.parametrize(("argv", "words"), CASES)
+def test_bad_input_is_one_line_exit_2_and_writes_nothing(cli, tmp_path, argv, words) -> None:
+    _run(cli, tmp_path, argv, words)
