@@ -126,7 +126,7 @@ def _case(command: list[str], table: list[tuple[list[str], str]], out: bool = Tr
             [*command, *args, *(["--out", "{tmp}/out"] if out else [])],
             words,
             id=f"{command[-1]}:{' '.join(args)[:60]}",
-        )  # fmt: skip
+        )
         for args, words in table
     ]
 
@@ -139,9 +139,9 @@ CASES = [
     *_case(["emulate"], EMULATE),
     *_case(
         ["signature", "fit"],
-        [(a[:1] + ["--out", "{tmp}/s.npz"], w) for a, w in SIGNATURE_FIT],
+        [([*a[:1], "--out", "{tmp}/s.npz"], w) for a, w in SIGNATURE_FIT],
         out=False,
-    ),  # fmt: skip
+    ),
     *[pytest.param(a, w, id=f"out:{' '.join(a[:1] + a[-1:])}") for a, w in OUTPUT_PATHS],
 ]
 

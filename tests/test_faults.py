@@ -47,7 +47,7 @@ WRITERS = [
         "--workers",
         "1",
         "--no-progress",
-    ],  # fmt: skip
+    ],
     [
         "train",
         "--set",
@@ -59,7 +59,7 @@ WRITERS = [
         "--set",
         "anticipation=fixed",
         "--no-progress",
-    ],  # fmt: skip
+    ],
 ]
 
 
@@ -104,7 +104,7 @@ def _command() -> list[str]:
                 "--no-progress",
             ],
             "checkpoint.npz",
-        ),  # fmt: skip
+        ),
     ],
     ids=["simulate", "train"],
 )
