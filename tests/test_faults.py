@@ -11,6 +11,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -133,3 +134,17 @@ def test_sigterm_leaves_no_temporary_files(tmp_path, argv, wait_for) -> None:
                             "max_trials=1", "--set", "min_trials=0", "--no-progress"],
                            capture_output=True, text=True, timeout=120)  # fmt: skip
         assert "Traceback" not in r.stderr, r.stderr
+
+
+def test_numba_cache_falls_back_to_the_temporary_folder(tmp_path, monkeypatch) -> None:
+    import cyberplayer
+
+    writable = tmp_path / "pkg"
+    writable.mkdir()
+    # A writable package folder or an explicit NUMBA_CACHE_DIR: Numba is left alone.
+    assert cyberplayer.numba_cache_dir(writable, tmp_path, {}) is None
+    assert cyberplayer.numba_cache_dir(writable, tmp_path, {"NUMBA_CACHE_DIR": "/x"}) is None
+    # Neither the package folder nor the home's cache writable: the temporary folder.
+    monkeypatch.setattr(os, "access", lambda p, mode: False)
+    where = cyberplayer.numba_cache_dir(writable, tmp_path / "home", {})
+    assert where is not None and where.startswith(tempfile.gettempdir())

@@ -25,6 +25,38 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+
+def numba_cache_dir(package_dir: Path, home: Path, env: dict[str, str]) -> str | None:
+    """Where Numba should cache the compiled kernels, if not where it would by itself.
+
+    Numba caches beside the sources, else under ``~/.cache``; when neither is writable
+    (a read-only install and a home that is not writable) every ``cache=True`` function
+    fails at import. Then the cache goes to the temporary folder. None: leave Numba be.
+    """
+    import os
+    import tempfile
+
+    if env.get("NUMBA_CACHE_DIR") or os.access(package_dir, os.W_OK):
+        return None
+    cache_home = Path(env.get("XDG_CACHE_HOME") or home / ".cache")
+    probe = cache_home
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if os.access(probe, os.W_OK):
+        return None
+    return str(Path(tempfile.gettempdir()) / f"cyberplayer-numba-{os.getuid()}")
+
+
+def _set_numba_cache() -> None:
+    import os
+
+    where = numba_cache_dir(Path(__file__).parent, Path.home(), dict(os.environ))
+    if where is not None:
+        os.environ["NUMBA_CACHE_DIR"] = where
+
+
+_set_numba_cache()
+
 try:
     __version__ = version("cyberplayer")
 except PackageNotFoundError:  # pragma: no cover - running from a source tree

@@ -61,6 +61,9 @@ class AssessConfig:
     epsilon: float = 0.1
     topology: str = "random"
     group: str = "validation"
+    adjacency: tuple[tuple[bool, ...], ...] | None = None
+    centre: int | None = None
+    p: float | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.blocks, bool) or not isinstance(self.blocks, int) or self.blocks < 1:
@@ -85,6 +88,7 @@ class AssessConfig:
         return ValidationConfig(
             n_trials=self.trials, duration_s=self.duration_s, seed=self.seed + j * self.trials,
             epsilon=self.epsilon, topology=self.topology, group=self.group,
+            adjacency=self.adjacency, centre=self.centre, p=self.p,
         )  # fmt: skip
 
 

@@ -159,6 +159,13 @@ def resolve_topology(args: argparse.Namespace, n: int) -> tuple[dict[str, object
     return opts, adjacency
 
 
+def _graph_options(args: argparse.Namespace, n: int) -> dict[str, Any]:
+    """``--topology`` and its options as ValidationConfig / AssessConfig fields."""
+    opts, adjacency = resolve_topology(args, n)
+    rows = None if adjacency is None else tuple(tuple(bool(b) for b in r) for r in adjacency)
+    return {"topology": args.topology, "adjacency": rows, **opts}
+
+
 # ---------------------------------------------------------------------- simulate
 
 
@@ -321,10 +328,9 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
     policy, source = load_cp(args, args.mode)
     members = resolve_group(args)
-    resolve_topology(args, len(members))  # the same checks as simulate
     cfg = ValidationConfig(n_trials=args.trials, duration_s=args.duration, seed=args.seed,
                            epsilon=0.0 if args.greedy else args.epsilon, mode=args.mode,
-                           topology=args.topology, group=args.preset)  # fmt: skip
+                           group=args.preset, **_graph_options(args, len(members)))  # fmt: skip
     res = run_validate(policy, args.out, cfg, members=members, source=source, force=args.force,
                        argv=sys.argv[1:])  # fmt: skip
 
@@ -390,11 +396,10 @@ def _cmd_assess(args: argparse.Namespace) -> int:
     from .workflows import run_assess
 
     modes = tuple(m.strip() for m in args.modes.split(",") if m.strip())
+    members = resolve_group(args)
     cfg = AssessConfig(blocks=args.blocks, trials=args.trials, duration_s=args.duration,
                        seed=args.seed, modes=modes, margin=args.margin, epsilon=args.epsilon,
-                       topology=args.topology, group=args.preset)  # fmt: skip
-    members = resolve_group(args)
-    resolve_topology(args, len(members))
+                       group=args.preset, **_graph_options(args, len(members)))  # fmt: skip
     loaded = {m: load_cp(args, m) for m in cfg.modes}
     for policy, source in loaded.values():
         if policy.max_neighbours < len(members) - 1:

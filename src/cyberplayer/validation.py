@@ -107,6 +107,9 @@ class ValidationConfig:
         Graph per trial (paper: ``random``).
     group : str
         VT group preset (paper: ``validation``), unless explicit members are given.
+    adjacency, centre, p
+        The graph of ``topology="custom"`` (rows of booleans), a star's centre, the edge
+        probability of ``erdos_renyi`` (see :mod:`cyberplayer.graphs`).
     """
 
     n_trials: int = 60
@@ -116,6 +119,9 @@ class ValidationConfig:
     mode: str = "shadow"
     topology: str = "random"
     group: str = "validation"
+    adjacency: tuple[tuple[bool, ...], ...] | None = None
+    centre: int | None = None
+    p: float | None = None
 
     def __post_init__(self) -> None:
         if self.n_trials < 2:
@@ -186,6 +192,9 @@ def _play(
         group=None if members is not None else cfg.group,
         members=members,
         topology=cfg.topology,
+        adjacency=None if cfg.adjacency is None else np.array(cfg.adjacency, dtype=bool),
+        centre=cfg.centre,
+        p=cfg.p,
         duration_s=cfg.duration_s,
         mode=mode,
         # A signature-driven CP carries its own draw of the target's motor signature.

@@ -505,8 +505,8 @@ def emulate(
         raise CyberplayerError(f"unknown selection {select!r}; choose calibration or last")
     if not resume:
         claim_output_dir(out, force=force)
-    elif not out.is_dir():
-        raise CyberplayerError(f"nothing to resume: {str(out)!r} not found")
+    elif not (out / "signature.npz").is_file():
+        raise CyberplayerError(f"nothing to resume: {str(out)!r} holds no emulation run")
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     out = out.resolve()

@@ -154,9 +154,11 @@ class DQNConfig:
         instead of by Q-learning; needs ``signature_input``, with the signature lead equal
         to ``imitation_lead``.
     imitation_lead : int
-        The imitated law anticipates: it sees the signature and the neighbours' mean
-        position (extrapolated) this many samples ahead (0: the target's own law; shadow
-        mode needs a lead, see docs/experiments.md).
+        The imitated law anticipates: it sees the signature this many samples ahead (0:
+        the target's own law; shadow mode needs a lead, see docs/experiments.md).
+    imitation_extrapolation : float
+        ... and the neighbours' mean position extrapolated this many samples ahead
+        (-1: as ``imitation_lead``).
     imitation_signature_gain : float
         The imitated law's signature weight ``theta_s`` is the target's times this
         (1: the target's own law).
@@ -202,6 +204,7 @@ class DQNConfig:
     mode: str = "shadow"
     imitation_trials: int = 0
     imitation_lead: int = 0
+    imitation_extrapolation: float = -1.0
     imitation_signature_gain: float = 1.0
 
     def __post_init__(self) -> None:
@@ -287,6 +290,7 @@ _RANGES: dict[str, tuple[float, float, str]] = {
     "target_lead": (0, 20_000, "int"),
     "imitation_trials": (0, 1_000_000, "int"),
     "imitation_lead": (0, 200, "int"),
+    "imitation_extrapolation": (-1.0, 200.0, "float"),
     "imitation_signature_gain": (0.0, 10.0, "float"),
 }
 
@@ -622,6 +626,8 @@ class DQNTrainer:
             replace(target_params,
                     theta_s=target_params.theta_s * config.imitation_signature_gain),
             N, lead=config.imitation_lead,
+            extrapolation=(None if config.imitation_extrapolation < 0
+                           else config.imitation_extrapolation),
         )  # fmt: skip
         self.epsilon = config.epsilon_start
         self.trial = 0

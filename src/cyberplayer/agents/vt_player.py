@@ -37,8 +37,10 @@ class VirtualTrainerPlayer:
     name : str
         Label in outputs.
     lead : int
-        Anticipation, samples: the signature is seen ``lead`` samples ahead and the
-        neighbours' mean position extrapolated as far (0: the VT itself).
+        Anticipation, samples: the signature is seen ``lead`` samples ahead (0: the VT).
+    extrapolation : float, optional
+        The neighbours' mean position is extrapolated this many samples further ahead
+        than the VT's own one-step reference (default: ``lead``; 0: the VT).
     """
 
     signature_inputs = 1
@@ -49,6 +51,7 @@ class VirtualTrainerPlayer:
         max_neighbours: int = 3,
         name: str = "vt-player",
         lead: int = 0,
+        extrapolation: float | None = None,
     ):
         if max_neighbours < 1:
             raise CyberplayerError(f"max_neighbours must be >= 1, got {max_neighbours}")
@@ -58,6 +61,9 @@ class VirtualTrainerPlayer:
         self._n = int(max_neighbours)
         self.name = name
         self.lead = int(lead)
+        self.extrapolation = float(lead if extrapolation is None else extrapolation)
+        if not 0 <= self.extrapolation <= 200:
+            raise CyberplayerError(f"extrapolation must be in [0, 200], got {extrapolation}")
 
     @property
     def signature_lead(self) -> int:
@@ -91,8 +97,8 @@ class VirtualTrainerPlayer:
         r_p = np.where(m > 0, (y * real).sum(axis=1) / np.maximum(m, 1), x)
         r_v = np.where(m > 0, (vy * real).sum(axis=1) / np.maximum(m, 1), v)
         # The VT's reference: the neighbours' mean position one step ahead (engine.step);
-        # an anticipating player (lead L) extrapolates it L samples further.
-        r_p = r_p + (1 + self.lead) * DT * r_v
+        # an anticipating player extrapolates it ``extrapolation`` samples further.
+        r_p = r_p + (1 + self.extrapolation) * DT * r_v
         _, _, info = optimal_control_solve(x, v, r_p, r_v, o[:, 4 * N], self.params)
         return np.asarray(-info.l2_0 / self.params.eta, dtype=np.float64)
 
