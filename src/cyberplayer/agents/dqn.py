@@ -360,6 +360,23 @@ PRESETS: dict[str, DQNConfig] = {
         max_trials=1000,
         min_trials=1000,
     ),
+    # A CP for shadow mode (the paper's validation protocol) learnt by imitation of an
+    # anticipating version of VT4's law: signature seen 4 samples ahead, the neighbours'
+    # mean extrapolated 4.5 samples ahead, signature weight x0.925 (calibrated for VT4 on
+    # calibration seeds, docs/experiments.md, "Towards equivalence"). In shadow mode nobody
+    # follows the CP, so VT4's own law would lag VT4.
+    "shadow": DQNConfig(
+        preset="shadow",
+        signature_input=True,
+        signature_lead=4,
+        target_lead=4,
+        imitation_trials=300,
+        imitation_lead=4,
+        imitation_extrapolation=4.5,
+        imitation_signature_gain=0.925,
+        max_trials=300,
+        min_trials=300,
+    ),
     # A CP for closed loop (the CP in VT4's seat, its neighbours following it, as in play
     # with people), learnt by imitation of VT4's control law at the states it visits
     # (agents/imitation.py); no anticipation lead. docs/experiments.md, "Towards
