@@ -120,6 +120,11 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     for seat, url in room.join_urls().items():
         print(f"seat {seat} ({room.names[seat]}): {url}")
     print(f"experimenter: {room.experimenter_url()}")
+    if config.cp:
+        from .. import pretrained_policy_path
+
+        model = config.model if config.model is not None else pretrained_policy_path("closed_loop")
+        print(f"cyber player: {model}")
     if config.record is not None:
         print(f"recording to {config.record}")
     print("press Ctrl-C to stop", flush=True)
