@@ -230,6 +230,15 @@ class DQNConfig:
         if not 1 <= len(hidden) <= 8 or not all(_is_int(h) and 1 <= h <= 4096 for h in hidden):
             raise CyberplayerError(f"hidden must be 1 to 8 layer sizes in 1..4096, got "
                                    f"{self.hidden!r}")  # fmt: skip
+        if not self.imitation_trials and (
+            self.imitation_lead != 0
+            or self.imitation_signature_gain != 1.0
+            or self.imitation_extrapolation != -1.0
+        ):
+            raise CyberplayerError(
+                "imitation_lead, imitation_extrapolation and imitation_signature_gain need "
+                "imitation_trials > 0"
+            )
         if self.mode == "closed_loop" and self.target_lead:
             raise CyberplayerError(f"target_lead must be 0 in closed_loop mode (the future "
                                    f"depends on the CP), got {self.target_lead}")  # fmt: skip
