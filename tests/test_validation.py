@@ -162,3 +162,16 @@ def test_shipped_pretrained_cp_validates_by_default(cli, tmp_path):
     # (full 60 x 60 s figures: README; this is a short smoke-size check).
     assert summary["metrics"]["rms"]["cp"]["mean"] < 0.085
     assert summary["metrics"]["max_xcov"]["cp"]["mean"] > 0.8
+
+
+def test_validate_reports_the_equivalence_statistics_of_its_block(cli, tmp_path, small_model):
+    out = tmp_path / "val"
+    r = cli("validate", "--model", small_model, "--trials", "6", "--duration", "12", "--out", out)
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    for name in ("phase_error", "rms", "time_lag", "max_xcov", "group_sync"):
+        e = s["metrics"][name]["equivalence"]
+        lo, hi = e["ci90_sd"]
+        assert lo <= e["diff_sd"] <= hi and e["n"] <= 6
+        assert e["equivalent"] == (-0.2 < lo and hi < 0.2)
+    assert "## Equivalence" in (out / "report.md").read_text()

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 from numpy.typing import ArrayLike, NDArray
 
 from cyberplayer.constants import X_MAX, X_MIN
@@ -415,7 +416,7 @@ def plot_equivalence(
     """
     modes = list(intervals)
     metrics = list(next(iter(intervals.values()))) if modes else []
-    fig = Figure(figsize=(6.4, 0.55 * len(metrics) * max(len(modes), 1) + 1.4))
+    fig = Figure(figsize=(7.2, 0.55 * len(metrics) * max(len(modes), 1) + 1.6))
     ax = fig.add_subplot(1, 1, 1)
     ax.axvspan(-margin, margin, color="tab:green", alpha=0.15, label=f"margin ±{margin:g} sd")
     ax.axvline(0.0, color="0.4", lw=0.8)
@@ -431,11 +432,17 @@ def plot_equivalence(
                         label=mode if i == 0 else None)  # fmt: skip
             ticks.append(y)
             labels.append(f"{_METRIC_LABELS.get(name, name)} ({mode})")
+    reach = max([margin, *(abs(v) for m in intervals.values() for t in m.values() for v in t)])
+    ax.set_xlim(-1.15 * reach, 1.15 * reach)
+    ax.xaxis.set_major_locator(MaxNLocator(7, symmetric=True))
     ax.set_yticks(ticks, labels, fontsize=7)
-    ax.set_xlabel("CP - target, in target between-trial sd (mean, 90% CI)", fontsize=8)
+    ax.set_xlabel("CP - target, in target between-trial sd (mean, 90% CI; circle: equivalent, "
+                  "square: not)", fontsize=8)  # fmt: skip
     ax.grid(alpha=0.3, axis="x")
     ax.legend(fontsize=7, loc="best")
     if title:
-        ax.set_title(title, fontsize=9)
+        import textwrap
+
+        ax.set_title("\n".join(textwrap.wrap(title, 70)), fontsize=8)
     fig.tight_layout()
     return _save(fig, path)

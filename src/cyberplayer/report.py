@@ -93,6 +93,21 @@ def report_markdown(res: ValidationResult, title: str, policy_name: str) -> str:
         "",
         *[f"- {'PASS' if ok else 'FAIL'} {name}" for name, ok in checks.items()],
         "",
+        "## Equivalence (this block; `cyberplayer assess` pools many)",
+        "",
+        "Mean CP - target difference in units of the target's between-trial sd, 90% CI, "
+        "equivalent when inside ±0.2 sd (two one-sided tests). One block of 60 trials is "
+        "rarely enough to show equivalence.",
+        "",
+        "| metric | CP - target (sd) | 90% CI (sd) | equivalent |",
+        "| --- | --- | --- | --- |",
+        *[
+            f"| {k} | {e['diff_sd']:+.3f} | [{e['ci90_sd'][0]:+.3f}, {e['ci90_sd'][1]:+.3f}] | "
+            f"{'yes' if e['equivalent'] else 'no'} |"
+            for k in PAPER_METRICS
+            if (e := s[k].get("equivalence"))
+        ],
+        "",
         f"Degenerate trials (phase ill-defined, left out of the tests): "
         f"{s['rms']['n_degenerate']}.",
         "",
