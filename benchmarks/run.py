@@ -19,6 +19,7 @@ BENCHMARKS = [
     "bench_dqn",
     "bench_anticipation",
     "bench_validate",
+    "bench_assess",
     "bench_signature_fit",
     "bench_live",
     "bench_live_attack",
