@@ -16,6 +16,7 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 
@@ -37,42 +38,42 @@ def _tmpfs(where: Path, options: str) -> Iterator[Path]:
 WRITERS = [
     ["simulate", "--trials", "30", "--duration", "60", "--no-progress"],
     ["validate", "--trials", "2", "--duration", "10"],
-    [
-        "assess",
-        "--blocks",
-        "1",
-        "--trials",
-        "2",
-        "--duration",
-        "10",
-        "--workers",
-        "1",
-        "--no-progress",
-    ],
-    [
-        "train",
-        "--set",
-        "max_trials=2",
-        "--set",
-        "min_trials=0",
-        "--set",
-        "trial_s=5",
-        "--set",
-        "anticipation=fixed",
-        "--no-progress",
-    ],
-]
+    ["assess", "--blocks", "1", "--trials", "2", "--duration", "10", "--workers", "1",
+     "--no-progress"],
+    ["train", "--set", "max_trials=2", "--set", "min_trials=0", "--set", "trial_s=5",
+     "--set", "anticipation=fixed", "--no-progress"],
+    ["emulate", "{rec}", "--quick", "--set", "max_trials=2", "--set", "min_trials=0",
+     "--set", "trial_s=5", "--set", "anticipation=fixed", "--no-progress"],
+    ["signature", "fit", "{rec}"],
+    ["reproduce", "--quick", "--set", "max_trials=2", "--set", "min_trials=0", "--set",
+     "trial_s=5", "--set", "anticipation=fixed", "--no-progress"],
+]  # fmt: skip
+
+
+def _args(argv: list[str], tmp: Path, out: Path) -> list[str]:
+    """``argv`` with ``{rec}`` a 60 s recording made in ``tmp``, and the output option."""
+    rec = tmp / "rec.csv"
+    if not rec.is_file():
+        t = np.arange(2000) * 0.03
+        rows = "".join(f"{a:.2f},{0.3 * np.sin(2 * a) + 0.05 * np.sin(7 * a):.4f}\n" for a in t)
+        rec.write_text("t,x\n" + rows)
+    args = [a.replace("{rec}", str(rec)) for a in argv]
+    if argv[0] == "signature":
+        return [*args, "--out", str(out) + ".npz"]
+    return [*args, "--out", str(out)]
 
 
 @pytest.mark.parametrize("argv", WRITERS, ids=lambda a: a[0])
 def test_a_full_disk_is_one_line_and_leaves_nothing_half_written(cli, tmp_path, argv) -> None:
-    with _tmpfs(tmp_path / "disk", "size=48k") as disk:
-        r = cli(*argv, "--out", disk / "out")
+    with _tmpfs(tmp_path / "disk", "size=64k") as disk:
+        # Leave 2 KiB: less than any command's output, more than nothing.
+        (disk / "filler").write_bytes(b"\0" * (62 * 1024))
+        r = cli(*_args(argv, tmp_path, disk / "out"))
         lines = r.stderr.strip().splitlines()
         assert r.returncode != 0 and "Traceback" not in r.stderr, r.stderr
         assert lines and lines[-1].startswith("error: "), r.stderr
-        left = sorted(p.name for p in disk.rglob("*"))
-        if argv[0] == "train":  # writes as it goes: what is there is complete and readable
+        left = sorted(p.name for p in disk.rglob("*") if p.name != "filler")
+        if argv[0] in ("train", "emulate", "reproduce"):  # write as they go: nothing partial
             assert not [n for n in left if n.endswith((".partial", ".tmp"))], left
         else:
             assert left == [], left
@@ -81,7 +82,7 @@ def test_a_full_disk_is_one_line_and_leaves_nothing_half_written(cli, tmp_path, 
 @pytest.mark.parametrize("argv", WRITERS, ids=lambda a: a[0])
 def test_a_read_only_disk_is_refused_up_front(cli, tmp_path, argv) -> None:
     with _tmpfs(tmp_path / "ro", "ro,size=64k") as disk:
-        r = cli(*argv, "--out", disk / "out")
+        r = cli(*_args(argv, tmp_path, disk / "out"))
         assert r.returncode == 2, r.stderr
         assert r.stderr.strip().startswith("error: cannot write in") and "Read-only" in r.stderr
 

@@ -562,7 +562,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     except OSError as exc:  # a fault of the machine during the run (disk full, I/O error)
         where = f" ({exc.filename})" if exc.filename else ""
-        print(f"error: {exc.strerror or exc}{where}; the output folder was not completed",
+        print(f"error: {exc.strerror or exc}{where}; the run did not complete (its partial "
+              "output was removed; a training run keeps its last checkpoint)",
               file=sys.stderr)  # fmt: skip
         return 1
     except BrokenPipeError:  # output piped into e.g. `head`: not an error of the run

@@ -134,8 +134,13 @@ def claim_output_dir(out: str | Path, *, force: bool) -> None:
                 "(use --resume to continue it or --force to replace it)"
             )
         shutil.rmtree(out)
-    # Can files be written there? Probe the nearest existing folder (nothing is created).
-    probe = out
+    require_writable(out)
+
+
+def require_writable(folder: str | Path) -> None:
+    """Refuse (one line) a folder where no file can be written: its nearest existing
+    ancestor is probed with a temporary file, so nothing is created."""
+    probe = Path(folder)
     while not probe.exists() and probe != probe.parent:
         probe = probe.parent
     try:

@@ -220,8 +220,10 @@ def save_signature(sig: Any, out: Path, force: bool) -> None:
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
+    from cyberplayer.files import require_writable
     from cyberplayer.signature.fit import fit_signature
 
+    require_writable(args.out.parent)
     recordings = read_inputs(args.inputs, args.index, args.agent)
     t0 = time.perf_counter()
     name = args.name or args.out.stem
