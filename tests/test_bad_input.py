@@ -28,6 +28,10 @@ def _files(tmp: Path) -> None:
     rows = "".join(f"{i * 1e6},{0.3 * math.sin(i):.4f}\n" for i in range(200))
     (tmp / "slow.csv").write_text("t,x\n" + rows)
     (tmp / "long.csv").write_text("t,x\n0," + "1" * 200_000 + "\n0.03,0.1\n")
+    t = np.arange(2000) * 0.03
+    (tmp / "rec.csv").write_text(
+        "t,x\n" + "".join(f"{a:.2f},{0.3 * np.sin(2 * a):.4f}\n" for a in t)
+    )
     (tmp / "nan.csv").write_text("t,x\n" + "".join(f"{i * 0.03},nan\n" for i in range(50)))
 
 
@@ -88,6 +92,10 @@ ASSESS = [
 ]
 
 EMULATE = [
+    (["{tmp}/rec.csv", "--set", "bogus=1"], "bogus"),
+    (["{tmp}/rec.csv", "--set", "target_signature=x.npz"], "emulate fits the signature itself"),
+    (["{tmp}/rec.csv", "--select", "best"], "invalid choice"),
+    (["{tmp}/rec.csv", "--resume"], "nothing to resume"),
     (["{tmp}/nan.csv"], "nan.csv"),
     (["{tmp}/missing.csv"], "missing.csv"),
     (["{tmp}/long.csv"], "line 2 is not a CSV row"),
