@@ -158,3 +158,32 @@ CASES = [
 @pytest.mark.parametrize(("argv", "words"), CASES)
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(cli, tmp_path, argv, words) -> None:
     _run(cli, tmp_path, argv, words)
+
+
+@pytest.fixture(scope="module")
+def fitted(tmp_path_factory, cli) -> dict[str, np.ndarray]:  # type: ignore[no-untyped-def]
+    tmp = tmp_path_factory.mktemp("fit")
+    _files(tmp)
+    assert cli("signature", "fit", tmp / "rec.csv", "--out", tmp / "s.npz").returncode == 0
+    with np.load(tmp / "s.npz", allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+@pytest.mark.parametrize(
+    ("change", "words"),
+    [
+        ({"filter_cutoff": 0.0}, "filter cutoff must be a fraction of Nyquist"),
+        ({"filter_cutoff": float("nan")}, "filter cutoff"),
+        ({"filter_order": 99}, "filter order must be a whole number in 1..12"),
+        ({"filter_padlen": -5}, "filter padlen"),
+        ({"position_scale": 1e300}, "position scale must be a number in (0, 1000]"),
+        ({"codebook": np.zeros((60, 100_000))}, "codebook must have shape"),
+        ({"transition": np.full((4, 4), np.nan)}, "transition matrix"),
+    ],
+    ids=lambda v: str(v)[:30],
+)
+def test_a_corrupted_signature_file_is_refused(cli, tmp_path, fitted, change, words) -> None:
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, **{**fitted, **{k: np.asarray(v) for k, v in change.items()}})
+    _run(cli, tmp_path, ["validate", "--signature", f"VT4={bad}", "--trials", "2",
+                         "--duration", "10", "--out", "{tmp}/out"], words)  # fmt: skip

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any, NoReturn
 from . import __version__
 from .argtypes import non_negative_int, positive_float, positive_int
 from .constants import MODES
-from .errors import CyberplayerError
+from .errors import CyberplayerError, SolverError
 
 if TYPE_CHECKING:
     from .policy import Policy
@@ -560,6 +560,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except SolverError as exc:  # parameters or a signature beyond what the solver handles
+        print(f"error: {exc}; the run did not complete", file=sys.stderr)
+        return 1
     except OSError as exc:  # a fault of the machine during the run (disk full, I/O error)
         where = f" ({exc.filename})" if exc.filename else ""
         print(f"error: {exc.strerror or exc}{where}; the run did not complete (its partial "

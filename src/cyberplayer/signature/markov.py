@@ -154,10 +154,20 @@ class MarkovChainSignature:
                 f"codebook must have shape ({FRAME_LEN}, {B.shape[1]}) "
                 f"(60 STFT numbers x one codeword per symbol), got {C.shape}"
             )
-        if not (math.isfinite(self.position_scale) and self.position_scale > 0):
+        if not (math.isfinite(self.position_scale) and 0 < self.position_scale <= 1e3):
             raise CyberplayerError(
-                f"position scale must be a positive number, got {self.position_scale!r}"
+                f"position scale must be a number in (0, 1000], got {self.position_scale!r}"
             )
+        # The low-pass filter of the generated positions (a Butterworth filter, filtfilt).
+        if not (isinstance(self.filter_order, int) and 1 <= self.filter_order <= 12):
+            raise CyberplayerError(f"filter order must be a whole number in 1..12, got "
+                                   f"{self.filter_order!r}")  # fmt: skip
+        if not (math.isfinite(self.filter_cutoff) and 0 < self.filter_cutoff < 1):
+            raise CyberplayerError(f"filter cutoff must be a fraction of Nyquist in (0, 1), got "
+                                   f"{self.filter_cutoff!r}")  # fmt: skip
+        if not (isinstance(self.filter_padlen, int) and 0 <= self.filter_padlen <= 10_000):
+            raise CyberplayerError(f"filter padlen must be a whole number in 0..10000, got "
+                                   f"{self.filter_padlen!r}")  # fmt: skip
         trc = _cumulative_rows("transition matrix", A, allow_zero_rows=False)
         ec = _cumulative_rows("emission matrix", B, allow_zero_rows=True)
         # One windowed, scaled 60-sample frame per codeword: overlap-adding the rows of
