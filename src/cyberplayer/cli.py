@@ -271,12 +271,7 @@ def add_validate_parser(sub: Any) -> None:
         "velocity_distributions.png to --out.",
     )  # fmt: skip
     _add_group_options(p)
-    p.add_argument("--model", type=Path, default=None,
-                   help="model.pt of cyberplayer train (default: the pretrained CP shipped in "
-                   "the package)")  # fmt: skip
-    p.add_argument("--matlab-qnet", type=Path, default=None, metavar="FILE",
-                   help="validate the authors' MATLAB network (Q_nn_1500trials.mat) "
-                   "instead")  # fmt: skip
+    _add_cp_options(p, "the shipped CP made for --mode")
     p.add_argument("--trials", type=positive_int, default=60, help="trials (default 60)")
     p.add_argument("--duration", type=positive_float, default=60.0,
                    help="trial length, s (default 60)")  # fmt: skip
@@ -289,11 +284,19 @@ def add_validate_parser(sub: Any) -> None:
                    help="probability of a random CP action (default 0.1, as the "
                    "original)")  # fmt: skip
     p.add_argument("--greedy", action="store_true", help="no random actions (same as --epsilon 0)")
+    _add_out(p)
+    p.set_defaults(func=_cmd_validate)
+
+
+def _add_cp_options(p: argparse.ArgumentParser, default: str) -> None:
+    """``--model``, ``--matlab-qnet`` and ``--max-neighbours`` (read by :func:`load_cp`)."""
+    p.add_argument("--model", type=Path, default=None,
+                   help=f"model.pt of cyberplayer train (default: {default})")  # fmt: skip
+    p.add_argument("--matlab-qnet", type=Path, default=None, metavar="FILE",
+                   help="the authors' MATLAB network (Q_nn_1500trials.mat) instead")  # fmt: skip
     p.add_argument("--max-neighbours", type=positive_int, default=None,
                    help="refuse a model made for another number of neighbour "
                    "slots")  # fmt: skip
-    _add_out(p)
-    p.set_defaults(func=_cmd_validate)
 
 
 def load_cp(args: argparse.Namespace, mode: str = "shadow") -> tuple[Policy, str]:
@@ -365,11 +368,7 @@ def add_assess_parser(sub: Any) -> None:
         "summary.json, blocks.csv, trials.csv, report.md and equivalence.png to --out.",
     )  # fmt: skip
     _add_group_options(p)
-    p.add_argument("--model", type=Path, default=None,
-                   help="model.pt of cyberplayer train, used in every mode (default: the "
-                   "shipped CP of each mode)")  # fmt: skip
-    p.add_argument("--matlab-qnet", type=Path, default=None, metavar="FILE",
-                   help="assess the authors' MATLAB network instead")  # fmt: skip
+    _add_cp_options(p, "the shipped CP of each mode; a model given is used in every mode")
     p.add_argument("--blocks", type=positive_int, default=20, help="seed blocks (default 20)")
     p.add_argument("--trials", type=positive_int, default=60, help="trials per block (default 60)")
     p.add_argument("--duration", type=positive_float, default=60.0,
@@ -383,9 +382,6 @@ def add_assess_parser(sub: Any) -> None:
                    help="probability of a random CP action (default 0.1)")  # fmt: skip
     p.add_argument("--workers", type=positive_int, default=2,
                    help="processes (default 2; the result does not depend on it)")  # fmt: skip
-    p.add_argument("--max-neighbours", type=positive_int, default=None,
-                   help="refuse a model made for another number of neighbour "
-                   "slots")  # fmt: skip
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     _add_out(p)
     p.set_defaults(func=_cmd_assess)

@@ -37,7 +37,7 @@ from .errors import CyberplayerError
 from .graphs import neighbour_mean_matrix
 from .limits import require_memory
 from .policy import Policy
-from .presets import VirtualTrainerSpec
+from .presets import GROUPS, VirtualTrainerSpec
 from .stats import equivalence_test, paired_wilcoxon, power_analysis
 
 FloatArray = NDArray[np.float64]
@@ -181,7 +181,7 @@ def _play(
     mode: str,
 ) -> tuple[VectorMirrorGame, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """Run all trials at once; returns CP x, v (B, S), VT x, v (B, n, S), neighbour mean."""
-    n_players = len(members) if members is not None else 4
+    n_players = len(members) if members is not None else len(GROUPS.get(cfg.group, (0,) * 4))
     samples = n_steps(cfg.duration_s)
     # The shadow world (x, v, slots and references per sample) and the recorded states.
     require_memory(8.0 * cfg.n_trials * samples * (6 * n_players + 12),
@@ -266,9 +266,7 @@ def validate_modes(
     for mode in modes:
         if mode not in MODES:
             raise CyberplayerError(f"unknown mode {mode!r}; choose one of {', '.join(MODES)}")
-    policies = dict(policy) if isinstance(policy, Mapping) else dict.fromkeys(modes, policy)
-    if missing := [m for m in modes if m not in policies]:
-        raise CyberplayerError(f"no CP given for mode {missing[0]!r}")
+    policies = per_mode(policy, modes, "CP")
     start = time.perf_counter()
     shadow_cp = policies.get("shadow", policies[modes[0]])
     game, cp_x, cp_v, vt_x, vt_v, nb_mean = _play(shadow_cp, cfg, members, "shadow")
@@ -300,6 +298,15 @@ def validate_modes(
         res.summary = summarize(res.metrics)
         res.wall_time_s = shared + time.perf_counter() - t0
         out[mode] = res
+    return out
+
+
+def per_mode(value: Any, modes: Sequence[str], what: str) -> dict[str, Any]:
+    """``{mode: value}`` for each of ``modes``: ``value`` itself if it is a mapping (every
+    mode must be in it), else the same value for every mode."""
+    out = dict(value) if isinstance(value, Mapping) else dict.fromkeys(modes, value)
+    if missing := [m for m in modes if m not in out]:
+        raise CyberplayerError(f"no {what} given for mode {missing[0]!r}")
     return out
 
 

@@ -315,17 +315,18 @@ def run_assess(
     from .assessment import AssessConfig, assess
     from .files import atomic_output_dir
     from .report import write_assessment
+    from .validation import per_mode
 
     cfg = config or AssessConfig()
-    policies = dict(policy) if isinstance(policy, Mapping) else dict.fromkeys(cfg.modes, policy)
-    sources = dict(source) if isinstance(source, Mapping) else dict.fromkeys(cfg.modes, source)
+    policies = per_mode(policy, cfg.modes, "CP")
+    sources = per_mode(source, cfg.modes, "source")
     with atomic_output_dir(out, force=force) as tmp:
         bar = tqdm(total=cfg.blocks, unit="block", desc="assessing",
                    disable=None if progress else True)  # fmt: skip
         with bar:
             res = assess(policies, cfg, members=members, workers=workers,
                          on_block=lambda k: bar.update(k - bar.n))  # fmt: skip
-        info = {m: policy_info(policies[m], sources.get(m, "")) for m in cfg.modes}
+        info = {m: policy_info(policies[m], sources[m]) for m in cfg.modes}
         write_assessment(res, tmp, policy_info=info,
                          extra={"argv": list(argv or []), "workers": workers})  # fmt: skip
     return res

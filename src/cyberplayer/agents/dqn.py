@@ -56,7 +56,7 @@ from .config import (  # noqa: F401  (re-exported: the configuration lives there
     preset,
 )
 from .imitation import expert_scores
-from .numpy_learner import FastQLearner
+from .numpy_learner import FastQLearner, UpdateStats
 from .qnet import init_params, layer_sizes
 from .replay import ReplayBuffer
 from .vt_player import VirtualTrainerPlayer
@@ -406,7 +406,7 @@ class DQNTrainer:
         self.epsilon = max(cfg.epsilon_min, eps * cfg.epsilon_decay)
         return log
 
-    def _learn(self, imitating: bool, k: int) -> Any:
+    def _learn(self, imitating: bool, k: int) -> UpdateStats:
         """One update from a replay mini-batch (imitation or Q-learning); divergence raises."""
         b = self.buffer.sample(self.config.batch_size, self.rng)
         if imitating:
