@@ -20,8 +20,8 @@ demo: $(STAMP)
 	$(BIN)/cyberplayer reproduce --quick --out $(DEMO_OUT) --force
 
 lint: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks
-	$(BIN)/ruff format --check src tests benchmarks
+	$(BIN)/ruff check src tests benchmarks examples
+	$(BIN)/ruff format --check src tests benchmarks examples
 
 typecheck: $(STAMP)
 	$(BIN)/mypy
@@ -38,13 +38,8 @@ browser:
 test: $(STAMP) lint typecheck browser
 	$(BIN)/python -m pytest src tests
 
-BENCH_STAMP := $(VENV)/.bench-stamp
-
-$(BENCH_STAMP): $(STAMP)
-	$(BIN)/python -m pip install -q --disable-pip-version-check -c constraints.txt -e '.[dev,bench]'
-	@touch $(BENCH_STAMP)
-
-bench: $(BENCH_STAMP)
+# The benchmarks' baselines (Stable-Baselines3, ONNX Runtime) are in the dev extra.
+bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py
 
 clean:

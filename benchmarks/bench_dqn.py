@@ -6,7 +6,7 @@ step, with the paper's network (4N=12 -> 100 -> 50 -> 50 -> 9, tanh) and hyper-p
 (``cyberplayer/MirrorGame-v0``, shadow mode, 15 s trials, training group), one torch/BLAS
 thread. Three implementations, measured in the same run:
 
-- Stable-Baselines3's DQN (``stable-baselines3`` is a benchmark extra, not a dependency);
+- Stable-Baselines3's DQN (``stable-baselines3`` is in the ``dev`` extra, not a dependency);
 - a plain PyTorch loop (this package's ``torch`` backend: QNetwork + torch.optim + autograd);
 - this package's default NumPy kernel (``cyberplayer train``).
 

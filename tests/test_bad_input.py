@@ -33,6 +33,13 @@ def _files(tmp: Path) -> None:
         "t,x\n" + "".join(f"{a:.2f},{0.3 * np.sin(2 * a):.4f}\n" for a in t)
     )
     (tmp / "nan.csv").write_text("t,x\n" + "".join(f"{i * 0.03},nan\n" for i in range(50)))
+    grid = '[grid]\nseeds = [0]\ntargets = ["builtin"]\n'
+    (tmp / "sweep.toml").write_text(grid + "[assess]\nblocks = 1\n")
+    (tmp / "sweep_key.toml").write_text(grid + "[assess]\nblocks = 1\nbatches = 3\n")
+    (tmp / "sweep_empty.toml").write_text("[grid]\nseeds = []\ntargets = ['builtin']\n[assess]\n")
+    (tmp / "sweep_file.toml").write_text(
+        f"[grid]\nseeds = [0]\ntargets = ['{tmp}/missing.mat@1']\n[assess]\n"
+    )
 
 
 SIMULATE = [
@@ -89,6 +96,8 @@ ASSESS = [
     (["--modes", "shadow,upside_down"], "unknown mode 'upside_down'"),
     (["--modes", "shadow,shadow"], "given twice"),
     (["--max-neighbours", "2"], "not 2"),
+    (["--address", "127.0.0.1:1"], "cannot reach 127.0.0.1:1"),
+    (["--address", "http://x:1"], "expected auto"),
 ]
 
 EMULATE = [
@@ -99,6 +108,17 @@ EMULATE = [
     (["{tmp}/nan.csv"], "nan.csv"),
     (["{tmp}/missing.csv"], "missing.csv"),
     (["{tmp}/long.csv"], "line 2 is not a CSV row"),
+]
+
+SWEEP = [  # nothing starts: the spec, the folder and the address are checked first
+    (["{tmp}/sweep_key.toml"], "unknown key 'assess.batches'"),
+    (["{tmp}/sweep_empty.toml"], "the grid is empty: grid.seeds has no entry"),
+    (["{tmp}/sweep_file.toml"], "missing.mat' not found"),
+    (["{tmp}/missing.toml"], "not found"),
+    (["{tmp}/sweep.toml", "--address", "127.0.0.1:1"], "cannot reach 127.0.0.1:1"),
+    (["{tmp}/sweep.toml", "--address", "nowhere"], "expected auto"),
+    (["{tmp}/sweep.toml", "--resume"], "nothing to resume"),
+    (["{tmp}/sweep.toml", "--workers", "0"], "--workers"),
 ]
 
 SIGNATURE_FIT = [
@@ -146,6 +166,7 @@ CASES = [
     *_case(["validate"], VALIDATE),
     *_case(["assess", "--blocks", "1"], ASSESS),
     *_case(["emulate"], EMULATE),
+    *_case(["sweep"], SWEEP),
     *_case(
         ["signature", "fit"],
         [([*a[:1], "--out", "{tmp}/s.npz"], w) for a, w in SIGNATURE_FIT],

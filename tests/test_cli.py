@@ -71,12 +71,12 @@ def _expect_error(cli, tmp_path, *args, match):
     ("args", "match"),
     [
         (("--preset", "nonsense"), "unknown group preset"),
-        (("--topology", "lattice"), "unknown topology"),
+        (("--topology", "lattice"), "invalid choice: 'lattice'"),
         (("--duration", "-5"), "positive"),
         (("--duration", "abc"), "not a number"),
         (("--trials", "0"), "at least 1"),
         (("--members", "5,9"), "unknown virtual trainer"),
-        (("--role", "boss"), "unknown role"),
+        (("--role", "boss"), "invalid choice: 'boss'"),
         (("--topology", "custom"), "--adjacency"),
     ],
 )

@@ -1,6 +1,7 @@
 """cyberplayer train and reproduce end to end, on real files."""
 
 import json
+import re
 import shutil
 
 import numpy as np
@@ -88,7 +89,18 @@ def test_reproduce_trains_validates_and_reports(cli, tmp_path, monkeypatch):
         assert (out / f).is_file(), f
     summary = json.loads((out / "validate" / "summary.json").read_text())
     assert summary["config"]["n_trials"] == 20 and summary["policy"]["source"].endswith("model.pt")
-    assert "## Validation" in (out / "report.md").read_text()
+    report = (out / "report.md").read_text()
+    # It opens with what was done and the verdicts in words, the configuration last.
+    heads = [line for line in report.splitlines() if line.startswith("## ")]
+    assert heads == ["## What was done", "## Verdict", "## Figures", "## Appendix: configuration"]
+    assert "passes" in report.split("## Figures")[0] and "expected of a quick run" in report
+    assert report.index("```json") > report.index("## Appendix")
+    # Every embedded figure exists; the shipped CP was validated on the same trials.
+    for image in re.findall(r"!\[[^]]*\]\(([^)]+)\)", report):
+        assert (out / image).is_file(), image
+    shipped = json.loads((out / "validate_shipped" / "summary.json").read_text())
+    assert shipped["config"] == summary["config"]
+    assert shipped["policy"]["source"].endswith("pretrained_cp.pt")
 
 
 def _person_csv(path, seconds=120.0, seed=3):

@@ -87,8 +87,8 @@ def test_check_env_passes(mode: str) -> None:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         check_env(env)
-    # Velocities are honestly unbounded, and there is no render mode to check: those are
-    # the only complaints allowed.
+    # Velocities are honestly unbounded, and without a spec the render modes cannot be
+    # remade: those are the only complaints allowed.
     messages = [str(w.message) for w in caught if "WARN" in str(w.message)]
     assert all("infinity" in m or "render" in m for m in messages), messages
 
@@ -417,7 +417,7 @@ def test_vector_env_seed_list_and_spaces() -> None:
         ({"topology": "ring", "adjacency": CUSTOM}, "only to topology='custom'"),
         ({"topology": "complete", "max_neighbours": 2}, "has 3 neighbours"),
         ({"topology": "custom"}, "needs an adjacency"),
-        ({"render_mode": "human"}, "no render modes"),
+        ({"render_mode": "ansi"}, "unknown render_mode 'ansi'"),
     ],
 )
 def test_bad_arguments_raise(kwargs: dict, match: str) -> None:

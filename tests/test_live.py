@@ -119,8 +119,9 @@ def test_serve_cli_bad_input(tmp_path: Path) -> None:
     assert ok.func is not None and config_from_args(ok).humans == 2
     (tmp_path / "full").mkdir()
     (tmp_path / "full" / "x").write_text("x")
+    with pytest.raises(SystemExit):  # a choice of the parser: one argparse line, exit 2
+        parser.parse_args(["serve", "--topology", "nope"])
     for argv in (
-        ["serve", "--topology", "nope"],
         ["serve", "--humans", "1", "--cp", "0", "--vt", "0"],
         ["serve", "--record", str(tmp_path / "full")],
         ["serve", "--model", str(tmp_path / "missing.pt")],

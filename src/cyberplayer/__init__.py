@@ -14,7 +14,8 @@ The main verbs are available at the top level and imported on first use, so
 
 ``import cyberplayer`` also registers the Gymnasium environment
 ``cyberplayer/MirrorGame-v0`` (as soon as Gymnasium is imported, without importing the
-environment). The layers and what each module owns: ``docs/architecture.md``.
+environment), with its batched ``vector_entry_point`` for ``gymnasium.make_vec``. The
+layers and what each module owns: ``docs/architecture.md``.
 """
 
 from __future__ import annotations
@@ -170,7 +171,11 @@ _ENV_ID = "cyberplayer/MirrorGame-v0"
 def _register_env() -> None:
     gymnasium = sys.modules["gymnasium"]
     if _ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=_ENV_ID, entry_point="cyberplayer.envs.mirror_game:MirrorGameEnv")
+        gymnasium.register(
+            id=_ENV_ID,
+            entry_point="cyberplayer.envs.mirror_game:MirrorGameEnv",
+            vector_entry_point="cyberplayer.envs.vector:MirrorGameVectorEnv",
+        )
 
 
 class _RegisterWhenImported:

@@ -173,6 +173,14 @@ def _run_block(
     return name, out
 
 
+def _run_shared_block(
+    shared: tuple[Policy | Mapping[str, Policy], AssessConfig, Sequence[VirtualTrainerSpec] | None],
+    j: int,
+) -> tuple[str, dict[str, Block]]:
+    """:func:`_run_block` as a Ray task (:func:`cyberplayer.cluster.map_ordered`)."""
+    return _run_block((*shared, j))
+
+
 def _context() -> Any:
     """Fork where the platform has it (workers inherit the compiled kernels), else spawn."""
     methods = mp.get_all_start_methods()
@@ -186,6 +194,7 @@ def assess(
     members: Sequence[VirtualTrainerSpec] | None = None,
     workers: int = 1,
     on_block: Callable[[int], None] | None = None,
+    address: str | None = None,
 ) -> AssessResult:
     """Assess ``policy`` over ``config.blocks`` seed blocks in each of ``config.modes``.
 
@@ -198,8 +207,12 @@ def assess(
         The group (target last); default: ``config.group``.
     workers : int
         Processes validating blocks at once (the result does not depend on it).
+        Ignored with ``address``.
     on_block : callable, optional
         Called with the number of blocks done after each block (progress).
+    address : str, optional
+        A Ray cluster (``"auto"``, ``"HOST:PORT"``, ``"ray://HOST:PORT"``) that validates
+        the blocks as tasks, one CPU each (:mod:`cyberplayer.cluster`); same result.
     """
     cfg = config or AssessConfig()
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
@@ -207,7 +220,13 @@ def assess(
     start = time.perf_counter()
     jobs = [(policy, cfg, members, j) for j in range(cfg.blocks)]
     done: list[tuple[str, dict[str, Block]]] = []
-    if workers == 1 or cfg.blocks == 1:
+    if address is not None:
+        from .cluster import map_ordered, ray_session
+
+        with ray_session(address):
+            done = map_ordered(_run_shared_block, (policy, cfg, members), range(cfg.blocks),
+                               on_done=on_block)  # fmt: skip
+    elif workers == 1 or cfg.blocks == 1:
         for job in jobs:
             done.append(_run_block(job))
             if on_block:

@@ -49,11 +49,11 @@ def _add_group_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--members", default=None,
                    help="explicit comma-separated VT list, e.g. 5,6,7,4 (overrides "
                    "--preset)")  # fmt: skip
-    p.add_argument("--role", default="joint_improviser",
-                   help=f"VT role: {', '.join(ROLES)} (default: %(default)s)")  # fmt: skip
-    p.add_argument("--topology", default="random",
-                   help=f"interaction graph: {', '.join(TOPOLOGIES)} (default: random, a new "
-                   "graph per trial)")  # fmt: skip
+    p.add_argument("--role", default="joint_improviser", choices=ROLES,
+                   help="VT role (default: %(default)s)")  # fmt: skip
+    p.add_argument("--topology", default="random", choices=TOPOLOGIES,
+                   help="interaction graph (default: random, a new graph per "
+                   "trial)")  # fmt: skip
     p.add_argument("--adjacency", type=Path, default=None,
                    help="adjacency matrix file for --topology custom")  # fmt: skip
     p.add_argument("--centre", type=int, default=None, help="centre node of a star (default 0)")
@@ -77,6 +77,14 @@ def _add_set(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a training configuration field, e.g. --set lr=3e-4 --set "
                    "max_neighbours=4 (repeatable)")  # fmt: skip
+
+
+def _add_format(p: argparse.ArgumentParser, tables: str) -> None:
+    from .files import TABLE_FORMATS
+
+    p.add_argument("--format", default="csv", choices=TABLE_FORMATS,
+                   help=f"file format of {tables}: csv, or parquet (the same columns and "
+                   "types, smaller and faster to read) (default csv)")  # fmt: skip
 
 
 def _progress(args: argparse.Namespace) -> bool | None:
@@ -180,6 +188,7 @@ def add_simulate_parser(sub: Any) -> None:
     p.add_argument("--trials", type=positive_int, default=1, help="number of trials (default 1)")
     p.add_argument("--seed", type=non_negative_int, default=0, help="root random seed (default 0)")
     _add_out(p)
+    _add_format(p, "the trajectories (trajectories.csv or .parquet)")
     p.add_argument("--plot-trial", type=int, default=0, help="trial drawn in trial.png (default 0)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=_cmd_simulate)
@@ -196,7 +205,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     res = run_simulate(members, args.out, duration_s=args.duration, n_trials=args.trials,
                        topology=args.topology, seed=args.seed, adjacency=adjacency,
                        topology_options=opts, plot_trial=args.plot_trial, force=args.force,
-                       progress=_progress(args), argv=sys.argv[1:])  # fmt: skip
+                       progress=_progress(args), fmt=args.format,
+                       argv=sys.argv[1:])  # fmt: skip
     print(f"simulated {args.trials} trial(s) of {args.duration:g} s with {', '.join(res.names)} "
           f"in {time.perf_counter() - start:.2f} s -> {args.out}")  # fmt: skip
     return 0
@@ -229,6 +239,9 @@ def add_train_parser(sub: Any) -> None:
     p.add_argument("--resume", action="store_true", help="continue from --out/checkpoint.npz")
     p.add_argument("--force", action="store_true", help="replace an existing --out")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.add_argument("--tensorboard", type=Path, default=None, metavar="DIR",
+                   help="also write the per-trial figures of training.csv as TensorBoard "
+                   "scalars to DIR (tensorboard --logdir DIR)")  # fmt: skip
     p.set_defaults(func=_cmd_train)
 
 
@@ -245,7 +258,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         run = train(config, args.out, seed=args.seed, resume=args.resume, force=args.force,
                     max_trials=args.max_trials,
                     snapshot_every=args.snapshot_every, progress=_progress(args),
-                    argv=sys.argv[1:])  # fmt: skip
+                    tensorboard=args.tensorboard, argv=sys.argv[1:])  # fmt: skip
     except KeyboardInterrupt:
         ck = args.out / "checkpoint.npz"
         msg = f"continue with --resume (checkpoint: {ck})" if ck.is_file() else "no checkpoint yet"
@@ -266,9 +279,9 @@ def add_validate_parser(sub: Any) -> None:
     p = sub.add_parser(
         "validate", help="validate a cyber player against the VT it emulates (paper section 4.2)",
         description="The paper's validation protocol: group VT5, VT6, VT7, VT4 (target VT4), a "
-        "new random graph per trial, CP in shadow mode with 10%% random actions. Writes "
-        "metrics.csv, summary.json, report.md, boxplots.png, sample_trial.png and "
-        "velocity_distributions.png to --out.",
+        "new random graph per trial, CP in shadow mode with 10% random actions. Writes "
+        "metrics.csv, summary.json, summary.csv (its figures as a tidy table), report.md, "
+        "boxplots.png, sample_trial.png and velocity_distributions.png to --out.",
     )  # fmt: skip
     _add_group_options(p)
     _add_cp_options(p, "the shipped CP made for --mode")
@@ -284,34 +297,59 @@ def add_validate_parser(sub: Any) -> None:
                    help="probability of a random CP action (default 0.1, as the "
                    "original)")  # fmt: skip
     p.add_argument("--greedy", action="store_true", help="no random actions (same as --epsilon 0)")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     _add_out(p)
+    _add_format(p, "the tables (metrics and summary, .csv or .parquet)")
     p.set_defaults(func=_cmd_validate)
 
 
 def _add_cp_options(p: argparse.ArgumentParser, default: str) -> None:
-    """``--model``, ``--matlab-qnet`` and ``--max-neighbours`` (read by :func:`load_cp`)."""
+    """``--model``, ``--matlab-qnet``, ``--policy`` and ``--max-neighbours`` (read by
+    :func:`load_cp`)."""
     p.add_argument("--model", type=Path, default=None,
                    help=f"model.pt of cyberplayer train (default: {default})")  # fmt: skip
     p.add_argument("--matlab-qnet", type=Path, default=None, metavar="FILE",
                    help="the authors' MATLAB network (Q_nn_1500trials.mat) instead")  # fmt: skip
+    p.add_argument("--policy", default=None, metavar="MODULE:ATTR",
+                   help="any cyber player instead: an object implementing "
+                   "cyberplayer.policy.Policy, or a zero-argument factory of one, in a module "
+                   "importable from here, e.g. sb3_policy:make_policy")  # fmt: skip
     p.add_argument("--max-neighbours", type=positive_int, default=None,
                    help="refuse a model made for another number of neighbour "
                    "slots")  # fmt: skip
 
 
 def load_cp(args: argparse.Namespace, mode: str = "shadow") -> tuple[Policy, str]:
-    """The policy named by --model / --matlab-qnet (default: the shipped CP for ``mode``)."""
+    """The policy named by --model / --matlab-qnet / --policy (default: the shipped CP for
+    ``mode``)."""
     from . import pretrained_policy_path
     from .agents.model_io import load_policy
 
     if args.model is not None and args.matlab_qnet is not None:
         raise CyberplayerError("give either --model or --matlab-qnet, not both")
-    if args.matlab_qnet is not None:
+    if args.policy is not None:
+        if args.model is not None or args.matlab_qnet is not None:
+            raise CyberplayerError("give either --policy or --model/--matlab-qnet, not both")
+        from .policy import policy_from_spec
+
+        policy: Policy = policy_from_spec(args.policy)
+        source = args.policy
+        # assess sends the policy to worker processes or Ray tasks
+        if getattr(args, "workers", 1) > 1 or getattr(args, "address", None):
+            import pickle
+
+            try:
+                pickle.dumps(policy)
+            except Exception as exc:
+                why = f"{type(exc).__name__}: {exc}".splitlines()[0]
+                raise CyberplayerError(f"{source}: the policy cannot be sent to worker "
+                                       f"processes ({why}); use --workers 1") from None  # fmt: skip
+    elif args.matlab_qnet is not None:
         if not args.matlab_qnet.is_file():
             raise CyberplayerError(f"MATLAB network {str(args.matlab_qnet)!r} not found")
         from .interop import load_matlab_qnet
 
-        policy: Policy = load_matlab_qnet(args.matlab_qnet)
+        policy = load_matlab_qnet(args.matlab_qnet)
         source = str(args.matlab_qnet)
     else:
         path = args.model if args.model is not None else pretrained_policy_path(mode)
@@ -335,6 +373,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
                            epsilon=0.0 if args.greedy else args.epsilon, mode=args.mode,
                            group=args.preset, **_graph_options(args, len(members)))  # fmt: skip
     res = run_validate(policy, args.out, cfg, members=members, source=source, force=args.force,
+                       progress=_progress(args), fmt=args.format,
                        argv=sys.argv[1:])  # fmt: skip
 
     def mean(who: str, name: str) -> float:
@@ -363,9 +402,10 @@ def add_assess_parser(sub: Any) -> None:
         description="Runs --blocks validations of the paper's protocol (--trials trials each, "
         "block j on seeds SEED + j * TRIALS) per mode; per block the paper's gate, pooled over "
         "every paired trial the mean CP - target difference of each paper metric in target sd "
-        "units with its 90%% CI and an equivalence verdict (two one-sided tests against "
+        "units with its 90% CI and an equivalence verdict (two one-sided tests against "
         "+-MARGIN sd). Without --model each mode assesses the shipped CP made for it. Writes "
-        "summary.json, blocks.csv, trials.csv, report.md and equivalence.png to --out.",
+        "summary.json, summary.csv, blocks.csv, trials.csv, report.md and equivalence.png to "
+        "--out.",
     )  # fmt: skip
     _add_group_options(p)
     _add_cp_options(p, "the shipped CP of each mode; a model given is used in every mode")
@@ -382,6 +422,10 @@ def add_assess_parser(sub: Any) -> None:
                    help="probability of a random CP action (default 0.1)")  # fmt: skip
     p.add_argument("--workers", type=positive_int, default=2,
                    help="processes (default 2; the result does not depend on it)")  # fmt: skip
+    p.add_argument("--address", default=None, metavar="ADDRESS",
+                   help="validate the blocks as tasks of a running Ray cluster instead of "
+                   "--workers processes: auto (the one started on this machine with ray "
+                   "start), HOST:PORT or ray://HOST:PORT; same result")  # fmt: skip
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     _add_out(p)
     p.set_defaults(func=_cmd_assess)
@@ -404,8 +448,8 @@ def _cmd_assess(args: argparse.Namespace) -> int:
                                    f"have {len(members) - 1} neighbours")  # fmt: skip
     res = run_assess({m: p for m, (p, _) in loaded.items()}, args.out, cfg, members=members,
                      source={m: s for m, (_, s) in loaded.items()}, workers=args.workers,
-                     force=args.force, progress=not args.no_progress,
-                     argv=sys.argv[1:])  # fmt: skip
+                     force=args.force, progress=not args.no_progress, argv=sys.argv[1:],
+                     address=args.address)  # fmt: skip
     for mode, ma in res.modes.items():
         eq = ", ".join(f"{k} {e.diff_sd:+.2f} [{e.ci90_sd[0]:+.2f}, {e.ci90_sd[1]:+.2f}]"
                        f"{'' if e.equivalent else '*'}"
@@ -508,6 +552,40 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
     return 0
 
 
+# ------------------------------------------------------------------------ export
+
+
+def add_export_parser(sub: Any) -> None:
+    """``cyberplayer export``."""
+    p = sub.add_parser(
+        "export", help="export a cyber player's Q-network to ONNX or TorchScript",
+        description="Writes the Q-function of MODEL (a model.pt of cyberplayer train, or the "
+        "authors' .mat network) with its input scaling folded in: input 'obs' (batch, 4N "
+        "[+ 1]) raw observations, output 'q' (batch, 9) Q-values, any batch size. The file "
+        "records the model's content hash, the actions and the input names.",
+    )  # fmt: skip
+    p.add_argument("model", type=Path, metavar="MODEL", help="model.pt (or .mat) to export")
+    p.add_argument("--format", default="onnx", choices=("onnx", "torchscript"),
+                   help="onnx (any ONNX runtime) or torchscript (torch.jit.load); default "
+                   "onnx")  # fmt: skip
+    p.add_argument("--dtype", default="float64", choices=("float64", "float32"),
+                   help="precision of weights and input (default float64: the Q-values of "
+                   "the NumPy policy to ~1e-15; float32: to ~1e-5)")  # fmt: skip
+    p.add_argument("--out", type=Path, required=True, metavar="FILE", help="file to write")
+    p.add_argument("--force", action="store_true", help="replace --out if it exists")
+    p.set_defaults(func=_cmd_export)
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from .agents.export import export_model
+
+    res = export_model(args.model, args.out, args.format, dtype=args.dtype, force=args.force)
+    err = "not checked (onnxruntime not installed)" if res.max_abs_error is None else (
+        f"max |Q - q_values| {res.max_abs_error:.1e} on 1000 random observations")  # fmt: skip
+    print(f"exported {args.model} as {args.format} ({args.dtype}; {err}) -> {args.out}")
+    return 0
+
+
 # -------------------------------------------------------------------------- main
 
 
@@ -515,6 +593,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The ``cyberplayer`` parser with every sub-command."""
     from .live.cli import add_serve_parser
     from .signature.cli import add_signature_parser
+    from .sweep.cli import add_sweep_parser
 
     parser = _Parser(prog="cyberplayer",
                      description="Multi-agent mirror game with virtual trainers and cyber "
@@ -527,9 +606,26 @@ def build_parser() -> argparse.ArgumentParser:
     add_assess_parser(sub)
     add_reproduce_parser(sub)
     add_emulate_parser(sub)
+    add_export_parser(sub)
+    add_sweep_parser(sub)
     add_signature_parser(sub, _Parser)
     add_serve_parser(sub, _Parser)
+    _add_config_option(parser)
     return parser
+
+
+def _add_config_option(parser: argparse.ArgumentParser) -> None:
+    """``--config FILE.toml`` in the help of every (sub-)sub-command that runs something."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                if any(isinstance(a, argparse._SubParsersAction) for a in sub._actions):
+                    _add_config_option(sub)
+                else:
+                    sub.add_argument("--config", metavar="FILE.toml", default=None,
+                                     help="options from a TOML file: the same keys as the "
+                                     "flags, e.g. seed = 3 (flags given here override "
+                                     "it)")  # fmt: skip
 
 
 def _interrupt_on_sigterm() -> None:
@@ -544,9 +640,52 @@ def _interrupt_on_sigterm() -> None:
         signal.signal(signal.SIGTERM, interrupt)
 
 
+def _command_parser(
+    parser: argparse.ArgumentParser, tokens: Sequence[str]
+) -> tuple[str, argparse.ArgumentParser] | None:
+    """The (sub-)sub-command named by ``tokens`` and its parser, e.g. ``signature fit``."""
+    names: list[str] = []
+    current = parser
+    for token in tokens:
+        if token.startswith("-"):
+            continue
+        subs = [a for a in current._actions if isinstance(a, argparse._SubParsersAction)]
+        if not subs or token not in subs[0].choices:
+            break
+        names.append(token)
+        current = subs[0].choices[token]
+    return (" ".join(names), current) if names else None
+
+
+def _parse(argv: Sequence[str]) -> argparse.Namespace:
+    """Parse ``argv``, ``--config FILE.toml`` first (flags override it); record the options."""
+    from .config_file import apply_config, load_config, resolved_options, split_config_argument
+    from .files import record_invocation
+
+    parser = build_parser()
+    rest, config_path = split_config_argument(argv)
+    found = _command_parser(parser, rest)
+    if config_path is not None:
+        if found is None:
+            raise CyberplayerError("--config goes after a command, e.g. cyberplayer train "
+                                   "--config train.toml")  # fmt: skip
+        apply_config(found[1], load_config(config_path), config_path, found[0])
+    args = parser.parse_args(rest)
+    if found is not None:
+        record_invocation(found[0], resolved_options(found[1], args), config_path, list(argv))
+    return args
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``cyberplayer`` command; returns the exit status."""
-    args = build_parser().parse_args(argv)
+    from .files import record_invocation
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        args = _parse(argv)
+    except CyberplayerError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     _interrupt_on_sigterm()
     try:
         return int(args.func(args))
@@ -568,6 +707,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # output piped into e.g. `head`: not an error of the run
         sys.stderr.close()
         return 0
+    finally:
+        record_invocation(None)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,24 +1,32 @@
-"""Result files: atomic output folders, tidy trajectory CSV, metadata JSON.
+"""Result files: atomic output folders, tidy tables (CSV or Parquet), metadata JSON.
 
 Every output folder holds the resolved configuration, the seed and the package version
 beside the data and figures (``meta.json``). Folders are written under a temporary name
 next to the destination and renamed into place only when complete, so an interrupted or
 failed run never leaves a half-written folder behind.
+
+Tables are tidy (one row per observation, one column per variable) and written by one CSV
+writer (:func:`csv_rows`, the standard :mod:`csv` module) or, with ``--format parquet``, as
+Parquet files holding the same columns, values and types (:func:`write_table`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import csv
+import io
+import itertools
 import json
+import mmap
 import os
 import platform
 import shutil
 import sys
 import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, BinaryIO
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,7 +34,17 @@ from numpy.typing import NDArray
 from . import __version__
 from .errors import CyberplayerError
 
+if TYPE_CHECKING:
+    import pyarrow as pa
+
 TRAJECTORY_COLUMNS = ("trial", "t", "agent", "name", "x", "v", "sigma_v")
+#: Type of each trajectory column, in the CSV (as read) and in the Parquet file.
+TRAJECTORY_TYPES = {"trial": "int64", "t": "float64", "agent": "int64", "name": "string",
+                    "x": "float64", "v": "float64", "sigma_v": "float64"}  # fmt: skip
+#: File formats of the tidy tables (``--format``).
+TABLE_FORMATS = ("csv", "parquet")
+#: Bytes per block of the CSV reader (2 MiB: fastest on a 60 x 60 s trajectory file).
+_CSV_BLOCK = 2 << 20
 
 
 def _umask() -> int:
@@ -35,12 +53,33 @@ def _umask() -> int:
     return mask
 
 
+#: How this process's command was invoked (set by the command line, else None).
+_INVOCATION: dict[str, Any] | None = None
+
+
+def record_invocation(
+    command: str | None,
+    options: dict[str, Any] | None = None,
+    config_file: str | None = None,
+    argv: Sequence[str] | None = None,
+) -> None:
+    """Remember the running command and its resolved options for :func:`provenance`
+    (``None`` forgets them)."""
+    global _INVOCATION
+    if command is None:
+        _INVOCATION = None
+        return
+    _INVOCATION = {"command": command, "argv": list(argv or []), "config_file": config_file,
+                   "options": dict(options or {})}  # fmt: skip
+
+
 def provenance() -> dict[str, Any]:
-    """Package, interpreter and library versions, and the time of the run."""
+    """Package, interpreter and library versions, the time of the run and, when run from
+    the command line, the command with its resolved options (TOML-loadable values)."""
     import numba
     import scipy
 
-    return {
+    out = {
         "cyberplayer": __version__,
         "python": sys.version.split()[0],
         "numpy": np.__version__,
@@ -49,6 +88,9 @@ def provenance() -> dict[str, Any]:
         "platform": platform.platform(),
         "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
     }
+    if _INVOCATION is not None:
+        out["invocation"] = _INVOCATION
+    return out
 
 
 @contextlib.contextmanager
@@ -163,13 +205,142 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
         tmp.write_bytes(data)
 
 
+def csv_rows(rows: Iterable[Sequence[str | None]]) -> str:
+    """CSV text of ``rows``: the one CSV writer of the package (the standard :mod:`csv` module).
+
+    Comma-separated, ``\\n`` line ends; a cell is quoted only when it holds a comma, a double
+    quote (doubled inside the quotes) or a line break, so any text (a player named ``x,y``)
+    reads back unchanged in pandas (``read_csv``), R (``read.csv``) and MATLAB
+    (``readtable``). Cells are strings as the file shows them (``None`` is an empty cell):
+    format numbers before.
+
+    Examples
+    --------
+    >>> print(csv_rows([["name", "x"], ['VT "4", left', "0.5"], ["CP", None]]), end="")
+    name,x
+    "VT ""4"", left",0.5
+    CP,
+    """
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerows(rows)
+    return buf.getvalue()
+
+
 def csv_text(rows: Sequence[dict[str, Any]], columns: Sequence[str]) -> str:
     """CSV text of ``rows`` (header ``columns``): floats as ``%.6g``, anything else as text."""
-    lines = [",".join(columns)] + [
-        ",".join(f"{r[c]:.6g}" if isinstance(r[c], float) else str(r[c]) for c in columns)
-        for r in rows
-    ]
-    return "\n".join(lines) + "\n"
+    return csv_rows([list(columns)] + [
+        [f"{r[c]:.6g}" if isinstance(r[c], float) else str(r[c]) for c in columns] for r in rows
+    ])  # fmt: skip
+
+
+def check_format(fmt: str) -> str:
+    """``fmt`` if it is one of :data:`TABLE_FORMATS`, else :class:`CyberplayerError`."""
+    if fmt not in TABLE_FORMATS:
+        raise CyberplayerError(f"unknown table format {fmt!r}; choose {' or '.join(TABLE_FORMATS)}")
+    return fmt
+
+
+def write_table(
+    path: str | Path,
+    rows: Iterable[Sequence[str | None]],
+    *,
+    fmt: str = "csv",
+    types: Mapping[str, str] | None = None,
+) -> Path:
+    """Write a tidy table as CSV or Parquet, atomically; return the path written.
+
+    Parameters
+    ----------
+    path : path
+        Destination; its suffix becomes ``.csv`` or ``.parquet`` (``fmt``).
+    rows : iterable of sequences of str
+        The header, then the data rows, each cell as the CSV shows it (:func:`csv_rows`).
+    fmt : {"csv", "parquet"}
+    types : mapping, optional
+        Arrow type names (``"int64"``, ``"float64"``, ``"string"``) of some columns; the
+        others' types are inferred from the cells, as ``pandas.read_csv`` infers them.
+
+    Notes
+    -----
+    The Parquet file is the table the CSV reads as (:func:`read_table`): the same columns,
+    types and values (numbers rounded as the CSV prints them), so both give the same results.
+    """
+    import pyarrow as pa
+
+    path = Path(path).with_suffix("." + check_format(fmt))
+    data = csv_rows(rows).encode("utf-8")
+    if fmt == "csv":
+        atomic_write_bytes(path, data)
+    else:
+        write_parquet(path, _parse_csv(pa.BufferReader(data), types, quoted=b'"' in data))
+    return path
+
+
+def write_parquet(path: str | Path, table: pa.Table) -> None:
+    """Write an Arrow table as a Parquet file (Snappy, readable everywhere) atomically."""
+    import pyarrow.parquet as pq
+
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp)
+
+
+def read_table(path: str | Path, types: Mapping[str, str] | None = None) -> pa.Table:
+    """Read a CSV or Parquet table file (told apart by content) as an Arrow table.
+
+    CSV goes through Arrow's multithreaded C++ reader: empty cells are nulls, the columns
+    named in ``types`` get those types and the others inferred ones (an empty column is
+    float64, as in ``pandas.read_csv``). Raises :class:`CyberplayerError` (one line) for a
+    missing, empty or malformed file: a row with too few or too many cells, a cell of the
+    wrong type, a Parquet file cut short.
+    """
+    import pyarrow as pa
+
+    path = Path(path)
+    try:
+        with path.open("rb") as fh:
+            parquet = fh.read(4) == b"PAR1"
+            size = os.fstat(fh.fileno()).st_size
+            # Quoted cells may hold line breaks: then the reader cuts its blocks quote-aware.
+            quoted = not parquet and size > 0 and _has_quote(fh)
+    except OSError as exc:
+        raise CyberplayerError(f"cannot read {str(path)!r}: {exc.strerror or exc}") from None
+    if not size:
+        raise CyberplayerError(f"{path}: empty file")
+    try:
+        if parquet:
+            import pyarrow.parquet as pq
+
+            return pq.read_table(path)
+        with pa.memory_map(str(path)) as source:
+            return _parse_csv(source, types, quoted=quoted)
+    except (pa.ArrowException, ValueError, OSError) as exc:
+        what = "Parquet file (cut short?)" if parquet else "CSV table"
+        reason = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else type(exc).__name__
+        raise CyberplayerError(f"{path}: not a readable {what}: {reason}") from None
+
+
+def _has_quote(fh: BinaryIO) -> bool:
+    """Whether the open file holds a double quote (a memory-mapped search, no copy)."""
+    with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+        return mm.find(b'"') >= 0
+
+
+def _parse_csv(source: Any, types: Mapping[str, str] | None, *, quoted: bool) -> pa.Table:
+    import pyarrow as pa
+    import pyarrow.csv as pc
+
+    column_types = {k: pa.type_for_alias(v) for k, v in (types or {}).items()}
+    table = pc.read_csv(
+        source,
+        read_options=pc.ReadOptions(block_size=_CSV_BLOCK),
+        parse_options=pc.ParseOptions(newlines_in_values=quoted),
+        convert_options=pc.ConvertOptions(column_types=column_types, null_values=[""],
+                                          strings_can_be_null=True),
+    )  # fmt: skip
+    for i, field in enumerate(table.schema):
+        if pa.types.is_null(field.type):  # an empty column: all NaN, as pandas reads it
+            table = table.set_column(i, field.name, table.column(i).cast(pa.float64()))
+    return table
 
 
 def sha256_file(path: str | Path) -> str:
@@ -207,47 +378,66 @@ def write_trajectories(
     v: NDArray[np.float64],
     names: Sequence[str],
     sigma_v: NDArray[np.float64] | None = None,
-) -> None:
-    """Write trajectories as a tidy CSV, one row per (trial, sample, agent).
+    *,
+    fmt: str = "csv",
+) -> Path:
+    """Write trajectories as a tidy table, one row per (trial, sample, agent).
 
     Columns: ``trial`` (0-based), ``t`` (s), ``agent`` (0-based index), ``name``,
     ``x`` (position), ``v`` (velocity, units/s), ``sigma_v`` (signature velocity, empty
-    where there is none). Readable by pandas (``read_csv``), R (``read.csv``) and MATLAB
-    (``readtable``).
+    where there is none); ``t`` printed to 0.01 s, the others to 7 significant digits.
+    Readable by pandas (``read_csv``, ``read_parquet``), R (``read.csv``,
+    ``arrow::read_parquet``), MATLAB (``readtable``, ``parquetread``) and
+    :func:`read_trajectories`.
 
     Parameters
     ----------
+    path : path
+        Destination; the suffix is set by ``fmt`` (:func:`write_table`).
     t : ndarray, shape (samples,)
     x, v, sigma_v : ndarray, shape (trials, agents, samples)
+    fmt : {"csv", "parquet"}
+
+    Returns
+    -------
+    Path
+        The file written.
     """
     x = np.asarray(x)
     n_trials, n_agents, n_samples = x.shape
     if len(names) != n_agents or v.shape != x.shape or t.shape != (n_samples,):
         raise ValueError("trajectory arrays and names do not have matching shapes")
-    sv = np.full_like(x, np.nan) if sigma_v is None else np.asarray(sigma_v)
-    trial = np.repeat(np.arange(n_trials), n_samples * n_agents)
-    tt = np.tile(np.repeat(t, n_agents), n_trials)
-    agent = np.tile(np.arange(n_agents), n_trials * n_samples)
     # (trials, samples, agents) order: all agents of one instant are adjacent rows.
-    xs = x.transpose(0, 2, 1).reshape(-1)
-    vs = v.transpose(0, 2, 1).reshape(-1)
-    ss = sv.transpose(0, 2, 1).reshape(-1)
-    name_arr = np.asarray(list(names), dtype=object)[agent]
-    cols = [
-        trial.astype(str),
-        np.char.mod("%.2f", tt),
-        agent.astype(str),
-        name_arr.astype(str),
-        np.char.mod("%.7g", xs),
-        np.char.mod("%.7g", vs),
-        np.where(np.isfinite(ss), np.char.mod("%.7g", ss), ""),
-    ]
-    body = "\n".join(",".join(row) for row in zip(*cols, strict=True))
-    atomic_write_text(path, ",".join(TRAJECTORY_COLUMNS) + "\n" + body + "\n")
+    trial = np.repeat(np.arange(n_trials), n_samples * n_agents)
+    sample = np.tile(np.repeat(np.arange(n_samples), n_agents), n_trials)
+    agent = np.tile(np.arange(n_agents), n_trials * n_samples)
+
+    def labels(cells: Iterable[str], index: NDArray[np.int_]) -> list[str]:
+        return np.asarray(list(cells), dtype=object)[index].tolist()
+
+    def numbers(a: NDArray[np.float64]) -> list[str]:
+        return list(map("%.7g".__mod__, a.transpose(0, 2, 1).reshape(-1).tolist()))
+
+    sigma = [""] * trial.size
+    if sigma_v is not None:
+        sigma = numbers(np.asarray(sigma_v))
+        for i in np.flatnonzero(~np.isfinite(np.asarray(sigma_v).transpose(0, 2, 1))):
+            sigma[i] = ""
+    cols = [labels(map(str, range(n_trials)), trial),
+            labels(map("%.2f".__mod__, t.tolist()), sample),
+            labels(map(str, range(n_agents)), agent), labels(map(str, names), agent),
+            numbers(x), numbers(np.asarray(v)), sigma]  # fmt: skip
+    rows = itertools.chain([TRAJECTORY_COLUMNS], zip(*cols, strict=True))
+    return write_table(path, rows, fmt=fmt, types=TRAJECTORY_TYPES)
 
 
 def read_trajectories(path: str | Path) -> dict[str, Any]:
-    """Read a ``trajectories.csv`` back into arrays.
+    """Read a ``trajectories.csv`` or ``trajectories.parquet`` back into arrays.
+
+    Either format (:func:`read_table`: Arrow's C++ reader, about as fast as
+    ``pandas.read_csv``); the rows must be every agent's row of every sample of every
+    trial, in that order, with one time base (a file cut short, e.g. a recording that
+    stopped mid-trial, is refused in one line).
 
     Returns
     -------
@@ -258,42 +448,40 @@ def read_trajectories(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise CyberplayerError(f"trajectory file {str(path)!r} not found")
-    with path.open(encoding="utf-8") as fh:
-        header = fh.readline().strip().split(",")
-        missing = [c for c in ("trial", "t", "agent", "x", "v") if c not in header]
-        if missing:
-            raise CyberplayerError(f"{path}: missing column(s) {', '.join(missing)}")
-        rows = [line.rstrip("\n").split(",") for line in fh if line.strip()]
-    if not rows:
+    table = read_table(path, TRAJECTORY_TYPES)
+    missing = [c for c in ("trial", "t", "agent", "x", "v") if c not in table.column_names]
+    if missing:
+        raise CyberplayerError(f"{path}: missing column(s) {', '.join(missing)}")
+    if table.num_rows == 0:
         raise CyberplayerError(f"{path}: no data rows")
-    col = {name: i for i, name in enumerate(header)}
-    try:
-        trial = np.array([int(r[col["trial"]]) for r in rows])
-        agent = np.array([int(r[col["agent"]]) for r in rows])
-        t = np.array([float(r[col["t"]]) for r in rows])
-        xv = np.array([float(r[col["x"]]) for r in rows])
-        vv = np.array([float(r[col["v"]]) for r in rows])
-        sv = (
-            np.array([float(r[col["sigma_v"]]) if r[col["sigma_v"]] else np.nan for r in rows])
-            if "sigma_v" in col
-            else np.full(len(rows), np.nan)
-        )
-    except (ValueError, IndexError) as exc:
-        raise CyberplayerError(f"{path}: malformed row ({exc})") from None
+
+    def column(name: str, dtype: type, *, empty_ok: bool = True) -> NDArray[Any]:
+        if name not in table.column_names:
+            return np.full(table.num_rows, np.nan)
+        col = table.column(name)
+        if col.null_count and not empty_ok:
+            raise CyberplayerError(f"{path}: malformed row (an empty {name!r} cell)")
+        try:
+            return np.asarray(col.to_numpy(), dtype=dtype)
+        except (TypeError, ValueError) as exc:  # e.g. a Parquet file of text
+            raise CyberplayerError(f"{path}: column {name!r} is not numeric ({exc})") from None
+
+    trial = column("trial", np.int64, empty_ok=False)
+    agent = column("agent", np.int64, empty_ok=False)
+    t = column("t", np.float64, empty_ok=False)
     shape = _trial_shape(path, trial, agent, t)
     n_agents = shape[2]
     names = (
-        [rows[i][col["name"]] for i in range(n_agents)]
-        if "name" in col
+        ["" if n is None else str(n) for n in table.column("name").slice(0, n_agents).to_pylist()]
+        if "name" in table.column_names
         else [str(i) for i in range(n_agents)]
     )
-    return {
-        "t": t.reshape(shape)[0, :, 0],
-        "x": xv.reshape(shape).transpose(0, 2, 1),
-        "v": vv.reshape(shape).transpose(0, 2, 1),
-        "sigma_v": sv.reshape(shape).transpose(0, 2, 1),
-        "names": names,
-    }
+
+    def players(name: str) -> NDArray[np.float64]:
+        return column(name, np.float64).reshape(shape).transpose(0, 2, 1)
+
+    return {"t": t.reshape(shape)[0, :, 0], "x": players("x"), "v": players("v"),
+            "sigma_v": players("sigma_v"), "names": names}  # fmt: skip
 
 
 def _trial_shape(
@@ -320,11 +508,11 @@ def _trial_shape(
             "trials of equal length to read it"
         )
     shape = (n_trials, int(samples[0]), n_agents)
-    want_trial = np.repeat(np.arange(n_trials), shape[1] * n_agents)
-    want_agent = np.tile(np.arange(n_agents), n_trials * shape[1])
-    if not (np.array_equal(trial, want_trial) and np.array_equal(agent, want_agent)):
+    # Broadcast comparisons: no index arrays as long as the file (read time matters here).
+    if not ((trial.reshape(n_trials, -1) == np.arange(n_trials)[:, None]).all()
+            and (agent.reshape(-1, n_agents) == np.arange(n_agents)).all()):  # fmt: skip
         raise CyberplayerError(f"{path}: rows are not in (trial, t, agent) order")
     tt = t.reshape(shape)
-    if not np.allclose(tt, tt[:1, :, :1], rtol=0, atol=1e-6):
+    if not np.abs(tt - tt[:1, :, :1]).max() <= 1e-6:  # also refuses NaN times
         raise CyberplayerError(f"{path}: the agents or trials do not share one time base")
     return shape

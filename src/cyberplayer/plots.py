@@ -446,3 +446,66 @@ def plot_equivalence(
         ax.set_title("\n".join(textwrap.wrap(title, 70)), fontsize=8)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def plot_sweep(
+    cells: Sequence[str],
+    groups: Sequence[str],
+    intervals: dict[str, dict[str, list[tuple[float, float, float] | None]]],
+    margin: float,
+    path: str | os.PathLike[str],
+    *,
+    title: str | None = None,
+) -> Path:
+    """Forest plots of a sweep: per mode and metric, every cell's difference and 90% CI.
+
+    Parameters
+    ----------
+    cells, groups : sequence of str
+        The cells' labels, and the group (target) of each; cells of a group are drawn
+        together, groups separated by a line and named on the left.
+    intervals : dict
+        ``{mode: {metric: [(difference, ci_low, ci_high) or None per cell]}}`` in target
+        sd units; None (a failed cell) leaves its row empty, marked "failed".
+    margin : float
+        The equivalence margin, drawn as a shaded band ``(-margin, margin)``.
+    """
+    modes = list(intervals)
+    metrics = list(next(iter(intervals.values()))) if modes else []
+    rank = {g: k for k, g in enumerate(dict.fromkeys(groups))}
+    order = sorted(range(len(cells)), key=lambda i: (rank[groups[i]], i))
+    n = len(cells)
+    fig = Figure(figsize=(2.3 * max(len(metrics), 1) + 1.6, 0.32 * n * max(len(modes), 1) + 1.4))
+    axes = fig.subplots(max(len(modes), 1), max(len(metrics), 1), squeeze=False, sharey=True)
+    for r, mode in enumerate(modes):
+        for c, name in enumerate(metrics):
+            ax = axes[r][c]
+            ax.axvspan(-margin, margin, color="tab:green", alpha=0.15)
+            ax.axvline(0.0, color="0.4", lw=0.8)
+            values = intervals[mode][name]
+            for y, i in enumerate(order):
+                iv = values[i]
+                if iv is None:
+                    ax.text(0.0, -y, "failed", ha="center", va="center", fontsize=6, color="0.5")
+                    continue
+                d, lo, hi = iv
+                inside = -margin < lo and hi < margin
+                ax.errorbar([d], [-y], xerr=[[d - lo], [hi - d]], fmt="o" if inside else "s",
+                            ms=3, capsize=2, color="tab:blue" if inside else "tab:red")  # fmt: skip
+            for y in range(1, n):
+                if groups[order[y]] != groups[order[y - 1]]:
+                    ax.axhline(-y + 0.5, color="0.6", lw=0.6)
+            reach = max([margin, *(abs(v) for iv in values if iv is not None for v in iv)])
+            ax.set_xlim(-1.15 * reach, 1.15 * reach)
+            ax.xaxis.set_major_locator(MaxNLocator(5, symmetric=True))
+            ax.tick_params(labelsize=6)
+            ax.grid(alpha=0.3, axis="x")
+            ax.set_title(f"{_METRIC_LABELS.get(name, name).split(' (')[0]} ({mode})", fontsize=7)
+        axes[r][0].set_yticks([-y for y in range(n)], [cells[i] for i in order], fontsize=6)
+        axes[r][0].set_ylim(-n + 0.5, 0.5)
+    fig.supxlabel("CP - target, in target sd (mean, 90% CI; the band: ±margin; circle: "
+                  "equivalent, square: not)", fontsize=7)  # fmt: skip
+    if title:
+        fig.suptitle(title, fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -37,12 +37,15 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, cast, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cyberplayer.errors import CyberplayerError
+
+if TYPE_CHECKING:
+    import torch
 
 __all__ = [
     "ACTIONS",
@@ -51,8 +54,10 @@ __all__ = [
     "Policy",
     "build_observation",
     "check_observation",
+    "check_policy",
     "epsilon_greedy",
     "observation_size",
+    "policy_from_spec",
 ]
 
 #: The CP's accelerations (units/s^2): a maximum of 4 and its halves, quarters, eighths.
@@ -295,6 +300,149 @@ class Policy(Protocol):
         ...
 
 
+#: What :func:`check_policy` requires: the members of :class:`Policy`.
+POLICY_MEMBERS = ("max_neighbours", "signature_inputs", "signature_lead", "metadata", "actions",
+                  "q_values", "act", "describe")  # fmt: skip
+
+
+def _first_line(exc: BaseException) -> str:
+    """``TypeName: first line of the message`` (at most 160 characters of it)."""
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0][:160]}" if text else type(exc).__name__
+
+
+def _check_members(obj: Any, where: str) -> None:
+    """The members of :class:`Policy` are there, with usable values (one line if not)."""
+    try:
+        missing = [m for m in POLICY_MEMBERS if not hasattr(obj, m)]
+        missing += [
+            m for m in POLICY_MEMBERS[-3:] if m not in missing and not callable(getattr(obj, m))
+        ]
+    except Exception as exc:  # a property of the object raised
+        raise CyberplayerError(
+            f"{where}: reading its members failed ({_first_line(exc)})"
+        ) from None
+    if missing:
+        raise CyberplayerError(
+            f"{where}: {type(obj).__name__!r} object is not a cyberplayer Policy (missing or not "
+            f"callable: {', '.join(missing)}; see cyberplayer.policy.Policy)"
+        )
+    n, sig, lead = obj.max_neighbours, obj.signature_inputs, obj.signature_lead
+    for name, value, low, high in (("max_neighbours", n, 1, 1024), ("signature_inputs", sig, 0, 1),
+                                   ("signature_lead", lead, 0, 20_000)):  # fmt: skip
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | np.integer)
+            or not (low <= value <= high)
+        ):
+            raise CyberplayerError(f"{where}: {name} must be a whole number in {low}..{high} "
+                                   f"(see cyberplayer.policy.Policy), got {value!r}")  # fmt: skip
+    actions = np.asarray(obj.actions)
+    if actions.shape != ACTIONS.shape or not np.allclose(actions.astype(float), ACTIONS):
+        raise CyberplayerError(f"{where}: actions must be the game's {ACTIONS.tolist()} "
+                               f"units/s^2, got {actions.tolist()}")  # fmt: skip
+    if not isinstance(obj.metadata, dict):
+        raise CyberplayerError(
+            f"{where}: metadata must be a dict, not {type(obj.metadata).__name__}"
+        )
+
+
+def check_policy(obj: Any, where: str = "policy") -> Policy:
+    """Return ``obj`` if it implements :class:`Policy` usably, else raise a one-line error.
+
+    Checks the members and their values (``max_neighbours >= 1``, ``signature_inputs`` 0 or
+    1, ``signature_lead >= 0``, ``actions`` equal to :data:`ACTIONS`, the game's action
+    set), then calls ``q_values``, ``act`` (with a generator and ``epsilon``) and
+    ``describe`` once on two all-zero observations (a CP at rest among resting neighbours):
+    ``(2, 9)`` finite Q-values, two action indices in 0..8, a JSON-ready dict.
+
+    Raises
+    ------
+    CyberplayerError
+        Naming ``where`` and what is wrong.
+    """
+    import json
+
+    from .files import _jsonable
+
+    _check_members(obj, where)
+    obs = np.zeros((2, 4 * int(obj.max_neighbours) + int(obj.signature_inputs)))
+    step = "q_values"
+    try:
+        q = np.asarray(obj.q_values(obs), dtype=float)
+        step = "act"
+        a = np.asarray(obj.act(obs, rng=np.random.default_rng(0), epsilon=0.5))
+        step = "describe"
+        info = obj.describe()
+        json.dumps(_jsonable(info), allow_nan=False)
+    except Exception as exc:
+        raise CyberplayerError(f"{where}: {step}() failed on observations of shape {obs.shape} "
+                               f"({_first_line(exc)})") from None  # fmt: skip
+    n = ACTIONS.size
+    if q.shape != (2, n) or not np.isfinite(q).all():
+        raise CyberplayerError(f"{where}: q_values of 2 observations must be finite, shape "
+                               f"(2, {n}); got shape {q.shape}")  # fmt: skip
+    if a.shape != (2,) or a.dtype.kind not in "iu" or not ((a >= 0) & (a < n)).all():
+        raise CyberplayerError(f"{where}: act of 2 observations must return 2 action indices "
+                               f"in 0..{n - 1}, got {a.tolist()!r}")  # fmt: skip
+    if not isinstance(info, dict):
+        raise CyberplayerError(f"{where}: describe() must return a dict, not {type(info).__name__}")
+    return cast(Policy, obj)
+
+
+def policy_from_spec(spec: str) -> Policy:
+    """The policy named by ``module:attribute``: a :class:`Policy` object, or a class or
+    zero-argument function returning one (called once), checked by :func:`check_policy`.
+
+    The module is imported by name, the current folder searched first (as ``python -m``
+    does); ``attribute`` may be dotted (``module:Class.create``).
+
+    Raises
+    ------
+    CyberplayerError
+        One line: a malformed spec, a module that cannot be imported (or fails while
+        importing), a missing attribute, a factory that fails, an object that is not a
+        usable Policy.
+
+    Examples
+    --------
+    >>> policy_from_spec("cyberplayer.policy:ACTIONS")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    cyberplayer.errors.CyberplayerError: cyberplayer.policy:ACTIONS: 'ndarray' object is not a ...
+    """
+    import importlib
+    import inspect
+    import os
+    import sys
+
+    module_name, _, attr = (part.strip() for part in spec.partition(":"))
+    if not module_name or not attr:
+        raise CyberplayerError(f"a policy is named module:attribute (e.g. "
+                               f"sb3_policy:make_policy), got {spec!r}")  # fmt: skip
+    if "" not in sys.path and os.getcwd() not in sys.path:
+        sys.path.insert(0, os.getcwd())
+    try:
+        obj: Any = importlib.import_module(module_name)
+    except Exception as exc:  # ImportError, or whatever the module raises at import
+        verb = "cannot import" if isinstance(exc, ImportError) else "error while importing"
+        raise CyberplayerError(
+            f"{spec}: {verb} module {module_name!r} ({_first_line(exc)})"
+        ) from None
+    parts = attr.split(".")
+    for k, part in enumerate(parts):
+        if not hasattr(obj, part):
+            owner = ":".join([module_name, ".".join(parts[:k])]) if k else module_name
+            raise CyberplayerError(f"{spec}: {owner!r} has no attribute {part!r}")
+        obj = getattr(obj, part)
+    if inspect.isclass(obj) or (callable(obj) and not isinstance(obj, Policy)):
+        try:
+            obj = obj()
+        except Exception as exc:
+            raise CyberplayerError(f"{spec}: the policy factory {attr}() failed "
+                                   f"({_first_line(exc)})") from None  # fmt: skip
+    return check_policy(obj, spec)
+
+
 @dataclass(frozen=True, eq=False)
 class MinMaxScaling:
     """Per-element affine map of MATLAB's ``mapminmax`` (no clipping).
@@ -518,6 +666,30 @@ class MLPPolicy:
         lowest index), or uniformly random with probability ``epsilon`` drawn from ``rng``
         (see :func:`epsilon_greedy`)."""
         return epsilon_greedy(self.q_values(obs), rng, epsilon)
+
+    def to_torch(self, dtype: torch.dtype | None = None) -> torch.nn.Module:
+        """This policy's Q-function as a PyTorch module taking the *raw* observation.
+
+        Parameters
+        ----------
+        dtype : torch.dtype, optional
+            Of the weights and the input (default ``torch.float64``, in which the module
+            gives :meth:`q_values` to about 1e-15; ``torch.float32`` to about 1e-5).
+
+        Returns
+        -------
+        cyberplayer.agents.qnet.PolicyNetwork
+            ``module(obs)`` for a tensor of shape ``(batch, 4N [+ 1])``: the input scaling,
+            the layers and the output un-scaling in one module (in eval mode), which
+            ``torch.jit.script`` and ``torch.onnx.export`` accept. Imports PyTorch and
+            :mod:`cyberplayer.agents.qnet` when called: this module's one import of a
+            higher layer, kept out of its import time so that it stays NumPy only.
+        """
+        import torch
+
+        from cyberplayer.agents.qnet import PolicyNetwork
+
+        return PolicyNetwork.from_policy(self, torch.float64 if dtype is None else dtype)
 
     def describe(self) -> dict[str, Any]:
         """JSON-ready description: kind, name, sizes, activations, scalings, metadata."""

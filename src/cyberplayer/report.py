@@ -1,9 +1,15 @@
-"""Files of a validation run (``metrics.csv``, ``summary.json``, ``report.md``, figures) and
-of an assessment (``summary.json``, ``blocks.csv``, ``trials.csv``, ``report.md``,
-``equivalence.png``)."""
+"""Files of a validation run (``metrics.csv``, ``summary.json``, ``summary.csv``,
+``report.md``, figures) and of an assessment (``summary.json``, ``summary.csv``,
+``blocks.csv``, ``trials.csv``, ``report.md``, ``equivalence.png``).
+
+Every table is tidy and written by :func:`cyberplayer.files.write_table`; ``summary.csv``
+holds the figures of ``summary.json`` (full precision), one row per mode, metric and player.
+"""
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -11,26 +17,87 @@ from typing import Any
 import numpy as np
 
 from .assessment import AssessResult
-from .files import atomic_write_text, provenance, write_json
+from .files import atomic_write_text, provenance, write_json, write_table
 from .plots import plot_equivalence, plot_metric_boxplots, plot_trial, plot_velocity_distributions
+from .stats import GroupSummary
 from .validation import METRICS, PAPER_METRICS, PAPER_RESULTS, ValidationResult, acceptance
 
 _CSV_METRICS = (*METRICS[:1], "phase_error_plain", *METRICS[1:])
+#: Types of ``metrics.csv``'s columns (its Parquet file).
+_METRICS_TYPES = {"trial": "int64", "player": "string",
+                  **dict.fromkeys(_CSV_METRICS, "float64"), "degenerate": "int64",
+                  "n_neighbours": "int64", "neighbours": "string"}  # fmt: skip
+
+#: Columns of ``summary.csv``, one row per mode, metric and player (``cp``, ``target``).
+#: ``mean, sd, n``: the trials the Wilcoxon test used (outlier pairs removed; over every
+#: usable trial in an assessment); ``mean_all, sd_all, n_all``: every non-degenerate trial
+#: (the paper's mean +- sd); ``W, p, effect_size``: the paired Wilcoxon test (per metric,
+#: on both players' rows); ``margin`` to ``equivalent`` (1/0): the equivalence test (TOST)
+#: of the CP - target difference in target sd units, where there is one; empty: none.
+SUMMARY_COLUMNS = ("mode", "metric", "player", "name", "mean", "sd", "n", "mean_all", "sd_all",
+                   "n_all", "n_pairs", "n_degenerate", "W", "p", "effect_size", "margin",
+                   "diff_sd", "ci90_lo", "ci90_hi", "p_tost", "equivalent")  # fmt: skip
+_SUMMARY_TYPES = {
+    **dict.fromkeys(SUMMARY_COLUMNS, "float64"),
+    **dict.fromkeys(("mode", "metric", "player", "name"), "string"),
+    **dict.fromkeys(("n", "n_all", "n_pairs", "n_degenerate", "equivalent"), "int64"),
+}
 
 
-def metrics_csv(res: ValidationResult) -> str:
-    """One row per trial and player (``cp`` and the target), tidy format."""
+def metrics_table(res: ValidationResult) -> list[list[str]]:
+    """``metrics.csv``: one row per trial and player (``CP`` and the target), header first."""
     target_name = res.names[res.target]
-    cols = ["trial", "player", *_CSV_METRICS, "degenerate", "n_neighbours", "neighbours"]
-    lines = [",".join(cols)]
+    rows = [["trial", "player", *_CSV_METRICS, "degenerate", "n_neighbours", "neighbours"]]
     for b in range(res.config.n_trials):
         nbs = ";".join(res.names[j] for j in res.neighbours[b])
         for who, label in (("cp", "CP"), ("target", target_name)):
             m = res.metrics[who]
             vals = [f"{m[k][b]:.6g}" for k in _CSV_METRICS]
             flag = "1" if m["degenerate"][b] else "0"
-            lines.append(",".join([str(b), label, *vals, flag, str(len(res.neighbours[b])), nbs]))
-    return "\n".join(lines) + "\n"
+            rows.append([str(b), label, *vals, flag, str(len(res.neighbours[b])), nbs])
+    return rows
+
+
+def _figure(value: Any) -> str:
+    """A figure of ``summary.json`` as a cell: full precision (``repr``), bools as 1/0, empty
+    for None and NaN (JSON null)."""
+    if value is None:
+        return ""
+    if isinstance(value, bool | np.bool_):
+        return "1" if value else "0"
+    if isinstance(value, int | np.integer):
+        return str(int(value))
+    return repr(float(value)) if math.isfinite(value) else ""
+
+
+def summary_rows(
+    mode: str, metrics: Mapping[str, Any], names: Mapping[str, str]
+) -> list[list[str]]:
+    """Rows of ``summary.csv`` (:data:`SUMMARY_COLUMNS`) for one mode.
+
+    ``metrics``: ``summary.json``'s entries, metric -> {``cp``, ``target`` (mean, sd, n),
+    optionally ``cp_all``, ``target_all``, ``n_pairs``, ``W``, ``p``, ``equivalence``...};
+    ``names``: the players' names (``cp`` -> ``CP``, ``target`` -> ``VT4``).
+    """
+    rows = []
+    for metric, e in metrics.items():
+        eq = e.get("equivalence") or {}
+        lo, hi = eq.get("ci90_sd") or (None, None)
+        shared = [e.get("n_pairs"), e.get("n_degenerate"), e.get("W"), e.get("p"),
+                  e.get("effect_size"), eq.get("margin"), eq.get("diff_sd"), lo, hi,
+                  eq.get("p_tost"), eq.get("equivalent")]  # fmt: skip
+        for who in ("cp", "target"):
+            g, a = e.get(who) or {}, e.get(f"{who}_all") or {}
+            figures = [g.get("mean"), g.get("sd"), g.get("n"), a.get("mean"), a.get("sd"),
+                       a.get("n"), *shared]  # fmt: skip
+            rows.append([mode, metric, who, names[who], *map(_figure, figures)])
+    return rows
+
+
+def write_summary_table(out: Path, rows: list[list[str]], fmt: str = "csv") -> Path:
+    """Write ``summary.csv`` (or ``.parquet``) in ``out``."""
+    return write_table(out / "summary.csv", [list(SUMMARY_COLUMNS), *rows], fmt=fmt,
+                       types=_SUMMARY_TYPES)  # fmt: skip
 
 
 def _fmt(entry: dict[str, Any] | None, digits: int = 3) -> str:
@@ -125,9 +192,10 @@ def write_validation(
     policy_info: dict[str, Any],
     extra: dict[str, Any] | None = None,
     title: str = "Validation of the cyber player",
+    fmt: str = "csv",
 ) -> None:
-    """Write every validation output into the folder ``out``."""
-    atomic_write_text(out / "metrics.csv", metrics_csv(res))
+    """Write every validation output into the folder ``out`` (tables in ``fmt``)."""
+    write_table(out / "metrics.csv", metrics_table(res), fmt=fmt, types=_METRICS_TYPES)
     summary = {
         "metrics": res.summary,
         "acceptance": acceptance(res.summary),
@@ -144,6 +212,8 @@ def write_validation(
         **(extra or {}),
     }
     write_json(out / "summary.json", summary)
+    names = {"cp": "CP", "target": res.names[res.target]}
+    write_summary_table(out, summary_rows(res.config.mode, res.summary, names), fmt)
     name = str(policy_info.get("name", "cp"))
     atomic_write_text(out / "report.md", report_markdown(res, title, name))
     plot_metric_boxplots(
@@ -202,7 +272,10 @@ def assessment_summary(res: AssessResult) -> dict[str, Any]:
                 for b in ma.blocks
             ],
             "equivalence": {k: e.as_dict() for k, e in ma.equivalence.items()},
-        }
+            # The groups the equivalence tests compare: every usable trial of every block.
+            "pooled": {k: {who: asdict(GroupSummary.of(ma.pooled(who, k)))
+                           for who in ("cp", "target")} for k in PAPER_METRICS},
+        }  # fmt: skip
     return {"modes": modes, "target": res.target_name, "config": asdict(res.config),
             "wall_time_s": round(res.wall_time_s, 3)}  # fmt: skip
 
@@ -211,36 +284,35 @@ def _cell(value: float | None) -> str:
     return "" if value is None or not np.isfinite(value) else f"{value:.6g}"
 
 
-def blocks_csv(res: AssessResult) -> str:
+def blocks_table(res: AssessResult) -> list[list[str]]:
     """One row per mode and block: seed, gate, the five p-values and the CP's means."""
-    cols = ["mode", "block", "seed", "gate", *(f"p_{k}" for k in PAPER_METRICS),
-            *(f"cp_{k}" for k in PAPER_METRICS)]  # fmt: skip
-    lines = [",".join(cols)]
+    rows = [["mode", "block", "seed", "gate", *(f"p_{k}" for k in PAPER_METRICS),
+             *(f"cp_{k}" for k in PAPER_METRICS)]]  # fmt: skip
     for mode, ma in res.modes.items():
         for b in ma.blocks:
-            lines.append(",".join([
+            rows.append([
                 mode, str(b.index), str(b.seed), str(int(b.passed)),
                 *(_cell(b.p[k]) for k in PAPER_METRICS),
                 *(_cell(b.cp_mean[k]) for k in PAPER_METRICS),
-            ]))  # fmt: skip
-    return "\n".join(lines) + "\n"
+            ])  # fmt: skip
+    return rows
 
 
-def assessment_trials_csv(res: AssessResult) -> str:
+def assessment_trials_table(res: AssessResult) -> list[list[str]]:
     """Tidy per-trial table: mode, block, trial seed, player (cp/target) and every metric."""
     names = ("phase_error", "rms", "time_lag", "max_xcov", "group_sync", "dyadic_sync",
              "velocity_emd")  # fmt: skip
-    lines = [",".join(["mode", "block", "trial_seed", "player", *names, "degenerate"])]
+    rows = [["mode", "block", "trial_seed", "player", *names, "degenerate"]]
     for mode, ma in res.modes.items():
         for b in ma.blocks:
             n = b.metrics["cp"]["rms"].size
             for i in range(n):
                 for who in ("cp", "target"):
                     m = b.metrics[who]
-                    lines.append(",".join([mode, str(b.index), str(b.seed + i), who,
-                                           *(_cell(float(m[k][i])) for k in names),
-                                           str(int(m["degenerate"][i]))]))  # fmt: skip
-    return "\n".join(lines) + "\n"
+                    rows.append([mode, str(b.index), str(b.seed + i), who,
+                                 *(_cell(float(m[k][i])) for k in names),
+                                 str(int(m["degenerate"][i]))])  # fmt: skip
+    return rows
 
 
 def assessment_markdown(res: AssessResult, policy_name: str) -> str:
@@ -279,8 +351,9 @@ def assessment_markdown(res: AssessResult, policy_name: str) -> str:
                          f"{e.ci90_sd[1]:+.3f}] | {e.p:.3g} | "
                          f"{'yes' if e.equivalent else 'NO'} |")  # fmt: skip
         lines.append("")
-    lines += ["Files: `summary.json`, `blocks.csv` (one row per block), `trials.csv` (one row "
-              "per trial and player), `equivalence.png` (forest plot).", ""]  # fmt: skip
+    lines += ["Files: `summary.json`, `summary.csv` (its figures, one row per mode, metric and "
+              "player), `blocks.csv` (one row per block), `trials.csv` (one row per trial and "
+              "player), `equivalence.png` (forest plot).", ""]  # fmt: skip
     return "\n".join(lines)
 
 
@@ -288,10 +361,17 @@ def write_assessment(
     res: AssessResult, out: Path, *, policy_info: dict[str, Any], extra: dict[str, Any]
 ) -> None:
     """Write every assessment output into the folder ``out`` (``policy_info``: per mode)."""
-    write_json(out / "summary.json", {**assessment_summary(res), "policy": policy_info,
+    summary = assessment_summary(res)
+    write_json(out / "summary.json", {**summary, "policy": policy_info,
                                       "provenance": provenance(), **extra})  # fmt: skip
-    atomic_write_text(out / "blocks.csv", blocks_csv(res))
-    atomic_write_text(out / "trials.csv", assessment_trials_csv(res))
+    rows = []
+    for mode, s in summary["modes"].items():
+        per_metric = {k: {**s["pooled"][k], "n_pairs": e["n"], "equivalence": e}
+                      for k, e in s["equivalence"].items()}  # fmt: skip
+        rows += summary_rows(mode, per_metric, {"cp": "CP", "target": res.target_name})
+    write_summary_table(out, rows)
+    write_table(out / "blocks.csv", blocks_table(res))
+    write_table(out / "trials.csv", assessment_trials_table(res))
     # One CP, or one per mode: name each distinct one.
     name = ", ".join(dict.fromkeys(str(i.get("name", "cp")) for i in policy_info.values()))
     atomic_write_text(out / "report.md", assessment_markdown(res, name))
@@ -300,3 +380,115 @@ def write_assessment(
     plot_equivalence(intervals, res.config.margin, out / "equivalence.png",
                      title=f"{name} vs {res.target_name}: {res.config.blocks} blocks x "
                      f"{res.config.trials} trials per mode")  # fmt: skip
+
+
+# ----------------------------------------------------------------- reproduce report
+
+_CRITERIA = {
+    "cp_rms<=0.075": "CP RMS error at most 0.075",
+    "cp_K>=0.85": "CP maximum cross-covariance K at least 0.85",
+    "cp_group_sync>=0.75": "CP group synchronisation at least 0.75",
+}
+
+
+def criterion_words(name: str) -> str:
+    """An :func:`~cyberplayer.validation.acceptance` check's name in words."""
+    if name.startswith("p>0.05:"):
+        return f"{name.split(':', 1)[1]}: CP and VT4 not significantly different (p > 0.05)"
+    return _CRITERIA.get(name, name)
+
+
+def _reproduce_verdict(res: ValidationResult, shipped: ValidationResult, quick: bool) -> list[str]:
+    """The verdict in words, the criteria table and the metric table, quick CP vs shipped."""
+    mine, theirs = acceptance(res.summary), acceptance(shipped.summary)
+    n_ok, n_all = sum(mine.values()), len(mine)
+    if all(mine.values()):
+        verdict = f"**The CP you trained passes all {n_all} criteria** of the paper's validation."
+    else:
+        failed = [criterion_words(k) for k, ok in mine.items() if not ok]
+        which = f"it fails: {'; '.join(failed)}" if len(failed) <= 2 else "table below"
+        verdict = (f"**The CP you trained passes {n_ok} of {n_all} criteria** of the paper's "
+                   f"validation ({which}).")  # fmt: skip
+    if quick and not all(mine.values()):
+        verdict += (" That is expected of a quick run: a CP needs the full training to move "
+                    "like VT4 (drop `--quick`, about 3-5 minutes).")  # fmt: skip
+    verdict += (
+        f" The shipped CP passes {sum(theirs.values())} of {n_all} on the same trials. One "
+        "validation is a single draw: even VT4's own control law, playing as a CP, fails the "
+        "paper's gate in 30-40% of runs. Whether a CP is *equivalent* to VT4 is what "
+        "`cyberplayer assess` tests, over 20 blocks of 60 trials (README, *Results*)."
+    )
+
+    def cell(s: dict[str, Any], name: str, who: str) -> str:
+        e = s[name].get(f"{who}_all", s[name][who])
+        if e.get("mean") is None:
+            return "n/a"
+        return f"{e['mean']:.3g} ± {e['sd']:.2g}" if e.get("sd") is not None else f"{e['mean']:.3g}"
+
+    def pval(s: dict[str, Any], name: str) -> str:
+        return "n/a" if s[name].get("p") is None else f"{s[name]['p']:.3f}"
+
+    return [
+        "## Verdict", "", verdict, "",
+        "| criterion | your CP | shipped CP |", "| --- | --- | --- |",
+        *[f"| {criterion_words(k)} | {'pass' if mine[k] else 'FAIL'} | "
+          f"{'pass' if theirs[k] else 'FAIL'} |" for k in mine],
+        "", "Mean ± sd over the trials, and the paired Wilcoxon p against VT4:", "",
+        "| metric | your CP | shipped CP | VT4 | p (your CP) | p (shipped CP) |",
+        "| --- | --- | --- | --- | --- | --- |",
+        *[f"| {k} | {cell(res.summary, k, 'cp')} | {cell(shipped.summary, k, 'cp')} | "
+          f"{cell(res.summary, k, 'target')} | {pval(res.summary, k)} | "
+          f"{pval(shipped.summary, k)} |" for k in PAPER_METRICS],
+        "",
+    ]  # fmt: skip
+
+
+_REPRODUCE_FIGURES = [
+    "## Figures", "",
+    "**Training** (paper Figure 2): RMS error of the CP and of VT4 against each neighbour, "
+    "per trial.", "", "![training curve](train/training_curve.png)", "",
+    "**A validation trial** (paper Figure 3): your CP, then the shipped CP.", "",
+    "![your CP](validate/sample_trial.png)", "![shipped CP](validate_shipped/sample_trial.png)",
+    "", "**The five metrics over all trials** (paper Figure 4): your CP, then the shipped CP.",
+    "", "![your CP](validate/boxplots.png)", "![shipped CP](validate_shipped/boxplots.png)", "",
+    "**Velocity distributions** of the CP and VT4.", "",
+    "![your CP](validate/velocity_distributions.png)",
+    "![shipped CP](validate_shipped/velocity_distributions.png)", "",
+    "Each folder's `report.md` has the full table (W, effect sizes, the paper's figures) and "
+    "its `summary.json` the numbers.", "",
+]  # fmt: skip
+
+
+def reproduce_markdown(
+    res: ValidationResult,
+    shipped: ValidationResult,
+    *,
+    training: str,
+    shipped_name: str,
+    quick: bool,
+    train_meta: str,
+) -> str:
+    """``report.md`` of ``cyberplayer reproduce``: what was done and the verdicts in words,
+    the figures, the CP just trained beside the shipped one, the configuration last.
+
+    ``training`` is a sentence on the training run; ``train_meta`` its ``meta.json``.
+    """
+    cfg = res.config
+    lines = [
+        "# cyberplayer reproduce: a cyber player trained and validated", "",
+        "## What was done", "",
+        "1. **Training** (`train/`): a cyber player (deep Q-network) learnt to move like the "
+        f"virtual trainer VT4 while coordinating with its neighbours. {training}",
+        f"2. **Validation** (`validate/`): the paper's protocol on {cfg.n_trials} trials of "
+        f"{cfg.duration_s:g} s (the paper uses 60): the group VT5, VT6, VT7, VT4 on a new "
+        "random graph per trial, the CP in shadow mode (it sees VT4's neighbours, nobody sees "
+        f"it) with {cfg.epsilon:.0%} random actions, compared with VT4 trial by trial.",
+        f"3. **For comparison** (`validate_shipped/`): the shipped shadow-mode CP "
+        f"(`{shipped_name}`, a full training) on the same trials.", "",
+        *_reproduce_verdict(res, shipped, quick),
+        *_REPRODUCE_FIGURES,
+        "## Appendix: configuration", "",
+        "The training run's `train/meta.json` (configuration, seed, versions):", "",
+        "```json", train_meta.rstrip(), "```", "",
+    ]  # fmt: skip
+    return "\n".join(lines)

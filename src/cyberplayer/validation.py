@@ -179,8 +179,11 @@ def _play(
     cfg: ValidationConfig,
     members: Sequence[VirtualTrainerSpec] | None,
     mode: str,
+    bar: Any = None,
 ) -> tuple[VectorMirrorGame, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Run all trials at once; returns CP x, v (B, S), VT x, v (B, n, S), neighbour mean."""
+    """Run all trials at once; returns CP x, v (B, S), VT x, v (B, n, S), neighbour mean.
+
+    ``bar`` (a tqdm bar) advances by one per step."""
     n_players = len(members) if members is not None else len(GROUPS.get(cfg.group, (0,) * 4))
     samples = n_steps(cfg.duration_s)
     # The shadow world (x, v, slots and references per sample) and the recorded states.
@@ -220,6 +223,8 @@ def _play(
         v, V = game.velocities()
         cp_x[:, k], vt_x[:, :, k] = x, X
         cp_v[:, k], vt_v[:, :, k] = v, V
+        if bar is not None:
+            bar.update(1)
     W = neighbour_mean_matrix(game.graphs)[:, game.target, :]
     return game, cp_x, cp_v, vt_x, vt_v, neighbour_mean_series(W, vt_x)
 
@@ -229,7 +234,7 @@ def validate(
     config: ValidationConfig | None = None,
     *,
     members: Sequence[VirtualTrainerSpec] | None = None,
-    progress: bool = False,
+    progress: bool | None = False,
 ) -> ValidationResult:
     """Validate ``policy`` against the target VT with the paper's protocol.
 
@@ -246,7 +251,7 @@ def validate(
     ValidationResult
     """
     cfg = config or ValidationConfig()
-    return validate_modes(policy, cfg, (cfg.mode,), members=members)[cfg.mode]
+    return validate_modes(policy, cfg, (cfg.mode,), members=members, progress=progress)[cfg.mode]
 
 
 def validate_modes(
@@ -255,6 +260,7 @@ def validate_modes(
     modes: Sequence[str],
     *,
     members: Sequence[VirtualTrainerSpec] | None = None,
+    progress: bool | None = False,
 ) -> dict[str, ValidationResult]:
     """:func:`validate` in each of ``modes`` on the same trials (``config.mode`` ignored).
 
@@ -266,10 +272,22 @@ def validate_modes(
     for mode in modes:
         if mode not in MODES:
             raise CyberplayerError(f"unknown mode {mode!r}; choose one of {', '.join(MODES)}")
+    from .progress import bar as progress_bar
+
     policies = per_mode(policy, modes, "CP")
     start = time.perf_counter()
-    shadow_cp = policies.get("shadow", policies[modes[0]])
-    game, cp_x, cp_v, vt_x, vt_v, nb_mean = _play(shadow_cp, cfg, members, "shadow")
+    plays = 1 + ("closed_loop" in modes)
+    bar = progress_bar(plays * (n_steps(cfg.duration_s) - 1), "validating", "step", progress)
+    with bar:
+        shadow_cp = policies.get("shadow", policies[modes[0]])
+        game, cp_x, cp_v, vt_x, vt_v, nb_mean = _play(shadow_cp, cfg, members, "shadow", bar)
+        t_cl = time.perf_counter()
+        cl_play = (
+            _play(policies["closed_loop"], cfg, members, "closed_loop", bar)
+            if "closed_loop" in modes
+            else None
+        )
+        t_cl = time.perf_counter() - t_cl
     tgt = game.target
     idx, mask = game.target_neighbours
     neighbours = [tuple(int(j) for j in idx[b, mask[b]]) for b in range(cfg.n_trials)]
@@ -277,15 +295,16 @@ def validate_modes(
     # VT4's own yardstick for the velocity distributions: VT4 in the next trial (cyclic).
     m_vt = _table(M.trial_metrics(vt_x[:, tgt], vt_v[:, tgt], nb_mean, others,
                                   np.roll(vt_v[:, tgt], -1, axis=0)))  # fmt: skip
-    shared = time.perf_counter() - start
+    shared = time.perf_counter() - start - t_cl
     out = {}
     for mode in modes:
-        t0 = time.perf_counter()
+        t0 = time.perf_counter() - (t_cl if mode == "closed_loop" else 0.0)
         x, v, cp_nb_mean, cp_others = cp_x, cp_v, nb_mean, others
         if mode == "closed_loop":
             # The CP in VT4's seat, with the others reacting to it (its group); VT4's row
             # comes from the shadow world of the same seeds.
-            _, x, v, cl_x, _, cp_nb_mean = _play(policies[mode], cfg, members, "closed_loop")
+            assert cl_play is not None
+            _, x, v, cl_x, _, cp_nb_mean = cl_play
             cp_others = np.delete(cl_x, tgt, axis=1)
         m_cp = _table(M.trial_metrics(x, v, cp_nb_mean, cp_others, vt_v[:, tgt]))
         res = ValidationResult(
@@ -429,10 +448,11 @@ def select_snapshot(
 
     if not paths:
         raise CyberplayerError("no snapshot to select from")
-    from tqdm.auto import tqdm
+    from .progress import bar as progress_bar
 
     scores = []
-    for path in tqdm(paths, desc="selecting", unit="snapshot", disable=None if progress else True):
+    shown = None if progress else False
+    for path in progress_bar(len(paths), "selecting", "snapshot", shown, iterable=paths):
         res = validate(load_policy(path), config, members=members)
         checks = acceptance(res.summary)
         p = {k: float(res.summary[k]["p"] or 0.0) for k in PAPER_METRICS}

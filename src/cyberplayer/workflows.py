@@ -26,6 +26,7 @@ terminal unless ``progress=False``.
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -79,13 +80,16 @@ def run_simulate(
     plot_trial: int = 0,
     force: bool = False,
     progress: bool | None = None,
+    fmt: str = "csv",
     argv: Sequence[str] | None = None,
 ) -> SimulationResult:
-    """Simulate a group and write ``trajectories.csv``, ``meta.json`` and ``trial.png``."""
-    from .files import atomic_output_dir, provenance, write_json, write_trajectories
+    """Simulate a group and write ``trajectories.csv`` (``.parquet`` with ``fmt="parquet"``),
+    ``meta.json`` and ``trial.png``."""
+    from .files import atomic_output_dir, check_format, provenance, write_json, write_trajectories
     from .plots import plot_trial as draw_trial
     from .simulation import simulate
 
+    check_format(fmt)
     if not 0 <= plot_trial < n_trials:
         raise CyberplayerError(f"--plot-trial must be in 0..{n_trials - 1}, got {plot_trial}")
     start = time.perf_counter()
@@ -93,8 +97,8 @@ def run_simulate(
         result = simulate(members, duration_s=duration_s, n_trials=n_trials, topology=topology,
                           seed=seed, adjacency=adjacency, topology_options=topology_options,
                           progress=progress)  # fmt: skip
-        write_trajectories(tmp / "trajectories.csv", result.t, result.x, result.v, result.names,
-                           result.sigma_v)  # fmt: skip
+        data = write_trajectories(tmp / "trajectories.csv", result.t, result.x, result.v,
+                                  result.names, result.sigma_v, fmt=fmt)  # fmt: skip
         k = plot_trial
         draw_trial(
             result.t, result.x[k], list(result.names), tmp / "trial.png",
@@ -106,7 +110,7 @@ def run_simulate(
             "argv": list(argv or []),
             "config": result.config,
             "graphs": result.graphs.astype(int),
-            "files": {"trajectories": "trajectories.csv", "plot": "trial.png"},
+            "files": {"trajectories": data.name, "plot": "trial.png"},
             "wall_time_s": round(time.perf_counter() - start, 3),
             "provenance": provenance(),
         })  # fmt: skip
@@ -142,9 +146,14 @@ def train(
     force: bool = False,
     snapshot_every: int = 0,
     progress: bool | None = None,
+    tensorboard: str | Path | None = None,
     argv: Sequence[str] | None = None,
 ) -> TrainRun:
     """Train a cyber player into ``out`` (``cyberplayer train``).
+
+    ``tensorboard``: a folder that receives every numeric column of ``training.csv`` per
+    trial as TensorBoard scalars (``train/<column>``, step = trial); on resume the events
+    after the checkpoint's trial are dropped, so the curves continue exactly.
 
     Writes ``model.pt``, ``training.csv``, ``training_curve.png``, ``meta.json`` and an
     atomic ``checkpoint.npz`` every ``config.checkpoint_every`` trials; ``resume``
@@ -153,14 +162,16 @@ def train(
     checkpoint's, with the trial cap ``max_trials`` if given); a config given must equal it.
     """
     from threadpoolctl import threadpool_limits
-    from tqdm.auto import tqdm
 
     from .agents.dqn import DQNTrainer, TrainingDiverged, TrialLog
     from .agents.model_io import save_model
     from .files import atomic_write_text, claim_output_dir, csv_text
+    from .progress import bar as progress_bar
 
     out = Path(out)
     ckpt = out / "checkpoint.npz"
+    if tensorboard is not None and Path(tensorboard).exists() and not Path(tensorboard).is_dir():
+        raise CyberplayerError(f"--tensorboard {str(tensorboard)!r} is a file, not a folder")
     if resume:
         if not ckpt.is_file():
             raise CyberplayerError(f"nothing to resume: {str(ckpt)!r} not found")
@@ -169,6 +180,10 @@ def train(
         if config is None:
             raise CyberplayerError("a new training run needs a configuration")
         claim_output_dir(out, force=force)
+        from .agents.dqn import lead_calibration, needs_lead_calibration
+
+        if needs_lead_calibration(config):  # memoised: here with a bar, then the trainer's
+            lead_calibration(config, progress=progress)
         trainer = DQNTrainer(config, seed=seed)
     config = trainer.config
     out.mkdir(parents=True, exist_ok=True)
@@ -188,10 +203,14 @@ def train(
         cal = trainer.calibration
         say(f"anticipation lead {_samples(cal.lead)} ({cal.lead * DT:.2f} s): the detached copy "
             f"of the target lags it by {cal.copy_delay:.2f} samples (calibrated)")  # fmt: skip
-    bar = tqdm(total=config.max_trials, initial=trainer.trial, unit="trial", desc="training",
-               disable=True if progress is False else None)  # fmt: skip
+    board = _tensorboard_writer(tensorboard, trainer.trial)
+    bar = progress_bar(config.max_trials, "training", "trial", progress, initial=trainer.trial)
 
     def on_trial(lg: TrialLog) -> None:
+        if board is not None:
+            for key, value in lg.row(config.max_neighbours).items():
+                if key != "trial" and isinstance(value, int | float):
+                    board.add_scalar(f"train/{key}", value, trainer.trial)
         if snapshot_every and trainer.trial % snapshot_every == 0:
             snap = out / "snapshots" / f"trial_{trainer.trial:05d}.pt"
             snap.parent.mkdir(exist_ok=True)
@@ -209,9 +228,28 @@ def train(
         raise CyberplayerError(f"{exc}{kept}") from None
     finally:
         bar.close()
+        if board is not None:
+            board.close()
     write_log()
     _write_training_results(trainer, out, reason, argv)
     return TrainRun(trainer, reason, out, time.perf_counter() - start)
+
+
+def _tensorboard_writer(folder: str | Path | None, trial: int) -> Any:
+    """A TensorBoard event writer into ``folder`` (None: none), continuing after ``trial``."""
+    if folder is None:
+        return None
+    from tensorboardX import SummaryWriter
+
+    from .files import require_writable
+
+    path = Path(folder)
+    path.mkdir(parents=True, exist_ok=True)
+    require_writable(path)
+    # purge_step drops events of trials after the checkpoint that a resumed run replays.
+    # The suffix keeps a resumed run (maybe within the same second) from overwriting a file.
+    return SummaryWriter(str(path), purge_step=trial + 1 if trial else None, flush_secs=10,
+                         filename_suffix=f".{os.getpid()}.from{trial}")  # fmt: skip
 
 
 def _write_training_results(
@@ -273,20 +311,27 @@ def run_validate(
     members: Sequence[VirtualTrainerSpec] | None = None,
     source: str = "",
     force: bool = False,
+    progress: bool | None = False,
+    fmt: str = "csv",
     argv: Sequence[str] | None = None,
 ) -> ValidationResult:
-    """Validate ``policy`` and write ``metrics.csv``, ``summary.json``, ``report.md``, figures."""
+    """Validate ``policy`` and write ``metrics.csv``, ``summary.json``, ``summary.csv``,
+    ``report.md``, figures.
+
+    ``progress``: a bar on stderr (None: only on a terminal). ``fmt="parquet"``: the tables
+    as ``metrics.parquet`` and ``summary.parquet``."""
     from threadpoolctl import threadpool_limits
 
-    from .files import atomic_output_dir
+    from .files import atomic_output_dir, check_format
     from .report import write_validation
     from .validation import validate
 
+    check_format(fmt)
     # One BLAS thread: two collapse when the other core is busy (and gain little here).
     with atomic_output_dir(out, force=force) as tmp, threadpool_limits(1):
-        res = validate(policy, config, members=members)
+        res = validate(policy, config, members=members, progress=progress)
         write_validation(res, tmp, policy_info=policy_info(policy, source),
-                         extra={"argv": list(argv or [])})  # fmt: skip
+                         extra={"argv": list(argv or [])}, fmt=fmt)  # fmt: skip
     return res
 
 
@@ -304,16 +349,19 @@ def run_assess(
     force: bool = False,
     progress: bool = True,
     argv: Sequence[str] | None = None,
+    address: str | None = None,
 ) -> AssessResult:
     """Assess ``policy`` (one CP, or one per mode) and write the assessment folder.
+
+    ``address``: a Ray cluster that validates the blocks as tasks instead of ``workers``
+    processes (same numbers; :func:`cyberplayer.assessment.assess`).
 
     Files: ``summary.json``, ``blocks.csv``, ``trials.csv``, ``report.md`` and
     ``equivalence.png`` (:func:`cyberplayer.report.write_assessment`).
     """
-    from tqdm.auto import tqdm
-
     from .assessment import AssessConfig, assess
     from .files import atomic_output_dir
+    from .progress import bar as progress_bar
     from .report import write_assessment
     from .validation import per_mode
 
@@ -321,14 +369,14 @@ def run_assess(
     policies = per_mode(policy, cfg.modes, "CP")
     sources = per_mode(source, cfg.modes, "source")
     with atomic_output_dir(out, force=force) as tmp:
-        bar = tqdm(total=cfg.blocks, unit="block", desc="assessing",
-                   disable=None if progress else True)  # fmt: skip
+        bar = progress_bar(cfg.blocks, "assessing", "block", None if progress else False)
         with bar:
             res = assess(policies, cfg, members=members, workers=workers,
-                         on_block=lambda k: bar.update(k - bar.n))  # fmt: skip
+                         on_block=lambda k: bar.update(k - bar.n), address=address)  # fmt: skip
         info = {m: policy_info(policies[m], sources[m]) for m in cfg.modes}
+        run = {"workers": workers} if address is None else {"workers": None, "address": address}
         write_assessment(res, tmp, policy_info=info,
-                         extra={"argv": list(argv or []), "workers": workers})  # fmt: skip
+                         extra={"argv": list(argv or []), **run})  # fmt: skip
     return res
 
 
@@ -356,9 +404,11 @@ def reproduce(
     progress: bool | None = None,
 ) -> ReproduceRun:
     """Train a CP (``out/train``), validate it (``out/validate``), write ``out/report.md``."""
+    from . import pretrained_policy_path
     from .agents.dqn import preset as dqn_preset
     from .agents.model_io import load_policy
     from .files import atomic_output_dir, atomic_write_text
+    from .report import reproduce_markdown
     from .validation import ValidationConfig
 
     out = Path(out)
@@ -371,17 +421,24 @@ def reproduce(
         run = train(config, tmp / "train", seed=seed, progress=progress)
         policy = load_policy(tmp / "train" / "model.pt")
         n_val = QUICK_VALIDATION_TRIALS if quick else 60
-        res = run_validate(policy, tmp / "validate", ValidationConfig(n_trials=n_val, seed=seed),
-                           source=str(out / "train" / "model.pt"))  # fmt: skip
-        report = (tmp / "validate" / "report.md").read_text(encoding="utf-8")
+        val_cfg = ValidationConfig(n_trials=n_val, seed=seed)
+        res = run_validate(policy, tmp / "validate", val_cfg,
+                           source=str(out / "train" / "model.pt"),
+                           progress=progress)  # fmt: skip
+        # The shipped shadow-mode CP on the same trials: what a full training gives.
+        shipped_path = pretrained_policy_path("shadow")
+        shipped = run_validate(load_policy(shipped_path), tmp / "validate_shipped", val_cfg,
+                               source=str(shipped_path), progress=progress)  # fmt: skip
+        tr = run.trainer
+        budget = (f"capped at {QUICK_TRIALS} trials by `--quick`" if quick
+                  else "the preset's full budget")  # fmt: skip
+        training = (f"Preset `{preset}`, seed {seed}, {tr.trial} trials ({budget}), "
+                    f"{run.wall_s:.0f} s; it stopped because: {run.stop_reason}.")  # fmt: skip
         meta = (tmp / "train" / "meta.json").read_text(encoding="utf-8")
-        atomic_write_text(
-            tmp / "report.md",
-            "# cyberplayer reproduce\n\n"
-            f"Training (`train/`, preset `{preset}`, seed {seed}{', quick' if quick else ''}): "
-            "see `train/training_curve.png` (paper Figure 2) and `train/meta.json`.\n\n"
-            "```json\n" + meta + "```\n\n" + report.replace("# ", "## ", 1),
-        )
+        atomic_write_text(tmp / "report.md",
+                          reproduce_markdown(res, shipped, training=training,
+                                             shipped_name=shipped_path.name, quick=quick,
+                                             train_meta=meta))  # fmt: skip
     run.out = out / "train"
     return ReproduceRun(run, res, out / "report.md", time.perf_counter() - start)
 
@@ -536,7 +593,7 @@ def emulate(
     selection = json.loads((out / "selection.json").read_text(encoding="utf-8"))
     val_dir = out / "validate"
     if not (val_dir / "summary.json").is_file():
-        _validate_emulation(chosen, model, val_dir, seed=seed, n_val=n_val)
+        _validate_emulation(chosen, model, val_dir, seed=seed, n_val=n_val, progress=progress)
     run = _write_emulation_report(out, inputs, index, agent, seed, quick, over, selection, argv)
     run.wall_s = time.perf_counter() - start
     return run
@@ -565,7 +622,9 @@ def fit_signature_file(
     return res
 
 
-def _validate_emulation(model: Path, signature: Path, out: Path, *, seed: int, n_val: int) -> None:
+def _validate_emulation(
+    model: Path, signature: Path, out: Path, *, seed: int, n_val: int, progress: bool | None
+) -> None:
     from . import presets
     from .agents.model_io import load_policy
     from .signature import load as load_signature
@@ -574,7 +633,8 @@ def _validate_emulation(model: Path, signature: Path, out: Path, *, seed: int, n
     members = presets.group("validation")
     members[-1] = replace(members[-1], signature=load_signature(signature))
     run_validate(load_policy(model), out, ValidationConfig(n_trials=n_val, seed=seed),
-                 members=members, source=str(model), force=True)  # fmt: skip
+                 members=members, source=str(model), force=True,
+                 progress=progress)  # fmt: skip
 
 
 def _write_emulation_report(

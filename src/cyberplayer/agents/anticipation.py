@@ -44,6 +44,8 @@ from ..presets import VirtualTrainerSpec
 CALIBRATION_SEED = 20_210_611
 #: Lead per sample of measured delay (module docstring).
 GAIN = 1.25
+#: Calibration trials played at once (trial b is always on seed + b, whatever the batch).
+_BATCH = 25
 
 
 @dataclass(frozen=True)
@@ -103,6 +105,7 @@ def calibrate_lead(
     duration_s: float = 60.0,
     seed: int = CALIBRATION_SEED,
     gain: float = GAIN,
+    progress: bool | None = False,
 ) -> LeadCalibration:
     """Measure how much a detached copy of the target lags the target; derive the lead.
 
@@ -120,6 +123,9 @@ def calibrate_lead(
         Root seed of the calibration trials.
     gain : float
         Lead per sample of delay.
+    progress : bool or None, default False
+        A progress bar on stderr (None: only on a terminal). The trials are played in
+        batches (trial ``b`` always on seed ``seed + b``), so the result is the same.
 
     Returns
     -------
@@ -141,22 +147,31 @@ def calibrate_lead(
         raise CyberplayerError(f"calibration needs at least one trial, got {n_trials}")
     if not gain > 0:
         raise CyberplayerError(f"gain must be positive, got {gain}")
-    game = VectorMirrorGame(
-        n_trials,
-        max_neighbours=max_neighbours,
-        group=None if members is not None else group,
-        members=members,
-        topology=topology,
-        duration_s=duration_s,
-        mode="shadow",
-        cp_signature="detached",
-    )
-    game.reset(seed=seed)
-    positions, copy, nb_mean = game.shadow_trajectories()
-    xc_target = M.cross_covariance(nb_mean, positions[:, game.target])
-    xc_copy = M.cross_covariance(nb_mean, copy)
-    target_lag = _pooled_peak(xc_target.curve, xc_target.lags_s)
-    copy_lag = _pooled_peak(xc_copy.curve, xc_copy.lags_s)
+    from ..progress import bar as progress_bar
+
+    curves_target, curves_copy = [], []
+    lags_s = np.zeros(0)
+    with progress_bar(n_trials, "calibrating the lead", "trial", progress) as bar:
+        for first in range(0, n_trials, _BATCH):
+            game = VectorMirrorGame(
+                min(_BATCH, n_trials - first),
+                max_neighbours=max_neighbours,
+                group=None if members is not None else group,
+                members=members,
+                topology=topology,
+                duration_s=duration_s,
+                mode="shadow",
+                cp_signature="detached",
+            )
+            game.reset(seed=seed + first)
+            positions, copy, nb_mean = game.shadow_trajectories()
+            xc_target = M.cross_covariance(nb_mean, positions[:, game.target])
+            curves_target.append(xc_target.curve)
+            curves_copy.append(M.cross_covariance(nb_mean, copy).curve)
+            lags_s = xc_target.lags_s
+            bar.update(game.num_envs)
+    target_lag = _pooled_peak(np.concatenate(curves_target), lags_s)
+    copy_lag = _pooled_peak(np.concatenate(curves_copy), lags_s)
     delay = (target_lag - copy_lag) / DT
     return LeadCalibration(
         lead=max(0, round(gain * delay)),

@@ -120,11 +120,21 @@ class TrialLog:
 _CALIBRATIONS: dict[tuple[Any, ...], LeadCalibration] = {}
 
 
-def lead_calibration(config: DQNConfig) -> LeadCalibration:
+def needs_lead_calibration(config: DQNConfig) -> bool:
+    """Whether training with ``config`` measures its anticipation lead first."""
+    return (
+        config.anticipation == "calibrated"
+        and config.signature_input
+        and config.signature_training == "detached"
+        and config.mode == "shadow"
+    )
+
+
+def lead_calibration(config: DQNConfig, progress: bool | None = False) -> LeadCalibration:
     """The calibrated anticipation lead for ``config``'s target and group (memoised).
 
     Depends on the group, topology, neighbour slots and target signature (its file's
-    content), not on the training seed.
+    content), not on the training seed. ``progress``: a bar while it is measured.
     """
     from .. import presets
     from ..signature import load as load_signature
@@ -136,8 +146,9 @@ def lead_calibration(config: DQNConfig) -> LeadCalibration:
         if config.target_signature:
             members[-1] = replace(members[-1], signature=load_signature(config.target_signature))
         _CALIBRATIONS[key] = calibrate_lead(
-            members, topology=config.topology, max_neighbours=config.max_neighbours
-        )
+            members, topology=config.topology, max_neighbours=config.max_neighbours,
+            progress=progress,
+        )  # fmt: skip
     return _CALIBRATIONS[key]
 
 
@@ -227,12 +238,7 @@ class DQNTrainer:
         self.calibration: LeadCalibration | None = None
         self.target_lead, self.signature_lead = config.target_lead, config.signature_lead
         # The calibration measures the lag of the detached copy the CP learns from.
-        if (
-            config.anticipation == "calibrated"
-            and config.signature_input
-            and config.signature_training == "detached"
-            and config.mode == "shadow"
-        ):
+        if needs_lead_calibration(config):
             self.calibration = lead_calibration(config)
             self.target_lead = self.signature_lead = self.calibration.lead
         if config.imitation_trials and backend != "numpy":

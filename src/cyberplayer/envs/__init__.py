@@ -2,7 +2,10 @@
 
 ``import cyberplayer`` registers :class:`MirrorGameEnv` with Gymnasium as
 ``cyberplayer/MirrorGame-v0`` (without importing this package until the environment is
-made).
+made). Adapters, each in its own module so that this package imports neither
+Stable-Baselines3 nor PettingZoo: :mod:`cyberplayer.envs.vector` (the
+``gymnasium.make_vec`` entry point), :mod:`cyberplayer.envs.sb3` (an SB3 ``VecEnv``) and
+:mod:`cyberplayer.envs.pettingzoo` (several cyber players in one group).
 
 Examples
 --------

@@ -34,6 +34,7 @@ from cyberplayer import engine, presets
 from cyberplayer import graphs as graphs_mod
 from cyberplayer.constants import DT, MODES, X_MAX, X_MIN, n_steps
 from cyberplayer.engine import DEFAULT_REWARD_WEIGHTS
+from cyberplayer.envs.render import RENDER_MODES, HumanViewer, frame, has_display
 from cyberplayer.errors import CyberplayerError
 from cyberplayer.optimal_control import VTParams
 from cyberplayer.policy import ACTIONS, observation_size
@@ -103,7 +104,10 @@ def _setup(
     mode: str,
     reward_weights: Sequence[float],
     cp_signature: str | None = None,
+    seats: Sequence[int] | None = None,
 ) -> _Setup:
+    """Validated options; ``seats``: the players whose neighbours must fit the ``N`` slots
+    (default: the target)."""
     n_slots = observation_size(max_neighbours) // 4  # validates N >= 1
     if members is not None and group is not None:
         raise CyberplayerError("give either a group preset name or a members list, not both")
@@ -122,6 +126,8 @@ def _setup(
         raise CyberplayerError(f"target must be an integer player index, got {target!r}")
     if not 0 <= target < n:
         raise CyberplayerError(f"target must be a player index in 0..{n - 1}, got {target}")
+    if seats is not None and not all(0 <= i < n for i in seats):
+        raise CyberplayerError(f"seats must be player indices in 0..{n - 1}, got {list(seats)}")
     if mode not in MODES:
         raise CyberplayerError(f"unknown mode {mode!r}; choose one of {', '.join(MODES)}")
     if cp_signature not in CP_SIGNATURES:
@@ -138,12 +144,7 @@ def _setup(
     if not topo.is_random:
         fixed = topo.graph(n)
         fixed.setflags(write=False)
-        degree = int(fixed[target].sum())
-        if degree > n_slots:
-            raise CyberplayerError(
-                f"the target (player {target}) has {degree} neighbours in the {topology!r} "
-                f"graph but max_neighbours is {n_slots}; use max_neighbours >= {degree}"
-            )
+        _check_degrees(fixed, topology, n_slots, target, seats)
     try:
         samples = n_steps(duration_s)
     except ValueError as exc:
@@ -169,6 +170,20 @@ def _setup(
     )
 
 
+def _check_degrees(
+    graph: NDArray[np.bool_], topology: str, n_slots: int, target: int, seats: Sequence[int] | None
+) -> None:
+    """Refuse a fixed graph giving the target (or any of ``seats``) more than ``N`` neighbours."""
+    for seat in [target] if seats is None else seats:
+        degree = int(graph[seat].sum())
+        if degree > n_slots:
+            who = f"the target (player {seat})" if seats is None else f"player {seat}"
+            raise CyberplayerError(
+                f"{who} has {degree} neighbours in the {topology!r} graph but "
+                f"max_neighbours is {n_slots}; use max_neighbours >= {degree}"
+            )
+
+
 def _observation_bounds(n_slots: int, extra: int = 0) -> tuple[FloatArray, FloatArray]:
     """Box bounds of the ``4N`` layout (positions, velocities, position and velocity errors),
     then ``extra`` unbounded signature inputs."""
@@ -182,24 +197,27 @@ def _observation_bounds(n_slots: int, extra: int = 0) -> tuple[FloatArray, Float
 
 
 def _draw_trial(
-    setup: _Setup, rng: np.random.Generator
+    setup: _Setup, rng: np.random.Generator, seats: Sequence[int] | None = None
 ) -> tuple[NDArray[np.bool_], FloatArray, FloatArray | None]:
     """One trial's graph and signature velocities, from two generators spawned off ``rng``.
 
     Spawning both children whatever the topology keeps the signatures of a seed the same
-    under every topology.
+    under every topology. A random graph is redrawn until every seat of ``seats`` (default:
+    the target) has at most ``setup.n_slots`` neighbours.
     """
     graph_rng, signature_rng = rng.spawn(2)
+    rows = [setup.target] if seats is None else list(seats)
     if setup.fixed_graph is not None:
         graph = setup.fixed_graph
     else:
         for _ in range(_MAX_GRAPH_DRAWS):
             graph = setup.topology.graph(setup.n_players, graph_rng)
-            if graph[setup.target].sum() <= setup.n_slots:
+            if graph[rows].sum(axis=1).max() <= setup.n_slots:
                 break
         else:
+            who = "the target" if seats is None else f"players {rows}"
             raise CyberplayerError(
-                f"no {setup.topology.name!r} graph in {_MAX_GRAPH_DRAWS} draws gave the target "
+                f"no {setup.topology.name!r} graph in {_MAX_GRAPH_DRAWS} draws gave {who} "
                 f"at most max_neighbours = {setup.n_slots} neighbours"
             )
     v_sigma = np.empty((setup.n_players, setup.n_samples))
@@ -426,6 +444,14 @@ class VectorMirrorGame:
             ``target_velocity``, ``neighbour_mean`` (mean position of the target's
             neighbours), ``cp_position``, ``cp_velocity``.
         """
+        obs, reward = self._advance(ACTIONS[self.check_actions(actions)])
+        done = self._k == self._setup.n_samples - 1
+        B = self.num_envs
+        return obs, reward, np.zeros(B, bool), np.full(B, done), self._info()
+
+    def check_actions(self, actions: ArrayLike) -> NDArray[np.integer[Any]]:
+        """``actions`` as ``B`` valid action indices; anything else raises
+        :class:`~cyberplayer.errors.CyberplayerError`."""
         a = np.asarray(actions)
         if a.shape != (self.num_envs,) or a.dtype.kind not in "iu":
             raise CyberplayerError(
@@ -433,10 +459,7 @@ class VectorMirrorGame:
             )
         if a.size and (a.min() < 0 or a.max() >= len(ACTIONS)):
             raise CyberplayerError(f"actions must be in 0..{len(ACTIONS) - 1}, got {a.tolist()}")
-        obs, reward = self._advance(ACTIONS[a])
-        done = self._k == self._setup.n_samples - 1
-        B = self.num_envs
-        return obs, reward, np.zeros(B, bool), np.full(B, done), self._info()
+        return a
 
     def step_unchecked(self, actions: NDArray[np.integer[Any]]) -> tuple[FloatArray, FloatArray]:
         """:meth:`step` without argument checks or ``info``: ``(obs, reward)`` only.
@@ -754,6 +777,10 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
     * ``cp_signature_lead`` (int, default 0): the signature input is taken this many
       samples ahead. ``target_lead`` (int, default 0, shadow mode): the reward compares
       the CP with the target's state this many samples ahead (anticipation).
+    * ``render_mode`` (default None): ``"rgb_array"`` (:meth:`render` returns an RGB
+      frame, a lane per player with the CP's dot in red, :mod:`cyberplayer.envs.render`)
+      or ``"human"`` (a Matplotlib window, refused without a display). An instance's
+      ``metadata["render_modes"]`` lists the modes it can render on this machine.
 
     Bad values raise :class:`~cyberplayer.errors.CyberplayerError` (a ``ValueError``).
 
@@ -763,7 +790,9 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
 
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version; later the render modes and the vector entry point
+      (:class:`cyberplayer.envs.vector.MirrorGameVectorEnv`), observations and rewards
+      unchanged.
 
     Examples
     --------
@@ -776,7 +805,7 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
     (True, False, False, 0.03)
     """
 
-    metadata: dict[str, Any] = {"render_modes": [], "render_fps": 1.0 / DT}  # noqa: RUF012
+    metadata: dict[str, Any] = {"render_modes": list(RENDER_MODES), "render_fps": 1.0 / DT}  # noqa: RUF012
     observation_space: spaces.Box
     action_space: spaces.Discrete
 
@@ -799,9 +828,15 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
         target_lead: int = 0,
         render_mode: str | None = None,
     ) -> None:
-        if render_mode is not None:
-            raise CyberplayerError(f"MirrorGameEnv has no render modes, got {render_mode!r}")
-        self.render_mode = None
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise CyberplayerError(
+                f"unknown render_mode {render_mode!r}; choose None, 'rgb_array' or 'human'"
+            )
+        self._viewer = HumanViewer(1.0 / DT) if render_mode == "human" else None
+        self.render_mode = render_mode
+        if not has_display():
+            # What this instance can render here (gymnasium's check_env makes each mode).
+            self.metadata = {**type(self).metadata, "render_modes": ["rgb_array"]}
         self._game = VectorMirrorGame(
             1,
             max_neighbours=max_neighbours,
@@ -835,6 +870,8 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
         """Start a new trial; see the class docstring (Starting State)."""
         super().reset(seed=seed)
         obs, _ = self._game._start([self.np_random])
+        if self._viewer is not None:
+            self.render()
         return obs[0], self._info()
 
     def step(
@@ -849,7 +886,32 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
             raise CyberplayerError(f"action must be in 0..8, got {a}")
         self._u[0] = ACTIONS[a]
         obs, reward = self._game._advance(self._u)
+        if self._viewer is not None:
+            self.render()
         return obs[0], float(reward[0]), False, self._game._k == self._last, self._info()
+
+    def render(self) -> NDArray[np.uint8] | None:
+        """The current state as a picture (:func:`cyberplayer.envs.render.frame`).
+
+        ``"rgb_array"``: returns the frame, uint8 of shape ``(24 (n + 1), 320, 3)``: a
+        lane per VT, then the CP's (red). ``"human"``: shows it (also done by every
+        :meth:`reset` and :meth:`step`) and returns None. No render mode: None.
+        """
+        if self.render_mode is None:
+            gym.logger.warn("render() needs a render_mode ('rgb_array' or 'human') at construction")
+            return None
+        self._game._require_reset()
+        cp_x, vt_x = self._game.positions()
+        img = frame(float(cp_x[0]), vt_x[0], self._game.target)
+        if self._viewer is not None:
+            self._viewer.show(img)
+            return None
+        return img
+
+    def close(self) -> None:
+        """Close the ``"human"`` window, if any."""
+        if self._viewer is not None:
+            self._viewer.close()
 
     def _info(self) -> dict[str, Any]:
         g = self._game

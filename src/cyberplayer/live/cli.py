@@ -47,7 +47,11 @@ def add_serve_parser(subparsers: Any, parser_class: type[argparse.ArgumentParser
     p.add_argument("--humans", type=_count, default=2, help="human seats (default 2)")
     p.add_argument("--cp", type=_count, default=1, help="cyber players (default 1)")
     p.add_argument("--vt", type=_count, default=1, help="virtual trainers (default 1)")
-    p.add_argument("--topology", default="complete", help="interaction graph (default complete)")
+    from ..graphs import TOPOLOGIES
+
+    live_topologies = [t for t in TOPOLOGIES if t != "custom"]
+    p.add_argument("--topology", default="complete", choices=live_topologies,
+                   help="interaction graph (default complete)")  # fmt: skip
     p.add_argument("--duration", type=_seconds, default=60.0, help="trial length, s (default 60)")
     p.add_argument("--countdown", type=_seconds, default=3.0, help="countdown, s (default 3)")
     p.add_argument("--seed", type=non_negative_int, default=0, help="root random seed (default 0)")
@@ -61,6 +65,12 @@ def add_serve_parser(subparsers: Any, parser_class: type[argparse.ArgumentParser
     p.add_argument("--room", default=None, help="room name in the URLs (default: random)")
     p.add_argument("--record", type=Path, default=None, metavar="DIR",
                    help="recording folder (new or empty)")  # fmt: skip
+    from ..files import TABLE_FORMATS
+
+    p.add_argument("--format", default="csv", choices=TABLE_FORMATS,
+                   help="file format of the recorded trajectories: csv (default), or parquet "
+                   "(trajectories.parquet rewritten after every trial; trajectories.csv, the "
+                   "crash-safe journal, removed when the server stops)")  # fmt: skip
     p.add_argument("--allow-origin", action="append", default=[], metavar="URL",
                    help="also let pages of this origin (http://host:port) open the WebSockets; "
                    "repeatable (default: only the server's own pages)")  # fmt: skip
@@ -86,11 +96,13 @@ def config_from_args(args: argparse.Namespace) -> Any:
         raise CyberplayerError(f"model file {str(args.model)!r} not found")
     if args.record is not None:
         check_record_dir(args.record)
+    elif args.format != "csv":
+        raise CyberplayerError(f"--format {args.format} needs --record DIR")
     config = LiveConfig(
         humans=args.humans, cp=args.cp, vt=args.vt, topology=args.topology,
         duration_s=args.duration, countdown_s=args.countdown, seed=args.seed,
-        model=args.model, record=args.record, host=args.host, port=args.port,
-        room=args.room, auto_start=not args.manual_start,
+        model=args.model, record=args.record, record_format=args.format, host=args.host,
+        port=args.port, room=args.room, auto_start=not args.manual_start,
         allow_origins=tuple(check_origin_url(o) for o in args.allow_origin),
     )  # fmt: skip
     config.validate()

@@ -37,6 +37,7 @@ from .. import engine
 from ..agents.model_io import trained_target_signature
 from ..constants import DT, X_MAX, X_MIN, n_steps
 from ..errors import CyberplayerError
+from ..files import check_format
 from ..graphs import TOPOLOGIES, make_topology, neighbour_lists, neighbour_mean_matrix
 from ..optimal_control import VTParams
 from ..policy import Policy
@@ -84,6 +85,8 @@ class LiveConfig:
         CP policy file; ``None`` is the pretrained CP.
     record : path or None
         Recording folder.
+    record_format : {"csv", "parquet"}
+        File format of the recorded trajectories (:class:`cyberplayer.live.record.Recorder`).
     host, port : str, int
         Where the server listens (used to print join URLs).
     room : str or None
@@ -104,6 +107,7 @@ class LiveConfig:
     seed: int = 0
     model: Path | None = None
     record: Path | None = None
+    record_format: str = "csv"
     host: str = "127.0.0.1"
     port: int = 8000
     room: str | None = None
@@ -139,6 +143,7 @@ class LiveConfig:
             raise CyberplayerError(f"countdown must be >= 0 s, got {self.countdown_s}")
         if not 0 <= self.port <= 65535:
             raise CyberplayerError(f"--port must be in 0..65535, got {self.port}")
+        check_format(self.record_format)
 
 
 def _check_lead(policy: Policy) -> None:

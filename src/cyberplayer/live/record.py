@@ -5,6 +5,12 @@ sample and player, as :func:`cyberplayer.files.write_trajectories`) is appended 
 sample and flushed to the operating system at least every :data:`FLUSH_EVERY_S` seconds, so
 a crash of the server loses at most that much. ``meta.json`` is written when the room
 opens and rewritten after every trial; ``summary.json`` after every trial.
+
+With the Parquet format (``serve --format parquet``) the CSV is the crash-safe journal:
+``trajectories.parquet`` (the same table, :func:`cyberplayer.files.write_table`) is
+rewritten atomically from it after every trial and when the recording closes, and the
+journal is removed once that last Parquet file is written. A crash leaves the journal and
+the Parquet file of the trials finished before.
 """
 
 from __future__ import annotations
@@ -19,7 +25,15 @@ import numpy as np
 
 from ..constants import DT
 from ..errors import CyberplayerError
-from ..files import TRAJECTORY_COLUMNS, write_json
+from ..files import (
+    TRAJECTORY_COLUMNS,
+    TRAJECTORY_TYPES,
+    check_format,
+    csv_rows,
+    read_table,
+    write_json,
+    write_parquet,
+)
 
 #: Longest time, in seconds of game, between two flushes of ``trajectories.csv``.
 FLUSH_EVERY_S = 0.5
@@ -46,12 +60,20 @@ class Recorder:
     samples are not written. ``meta.json`` and ``summary.json`` are still tried (small, they
     may fit in the space the cut freed) and are replaced atomically, so a failed rewrite
     leaves the previous version.
+
+    Parameters
+    ----------
+    directory : path
+        A new or empty folder.
+    fmt : {"csv", "parquet"}
+        Format of the trajectories (with ``"parquet"`` the CSV is a journal, see above).
     """
 
     _write_some = staticmethod(os.write)  # the one call that writes the CSV's bytes
 
-    def __init__(self, directory: str | os.PathLike[str]) -> None:
+    def __init__(self, directory: str | os.PathLike[str], fmt: str = "csv") -> None:
         self.dir = Path(directory)
+        self.fmt = check_format(fmt)
         check_record_dir(self.dir)
         try:
             self.dir.mkdir(parents=True, exist_ok=True)
@@ -61,10 +83,10 @@ class Recorder:
         self.error: str | None = None
         self._fd: int | None = os.open(self.csv_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
         self._size = 0  # bytes of complete samples in the file
-        self._pending: list[str] = []
+        self._pending: list[list[str]] = []
         self._every = max(1, round(FLUSH_EVERY_S / DT))
         self.rows = 0
-        self._write((",".join(TRAJECTORY_COLUMNS) + "\n").encode())
+        self._write(csv_rows([TRAJECTORY_COLUMNS]).encode())
         if self.error is not None:
             raise CyberplayerError(f"cannot record to {str(self.dir)!r}: {self.error}")
 
@@ -83,7 +105,7 @@ class Recorder:
         t = "%.2f" % (k * DT)
         for i, name in enumerate(names):
             self._pending.append(
-                f"{trial},{t},{i},{name},{_num(x[i])},{_num(v[i])},{_num(sigma_v[i])}\n"
+                [str(trial), t, str(i), name, _num(x[i]), _num(v[i]), _num(sigma_v[i])]
             )
         self.rows += len(names)
         if len(self._pending) >= self._every * len(names):
@@ -101,10 +123,10 @@ class Recorder:
             return
         self._size += len(data)
 
-    def _fail(self, exc: OSError, path: Path) -> None:
+    def _fail(self, exc: OSError | CyberplayerError, path: Path) -> None:
         """Stop recording: cut the CSV back to its last complete sample and close it."""
         if self.error is None:
-            self.error = f"{path.name}: {exc.strerror or exc}"
+            self.error = f"{path.name}: {getattr(exc, 'strerror', None) or exc}"
         self._pending.clear()
         if self._fd is not None:
             fd, self._fd = self._fd, None
@@ -118,18 +140,25 @@ class Recorder:
     def flush(self) -> None:
         """Hand the pending rows to the operating system."""
         if self._pending:
-            data = "".join(self._pending).encode()
+            data = csv_rows(self._pending).encode()
             self._pending.clear()
             self._write(data)
 
     def sync(self) -> None:
-        """Flush and ``fsync`` (end of a trial)."""
+        """Flush and ``fsync`` (end of a trial); rewrite ``trajectories.parquet`` (Parquet
+        format)."""
         self.flush()
         if self._fd is not None:
             try:
                 os.fsync(self._fd)
             except OSError as exc:
                 self._fail(exc, self.csv_path)
+        if self._fd is not None and self.fmt == "parquet":
+            parquet = self.dir / "trajectories.parquet"
+            try:  # the journal's complete samples, parsed back: the CSV's table exactly
+                write_parquet(parquet, read_table(self.csv_path, TRAJECTORY_TYPES))
+            except (OSError, CyberplayerError) as exc:
+                self._fail(exc, parquet)
 
     def write_meta(self, meta: dict[str, Any]) -> None:
         self._write_json("meta.json", meta)
@@ -144,9 +173,13 @@ class Recorder:
             self._fail(exc, self.dir / name)
 
     def close(self) -> None:
+        """Sync and close; with the Parquet format, remove the journal once it is converted."""
         if self._fd is not None:
             self.sync()
         if self._fd is not None:
             fd, self._fd = self._fd, None
             with contextlib.suppress(OSError):
                 os.close(fd)
+            if self.fmt == "parquet":  # sync wrote the Parquet file of every sample
+                with contextlib.suppress(OSError):
+                    self.csv_path.unlink()

@@ -143,7 +143,8 @@ class Room:
         self._sync_busy = False
         self._summary_task: asyncio.Task[None] | None = None
         self._task: asyncio.Task[None] | None = None
-        self.recorder = Recorder(config.record) if config.record is not None else None
+        self.recorder = (None if config.record is None
+                         else Recorder(config.record, config.record_format))  # fmt: skip
         self.recording_error: str | None = None  # set when the recording stopped
         self.game.warm_up()
         self.names = [s.name for s in self.game.seats]

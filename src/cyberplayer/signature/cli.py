@@ -53,7 +53,9 @@ def add_signature_parser(subparsers: Any, parser_class: type[argparse.ArgumentPa
     sig = subparsers.add_parser(
         "signature",
         help="fit a motor-signature model to recordings, compare signatures",
-        description=__doc__.split("\n\n")[0] if __doc__ else None,
+        description="Motor signatures from recordings: 'fit' learns a Markov-chain model of a "
+        "person's velocity from their recordings; 'compare' measures the distances between the "
+        "velocity distributions of recordings and models.",
     )
     sub = sig.add_subparsers(dest="signature_command", required=True, parser_class=parser_class)
     _add_fit_parser(sub)
@@ -177,7 +179,7 @@ def _read_input(spec: str, index: int | None, agent: str | None) -> list[Any]:
     else:
         if not is_mat:
             index = None
-        if path.suffix.lower() not in (".csv", ".txt"):
+        if path.suffix.lower() not in (".csv", ".txt", ".parquet"):
             agent = None
     return read_recordings(path, index=index, agent=agent)
 
@@ -187,7 +189,9 @@ def _check_defaults(specs: list[str], index: int | None, agent: str | None) -> N
     paths = [_split_spec(s)[0] for s in specs]
     if index is not None and not any(p.suffix.lower() == ".mat" for p in paths):
         raise CyberplayerError(f"--index {index} needs a struct-array .mat input")
-    if agent is not None and not any(p.suffix.lower() in (".csv", ".txt") for p in paths):
+    if agent is not None and not any(
+        p.suffix.lower() in (".csv", ".txt", ".parquet") for p in paths
+    ):
         raise CyberplayerError(f"--agent {agent!r} needs a trajectories.csv input")
 
 
@@ -267,7 +271,7 @@ def _compare_item(spec: str, index: int | None, agent: str | None) -> Any:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from cyberplayer.files import atomic_output_dir, atomic_write_text, provenance, write_json
+    from cyberplayer.files import atomic_output_dir, provenance, write_json, write_table
     from cyberplayer.signature.fit import Recording, compare_signatures, plot_distance_matrix
 
     if len(args.inputs) < 2:
@@ -284,13 +288,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     with atomic_output_dir(args.out, force=args.force) as tmp:
         for f in features:
             m = mats[f]
-            lines = ["," + ",".join(_csv_cell(x) for x in labels)]
-            lines += [
-                _csv_cell(lab) + "," + ",".join(f"{d:.6g}" for d in row)
-                for lab, row in zip(labels, m, strict=True)
-            ]
+            rows = [["", *labels]]
+            rows += [[lab, *(f"{d:.6g}" for d in row)] for lab, row in zip(labels, m, strict=True)]
             fname = "distances.csv" if f == features[0] else f"distances_{f}.csv"
-            atomic_write_text(tmp / fname, "\n".join(lines) + "\n")
+            write_table(tmp / fname, rows)
         plot_distance_matrix(
             mats[features[0]],
             labels,
@@ -314,7 +315,3 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         )
     print(f"compared {len(items)} signatures ({', '.join(features)}) -> {args.out}")
     return 0
-
-
-def _csv_cell(text: str) -> str:
-    return '"' + text.replace('"', '""') + '"' if any(c in text for c in ',"\n') else text

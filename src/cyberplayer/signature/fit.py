@@ -261,9 +261,9 @@ def read_recordings(
     path : path-like
         - CSV with columns ``t,x`` and optionally ``v`` (uniform time stamps; a step
           other than 0.03 s is resampled);
-        - ``trajectories.csv`` of ``cyberplayer simulate`` or a live game (columns
-          ``trial,t,agent,name,x,v,...``): every trial of one agent, as separate
-          recordings of the same person;
+        - ``trajectories.csv`` (or ``.parquet``) of ``cyberplayer simulate`` or a live
+          game (columns ``trial,t,agent,name,x,v,...``): every trial of one agent, as
+          separate recordings of the same person;
         - mirror-game struct-array ``.mat`` (``reference1.mat``): the element ``index``;
         - a recorded-signature ``.npz``.
     index : int, optional
@@ -286,13 +286,14 @@ def read_recordings(
 
     p = _io.require_file(path)
     suffix = p.suffix.lower()
-    if agent is not None and not (suffix in (".csv", ".txt") and _is_trajectory_csv(p)):
+    trajectories = suffix == ".parquet" or (suffix in (".csv", ".txt") and _is_trajectory_csv(p))
+    if agent is not None and not trajectories:
         raise CyberplayerError(f"{p}: an agent ({agent!r}) needs a trajectories.csv")
     if index is not None and suffix != ".mat":
         raise CyberplayerError(f"{p}: a recording index ({index}) needs a struct-array .mat")
+    if trajectories:
+        return _read_trajectory_csv(p, agent)
     if suffix in (".csv", ".txt"):
-        if _is_trajectory_csv(p):
-            return _read_trajectory_csv(p, agent)
         rec = RecordedSignature.from_csv(p, random_start=False)
         return [_from_signature(rec, f"{p.stem}")]
     if suffix == ".mat":

@@ -1,0 +1,290 @@
+"""``cyberplayer sweep`` and ``assess --address`` on Ray: same numbers whatever the workers,
+the nodes, a killed worker or an interrupted run.
+
+Budgets are tiny (2-trial trainings of 3 s trials, 2 assessment blocks of 4 trials of
+10.5 s): the numbers mean nothing, their equality does. The grid is 2 seeds x 2 targets
+(the built-in VT4 and a recording with NaN, whose cells fail on their own input) x 2
+overrides. The cluster tests start a Ray head and a worker node with ``ray start`` in
+their own process groups and a private temporary folder, and kill exactly those groups
+afterwards (never ``ray stop``, which would stop every Ray on the machine); they skip when
+Ray cannot start here.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("ray")
+
+SPEC = """\
+[grid]
+seeds = [0, 1]
+targets = ["builtin", {{file = "{nan}", name = "broken"}}]
+
+[grid.overrides.base]
+[grid.overrides.fast]
+set = {{lr = 3e-4}}
+
+[train.set]
+trial_s = 3
+learning_starts = 64
+buffer_size = 5000
+max_trials = 2
+anticipation = "fixed"
+checkpoint_every = 1
+
+[assess]
+blocks = 2
+trials = 4
+duration = 10.5
+seed = 0
+"""
+BUILTIN_CELLS = ["builtin-base-s0", "builtin-base-s1", "builtin-fast-s0", "builtin-fast-s1"]
+
+
+def _rows(out: Path) -> list[dict[str, str]]:
+    """``results.csv`` without the one column that differs between runs (wall time)."""
+    with (out / "results.csv").open(newline="") as fh:
+        return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(fh)]
+
+
+@pytest.fixture(scope="module")
+def spec(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    tmp = tmp_path_factory.mktemp("spec")
+    (tmp / "nan.csv").write_text("t,x\n" + "".join(f"{i * 0.03:.2f},nan\n" for i in range(50)))
+    path = tmp / "sweep.toml"
+    path.write_text(SPEC.format(nan=tmp / "nan.csv"))
+    return path
+
+
+@pytest.fixture(scope="module")
+def local_runs(spec: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[int, Path]:
+    """The sweep on a private Ray with 1 and with 2 workers (CLI, in-process)."""
+    from cyberplayer.cli import main
+
+    outs = {}
+    for workers in (1, 2):
+        out = tmp_path_factory.mktemp("local") / f"w{workers}"
+        status = main(["sweep", str(spec), "--out", str(out), "--workers", str(workers),
+                       "--no-progress"])  # fmt: skip
+        if status != 0:
+            pytest.skip("a local Ray cannot start on this machine")
+        outs[workers] = out
+    return outs
+
+
+def test_results_do_not_depend_on_the_number_of_workers(local_runs: dict[int, Path]) -> None:
+    one, two = _rows(local_runs[1]), _rows(local_runs[2])
+    assert one == two
+    assert [r["cell"] for r in one] == sorted(r["cell"] for r in one) and len(one) == 8
+    done = [r for r in one if r["status"] == "done"]
+    assert [r["cell"] for r in done] == BUILTIN_CELLS
+    for r in done:  # verdicts and effect sizes per mode and metric
+        assert r["trials"] == "2" and r["stage"] == "train"
+        for mode in ("shadow", "closed_loop"):
+            lo, d, hi = (float(r[f"{mode}_rms_{k}"]) for k in ("ci_lo", "diff_sd", "ci_hi"))
+            assert lo <= d <= hi and r[f"{mode}_rms_equivalent"] in ("0", "1")
+    for r in one:  # a cell failing on its own input is recorded; the sweep goes on
+        if r["target"] == "broken":
+            assert r["status"] == "failed" and "nan.csv" in r["error"] and "NaN" in r["error"]
+    out = local_runs[2]
+    for name in ("results.png", "report.md", "spec.toml", "meta.json"):
+        assert (out / name).is_file(), name
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["done"] == 4 and meta["failed"] == 4 and meta["runs"][0]["ray"]["cpus"] == 2
+    assert meta["provenance"]["invocation"]["command"] == "sweep"
+    report = (out / "report.md").read_text()
+    assert "builtin-fast-s1" in report and "NaN or infinite value" in report
+
+
+def test_a_cell_folder_is_what_train_and_assess_write(local_runs, cli, tmp_path) -> None:
+    import numpy as np
+
+    import cyberplayer
+
+    cell = local_runs[2] / "cells" / "builtin-fast-s1"
+    meta = json.loads((cell / "train" / "meta.json").read_text())
+    argv = meta["argv"]  # the single command that repeats the cell's training
+    assert argv[0] == "train" and meta["provenance"]["invocation"]["command"] == "train"
+    assert cli(*argv[:-1], tmp_path / "train").returncode == 0
+    a = cyberplayer.load_policy(cell / "train" / "model.pt")
+    b = cyberplayer.load_policy(tmp_path / "train" / "model.pt")
+    obs = np.random.default_rng(0).uniform(-0.5, 0.5, (20, 13))
+    np.testing.assert_array_equal(a.q_values(obs), b.q_values(obs))
+    summary = json.loads((cell / "assess" / "summary.json").read_text())
+    assert summary["argv"][:3] == ["assess", "--model", str(cell / "train" / "model.pt")]
+    r = cli(*summary["argv"][:-1], tmp_path / "assess")
+    assert r.returncode == 0, r.stderr
+    again = json.loads((tmp_path / "assess" / "summary.json").read_text())
+    assert again["modes"] == summary["modes"]
+
+
+def test_resume_with_every_cell_finished_starts_nothing(local_runs, tmp_path, cli) -> None:
+    out = tmp_path / "copy"
+    shutil.copytree(local_runs[2], out)
+    before = {p: p.stat().st_mtime_ns for p in out.glob("cells/*/cell.json")}
+    r = cli("sweep", out / "spec.toml", "--out", out, "--resume", "--no-progress")
+    assert r.returncode == 0, r.stderr
+    assert "0 run now, 4 done, 4 failed" in r.stdout
+    assert _rows(out) == _rows(local_runs[2])
+    # Done cells and cells failed on their own input are finished: nothing ran again.
+    assert {p: p.stat().st_mtime_ns for p in out.glob("cells/*/cell.json")} == before
+    runs = json.loads((out / "meta.json").read_text())["runs"]
+    assert len(runs) == 2 and runs[1]["cells_run"] == 0 and runs[1]["ray"] is None
+    # A different spec is refused: a resumed sweep is the sweep it started as.
+    other = tmp_path / "other.toml"
+    other.write_text((out / "spec.toml").read_text().replace("seeds = [0, 1]", "seeds = [0]"))
+    r = cli("sweep", other, "--out", out, "--resume")
+    assert r.returncode == 2 and "differs from" in r.stderr
+
+
+# ----------------------------------------------------------------- a cluster of two nodes
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _members(groups: list[int]) -> list[int]:
+    """Live (not zombie) processes of the process groups ``groups`` (Linux ``/proc``)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rpartition(")")[2].split()
+        except OSError:
+            continue
+        if fields and fields[0] != "Z" and int(fields[2]) in groups:
+            found.append(int(stat.parent.name))
+    return found
+
+
+def _stop_groups(groups: list[int]) -> None:
+    """Stop the process groups this test started: SIGTERM, then SIGKILL what is left."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        for g in groups:
+            try:
+                os.killpg(g, sig)
+            except ProcessLookupError:
+                continue
+        deadline = time.monotonic() + 2
+        while time.monotonic() < deadline and _members(groups):
+            time.sleep(0.1)
+
+
+@pytest.fixture(scope="module")
+def cluster() -> Iterator[str]:
+    """A Ray head (no CPUs) and a worker node (2 CPUs) on this machine: their address."""
+    ray = Path(sys.executable).with_name("ray")
+    if not ray.is_file():
+        pytest.skip("the ray command is not installed")
+    tmp = tempfile.mkdtemp(prefix="cpray-")  # short: Ray's socket paths must fit 107 bytes
+    port = _free_port()
+    head = [ray, "start", "--head", f"--port={port}", "--node-ip-address=127.0.0.1",
+            "--num-cpus=0", "--include-dashboard=false", f"--temp-dir={tmp}",
+            f"--ray-client-server-port={_free_port()}", "--disable-usage-stats"]  # fmt: skip
+    worker = [ray, "start", f"--address=127.0.0.1:{port}", "--num-cpus=2",
+              "--disable-usage-stats"]  # fmt: skip
+    groups: list[int] = []
+    try:
+        for cmd in (head, worker):
+            with open(Path(tmp) / "start.log", "ab") as log:
+                p = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
+                                     start_new_session=True)  # fmt: skip
+            groups.append(p.pid)
+            try:
+                status = p.wait(timeout=120)
+            except subprocess.TimeoutExpired:
+                status = -1
+            if status != 0:
+                tail = (Path(tmp) / "start.log").read_text(errors="replace").strip()
+                pytest.skip(f"ray cannot start here: {tail.splitlines()[-1:] or status}")
+        yield f"127.0.0.1:{port}"
+    finally:
+        _stop_groups(groups)
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def test_a_killed_worker_is_retried_and_the_results_are_the_same(
+    cluster: str, spec: Path, local_runs: dict[int, Path], tmp_path: Path
+) -> None:
+    out = tmp_path / "cluster"
+    script = Path(sys.executable).with_name("cyberplayer")
+    proc = subprocess.Popen([script, "sweep", spec, "--out", out, "--address", cluster,
+                             "--no-progress"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    killed = None
+    try:
+        deadline = time.monotonic() + 120
+        while killed is None and proc.poll() is None and time.monotonic() < deadline:
+            for name in BUILTIN_CELLS:  # the first training that has checkpointed
+                cell = out / "cells" / name
+                marker = cell / ".running"
+                if (cell / "train" / "checkpoint.npz").is_file() and marker.is_file():
+                    pid = json.loads(marker.read_text())["pid"]
+                    os.kill(pid, signal.SIGKILL)  # the Ray worker process running the cell
+                    killed = name
+                    break
+            time.sleep(0.01)
+        stdout, stderr = proc.communicate(timeout=180)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert killed is not None, "no cell was caught mid-run"
+    assert proc.returncode == 0, stderr
+    assert "4 done, 4 failed" in stdout
+    record = json.loads((out / "cells" / killed / "cell.json").read_text())
+    assert record["status"] == "done" and record["attempt"] == 2, record
+    assert _rows(out) == _rows(local_runs[2])
+
+
+def test_assess_blocks_as_ray_tasks_give_the_sequential_numbers(cluster, cli, tmp_path) -> None:
+    args = ["assess", "--blocks", "3", "--trials", "3", "--duration", "12", "--seed", "40",
+            "--modes", "closed_loop", "--no-progress"]  # fmt: skip
+    seq = cli(*args, "--workers", "1", "--out", tmp_path / "seq")
+    par = cli(*args, "--address", cluster, "--out", tmp_path / "ray")
+    assert seq.returncode == 0 and par.returncode == 0, par.stderr
+    a, b = (json.loads((tmp_path / d / "summary.json").read_text()) for d in ("seq", "ray"))
+    assert a["modes"] == b["modes"] and b["address"] == cluster
+    for name in ("blocks.csv", "trials.csv"):
+        assert (tmp_path / "seq" / name).read_text() == (tmp_path / "ray" / name).read_text()
+
+
+def test_resume_continues_an_interrupted_training(cluster, local_runs, tmp_path, cli) -> None:
+    from cyberplayer.agents.dqn import parse_overrides, preset
+    from cyberplayer.workflows import train
+
+    out = tmp_path / "copy"
+    shutil.copytree(local_runs[2], out)
+    cell = out / "cells" / "builtin-base-s1"
+    # Interrupted after its first trial: a checkpoint, no model, no assessment, no record.
+    shutil.rmtree(cell / "train")
+    shutil.rmtree(cell / "assess")
+    (cell / "cell.json").unlink()
+    items = json.loads((local_runs[2] / "meta.json").read_text())["cells"]
+    assert "builtin-base-s1" in items
+    over = parse_overrides(["trial_s=3", "learning_starts=64", "buffer_size=5000",
+                            "anticipation=fixed", "checkpoint_every=1"])  # fmt: skip
+    train(preset("default", **over, max_trials=1), cell / "train", seed=1, progress=False)
+    (cell / "train" / "model.pt").unlink()
+    (cell / "train" / "meta.json").unlink()
+    r = cli("sweep", out / "spec.toml", "--out", out, "--resume", "--address", cluster,
+            "--no-progress")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    meta = json.loads((cell / "train" / "meta.json").read_text())
+    assert "--resume" in meta["argv"] and meta["trials"] == 2
+    assert _rows(out) == _rows(local_runs[2])
