@@ -2,11 +2,12 @@
 with 2 workers, against the same cells run one after another in this process (target:
 speedup >= 1.8x on the project's 2-core machine), and Ray's overhead per cell.
 
-Each cell trains a CP (default preset, fixed anticipation lead, 80 trials of 15 s) and
-assesses it (3 blocks of 60 trials of 60 s in both modes), about 45 s on one core. The
-overhead per cell is the worker time the sweep did not spend inside cells (Ray's start-up
-and shut-down, the workers' imports, scheduling, the wait for the last cell), divided by
-the number of cells: ``(workers x sweep wall - sum of the cells' wall) / cells``.
+Each cell trains a CP (default preset, fixed anticipation lead, exactly 80 trials of 15 s)
+and assesses it (3 blocks of 60 trials of 60 s in both modes), about 40 s on one core.
+Overhead per cell: the worker time the sweep did not spend inside cells, divided by the
+number of cells, ``(workers x wall - sum of the cells' wall) / cells``; ``ray_overhead``
+counts the whole sweep (Ray's start-up and shut-down included), ``task_overhead`` only
+the part with Ray up (the workers' imports, scheduling, the wait for the last cell).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ set = {{lr = 3e-4}}
 
 [train.set]
 anticipation = "fixed"
-min_trials = 0
+min_trials = {trials}
 max_trials = {trials}
 {extra}
 [assess]
@@ -73,12 +74,16 @@ def run(quick: bool = False) -> dict[str, float]:
         )
         rows = _rows(Path(tmp) / "sweep")
         identical = rows == _rows(seq)
-        n = len(spec.cells)
+        n, cells_s = len(spec.cells), res.timings["cells_s"]
         return {
             "sweep_4_cells_sequential_s": sequential,
             "sweep_4_cells_ray_2_workers_s": wall,
             "sweep_speedup_vs_sequential": sequential / wall,
+            "sweep_speedup_cells_only": sequential / cells_s,
+            "sweep_ray_start_s": res.timings["ray_start_s"],
+            "sweep_ray_stop_s": res.timings["ray_stop_s"],
             "sweep_ray_overhead_per_cell_s": (workers * wall - in_cells) / n,
+            "sweep_task_overhead_per_cell_s": (workers * cells_s - in_cells) / n,
             "sweep_mean_cell_s_sequential": sequential / n,
             "sweep_mean_cell_s_in_ray": in_cells / n,
             "sweep_results_identical": int(identical),

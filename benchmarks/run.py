@@ -27,6 +27,7 @@ BENCHMARKS = [
     "bench_signature_fit",
     "bench_live",
     "bench_live_attack",
+    "bench_live_rooms",
 ]
 
 

@@ -28,6 +28,11 @@ def test_every_example_file_is_valid_for_its_command(name):
 
         assert load_spec(EXAMPLES / name).cells
         return
+    if command == "protocol":  # an experiment protocol (serve --protocol FILE), not --config
+        from cyberplayer.live.protocol import load_protocol
+
+        assert load_protocol(EXAMPLES / name).rooms
+        return
     found = _command_parser(build_parser(), [command])
     assert found is not None and found[0] == command
     table = load_config(EXAMPLES / name)

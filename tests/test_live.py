@@ -213,7 +213,7 @@ async def _play_game(srv: ServerThread, rec: Path) -> dict[str, Any]:
 def test_game_over_websockets(tmp_path: Path, policy: Any) -> None:
     rec = tmp_path / "rec"
     config = LiveConfig(humans=2, cp=1, vt=1, topology="complete", duration_s=3.0,
-                        countdown_s=0.3, record=rec, seed=1)  # fmt: skip
+                        countdown_s=0.3, record=rec, seed=1, labels=True)  # fmt: skip
     with ServerThread(create_app(config, policy=policy)) as srv:
         out = asyncio.run(_play_game(srv, rec))
         stats = srv.app.state.room.stats()
@@ -227,6 +227,8 @@ def test_game_over_websockets(tmp_path: Path, policy: Any) -> None:
     assert len(running) >= 0.8 * n_steps(3.0)
     assert {p["seat"] for p in running[-1]["players"]} == {0, 1, 2, 3}
     assert {p["kind"] for p in running[-1]["players"]} == {"human", "cp", "vt"}
+    # With labels, participants see the names the experimenter sees.
+    assert {p["name"] for p in running[-1]["players"]} == {"H0", "H1", "CP0", "VT5"}
     assert all(-0.5 <= p["x"] <= 0.5 for m in running for p in m["players"])
 
     # End messages with the player's own figures.

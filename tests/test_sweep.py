@@ -2,12 +2,12 @@
 the nodes, a killed worker or an interrupted run.
 
 Budgets are tiny (2-trial trainings of 3 s trials, 2 assessment blocks of 4 trials of
-10.5 s): the numbers mean nothing, their equality does. The grid is 2 seeds x 2 targets
-(the built-in VT4 and a recording with NaN, whose cells fail on their own input) x 2
-overrides. The cluster tests start a Ray head and a worker node with ``ray start`` in
-their own process groups and a private temporary folder, and kill exactly those groups
-afterwards (never ``ray stop``, which would stop every Ray on the machine); they skip when
-Ray cannot start here.
+10.5 s): the numbers mean nothing, their equality does. The grid is 2 seeds x 2 targets:
+the built-in VT4 and a recording with NaN, whose cells fail on their own input. The
+cluster tests start a Ray head and a worker node with ``ray start`` in their own process
+groups and a private temporary folder, and kill exactly those groups afterwards (never
+``ray stop``, which would stop every Ray on the machine); they skip when Ray cannot start
+here.
 """
 
 from __future__ import annotations
@@ -34,10 +34,6 @@ SPEC = """\
 seeds = [0, 1]
 targets = ["builtin", {{file = "{nan}", name = "broken"}}]
 
-[grid.overrides.base]
-[grid.overrides.fast]
-set = {{lr = 3e-4}}
-
 [train.set]
 trial_s = 3
 learning_starts = 64
@@ -52,7 +48,47 @@ trials = 4
 duration = 10.5
 seed = 0
 """
-BUILTIN_CELLS = ["builtin-base-s0", "builtin-base-s1", "builtin-fast-s0", "builtin-fast-s1"]
+BUILTIN_CELLS = ["builtin-base-s0", "builtin-base-s1"]
+
+
+def test_the_spec_expands_its_grid_into_checked_cells(tmp_path: Path) -> None:
+    from cyberplayer.errors import CyberplayerError
+    from cyberplayer.sweep import load_spec
+
+    (tmp_path / "p.csv").write_text("t,x\n0,0\n")
+    base = """[grid]\nseeds = [10, 2]\ntargets = ["builtin", "{p}@3"]
+[grid.overrides.slow]\nset = {{lr = 1e-4, gamma = 0.9}}
+[grid.overrides.fast]\nset = {{lr = 3e-4}}
+[train]\nset = {{lr = 5e-4, max_trials = 7}}
+[assess]\nblocks = 3\nmodes = "closed_loop"
+"""
+    path = tmp_path / "s.toml"
+    path.write_text(base.format(p=tmp_path / "p.csv"))
+    spec = load_spec(path)
+    ids = [c.id for c in spec.cells]
+    assert ids == sorted(ids) and len(ids) == 8 and "p-3-fast-s02" in ids  # seeds padded
+    assert spec.targets == ("builtin", "p-3")
+    cell = next(c for c in spec.cells if c.id == "builtin-slow-s10")
+    assert cell.set_items == ("lr=0.0001", "max_trials=7", "gamma=0.9")  # override wins
+    assert cell.train_config().lr == 1e-4 and cell.train_config().max_trials == 7
+    rec = next(c for c in spec.cells if c.id == "p-3-fast-s02").target
+    assert (rec.stage, rec.index, rec.file) == ("emulate", 3, str(tmp_path / "p.csv"))
+    assert spec.assess.blocks == 3 and spec.assess.modes == ("closed_loop",)
+    for change, words in [
+        (
+            ("[grid.overrides.fast]", '[grid.overrides.fast]\npreset = "shadow"'),
+            "emulate trains with the default preset",
+        ),
+        (("gamma = 0.9", "gamma = 2"), "gamma"),
+        (("seeds = [10, 2]", "seeds = [2, 2]"), "repeats a seed"),
+        (('"{p}@3"', '"{p}@3", "{p}@3"'), "two targets are named 'p-3'"),
+        (("[grid.overrides.fast]", "[grid.overrides.'a b']"), "letters, digits"),
+        (("blocks = 3", "blocks = 0"), "blocks"),
+        (("[assess]", "[valid]\n[assess]"), "unknown key 'valid'"),
+    ]:
+        path.write_text(base.replace(*change).format(p=tmp_path / "p.csv"))
+        with pytest.raises(CyberplayerError, match=words):
+            load_spec(path)
 
 
 def _rows(out: Path) -> list[dict[str, str]]:
@@ -71,17 +107,15 @@ def spec(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def local_runs(spec: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[int, Path]:
+def local_runs(spec: Path, tmp_path_factory: pytest.TempPathFactory, cli) -> dict[int, Path]:  # type: ignore[no-untyped-def]
     """The sweep on a private Ray with 1 and with 2 workers (CLI, in-process)."""
-    from cyberplayer.cli import main
-
     outs = {}
     for workers in (1, 2):
         out = tmp_path_factory.mktemp("local") / f"w{workers}"
-        status = main(["sweep", str(spec), "--out", str(out), "--workers", str(workers),
-                       "--no-progress"])  # fmt: skip
-        if status != 0:
-            pytest.skip("a local Ray cannot start on this machine")
+        r = cli("sweep", spec, "--out", out, "--workers", workers, "--no-progress")
+        if r.returncode != 0 and "cannot start a local Ray" in r.stderr:
+            pytest.skip(f"Ray cannot start here: {r.stderr.strip()}")
+        assert r.returncode == 0, r.stderr
         outs[workers] = out
     return outs
 
@@ -89,7 +123,7 @@ def local_runs(spec: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[int
 def test_results_do_not_depend_on_the_number_of_workers(local_runs: dict[int, Path]) -> None:
     one, two = _rows(local_runs[1]), _rows(local_runs[2])
     assert one == two
-    assert [r["cell"] for r in one] == sorted(r["cell"] for r in one) and len(one) == 8
+    assert [r["cell"] for r in one] == sorted(r["cell"] for r in one) and len(one) == 4
     done = [r for r in one if r["status"] == "done"]
     assert [r["cell"] for r in done] == BUILTIN_CELLS
     for r in done:  # verdicts and effect sizes per mode and metric
@@ -104,10 +138,10 @@ def test_results_do_not_depend_on_the_number_of_workers(local_runs: dict[int, Pa
     for name in ("results.png", "report.md", "spec.toml", "meta.json"):
         assert (out / name).is_file(), name
     meta = json.loads((out / "meta.json").read_text())
-    assert meta["done"] == 4 and meta["failed"] == 4 and meta["runs"][0]["ray"]["cpus"] == 2
+    assert meta["done"] == 2 and meta["failed"] == 2 and meta["runs"][0]["ray"]["cpus"] == 2
     assert meta["provenance"]["invocation"]["command"] == "sweep"
     report = (out / "report.md").read_text()
-    assert "builtin-fast-s1" in report and "NaN or infinite value" in report
+    assert "builtin-base-s1" in report and "NaN or infinite value" in report
 
 
 def test_a_cell_folder_is_what_train_and_assess_write(local_runs, cli, tmp_path) -> None:
@@ -115,7 +149,7 @@ def test_a_cell_folder_is_what_train_and_assess_write(local_runs, cli, tmp_path)
 
     import cyberplayer
 
-    cell = local_runs[2] / "cells" / "builtin-fast-s1"
+    cell = local_runs[2] / "cells" / "builtin-base-s0"
     meta = json.loads((cell / "train" / "meta.json").read_text())
     argv = meta["argv"]  # the single command that repeats the cell's training
     assert argv[0] == "train" and meta["provenance"]["invocation"]["command"] == "train"
@@ -132,13 +166,41 @@ def test_a_cell_folder_is_what_train_and_assess_write(local_runs, cli, tmp_path)
     assert again["modes"] == summary["modes"]
 
 
+def test_a_recording_target_runs_emulate_then_assess_with_its_signature(tmp_path) -> None:
+    # In-process (the function every Ray task runs), on a synthetic recording.
+    import numpy as np
+
+    from cyberplayer.sweep import load_spec
+    from cyberplayer.sweep.cell import run_cell_task
+    from cyberplayer.sweep.results import cell_row
+
+    t = np.arange(2000) * 0.03
+    rows = "".join(f"{a:.2f},{0.3 * np.sin(2 * a) + 0.05 * np.sin(5.3 * a):.4f}\n" for a in t)
+    (tmp_path / "person.csv").write_text("t,x\n" + rows)
+    text = SPEC.split("[train.set]")[1].replace("[assess]", '[emulate]\nselect = "last"\n[assess]')
+    spec_file = tmp_path / "s.toml"
+    spec_file.write_text(f'[grid]\nseeds = [0]\ntargets = ["{tmp_path}/person.csv"]\n'
+                         f"[train.set]{text}")  # fmt: skip
+    (cell,) = load_spec(spec_file).cells
+    record = run_cell_task(cell, str(tmp_path))
+    assert record["status"] == "done", record
+    folder = tmp_path / "cells" / "person-base-s0"
+    for name in ("signature.npz", "model.pt", "selection.csv", "validate", "report.md"):
+        assert (folder / "emulate" / name).exists(), name
+    summary = json.loads((folder / "assess" / "summary.json").read_text())
+    assert f"VT4={folder / 'emulate' / 'signature.npz'}" in summary["argv"]
+    row = cell_row(cell, tmp_path)
+    assert row["stage"] == "emulate" and row["trials"] == 2
+    assert isinstance(row["closed_loop_rms_diff_sd"], float)
+
+
 def test_resume_with_every_cell_finished_starts_nothing(local_runs, tmp_path, cli) -> None:
     out = tmp_path / "copy"
     shutil.copytree(local_runs[2], out)
     before = {p: p.stat().st_mtime_ns for p in out.glob("cells/*/cell.json")}
     r = cli("sweep", out / "spec.toml", "--out", out, "--resume", "--no-progress")
     assert r.returncode == 0, r.stderr
-    assert "0 run now, 4 done, 4 failed" in r.stdout
+    assert "0 run now, 2 done, 2 failed" in r.stdout
     assert _rows(out) == _rows(local_runs[2])
     # Done cells and cells failed on their own input are finished: nothing ran again.
     assert {p: p.stat().st_mtime_ns for p in out.glob("cells/*/cell.json")} == before
@@ -200,6 +262,10 @@ def cluster() -> Iterator[str]:
     worker = [ray, "start", f"--address=127.0.0.1:{port}", "--num-cpus=2",
               "--disable-usage-stats"]  # fmt: skip
     groups: list[int] = []
+    # Ray's nodes authenticate with the machine's token (~/.ray/auth_token), which a bare
+    # ray.init() creates when missing but ray start does not: make sure it exists.
+    subprocess.run([ray, "get-auth-token", "--generate"], stdout=subprocess.DEVNULL,
+                   stderr=subprocess.DEVNULL, timeout=120, check=False)  # fmt: skip
     try:
         for cmd in (head, worker):
             with open(Path(tmp) / "start.log", "ab") as log:
@@ -246,7 +312,7 @@ def test_a_killed_worker_is_retried_and_the_results_are_the_same(
             proc.kill()
     assert killed is not None, "no cell was caught mid-run"
     assert proc.returncode == 0, stderr
-    assert "4 done, 4 failed" in stdout
+    assert "2 done, 2 failed" in stdout
     record = json.loads((out / "cells" / killed / "cell.json").read_text())
     assert record["status"] == "done" and record["attempt"] == 2, record
     assert _rows(out) == _rows(local_runs[2])

@@ -263,7 +263,7 @@ def test_a_failed_parquet_write_leaves_nothing(tmp_path, monkeypatch) -> None:
         ["simulate", "--format", "xlsx"],
         ["validate", "--format", "json"],
         ["serve", "--format", "hdf5"],
-        ["serve", "--format", "parquet"],  # nothing to record
+        ["serve", "--format", "parquet", "--no-record"],  # nothing to record
     ],
 )
 def test_a_bad_format_is_one_line_exit_2(cli, tmp_path, argv) -> None:

@@ -7,7 +7,7 @@ returns the results in the items' order, so the outcome does not depend on where
 which order the tasks ran. An address is checked before anything starts
 (:func:`resolve_address`): a bad or unreachable one is one :class:`CyberplayerError` line.
 
-Ray is imported only here and only when used: the rest of the package does not need it.
+Ray is imported only when used, here and by the sweep driver (:mod:`cyberplayer.sweep.run`).
 """
 
 from __future__ import annotations
@@ -130,6 +130,25 @@ def _start_local(num_cpus: int, temp_dir: str) -> None:
             ray_constants.ENABLE_RAY_CLUSTER = saved
 
 
+def _sigterm_handler() -> Any:
+    """The SIGTERM handler now (None off the main thread)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.getsignal(signal.SIGTERM)
+
+
+def _restore_sigterm(handler: Any) -> None:
+    """Put back the handler ``ray.init`` replaces with its own ``sys.exit``: the command
+    line's SIGTERM stops a run like Ctrl-C (status 130, temporary files removed)."""
+    import signal
+
+    if handler is not None:
+        signal.signal(signal.SIGTERM, handler)
+
+
 @contextlib.contextmanager
 def ray_session(address: str | None = None, *, num_cpus: int | None = None) -> Iterator[RayInfo]:
     """Ray for the block: joined at ``address``, or a private one with ``num_cpus`` CPUs.
@@ -151,20 +170,25 @@ def ray_session(address: str | None = None, *, num_cpus: int | None = None) -> I
     owned, temp_dir = False, None
     if not ray.is_initialized():
         target = None if address is None else resolve_address(address)
+        handler = _sigterm_handler()
         try:
             if target is None:
                 temp_dir = tempfile.mkdtemp(prefix="cyberplayer-ray-")
                 _start_local(num_cpus or os.cpu_count() or 1, temp_dir)
             else:
                 ray.init(address=target, log_to_driver=False, logging_level=logging.WARNING)
-        except Exception as exc:
+        except BaseException as exc:
             with contextlib.suppress(Exception):
                 ray.shutdown()
             if temp_dir is not None:
                 shutil.rmtree(temp_dir, ignore_errors=True)
+            if not isinstance(exc, Exception):
+                raise
             where = "start a local Ray" if target is None else f"join the Ray cluster at {address}"
             why = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
             raise CyberplayerError(f"cannot {where}: {why}") from None
+        finally:
+            _restore_sigterm(handler)
         owned = True
     try:
         resources = ray.cluster_resources()

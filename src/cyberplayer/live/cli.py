@@ -11,6 +11,9 @@ from typing import Any
 from ..argtypes import non_negative_int
 from ..errors import CyberplayerError
 
+#: Recording folder when ``--record`` is not given (relative to the current folder).
+DEFAULT_RECORD = Path("cyberplayer-recordings")
+
 
 def _count(text: str) -> int:
     try:
@@ -64,7 +67,19 @@ def add_serve_parser(subparsers: Any, parser_class: type[argparse.ArgumentParser
     )
     p.add_argument("--room", default=None, help="room name in the URLs (default: random)")
     p.add_argument("--record", type=Path, default=None, metavar="DIR",
-                   help="recording folder (new or empty)")  # fmt: skip
+                   help=f"recording folder: new, empty, or of an earlier recording, continued "
+                   f"in new files (default {DEFAULT_RECORD})")  # fmt: skip
+    p.add_argument(
+        "--no-record",
+        action="store_true",
+        help="record nothing (a trial run; the server says so at start)",
+    )
+    p.add_argument("--labels", action="store_true",
+                   help="show participants who the others are (their names); default: "
+                   "blinded, every other dot looks alike")  # fmt: skip
+    p.add_argument("--participant", action="append", default=[], metavar="ID",
+                   help="participant id of the next human seat, in seat order; repeatable "
+                   "(default: generated ids); carried by the join links and recorded")  # fmt: skip
     from ..files import TABLE_FORMATS
 
     p.add_argument("--format", default="csv", choices=TABLE_FORMATS,
@@ -77,6 +92,10 @@ def add_serve_parser(subparsers: Any, parser_class: type[argparse.ArgumentParser
     p.add_argument("--manual-start", action="store_true",
                    help="the experimenter starts the first trial (default: it starts when "
                    "every human seat is connected)")  # fmt: skip
+    p.add_argument("--protocol", type=Path, default=None, metavar="FILE.toml",
+                   help="run an experiment protocol: its rooms (one group each, all on this "
+                   "server), seats, blocks of trials and texts; replaces --humans, --cp, --vt, "
+                   "--topology, --duration, --model, --room, --labels, --participant")  # fmt: skip
     p.set_defaults(func=_cmd_serve)
 
 
@@ -94,16 +113,24 @@ def config_from_args(args: argparse.Namespace) -> Any:
         raise CyberplayerError(f"--room must be letters, digits, '-' or '_', got {args.room!r}")
     if args.model is not None and not args.model.is_file():
         raise CyberplayerError(f"model file {str(args.model)!r} not found")
-    if args.record is not None:
-        check_record_dir(args.record)
+    record = None if args.no_record else (args.record or DEFAULT_RECORD)
+    if args.no_record and args.record is not None:
+        raise CyberplayerError("--record and --no-record do not go together")
+    if record is not None:
+        check_record_dir(record)
     elif args.format != "csv":
-        raise CyberplayerError(f"--format {args.format} needs --record DIR")
+        raise CyberplayerError(f"--format {args.format} needs a recording (not --no-record)")
+    if len(args.participant) > args.humans:
+        raise CyberplayerError(
+            f"{len(args.participant)} --participant ids for {args.humans} human seats"
+        )
     config = LiveConfig(
         humans=args.humans, cp=args.cp, vt=args.vt, topology=args.topology,
         duration_s=args.duration, countdown_s=args.countdown, seed=args.seed,
-        model=args.model, record=args.record, record_format=args.format, host=args.host,
+        model=args.model, record=record, record_format=args.format, host=args.host,
         port=args.port, room=args.room, auto_start=not args.manual_start,
         allow_origins=tuple(check_origin_url(o) for o in args.allow_origin),
+        labels=args.labels, participants=tuple(args.participant),
     )  # fmt: skip
     config.validate()
     if args.duration <= 0:
@@ -118,6 +145,11 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     from .server import create_app, uvicorn_config
 
     config = config_from_args(args)
+    protocol = None
+    if args.protocol is not None:
+        from .protocol import load_protocol
+
+        protocol = load_protocol(args.protocol)
     sock = socket.socket(socket.AF_INET6 if ":" in config.host else socket.AF_INET)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
@@ -127,18 +159,37 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     config = replace(config, port=sock.getsockname()[1])
-    app = create_app(config)
+    if protocol is not None:
+        from .study import study_rooms
+
+        app = create_app(study_rooms(protocol, config.record, host=config.host, port=config.port,
+                                     allow_origins=config.allow_origins,
+                                     record_format=config.record_format))  # fmt: skip
+        config = app.state.room.config
+    else:
+        app = create_app(config)
+    for room in app.state.rooms.values():
+        print(f"room {room.id}:")
+        for seat, url in room.join_urls().items():
+            print(f"  seat {seat} ({room.names[seat]}, participant {room.pids[seat]}): {url}")
+        print(f"  experimenter: {room.experimenter_url()}")
+        if getattr(room, "resumed", 0):
+            print(f"  continuing the protocol at trial {room.resumed + 1} (earlier sessions "
+                  f"completed {room.resumed})")  # fmt: skip
+    print(f"study overview: {app.state.room.base_url()}/study?token={app.state.study_token}")
     room = app.state.room
-    for seat, url in room.join_urls().items():
-        print(f"seat {seat} ({room.names[seat]}): {url}")
-    print(f"experimenter: {room.experimenter_url()}")
     if config.cp:
         from .. import pretrained_policy_path
 
         model = config.model if config.model is not None else pretrained_policy_path("closed_loop")
         print(f"cyber player: {model}")
-    if config.record is not None:
-        print(f"recording to {config.record}")
+    if room.recorder is not None:
+        where = room.recorder.dir if protocol is None else f"{room.recorder.dir.parent}/<room>"
+        print(f"recording to {where} (session {room.recorder.session}: "
+              f"{room.recorder.csv_path.name})")  # fmt: skip
+    else:
+        print("NOT recording (--no-record)")
+    print(f"participants: {'labelled' if config.labels else 'blinded'}")
     print("press Ctrl-C to stop", flush=True)
     server = LiveServer(uvicorn_config(app, config.host, config.port))
     server.run(sockets=[sock])

@@ -1,4 +1,4 @@
-"""The live game's state and its 0.03 s step: pure logic, no I/O, no clock.
+"""The live game's state and its 0.03 s step: pure logic, no I/O (a clock only times CP decisions).
 
 A :class:`LiveGame` holds the seats of one room (humans first, then cyber players, then
 virtual trainers), the interaction graph and every player's state. :meth:`LiveGame.step`
@@ -25,7 +25,8 @@ simulation, training and validation.
 from __future__ import annotations
 
 import math
-import warnings
+import time
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -41,7 +42,8 @@ from ..files import check_format
 from ..graphs import TOPOLOGIES, make_topology, neighbour_lists, neighbour_mean_matrix
 from ..optimal_control import VTParams
 from ..policy import Policy
-from ..presets import GROUPS, TARGET_VT, VirtualTrainerSpec, paper_vt
+from ..presets import GROUPS, TARGET_VT, VirtualTrainerSpec, paper_vt, parse_vt
+from .summary import trial_summary as trial_summary  # re-exported
 
 FloatArray = NDArray[np.float64]
 
@@ -96,6 +98,17 @@ class LiveConfig:
     allow_origins : tuple of str
         Web origins (``http://host:port``) besides the server's own whose pages may open
         its WebSockets (``serve --allow-origin``).
+    labels : bool
+        Show participants who the other players are (their names, which tell a CP or a VT
+        from a person). Off by default: the participants are blinded, every other dot
+        looks alike and their frames carry no kind or name.
+    participants : tuple of str
+        Participant ids of the human seats, in order (seats beyond get generated ids);
+        written into the recording and carried by the join links.
+    vt_seats : tuple of str
+        What each VT seat plays, in order: a paper VT (``"5"``, ``"VT5"``) or a motor
+        signature file (VT4's control parameters with that signature); empty: the VTs
+        of :data:`VT_ORDER` in turn.
     """
 
     humans: int = 2
@@ -113,6 +126,9 @@ class LiveConfig:
     room: str | None = None
     auto_start: bool = True
     allow_origins: tuple[str, ...] = ()
+    labels: bool = False
+    participants: tuple[str, ...] = ()
+    vt_seats: tuple[str, ...] = ()
 
     def validate(self) -> None:
         """Raise :class:`CyberplayerError` for an unusable configuration."""
@@ -144,6 +160,26 @@ class LiveConfig:
         if not 0 <= self.port <= 65535:
             raise CyberplayerError(f"--port must be in 0..65535, got {self.port}")
         check_format(self.record_format)
+        if self.vt_seats and len(self.vt_seats) != self.vt:
+            raise CyberplayerError(f"{len(self.vt_seats)} VT seat specs for {self.vt} VT seats")
+        for pid in self.participants:
+            check_participant_id(pid)
+        if len(set(self.participants)) != len(self.participants):
+            raise CyberplayerError(f"participant ids must differ, got {list(self.participants)}")
+
+
+def check_participant_id(pid: object) -> str:
+    """``pid`` if it is a usable participant id (1-64 letters, digits, ``-``, ``_``, ``.``).
+
+    >>> check_participant_id("P-017")
+    'P-017'
+    """
+    if (not isinstance(pid, str) or not 0 < len(pid) <= 64 or not pid.isascii()
+            or not pid.replace("-", "").replace("_", "").replace(".", "").isalnum()):  # fmt: skip
+        raise CyberplayerError(
+            f"a participant id must be 1-64 letters, digits, '-', '_' or '.', got {pid!r}"
+        )
+    return pid
 
 
 def _check_lead(policy: Policy) -> None:
@@ -175,13 +211,32 @@ def make_seats(config: LiveConfig) -> list[Seat]:
         seats.append(Seat(len(seats), "human", f"H{h}", paper_vt(TAKEOVER_VT)))
     for c in range(config.cp):
         seats.append(Seat(len(seats), "cp", f"CP{c}", paper_vt(TARGET_VT)))
-    used: dict[int, int] = {}
+    used: dict[str, int] = {}
     for k in range(config.vt):
-        number = VT_ORDER[k % len(VT_ORDER)]
-        used[number] = used.get(number, 0) + 1
-        suffix = "" if used[number] == 1 else f"_{used[number]}"
-        seats.append(Seat(len(seats), "vt", f"VT{number}{suffix}", paper_vt(number)))
+        default = VT_ORDER[k % len(VT_ORDER)]
+        spec = vt_spec(config.vt_seats[k]) if config.vt_seats else paper_vt(default)
+        used[spec.name] = used.get(spec.name, 0) + 1
+        suffix = "" if used[spec.name] == 1 else f"_{used[spec.name]}"
+        seats.append(Seat(len(seats), "vt", f"{spec.name}{suffix}", spec))
     return seats
+
+
+def vt_spec(text: str) -> VirtualTrainerSpec:
+    """The VT of a VT seat spec: a paper VT (``"5"``, ``"VT5"``) or a signature file.
+
+    A signature file gets VT4's control parameters; its VT is named after the file
+    (``VT-<stem>``).
+    """
+    stripped = text.strip().upper().removeprefix("VT")
+    if stripped.isdigit():
+        return paper_vt(parse_vt(text))
+    from ..signature import load as load_signature
+
+    path = Path(text)
+    if not path.is_file():
+        raise CyberplayerError(f"VT signature file {text!r} not found")
+    base = paper_vt(TARGET_VT)
+    return VirtualTrainerSpec(f"VT-{path.stem}", base.params, load_signature(path), base.role)
 
 
 @dataclass
@@ -195,6 +250,7 @@ class InputStats:
     throttled: int = 0
     connects: int = 0
     disconnects: int = 0
+    dropped_frames: int = 0  # frames to the client dropped because it did not keep up
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.__dict__)
@@ -265,6 +321,7 @@ class LiveGame:
         self.latest = np.zeros(self.n)  # latest position each human sent
         self.stats = {i: InputStats() for i in self.humans}
         self.solver_failures = 0
+        self.decision_s: deque[float] = deque(maxlen=100_000)  # CP decision per tick, s
         self.new_trial()
 
     # ----------------------------------------------------------------- set-up
@@ -371,7 +428,9 @@ class LiveGame:
             idx, mask = self._slots
             sigma = None if self.cp_sigma is None else self.cp_sigma[:, min(k, self.n_samples - 1)]
             obs = engine.observe(x[c], v[c], x[idx], v[idx], mask, sigma)
+            t0 = time.perf_counter()
             accel = np.asarray(self.policy.actions)[self.policy.act(obs)]
+            self.decision_s.append(time.perf_counter() - t0)
         nxt = engine.step(x[None], v[None], self.W, self.sigma_v[None, :, k], self.params,
                           vt=vt_rows, cp=self.cps, cp_accel=accel, on_failure="hold")  # fmt: skip
         self.solver_failures += int(nxt.failed.sum())
@@ -385,6 +444,10 @@ class LiveGame:
                 v_next[i] = min(max(v_new, -MAX_HUMAN_SPEED), MAX_HUMAN_SPEED)
         self.x, self.v = x_next, v_next
         self.k = k + 1
+
+    def stand_in(self) -> NDArray[np.bool_]:
+        """Per seat: True where a human seat is played by its stand-in VT now."""
+        return np.array([s.kind == "human" and not self.connected[s.index] for s in self.seats])
 
     def sample_sigma(self) -> FloatArray:
         """Signature velocity of every seat at the current sample (NaN where none is used)."""
@@ -411,52 +474,3 @@ class LiveGame:
             "velocity_smoothing": VELOCITY_SMOOTHING,
             "policy": None if self.policy is None else self.policy.describe(),
         }
-
-
-# ---------------------------------------------------------------------- metrics
-
-
-def trial_summary(
-    x: FloatArray, graph: NDArray[np.bool_], names: list[str], kinds: list[str]
-) -> dict[str, Any]:
-    """Metrics of one finished trial: group synchronisation and, per player, RMS, lag, K.
-
-    ``x`` has shape ``(players, samples)``. Each player is compared with the mean position
-    of its neighbours. A metric that cannot be computed (too short a trial, a player that
-    did not move) is ``None`` with the reason in ``notes``.
-    """
-    from ..metrics import cross_covariance, group_synchronization_from_positions, rms_error
-
-    with warnings.catch_warnings(), np.errstate(all="ignore"):
-        warnings.simplefilter("ignore")
-        return _trial_summary(x, graph, names, kinds, cross_covariance,
-                              group_synchronization_from_positions, rms_error)  # fmt: skip
-
-
-def _trial_summary(x, graph, names, kinds, cross_covariance, group_sync, rms_error):
-    notes: list[str] = []
-    out: dict[str, Any] = {"n_samples": int(x.shape[1]), "duration_s": x.shape[1] * DT}
-    try:
-        rho_t, rho = group_sync(x)
-        out["group_synchronization"] = float(rho)
-        out["group_synchronization_t"] = rho_t[:: max(1, len(rho_t) // 200)].round(4).tolist()
-    except (CyberplayerError, ValueError, FloatingPointError) as exc:
-        out["group_synchronization"] = None
-        notes.append(f"group synchronisation: {exc}")
-    W = neighbour_mean_matrix(graph)
-    players = []
-    for i, name in enumerate(names):
-        ref = W[i] @ x
-        entry: dict[str, Any] = {"seat": i, "name": name, "kind": kinds[i]}
-        entry["rms"] = float(rms_error(x[i], ref))
-        try:
-            xc = cross_covariance(ref, x[i])
-            entry["lag_s"] = None if not np.isfinite(xc.lag_s) else float(xc.lag_s)
-            entry["K"] = None if not np.isfinite(xc.K) else float(xc.K)
-        except CyberplayerError as exc:
-            entry["lag_s"] = entry["K"] = None
-            notes.append(f"{name} lag/K: {exc}")
-        players.append(entry)
-    out["players"] = players
-    out["notes"] = notes
-    return out

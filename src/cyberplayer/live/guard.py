@@ -421,7 +421,8 @@ class ServerThread:
         self.port = int(self.sock.getsockname()[1])
         self.host = host
         self.url = f"http://{host}:{self.port}"
-        app.state.room.port = self.port
+        for room in getattr(app.state, "rooms", {"": app.state.room}).values():
+            room.port = self.port
         self.server = LiveServer(uvicorn_config(app, host, self.port))
         self.thread = threading.Thread(
             target=self.server.run, kwargs={"sockets": [self.sock]}, daemon=True

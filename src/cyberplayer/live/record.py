@@ -1,10 +1,22 @@
 """Incremental recording of live games in the ``cyberplayer simulate`` file format.
 
 ``trajectories.csv`` (columns trial, t, agent, name, x, v, sigma_v, one row per
-sample and player, as :func:`cyberplayer.files.write_trajectories`) is appended sample by
-sample and flushed to the operating system at least every :data:`FLUSH_EVERY_S` seconds, so
-a crash of the server loses at most that much. ``meta.json`` is written when the room
-opens and rewritten after every trial; ``summary.json`` after every trial.
+sample and player, as :func:`cyberplayer.files.write_trajectories`, then the live columns
+:data:`LIVE_COLUMNS`) is appended sample by sample and flushed to the operating system at
+least every :data:`FLUSH_EVERY_S` seconds, so a crash of the server (even ``SIGKILL``)
+loses at most that much. ``meta.json`` is written when the room opens and rewritten after
+every trial; ``summary.json`` after every trial (both atomically: always complete).
+
+The live columns: ``controller`` (who moved the seat at that sample: ``human``, ``cp``,
+``vt``; a human seat played by its stand-in VT after a disconnect is ``vt``),
+``server_time`` (the server's clock at the sample, Unix seconds), ``client_time`` (when
+the client sent the position in use, mapped to the server's clock: see
+:mod:`cyberplayer.live.timing`) and ``latency_s`` (that message's one-way latency; both
+empty for seats without a timed client).
+
+A folder may be used again: a server started on a folder holding an earlier recording
+continues it in new files of the next session number (``trajectories-1.csv``,
+``meta-1.json``, ``summary-1.json``, then ``-2`` ...); nothing is overwritten.
 
 With the Parquet format (``serve --format parquet``) the CSV is the crash-safe journal:
 ``trajectories.parquet`` (the same table, :func:`cyberplayer.files.write_table`) is
@@ -31,24 +43,67 @@ from ..files import (
     check_format,
     csv_rows,
     read_table,
+    require_writable,
     write_json,
     write_parquet,
 )
 
 #: Longest time, in seconds of game, between two flushes of ``trajectories.csv``.
 FLUSH_EVERY_S = 0.5
+#: Columns of a live recording after the ``simulate`` ones (see above).
+LIVE_COLUMNS = ("controller", "server_time", "client_time", "latency_s")
+#: Types of the live recording's columns (``controller`` inferred: empty without a game).
+LIVE_TYPES = {**TRAJECTORY_TYPES, "server_time": "float64", "client_time": "float64",
+              "latency_s": "float64"}  # fmt: skip
+_STEMS = ("trajectories.csv", "trajectories.parquet", "meta.json", "summary.json")
+
+
+def session_name(name: str, session: int) -> str:
+    """File ``name`` of recording session ``session`` (0: the name itself).
+
+    >>> session_name("trajectories.csv", 0), session_name("meta.json", 2)
+    ('trajectories.csv', 'meta-2.json')
+    """
+    if session == 0:
+        return name
+    stem, _, ext = name.partition(".")
+    return f"{stem}-{session}.{ext}"
+
+
+def _is_recording(path: Path) -> bool:
+    """Whether ``path`` holds a ``serve`` recording (or folders of them, one per room)."""
+    entries = list(path.iterdir())
+    if any(p.name.startswith("meta") and p.suffix == ".json" for p in entries):
+        return True
+    return bool(entries) and all(p.is_dir() and _is_recording(p) for p in entries)
 
 
 def check_record_dir(path: Path) -> None:
-    """Raise :class:`CyberplayerError` unless ``path`` is a new or empty folder."""
+    """Raise :class:`CyberplayerError` unless ``path`` is a new or empty folder, or one of a
+    recording to continue (see above), where files can be written."""
     if path.exists() and not path.is_dir():
         raise CyberplayerError(f"--record {str(path)!r} exists and is not a folder")
-    if path.is_dir() and any(path.iterdir()):
-        raise CyberplayerError(f"--record folder {str(path)!r} is not empty")
+    if path.is_dir() and any(path.iterdir()) and not _is_recording(path):
+        raise CyberplayerError(
+            f"--record folder {str(path)!r} is not empty and holds no earlier recording"
+        )
+    require_writable(path)
+
+
+def next_session(path: Path) -> int:
+    """The first session number none of whose files exist in ``path``."""
+    k = 0
+    while any((path / session_name(n, k)).exists() for n in _STEMS):
+        k += 1
+    return k
 
 
 def _num(value: float) -> str:
     return f"{value:.7g}" if math.isfinite(value) else ""
+
+
+def _time(value: float) -> str:
+    return f"{value:.4f}" if math.isfinite(value) else ""
 
 
 class Recorder:
@@ -64,7 +119,8 @@ class Recorder:
     Parameters
     ----------
     directory : path
-        A new or empty folder.
+        A new or empty folder, or one of an earlier recording (continued in the next
+        session's files).
     fmt : {"csv", "parquet"}
         Format of the trajectories (with ``"parquet"`` the CSV is a journal, see above).
     """
@@ -79,14 +135,20 @@ class Recorder:
             self.dir.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise CyberplayerError(f"cannot create {str(self.dir)!r}: {exc.strerror}") from None
-        self.csv_path = self.dir / "trajectories.csv"
+        self.session = next_session(self.dir)
+        self.csv_path = self.dir / session_name("trajectories.csv", self.session)
         self.error: str | None = None
-        self._fd: int | None = os.open(self.csv_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
+        try:  # O_EXCL: never truncate a file of another session or process
+            self._fd: int | None = os.open(self.csv_path, os.O_WRONLY | os.O_CREAT | os.O_EXCL,
+                                           0o666)  # fmt: skip
+        except OSError as exc:
+            raise CyberplayerError(f"cannot record to {str(self.csv_path)!r}: "
+                                   f"{exc.strerror}") from None  # fmt: skip
         self._size = 0  # bytes of complete samples in the file
         self._pending: list[list[str]] = []
         self._every = max(1, round(FLUSH_EVERY_S / DT))
         self.rows = 0
-        self._write(csv_rows([TRAJECTORY_COLUMNS]).encode())
+        self._write(csv_rows([TRAJECTORY_COLUMNS + LIVE_COLUMNS]).encode())
         if self.error is not None:
             raise CyberplayerError(f"cannot record to {str(self.dir)!r}: {self.error}")
 
@@ -98,15 +160,25 @@ class Recorder:
         x: np.ndarray,
         v: np.ndarray,
         sigma_v: np.ndarray,
+        *,
+        controller: list[str] | None = None,
+        server_time: float = math.nan,
+        client_time: np.ndarray | None = None,
+        latency: np.ndarray | None = None,
     ) -> None:
-        """Append sample ``k`` (time ``k * DT``) of every player."""
+        """Append sample ``k`` (time ``k * DT``) of every player, with the live columns
+        (:data:`LIVE_COLUMNS`; empty when not given)."""
         if self._fd is None:
             return
         t = "%.2f" % (k * DT)
+        st = _time(server_time)
         for i, name in enumerate(names):
-            self._pending.append(
-                [str(trial), t, str(i), name, _num(x[i]), _num(v[i]), _num(sigma_v[i])]
-            )
+            self._pending.append([
+                str(trial), t, str(i), name, _num(x[i]), _num(v[i]), _num(sigma_v[i]),
+                "" if controller is None else controller[i], st,
+                "" if client_time is None else _time(client_time[i]),
+                "" if latency is None else _num(latency[i]),
+            ])  # fmt: skip
         self.rows += len(names)
         if len(self._pending) >= self._every * len(names):
             self.flush()
@@ -154,17 +226,17 @@ class Recorder:
             except OSError as exc:
                 self._fail(exc, self.csv_path)
         if self._fd is not None and self.fmt == "parquet":
-            parquet = self.dir / "trajectories.parquet"
+            parquet = self.dir / session_name("trajectories.parquet", self.session)
             try:  # the journal's complete samples, parsed back: the CSV's table exactly
-                write_parquet(parquet, read_table(self.csv_path, TRAJECTORY_TYPES))
+                write_parquet(parquet, read_table(self.csv_path, LIVE_TYPES))
             except (OSError, CyberplayerError) as exc:
                 self._fail(exc, parquet)
 
     def write_meta(self, meta: dict[str, Any]) -> None:
-        self._write_json("meta.json", meta)
+        self._write_json(session_name("meta.json", self.session), meta)
 
     def write_summary(self, summary: dict[str, Any]) -> None:
-        self._write_json("summary.json", summary)
+        self._write_json(session_name("summary.json", self.session), summary)
 
     def _write_json(self, name: str, data: dict[str, Any]) -> None:
         try:

@@ -35,8 +35,9 @@ def add_sweep_parser(sub: Any) -> None:
                    help="cells run at once (default: this machine's cores, or every CPU of "
                    "the cluster; the results do not depend on it)")  # fmt: skip
     p.add_argument("--resume", action="store_true",
-                   help="continue the sweep in --out: finished cells are kept, interrupted "
-                   "trainings continue from their checkpoints, failed cells run again")  # fmt: skip
+                   help="continue the sweep in --out: cells done or failed on their own "
+                   "input are kept (delete --out/cells/ID to run one again), the others run "
+                   "again, an interrupted training from its checkpoint")  # fmt: skip
     p.add_argument("--force", action="store_true", help="replace --out if it exists")
     p.add_argument("--no-progress", action="store_true", help="hide the progress")
     p.set_defaults(func=_cmd_sweep)

@@ -11,6 +11,7 @@ whatever the number of workers, the nodes or the order the cells ran in (but for
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -31,6 +32,8 @@ class SweepResult:
     where: str
     wall_s: float
     ran: int
+    #: Seconds to start (or join) Ray, to run the cells, to shut Ray down.
+    timings: dict[str, float]
 
     @property
     def failed(self) -> list[dict[str, Any]]:
@@ -103,12 +106,12 @@ def _run_cells(
                 failed += record["status"] != "done"
                 bar.update(1)
                 if record["status"] != "done" and progress is not False:
-                    bar.write(f"cell {cell.id} failed: {record['error']}")
+                    bar.write(f"cell {cell.id} failed: {record['error']}", file=sys.stderr)
                 elif lines:
                     left = (time.perf_counter() - start) / ran * (len(todo) - ran)
                     bar.write(f"cell {cell.id} done in {record['wall_s']:.1f} s "
                               f"({total - len(todo) + ran}/{total} done, {failed} failed, "
-                              f"about {left:.0f} s left)")  # fmt: skip
+                              f"about {left:.0f} s left)", file=sys.stderr)  # fmt: skip
             running = sum((cell_dir(out, c) / MARKER).is_file() for c in pending.values())
             bar.set_postfix(running=running, failed=failed, refresh=False)
     except BaseException:
@@ -123,7 +126,7 @@ def _run_cells(
 
 
 def _write_results(spec: Spec, out: Path, info: Any, wall_s: float, ran: int,
-                   argv: list[str]) -> list[dict[str, Any]]:  # fmt: skip
+                   argv: list[str], timings: dict[str, float]) -> list[dict[str, Any]]:  # fmt: skip
     """``results.csv``, ``results.png``, ``report.md`` and ``meta.json`` of the sweep."""
     import json
 
@@ -138,6 +141,7 @@ def _write_results(spec: Spec, out: Path, info: Any, wall_s: float, ran: int,
     except (OSError, ValueError, KeyError, TypeError):
         runs = []
     runs.append({"argv": argv, "cells_run": ran, "wall_time_s": round(wall_s, 3),
+                 **{k: round(v, 3) for k, v in timings.items()},
                  "ray": None if info is None else info.as_dict()})  # fmt: skip
     write_json(out / "meta.json", {
         "command": "sweep", "argv": argv, "spec": "spec.toml",
@@ -206,8 +210,10 @@ def run_sweep(
     todo = [c for c in spec.cells if not (resume and finished(cell_dir(out, c)))]
     start = time.perf_counter()
     info = None
+    timings = dict.fromkeys(("ray_start_s", "cells_s", "ray_stop_s"), 0.0)
     if todo:
         with ray_session(address, num_cpus=workers) as info:
+            timings["ray_start_s"] = time.perf_counter() - start
             if not resume:
                 claim_output_dir(out, force=force)
                 out.mkdir(parents=True, exist_ok=True)
@@ -216,6 +222,8 @@ def run_sweep(
                 say(f"sweep: {len(todo)} of {len(spec.cells)} cells to run on {_where(info)}")
             limit = workers if workers is not None else None
             _run_cells(todo, out.resolve(), limit, len(spec.cells), progress)
+            timings["cells_s"] = time.perf_counter() - start - timings["ray_start_s"]
+        timings["ray_stop_s"] = time.perf_counter() - start - sum(timings.values())
     wall = time.perf_counter() - start
-    rows = _write_results(spec, out, info, wall, len(todo), list(argv or []))
-    return SweepResult(out, rows, _where(info), wall, len(todo))
+    rows = _write_results(spec, out, info, wall, len(todo), list(argv or []), timings)
+    return SweepResult(out, rows, _where(info), wall, len(todo), timings)
