@@ -45,6 +45,8 @@ SEND_QUEUE = 16
 SYNC_WINDOW_S = 10.0
 #: Longest seat number in a URL (digits).
 MAX_SEAT_DIGITS = 4
+#: How early a tick's timer aims (the event loop wakes up to about 1 ms late).
+_TIMER_SLACK_S = 0.001
 #: Queue marker of a ping: the sender stamps it with the server's clock as it goes out.
 PING = "\0ping"
 CLOSE_REPLACED = 4001
@@ -279,8 +281,10 @@ class Room:
             tick += 1
             deadline = t0 + tick * DT
             delay = deadline - loop.time()
-            if delay > 0:
-                await asyncio.sleep(delay)
+            if delay > _TIMER_SLACK_S:
+                # The event loop's timers wake up to a millisecond late (epoll's resolution):
+                # aim that much early, so ticks land around the deadline, not after it.
+                await asyncio.sleep(delay - _TIMER_SLACK_S)
             elif delay < -5 * DT:  # far behind (suspended machine): do not race to catch up
                 t0 = loop.time() - tick * DT
             now = loop.time()
