@@ -17,7 +17,6 @@ import csv
 import io
 import itertools
 import json
-import mmap
 import os
 import platform
 import shutil
@@ -26,7 +25,7 @@ import tempfile
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, BinaryIO
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -284,14 +283,18 @@ def write_parquet(path: str | Path, table: pa.Table) -> None:
         pq.write_table(table, tmp)
 
 
-def read_table(path: str | Path, types: Mapping[str, str] | None = None) -> pa.Table:
+def read_table(
+    path: str | Path,
+    types: Mapping[str, str] | None = None,
+    columns: Sequence[str] | None = None,
+) -> pa.Table:
     """Read a CSV or Parquet table file (told apart by content) as an Arrow table.
 
     CSV goes through Arrow's multithreaded C++ reader: empty cells are nulls, the columns
     named in ``types`` get those types and the others inferred ones (an empty column is
     float64, as in ``pandas.read_csv``). Raises :class:`CyberplayerError` (one line) for a
     missing, empty or malformed file: a row with too few or too many cells, a cell of the
-    wrong type, a Parquet file cut short.
+    wrong type, a Parquet file cut short. ``columns``: read only these (all if None).
     """
     import pyarrow as pa
 
@@ -300,8 +303,6 @@ def read_table(path: str | Path, types: Mapping[str, str] | None = None) -> pa.T
         with path.open("rb") as fh:
             parquet = fh.read(4) == b"PAR1"
             size = os.fstat(fh.fileno()).st_size
-            # Quoted cells may hold line breaks: then the reader cuts its blocks quote-aware.
-            quoted = not parquet and size > 0 and _has_quote(fh)
     except OSError as exc:
         raise CyberplayerError(f"cannot read {str(path)!r}: {exc.strerror or exc}") from None
     if not size:
@@ -310,22 +311,28 @@ def read_table(path: str | Path, types: Mapping[str, str] | None = None) -> pa.T
         if parquet:
             import pyarrow.parquet as pq
 
-            return pq.read_table(path)
-        with pa.memory_map(str(path)) as source:
-            return _parse_csv(source, types, quoted=quoted)
+            return pq.read_table(path, columns=None if columns is None else list(columns))
+        try:
+            with pa.memory_map(str(path)) as source:
+                return _parse_csv(source, types, quoted=False, columns=columns)
+        except pa.ArrowInvalid:
+            # A quoted cell holding a line break splits its row into two that both have
+            # the wrong number of cells, so it never passes unseen: read again, quote-aware.
+            with pa.memory_map(str(path)) as source:
+                return _parse_csv(source, types, quoted=True, columns=columns)
     except (pa.ArrowException, ValueError, OSError) as exc:
         what = "Parquet file (cut short?)" if parquet else "CSV table"
         reason = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else type(exc).__name__
         raise CyberplayerError(f"{path}: not a readable {what}: {reason}") from None
 
 
-def _has_quote(fh: BinaryIO) -> bool:
-    """Whether the open file holds a double quote (a memory-mapped search, no copy)."""
-    with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
-        return mm.find(b'"') >= 0
-
-
-def _parse_csv(source: Any, types: Mapping[str, str] | None, *, quoted: bool) -> pa.Table:
+def _parse_csv(
+    source: Any,
+    types: Mapping[str, str] | None,
+    *,
+    quoted: bool,
+    columns: Sequence[str] | None = None,
+) -> pa.Table:
     import pyarrow as pa
     import pyarrow.csv as pc
 
@@ -335,7 +342,9 @@ def _parse_csv(source: Any, types: Mapping[str, str] | None, *, quoted: bool) ->
         read_options=pc.ReadOptions(block_size=_CSV_BLOCK),
         parse_options=pc.ParseOptions(newlines_in_values=quoted),
         convert_options=pc.ConvertOptions(column_types=column_types, null_values=[""],
-                                          strings_can_be_null=True),
+                                          strings_can_be_null=True,
+                                          include_columns=list(columns or []),
+                                          include_missing_columns=False),
     )  # fmt: skip
     for i, field in enumerate(table.schema):
         if pa.types.is_null(field.type):  # an empty column: all NaN, as pandas reads it
@@ -448,7 +457,11 @@ def read_trajectories(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise CyberplayerError(f"trajectory file {str(path)!r} not found")
-    table = read_table(path, TRAJECTORY_TYPES)
+    # The name column is the costly one to parse and only its first rows are needed: a
+    # CSV is read without it and its names are taken from the head of the file.
+    header = _csv_header(path)
+    numeric = None if header is None else [c for c in header if c != "name"]
+    table = read_table(path, TRAJECTORY_TYPES, columns=numeric)
     missing = [c for c in ("trial", "t", "agent", "x", "v") if c not in table.column_names]
     if missing:
         raise CyberplayerError(f"{path}: missing column(s) {', '.join(missing)}")
@@ -471,11 +484,13 @@ def read_trajectories(path: str | Path) -> dict[str, Any]:
     t = column("t", np.float64, empty_ok=False)
     shape = _trial_shape(path, trial, agent, t)
     n_agents = shape[2]
-    names = (
-        ["" if n is None else str(n) for n in table.column("name").slice(0, n_agents).to_pylist()]
-        if "name" in table.column_names
-        else [str(i) for i in range(n_agents)]
-    )
+    if header is not None and "name" in header:
+        names = _csv_head_cells(path, header.index("name"), n_agents)
+    elif "name" in table.column_names:
+        head = table.column("name").slice(0, n_agents).to_pylist()
+        names = ["" if n is None else str(n) for n in head]
+    else:
+        names = [str(i) for i in range(n_agents)]
 
     def players(name: str) -> NDArray[np.float64]:
         return column(name, np.float64).reshape(shape).transpose(0, 2, 1)
@@ -484,11 +499,42 @@ def read_trajectories(path: str | Path) -> dict[str, Any]:
             "sigma_v": players("sigma_v"), "names": names}  # fmt: skip
 
 
+def _csv_header(path: Path) -> list[str] | None:
+    """The column names of a CSV file (None for a Parquet or unreadable file)."""
+    try:
+        with path.open("rb") as fh:
+            if fh.read(4) == b"PAR1":
+                return None
+        with path.open(newline="", encoding="utf-8") as fh:
+            return next(csv.reader(fh), None)
+    except (OSError, UnicodeDecodeError, csv.Error):
+        return None  # read_table gives the error
+
+
+def _csv_head_cells(path: Path, column: int, n: int) -> list[str]:
+    """Column ``column`` of the first ``n`` data rows of a CSV file (quotes honoured)."""
+    with path.open(newline="", encoding="utf-8") as fh:
+        rows = csv.reader(fh)
+        next(rows)
+        head = itertools.islice(rows, n)
+        return [row[column] if column < len(row) else "" for row in head]
+
+
 def _trial_shape(
     path: Path, trial: NDArray[np.int_], agent: NDArray[np.int_], t: NDArray[np.float64]
 ) -> tuple[int, int, int]:
     """``(trials, samples, agents)`` of the rows, or CyberplayerError if they are not every
     agent's row of every sample of every trial, in that order, with one time base."""
+    # Fast path (read time matters here): the shape the last row implies, checked by two
+    # broadcast comparisons that hold only for that complete, ordered layout.
+    n_trials, n_agents = int(trial[-1]) + 1, int(agent.max()) + 1
+    if n_trials > 0 and n_agents > 0 and trial.size % (n_trials * n_agents) == 0:
+        shape = (n_trials, trial.size // (n_trials * n_agents), n_agents)
+        if ((trial.reshape(n_trials, -1) == np.arange(n_trials)[:, None]).all()
+                and (agent.reshape(-1, n_agents) == np.arange(n_agents)).all()):  # fmt: skip
+            _check_time_base(path, t, shape)
+            return shape
+    # Otherwise say what is wrong.
     if trial.min() < 0 or agent.min() < 0:
         raise CyberplayerError(f"{path}: negative trial or agent number")
     n_trials, n_agents = int(trial.max()) + 1, int(agent.max()) + 1
@@ -512,7 +558,11 @@ def _trial_shape(
     if not ((trial.reshape(n_trials, -1) == np.arange(n_trials)[:, None]).all()
             and (agent.reshape(-1, n_agents) == np.arange(n_agents)).all()):  # fmt: skip
         raise CyberplayerError(f"{path}: rows are not in (trial, t, agent) order")
+    _check_time_base(path, t, shape)
+    return shape
+
+
+def _check_time_base(path: Path, t: NDArray[np.float64], shape: tuple[int, int, int]) -> None:
     tt = t.reshape(shape)
     if not np.abs(tt - tt[:1, :, :1]).max() <= 1e-6:  # also refuses NaN times
         raise CyberplayerError(f"{path}: the agents or trials do not share one time base")
-    return shape
