@@ -42,8 +42,8 @@ TRAJECTORY_TYPES = {"trial": "int64", "t": "float64", "agent": "int64", "name": 
                     "x": "float64", "v": "float64", "sigma_v": "float64"}  # fmt: skip
 #: File formats of the tidy tables (``--format``).
 TABLE_FORMATS = ("csv", "parquet")
-#: Bytes per block of the CSV reader (2 MiB: fastest on a 60 x 60 s trajectory file).
-_CSV_BLOCK = 2 << 20
+#: Bytes per block of the CSV reader (1 MiB: fastest on a 60 x 60 s trajectory file, 2 cores).
+_CSV_BLOCK = 1 << 20
 
 
 def _umask() -> int:
@@ -564,5 +564,7 @@ def _trial_shape(
 
 def _check_time_base(path: Path, t: NDArray[np.float64], shape: tuple[int, int, int]) -> None:
     tt = t.reshape(shape)
+    if (tt == tt[:1, :, :1]).all():  # the usual case: the same time text in every row
+        return
     if not np.abs(tt - tt[:1, :, :1]).max() <= 1e-6:  # also refuses NaN times
         raise CyberplayerError(f"{path}: the agents or trials do not share one time base")
