@@ -17,6 +17,7 @@ slots, to check the paper's O(N) claim.
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 import torch
@@ -38,17 +39,12 @@ def _ours(backend: str, trials: int) -> float:
     return (tr.total_steps - steps0) / (time.perf_counter() - t0)
 
 
-def _sb3(steps: int) -> float | None:
-    try:
-        from stable_baselines3 import DQN
-    except ImportError:
-        return None
-    import gymnasium as gym
+def paper_sb3_dqn(env: Any) -> Any:
+    """SB3's DQN with the paper's network and hyper-parameters (the baseline of the
+    DQN benchmarks), on ``env`` (an env or a ``VecEnv``)."""
+    from stable_baselines3 import DQN
 
-    import cyberplayer  # noqa: F401  (registers the env)
-
-    env = gym.make("cyberplayer/MirrorGame-v0", max_neighbours=3, mode="shadow")
-    model = DQN(
+    return DQN(
         "MlpPolicy",
         env,
         learning_rate=0.1 * (1 - 0.95),
@@ -70,6 +66,19 @@ def _sb3(steps: int) -> float | None:
         device="cpu",
         verbose=0,
     )
+
+
+def _sb3(steps: int) -> float | None:
+    try:
+        import stable_baselines3  # noqa: F401
+    except ImportError:
+        return None
+    import gymnasium as gym
+
+    import cyberplayer  # noqa: F401  (registers the env)
+
+    env = gym.make("cyberplayer/MirrorGame-v0", max_neighbours=3, mode="shadow")
+    model = paper_sb3_dqn(env)
     model.learn(total_timesteps=600)  # warm-up
     t0 = time.perf_counter()
     model.learn(total_timesteps=steps, reset_num_timesteps=False)

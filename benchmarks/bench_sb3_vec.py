@@ -17,43 +17,18 @@ from typing import Any
 
 import numpy as np
 import torch
-from stable_baselines3 import DQN
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from threadpoolctl import threadpool_limits
 
+from benchmarks.bench_dqn import paper_sb3_dqn
 from cyberplayer.envs import MirrorGameEnv
 from cyberplayer.envs.sb3 import MirrorGameVecEnv
 
 N_ENVS = 16
 
 
-def _dqn(venv: VecEnv) -> DQN:
-    return DQN(
-        "MlpPolicy",
-        venv,
-        learning_rate=0.1 * (1 - 0.95),
-        buffer_size=200_000,
-        learning_starts=32,
-        batch_size=32,
-        gamma=0.95,
-        train_freq=1,
-        gradient_steps=1,
-        target_update_interval=150,
-        exploration_fraction=0.5,
-        policy_kwargs={
-            "net_arch": [100, 50, 50],
-            "activation_fn": torch.nn.Tanh,
-            "optimizer_class": torch.optim.SGD,
-            "optimizer_kwargs": {"momentum": 0.95},
-        },
-        seed=0,
-        device="cpu",
-        verbose=0,
-    )
-
-
 def _learn_rate(venv: VecEnv, trial_steps: int, trials: int) -> float:
-    model = _dqn(venv)
+    model = paper_sb3_dqn(venv)
     model.learn(total_timesteps=10 * N_ENVS)  # warm-up
     steps = trials * trial_steps * N_ENVS
     t0 = time.perf_counter()

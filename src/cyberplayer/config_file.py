@@ -119,20 +119,25 @@ def _convert(action: argparse.Action, key: str, value: Any, where: str) -> Any:
     return out
 
 
-def load_config(path: str | Path) -> dict[str, Any]:
-    """The table of a TOML configuration file, or a one-line error."""
+def read_toml(path: str | Path, what: str = "config file") -> tuple[dict[str, Any], str]:
+    """The table of a TOML file and its text, or a one-line error naming it as ``what``."""
     p = Path(path)
     try:
-        with p.open("rb") as fh:
-            return tomllib.load(fh)
+        text = p.read_bytes().decode("utf-8")
+        return tomllib.loads(text), text
     except FileNotFoundError:
-        raise CyberplayerError(f"config file {str(p)!r} not found") from None
+        raise CyberplayerError(f"{what} {str(p)!r} not found") from None
     except IsADirectoryError:
-        raise CyberplayerError(f"config file {str(p)!r} is a folder") from None
+        raise CyberplayerError(f"{what} {str(p)!r} is a folder") from None
     except UnicodeDecodeError:
-        raise CyberplayerError(f"config file {str(p)!r} is not UTF-8 text") from None
+        raise CyberplayerError(f"{what} {str(p)!r} is not UTF-8 text") from None
     except tomllib.TOMLDecodeError as exc:
-        raise CyberplayerError(f"config file {str(p)!r} is not valid TOML: {exc}") from None
+        raise CyberplayerError(f"{what} {str(p)!r} is not valid TOML: {exc}") from None
+
+
+def load_config(path: str | Path) -> dict[str, Any]:
+    """The table of a TOML configuration file, or a one-line error."""
+    return read_toml(path)[0]
 
 
 def apply_config(

@@ -42,13 +42,13 @@ preset refuses is one :class:`~cyberplayer.errors.CyberplayerError` line.
 from __future__ import annotations
 
 import re
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from ..assessment import AssessConfig
+from ..config_file import read_toml
 from ..errors import CyberplayerError
 
 #: Sections of a spec and their keys.
@@ -329,18 +329,7 @@ def parse_spec(table: dict[str, Any], where: str, text: str = "", path: Path | N
 
 def read_table(path: str | Path) -> tuple[dict[str, Any], str]:
     """The TOML table of a spec file and its text, or a one-line error."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-        return tomllib.loads(text), text
-    except FileNotFoundError:
-        raise CyberplayerError(f"sweep spec {str(p)!r} not found") from None
-    except IsADirectoryError:
-        raise CyberplayerError(f"sweep spec {str(p)!r} is a folder") from None
-    except UnicodeDecodeError:
-        raise CyberplayerError(f"sweep spec {str(p)!r} is not UTF-8 text") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise CyberplayerError(f"sweep spec {str(p)!r} is not valid TOML: {exc}") from None
+    return read_toml(path, "sweep spec")
 
 
 def load_spec(path: str | Path) -> Spec:
