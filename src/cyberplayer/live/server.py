@@ -313,28 +313,28 @@ async def _stats(request: Request) -> Response:
     return JSONResponse(room.stats())
 
 
-def _study_ok(request: Request) -> bool:
-    token = request.query_params.get("token")
-    expected: str = request.app.state.study_token
-    return token is not None and secrets.compare_digest(expected.encode(), token.encode())
-
-
-async def _study_page(request: Request) -> Response:
+def _study_refused(request: Request) -> Response | None:
+    """Why a study request is refused (the guard's checks, then the study token), or None."""
     refused = _refused(request)
     if refused is not None:
         return refused
-    if not _study_ok(request):
+    token = request.query_params.get("token")
+    expected: str = request.app.state.study_token
+    if token is None or not secrets.compare_digest(expected.encode(), token.encode()):
         return PlainTextResponse("forbidden", status_code=403)
+    return None
+
+
+async def _study_page(request: Request) -> Response:
+    if (refused := _study_refused(request)) is not None:
+        return refused
     return HTMLResponse(_page("study.html"), headers=_HEADERS)
 
 
 async def _study_api(request: Request) -> Response:
     """Where every room is: phase, trial, protocol position, connected seats (experimenter)."""
-    refused = _refused(request)
-    if refused is not None:
+    if (refused := _study_refused(request)) is not None:
         return refused
-    if not _study_ok(request):
-        return PlainTextResponse("forbidden", status_code=403)
     rooms = []
     for room in request.app.state.rooms.values():
         rooms.append({
