@@ -458,24 +458,39 @@ def read_trajectories(path: str | Path) -> dict[str, Any]:
     if not path.is_file():
         raise CyberplayerError(f"trajectory file {str(path)!r} not found")
     # The name column is the costly one to parse and only its first rows are needed: a
-    # CSV is read without it and its names are taken from the head of the file.
+    # CSV is read without it and its names are taken from the head of the file. A file as
+    # this package writes it (plain numbers) is parsed in one pass (csv_numbers); anything
+    # else, and every error message, goes through Arrow's reader.
     header = _csv_header(path)
-    numeric = None if header is None else [c for c in header if c != "name"]
-    table = read_table(path, TRAJECTORY_TYPES, columns=numeric)
-    missing = [c for c in ("trial", "t", "agent", "x", "v") if c not in table.column_names]
+    columns: dict[str, NDArray[Any]] | None = None
+    empty: set[str] = set()  # the columns with empty cells
+    table = None
+    if header is not None:
+        from .csv_numbers import FLOAT, INT, parse_columns
+
+        kinds = {c: INT if TRAJECTORY_TYPES[c] == "int64" else FLOAT
+                 for c in TRAJECTORY_COLUMNS if c != "name"}  # fmt: skip
+        columns = parse_columns(path, header, kinds)  # empty numbers come back as NaN
+        if columns is not None and "t" in columns and np.isnan(columns["t"]).any():
+            empty.add("t")
+    if columns is None:
+        numeric = None if header is None else [c for c in header if c != "name"]
+        table = read_table(path, TRAJECTORY_TYPES, columns=numeric)
+        columns, empty = _table_columns(table)
+    missing = [c for c in ("trial", "t", "agent", "x", "v") if c not in columns]
     if missing:
         raise CyberplayerError(f"{path}: missing column(s) {', '.join(missing)}")
-    if table.num_rows == 0:
+    n_rows = len(columns["trial"])
+    if n_rows == 0:
         raise CyberplayerError(f"{path}: no data rows")
 
     def column(name: str, dtype: type, *, empty_ok: bool = True) -> NDArray[Any]:
-        if name not in table.column_names:
-            return np.full(table.num_rows, np.nan)
-        col = table.column(name)
-        if col.null_count and not empty_ok:
+        if name not in columns:
+            return np.full(n_rows, np.nan)
+        if name in empty and not empty_ok:
             raise CyberplayerError(f"{path}: malformed row (an empty {name!r} cell)")
         try:
-            return np.asarray(col.to_numpy(), dtype=dtype)
+            return np.asarray(columns[name], dtype=dtype)
         except (TypeError, ValueError) as exc:  # e.g. a Parquet file of text
             raise CyberplayerError(f"{path}: column {name!r} is not numeric ({exc})") from None
 
@@ -486,7 +501,7 @@ def read_trajectories(path: str | Path) -> dict[str, Any]:
     n_agents = shape[2]
     if header is not None and "name" in header:
         names = _csv_head_cells(path, header.index("name"), n_agents)
-    elif "name" in table.column_names:
+    elif table is not None and "name" in table.column_names:
         head = table.column("name").slice(0, n_agents).to_pylist()
         names = ["" if n is None else str(n) for n in head]
     else:
@@ -497,6 +512,25 @@ def read_trajectories(path: str | Path) -> dict[str, Any]:
 
     return {"t": t.reshape(shape)[0, :, 0], "x": players("x"), "v": players("v"),
             "sigma_v": players("sigma_v"), "names": names}  # fmt: skip
+
+
+def _table_columns(table: pa.Table) -> tuple[dict[str, NDArray[Any]], set[str]]:
+    """An Arrow table's columns but the names as NumPy arrays (empty numbers as NaN) and
+    the names of those with empty cells."""
+    import pyarrow as pa
+
+    out: dict[str, NDArray[Any]] = {}
+    for name in table.column_names:
+        col = table.column(name)
+        if name == "name":
+            continue
+        if pa.types.is_integer(col.type) or pa.types.is_floating(col.type):
+            if col.null_count:
+                col = col.cast(pa.float64())  # nulls become NaN
+            out[name] = col.to_numpy()
+        else:
+            out[name] = np.asarray(col.to_pylist(), dtype=object)
+    return out, {name for name in table.column_names if table.column(name).null_count}
 
 
 def _csv_header(path: Path) -> list[str] | None:
