@@ -135,3 +135,34 @@ def test_bad_arguments():
         VTParams(omega=1.0, theta_p=0.8, theta_s=0.2, eta=0.0)
     with pytest.raises(ValueError, match="theta_s"):
         VTParams(omega=1.0, theta_p=0.8, theta_s=-0.2)
+
+
+def test_an_agents_result_does_not_depend_on_the_agents_solved_with_it():
+    # Agents are solved in vectorised blocks; a lane that converges is frozen while the
+    # others iterate, so its bits are those of solving it alone, at any place in a batch.
+    rng = np.random.default_rng(11)
+    cases = _cases(rng, 300)
+    x_all, v_all = optimal_control_step(*cases.T, **LEADER)
+    order = rng.permutation(300)
+    x_perm, v_perm = optimal_control_step(*cases[order].T, **LEADER)
+    assert np.array_equal(x_perm, x_all[order]) and np.array_equal(v_perm, v_all[order])
+    for i in (0, 63, 64, 150, 299):
+        xi, vi = optimal_control_step(*cases[i], **LEADER)
+        assert float(xi) == x_all[i] and float(vi) == v_all[i]
+
+
+def test_the_damped_newton_fallback_gives_the_same_answer():
+    # The robust path (damped Newton with fine sensitivities) that takes over where the
+    # chord iteration does not converge agrees with the fast path far inside the accuracy.
+    from cyberplayer import optimal_control as oc
+
+    rng = np.random.default_rng(12)
+    cases = _cases(rng, 50)
+    x_fast, v_fast = optimal_control_step(*cases.T, **LEADER)
+    out = np.empty((6, 50))
+    prm = np.array([np.full(50, float(a)) for a in VTParams(**LEADER).arrays()])
+    for i in range(50):
+        r = oc._solve_one(*cases[i], *prm[:, i], 0.03, oc.DEFAULT_SUBSTEPS)
+        out[:, i] = r
+    assert (out[5] == 0).all()
+    assert np.abs(out[0] - x_fast).max() < 1e-9 and np.abs(out[1] - v_fast).max() < 1e-7

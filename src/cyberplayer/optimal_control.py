@@ -24,19 +24,36 @@ with ``x(0), v(0)`` given, ``l1(T) = theta_p (x(T) - r_p)`` and ``l2(T) = 0``.
 
 How it is solved
 ----------------
-Single shooting on the two unknown initial costates ``(l1(0), l2(0))``: the four
-equations and their 4x2 sensitivities (variational equations) are integrated together
-with ``n_substeps`` classical RK4 steps, and a damped Newton iteration (backtracking on a
-residual merit expressed in velocity units) drives the two terminal conditions to zero.
-The horizon is short (``sqrt(theta / eta) T`` is about 1.3), so single shooting is well
-conditioned; the damping makes Newton globally convergent where a full step would
-overshoot (strong leader-role cases in which ``v`` changes by more than 2 in one step and
-the cubic damping ``beta v^3`` dominates). A case that does not converge is never returned
-silently: it raises :class:`~cyberplayer.errors.SolverError` (or yields NaN on request).
+Single shooting on the two unknown initial costates ``(l1(0), l2(0))``, agents in blocks
+of 64 solved together by vectorised kernels (:func:`_solve_block`):
 
-The kernel is compiled with Numba (one scalar solve per agent in a loop), because the
-per-operation overhead of NumPy on small arrays would dominate: a single group of four
-agents is the live-play case and must take far less than the 30 ms tick.
+1. The starting costates solve the linear-quadratic problem that keeps the HKB
+   acceleration at its initial value (:func:`_initial_costates`, closed form).
+2. Newton iterations on the terminal conditions, integrating the four equations and their
+   4x2 sensitivities (variational equations) with ``COARSE_SUBSTEPS`` RK4 steps, until the
+   predicted change of ``(x(T), v(T))`` is below that coarse integration's error.
+3. Chord iterations (the last coarse Jacobian kept) on shots of the state and costates
+   alone with ``n_substeps`` RK4 steps, until the predicted change is below 1e-8 in
+   position and 1e-7 in velocity (times ``1 + |value|``) while each step is less than half
+   the one before; the last step is applied linearly, so the remaining error is at most
+   about that step, far below the integration error (1e-7 / 3e-6).
+
+A lane that has converged is frozen while the others of its block iterate, so an agent's
+result does not depend on which agents it is solved with. An agent whose chord iteration
+does not converge is solved again by a damped Newton iteration with fine sensitivities
+(:func:`_solve_one`: backtracking on a residual merit in velocity units), globally
+convergent where a full step would overshoot (strong leader-role cases in which ``v``
+changes by more than 2 in one step and the cubic damping ``beta v^3`` dominates). A case
+that does not converge is never returned silently: it raises
+:class:`~cyberplayer.errors.SolverError` (or yields NaN on request). The horizon is short
+(``sqrt(theta / eta) T`` is about 1.3), so single shooting is well conditioned.
+
+The kernels are compiled with Numba, because the per-operation overhead of NumPy on small
+arrays would dominate: a single group of four agents is the live-play case and must take
+far less than the 30 ms tick. They use ``error_model="numpy"`` (no zero-division branch),
+which lets LLVM vectorise the loops over a block's lanes; each lane still does exactly
+the scalar IEEE arithmetic (no fast-math), so results are bit-identical to solving it
+alone.
 
 The original solved the same BVP with MATLAB's collocation solver at relative tolerance
 0.1; :func:`optimal_control_step_collocation` reproduces that setting with
@@ -61,9 +78,18 @@ FloatArray = NDArray[np.float64]
 
 #: RK4 sub-steps per 0.03 s horizon, chosen by measurement against solve_bvp at tol 1e-8
 #: over the realistic range (|x| <= 0.5, |v| <= 2, all role sets): 8 sub-steps leave
-#: errors up to 5e-6 in position and 1.6e-4 in velocity (over the 2e-5 target), 16 about
-#: 3e-7 / 8e-6, 24 about 6e-8 / 1.5e-6 (13x inside the target) at ~5 us per agent-step.
-DEFAULT_SUBSTEPS = 24
+#: errors up to 5e-6 in position and 1.6e-4 in velocity (over the 1e-6 / 2e-5 targets),
+#: 12 about 6e-7 / 9e-6 (too close to them), 16 about 3e-7 / 8e-6, 20 about 1.2e-7 /
+#: 3e-6 (the default: 8x inside the targets), 24 about 6e-8 / 1.5e-6.
+DEFAULT_SUBSTEPS = 20
+#: RK4 sub-steps of the coarse Newton phase, whose only job is a starting point and a
+#: Jacobian for the fine phase (2: the fastest overall of 2, 3 and 4 with the vectorised
+#: kernels, measured; the fine phase alone sets the accuracy).
+COARSE_SUBSTEPS = 2
+_MAX_COARSE = 8
+_MAX_CHORD = 6
+#: Agents solved together (lanes of the vectorised kernels; fits in the L1 cache).
+_BLOCK = 64
 _MAX_NEWTON = 40
 _MAX_HALVINGS = 40
 
@@ -150,7 +176,9 @@ LEADER = {"theta_p": 0.2, "theta_s": 0.8, "theta_v": 0.0, "omega": 0.8}
 FOLLOWER = {"theta_p": 0.8, "theta_s": 0.2, "theta_v": 0.0, "omega": 0.1}
 
 
-@numba.njit(cache=True)
+# error_model="numpy": no zero-division branch (eta > 0 is checked by VTParams), which is
+# what lets LLVM vectorise the block kernels below across agents (measured: 3.5x).
+@numba.njit(cache=True, error_model="numpy")
 def _rhs(x, v, l1, l2, omega, alpha, beta, gamma, eta, ths, thv, vs, rv):
     # State (Eq. 3 with u = -l2 / eta) and costate equations of the Pontryagin system.
     fx = v
@@ -160,7 +188,7 @@ def _rhs(x, v, l1, l2, omega, alpha, beta, gamma, eta, ths, thv, vs, rv):
     return fx, fv, fl1, fl2
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _jvp(x, v, l2, dx, dv, dl1, dl2, omega, alpha, beta, gamma, eta, ths, thv):
     # Jacobian of _rhs with respect to (x, v, l1, l2), applied to a tangent vector.
     w2 = omega * omega
@@ -198,7 +226,34 @@ def _derivatives(y, a, b, args, vs, rv):
     return k, ka, kb
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
+def _rk4_sensitivities(y, a, b, args, vs, rv, h, half, c):
+    # One RK4 step of the state-costate 4-vector y and its two sensitivity columns a, b.
+    k1, ka1, kb1 = _derivatives(y, a, b, args, vs, rv)
+    k2, ka2, kb2 = _derivatives(_shift(y, k1, half), _shift(a, ka1, half),
+                                _shift(b, kb1, half), args, vs, rv)  # fmt: skip
+    k3, ka3, kb3 = _derivatives(_shift(y, k2, half), _shift(a, ka2, half),
+                                _shift(b, kb2, half), args, vs, rv)  # fmt: skip
+    k4, ka4, kb4 = _derivatives(_shift(y, k3, h), _shift(a, ka3, h), _shift(b, kb3, h),
+                                args, vs, rv)  # fmt: skip
+    return (_combine(y, k1, k2, k3, k4, c), _combine(a, ka1, ka2, ka3, ka4, c),
+            _combine(b, kb1, kb2, kb3, kb4, c))  # fmt: skip
+
+
+@numba.njit(cache=True, inline="always")
+def _rk4_state(y, args, h, half, c):
+    # One RK4 step of the state-costate 4-vector y alone (args end with vs, rv).
+    k1 = _rhs(y[0], y[1], y[2], y[3], *args)
+    z = _shift(y, k1, half)
+    k2 = _rhs(z[0], z[1], z[2], z[3], *args)
+    z = _shift(y, k2, half)
+    k3 = _rhs(z[0], z[1], z[2], z[3], *args)
+    z = _shift(y, k3, h)
+    k4 = _rhs(z[0], z[1], z[2], z[3], *args)
+    return _combine(y, k1, k2, k3, k4, c)
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _shoot(x0, v0, p, q, omega, alpha, beta, gamma, eta, ths, thv, vs, rv, horizon, nsub):
     """Integrate state, costate and sensitivities to (l1(0), l2(0)) = (p, q) over [0, T].
 
@@ -213,17 +268,147 @@ def _shoot(x0, v0, p, q, omega, alpha, beta, gamma, eta, ths, thv, vs, rv, horiz
     b = (0.0, 0.0, 0.0, 1.0)
     args = (omega, alpha, beta, gamma, eta, ths, thv)
     for _ in range(nsub):
-        k1, ka1, kb1 = _derivatives(y, a, b, args, vs, rv)
-        k2, ka2, kb2 = _derivatives(_shift(y, k1, half), _shift(a, ka1, half),
-                                    _shift(b, kb1, half), args, vs, rv)  # fmt: skip
-        k3, ka3, kb3 = _derivatives(_shift(y, k2, half), _shift(a, ka2, half),
-                                    _shift(b, kb2, half), args, vs, rv)  # fmt: skip
-        k4, ka4, kb4 = _derivatives(_shift(y, k3, h), _shift(a, ka3, h), _shift(b, kb3, h),
-                                    args, vs, rv)  # fmt: skip
-        y = _combine(y, k1, k2, k3, k4, c)
-        a = _combine(a, ka1, ka2, ka3, ka4, c)
-        b = _combine(b, kb1, kb2, kb3, kb4, c)
+        y, a, b = _rk4_sensitivities(y, a, b, args, vs, rv, h, half, c)
     return y[0], y[1], y[2], y[3], a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]
+
+
+@numba.njit(cache=True)
+def _initial_costates(x0, v0, rp, rv, vs, omega, thp, ths, thv, eta, alpha, beta, gamma, T):
+    """Costates ``(l1(0), l2(0))`` of the linear-quadratic problem that keeps the HKB
+    acceleration at its initial value ``a0`` (``v' = a0 + u``, ``l1`` constant).
+
+    With ``theta = theta_s + theta_v``, ``k = sqrt(theta / eta)`` and ``e = v - v_ref`` the
+    optimal ``e`` obeys ``e'' = k^2 (e + l1 / theta)`` with ``e'(T) = a0`` (``l2(T) = 0``);
+    integrating ``x`` and imposing ``l1 = theta_p (x(T) - r_p)`` gives ``l1`` in closed
+    form. Series replace the hyperbolic functions when ``k T`` is small (``theta -> 0``).
+    """
+    th = ths + thv
+    a0 = hkb_acceleration(x0, v0, 0.0, omega, alpha, beta, gamma)
+    y2 = th * T * T / eta
+    if y2 < 1e-8:
+        g = T * (1.0 - y2 / 3.0)  # tanh(kT) / k
+        t_minus_g = T**3 / (3.0 * eta) * (1.0 - 0.4 * y2)  # (T - g) / theta
+        sech1 = 0.5 * y2  # 1 - sech(kT)
+        s = T * T * (0.5 - 5.0 * y2 / 24.0)  # (1 - sech(kT)) / k^2
+    else:
+        y = np.sqrt(y2)
+        g = np.tanh(y) * T / y
+        t_minus_g = (T - g) / th
+        sech1 = 1.0 - 1.0 / np.cosh(y)
+        s = T * T * sech1 / y2
+    x_free = x0 + v0 * g + (ths * vs + thv * rv) * t_minus_g + a0 * s
+    l1 = thp * (x_free - rp) / (1.0 + thp * t_minus_g)
+    return l1, g * (ths * (v0 - vs) + thv * (v0 - rv) + l1) + eta * a0 * sech1
+
+
+@numba.njit(cache=True, inline="always")
+def _newton(s, thp, rp):
+    """Newton step ``(dp, dq)`` on the terminal conditions from a shot ``s`` (:func:`_shoot`
+    layout) and the change it predicts in ``(x(T), v(T))``."""
+    r1 = s[2] - thp * (s[0] - rp)
+    r2 = s[3]
+    j11 = s[6] - thp * s[4]
+    j12 = s[10] - thp * s[8]
+    j21 = s[7]
+    j22 = s[11]
+    det = j11 * j22 - j12 * j21  # a zero gives inf or NaN: the caller's checks fail
+    dp = (-r1 * j22 + r2 * j12) / det
+    dq = (-j11 * r2 + j21 * r1) / det
+    return dp, dq, s[4] * dp + s[8] * dq, s[5] * dp + s[9] * dq
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _block_shots(lanes, prm, vs, rv, horizon, nsub, sens, S):
+    """Shoot every lane of a block at once: ``S[0:4]`` holds ``(x0, v0, l1(0), l2(0))`` on
+    entry and the terminal values on return; with ``sens`` also ``S[4:12]``, the two
+    sensitivity columns. The loop over lanes is innermost and free of branches, so LLVM
+    vectorises it (each lane's arithmetic is still exactly the scalar IEEE arithmetic)."""
+    h = horizon / nsub
+    half = 0.5 * h
+    c = h / 6.0
+    if sens:
+        for r in range(4, 12):
+            S[r, :lanes] = 0.0
+        S[6, :lanes] = 1.0
+        S[11, :lanes] = 1.0
+        for _ in range(nsub):
+            for j in range(lanes):
+                y = (S[0, j], S[1, j], S[2, j], S[3, j])
+                a = (S[4, j], S[5, j], S[6, j], S[7, j])
+                b = (S[8, j], S[9, j], S[10, j], S[11, j])
+                args = (prm[0, j], prm[5, j], prm[6, j], prm[7, j], prm[4, j], prm[2, j],
+                        prm[3, j])  # fmt: skip
+                y, a, b = _rk4_sensitivities(y, a, b, args, vs[j], rv[j], h, half, c)
+                S[0, j], S[1, j], S[2, j], S[3, j] = y
+                S[4, j], S[5, j], S[6, j], S[7, j] = a
+                S[8, j], S[9, j], S[10, j], S[11, j] = b
+    else:
+        for _ in range(nsub):
+            for j in range(lanes):
+                y = (S[0, j], S[1, j], S[2, j], S[3, j])
+                state_args = (prm[0, j], prm[5, j], prm[6, j], prm[7, j], prm[4, j],
+                              prm[2, j], prm[3, j], vs[j], rv[j])  # fmt: skip
+                S[0, j], S[1, j], S[2, j], S[3, j] = _rk4_state(y, state_args, h, half, c)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _solve_block(lanes, x0, v0, rp, rv, vs, prm, horizon, nsub, out, S, J, st):
+    """Coarse-to-fine shooting for a block of agents (``prm``: their VTParams rows; the
+    module docstring gives the method). The lanes shoot together; a lane that has
+    converged is frozen (its shots repeat at the same costates), so its result does not
+    depend on the other lanes. ``out[5]`` is _OK where the chord converged; the others
+    are solved again by the damped Newton of :func:`_solve_one`. ``out[4]`` counts shots.
+    """
+    thp = prm[1]
+    for j in range(lanes):
+        st[0, j], st[1, j] = _initial_costates(
+            x0[j], v0[j], rp[j], rv[j], vs[j], prm[0, j], thp[j], prm[2, j], prm[3, j],
+            prm[4, j], prm[5, j], prm[6, j], prm[7, j], horizon,
+        )  # fmt: skip
+        st[2, j] = 1.0  # still iterating (coarse phase)
+        st[3, j] = np.inf  # size of the previous chord step
+        out[4, j] = 0.0
+        out[5, j] = _NOT_CONVERGED
+    for fine in (False, True):
+        for _ in range(_MAX_CHORD if fine else _MAX_COARSE):
+            S[0, :lanes] = x0[:lanes]
+            S[1, :lanes] = v0[:lanes]
+            S[2, :lanes] = st[0, :lanes]
+            S[3, :lanes] = st[1, :lanes]
+            _block_shots(lanes, prm, vs, rv, horizon, nsub if fine else COARSE_SUBSTEPS,
+                         not fine, S)  # fmt: skip
+            busy = 0.0
+            for j in range(lanes):
+                if not fine and st[2, j]:  # the Jacobian of the lane's last coarse shot
+                    J[0, j], J[1, j], J[2, j], J[3, j] = S[4, j], S[5, j], S[6, j], S[7, j]
+                    J[4, j], J[5, j], J[6, j], J[7, j] = S[8, j], S[9, j], S[10, j], S[11, j]
+                dp, dq, dx, dv = _newton((S[0, j], S[1, j], S[2, j], S[3, j], J[0, j], J[1, j],
+                                          J[2, j], J[3, j], J[4, j], J[5, j], J[6, j],
+                                          J[7, j]), thp[j], rp[j])  # fmt: skip
+                go = st[2, j]
+                size = abs(dx) + abs(dv)
+                if fine:
+                    done = (abs(dx) <= 1e-8 * (1.0 + abs(S[0, j]))
+                            and abs(dv) <= 1e-7 * (1.0 + abs(S[1, j])))  # fmt: skip
+                    ok = done and size < 0.5 * st[3, j]
+                    if go and (done or not size < 0.5 * st[3, j]):  # converged or stuck
+                        out[0, j] = S[0, j] + dx
+                        out[1, j] = S[1, j] + dv
+                        out[2, j] = st[0, j] + dp
+                        out[3, j] = st[1, j] + dq
+                        out[5, j] = _OK if ok else _NOT_CONVERGED
+                        st[2, j] = 0.0
+                    st[3, j] = size if go else st[3, j]
+                else:
+                    done = abs(dx) <= 1e-4 and abs(dv) <= 1e-3  # about the coarse error
+                    st[2, j] = 0.0 if go and done else st[2, j]
+                st[0, j] += dp if go else 0.0
+                st[1, j] += dq if go else 0.0
+                out[4, j] += go
+                busy += st[2, j]
+            if busy == 0.0:
+                break
+        st[2, :lanes] = 1.0  # every lane enters the chord phase (a coarse failure shows there)
 
 
 @numba.njit(cache=True)
@@ -292,21 +477,33 @@ def _solve_one(x0, v0, rp, rv, vs, omega, thp, ths, thv, eta, alpha, beta, gamma
     return s[0], s[1], p, q, _MAX_NEWTON, _NOT_CONVERGED
 
 
-@numba.njit(cache=True)
-def _solve_many(
-    x0, v0, rp, rv, vs, omega, thp, ths, thv, eta, alpha, beta, gamma, horizon, nsub, out
-):
-    # The parameters arrive in the field order of VTParams.
+@numba.njit(cache=True, error_model="numpy")
+def _solve_many(x0, v0, rp, rv, vs, prm, horizon, nsub, out):
+    # prm: the VTParams fields (rows, in field order) of every agent. Each block of agents
+    # is copied into contiguous scratch arrays, the layout the vectorised kernels want.
     n = x0.shape[0]
+    S = np.empty((12, _BLOCK))
+    J = np.empty((8, _BLOCK))
+    st = np.empty((4, _BLOCK))
+    inputs = np.empty((5, _BLOCK))
+    block_prm = np.empty((8, _BLOCK))
+    block_out = np.empty((6, _BLOCK))
+    for start in range(0, n, _BLOCK):
+        lanes = min(n, start + _BLOCK) - start
+        for k, a in enumerate((x0, v0, rp, rv, vs)):
+            inputs[k, :lanes] = a[start : start + lanes]
+        block_prm[:, :lanes] = prm[:, start : start + lanes]
+        _solve_block(lanes, inputs[0], inputs[1], inputs[2], inputs[3], inputs[4],
+                     block_prm, horizon, nsub, block_out, S, J, st)  # fmt: skip
+        out[:, start : start + lanes] = block_out[:, :lanes]
     for i in range(n):
-        r = _solve_one(x0[i], v0[i], rp[i], rv[i], vs[i], omega[i], thp[i], ths[i], thv[i],
-                       eta[i], alpha[i], beta[i], gamma[i], horizon, nsub)  # fmt: skip
-        out[0, i] = r[0]
-        out[1, i] = r[1]
-        out[2, i] = r[2]
-        out[3, i] = r[3]
-        out[4, i] = r[4]
-        out[5, i] = r[5]
+        if out[5, i] != _OK:  # the robust path: damped Newton with fine sensitivities
+            r = _solve_one(x0[i], v0[i], rp[i], rv[i], vs[i], prm[0, i], prm[1, i],
+                           prm[2, i], prm[3, i], prm[4, i], prm[5, i], prm[6, i], prm[7, i],
+                           horizon, nsub)  # fmt: skip
+            out[0, i], out[1, i], out[2, i], out[3, i] = r[0], r[1], r[2], r[3]
+            out[4, i] += r[4]
+            out[5, i] = r[5]
 
 
 @dataclass(frozen=True)
@@ -318,7 +515,8 @@ class StepInfo:
     l1_0, l2_0 : ndarray
         Optimal initial costates; ``u(0) = -l2_0 / eta``.
     iterations : ndarray of int
-        Newton iterations used per agent.
+        Shots (integrations over the horizon) used per agent: the coarse Newton and chord
+        iterations, plus the damped Newton's where an agent needed it.
     converged : ndarray of bool
         False where the agent's BVP was not solved to tolerance.
     """
@@ -424,7 +622,7 @@ def optimal_control_solve(
     # Copies: broadcast views are read-only (and may have zero strides) for Numba.
     flat = [np.array(a, dtype=np.float64, order="C").reshape(-1) for a in arrays]
     out = np.empty((6, flat[0].size))
-    _solve_many(*flat, float(dt), int(n_substeps), out)  # type: ignore[call-arg]
+    _solve_many(*flat[:5], np.array(flat[5:]), float(dt), int(n_substeps), out)  # type: ignore[call-arg]
     x_next = out[0].reshape(shape)
     v_next = out[1].reshape(shape)
     converged = (out[5] == _OK).reshape(shape)
