@@ -16,6 +16,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 BENCHMARKS = [
     "bench_trainer",
     "bench_simulate",
+    "bench_population",
     "bench_data",
     "bench_dqn",
     "bench_sb3_vec",

@@ -47,8 +47,8 @@ def _add_group_options(p: argparse.ArgumentParser) -> None:
                    help=f"group of paper VTs: {', '.join(sorted(GROUPS))} (default: validation "
                    "= VT5, VT6, VT7, VT4)")  # fmt: skip
     p.add_argument("--members", default=None,
-                   help="explicit comma-separated VT list, e.g. 5,6,7,4 (overrides "
-                   "--preset)")  # fmt: skip
+                   help="explicit comma-separated VT list, e.g. 5,6,7,4; VTk*N is N copies, "
+                   "e.g. 1*500,4*500 (overrides --preset)")  # fmt: skip
     p.add_argument("--role", default="joint_improviser", choices=ROLES,
                    help="VT role (default: %(default)s)")  # fmt: skip
     p.add_argument("--topology", default="random", choices=TOPOLOGIES,
@@ -194,6 +194,17 @@ def add_simulate_parser(sub: Any) -> None:
     p.set_defaults(func=_cmd_simulate)
 
 
+def _group_words(names: Sequence[str], *, listed: int = 8) -> str:
+    """``VT5, VT6, VT7, VT4`` for a small group; ``1000 players (143 VT1, 143 VT2, ...)``
+    for a large one (a one-line summary never prints every member)."""
+    if len(names) <= listed:
+        return ", ".join(names)
+    from collections import Counter
+
+    counts = ", ".join(f"{c} {name}" for name, c in Counter(names).most_common())
+    return f"{len(names)} players ({counts})"
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     import time
 
@@ -207,8 +218,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                        topology_options=opts, plot_trial=args.plot_trial, force=args.force,
                        progress=_progress(args), fmt=args.format,
                        argv=sys.argv[1:])  # fmt: skip
-    print(f"simulated {args.trials} trial(s) of {args.duration:g} s with {', '.join(res.names)} "
-          f"in {time.perf_counter() - start:.2f} s -> {args.out}")  # fmt: skip
+    print(f"simulated {args.trials} trial(s) of {args.duration:g} s with {_group_words(res.names)}"
+          f" in {time.perf_counter() - start:.2f} s -> {args.out}")  # fmt: skip
     return 0
 
 

@@ -59,11 +59,15 @@ def neighbour_means(W: FloatArray, x: FloatArray, v: FloatArray) -> tuple[FloatA
 
     Parameters
     ----------
-    W : ndarray, shape (..., n, n)
-        Row-normalised neighbour matrix (:func:`cyberplayer.graphs.neighbour_mean_matrix`).
+    W : ndarray, shape (..., n, n), or a scipy.sparse matrix, shape (B n, B n)
+        Row-normalised neighbour matrix (:func:`cyberplayer.graphs.neighbour_mean_matrix`),
+        or for large groups the sparse block-diagonal one of every trial
+        (:func:`cyberplayer.sparse_graphs.neighbour_mean_operator`).
     x, v : ndarray, shape (..., n)
         The states the players see.
     """
+    if not isinstance(W, np.ndarray):  # sparse: the states flattened in (trial, row) order
+        return (W @ x.reshape(-1)).reshape(x.shape), (W @ v.reshape(-1)).reshape(v.shape)
     return np.einsum("...ij,...j->...i", W, x), np.einsum("...ij,...j->...i", W, v)
 
 

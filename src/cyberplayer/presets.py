@@ -142,8 +142,19 @@ def parse_vt(text: str) -> int:
 
 
 def parse_members(text: str) -> tuple[int, ...]:
-    """Parse a comma-separated list of VT numbers or names, ``"5,6,7,4"`` or ``"VT5,VT4"``."""
-    out = tuple(parse_vt(item) for item in text.split(","))
+    """Parse a comma-separated list of VT numbers or names, ``"5,6,7,4"`` or ``"VT5,VT4"``;
+    ``VTk*N`` stands for ``N`` copies (``"1*500,4*500"``: a population of 1000).
+
+    >>> parse_members("5,VT6*2,4")
+    (5, 6, 6, 4)
+    """
+    out: tuple[int, ...] = ()
+    for item in text.split(","):
+        name, star, count = item.partition("*")
+        if star and not (count.strip().isdigit() and int(count) >= 1):
+            raise CyberplayerError(f"--members item {item.strip()!r}: the count after '*' must "
+                                   "be a positive integer")  # fmt: skip
+        out += (parse_vt(name),) * (int(count) if star else 1)
     if len(out) < 2:
         raise CyberplayerError(f"a group needs at least two players, got {text!r}")
     return out

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,6 +30,7 @@ from .errors import CyberplayerError
 from .limits import require_memory
 from .optimal_control import VTParams
 from .presets import VirtualTrainerSpec
+from .sparse_graphs import SPARSE_FROM, neighbour_mean_operator, sparse_graph
 
 FloatArray = NDArray[np.float64]
 
@@ -50,8 +52,10 @@ class SimulationResult:
         Positions (track units, in [-0.5, 0.5]) and velocities (units/s).
     sigma_x, sigma_v : ndarray, shape (trials, agents, samples)
         The motor-signature reference each agent was given.
-    graphs : ndarray of bool, shape (trials, agents, agents)
-        The interaction graph of each trial.
+    graphs : ndarray of bool, shape (trials, agents, agents), or tuple of sparse matrices
+        The interaction graph of each trial; for groups of at least
+        :data:`~cyberplayer.sparse_graphs.SPARSE_FROM` players one
+        :class:`scipy.sparse.csr_array` per trial.
     names : tuple of str
         Agent labels.
     seed : int
@@ -65,7 +69,7 @@ class SimulationResult:
     v: FloatArray
     sigma_x: FloatArray
     sigma_v: FloatArray
-    graphs: NDArray[np.bool_]
+    graphs: NDArray[np.bool_] | tuple[Any, ...]
     names: tuple[str, ...]
     seed: int
     config: dict[str, object] = field(default_factory=dict)
@@ -75,8 +79,16 @@ class SimulationResult:
         """Number of trials."""
         return int(self.x.shape[0])
 
+    @property
+    def is_sparse(self) -> bool:
+        """Whether the graphs are sparse matrices (a large group)."""
+        return not isinstance(self.graphs, np.ndarray)
+
     def neighbour_mean(self, agent: int) -> FloatArray:
         """Mean position of ``agent``'s neighbours in each trial, shape (trials, samples)."""
+        if self.is_sparse:
+            return np.stack([self.x[k, A.indices[A.indptr[agent] : A.indptr[agent + 1]]]
+                             .mean(axis=0) for k, A in enumerate(self.graphs)])  # fmt: skip
         W = graphs_mod.neighbour_mean_matrix(self.graphs)
         return engine.neighbour_mean_series(W[:, agent, :], self.x)
 
@@ -135,18 +147,24 @@ def simulate(
         steps = n_steps(duration_s)
     except ValueError as exc:
         raise CyberplayerError(str(exc)) from None
-    # x, v, signature position and velocity per trial, player and sample, plus the graphs.
-    require_memory(8.0 * n_trials * n * (4 * steps + n), f"simulating {n_trials} trial(s) of "
-                   f"{steps} samples with {n} players")  # fmt: skip
+    # x, v, signature position and velocity per trial, player and sample, plus the graphs
+    # (dense ones; a large group's sparse graphs grow with their edges).
+    sparse = n >= SPARSE_FROM
+    what = f"simulating {n_trials} trial(s) of {steps} samples with {n} players"
+    require_memory(8.0 * n_trials * n * (4 * steps + (0 if sparse else n)), what)
     rngs = trial_seeds(seed, n_trials)
     opts = dict(topology_options or {})
-    graphs = np.stack(
-        [
+    graphs: NDArray[np.bool_] | tuple[Any, ...]
+    if sparse:
+        topo = graphs_mod.Topology(topology, adjacency=adjacency, **opts)  # type: ignore[arg-type]
+        graphs = tuple(sparse_graph(topo, n, g_rng) for g_rng, _ in rngs)
+        W = neighbour_mean_operator(graphs)
+    else:
+        graphs = np.stack([
             graphs_mod.make_topology(topology, n, rng=g_rng, adjacency=adjacency, **opts)  # type: ignore[arg-type]
             for g_rng, _ in rngs
-        ]
-    ).astype(bool)
-    W = graphs_mod.neighbour_mean_matrix(graphs)
+        ]).astype(bool)  # fmt: skip
+        W = graphs_mod.neighbour_mean_matrix(graphs)
 
     sigma_x = np.empty((n_trials, n, steps))
     sigma_v = np.empty((n_trials, n, steps))

@@ -51,6 +51,8 @@ if TYPE_CHECKING:
 SELECTION_SEED_OFFSET = 100_000
 #: Training-trial cap and validation trials of ``--quick`` runs.
 QUICK_TRIALS = 400
+#: Players drawn in a simulation's trial.png (the first ones of a larger group).
+PLOTTED_PLAYERS = 16
 QUICK_VALIDATION_TRIALS = 20
 
 
@@ -85,7 +87,14 @@ def run_simulate(
 ) -> SimulationResult:
     """Simulate a group and write ``trajectories.csv`` (``.parquet`` with ``fmt="parquet"``),
     ``meta.json`` and ``trial.png``."""
-    from .files import atomic_output_dir, check_format, provenance, write_json, write_trajectories
+    from .files import (
+        atomic_output_dir,
+        check_format,
+        provenance,
+        write_json,
+        write_table,
+        write_trajectories,
+    )
     from .plots import plot_trial as draw_trial
     from .simulation import simulate
 
@@ -100,17 +109,33 @@ def run_simulate(
         data = write_trajectories(tmp / "trajectories.csv", result.t, result.x, result.v,
                                   result.names, result.sigma_v, fmt=fmt)  # fmt: skip
         k = plot_trial
+        shown = min(len(result.names), PLOTTED_PLAYERS)
+        names = ", ".join(result.names) if shown == len(result.names) else (
+            f"{shown} of {len(result.names)} players")  # fmt: skip
         draw_trial(
-            result.t, result.x[k], list(result.names), tmp / "trial.png",
-            title=f"{', '.join(result.names)}: {topology} graph, trial {k}, seed {seed}",
-            graph=result.graphs[k], highlight="VT4" if "VT4" in result.names else None,
+            result.t, result.x[k, :shown], list(result.names[:shown]), tmp / "trial.png",
+            title=f"{names}: {topology} graph, trial {k}, seed {seed}",
+            graph=None if result.is_sparse else result.graphs[k],
+            highlight="VT4" if "VT4" in result.names[:shown] else None,
         )  # fmt: skip
+        files = {"trajectories": data.name, "plot": "trial.png"}
+        if isinstance(result.graphs, tuple):  # sparse: one row per edge, not matrices in JSON
+            from .sparse_graphs import degree_summary, edge_rows
+
+            edges = ((str(k), str(i), str(j)) for k, i, j in edge_rows(result.graphs))
+            graph_file = write_table(tmp / "graphs.csv", [("trial", "i", "j"), *edges], fmt=fmt,
+                                     types=dict.fromkeys(("trial", "i", "j"), "int64"))  # fmt: skip
+            files["graphs"] = graph_file.name
+            graphs_meta: object = {"file": graph_file.name, "degree": degree_summary(result.graphs),
+                                   "edges": [int(A.nnz // 2) for A in result.graphs]}  # fmt: skip
+        else:
+            graphs_meta = result.graphs.astype(int)
         write_json(tmp / "meta.json", {
             "command": "simulate",
             "argv": list(argv or []),
             "config": result.config,
-            "graphs": result.graphs.astype(int),
-            "files": {"trajectories": data.name, "plot": "trial.png"},
+            "graphs": graphs_meta,
+            "files": files,
             "wall_time_s": round(time.perf_counter() - start, 3),
             "provenance": provenance(),
         })  # fmt: skip
