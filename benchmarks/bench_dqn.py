@@ -8,7 +8,9 @@ thread. Three implementations, measured in the same run:
 
 - Stable-Baselines3's DQN (``stable-baselines3`` is in the ``dev`` extra, not a dependency);
 - a plain PyTorch loop (this package's ``torch`` backend: QNetwork + torch.optim + autograd);
-- this package's default NumPy kernel (``cyberplayer train``).
+- this package's NumPy kernel (the update as ~70 NumPy operations, ``kernel="numpy"``);
+- this package's default, the fused kernel (one compiled call per update, ``cyberplayer
+  train``), also timed on the update alone against the NumPy kernel on the same batches.
 
 Latency: one greedy decision (``policy.act`` on a batch of one) for N = 1..256 neighbour
 slots, to check the paper's O(N) claim.
@@ -28,9 +30,11 @@ from cyberplayer.agents.qnet import init_params, layer_sizes
 from cyberplayer.policy import MLPPolicy
 
 
-def _ours(backend: str, trials: int) -> float:
+def _ours(backend: str, trials: int, kernel: str = "fused") -> float:
     cfg = preset("paper", learning_starts=32)
     tr = DQNTrainer(cfg, seed=0, backend=backend)
+    if backend == "numpy":
+        tr.learner.kernel = kernel
     tr.run_trial()  # warm-up (JIT, caches)
     t0 = time.perf_counter()
     steps0 = tr.total_steps
@@ -85,6 +89,30 @@ def _sb3(steps: int) -> float | None:
     return steps / (time.perf_counter() - t0)
 
 
+def _update_us(kernel: str, reps: int) -> float:
+    """Median time of one batch-32 update (paper network and optimiser) on fixed batches."""
+    from cyberplayer.agents.numpy_learner import FastQLearner
+
+    cfg = preset("paper")
+    sizes = layer_sizes(12, 9, cfg.hidden)
+    learner = FastQLearner(sizes, init_params(sizes, np.random.default_rng(0)), kernel=kernel,
+                           gamma=cfg.gamma, lr=cfg.torch_lr, optimizer=cfg.optimizer,
+                           momentum=cfg.momentum, loss=cfg.loss)  # fmt: skip
+    rng = np.random.default_rng(1)
+    obs = rng.normal(size=(16, 32, 12)).astype(np.float32)
+    nxt = rng.normal(size=(16, 32, 12)).astype(np.float32)
+    rew = rng.normal(size=(16, 32)).astype(np.float32)
+    batches = [(obs[k], rng.integers(0, 9, 32), rew[k], nxt[k], np.ones(32, np.float32))
+               for k in range(16)]  # fmt: skip
+    learner.update(*batches[0])
+    times = np.empty(reps)
+    for k in range(reps):
+        t0 = time.perf_counter()
+        learner.update(*batches[k % 16])
+        times[k] = time.perf_counter() - t0
+    return float(np.median(times) * 1e6)
+
+
 def _latency(n: int, reps: int) -> float:
     sizes = layer_sizes(4 * n, 9)
     arrays = init_params(sizes, np.random.default_rng(0))
@@ -110,8 +138,15 @@ def run(quick: bool = False) -> dict[str, float]:
         sb3 = _sb3(1000 if quick else 5000)
         plain = _ours("torch", 1 if quick else 4)
         fast = _ours("numpy", 2 if quick else 10)
+        unfused = _ours("numpy", 2 if quick else 10, kernel="numpy")
+        update = {k: _update_us(k, 300 if quick else 3000) for k in ("fused", "numpy")}
         lat = {n: _latency(n, 300 if quick else 3000) for n in (1, 2, 4, 8, 16, 32, 64, 128, 256)}
     out["dqn_numpy_env_steps_per_s"] = fast
+    out["dqn_numpy_kernel_env_steps_per_s"] = unfused
+    out["dqn_fused_vs_numpy_kernel"] = fast / unfused
+    out["dqn_update_us_fused"] = update["fused"]
+    out["dqn_update_us_numpy_kernel"] = update["numpy"]
+    out["dqn_update_fused_vs_numpy_kernel_speedup"] = update["numpy"] / update["fused"]
     out["dqn_plain_torch_env_steps_per_s"] = plain
     out["dqn_numpy_vs_plain_torch"] = fast / plain
     if sb3 is not None:

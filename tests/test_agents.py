@@ -64,6 +64,52 @@ def test_numpy_gradient_equals_torch_autograd(loss, double, scaled):
     assert np.isfinite(st.loss)
 
 
+@pytest.mark.parametrize("loss", ["mse", "huber", "mse_all"])
+@pytest.mark.parametrize("double", [False, True])
+@pytest.mark.parametrize("scaled", [False, True])
+def test_fused_kernel_gradient_equals_torch_autograd(loss, double, scaled):
+    # The fused kernel fills grad during update() (before its optimiser step).
+    rng = np.random.default_rng(0)
+    init = init_params(SIZES, rng)
+    kw = SCALE if scaled else {}
+    fused = FastQLearner(SIZES, init, loss=loss, double_dqn=double, optimizer="sgd", lr=0.1,
+                         kernel="fused", **kw)  # fmt: skip
+    ref = TorchQLearner(SIZES, init, loss=loss, double_dqn=double, optimizer="sgd", lr=0.1, **kw)
+    fused.online.flat[:] += 0.01
+    ref.online.set_flat(fused.online.copy_arrays())
+    batch = _batch(rng)
+    st_fused = fused.update(*batch)
+    ref.opt.zero_grad()
+    st_ref = ref.update(*batch)
+    grads = [p.grad.numpy() for p in ref.online.parameters()]
+    for g_fused, g_ref in zip(fused.grad.views, grads, strict=True):
+        np.testing.assert_allclose(g_fused, g_ref, rtol=2e-4, atol=1e-7)
+    assert st_fused.loss == pytest.approx(st_ref.loss, rel=1e-5)
+
+
+@pytest.mark.parametrize(("optimizer", "momentum", "loss", "double"), [
+    ("adam", 0.0, "mse", False), ("sgd", 0.95, "huber", True), ("sgd", 0.0, "mse_all", False),
+])  # fmt: skip
+def test_fused_kernel_equals_the_numpy_kernel_on_the_same_batches(optimizer, momentum, loss,
+                                                                  double):  # fmt: skip
+    rng = np.random.default_rng(2)
+    init = init_params(SIZES, rng)
+    kw = {"optimizer": optimizer, "momentum": momentum, "lr": 1e-3, "loss": loss,
+          "double_dqn": double, **SCALE}  # fmt: skip
+    fused = FastQLearner(SIZES, init, kernel="fused", **kw)
+    numpy_ = FastQLearner(SIZES, init, kernel="numpy", **kw)
+    for k in range(100):
+        b = _batch(rng)
+        a, c = fused.update(*b), numpy_.update(*b)
+        assert a.loss == pytest.approx(c.loss, rel=1e-5, abs=1e-7)
+        assert a.max_abs_q == pytest.approx(c.max_abs_q, rel=1e-5)
+        if k % 25 == 24:
+            fused.sync_target()
+            numpy_.sync_target()
+    assert np.abs(fused.online.flat - numpy_.online.flat).max() <= 1e-5
+    assert fused.steps == numpy_.steps == 100
+
+
 @pytest.mark.parametrize(("optimizer", "momentum"), [("sgd", 0.95), ("adam", 0.0)])
 def test_numpy_updates_track_torch_optim(optimizer, momentum):
     rng = np.random.default_rng(1)

@@ -62,6 +62,7 @@ The original solved the same BVP with MATLAB's collocation solver at relative to
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, Literal
@@ -142,7 +143,7 @@ class VTParams:
     @classmethod
     def names(cls) -> tuple[str, ...]:
         """Field names, in the kernel's order."""
-        return tuple(f.name for f in fields(cls))
+        return _FIELD_NAMES
 
     @classmethod
     def stack(cls, params: Sequence[VTParams]) -> VTParams:
@@ -151,8 +152,13 @@ class VTParams:
                       for n in cls.names()})  # fmt: skip
 
     def arrays(self) -> tuple[FloatArray, ...]:
-        """Every field as a float64 array, in the kernel's order."""
-        return tuple(np.asarray(getattr(self, n), dtype=np.float64) for n in self.names())
+        """Every field as a float64 array, in the kernel's order (computed once: the
+        object is frozen, and a VT step of a small group is dominated by such costs)."""
+        cached: tuple[FloatArray, ...] | None = self.__dict__.get("_arrays")
+        if cached is None:
+            cached = tuple(np.asarray(getattr(self, n), dtype=np.float64) for n in _FIELD_NAMES)
+            object.__setattr__(self, "_arrays", cached)
+        return cached
 
     def take(self, rows: Any) -> VTParams:
         """The parameters of some VTs of a stacked object (``rows`` indexes every field)."""
@@ -169,6 +175,8 @@ class VTParams:
         """The fields by name (JSON-ready for one VT)."""
         return asdict(self)
 
+
+_FIELD_NAMES: tuple[str, ...] = tuple(f.name for f in fields(VTParams))
 
 #: Role presets of docs/original.md (leader and follower ignore the neighbours' velocity).
 #: The joint-improviser role uses each VT's own parameters (see ``cyberplayer.presets``).
@@ -614,15 +622,16 @@ def optimal_control_solve(
         raise ValueError(f"n_substeps must be at least 1, got {n_substeps}")
     if not dt > 0:
         raise ValueError(f"dt must be positive, got {dt}")
-    state = (x, v, r_p, r_v, v_sigma)
-    arrays = np.broadcast_arrays(
-        *(np.asarray(a, dtype=np.float64) for a in state), *params.arrays()
-    )
-    shape = arrays[0].shape
-    # Copies: broadcast views are read-only (and may have zero strides) for Numba.
-    flat = [np.array(a, dtype=np.float64, order="C").reshape(-1) for a in arrays]
-    out = np.empty((6, flat[0].size))
-    _solve_many(*flat[:5], np.array(flat[5:]), float(dt), int(n_substeps), out)  # type: ignore[call-arg]
+    inputs = [np.asarray(a, dtype=np.float64) for a in (x, v, r_p, r_v, v_sigma, *params.arrays())]
+    shape = np.broadcast_shapes(*(a.shape for a in inputs))
+    # One contiguous (13, agents) block, filled by broadcasting (Numba wants contiguous,
+    # writable rows; one allocation is also the cheapest for a group of four).
+    flat = np.empty((len(inputs), math.prod(shape)))
+    for row, a in zip(flat, inputs, strict=True):
+        row.reshape(shape)[...] = a
+    out = np.empty((6, flat.shape[1]))
+    _solve_many(flat[0], flat[1], flat[2], flat[3], flat[4], flat[5:], float(dt),
+                int(n_substeps), out)  # fmt: skip
     x_next = out[0].reshape(shape)
     v_next = out[1].reshape(shape)
     converged = (out[5] == _OK).reshape(shape)

@@ -8,7 +8,9 @@ instead of one per tensor).
 
 Why by hand: the network has ~11k parameters; an update is some 70 operations on tiny
 arrays, and PyTorch's fixed cost per operation (autograd, dispatch, optimiser loops)
-is several times NumPy's. ``benchmarks/bench_dqn.py`` measures both; tests check that
+is several times NumPy's. By default (``kernel="fused"``) :meth:`FastQLearner.update`
+runs the same arithmetic as one compiled call (:mod:`cyberplayer.agents.fused_learner`,
+about 2x faster); these NumPy operations remain the reference it is tested against. ``benchmarks/bench_dqn.py`` measures both; tests check that
 this kernel's gradients and updates equal ``torch.autograd`` + ``torch.optim`` on the
 same :class:`~cyberplayer.agents.qnet.QNetwork`.
 
@@ -45,6 +47,10 @@ from .qnet import param_shapes
 F32 = NDArray[np.float32]
 LOSSES = ("mse", "huber", "mse_all")
 OPTIMIZERS = ("sgd", "adam")
+#: How :meth:`FastQLearner.update` runs: one compiled call (``"fused"``,
+#: :mod:`cyberplayer.agents.fused_learner`) or these NumPy operations (``"numpy"``, the
+#: reference the fused kernel is tested against).
+KERNELS = ("fused", "numpy")
 
 
 @dataclass
@@ -156,6 +162,7 @@ class FastQLearner:
         out_ymin: float = 0.0,
         adam_betas: tuple[float, float] = (0.9, 0.999),
         adam_eps: float = 1e-8,
+        kernel: str = "fused",
     ):
         if loss not in LOSSES:
             raise ValueError(f"unknown loss {loss!r}; choose one of {', '.join(LOSSES)}")
@@ -163,6 +170,9 @@ class FastQLearner:
             raise ValueError(
                 f"unknown optimizer {optimizer!r}; choose one of {', '.join(OPTIMIZERS)}"
             )
+        if kernel not in KERNELS:
+            raise ValueError(f"unknown kernel {kernel!r}; choose one of {', '.join(KERNELS)}")
+        self.kernel = kernel
         self.sizes = [int(s) for s in sizes]
         n_in, n_out = self.sizes[0], self.sizes[-1]
         self.online = FlatParams(self.sizes, init)
@@ -309,10 +319,36 @@ class FastQLearner:
         self, obs: F32, action: NDArray[np.integer], reward: F32, next_obs: F32, bootstrap: F32
     ) -> UpdateStats:
         """One DQN update on a mini-batch (paper Eq. 2)."""
+        if self.kernel == "fused":
+            return self._fused_update(obs, action, reward, next_obs, bootstrap)
         y = self.td_targets(reward, next_obs, bootstrap)
         stats = self.gradient(obs, action, y)
         self.apply_gradient()
         return stats
+
+    def _fused_update(
+        self, obs: F32, action: NDArray[np.integer], reward: F32, next_obs: F32, bootstrap: F32
+    ) -> UpdateStats:
+        from .fused_learner import LOSS_CODES, OPTIMIZER_CODES, fused_update, layout
+
+        if not hasattr(self, "_layout"):
+            self._layout = layout(self.sizes)
+            self._acts = np.empty(obs.shape[0] * sum(self.sizes[1:-1]), np.float32)
+        if self._acts.size < obs.shape[0] * sum(self.sizes[1:-1]):
+            self._acts = np.empty(obs.shape[0] * sum(self.sizes[1:-1]), np.float32)
+        self.steps += 1
+        b1, b2 = self.betas
+        v = self.m if self.v is None else self.v  # unused by SGD
+        loss, max_q = fused_update(
+            self.online.flat, self.target.flat, self.grad.flat, self.m, v, self._layout,
+            np.asarray(obs, np.float32), np.asarray(action, np.int64),
+            np.asarray(reward, np.float32), np.asarray(next_obs, np.float32),
+            np.asarray(bootstrap, np.float32), self.in_offset, self.in_gain, self.in_ymin,
+            self.out_offset, self.out_gain, self.out_ymin, self.gamma, self.lr,
+            self.momentum, b1, b2, self.eps, self.steps, LOSS_CODES[self.loss],
+            OPTIMIZER_CODES[self.optimizer], self.double_dqn, self._acts,
+        )  # fmt: skip
+        return UpdateStats(loss=float(loss), max_abs_q=float(max_q))
 
     # ------------------------------------------------------------------ state
     def state(self) -> dict[str, NDArray[np.floating] | int]:

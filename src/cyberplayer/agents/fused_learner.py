@@ -1,0 +1,199 @@
+"""The DQN update of :class:`~cyberplayer.agents.numpy_learner.FastQLearner` as one
+compiled call.
+
+:class:`FastQLearner` does an update in about 70 NumPy operations on tiny arrays, each
+with a few microseconds of fixed cost; here the same arithmetic (target forward pass, TD
+target, online forward pass, loss gradient, back-propagation, optimiser step) runs in one
+Numba function, the matrix products still by BLAS (``np.dot`` on float32). The results
+equal the NumPy kernel's to float32 rounding (tests: 1e-5 on the same batches, and the
+gradients against ``torch.autograd``); ``benchmarks/bench_dqn.py`` measures the speed.
+
+The parameters stay in :class:`FastQLearner`'s flat float32 buffers, so checkpoints,
+target syncs and inference are unchanged; only :meth:`FastQLearner.update` is routed here
+(``kernel="fused"``, the default).
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+#: Loss and optimiser codes of the kernel (the order of numpy_learner.LOSSES / OPTIMIZERS).
+LOSS_CODES = {"mse": 0, "huber": 1, "mse_all": 2}
+OPTIMIZER_CODES = {"sgd": 0, "adam": 1}
+
+
+def layout(sizes: Sequence[int]) -> NDArray[np.int64]:
+    """Per layer ``k``: (weight offset, bias offset, inputs, outputs) in the flat buffer
+    (the order of :class:`~cyberplayer.agents.numpy_learner.FlatParams`: W1, b1, W2, ...)."""
+    rows, off = [], 0
+    for n_in, n_out in itertools.pairwise(sizes):
+        rows.append((off, off + n_in * n_out, n_in, n_out))
+        off += n_in * n_out + n_out
+    return np.array(rows, dtype=np.int64)
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _tanh(x):
+    """float32 tanh as a rational function (the minimax approximation Eigen uses, within
+    4e-7 of the exact value): Numba's own ``np.tanh`` on float32 calls libm element by
+    element, 20x slower than NumPy's, which made it most of an update (measured)."""
+    f = np.float32
+    x = min(max(x, f(-7.90531110763549805)), f(7.90531110763549805))
+    x2 = x * x
+    p = x2 * f(-2.76076847742355e-16) + f(2.00018790482477e-13)
+    p = x2 * p + f(-8.60467152213735e-11)
+    p = x2 * p + f(5.12229709037114e-08)
+    p = x2 * p + f(1.48572235717979e-05)
+    p = x2 * p + f(6.37261928875436e-04)
+    p = x2 * p + f(4.89352455891786e-03)
+    q = x2 * f(1.19825839466702e-06) + f(1.18534705686654e-04)
+    q = x2 * q + f(2.26843463243900e-03)
+    q = x2 * q + f(4.89352518554385e-03)
+    return x * p / q
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _forward(flat, lay, z, acts, keep):
+    """Output of the network for scaled inputs ``z`` (B, n_in); with ``keep`` the hidden
+    activations are written to ``acts`` (flat, layer after layer, each (B, width))."""
+    B = z.shape[0]
+    h = z
+    pos = 0
+    n_layers = lay.shape[0]
+    for k in range(n_layers):
+        w0, b0, n_in, n_out = lay[k, 0], lay[k, 1], lay[k, 2], lay[k, 3]
+        W = flat[w0 : w0 + n_in * n_out].reshape(n_out, n_in)
+        out = np.dot(h, W.T)
+        hidden = k < n_layers - 1
+        for i in range(B):
+            for j in range(n_out):
+                val = out[i, j] + flat[b0 + j]
+                out[i, j] = _tanh(val) if hidden else val
+        if hidden:
+            if keep:
+                acts[pos : pos + B * n_out] = out.reshape(-1)
+                pos += B * n_out
+        h = out
+    return h
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _td_targets(online, target, lay, z_next, reward, bootstrap, out_offset, out_gain,
+                out_ymin, gamma, double_dqn, acts):  # fmt: skip
+    """``r + gamma * bootstrap * max_a Q_target(x', a)`` (double DQN: argmax online)."""
+    B = z_next.shape[0]
+    q_next = (_forward(target, lay, z_next, acts, False) - out_ymin) / out_gain + out_offset
+    q_sel = q_next
+    if double_dqn:
+        q_sel = (_forward(online, lay, z_next, acts, False) - out_ymin) / out_gain + out_offset
+    y = np.empty(B, np.float32)
+    for i in range(B):
+        best = q_next[i, 0]
+        if double_dqn:
+            best = q_next[i, np.argmax(q_sel[i])]
+        else:
+            for j in range(1, q_next.shape[1]):
+                best = max(best, q_next[i, j])
+        y[i] = reward[i] + np.float32(gamma) * bootstrap[i] * best
+    return y
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _backprop(online, grad, lay, z, acts, g):
+    """Fill ``grad`` from the loss gradient ``g`` at the outputs: W_k's gradient is
+    ``g^T h_(k-1)``, b_k's the sum of ``g`` over the batch."""
+    f32 = np.float32
+    B = z.shape[0]
+    n_layers = lay.shape[0]
+    ends = np.zeros(n_layers, np.int64)  # end of each hidden layer's block in acts
+    pos = 0
+    for k in range(n_layers - 1):
+        pos += B * lay[k, 3]
+        ends[k] = pos
+    for k in range(n_layers - 1, -1, -1):
+        w0, b0, n_in, width = lay[k, 0], lay[k, 1], lay[k, 2], lay[k, 3]
+        if k == 0:
+            h_prev = z
+        else:
+            h_prev = acts[ends[k - 1] - B * n_in : ends[k - 1]].reshape(B, n_in)
+        grad[w0 : w0 + n_in * width] = np.dot(g.T, h_prev).reshape(-1)
+        for j in range(width):
+            s = f32(0.0)
+            for i in range(B):
+                s += g[i, j]
+            grad[b0 + j] = s
+        if k > 0:
+            W = online[w0 : w0 + n_in * width].reshape(width, n_in)
+            g = np.dot(g, W)
+            for i in range(B):
+                for j in range(n_in):
+                    g[i, j] *= f32(1.0) - h_prev[i, j] * h_prev[i, j]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _optimiser_step(online, grad, m, v, lr, momentum, b1, b2, eps, steps, opt_code):
+    """SGD (with momentum) or Adam on the flat buffer, as FastQLearner.apply_gradient."""
+    f32 = np.float32
+    if opt_code == 0:
+        for p in range(online.size):
+            if momentum:
+                m[p] = f32(momentum) * m[p] + grad[p]
+                online[p] -= f32(lr) * m[p]
+            else:
+                online[p] -= f32(lr) * grad[p]
+        return
+    c1 = 1.0 - b1**steps
+    c2 = 1.0 - b2**steps
+    for p in range(online.size):
+        m[p] = f32(b1) * m[p] + f32(1.0 - b1) * grad[p]
+        v[p] = f32(b2) * v[p] + f32(1.0 - b2) * (grad[p] * grad[p])
+        denom = np.sqrt(v[p] / f32(c2)) + f32(eps)
+        online[p] -= f32(lr / c1) * (m[p] / denom)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def fused_update(
+    online, target, grad, m, v, lay, obs, action, reward, next_obs, bootstrap,
+    in_offset, in_gain, in_ymin, out_offset, out_gain, out_ymin,
+    gamma, lr, momentum, b1, b2, eps, steps, loss_code, opt_code, double_dqn, acts,
+):  # fmt: skip
+    """One DQN update (paper Eq. 2), in place on the flat float32 buffers ``online``,
+    ``grad``, ``m`` and ``v``; ``steps`` is the optimiser step after this one. Returns
+    (loss, max |Q| of the batch), as :meth:`FastQLearner.update`."""
+    B = obs.shape[0]
+    n_out = lay[-1, 3]
+    f32 = np.float32
+    z_next = ((next_obs - in_offset) * in_gain + in_ymin).astype(np.float32)
+    z = ((obs - in_offset) * in_gain + in_ymin).astype(np.float32)
+    y = _td_targets(online, target, lay, z_next, reward, bootstrap, out_offset, out_gain,
+                    out_ymin, gamma, double_dqn, acts)  # fmt: skip
+    # Online forward pass, keeping the activations; the error on the output scale.
+    o = _forward(online, lay, z, acts, True)
+    g = np.zeros_like(o)
+    loss = 0.0
+    max_q = 0.0
+    n_all = B * n_out
+    for i in range(B):
+        a = action[i]
+        err = o[i, a] - ((y[i] - out_offset[a]) * out_gain[a] + out_ymin)
+        if loss_code == 1:  # huber, delta 1
+            ae = abs(err)
+            loss += 0.5 * err * err if ae < 1.0 else ae - 0.5
+            g[i, a] = min(max(err, f32(-1.0)), f32(1.0)) / f32(B)
+        elif loss_code == 0:  # mse
+            loss += err * err
+            g[i, a] = err * f32(2.0 / B)
+        else:  # mse_all
+            loss += err * err
+            g[i, a] = err * f32(2.0 / n_all)
+        for j in range(n_out):
+            max_q = max(max_q, abs((o[i, j] - out_ymin) / out_gain[j] + out_offset[j]))
+    loss = loss / n_all if loss_code == 2 else loss / B
+    _backprop(online, grad, lay, z, acts, g)
+    _optimiser_step(online, grad, m, v, lr, momentum, b1, b2, eps, steps, opt_code)
+    return loss, max_q
