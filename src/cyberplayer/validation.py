@@ -275,6 +275,15 @@ def validate_modes(
     from .progress import bar as progress_bar
 
     policies = per_mode(policy, modes, "CP")
+    n_players = len(members) if members is not None else len(GROUPS.get(cfg.group, (0,) * 4))
+    for cp in policies.values():
+        slots = int(getattr(cp, "max_neighbours", 0) or 0)
+        if slots and n_players < slots + 1:
+            raise CyberplayerError(
+                f"a cyber player with {slots} neighbour slots is validated in a group of at "
+                f"least {slots + 1} players (the target and up to {slots} neighbours); this "
+                f"group has {n_players}"
+            )
     start = time.perf_counter()
     plays = 1 + ("closed_loop" in modes)
     bar = progress_bar(plays * (n_steps(cfg.duration_s) - 1), "validating", "step", progress)
