@@ -121,3 +121,25 @@ def test_vt_group_looks_like_the_authors_trial(markov_dir, example_trial):
     ours_f = np.median([[_dominant_frequency(res.x[t, i]) for i in range(4)] for t in range(6)])
     their_f = np.median([_dominant_frequency(r) for r in theirs])
     assert ours_f == pytest.approx(their_f, abs=0.1)
+
+
+def test_the_compiled_trial_loop_is_the_step_loop_bit_for_bit():
+    # engine.play_vts (simulate, the shadow environment) against engine.step per sample.
+    import numpy as np
+
+    from cyberplayer import engine, graphs, presets
+    from cyberplayer.simulation import stack_params
+
+    rng = np.random.default_rng(5)
+    members = presets.group("all")
+    W = graphs.neighbour_mean_matrix(np.stack([graphs.original_random(7, rng) for _ in range(3)]))
+    S = 300
+    v_sigma = rng.normal(0, 0.5, (3, 7, S))
+    params = stack_params(members)
+    X, V = engine.play_vts(W, v_sigma, params, S)
+    x, v = np.zeros_like(X), np.zeros_like(V)
+    for k in range(S - 1):
+        nxt = engine.step(x[:, :, k], v[:, :, k], W, v_sigma[:, :, k], params)
+        x[:, :, k + 1], v[:, :, k + 1] = nxt.x, nxt.v
+    assert np.array_equal(X, x) and np.array_equal(V, v)
+    assert np.abs(X).max() <= 0.5 and np.abs(X).max() > 0.01

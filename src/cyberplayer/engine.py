@@ -40,9 +40,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .constants import DT, X_MAX, X_MIN
-from .errors import CyberplayerError
+from .errors import CyberplayerError, SolverError
 from .hkb import rk4_clipped, rk4_kernel
-from .optimal_control import VTParams, optimal_control_step
+from .optimal_control import DEFAULT_SUBSTEPS, VTParams, _solve_many, optimal_control_step
 from .policy import build_observation
 
 FloatArray = NDArray[np.float64]
@@ -52,6 +52,23 @@ DEFAULT_REWARD_WEIGHTS: tuple[float, float, float] = (0.7, 0.3, 1e-4)
 
 
 # --------------------------------------------------------------------- neighbour means
+
+
+@numba.njit(cache=True)
+def _dense_means(W, x, v, mx, mv):
+    # Row means over a batch of dense neighbour matrices W (B, n, n), states (B, n); the
+    # products summed in player order (the one implementation of the dense means).
+    B, n = x.shape
+    for b in range(B):
+        for i in range(n):
+            sx = 0.0
+            sv = 0.0
+            for j in range(n):
+                w = W[b, i, j]
+                sx += w * x[b, j]
+                sv += w * v[b, j]
+            mx[b, i] = sx
+            mv[b, i] = sv
 
 
 def neighbour_means(W: FloatArray, x: FloatArray, v: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -68,7 +85,15 @@ def neighbour_means(W: FloatArray, x: FloatArray, v: FloatArray) -> tuple[FloatA
     """
     if not isinstance(W, np.ndarray):  # sparse: the states flattened in (trial, row) order
         return (W @ x.reshape(-1)).reshape(x.shape), (W @ v.reshape(-1)).reshape(v.shape)
-    return np.einsum("...ij,...j->...i", W, x), np.einsum("...ij,...j->...i", W, v)
+    x, v = np.asarray(x, dtype=np.float64), np.asarray(v, dtype=np.float64)
+    batch = np.broadcast_shapes(W.shape[:-2], x.shape[:-1], v.shape[:-1])
+    n = W.shape[-1]
+    Wb = np.broadcast_to(W, (*batch, n, n)).reshape(-1, n, n)
+    xb = np.broadcast_to(x, (*batch, n)).reshape(-1, n)
+    vb = np.broadcast_to(v, (*batch, n)).reshape(-1, n)
+    mx, mv = np.empty(xb.shape), np.empty(xb.shape)
+    _dense_means(Wb, xb, vb, mx, mv)
+    return mx.reshape(*batch, n), mv.reshape(*batch, n)
 
 
 def neighbour_mean_series(w: FloatArray, x: FloatArray) -> FloatArray:
@@ -262,6 +287,102 @@ def step(
             raise CyberplayerError("cyber-player rows need their accelerations (cp_accel)")
         _move_cps(x, v, x_next, v_next, cp_rows, cp_accel, cp_params or params, dt)
     return GroupStep(x_next, v_next, mean_x, mean_v, failed)
+
+
+@numba.njit(cache=True)
+def _play_kernel(W, X, V, v_sigma, prm, dt, nsub, k0, k1):
+    # Steps k0 -> k1 of B groups of VTs (X, V: (B, n, S), filled in place): the step of
+    # :func:`step` for groups of VTs alone, the same means, solver and clip. Returns the
+    # first step whose solve did not converge (-1 if none).
+    B, n, _ = X.shape
+    m = B * n
+    x = np.empty((B, n))
+    v = np.empty((B, n))
+    mx = np.empty((B, n))
+    mv = np.empty((B, n))
+    inputs = np.empty((5, m))
+    out = np.empty((6, m))
+    for k in range(k0, k1):
+        for b in range(B):
+            for i in range(n):
+                x[b, i] = X[b, i, k]
+                v[b, i] = V[b, i, k]
+        _dense_means(W, x, v, mx, mv)
+        for b in range(B):
+            for i in range(n):
+                a = b * n + i
+                inputs[0, a] = x[b, i]
+                inputs[1, a] = v[b, i]
+                inputs[2, a] = mx[b, i] + dt * mv[b, i]
+                inputs[3, a] = mv[b, i]
+                inputs[4, a] = v_sigma[b, i, k]
+        _solve_many(inputs[0], inputs[1], inputs[2], inputs[3], inputs[4], prm, dt, nsub, out)
+        for b in range(B):
+            for i in range(n):
+                a = b * n + i
+                if out[5, a] != 0:
+                    return k
+                X[b, i, k + 1] = min(max(out[0, a], X_MIN), X_MAX)
+                V[b, i, k + 1] = out[1, a]
+    return -1
+
+
+def play_vts(
+    W: FloatArray,
+    v_sigma: FloatArray,
+    params: VTParams,
+    n_samples: int,
+    *,
+    dt: float = DT,
+    progress: object = None,
+) -> tuple[FloatArray, FloatArray]:
+    """Whole trials of groups of virtual trainers alone, from rest, in one compiled loop.
+
+    Exactly what ``n_samples - 1`` calls of :func:`step` give (the same neighbour means,
+    solver and clip; tested bit for bit), without their per-step cost: the simulator and
+    the shadow-mode environment play every VT trial this way.
+
+    Parameters
+    ----------
+    W : ndarray, shape (B, n, n)
+        Dense row-normalised neighbour matrices.
+    v_sigma : ndarray, shape (B, n, n_samples)
+        Signature velocities.
+    params : VTParams
+        Stacked per-player parameters, fields of shape ``(n,)``.
+    progress : tqdm bar, optional
+        Advanced by one per step (the loop runs in chunks of 64 steps).
+
+    Returns
+    -------
+    x, v : ndarray, shape (B, n, n_samples)
+
+    Raises
+    ------
+    SolverError
+        If a VT's control problem has no solution (as :func:`step`).
+    """
+    W = np.ascontiguousarray(W, dtype=np.float64)
+    B, n = W.shape[0], W.shape[-1]
+    X = np.zeros((B, n, n_samples))
+    V = np.zeros((B, n, n_samples))
+    sig = np.ascontiguousarray(v_sigma, dtype=np.float64)
+    prm = np.empty((8, B * n))
+    for row, a in zip(prm, params.arrays(), strict=True):
+        row.reshape(B, n)[...] = a
+    for k0 in range(0, n_samples - 1, _PLAY_CHUNK):
+        k1 = min(n_samples - 1, k0 + _PLAY_CHUNK)
+        bad = _play_kernel(W, X, V, sig, prm, float(dt), DEFAULT_SUBSTEPS, k0, k1)
+        if bad >= 0:  # the step's own error message names the failing inputs
+            step(X[:, :, bad], V[:, :, bad], W, sig[:, :, bad], params, dt=dt)
+            raise SolverError(f"optimal-control BVP not solved at step {bad}")  # pragma: no cover
+        if progress is not None:
+            progress.update(k1 - k0)  # type: ignore[attr-defined]
+    return X, V
+
+
+#: Steps per call of the compiled trial loop (between progress updates).
+_PLAY_CHUNK = 64
 
 
 def _move_cps(

@@ -174,12 +174,18 @@ def simulate(
             sigma_x[k, i], sigma_v[k, i] = px[:steps], pv[:steps]
 
     params = stack_params(members)
-    x = np.zeros((n_trials, n, steps))
-    v = np.zeros((n_trials, n, steps))
-    for s in tqdm(range(steps - 1), disable=not progress if progress is not None else None,
-                  desc="simulating", unit="step", leave=False):  # fmt: skip
-        nxt = engine.step(x[:, :, s], v[:, :, s], W, sigma_v[:, :, s], params, dt=dt)
-        x[:, :, s + 1], v[:, :, s + 1] = nxt.x, nxt.v
+    bar = tqdm(total=steps - 1, disable=not progress if progress is not None else None,
+               desc="simulating", unit="step", leave=False)  # fmt: skip
+    with bar:
+        if sparse:
+            x = np.zeros((n_trials, n, steps))
+            v = np.zeros((n_trials, n, steps))
+            for s in range(steps - 1):
+                nxt = engine.step(x[:, :, s], v[:, :, s], W, sigma_v[:, :, s], params, dt=dt)
+                x[:, :, s + 1], v[:, :, s + 1] = nxt.x, nxt.v
+                bar.update(1)
+        else:  # the same steps in one compiled loop
+            x, v = engine.play_vts(W, sigma_v, params, steps, dt=dt, progress=bar)
     config: dict[str, object] = {
         "agents": [m.describe() for m in members],
         "duration_s": duration_s,

@@ -10,9 +10,10 @@ Why by hand: the network has ~11k parameters; an update is some 70 operations on
 arrays, and PyTorch's fixed cost per operation (autograd, dispatch, optimiser loops)
 is several times NumPy's. By default (``kernel="fused"``) :meth:`FastQLearner.update`
 runs the same arithmetic as one compiled call (:mod:`cyberplayer.agents.fused_learner`,
-about 2x faster); these NumPy operations remain the reference it is tested against. ``benchmarks/bench_dqn.py`` measures both; tests check that
-this kernel's gradients and updates equal ``torch.autograd`` + ``torch.optim`` on the
-same :class:`~cyberplayer.agents.qnet.QNetwork`.
+about 2x faster); these NumPy operations remain the reference it is tested against.
+``benchmarks/bench_dqn.py`` measures all of them; tests check that both kernels'
+gradients and updates equal ``torch.autograd`` + ``torch.optim`` on the same
+:class:`~cyberplayer.agents.qnet.QNetwork`.
 
 Losses (``loss``):
 

@@ -576,11 +576,8 @@ class VectorMirrorGame:
                 assert cp_draws
                 v_sigma = np.concatenate([self._v_sigma, np.stack(cp_draws)[:, None, :]], axis=1)
                 params = s.params.append(tgt)
-            X = np.zeros((S, B, m))
-            V = np.zeros((S, B, m))
-            for k in range(S - 1):
-                nxt = engine.step(X[k], V[k], W, v_sigma[:, :, k], params)
-                X[k + 1], V[k + 1] = nxt.x, nxt.v
+            XT, VT = engine.play_vts(W, v_sigma, params, S)  # (B, m, S)
+            X, V = XT.transpose(2, 0, 1), VT.transpose(2, 0, 1)  # (S, B, m) views
             ref = n if s.cp_signature == "detached" else tgt
             # Reward reference, optionally ``target_lead`` samples ahead (anticipation).
             ahead = np.minimum(np.arange(S) + self._target_lead, S - 1)
