@@ -98,7 +98,7 @@ def test_imitation_trials_update_by_regression_then_q_learning() -> None:
                  trial_s=6.0, learning_starts=64)  # fmt: skip
     tr = DQNTrainer(cfg, seed=2)
     calls = {"regression": 0, "td": 0}
-    reg, td = tr.learner.regression_update, tr.learner.update
+    reg, td = tr.learner.regression_update, tr.learner.update_from
 
     def counting(name, fn):  # type: ignore[no-untyped-def]
         def inner(*a):  # type: ignore[no-untyped-def]
@@ -108,7 +108,7 @@ def test_imitation_trials_update_by_regression_then_q_learning() -> None:
         return inner
 
     tr.learner.regression_update = counting("regression", reg)  # type: ignore[method-assign]
-    tr.learner.update = counting("td", td)  # type: ignore[method-assign]
+    tr.learner.update_from = counting("td", td)  # type: ignore[method-assign]
     tr.run_trial()
     assert calls == {"regression": tr.total_steps - 64 + 1, "td": 0}
     tr.run_trial()

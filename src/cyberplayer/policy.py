@@ -39,6 +39,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol, cast, runtime_checkable
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -142,19 +143,26 @@ def build_observation(
             f"{np.shape(x)}, {np.shape(v)}, {np.shape(y)}, {np.shape(vy)}"
         )
     batch, n_slots = ya.shape
-    xc = xa[:, None]
-    vc = va[:, None]
-    if mask is not None:
-        real = np.asarray(mask, dtype=bool).reshape(ya.shape)
-        ya = np.where(real, ya, xc)
-        vya = np.where(real, vya, vc)
+    real = np.ones(ya.shape, bool) if mask is None else np.asarray(mask, bool).reshape(ya.shape)
     obs = np.empty((batch, 4 * n_slots), dtype=np.float64)
-    half = 2 * n_slots
-    obs[:, 0:half:2] = ya
-    obs[:, 1:half:2] = vya
-    np.subtract(xc, ya, out=obs[:, half::2])
-    np.subtract(vc, vya, out=obs[:, half + 1 :: 2])
+    _assemble(xa, va, ya, vya, real, obs)
     return obs[0] if single else obs
+
+
+@numba.njit(cache=True)
+def _assemble(x, v, y, vy, real, obs):
+    # The layout of build_observation, row by row (one compiled loop: the observation is
+    # built at every step of training and play, where NumPy's per-call cost dominated).
+    batch, n_slots = y.shape
+    half = 2 * n_slots
+    for b in range(batch):
+        for k in range(n_slots):
+            yk = y[b, k] if real[b, k] else x[b]
+            vk = vy[b, k] if real[b, k] else v[b]
+            obs[b, 2 * k] = yk
+            obs[b, 2 * k + 1] = vk
+            obs[b, half + 2 * k] = x[b] - yk
+            obs[b, half + 2 * k + 1] = v[b] - vk
 
 
 def check_observation(

@@ -361,7 +361,7 @@ class DQNTrainer:
             if rng.random() < eps:
                 a = int(rng.integers(len(ACTIONS)))
             else:
-                a = int(np.argmax(learner.q_values(obs)[0]))
+                a = learner.greedy_action(obs[0])
             act_idx[0] = a
             next_obs, reward = game.step_unchecked(act_idx)
             k += 1
@@ -414,11 +414,12 @@ class DQNTrainer:
 
     def _learn(self, imitating: bool, k: int) -> UpdateStats:
         """One update from a replay mini-batch (imitation or Q-learning); divergence raises."""
-        b = self.buffer.sample(self.config.batch_size, self.rng)
+        idx = self.buffer.indices(self.config.batch_size, self.rng)
         if imitating:
+            b = self.buffer.take(idx)
             st = self.learner.regression_update(b.obs, expert_scores(self.expert, b.obs))
         else:
-            st = self.learner.update(b.obs, b.action, b.reward, b.next_obs, b.bootstrap)
+            st = self.learner.update_from(self.buffer, idx)
         if not (math.isfinite(st.loss) and math.isfinite(st.max_abs_q)) or st.max_abs_q > 1e4:
             raise TrainingDiverged(f"training diverged at trial {self.trial} (step {k}): loss "
                                    f"{st.loss:.3g}, max |Q| {st.max_abs_q:.3g}")  # fmt: skip

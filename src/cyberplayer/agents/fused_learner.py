@@ -60,26 +60,29 @@ def _tanh(x):
 @numba.njit(cache=True, error_model="numpy")
 def _forward(flat, lay, z, acts, keep):
     """Output of the network for scaled inputs ``z`` (B, n_in); with ``keep`` the hidden
-    activations are written to ``acts`` (flat, layer after layer, each (B, width))."""
+    activations are written to ``acts`` (flat, layer after layer, each (B, width)).
+
+    Computed transposed, ``W h^T`` with both operands C-contiguous: Numba's ``np.dot`` with
+    a transposed operand was 1.7x slower on these shapes (measured)."""
     B = z.shape[0]
-    h = z
+    h = np.ascontiguousarray(z.T)
     pos = 0
     n_layers = lay.shape[0]
     for k in range(n_layers):
         w0, b0, n_in, n_out = lay[k, 0], lay[k, 1], lay[k, 2], lay[k, 3]
         W = flat[w0 : w0 + n_in * n_out].reshape(n_out, n_in)
-        out = np.dot(h, W.T)
+        out = np.dot(W, h)
         hidden = k < n_layers - 1
-        for i in range(B):
-            for j in range(n_out):
-                val = out[i, j] + flat[b0 + j]
-                out[i, j] = _tanh(val) if hidden else val
-        if hidden:
-            if keep:
-                acts[pos : pos + B * n_out] = out.reshape(-1)
-                pos += B * n_out
+        for j in range(n_out):
+            bj = flat[b0 + j]
+            for i in range(B):
+                val = out[j, i] + bj
+                out[j, i] = _tanh(val) if hidden else val
+        if hidden and keep:
+            acts[pos : pos + B * n_out] = np.ascontiguousarray(out.T).reshape(-1)
+            pos += B * n_out
         h = out
-    return h
+    return np.ascontiguousarray(h.T)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -197,3 +200,27 @@ def fused_update(
     _backprop(online, grad, lay, z, acts, g)
     _optimiser_step(online, grad, m, v, lr, momentum, b1, b2, eps, steps, opt_code)
     return loss, max_q
+
+
+@numba.njit(cache=True, error_model="numpy")
+def fused_update_from(
+    online, target, grad, m, v, lay, buf_obs, buf_action, buf_reward, buf_next, buf_boot, idx,
+    in_offset, in_gain, in_ymin, out_offset, out_gain, out_ymin,
+    gamma, lr, momentum, b1, b2, eps, steps, loss_code, opt_code, double_dqn, acts,
+):  # fmt: skip
+    """:func:`fused_update` on the replay rows ``idx`` (the mini-batch gathered here)."""
+    return fused_update(
+        online, target, grad, m, v, lay, buf_obs[idx], buf_action[idx], buf_reward[idx],
+        buf_next[idx], buf_boot[idx], in_offset, in_gain, in_ymin, out_offset, out_gain,
+        out_ymin, gamma, lr, momentum, b1, b2, eps, steps, loss_code, opt_code, double_dqn,
+        acts,
+    )  # fmt: skip
+
+
+@numba.njit(cache=True, error_model="numpy")
+def greedy_action(flat, lay, obs, in_offset, in_gain, in_ymin, out_offset, out_gain, out_ymin,
+                  acts):  # fmt: skip
+    """The action of largest Q-value for one observation (the first of ties)."""
+    z = ((obs.reshape(1, -1) - in_offset) * in_gain + in_ymin).astype(np.float32)
+    q = (_forward(flat, lay, z, acts, False)[0] - out_ymin) / out_gain + out_offset
+    return np.argmax(q)

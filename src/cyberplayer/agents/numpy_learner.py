@@ -43,7 +43,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from . import fused_learner as fused
 from .qnet import param_shapes
+from .replay import ReplayBuffer
 
 F32 = NDArray[np.float32]
 LOSSES = ("mse", "huber", "mse_all")
@@ -206,6 +208,8 @@ class FastQLearner:
             np.ones(n_out, np.float32) if out_gain is None else np.asarray(out_gain, np.float32)
         )
         self.out_ymin = np.float32(out_ymin)
+        self._acts: F32 | None = None  # the fused kernels' activation buffer
+        self._layout: NDArray[np.int64] | None = None
 
     # ------------------------------------------------------------------ inference
     def scale_inputs(self, obs: NDArray[np.floating]) -> F32:
@@ -327,29 +331,57 @@ class FastQLearner:
         self.apply_gradient()
         return stats
 
+    def _fused_args(self, batch: int) -> tuple[object, ...]:
+        """The arguments of the fused kernels after the data (the activation buffer grows
+        with the batch; the hyper-parameters are read at every call, so changing one takes
+        effect at once)."""
+        need = batch * sum(self.sizes[1:-1])
+        if self._acts is None or self._acts.size < need:
+            self._acts = np.empty(max(need, sum(self.sizes[1:-1])), np.float32)
+            self._layout = fused.layout(self.sizes)
+        return (self.in_offset, self.in_gain, self.in_ymin, self.out_offset, self.out_gain,
+                self.out_ymin, self.gamma, self.lr, self.momentum, *self.betas, self.eps,
+                self.steps, fused.LOSS_CODES[self.loss], fused.OPTIMIZER_CODES[self.optimizer],
+                self.double_dqn, self._acts)  # fmt: skip
+
     def _fused_update(
         self, obs: F32, action: NDArray[np.integer], reward: F32, next_obs: F32, bootstrap: F32
     ) -> UpdateStats:
-        from .fused_learner import LOSS_CODES, OPTIMIZER_CODES, fused_update, layout
-
-        if not hasattr(self, "_layout"):
-            self._layout = layout(self.sizes)
-            self._acts = np.empty(obs.shape[0] * sum(self.sizes[1:-1]), np.float32)
-        if self._acts.size < obs.shape[0] * sum(self.sizes[1:-1]):
-            self._acts = np.empty(obs.shape[0] * sum(self.sizes[1:-1]), np.float32)
         self.steps += 1
-        b1, b2 = self.betas
+        args = self._fused_args(obs.shape[0])
         v = self.m if self.v is None else self.v  # unused by SGD
-        loss, max_q = fused_update(
+        loss, max_q = fused.fused_update(
             self.online.flat, self.target.flat, self.grad.flat, self.m, v, self._layout,
             np.asarray(obs, np.float32), np.asarray(action, np.int64),
             np.asarray(reward, np.float32), np.asarray(next_obs, np.float32),
-            np.asarray(bootstrap, np.float32), self.in_offset, self.in_gain, self.in_ymin,
-            self.out_offset, self.out_gain, self.out_ymin, self.gamma, self.lr,
-            self.momentum, b1, b2, self.eps, self.steps, LOSS_CODES[self.loss],
-            OPTIMIZER_CODES[self.optimizer], self.double_dqn, self._acts,
+            np.asarray(bootstrap, np.float32), *args,
         )  # fmt: skip
         return UpdateStats(loss=float(loss), max_abs_q=float(max_q))
+
+    def update_from(self, buffer: ReplayBuffer, idx: NDArray[np.integer]) -> UpdateStats:
+        """:meth:`update` on the replay rows ``idx`` of ``buffer`` (with the fused kernel
+        the mini-batch is gathered inside the compiled call)."""
+        if self.kernel != "fused":
+            b = buffer.take(idx)
+            return self.update(b.obs, b.action, b.reward, b.next_obs, b.bootstrap)
+        self.steps += 1
+        args = self._fused_args(len(idx))
+        v = self.m if self.v is None else self.v
+        loss, max_q = fused.fused_update_from(
+            self.online.flat, self.target.flat, self.grad.flat, self.m, v, self._layout,
+            buffer.obs, buffer.action, buffer.reward, buffer.next_obs, buffer.bootstrap,
+            np.asarray(idx, np.int64), *args,
+        )  # fmt: skip
+        return UpdateStats(loss=float(loss), max_abs_q=float(max_q))
+
+    def greedy_action(self, obs: NDArray[np.floating]) -> int:
+        """The action of largest online Q-value for one observation (4N,) or (1, 4N)."""
+        if self.kernel != "fused":
+            return int(np.argmax(self.q_values(np.reshape(obs, (1, -1)))[0]))
+        args = self._fused_args(1)
+        return int(fused.greedy_action(self.online.flat, self._layout,  # type: ignore[call-arg]
+                                 np.asarray(obs, np.float32).reshape(-1), *args[:6],
+                                 self._acts))  # fmt: skip
 
     # ------------------------------------------------------------------ state
     def state(self) -> dict[str, NDArray[np.floating] | int]:

@@ -76,9 +76,16 @@ class ReplayBuffer:
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
         """``batch_size`` transitions drawn uniformly with replacement."""
+        return self.take(self.indices(batch_size, rng))
+
+    def indices(self, batch_size: int, rng: np.random.Generator) -> NDArray[np.int64]:
+        """The rows :meth:`sample` takes (the same draws from ``rng``)."""
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
-        idx = rng.integers(0, self.size, batch_size)
+        return rng.integers(0, self.size, batch_size)
+
+    def take(self, idx: NDArray[np.integer]) -> Batch:
+        """The transitions of rows ``idx``."""
         return Batch(self.obs[idx], self.action[idx], self.reward[idx], self.next_obs[idx],
                      self.bootstrap[idx])  # fmt: skip
 

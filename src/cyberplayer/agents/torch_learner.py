@@ -9,6 +9,7 @@ module, ``torch.optim``, autograd. Slower for this tiny network (see
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -121,6 +122,15 @@ class TorchQLearner:
         with torch.no_grad():
             max_q = float(self._unscale(o).abs().max())
         return UpdateStats(loss=float(value.detach()), max_abs_q=max_q)
+
+    def update_from(self, buffer: Any, idx: NDArray[np.integer]) -> UpdateStats:
+        """:meth:`update` on the replay rows ``idx`` of ``buffer``."""
+        b = buffer.take(idx)
+        return self.update(b.obs, b.action, b.reward, b.next_obs, b.bootstrap)
+
+    def greedy_action(self, obs: NDArray[np.floating]) -> int:
+        """The action of largest online Q-value for one observation."""
+        return int(np.argmax(self.q_values(np.reshape(obs, (1, -1)))[0]))
 
     def flat_params(self) -> list[NDArray[np.float32]]:
         """Online parameters in the flat layout."""
