@@ -86,14 +86,10 @@ def _forward(flat, lay, z, acts, keep):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _td_targets(online, target, lay, z_next, reward, bootstrap, out_offset, out_gain,
-                out_ymin, gamma, double_dqn, acts):  # fmt: skip
-    """``r + gamma * bootstrap * max_a Q_target(x', a)`` (double DQN: argmax online)."""
-    B = z_next.shape[0]
-    q_next = (_forward(target, lay, z_next, acts, False) - out_ymin) / out_gain + out_offset
-    q_sel = q_next
-    if double_dqn:
-        q_sel = (_forward(online, lay, z_next, acts, False) - out_ymin) / out_gain + out_offset
+def _td_targets(q_next, q_sel, reward, bootstrap, gamma, double_dqn):
+    """``r + gamma * bootstrap * max_a Q_target(x', a)``; double DQN evaluates the target
+    network at the online network's argmax ``q_sel``."""
+    B = q_next.shape[0]
     y = np.empty(B, np.float32)
     for i in range(B):
         best = q_next[i, 0]
@@ -107,17 +103,18 @@ def _td_targets(online, target, lay, z_next, reward, bootstrap, out_offset, out_
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _backprop(online, grad, lay, z, acts, g):
+def _backprop(online, grad, lay, z, acts, g, stored):
     """Fill ``grad`` from the loss gradient ``g`` at the outputs: W_k's gradient is
-    ``g^T h_(k-1)``, b_k's the sum of ``g`` over the batch."""
+    ``g^T h_(k-1)``, b_k's the sum of ``g`` over the batch. ``acts`` holds ``stored`` rows
+    per layer, of which the batch is the first."""
     f32 = np.float32
     B = z.shape[0]
     n_layers = lay.shape[0]
-    ends = np.zeros(n_layers, np.int64)  # end of each hidden layer's block in acts
+    ends = np.zeros(n_layers, np.int64)  # where each hidden layer's batch rows end in acts
     pos = 0
     for k in range(n_layers - 1):
-        pos += B * lay[k, 3]
-        ends[k] = pos
+        ends[k] = pos + B * lay[k, 3]
+        pos += stored * lay[k, 3]
     for k in range(n_layers - 1, -1, -1):
         w0, b0, n_in, width = lay[k, 0], lay[k, 1], lay[k, 2], lay[k, 3]
         if k == 0:
@@ -173,10 +170,14 @@ def fused_update(
     f32 = np.float32
     z_next = ((next_obs - in_offset) * in_gain + in_ymin).astype(np.float32)
     z = ((obs - in_offset) * in_gain + in_ymin).astype(np.float32)
-    y = _td_targets(online, target, lay, z_next, reward, bootstrap, out_offset, out_gain,
-                    out_ymin, gamma, double_dqn, acts)  # fmt: skip
-    # Online forward pass, keeping the activations; the error on the output scale.
-    o = _forward(online, lay, z, acts, True)
+    q_next = (_forward(target, lay, z_next, acts, False) - out_ymin) / out_gain + out_offset
+    # Online forward pass, keeping the activations (double DQN: the next states in the
+    # same products, their rows after the batch's); the error on the output scale.
+    stored = 2 * B if double_dqn else B
+    o_all = _forward(online, lay, np.concatenate((z, z_next)) if double_dqn else z, acts, True)
+    o = np.ascontiguousarray(o_all[:B])
+    q_sel = (o_all[B:] - out_ymin) / out_gain + out_offset if double_dqn else q_next
+    y = _td_targets(q_next, q_sel, reward, bootstrap, gamma, double_dqn)
     g = np.zeros_like(o)
     loss = 0.0
     max_q = 0.0
@@ -197,7 +198,7 @@ def fused_update(
         for j in range(n_out):
             max_q = max(max_q, abs((o[i, j] - out_ymin) / out_gain[j] + out_offset[j]))
     loss = loss / n_all if loss_code == 2 else loss / B
-    _backprop(online, grad, lay, z, acts, g)
+    _backprop(online, grad, lay, z, acts, g, stored)
     _optimiser_step(online, grad, m, v, lr, momentum, b1, b2, eps, steps, opt_code)
     return loss, max_q
 

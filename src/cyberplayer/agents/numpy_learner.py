@@ -335,7 +335,7 @@ class FastQLearner:
         """The arguments of the fused kernels after the data (the activation buffer grows
         with the batch; the hyper-parameters are read at every call, so changing one takes
         effect at once)."""
-        need = batch * sum(self.sizes[1:-1])
+        need = (2 if self.double_dqn else 1) * batch * sum(self.sizes[1:-1])
         if self._acts is None or self._acts.size < need:
             self._acts = np.empty(max(need, sum(self.sizes[1:-1])), np.float32)
             self._layout = fused.layout(self.sizes)
