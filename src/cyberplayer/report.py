@@ -411,7 +411,7 @@ def _reproduce_verdict(res: ValidationResult, shipped: ValidationResult, quick: 
                    f"validation ({which}).")  # fmt: skip
     if quick and not all(mine.values()):
         verdict += (" That is expected of a quick run: a CP needs the full training to move "
-                    "like VT4 (drop `--quick`, about 3-5 minutes).")  # fmt: skip
+                    "like VT4 (drop `--quick`, about 1.5 minutes).")  # fmt: skip
     verdict += (
         f" The shipped CP passes {sum(theirs.values())} of {n_all} on the same trials. One "
         "validation is a single draw: even VT4's own control law, playing as a CP, fails the "
