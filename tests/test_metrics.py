@@ -418,3 +418,33 @@ def test_scalar_and_non_numeric_rejected() -> None:
         m.rms_error(1.0, 1.0)
     with pytest.raises(ValueError, match="numeric"):
         m.phase(["a", "b", "c"])
+
+
+def _wandering(rng, n_players, n=2010):
+    # Independent players: own start phase, own mean frequency (0.2-0.5 Hz), wandering.
+    f = rng.uniform(0.2, 0.5, (n_players, 1)) + 0.2 * rng.standard_normal((n_players, n))
+    return rng.uniform(0, 2 * np.pi, (n_players, 1)) + np.cumsum(2 * np.pi * 0.03 * f, axis=-1)
+
+
+def test_group_sync_surrogates_give_the_chance_level_of_independent_players():
+    from cyberplayer.metrics import group_synchronization, group_synchronization_surrogates
+
+    rng = np.random.default_rng(3)
+    excess = []
+    for _ in range(20):
+        th = _wandering(rng, 4)
+        mean, sd = group_synchronization_surrogates(th, rng, n_surrogates=10)
+        excess.append(group_synchronization(th)[1] - mean)
+    # Independent players are at chance: the excess over the surrogates is near zero.
+    assert abs(np.mean(excess)) < 0.03
+    # The chance level falls with the group size (the bias the surrogates remove).
+    small, _ = group_synchronization_surrogates(_wandering(rng, 4), rng)
+    large, _ = group_synchronization_surrogates(_wandering(rng, 16), rng)
+    assert large < small - 0.1
+    # Batched over trials, reproducible from the generator.
+    th = np.stack([_wandering(rng, 5) for _ in range(3)])
+    a = group_synchronization_surrogates(th, np.random.default_rng(1))
+    b = group_synchronization_surrogates(th, np.random.default_rng(1))
+    assert a[0].shape == (3,) and np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    with pytest.raises(CyberplayerError, match="n_surrogates"):
+        group_synchronization_surrogates(th, rng, n_surrogates=0)

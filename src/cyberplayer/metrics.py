@@ -830,6 +830,63 @@ def group_synchronization(phases: ArrayLike) -> tuple[FloatArray, FloatOrArray]:
     return rho_t, _out(rho_t.mean(axis=-1))
 
 
+def group_synchronization_surrogates(
+    phases: ArrayLike, rng: np.random.Generator, n_surrogates: int = 20
+) -> tuple[FloatOrArray, FloatOrArray]:
+    """Chance level of :func:`group_synchronization` for the same group size and length.
+
+    The index is biased upwards for small groups and short records (independent players
+    give about ``sqrt(pi / (4 P))``), so values of groups of different sizes are compared
+    through their excess over surrogates: each player's phase series is circularly
+    shifted by its own random lag (uniform over the middle half of the record), which
+    keeps every player's own motion and destroys their timing relative to each other.
+
+    Parameters
+    ----------
+    phases : array_like, shape (..., n_players, n_samples)
+    rng : numpy.random.Generator
+        Source of the lags.
+    n_surrogates : int
+        Surrogate groups per trial.
+
+    Returns
+    -------
+    mean, sd : float or ndarray, shape (...)
+        Mean and standard deviation of the surrogates' index, per trial.
+
+    A strictly periodic motion stays locked to itself under any shift, so the surrogates
+    are meaningful for motion whose frequency wanders, as people's and the VTs' does.
+
+    Examples
+    --------
+    Four players sharing one wandering rhythm, against the chance level of their size:
+
+    >>> rng = np.random.default_rng(0)
+    >>> rhythm = np.cumsum(2 * np.pi * DT * rng.uniform(0.1, 0.6, 2010))
+    >>> players = rhythm + 0.1 * rng.standard_normal((4, 2010))
+    >>> chance, spread = group_synchronization_surrogates(players, rng)
+    >>> bool(group_synchronization(players)[1] > 0.99 > chance + 4 * spread)
+    True
+    """
+    th = _signal(phases, "phases", 1)
+    if th.ndim < 2 or th.shape[-2] < 2:
+        raise CyberplayerError(
+            f"phases must have shape (..., n_players >= 2, n_samples), got shape {th.shape}"
+        )
+    if n_surrogates < 1:
+        raise CyberplayerError(f"n_surrogates must be at least 1, got {n_surrogates}")
+    n_players, n = th.shape[-2], th.shape[-1]
+    idx = np.arange(n)
+    values = []
+    for _ in range(n_surrogates):
+        lags = rng.integers(n // 4, max(n // 4 + 1, 3 * n // 4), size=(*th.shape[:-1], 1))
+        shifted = np.take_along_axis(th, (idx + lags) % n, axis=-1)
+        values.append(group_synchronization(shifted)[1])
+    stack = np.stack([np.asarray(v) for v in values])
+    return _out(stack.mean(axis=0)), _out(stack.std(axis=0, ddof=1) if n_surrogates > 1
+                                          else np.zeros(stack.shape[1:]))  # fmt: skip
+
+
 def group_synchronization_from_positions(
     positions: ArrayLike, max_harmonics: int = MAX_HARMONICS
 ) -> tuple[FloatArray, FloatOrArray]:
