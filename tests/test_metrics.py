@@ -433,7 +433,7 @@ def test_group_sync_surrogates_give_the_chance_level_of_independent_players():
     excess = []
     for _ in range(20):
         th = _wandering(rng, 4)
-        mean, sd = group_synchronization_surrogates(th, rng, n_surrogates=10)
+        mean, _ = group_synchronization_surrogates(th, rng, n_surrogates=10)
         excess.append(group_synchronization(th)[1] - mean)
     # Independent players are at chance: the excess over the surrogates is near zero.
     assert abs(np.mean(excess)) < 0.03

@@ -875,7 +875,7 @@ def group_synchronization_surrogates(
         )
     if n_surrogates < 1:
         raise CyberplayerError(f"n_surrogates must be at least 1, got {n_surrogates}")
-    n_players, n = th.shape[-2], th.shape[-1]
+    n = th.shape[-1]
     idx = np.arange(n)
     values = []
     for _ in range(n_surrogates):
