@@ -143,3 +143,18 @@ def test_the_compiled_trial_loop_is_the_step_loop_bit_for_bit():
         x[:, :, k + 1], v[:, :, k + 1] = nxt.x, nxt.v
     assert np.array_equal(X, x) and np.array_equal(V, v)
     assert np.abs(X).max() <= 0.5 and np.abs(X).max() > 0.01
+
+
+def test_the_compiled_trial_loop_reports_an_unsolvable_step_as_the_step_does():
+    import numpy as np
+    import pytest
+
+    from cyberplayer import engine, graphs, presets
+    from cyberplayer.errors import SolverError
+    from cyberplayer.simulation import stack_params
+
+    W = graphs.neighbour_mean_matrix(graphs.complete(4)[None])
+    v_sigma = np.zeros((1, 4, 50))
+    v_sigma[0, 2, 30] = 1e120  # far outside any physical range: the solve overflows
+    with pytest.raises(SolverError, match="not solved"):
+        engine.play_vts(W, v_sigma, stack_params(presets.group("validation")), 50)
