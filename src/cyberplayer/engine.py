@@ -42,7 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 from .constants import DT, X_MAX, X_MIN
 from .errors import CyberplayerError, SolverError
 from .hkb import rk4_clipped, rk4_kernel
-from .optimal_control import DEFAULT_SUBSTEPS, VTParams, _solve_many, optimal_control_step
+from .optimal_control import _OK, DEFAULT_SUBSTEPS, VTParams, _solve_many, optimal_control_step
 from .policy import build_observation
 
 FloatArray = NDArray[np.float64]
@@ -320,7 +320,7 @@ def _play_kernel(W, X, V, v_sigma, prm, dt, nsub, k0, k1):
         for b in range(B):
             for i in range(n):
                 a = b * n + i
-                if out[5, a] != 0:
+                if out[5, a] != _OK:
                     return k
                 X[b, i, k + 1] = min(max(out[0, a], X_MIN), X_MAX)
                 V[b, i, k + 1] = out[1, a]

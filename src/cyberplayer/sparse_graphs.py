@@ -51,7 +51,6 @@ def _pairs(n: int, k: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.
     i = np.floor((b - np.sqrt(b * b - 8.0 * k)) / 2).astype(np.int64)
     start = i * (2 * n - i - 1) // 2
     i = np.where(start > k, i - 1, i)
-    start = i * (2 * n - i - 1) // 2
     nxt = (i + 1) * (2 * n - i - 2) // 2
     i = np.where(k >= nxt, i + 1, i)
     start = i * (2 * n - i - 1) // 2

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -347,16 +348,10 @@ class FastQLearner:
     def _fused_update(
         self, obs: F32, action: NDArray[np.integer], reward: F32, next_obs: F32, bootstrap: F32
     ) -> UpdateStats:
-        self.steps += 1
-        args = self._fused_args(obs.shape[0])
-        v = self.m if self.v is None else self.v  # unused by SGD
-        loss, max_q = fused.fused_update(
-            self.online.flat, self.target.flat, self.grad.flat, self.m, v, self._layout,
-            np.asarray(obs, np.float32), np.asarray(action, np.int64),
-            np.asarray(reward, np.float32), np.asarray(next_obs, np.float32),
-            np.asarray(bootstrap, np.float32), *args,
-        )  # fmt: skip
-        return UpdateStats(loss=float(loss), max_abs_q=float(max_q))
+        data = (np.asarray(obs, np.float32), np.asarray(action, np.int64),
+                np.asarray(reward, np.float32), np.asarray(next_obs, np.float32),
+                np.asarray(bootstrap, np.float32))  # fmt: skip
+        return self._run_fused(fused.fused_update, len(data[0]), data)
 
     def update_from(self, buffer: ReplayBuffer, idx: NDArray[np.integer]) -> UpdateStats:
         """:meth:`update` on the replay rows ``idx`` of ``buffer`` (with the fused kernel
@@ -364,14 +359,17 @@ class FastQLearner:
         if self.kernel != "fused":
             b = buffer.take(idx)
             return self.update(b.obs, b.action, b.reward, b.next_obs, b.bootstrap)
+        data = (buffer.obs, buffer.action, buffer.reward, buffer.next_obs, buffer.bootstrap,
+                np.asarray(idx, np.int64))  # fmt: skip
+        return self._run_fused(fused.fused_update_from, len(idx), data)
+
+    def _run_fused(self, kernel: Any, batch: int, data: tuple[Any, ...]) -> UpdateStats:
+        """One optimiser step by a fused kernel on ``data`` (its batch arrays)."""
         self.steps += 1
-        args = self._fused_args(len(idx))
-        v = self.m if self.v is None else self.v
-        loss, max_q = fused.fused_update_from(
-            self.online.flat, self.target.flat, self.grad.flat, self.m, v, self._layout,
-            buffer.obs, buffer.action, buffer.reward, buffer.next_obs, buffer.bootstrap,
-            np.asarray(idx, np.int64), *args,
-        )  # fmt: skip
+        args = self._fused_args(batch)
+        v = self.m if self.v is None else self.v  # unused by SGD
+        loss, max_q = kernel(self.online.flat, self.target.flat, self.grad.flat, self.m, v,
+                             self._layout, *data, *args)  # fmt: skip
         return UpdateStats(loss=float(loss), max_abs_q=float(max_q))
 
     def greedy_action(self, obs: NDArray[np.floating]) -> int:
