@@ -1,0 +1,173 @@
+"""Shadow-mode experiments with an anticipating version of VT4's law (docs/experiments.md).
+
+Each setting is a JSON object of knobs of :class:`AnticipatingLaw`; every setting is
+assessed on the same seed blocks (no training: the law plays the CP's part, rounded to the
+nine actions) and printed as one line: the share of blocks passing the paper's gate, the
+pooled CP - VT4 differences in VT4 sd (phase error, RMS, lag, K, group sync) and the
+checks that failed::
+
+    python examples/shadow_law_search.py --seed 7000000 --blocks 6 '{}' '{"cx": 0.94}'
+    python examples/shadow_law_search.py --seed 5000000 --blocks 10 --mode closed_loop \
+        '{"Lr": 0, "Ls": 0, "cs": 1.0, "eps": 0.1}'
+    python examples/shadow_law_search.py --count 2 '{"by": {"2": {"Lr": 4.2}}}'
+
+Knobs (defaults: the ``shadow`` training preset's law):
+
+- ``Ls`` signature seen this many samples ahead; ``Lr`` the neighbours' mean extrapolated
+  this many samples beyond the VT's one-step reference; ``cs``, ``cp`` scale theta_s and
+  theta_p; ``cx`` shrinks the neighbours' mean position before the extrapolation;
+- ``eps`` share of random actions (as a trained CP at validation);
+- ``tau`` (s) low-pass filter of the neighbours' mean state before the extrapolation;
+- ``jit`` (samples), ``jtau`` (s): an Ornstein-Uhlenbeck jitter of the extrapolation;
+- ``vnoise``, ``vtau`` (s): an Ornstein-Uhlenbeck noise added to the signature input;
+- ``g``, ``A0``, ``w``: theta_s scaled by ``1 + g (A0 - A) / A0``, ``A`` the amplitude of the
+  neighbours' mean (``sqrt(r_p^2 + (r_v / w)^2)``);
+- ``mean_acc``: 1 to play the step's mean acceleration ``(v(t + dt) - v(t)) / dt`` instead
+  of the initial one;
+- ``by``: ``{"1": {...}, "2": {...}, "3": {...}}`` per neighbour count overrides of ``Lr``,
+  ``cs``, ``cx``, ``cp`` (the CP sees its count in its ghost slots).
+
+``--count C`` pools only the trials in which VT4 has ``C`` neighbours (trials are
+independent, so the law for one count can be chosen on its own).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from cyberplayer import presets
+from cyberplayer.agents.vt_player import VirtualTrainerPlayer
+from cyberplayer.assessment import _KEEP, AssessConfig, Block, _pool
+from cyberplayer.constants import DT, n_steps
+from cyberplayer.optimal_control import VTParams, optimal_control_solve
+from cyberplayer.policy import ACTIONS
+from cyberplayer.validation import PAPER_METRICS, acceptance, validate_modes
+
+DEFAULTS: dict[str, Any] = {
+    "Ls": 4, "Lr": 4.5, "cs": 0.925, "cx": 1.0, "cp": 1.0, "eps": 0.0, "tau": 0.0,
+    "jit": 0.0, "jtau": 1.0, "vnoise": 0.0, "vtau": 0.5, "g": 0.0, "A0": 0.15, "w": 1.4,
+    "seed": 0, "mean_acc": 0,
+}  # fmt: skip
+PER_COUNT = ("Lr", "cs", "cx", "cp")
+
+
+class AnticipatingLaw(VirtualTrainerPlayer):
+    """VT4's law with the knobs of the module docstring; state is reset every trial."""
+
+    def __init__(self, params: VTParams, knobs: dict[str, Any], steps_per_trial: int):
+        unknown = set(knobs) - set(DEFAULTS) - {"by"}
+        if unknown:
+            raise SystemExit(f"unknown knobs: {', '.join(sorted(unknown))}")
+        self.k = {**DEFAULTS, **knobs}
+        super().__init__(params, 3, "law", lead=int(self.k["Ls"]), extrapolation=self.k["Lr"])
+        by = self.k.get("by", {})
+        self.table = {
+            name: np.array([by.get(str(c), {}).get(name, self.k[name]) for c in range(4)])
+            for name in PER_COUNT
+        }
+        self.steps, self.calls = steps_per_trial, 0
+        self.rng = np.random.default_rng(self.k["seed"])
+        self.state: dict[str, Any] = {}
+
+    def accelerations(self, obs: Any) -> Any:
+        k, n = self.k, 3
+        if self.calls % self.steps == 0:
+            self.state = {}
+        self.calls += 1
+        o = np.atleast_2d(np.asarray(obs, dtype=np.float64))
+        y, vy = o[:, 0 : 2 * n : 2], o[:, 1 : 2 * n : 2]
+        ex, ev = o[:, 2 * n : 4 * n : 2], o[:, 2 * n + 1 : 4 * n : 2]
+        x, v = y[:, 0] + ex[:, 0], vy[:, 0] + ev[:, 0]
+        real = (ex != 0.0) | (ev != 0.0)
+        m = real.sum(axis=1)
+        r_p = np.where(m > 0, (y * real).sum(axis=1) / np.maximum(m, 1), x)
+        r_v = np.where(m > 0, (vy * real).sum(axis=1) / np.maximum(m, 1), v)
+        B = len(x)
+        s = self.state
+        if not s:
+            s.update(fp=r_p.copy(), fv=r_v.copy(), j=np.zeros(B), n=np.zeros(B))
+        amplitude = np.sqrt(r_p**2 + (r_v / k["w"]) ** 2)
+        if k["tau"] > 0:
+            a = DT / (k["tau"] + DT)
+            s["fp"] += a * (r_p - s["fp"])
+            s["fv"] += a * (r_v - s["fv"])
+            r_p, r_v = s["fp"].copy(), s["fv"].copy()
+        lead = self.table["Lr"][m]
+        if k["jit"] > 0:
+            a = DT / k["jtau"]
+            s["j"] += -a * s["j"] + np.sqrt(2 * a) * k["jit"] * self.rng.standard_normal(B)
+            lead = lead + s["j"]
+        r_p = self.table["cx"][m] * r_p + (1 + lead) * DT * r_v
+        sig = o[:, 4 * n]
+        if k["vnoise"] > 0:
+            a = DT / k["vtau"]
+            s["n"] += -a * s["n"] + np.sqrt(2 * a) * k["vnoise"] * self.rng.standard_normal(B)
+            sig = sig + s["n"]
+        gain = self.table["cs"][m]
+        if k["g"] != 0:
+            gain = gain * np.clip(1 + k["g"] * (k["A0"] - amplitude) / k["A0"], 0.2, 3.0)
+        p = replace(self.params, theta_s=self.params.theta_s * gain,
+                    theta_p=self.params.theta_p * self.table["cp"][m])  # fmt: skip
+        _, v_next, info = optimal_control_solve(x, v, r_p, r_v, sig, p)
+        u = (v_next - v) / DT if k["mean_acc"] else -info.l2_0 / self.params.eta
+        u = ACTIONS[np.abs(u[:, None] - ACTIONS[None, :]).argmin(axis=1)]
+        if k["eps"] > 0:
+            rand = self.rng.random(B) < k["eps"]
+            u = np.where(rand, self.rng.choice(ACTIONS, B), u)
+        return u
+
+
+def run(knobs: dict[str, Any], seed: int, blocks: int, mode: str, count: int | None) -> str:
+    """One setting on ``blocks`` blocks of 60 trials of 60 s from ``seed``: one line."""
+    start = time.perf_counter()
+    target = presets.group("validation")[-1]
+    cfg = AssessConfig(blocks=blocks, seed=seed, modes=(mode,))
+    law = AnticipatingLaw(target.params, knobs, n_steps(cfg.duration_s) - 1)
+    kept = []
+    for j in range(blocks):
+        vcfg = cfg.block_config(j)
+        r = validate_modes(law, vcfg, (mode,))[mode]
+        sel = np.array([count is None or len(nb) == count for nb in r.neighbours])
+        kept.append(Block(
+            index=j, seed=vcfg.seed, checks=acceptance(r.summary),
+            p={name: r.summary[name]["p"] for name in PAPER_METRICS}, cp_mean={},
+            metrics={who: {name: r.metrics[who][name][sel] for name in _KEEP}
+                     for who in ("cp", "target")},
+        ))  # fmt: skip
+    ma = _pool(mode, kept, cfg.margin)
+    eq = ma.equivalence
+    diffs = " ".join(f"{eq[name].diff_sd:+.2f}" for name in PAPER_METRICS)
+    z = " ".join(
+        f"{eq[name].diff_sd / ((eq[name].ci90_sd[1] - eq[name].ci90_sd[0]) / 2 / 1.645):+.1f}"
+        for name in PAPER_METRICS
+    )
+    fails: dict[str, int] = {}
+    for b in kept:
+        for check, ok in b.checks.items():
+            fails[check] = fails.get(check, 0) + (not ok)
+    failed = ", ".join(f"{c} {v}" for c, v in fails.items() if v)
+    took = time.perf_counter() - start
+    return (f"{json.dumps(knobs)} {mode} gate {ma.gate_pass_fraction:.0%} | {diffs} | z {z} "
+            f"| n {eq['rms'].n} | failed: {failed or 'none'} | {took:.0f} s")  # fmt: skip
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("settings", nargs="+", help="JSON objects of knobs")
+    ap.add_argument("--seed", type=int, default=7_000_000, help="first validation seed")
+    ap.add_argument("--blocks", type=int, default=6)
+    ap.add_argument("--mode", default="shadow", choices=("shadow", "closed_loop"))
+    ap.add_argument("--count", type=int, default=None, help="pool trials with this count")
+    args = ap.parse_args()
+    for text in args.settings:
+        print(run(json.loads(text), args.seed, args.blocks, args.mode, args.count), flush=True)
+
+
+if __name__ == "__main__":
+    main()
