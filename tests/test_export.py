@@ -48,8 +48,10 @@ def test_qnetwork_scripts_with_the_saved_keys_and_the_same_outputs(mode: str) ->
         for layer in net.layers[:-1]:  # the stack written out: tanh hidden, linear output
             h = torch.tanh(layer(h))
         expected = net.layers[-1](h)
-        assert torch.equal(net(z), expected)
-        assert torch.equal(torch.jit.script(net)(z), expected)
+        # Equal up to float32 rounding: BLAS may choose a different kernel for buffers of
+        # another alignment, which changes the last bit (seen when other tests ran first).
+        for got in (net(z), torch.jit.script(net)(z)):
+            assert float((got - expected).abs().max()) <= 1e-6 * float(expected.abs().max())
 
 
 def test_the_module_of_a_hand_made_policy_gives_the_hand_worked_q_values() -> None:

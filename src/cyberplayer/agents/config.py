@@ -347,11 +347,14 @@ PRESETS: dict[str, DQNConfig] = {
     # with people), learnt by imitation of VT4's control law at the states it visits
     # (agents/imitation.py); no anticipation lead. docs/experiments.md, "Towards
     # equivalence", for why (Q-learning in closed loop gives a CP more coordinated than VT4).
+    # The signature weight x1.02 centres K and RMS on VT4's (chosen on development seeds:
+    # "Closed loop, session 7"); with x1 the CP was about 0.09 sd more correlated than VT4.
     "closed_loop": DQNConfig(
         preset="closed_loop",
         mode="closed_loop",
         signature_input=True,
         imitation_trials=300,
+        imitation_signature_gain=1.02,
         max_trials=300,
         min_trials=300,
     ),
