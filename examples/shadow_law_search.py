@@ -10,6 +10,7 @@ checks that failed::
     python examples/shadow_law_search.py --seed 5000000 --blocks 10 --mode closed_loop \
         '{"Lr": 0, "Ls": 0, "cs": 1.0, "eps": 0.1}'
     python examples/shadow_law_search.py --count 2 '{"by": {"2": {"Lr": 4.2}}}'
+    python examples/shadow_law_search.py --group all --slots 6 '{}'
 
 Knobs (defaults: the ``shadow`` training preset's law):
 
@@ -60,15 +61,17 @@ PER_COUNT = ("Lr", "cs", "cx", "cp")
 class AnticipatingLaw(VirtualTrainerPlayer):
     """VT4's law with the knobs of the module docstring; state is reset every trial."""
 
-    def __init__(self, params: VTParams, knobs: dict[str, Any], steps_per_trial: int):
+    def __init__(
+        self, params: VTParams, knobs: dict[str, Any], steps_per_trial: int, slots: int = 3
+    ):
         unknown = set(knobs) - set(DEFAULTS) - {"by"}
         if unknown:
             raise SystemExit(f"unknown knobs: {', '.join(sorted(unknown))}")
         self.k = {**DEFAULTS, **knobs}
-        super().__init__(params, 3, "law", lead=int(self.k["Ls"]), extrapolation=self.k["Lr"])
+        super().__init__(params, slots, "law", lead=int(self.k["Ls"]), extrapolation=self.k["Lr"])
         by = self.k.get("by", {})
         self.table = {
-            name: np.array([by.get(str(c), {}).get(name, self.k[name]) for c in range(4)])
+            name: np.array([by.get(str(c), {}).get(name, self.k[name]) for c in range(slots + 1)])
             for name in PER_COUNT
         }
         self.steps, self.calls = steps_per_trial, 0
@@ -76,7 +79,7 @@ class AnticipatingLaw(VirtualTrainerPlayer):
         self.state: dict[str, Any] = {}
 
     def accelerations(self, obs: Any) -> Any:
-        k, n = self.k, 3
+        k, n = self.k, self.max_neighbours
         if self.calls % self.steps == 0:
             self.state = {}
         self.calls += 1
@@ -123,12 +126,20 @@ class AnticipatingLaw(VirtualTrainerPlayer):
         return u
 
 
-def run(knobs: dict[str, Any], seed: int, blocks: int, mode: str, count: int | None) -> str:
+def run(
+    knobs: dict[str, Any],
+    seed: int,
+    blocks: int,
+    mode: str,
+    count: int | None,
+    group: str = "validation",
+    slots: int = 3,
+) -> str:
     """One setting on ``blocks`` blocks of 60 trials of 60 s from ``seed``: one line."""
     start = time.perf_counter()
-    target = presets.group("validation")[-1]
-    cfg = AssessConfig(blocks=blocks, seed=seed, modes=(mode,))
-    law = AnticipatingLaw(target.params, knobs, n_steps(cfg.duration_s) - 1)
+    target = presets.group(group)[-1]
+    cfg = AssessConfig(blocks=blocks, seed=seed, modes=(mode,), group=group)
+    law = AnticipatingLaw(target.params, knobs, n_steps(cfg.duration_s) - 1, slots)
     kept = []
     for j in range(blocks):
         vcfg = cfg.block_config(j)
@@ -164,9 +175,13 @@ def main() -> None:
     ap.add_argument("--blocks", type=int, default=6)
     ap.add_argument("--mode", default="shadow", choices=("shadow", "closed_loop"))
     ap.add_argument("--count", type=int, default=None, help="pool trials with this count")
+    ap.add_argument("--group", default="validation", help="group preset (target last)")
+    ap.add_argument("--slots", type=int, default=3, help="neighbour slots N of the law")
     args = ap.parse_args()
     for text in args.settings:
-        print(run(json.loads(text), args.seed, args.blocks, args.mode, args.count), flush=True)
+        line = run(json.loads(text), args.seed, args.blocks, args.mode, args.count,
+                   args.group, args.slots)  # fmt: skip
+        print(line, flush=True)
 
 
 if __name__ == "__main__":

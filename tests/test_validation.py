@@ -175,3 +175,33 @@ def test_validate_reports_the_equivalence_statistics_of_its_block(cli, tmp_path,
         assert lo <= e["diff_sd"] <= hi and e["n"] <= 6
         assert e["equivalent"] == (-0.2 < lo and hi < 0.2)
     assert "## Equivalence" in (out / "report.md").read_text()
+
+
+def _summary(cp: dict[str, float], target: dict[str, float]) -> dict:
+    """A summary with every p = 0.5 and the given CP / target means."""
+    out = {}
+    for name in ("phase_error", "rms", "time_lag", "max_xcov", "group_sync"):
+        out[name] = {"p": 0.5, "cp": {"mean": cp.get(name, 0.0)},
+                     "target": {"mean": target.get(name, 0.0)}}  # fmt: skip
+    return out
+
+
+def test_the_papers_bars_hold_unless_the_target_itself_misses_them():
+    from cyberplayer.validation import bars_waived
+
+    good = {"rms": 0.05, "max_xcov": 0.9, "group_sync": 0.8}
+    # A group of four: VT4 clears every bar, so a CP below one fails it.
+    s = _summary({**good, "max_xcov": 0.80}, good)
+    assert bars_waived(s) == []
+    assert not acceptance(s)["cp_K>=0.85"] and acceptance(s)["cp_rms<=0.075"]
+    # A larger group: the target's own K (0.79) and sync (0.65) are below the bars; those
+    # two are waived, the RMS bar still applies.
+    big = {"rms": 0.06, "max_xcov": 0.79, "group_sync": 0.65}
+    s = _summary({"rms": 0.08, "max_xcov": 0.70, "group_sync": 0.60}, big)
+    assert bars_waived(s) == ["cp_K>=0.85", "cp_group_sync>=0.75"]
+    checks = acceptance(s)
+    assert checks["cp_K>=0.85"] and checks["cp_group_sync>=0.75"]
+    assert not checks["cp_rms<=0.075"]
+    # Boundaries: a target exactly on a bar meets it, so the bar applies to the CP.
+    s = _summary({**good, "rms": 0.0751}, {**good, "rms": 0.075})
+    assert bars_waived(s) == [] and not acceptance(s)["cp_rms<=0.075"]

@@ -20,7 +20,14 @@ from .assessment import AssessResult
 from .files import atomic_write_text, provenance, write_json, write_table
 from .plots import plot_equivalence, plot_metric_boxplots, plot_trial, plot_velocity_distributions
 from .stats import GroupSummary
-from .validation import METRICS, PAPER_METRICS, PAPER_RESULTS, ValidationResult, acceptance
+from .validation import (
+    METRICS,
+    PAPER_METRICS,
+    PAPER_RESULTS,
+    ValidationResult,
+    acceptance,
+    bars_waived,
+)
 
 _CSV_METRICS = (*METRICS[:1], "phase_error_plain", *METRICS[1:])
 #: Types of ``metrics.csv``'s columns (its Parquet file).
@@ -145,6 +152,7 @@ def report_markdown(res: ValidationResult, title: str, policy_name: str) -> str:
             f"{_fmt(e.get('target_all', e['target']))} | {W} | {p} | {eff} |"
         )
     checks = acceptance(s)
+    waived = bars_waived(s)
     lines += [
         "",
         "Definitions: relative phase error = circular mean over the trial of the wrapped "
@@ -158,7 +166,11 @@ def report_markdown(res: ValidationResult, title: str, policy_name: str) -> str:
         "",
         "## Acceptance",
         "",
-        *[f"- {'PASS' if ok else 'FAIL'} {name}" for name, ok in checks.items()],
+        *[
+            f"- {'PASS' if ok else 'FAIL'} {name}"
+            + (" (waived: the target itself misses this bar)" if name in waived else "")
+            for name, ok in checks.items()
+        ],
         "",
         "## Equivalence (this block; `cyberplayer assess` pools many)",
         "",
