@@ -20,3 +20,32 @@ def test_validate_refuses_groups_that_do_not_fit_the_cp(cli, tmp_path, args, mat
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error:") and match in lines[0], r.stderr
     assert not out.exists()
+
+
+@pytest.mark.parametrize(("group", "match"), [
+    ("5,9,4", "unknown virtual trainer '9'"),
+    ("5*x,4", "the count after '*' must be a positive integer"),
+    ("nobody", "unknown group 'nobody'"),
+])  # fmt: skip
+def test_train_refuses_a_bad_members_list(cli, tmp_path, group, match) -> None:
+    out = tmp_path / "out"
+    r = cli("train", "--set", f"group={group}", "--max-trials", "1", "--out", out)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and match in lines[0], r.stderr
+    assert not out.exists()
+
+
+def test_a_cp_trains_in_a_group_given_as_a_members_list() -> None:
+    from cyberplayer.agents import DQNTrainer, preset
+
+    # Nine players, VT4 last, eight neighbour slots: the trainer's game is that group.
+    cfg = preset("closed_loop", group="1*2,5*3,6*3,4", max_neighbours=8, imitation_trials=1,
+                 max_trials=1, min_trials=0, trial_s=3.0)  # fmt: skip
+    tr = DQNTrainer(cfg, seed=3)
+    assert [m.name for m in tr.game.members] == ["VT1"] * 2 + ["VT5"] * 3 + ["VT6"] * 3 + ["VT4"]
+    assert tr.game.target == 8
+    log = tr.run_trial()
+    from cyberplayer.constants import n_steps
+
+    assert log.steps == n_steps(3.0) - 1 and 1 <= log.n_neighbours <= 8

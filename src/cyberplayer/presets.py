@@ -119,18 +119,30 @@ def group(
     role: str = "joint_improviser",
     matlab_dir: str | Path | None = None,
 ) -> list[VirtualTrainerSpec]:
-    """A named group of paper VTs (``"training"``, ``"validation"`` or ``"all"``).
+    """A named group of paper VTs (``"training"``, ``"validation"`` or ``"all"``), or a
+    members list as :func:`parse_members` reads it (``"1*2,2*2,3*2,5*3,6*3,7*3,4"``: a
+    group of 16, the target last).
 
     Examples
     --------
     >>> [vt.name for vt in group("validation")]
     ['VT5', 'VT6', 'VT7', 'VT4']
+    >>> [vt.name for vt in group("5,6*2,4")]
+    ['VT5', 'VT6', 'VT6', 'VT4']
     """
-    if name not in GROUPS:
+    return [paper_vt(k, role=role, matlab_dir=matlab_dir) for k in group_members(name)]
+
+
+def group_members(name: str) -> tuple[int, ...]:
+    """The VT numbers of :func:`group` ``name`` (a preset or a members list)."""
+    if name in GROUPS:
+        return GROUPS[name]
+    if "," not in name:
         raise CyberplayerError(
-            f"unknown group preset {name!r}; choose one of {', '.join(sorted(GROUPS))}"
+            f"unknown group preset {name!r}; choose one of {', '.join(sorted(GROUPS))} or "
+            "give a members list such as 5,6,7,4"
         )
-    return [paper_vt(k, role=role, matlab_dir=matlab_dir) for k in GROUPS[name]]
+    return parse_members(name)
 
 
 def parse_vt(text: str) -> int:

@@ -37,7 +37,7 @@ from .errors import CyberplayerError
 from .graphs import neighbour_mean_matrix
 from .limits import require_memory
 from .policy import Policy
-from .presets import GROUPS, VirtualTrainerSpec
+from .presets import VirtualTrainerSpec, group_members
 from .stats import equivalence_test, paired_wilcoxon, power_analysis
 
 FloatArray = NDArray[np.float64]
@@ -184,7 +184,7 @@ def _play(
     """Run all trials at once; returns CP x, v (B, S), VT x, v (B, n, S), neighbour mean.
 
     ``bar`` (a tqdm bar) advances by one per step."""
-    n_players = len(members) if members is not None else len(GROUPS.get(cfg.group, (0,) * 4))
+    n_players = len(members) if members is not None else len(group_members(cfg.group))
     samples = n_steps(cfg.duration_s)
     # The shadow world (x, v, slots and references per sample) and the recorded states.
     require_memory(8.0 * cfg.n_trials * samples * (6 * n_players + 12),
@@ -275,7 +275,7 @@ def validate_modes(
     from .progress import bar as progress_bar
 
     policies = per_mode(policy, modes, "CP")
-    n_players = len(members) if members is not None else len(GROUPS.get(cfg.group, (0,) * 4))
+    n_players = len(members) if members is not None else len(group_members(cfg.group))
     for cp in policies.values():
         slots = int(getattr(cp, "max_neighbours", 0) or 0)
         if slots and n_players < slots + 1:

@@ -14,6 +14,7 @@ from typing import Any
 
 from ..constants import MODES, n_steps
 from ..errors import CyberplayerError
+from ..presets import GROUPS, group_members
 from .numpy_learner import LOSSES, OPTIMIZERS
 from .qnet import HIDDEN
 
@@ -32,7 +33,8 @@ class DQNConfig:
     max_neighbours : int
         Neighbour slots ``N`` of the observation (``4N`` inputs).
     group : str
-        VT group preset of the training trials (paper: ``training`` = VT1..VT4).
+        VT group preset of the training trials (paper: ``training`` = VT1..VT4), or a
+        members list, target last (``"1*2,2*2,3*2,5*3,6*3,7*3,4"``: 16 players).
     topology : str
         Graph of the training trials (paper: ``random``, new per trial).
     trial_s : float
@@ -171,6 +173,14 @@ class DQNConfig:
             if getattr(self, name) not in choices:
                 raise CyberplayerError(f"unknown {name} {getattr(self, name)!r}; choose one of "
                                        f"{', '.join(map(str, choices))}")  # fmt: skip
+        if not isinstance(self.group, str):
+            raise CyberplayerError(f"group must be a group preset or a members list, got "
+                                   f"{self.group!r}")  # fmt: skip
+        if "," not in self.group and self.group not in GROUPS:
+            raise CyberplayerError(f"unknown group {self.group!r}; choose one of "
+                                   f"{', '.join(GROUPS)}, or give a members list such as "
+                                   f"5,6,7,4")  # fmt: skip
+        group_members(self.group)  # a members list: one-line error naming a bad item
         for name, (lo, hi, kind) in _RANGES.items():
             _check_range(name, getattr(self, name), lo, hi, kind)
         if not self.epsilon_min <= self.epsilon_start:
@@ -263,7 +273,6 @@ _RANGES: dict[str, tuple[float, float, str]] = {
 
 def _choices() -> dict[str, tuple[Any, ...]]:
     from ..graphs import TOPOLOGIES
-    from ..presets import GROUPS
 
     return {
         "anticipation": tuple(ANTICIPATION),
@@ -271,7 +280,6 @@ def _choices() -> dict[str, tuple[Any, ...]]:
         "optimizer": tuple(OPTIMIZERS),
         "loss": tuple(LOSSES),
         "input_scaling": ("unit", "physical"),
-        "group": tuple(GROUPS),
         "topology": tuple(t for t in TOPOLOGIES if t != "custom"),
         "signature_training": ("detached", "target"),
         "matlab_momentum": (True, False),
