@@ -49,3 +49,28 @@ def test_a_cp_trains_in_a_group_given_as_a_members_list() -> None:
     from cyberplayer.constants import n_steps
 
     assert log.steps == n_steps(3.0) - 1 and 1 <= log.n_neighbours <= 8
+
+
+def test_assess_applies_the_group_size_rules_of_validate(cli, tmp_path) -> None:
+    # Too small a group, and a fixed graph giving the target too many neighbours: refused
+    # with one line, nothing written.
+    refused = [
+        (("--members", "5,4"), "at least 4 players"),
+        (("--preset", "all", "--topology", "complete"), "max_neighbours >= 6"),
+    ]
+    for args, match in refused:
+        out = tmp_path / "refused"
+        r = cli("assess", *args, "--blocks", "1", "--trials", "2", "--duration", "10",
+                "--modes", "shadow", "--out", out)  # fmt: skip
+        assert r.returncode == 2, (r.stdout, r.stderr)
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and match in lines[0], r.stderr
+        assert not out.exists()
+    # A random graph in a group of seven is redrawn until the 3-slot CP's target has at
+    # most 3 neighbours, as in validate.
+    out = tmp_path / "ok"
+    r = cli("assess", "--preset", "all", "--blocks", "1", "--trials", "3", "--duration", "10",
+            "--modes", "shadow", "--out", out)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    summary = __import__("json").loads((out / "summary.json").read_text())
+    assert summary["modes"]["shadow"]["equivalence"]["rms"]["n"] <= 3

@@ -452,11 +452,9 @@ def _cmd_assess(args: argparse.Namespace) -> int:
                        seed=args.seed, modes=modes, margin=args.margin, epsilon=args.epsilon,
                        group=args.preset, **_graph_options(args, len(members)))  # fmt: skip
     loaded = {m: load_cp(args, m) for m in cfg.modes}
-    for policy, source in loaded.values():
-        if policy.max_neighbours < len(members) - 1:
-            raise CyberplayerError(f"{source}: the CP has {policy.max_neighbours} neighbour "
-                                   f"slots, but in a group of {len(members)} the target can "
-                                   f"have {len(members) - 1} neighbours")  # fmt: skip
+    # The group-size rules are validate's (docs/group-size.md), applied by every block: a
+    # group of at least N + 1, random graphs redrawn until the target has at most N
+    # neighbours, a fixed graph with more refused.
     res = run_assess({m: p for m, (p, _) in loaded.items()}, args.out, cfg, members=members,
                      source={m: s for m, (_, s) in loaded.items()}, workers=args.workers,
                      force=args.force, progress=not args.no_progress, argv=sys.argv[1:],
