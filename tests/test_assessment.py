@@ -198,7 +198,14 @@ def test_assess_refuses_a_file_that_is_not_a_cp(cli, tmp_path) -> None:
     assert not (tmp_path / "a").exists()
 
 
-def test_assess_refuses_a_cp_with_too_few_slots_for_the_group(cli, tmp_path) -> None:
-    r = cli("assess", "--members", "1,2,3,5,4", "--blocks", "1", "--out", str(tmp_path / "a"))
-    assert r.returncode == 2
-    assert "target can have 4 neighbours" in r.stderr
+def test_assess_applies_validates_slot_rules_to_a_larger_group(cli, tmp_path) -> None:
+    # Five players: VT4 could have 4 neighbours, the shipped CP has 3 slots. As in
+    # validate, random graphs are redrawn to fit the slots, and a fixed graph that gives
+    # VT4 four neighbours is refused.
+    ok = cli("assess", "--members", "1,2,3,5,4", "--blocks", "1", "--trials", "3",
+             "--duration", "10", "--modes", "shadow", "--out", str(tmp_path / "a"))  # fmt: skip
+    assert ok.returncode == 0, ok.stderr
+    bad = cli("assess", "--members", "1,2,3,5,4", "--topology", "complete", "--blocks", "1",
+              "--trials", "3", "--duration", "10", "--out", str(tmp_path / "b"))  # fmt: skip
+    assert bad.returncode == 2 and "use max_neighbours >= 4" in bad.stderr, bad.stderr
+    assert not (tmp_path / "b").exists()

@@ -189,7 +189,7 @@ VALIDATE = [
     (["--policy", "cp_plugin:OneSlot", "--topology", "complete"], "max_neighbours is 1"),
 ]
 ASSESS = [
-    (["--policy", "cp_plugin:OneSlot"], "the CP has 1 neighbour slots"),
+    (["--policy", "cp_plugin:OneSlot", "--topology", "complete"], "max_neighbours is 1"),
     (["--policy", "cp_plugin:Unpicklable", "--workers", "2"], "cannot be sent to worker processes"),
     (["--policy", "cp_plugin:NOT_A_POLICY"], "not a cyberplayer Policy"),
 ]
