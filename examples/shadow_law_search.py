@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from cyberplayer import presets
-from cyberplayer.agents.vt_player import VirtualTrainerPlayer
+from cyberplayer.agents.vt_player import VirtualTrainerPlayer, observed_state
 from cyberplayer.assessment import _KEEP, AssessConfig, Block, _pool
 from cyberplayer.constants import DT, n_steps
 from cyberplayer.optimal_control import VTParams, optimal_control_solve
@@ -83,14 +83,7 @@ class AnticipatingLaw(VirtualTrainerPlayer):
         if self.calls % self.steps == 0:
             self.state = {}
         self.calls += 1
-        o = np.atleast_2d(np.asarray(obs, dtype=np.float64))
-        y, vy = o[:, 0 : 2 * n : 2], o[:, 1 : 2 * n : 2]
-        ex, ev = o[:, 2 * n : 4 * n : 2], o[:, 2 * n + 1 : 4 * n : 2]
-        x, v = y[:, 0] + ex[:, 0], vy[:, 0] + ev[:, 0]
-        real = (ex != 0.0) | (ev != 0.0)
-        m = real.sum(axis=1)
-        r_p = np.where(m > 0, (y * real).sum(axis=1) / np.maximum(m, 1), x)
-        r_v = np.where(m > 0, (vy * real).sum(axis=1) / np.maximum(m, 1), v)
+        x, v, r_p, r_v, m, sig = observed_state(obs, n)
         B = len(x)
         s = self.state
         if not s:
@@ -107,7 +100,6 @@ class AnticipatingLaw(VirtualTrainerPlayer):
             s["j"] += -a * s["j"] + np.sqrt(2 * a) * k["jit"] * self.rng.standard_normal(B)
             lead = lead + s["j"]
         r_p = self.table["cx"][m] * r_p + (1 + lead) * DT * r_v
-        sig = o[:, 4 * n]
         if k["vnoise"] > 0:
             a = DT / k["vtau"]
             s["n"] += -a * s["n"] + np.sqrt(2 * a) * k["vnoise"] * self.rng.standard_normal(B)

@@ -32,12 +32,9 @@ a smooth function of the parameters and the fit is repeatable.
 
 from __future__ import annotations
 
-import json
 import math
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -112,7 +109,7 @@ def _objective(vt: dict[str, float], person: dict[str, float]) -> float:
 
 @dataclass(frozen=True)
 class VTFit:
-    """Result of :func:`fit_vt_params` (written as ``*.vt.json`` beside a signature).
+    """Result of :func:`fit_vt_params`.
 
     Attributes
     ----------
@@ -143,52 +140,6 @@ class VTFit:
     duration_s: float
     seed: int
     group: str
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dictionary."""
-        return {
-            "kind": "cyberplayer-vt-fit",
-            "params": self.params.as_dict(),
-            "person": self.person,
-            "vt": self.vt,
-            "objective": self.objective,
-            "identified": self.identified,
-            "at_bound": list(self.at_bound),
-            "profile": self.profile,
-            "fit": {"n_trials": self.n_trials, "duration_s": self.duration_s,
-                    "seed": self.seed, "group": self.group},
-        }  # fmt: skip
-
-    def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write :meth:`to_dict` atomically."""
-        from cyberplayer.files import write_json
-
-        write_json(Path(path), self.to_dict())
-        return Path(path)
-
-
-def vt_params_path(signature_path: str | os.PathLike[str]) -> Path:
-    """Where a signature's fitted VT parameters live: ``NAME.vt.json`` beside ``NAME.npz``."""
-    p = Path(signature_path)
-    return p.with_name(p.stem + ".vt.json")
-
-
-def load_vt_params(path: str | os.PathLike[str]) -> VTParams:
-    """The fitted :class:`VTParams` of a ``*.vt.json`` file (one clear error otherwise)."""
-    p = Path(path)
-    try:
-        data = json.loads(p.read_text())
-    except FileNotFoundError:
-        raise CyberplayerError(f"VT parameter file {str(p)!r} not found") from None
-    except (OSError, ValueError) as exc:
-        raise CyberplayerError(f"VT parameter file {str(p)!r} is not JSON: {exc}") from None
-    if not isinstance(data, dict) or data.get("kind") != "cyberplayer-vt-fit":
-        raise CyberplayerError(f"{str(p)!r} is not a VT parameter file (vt fit)")
-    params = data.get("params")
-    try:
-        return VTParams(**{k: float(params[k]) for k in VTParams.names()})
-    except (TypeError, KeyError, ValueError) as exc:
-        raise CyberplayerError(f"{str(p)!r}: bad VT parameters ({exc})") from None
 
 
 def _check_recordings(recordings: Sequence[Any]) -> None:

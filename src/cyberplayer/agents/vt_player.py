@@ -25,6 +25,29 @@ from ..policy import ACTIONS
 FloatArray = NDArray[np.float64]
 
 
+def observed_state(
+    obs: ArrayLike, n: int
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.intp], FloatArray]:
+    """What a signature-driven CP's observation ``(batch, 4n + 1)`` says, per row.
+
+    Returns the CP's position and velocity, its real neighbours' mean position and
+    velocity (ghost slots hold the CP's own state, so their errors are exactly zero; with no
+    real neighbour, at rest at the start, the mean is the CP itself), the number of real
+    neighbours and the signature input.
+    """
+    o = np.atleast_2d(np.asarray(obs, dtype=np.float64))
+    if o.shape[1] != 4 * n + 1:
+        raise CyberplayerError(f"observation has {o.shape[1]} values, expected {4 * n + 1}")
+    y, vy = o[:, 0 : 2 * n : 2], o[:, 1 : 2 * n : 2]
+    ex, ev = o[:, 2 * n : 4 * n : 2], o[:, 2 * n + 1 : 4 * n : 2]
+    x, v = y[:, 0] + ex[:, 0], vy[:, 0] + ev[:, 0]  # slot 1 and its error give the CP
+    real = (ex != 0.0) | (ev != 0.0)
+    m = real.sum(axis=1)
+    r_p = np.where(m > 0, (y * real).sum(axis=1) / np.maximum(m, 1), x)
+    r_v = np.where(m > 0, (vy * real).sum(axis=1) / np.maximum(m, 1), v)
+    return x, v, r_p, r_v, m, o[:, 4 * n]
+
+
 class VirtualTrainerPlayer:
     """The target VT's control law behind the CP's observation (``accelerations``).
 
@@ -84,22 +107,11 @@ class VirtualTrainerPlayer:
 
     def accelerations(self, obs: ArrayLike) -> FloatArray:
         """The VT's optimal acceleration at the start of the step, shape ``(batch,)``."""
-        o = np.atleast_2d(np.asarray(obs, dtype=np.float64))
-        N = self._n
-        if o.shape[1] != 4 * N + 1:
-            raise CyberplayerError(f"observation has {o.shape[1]} values, expected {4 * N + 1}")
-        y, vy = o[:, 0 : 2 * N : 2], o[:, 1 : 2 * N : 2]
-        ex, ev = o[:, 2 * N : 4 * N : 2], o[:, 2 * N + 1 : 4 * N : 2]
-        x, v = y[:, 0] + ex[:, 0], vy[:, 0] + ev[:, 0]  # slot 1 and its error give the CP
-        real = (ex != 0.0) | (ev != 0.0)
-        m = real.sum(axis=1)
-        # No real neighbour seen (at rest at the start): the VT sees itself.
-        r_p = np.where(m > 0, (y * real).sum(axis=1) / np.maximum(m, 1), x)
-        r_v = np.where(m > 0, (vy * real).sum(axis=1) / np.maximum(m, 1), v)
+        x, v, r_p, r_v, _, v_sigma = observed_state(obs, self._n)
         # The VT's reference: the neighbours' mean position one step ahead (engine.step);
         # an anticipating player extrapolates it ``extrapolation`` samples further.
         r_p = r_p + (1 + self.extrapolation) * DT * r_v
-        _, _, info = optimal_control_solve(x, v, r_p, r_v, o[:, 4 * N], self.params)
+        _, _, info = optimal_control_solve(x, v, r_p, r_v, v_sigma, self.params)
         return np.asarray(-info.l2_0 / self.params.eta, dtype=np.float64)
 
     def q_values(self, obs: ArrayLike) -> FloatArray:
