@@ -125,12 +125,12 @@ def _live_hash() -> str:
     return h.hexdigest()
 
 
-def _signature_fit_hash(tmp: Path) -> str | None:
+def _signature_fit_hash(tmp: Path, *extra: str) -> str | None:
     data = ROOT.parent / "shared" / "reference-data" / "mirrorgame" / "reference2.mat"
     if not data.is_file():
         return None
     out = tmp / "sig.npz"
-    _run(["signature", "fit", f"{data}@1", "--out", str(out), "--seed", "0"])
+    _run(["signature", "fit", f"{data}@1", "--out", str(out), "--seed", "0", "--force", *extra])
     import numpy as np
 
     with np.load(out, allow_pickle=False) as z:
@@ -158,7 +158,9 @@ def compute() -> dict[str, str | None]:
             for f in files:
                 out[f"{name}/{f}"] = _file_hash(tmp / name / f)
             print(f"{name}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
-        out["signature_fit/reference2@1"] = _signature_fit_hash(tmp)
+        # The plain fit (as before spectral equalisation existed) and the default one.
+        out["signature_fit/reference2@1"] = _signature_fit_hash(tmp, "--no-equalise")
+        out["signature_fit_equalised/reference2@1"] = _signature_fit_hash(tmp)
     out["live/positions"] = _live_hash()
     return out
 

@@ -82,7 +82,8 @@ def test_a_slow_human_mover_gets_a_short_lead(tmp_path):
     from cyberplayer.signature.fit import fit_signature, read_recordings
 
     path = tmp_path / "person.npz"
-    fit_signature(read_recordings(mat, index=1), seed=0).signature.save(path)
+    # The rule was fitted on the plain signature fit (docs/experiments.md, session 2).
+    fit_signature(read_recordings(mat, index=1), seed=0, equalise=False).signature.save(path)
     cfg = preset("default", target_signature=str(path))
     cal = lead_calibration(cfg)
     # reference2.mat recording 1 mostly follows its neighbours (docs/experiments.md).

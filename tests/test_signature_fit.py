@@ -80,8 +80,13 @@ def test_fit_learns_the_known_structure_of_a_periodic_signal() -> None:
     # Period 2 hops: the frames alternate between exactly two spectra.
     x = _sine()
     rec = Recording("sine", x, _dsp.finite_difference_velocity(x, DT))
-    res = fit_signature([rec], n_states=2, n_codewords=2, seed=0)
+    res = fit_signature([rec], n_states=2, n_codewords=2, seed=0, equalise=False)
     sig = res.signature
+    assert res.gains == (1.0,) * 31
+    # The plain fit already reproduces the sine: equalisation hardly changes it.
+    gains = np.array(fit_signature([rec], n_states=2, n_codewords=2, seed=0).gains)
+    strong = np.abs(np.fft.rfft(_dsp.periodic_hamming() * 10 * x[:60])) > 1.0
+    assert strong.sum() >= 2 and np.all(np.abs(gains[strong] - 1) < 0.02)
     assert (sig.n_states, sig.n_symbols) == (3, 2)
     frames = stft_codewords(10 * x)
     cb = sig.codebook.T
@@ -363,3 +368,25 @@ def test_fidelity_on_the_18_mirrorgame_recordings() -> None:
     assert res["n_pass"] >= 16
     assert 0.1 < res["natural"] < 0.2
     assert res["mean_own"] <= 2 * res["natural"]
+
+
+def test_equalisation_gives_a_slow_mover_its_recorded_velocity() -> None:
+    mat = MIRRORGAME / "reference2.mat"
+    if not mat.is_file():
+        pytest.skip("../shared reference data not available")
+    rec = read_recordings(mat, index=1)[0]
+    rng = np.random.default_rng(2)
+
+    def sd_ratios(sig: MarkovChainSignature) -> tuple[float, float]:
+        x = np.concatenate([sig.generate(60.0, rng)[0] for _ in range(10)])
+        v = _dsp.finite_difference_velocity(x, DT)
+        return x.std() / rec.position.std(), v.std() / rec.velocity.std()
+
+    plain = fit_signature([rec], seed=0, equalise=False)
+    eq = fit_signature([rec], seed=0)
+    # The plain fit loses a third of the velocity; equalised, both sds are within 10 %.
+    assert sd_ratios(plain.signature)[1] < 0.75
+    pos, vel = sd_ratios(eq.signature)
+    assert abs(pos - 1) < 0.1 and abs(vel - 1) < 0.1
+    np.testing.assert_array_equal(eq.signature.transition, plain.signature.transition)
+    assert len(eq.gains) == 31 and max(eq.gains) > 1.5

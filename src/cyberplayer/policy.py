@@ -50,9 +50,12 @@ if TYPE_CHECKING:
 
 __all__ = [
     "ACTIONS",
+    "ACTION_SCALE_RANGE",
     "MLPPolicy",
     "MinMaxScaling",
     "Policy",
+    "action_scale",
+    "action_set",
     "build_observation",
     "check_observation",
     "check_policy",
@@ -64,6 +67,44 @@ __all__ = [
 #: The CP's accelerations (units/s^2): a maximum of 4 and its halves, quarters, eighths.
 ACTIONS: NDArray[np.float64] = np.array([-4, -2, -1, -0.5, 0, 0.5, 1, 2, 4], float)
 ACTIONS.setflags(write=False)
+#: Scales a CP's action set may have: ``scale * ACTIONS`` (1 is the paper's set).
+ACTION_SCALE_RANGE: tuple[float, float] = (0.25, 16.0)
+
+
+def action_set(scale: float = 1.0) -> NDArray[np.float64]:
+    """The nine accelerations ``scale * ACTIONS`` (read-only); a CP for a fast mover needs
+    more than the paper's maximum of 4 (``DQNConfig.action_range``).
+
+    >>> action_set(2.5).tolist()
+    [-10.0, -5.0, -2.5, -1.25, 0.0, 1.25, 2.5, 5.0, 10.0]
+    """
+    lo, hi = ACTION_SCALE_RANGE
+    if isinstance(scale, bool) or not (isinstance(scale, int | float) and lo <= scale <= hi):
+        raise CyberplayerError(f"action scale must be a number in [{lo:g}, {hi:g}], got {scale!r}")
+    if scale == 1.0:
+        return ACTIONS
+    out = np.asarray(ACTIONS * float(scale), dtype=np.float64)
+    out.setflags(write=False)
+    return out
+
+
+def action_scale(actions: ArrayLike, where: str = "actions") -> float:
+    """The scale ``s`` of an action set ``s * ACTIONS``; anything else raises one line.
+
+    >>> action_scale([-8, -4, -2, -1, 0, 1, 2, 4, 8])
+    2.0
+    """
+    try:
+        a = np.asarray(actions, dtype=np.float64)
+    except (TypeError, ValueError):
+        a = np.zeros(0)
+    lo, hi = ACTION_SCALE_RANGE
+    scale = float(a[-1] / ACTIONS[-1]) if a.shape == ACTIONS.shape else float("nan")
+    if not (lo <= scale <= hi) or not np.allclose(a, scale * ACTIONS, rtol=1e-9, atol=0.0):
+        raise CyberplayerError(f"{where}: actions must be the game's {ACTIONS.tolist()} units/s^2 "
+                               f"times a scale in [{lo:g}, {hi:g}] (the action set s * ACTIONS), "
+                               f"got {np.ravel(a).tolist()}")  # fmt: skip
+    return scale
 
 
 def observation_size(max_neighbours: int) -> int:
@@ -345,10 +386,7 @@ def _check_members(obj: Any, where: str) -> None:
         ):
             raise CyberplayerError(f"{where}: {name} must be a whole number in {low}..{high} "
                                    f"(see cyberplayer.policy.Policy), got {value!r}")  # fmt: skip
-    actions = np.asarray(obj.actions)
-    if actions.shape != ACTIONS.shape or not np.allclose(actions.astype(float), ACTIONS):
-        raise CyberplayerError(f"{where}: actions must be the game's {ACTIONS.tolist()} "
-                               f"units/s^2, got {actions.tolist()}")  # fmt: skip
+    action_scale(obj.actions, where)
     if not isinstance(obj.metadata, dict):
         raise CyberplayerError(
             f"{where}: metadata must be a dict, not {type(obj.metadata).__name__}"
@@ -359,8 +397,8 @@ def check_policy(obj: Any, where: str = "policy") -> Policy:
     """Return ``obj`` if it implements :class:`Policy` usably, else raise a one-line error.
 
     Checks the members and their values (``max_neighbours >= 1``, ``signature_inputs`` 0 or
-    1, ``signature_lead >= 0``, ``actions`` equal to :data:`ACTIONS`, the game's action
-    set), then calls ``q_values``, ``act`` (with a generator and ``epsilon``) and
+    1, ``signature_lead >= 0``, ``actions`` the game's :data:`ACTIONS` times a scale,
+    :func:`action_scale`), then calls ``q_values``, ``act`` (with a generator and ``epsilon``) and
     ``describe`` once on two all-zero observations (a CP at rest among resting neighbours):
     ``(2, 9)`` finite Q-values, two action indices in 0..8, a JSON-ready dict.
 

@@ -203,6 +203,7 @@ def _play(
         # A signature-driven CP carries its own draw of the target's motor signature.
         cp_signature="independent" if policy.signature_inputs else None,
         cp_signature_lead=policy.signature_lead,
+        actions=policy.actions,
     )
     obs, _ = game.reset(seed=cfg.seed)
     B, S, n = cfg.n_trials, game.n_samples, len(game.members)

@@ -20,6 +20,8 @@ from .qnet import HIDDEN
 
 #: Choices of :attr:`DQNConfig.anticipation`.
 ANTICIPATION = ("fixed", "calibrated")
+#: Choices of :attr:`DQNConfig.action_range`.
+ACTION_RANGES = ("fixed", "target")
 
 
 @dataclass(frozen=True)
@@ -125,6 +127,16 @@ class DQNConfig:
         A signature file (fitted ``.npz``, ``.csv`` recording, ...; see
         :func:`cyberplayer.signature.load`) for the target VT instead of its built-in
         signature: a CP that emulates a VT built from a person's recording.
+    action_scale : float
+        The CP's nine accelerations are ``action_scale`` times the paper's
+        (:func:`cyberplayer.policy.action_set`; 1: the paper's, at most 4 units/s^2).
+    action_range : str
+        ``"fixed"``: use ``action_scale`` as given; ``"target"``: set it from the target's
+        accelerations in simulation, so that the largest action covers their 99th
+        percentile (:func:`cyberplayer.agents.action_range.calibrate_action_scale`; 1
+        for the built-in VTs and the slow movers, about 2-3 for a fast mover; recorded
+        in the model's metadata). Setting ``action_scale`` in :func:`preset` overrides
+        implies ``"fixed"``.
     """
 
     preset: str = "default"
@@ -165,6 +177,8 @@ class DQNConfig:
     imitation_lead: int = 0
     imitation_extrapolation: float = -1.0
     imitation_signature_gain: float = 1.0
+    action_scale: float = 1.0
+    action_range: str = "fixed"
 
     def __post_init__(self) -> None:
         # Every field is checked here, before any work starts: one line naming the field,
@@ -268,6 +282,7 @@ _RANGES: dict[str, tuple[float, float, str]] = {
     "imitation_lead": (0, 200, "int"),
     "imitation_extrapolation": (-1.0, 200.0, "float"),
     "imitation_signature_gain": (0.0, 10.0, "float"),
+    "action_scale": (0.25, 16.0, "float"),
 }
 
 
@@ -276,6 +291,7 @@ def _choices() -> dict[str, tuple[Any, ...]]:
 
     return {
         "anticipation": tuple(ANTICIPATION),
+        "action_range": tuple(ACTION_RANGES),
         "mode": MODES,
         "optimizer": tuple(OPTIMIZERS),
         "loss": tuple(LOSSES),
@@ -379,6 +395,8 @@ def preset(name: str, **overrides: Any) -> DQNConfig:
         "anticipation" not in overrides
     ):
         overrides = {**overrides, "anticipation": "fixed"}  # an explicit lead is meant
+    if "action_scale" in overrides and "action_range" not in overrides:
+        overrides = {**overrides, "action_range": "fixed"}  # an explicit scale is meant
     try:
         return replace(PRESETS[name], **overrides)
     except TypeError as exc:

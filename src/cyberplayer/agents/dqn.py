@@ -46,7 +46,8 @@ from numpy.typing import NDArray
 from ..envs.mirror_game import VectorMirrorGame
 from ..errors import CyberplayerError
 from ..files import sha256_file
-from ..policy import ACTIONS, MinMaxScaling, MLPPolicy, observation_size
+from ..policy import ACTIONS, MinMaxScaling, MLPPolicy, action_set, observation_size
+from .action_range import ActionCalibration, calibrate_action_scale
 from .anticipation import LeadCalibration, calibrate_lead
 from .config import (  # noqa: F401  (re-exported: the configuration lives there)
     ANTICIPATION,
@@ -118,6 +119,7 @@ class TrialLog:
 
 
 _CALIBRATIONS: dict[tuple[Any, ...], LeadCalibration] = {}
+_ACTION_CALIBRATIONS: dict[tuple[Any, ...], ActionCalibration] = {}
 
 
 def needs_lead_calibration(config: DQNConfig) -> bool:
@@ -150,6 +152,23 @@ def lead_calibration(config: DQNConfig, progress: bool | None = False) -> LeadCa
             progress=progress,
         )  # fmt: skip
     return _CALIBRATIONS[key]
+
+
+def action_calibration(config: DQNConfig) -> ActionCalibration:
+    """The action scale for ``config``'s target and group (memoised; ``action_range =
+    "target"``). Depends on the group, topology and target signature (its file's
+    content), not on the training seed."""
+    from .. import presets
+    from ..signature import load as load_signature
+
+    sig_key = sha256_file(config.target_signature) if config.target_signature else ""
+    key = (config.group, config.topology, sig_key)
+    if key not in _ACTION_CALIBRATIONS:
+        members = presets.group(config.group)
+        if config.target_signature:
+            members[-1] = replace(members[-1], signature=load_signature(config.target_signature))
+        _ACTION_CALIBRATIONS[key] = calibrate_action_scale(members, topology=config.topology)
+    return _ACTION_CALIBRATIONS[key]
 
 
 def _checkpoint_hash(arrays: dict[str, NDArray[Any]], header: dict[str, Any]) -> str:
@@ -249,6 +268,14 @@ class DQNTrainer:
             raise CyberplayerError("imitation_trials need signature_input=true and a signature "
                                    f"lead of imitation_lead = {config.imitation_lead} (got "
                                    f"{self.signature_lead})")  # fmt: skip
+        #: The CP's accelerations (``config.action_scale`` times the paper's, or the
+        #: scale calibrated for the target) and that calibration.
+        self.action_calibration: ActionCalibration | None = None
+        scale = config.action_scale
+        if config.action_range == "target":
+            self.action_calibration = action_calibration(config)
+            scale = self.action_calibration.scale
+        self.actions = action_set(scale)
         self.game = self._make_game()
         self.expert = self._make_expert()
         self.epsilon = config.epsilon_start
@@ -275,6 +302,7 @@ class DQNTrainer:
             reward_weights=config.reward_weights,
             cp_signature=config.signature_training if config.signature_input else None,
             cp_signature_lead=self.signature_lead, target_lead=self.target_lead,
+            actions=self.actions,
         )  # fmt: skip
 
     def _make_expert(self) -> VirtualTrainerPlayer:
@@ -300,6 +328,7 @@ class DQNTrainer:
             weights=[a.astype(np.float64) for a in arrays[0::2]],
             biases=[a.astype(np.float64) for a in arrays[1::2]],
             max_neighbours=self.config.max_neighbours,
+            actions=self.actions,
             input_scaling=self.scaling,
             name=f"cyberplayer-dqn-{self.config.preset}",
             metadata=self.metadata(),
@@ -319,7 +348,12 @@ class DQNTrainer:
             "signature_lead": self.signature_lead,
             "target_lead": self.target_lead,
             **({"lead_calibration": self.calibration.to_dict()} if self.calibration else {}),
-            "actions": ACTIONS.tolist(),
+            "actions": self.actions.tolist(),
+            **(
+                {"action_calibration": self.action_calibration.to_dict()}
+                if self.action_calibration
+                else {}
+            ),
             "layer_sizes": self.sizes,
             "activation": "tanh",
             "input_scaling": self.scaling.to_dict(),
@@ -417,7 +451,8 @@ class DQNTrainer:
         idx = self.buffer.indices(self.config.batch_size, self.rng)
         if imitating:
             b = self.buffer.take(idx)
-            st = self.learner.regression_update(b.obs, expert_scores(self.expert, b.obs))
+            scores = expert_scores(self.expert, b.obs, self.actions)
+            st = self.learner.regression_update(b.obs, scores)
         else:
             st = self.learner.update_from(self.buffer, idx)
         if not (math.isfinite(st.loss) and math.isfinite(st.max_abs_q)) or st.max_abs_q > 1e4:

@@ -21,13 +21,18 @@ from .vt_player import VirtualTrainerPlayer
 
 F32 = NDArray[np.float32]
 
-#: Scale of the scores: ``-((a - u*) / SCORE_SCALE)^2`` lies in [-1, 0] for |u*| <= 4.
+#: Scale of the scores: ``-((a - u*) / SCORE_SCALE)^2`` lies in [-1, 0] for |u*| <= 4
+#: (for a scaled action set, ``SCORE_SCALE`` is scaled alike).
 SCORE_SCALE = 8.0
 
 
-def expert_scores(expert: VirtualTrainerPlayer, obs: NDArray[np.floating]) -> F32:
+def expert_scores(
+    expert: VirtualTrainerPlayer,
+    obs: NDArray[np.floating],
+    actions: NDArray[np.float64] = ACTIONS,
+) -> F32:
     """Per-action scores ``(batch, n_actions)``: highest for the action nearest the VT's
-    optimal acceleration at ``obs`` (clipped to the action range)."""
-    u = np.clip(expert.accelerations(obs), ACTIONS[0], ACTIONS[-1])
-    d = (ACTIONS[None, :] - u[:, None]) / SCORE_SCALE
+    optimal acceleration at ``obs`` (clipped to the range of ``actions``)."""
+    u = np.clip(expert.accelerations(obs), actions[0], actions[-1])
+    d = (actions[None, :] - u[:, None]) / (SCORE_SCALE * float(actions[-1] / ACTIONS[-1]))
     return np.asarray(-(d * d), dtype=np.float32)

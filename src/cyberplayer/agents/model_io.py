@@ -24,7 +24,7 @@ import numpy as np
 
 from ..errors import CyberplayerError
 from ..files import atomic_write_bytes
-from ..policy import ACTIONS, MinMaxScaling, MLPPolicy, Policy
+from ..policy import ACTIONS, MinMaxScaling, MLPPolicy, Policy, action_scale
 
 FORMAT = "cyberplayer-dqn"
 
@@ -157,11 +157,7 @@ def _load_torch(p: Path) -> MLPPolicy:
         raise CyberplayerError(
             f"{p}: model file is incomplete ({exc!r} missing or malformed)"
         ) from None
-    if actions.shape != ACTIONS.shape or not np.allclose(actions, ACTIONS):
-        raise CyberplayerError(
-            f"{p}: model uses the action set {actions.tolist()}, "
-            f"this version uses {ACTIONS.tolist()}"
-        )
+    action_scale(actions, f"{p}: model")
     if meta.get("activation", "tanh") != "tanh":
         raise CyberplayerError(f"{p}: unsupported activation {meta.get('activation')!r}")
     _check_model(p, meta, n, sizes, weights, biases)

@@ -37,7 +37,7 @@ from cyberplayer.engine import DEFAULT_REWARD_WEIGHTS
 from cyberplayer.envs.render import RENDER_MODES, HumanViewer, frame, has_display
 from cyberplayer.errors import CyberplayerError
 from cyberplayer.optimal_control import VTParams
-from cyberplayer.policy import ACTIONS, observation_size
+from cyberplayer.policy import ACTIONS, action_scale, action_set, observation_size
 from cyberplayer.presets import VirtualTrainerSpec
 
 __all__ = [
@@ -271,6 +271,9 @@ class VectorMirrorGame:
     ----------
     num_envs : int
         Number of trials ``B``, at least 1.
+    actions : array_like, optional
+        Acceleration of each action index: the paper's :data:`cyberplayer.policy.ACTIONS`
+        (default) or a CP's scaled set (:func:`cyberplayer.policy.action_set`).
     **kwargs
         The arguments of :class:`MirrorGameEnv`.
 
@@ -283,7 +286,7 @@ class VectorMirrorGame:
     observation_space : gymnasium.spaces.Box
         Shape ``(B, 4N)``, float64.
     action_space : gymnasium.spaces.MultiDiscrete
-        ``B`` action indices into :data:`cyberplayer.policy.ACTIONS`.
+        ``B`` action indices into :attr:`actions`.
 
     Notes
     -----
@@ -323,7 +326,11 @@ class VectorMirrorGame:
         cp_signature: str | None = None,
         cp_signature_lead: int = 0,
         target_lead: int = 0,
+        actions: ArrayLike | None = None,
     ) -> None:
+        #: Acceleration of each action index (the paper's :data:`ACTIONS` unless a CP's
+        #: own scaled set, :func:`cyberplayer.policy.action_set`).
+        self.actions = ACTIONS if actions is None else action_set(action_scale(actions))
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer):
             raise CyberplayerError(f"num_envs must be an integer, got {num_envs!r}")
         if num_envs < 1:
@@ -426,7 +433,7 @@ class VectorMirrorGame:
         Parameters
         ----------
         actions : array_like of int, shape (B,)
-            Indices into :data:`cyberplayer.policy.ACTIONS`.
+            Indices into :attr:`actions`.
 
         Returns
         -------
@@ -444,7 +451,7 @@ class VectorMirrorGame:
             ``target_velocity``, ``neighbour_mean`` (mean position of the target's
             neighbours), ``cp_position``, ``cp_velocity``.
         """
-        obs, reward = self._advance(ACTIONS[self.check_actions(actions)])
+        obs, reward = self._advance(self.actions[self.check_actions(actions)])
         done = self._k == self._setup.n_samples - 1
         B = self.num_envs
         return obs, reward, np.zeros(B, bool), np.full(B, done), self._info()
@@ -467,7 +474,7 @@ class VectorMirrorGame:
         For tight training loops that produce valid action indices themselves; the
         trial is over when :attr:`steps_left` reaches 0.
         """
-        return self._advance(ACTIONS[actions])
+        return self._advance(self.actions[actions])
 
     def step_accelerations(self, u: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """:meth:`step_unchecked` with the CP's accelerations ``(B,)`` (units/s^2) instead of

@@ -102,6 +102,13 @@ def _add_fit_parser(sub: Any) -> None:
         metavar="K",
         help="codebook size (default: chosen by held-out likelihood)",
     )
+    fit.add_argument(
+        "--no-equalise",
+        dest="equalise",
+        action="store_false",
+        help="skip the spectral equalisation that gives generated motion the recordings' "
+        "power spectrum (the plain codebook fit)",
+    )
     fit.add_argument("--seed", type=_nonneg_int, default=0, help="k-means / Baum-Welch seed")
     fit.add_argument("--name", default=None, help="name stored in the model")
     fit.add_argument("--force", action="store_true", help="replace an existing MODEL")
@@ -237,6 +244,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         n_codewords=args.codewords,
         seed=args.seed,
         name=name,
+        equalise=args.equalise,
     )
     save_signature(res.signature, args.out, args.force)
     print(

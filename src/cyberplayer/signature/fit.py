@@ -24,6 +24,16 @@ Fitting (:func:`fit_signature`)
    exactly by prepending one silent entry state: state 0 moves to state ``1 + i`` with
    probability ``pi[i]``, is never re-entered and never emits (an all-zero emission
    row). The saved model therefore has ``S + 1`` states.
+5. Spectral equalisation (:func:`equalise_signature`, on by default): the codebook's
+   frequency bins are rescaled, in three passes over ten generated minutes, until the
+   generated motion has the recordings' mean power per bin. Without it a fitted
+   signature moves with 12-38 % less position sd and up to 45 % less velocity sd than
+   the person (k-means centroids of complex frames shrink, and frames the chain joins
+   without phase continuity partly cancel). With it, for the 18 mirror-game recordings,
+   position sd is within -5..+8 % and velocity sd within -5..+14 % of the person's
+   (docs/people.md); the mean frequency of three slow movers stays 43-53 % high, since
+   their slow drift lies below the frames' 0.56 Hz bin spacing. ``equalise=False``
+   (``signature fit --no-equalise``) gives the plain fit.
 
 Choosing ``S`` and ``K``
 ------------------------
@@ -82,6 +92,7 @@ __all__ = [
     "FitResult",
     "Recording",
     "compare_signatures",
+    "equalise_signature",
     "feature_values",
     "fidelity_check",
     "fit_signature",
@@ -110,6 +121,11 @@ _SCORE_SMOOTHING: float = 1e-3
 #: Baum-Welch iterations and tolerance.
 _HMM_ITER: int = 100
 _HMM_TOL: float = 1e-3
+#: Iterations and generated minutes of the spectral equalisation (:func:`equalise_signature`).
+EQUALISE_ITERATIONS: int = 3
+EQUALISE_MINUTES: int = 10
+#: Stream of the equalisation's generator, apart from k-means and Baum-Welch (same seed).
+_EQUALISE_STREAM: int = 0x45_51
 #: Kinematic features known to :func:`feature_values`.
 FEATURES: tuple[str, ...] = ("velocity", "position", "speed", "acceleration")
 #: Positions are fitted on the authors' model scale, x * 10.
@@ -329,6 +345,8 @@ class FitResult:
         ``"K,S"`` -> held-out log-density per frame (empty when not selected).
     log_likelihood : float
         Log-likelihood per frame of the training symbols under the final HMM.
+    gains : tuple of float
+        Total equalisation gain per frequency bin 0..30 (all 1 without equalisation).
     """
 
     signature: MarkovChainSignature
@@ -337,6 +355,7 @@ class FitResult:
     n_frames: int
     scores: dict[str, float] = field(default_factory=dict)
     log_likelihood: float = float("nan")
+    gains: tuple[float, ...] = ()
 
 
 @contextlib.contextmanager
@@ -441,6 +460,7 @@ def fit_signature(
     seed: int = 0,
     name: str | None = None,
     grid: Sequence[tuple[int, int]] = DEFAULT_GRID,
+    equalise: bool = True,
 ) -> FitResult:
     """Learn a Markov-chain signature from recordings of one person.
 
@@ -460,6 +480,10 @@ def fit_signature(
     grid : sequence of (K, S)
         Candidate pairs for the selection. With only one of ``n_states``,
         ``n_codewords`` given, the grid points that match it are tried.
+    equalise : bool, default True
+        Rescale the codebook's frequency bins so that generated motion has the
+        recordings' power spectrum (:func:`equalise_signature`, step 5 of the module
+        docstring); False gives the plain fit of steps 1-4.
 
     Returns
     -------
@@ -540,7 +564,65 @@ def fit_signature(
         name=name or recordings[0].name,
         position_scale=DEFAULT_POSITION_SCALE,
     )
-    return FitResult(sig, s, k, n_frames, scores, ll)
+    gains = np.ones(FRAME_LEN // 2 + 1)
+    if equalise:
+        sig, gains = equalise_signature(sig, all_frames, seed=seed)
+    return FitResult(sig, s, k, n_frames, scores, ll, tuple(float(g) for g in gains))
+
+
+def _bin_power(frames: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Mean power per frequency bin (0..30) of frames in the codeword layout."""
+    n_bins = FRAME_LEN // 2 + 1
+    power = frames[:, :n_bins] ** 2
+    power[:, 1 : n_bins - 1] += frames[:, n_bins:] ** 2
+    return np.asarray(power.mean(axis=0))
+
+
+def equalise_signature(
+    signature: MarkovChainSignature,
+    frames: NDArray[np.float64],
+    *,
+    seed: int = 0,
+    iterations: int = EQUALISE_ITERATIONS,
+    minutes: int = EQUALISE_MINUTES,
+) -> tuple[MarkovChainSignature, NDArray[np.float64]]:
+    """Scale each frequency bin of the codebook so generated motion has the power of
+    ``frames`` (the recordings' STFT frames, codeword layout, model units).
+
+    Codewords are k-means centroids of complex frames, and averaging frames of different
+    phases shrinks them; frames drawn by the chain also overlap without phase continuity
+    and partly cancel. Both lower the generated power, most at the frequencies of a
+    person's strokes (docs/experiments.md, "VT parameters from a recording"). Each
+    iteration generates ``minutes`` one-minute trials (a fixed stream from ``seed``),
+    measures the mean power per bin of their STFT frames and multiplies the codebook's
+    bin ``k`` (real and imaginary part) by ``sqrt(P_recording[k] / P_generated[k])``,
+    clipped to [1/4, 4] (bins without generated power keep gain 1). The chain is
+    unchanged. Returns the equalised signature and the total gain per bin.
+    """
+    target = _bin_power(frames)
+    n_bins = target.size
+    codebook = np.array(signature.codebook)
+    total = np.ones(n_bins)
+    sig = signature
+    for _ in range(iterations):
+        rng = np.random.default_rng(np.random.SeedSequence([seed, _EQUALISE_STREAM]))
+        power = np.mean(
+            [_bin_power(stft_codewords(sig.generate(60.0, rng)[0] * _MODEL_SCALE))
+             for _ in range(minutes)],
+            axis=0,
+        )  # fmt: skip
+        live = power > 1e-12 * max(float(power.max()), 1e-300)
+        gain = np.ones(n_bins)
+        gain[live] = np.sqrt(target[live] / power[live])
+        gain = np.clip(gain, 0.25, 4.0)
+        total *= gain
+        codebook[:n_bins] *= gain[:, None]
+        codebook[n_bins:] *= gain[1 : n_bins - 1, None]
+        sig = MarkovChainSignature(
+            signature.transition, signature.emission, codebook.copy(), name=signature.name,
+            position_scale=signature.position_scale,
+        )  # fmt: skip
+    return sig, total
 
 
 # -- comparing --------------------------------------------------------------------------
