@@ -116,13 +116,26 @@ def _person_csv(path, seconds=120.0, seed=3):
 def test_emulate_fits_trains_validates_and_resumes(cli, tmp_path):
     rec = _person_csv(tmp_path / "person.csv")
     out = tmp_path / "em"
-    tiny = ["--set", "max_trials=3", "--set", "min_trials=1", *QUICK]
+    tiny = ["--set", "max_trials=3", "--set", "min_trials=1", "--blocks", "1", *QUICK]
     r = cli("emulate", rec, "--out", out, *tiny)
     assert r.returncode == 0, r.stderr
     assert "validation criteria" in r.stdout and "anticipation lead" in r.stderr
+    assert "the emulation criteria hold (shadow " in r.stdout
     for f in ("signature.npz", "train/model.pt", "train/meta.json", "validate/summary.json",
-              "validate/boxplots.png", "report.md", "meta.json"):  # fmt: skip
+              "validate/boxplots.png", "closed_loop/model.pt", "assess/summary.json",
+              "assess/blocks.csv", "velocity.png", "velocity.json", "report.md",
+              "meta.json"):  # fmt: skip
         assert (out / f).is_file(), f
+    # Both CPs assessed against the person's VT on blocks apart from every other trial;
+    # the report says per mode and criterion whether the emulation holds.
+    assessed = json.loads((out / "assess" / "summary.json").read_text())
+    assert assessed["config"]["seed"] == 1_000_000 and assessed["config"]["blocks"] == 1
+    assert set(assessed["modes"]) == {"shadow", "closed_loop"}
+    assert assessed["policy"]["closed_loop"]["source"].endswith("closed_loop/model.pt")
+    cl_meta = json.loads((out / "closed_loop" / "meta.json").read_text())
+    assert cl_meta["config"]["imitation_hold"] == "matched"
+    assert cl_meta["config"]["action_range"] == "target"
+    assert cl_meta["action_calibration"]["scale"] == cl_meta["actions"][-1] / 4 >= 1
     meta = json.loads((out / "meta.json").read_text())
     train_meta = json.loads((out / "train" / "meta.json").read_text())
     summary = json.loads((out / "validate" / "summary.json").read_text())
@@ -134,6 +147,15 @@ def test_emulate_fits_trains_validates_and_resumes(cli, tmp_path):
     assert meta["passes"] == summary["all_accepted"] and meta["provenance"]["cyberplayer"]
     report = (out / "report.md").read_text()
     assert ("**passes**" in report) == meta["passes"] and "| p>0.05:rms |" in report
+    for mode in ("shadow", "closed_loop"):
+        ok = all(meta["emulation"][mode].values())
+        assert meta["holds"][mode] == ok
+        gate = assessed["modes"][mode]["gate_pass_fraction"] >= 0.6
+        assert meta["emulation"][mode]["gate>=60%"] == gate
+    assert "| equivalent:max_xcov |" in report and "## Emulation criteria per mode" in report
+    emd = json.loads((out / "velocity.json").read_text())["emd_to_vt"]
+    assert set(emd) == {"person (recording)", "CP, shadow mode", "CP, closed loop"}
+    assert meta["velocity_emd_to_vt"] == emd and all(v >= 0 for v in emd.values())
     # The validated CP is the snapshot that did best on calibration trials of other seeds.
     rows = (out / "selection.csv").read_text().splitlines()
     assert rows[0].startswith("trial,n_pass,n_checks,min_p,p_phase_error") and len(rows) == 4

@@ -124,3 +124,40 @@ def test_imitation_needs_the_signature_input_at_lead_zero() -> None:
                           signature_lead=3), seed=0)  # fmt: skip
     with pytest.raises(CyberplayerError, match="imitation_trials must be"):
         preset("closed_loop", imitation_trials=-1)
+
+
+def test_matched_hold_ends_the_cps_step_nearest_the_vts_state() -> None:
+    # A fast stroke: the start-of-step acceleration held for 0.03 s ends far from the
+    # VT's own step; the matched one minimises the end-state error (a brute-force search
+    # over u finds the same minimum).
+    from scipy.optimize import minimize_scalar
+
+    x, v = np.array([0.1, -0.2]), np.array([1.2, -0.8])
+    y, vy = np.array([[0.3, 0.0, 0.0], [0.1, 0.0, 0.0]]), np.array([[2.0, 0, 0], [-2.0, 0, 0]])
+    mask = np.array([[True, False, False], [True, False, False]])
+    sigma = np.array([2.5, -2.5])
+    obs = engine.observe(x, v, y, vy, mask, sigma)
+    start = VirtualTrainerPlayer(VT4)
+    matched = VirtualTrainerPlayer(VT4, hold="matched")
+    x_vt, v_vt, _ = optimal_control_solve(x, v, y[:, 0] + DT * vy[:, 0], vy[:, 0], sigma, VT4)
+    u_start, u_matched = start.accelerations(obs), matched.accelerations(obs)
+
+    def error(u: np.ndarray) -> np.ndarray:
+        return (matched._end_residual(x, v, u, x_vt, v_vt) ** 2).sum(axis=0)
+
+    for b in range(2):
+
+        def err_b(ub: float, b: int = b) -> float:
+            u = u_matched.copy()
+            u[b] = ub
+            return float(error(u)[b])
+
+        best = minimize_scalar(err_b, bracket=(u_matched[b] - 50, u_matched[b] + 50), tol=1e-12)
+        assert u_matched[b] == pytest.approx(best.x, abs=1e-4)
+    assert np.all(error(u_matched) < 0.1 * error(u_start))
+    with pytest.raises(CyberplayerError, match="unknown hold 'end'"):
+        VirtualTrainerPlayer(VT4, hold="end")
+    with pytest.raises(CyberplayerError, match="imitation_hold need imitation_trials"):
+        preset("default", imitation_hold="matched")
+    assert DQNTrainer(preset("closed_loop", imitation_hold="matched", max_trials=1),
+                      seed=0).expert.hold == "matched"  # fmt: skip

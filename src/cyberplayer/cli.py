@@ -488,7 +488,8 @@ def add_reproduce_parser(sub: Any) -> None:
     p.add_argument("--preset", default="default", help="training preset (default: default)")
     p.add_argument("--seed", type=non_negative_int, default=0, help="root seed (default 0)")
     p.add_argument("--quick", action="store_true",
-                   help="at most 400 training trials, 20 validation trials")  # fmt: skip
+                   help="at most 400 training trials, 20 validation trials, 2 assessment "
+                   "blocks")  # fmt: skip
     p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     _add_set(p)
     p.set_defaults(func=_cmd_reproduce)
@@ -522,7 +523,10 @@ def add_emulate_parser(sub: Any) -> None:
         "carrying it (--out/train, default preset, anticipation lead calibrated for this "
         "VT), pick the training snapshot that does best on calibration trials "
         "(--out/model.pt, selection.csv), validate it against that VT with the paper's "
-        "protocol on other trials (--out/validate) and write --out/report.md. Each step's "
+        "protocol on other trials (--out/validate), train a closed-loop CP (--out/closed_loop), "
+        "assess both against that VT on 20 blocks of 60 trials nobody chose on (--out/assess: "
+        "gate in >= 60% of blocks, all five metrics equivalent within +-0.2 sd), draw "
+        "--out/velocity.png and write --out/report.md. Each step's "
         "files are written atomically; --resume continues an interrupted run from its last "
         "finished step or training checkpoint.",
     )  # fmt: skip
@@ -535,12 +539,18 @@ def add_emulate_parser(sub: Any) -> None:
                    help="agent of a trajectories.csv (seat or name)")  # fmt: skip
     p.add_argument("--seed", type=non_negative_int, default=0, help="root seed (default 0)")
     p.add_argument("--quick", action="store_true",
-                   help="at most 400 training trials, 20 validation trials")  # fmt: skip
+                   help="at most 400 training trials, 20 validation trials, 2 assessment "
+                   "blocks")  # fmt: skip
     _add_set(p)
     p.add_argument("--select", choices=("calibration", "last"), default="calibration",
                    help="which CP to validate: the training snapshot that does best on "
                    "calibration trials the final validation never sees (default), or the last "
                    "one")  # fmt: skip
+    p.add_argument("--blocks", type=positive_int, default=None,
+                   help="assessment blocks per mode (default 20; --quick: 2)")  # fmt: skip
+    p.add_argument("--shadow-only", action="store_true",
+                   help="stop after the shadow CP's validation: no closed-loop CP, no "
+                   "assessment (what a sweep cell runs before its own assess stage)")  # fmt: skip
     p.add_argument("--resume", action="store_true", help="continue an interrupted run")
     p.add_argument("--force", action="store_true", help="replace --out if it exists")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
@@ -554,10 +564,13 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
     run = emulate(args.inputs, args.out, index=args.index, agent=args.agent, seed=args.seed,
                   quick=args.quick, overrides=parse_overrides(args.set), select=args.select,
                   resume=args.resume, force=args.force, progress=_progress(args),
-                  argv=sys.argv[1:])  # fmt: skip
+                  argv=sys.argv[1:], blocks=args.blocks,
+                  closed_loop=not args.shadow_only)  # fmt: skip
     verdict = "passes" if run.passed else "does not pass"
+    holds = ", ".join(f"{m} {'yes' if ok else 'no'}" for m, ok in run.holds.items())
+    also = f"; the emulation criteria hold ({holds})" if holds else ""
     print(f"emulated in {run.wall_s:.1f} s: the CP {verdict} the validation criteria against "
-          f"the person's VT -> {run.out / 'report.md'}")  # fmt: skip
+          f"the person's VT{also} -> {run.out / 'report.md'}")  # fmt: skip
     return 0
 
 

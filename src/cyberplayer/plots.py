@@ -378,16 +378,21 @@ def plot_velocity_distributions(
     labels: tuple[str, str] = ("CP", "VT4"),
     title: str | None = None,
     bins: int = 80,
+    more: dict[str, ArrayLike] | None = None,
 ) -> Path:
-    """Histograms (densities) of the CP's and the target's velocities over all trials."""
+    """Histograms (densities) of the CP's and the target's velocities over all trials;
+    ``more``: further labelled series (a person's recording, another CP), drawn as lines."""
     a = np.asarray(v_cp, float).ravel()
     b = np.asarray(v_target, float).ravel()
-    lim = float(np.percentile(np.abs(np.concatenate([a, b])), 99.5)) or 1.0
+    extra = {k: np.asarray(v, float).ravel() for k, v in (more or {}).items()}
+    lim = float(np.percentile(np.abs(np.concatenate([a, b, *extra.values()])), 99.5)) or 1.0
     edges = np.linspace(-lim, lim, bins + 1).tolist()
     fig = Figure(figsize=(6.0, 3.6))
     ax = fig.add_subplot(1, 1, 1)
     ax.hist(b, bins=edges, density=True, alpha=0.5, color="tab:blue", label=labels[1])
     ax.hist(a, bins=edges, density=True, histtype="step", lw=1.8, color="tab:red", label=labels[0])
+    for (label, v), color in zip(extra.items(), ("black", "tab:green", "tab:purple"), strict=False):
+        ax.hist(v, bins=edges, density=True, histtype="step", lw=1.4, color=color, label=label)
     ax.set_xlabel("velocity (units/s)")
     ax.set_ylabel("density")
     ax.legend(fontsize=8)

@@ -54,6 +54,19 @@ QUICK_TRIALS = 400
 #: Players drawn in a simulation's trial.png (the first ones of a larger group).
 PLOTTED_PLAYERS = 16
 QUICK_VALIDATION_TRIALS = 20
+#: What ``emulate`` adds to the presets for a person: actions scaled to the person's VT
+#: (both CPs), and the closed-loop CP's imitation of the law with the matched hold
+#: (docs/experiments.md, "A CP for a fast mover").
+SHADOW_EMULATION: dict[str, Any] = {"action_range": "target"}
+CLOSED_LOOP_EMULATION: dict[str, Any] = {"action_range": "target", "imitation_hold": "matched"}
+#: Offset of the assessment's first seed from the validation's; its blocks of 60 trials
+#: never meet the validation's or the selection's trials.
+ASSESS_SEED_OFFSET = 1_000_000
+#: Assessment blocks of ``emulate`` (``--quick``: fewer), and the share of blocks that must
+#: pass the paper's gate (the emulation criteria, with equivalence of all five metrics).
+EMULATE_BLOCKS = 20
+QUICK_BLOCKS = 2
+GATE_FRACTION = 0.6
 
 
 def say(message: str) -> None:
@@ -306,6 +319,10 @@ def _write_training_results(
         "target_lead": trainer.target_lead,
         "signature_lead": trainer.signature_lead,
         "lead_calibration": trainer.calibration.to_dict() if trainer.calibration else None,
+        "actions": trainer.actions.tolist(),
+        "action_calibration": (
+            trainer.action_calibration.to_dict() if trainer.action_calibration else None
+        ),
         "trials": trainer.trial,
         "total_steps": trainer.total_steps,
         "train_wall_s": round(trainer.wall_s, 3),
@@ -482,6 +499,11 @@ class EmulateRun:
     wall_s: float
     meta: dict[str, Any] = field(default_factory=dict)
 
+    @property
+    def holds(self) -> dict[str, bool]:
+        """Per mode, whether the emulation criteria hold (:func:`emulation_verdicts`)."""
+        return dict(self.meta.get("holds", {}))
+
 
 def select_emulation_model(
     out: Path,
@@ -567,6 +589,8 @@ def emulate(
     force: bool = False,
     progress: bool | None = None,
     argv: Sequence[str] | None = None,
+    blocks: int | None = None,
+    closed_loop: bool = True,
 ) -> EmulateRun:
     """From one person's recordings to a validated CP (``cyberplayer emulate``).
 
@@ -574,8 +598,14 @@ def emulate(
     person's signature (``signature.npz``), train a CP to emulate VT4 carrying it
     (``train/``, the default preset with its calibrated anticipation lead, a snapshot
     every 1/20 of the trial cap), select the CP on calibration trials
-    (:func:`select_emulation_model`), validate it on other trials (``validate/``), and
-    write ``report.md`` and ``meta.json``. A refused input leaves no folder behind.
+    (:func:`select_emulation_model`), validate it on other trials (``validate/``), train
+    the closed-loop CP (``closed_loop/``, the ``closed_loop`` preset), assess both
+    against the person's VT on :data:`EMULATE_BLOCKS` blocks nobody chose on
+    (``assess/``, :func:`emulation_verdicts`), draw the velocity distributions
+    (``velocity.png``), and write ``report.md`` and ``meta.json``. Both CPs get actions
+    scaled to the VT (:data:`SHADOW_EMULATION`, :data:`CLOSED_LOOP_EMULATION`); ``--set``
+    overrides apply to both. ``closed_loop=False`` stops after the validation (no
+    closed-loop CP, no assessment). A refused input leaves no folder behind.
     """
     from .agents.dqn import preset as dqn_preset
     from .files import claim_output_dir
@@ -586,6 +616,9 @@ def emulate(
         raise CyberplayerError("--set target_signature: emulate fits the signature itself")
     if select not in ("calibration", "last"):
         raise CyberplayerError(f"unknown selection {select!r}; choose calibration or last")
+    if blocks is not None and (isinstance(blocks, bool) or not isinstance(blocks, int)
+                               or not 1 <= blocks <= 1000):  # fmt: skip
+        raise CyberplayerError(f"--blocks must be a whole number in 1..1000, got {blocks!r}")
     if not resume:
         claim_output_dir(out, force=force)
     elif not (out / "signature.npz").is_file():
@@ -601,7 +634,13 @@ def emulate(
         cap = QUICK_TRIALS if quick else dqn_preset("default", **over).max_trials
         if quick:
             over["max_trials"] = QUICK_TRIALS
-        config = dqn_preset("default", **over, target_signature=str(model))
+        config = dqn_preset("default", **{**SHADOW_EMULATION, **over}, target_signature=str(model))
+        cl_over = {**CLOSED_LOOP_EMULATION, **over}
+        if quick:
+            cl_over.update(max_trials=min(QUICK_TRIALS, cl_over.get("max_trials", QUICK_TRIALS)))
+        cl_over.setdefault("min_trials", min(dqn_preset("closed_loop").min_trials,
+                                             cl_over.get("max_trials", 10**9)))  # fmt: skip
+        cl_config = dqn_preset("closed_loop", **cl_over, target_signature=str(model))
     except BaseException:
         if created and not any(out.iterdir()):
             out.rmdir()  # refused before anything was written: leave nothing behind
@@ -619,9 +658,157 @@ def emulate(
     val_dir = out / "validate"
     if not (val_dir / "summary.json").is_file():
         _validate_emulation(chosen, model, val_dir, seed=seed, n_val=n_val, progress=progress)
+    if not closed_loop:  # the shadow CP alone (a sweep assesses it itself)
+        run = _write_emulation_report(out, inputs, index, agent, seed, quick, over, selection,
+                                      argv)  # fmt: skip
+        run.wall_s = time.perf_counter() - start
+        return run
+    cl_dir = out / "closed_loop"
+    if not (cl_dir / "model.pt").is_file():
+        train(cl_config, cl_dir, seed=seed, resume=(cl_dir / "checkpoint.npz").is_file(),
+              force=True, progress=progress)  # fmt: skip
+    n_blocks = blocks or (QUICK_BLOCKS if quick else EMULATE_BLOCKS)
+    as_dir = out / "assess"
+    if not (as_dir / "summary.json").is_file():
+        _assess_emulation(out, model, as_dir, seed=seed, blocks=n_blocks, trials=n_val,
+                          progress=progress)  # fmt: skip
+    if not (out / "velocity.png").is_file():
+        _velocity_figure(inputs, index, agent, out, model, seed=seed)
     run = _write_emulation_report(out, inputs, index, agent, seed, quick, over, selection, argv)
     run.wall_s = time.perf_counter() - start
     return run
+
+
+def emulation_verdicts(summary: dict[str, Any]) -> dict[str, dict[str, bool]]:
+    """Per mode, the emulation criteria on an assessment's ``summary.json``: the paper's
+    gate in at least :data:`GATE_FRACTION` of the blocks and each of the five metrics
+    equivalent within the margin."""
+    out: dict[str, dict[str, bool]] = {}
+    for mode, s in summary["modes"].items():
+        checks = {f"gate>={GATE_FRACTION:.0%}": s["gate_pass_fraction"] >= GATE_FRACTION}
+        checks.update({f"equivalent:{k}": bool(e["equivalent"])
+                       for k, e in s["equivalence"].items()})  # fmt: skip
+        out[mode] = checks
+    return out
+
+
+def _emulation_members(signature: Path) -> list[VirtualTrainerSpec]:
+    from . import presets
+    from .signature import load as load_signature
+
+    members = presets.group("validation")
+    members[-1] = replace(members[-1], signature=load_signature(signature))
+    return members
+
+
+def _assess_emulation(
+    out: Path, signature: Path, as_dir: Path, *, seed: int, blocks: int, trials: int,
+    progress: bool | None,
+) -> None:  # fmt: skip
+    """Assess the shadow CP (``model.pt``) and the closed-loop CP (``closed_loop/``) on
+    blocks the selection and the validation never saw (``assess/``)."""
+    from .agents.model_io import load_policy
+    from .assessment import AssessConfig
+
+    models = {"shadow": out / "model.pt", "closed_loop": out / "closed_loop" / "model.pt"}
+    run_assess({m: load_policy(p) for m, p in models.items()}, as_dir,
+               AssessConfig(blocks=blocks, trials=trials, seed=seed + ASSESS_SEED_OFFSET),
+               members=_emulation_members(signature),
+               source={m: str(p) for m, p in models.items()}, force=True,
+               progress=progress is not False)  # fmt: skip
+
+
+def _velocity_figure(
+    inputs: Sequence[str], index: int | None, agent: str | None, out: Path, signature: Path,
+    *, seed: int,
+) -> None:  # fmt: skip
+    """``velocity.png`` and ``velocity.json``: the velocity distributions of the person,
+    their VT and the two CPs (20 trials of the validation group, the assessment's first
+    seeds) and the EMDs to the VT."""
+    import numpy as np
+
+    from .agents.model_io import load_policy
+    from .files import write_json
+    from .metrics import velocity_emd
+    from .plots import plot_velocity_distributions
+    from .signature.cli import read_inputs
+    from .validation import ValidationConfig, validate_modes
+
+    person = np.concatenate([r.velocity for r in read_inputs(list(inputs), index, agent)])
+    cfg = ValidationConfig(n_trials=20, seed=seed + ASSESS_SEED_OFFSET)
+    cps = {"shadow": load_policy(out / "model.pt"),
+           "closed_loop": load_policy(out / "closed_loop" / "model.pt")}  # fmt: skip
+    res = validate_modes(cps, cfg, tuple(cps), members=_emulation_members(signature))
+    vt = res["shadow"].vt_v[:, res["shadow"].target].ravel()
+    series = {"person (recording)": person, "CP, shadow mode": res["shadow"].cp_v.ravel(),
+              "CP, closed loop": res["closed_loop"].cp_v.ravel()}  # fmt: skip
+    emd = {k: float(velocity_emd(v, vt)) for k, v in series.items()}
+    plot_velocity_distributions(
+        series["CP, closed loop"],
+        vt,
+        out / "velocity.png",
+        labels=("CP, closed loop", "VT"),
+        more={k: series[k] for k in ("person (recording)", "CP, shadow mode")},
+        title=f"velocity: the person, their VT and the CPs ({cfg.n_trials} trials)",
+    )
+    write_json(out / "velocity.json", {
+        "emd_to_vt": emd, "n_trials": cfg.n_trials, "seed": cfg.seed,
+        "sd": {"VT": float(np.std(vt)), **{k: float(np.std(v)) for k, v in series.items()}},
+    })  # fmt: skip
+
+
+def _emulation_lines(
+    meta: dict[str, Any], cl_meta: dict[str, Any], assessed: dict[str, Any],
+    velocity: dict[str, Any], verdicts: dict[str, dict[str, bool]], holds: dict[str, bool],
+) -> list[str]:  # fmt: skip
+    """The report's lines on the closed-loop CP, the assessment and the velocities."""
+    return [
+        f"- `closed_loop/`: the closed-loop CP (imitation of the VT's law, matched hold, "
+        f"{cl_meta.get('trials')} trials).",
+        f"- Actions: {_actions_words(meta)} (shadow CP), {_actions_words(cl_meta)} "
+        "(closed-loop CP).",
+        f"- `assess/`: {assessed['config']['blocks']} blocks of "
+        f"{assessed['config']['trials']} trials per mode against the person's VT (seeds "
+        f"from {assessed['config']['seed']}, apart from the selection's and the "
+        f"validation's); the emulation **holds in shadow mode: "
+        f"{'yes' if holds['shadow'] else 'no'}; in closed loop: "
+        f"{'yes' if holds['closed_loop'] else 'no'}**.",
+        "- `velocity.png`: velocity distributions of the person, their VT and both CPs; "
+        "EMD to the VT: "
+        + ", ".join(f"{k} {v:.3f}" for k, v in velocity["emd_to_vt"].items())
+        + ".",
+        "",
+        "## Emulation criteria per mode",
+        "",
+        "| criterion | " + " | ".join(verdicts) + " |",
+        "| --- | " + " | ".join("---" for _ in verdicts) + " |",
+        *(
+            f"| {c} | " + " | ".join(_cell(assessed, m, c, verdicts[m][c]) for m in verdicts) + " |"
+            for c in next(iter(verdicts.values()))
+        ),
+        "",
+    ]
+
+
+def _actions_words(meta: dict[str, Any]) -> str:
+    actions = meta.get("actions") or []
+    top = f"largest {max(actions):g} units/s^2" if actions else "unknown"
+    cal = meta.get("action_calibration")
+    why = (f", scaled for the VT's 99th-percentile acceleration {cal['target_accel_q99']:.2f}"
+           if cal else "")  # fmt: skip
+    return f"the paper's nine x{(max(actions) / 4 if actions else 1):g} ({top}{why})"
+
+
+def _cell(summary: dict[str, Any], mode: str, criterion: str, ok: bool) -> str:
+    """One cell of the emulation table: pass/FAIL and the figure behind it."""
+    s = summary["modes"][mode]
+    if criterion.startswith("gate"):
+        figure = f"{s['gate_pass_fraction']:.0%} of blocks"
+    else:
+        e = s["equivalence"][criterion.split(":", 1)[1]]
+        lo, hi = e["ci90_sd"]
+        figure = f"{e['diff_sd']:+.2f} [{lo:+.2f}, {hi:+.2f}] sd"
+    return f"{'pass' if ok else 'FAIL'} ({figure})"
 
 
 def fit_signature_file(
@@ -650,13 +837,10 @@ def fit_signature_file(
 def _validate_emulation(
     model: Path, signature: Path, out: Path, *, seed: int, n_val: int, progress: bool | None
 ) -> None:
-    from . import presets
     from .agents.model_io import load_policy
-    from .signature import load as load_signature
     from .validation import ValidationConfig
 
-    members = presets.group("validation")
-    members[-1] = replace(members[-1], signature=load_signature(signature))
+    members = _emulation_members(signature)
     run_validate(load_policy(model), out, ValidationConfig(n_trials=n_val, seed=seed),
                  members=members, source=str(model), force=True,
                  progress=progress)  # fmt: skip
@@ -678,6 +862,23 @@ def _write_emulation_report(
     val_dir, train_dir = out / "validate", out / "train"
     summary = json.loads((val_dir / "summary.json").read_text(encoding="utf-8"))
     meta = json.loads((train_dir / "meta.json").read_text(encoding="utf-8"))
+    full = (out / "assess" / "summary.json").is_file()
+    lines_full: list[str] = []
+    verdicts: dict[str, dict[str, bool]] = {}
+    holds: dict[str, bool] = {}
+    extra: dict[str, Any] = {}
+    if full:
+        cl_meta = json.loads((out / "closed_loop" / "meta.json").read_text(encoding="utf-8"))
+        assessed = json.loads((out / "assess" / "summary.json").read_text(encoding="utf-8"))
+        velocity = json.loads((out / "velocity.json").read_text(encoding="utf-8"))
+        verdicts = emulation_verdicts(assessed)
+        holds = {m: all(c.values()) for m, c in verdicts.items()}
+        lines_full = _emulation_lines(meta, cl_meta, assessed, velocity, verdicts, holds)
+        extra = {"emulation": verdicts, "holds": holds,
+                 "actions": {"shadow": meta.get("actions"), "closed_loop": cl_meta.get("actions")},
+                 "velocity_emd_to_vt": velocity["emd_to_vt"],
+                 "files_more": {"closed_loop": "closed_loop/", "assess": "assess/",
+                                "velocity": "velocity.png"}}  # fmt: skip
     checks = summary.get("acceptance", {})
     passed = bool(checks) and all(checks.values())
     cal = meta.get("lead_calibration") or {}
@@ -697,6 +898,8 @@ def _write_emulation_report(
         f"- `model.pt`: {selection['summary']}",
         f"- `validate/`: the paper's protocol against VT4 carrying this signature: "
         f"**{'passes' if passed else 'does not pass'}** the validation criteria.",
+        *lines_full,
+        "## Validation of the shadow CP (one block, the paper's gate)",
         "",
         "| check | result |",
         "| --- | --- |",
@@ -712,7 +915,9 @@ def _write_emulation_report(
         "target_lead": lead, "lead_calibration": cal or None, "selection": selection,
         "passes": passed, "acceptance": checks,
         "files": {"signature": "signature.npz", "train": "train/", "model": "model.pt",
-                  "selection": "selection.csv", "validate": "validate/", "report": "report.md"},
+                  "selection": "selection.csv", "validate": "validate/", "report": "report.md",
+                  **extra.pop("files_more", {})},
+        **extra,
         "provenance": provenance(),
     }  # fmt: skip
     write_json(out / "meta.json", info)

@@ -123,6 +123,11 @@ class DQNConfig:
     imitation_signature_gain : float
         The imitated law's signature weight ``theta_s`` is the target's times this
         (1: the target's own law).
+    imitation_hold : str
+        The acceleration the imitated law holds over a step
+        (:data:`cyberplayer.agents.vt_player.HOLDS`): ``"start"`` (its value at the start)
+        or ``"matched"`` (the constant acceleration that ends the CP's step nearest the
+        VT's state; needed for fast movers).
     target_signature : str
         A signature file (fitted ``.npz``, ``.csv`` recording, ...; see
         :func:`cyberplayer.signature.load`) for the target VT instead of its built-in
@@ -177,6 +182,7 @@ class DQNConfig:
     imitation_lead: int = 0
     imitation_extrapolation: float = -1.0
     imitation_signature_gain: float = 1.0
+    imitation_hold: str = "start"
     action_scale: float = 1.0
     action_range: str = "fixed"
 
@@ -215,10 +221,11 @@ class DQNConfig:
             self.imitation_lead != 0
             or self.imitation_signature_gain != 1.0
             or self.imitation_extrapolation != -1.0
+            or self.imitation_hold != "start"
         ):
             raise CyberplayerError(
-                "imitation_lead, imitation_extrapolation and imitation_signature_gain need "
-                "imitation_trials > 0"
+                "imitation_lead, imitation_extrapolation, imitation_signature_gain and "
+                "imitation_hold need imitation_trials > 0"
             )
         if self.mode == "closed_loop" and self.target_lead:
             raise CyberplayerError(f"target_lead must be 0 in closed_loop mode (the future "
@@ -288,6 +295,7 @@ _RANGES: dict[str, tuple[float, float, str]] = {
 
 def _choices() -> dict[str, tuple[Any, ...]]:
     from ..graphs import TOPOLOGIES
+    from .vt_player import HOLDS
 
     return {
         "anticipation": tuple(ANTICIPATION),
@@ -298,6 +306,7 @@ def _choices() -> dict[str, tuple[Any, ...]]:
         "input_scaling": ("unit", "physical"),
         "topology": tuple(t for t in TOPOLOGIES if t != "custom"),
         "signature_training": ("detached", "target"),
+        "imitation_hold": HOLDS,
         "matlab_momentum": (True, False),
         "double_dqn": (True, False),
         "signature_input": (True, False),

@@ -315,6 +315,7 @@ class DQNTrainer:
             config.max_neighbours, lead=config.imitation_lead,
             extrapolation=(None if config.imitation_extrapolation < 0
                            else config.imitation_extrapolation),
+            hold=config.imitation_hold,
         )  # fmt: skip
 
     # ----------------------------------------------------------------- policy

@@ -19,10 +19,22 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..constants import DT
 from ..errors import CyberplayerError
+from ..hkb import rk4_kernel
 from ..optimal_control import VTParams, optimal_control_solve
 from ..policy import ACTIONS
 
 FloatArray = NDArray[np.float64]
+
+#: Choices of :attr:`VirtualTrainerPlayer.hold`. A CP holds its acceleration over the
+#: 0.03 s step; the VT's optimal control varies within it. Holding the start-of-step value
+#: is exact for slow movers, but for a fast mover (``reference1.mat``) the CP that does so
+#: is about 0.2 sd more correlated with its group than the VT (docs/experiments.md,
+#: "A CP for a fast mover"); ``"matched"`` removes that.
+HOLDS = ("start", "matched")
+#: Most Gauss-Newton iterations of the matched hold (they stop when every step < 1e-9).
+_MATCH_ITERATIONS = 8
+#: Finite-difference step of its Jacobian, units/s^2.
+_MATCH_DU = 1e-3
 
 
 def observed_state(
@@ -64,6 +76,11 @@ class VirtualTrainerPlayer:
     extrapolation : float, optional
         The neighbours' mean position is extrapolated this many samples further ahead
         than the VT's own one-step reference (default: ``lead``; 0: the VT).
+    hold : str
+        The acceleration held over the step: ``"start"`` (default), the optimal control
+        at the start of the step; ``"matched"``, the constant acceleration with which the
+        CP's RK4 step ends nearest the VT's own state after the step, in the least-squares
+        sense on ``(2 dx / dt, dv)`` (:data:`HOLDS`).
     """
 
     signature_inputs = 1
@@ -75,7 +92,11 @@ class VirtualTrainerPlayer:
         name: str = "vt-player",
         lead: int = 0,
         extrapolation: float | None = None,
+        hold: str = "start",
     ):
+        if hold not in HOLDS:
+            raise CyberplayerError(f"unknown hold {hold!r}; choose one of {', '.join(HOLDS)}")
+        self.hold = hold
         if max_neighbours < 1:
             raise CyberplayerError(f"max_neighbours must be >= 1, got {max_neighbours}")
         if lead < 0:
@@ -111,8 +132,39 @@ class VirtualTrainerPlayer:
         # The VT's reference: the neighbours' mean position one step ahead (engine.step);
         # an anticipating player extrapolates it ``extrapolation`` samples further.
         r_p = r_p + (1 + self.extrapolation) * DT * r_v
-        _, _, info = optimal_control_solve(x, v, r_p, r_v, v_sigma, self.params)
-        return np.asarray(-info.l2_0 / self.params.eta, dtype=np.float64)
+        x_next, v_next, info = optimal_control_solve(x, v, r_p, r_v, v_sigma, self.params)
+        u = np.asarray(-info.l2_0 / self.params.eta, dtype=np.float64)
+        if self.hold == "start":
+            return u
+        # Gauss-Newton on the end-state residual (the CP's step is nearly linear in u).
+        for _ in range(_MATCH_ITERATIONS):
+            r0 = self._end_residual(x, v, u, x_next, v_next)
+            jac = (self._end_residual(x, v, u + _MATCH_DU, x_next, v_next) - r0) / _MATCH_DU
+            den = (jac * jac).sum(axis=0)
+            step = np.where(den > 1e-30, (r0 * jac).sum(axis=0) / np.maximum(den, 1e-30), 0.0)
+            u = u - step
+            if np.all(np.abs(step) < 1e-9):
+                break
+        return np.asarray(u)
+
+    def _end_residual(
+        self, x: FloatArray, v: FloatArray, u: FloatArray, x_vt: FloatArray, v_vt: FloatArray
+    ) -> FloatArray:
+        """``(2, batch)``: how far the CP's RK4 step under constant ``u`` ends from the VT's
+        state, position in velocity units (``2 dx / dt``) and velocity."""
+        xx, vv = self._cp_step(x, v, u)
+        return np.stack([2.0 * (xx - x_vt) / DT, vv - v_vt])
+
+    def _cp_step(
+        self, x: FloatArray, v: FloatArray, u: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """The CP's state after one RK4 step from ``(x, v)`` under constant ``u``."""
+        p, n = self.params, x.size
+        xx, vv = np.array(x, dtype=np.float64), np.array(v, dtype=np.float64)
+        hkb = [np.full(n, float(getattr(p, k))) for k in ("omega", "alpha", "beta", "gamma")]
+        rk4_kernel(xx, vv, np.ascontiguousarray(u, dtype=np.float64), *hkb,  # type: ignore[call-arg]
+                   DT, 1.0, -1.0)  # fmt: skip
+        return xx, vv
 
     def q_values(self, obs: ArrayLike) -> FloatArray:
         raise CyberplayerError("a virtual-trainer player has no action values")

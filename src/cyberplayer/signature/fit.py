@@ -124,6 +124,9 @@ _HMM_TOL: float = 1e-3
 #: Iterations and generated minutes of the spectral equalisation (:func:`equalise_signature`).
 EQUALISE_ITERATIONS: int = 3
 EQUALISE_MINUTES: int = 10
+#: Highest frequency equalised, Hz (bins 0..3 of 0.56 Hz); above it a recording's power is
+#: mostly sensor noise, and boosting it gives the signature velocity spikes.
+EQUALISE_BAND_HZ: float = 2.0
 #: Stream of the equalisation's generator, apart from k-means and Baum-Welch (same seed).
 _EQUALISE_STREAM: int = 0x45_51
 #: Kinematic features known to :func:`feature_values`.
@@ -601,6 +604,7 @@ def equalise_signature(
     """
     target = _bin_power(frames)
     n_bins = target.size
+    band_bins = int(EQUALISE_BAND_HZ * FRAME_LEN * DT) + 1  # bins k with k / (60 dt) <= band
     codebook = np.array(signature.codebook)
     total = np.ones(n_bins)
     sig = signature
@@ -615,6 +619,7 @@ def equalise_signature(
         gain = np.ones(n_bins)
         gain[live] = np.sqrt(target[live] / power[live])
         gain = np.clip(gain, 0.25, 4.0)
+        gain[band_bins:] = 1.0  # above the movement band: leave the fit as it is
         total *= gain
         codebook[:n_bins] *= gain[:, None]
         codebook[n_bins:] *= gain[1 : n_bins - 1, None]

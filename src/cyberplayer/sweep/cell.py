@@ -86,12 +86,24 @@ def _emulate(cell: Cell, out: Path) -> Path:
                 *(["--agent", t.agent] if t.agent is not None else []),
                 "--seed", str(cell.seed), *(["--quick"] if cell.quick else []),
                 *(a for item in cell.set_items for a in ("--set", item)),
-                "--select", cell.select, "--no-progress",
+                "--select", cell.select, "--shadow-only", "--no-progress",
                 *(["--resume"] if resume else []), "--out", str(out)]  # fmt: skip
         with _invocation(argv):
-            emulate([str(t.file)], out, index=t.index, agent=t.agent, seed=cell.seed,
-                    quick=cell.quick, overrides=cell.overrides(), select=cell.select,
-                    resume=resume, force=not resume, progress=False, argv=argv)  # fmt: skip
+            emulate(
+                [str(t.file)],
+                out,
+                index=t.index,
+                agent=t.agent,
+                seed=cell.seed,
+                quick=cell.quick,
+                overrides=cell.overrides(),
+                select=cell.select,
+                resume=resume,
+                force=not resume,
+                progress=False,
+                argv=argv,
+                closed_loop=False,
+            )  # fmt: skip  (the cell's assess stage assesses it)
     return out / "model.pt"
 
 
