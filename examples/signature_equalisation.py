@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from vt_fit_probe import kinematic_features  # noqa: E402
+from vt_fit_probe import kinematic_features
 
-from cyberplayer.signature.fit import fit_signature, read_recordings  # noqa: E402
+from cyberplayer.signature.fit import fit_signature, read_recordings
 
 
 def main() -> int:
