@@ -80,6 +80,7 @@ def _row(person: Path, folder: Path) -> dict[str, Any] | None:
         row[f"{mode}_gate"] = round(s["gate_pass_fraction"], 2)
         row[f"{mode}_max_ci"] = round(bound, 3)
         row[f"{mode}_worst"] = worst
+        row[f"{mode}_equivalent"] = bool(s["all_equivalent"])
         row[f"{mode}_holds"] = bool(meta["holds"][mode])
     emd = meta["velocity_emd_to_vt"]
     row["emd_shadow_cp"] = round(emd["CP, shadow mode"], 4)
@@ -90,14 +91,14 @@ def _row(person: Path, folder: Path) -> dict[str, Any] | None:
 
 def _markdown(rows: list[dict[str, Any]]) -> str:
     head = ("| recording | velocity sd | actions x (shadow / closed loop) | lead | shadow: gate, "
-            "max CI, holds | closed loop: gate, max CI, holds | EMD to VT (shadow CP / "
-            "closed-loop CP / person) |")  # fmt: skip
+            "equivalent (largest CI bound) | closed loop: gate, equivalent (largest CI bound) "
+            "| EMD to VT (shadow CP / closed-loop CP / person) |")  # fmt: skip
     lines = [head, "| " + " | ".join(["---"] * 7) + " |"]
     for r in rows:
 
         def mode(m: str, r: dict[str, Any] = r) -> str:
-            verdict = "**yes**" if r[f"{m}_holds"] else f"no ({r[f'{m}_worst']})"
-            return f"{r[f'{m}_gate']:.0%}, {r[f'{m}_max_ci']:.2f}, {verdict}"
+            eq = "**yes**" if r[f"{m}_equivalent"] else "no"
+            return f"{r[f'{m}_gate']:.0%}, {eq} ({r[f'{m}_max_ci']:.2f}, {r[f'{m}_worst']})"
 
         lines.append(f"| {r['recording']} | {r['velocity_sd']:.2f} | "
                      f"{r['action_scale_shadow']:g} / {r['action_scale_closed_loop']:g} | "
@@ -105,11 +106,14 @@ def _markdown(rows: list[dict[str, Any]]) -> str:
                      f"{r['emd_shadow_cp']:.3f} / {r['emd_closed_loop_cp']:.3f} / "
                      f"{r['emd_person']:.3f} |")  # fmt: skip
     n = len(rows)
+    lines.append("")
     for m, label in (("shadow", "shadow mode"), ("closed_loop", "closed loop")):
-        k = sum(r[f"{m}_holds"] for r in rows)
-        fast = sum(r[f"{m}_holds"] for r in rows if r["recording"].startswith("reference1"))
-        lines.append(f"\n{label}: the emulation holds for {k} of {n} people ({fast} of the "
-                     "fast movers of reference1.mat).")  # fmt: skip
+        fast = [r for r in rows if r["recording"].startswith("reference1")]
+        k, kf = (sum(r[f"{m}_holds"] for r in g) for g in (rows, fast))
+        e, ef = (sum(r[f"{m}_equivalent"] for r in g) for g in (rows, fast))
+        lines.append(f"- {label}: the emulation criteria hold for {k} of {n} people ({kf} of "
+                     f"{len(fast)} fast movers); all five metrics are equivalent for {e} of {n} "
+                     f"({ef} of {len(fast)} fast movers).")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
