@@ -66,6 +66,7 @@ except PackageNotFoundError:  # pragma: no cover - running from a source tree
 if TYPE_CHECKING:
     from .agents.dqn import DQNConfig, DQNTrainer
     from .agents.model_io import load_policy
+    from .emulation import emulate
     from .engine import step
     from .envs import ENV_ID, MirrorGameEnv, VectorMirrorGame
     from .errors import CyberplayerError, SolverError
@@ -74,7 +75,7 @@ if TYPE_CHECKING:
     from .presets import VirtualTrainerSpec, group, paper_vt
     from .simulation import SimulationResult, simulate
     from .validation import ValidationConfig, ValidationResult, validate
-    from .workflows import emulate, reproduce, train
+    from .workflows import reproduce, train
 
 #: Public name -> module that defines it (imported on first access).
 _LAZY: dict[str, str] = {
@@ -85,7 +86,7 @@ _LAZY: dict[str, str] = {
     "ValidationResult": "validation",
     "train": "workflows",
     "reproduce": "workflows",
-    "emulate": "workflows",
+    "emulate": "emulation",
     "DQNConfig": "agents.dqn",
     "DQNTrainer": "agents.dqn",
     "load_policy": "agents.model_io",

@@ -559,7 +559,7 @@ def add_emulate_parser(sub: Any) -> None:
 
 def _cmd_emulate(args: argparse.Namespace) -> int:
     from .agents.dqn import parse_overrides
-    from .workflows import emulate
+    from .emulation import emulate
 
     run = emulate(args.inputs, args.out, index=args.index, agent=args.agent, seed=args.seed,
                   quick=args.quick, overrides=parse_overrides(args.set), select=args.select,

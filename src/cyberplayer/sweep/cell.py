@@ -76,7 +76,7 @@ def _train(cell: Cell, out: Path) -> Path:
 
 def _emulate(cell: Cell, out: Path) -> Path:
     """The ``emulate`` stage: ``cyberplayer emulate FILE`` into ``out``; returns the model."""
-    from ..workflows import emulate
+    from ..emulation import emulate
 
     t = cell.target
     if not (out / "meta.json").is_file():

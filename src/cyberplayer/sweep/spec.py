@@ -2,7 +2,7 @@
 
 A cell is one training seed x one target x one named override. Its stages: ``train``
 (the built-in target VT4, :func:`cyberplayer.workflows.train`) or ``emulate`` (a
-person's recording, :func:`cyberplayer.workflows.emulate`), then ``assess``
+person's recording, :func:`cyberplayer.emulation.emulate`), then ``assess``
 (:func:`cyberplayer.workflows.run_assess` of the CP it trained)::
 
     [grid]
