@@ -12,6 +12,7 @@ from cyberplayer.agents.vt_player import VirtualTrainerPlayer
 from cyberplayer.constants import DT
 from cyberplayer.envs.mirror_game import VectorMirrorGame
 from cyberplayer.errors import CyberplayerError
+from cyberplayer.hkb import rk4_scalar
 from cyberplayer.optimal_control import optimal_control_solve
 from cyberplayer.policy import ACTIONS
 
@@ -143,7 +144,11 @@ def test_matched_hold_ends_the_cps_step_nearest_the_vts_state() -> None:
     u_start, u_matched = start.accelerations(obs), matched.accelerations(obs)
 
     def error(u: np.ndarray) -> np.ndarray:
-        return (matched._end_residual(x, v, u, x_vt, v_vt) ** 2).sum(axis=0)
+        # The CP's RK4 step under constant u, against the VT's: (2 dx / dt, dv).
+        ends = [rk4_scalar(x[b], v[b], u[b], VT4.omega, VT4.alpha, VT4.beta, VT4.gamma, DT)
+                for b in range(2)]  # fmt: skip
+        xx, vv = np.array(ends).T
+        return (2 * (xx - x_vt) / DT) ** 2 + (vv - v_vt) ** 2
 
     for b in range(2):
 

@@ -14,12 +14,13 @@ from __future__ import annotations
 
 from typing import Any
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..constants import DT
 from ..errors import CyberplayerError
-from ..hkb import rk4_kernel
+from ..hkb import rk4_scalar
 from ..optimal_control import VTParams, optimal_control_solve
 from ..policy import ACTIONS
 
@@ -35,6 +36,26 @@ HOLDS = ("start", "matched")
 _MATCH_ITERATIONS = 8
 #: Finite-difference step of its Jacobian, units/s^2.
 _MATCH_DU = 1e-3
+
+
+@numba.njit(cache=True)
+def _matched_kernel(x, v, u, x_vt, v_vt, omega, alpha, beta, gamma, dt, iterations, du):
+    """In place: each ``u[b]`` becomes the constant acceleration whose RK4 step from
+    ``(x[b], v[b])`` ends nearest ``(x_vt[b], v_vt[b])``, least squares on
+    ``(2 dx / dt, dv)``: Gauss-Newton with a finite-difference derivative, from ``u[b]``."""
+    for b in range(x.shape[0]):
+        ub = u[b]
+        for _ in range(iterations):
+            xa, va = rk4_scalar(x[b], v[b], ub, omega, alpha, beta, gamma, dt)
+            xb, vb = rk4_scalar(x[b], v[b], ub + du, omega, alpha, beta, gamma, dt)
+            r0, r1 = 2.0 * (xa - x_vt[b]) / dt, va - v_vt[b]
+            j0, j1 = 2.0 * (xb - xa) / dt / du, (vb - va) / du
+            den = j0 * j0 + j1 * j1
+            step = (r0 * j0 + r1 * j1) / den if den > 1e-30 else 0.0
+            ub -= step
+            if abs(step) < 1e-9:
+                break
+        u[b] = ub
 
 
 def observed_state(
@@ -136,35 +157,15 @@ class VirtualTrainerPlayer:
         u = np.asarray(-info.l2_0 / self.params.eta, dtype=np.float64)
         if self.hold == "start":
             return u
-        # Gauss-Newton on the end-state residual (the CP's step is nearly linear in u).
-        for _ in range(_MATCH_ITERATIONS):
-            r0 = self._end_residual(x, v, u, x_next, v_next)
-            jac = (self._end_residual(x, v, u + _MATCH_DU, x_next, v_next) - r0) / _MATCH_DU
-            den = (jac * jac).sum(axis=0)
-            step = np.where(den > 1e-30, (r0 * jac).sum(axis=0) / np.maximum(den, 1e-30), 0.0)
-            u = u - step
-            if np.all(np.abs(step) < 1e-9):
-                break
-        return np.asarray(u)
-
-    def _end_residual(
-        self, x: FloatArray, v: FloatArray, u: FloatArray, x_vt: FloatArray, v_vt: FloatArray
-    ) -> FloatArray:
-        """``(2, batch)``: how far the CP's RK4 step under constant ``u`` ends from the VT's
-        state, position in velocity units (``2 dx / dt``) and velocity."""
-        xx, vv = self._cp_step(x, v, u)
-        return np.stack([2.0 * (xx - x_vt) / DT, vv - v_vt])
-
-    def _cp_step(
-        self, x: FloatArray, v: FloatArray, u: FloatArray
-    ) -> tuple[FloatArray, FloatArray]:
-        """The CP's state after one RK4 step from ``(x, v)`` under constant ``u``."""
-        p, n = self.params, x.size
-        xx, vv = np.array(x, dtype=np.float64), np.array(v, dtype=np.float64)
-        hkb = [np.full(n, float(getattr(p, k))) for k in ("omega", "alpha", "beta", "gamma")]
-        rk4_kernel(xx, vv, np.ascontiguousarray(u, dtype=np.float64), *hkb,  # type: ignore[call-arg]
-                   DT, 1.0, -1.0)  # fmt: skip
-        return xx, vv
+        p = self.params
+        u = np.array(u, dtype=np.float64).reshape(-1)
+        _matched_kernel(np.asarray(x, dtype=np.float64).reshape(-1),
+                        np.asarray(v, dtype=np.float64).reshape(-1), u,
+                        np.asarray(x_next, dtype=np.float64).reshape(-1),
+                        np.asarray(v_next, dtype=np.float64).reshape(-1),
+                        float(p.omega), float(p.alpha), float(p.beta), float(p.gamma), DT,
+                        _MATCH_ITERATIONS, _MATCH_DU)  # fmt: skip
+        return u
 
     def q_values(self, obs: ArrayLike) -> FloatArray:
         raise CyberplayerError("a virtual-trainer player has no action values")
