@@ -87,9 +87,7 @@ def select_emulation_model(
     """
     from threadpoolctl import threadpool_limits
 
-    from . import presets
     from .files import atomic_write_bytes, atomic_write_text, csv_text, write_json
-    from .signature import load as load_signature
     from .validation import PAPER_METRICS, ValidationConfig, select_snapshot
 
     final = train_dir / "model.pt"
@@ -101,8 +99,7 @@ def select_emulation_model(
     cal_seed = seed + SELECTION_SEED_OFFSET
     rows = []
     if method == "calibration" and len(order) > 1:
-        members = presets.group("validation")
-        members[-1] = replace(members[-1], signature=load_signature(signature))
+        members = _emulation_members(signature)
         with threadpool_limits(1):
             best, scores = select_snapshot([str(cands[t]) for t in order],
                                            ValidationConfig(n_trials=n_val, seed=cal_seed),
@@ -429,9 +426,15 @@ def _write_emulation_report(
     meta = json.loads((train_dir / "meta.json").read_text(encoding="utf-8"))
     full = (out / "assess" / "summary.json").is_file()
     lines_full: list[str] = []
-    verdicts: dict[str, dict[str, bool]] = {}
-    holds: dict[str, bool] = {}
     extra: dict[str, Any] = {}
+    files = {
+        "signature": "signature.npz",
+        "train": "train/",
+        "model": "model.pt",
+        "selection": "selection.csv",
+        "validate": "validate/",
+        "report": "report.md",
+    }
     if full:
         cl_meta = json.loads((out / "closed_loop" / "meta.json").read_text(encoding="utf-8"))
         assessed = json.loads((out / "assess" / "summary.json").read_text(encoding="utf-8"))
@@ -441,9 +444,8 @@ def _write_emulation_report(
         lines_full = _emulation_lines(meta, cl_meta, assessed, velocity, verdicts, holds)
         extra = {"emulation": verdicts, "holds": holds,
                  "actions": {"shadow": meta.get("actions"), "closed_loop": cl_meta.get("actions")},
-                 "velocity_emd_to_vt": velocity["emd_to_vt"],
-                 "files_more": {"closed_loop": "closed_loop/", "assess": "assess/",
-                                "velocity": "velocity.png"}}  # fmt: skip
+                 "velocity_emd_to_vt": velocity["emd_to_vt"]}  # fmt: skip
+        files.update(closed_loop="closed_loop/", assess="assess/", velocity="velocity.png")
     checks = summary.get("acceptance", {})
     passed = bool(checks) and all(checks.values())
     cal = meta.get("lead_calibration") or {}
@@ -479,10 +481,7 @@ def _write_emulation_report(
         "set": [f"{k}={v}" for k, v in overrides.items() if k != "max_trials"],
         "target_lead": lead, "lead_calibration": cal or None, "selection": selection,
         "passes": passed, "acceptance": checks,
-        "files": {"signature": "signature.npz", "train": "train/", "model": "model.pt",
-                  "selection": "selection.csv", "validate": "validate/", "report": "report.md",
-                  **extra.pop("files_more", {})},
-        **extra,
+        "files": files, **extra,
         "provenance": provenance(),
     }  # fmt: skip
     write_json(out / "meta.json", info)

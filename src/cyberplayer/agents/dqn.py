@@ -38,7 +38,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -61,6 +61,9 @@ from .numpy_learner import FastQLearner, UpdateStats
 from .qnet import init_params, layer_sizes
 from .replay import ReplayBuffer
 from .vt_player import VirtualTrainerPlayer
+
+if TYPE_CHECKING:
+    from ..presets import VirtualTrainerSpec
 
 
 class TrainingDiverged(CyberplayerError):
@@ -132,23 +135,29 @@ def needs_lead_calibration(config: DQNConfig) -> bool:
     )
 
 
+def training_members(config: DQNConfig) -> list[VirtualTrainerSpec]:
+    """The training group of ``config``, target last, carrying ``target_signature`` if set."""
+    from .. import presets
+    from ..signature import load as load_signature
+
+    members = presets.group(config.group)
+    if config.target_signature:
+        members[-1] = replace(members[-1], signature=load_signature(config.target_signature))
+    return members
+
+
 def lead_calibration(config: DQNConfig, progress: bool | None = False) -> LeadCalibration:
     """The calibrated anticipation lead for ``config``'s target and group (memoised).
 
     Depends on the group, topology, neighbour slots and target signature (its file's
     content), not on the training seed. ``progress``: a bar while it is measured.
     """
-    from .. import presets
-    from ..signature import load as load_signature
-
     sig_key = sha256_file(config.target_signature) if config.target_signature else ""
     key = (config.group, config.topology, config.max_neighbours, sig_key)
     if key not in _CALIBRATIONS:
-        members = presets.group(config.group)
-        if config.target_signature:
-            members[-1] = replace(members[-1], signature=load_signature(config.target_signature))
         _CALIBRATIONS[key] = calibrate_lead(
-            members, topology=config.topology, max_neighbours=config.max_neighbours,
+            training_members(config), topology=config.topology,
+            max_neighbours=config.max_neighbours,
             progress=progress,
         )  # fmt: skip
     return _CALIBRATIONS[key]
@@ -158,16 +167,11 @@ def action_calibration(config: DQNConfig) -> ActionCalibration:
     """The action scale for ``config``'s target and group (memoised; ``action_range =
     "target"``). Depends on the group, topology and target signature (its file's
     content), not on the training seed."""
-    from .. import presets
-    from ..signature import load as load_signature
-
     sig_key = sha256_file(config.target_signature) if config.target_signature else ""
     key = (config.group, config.topology, sig_key)
     if key not in _ACTION_CALIBRATIONS:
-        members = presets.group(config.group)
-        if config.target_signature:
-            members[-1] = replace(members[-1], signature=load_signature(config.target_signature))
-        _ACTION_CALIBRATIONS[key] = calibrate_action_scale(members, topology=config.topology)
+        _ACTION_CALIBRATIONS[key] = calibrate_action_scale(training_members(config),
+                                                           topology=config.topology)  # fmt: skip
     return _ACTION_CALIBRATIONS[key]
 
 
@@ -287,14 +291,7 @@ class DQNTrainer:
     def _make_game(self) -> VectorMirrorGame:
         """The one-trial training game of ``config`` (its target signature, mode, leads)."""
         config = self.config
-        members = None
-        if config.target_signature:
-            from .. import presets
-            from ..signature import load as load_signature
-
-            members = presets.group(config.group)
-            sig = load_signature(config.target_signature)
-            members[-1] = replace(members[-1], signature=sig)
+        members = training_members(config) if config.target_signature else None
         return VectorMirrorGame(
             1, max_neighbours=config.max_neighbours,
             group=None if members is not None else config.group, members=members,
