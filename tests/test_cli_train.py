@@ -116,7 +116,8 @@ def _person_csv(path, seconds=120.0, seed=3):
 def test_emulate_fits_trains_validates_and_resumes(cli, tmp_path):
     rec = _person_csv(tmp_path / "person.csv")
     out = tmp_path / "em"
-    tiny = ["--set", "max_trials=3", "--set", "min_trials=1", "--blocks", "1", *QUICK]
+    tiny = ["--set", "max_trials=3", "--set", "min_trials=1", "--blocks", "1", "--gain-blocks", "1",
+            *QUICK]  # fmt: skip
     r = cli("emulate", rec, "--out", out, *tiny)
     assert r.returncode == 0, r.stderr
     assert "validation criteria" in r.stdout and "anticipation lead" in r.stderr
@@ -137,6 +138,19 @@ def test_emulate_fits_trains_validates_and_resumes(cli, tmp_path):
     assert cl_meta["config"]["action_range"] == "target"
     assert cl_meta["action_calibration"]["scale"] == cl_meta["actions"][-1] / 4 >= 1
     meta = json.loads((out / "meta.json").read_text())
+    # The closed-loop CP's signature gain: the preset's, then one step the way its
+    # calibration blocks (apart from the assessment's) ask; the CP kept is the one scored
+    # lowest, copied whole.
+    gain = json.loads((out / "gain" / "calibration.json").read_text())
+    tried = [c["gain"] for c in gain["candidates"]]
+    assert tried[0] == 1.02 and 2 <= len(tried) <= 3 and gain["seed"] == 2_000_000
+    assert gain["blocks"] == 1 and gain["trials"] == 60
+    assert tried[1] == round(1.02 + (-0.03 if gain["candidates"][0]["imbalance"] > 0 else 0.03), 3)
+    best = min(gain["candidates"], key=lambda c: c["score"])
+    assert gain["chosen"] == best["gain"] == cl_meta["config"]["imitation_signature_gain"]
+    chosen_dir = out / "gain" / f"gain-{best['gain']:.3f}"
+    assert (out / "closed_loop" / "model.pt").read_bytes() == (chosen_dir / "model.pt").read_bytes()
+    assert meta["closed_loop_gain"] == gain
     train_meta = json.loads((out / "train" / "meta.json").read_text())
     summary = json.loads((out / "validate" / "summary.json").read_text())
     # The CP was trained against, and validated against, the fitted person.
@@ -153,6 +167,7 @@ def test_emulate_fits_trains_validates_and_resumes(cli, tmp_path):
         gate = assessed["modes"][mode]["gate_pass_fraction"] >= 0.6
         assert meta["emulation"][mode]["gate>=60%"] == gate
     assert "| equivalent:max_xcov |" in report and "## Emulation criteria per mode" in report
+    assert f"signature gain **{gain['chosen']:.3f}**" in report
     emd = json.loads((out / "velocity.json").read_text())["emd_to_vt"]
     assert set(emd) == {"person (recording)", "CP, shadow mode", "CP, closed loop"}
     assert meta["velocity_emd_to_vt"] == emd and all(v >= 0 for v in emd.values())
@@ -181,6 +196,7 @@ def test_emulate_fits_trains_validates_and_resumes(cli, tmp_path):
     assert r.returncode == 0, r.stderr
     assert "trained" not in r.stdout and (out / "train" / "model.pt").read_bytes() == before
     assert "anticipation lead" not in r.stderr and "selected:" not in r.stderr
+    assert "signature gain" not in r.stderr
     # An existing folder without --resume/--force, a target of its own: refused.
     r = cli("emulate", rec, "--out", out, *tiny)
     assert r.returncode == 2 and "already exists" in r.stderr
@@ -192,8 +208,13 @@ def test_emulate_fits_trains_validates_and_resumes(cli, tmp_path):
     last.mkdir()
     shutil.copy2(out / "signature.npz", last / "signature.npz")
     shutil.copytree(out / "train", last / "train")
-    r = cli("emulate", rec, "--out", last, "--select", "last", "--resume", *tiny)
+    r = cli("emulate", rec, "--out", last, "--select", "last", "--resume", "--no-gain-calibration",
+            *tiny)  # fmt: skip
     assert r.returncode == 0, r.stderr
+    assert (
+        not (last / "gain").exists()
+        and "signature gain: 1.02 (given" in (last / "report.md").read_text()
+    )
     assert "anticipation lead" not in r.stderr  # nothing retrained
     assert (last / "model.pt").read_bytes() == (last / "train" / "model.pt").read_bytes()
     assert len((last / "selection.csv").read_text().splitlines()) == 1

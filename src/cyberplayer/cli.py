@@ -523,7 +523,8 @@ def add_emulate_parser(sub: Any) -> None:
         "carrying it (--out/train, default preset, anticipation lead calibrated for this "
         "VT), pick the training snapshot that does best on calibration trials "
         "(--out/model.pt, selection.csv), validate it against that VT with the paper's "
-        "protocol on other trials (--out/validate), train a closed-loop CP (--out/closed_loop), "
+        "protocol on other trials (--out/validate), train a closed-loop CP (--out/closed_loop; "
+        "its signature gain chosen among up to three on calibration blocks, --out/gain), "
         "assess both against that VT on 20 blocks of 60 trials nobody chose on (--out/assess: "
         "gate in >= 60% of blocks, all five metrics equivalent within +-0.2 sd), draw "
         "--out/velocity.png and write --out/report.md. Each step's "
@@ -551,6 +552,13 @@ def add_emulate_parser(sub: Any) -> None:
     p.add_argument("--shadow-only", action="store_true",
                    help="stop after the shadow CP's validation: no closed-loop CP, no "
                    "assessment (what a sweep cell runs before its own assess stage)")  # fmt: skip
+    p.add_argument("--no-gain-calibration", action="store_true",
+                   help="train the closed-loop CP at the preset's signature gain instead of "
+                   "choosing it on calibration blocks (also implied by --set "
+                   "imitation_signature_gain=G)")  # fmt: skip
+    p.add_argument("--gain-blocks", type=positive_int, default=None,
+                   help="calibration blocks of 60 trials per candidate gain (default 5; "
+                   "--quick: 1)")  # fmt: skip
     p.add_argument("--resume", action="store_true", help="continue an interrupted run")
     p.add_argument("--force", action="store_true", help="replace --out if it exists")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
@@ -565,7 +573,9 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
                   quick=args.quick, overrides=parse_overrides(args.set), select=args.select,
                   resume=args.resume, force=args.force, progress=_progress(args),
                   argv=sys.argv[1:], blocks=args.blocks,
-                  closed_loop=not args.shadow_only)  # fmt: skip
+                  closed_loop=not args.shadow_only,
+                  gain_calibration=not args.no_gain_calibration,
+                  gain_blocks=args.gain_blocks)  # fmt: skip
     verdict = "passes" if run.passed else "does not pass"
     holds = ", ".join(f"{m} {'yes' if ok else 'no'}" for m, ok in run.holds.items())
     also = f"; the emulation criteria hold ({holds})" if holds else ""

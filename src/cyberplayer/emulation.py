@@ -148,6 +148,8 @@ def emulate(
     argv: Sequence[str] | None = None,
     blocks: int | None = None,
     closed_loop: bool = True,
+    gain_calibration: bool = True,
+    gain_blocks: int | None = None,
 ) -> EmulateRun:
     """From one person's recordings to a validated CP (``cyberplayer emulate``).
 
@@ -161,8 +163,13 @@ def emulate(
     (``assess/``, :func:`emulation_verdicts`), draw the velocity distributions
     (``velocity.png``), and write ``report.md`` and ``meta.json``. Both CPs get actions
     scaled to the VT (:data:`SHADOW_EMULATION`, :data:`CLOSED_LOOP_EMULATION`); ``--set``
-    overrides apply to both. ``closed_loop=False`` stops after the validation (no
-    closed-loop CP, no assessment). A refused input leaves no folder behind.
+    overrides apply to both. The closed-loop CP's signature gain is chosen on calibration
+    blocks of its own (``gain/``, :func:`cyberplayer.gain_calibration.calibrate_gain`)
+    unless ``gain_calibration=False`` or ``--set imitation_signature_gain`` fixes it
+    (``gain_blocks``: calibration blocks per candidate, default
+    :data:`cyberplayer.gain_calibration.GAIN_BLOCKS`).
+    ``closed_loop=False`` stops after the validation (no closed-loop CP, no assessment).
+    A refused input leaves no folder behind.
     """
     from .files import claim_output_dir
 
@@ -172,9 +179,10 @@ def emulate(
         raise CyberplayerError("--set target_signature: emulate fits the signature itself")
     if select not in ("calibration", "last"):
         raise CyberplayerError(f"unknown selection {select!r}; choose calibration or last")
-    if blocks is not None and (isinstance(blocks, bool) or not isinstance(blocks, int)
-                               or not 1 <= blocks <= 1000):  # fmt: skip
-        raise CyberplayerError(f"--blocks must be a whole number in 1..1000, got {blocks!r}")
+    for flag, value in (("--blocks", blocks), ("--gain-blocks", gain_blocks)):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int)
+                                  or not 1 <= value <= 1000):  # fmt: skip
+            raise CyberplayerError(f"{flag} must be a whole number in 1..1000, got {value!r}")
     if not resume:
         claim_output_dir(out, force=force)
     elif not (out / "signature.npz").is_file():
@@ -210,10 +218,10 @@ def emulate(
                                       argv)  # fmt: skip
         run.wall_s = time.perf_counter() - start
         return run
-    cl_dir = out / "closed_loop"
-    if not (cl_dir / "model.pt").is_file():
-        train(cl_config, cl_dir, seed=seed, resume=(cl_dir / "checkpoint.npz").is_file(),
-              force=True, progress=progress)  # fmt: skip
+    if not (out / "closed_loop" / "model.pt").is_file():
+        calibrate = gain_calibration and "imitation_signature_gain" not in over
+        _closed_loop_cp(cl_config, out, model, seed=seed, quick=quick, n_val=n_val,
+                        blocks=gain_blocks if calibrate else 0, progress=progress)  # fmt: skip
     if not (out / "assess" / "summary.json").is_file():
         _assess_emulation(out, model, out / "assess", seed=seed, trials=n_val, progress=progress,
                           blocks=blocks or (QUICK_BLOCKS if quick else EMULATE_BLOCKS))  # fmt: skip
@@ -239,6 +247,34 @@ def _emulation_configs(
     cl_over.setdefault("min_trials", min(dqn_preset("closed_loop").min_trials,
                                          cl_over.get("max_trials", 10**9)))  # fmt: skip
     return cap, config, dqn_preset("closed_loop", **cl_over, target_signature=str(signature))
+
+
+def _closed_loop_cp(
+    config: DQNConfig, out: Path, signature: Path, *, seed: int, quick: bool, n_val: int,
+    blocks: int | None, progress: bool | None,
+) -> None:  # fmt: skip
+    """Train ``closed_loop/``: at the configuration's gain with ``blocks == 0``, else at the
+    gain chosen on calibration blocks (``blocks``, None: the default), copied whole from its
+    candidate folder (``gain/gain-G/``, atomically)."""
+    import shutil
+
+    from .files import atomic_output_dir
+    from .gain_calibration import GAIN_BLOCKS, calibrate_gain
+
+    if blocks == 0:
+        cl_dir = out / "closed_loop"
+        train(config, cl_dir, seed=seed, resume=(cl_dir / "checkpoint.npz").is_file(),
+              force=True, progress=progress)  # fmt: skip
+        return
+
+    n = 2 if quick else 3
+    blocks = blocks or (1 if quick else GAIN_BLOCKS)
+    gain, where, _ = calibrate_gain(config, out / "gain", _emulation_members(signature),
+                                    seed=seed, blocks=blocks, trials=n_val, candidates=n,
+                                    train=train, progress=progress)  # fmt: skip
+    say(f"closed-loop CP: signature gain {gain:.3f}, chosen on calibration blocks")
+    with atomic_output_dir(out / "closed_loop", force=True) as tmp:
+        shutil.copytree(where, tmp, dirs_exist_ok=True)
 
 
 def emulation_verdicts(summary: dict[str, Any]) -> dict[str, dict[str, bool]]:
@@ -352,6 +388,21 @@ def _emulation_lines(
     ]
 
 
+def _gain_lines(path: Path, cl_meta: dict[str, Any]) -> tuple[dict[str, Any] | None, list[str]]:
+    """The closed-loop gain's calibration (``gain/calibration.json``, if any) and the
+    report's line on it."""
+    if not path.is_file():
+        g = (cl_meta.get("config") or {}).get("imitation_signature_gain")
+        return None, [f"- Closed-loop signature gain: {g} (given, not calibrated)."]
+    gain = json.loads(path.read_text(encoding="utf-8"))
+    tried = ", ".join(f"{c['gain']:.3f} ({c['score']:.2f})" for c in gain["candidates"])
+    return gain, [
+        f"- `gain/`: the closed-loop CP's signature gain **{gain['chosen']:.3f}**, the lowest "
+        f"largest |90% CI bound| on {gain['blocks']} calibration blocks of {gain['trials']} "
+        f"trials (seeds from {gain['seed']}, apart from the assessment's) among: {tried}."
+    ]
+
+
 def _actions_words(meta: dict[str, Any]) -> str:
     actions = meta.get("actions") or []
     top = f"largest {max(actions):g} units/s^2" if actions else "unknown"
@@ -442,10 +493,13 @@ def _write_emulation_report(
         verdicts = emulation_verdicts(assessed)
         holds = {m: all(c.values()) for m, c in verdicts.items()}
         lines_full = _emulation_lines(meta, cl_meta, assessed, velocity, verdicts, holds)
-        extra = {"emulation": verdicts, "holds": holds,
+        gain, gain_lines = _gain_lines(out / "gain" / "calibration.json", cl_meta)
+        lines_full = gain_lines + lines_full
+        extra = {"emulation": verdicts, "holds": holds, "closed_loop_gain": gain,
                  "actions": {"shadow": meta.get("actions"), "closed_loop": cl_meta.get("actions")},
                  "velocity_emd_to_vt": velocity["emd_to_vt"]}  # fmt: skip
-        files.update(closed_loop="closed_loop/", assess="assess/", velocity="velocity.png")
+        files.update(closed_loop="closed_loop/", assess="assess/", velocity="velocity.png",
+                     **({"gain": "gain/"} if gain else {}))  # fmt: skip
     checks = summary.get("acceptance", {})
     passed = bool(checks) and all(checks.values())
     cal = meta.get("lead_calibration") or {}
