@@ -9,7 +9,8 @@ half-finished one continues with ``emulate --resume``. ``OUT/people.md`` and
 ``OUT/people.csv`` are rewritten (atomically) after every person.
 
 Columns: the recording's velocity sd; the VT's parameters (VT4's: they are not fitted
-yet); the CPs' action scale and anticipation lead; per mode the share of blocks passing
+yet); the CPs' action scale and anticipation lead; the closed-loop CP's signature gain
+and the gains tried on its calibration blocks; per mode the share of blocks passing
 the paper's gate, the largest |CI bound| of the five equivalence tests and the verdict
 (the emulation criteria: gate in >= 60 % of blocks and all five equivalent within
 +-0.2 sd); the velocity EMD of each CP against the person's VT.
@@ -71,6 +72,10 @@ def _row(person: Path, folder: Path) -> dict[str, Any] | None:
         "action_scale_shadow": train["actions"][-1] / 4,
         "action_scale_closed_loop": cl["actions"][-1] / 4,
         "lead": train.get("target_lead"),
+        "closed_loop_gain": cl["config"]["imitation_signature_gain"],
+        "gains_tried": " ".join(
+            f"{c['gain']:g}" for c in (meta.get("closed_loop_gain") or {}).get("candidates", [])
+        ),
     }
     for mode, s in assessed["modes"].items():
         bound = max(max(abs(b) for b in e["ci90_sd"]) for e in s["equivalence"].values())
@@ -90,10 +95,11 @@ def _row(person: Path, folder: Path) -> dict[str, Any] | None:
 
 
 def _markdown(rows: list[dict[str, Any]]) -> str:
-    head = ("| recording | velocity sd | actions x (shadow / closed loop) | lead | shadow: gate, "
+    head = ("| recording | velocity sd | actions x (shadow / closed loop) | lead | closed-loop "
+            "gain (tried) | shadow: gate, "
             "equivalent (largest CI bound) | closed loop: gate, equivalent (largest CI bound) "
             "| EMD to VT (shadow CP / closed-loop CP / person) |")  # fmt: skip
-    lines = [head, "| " + " | ".join(["---"] * 7) + " |"]
+    lines = [head, "| " + " | ".join(["---"] * 8) + " |"]
     for r in rows:
 
         def mode(m: str, r: dict[str, Any] = r) -> str:
@@ -102,7 +108,8 @@ def _markdown(rows: list[dict[str, Any]]) -> str:
 
         lines.append(f"| {r['recording']} | {r['velocity_sd']:.2f} | "
                      f"{r['action_scale_shadow']:g} / {r['action_scale_closed_loop']:g} | "
-                     f"{r['lead']} | {mode('shadow')} | {mode('closed_loop')} | "
+                     f"{r['lead']} | {r['closed_loop_gain']:g} ({r['gains_tried'] or 'given'}) | "
+                     f"{mode('shadow')} | {mode('closed_loop')} | "
                      f"{r['emd_shadow_cp']:.3f} / {r['emd_closed_loop_cp']:.3f} / "
                      f"{r['emd_person']:.3f} |")  # fmt: skip
     n = len(rows)

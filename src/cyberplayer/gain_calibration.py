@@ -117,11 +117,12 @@ def calibrate_gain(
     train: Callable[..., Any],
     progress: bool | None = None,
 ) -> tuple[float, Path, list[GainCandidate]]:
-    """Train the closed-loop CP at up to ``candidates`` gains and keep the nearest its VT.
+    """Train the CP at up to ``candidates`` gains and keep the nearest its VT in its mode.
 
     Every candidate trains into ``out/gain-G/`` (same training ``seed``; ``train`` is
     :func:`cyberplayer.workflows.train`) and is assessed in closed loop on ``blocks``
-    blocks of ``trials`` trials from ``seed +`` :data:`GAIN_SEED_OFFSET`, its figures kept
+    blocks of ``trials`` trials from ``seed +`` :data:`GAIN_SEED_OFFSET` in the
+    configuration's mode (``config.mode``), its figures kept
     in ``out/gain-G/calibration.json`` so that a resumed run retrains nothing.
     ``out/calibration.json`` lists every candidate and the choice. Returns the chosen gain,
     its folder and the candidates in the order tried.
@@ -166,14 +167,14 @@ def _candidate(
         d = json.loads(done.read_text(encoding="utf-8"))
         return GainCandidate(d["gain"], d["diff_sd"], d["max_abs_bound"], d["gate_pass_fraction"])
     if not (where / "model.pt").is_file():
-        say(f"closed-loop CP with signature gain {gain:.3f}")
+        say(f"{config.mode} CP with signature gain {gain:.3f}")
         train(replace(config, imitation_signature_gain=gain), where, seed=seed,
               resume=(where / "checkpoint.npz").is_file(), force=True,
               progress=progress)  # fmt: skip
     cfg = AssessConfig(blocks=blocks, trials=trials, seed=seed + GAIN_SEED_OFFSET,
-                       modes=("closed_loop",))  # fmt: skip
+                       modes=(config.mode,))  # fmt: skip
     with threadpool_limits(1):
-        res = assess(load_policy(where / "model.pt"), cfg, members=members).modes["closed_loop"]
+        res = assess(load_policy(where / "model.pt"), cfg, members=members).modes[config.mode]
     cand = GainCandidate(
         gain,
         {k: float(e.diff_sd) for k, e in res.equivalence.items()},
