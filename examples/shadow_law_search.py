@@ -11,6 +11,11 @@ checks that failed::
         '{"Lr": 0, "Ls": 0, "cs": 1.0, "eps": 0.1}'
     python examples/shadow_law_search.py --count 2 '{"by": {"2": {"Lr": 4.2}}}'
     python examples/shadow_law_search.py --group all --slots 6 '{}'
+    python examples/shadow_law_search.py --signature people/reference2-4/signature.npz \
+        --scale 1 '{"Ls": 1, "Lr": 2.5, "cs": 1.0}'
+
+``--signature`` gives the target (the group's last VT) a fitted signature, ``--scale`` the
+law's nine actions times S (a person's scaled action set).
 
 Knobs (defaults: the ``shadow`` training preset's law):
 
@@ -74,7 +79,7 @@ class AnticipatingLaw(VirtualTrainerPlayer):
             name: np.array([by.get(str(c), {}).get(name, self.k[name]) for c in range(slots + 1)])
             for name in PER_COUNT
         }
-        self.steps, self.calls = steps_per_trial, 0
+        self.steps, self.calls, self.scale = steps_per_trial, 0, 1.0
         self.rng = np.random.default_rng(self.k["seed"])
         self.state: dict[str, Any] = {}
 
@@ -111,10 +116,11 @@ class AnticipatingLaw(VirtualTrainerPlayer):
                     theta_p=self.params.theta_p * self.table["cp"][m])  # fmt: skip
         _, v_next, info = optimal_control_solve(x, v, r_p, r_v, sig, p)
         u = (v_next - v) / DT if k["mean_acc"] else -info.l2_0 / self.params.eta
-        u = ACTIONS[np.abs(u[:, None] - ACTIONS[None, :]).argmin(axis=1)]
+        acts = ACTIONS * self.scale
+        u = acts[np.abs(u[:, None] - acts[None, :]).argmin(axis=1)]
         if k["eps"] > 0:
             rand = self.rng.random(B) < k["eps"]
-            u = np.where(rand, self.rng.choice(ACTIONS, B), u)
+            u = np.where(rand, self.rng.choice(acts, B), u)
         return u
 
 
@@ -126,16 +132,24 @@ def run(
     count: int | None,
     group: str = "validation",
     slots: int = 3,
+    signature: str | None = None,
+    scale: float = 1.0,
 ) -> str:
     """One setting on ``blocks`` blocks of 60 trials of 60 s from ``seed``: one line."""
     start = time.perf_counter()
-    target = presets.group(group)[-1]
+    members = presets.group(group)
+    if signature:
+        from cyberplayer.signature import load as load_signature
+
+        members[-1] = replace(members[-1], signature=load_signature(signature))
+    target = members[-1]
     cfg = AssessConfig(blocks=blocks, seed=seed, modes=(mode,), group=group)
     law = AnticipatingLaw(target.params, knobs, n_steps(cfg.duration_s) - 1, slots)
+    law.scale = scale
     kept = []
     for j in range(blocks):
         vcfg = cfg.block_config(j)
-        r = validate_modes(law, vcfg, (mode,))[mode]
+        r = validate_modes(law, vcfg, (mode,), members=members)[mode]
         sel = np.array([count is None or len(nb) == count for nb in r.neighbours])
         kept.append(Block(
             index=j, seed=vcfg.seed, checks=acceptance(r.summary),
@@ -169,10 +183,12 @@ def main() -> None:
     ap.add_argument("--count", type=int, default=None, help="pool trials with this count")
     ap.add_argument("--group", default="validation", help="group preset (target last)")
     ap.add_argument("--slots", type=int, default=3, help="neighbour slots N of the law")
+    ap.add_argument("--signature", default=None, help="the target's fitted signature (.npz)")
+    ap.add_argument("--scale", type=float, default=1.0, help="the law's actions times this")
     args = ap.parse_args()
     for text in args.settings:
         line = run(json.loads(text), args.seed, args.blocks, args.mode, args.count,
-                   args.group, args.slots)  # fmt: skip
+                   args.group, args.slots, args.signature, args.scale)  # fmt: skip
         print(line, flush=True)
 
 
