@@ -219,9 +219,9 @@ def emulate(
         run.wall_s = time.perf_counter() - start
         return run
     if not (out / "closed_loop" / "model.pt").is_file():
-        calibrate = gain_calibration and "imitation_signature_gain" not in over
         _closed_loop_cp(cl_config, out, model, seed=seed, quick=quick, n_val=n_val,
-                        blocks=gain_blocks if calibrate else 0, progress=progress)  # fmt: skip
+                        calibrate=gain_calibration and "imitation_signature_gain" not in over,
+                        blocks=gain_blocks, progress=progress)  # fmt: skip
     if not (out / "assess" / "summary.json").is_file():
         _assess_emulation(out, model, out / "assess", seed=seed, trials=n_val, progress=progress,
                           blocks=blocks or (QUICK_BLOCKS if quick else EMULATE_BLOCKS))  # fmt: skip
@@ -251,17 +251,17 @@ def _emulation_configs(
 
 def _closed_loop_cp(
     config: DQNConfig, out: Path, signature: Path, *, seed: int, quick: bool, n_val: int,
-    blocks: int | None, progress: bool | None,
+    calibrate: bool, blocks: int | None, progress: bool | None,
 ) -> None:  # fmt: skip
-    """Train ``closed_loop/``: at the configuration's gain with ``blocks == 0``, else at the
-    gain chosen on calibration blocks (``blocks``, None: the default), copied whole from its
+    """Train ``closed_loop/``: at the configuration's gain, or with ``calibrate`` at the
+    gain chosen on ``blocks`` calibration blocks (None: the default), copied whole from its
     candidate folder (``gain/gain-G/``, atomically)."""
     import shutil
 
     from .files import atomic_output_dir
     from .gain_calibration import GAIN_BLOCKS, calibrate_gain
 
-    if blocks == 0:
+    if not calibrate:
         cl_dir = out / "closed_loop"
         train(config, cl_dir, seed=seed, resume=(cl_dir / "checkpoint.npz").is_file(),
               force=True, progress=progress)  # fmt: skip
