@@ -120,9 +120,9 @@ def calibrate_gain(
     """Train the CP at up to ``candidates`` gains and keep the nearest its VT in its mode.
 
     Every candidate trains into ``out/gain-G/`` (same training ``seed``; ``train`` is
-    :func:`cyberplayer.workflows.train`) and is assessed in closed loop on ``blocks``
-    blocks of ``trials`` trials from ``seed +`` :data:`GAIN_SEED_OFFSET` in the
-    configuration's mode (``config.mode``), its figures kept
+    :func:`cyberplayer.workflows.train`) and is assessed in the configuration's mode
+    (``config.mode``) on ``blocks`` blocks of ``trials`` trials from ``seed +``
+    :data:`GAIN_SEED_OFFSET`, its figures kept
     in ``out/gain-G/calibration.json`` so that a resumed run retrains nothing.
     ``out/calibration.json`` lists every candidate and the choice. Returns the chosen gain,
     its folder and the candidates in the order tried.
