@@ -132,6 +132,11 @@ class DQNConfig:
         A signature file (fitted ``.npz``, ``.csv`` recording, ...; see
         :func:`cyberplayer.signature.load`) for the target VT instead of its built-in
         signature: a CP that emulates a VT built from a person's recording.
+    group_signatures : str
+        Person-derived VTs among the CP's neighbours: ``"VTk=FILE;VTj=FILE2"`` gives every
+        member VTk of the group (not the target, the last member) the signature of FILE
+        (any file :func:`cyberplayer.signature.load` reads). Validate and assess such a CP
+        with the same ``--signature VTk=FILE`` options.
     action_scale : float
         The CP's nine accelerations are ``action_scale`` times the paper's
         (:func:`cyberplayer.policy.action_set`; 1: the paper's, at most 4 units/s^2).
@@ -175,6 +180,7 @@ class DQNConfig:
     signature_lead: int = 0
     signature_training: str = "detached"
     target_signature: str = ""
+    group_signatures: str = ""
     target_lead: int = 0
     anticipation: str = "fixed"
     mode: str = "shadow"
@@ -201,6 +207,7 @@ class DQNConfig:
                                    f"{', '.join(GROUPS)}, or give a members list such as "
                                    f"5,6,7,4")  # fmt: skip
         group_members(self.group)  # a members list: one-line error naming a bad item
+        self.group_signature_files()  # one-line error naming a bad entry
         for name, (lo, hi, kind) in _RANGES.items():
             _check_range(name, getattr(self, name), lo, hi, kind)
         if not self.epsilon_min <= self.epsilon_start:
@@ -235,6 +242,31 @@ class DQNConfig:
             if getattr(self, name) >= samples:
                 raise CyberplayerError(f"{name} must be below the trial's {samples} samples, "
                                        f"got {getattr(self, name)}")  # fmt: skip
+
+    def group_signature_files(self) -> dict[int, str]:
+        """``group_signatures`` as {VT number: file}; a one-line error for a malformed entry,
+        a VT not among the target's neighbours' numbers, or a missing file."""
+        from pathlib import Path
+
+        from ..presets import parse_vt
+
+        if not isinstance(self.group_signatures, str):
+            raise CyberplayerError(f"group_signatures must be text such as 'VT5=a.npz;VT6=b.npz', "
+                                   f"got {self.group_signatures!r}")  # fmt: skip
+        out: dict[int, str] = {}
+        members = group_members(self.group)
+        for entry in filter(None, (e.strip() for e in self.group_signatures.split(";"))):
+            vt, sep, path = entry.partition("=")
+            if not sep or not path.strip():
+                raise CyberplayerError(f"group_signatures entry {entry!r}: give VTk=FILE")
+            k = parse_vt(vt)
+            if k not in members[:-1]:
+                raise CyberplayerError(f"group_signatures entry {entry!r}: VT{k} is not a "
+                                       f"neighbour in the group {self.group!r}")  # fmt: skip
+            if not Path(path.strip()).is_file():
+                raise CyberplayerError(f"group_signatures entry {entry!r}: file not found")
+            out[k] = path.strip()
+        return out
 
     @property
     def torch_lr(self) -> float:

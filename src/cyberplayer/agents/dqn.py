@@ -136,11 +136,17 @@ def needs_lead_calibration(config: DQNConfig) -> bool:
 
 
 def training_members(config: DQNConfig) -> list[VirtualTrainerSpec]:
-    """The training group of ``config``, target last, carrying ``target_signature`` if set."""
+    """The training group of ``config``, target last, carrying ``target_signature`` if set
+    and the neighbours' ``group_signatures``."""
     from .. import presets
     from ..signature import load as load_signature
 
     members = presets.group(config.group)
+    files = config.group_signature_files()
+    loaded = {k: load_signature(f) for k, f in files.items()}
+    members[:-1] = [replace(m, signature=loaded[k]) if k in loaded else m
+                    for m, k in zip(members[:-1], presets.group_members(config.group)[:-1],
+                                    strict=True)]  # fmt: skip
     if config.target_signature:
         members[-1] = replace(members[-1], signature=load_signature(config.target_signature))
     return members
@@ -152,8 +158,7 @@ def lead_calibration(config: DQNConfig, progress: bool | None = False) -> LeadCa
     Depends on the group, topology, neighbour slots and target signature (its file's
     content), not on the training seed. ``progress``: a bar while it is measured.
     """
-    sig_key = sha256_file(config.target_signature) if config.target_signature else ""
-    key = (config.group, config.topology, config.max_neighbours, sig_key)
+    key = (config.group, config.topology, config.max_neighbours, _signatures_key(config))
     if key not in _CALIBRATIONS:
         _CALIBRATIONS[key] = calibrate_lead(
             training_members(config), topology=config.topology,
@@ -167,12 +172,17 @@ def action_calibration(config: DQNConfig) -> ActionCalibration:
     """The action scale for ``config``'s target and group (memoised; ``action_range =
     "target"``). Depends on the group, topology and target signature (its file's
     content), not on the training seed."""
-    sig_key = sha256_file(config.target_signature) if config.target_signature else ""
-    key = (config.group, config.topology, sig_key)
+    key = (config.group, config.topology, _signatures_key(config))
     if key not in _ACTION_CALIBRATIONS:
         _ACTION_CALIBRATIONS[key] = calibrate_action_scale(training_members(config),
                                                            topology=config.topology)  # fmt: skip
     return _ACTION_CALIBRATIONS[key]
+
+
+def _signatures_key(config: DQNConfig) -> tuple[str, ...]:
+    """The contents of the target's and the neighbours' signature files (memo keys)."""
+    files = [config.target_signature, *config.group_signature_files().values()]
+    return tuple(sha256_file(f) if f else "" for f in files)
 
 
 def _checkpoint_hash(arrays: dict[str, NDArray[Any]], header: dict[str, Any]) -> str:
@@ -291,7 +301,8 @@ class DQNTrainer:
     def _make_game(self) -> VectorMirrorGame:
         """The one-trial training game of ``config`` (its target signature, mode, leads)."""
         config = self.config
-        members = training_members(config) if config.target_signature else None
+        custom = config.target_signature or config.group_signatures
+        members = training_members(config) if custom else None
         return VectorMirrorGame(
             1, max_neighbours=config.max_neighbours,
             group=None if members is not None else config.group, members=members,
@@ -364,6 +375,16 @@ class DQNTrainer:
             **(
                 {"target_signature_sha256": sha256_file(self.config.target_signature)}
                 if self.config.target_signature
+                else {}
+            ),
+            **(
+                {
+                    "group_signatures_sha256": {
+                        f"VT{k}": sha256_file(f)
+                        for k, f in self.config.group_signature_files().items()
+                    }
+                }
+                if self.config.group_signatures
                 else {}
             ),
         }

@@ -1,0 +1,81 @@
+"""Person-derived VTs among a CP's neighbours (``group_signatures``): the training group
+carries them, the model records them, and bad entries are refused with one line."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from cyberplayer import presets
+from cyberplayer.agents.dqn import DQNConfig, training_members
+from cyberplayer.errors import CyberplayerError
+from cyberplayer.signature import load as load_signature
+
+
+def _person(path):
+    """A fitted signature of a synthetic 0.3 Hz mover, saved to ``path``."""
+    from cyberplayer.signature.fit import fit_signature, read_recordings
+
+    t = np.arange(0.0, 90.0, 0.03)
+    x = 0.25 * np.sin(2 * np.pi * 0.3 * t + 0.3 * np.sin(0.2 * t))
+    csv = path.with_suffix(".csv")
+    csv.write_text("t,x\n" + "".join(f"{a:.4f},{b:.6f}\n" for a, b in zip(t, x, strict=True)))
+    fit_signature(read_recordings(csv), seed=0, n_states=3, n_codewords=4).signature.save(path)
+    return path
+
+
+def test_the_named_neighbours_carry_the_person_and_nobody_else(tmp_path):
+    sig = _person(tmp_path / "p.npz")
+    config = DQNConfig(group="5,6,6,4", group_signatures=f"VT6={sig}")
+    members = training_members(config)
+    plain = presets.group("5,6,6,4")
+    person = load_signature(sig)
+    # Both copies of VT6 carry the person (generated motion equal to the file's), VT5 and
+    # the target VT4 keep their built-in signatures.
+    want = person.generate(100, np.random.default_rng(0))[0]
+    for i in (1, 2):
+        got = members[i].signature.generate(100, np.random.default_rng(0))[0]
+        np.testing.assert_array_equal(got, want)
+    for i in (0, 3):
+        assert members[i] == plain[i]
+    assert config.group_signature_files() == {6: str(sig)}
+
+
+@pytest.mark.parametrize(("entry", "match"), [
+    ("VT5", "give VTk=FILE"),
+    ("VT5=", "give VTk=FILE"),
+    ("VT9=x.npz", "unknown virtual trainer 'VT9'"),
+    ("VT4=FILE", "VT4 is not a neighbour"),
+    ("VT6=missing.npz", "file not found"),
+])  # fmt: skip
+def test_bad_entries_are_refused_with_one_line(tmp_path, entry, match):
+    sig = _person(tmp_path / "p.npz")
+    entry = entry.replace("FILE", str(sig))
+    with pytest.raises(CyberplayerError, match=match):
+        DQNConfig(group="validation", group_signatures=entry)
+
+
+def test_train_records_the_neighbours_signatures_and_refuses_a_bad_one(cli, tmp_path):
+    sig = _person(tmp_path / "p.npz")
+    out = tmp_path / "cp"
+    tiny = ["--set", "trial_s=3", "--set", "max_trials=1", "--set", "min_trials=1", "--set",
+            "learning_starts=64", "--set", "anticipation=fixed", "--no-progress"]  # fmt: skip
+    # The default training group is VT1, VT2, VT3 and the target VT4.
+    r = cli("train", "--set", f"group_signatures=VT1={sig}", "--out", out, *tiny)
+    assert r.returncode == 0, r.stderr
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["config"]["group_signatures"] == f"VT1={sig}"
+    import hashlib
+
+    digest = hashlib.sha256(sig.read_bytes()).hexdigest()
+    from cyberplayer.agents.model_io import load_policy
+
+    recorded = load_policy(out / "model.pt").metadata["group_signatures_sha256"]  # type: ignore[attr-defined]
+    assert recorded == {"VT1": digest}
+    bad = tmp_path / "bad"
+    r = cli("train", "--set", "group_signatures=VT1=nowhere.npz", "--out", bad, *tiny)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and "file not found" in lines[0]
+    assert not bad.exists()
