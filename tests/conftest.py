@@ -1,6 +1,6 @@
 """Shared fixtures: the read-only reference data beside the repository (may be absent), and
 the ``cyberplayer`` command, run in-process (``cli``) or as the installed script
-(``entry_point``)."""
+(``entry_point``), and a fitted signature of a synthetic person (``person_signature``)."""
 
 import contextlib
 import io
@@ -88,6 +88,26 @@ def run_entry_point(*args: object, timeout: float = 300) -> subprocess.Completed
 def entry_point() -> Callable[..., subprocess.CompletedProcess[str]]:
     """:func:`run_entry_point`: the installed ``cyberplayer`` command in a subprocess."""
     return run_entry_point
+
+
+def write_person_signature(path: Path) -> Path:
+    """A fitted signature of a synthetic 0.3 Hz mover, saved to ``path``."""
+    import numpy as np
+
+    from cyberplayer.signature.fit import fit_signature, read_recordings
+
+    t = np.arange(0.0, 90.0, 0.03)
+    x = 0.25 * np.sin(2 * np.pi * 0.3 * t + 0.3 * np.sin(0.2 * t))
+    csv = path.with_suffix(".csv")
+    csv.write_text("t,x\n" + "".join(f"{a:.4f},{b:.6f}\n" for a, b in zip(t, x, strict=True)))
+    fit_signature(read_recordings(csv), seed=0, n_states=3, n_codewords=4).signature.save(path)
+    return path
+
+
+@pytest.fixture(scope="session")
+def person_signature() -> Callable[[Path], Path]:
+    """:func:`write_person_signature`: call it with the path to write."""
+    return write_person_signature
 
 
 @pytest.fixture(scope="session")

@@ -14,20 +14,8 @@ from cyberplayer.errors import CyberplayerError
 from cyberplayer.signature import load as load_signature
 
 
-def _person(path):
-    """A fitted signature of a synthetic 0.3 Hz mover, saved to ``path``."""
-    from cyberplayer.signature.fit import fit_signature, read_recordings
-
-    t = np.arange(0.0, 90.0, 0.03)
-    x = 0.25 * np.sin(2 * np.pi * 0.3 * t + 0.3 * np.sin(0.2 * t))
-    csv = path.with_suffix(".csv")
-    csv.write_text("t,x\n" + "".join(f"{a:.4f},{b:.6f}\n" for a, b in zip(t, x, strict=True)))
-    fit_signature(read_recordings(csv), seed=0, n_states=3, n_codewords=4).signature.save(path)
-    return path
-
-
-def test_the_named_neighbours_carry_the_person_and_nobody_else(tmp_path):
-    sig = _person(tmp_path / "p.npz")
+def test_the_named_neighbours_carry_the_person_and_nobody_else(tmp_path, person_signature):
+    sig = person_signature(tmp_path / "p.npz")
     config = DQNConfig(group="5,6,6,4", group_signatures=f"VT6={sig}")
     members = training_members(config)
     plain = presets.group("5,6,6,4")
@@ -50,15 +38,17 @@ def test_the_named_neighbours_carry_the_person_and_nobody_else(tmp_path):
     ("VT4=FILE", "VT4 is not a neighbour"),
     ("VT6=missing.npz", "file not found"),
 ])  # fmt: skip
-def test_bad_entries_are_refused_with_one_line(tmp_path, entry, match):
-    sig = _person(tmp_path / "p.npz")
+def test_bad_entries_are_refused_with_one_line(tmp_path, person_signature, entry, match):
+    sig = person_signature(tmp_path / "p.npz")
     entry = entry.replace("FILE", str(sig))
     with pytest.raises(CyberplayerError, match=match):
         DQNConfig(group="validation", group_signatures=entry)
 
 
-def test_train_records_the_neighbours_signatures_and_refuses_a_bad_one(cli, tmp_path):
-    sig = _person(tmp_path / "p.npz")
+def test_train_records_the_neighbours_signatures_and_refuses_a_bad_one(
+    cli, tmp_path, person_signature
+):
+    sig = person_signature(tmp_path / "p.npz")
     out = tmp_path / "cp"
     tiny = ["--set", "trial_s=3", "--set", "max_trials=1", "--set", "min_trials=1", "--set",
             "learning_starts=64", "--set", "anticipation=fixed", "--no-progress"]  # fmt: skip

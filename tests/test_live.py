@@ -356,19 +356,9 @@ def test_signature_driven_cp_gets_its_own_signature_input() -> None:
     assert np.ptp(xs) > 0.01 and np.isfinite(xs).all()
 
 
-def _person_signature(path: Path) -> Path:
-    """A fitted signature of a synthetic 0.3 Hz mover, saved to ``path``."""
-    from cyberplayer.signature.fit import fit_signature, read_recordings
-
-    t = np.arange(0.0, 90.0, 0.03)
-    x = 0.25 * np.sin(2 * np.pi * 0.3 * t + 0.3 * np.sin(0.2 * t))
-    csv = path.with_suffix(".csv")
-    csv.write_text("t,x\n" + "".join(f"{a:.4f},{b:.6f}\n" for a, b in zip(t, x, strict=True)))
-    fit_signature(read_recordings(csv), seed=0, n_states=3, n_codewords=4).signature.save(path)
-    return path
-
-
-def test_a_cp_trained_on_a_person_plays_with_that_persons_signature_after_a_move(tmp_path):
+def test_a_cp_trained_on_a_person_plays_with_that_persons_signature_after_a_move(
+    tmp_path, person_signature
+):
     import hashlib
     import shutil
 
@@ -377,7 +367,7 @@ def test_a_cp_trained_on_a_person_plays_with_that_persons_signature_after_a_move
 
     first = tmp_path / "first"
     first.mkdir()
-    sig_path = _person_signature(first / "person.npz")
+    sig_path = person_signature(first / "person.npz")
     rng = np.random.default_rng(1)
     sizes = [13, 16, 9]
     sha = hashlib.sha256(sig_path.read_bytes()).hexdigest()
@@ -404,7 +394,7 @@ def test_a_cp_trained_on_a_person_plays_with_that_persons_signature_after_a_move
     g = LiveGame(LiveConfig(humans=1, cp=1, vt=1, duration_s=6.0, model=moved / "model.pt"), loaded)
     assert g.cp_sigma is not None and g.cp_sigma.shape == (1, n_steps(6.0))
     # Another file of that name (other content) is not taken for it.
-    _person_signature(tmp_path / "other.npz")
+    person_signature(tmp_path / "other.npz")
     shutil.copyfile(tmp_path / "other.npz", moved / "signature.npz")
     with pytest.raises(CyberplayerError, match="not there any more"):
         trained_target_signature(meta, moved / "model.pt")
