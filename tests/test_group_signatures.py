@@ -31,6 +31,17 @@ def test_the_named_neighbours_carry_the_person_and_nobody_else(tmp_path, person_
     assert config.group_signature_files() == {6: str(sig)}
 
 
+def test_the_same_file_on_another_neighbour_is_another_calibration_group(
+    tmp_path, person_signature
+):
+    from cyberplayer.agents.dqn import _signatures_key
+
+    sig = person_signature(tmp_path / "p.npz")
+    keys = {_signatures_key(DQNConfig(group="5,6,4", group_signatures=f"VT{k}={sig}"))
+            for k in (5, 6)}  # fmt: skip
+    assert len(keys) == 2
+
+
 @pytest.mark.parametrize(("entry", "match"), [
     ("VT5", "give VTk=FILE"),
     ("VT5=", "give VTk=FILE"),

@@ -180,9 +180,11 @@ def action_calibration(config: DQNConfig) -> ActionCalibration:
 
 
 def _signatures_key(config: DQNConfig) -> tuple[str, ...]:
-    """The contents of the target's and the neighbours' signature files (memo keys)."""
-    files = [config.target_signature, *config.group_signature_files().values()]
-    return tuple(sha256_file(f) if f else "" for f in files)
+    """The contents of the target's and each named neighbour's signature file (memo keys:
+    the same file on another VT is another group)."""
+    target = sha256_file(config.target_signature) if config.target_signature else ""
+    return (target, *(f"VT{k}:{sha256_file(f)}"
+                      for k, f in sorted(config.group_signature_files().items())))  # fmt: skip
 
 
 def _checkpoint_hash(arrays: dict[str, NDArray[Any]], header: dict[str, Any]) -> str:
