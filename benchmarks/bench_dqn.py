@@ -12,13 +12,21 @@ thread. Three implementations, measured in the same run:
 - this package's default, the fused kernel (one compiled call per update, ``cyberplayer
   train``), also timed on the update alone against the NumPy kernel on the same batches.
 
+Whole training: ``cyberplayer train --seed 0`` (the default preset: 1000 trials, 509,000
+steps, lead calibration, checkpoints, model and curve written) in a fresh process, wall time
+from start to exit (the issue's target: a CP in <= 60 s); skipped by ``--quick``.
+
 Latency: one greedy decision (``policy.act`` on a batch of one) for N = 1..256 neighbour
 slots, to check the paper's O(N) claim.
 """
 
 from __future__ import annotations
 
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -131,6 +139,23 @@ def _latency(n: int, reps: int) -> float:
     return float(np.median(times) * 1e6)
 
 
+def _whole_training_s() -> tuple[float, float]:
+    """Wall time of ``cyberplayer train --seed 0`` in a fresh process, and its env steps/s
+    over the trials alone (the last row of its ``training.csv``)."""
+    import csv
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "cp"
+        cmd = [sys.executable, "-m", "cyberplayer", "train", "--seed", "0", "--out", str(out),
+               "--no-progress"]  # fmt: skip
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True)
+        wall = time.perf_counter() - t0
+        with (out / "training.csv").open() as fh:
+            last = list(csv.DictReader(fh))[-1]
+    return wall, int(last["total_steps"]) / float(last["wall_s"])
+
+
 def run(quick: bool = False) -> dict[str, float]:
     torch.set_num_threads(1)
     out: dict[str, float] = {}
@@ -152,6 +177,10 @@ def run(quick: bool = False) -> dict[str, float]:
     if sb3 is not None:
         out["dqn_sb3_env_steps_per_s"] = sb3
         out["dqn_numpy_vs_sb3"] = fast / sb3
+    if not quick:
+        wall, steps_per_s = _whole_training_s()
+        out["dqn_default_train_wall_s"] = wall
+        out["dqn_default_train_env_steps_per_s"] = steps_per_s
     for n, us in lat.items():
         out[f"cp_decision_latency_us_N{n}"] = us
     out["cp_latency_ratio_N256_vs_N1"] = lat[256] / lat[1]

@@ -188,11 +188,14 @@ def test_same_seed_same_training_and_resume_is_exact(tmp_path):
     c = DQNTrainer(cfg, seed=4)
     c.train(max_trials=4)
     assert not np.array_equal(_flat(a), _flat(c))
-    # Stop after 2 trials, checkpoint, resume in a fresh trainer, finish: identical.
+    # Stop after 2 trials, checkpoint, resume in a fresh trainer, finish: identical. The
+    # checkpoint cadence changes no result, so the resumed run may use another.
     d = DQNTrainer(cfg, seed=3)
     d.train(max_trials=2)
     d.save_checkpoint(tmp_path / "ck.npz")
-    e = DQNTrainer.from_checkpoint(tmp_path / "ck.npz", cfg)
+    cadence = dataclasses.replace(cfg, checkpoint_every=7)
+    e = DQNTrainer.from_checkpoint(tmp_path / "ck.npz", cadence)
+    assert e.config.checkpoint_every == 7
     e.train(max_trials=4)
     np.testing.assert_array_equal(_flat(a), _flat(e))
     assert [lg.rms_gap for lg in a.logs] == [lg.rms_gap for lg in e.logs]

@@ -80,7 +80,8 @@ class DQNConfig:
     stop_window : int
         Trials averaged by the termination criterion.
     checkpoint_every : int
-        Trials between checkpoints.
+        Trials between checkpoints (100: about 6 s of training; a checkpoint of a full
+        replay buffer is 25 MB). It changes no result, and a resumed run may use another.
     reward_weights : tuple
         ``(a, b, eta)`` of paper Eq. 1.
     signature_input : bool
@@ -173,7 +174,7 @@ class DQNConfig:
     min_trials: int = 300
     stop_rms_gap: float = 0.005
     stop_window: int = 20
-    checkpoint_every: int = 25
+    checkpoint_every: int = 100
     reward_weights: tuple[float, float, float] = (0.7, 0.3, 1e-4)
     hidden: tuple[int, ...] = field(default=HIDDEN)
     signature_input: bool = False

@@ -555,9 +555,11 @@ class DQNTrainer:
     ) -> DQNTrainer:
         """Continue a run exactly where its checkpoint left it.
 
-        ``config``, when given, must equal the checkpoint's but for ``max_trials`` (a
-        checkpoint from another preset or configuration is refused). The trial cap is the
-        checkpoint's unless ``max_trials`` (or ``config``) gives another, to extend a run.
+        ``config``, when given, must equal the checkpoint's but for ``max_trials`` and
+        ``checkpoint_every`` (a checkpoint from another preset or configuration is
+        refused). The trial cap is the checkpoint's unless ``max_trials`` (or ``config``)
+        gives another, to extend a run; the checkpoint cadence, which changes no result,
+        is ``config``'s when given.
         """
         path = Path(path)
         data, header = _read_checkpoint(path)
@@ -571,6 +573,7 @@ class DQNTrainer:
             saved = replace(saved, max_trials=cap)
         if config is not None:
             config = replace(config, max_trials=saved.max_trials)
+            saved = replace(saved, checkpoint_every=config.checkpoint_every)
         if config is not None and config != saved:
             diff = [
                 f"{k}: checkpoint {getattr(saved, k)!r} vs {getattr(config, k)!r}"

@@ -58,14 +58,27 @@ def _tanh(x):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _forward(flat, lay, z, acts, keep):
-    """Output of the network for scaled inputs ``z`` (B, n_in); with ``keep`` the hidden
-    activations are written to ``acts`` (flat, layer after layer, each (B, width)).
+def _scaled_T(obs, idx, in_offset, in_gain, in_ymin, zT, col0):
+    """Write the scaled inputs ``(obs[idx] - in_offset) * in_gain + in_ymin`` transposed
+    into columns ``col0 ..`` of ``zT`` (n_in, columns): the layout the forward pass
+    multiplies (float32, the same three operations as the NumPy expression)."""
+    for c in range(zT.shape[0]):
+        off, gain = in_offset[c], in_gain[c]
+        for i in range(idx.size):
+            zT[c, col0 + i] = (obs[idx[i], c] - off) * gain + in_ymin
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _forward(flat, lay, hT, acts, keep):
+    """Output (B, n_out) of the network for the scaled inputs ``hT`` (n_in, B); with
+    ``keep`` the hidden activations are written to ``acts`` (flat, layer after layer, each
+    (B, width) row-major).
 
     Computed transposed, ``W h^T`` with both operands C-contiguous: Numba's ``np.dot`` with
-    a transposed operand was 1.7x slower on these shapes (measured)."""
-    B = z.shape[0]
-    h = np.ascontiguousarray(z.T)
+    a transposed operand was 1.7x slower on these shapes (measured). The bias and tanh run
+    over contiguous rows, so that they vectorise."""
+    B = hT.shape[1]
+    h = hT
     pos = 0
     n_layers = lay.shape[0]
     for k in range(n_layers):
@@ -75,11 +88,18 @@ def _forward(flat, lay, z, acts, keep):
         hidden = k < n_layers - 1
         for j in range(n_out):
             bj = flat[b0 + j]
-            for i in range(B):
-                val = out[j, i] + bj
-                out[j, i] = _tanh(val) if hidden else val
+            row = out[j]
+            if hidden:
+                for i in range(B):
+                    row[i] = _tanh(row[i] + bj)
+            else:
+                for i in range(B):
+                    row[i] = row[i] + bj
         if hidden and keep:
-            acts[pos : pos + B * n_out] = np.ascontiguousarray(out.T).reshape(-1)
+            for i in range(B):
+                base = pos + i * n_out
+                for j in range(n_out):
+                    acts[base + j] = out[j, i]
             pos += B * n_out
         h = out
     return np.ascontiguousarray(h.T)
@@ -165,25 +185,43 @@ def fused_update(
     """One DQN update (paper Eq. 2), in place on the flat float32 buffers ``online``,
     ``grad``, ``m`` and ``v``; ``steps`` is the optimiser step after this one. Returns
     (loss, max |Q| of the batch), as :meth:`FastQLearner.update`."""
-    B = obs.shape[0]
-    n_out = lay[-1, 3]
+    return fused_update_from(
+        online, target, grad, m, v, lay, obs, action, reward, next_obs, bootstrap,
+        np.arange(obs.shape[0]), in_offset, in_gain, in_ymin, out_offset, out_gain, out_ymin,
+        gamma, lr, momentum, b1, b2, eps, steps, loss_code, opt_code, double_dqn, acts,
+    )  # fmt: skip
+
+
+@numba.njit(cache=True, error_model="numpy")
+def fused_update_from(
+    online, target, grad, m, v, lay, buf_obs, buf_action, buf_reward, buf_next, buf_boot, idx,
+    in_offset, in_gain, in_ymin, out_offset, out_gain, out_ymin,
+    gamma, lr, momentum, b1, b2, eps, steps, loss_code, opt_code, double_dqn, acts,
+):  # fmt: skip
+    """:func:`fused_update` on the replay rows ``idx`` (the mini-batch gathered here)."""
+    B = idx.size
+    n_in, n_out = lay[0, 2], lay[-1, 3]
     f32 = np.float32
-    z_next = ((next_obs - in_offset) * in_gain + in_ymin).astype(np.float32)
-    z = ((obs - in_offset) * in_gain + in_ymin).astype(np.float32)
-    q_next = (_forward(target, lay, z_next, acts, False) - out_ymin) / out_gain + out_offset
+    z_nextT = np.empty((n_in, B), np.float32)
+    _scaled_T(buf_next, idx, in_offset, in_gain, in_ymin, z_nextT, 0)
+    q_next = (_forward(target, lay, z_nextT, acts, False) - out_ymin) / out_gain + out_offset
     # Online forward pass, keeping the activations (double DQN: the next states in the
     # same products, their rows after the batch's); the error on the output scale.
     stored = 2 * B if double_dqn else B
-    o_all = _forward(online, lay, np.concatenate((z, z_next)) if double_dqn else z, acts, True)
+    zT = np.empty((n_in, stored), np.float32)
+    _scaled_T(buf_obs, idx, in_offset, in_gain, in_ymin, zT, 0)
+    if double_dqn:
+        zT[:, B:] = z_nextT
+    o_all = _forward(online, lay, zT, acts, True)
     o = np.ascontiguousarray(o_all[:B])
     q_sel = (o_all[B:] - out_ymin) / out_gain + out_offset if double_dqn else q_next
-    y = _td_targets(q_next, q_sel, reward, bootstrap, gamma, double_dqn)
+    y = _td_targets(q_next, q_sel, buf_reward[idx], buf_boot[idx], gamma, double_dqn)
     g = np.zeros_like(o)
     loss = 0.0
     max_q = 0.0
     n_all = B * n_out
     for i in range(B):
-        a = action[i]
+        a = buf_action[idx[i]]
         err = o[i, a] - ((y[i] - out_offset[a]) * out_gain[a] + out_ymin)
         if loss_code == 1:  # huber, delta 1
             ae = abs(err)
@@ -198,30 +236,15 @@ def fused_update(
         for j in range(n_out):
             max_q = max(max_q, abs((o[i, j] - out_ymin) / out_gain[j] + out_offset[j]))
     loss = loss / n_all if loss_code == 2 else loss / B
-    _backprop(online, grad, lay, z, acts, g, stored)
+    _backprop(online, grad, lay, np.ascontiguousarray(zT[:, :B].T), acts, g, stored)
     _optimiser_step(online, grad, m, v, lr, momentum, b1, b2, eps, steps, opt_code)
     return loss, max_q
-
-
-@numba.njit(cache=True, error_model="numpy")
-def fused_update_from(
-    online, target, grad, m, v, lay, buf_obs, buf_action, buf_reward, buf_next, buf_boot, idx,
-    in_offset, in_gain, in_ymin, out_offset, out_gain, out_ymin,
-    gamma, lr, momentum, b1, b2, eps, steps, loss_code, opt_code, double_dqn, acts,
-):  # fmt: skip
-    """:func:`fused_update` on the replay rows ``idx`` (the mini-batch gathered here)."""
-    return fused_update(
-        online, target, grad, m, v, lay, buf_obs[idx], buf_action[idx], buf_reward[idx],
-        buf_next[idx], buf_boot[idx], in_offset, in_gain, in_ymin, out_offset, out_gain,
-        out_ymin, gamma, lr, momentum, b1, b2, eps, steps, loss_code, opt_code, double_dqn,
-        acts,
-    )  # fmt: skip
 
 
 @numba.njit(cache=True, error_model="numpy")
 def greedy_action(flat, lay, obs, in_offset, in_gain, in_ymin, out_offset, out_gain, out_ymin,
                   acts):  # fmt: skip
     """The action of largest Q-value for one observation (the first of ties)."""
-    z = ((obs.reshape(1, -1) - in_offset) * in_gain + in_ymin).astype(np.float32)
-    q = (_forward(flat, lay, z, acts, False)[0] - out_ymin) / out_gain + out_offset
+    zT = ((obs - in_offset) * in_gain + in_ymin).astype(np.float32).reshape(-1, 1)
+    q = (_forward(flat, lay, zT, acts, False)[0] - out_ymin) / out_gain + out_offset
     return np.argmax(q)

@@ -7,6 +7,8 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from .fast_random import uniform_indices
+
 
 class Batch(NamedTuple):
     """A mini-batch of transitions ``(x_k, u_k, r_k, x_{k+1})``.
@@ -82,7 +84,7 @@ class ReplayBuffer:
         """The rows :meth:`sample` takes (the same draws from ``rng``)."""
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
-        return rng.integers(0, self.size, batch_size)
+        return uniform_indices(rng, self.size, batch_size)
 
     def take(self, idx: NDArray[np.integer]) -> Batch:
         """The transitions of rows ``idx``."""
