@@ -202,6 +202,31 @@ def test_same_seed_same_training_and_resume_is_exact(tmp_path):
     assert e.total_steps == a.total_steps and e.epsilon == a.epsilon
 
 
+def test_one_call_steps_equal_the_step_by_step_path():
+    # FastQLearner.replay_step (buffer add, replay draw, fused update, next greedy action
+    # in one compiled call) against ReplayBuffer.add, .indices, update_from and
+    # greedy_action called one by one: the same bits everywhere.
+    cfg = preset("default", **SHORT)
+    runs = []
+    for one_call in (True, False):
+        tr = DQNTrainer(cfg, seed=5)
+        tr.one_call_steps = one_call
+        assert tr._one_call_steps(imitating=False) is one_call
+        tr.train(max_trials=4)
+        runs.append(tr)
+    a, b = runs
+    assert a.learner.steps == b.learner.steps > 0
+    np.testing.assert_array_equal(a.learner.online.flat, b.learner.online.flat)
+    np.testing.assert_array_equal(a.learner.target.flat, b.learner.target.flat)
+    np.testing.assert_array_equal(a.learner.v, b.learner.v)
+    np.testing.assert_array_equal(a.buffer.obs, b.buffer.obs)
+    np.testing.assert_array_equal(a.buffer.reward, b.buffer.reward)
+    assert (a.buffer.pos, a.buffer.size) == (b.buffer.pos, b.buffer.size)
+    assert a.rng.bit_generator.state == b.rng.bit_generator.state
+    assert [lg.mean_loss for lg in a.logs] == [lg.mean_loss for lg in b.logs]
+    assert [lg.max_abs_q for lg in a.logs] == [lg.max_abs_q for lg in b.logs]
+
+
 def test_checkpoint_from_another_configuration_is_refused(tmp_path):
     cfg = preset("default", **SHORT)
     tr = DQNTrainer(cfg, seed=0)

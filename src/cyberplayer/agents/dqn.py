@@ -295,6 +295,8 @@ class DQNTrainer:
         self.game = self._make_game()
         self.expert = self._make_expert()
         self.epsilon = config.epsilon_start
+        #: Q-learning steps as one compiled call each (see :meth:`_one_call_steps`).
+        self.one_call_steps = True
         self.trial = 0
         self.total_steps = 0
         self.logs: list[TrialLog] = []
@@ -411,10 +413,15 @@ class DQNTrainer:
         max_q = 0.0
         eps = self.epsilon
         imitating = self.trial < cfg.imitation_trials
+        fast = self._one_call_steps(imitating)
+        learn_from = max(cfg.learning_starts, cfg.batch_size)
         k = 0
-        while game.steps_left > 0:
+        greedy_next = -1  # the one-call step's greedy action for the next observation
+        for _ in range(game.steps_left):
             if rng.random() < eps:
                 a = int(rng.integers(len(ACTIONS)))
+            elif greedy_next >= 0:
+                a = greedy_next
             else:
                 a = learner.greedy_action(obs[0])
             act_idx[0] = a
@@ -423,12 +430,19 @@ class DQNTrainer:
             x_cp, x_vt = game.positions()
             cp_x[k] = x_cp[0]
             vt_x[k] = x_vt[0]
-            buf.add(obs[0], a, float(reward[0]), next_obs[0])
-            rewards += float(reward[0])
-            obs = next_obs
+            r = float(reward[0])
+            rewards += r
             self.total_steps += 1
-            if len(buf) >= max(cfg.learning_starts, cfg.batch_size):
-                st = self._learn(imitating, k)
+            if fast:
+                st, greedy_next = learner.replay_step(buf, (obs[0], a, r, next_obs[0]), rng,
+                                                      cfg.batch_size, learn_from)  # fmt: skip
+                if st is not None:
+                    self._check(st, k)
+            else:
+                buf.add(obs[0], a, r, next_obs[0])
+                st = self._learn(imitating, k) if len(buf) >= learn_from else None
+            obs = next_obs
+            if st is not None:
                 losses += st.loss
                 max_q = max(max_q, st.max_abs_q)
                 n_updates += 1
@@ -476,10 +490,23 @@ class DQNTrainer:
             st = self.learner.regression_update(b.obs, scores)
         else:
             st = self.learner.update_from(self.buffer, idx)
+        self._check(st, k)
+        return st
+
+    def _check(self, st: UpdateStats, k: int) -> None:
+        """Raise :class:`TrainingDiverged` on a non-finite or exploding update."""
         if not (math.isfinite(st.loss) and math.isfinite(st.max_abs_q)) or st.max_abs_q > 1e4:
             raise TrainingDiverged(f"training diverged at trial {self.trial} (step {k}): loss "
                                    f"{st.loss:.3g}, max |Q| {st.max_abs_q:.3g}")  # fmt: skip
-        return st
+
+    def _one_call_steps(self, imitating: bool) -> bool:
+        """Whether a trial's Q-learning steps run as one compiled call each
+        (:meth:`FastQLearner.replay_step`: the buffer's add, the replay draw, the update and
+        the next greedy action, the same results as one by one; ``one_call_steps = False``
+        gives the step by step path, which tests compare it with)."""
+        return (self.one_call_steps and self.backend == "numpy" and not imitating
+                and self.learner.kernel == "fused"
+                and type(self.rng.bit_generator) is np.random.PCG64)  # fmt: skip
 
     def converged(self) -> bool:
         """Termination criterion of paper section 3.2, on a moving window.

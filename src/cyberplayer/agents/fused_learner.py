@@ -22,6 +22,8 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from .fast_random import lemire_fill
+
 #: Loss and optimiser codes of the kernel (the order of numpy_learner.LOSSES / OPTIMIZERS).
 LOSS_CODES = {"mse": 0, "huber": 1, "mse_all": 2}
 OPTIMIZER_CODES = {"sgd": 0, "adam": 1}
@@ -248,3 +250,40 @@ def greedy_action(flat, lay, obs, in_offset, in_gain, in_ymin, out_offset, out_g
     zT = ((obs - in_offset) * in_gain + in_ymin).astype(np.float32).reshape(-1, 1)
     q = (_forward(flat, lay, zT, acts, False)[0] - out_ymin) / out_gain + out_offset
     return np.argmax(q)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def replay_step(
+    online, target, grad, m, v, lay, buf_obs, buf_action, buf_reward, buf_next, buf_boot,
+    pos, size, obs, action, reward, next_obs, learn_from, batch, next_uint32, rng_state,
+    in_offset, in_gain, in_ymin, out_offset, out_gain, out_ymin,
+    gamma, lr, momentum, b1, b2, eps, steps, loss_code, opt_code, double_dqn, acts,
+):  # fmt: skip
+    """One training step after the game's: store the transition at row ``pos`` of the
+    replay buffer (holding ``size`` rows before it); once it holds ``learn_from`` rows,
+    draw the mini-batch rows from the generator state ``rng_state`` (as
+    :func:`cyberplayer.agents.fast_random.uniform_indices`) and run :func:`fused_update_from`;
+    then the greedy action for ``next_obs`` with the updated network.
+
+    The same operations, in the same order, as ``ReplayBuffer.add``,
+    ``ReplayBuffer.indices``, ``FastQLearner.update_from`` and ``FastQLearner.greedy_action``
+    called one after the other. Returns (updated, loss, max |Q|, greedy action)."""
+    buf_obs[pos] = obs
+    buf_next[pos] = next_obs
+    buf_action[pos] = action
+    buf_reward[pos] = reward
+    buf_boot[pos] = 1.0
+    size = min(size + 1, buf_obs.shape[0])
+    updated = size >= learn_from
+    loss, max_q = 0.0, 0.0
+    if updated:
+        idx = np.empty(batch, np.int64)
+        lemire_fill(next_uint32, rng_state, size, idx)
+        loss, max_q = fused_update_from(
+            online, target, grad, m, v, lay, buf_obs, buf_action, buf_reward, buf_next,
+            buf_boot, idx, in_offset, in_gain, in_ymin, out_offset, out_gain, out_ymin,
+            gamma, lr, momentum, b1, b2, eps, steps, loss_code, opt_code, double_dqn, acts,
+        )  # fmt: skip
+    a = greedy_action(online, lay, buf_next[pos], in_offset, in_gain, in_ymin, out_offset,
+                      out_gain, out_ymin, acts)  # fmt: skip
+    return updated, loss, max_q, a

@@ -45,6 +45,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import fused_learner as fused
+from .fast_random import NEXT_UINT32
 from .qnet import param_shapes
 from .replay import ReplayBuffer
 
@@ -371,6 +372,32 @@ class FastQLearner:
         loss, max_q = kernel(self.online.flat, self.target.flat, self.grad.flat, self.m, v,
                              self._layout, *data, *args)  # fmt: skip
         return UpdateStats(loss=float(loss), max_abs_q=float(max_q))
+
+    def replay_step(
+        self, buffer: ReplayBuffer, transition: tuple[Any, int, float, Any],
+        rng: np.random.Generator, batch: int, learn_from: int,
+    ) -> tuple[UpdateStats | None, int]:  # fmt: skip
+        """``buffer.add(*transition)``; once the buffer holds ``learn_from`` rows,
+        :meth:`update_from` on ``buffer.indices(batch, rng)``; then :meth:`greedy_action`
+        of the transition's next observation: the same results, in one compiled call
+        (fused kernel and a PCG64 generator only). Returns (the update's stats or None,
+        the greedy action)."""
+        obs, action, reward, next_obs = transition
+        args = self._fused_args(batch)
+        v = self.m if self.v is None else self.v  # unused by SGD
+        updated, loss, max_q, greedy = fused.replay_step(  # type: ignore[call-arg]
+            self.online.flat, self.target.flat, self.grad.flat, self.m, v, self._layout,
+            buffer.obs, buffer.action, buffer.reward, buffer.next_obs, buffer.bootstrap,
+            buffer.pos, buffer.size, obs, action, reward, next_obs, learn_from, batch,
+            NEXT_UINT32, rng.bit_generator.ctypes.state_address, *args[:12], self.steps + 1,
+            *args[13:],
+        )  # fmt: skip
+        buffer.pos = (buffer.pos + 1) % buffer.capacity
+        buffer.size = min(buffer.size + 1, buffer.capacity)
+        if not updated:
+            return None, int(greedy)
+        self.steps += 1
+        return UpdateStats(loss=float(loss), max_abs_q=float(max_q)), int(greedy)
 
     def greedy_action(self, obs: NDArray[np.floating]) -> int:
         """The action of largest online Q-value for one observation (4N,) or (1, 4N)."""
