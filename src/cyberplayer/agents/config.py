@@ -121,6 +121,10 @@ class DQNConfig:
     imitation_extrapolation : float
         ... and the neighbours' mean position extrapolated this many samples ahead
         (-1: as ``imitation_lead``).
+    imitation_extrapolation_by_count : str
+        ... or one extrapolation per number of the target's real neighbours, 1 to
+        ``max_neighbours``, comma-separated (e.g. ``"1.5,2.8,5.2,5.7,7.5,6.5"`` for six
+        slots; empty: ``imitation_extrapolation`` for every count).
     imitation_signature_gain : float
         The imitated law's signature weight ``theta_s`` is the target's times this
         (1: the target's own law).
@@ -188,6 +192,7 @@ class DQNConfig:
     imitation_trials: int = 0
     imitation_lead: int = 0
     imitation_extrapolation: float = -1.0
+    imitation_extrapolation_by_count: str = ""
     imitation_signature_gain: float = 1.0
     imitation_hold: str = "start"
     action_scale: float = 1.0
@@ -229,12 +234,14 @@ class DQNConfig:
             self.imitation_lead != 0
             or self.imitation_signature_gain != 1.0
             or self.imitation_extrapolation != -1.0
+            or self.imitation_extrapolation_by_count
             or self.imitation_hold != "start"
         ):
             raise CyberplayerError(
-                "imitation_lead, imitation_extrapolation, imitation_signature_gain and "
-                "imitation_hold need imitation_trials > 0"
+                "imitation_lead, imitation_extrapolation(_by_count), imitation_signature_gain "
+                "and imitation_hold need imitation_trials > 0"
             )
+        self.imitation_extrapolations()  # one-line error for a malformed list
         if self.mode == "closed_loop" and self.target_lead:
             raise CyberplayerError(f"target_lead must be 0 in closed_loop mode (the future "
                                    f"depends on the CP), got {self.target_lead}")  # fmt: skip
@@ -243,6 +250,25 @@ class DQNConfig:
             if getattr(self, name) >= samples:
                 raise CyberplayerError(f"{name} must be below the trial's {samples} samples, "
                                        f"got {getattr(self, name)}")  # fmt: skip
+
+    def imitation_extrapolations(self) -> tuple[float, ...] | None:
+        """``imitation_extrapolation_by_count`` as numbers (None when empty); a one-line
+        error unless it holds ``max_neighbours`` numbers in [0, 200]."""
+        text = self.imitation_extrapolation_by_count
+        if not isinstance(text, str):
+            raise CyberplayerError(f"imitation_extrapolation_by_count must be text such as "
+                                   f"'1.5,2.8,5.2', got {text!r}")  # fmt: skip
+        if not text.strip():
+            return None
+        try:
+            values = tuple(float(t) for t in text.split(","))
+        except ValueError:
+            values = ()
+        if len(values) != self.max_neighbours or not all(0 <= x <= 200 for x in values):
+            raise CyberplayerError(f"imitation_extrapolation_by_count must be "
+                                   f"{self.max_neighbours} comma-separated numbers in [0, 200] "
+                                   f"(one per neighbour count), got {text!r}")  # fmt: skip
+        return values
 
     def group_signature_files(self) -> dict[int, str]:
         """``group_signatures`` as {VT number: file}; a one-line error for a malformed entry,

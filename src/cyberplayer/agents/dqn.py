@@ -328,6 +328,7 @@ class DQNTrainer:
             extrapolation=(None if config.imitation_extrapolation < 0
                            else config.imitation_extrapolation),
             hold=config.imitation_hold,
+            extrapolation_by_count=config.imitation_extrapolations(),
         )  # fmt: skip
 
     # ----------------------------------------------------------------- policy
@@ -407,15 +408,12 @@ class DQNTrainer:
         vt_x = np.zeros((n_samples, len(game.members)))
         target = game.target
         act_idx = np.zeros(1, np.int64)
-        rewards = 0.0
-        losses = 0.0
-        n_updates = 0
-        max_q = 0.0
+        rewards = losses = max_q = 0.0
+        n_updates = k = 0
         eps = self.epsilon
         imitating = self.trial < cfg.imitation_trials
         fast = self._one_call_steps(imitating)
         learn_from = max(cfg.learning_starts, cfg.batch_size)
-        k = 0
         greedy_next = -1  # the one-call step's greedy action for the next observation
         for _ in range(game.steps_left):
             if rng.random() < eps:
