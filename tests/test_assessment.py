@@ -129,6 +129,34 @@ def test_blocks_are_disjoint_and_the_result_does_not_depend_on_workers(pretraine
     v = validate(pretrained, ValidationConfig(n_trials=4, duration_s=12.0, seed=11,
                                               mode="closed_loop"))  # fmt: skip
     np.testing.assert_array_equal(blocks[1].metrics["cp"]["rms"], v.metrics["cp"]["rms"])
+    # Each trial's count of the target's neighbours is that trial's graph's.
+    np.testing.assert_array_equal(blocks[1].metrics["target"]["n_neighbours"],
+                                  [len(nb) for nb in v.neighbours])  # fmt: skip
+
+
+def test_the_differences_by_neighbour_count_are_those_of_each_subset() -> None:
+    from cyberplayer.assessment import Block, ModeAssessment
+    from cyberplayer.validation import PAPER_METRICS
+
+    rng = np.random.default_rng(4)
+    n = 90
+    counts = np.repeat([1.0, 2.0, 3.0], 30)
+    target = {k: rng.normal(0, 1, n) for k in PAPER_METRICS}
+    # The CP is +0.5 target sd off with one neighbour and exactly the target otherwise.
+    cp = {k: v + np.where(counts == 1, 0.5 * np.std(v[counts == 1], ddof=1), 0.0)
+          for k, v in target.items()}  # fmt: skip
+    zeros = np.zeros(n)
+    metrics = {who: {**m, "degenerate": zeros, "n_neighbours": counts}
+               for who, m in (("cp", cp), ("target", target))}  # fmt: skip
+    block = Block(index=0, seed=0, checks={}, p={}, cp_mean={}, metrics=metrics)
+    ma = ModeAssessment(mode="shadow", blocks=[block], equivalence={})
+    ma.equivalence = {k: equivalence_test(cp[k], target[k]) for k in PAPER_METRICS}
+    by = ma.by_neighbour_count()
+    assert sorted(by) == [1, 2, 3]
+    assert by[1]["rms"].diff_sd == pytest.approx(0.5) and by[1]["rms"].n == 30
+    assert by[2]["rms"].diff_sd == 0.0 and by[3]["phase_error"].diff_sd == 0.0
+    assert by[1]["rms"].ci90_sd[0] == pytest.approx(0.5)  # a constant shift: no spread
+    assert sorted(ma.by_neighbour_count(min_trials=31)) == []
 
 
 @pytest.mark.parametrize(
@@ -166,6 +194,8 @@ def test_assess_command_writes_every_file(cli, tmp_path) -> None:
     assert rows[0].startswith("mode,block,seed,gate,p_phase_error") and len(rows) == 5
     trials = (out / "trials.csv").read_text().splitlines()
     assert len(trials) == 1 + 2 * 2 * 3 * 2  # modes x blocks x trials x players
+    assert trials[0].startswith("mode,block,trial_seed,player,n_neighbours,phase_error")
+    assert {row.split(",")[4] for row in trials[1:]} <= {"1", "2", "3"}
     assert "shadow" in r.stdout and "closed_loop" in r.stdout
 
 

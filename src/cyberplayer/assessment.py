@@ -128,6 +128,26 @@ class ModeAssessment:
         """``who`` ("cp" or "target") values of metric ``name`` over every usable trial."""
         return np.concatenate([_usable(b.metrics)[who][name] for b in self.blocks])
 
+    def by_neighbour_count(self, min_trials: int = 10) -> dict[int, dict[str, Equivalence]]:
+        """The paired differences of each paper metric over the usable trials in which the
+        target had ``c`` neighbours, per count ``c`` with at least ``min_trials`` of them
+        (each in that subset's target sd, as :func:`equivalence_test` scales them): how
+        the CP does with few neighbours and with many."""
+        counts = self.pooled("target", "n_neighbours")
+        out: dict[int, dict[str, Equivalence]] = {}
+        for c in sorted({int(x) for x in counts}):
+            sel = counts == c
+            if sel.sum() < max(min_trials, 2):
+                continue
+            try:
+                out[c] = {name: equivalence_test(self.pooled("cp", name)[sel],
+                                                 self.pooled("target", name)[sel],
+                                                 self.equivalence[name].margin)
+                          for name in PAPER_METRICS}  # fmt: skip
+            except CyberplayerError:  # a subset in which the target never varies
+                continue
+        return out
+
 
 @dataclass
 class AssessResult:
@@ -164,11 +184,13 @@ def _run_block(
     for mode, res in results.items():
         name = res.names[res.target]
         s = res.summary
+        counts = np.array([len(nb) for nb in res.neighbours], dtype=np.float64)
         out[mode] = Block(
             index=j, seed=vcfg.seed, checks=acceptance(s),
             p={k: s[k]["p"] for k in PAPER_METRICS},
             cp_mean={k: float(np.nanmean(res.metrics["cp"][k])) for k in PAPER_METRICS},
-            metrics={who: {k: res.metrics[who][k] for k in _KEEP} for who in ("cp", "target")},
+            metrics={who: {**{k: res.metrics[who][k] for k in _KEEP}, "n_neighbours": counts}
+                     for who in ("cp", "target")},
         )  # fmt: skip
     return name, out
 

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .assessment import AssessResult
+from .assessment import AssessResult, ModeAssessment
 from .files import atomic_write_text, provenance, write_json, write_table
 from .plots import plot_equivalence, plot_metric_boxplots, plot_trial, plot_velocity_distributions
 from .stats import GroupSummary
@@ -287,6 +287,8 @@ def assessment_summary(res: AssessResult) -> dict[str, Any]:
             # The groups the equivalence tests compare: every usable trial of every block.
             "pooled": {k: {who: asdict(GroupSummary.of(ma.pooled(who, k)))
                            for who in ("cp", "target")} for k in PAPER_METRICS},
+            "by_neighbour_count": {str(c): {k: e.as_dict() for k, e in eq.items()}
+                                   for c, eq in ma.by_neighbour_count().items()},
         }  # fmt: skip
     return {"modes": modes, "target": res.target_name, "config": asdict(res.config),
             "wall_time_s": round(res.wall_time_s, 3)}  # fmt: skip
@@ -314,7 +316,7 @@ def assessment_trials_table(res: AssessResult) -> list[list[str]]:
     """Tidy per-trial table: mode, block, trial seed, player (cp/target) and every metric."""
     names = ("phase_error", "rms", "time_lag", "max_xcov", "group_sync", "dyadic_sync",
              "velocity_emd")  # fmt: skip
-    rows = [["mode", "block", "trial_seed", "player", *names, "degenerate"]]
+    rows = [["mode", "block", "trial_seed", "player", "n_neighbours", *names, "degenerate"]]
     for mode, ma in res.modes.items():
         for b in ma.blocks:
             n = b.metrics["cp"]["rms"].size
@@ -322,6 +324,7 @@ def assessment_trials_table(res: AssessResult) -> list[list[str]]:
                 for who in ("cp", "target"):
                     m = b.metrics[who]
                     rows.append([mode, str(b.index), str(b.seed + i), who,
+                                 str(int(m["n_neighbours"][i])),
                                  *(_cell(float(m[k][i])) for k in names),
                                  str(int(m["degenerate"][i]))])  # fmt: skip
     return rows
@@ -362,11 +365,29 @@ def assessment_markdown(res: AssessResult, policy_name: str) -> str:
             lines.append(f"| {name} | {e.diff_sd:+.3f} | [{e.ci90_sd[0]:+.3f}, "
                          f"{e.ci90_sd[1]:+.3f}] | {e.p:.3g} | "
                          f"{'yes' if e.equivalent else 'NO'} |")  # fmt: skip
-        lines.append("")
+        lines += ["", *_by_count_lines(ma)]
     lines += ["Files: `summary.json`, `summary.csv` (its figures, one row per mode, metric and "
               "player), `blocks.csv` (one row per block), `trials.csv` (one row per trial and "
               "player), `equivalence.png` (forest plot).", ""]  # fmt: skip
     return "\n".join(lines)
+
+
+def _by_count_lines(ma: ModeAssessment) -> list[str]:
+    """``report.md``'s table of the paired differences per number of the target's
+    neighbours (:meth:`ModeAssessment.by_neighbour_count`)."""
+    by = ma.by_neighbour_count()
+    if len(by) < 2:
+        return []
+    lines = ["By the target's number of neighbours (CP - target in the sd of those trials, "
+             "90% CI; a description, not a test):", "",
+             "| neighbours | trials | " + " | ".join(PAPER_METRICS) + " |",
+             "| --- | --- |" + " --- |" * len(PAPER_METRICS)]  # fmt: skip
+    for c, eq in by.items():
+        cells = [
+            f"{e.diff_sd:+.2f} [{e.ci90_sd[0]:+.2f}, {e.ci90_sd[1]:+.2f}]" for e in eq.values()
+        ]
+        lines.append(f"| {c} | {eq[PAPER_METRICS[0]].n} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
 
 
 def write_assessment(
