@@ -133,6 +133,12 @@ class DQNConfig:
         (:data:`cyberplayer.agents.vt_player.HOLDS`): ``"start"`` (its value at the start)
         or ``"matched"`` (the constant acceleration that ends the CP's step nearest the
         VT's state; needed for fast movers).
+    target_degrees : str
+        How a training trial's random graph sets the target's number of neighbours
+        (:data:`cyberplayer.envs.mirror_game.TARGET_DEGREES`): ``"graph"`` (default: as the
+        topology draws it, as validation does) or ``"uniform"`` (uniform on 1..N, the
+        target's edges redrawn: a CP with many slots then sees few and many neighbours as
+        often as the middle counts; docs/group-size.md).
     target_signature : str
         A signature file (fitted ``.npz``, ``.csv`` recording, ...; see
         :func:`cyberplayer.signature.load`) for the target VT instead of its built-in
@@ -195,6 +201,7 @@ class DQNConfig:
     imitation_extrapolation_by_count: str = ""
     imitation_signature_gain: float = 1.0
     imitation_hold: str = "start"
+    target_degrees: str = "graph"
     action_scale: float = 1.0
     action_range: str = "fixed"
 
@@ -242,6 +249,9 @@ class DQNConfig:
                 "and imitation_hold need imitation_trials > 0"
             )
         self.imitation_extrapolations()  # one-line error for a malformed list
+        if self.target_degrees != "graph" and self.topology not in ("random", "erdos-renyi"):
+            raise CyberplayerError(f"target_degrees={self.target_degrees!r} needs a random "
+                                   f"topology, not {self.topology!r}")  # fmt: skip
         if self.mode == "closed_loop" and self.target_lead:
             raise CyberplayerError(f"target_lead must be 0 in closed_loop mode (the future "
                                    f"depends on the CP), got {self.target_lead}")  # fmt: skip
@@ -353,6 +363,7 @@ _RANGES: dict[str, tuple[float, float, str]] = {
 
 
 def _choices() -> dict[str, tuple[Any, ...]]:
+    from ..envs.mirror_game import TARGET_DEGREES
     from ..graphs import TOPOLOGIES
     from .vt_player import HOLDS
 
@@ -366,6 +377,7 @@ def _choices() -> dict[str, tuple[Any, ...]]:
         "topology": tuple(t for t in TOPOLOGIES if t != "custom"),
         "signature_training": ("detached", "target"),
         "imitation_hold": HOLDS,
+        "target_degrees": TARGET_DEGREES,
         "matlab_momentum": (True, False),
         "double_dqn": (True, False),
         "signature_input": (True, False),

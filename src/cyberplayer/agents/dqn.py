@@ -314,7 +314,7 @@ class DQNTrainer:
             reward_weights=config.reward_weights,
             cp_signature=config.signature_training if config.signature_input else None,
             cp_signature_lead=self.signature_lead, target_lead=self.target_lead,
-            actions=self.actions,
+            actions=self.actions, target_degrees=config.target_degrees,
         )  # fmt: skip
 
     def _make_expert(self) -> VirtualTrainerPlayer:

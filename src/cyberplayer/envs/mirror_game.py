@@ -65,6 +65,10 @@ CP_SIGNATURES: tuple[str | None, ...] = (None, "target", "independent", "detache
 
 #: Draws of a random graph before giving up on one whose target has at most N neighbours.
 _MAX_GRAPH_DRAWS = 1000
+#: How a random graph sets the target's number of neighbours: as the topology draws it
+#: (``"graph"``, the validation protocol), or uniform on 1..N (``"uniform"``: each count
+#: gets the same share of a training's trials, docs/group-size.md).
+TARGET_DEGREES = ("graph", "uniform")
 
 
 # ---------------------------------------------------------------------- configuration
@@ -85,6 +89,7 @@ class _Setup:
     weights: tuple[float, float, float]
     params: VTParams
     cp_signature: str | None = None
+    target_degrees: str = "graph"
 
     @property
     def n_players(self) -> int:
@@ -105,9 +110,10 @@ def _setup(
     reward_weights: Sequence[float],
     cp_signature: str | None = None,
     seats: Sequence[int] | None = None,
+    target_degrees: str = "graph",
 ) -> _Setup:
     """Validated options; ``seats``: the players whose neighbours must fit the ``N`` slots
-    (default: the target)."""
+    (default: the target); ``target_degrees``: :data:`TARGET_DEGREES`."""
     n_slots = observation_size(max_neighbours) // 4  # validates N >= 1
     if members is not None and group is not None:
         raise CyberplayerError("give either a group preset name or a members list, not both")
@@ -140,6 +146,12 @@ def _setup(
     if adjacency is not None and topology != "custom":
         raise CyberplayerError(f"adjacency applies only to topology='custom', not {topology!r}")
     topo = graphs_mod.Topology(topology, centre=centre, p=p, adjacency=cast(Any, adjacency))
+    if target_degrees not in TARGET_DEGREES:
+        raise CyberplayerError(f"unknown target_degrees {target_degrees!r}; choose one of "
+                               f"{', '.join(TARGET_DEGREES)}")  # fmt: skip
+    if target_degrees != "graph" and not topo.is_random:
+        raise CyberplayerError(f"target_degrees={target_degrees!r} needs a random topology, "
+                               f"not {topology!r}")  # fmt: skip
     fixed = None
     if not topo.is_random:
         fixed = topo.graph(n)
@@ -167,6 +179,7 @@ def _setup(
         weights=cast(tuple[float, float, float], weights),
         params=VTParams.stack([m.params for m in agents]),
         cp_signature=cp_signature,
+        target_degrees=target_degrees,
     )
 
 
@@ -196,6 +209,24 @@ def _observation_bounds(n_slots: int, extra: int = 0) -> tuple[FloatArray, Float
     return low, high
 
 
+def _with_uniform_target_degree(
+    graph: NDArray[np.bool_], setup: _Setup, rng: np.random.Generator
+) -> NDArray[np.bool_]:
+    """``graph`` with the target's edges redrawn: a degree uniform on 1..min(N, n - 1),
+    then that many neighbours chosen uniformly (``target_degrees="uniform"``; a player
+    left isolated makes the caller draw again)."""
+    t, n = setup.target, setup.n_players
+    degree = int(rng.integers(1, min(setup.n_slots, n - 1) + 1))
+    others = np.array([j for j in range(n) if j != t])
+    chosen = rng.choice(others, degree, replace=False)
+    g = graph.copy()
+    g[t, :] = False
+    g[:, t] = False
+    g[t, chosen] = True
+    g[chosen, t] = True
+    return g
+
+
 def _draw_trial(
     setup: _Setup, rng: np.random.Generator, seats: Sequence[int] | None = None
 ) -> tuple[NDArray[np.bool_], FloatArray, FloatArray | None]:
@@ -212,7 +243,11 @@ def _draw_trial(
     else:
         for _ in range(_MAX_GRAPH_DRAWS):
             graph = setup.topology.graph(setup.n_players, graph_rng)
-            if graph[rows].sum(axis=1).max() <= setup.n_slots:
+            connected = True
+            if setup.target_degrees == "uniform":
+                graph = _with_uniform_target_degree(graph, setup, graph_rng)
+                connected = bool(graph.any(axis=1).all())
+            if connected and graph[rows].sum(axis=1).max() <= setup.n_slots:
                 break
         else:
             who = "the target" if seats is None else f"players {rows}"
@@ -327,6 +362,7 @@ class VectorMirrorGame:
         cp_signature_lead: int = 0,
         target_lead: int = 0,
         actions: ArrayLike | None = None,
+        target_degrees: str = "graph",
     ) -> None:
         #: Acceleration of each action index (the paper's :data:`ACTIONS` unless a CP's
         #: own scaled set, :func:`cyberplayer.policy.action_set`).
@@ -346,7 +382,7 @@ class VectorMirrorGame:
         self._target_lead = int(target_lead)
         self._setup = s = _setup(
             max_neighbours, group, members, target, topology, adjacency, centre, p,
-            duration_s, mode, reward_weights, cp_signature,
+            duration_s, mode, reward_weights, cp_signature, target_degrees=target_degrees,
         )  # fmt: skip
         low, high = _observation_bounds(s.n_slots, 1 if cp_signature else 0)
         self.single_observation_space = spaces.Box(low, high, dtype=np.float64)
