@@ -30,6 +30,8 @@ BAD = [
     ("group=nobody", "unknown group 'nobody'"),
     ("topology=custom", "unknown topology 'custom'"),
     ("signature_training=maybe", "unknown signature_training"),
+    ("target_degrees=often", "unknown target_degrees 'often'"),
+    ("imitation_extrapolation_by_count=1,2,3", "need imitation_trials > 0"),
 ]
 
 
@@ -50,6 +52,8 @@ def test_ranges_that_depend_on_each_other() -> None:
         preset("default", epsilon_start=0.5, epsilon_min=0.9)
     with pytest.raises(CyberplayerError, match=r"batch_size .* must not exceed buffer_size"):
         preset("default", batch_size=64, buffer_size=32)
+    with pytest.raises(CyberplayerError, match="target_degrees='uniform' needs a random"):
+        preset("default", target_degrees="uniform", topology="complete")
     with pytest.raises(CyberplayerError, match="below the trial's 510 samples"):
         preset("default", target_lead=510)
     # The presets themselves are valid, and so are the bounds.

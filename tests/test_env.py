@@ -334,6 +334,27 @@ def test_random_graphs_are_redrawn_to_fit_the_slots() -> None:
         assert info["n_neighbours"] == 1 and info["graph"][3].sum() == 1
 
 
+def test_uniform_target_degrees_give_every_count_its_share() -> None:
+    # A group of 7, six slots: the original graph gives the target 1 or 6 neighbours in
+    # about 10% and 2% of trials (Binomial(6, 1/2) without 0); uniform: 1/6 each.
+    game = VectorMirrorGame(600, max_neighbours=6, group="all", duration_s=0.5,
+                            target_degrees="uniform")  # fmt: skip
+    game.reset(seed=3)
+    _, mask = game.target_neighbours
+    counts = np.bincount(mask.sum(axis=1), minlength=7)
+    assert counts[0] == 0 and counts[1:].min() >= 70, counts  # 100 expected, sd about 9
+    g = np.asarray(game.graphs)
+    assert (g == g.transpose(0, 2, 1)).all() and g.any(axis=2).all()  # no isolated player
+    assert not g[:, np.arange(7), np.arange(7)].any()
+    base = VectorMirrorGame(600, max_neighbours=6, group="all", duration_s=0.5)
+    base.reset(seed=3)
+    assert np.bincount(base.target_neighbours[1].sum(axis=1), minlength=7)[6] < 30
+    with pytest.raises(CyberplayerError, match="needs a random topology"):
+        VectorMirrorGame(1, topology="ring", target_degrees="uniform")
+    with pytest.raises(CyberplayerError, match="unknown target_degrees"):
+        VectorMirrorGame(1, target_degrees="sometimes")
+
+
 @pytest.mark.parametrize("mode", ["shadow", "closed_loop"])
 def test_truncation_after_509_steps(mode: str) -> None:
     env = MirrorGameEnv(mode=mode)  # 15 s
