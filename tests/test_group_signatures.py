@@ -28,7 +28,7 @@ def test_the_named_neighbours_carry_the_person_and_nobody_else(tmp_path, person_
         np.testing.assert_array_equal(got, want)
     for i in (0, 3):
         assert members[i] == plain[i]
-    assert config.group_signature_files() == {6: str(sig)}
+    assert config.group_signature_files() == {"VT6": str(sig)}
 
 
 def test_the_same_file_on_another_neighbour_is_another_calibration_group(
@@ -80,3 +80,49 @@ def test_train_records_the_neighbours_signatures_and_refuses_a_bad_one(
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 2 and len(lines) == 1 and "file not found" in lines[0]
     assert not bad.exists()
+
+
+def test_a_member_position_gives_one_copy_a_person_and_a_later_entry_wins(
+    tmp_path, person_signature
+):
+    sig = person_signature(tmp_path / "p.npz")
+    rec = sig.with_suffix(".csv")  # the recording the fixture fitted: another signature
+    plain = presets.group("5,6,6,4")
+    one = training_members(DQNConfig(group="5,6,6,4", group_signatures=f"#2={sig}"))
+    assert [m == p for m, p in zip(one, plain, strict=True)] == [True, False, True, True]
+    # VT6's two copies get the fitted model, then the third member alone the recording.
+    config = DQNConfig(group="5,6,6,4", group_signatures=f"VT6={sig};#3={rec}")
+    both = training_members(config)
+    rng = np.random.default_rng
+    for i, file in ((1, sig), (2, rec)):
+        want = load_signature(file).generate(100, rng(0))[0]
+        np.testing.assert_array_equal(both[i].signature.generate(100, rng(0))[0], want)
+    assert config.group_signature_files() == {"VT6": str(sig), "#3": str(rec)}
+
+
+@pytest.mark.parametrize(("entry", "match"), [
+    ("#4=FILE", "#4 is not a neighbour"),
+    ("#5=FILE", "member '#5' is not in the group of 4"),
+    ("#0=FILE", "member '#0' is not in the group of 4"),
+    ("#x=FILE", "member '#x' is not in the group of 4"),
+])  # fmt: skip
+def test_bad_member_positions_are_refused_with_one_line(tmp_path, person_signature, entry, match):
+    sig = person_signature(tmp_path / "p.npz")
+    with pytest.raises(CyberplayerError, match=match):
+        DQNConfig(group="5,6,6,4", group_signatures=entry.replace("FILE", str(sig)))
+
+
+def test_the_command_line_gives_a_member_position_its_own_signature(tmp_path, person_signature):
+    import argparse
+
+    from cyberplayer.cli import resolve_group
+
+    sig = person_signature(tmp_path / "p.npz")
+    args = argparse.Namespace(role="joint_improviser", matlab_signatures=None, preset="all",
+                              members="5,6,6,4", signature=[f"#3={sig}"])  # fmt: skip
+    got = resolve_group(args)
+    plain = presets.group("5,6,6,4")
+    assert [m == p for m, p in zip(got, plain, strict=True)] == [True, True, False, True]
+    args.signature = [f"#7={sig}"]
+    with pytest.raises(CyberplayerError, match=r"--signature '#7=.*member '#7' is not in the"):
+        resolve_group(args)

@@ -61,8 +61,9 @@ def _add_group_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--matlab-signatures", type=Path, default=None, metavar="DIR",
                    help="use the authors' Markov-chain models from DIR (trained_MM_player*.mat, "
                    "codebook256.mat) instead of the built-in signatures")  # fmt: skip
-    p.add_argument("--signature", action="append", default=[], metavar="[VTk=]FILE[@INDEX]",
-                   help="motor signature from a file for VTk (or for every VT without 'VTk='): "
+    p.add_argument("--signature", action="append", default=[], metavar="[VTk=|#i=]FILE[@INDEX]",
+                   help="motor signature from a file for every copy of VTk, for the i-th "
+                   "member alone with '#i=' (1-based), or for every VT without either: "
                    "a fitted model (.npz), a recording (.csv with t,x[,v]), an authors' "
                    "trained_MM_playerK.mat, or a mirror-game struct .mat with @INDEX choosing "
                    "the recording (0-based); repeatable")  # fmt: skip
@@ -110,13 +111,15 @@ def resolve_group(args: argparse.Namespace) -> list[VirtualTrainerSpec]:
         presets.group(args.preset)  # raises the error naming the valid presets
     overrides = _parse_signature_specs(args.signature, ks)
     return [presets.paper_vt(k, role=args.role, matlab_dir=args.matlab_signatures,
-                             signature=overrides.get(k)) for k in ks]  # fmt: skip
+                             signature=overrides.get(i)) for i, k in enumerate(ks)]  # fmt: skip
 
 
 def _parse_signature_specs(specs: Sequence[str], members: Sequence[int]) -> dict[int, Signature]:
-    """``[VTk=]FILE[@INDEX]`` options -> {VT number: signature} (all members without VTk=)."""
+    """``[KEY=]FILE[@INDEX]`` options -> {member position: signature}, in the order given (a
+    later option wins). KEY ``VTk`` names every copy of VT k, ``#i`` the i-th member alone;
+    no KEY, every member."""
     from . import signature as sig
-    from .presets import parse_vt
+    from .presets import signature_positions
 
     out: dict[int, Signature] = {}
     for spec in specs:
@@ -128,13 +131,9 @@ def _parse_signature_specs(specs: Sequence[str], members: Sequence[int]) -> dict
             path_text, index = rest, None
         else:
             index = int(index_text)
-        if target:
-            k = parse_vt(target)
-            if k not in members:
-                raise CyberplayerError(f"--signature {spec!r}: VT{k} is not in the group")
-            out[k] = sig.load(Path(path_text), index=index)
-        else:
-            out.update(dict.fromkeys(members, sig.load(Path(path_text), index=index)))
+        positions = (signature_positions(target, members, context=f"--signature {spec!r}")
+                     if target else range(len(members)))  # fmt: skip
+        out.update(dict.fromkeys(positions, sig.load(Path(path_text), index=index)))
     return out
 
 

@@ -13,10 +13,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .errors import CyberplayerError
 from .optimal_control import FOLLOWER, LEADER, VTParams
 from .signature import MarkovChainSignature, Signature, builtin_signature
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
 
 ROLES: tuple[str, ...] = ("joint_improviser", "leader", "follower")
 
@@ -151,6 +155,36 @@ def parse_vt(text: str) -> int:
     if not s.isdigit() or int(s) not in PAPER_VT:
         raise CyberplayerError(f"unknown virtual trainer {text.strip()!r} (the paper has VT1..VT7)")
     return int(s)
+
+
+def signature_positions(key: str, members: Sequence[int], *, context: str) -> list[int]:
+    """The positions in ``members`` that a signature option's ``key`` gives a signature:
+    ``"VTk"`` (or ``"k"``) every copy of VT k, ``"#i"`` the i-th member of the list alone
+    (1-based, so that one group can hold as many people as members). ``context`` opens
+    the one-line error for a VT not in the group or a position outside it.
+
+    >>> signature_positions("VT6", (5, 6, 6, 4), context="--signature")
+    [1, 2]
+    >>> signature_positions("#3", (5, 6, 6, 4), context="--signature")
+    [2]
+    """
+    key = key.strip()
+    if key.startswith("#"):
+        s = key[1:]
+        if not s.isdigit() or not 1 <= int(s) <= len(members):
+            raise CyberplayerError(f"{context}: member {key!r} is not in the group of "
+                                   f"{len(members)} (give #1..#{len(members)})")  # fmt: skip
+        return [int(s) - 1]
+    k = parse_vt(key)
+    positions = [i for i, m in enumerate(members) if m == k]
+    if not positions:
+        raise CyberplayerError(f"{context}: VT{k} is not in the group")
+    return positions
+
+
+def neighbour_positions(key: str, members: Sequence[int], *, context: str) -> list[int]:
+    """:func:`signature_positions` without the target (the last member)."""
+    return [i for i in signature_positions(key, members, context=context) if i < len(members) - 1]
 
 
 def parse_members(text: str) -> tuple[int, ...]:

@@ -146,8 +146,10 @@ class DQNConfig:
     group_signatures : str
         Person-derived VTs among the CP's neighbours: ``"VTk=FILE;VTj=FILE2"`` gives every
         member VTk of the group (not the target, the last member) the signature of FILE
-        (any file :func:`cyberplayer.signature.load` reads). Validate and assess such a CP
-        with the same ``--signature VTk=FILE`` options.
+        (any file :func:`cyberplayer.signature.load` reads); ``"#i=FILE"`` gives it to the
+        i-th member alone (1-based), so that each member can be another person. Entries
+        apply in order, a later one winning. Validate and assess such a CP with the same
+        ``--signature VTk=FILE`` / ``--signature '#i=FILE'`` options.
     action_scale : float
         The CP's nine accelerations are ``action_scale`` times the paper's
         (:func:`cyberplayer.policy.action_set`; 1: the paper's, at most 4 units/s^2).
@@ -280,29 +282,32 @@ class DQNConfig:
                                    f"(one per neighbour count), got {text!r}")  # fmt: skip
         return values
 
-    def group_signature_files(self) -> dict[int, str]:
-        """``group_signatures`` as {VT number: file}; a one-line error for a malformed entry,
-        a VT not among the target's neighbours' numbers, or a missing file."""
+    def group_signature_files(self) -> dict[str, str]:
+        """``group_signatures`` as {key: file} in the order given (``"VTk"``: every copy of
+        VT k; ``"#i"``: the i-th member alone); a one-line error for a malformed entry, a
+        key that is not among the target's neighbours, or a missing file."""
         from pathlib import Path
 
-        from ..presets import parse_vt
+        from ..presets import neighbour_positions, parse_vt
 
         if not isinstance(self.group_signatures, str):
-            raise CyberplayerError(f"group_signatures must be text such as 'VT5=a.npz;VT6=b.npz', "
+            raise CyberplayerError(f"group_signatures must be text such as 'VT5=a.npz;#2=b.npz', "
                                    f"got {self.group_signatures!r}")  # fmt: skip
-        out: dict[int, str] = {}
+        out: dict[str, str] = {}
         members = group_members(self.group)
         for entry in filter(None, (e.strip() for e in self.group_signatures.split(";"))):
-            vt, sep, path = entry.partition("=")
+            key, sep, path = entry.partition("=")
             if not sep or not path.strip():
-                raise CyberplayerError(f"group_signatures entry {entry!r}: give VTk=FILE")
-            k = parse_vt(vt)
-            if k not in members[:-1]:
-                raise CyberplayerError(f"group_signatures entry {entry!r}: VT{k} is not a "
-                                       f"neighbour in the group {self.group!r}")  # fmt: skip
+                raise CyberplayerError(f"group_signatures entry {entry!r}: give VTk=FILE or "
+                                       f"#i=FILE")  # fmt: skip
+            where = f"group_signatures entry {entry!r}"
+            if not neighbour_positions(key, members, context=where):
+                raise CyberplayerError(f"{where}: {key.strip()} is not a neighbour (the target "
+                                       f"is the last member: use target_signature)")  # fmt: skip
             if not Path(path.strip()).is_file():
-                raise CyberplayerError(f"group_signatures entry {entry!r}: file not found")
-            out[k] = path.strip()
+                raise CyberplayerError(f"{where}: file not found")
+            name = key.strip()
+            out[name if name.startswith("#") else f"VT{parse_vt(name)}"] = path.strip()
         return out
 
     @property

@@ -142,11 +142,11 @@ def training_members(config: DQNConfig) -> list[VirtualTrainerSpec]:
     from ..signature import load as load_signature
 
     members = presets.group(config.group)
-    files = config.group_signature_files()
-    loaded = {k: load_signature(f) for k, f in files.items()}
-    members[:-1] = [replace(m, signature=loaded[k]) if k in loaded else m
-                    for m, k in zip(members[:-1], presets.group_members(config.group)[:-1],
-                                    strict=True)]  # fmt: skip
+    numbers = presets.group_members(config.group)
+    for key, file in config.group_signature_files().items():  # in order: a later entry wins
+        person = load_signature(file)
+        for i in presets.neighbour_positions(key, numbers, context="group_signatures"):
+            members[i] = replace(members[i], signature=person)
     if config.target_signature:
         members[-1] = replace(members[-1], signature=load_signature(config.target_signature))
     return members
@@ -183,8 +183,8 @@ def _signatures_key(config: DQNConfig) -> tuple[str, ...]:
     """The contents of the target's and each named neighbour's signature file (memo keys:
     the same file on another VT is another group)."""
     target = sha256_file(config.target_signature) if config.target_signature else ""
-    return (target, *(f"VT{k}:{sha256_file(f)}"
-                      for k, f in sorted(config.group_signature_files().items())))  # fmt: skip
+    return (target, *(f"{k}:{sha256_file(f)}"
+                      for k, f in config.group_signature_files().items()))  # fmt: skip
 
 
 def _checkpoint_hash(arrays: dict[str, NDArray[Any]], header: dict[str, Any]) -> str:
@@ -385,8 +385,7 @@ class DQNTrainer:
             **(
                 {
                     "group_signatures_sha256": {
-                        f"VT{k}": sha256_file(f)
-                        for k, f in self.config.group_signature_files().items()
+                        k: sha256_file(f) for k, f in self.config.group_signature_files().items()
                     }
                 }
                 if self.config.group_signatures
