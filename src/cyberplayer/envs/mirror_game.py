@@ -115,25 +115,8 @@ def _setup(
     """Validated options; ``seats``: the players whose neighbours must fit the ``N`` slots
     (default: the target); ``target_degrees``: :data:`TARGET_DEGREES`."""
     n_slots = observation_size(max_neighbours) // 4  # validates N >= 1
-    if members is not None and group is not None:
-        raise CyberplayerError("give either a group preset name or a members list, not both")
-    if members is None:
-        agents = tuple(presets.group("training" if group is None else group))
-    else:
-        agents = tuple(members)
-        if not all(isinstance(m, VirtualTrainerSpec) for m in agents):
-            raise CyberplayerError("members must be a list of VirtualTrainerSpec")
+    agents, target = _players(group, members, target, seats)
     n = len(agents)
-    if n < 2:
-        raise CyberplayerError(f"a group needs at least two players, got {n}")
-    if target is None:
-        target = n - 1
-    if isinstance(target, bool) or not isinstance(target, int | np.integer):
-        raise CyberplayerError(f"target must be an integer player index, got {target!r}")
-    if not 0 <= target < n:
-        raise CyberplayerError(f"target must be a player index in 0..{n - 1}, got {target}")
-    if seats is not None and not all(0 <= i < n for i in seats):
-        raise CyberplayerError(f"seats must be player indices in 0..{n - 1}, got {list(seats)}")
     if mode not in MODES:
         raise CyberplayerError(f"unknown mode {mode!r}; choose one of {', '.join(MODES)}")
     if cp_signature not in CP_SIGNATURES:
@@ -181,6 +164,35 @@ def _setup(
         cp_signature=cp_signature,
         target_degrees=target_degrees,
     )
+
+
+def _players(
+    group: str | None,
+    members: Sequence[VirtualTrainerSpec] | None,
+    target: int | None,
+    seats: Sequence[int] | None,
+) -> tuple[tuple[VirtualTrainerSpec, ...], int]:
+    """The group's players and the target's index (default: the last), checked."""
+    if members is not None and group is not None:
+        raise CyberplayerError("give either a group preset name or a members list, not both")
+    if members is None:
+        agents = tuple(presets.group("training" if group is None else group))
+    else:
+        agents = tuple(members)
+        if not all(isinstance(m, VirtualTrainerSpec) for m in agents):
+            raise CyberplayerError("members must be a list of VirtualTrainerSpec")
+    n = len(agents)
+    if n < 2:
+        raise CyberplayerError(f"a group needs at least two players, got {n}")
+    if target is None:
+        target = n - 1
+    if isinstance(target, bool) or not isinstance(target, int | np.integer):
+        raise CyberplayerError(f"target must be an integer player index, got {target!r}")
+    if not 0 <= target < n:
+        raise CyberplayerError(f"target must be a player index in 0..{n - 1}, got {target}")
+    if seats is not None and not all(0 <= i < n for i in seats):
+        raise CyberplayerError(f"seats must be player indices in 0..{n - 1}, got {list(seats)}")
+    return agents, int(target)
 
 
 def _check_degrees(
