@@ -13,6 +13,8 @@ checks that failed::
     python examples/shadow_law_search.py --group all --slots 6 '{}'
     python examples/shadow_law_search.py --signature people/reference2-4/signature.npz \
         --scale 1 '{"Ls": 1, "Lr": 2.5, "cs": 1.0}'
+    python examples/shadow_law_search.py --group 1*2,2*2,3*2,5*3,6*3,7*3,4 --slots 15 \
+        --member-signature '#1=a.npz' --member-signature '#2=b.npz' --mode closed_loop '{...}'
 
 ``--signature`` gives the target (the group's last VT) a fitted signature, ``--scale`` the
 law's nine actions times S (a person's scaled action set).
@@ -134,14 +136,20 @@ def run(
     slots: int = 3,
     signature: str | None = None,
     scale: float = 1.0,
+    member_signatures: tuple[str, ...] = (),
 ) -> str:
     """One setting on ``blocks`` blocks of 60 trials of 60 s from ``seed``: one line."""
+    from cyberplayer.signature import load as load_signature
+
     start = time.perf_counter()
     members = presets.group(group)
     if signature:
-        from cyberplayer.signature import load as load_signature
-
         members[-1] = replace(members[-1], signature=load_signature(signature))
+    for spec in member_signatures:  # "#i=FILE" or "VTk=FILE", as --signature elsewhere
+        key, _, file = spec.partition("=")
+        person = load_signature(file)
+        for i in presets.neighbour_positions(key, presets.group_members(group), context=spec):
+            members[i] = replace(members[i], signature=person)
     target = members[-1]
     cfg = AssessConfig(blocks=blocks, seed=seed, modes=(mode,), group=group)
     law = AnticipatingLaw(target.params, knobs, n_steps(cfg.duration_s) - 1, slots)
@@ -185,10 +193,14 @@ def main() -> None:
     ap.add_argument("--slots", type=int, default=3, help="neighbour slots N of the law")
     ap.add_argument("--signature", default=None, help="the target's fitted signature (.npz)")
     ap.add_argument("--scale", type=float, default=1.0, help="the law's actions times this")
+    ap.add_argument("--member-signature", action="append", default=[], metavar="KEY=FILE",
+                    help="a neighbour's fitted signature: '#i=FILE' (the i-th member) or "
+                    "'VTk=FILE' (every copy of VTk); repeatable")  # fmt: skip
     args = ap.parse_args()
     for text in args.settings:
         line = run(json.loads(text), args.seed, args.blocks, args.mode, args.count,
-                   args.group, args.slots, args.signature, args.scale)  # fmt: skip
+                   args.group, args.slots, args.signature, args.scale,
+                   tuple(args.member_signature))  # fmt: skip
         print(line, flush=True)
 
 
