@@ -60,11 +60,14 @@ SIMULATE = [
     (["--signature", "VT4={tmp}/long.csv"], "line 2 is not a CSV row"),
     (["--signature", "VT4={tmp}/slow.csv"], "needs about"),
     (["--signature", "VT9={tmp}/nan.csv"], "VT9"),
+    (["--signature", "#9={tmp}/nan.csv"], "member '#9' is not in the group of 4"),
+    (["--signature", "VT1={tmp}/nan.csv"], "VT1 is not in the group"),
     (["--matlab-signatures", "{tmp}/nowhere"], "not found"),
 ]
 
 TRAIN = [
     (["--set", "bogus=1"], "bogus"),
+    (["--set", "group_signatures=#4={tmp}/nan.csv"], "#4 is not a neighbour"),
     (["--set", "checkpoint_every=0"], "checkpoint_every"),
     (["--set", "imitation_trials=-2"], "imitation_trials"),
     (["--set", "mode=sideways"], "unknown mode"),
