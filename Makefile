@@ -35,8 +35,12 @@ browser:
 			|| echo "chromium could not be installed: the browser test will be skipped"; \
 	fi
 
+# Two test processes (pytest-xdist): the suite's long tests wait on servers, Ray and
+# subprocesses, so two share two cores well. TEST_WORKERS=0 runs it in one process.
+TEST_WORKERS ?= 2
+
 test: $(STAMP) lint typecheck browser
-	$(BIN)/python -m pytest src tests
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) src tests
 
 # The benchmarks' baselines (Stable-Baselines3, ONNX Runtime) are in the dev extra.
 bench: $(STAMP)
