@@ -9,8 +9,13 @@ stores wall times) and the live game's positions.
     python benchmarks/golden.py --write benchmarks/golden.json   # before a change
     python benchmarks/golden.py --check benchmarks/golden.json   # after: exit 1 on a change
 
-Hashes are of floating-point results, so they are specific to one machine kind (this
-project's CI machine); ``--check`` on another machine may differ without a bug.
+Hashes are of floating-point results, so they are specific to one machine kind;
+``--check`` on another machine may differ without a bug. ``golden.json`` was written on a
+machine with AVX-512; ``golden-avx2.json`` on an AMD EPYC with AVX2 only, from the same
+code (commit 4ab96ea). On the AVX2 machine the trained weights, the default training curve
+and the signature fits differ from ``golden.json`` (BLAS kernels), while simulations,
+validations and the live game are identical. Check against the file of your machine's
+kind (``lscpu | grep -o avx512f``).
 """
 
 from __future__ import annotations
