@@ -10,12 +10,12 @@ stores wall times) and the live game's positions.
     python benchmarks/golden.py --check benchmarks/golden.json   # after: exit 1 on a change
 
 Hashes are of floating-point results, so they are specific to one machine kind;
-``--check`` on another machine may differ without a bug. ``golden.json`` was written on a
-machine with AVX-512; ``golden-avx2.json`` on an AMD EPYC with AVX2 only, from the same
-code (commit 4ab96ea). On the AVX2 machine the trained weights, the default training curve
-and the signature fits differ from ``golden.json`` (BLAS kernels), while simulations,
-validations and the live game are identical. Check against the file of your machine's
-kind (``lscpu | grep -o avx512f``).
+``--check`` on another machine may differ without a bug. ``golden.json`` was written on
+the machine of the earlier sessions (its CPU kind was not recorded); ``golden-avx2.json``
+on an AMD EPYC with AVX2 and no AVX-512, from the same code (commit 4ab96ea). There the
+trained weights, the default training curve and the signature fits differ from
+``golden.json`` (floating-point kernels chosen per CPU), while simulations, validations
+and the live game are identical. Check against the file of your machine's kind.
 """
 
 from __future__ import annotations
