@@ -235,6 +235,9 @@ def test_assess_applies_validates_slot_rules_to_a_larger_group(cli, tmp_path) ->
     ok = cli("assess", "--members", "1,2,3,5,4", "--blocks", "1", "--trials", "3",
              "--duration", "10", "--modes", "shadow", "--out", str(tmp_path / "a"))  # fmt: skip
     assert ok.returncode == 0, ok.stderr
+    # The resolved configuration names the group that played, not the default preset.
+    summary = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert summary["config"]["group"] == "1,2,3,5,4"
     bad = cli("assess", "--members", "1,2,3,5,4", "--topology", "complete", "--blocks", "1",
               "--trials", "3", "--duration", "10", "--out", str(tmp_path / "b"))  # fmt: skip
     assert bad.returncode == 2 and "use max_neighbours >= 4" in bad.stderr, bad.stderr

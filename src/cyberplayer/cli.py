@@ -381,7 +381,8 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     members = resolve_group(args)
     cfg = ValidationConfig(n_trials=args.trials, duration_s=args.duration, seed=args.seed,
                            epsilon=0.0 if args.greedy else args.epsilon, mode=args.mode,
-                           group=args.preset, **_graph_options(args, len(members)))  # fmt: skip
+                           group=args.members or args.preset,
+                           **_graph_options(args, len(members)))  # fmt: skip
     res = run_validate(policy, args.out, cfg, members=members, source=source, force=args.force,
                        progress=_progress(args), fmt=args.format,
                        argv=sys.argv[1:])  # fmt: skip
@@ -449,7 +450,8 @@ def _cmd_assess(args: argparse.Namespace) -> int:
     members = resolve_group(args)
     cfg = AssessConfig(blocks=args.blocks, trials=args.trials, duration_s=args.duration,
                        seed=args.seed, modes=modes, margin=args.margin, epsilon=args.epsilon,
-                       group=args.preset, **_graph_options(args, len(members)))  # fmt: skip
+                       group=args.members or args.preset,
+                       **_graph_options(args, len(members)))  # fmt: skip
     loaded = {m: load_cp(args, m) for m in cfg.modes}
     # The group-size rules are validate's (docs/group-size.md), applied by every block: a
     # group of at least N + 1, random graphs redrawn until the target has at most N
