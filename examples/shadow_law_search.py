@@ -49,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from cyberplayer import presets
+from cyberplayer.agents.dqn import DQNConfig, training_members
 from cyberplayer.agents.vt_player import VirtualTrainerPlayer, observed_state
 from cyberplayer.assessment import _KEEP, AssessConfig, Block, _pool
 from cyberplayer.constants import DT, n_steps
@@ -139,17 +139,10 @@ def run(
     member_signatures: tuple[str, ...] = (),
 ) -> str:
     """One setting on ``blocks`` blocks of 60 trials of 60 s from ``seed``: one line."""
-    from cyberplayer.signature import load as load_signature
-
     start = time.perf_counter()
-    members = presets.group(group)
-    if signature:
-        members[-1] = replace(members[-1], signature=load_signature(signature))
-    for spec in member_signatures:  # "#i=FILE" or "VTk=FILE", as --signature elsewhere
-        key, _, file = spec.partition("=")
-        person = load_signature(file)
-        for i in presets.neighbour_positions(key, presets.group_members(group), context=spec):
-            members[i] = replace(members[i], signature=person)
+    # The group as training builds it: the target's and the neighbours' signatures.
+    members = training_members(DQNConfig(group=group, target_signature=signature or "",
+                                         group_signatures=";".join(member_signatures)))  # fmt: skip
     target = members[-1]
     cfg = AssessConfig(blocks=blocks, seed=seed, modes=(mode,), group=group)
     law = AnticipatingLaw(target.params, knobs, n_steps(cfg.duration_s) - 1, slots)
