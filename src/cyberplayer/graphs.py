@@ -81,7 +81,7 @@ TOPOLOGIES: tuple[str, ...] = (
 )
 
 #: Topologies that draw a new graph every trial and so need a random generator.
-_RANDOM_TOPOLOGIES = frozenset({"random", "erdos-renyi"})
+RANDOM_TOPOLOGIES = frozenset({"random", "erdos-renyi"})
 
 #: Default bound on the number of draws of the resampling constructors.
 _MAX_TRIES = 1000
@@ -742,7 +742,7 @@ class Topology:
     @property
     def is_random(self) -> bool:
         """Whether every trial draws a new graph (and a generator is needed)."""
-        return self.name in _RANDOM_TOPOLOGIES
+        return self.name in RANDOM_TOPOLOGIES
 
     def graph(self, n: int, rng: np.random.Generator | None = None) -> BoolMatrix:
         """One graph of ``n`` players.

@@ -251,7 +251,9 @@ class DQNConfig:
                 "and imitation_hold need imitation_trials > 0"
             )
         self.imitation_extrapolations()  # one-line error for a malformed list
-        if self.target_degrees != "graph" and self.topology not in ("random", "erdos-renyi"):
+        from ..graphs import RANDOM_TOPOLOGIES
+
+        if self.target_degrees != "graph" and self.topology not in RANDOM_TOPOLOGIES:
             raise CyberplayerError(f"target_degrees={self.target_degrees!r} needs a random "
                                    f"topology, not {self.topology!r}")  # fmt: skip
         if self.mode == "closed_loop" and self.target_lead:
