@@ -32,8 +32,13 @@ Knobs (defaults: the ``shadow`` training preset's law):
   neighbours' mean (``sqrt(r_p^2 + (r_v / w)^2)``);
 - ``mean_acc``: 1 to play the step's mean acceleration ``(v(t + dt) - v(t)) / dt`` instead
   of the initial one;
+- ``qeps``, ``qA``, ``qmag``: a share ``qeps`` of random actions (the actions times ``qmag``)
+  only in the steps where the law's own amplitude ``sqrt(x^2 + (v / w)^2)`` is below ``qA``;
 - ``by``: ``{"1": {...}, "2": {...}, "3": {...}}`` per neighbour count overrides of ``Lr``,
   ``cs``, ``cx``, ``cp`` (the CP sees its count in its ghost slots).
+
+``--search Lr,cs,cx,cp`` runs Nelder-Mead over those knobs from each setting (sum of the
+five squared z statistics, ``--evals`` evaluations).
 
 ``--count C`` pools only the trials in which VT4 has ``C`` neighbours (trials are
 independent, so the law for one count can be chosen on its own).
@@ -60,7 +65,7 @@ from cyberplayer.validation import PAPER_METRICS, acceptance, validate_modes
 DEFAULTS: dict[str, Any] = {
     "Ls": 4, "Lr": 4.5, "cs": 0.925, "cx": 1.0, "cp": 1.0, "eps": 0.0, "tau": 0.0,
     "jit": 0.0, "jtau": 1.0, "vnoise": 0.0, "vtau": 0.5, "g": 0.0, "A0": 0.15, "w": 1.4,
-    "seed": 0, "mean_acc": 0,
+    "seed": 0, "mean_acc": 0, "qeps": 0.0, "qA": 0.05, "qmag": 1.0,
 }  # fmt: skip
 PER_COUNT = ("Lr", "cs", "cx", "cp")
 
@@ -123,6 +128,10 @@ class AnticipatingLaw(VirtualTrainerPlayer):
         if k["eps"] > 0:
             rand = self.rng.random(B) < k["eps"]
             u = np.where(rand, self.rng.choice(acts, B), u)
+        if k["qeps"] > 0:
+            quiet = np.sqrt(x**2 + (v / k["w"]) ** 2) < k["qA"]
+            rand = quiet & (self.rng.random(B) < k["qeps"])
+            u = np.where(rand, self.rng.choice(acts * k["qmag"], B), u)
         return u
 
 
@@ -189,12 +198,41 @@ def main() -> None:
     ap.add_argument("--member-signature", action="append", default=[], metavar="KEY=FILE",
                     help="a neighbour's fitted signature: '#i=FILE' (the i-th member) or "
                     "'VTk=FILE' (every copy of VTk); repeatable")  # fmt: skip
+    ap.add_argument("--search", default="", metavar="K1,K2,...",
+                    help="Nelder-Mead over these knobs from each setting, minimising the sum "
+                    "of the five squared z statistics; every evaluation printed")  # fmt: skip
+    ap.add_argument("--evals", type=int, default=40, help="evaluations of --search")
     args = ap.parse_args()
-    for text in args.settings:
-        line = run(json.loads(text), args.seed, args.blocks, args.mode, args.count,
-                   args.group, args.slots, args.signature, args.scale,
+
+    def line_of(knobs: dict[str, Any]) -> str:
+        return run(knobs, args.seed, args.blocks, args.mode, args.count, args.group,
+                   args.slots, args.signature, args.scale,
                    tuple(args.member_signature))  # fmt: skip
-        print(line, flush=True)
+
+    for text in args.settings:
+        if args.search:
+            search(json.loads(text), args.search.split(","), args.evals, line_of)
+        else:
+            print(line_of(json.loads(text)), flush=True)
+
+
+def search(start: dict[str, Any], names: list[str], evals: int, line_of: Any) -> None:
+    """Nelder-Mead over ``names`` from ``start`` (sum of squared z); prints each line."""
+    from scipy.optimize import minimize
+
+    def objective(p: Any) -> float:
+        knobs = {**start, **{n: round(float(v), 4) for n, v in zip(names, p, strict=True)}}
+        line = line_of(knobs)
+        z = [float(t) for t in line.split("| z ")[1].split("|")[0].split()]
+        value = float(np.sum(np.square(z)))
+        print(f"{value:8.1f} {line}", flush=True)
+        return value
+
+    x0 = [float({**DEFAULTS, **start}[n]) for n in names]
+    res = minimize(objective, x0, method="Nelder-Mead",
+                   options={"maxfev": evals, "xatol": 0.01, "fatol": 0.5})  # fmt: skip
+    best = dict(zip(names, np.round(res.x, 4).tolist(), strict=True))
+    print(f"best {best} sum z^2 {res.fun:.1f}")
 
 
 if __name__ == "__main__":
