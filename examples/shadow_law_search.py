@@ -24,12 +24,15 @@ Knobs (defaults: the ``shadow`` training preset's law):
 - ``Ls`` signature seen this many samples ahead; ``Lr`` the neighbours' mean extrapolated
   this many samples beyond the VT's one-step reference; ``cs``, ``cp`` scale theta_s and
   theta_p; ``cx`` shrinks the neighbours' mean position before the extrapolation;
-- ``eps`` share of random actions (as a trained CP at validation);
+- ``eps`` share of random actions (as a trained CP at validation), drawn from the law's
+  actions times ``emag`` (``1 / --scale``: the paper's nine);
 - ``tau`` (s) low-pass filter of the neighbours' mean state before the extrapolation;
 - ``jit`` (samples), ``jtau`` (s): an Ornstein-Uhlenbeck jitter of the extrapolation;
 - ``vnoise``, ``vtau`` (s): an Ornstein-Uhlenbeck noise added to the signature input;
 - ``g``, ``A0``, ``w``: theta_s scaled by ``1 + g (A0 - A) / A0``, ``A`` the amplitude of the
   neighbours' mean (``sqrt(r_p^2 + (r_v / w)^2)``);
+- ``matched``: 1 to play the matched hold (``imitation_hold=matched``, what ``emulate``'s
+  closed-loop CP imitates) before the rounding;
 - ``mean_acc``: 1 to play the step's mean acceleration ``(v(t + dt) - v(t)) / dt`` instead
   of the initial one;
 - ``qeps``, ``qA``, ``qmag``: a share ``qeps`` of random actions (the actions times ``qmag``)
@@ -55,7 +58,7 @@ from typing import Any
 import numpy as np
 
 from cyberplayer.agents.dqn import DQNConfig, training_members
-from cyberplayer.agents.vt_player import VirtualTrainerPlayer, observed_state
+from cyberplayer.agents.vt_player import VirtualTrainerPlayer, matched_hold, observed_state
 from cyberplayer.assessment import _KEEP, AssessConfig, Block, _pool
 from cyberplayer.constants import DT, n_steps
 from cyberplayer.optimal_control import VTParams, optimal_control_solve
@@ -66,6 +69,7 @@ DEFAULTS: dict[str, Any] = {
     "Ls": 4, "Lr": 4.5, "cs": 0.925, "cx": 1.0, "cp": 1.0, "eps": 0.0, "tau": 0.0,
     "jit": 0.0, "jtau": 1.0, "vnoise": 0.0, "vtau": 0.5, "g": 0.0, "A0": 0.15, "w": 1.4,
     "seed": 0, "mean_acc": 0, "qeps": 0.0, "qA": 0.05, "qmag": 1.0,
+    "emag": 1.0, "matched": 0,
 }  # fmt: skip
 PER_COUNT = ("Lr", "cs", "cx", "cp")
 
@@ -121,13 +125,15 @@ class AnticipatingLaw(VirtualTrainerPlayer):
             gain = gain * np.clip(1 + k["g"] * (k["A0"] - amplitude) / k["A0"], 0.2, 3.0)
         p = replace(self.params, theta_s=self.params.theta_s * gain,
                     theta_p=self.params.theta_p * self.table["cp"][m])  # fmt: skip
-        _, v_next, info = optimal_control_solve(x, v, r_p, r_v, sig, p)
+        x_next, v_next, info = optimal_control_solve(x, v, r_p, r_v, sig, p)
         u = (v_next - v) / DT if k["mean_acc"] else -info.l2_0 / self.params.eta
+        if k["matched"]:
+            u = matched_hold(x, v, u, x_next, v_next, p)
         acts = ACTIONS * self.scale
         u = acts[np.abs(u[:, None] - acts[None, :]).argmin(axis=1)]
         if k["eps"] > 0:
             rand = self.rng.random(B) < k["eps"]
-            u = np.where(rand, self.rng.choice(acts, B), u)
+            u = np.where(rand, self.rng.choice(acts * k["emag"], B), u)
         if k["qeps"] > 0:
             quiet = np.sqrt(x**2 + (v / k["w"]) ** 2) < k["qA"]
             rand = quiet & (self.rng.random(B) < k["qeps"])

@@ -53,3 +53,30 @@ def test_quiet_random_actions_only_where_the_amplitude_is_small(sls):
     assert np.array_equal(a[100:], b[100:])  # the moving players: the law's own actions
     assert np.mean(a[:100] != b[:100]) > 0.5  # at rest: random actions (1 in 9 agree)
     assert set(np.round(a[:100], 6)) <= set(np.round(sls.ACTIONS, 6))
+
+
+def test_matched_knob_plays_the_training_codes_matched_hold_rounded(sls):
+    from cyberplayer.agents.vt_player import VirtualTrainerPlayer
+
+    law = sls.AnticipatingLaw(VT4, {"Ls": 0, "Lr": 0, "cs": 1.0, "matched": 1}, 10)
+    vt = VirtualTrainerPlayer(VT4, law.max_neighbours, hold="matched")
+    start = VirtualTrainerPlayer(VT4, law.max_neighbours)
+    rng = np.random.default_rng(5)
+    n = law.max_neighbours
+    obs = np.zeros((300, 4 * n + 1))
+    obs[:, 0 : 2 * n] = rng.uniform(-0.3, 0.3, (300, 2 * n))
+    obs[:, 2 * n : 4 * n] = rng.uniform(-0.1, 0.1, (300, 2 * n))
+    obs[:, 4 * n] = rng.uniform(-1, 1, 300)
+
+    def rounded(u):
+        return sls.ACTIONS[np.abs(u[:, None] - sls.ACTIONS[None, :]).argmin(axis=1)]
+
+    assert np.array_equal(law.accelerations(obs), rounded(vt.accelerations(obs)))
+    assert not np.array_equal(rounded(vt.accelerations(obs)), rounded(start.accelerations(obs)))
+
+
+def test_random_actions_come_from_the_actions_times_emag(sls):
+    law = sls.AnticipatingLaw(VT4, {"Ls": 0, "Lr": 0, "eps": 1.0, "emag": 0.25}, 10)
+    law.scale = 4.0  # the law's actions x4, its random actions x4 x 0.25: the paper's nine
+    obs = np.zeros((500, 4 * law.max_neighbours + 1))
+    assert set(np.round(law.accelerations(obs), 9)) == set(np.round(sls.ACTIONS, 9))

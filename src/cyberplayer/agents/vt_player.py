@@ -82,6 +82,28 @@ def observed_state(
     return x, v, r_p, r_v, m, o[:, 4 * n]
 
 
+def matched_hold(
+    x: ArrayLike,
+    v: ArrayLike,
+    u: ArrayLike,
+    x_next: ArrayLike,
+    v_next: ArrayLike,
+    params: VTParams,
+) -> FloatArray:
+    """The ``"matched"`` hold: from the start-of-step acceleration ``u``, the constant
+    acceleration with which an RK4 step from ``(x, v)`` ends nearest ``(x_next, v_next)``
+    (least squares on ``(2 dx / dt, dv)``), shape ``(batch,)``."""
+    p = params
+    out = np.array(u, dtype=np.float64).reshape(-1)
+    _matched_kernel(np.asarray(x, dtype=np.float64).reshape(-1),
+                    np.asarray(v, dtype=np.float64).reshape(-1), out,
+                    np.asarray(x_next, dtype=np.float64).reshape(-1),
+                    np.asarray(v_next, dtype=np.float64).reshape(-1),
+                    float(p.omega), float(p.alpha), float(p.beta), float(p.gamma), DT,
+                    _MATCH_ITERATIONS, _MATCH_DU)  # fmt: skip
+    return out
+
+
 class VirtualTrainerPlayer:
     """The target VT's control law behind the CP's observation (``accelerations``).
 
@@ -174,15 +196,7 @@ class VirtualTrainerPlayer:
         u = np.asarray(-info.l2_0 / self.params.eta, dtype=np.float64)
         if self.hold == "start":
             return u
-        p = self.params
-        u = np.array(u, dtype=np.float64).reshape(-1)
-        _matched_kernel(np.asarray(x, dtype=np.float64).reshape(-1),
-                        np.asarray(v, dtype=np.float64).reshape(-1), u,
-                        np.asarray(x_next, dtype=np.float64).reshape(-1),
-                        np.asarray(v_next, dtype=np.float64).reshape(-1),
-                        float(p.omega), float(p.alpha), float(p.beta), float(p.gamma), DT,
-                        _MATCH_ITERATIONS, _MATCH_DU)  # fmt: skip
-        return u
+        return matched_hold(x, v, u, x_next, v_next, self.params)
 
     def q_values(self, obs: ArrayLike) -> FloatArray:
         raise CyberplayerError("a virtual-trainer player has no action values")
