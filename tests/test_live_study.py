@@ -50,6 +50,31 @@ def test_the_clock_filter_keeps_the_shortest_round_trip() -> None:
     assert report["latency"]["p50_ms"] == pytest.approx(30.0) and report["pongs"] == 3
 
 
+def test_pings_start_with_a_burst_then_once_a_second_and_restart_on_reconnection() -> None:
+    clock = ClientClock()
+    times = np.round(np.arange(0.0, 3.0, DT), 6)
+    assert not any(clock.ping_due(t) for t in times)  # untimed: never pinged
+    clock.position(0.0, 0.0)  # a message with its send time: a timed client
+
+    def sent(start: float) -> list[float]:
+        return [t for t in start + times if clock.ping_due(t)]
+
+    def gaps(pings: list[float]) -> list[float]:
+        return np.round(np.diff(pings), 6).tolist()
+
+    # Four pings 0.1 s apart (the first tick of 0.03 s after), then one a second.
+    first = sent(0.0)
+    assert first[0] == 0.0 and len(first) == 6 and clock.pings == 6 and clock.burst == 0
+    assert all(0.1 <= g <= 0.13 for g in gaps(first)[:3])
+    assert all(1.0 <= g <= 1.03 for g in gaps(first)[3:])
+    clock.pong(2.36, 2.37, 2.38)
+    clock.new_connection()
+    assert clock.offset is None and not clock.exchanges and not clock.ping_due(10.0)
+    clock.position(10.0, 10.0)
+    again = sent(10.0)
+    assert again[0] == 10.0 and all(0.1 <= g <= 0.13 for g in gaps(again)[:3])
+
+
 def test_a_stand_in_stretch_is_left_out_of_the_persons_figures() -> None:
     t = np.arange(600) * DT
     x = np.stack([0.3 * np.sin(2 * np.pi * 0.5 * t), 0.3 * np.sin(2 * np.pi * 0.5 * (t - 0.2))])

@@ -37,7 +37,7 @@ from .game import InputStats, LiveConfig, LiveGame
 from .guard import MessageRate, host_allowed, origin_allowed
 from .record import Recorder
 from .summary import feedback, trial_summary
-from .timing import PING_EVERY_S, ClientClock
+from .timing import ClientClock
 
 #: Frames queued for one client before the oldest are dropped.
 SEND_QUEUE = 16
@@ -379,9 +379,7 @@ class Room:
         server_now = self.server_now()
         for seat, client in list(self.players.items()):
             clock = self.clocks[seat]
-            if clock.timed and server_now - clock.last_ping >= PING_EVERY_S:
-                clock.last_ping = server_now
-                clock.pings += 1
+            if clock.ping_due(server_now):
                 client.push(PING)
         self._broadcast(now)
 
@@ -559,9 +557,7 @@ class Room:
         self.players[seat] = client
         if pid is not None:
             self.participant[seat] = pid
-        clock = self.clocks[seat]  # another connection: another path and clock
-        clock.exchanges.clear()
-        clock.offset, clock.timed, clock.last_ping = None, False, -math.inf
+        self.clocks[seat].new_connection()
         self.game.set_connected(seat, True)
         self.game.stats[seat].connects += 1
         self._event("connect", seat)

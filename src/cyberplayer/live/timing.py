@@ -2,8 +2,8 @@
 
 The server sends every timed human client (one whose position messages carry their send
 time, ``{"x": ..., "t": <its clock>}``) ``{"type": "ping", "s": <server time>}`` every
-:data:`PING_EVERY_S` while the room runs (clients that send no ``t`` get no pings); the
-client answers at once with
+:data:`PING_EVERY_S` while the room runs, after a first burst of :data:`PING_BURST` pings
+(clients that send no ``t`` get no pings); the client answers at once with
 ``{"type": "pong", "s": <the same>, "c": <its clock>}``. With the server's send time
 :math:`s_0`, the client's clock :math:`c` and the server's receive time :math:`s_1`, one
 exchange gives
@@ -36,6 +36,11 @@ import numpy as np
 
 #: Seconds between two pings of a client.
 PING_EVERY_S = 1.0
+#: The first pings of a connection, and the seconds between them: a burst, as NTP's
+#: ``iburst``, so that the offset rests on several exchanges before the first samples (one
+#: exchange delayed on a busy server once put latencies 0.13 s off for a whole trial).
+PING_BURST = 4
+PING_BURST_EVERY_S = 0.1
 #: Exchanges of which the shortest round trip gives the offset.
 FILTER_SIZE = 8
 #: One-way latencies kept per client for the summary's percentiles.
@@ -77,6 +82,23 @@ class ClientClock:
     last_latency: float = math.nan
     timed: bool = False  # the client sends its send times (and answers pings)
     last_ping: float = -math.inf  # server time of the latest ping
+    burst: int = PING_BURST  # pings left of the connection's initial burst
+
+    def ping_due(self, now: float) -> bool:
+        """Whether a ping goes out at server time ``now`` (counted if so): timed clients
+        only, :data:`PING_BURST_EVERY_S` apart during the connection's burst, then
+        :data:`PING_EVERY_S`."""
+        every = PING_BURST_EVERY_S if self.burst > 0 else PING_EVERY_S
+        if not self.timed or now - self.last_ping < every:
+            return False
+        self.last_ping, self.pings, self.burst = now, self.pings + 1, max(self.burst - 1, 0)
+        return True
+
+    def new_connection(self) -> None:
+        """Another connection of the seat: another path and clock, so start afresh."""
+        self.exchanges.clear()
+        self.offset, self.rtt, self.timed = None, None, False
+        self.last_ping, self.burst = -math.inf, PING_BURST
 
     def pong(self, s0: Any, c: Any, s1: float) -> bool:
         """Take the client's answer to the ping sent at ``s0``; False if it is not one."""
