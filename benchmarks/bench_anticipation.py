@@ -13,9 +13,9 @@ from pathlib import Path
 
 from threadpoolctl import threadpool_limits
 
-from cyberplayer.agents import DQNTrainer, preset
-from cyberplayer.agents.anticipation import calibrate_lead
-from cyberplayer.presets import group
+from cyberplayer.game.presets import group
+from cyberplayer.learn import DQNTrainer, preset
+from cyberplayer.learn.anticipation import calibrate_lead
 
 MIRRORGAME = Path(__file__).resolve().parents[1].parent / "shared" / "reference-data" / "mirrorgame"
 
@@ -43,7 +43,7 @@ def run(quick: bool = False) -> dict[str, float]:
     }
     mat = MIRRORGAME / "reference2.mat"
     if mat.is_file():
-        from cyberplayer.signature.fit import fit_signature, read_recordings
+        from cyberplayer.game.signature.fit import fit_signature, read_recordings
 
         sig = fit_signature(read_recordings(mat, index=1), seed=0).signature
         members[-1] = replace(members[-1], signature=sig)

@@ -6,8 +6,8 @@ from __future__ import annotations
 import time
 
 import cyberplayer
-from cyberplayer.assessment import AssessConfig, assess
-from cyberplayer.validation import ValidationConfig, validate_modes
+from cyberplayer.evaluation.assessment import AssessConfig, assess
+from cyberplayer.evaluation.validation import ValidationConfig, validate_modes
 
 
 def run(quick: bool = False) -> dict[str, float]:

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import pandas as pd
 
-from cyberplayer import presets
-from cyberplayer.files import read_trajectories, write_trajectories
-from cyberplayer.simulation import simulate
+from cyberplayer.game import presets
+from cyberplayer.game.simulation import simulate
+from cyberplayer.io.files import read_trajectories, write_trajectories
 
 
 def _median_s(readers: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:

@@ -33,8 +33,8 @@ import numpy as np
 import torch
 from threadpoolctl import threadpool_limits
 
-from cyberplayer.agents import DQNTrainer, preset
-from cyberplayer.agents.qnet import init_params, layer_sizes
+from cyberplayer.learn import DQNTrainer, preset
+from cyberplayer.learn.qnet import init_params, layer_sizes
 from cyberplayer.policy import MLPPolicy
 
 
@@ -99,7 +99,7 @@ def _sb3(steps: int) -> float | None:
 
 def _update_us(kernel: str, reps: int) -> float:
     """Median time of one batch-32 update (paper network and optimiser) on fixed batches."""
-    from cyberplayer.agents.numpy_learner import FastQLearner
+    from cyberplayer.learn.numpy_learner import FastQLearner
 
     cfg = preset("paper")
     sizes = layer_sizes(12, 9, cfg.hidden)

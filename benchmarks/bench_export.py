@@ -26,7 +26,7 @@ import torch
 from threadpoolctl import threadpool_limits
 
 import cyberplayer
-from cyberplayer.agents.export import export_model, random_observations
+from cyberplayer.learn.export import export_model, random_observations
 
 
 def _runners(folder: Path, policy: Any) -> dict[str, Callable[[np.ndarray], np.ndarray]]:

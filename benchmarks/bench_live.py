@@ -1,6 +1,6 @@
 """Live server tick timing under load: 20 WebSocket clients in one room.
 
-The server runs in a subprocess (``cyberplayer.live.server`` on uvicorn, recording on, an
+The server runs in a subprocess (``cyberplayer.app.live.server`` on uvicorn, recording on, an
 experimenter page connected); 20 human clients in this process each send their position at
 60 Hz and read every tick. Reported: the server's tick-interval p50/p99/max (target: p99
 within 5 ms of 30 ms) and the interval between ticks as the clients received them.
@@ -26,8 +26,8 @@ CLIENTS = 20
 _SERVER = r"""
 import json, sys
 from pathlib import Path
-from cyberplayer.live.game import LiveConfig
-from cyberplayer.live.server import ServerThread, create_app
+from cyberplayer.app.live.game import LiveConfig
+from cyberplayer.app.live.server import ServerThread, create_app
 out, duration, n = Path(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])
 config = LiveConfig(humans=n, cp=0, vt=2, topology="complete", duration_s=duration,
                     countdown_s=0.5, record=out / "rec")

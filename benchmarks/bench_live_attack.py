@@ -41,8 +41,8 @@ _SERVER = r"""
 import json, resource, sys, threading
 from pathlib import Path
 resource.setrlimit(resource.RLIMIT_NOFILE, (1024, 1024))
-from cyberplayer.live.game import LiveConfig
-from cyberplayer.live.server import ServerThread, create_app
+from cyberplayer.app.live.game import LiveConfig
+from cyberplayer.app.live.server import ServerThread, create_app
 out, n = Path(sys.argv[1]), int(sys.argv[2])
 config = LiveConfig(humans=n + 1, cp=0, vt=1, topology="complete", duration_s=600,
                     countdown_s=0.3, record=out / "rec", auto_start=False)

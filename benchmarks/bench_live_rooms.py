@@ -1,6 +1,6 @@
 """Many rooms on one live server: 5 rooms x 4 people at 60 Hz, each with a CP and a VT.
 
-The server runs in a subprocess (5 rooms of :func:`cyberplayer.live.server.create_app`,
+The server runs in a subprocess (5 rooms of :func:`cyberplayer.app.live.server.create_app`,
 ring graphs of 6 players, the shipped closed-loop CP, recording on); 20 human clients in
 this process each send their position (with its send time) at 60 Hz, answer the pings and
 read every tick. In the second half one client of room ``r0`` floods: it sends 1,000
@@ -34,9 +34,9 @@ _SERVER = r"""
 import json, sys
 from pathlib import Path
 import cyberplayer
-from cyberplayer.live.game import LiveConfig
-from cyberplayer.live.room import Room
-from cyberplayer.live.server import ServerThread, create_app
+from cyberplayer.app.live.game import LiveConfig
+from cyberplayer.app.live.room import Room
+from cyberplayer.app.live.server import ServerThread, create_app
 out, duration = Path(sys.argv[1]), float(sys.argv[2])
 rooms, humans = int(sys.argv[3]), int(sys.argv[4])
 policy = cyberplayer.load_policy(cyberplayer.pretrained_policy_path("closed_loop"))

@@ -16,7 +16,7 @@ import sys
 _CHILD = """
 import json, resource, sys, time
 from cyberplayer import presets
-from cyberplayer.simulation import simulate
+from cyberplayer.game.simulation import simulate
 n, p, duration = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
 members = [presets.paper_vt(1 + i % 7) for i in range(n)]
 simulate(members[:300], duration_s=1.0, topology="erdos-renyi", topology_options={"p": 0.05})

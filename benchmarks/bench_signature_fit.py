@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cyberplayer.signature.fit import fidelity_check, plot_distance_matrix
+from cyberplayer.game.signature.fit import fidelity_check, plot_distance_matrix
 
 MIRRORGAME = Path(__file__).resolve().parents[1].parent / "shared" / "reference-data" / "mirrorgame"
 

@@ -6,8 +6,8 @@ import time
 
 import numpy as np
 
-from cyberplayer import presets
-from cyberplayer.simulation import simulate
+from cyberplayer.game import presets
+from cyberplayer.game.simulation import simulate
 
 
 def run(quick: bool = False) -> dict[str, float]:

@@ -44,9 +44,9 @@ def _rows(out: Path) -> list[dict[str, str]]:
 
 
 def run(quick: bool = False) -> dict[str, float]:
-    from cyberplayer.sweep import load_spec, run_sweep
-    from cyberplayer.sweep.cell import run_cell_task
-    from cyberplayer.sweep.results import cell_row, columns, results_csv
+    from cyberplayer.app.sweep import load_spec, run_sweep
+    from cyberplayer.app.sweep.cell import run_cell_task
+    from cyberplayer.app.sweep.results import cell_row, columns, results_csv
 
     workers = 2
     if quick:

@@ -11,13 +11,13 @@ import time
 
 import numpy as np
 
-from cyberplayer.optimal_control import (
+from cyberplayer.game.optimal_control import (
     FOLLOWER,
     LEADER,
     optimal_control_step,
     optimal_control_step_collocation,
 )
-from cyberplayer.presets import PAPER_VT
+from cyberplayer.game.presets import PAPER_VT
 
 ROLES = [LEADER, FOLLOWER] + [
     {"omega": w, "theta_p": tp, "theta_s": ts, "theta_v": 0.05} for w, tp, ts in PAPER_VT.values()

@@ -7,7 +7,7 @@ import time
 from threadpoolctl import threadpool_limits
 
 import cyberplayer
-from cyberplayer.validation import ValidationConfig, validate
+from cyberplayer.evaluation.validation import ValidationConfig, validate
 
 
 def run(quick: bool = False) -> dict[str, float]:

@@ -109,7 +109,7 @@ def _live_hash() -> str:
     import numpy as np
 
     import cyberplayer
-    from cyberplayer.live.game import LiveConfig, LiveGame
+    from cyberplayer.app.live.game import LiveConfig, LiveGame
 
     policy = cyberplayer.load_policy(cyberplayer.pretrained_policy_path())
     game = LiveGame(LiveConfig(humans=2, cp=1, vt=1, topology="complete", duration_s=12.0,

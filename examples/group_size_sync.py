@@ -3,7 +3,7 @@
 The cluster-phase index (paper Eq. 5) of independent players is about sqrt(pi / (4 P)),
 so raw values of groups of 4, 7 and 16 are not comparable. This prints, per group size,
 the mean index of the VT groups, the mean of their time-shifted surrogates
-(:func:`cyberplayer.metrics.group_synchronization_surrogates`) and the excess, each with
+(:func:`cyberplayer.analysis.metrics.group_synchronization_surrogates`) and the excess, each with
 the standard deviation over trials.
 
     python examples/group_size_sync.py [--trials 20] [--seed 40000000]
@@ -15,13 +15,13 @@ import argparse
 
 import numpy as np
 
-from cyberplayer import presets
-from cyberplayer.metrics import (
+from cyberplayer.analysis.metrics import (
     group_synchronization,
     group_synchronization_surrogates,
     phase,
 )
-from cyberplayer.simulation import simulate
+from cyberplayer.game import presets
+from cyberplayer.game.simulation import simulate
 
 GROUPS = {4: "5,6,7,4", 7: "1,2,3,4,5,6,7", 16: "1*3,2*2,3*2,4*3,5*2,6*2,7*2"}
 

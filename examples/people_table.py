@@ -26,7 +26,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from cyberplayer.files import atomic_write_text, csv_text
+from cyberplayer.io.files import atomic_write_text, csv_text
 
 FILES = ("reference1.mat", "reference2.mat")
 
@@ -52,7 +52,7 @@ def _run(folder: Path, name: str, index: int, out: Path) -> Path:
 def _row(person: Path, folder: Path) -> dict[str, Any] | None:
     import numpy as np
 
-    from cyberplayer.signature.fit import read_recordings
+    from cyberplayer.game.signature.fit import read_recordings
 
     meta_path = person / "meta.json"
     if not meta_path.is_file():

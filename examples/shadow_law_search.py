@@ -57,13 +57,13 @@ from typing import Any
 
 import numpy as np
 
-from cyberplayer.agents.dqn import DQNConfig, training_members
-from cyberplayer.agents.vt_player import VirtualTrainerPlayer, matched_hold, observed_state
-from cyberplayer.assessment import _KEEP, AssessConfig, Block, _pool
-from cyberplayer.constants import DT, n_steps
-from cyberplayer.optimal_control import VTParams, optimal_control_solve
+from cyberplayer.core.constants import DT, n_steps
+from cyberplayer.evaluation.assessment import _KEEP, AssessConfig, Block, _pool
+from cyberplayer.evaluation.validation import PAPER_METRICS, acceptance, validate_modes
+from cyberplayer.game.optimal_control import VTParams, optimal_control_solve
+from cyberplayer.learn.dqn import DQNConfig, training_members
+from cyberplayer.learn.vt_player import VirtualTrainerPlayer, matched_hold, observed_state
 from cyberplayer.policy import ACTIONS
-from cyberplayer.validation import PAPER_METRICS, acceptance, validate_modes
 
 DEFAULTS: dict[str, Any] = {
     "Ls": 4, "Lr": 4.5, "cs": 0.925, "cx": 1.0, "cp": 1.0, "eps": 0.0, "tau": 0.0,

@@ -21,7 +21,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from vt_fit_probe import kinematic_features
 
-from cyberplayer.signature.fit import fit_signature, read_recordings
+from cyberplayer.game.signature.fit import fit_signature, read_recordings
 
 
 def main() -> int:

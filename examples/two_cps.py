@@ -5,7 +5,7 @@ seats two agents in the training group (VT1..VT4) in closed loop: seats 2 and 3 
 and VT4's) are played by the agents, which see each other when the graph joins them;
 VT1 and VT2 play their seats with the optimal-control law. Each agent is rewarded for
 moving like its seat's VT (a shadow copy, paper Eq. 1). Each learns with its own deep-Q
-learner from this package (:class:`cyberplayer.agents.numpy_learner.FastQLearner`, the
+learner from this package (:class:`cyberplayer.learn.numpy_learner.FastQLearner`, the
 paper's network with the ``default`` preset's Adam, Huber loss and double DQN, one
 update per step from its own replay buffer), exploring epsilon-greedily with epsilon
 multiplied by 0.9 after every trial down to 0.1 (independent learners: each treats the
@@ -31,12 +31,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cyberplayer.agents.dqn import input_scaling, trial_seed
-from cyberplayer.agents.numpy_learner import FastQLearner
-from cyberplayer.agents.qnet import init_params, layer_sizes
-from cyberplayer.agents.replay import ReplayBuffer
-from cyberplayer.constants import n_steps
+from cyberplayer.core.constants import n_steps
 from cyberplayer.envs.pettingzoo import MirrorGameParallelEnv
+from cyberplayer.learn.dqn import input_scaling, trial_seed
+from cyberplayer.learn.numpy_learner import FastQLearner
+from cyberplayer.learn.qnet import init_params, layer_sizes
+from cyberplayer.learn.replay import ReplayBuffer
 from cyberplayer.policy import ACTIONS
 
 

@@ -40,9 +40,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from cyberplayer.constants import DT
-from cyberplayer.errors import CyberplayerError
-from cyberplayer.optimal_control import VTParams
+from cyberplayer.core.constants import DT
+from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.game.optimal_control import VTParams
 
 #: Matched features, in the order of :func:`kinematic_features`.
 FEATURES: tuple[str, ...] = (
@@ -173,7 +173,7 @@ def fit_vt_params(
 
     Parameters
     ----------
-    recordings : sequence of :class:`cyberplayer.signature.fit.Recording`
+    recordings : sequence of :class:`cyberplayer.game.signature.fit.Recording`
         The person's recordings (pooled).
     signature : Signature
         The person's fitted signature, carried by the VT.
@@ -188,8 +188,8 @@ def fit_vt_params(
     """
     from tqdm.auto import tqdm
 
-    from cyberplayer import presets
-    from cyberplayer.simulation import simulate
+    from cyberplayer.game import presets
+    from cyberplayer.game.simulation import simulate
 
     _check_recordings(recordings)
     feats = [kinematic_features(r.position) for r in recordings]
@@ -263,7 +263,7 @@ def describe_fit(fit: VTFit) -> str:
 def main() -> None:
     import sys
 
-    from cyberplayer.signature.fit import fit_signature, read_recordings
+    from cyberplayer.game.signature.fit import fit_signature, read_recordings
 
     path, index = sys.argv[1], int(sys.argv[2])
     recordings = read_recordings(path, index=index)

@@ -44,14 +44,14 @@ class CliResult:
 
 
 def run_cli(*args: object) -> CliResult:
-    """Run ``cyberplayer ARGS...`` in this process: :func:`cyberplayer.cli.main`.
+    """Run ``cyberplayer ARGS...`` in this process: :func:`cyberplayer.app.cli.main`.
 
     The exit status is main's return value, or the code of a ``SystemExit`` (argparse errors,
     ``--help``); stdout and stderr are captured. ``sys.argv`` is the command's, as it would
     be in a real run (the commands record it in their metadata). An unexpected exception
     propagates, failing the test with its traceback (a subprocess would print it and exit 1).
     """
-    from cyberplayer.cli import main
+    from cyberplayer.app.cli import main
 
     argv = [str(a) for a in args]
     out, err = io.StringIO(), io.StringIO()
@@ -94,7 +94,7 @@ def write_person_signature(path: Path) -> Path:
     """A fitted signature of a synthetic 0.3 Hz mover, saved to ``path``."""
     import numpy as np
 
-    from cyberplayer.signature.fit import fit_signature, read_recordings
+    from cyberplayer.game.signature.fit import fit_signature, read_recordings
 
     t = np.arange(0.0, 90.0, 0.03)
     x = 0.25 * np.sin(2 * np.pi * 0.3 * t + 0.3 * np.sin(0.2 * t))

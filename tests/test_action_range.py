@@ -5,16 +5,16 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from cyberplayer.agents import DQNTrainer, preset
-from cyberplayer.agents.action_range import calibrate_action_scale, scale_for
-from cyberplayer.agents.imitation import expert_scores
-from cyberplayer.agents.model_io import load_policy, save_model
-from cyberplayer.constants import n_steps
+from cyberplayer.core.constants import n_steps
+from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.envs.mirror_game import VectorMirrorGame
-from cyberplayer.errors import CyberplayerError
+from cyberplayer.game.presets import group
+from cyberplayer.game.signature import RecordedSignature
+from cyberplayer.learn import DQNTrainer, preset
+from cyberplayer.learn.action_range import calibrate_action_scale, scale_for
+from cyberplayer.learn.imitation import expert_scores
+from cyberplayer.learn.model_io import load_policy, save_model
 from cyberplayer.policy import ACTIONS, action_scale, action_set
-from cyberplayer.presets import group
-from cyberplayer.signature import RecordedSignature
 
 
 def _fast_mover(tmp_path):

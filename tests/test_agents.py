@@ -8,14 +8,14 @@ import pytest
 import torch
 
 import cyberplayer
-from cyberplayer.agents import DQNTrainer, TrainingDiverged, preset
-from cyberplayer.agents.model_io import load_policy, save_model
-from cyberplayer.agents.numpy_learner import FastQLearner
-from cyberplayer.agents.qnet import QNetwork, init_params, layer_sizes
-from cyberplayer.agents.replay import ReplayBuffer
-from cyberplayer.agents.torch_learner import TorchQLearner
+from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.envs.mirror_game import VectorMirrorGame
-from cyberplayer.errors import CyberplayerError
+from cyberplayer.learn import DQNTrainer, TrainingDiverged, preset
+from cyberplayer.learn.model_io import load_policy, save_model
+from cyberplayer.learn.numpy_learner import FastQLearner
+from cyberplayer.learn.qnet import QNetwork, init_params, layer_sizes
+from cyberplayer.learn.replay import ReplayBuffer
+from cyberplayer.learn.torch_learner import TorchQLearner
 
 SIZES = layer_sizes(12, 9)
 

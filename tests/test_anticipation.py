@@ -5,12 +5,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from cyberplayer.agents import DQNTrainer, preset
-from cyberplayer.agents.anticipation import GAIN, calibrate_lead
-from cyberplayer.agents.dqn import lead_calibration
-from cyberplayer.constants import DT, n_steps
-from cyberplayer.errors import CyberplayerError
-from cyberplayer.presets import group
+from cyberplayer.core.constants import DT, n_steps
+from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.game.presets import group
+from cyberplayer.learn import DQNTrainer, preset
+from cyberplayer.learn.anticipation import GAIN, calibrate_lead
+from cyberplayer.learn.dqn import lead_calibration
 
 from .conftest import SHARED
 
@@ -79,7 +79,7 @@ def test_a_slow_human_mover_gets_a_short_lead(tmp_path):
     mat = SHARED / "reference-data" / "mirrorgame" / "reference2.mat"
     if not mat.is_file():
         pytest.skip("../shared reference data not available")
-    from cyberplayer.signature.fit import fit_signature, read_recordings
+    from cyberplayer.game.signature.fit import fit_signature, read_recordings
 
     path = tmp_path / "person.npz"
     # The rule was fitted on the plain signature fit (docs/experiments.md, session 2).

@@ -7,11 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from cyberplayer import presets
-from cyberplayer.agents.vt_player import VirtualTrainerPlayer
-from cyberplayer.assessment import AssessConfig, assess
-from cyberplayer.errors import CyberplayerError
-from cyberplayer.stats import equivalence_test
+from cyberplayer.analysis.stats import equivalence_test
+from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.evaluation.assessment import AssessConfig, assess
+from cyberplayer.game import presets
+from cyberplayer.learn.vt_player import VirtualTrainerPlayer
 
 # ----------------------------------------------------------------- synthetic paired data
 
@@ -124,7 +124,7 @@ def test_blocks_are_disjoint_and_the_result_does_not_depend_on_workers(pretraine
     for name, e in one.modes["closed_loop"].equivalence.items():
         assert e == two.modes["closed_loop"].equivalence[name]
     # Block 1 is exactly a validation run on seed 11.
-    from cyberplayer.validation import ValidationConfig, validate
+    from cyberplayer.evaluation.validation import ValidationConfig, validate
 
     v = validate(pretrained, ValidationConfig(n_trials=4, duration_s=12.0, seed=11,
                                               mode="closed_loop"))  # fmt: skip
@@ -135,8 +135,8 @@ def test_blocks_are_disjoint_and_the_result_does_not_depend_on_workers(pretraine
 
 
 def test_the_differences_by_neighbour_count_are_those_of_each_subset() -> None:
-    from cyberplayer.assessment import Block, ModeAssessment
-    from cyberplayer.validation import PAPER_METRICS
+    from cyberplayer.evaluation.assessment import Block, ModeAssessment
+    from cyberplayer.evaluation.validation import PAPER_METRICS
 
     rng = np.random.default_rng(4)
     n = 90

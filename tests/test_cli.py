@@ -1,6 +1,6 @@
 """The command line end to end, on real files, with every bad-input case.
 
-The commands run in-process (the ``cli`` fixture of conftest.py: ``cyberplayer.cli.main``);
+The commands run in-process (the ``cli`` fixture of conftest.py: ``cyberplayer.app.cli.main``);
 the installed console script itself runs in a subprocess in ``test_simulate_end_to_end``
 and ``test_help_lists_commands`` (``entry_point``).
 """
@@ -10,7 +10,7 @@ import json
 import numpy as np
 import pytest
 
-from cyberplayer.files import read_trajectories
+from cyberplayer.io.files import read_trajectories
 
 
 def test_simulate_end_to_end(cli, entry_point, tmp_path):

@@ -7,7 +7,7 @@ import re
 
 import pytest
 
-from cyberplayer.cli import build_parser
+from cyberplayer.app.cli import build_parser
 
 
 def _parsers() -> list[tuple[str, argparse.ArgumentParser]]:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import cyberplayer
-from cyberplayer import workflows
+from cyberplayer.pipelines import workflows
 
 QUICK = ["--set", "trial_s=3", "--set", "learning_starts=64", "--set", "buffer_size=5000",
          "--set", "checkpoint_every=2", "--no-progress"]  # fmt: skip

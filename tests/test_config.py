@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from cyberplayer.agents.dqn import preset
-from cyberplayer.cli import main
-from cyberplayer.errors import CyberplayerError
+from cyberplayer.app.cli import main
+from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.learn.dqn import preset
 
 # (--set item, the words of the one-line error)
 BAD = [

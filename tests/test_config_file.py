@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from cyberplayer.cli import _command_parser, _parse, build_parser, main
-from cyberplayer.config_file import apply_config, load_config, to_toml
-from cyberplayer.errors import CyberplayerError
+from cyberplayer.app.cli import _command_parser, _parse, build_parser, main
+from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.io.config_file import apply_config, load_config, to_toml
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -24,12 +24,12 @@ def _write(path: Path, text: str) -> Path:
 def test_every_example_file_is_valid_for_its_command(name):
     command = name.removesuffix(".toml").split("_")[0]
     if command == "sweep":  # a sweep's SPEC.toml (cyberplayer sweep SPEC), not a --config file
-        from cyberplayer.sweep import load_spec
+        from cyberplayer.app.sweep import load_spec
 
         assert load_spec(EXAMPLES / name).cells
         return
     if command == "protocol":  # an experiment protocol (serve --protocol FILE), not --config
-        from cyberplayer.live.protocol import load_protocol
+        from cyberplayer.app.live.protocol import load_protocol
 
         assert load_protocol(EXAMPLES / name).rooms
         return
@@ -68,7 +68,7 @@ def test_set_table_and_switches_become_flags(tmp_path):
     args = _parse(["train", "--config", str(cfg), "--set", "lr=1e-3", "--max-trials", "7"])
     assert args.force is True and args.max_trials == 7 and args.out == tmp_path / "m"
     assert args.set == ["lr=0.0003", "double_dqn=false", "hidden=64,64", "lr=1e-3"]
-    from cyberplayer.agents.dqn import parse_overrides
+    from cyberplayer.learn.dqn import parse_overrides
 
     over = parse_overrides(args.set)  # the flag, given last, wins
     assert over["lr"] == 1e-3 and over["double_dqn"] is False and over["hidden"] == (64, 64)

@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cyberplayer import csv_numbers
-from cyberplayer.csv_numbers import FLOAT, INT, parse_columns
-from cyberplayer.files import TRAJECTORY_COLUMNS, read_trajectories, write_trajectories
+from cyberplayer.io import csv_numbers
+from cyberplayer.io.csv_numbers import FLOAT, INT, parse_columns
+from cyberplayer.io.files import TRAJECTORY_COLUMNS, read_trajectories, write_trajectories
 
 HEADER = ["i", "name", "a", "b"]
 KINDS = {"i": INT, "a": FLOAT, "b": FLOAT}

@@ -26,13 +26,13 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
 import cyberplayer  # noqa: F401  (registers the environment)
-from cyberplayer.engine import tracking_reward
+from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.envs import ENV_ID, MirrorGameEnv
 from cyberplayer.envs import render as render_mod
 from cyberplayer.envs.pettingzoo import MirrorGameParallelEnv
 from cyberplayer.envs.sb3 import MirrorGameVecEnv
 from cyberplayer.envs.vector import MirrorGameVectorEnv
-from cyberplayer.errors import CyberplayerError
+from cyberplayer.game.engine import tracking_reward
 from cyberplayer.policy import ACTIONS
 
 SHORT = 2.0  # seconds: 75 samples, 74 steps per episode

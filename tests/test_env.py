@@ -12,16 +12,16 @@ from gymnasium.error import ResetNeeded
 from gymnasium.utils.env_checker import check_env
 from numpy.typing import NDArray
 
-import cyberplayer.envs  # registers the environment
-from cyberplayer import engine, graphs, presets
-from cyberplayer.constants import DT, n_steps
-from cyberplayer.engine import tracking_reward
+import cyberplayer.envs
+from cyberplayer.core.constants import DT, n_steps
+from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.envs import ENV_ID, MirrorGameEnv, VectorMirrorGame
-from cyberplayer.errors import CyberplayerError
-from cyberplayer.hkb import clip_to_track, rk4_step
-from cyberplayer.optimal_control import VTParams, optimal_control_step
+from cyberplayer.game import engine, graphs, presets
+from cyberplayer.game.engine import tracking_reward
+from cyberplayer.game.hkb import clip_to_track, rk4_step
+from cyberplayer.game.optimal_control import VTParams, optimal_control_step
+from cyberplayer.game.simulation import simulate
 from cyberplayer.policy import ACTIONS
-from cyberplayer.simulation import simulate
 
 SHORT = 2.0  # seconds: n_steps(2.0) = 75 samples, 74 steps
 

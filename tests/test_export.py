@@ -1,4 +1,4 @@
-"""Export of the cyber player's Q-function (cyberplayer.agents.export, ``cyberplayer export``).
+"""Export of the cyber player's Q-function (cyberplayer.learn.export, ``cyberplayer export``).
 
 Known answers: the scripted QNetwork gives the eager one's outputs bit for bit; a
 hand-made policy's module gives the Q-values worked out by hand; the exported files of
@@ -15,8 +15,8 @@ import pytest
 import torch
 
 import cyberplayer
-from cyberplayer.agents.export import input_names, random_observations, read_metadata
-from cyberplayer.agents.qnet import PolicyNetwork, QNetwork
+from cyberplayer.learn.export import input_names, random_observations, read_metadata
+from cyberplayer.learn.qnet import PolicyNetwork, QNetwork
 from cyberplayer.policy import ACTIONS, MinMaxScaling, MLPPolicy
 
 # TorchScript is deprecated in PyTorch 2.13 (README, "Export"): still what is asked for.

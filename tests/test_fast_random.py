@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from cyberplayer.agents.fast_random import uniform_indices
+from cyberplayer.learn.fast_random import uniform_indices
 
 
 def test_same_numbers_and_state_as_integers_with_other_draws_between():

@@ -1,10 +1,10 @@
-"""The closed-loop signature gain's search rule (cyberplayer.gain_calibration)."""
+"""The closed-loop signature gain's search rule (cyberplayer.pipelines.gain_calibration)."""
 
 from __future__ import annotations
 
 import pytest
 
-from cyberplayer.gain_calibration import GAIN_RANGE, GAIN_STEP, GainCandidate, next_gain
+from cyberplayer.pipelines.gain_calibration import GAIN_RANGE, GAIN_STEP, GainCandidate, next_gain
 
 METRICS = ("phase_error", "rms", "time_lag", "max_xcov", "group_sync")
 

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cyberplayer import graphs
-from cyberplayer.errors import CyberplayerError
-from cyberplayer.graphs import (
+from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.game import graphs
+from cyberplayer.game.graphs import (
     TOPOLOGIES,
     Topology,
     complete,

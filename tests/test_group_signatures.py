@@ -8,10 +8,10 @@ import json
 import numpy as np
 import pytest
 
-from cyberplayer import presets
-from cyberplayer.agents.dqn import DQNConfig, training_members
-from cyberplayer.errors import CyberplayerError
-from cyberplayer.signature import load as load_signature
+from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.game import presets
+from cyberplayer.game.signature import load as load_signature
+from cyberplayer.learn.dqn import DQNConfig, training_members
 
 
 def test_the_named_neighbours_carry_the_person_and_nobody_else(tmp_path, person_signature):
@@ -34,7 +34,7 @@ def test_the_named_neighbours_carry_the_person_and_nobody_else(tmp_path, person_
 def test_the_same_file_on_another_neighbour_is_another_calibration_group(
     tmp_path, person_signature
 ):
-    from cyberplayer.agents.dqn import _signatures_key
+    from cyberplayer.learn.dqn import _signatures_key
 
     sig = person_signature(tmp_path / "p.npz")
     keys = {_signatures_key(DQNConfig(group="5,6,4", group_signatures=f"VT{k}={sig}"))
@@ -71,7 +71,7 @@ def test_train_records_the_neighbours_signatures_and_refuses_a_bad_one(
     import hashlib
 
     digest = hashlib.sha256(sig.read_bytes()).hexdigest()
-    from cyberplayer.agents.model_io import load_policy
+    from cyberplayer.learn.model_io import load_policy
 
     recorded = load_policy(out / "model.pt").metadata["group_signatures_sha256"]  # type: ignore[attr-defined]
     assert recorded == {"VT1": digest}
@@ -115,7 +115,7 @@ def test_bad_member_positions_are_refused_with_one_line(tmp_path, person_signatu
 def test_the_command_line_gives_a_member_position_its_own_signature(tmp_path, person_signature):
     import argparse
 
-    from cyberplayer.cli import resolve_group
+    from cyberplayer.app.cli import resolve_group
 
     sig = person_signature(tmp_path / "p.npz")
     args = argparse.Namespace(role="joint_improviser", matlab_signatures=None, preset="all",

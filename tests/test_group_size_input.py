@@ -37,7 +37,7 @@ def test_train_refuses_a_bad_members_list(cli, tmp_path, group, match) -> None:
 
 
 def test_a_cp_trains_in_a_group_given_as_a_members_list() -> None:
-    from cyberplayer.agents import DQNTrainer, preset
+    from cyberplayer.learn import DQNTrainer, preset
 
     # Nine players, VT4 last, eight neighbour slots: the trainer's game is that group.
     cfg = preset("closed_loop", group="1*2,5*3,6*3,4", max_neighbours=8, imitation_trials=1,
@@ -46,7 +46,7 @@ def test_a_cp_trains_in_a_group_given_as_a_members_list() -> None:
     assert [m.name for m in tr.game.members] == ["VT1"] * 2 + ["VT5"] * 3 + ["VT6"] * 3 + ["VT4"]
     assert tr.game.target == 8
     log = tr.run_trial()
-    from cyberplayer.constants import n_steps
+    from cyberplayer.core.constants import n_steps
 
     assert log.steps == n_steps(3.0) - 1 and 1 <= log.n_neighbours <= 8
 

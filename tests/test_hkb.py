@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from cyberplayer import hkb
+from cyberplayer.game import hkb
 
 
 def _run(x, v, steps, dt, **p):

@@ -5,15 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cyberplayer import engine, presets
-from cyberplayer.agents.dqn import DQNTrainer, preset
-from cyberplayer.agents.imitation import expert_scores
-from cyberplayer.agents.vt_player import VirtualTrainerPlayer
-from cyberplayer.constants import DT
+from cyberplayer.core.constants import DT
+from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.envs.mirror_game import VectorMirrorGame
-from cyberplayer.errors import CyberplayerError
-from cyberplayer.hkb import rk4_scalar
-from cyberplayer.optimal_control import optimal_control_solve
+from cyberplayer.game import engine, presets
+from cyberplayer.game.hkb import rk4_scalar
+from cyberplayer.game.optimal_control import optimal_control_solve
+from cyberplayer.learn.dqn import DQNTrainer, preset
+from cyberplayer.learn.imitation import expert_scores
+from cyberplayer.learn.vt_player import VirtualTrainerPlayer
 from cyberplayer.policy import ACTIONS
 
 VT4 = presets.group("validation")[-1].params

@@ -1,4 +1,4 @@
-"""Tests of the MATLAB Q-network importer (cyberplayer.interop).
+"""Tests of the MATLAB Q-network importer (cyberplayer.policy.interop).
 
 The authors' network is checked against a direct NumPy transcription of MATLAB's
 evaluation of the stored fields; importer errors are checked on small files written here.
@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 import scipy.io
 
-from cyberplayer.errors import CyberplayerError
-from cyberplayer.interop import load_matlab_qnet
+from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.policy import ACTIONS, MLPPolicy, build_observation
+from cyberplayer.policy.interop import load_matlab_qnet
 
 REFDATA = Path(__file__).resolve().parents[1].parent / "shared" / "reference-data"
 QNET = REFDATA / "cyberplayer_dqn" / "Q_nn_1500trials.mat"

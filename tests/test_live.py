@@ -21,11 +21,11 @@ from websockets.asyncio.client import connect  # noqa: E402
 from websockets.exceptions import ConnectionClosed  # noqa: E402
 
 import cyberplayer  # noqa: E402
-from cyberplayer.constants import DT, n_steps  # noqa: E402
-from cyberplayer.errors import CyberplayerError  # noqa: E402
-from cyberplayer.files import read_trajectories  # noqa: E402
-from cyberplayer.live.game import LiveConfig, LiveGame, parse_position  # noqa: E402
-from cyberplayer.live.server import ServerThread, create_app  # noqa: E402
+from cyberplayer.app.live.game import LiveConfig, LiveGame, parse_position  # noqa: E402
+from cyberplayer.app.live.server import ServerThread, create_app  # noqa: E402
+from cyberplayer.core.constants import DT, n_steps  # noqa: E402
+from cyberplayer.core.errors import CyberplayerError  # noqa: E402
+from cyberplayer.io.files import read_trajectories  # noqa: E402
 from cyberplayer.policy import MLPPolicy  # noqa: E402
 
 
@@ -111,7 +111,7 @@ def test_config_errors(policy: Any) -> None:
 def test_serve_cli_bad_input(tmp_path: Path) -> None:
     import argparse
 
-    from cyberplayer.live.cli import add_serve_parser, config_from_args
+    from cyberplayer.app.live.cli import add_serve_parser, config_from_args
 
     parser = argparse.ArgumentParser()
     add_serve_parser(parser.add_subparsers(dest="command"), argparse.ArgumentParser)
@@ -362,8 +362,8 @@ def test_a_cp_trained_on_a_person_plays_with_that_persons_signature_after_a_move
     import hashlib
     import shutil
 
-    from cyberplayer.agents.model_io import save_model, trained_target_signature
-    from cyberplayer.signature import load as load_signature
+    from cyberplayer.game.signature import load as load_signature
+    from cyberplayer.learn.model_io import save_model, trained_target_signature
 
     first = tmp_path / "first"
     first.mkdir()
@@ -403,7 +403,7 @@ def test_a_cp_trained_on_a_person_plays_with_that_persons_signature_after_a_move
 
 
 def test_serve_uses_the_closed_loop_cp_by_default() -> None:
-    from cyberplayer.live.server import load_policy_for
+    from cyberplayer.app.live.server import load_policy_for
 
     p = load_policy_for(LiveConfig())
     assert p is not None and p.metadata["config"]["mode"] == "closed_loop"

@@ -79,10 +79,10 @@ def test_two_browsers_play_a_game(tmp_path: Path) -> None:
         pytest.skip("/usr/bin/chromium not installed")
 
     import cyberplayer
-    from cyberplayer.constants import n_steps
-    from cyberplayer.files import read_table, read_trajectories
-    from cyberplayer.live.game import LiveConfig
-    from cyberplayer.live.server import ServerThread, create_app
+    from cyberplayer.app.live.game import LiveConfig
+    from cyberplayer.app.live.server import ServerThread, create_app
+    from cyberplayer.core.constants import n_steps
+    from cyberplayer.io.files import read_table, read_trajectories
 
     if not cyberplayer.pretrained_policy_path().is_file():
         pytest.skip("pretrained CP not available")
@@ -153,9 +153,9 @@ def test_the_experimenter_page_shows_a_full_disk(tmp_path: Path, monkeypatch) ->
     import errno
     import os
 
-    from cyberplayer.live.game import LiveConfig
-    from cyberplayer.live.record import Recorder
-    from cyberplayer.live.server import ServerThread, create_app
+    from cyberplayer.app.live.game import LiveConfig
+    from cyberplayer.app.live.record import Recorder
+    from cyberplayer.app.live.server import ServerThread, create_app
 
     calls = {"n": 0}
 
@@ -213,10 +213,10 @@ def test_four_pages_in_two_rooms_run_a_two_trial_protocol(tmp_path: Path) -> Non
     if not CHROMIUM.is_file():
         pytest.skip("/usr/bin/chromium not installed")
     import cyberplayer
-    from cyberplayer.files import read_table
-    from cyberplayer.live.protocol import load_protocol
-    from cyberplayer.live.server import ServerThread, create_app
-    from cyberplayer.live.study import study_rooms
+    from cyberplayer.app.live.protocol import load_protocol
+    from cyberplayer.app.live.server import ServerThread, create_app
+    from cyberplayer.app.live.study import study_rooms
+    from cyberplayer.io.files import read_table
 
     if not cyberplayer.pretrained_policy_path("closed_loop").is_file():
         pytest.skip("pretrained CP not available")

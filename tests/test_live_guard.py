@@ -26,19 +26,19 @@ pytest.importorskip("websockets")
 from websockets.asyncio.client import connect
 from websockets.exceptions import ConnectionClosed
 
-from cyberplayer.constants import n_steps
-from cyberplayer.errors import CyberplayerError
-from cyberplayer.files import read_trajectories, write_trajectories
-from cyberplayer.live import record as record_module
-from cyberplayer.live.game import LiveConfig, parse_position
-from cyberplayer.live.guard import (
+from cyberplayer.app.live import record as record_module
+from cyberplayer.app.live.game import LiveConfig, parse_position
+from cyberplayer.app.live.guard import (
     ConnectionGuard,
     RateLimitFilter,
     check_origin_url,
     host_allowed,
     origin_allowed,
 )
-from cyberplayer.live.server import ServerThread, create_app
+from cyberplayer.app.live.server import ServerThread, create_app
+from cyberplayer.core.constants import n_steps
+from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.io.files import read_trajectories, write_trajectories
 
 # ------------------------------------------------------------------ pure logic
 
@@ -169,7 +169,7 @@ def _log_records() -> Iterator[list[logging.LogRecord]]:
     records: list[logging.LogRecord] = []
     handler = logging.Handler(logging.WARNING)
     handler.emit = records.append  # type: ignore[method-assign]
-    names = ("uvicorn.error", "asyncio", "cyberplayer.live")
+    names = ("uvicorn.error", "asyncio", "cyberplayer.app.live")
     for n in names:
         logging.getLogger(n).addHandler(handler)
     try:
@@ -429,7 +429,7 @@ def test_serve_refuses_huge_rooms_and_bad_origins_in_one_line(cli) -> None:
 def test_serve_refuses_a_model_with_a_negative_signature_lead(tmp_path, entry_point) -> None:
     import itertools
 
-    from cyberplayer.agents.model_io import save_model
+    from cyberplayer.learn.model_io import save_model
     from cyberplayer.policy import MLPPolicy
 
     rng = np.random.default_rng(1)

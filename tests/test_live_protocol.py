@@ -16,11 +16,11 @@ pytest.importorskip("websockets")
 
 from websockets.asyncio.client import connect
 
-from cyberplayer.constants import n_steps
-from cyberplayer.files import read_table
-from cyberplayer.live.protocol import load_protocol
-from cyberplayer.live.server import ServerThread, create_app
-from cyberplayer.live.study import study_rooms
+from cyberplayer.app.live.protocol import load_protocol
+from cyberplayer.app.live.server import ServerThread, create_app
+from cyberplayer.app.live.study import study_rooms
+from cyberplayer.core.constants import n_steps
+from cyberplayer.io.files import read_table
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "protocol.toml"
 
@@ -220,7 +220,7 @@ def test_a_restart_continues_the_protocol_in_new_files(tmp_path: Path) -> None:
 def test_vt_seats_play_a_preset_or_a_recorded_signature(tmp_path: Path) -> None:
     import math as m
 
-    from cyberplayer.live.game import LiveConfig, LiveGame
+    from cyberplayer.app.live.game import LiveConfig, LiveGame
 
     rows = "".join(f"{k * 0.03:.2f},{0.3 * m.sin(0.6 * k * 0.03):.5f}\n" for k in range(3000))
     (tmp_path / "person.csv").write_text("t,x\n" + rows)

@@ -23,14 +23,14 @@ pytest.importorskip("websockets")
 
 from websockets.asyncio.client import connect
 
-from cyberplayer.constants import DT, n_steps
-from cyberplayer.errors import CyberplayerError
-from cyberplayer.files import read_table, read_trajectories
-from cyberplayer.live.game import LiveConfig
-from cyberplayer.live.record import Recorder, check_record_dir
-from cyberplayer.live.server import ServerThread, create_app
-from cyberplayer.live.summary import explain, longest_run, trial_summary
-from cyberplayer.live.timing import ClientClock
+from cyberplayer.app.live.game import LiveConfig
+from cyberplayer.app.live.record import Recorder, check_record_dir
+from cyberplayer.app.live.server import ServerThread, create_app
+from cyberplayer.app.live.summary import explain, longest_run, trial_summary
+from cyberplayer.app.live.timing import ClientClock
+from cyberplayer.core.constants import DT, n_steps
+from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.io.files import read_table, read_trajectories
 
 # ------------------------------------------------------------------ pure logic
 

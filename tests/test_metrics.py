@@ -1,4 +1,4 @@
-"""Known-answer tests of the validation metrics (cyberplayer.metrics)."""
+"""Known-answer tests of the validation metrics (cyberplayer.analysis.metrics)."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import pytest
 from scipy.signal import butter, filtfilt
 from scipy.stats import wasserstein_distance
 
-from cyberplayer import metrics as m
-from cyberplayer.constants import DT, n_steps
-from cyberplayer.errors import CyberplayerError
+from cyberplayer.analysis import metrics as m
+from cyberplayer.core.constants import DT, n_steps
+from cyberplayer.core.errors import CyberplayerError
 
 N = n_steps(60.0)  # 2010 samples, a validation trial
 T = np.arange(N) * DT
@@ -427,7 +427,7 @@ def _wandering(rng, n_players, n=2010):
 
 
 def test_group_sync_surrogates_give_the_chance_level_of_independent_players():
-    from cyberplayer.metrics import group_synchronization, group_synchronization_surrogates
+    from cyberplayer.analysis.metrics import group_synchronization, group_synchronization_surrogates
 
     rng = np.random.default_rng(3)
     excess = []

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import cyberplayer
-from cyberplayer.agents.model_io import load_policy, save_model
-from cyberplayer.errors import CyberplayerError
+from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.learn.model_io import load_policy, save_model
 
 
 @pytest.fixture(scope="module")

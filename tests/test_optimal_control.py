@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from cyberplayer.errors import SolverError
-from cyberplayer.optimal_control import (
+from cyberplayer.core.errors import SolverError
+from cyberplayer.game.optimal_control import (
     FOLLOWER,
     LEADER,
     VTParams,
@@ -12,7 +12,7 @@ from cyberplayer.optimal_control import (
     optimal_control_step,
     optimal_control_step_collocation,
 )
-from cyberplayer.presets import PAPER_VT
+from cyberplayer.game.presets import PAPER_VT
 
 ROLE_SETS = {
     "leader": LEADER,
@@ -154,7 +154,7 @@ def test_an_agents_result_does_not_depend_on_the_agents_solved_with_it():
 def test_the_damped_newton_fallback_gives_the_same_answer():
     # The robust path (damped Newton with fine sensitivities) that takes over where the
     # chord iteration does not converge agrees with the fast path far inside the accuracy.
-    from cyberplayer import optimal_control as oc
+    from cyberplayer.game import optimal_control as oc
 
     rng = np.random.default_rng(12)
     cases = _cases(rng, 50)

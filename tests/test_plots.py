@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cyberplayer.constants import DT
-from cyberplayer.graphs import complete, from_adjacency, ring
-from cyberplayer.plots import DPI, plot_graph, plot_trial
+from cyberplayer.core.constants import DT
+from cyberplayer.evaluation.plots import DPI, plot_graph, plot_trial
+from cyberplayer.game.graphs import complete, from_adjacency, ring
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -145,7 +145,7 @@ def test_plot_graph_rejects(tmp_path: Path, A: np.ndarray, labels: list[str], me
 
 
 def test_importing_plots_leaves_pyplot_alone() -> None:
-    code = "import sys, cyberplayer.plots; print('matplotlib.pyplot' in sys.modules)"
+    code = "import sys, cyberplayer.evaluation.plots; print('matplotlib.pyplot' in sys.modules)"
     result = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     )

@@ -8,8 +8,8 @@ import json
 import numpy as np
 import pytest
 
-from cyberplayer import engine
-from cyberplayer.errors import CyberplayerError
+from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.game import engine
 from cyberplayer.policy import (
     ACTIONS,
     MinMaxScaling,

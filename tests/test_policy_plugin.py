@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import cyberplayer
-from cyberplayer.errors import CyberplayerError
+from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.policy import check_policy, policy_from_spec
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"

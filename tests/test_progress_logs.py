@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 
 import cyberplayer
-from cyberplayer.agents.anticipation import calibrate_lead
-from cyberplayer.cli import main
-from cyberplayer.presets import group
-from cyberplayer.validation import ValidationConfig, validate
+from cyberplayer.app.cli import main
+from cyberplayer.evaluation.validation import ValidationConfig, validate
+from cyberplayer.game.presets import group
+from cyberplayer.learn.anticipation import calibrate_lead
 
 QUICK = ["--set", "trial_s=3", "--set", "learning_starts=64", "--set", "buffer_size=5000",
          "--set", "checkpoint_every=2", "--set", "anticipation=fixed", "--no-progress"]  # fmt: skip
@@ -77,7 +77,7 @@ def test_lead_calibration_in_batches_is_the_same_and_shows_progress(capsys):
     members = group("training")
     one = calibrate_lead(members, n_trials=30, duration_s=20.0)  # batches of 25 and 5
     assert capsys.readouterr().err == ""
-    from cyberplayer.agents import anticipation
+    from cyberplayer.learn import anticipation
 
     saved = anticipation._BATCH
     try:

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cyberplayer import presets
+from cyberplayer.game import presets
 
 VT4 = presets.group("validation")[-1].params
 SCRIPT = Path(__file__).resolve().parents[1] / "examples" / "shadow_law_search.py"
@@ -56,7 +56,7 @@ def test_quiet_random_actions_only_where_the_amplitude_is_small(sls):
 
 
 def test_matched_knob_plays_the_training_codes_matched_hold_rounded(sls):
-    from cyberplayer.agents.vt_player import VirtualTrainerPlayer
+    from cyberplayer.learn.vt_player import VirtualTrainerPlayer
 
     law = sls.AnticipatingLaw(VT4, {"Ls": 0, "Lr": 0, "cs": 1.0, "matched": 1}, 10)
     vt = VirtualTrainerPlayer(VT4, law.max_neighbours, hold="matched")

@@ -1,4 +1,4 @@
-"""Tests of the motor-signature layer (``cyberplayer.signature``).
+"""Tests of the motor-signature layer (``cyberplayer.game.signature``).
 
 Known answers: a deterministic hidden Markov chain with a known symbol sequence, the
 inverse STFT of single codewords and exact reconstruction of an analysed signal, the
@@ -15,10 +15,10 @@ import pytest
 import scipy.io
 import scipy.signal as ss
 
-from cyberplayer.constants import DT, n_steps
-from cyberplayer.errors import CyberplayerError
-from cyberplayer.presets import matlab_signature
-from cyberplayer.signature import (
+from cyberplayer.core.constants import DT, n_steps
+from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.game.presets import matlab_signature
+from cyberplayer.game.signature import (
     BUILTIN_NAMES,
     MarkovChainSignature,
     RecordedSignature,
@@ -28,7 +28,7 @@ from cyberplayer.signature import (
     finite_difference_velocity,
     load,
 )
-from cyberplayer.signature.builtin import OscillatorParams, smooth_noise
+from cyberplayer.game.signature.builtin import OscillatorParams, smooth_noise
 
 SHARED = Path(__file__).resolve().parents[1] / ".." / "shared"
 CHAINS = SHARED / "reference-data" / "cyberplayer_dqn" / "MarkovChains"

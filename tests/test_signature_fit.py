@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cyberplayer import signature as sigmod
-from cyberplayer.constants import DT
-from cyberplayer.errors import CyberplayerError
-from cyberplayer.signature import MarkovChainSignature, _dsp
-from cyberplayer.signature.cli import add_signature_parser
-from cyberplayer.signature.fit import (
+from cyberplayer.app.signature_cli import add_signature_parser
+from cyberplayer.core.constants import DT
+from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.game import signature as sigmod
+from cyberplayer.game.signature import MarkovChainSignature, _dsp
+from cyberplayer.game.signature.fit import (
     Recording,
     compare_signatures,
     fidelity_check,
@@ -197,7 +197,7 @@ def test_cli_fit_resamples_a_uniform_csv_with_another_step(tmp_path: Path) -> No
 
 
 def test_cli_fit_trajectories_csv(tmp_path: Path) -> None:
-    from cyberplayer.files import write_trajectories
+    from cyberplayer.io.files import write_trajectories
 
     recs = [_noisy_recording(0), _noisy_recording(1)]
     n = recs[0].position.size

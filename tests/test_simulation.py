@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 import scipy.io as sio
 
-from cyberplayer import engine, presets
-from cyberplayer.constants import DT, n_steps
-from cyberplayer.errors import CyberplayerError
-from cyberplayer.graphs import neighbour_mean_matrix
-from cyberplayer.optimal_control import optimal_control_step
-from cyberplayer.simulation import simulate, stack_params
+from cyberplayer.core.constants import DT, n_steps
+from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.game import engine, presets
+from cyberplayer.game.graphs import neighbour_mean_matrix
+from cyberplayer.game.optimal_control import optimal_control_step
+from cyberplayer.game.simulation import simulate, stack_params
 
 
 def test_shapes_start_and_track():
@@ -127,8 +127,8 @@ def test_the_compiled_trial_loop_is_the_step_loop_bit_for_bit():
     # engine.play_vts (simulate, the shadow environment) against engine.step per sample.
     import numpy as np
 
-    from cyberplayer import engine, graphs, presets
-    from cyberplayer.simulation import stack_params
+    from cyberplayer.game import engine, graphs, presets
+    from cyberplayer.game.simulation import stack_params
 
     rng = np.random.default_rng(5)
     members = presets.group("all")
@@ -149,9 +149,9 @@ def test_the_compiled_trial_loop_reports_an_unsolvable_step_as_the_step_does():
     import numpy as np
     import pytest
 
-    from cyberplayer import engine, graphs, presets
-    from cyberplayer.errors import SolverError
-    from cyberplayer.simulation import stack_params
+    from cyberplayer.core.errors import SolverError
+    from cyberplayer.game import engine, graphs, presets
+    from cyberplayer.game.simulation import stack_params
 
     W = graphs.neighbour_mean_matrix(graphs.complete(4)[None])
     v_sigma = np.zeros((1, 4, 50))

@@ -9,11 +9,10 @@ import numpy as np
 import pytest
 from scipy import sparse
 
-from cyberplayer import engine, graphs, presets
-from cyberplayer.errors import CyberplayerError
-from cyberplayer.files import read_table
-from cyberplayer.simulation import simulate
-from cyberplayer.sparse_graphs import (
+from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.game import engine, graphs, presets
+from cyberplayer.game.simulation import simulate
+from cyberplayer.game.sparse_graphs import (
     SPARSE_FROM,
     _pairs,
     degree_summary,
@@ -22,6 +21,7 @@ from cyberplayer.sparse_graphs import (
     neighbour_mean_operator,
     sparse_graph,
 )
+from cyberplayer.io.files import read_table
 
 
 @pytest.mark.parametrize("n", [2, 3, 7, 40, 101])

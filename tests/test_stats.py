@@ -1,4 +1,4 @@
-"""Known-answer tests of the validation statistics (cyberplayer.stats)."""
+"""Known-answer tests of the validation statistics (cyberplayer.analysis.stats)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from cyberplayer import stats as st
-from cyberplayer.errors import CyberplayerError
+from cyberplayer.analysis import stats as st
+from cyberplayer.core.errors import CyberplayerError
 
 # --------------------------------------------------------------------------- outliers
 

@@ -52,8 +52,8 @@ BUILTIN_CELLS = ["builtin-base-s0", "builtin-base-s1"]
 
 
 def test_the_spec_expands_its_grid_into_checked_cells(tmp_path: Path) -> None:
-    from cyberplayer.errors import CyberplayerError
-    from cyberplayer.sweep import load_spec
+    from cyberplayer.app.sweep import load_spec
+    from cyberplayer.core.errors import CyberplayerError
 
     (tmp_path / "p.csv").write_text("t,x\n0,0\n")
     base = """[grid]\nseeds = [10, 2]\ntargets = ["builtin", "{p}@3"]
@@ -170,9 +170,9 @@ def test_a_recording_target_runs_emulate_then_assess_with_its_signature(tmp_path
     # In-process (the function every Ray task runs), on a synthetic recording.
     import numpy as np
 
-    from cyberplayer.sweep import load_spec
-    from cyberplayer.sweep.cell import run_cell_task
-    from cyberplayer.sweep.results import cell_row
+    from cyberplayer.app.sweep import load_spec
+    from cyberplayer.app.sweep.cell import run_cell_task
+    from cyberplayer.app.sweep.results import cell_row
 
     t = np.arange(2000) * 0.03
     rows = "".join(f"{a:.2f},{0.3 * np.sin(2 * a) + 0.05 * np.sin(5.3 * a):.4f}\n" for a in t)
@@ -331,8 +331,8 @@ def test_assess_blocks_as_ray_tasks_give_the_sequential_numbers(cluster, cli, tm
 
 
 def test_resume_continues_an_interrupted_training(cluster, local_runs, tmp_path, cli) -> None:
-    from cyberplayer.agents.dqn import parse_overrides, preset
-    from cyberplayer.workflows import train
+    from cyberplayer.learn.dqn import parse_overrides, preset
+    from cyberplayer.pipelines.workflows import train
 
     out = tmp_path / "copy"
     shutil.copytree(local_runs[2], out)

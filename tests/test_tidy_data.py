@@ -18,10 +18,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cyberplayer import plots, report
-from cyberplayer.errors import CyberplayerError
-from cyberplayer.files import csv_rows, read_trajectories, write_table, write_trajectories
-from cyberplayer.live.record import Recorder
+from cyberplayer.app.live.record import Recorder
+from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.evaluation import plots, report
+from cyberplayer.io.files import csv_rows, read_trajectories, write_table, write_trajectories
 
 #: Names a CSV writer joining cells with commas would get wrong.
 AWKWARD = ["x,y", 'say "hi"', "two\nlines", "cr\r\nlf", " lead space", "VT4"]

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 import cyberplayer
-from cyberplayer import presets
-from cyberplayer.agents import DQNTrainer, preset
-from cyberplayer.agents.model_io import save_model
-from cyberplayer.errors import CyberplayerError
+from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.evaluation.report import write_validation
+from cyberplayer.evaluation.validation import METRICS, ValidationConfig, acceptance, validate
+from cyberplayer.game import presets
+from cyberplayer.learn import DQNTrainer, preset
+from cyberplayer.learn.model_io import save_model
 from cyberplayer.policy import ACTIONS, MLPPolicy
-from cyberplayer.report import write_validation
-from cyberplayer.validation import METRICS, ValidationConfig, acceptance, validate
 
 MATLAB_QNET = (
     __import__("pathlib").Path(__file__).resolve().parents[1].parent
@@ -187,7 +187,7 @@ def _summary(cp: dict[str, float], target: dict[str, float]) -> dict:
 
 
 def test_the_papers_bars_hold_unless_the_target_itself_misses_them():
-    from cyberplayer.validation import bars_waived
+    from cyberplayer.evaluation.validation import bars_waived
 
     good = {"rms": 0.05, "max_xcov": 0.9, "group_sync": 0.8}
     # A group of four: VT4 clears every bar, so a CP below one fails it.

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import importlib
 import sys
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -58,51 +57,53 @@ def _set_numba_cache() -> None:
 
 _set_numba_cache()
 
-try:
-    __version__ = version("cyberplayer")
-except PackageNotFoundError:  # pragma: no cover - running from a source tree
-    __version__ = "0.0.0+unknown"
+from cyberplayer import _compat  # noqa: E402
+from cyberplayer.core.version import __version__  # noqa: E402
+
+_compat.install()
 
 if TYPE_CHECKING:
-    from .agents.dqn import DQNConfig, DQNTrainer
-    from .agents.model_io import load_policy
-    from .emulation import emulate
-    from .engine import step
-    from .envs import ENV_ID, MirrorGameEnv, VectorMirrorGame
-    from .errors import CyberplayerError, SolverError
-    from .optimal_control import VTParams, optimal_control_step
-    from .policy import MLPPolicy, Policy
-    from .presets import VirtualTrainerSpec, group, paper_vt
-    from .simulation import SimulationResult, simulate
-    from .validation import ValidationConfig, ValidationResult, validate
-    from .workflows import reproduce, train
+    from cyberplayer.core.errors import CyberplayerError, SolverError
+    from cyberplayer.envs import ENV_ID, MirrorGameEnv, VectorMirrorGame
+    from cyberplayer.evaluation.validation import ValidationConfig, ValidationResult, validate
+    from cyberplayer.game.engine import step
+    from cyberplayer.game.optimal_control import VTParams, optimal_control_step
+    from cyberplayer.game.presets import VirtualTrainerSpec, group, paper_vt
+    from cyberplayer.game.simulation import SimulationResult, simulate
+    from cyberplayer.learn.dqn import DQNConfig, DQNTrainer
+    from cyberplayer.learn.model_io import load_policy
+    from cyberplayer.pipelines.emulation import emulate
+    from cyberplayer.pipelines.workflows import reproduce, train
+    from cyberplayer.policy import MLPPolicy, Policy
 
 #: Public name -> module that defines it (imported on first access).
 _LAZY: dict[str, str] = {
-    "simulate": "simulation",
-    "SimulationResult": "simulation",
-    "validate": "validation",
-    "ValidationConfig": "validation",
-    "ValidationResult": "validation",
-    "train": "workflows",
-    "reproduce": "workflows",
-    "emulate": "emulation",
-    "DQNConfig": "agents.dqn",
-    "DQNTrainer": "agents.dqn",
-    "load_policy": "agents.model_io",
+    "simulate": "game.simulation",
+    "SimulationResult": "game.simulation",
+    "validate": "evaluation.validation",
+    "ValidationConfig": "evaluation.validation",
+    "ValidationResult": "evaluation.validation",
+    "train": "pipelines.workflows",
+    "reproduce": "pipelines.workflows",
+    "emulate": "pipelines.emulation",
+    "DQNConfig": "learn.dqn",
+    "DQNTrainer": "learn.dqn",
+    "load_policy": "learn.model_io",
     "Policy": "policy",
     "MLPPolicy": "policy",
-    "VTParams": "optimal_control",
-    "optimal_control_step": "optimal_control",
-    "step": "engine",
-    "VirtualTrainerSpec": "presets",
-    "paper_vt": "presets",
-    "group": "presets",
+    "VTParams": "game.optimal_control",
+    "optimal_control_step": "game.optimal_control",
+    "step": "game.engine",
+    "VirtualTrainerSpec": "game.presets",
+    "paper_vt": "game.presets",
+    "group": "game.presets",
     "MirrorGameEnv": "envs",
     "VectorMirrorGame": "envs",
     "ENV_ID": "envs",
-    "CyberplayerError": "errors",
-    "SolverError": "errors",
+    "pretrained_policy_path": "policy.pretrained",
+    "PRETRAINED": "policy.pretrained",
+    "CyberplayerError": "core.errors",
+    "SolverError": "core.errors",
 }
 
 __all__ = [
@@ -146,22 +147,6 @@ def __getattr__(name: str) -> Any:
 
 def __dir__() -> list[str]:
     return sorted(set(globals()) | set(__all__))
-
-
-#: The shipped cyber players, one per coupling (docs/experiments.md, "Assessment"): in shadow
-#: mode (the paper's validation protocol: nobody follows the CP) a faithful copy of VT4 lags
-#: VT4, and the anticipation that fixes that makes a CP lead when its neighbours follow it
-#: (closed loop, as in play with people).
-PRETRAINED = {"shadow": "pretrained_cp.pt", "closed_loop": "pretrained_cp_closed_loop.pt"}
-
-
-def pretrained_policy_path(mode: str = "shadow") -> Path:
-    """Path of the pretrained cyber player shipped for ``mode`` (``shadow``/``closed_loop``)."""
-    if mode not in PRETRAINED:
-        from .errors import CyberplayerError
-
-        raise CyberplayerError(f"unknown mode {mode!r}; choose one of {', '.join(PRETRAINED)}")
-    return Path(__file__).with_name("data") / PRETRAINED[mode]
 
 
 # ------------------------------------------------------------ Gymnasium registration

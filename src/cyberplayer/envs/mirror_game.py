@@ -11,9 +11,9 @@ implementation:
     ``B`` independent trials stepped at once with arrays, for fast training and
     evaluation. :class:`MirrorGameEnv` is this class with ``B = 1``.
 
-The group is moved by the group engine (:func:`cyberplayer.engine.step`), the CP's
-observation built by :func:`cyberplayer.engine.observe` and its reward is paper Eq. 1
-(:func:`cyberplayer.engine.tracking_reward`), all on arrays of ``B`` trials.
+The group is moved by the group engine (:func:`cyberplayer.game.engine.step`), the CP's
+observation built by :func:`cyberplayer.game.engine.observe` and its reward is paper Eq. 1
+(:func:`cyberplayer.game.engine.tracking_reward`), all on arrays of ``B`` trials.
 """
 
 from __future__ import annotations
@@ -30,15 +30,15 @@ from gymnasium.error import ResetNeeded
 from gymnasium.utils import seeding
 from numpy.typing import ArrayLike, NDArray
 
-from cyberplayer import engine, presets
-from cyberplayer import graphs as graphs_mod
-from cyberplayer.constants import DT, MODES, X_MAX, X_MIN, n_steps
-from cyberplayer.engine import DEFAULT_REWARD_WEIGHTS
+from cyberplayer.core.constants import DT, MODES, X_MAX, X_MIN, n_steps
+from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.envs.render import RENDER_MODES, HumanViewer, frame, has_display
-from cyberplayer.errors import CyberplayerError
-from cyberplayer.optimal_control import VTParams
+from cyberplayer.game import engine, presets
+from cyberplayer.game import graphs as graphs_mod
+from cyberplayer.game.engine import DEFAULT_REWARD_WEIGHTS
+from cyberplayer.game.optimal_control import VTParams
+from cyberplayer.game.presets import VirtualTrainerSpec
 from cyberplayer.policy import ACTIONS, action_scale, action_set, observation_size
-from cyberplayer.presets import VirtualTrainerSpec
 
 __all__ = [
     "ENV_ID",
@@ -506,7 +506,7 @@ class VectorMirrorGame:
 
     def check_actions(self, actions: ArrayLike) -> NDArray[np.integer[Any]]:
         """``actions`` as ``B`` valid action indices; anything else raises
-        :class:`~cyberplayer.errors.CyberplayerError`."""
+        :class:`~cyberplayer.core.errors.CyberplayerError`."""
         a = np.asarray(actions)
         if a.shape != (self.num_envs,) or a.dtype.kind not in "iu":
             raise CyberplayerError(
@@ -527,7 +527,7 @@ class VectorMirrorGame:
     def step_accelerations(self, u: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """:meth:`step_unchecked` with the CP's accelerations ``(B,)`` (units/s^2) instead of
         action indices: for players outside the discrete action set (e.g.
-        :class:`cyberplayer.agents.vt_player.VirtualTrainerPlayer`)."""
+        :class:`cyberplayer.learn.vt_player.VirtualTrainerPlayer`)."""
         a = np.asarray(u, dtype=np.float64).reshape(self.num_envs)
         if not np.isfinite(a).all():
             raise CyberplayerError("CP accelerations must be finite")
@@ -686,7 +686,7 @@ class VectorMirrorGame:
         return self._observe(self._x, self._v, y, vy), reward
 
     def _observe(self, x: FloatArray, v: FloatArray, y: FloatArray, vy: FloatArray) -> FloatArray:
-        """The CP's observation at the current sample (:func:`cyberplayer.engine.observe`)."""
+        """The CP's observation at the current sample (:func:`cyberplayer.game.engine.observe`)."""
         sigma = None if self._cp_sigma is None else self._cp_sigma[self._k]
         return engine.observe(x, v, y, vy, self._mask, sigma)
 
@@ -712,9 +712,9 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
     The mirror game of Lombardi, Liuzza & di Bernardo (2021): players move end effectors
     along a track ``[-0.5, 0.5]`` and try to move together with the players they see. The
     group is made of virtual trainers (VTs, HKB oscillators under the optimal control of
-    paper Eq. 4 driven by a motor signature, :mod:`cyberplayer.optimal_control`) connected by an
-    undirected graph (:mod:`cyberplayer.graphs`). The agent is a cyber player (CP): an HKB
-    oscillator (paper Eq. 3) with the target VT's parameters (``omega = 0.75`` for VT4),
+    paper Eq. 4 driven by a motor signature, :mod:`cyberplayer.game.optimal_control`)
+    connected by an undirected graph (:mod:`cyberplayer.game.graphs`). The agent is a
+    cyber player (CP): an HKB oscillator (paper Eq. 3) with the target VT's parameters (``omega = 0.75`` for VT4),
     moved by one classical RK4 step of 0.03 s per decision under the chosen acceleration;
     its position is clipped to the track after each step (its velocity is not). It must
     learn to move like the target VT, seeing only the target's neighbours.
@@ -777,7 +777,7 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
     where ``(y_TP, v_TP)`` is the target VT's state (its shadow copy in closed loop).
     Example: CP at ``x = 0.10, v = 0.20``, target at ``y_TP = 0.05, v_TP = 0.10`` after
     action 7 (``u = 2``): ``r = -0.7 * 0.05^2 - 0.3 * 0.10^2 - 1e-4 * 2^2
-    = -0.00175 - 0.003 - 0.0004 = -0.00515`` (:func:`cyberplayer.engine.tracking_reward`).
+    = -0.00175 - 0.003 - 0.0004 = -0.00515`` (:func:`cyberplayer.game.engine.tracking_reward`).
 
     ## Starting State
 
@@ -805,16 +805,16 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
     ``gymnasium.make("cyberplayer/MirrorGame-v0", max_neighbours=3, mode="shadow")``
 
     * ``max_neighbours`` (int, default 3): neighbour slots ``N >= 1``.
-    * ``group`` (str, default ``"training"``): preset of :data:`cyberplayer.presets.GROUPS`
+    * ``group`` (str, default ``"training"``): preset of :data:`cyberplayer.game.presets.GROUPS`
       (``"training"`` = VT1..VT4, ``"validation"`` = VT5, VT6, VT7, VT4).
-    * ``members`` (list of :class:`~cyberplayer.presets.VirtualTrainerSpec`): a custom
+    * ``members`` (list of :class:`~cyberplayer.game.presets.VirtualTrainerSpec`): a custom
       group instead of ``group``.
     * ``target`` (int, default last = the VT4 seat): index of the target VT.
     * ``topology`` (str, default ``"random"``, or ``"custom"`` when ``adjacency`` is
-      given): a name of :data:`cyberplayer.graphs.TOPOLOGIES`; the random ones draw a new
+      given): a name of :data:`cyberplayer.game.graphs.TOPOLOGIES`; the random ones draw a new
       graph every episode, the others are fixed. ``centre`` (star hub), ``p``
       (Erdos-Renyi edge probability) and ``adjacency`` (custom matrix) as in
-      :class:`cyberplayer.graphs.Topology`.
+      :class:`cyberplayer.game.graphs.Topology`.
     * ``duration_s`` (float, default 15.0): trial length, seconds.
     * ``mode`` (str, default ``"shadow"``): ``"shadow"`` or ``"closed_loop"``.
     * ``reward_weights`` ((a, b, eta), default ``(0.7, 0.3, 1e-4)``).
@@ -834,7 +834,7 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
       or ``"human"`` (a Matplotlib window, refused without a display). An instance's
       ``metadata["render_modes"]`` lists the modes it can render on this machine.
 
-    Bad values raise :class:`~cyberplayer.errors.CyberplayerError` (a ``ValueError``).
+    Bad values raise :class:`~cyberplayer.core.errors.CyberplayerError` (a ``ValueError``).
 
     Randomness: :meth:`reset` spawns two generators from ``self.np_random`` (seeded by
     ``super().reset(seed=seed)``), one for the graph and one for the signatures; the same

@@ -27,16 +27,16 @@ from gymnasium.utils import seeding
 from numpy.typing import ArrayLike, NDArray
 from pettingzoo import ParallelEnv
 
-from cyberplayer import engine
-from cyberplayer import graphs as graphs_mod
-from cyberplayer.constants import DT, X_MAX, X_MIN
-from cyberplayer.engine import DEFAULT_REWARD_WEIGHTS
+from cyberplayer.core.constants import DT, X_MAX, X_MIN
+from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.envs import render
 from cyberplayer.envs.mirror_game import _draw_trial, _observation_bounds, _setup
-from cyberplayer.errors import CyberplayerError
-from cyberplayer.optimal_control import VTParams
+from cyberplayer.game import engine
+from cyberplayer.game import graphs as graphs_mod
+from cyberplayer.game.engine import DEFAULT_REWARD_WEIGHTS
+from cyberplayer.game.optimal_control import VTParams
+from cyberplayer.game.presets import VirtualTrainerSpec
 from cyberplayer.policy import ACTIONS
-from cyberplayer.presets import VirtualTrainerSpec
 
 __all__ = ["MirrorGameParallelEnv"]
 
@@ -54,7 +54,7 @@ class MirrorGameParallelEnv(ParallelEnv[str, FloatArray, int]):
     oscillator with its seat's VT parameters, moved by one RK4 step of 0.03 s under the
     chosen acceleration; the other seats are VTs driven by the optimal-control law of
     paper Eq. 4 and their motor signatures, as in the simulator. One synchronous step of
-    the whole group is :func:`cyberplayer.engine.step`.
+    the whole group is :func:`cyberplayer.game.engine.step`.
 
     Each controlled seat keeps a *reference*: its own VT, playing the seat as it would
     without the agent, with its signature. In ``"closed_loop"`` (default) the agents sit
@@ -76,7 +76,7 @@ class MirrorGameParallelEnv(ParallelEnv[str, FloatArray, int]):
 
     ## Rewards
 
-    Per agent the single environment's (paper Eq. 1, :func:`cyberplayer.engine.
+    Per agent the single environment's (paper Eq. 1, :func:`cyberplayer.game.engine.
     tracking_reward`): ``-0.7 (x - y_ref)^2 - 0.3 (v - v_ref)^2 - 1e-4 u^2`` against its
     reference after the step.
 
@@ -166,7 +166,7 @@ class MirrorGameParallelEnv(ParallelEnv[str, FloatArray, int]):
     ) -> list[int]:
         """The controlled seats, sorted (every seat by default); ranges checked by _setup."""
         if controlled is None:
-            from cyberplayer import presets
+            from cyberplayer.game import presets
 
             vts = members if members is not None else presets.group(group or "training")
             return list(range(len(vts)))

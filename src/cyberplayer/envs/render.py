@@ -26,8 +26,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cyberplayer.constants import X_MAX, X_MIN
-from cyberplayer.errors import CyberplayerError
+from cyberplayer.core.constants import X_MAX, X_MIN
+from cyberplayer.core.errors import CyberplayerError
 
 __all__ = [
     "RENDER_MODES",

@@ -42,9 +42,9 @@ except ImportError as exc:  # pragma: no cover - stable-baselines3 is a dev depe
         "cyberplayer.envs.sb3 needs stable-baselines3: pip install stable-baselines3"
     ) from exc
 
+from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.envs.mirror_game import MirrorGameEnv
 from cyberplayer.envs.vector import MirrorGameVectorEnv
-from cyberplayer.errors import CyberplayerError
 
 __all__ = ["MirrorGameVecEnv"]
 

@@ -35,10 +35,10 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import ArrayLike, NDArray
 
-from cyberplayer.constants import DT
+from cyberplayer.core.constants import DT
+from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.envs.mirror_game import VectorMirrorGame
 from cyberplayer.envs.render import frame
-from cyberplayer.errors import CyberplayerError
 
 __all__ = ["MirrorGameVectorEnv"]
 

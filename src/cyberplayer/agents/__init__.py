@@ -1,5 +1,0 @@
-"""Cyber-player learning: Q-network (PyTorch and NumPy), replay, deep-Q training."""
-
-from .dqn import PRESETS, DQNConfig, DQNTrainer, TrainingDiverged, preset
-
-__all__ = ["PRESETS", "DQNConfig", "DQNTrainer", "TrainingDiverged", "preset"]

@@ -1,0 +1,14 @@
+"""Live multi-player mirror game: humans, cyber players and virtual trainers on the web.
+
+``cyberplayer serve`` runs :func:`cyberplayer.app.live.server.create_app` on uvicorn. The game
+logic without I/O is :mod:`cyberplayer.app.live.game`; a room (seats, connections, clocks,
+blinding, recording) :mod:`cyberplayer.app.live.room`; trial figures
+:mod:`cyberplayer.app.live.summary`; client clocks and latencies :mod:`cyberplayer.app.live.timing`;
+recordings :mod:`cyberplayer.app.live.record`; experiment protocols
+:mod:`cyberplayer.app.live.protocol` and the rooms that run them :mod:`cyberplayer.app.live.study`;
+defences :mod:`cyberplayer.app.live.guard`.
+"""
+
+from cyberplayer.app.live.game import LiveConfig, LiveGame
+
+__all__ = ["LiveConfig", "LiveGame"]

@@ -1,0 +1,196 @@
+"""The ``cyberplayer serve`` sub-command (wired into :mod:`cyberplayer.app.cli` by the lead)."""
+
+from __future__ import annotations
+
+import argparse
+import ipaddress
+import math
+from pathlib import Path
+from typing import Any
+
+from cyberplayer.app.argtypes import non_negative_int
+from cyberplayer.core.errors import CyberplayerError
+
+#: Recording folder when ``--record`` is not given (relative to the current folder).
+DEFAULT_RECORD = Path("cyberplayer-recordings")
+
+
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text}")
+    return value
+
+
+def add_serve_parser(subparsers: Any, parser_class: type[argparse.ArgumentParser]) -> None:
+    """Add ``serve`` to ``subparsers`` (an ``add_subparsers`` result); ``func`` returns int."""
+    del parser_class  # the sub-parser class is set by add_subparsers(parser_class=...)
+    p = subparsers.add_parser(
+        "serve",
+        help="serve a live mirror game to people in web browsers",
+        description="Start a web server for one room of the multi-agent mirror game: human "
+        "seats played in browsers, cyber players and virtual trainers on the server. Prints "
+        "one join URL per human seat (with its secret token) and the experimenter URL.",
+    )
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    p.add_argument("--port", type=_count, default=8000, help="port (default 8000; 0 = any)")
+    p.add_argument("--humans", type=_count, default=2, help="human seats (default 2)")
+    p.add_argument("--cp", type=_count, default=1, help="cyber players (default 1)")
+    p.add_argument("--vt", type=_count, default=1, help="virtual trainers (default 1)")
+    from cyberplayer.game.graphs import TOPOLOGIES
+
+    live_topologies = [t for t in TOPOLOGIES if t != "custom"]
+    p.add_argument("--topology", default="complete", choices=live_topologies,
+                   help="interaction graph (default complete)")  # fmt: skip
+    p.add_argument("--duration", type=_seconds, default=60.0, help="trial length, s (default 60)")
+    p.add_argument("--countdown", type=_seconds, default=3.0, help="countdown, s (default 3)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="root random seed (default 0)")
+    p.add_argument(
+        "--model",
+        type=Path,
+        default=None,
+        help="CP policy (default: the shipped closed-loop CP, "
+        "made for play where its neighbours follow it)",
+    )
+    p.add_argument("--room", default=None, help="room name in the URLs (default: random)")
+    p.add_argument("--record", type=Path, default=None, metavar="DIR",
+                   help=f"recording folder: new, empty, or of an earlier recording, continued "
+                   f"in new files (default {DEFAULT_RECORD})")  # fmt: skip
+    p.add_argument(
+        "--no-record",
+        action="store_true",
+        help="record nothing (a trial run; the server says so at start)",
+    )
+    p.add_argument("--labels", action="store_true",
+                   help="show participants who the others are (their names); default: "
+                   "blinded, every other dot looks alike")  # fmt: skip
+    p.add_argument("--participant", action="append", default=[], metavar="ID",
+                   help="participant id of the next human seat, in seat order; repeatable "
+                   "(default: generated ids); carried by the join links and recorded")  # fmt: skip
+    from cyberplayer.io.files import TABLE_FORMATS
+
+    p.add_argument("--format", default="csv", choices=TABLE_FORMATS,
+                   help="file format of the recorded trajectories: csv (default), or parquet "
+                   "(trajectories.parquet rewritten after every trial; trajectories.csv, the "
+                   "crash-safe journal, removed when the server stops)")  # fmt: skip
+    p.add_argument("--allow-origin", action="append", default=[], metavar="URL",
+                   help="also let pages of this origin (http://host:port) open the WebSockets; "
+                   "repeatable (default: only the server's own pages)")  # fmt: skip
+    p.add_argument("--manual-start", action="store_true",
+                   help="the experimenter starts the first trial (default: it starts when "
+                   "every human seat is connected)")  # fmt: skip
+    p.add_argument("--protocol", type=Path, default=None, metavar="FILE.toml",
+                   help="run an experiment protocol: its rooms (one group each, all on this "
+                   "server), seats, blocks of trials and texts; replaces --humans, --cp, --vt, "
+                   "--topology, --duration, --model, --room, --labels, --participant")  # fmt: skip
+    p.set_defaults(func=_cmd_serve)
+
+
+def config_from_args(args: argparse.Namespace) -> Any:
+    from cyberplayer.app.live.game import LiveConfig
+    from cyberplayer.app.live.guard import check_origin_url
+    from cyberplayer.app.live.record import check_record_dir
+
+    try:
+        ipaddress.ip_address(args.host)
+    except ValueError:
+        if args.host != "localhost":
+            raise CyberplayerError(f"--host must be an IP address, got {args.host!r}") from None
+    if args.room is not None and not (args.room.replace("-", "").replace("_", "").isalnum()):
+        raise CyberplayerError(f"--room must be letters, digits, '-' or '_', got {args.room!r}")
+    if args.model is not None and not args.model.is_file():
+        raise CyberplayerError(f"model file {str(args.model)!r} not found")
+    record = None if args.no_record else (args.record or DEFAULT_RECORD)
+    if args.no_record and args.record is not None:
+        raise CyberplayerError("--record and --no-record do not go together")
+    if record is not None:
+        check_record_dir(record)
+    elif args.format != "csv":
+        raise CyberplayerError(f"--format {args.format} needs a recording (not --no-record)")
+    if len(args.participant) > args.humans:
+        raise CyberplayerError(
+            f"{len(args.participant)} --participant ids for {args.humans} human seats"
+        )
+    config = LiveConfig(
+        humans=args.humans, cp=args.cp, vt=args.vt, topology=args.topology,
+        duration_s=args.duration, countdown_s=args.countdown, seed=args.seed,
+        model=args.model, record=record, record_format=args.format, host=args.host,
+        port=args.port, room=args.room, auto_start=not args.manual_start,
+        allow_origins=tuple(check_origin_url(o) for o in args.allow_origin),
+        labels=args.labels, participants=tuple(args.participant),
+    )  # fmt: skip
+    config.validate()
+    if args.duration <= 0:
+        raise CyberplayerError("--duration must be positive")
+    return config
+
+
+def _cmd_serve(args: argparse.Namespace) -> int:
+    import socket
+
+    from cyberplayer.app.live.guard import LiveServer
+    from cyberplayer.app.live.server import create_app, uvicorn_config
+
+    config = config_from_args(args)
+    protocol = None
+    if args.protocol is not None:
+        from cyberplayer.app.live.protocol import load_protocol
+
+        protocol = load_protocol(args.protocol)
+    sock = socket.socket(socket.AF_INET6 if ":" in config.host else socket.AF_INET)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((config.host, config.port))
+    except OSError as exc:
+        raise CyberplayerError(f"cannot listen on {config.host}:{config.port}: {exc}") from None
+    from dataclasses import replace
+
+    config = replace(config, port=sock.getsockname()[1])
+    if protocol is not None:
+        from cyberplayer.app.live.study import study_rooms
+
+        app = create_app(study_rooms(protocol, config.record, host=config.host, port=config.port,
+                                     allow_origins=config.allow_origins,
+                                     record_format=config.record_format))  # fmt: skip
+        config = app.state.room.config
+    else:
+        app = create_app(config)
+    for room in app.state.rooms.values():
+        print(f"room {room.id}:")
+        for seat, url in room.join_urls().items():
+            print(f"  seat {seat} ({room.names[seat]}, participant {room.pids[seat]}): {url}")
+        print(f"  experimenter: {room.experimenter_url()}")
+        if getattr(room, "resumed", 0):
+            print(f"  continuing the protocol at trial {room.resumed + 1} (earlier sessions "
+                  f"completed {room.resumed})")  # fmt: skip
+    print(f"study overview: {app.state.room.base_url()}/study?token={app.state.study_token}")
+    room = app.state.room
+    if config.cp:
+        from cyberplayer.policy.pretrained import pretrained_policy_path
+
+        model = config.model if config.model is not None else pretrained_policy_path("closed_loop")
+        print(f"cyber player: {model}")
+    if room.recorder is not None:
+        where = room.recorder.dir if protocol is None else f"{room.recorder.dir.parent}/<room>"
+        print(f"recording to {where} (session {room.recorder.session}: "
+              f"{room.recorder.csv_path.name})")  # fmt: skip
+    else:
+        print("NOT recording (--no-record)")
+    print(f"participants: {'labelled' if config.labels else 'blinded'}")
+    print("press Ctrl-C to stop", flush=True)
+    server = LiveServer(uvicorn_config(app, config.host, config.port))
+    server.run(sockets=[sock])
+    return 0

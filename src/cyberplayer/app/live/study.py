@@ -1,0 +1,253 @@
+"""Rooms that run an experiment protocol (:mod:`cyberplayer.app.live.protocol`), many per server.
+
+A :class:`StudyRoom` plays its protocol's trials in the room's order, driven by the
+experimenter's commands:
+
+``next``
+    start the next planned trial (refused before every human seat is connected and, with
+    a consent text, has agreed to it; during a trial or a break; after the end);
+``repeat``
+    play the last trial's condition again (it is added, not replacing the one recorded);
+``abort``
+    stop the trial under way; it is recorded with ``"aborted": true`` and stays next;
+``end``
+    end the protocol early (no more trials).
+
+Before the first trial participants see the instructions and the consent text; after a
+block with a break they see a break screen with its countdown; at the end a closing
+screen. Every trial's summary names its block, condition and place in the protocol.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from cyberplayer.app.live.game import LiveGame
+from cyberplayer.app.live.protocol import Protocol, Trial, describe, model_path
+from cyberplayer.app.live.room import Room
+from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.policy import Policy
+
+COMMANDS = ("next", "repeat", "abort", "end")
+
+
+class PolicyCache:
+    """Cyber player policies by model path, each loaded once for every room."""
+
+    def __init__(self) -> None:
+        self._cache: dict[Path | None, Policy] = {}
+
+    def get(self, path: Path | None) -> Policy:
+        if path not in self._cache:
+            from cyberplayer.learn.model_io import load_policy
+            from cyberplayer.policy.pretrained import pretrained_policy_path
+
+            self._cache[path] = load_policy(path or pretrained_policy_path("closed_loop"))
+        return self._cache[path]
+
+
+class StudyRoom(Room):
+    """A room playing ``protocol``'s plan for room ``index``."""
+
+    def __init__(self, protocol: Protocol, index: int, record: Path | None,
+                 policies: PolicyCache, **kw: Any) -> None:  # fmt: skip
+        self.protocol = protocol
+        self.index = index
+        self.plan: list[Trial] = protocol.plan(index)
+        self.pos = 0  # the next planned trial
+        self.current: Trial | None = None
+        self.played: list[Trial] = []
+        self.stage = "consent" if protocol.consent or protocol.instructions else "ready"
+        self.consented: set[int] = set()
+        self.break_until = 0.0
+        self._aborting = False
+        self._policies = policies
+        self.resumed = 0
+        config = protocol.config(index, record, **kw)
+        super().__init__(config, policies.get(config.model) if config.cp else None)
+        self.resumed = self._resume()
+        if self.resumed and self.recorder is not None:
+            self.recorder.write_meta(self.meta())
+
+    def _resume(self) -> int:
+        """After a restart on the same folder: skip the trials earlier sessions completed.
+
+        Returns the number of planned trials skipped (0 for a new recording).
+        """
+        if self.recorder is None or self.recorder.session == 0:
+            return 0
+        from cyberplayer.app.live.record import session_name
+
+        done = -1
+        for k in range(self.recorder.session):
+            path = self.recorder.dir / session_name("summary.json", k)
+            try:
+                trials = json.loads(path.read_text())["trials"]
+            except (OSError, ValueError, KeyError, TypeError):
+                continue  # a session killed before its first trial ended
+            for t in trials:
+                proto = t.get("protocol") if isinstance(t, dict) else None
+                if isinstance(proto, dict) and not proto.get("aborted"):
+                    done = max(done, int(proto.get("position", -1)))
+        self.pos = min(done + 1, len(self.plan))
+        return self.pos
+
+    # ------------------------------------------------------------ state
+
+    def protocol_state(self) -> dict[str, Any]:
+        nxt = self.plan[self.pos] if self.pos < len(self.plan) else None
+        return {
+            "name": self.protocol.name,
+            "stage": self.stage,
+            "position": self.pos,
+            "total": len(self.plan),
+            "played": len(self.played),
+            "current": None if self.current is None else _trial(self.current),
+            "next": None if nxt is None else _trial(nxt),
+            "break_left_s": round(max(0.0, self.break_until - time.monotonic()), 1),
+            "consented": sorted(self.consented),
+            "resumed_at": self.resumed,
+        }
+
+    def commands(self) -> tuple[str, ...]:
+        return (*COMMANDS, "start")
+
+    def command_states(self) -> dict[str, bool]:
+        return {c: self._refusal(c) is None for c in COMMANDS}
+
+    def visible(self, seat: int) -> list[int]:
+        vis = "neighbours" if self.current is None else self.current.condition.visibility
+        if vis == "all":
+            return [i for i in range(self.game.n) if i != seat]
+        return [] if vis == "none" else list(self.game.neighbours[seat])
+
+    def welcome_extra(self, seat: int) -> dict[str, Any]:
+        return {"instructions": self.protocol.instructions, "consent": self.protocol.consent,
+                "consented": seat in self.consented, "stage": self.stage}  # fmt: skip
+
+    def consent(self, seat: int) -> None:
+        super().consent(seat)
+        self.consented.add(seat)
+
+    def meta(self) -> dict[str, Any]:
+        out = super().meta()
+        if hasattr(self, "plan"):
+            out["protocol"] = describe(self.protocol)
+            out["plan"] = [_trial(t) for t in self.plan]
+            out["resumed_at"] = self.resumed
+        return out
+
+    # ------------------------------------------------------------ commands
+
+    def _refusal(self, kind: str) -> str | None:
+        if self.stage == "finished":
+            return "the protocol has ended"
+        running = self.phase in ("countdown", "running") or self._summary_task is not None
+        if kind == "abort":
+            return None if self.phase in ("countdown", "running") else "no trial to abort"
+        if kind == "end":
+            return None if not running else "abort the trial under way first"
+        if kind == "repeat" and not self.played:
+            return "no trial to repeat yet"
+        if kind == "next" and self.pos >= len(self.plan):
+            return "every planned trial was played (end, or repeat the last)"
+        base = self.can_start()
+        if base is not None:
+            return base
+        if self.stage == "break" and time.monotonic() < self.break_until:
+            return "the break is not over"
+        missing = [i for i in self.game.humans if not self.game.connected[i]]
+        if missing:
+            return f"seat(s) {missing} not connected"
+        if self.protocol.consent and (unsigned := set(self.game.humans) - self.consented):
+            return f"seat(s) {sorted(unsigned)} have not agreed to the consent text"
+        return None
+
+    def command(self, kind: str) -> str | None:
+        kind = "next" if kind == "start" else kind
+        refused = self._refusal(kind)
+        if refused is not None:
+            return refused
+        if kind == "abort":
+            if self.phase == "countdown":
+                self.phase, self.current = ("ended" if self.played else "waiting"), None
+                self.stage = "ready"
+            else:
+                self._aborting = True
+                self._end_trial()
+        elif kind == "end":
+            self._finish_protocol()
+        else:
+            trial = self.plan[self.pos] if kind == "next" else self.played[-1]
+            self._begin(trial)
+        return None
+
+    def _begin(self, trial: Trial) -> None:
+        c = trial.condition
+        model = model_path(c.cp_model or self.protocol.cp_model)
+        config = replace(self.config, topology=c.topology, duration_s=c.duration_s, model=model,
+                         seed=self.config.seed + len(self.played) + 1)  # fmt: skip
+        old = self.game
+        game = LiveGame(config, self._policies.get(model) if config.cp else None)
+        game.connected[:], game.latest[:], game.stats = old.connected, old.latest, old.stats
+        game.x[game.humans] = old.x[old.humans]
+        game.trial = old.trial + (1 if self.started_trials else 0)
+        game.warm_up()
+        self.game, self.current, self.stage = game, trial, "trial"
+        self._countdown()
+
+    def _finish_protocol(self) -> None:
+        self.stage = "finished"
+        msg = json.dumps({"type": "finished", "text": "The study is over. Thank you!"})
+        for c in list(self.players.values()):
+            c.push(msg)
+
+    def _finish_trial(self, summary: dict[str, Any], trial: int, stopped: str | None,
+                      graph: Any, x: Any) -> None:  # fmt: skip
+        current = self.current
+        aborted, self._aborting = self._aborting, False
+        if current is not None:
+            summary["protocol"] = {**_trial(current), "room": self.id, "aborted": aborted,
+                                   "position": self.pos}  # fmt: skip
+            if not aborted:
+                self.played.append(current)
+                if self.pos < len(self.plan) and current is self.plan[self.pos]:
+                    self.pos += 1
+        if aborted:
+            summary.setdefault("notes", []).append("aborted by the experimenter")
+        super()._finish_trial(summary, trial, stopped, graph, x)
+        self.current = None
+        if self.pos >= len(self.plan):
+            self.stage = "ready"
+        elif current is not None and current.last_of_block and current.break_s > 0 and not aborted:
+            self.stage = "break"
+            self.break_until = time.monotonic() + current.break_s
+            msg = json.dumps({"type": "break", "seconds": current.break_s})
+            for c in list(self.players.values()):
+                c.push(msg)
+        else:
+            self.stage = "ready"
+
+
+def _trial(t: Trial) -> dict[str, Any]:
+    return {"block": t.block, "block_index": t.block_index, **t.condition.describe()}
+
+
+def study_rooms(protocol: Protocol, record: Path | None, **kw: Any) -> list[StudyRoom]:
+    """One :class:`StudyRoom` per room of ``protocol``, sharing loaded policies.
+
+    ``record`` is the study's recording folder (each room records in ``record/<room>``).
+    """
+    policies = PolicyCache()
+    if protocol.cp:  # load every model now: not in the event loop when a trial starts
+        for i in range(len(protocol.rooms)):
+            for t in protocol.plan(i):
+                policies.get(model_path(t.condition.cp_model or protocol.cp_model))
+    try:
+        return [StudyRoom(protocol, i, record, policies, **kw) for i in range(len(protocol.rooms))]
+    except OSError as exc:
+        raise CyberplayerError(f"cannot start the study: {exc}") from None

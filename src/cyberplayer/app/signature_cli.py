@@ -1,0 +1,325 @@
+"""The ``cyberplayer signature`` sub-command: ``fit`` and ``compare``.
+
+``cyberplayer signature fit INPUT... --out MODEL``
+    Learn a Markov-chain signature (:func:`~cyberplayer.game.signature.fit.fit_signature`)
+    from one or more recordings of the same person and write it as a ``.npz`` readable
+    by :func:`cyberplayer.game.signature.load` (so ``cyberplayer simulate --signature MODEL``
+    uses it).
+``cyberplayer signature compare A B ... --out DIR``
+    Distances between the velocity (and optionally other kinematic) distributions of
+    recordings and/or models: ``distances.csv``, a ``distances.png`` heat map and
+    ``meta.json``.
+
+Inputs are named ``FILE`` or ``FILE@SEL``: ``SEL`` is the 0-based recording index of a
+struct-array ``.mat`` or the agent (seat number or name) of a ``trajectories.csv``;
+``--index`` / ``--agent`` give a default for every input. Bad input raises
+:class:`~cyberplayer.core.errors.CyberplayerError` (the main command prints ``error: ...`` and
+exits with status 2) before anything is written; outputs appear atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cyberplayer.app.argtypes import non_negative_int, positive_float, positive_int
+from cyberplayer.core.errors import CyberplayerError
+
+__all__ = ["add_signature_parser", "read_inputs", "save_signature"]
+
+
+_nonneg_int = non_negative_int
+_pos_int = positive_int
+_pos_float = positive_float
+
+
+def add_signature_parser(subparsers: Any, parser_class: type[argparse.ArgumentParser]) -> None:
+    """Add the ``signature`` sub-command (``fit``, ``compare``) to ``subparsers``.
+
+    Parameters
+    ----------
+    subparsers
+        The object returned by ``ArgumentParser.add_subparsers``.
+    parser_class
+        Parser class of the nested sub-commands (the main CLI's one-line-error parser).
+    """
+    from cyberplayer.game.signature.fit import FEATURES
+
+    sig = subparsers.add_parser(
+        "signature",
+        help="fit a motor-signature model to recordings, compare signatures",
+        description="Motor signatures from recordings: 'fit' learns a Markov-chain model of a "
+        "person's velocity from their recordings; 'compare' measures the distances between the "
+        "velocity distributions of recordings and models.",
+    )
+    sub = sig.add_subparsers(dest="signature_command", required=True, parser_class=parser_class)
+    _add_fit_parser(sub)
+    _add_compare_parser(sub, FEATURES)
+
+
+def _add_fit_parser(sub: Any) -> None:
+    fit = sub.add_parser(
+        "fit",
+        help="learn a Markov-chain signature (STFT codebook + discrete HMM) from recordings",
+        description="Learn a Markov-chain signature from one or more recordings of the same "
+        "person. INPUT: CSV with t,x[,v]; a trajectories.csv (cyberplayer simulate or a live "
+        "game; FILE@AGENT or --agent); a mirror-game struct .mat (FILE@K or --index K); a "
+        "recorded-signature .npz. Time stamps must be uniform and increasing (other steps "
+        "than 0.03 s are resampled); NaN, positions outside [-0.5, 0.5] and recordings "
+        "shorter than one 60-sample frame are refused.",
+    )
+    fit.add_argument("inputs", nargs="+", metavar="INPUT", help="recording file(s)")
+    fit.add_argument("--out", required=True, type=Path, metavar="MODEL", help="output .npz")
+    fit.add_argument(
+        "--index",
+        type=_nonneg_int,
+        default=None,
+        metavar="K",
+        help="recording of a struct-array .mat, 0-based (default 0)",
+    )
+    fit.add_argument(
+        "--agent",
+        default=None,
+        metavar="A",
+        help="seat number (0-based) or name of the agent of a trajectories.csv",
+    )
+    fit.add_argument(
+        "--states",
+        type=_pos_int,
+        default=None,
+        metavar="S",
+        help="hidden states (default: chosen by held-out likelihood)",
+    )
+    fit.add_argument(
+        "--codewords",
+        type=_pos_int,
+        default=None,
+        metavar="K",
+        help="codebook size (default: chosen by held-out likelihood)",
+    )
+    fit.add_argument(
+        "--no-equalise",
+        dest="equalise",
+        action="store_false",
+        help="skip the spectral equalisation that gives generated motion the recordings' "
+        "power spectrum (the plain codebook fit)",
+    )
+    fit.add_argument("--seed", type=_nonneg_int, default=0, help="k-means / Baum-Welch seed")
+    fit.add_argument("--name", default=None, help="name stored in the model")
+    fit.add_argument("--force", action="store_true", help="replace an existing MODEL")
+    fit.set_defaults(func=_cmd_fit)
+
+
+def _add_compare_parser(sub: Any, features: Any) -> None:
+    cmp_ = sub.add_parser(
+        "compare",
+        help="distances between the velocity distributions of recordings and/or models",
+        description="1-D Wasserstein distances between kinematic feature distributions of "
+        "recordings and/or signature models (models generate --duration seconds). Writes "
+        "distances.csv (velocity; distances_<feature>.csv for other features), a "
+        "distances.png heat map and meta.json to --out DIR.",
+    )
+    cmp_.add_argument(
+        "inputs", nargs="+", metavar="ITEM", help="recording or model file, FILE or FILE@SEL"
+    )
+    cmp_.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
+    cmp_.add_argument(
+        "--feature",
+        action="append",
+        default=None,
+        choices=features,
+        help="kinematic feature (repeatable; default velocity)",
+    )
+    cmp_.add_argument(
+        "--duration",
+        type=_pos_float,
+        default=180.0,
+        help="seconds generated per model (default %(default)s)",
+    )
+    cmp_.add_argument(
+        "--index",
+        type=_nonneg_int,
+        default=None,
+        metavar="K",
+        help="default recording index of struct-array .mat files",
+    )
+    cmp_.add_argument(
+        "--agent", default=None, metavar="A", help="default agent of trajectories.csv files"
+    )
+    cmp_.add_argument("--seed", type=_nonneg_int, default=0, help="seed of generated motion")
+    cmp_.add_argument("--force", action="store_true", help="replace an existing DIR")
+    cmp_.set_defaults(func=_cmd_compare)
+
+
+# -- helpers ----------------------------------------------------------------------------
+
+
+def _split_spec(spec: str) -> tuple[Path, str | None]:
+    """``FILE@SEL`` -> (FILE, SEL); a path that exists as written is taken whole."""
+    if Path(spec).exists():
+        return Path(spec), None
+    path_text, at, sel = spec.rpartition("@")
+    if at and path_text and sel:
+        return Path(path_text), sel
+    return Path(spec), None
+
+
+def _read_input(spec: str, index: int | None, agent: str | None) -> list[Any]:
+    from cyberplayer.game.signature.fit import read_recordings
+
+    path, sel = _split_spec(spec)
+    if not path.is_file():
+        raise CyberplayerError(f"input file {str(path)!r} not found")
+    is_mat = path.suffix.lower() == ".mat"
+    if sel is not None:
+        if is_mat:
+            if not sel.isdigit():
+                raise CyberplayerError(f"{spec}: recording index must be a whole number >= 0")
+            index, agent = int(sel), None
+        else:
+            agent, index = sel, None
+    else:
+        if not is_mat:
+            index = None
+        if path.suffix.lower() not in (".csv", ".txt", ".parquet"):
+            agent = None
+    return read_recordings(path, index=index, agent=agent)
+
+
+def _check_defaults(specs: list[str], index: int | None, agent: str | None) -> None:
+    """Refuse ``--index`` / ``--agent`` that no input could use."""
+    paths = [_split_spec(s)[0] for s in specs]
+    if index is not None and not any(p.suffix.lower() == ".mat" for p in paths):
+        raise CyberplayerError(f"--index {index} needs a struct-array .mat input")
+    if agent is not None and not any(
+        p.suffix.lower() in (".csv", ".txt", ".parquet") for p in paths
+    ):
+        raise CyberplayerError(f"--agent {agent!r} needs a trajectories.csv input")
+
+
+def read_inputs(specs: Sequence[str], index: int | None, agent: str | None) -> list[Any]:
+    """The recordings named by ``FILE[@SEL]`` specs (``--index`` / ``--agent`` defaults)."""
+    _check_defaults(list(specs), index, agent)
+    recordings = []
+    for spec in specs:
+        recordings.extend(_read_input(spec, index, agent))
+    return recordings
+
+
+def save_signature(sig: Any, out: Path, force: bool) -> None:
+    """Save a fitted signature atomically; refuse an existing ``out`` without ``force``."""
+    if out.exists() and (out.is_dir() or not force):
+        raise CyberplayerError(
+            f"output {str(out)!r} already exists" + ("" if out.is_dir() else " (use --force)")
+        )
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CyberplayerError(f"cannot create {str(out.parent)!r}: {exc.strerror}") from None
+    from cyberplayer.io.files import atomic_path
+
+    with atomic_path(out) as tmp:
+        sig.save(tmp)
+
+
+# -- commands ---------------------------------------------------------------------------
+
+
+def _cmd_fit(args: argparse.Namespace) -> int:
+    from cyberplayer.game.signature.fit import fit_signature
+    from cyberplayer.io.files import require_writable
+
+    require_writable(args.out.parent)
+    recordings = read_inputs(args.inputs, args.index, args.agent)
+    t0 = time.perf_counter()
+    name = args.name or args.out.stem
+    res = fit_signature(
+        recordings,
+        n_states=args.states,
+        n_codewords=args.codewords,
+        seed=args.seed,
+        name=name,
+        equalise=args.equalise,
+    )
+    save_signature(res.signature, args.out, args.force)
+    print(
+        f"fitted {name!r}: {len(recordings)} recording(s), {res.n_frames} frames, "
+        f"{res.n_codewords} codewords, {res.n_states} states, "
+        f"log-likelihood {res.log_likelihood:.3f}/frame, {time.perf_counter() - t0:.1f} s "
+        f"-> {args.out}"
+    )
+    return 0
+
+
+def _compare_item(spec: str, index: int | None, agent: str | None) -> Any:
+    """A model (Signature) or a Recording (trials concatenated) for ``spec``."""
+    from cyberplayer.game import signature as sigmod
+    from cyberplayer.game.signature import _io
+    from cyberplayer.game.signature.fit import Recording
+
+    path, sel = _split_spec(spec)
+    if path.is_file() and sel is None:
+        if _io.is_npz(path) and _io.npz_kind(path) != "recorded":
+            return sigmod.load(path)
+        if path.suffix.lower() == ".mat" and "trained_MM" in _io.read_mat(path):
+            return sigmod.load(path)
+    recs = _read_input(spec, index, agent)
+    if len(recs) == 1:
+        return recs[0]
+    return Recording(
+        spec,
+        np.concatenate([r.position for r in recs]),
+        np.concatenate([r.velocity for r in recs]),
+    )
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from cyberplayer.game.signature.fit import Recording, compare_signatures, plot_distance_matrix
+    from cyberplayer.io.files import atomic_output_dir, provenance, write_json, write_table
+
+    if len(args.inputs) < 2:
+        raise CyberplayerError("compare needs at least two recordings or models")
+    _check_defaults(args.inputs, args.index, args.agent)
+    features = list(dict.fromkeys(args.feature or ["velocity"]))
+    items = [_compare_item(s, args.index, args.agent) for s in args.inputs]
+    labels: list[str] = []
+    for spec in args.inputs:
+        base = Path(spec).name or spec
+        label = base if base not in labels else f"{base}#{len(labels)}"
+        labels.append(label)
+    mats = compare_signatures(items, features=features, duration_s=args.duration, seed=args.seed)
+    with atomic_output_dir(args.out, force=args.force) as tmp:
+        for f in features:
+            m = mats[f]
+            rows = [["", *labels]]
+            rows += [[lab, *(f"{d:.6g}" for d in row)] for lab, row in zip(labels, m, strict=True)]
+            fname = "distances.csv" if f == features[0] else f"distances_{f}.csv"
+            write_table(tmp / fname, rows)
+        plot_distance_matrix(
+            mats[features[0]],
+            labels,
+            tmp / "distances.png",
+            title=f"{features[0]} distribution distance (1-D Wasserstein)",
+        )
+        write_json(
+            tmp / "meta.json",
+            {
+                "command": "signature compare",
+                "inputs": list(args.inputs),
+                "labels": labels,
+                "kinds": ["recording" if isinstance(i, Recording) else "model" for i in items],
+                "features": features,
+                "distance": "1-D Wasserstein",
+                "duration_s": args.duration,
+                "seed": args.seed,
+                "distances": {f: mats[f] for f in features},
+                "provenance": provenance(),
+            },
+        )
+    print(f"compared {len(items)} signatures ({', '.join(features)}) -> {args.out}")
+    return 0

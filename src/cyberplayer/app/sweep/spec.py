@@ -1,0 +1,344 @@
+"""The sweep specification: a TOML file naming a grid of cells and the stages of each.
+
+A cell is one training seed x one target x one named override. Its stages: ``train``
+(the built-in target VT4, :func:`cyberplayer.pipelines.workflows.train`) or ``emulate`` (a
+person's recording, :func:`cyberplayer.pipelines.emulation.emulate`), then ``assess``
+(:func:`cyberplayer.pipelines.workflows.run_assess` of the CP it trained)::
+
+    [grid]
+    seeds = [101, 102]                       # training seeds
+    targets = ["builtin", "person.csv", "reference2.mat@1",
+               {file = "run/trajectories.csv", agent = "VT4", name = "vt4-run"}]
+
+    [grid.overrides.lr_low]                  # named overrides (default: one, "base")
+    set = {lr = 1e-4}
+    [grid.overrides.lr_high]
+    set = {lr = 3e-4}
+
+    [train]                                  # every cell's training
+    preset = "default"                       # built-in target only: emulate uses default
+    set = {max_trials = 300}                 # DQNConfig fields, as --set KEY=VALUE
+    snapshot_every = 0
+
+    [emulate]                                # recording targets
+    select = "calibration"
+    quick = false
+
+    [assess]                                 # as cyberplayer assess
+    blocks = 20
+    trials = 60
+    duration = 60.0
+    seed = 10000000
+    modes = ["shadow", "closed_loop"]
+    margin = 0.2
+    epsilon = 0.1
+
+Paths are relative to the current folder, as on the command line. Every check is made
+when the file is read (:func:`load_spec`): an unknown key, a value of the wrong kind, an
+empty grid, a target file that does not exist or a training configuration that the
+preset refuses is one :class:`~cyberplayer.core.errors.CyberplayerError` line.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.evaluation.assessment import AssessConfig
+from cyberplayer.io.config_file import read_toml
+
+#: Sections of a spec and their keys.
+SECTIONS: dict[str, tuple[str, ...]] = {
+    "grid": ("seeds", "targets", "overrides"),
+    "train": ("preset", "set", "snapshot_every"),
+    "emulate": ("select", "quick"),
+    "assess": ("blocks", "trials", "duration", "seed", "modes", "margin", "epsilon"),
+}
+_OVERRIDE_KEYS = ("preset", "set")
+_TARGET_KEYS = ("file", "index", "agent", "name")
+_NAME = re.compile(r"[A-Za-z0-9_.-]+")
+BUILTIN = "builtin"
+
+
+@dataclass(frozen=True)
+class Target:
+    """What a cell's CP emulates: the built-in VT4 (``file`` None) or a person's recording.
+
+    ``file`` is absolute (every Ray worker reads it); ``given`` is the text of the spec.
+    """
+
+    name: str
+    file: str | None = None
+    given: str = BUILTIN
+    index: int | None = None
+    agent: str | None = None
+
+    @property
+    def stage(self) -> str:
+        """``"train"`` for the built-in target, ``"emulate"`` for a recording."""
+        return "train" if self.file is None else "emulate"
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One cell of the grid: everything a worker needs to run it (no other state)."""
+
+    id: str
+    target: Target
+    override: str
+    seed: int
+    preset: str
+    set_items: tuple[str, ...]
+    snapshot_every: int
+    select: str
+    quick: bool
+    assess: AssessConfig
+
+    def overrides(self) -> dict[str, Any]:
+        """The ``--set`` values as typed :class:`~cyberplayer.learn.dqn.DQNConfig` fields."""
+        from cyberplayer.learn.dqn import parse_overrides
+
+        return parse_overrides(self.set_items)
+
+    def train_config(self) -> Any:
+        """The training configuration of a built-in-target cell."""
+        from cyberplayer.learn.dqn import preset
+
+        return preset(self.preset, **self.overrides())
+
+
+@dataclass(frozen=True)
+class Spec:
+    """A checked sweep specification: its cells sorted by id, the target names in the
+    spec's order, and the file it came from."""
+
+    path: Path
+    text: str
+    table: dict[str, Any]
+    cells: tuple[Cell, ...]
+    assess: AssessConfig
+    targets: tuple[str, ...]
+
+
+def _check_keys(table: Mapping[str, Any], allowed: tuple[str, ...], where: str, what: str) -> None:
+    for key in table:
+        if key not in allowed:
+            raise CyberplayerError(f"{where}: unknown key '{what}{key}' (expected one of: "
+                                   f"{', '.join(allowed)})")  # fmt: skip
+
+
+def _table(value: Any, where: str, what: str) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise CyberplayerError(f"{where}: {what} must be a table, got {value!r}")
+    return value
+
+
+def _int(value: Any, where: str, what: str, minimum: int = 0) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise CyberplayerError(f"{where}: {what} must be a whole number >= {minimum}, got "
+                               f"{value!r}")  # fmt: skip
+    return value
+
+
+def _set_items(value: Any, where: str, what: str) -> dict[str, str]:
+    """A ``set`` table -> ``{key: "key=value"}`` (checked by ``parse_overrides``)."""
+    from cyberplayer.learn.dqn import parse_overrides
+
+    def text(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, list):
+            return ",".join(text(x) for x in v)
+        if isinstance(v, int | float | str):
+            return str(v)
+        raise CyberplayerError(f"{where}: {what}: {v!r} is not a number, text or list")
+
+    items = {k: f"{k}={text(v)}" for k, v in _table(value, where, what).items()}
+    try:
+        parse_overrides(list(items.values()))
+    except CyberplayerError as exc:
+        raise CyberplayerError(f"{where}: {what}: {exc}") from None
+    return items
+
+
+def _target(item: Any, where: str) -> Target:
+    """One entry of ``grid.targets``: "builtin", "FILE[@INDEX|@AGENT]" or a table."""
+    if isinstance(item, str):
+        if item in (BUILTIN, "VT4"):
+            return Target(BUILTIN)
+        path_text, at, tail = item.rpartition("@")
+        if not at or not tail or Path(item).is_file():
+            path_text, tail = item, ""
+        entry: dict[str, Any] = {"file": path_text}
+        if tail:
+            entry["index" if tail.isdigit() else "agent"] = int(tail) if tail.isdigit() else tail
+    else:
+        entry = _table(item, where, "a target")
+        _check_keys(entry, _TARGET_KEYS, where, "grid.targets[].")
+        if "file" not in entry:
+            raise CyberplayerError(f'{where}: a target table needs file = "PATH"')
+    file, index, agent = entry["file"], entry.get("index"), entry.get("agent")
+    if not isinstance(file, str) or not file:
+        raise CyberplayerError(f"{where}: a target's file must be a path, got {file!r}")
+    if index is not None:
+        _int(index, where, f"the index of target {file!r}")
+    if agent is not None and not isinstance(agent, str):
+        raise CyberplayerError(f"{where}: the agent of target {file!r} must be text")
+    path = Path(file).expanduser()
+    if not path.is_file():
+        raise CyberplayerError(f"{where}: target file {file!r} not found")
+    tail = "" if index is None and agent is None else f"-{index if index is not None else agent}"
+    name = entry.get("name", re.sub(r"[^A-Za-z0-9_.-]+", "_", path.stem + tail))
+    _name(name, where, "target name")
+    given = item if isinstance(item, str) else file
+    return Target(name, str(path.resolve()), given, index, agent)
+
+
+def _name(name: Any, where: str, what: str) -> str:
+    if not isinstance(name, str) or not _NAME.fullmatch(name):
+        raise CyberplayerError(f"{where}: {what} {name!r}: use letters, digits, '_', '.' "
+                               "and '-' only (it names folders)")  # fmt: skip
+    return name
+
+
+def _grid(table: dict[str, Any], where: str) -> tuple[list[int], list[Target], dict[str, Any]]:
+    grid = _table(table.get("grid", {}), where, "[grid]")
+    _check_keys(grid, SECTIONS["grid"], where, "grid.")
+    seeds, targets = grid.get("seeds", []), grid.get("targets", [])
+    if not isinstance(seeds, list) or not isinstance(targets, list):
+        raise CyberplayerError(f"{where}: grid.seeds and grid.targets must be lists")
+    if not seeds or not targets:
+        empty = "grid.seeds" if not seeds else "grid.targets"
+        raise CyberplayerError(f"{where}: the grid is empty: {empty} has no entry")
+    seeds = [_int(s, where, "a seed") for s in seeds]
+    if len(set(seeds)) != len(seeds):
+        raise CyberplayerError(f"{where}: grid.seeds repeats a seed: {seeds}")
+    found = [_target(t, where) for t in targets]
+    names = [t.name for t in found]
+    if dup := next((n for n in names if names.count(n) > 1), None):
+        raise CyberplayerError(f"{where}: two targets are named {dup!r}; give them names "
+                               "({file = \"...\", name = \"...\"})")  # fmt: skip
+    overrides = _table(grid.get("overrides", {"base": {}}), where, "grid.overrides")
+    if not overrides:
+        raise CyberplayerError(f"{where}: the grid is empty: grid.overrides has no entry")
+    for name, body in overrides.items():
+        _name(name, where, "override")
+        _check_keys(_table(body, where, f"grid.overrides.{name}"), _OVERRIDE_KEYS, where,
+                    f"grid.overrides.{name}.")  # fmt: skip
+    return seeds, found, overrides
+
+
+def _assess_config(table: dict[str, Any], where: str) -> AssessConfig:
+    section = _table(table.get("assess", {}), where, "[assess]")
+    _check_keys(section, SECTIONS["assess"], where, "assess.")
+    kw: dict[str, Any] = {}
+    for key in ("blocks", "trials", "seed"):
+        if key in section:
+            kw[key] = _int(section[key], where, f"assess.{key}", 1 if key != "seed" else 0)
+    for key, field in (("duration", "duration_s"), ("margin", "margin"), ("epsilon", "epsilon")):
+        if key in section:
+            value = section[key]
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise CyberplayerError(f"{where}: assess.{key} must be a number, got {value!r}")
+            kw[field] = float(value)
+    if "modes" in section:
+        modes = section["modes"]
+        if isinstance(modes, str):
+            modes = [m.strip() for m in modes.split(",") if m.strip()]
+        if not isinstance(modes, list) or not all(isinstance(m, str) for m in modes):
+            raise CyberplayerError(f"{where}: assess.modes must be a list of modes")
+        kw["modes"] = tuple(modes)
+    try:
+        return AssessConfig(**kw)
+    except CyberplayerError as exc:
+        raise CyberplayerError(f"{where}: [assess] {exc}") from None
+
+
+def _options(table: dict[str, Any], where: str) -> dict[str, Any]:
+    """The ``[train]`` and ``[emulate]`` options shared by every cell."""
+    train = _table(table.get("train", {}), where, "[train]")
+    _check_keys(train, SECTIONS["train"], where, "train.")
+    em = _table(table.get("emulate", {}), where, "[emulate]")
+    _check_keys(em, SECTIONS["emulate"], where, "emulate.")
+    select, quick = em.get("select", "calibration"), em.get("quick", False)
+    if select not in ("calibration", "last"):
+        raise CyberplayerError(f"{where}: emulate.select must be calibration or last")
+    if not isinstance(quick, bool):
+        raise CyberplayerError(f"{where}: emulate.quick must be true or false")
+    return {
+        "preset": train.get("preset", "default"),
+        "set": _set_items(train.get("set", {}), where, "train.set"),
+        "snapshot_every": _int(train.get("snapshot_every", 0), where, "train.snapshot_every"),
+        "select": select,
+        "quick": quick,
+    }
+
+
+def _cell(target: Target, name: str, body: dict[str, Any], seed: int, width: int,
+          opts: dict[str, Any], assess: AssessConfig, where: str) -> Cell:  # fmt: skip
+    from cyberplayer.learn.dqn import preset as dqn_preset
+
+    items = {**opts["set"], **_set_items(body.get("set", {}), where, f"grid.overrides.{name}.set")}
+    chosen = body.get("preset", opts["preset"])
+    if not isinstance(chosen, str):
+        raise CyberplayerError(f"{where}: a preset must be a name, got {chosen!r}")
+    cell = Cell(id=f"{target.name}-{name}-s{seed:0{width}d}", target=target, override=name,
+                seed=seed, preset=chosen, set_items=tuple(items.values()),
+                snapshot_every=opts["snapshot_every"], select=opts["select"],
+                quick=opts["quick"], assess=assess)  # fmt: skip
+    try:
+        if target.file is None:
+            cell.train_config()
+            return cell
+        if chosen != "default":
+            raise CyberplayerError(f"emulate trains with the default preset, not {chosen!r}; "
+                                   "use set values for the recording targets")  # fmt: skip
+        over = cell.overrides()
+        if "target_signature" in over:
+            raise CyberplayerError("set target_signature: emulate fits the signature itself")
+        dqn_preset("default", **over)
+    except CyberplayerError as exc:
+        raise CyberplayerError(f"{where}: cell {cell.id}: {exc}") from None
+    return cell
+
+
+def parse_spec(table: dict[str, Any], where: str, text: str = "", path: Path | None = None) -> Spec:
+    """Check a spec's table (:func:`load_spec` reads it) and expand its grid into cells."""
+    _check_keys(table, tuple(SECTIONS), where, "")
+    if "assess" not in table:
+        raise CyberplayerError(f"{where}: no [assess] table (the stage after training: "
+                               "blocks, trials, duration, seed, modes)")  # fmt: skip
+    seeds, targets, overrides = _grid(table, where)
+    assess = _assess_config(table, where)
+    opts = _options(table, where)
+    width = len(str(max(seeds)))
+    cells = [_cell(t, name, body, s, width, opts, assess, where)
+             for t in targets for name, body in overrides.items() for s in seeds]  # fmt: skip
+    ids = [c.id for c in cells]
+    if len(set(ids)) != len(ids):
+        dup = next(i for i in ids if ids.count(i) > 1)
+        raise CyberplayerError(f"{where}: two cells are both named {dup!r}; rename a target "
+                               "or an override")  # fmt: skip
+    return Spec(path or Path(where), text, table, tuple(sorted(cells, key=lambda c: c.id)),
+                assess, tuple(t.name for t in targets))  # fmt: skip
+
+
+def read_table(path: str | Path) -> tuple[dict[str, Any], str]:
+    """The TOML table of a spec file and its text, or a one-line error."""
+    return read_toml(path, "sweep spec")
+
+
+def load_spec(path: str | Path) -> Spec:
+    """Read and check a sweep spec (see the module's documentation for the format).
+
+    Raises
+    ------
+    CyberplayerError
+        One line naming the file and what is wrong with it.
+    """
+    table, text = read_table(path)
+    return parse_spec(table, str(path), text, Path(path))

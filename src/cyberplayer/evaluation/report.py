@@ -1,0 +1,532 @@
+"""Files of a validation run (``metrics.csv``, ``summary.json``, ``summary.csv``,
+``report.md``, figures) and of an assessment (``summary.json``, ``summary.csv``,
+``blocks.csv``, ``trials.csv``, ``report.md``, ``equivalence.png``).
+
+Every table is tidy and written by :func:`cyberplayer.io.files.write_table`; ``summary.csv``
+holds the figures of ``summary.json`` (full precision), one row per mode, metric and player.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cyberplayer.analysis.stats import GroupSummary
+from cyberplayer.evaluation.assessment import AssessResult, ModeAssessment
+from cyberplayer.evaluation.plots import (
+    plot_equivalence,
+    plot_metric_boxplots,
+    plot_trial,
+    plot_velocity_distributions,
+)
+from cyberplayer.evaluation.validation import (
+    METRICS,
+    PAPER_METRICS,
+    PAPER_RESULTS,
+    ValidationResult,
+    acceptance,
+    bars_waived,
+)
+from cyberplayer.io.files import atomic_write_text, provenance, write_json, write_table
+
+_CSV_METRICS = (*METRICS[:1], "phase_error_plain", *METRICS[1:])
+#: Types of ``metrics.csv``'s columns (its Parquet file).
+_METRICS_TYPES = {"trial": "int64", "player": "string",
+                  **dict.fromkeys(_CSV_METRICS, "float64"), "degenerate": "int64",
+                  "n_neighbours": "int64", "neighbours": "string"}  # fmt: skip
+
+#: Columns of ``summary.csv``, one row per mode, metric and player (``cp``, ``target``).
+#: ``mean, sd, n``: the trials the Wilcoxon test used (outlier pairs removed; over every
+#: usable trial in an assessment); ``mean_all, sd_all, n_all``: every non-degenerate trial
+#: (the paper's mean +- sd); ``W, p, effect_size``: the paired Wilcoxon test (per metric,
+#: on both players' rows); ``margin`` to ``equivalent`` (1/0): the equivalence test (TOST)
+#: of the CP - target difference in target sd units, where there is one; empty: none.
+SUMMARY_COLUMNS = ("mode", "metric", "player", "name", "mean", "sd", "n", "mean_all", "sd_all",
+                   "n_all", "n_pairs", "n_degenerate", "W", "p", "effect_size", "margin",
+                   "diff_sd", "ci90_lo", "ci90_hi", "p_tost", "equivalent")  # fmt: skip
+_SUMMARY_TYPES = {
+    **dict.fromkeys(SUMMARY_COLUMNS, "float64"),
+    **dict.fromkeys(("mode", "metric", "player", "name"), "string"),
+    **dict.fromkeys(("n", "n_all", "n_pairs", "n_degenerate", "equivalent"), "int64"),
+}
+
+
+def metrics_table(res: ValidationResult) -> list[list[str]]:
+    """``metrics.csv``: one row per trial and player (``CP`` and the target), header first."""
+    target_name = res.names[res.target]
+    rows = [["trial", "player", *_CSV_METRICS, "degenerate", "n_neighbours", "neighbours"]]
+    for b in range(res.config.n_trials):
+        nbs = ";".join(res.names[j] for j in res.neighbours[b])
+        for who, label in (("cp", "CP"), ("target", target_name)):
+            m = res.metrics[who]
+            vals = [f"{m[k][b]:.6g}" for k in _CSV_METRICS]
+            flag = "1" if m["degenerate"][b] else "0"
+            rows.append([str(b), label, *vals, flag, str(len(res.neighbours[b])), nbs])
+    return rows
+
+
+def _figure(value: Any) -> str:
+    """A figure of ``summary.json`` as a cell: full precision (``repr``), bools as 1/0, empty
+    for None and NaN (JSON null)."""
+    if value is None:
+        return ""
+    if isinstance(value, bool | np.bool_):
+        return "1" if value else "0"
+    if isinstance(value, int | np.integer):
+        return str(int(value))
+    return repr(float(value)) if math.isfinite(value) else ""
+
+
+def summary_rows(
+    mode: str, metrics: Mapping[str, Any], names: Mapping[str, str]
+) -> list[list[str]]:
+    """Rows of ``summary.csv`` (:data:`SUMMARY_COLUMNS`) for one mode.
+
+    ``metrics``: ``summary.json``'s entries, metric -> {``cp``, ``target`` (mean, sd, n),
+    optionally ``cp_all``, ``target_all``, ``n_pairs``, ``W``, ``p``, ``equivalence``...};
+    ``names``: the players' names (``cp`` -> ``CP``, ``target`` -> ``VT4``).
+    """
+    rows = []
+    for metric, e in metrics.items():
+        eq = e.get("equivalence") or {}
+        lo, hi = eq.get("ci90_sd") or (None, None)
+        shared = [e.get("n_pairs"), e.get("n_degenerate"), e.get("W"), e.get("p"),
+                  e.get("effect_size"), eq.get("margin"), eq.get("diff_sd"), lo, hi,
+                  eq.get("p_tost"), eq.get("equivalent")]  # fmt: skip
+        for who in ("cp", "target"):
+            g, a = e.get(who) or {}, e.get(f"{who}_all") or {}
+            figures = [g.get("mean"), g.get("sd"), g.get("n"), a.get("mean"), a.get("sd"),
+                       a.get("n"), *shared]  # fmt: skip
+            rows.append([mode, metric, who, names[who], *map(_figure, figures)])
+    return rows
+
+
+def write_summary_table(out: Path, rows: list[list[str]], fmt: str = "csv") -> Path:
+    """Write ``summary.csv`` (or ``.parquet``) in ``out``."""
+    return write_table(out / "summary.csv", [list(SUMMARY_COLUMNS), *rows], fmt=fmt,
+                       types=_SUMMARY_TYPES)  # fmt: skip
+
+
+def _fmt(entry: dict[str, Any] | None, digits: int = 3) -> str:
+    if not entry or entry.get("mean") is None:
+        return "n/a"
+    sd = entry.get("sd")
+    return (
+        f"{entry['mean']:.{digits}g} ± {sd:.2g}"
+        if sd is not None
+        else f"{entry['mean']:.{digits}g}"
+    )
+
+
+def report_markdown(res: ValidationResult, title: str, policy_name: str) -> str:
+    """The paper's table beside this run's, and the acceptance checks."""
+    s = res.summary
+    cfg = res.config
+    lines = [
+        f"# {title}",
+        "",
+        f"Cyber player `{policy_name}` against {res.names[res.target]} in the group "
+        f"{', '.join(res.names)}: {cfg.n_trials} trials of {cfg.duration_s:g} s, "
+        f"{cfg.topology} graph per trial, {cfg.mode} mode, random actions with probability "
+        f"{cfg.epsilon:g}, seed {cfg.seed}. Wall time {res.wall_time_s:.1f} s.",
+        "",
+        "Mean ± sd over all trials; W, p (paired Wilcoxon signed-rank test, CP vs target, after "
+        "removing pairs with an outlier beyond 2.5 sd) and effect size (matched-pairs "
+        "rank-biserial correlation).",
+        "",
+        "| metric | CP (paper) | VT4 (paper) | p (paper) | CP (this run) | VT4 (this run) "
+        "| W | p | effect size |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for name in METRICS:
+        e = s[name]
+        paper = PAPER_RESULTS.get(name)
+        pc = f"{paper['cp'][0]:.4g} ± {paper['cp'][1]:.2g}" if paper else "—"
+        pt = f"{paper['target'][0]:.4g} ± {paper['target'][1]:.2g}" if paper else "—"
+        pp = f"{paper['p']:.3f}" if paper else "—"
+        W = f"{e['W']:g}" if e.get("W") is not None else "n/a"
+        p = f"{e['p']:.3f}" if e.get("p") is not None else "n/a"
+        eff = f"{e['effect_size']:.3f}" if e.get("effect_size") is not None else "n/a"
+        lines.append(
+            f"| {name} | {pc} | {pt} | {pp} | {_fmt(e.get('cp_all', e['cp']))} | "
+            f"{_fmt(e.get('target_all', e['target']))} | {W} | {p} | {eff} |"
+        )
+    checks = acceptance(s)
+    waived = bars_waived(s)
+    lines += [
+        "",
+        "Definitions: relative phase error = circular mean over the trial of the wrapped "
+        "difference between the phase of the neighbours' mean position and the player's "
+        "(Hilbert protophase, Kralemann et al. 2008 transformation), radians. "
+        "`group_sync` is Eq. 5 (cluster phase, the player with the three other VTs); "
+        "`dyadic_sync` is |mean exp(i (phase of the neighbour mean - phase of the player))|, "
+        "what the paper's reported group synchronisation equals (docs/original.md); "
+        "`velocity_emd` is the earth mover's distance between the player's velocity "
+        "distribution and VT4's (the VT4 row: VT4 against itself in the next trial).",
+        "",
+        "## Acceptance",
+        "",
+        *[
+            f"- {'PASS' if ok else 'FAIL'} {name}"
+            + (" (waived: the target itself misses this bar)" if name in waived else "")
+            for name, ok in checks.items()
+        ],
+        "",
+        "## Equivalence (this block; `cyberplayer assess` pools many)",
+        "",
+        "Mean CP - target difference in units of the target's between-trial sd, 90% CI, "
+        "equivalent when inside ±0.2 sd (two one-sided tests). One block of 60 trials is "
+        "rarely enough to show equivalence.",
+        "",
+        "| metric | CP - target (sd) | 90% CI (sd) | equivalent |",
+        "| --- | --- | --- | --- |",
+        *[
+            f"| {k} | {e['diff_sd']:+.3f} | [{e['ci90_sd'][0]:+.3f}, {e['ci90_sd'][1]:+.3f}] | "
+            f"{'yes' if e['equivalent'] else 'no'} |"
+            for k in PAPER_METRICS
+            if (e := s[k].get("equivalence"))
+        ],
+        "",
+        f"Degenerate trials (phase ill-defined, left out of the tests): "
+        f"{s['rms']['n_degenerate']}.",
+        "",
+        "Figures: `boxplots.png` (paper Figure 4), `sample_trial.png` (Figure 3), "
+        "`velocity_distributions.png`.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def write_validation(
+    res: ValidationResult,
+    out: Path,
+    *,
+    policy_info: dict[str, Any],
+    extra: dict[str, Any] | None = None,
+    title: str = "Validation of the cyber player",
+    fmt: str = "csv",
+) -> None:
+    """Write every validation output into the folder ``out`` (tables in ``fmt``)."""
+    write_table(out / "metrics.csv", metrics_table(res), fmt=fmt, types=_METRICS_TYPES)
+    summary = {
+        "metrics": res.summary,
+        "acceptance": acceptance(res.summary),
+        "all_accepted": all(acceptance(res.summary).values()),
+        "paper": {k: dict(v) for k, v in PAPER_RESULTS.items()},
+        "config": {
+            **res.config.__dict__,
+            "group_members": list(res.names),
+            "target": res.names[res.target],
+        },
+        "policy": policy_info,
+        "wall_time_s": round(res.wall_time_s, 3),
+        "provenance": provenance(),
+        **(extra or {}),
+    }
+    write_json(out / "summary.json", summary)
+    names = {"cp": "CP", "target": res.names[res.target]}
+    write_summary_table(out, summary_rows(res.config.mode, res.summary, names), fmt)
+    name = str(policy_info.get("name", "cp"))
+    atomic_write_text(out / "report.md", report_markdown(res, title, name))
+    plot_metric_boxplots(
+        res.metrics, out / "boxplots.png",
+        p_values={k: res.summary[k].get("p") for k in PAPER_METRICS},
+        title=f"CP vs {res.names[res.target]} over {res.config.n_trials} trials",
+    )  # fmt: skip
+    b = 0
+    t = res.t
+    tgt = res.target
+    positions = np.vstack([res.cp_x[b][None], res.vt_x[b]])
+    labels = ["CP", *res.names]
+    # The CP (node 0) observes the target's neighbours; the VT graph sits behind it.
+    n = len(res.names)
+    graph = np.zeros((n + 1, n + 1), bool)
+    graph[1:, 1:] = res.graphs[b]
+    for j in res.neighbours[b]:
+        graph[0, j + 1] = graph[j + 1, 0] = True
+    plot_trial(
+        t, positions, labels, out / "sample_trial.png",
+        title=f"trial {b}: CP ({res.config.mode}) and the group; {res.names[tgt]}'s neighbours: "
+        f"{', '.join(res.names[j] for j in res.neighbours[b])}",
+        highlight="CP", neighbour_mean=res.cp_neighbour_mean[b],
+        neighbour_mean_label=f"mean of {res.names[tgt]}'s neighbours",
+        graph=graph,
+    )  # fmt: skip
+    plot_velocity_distributions(
+        res.cp_v, res.vt_v[:, tgt], out / "velocity_distributions.png",
+        labels=("CP", res.names[tgt]),
+        title=f"velocity distributions over {res.config.n_trials} trials "
+        f"(mean EMD CP-{res.names[tgt]} {np.mean(res.metrics['cp']['velocity_emd']):.3f})",
+    )  # fmt: skip
+
+
+# ------------------------------------------------------------------------- assessment
+
+
+def assessment_summary(res: AssessResult) -> dict[str, Any]:
+    """The ``summary.json`` body of an assessment (without provenance)."""
+    modes = {}
+    for mode, ma in res.modes.items():
+        modes[mode] = {
+            "gate_pass_fraction": ma.gate_pass_fraction,
+            "all_equivalent": ma.all_equivalent,
+            "n_blocks": len(ma.blocks),
+            "n_pairs": ma.equivalence[PAPER_METRICS[0]].n,
+            "blocks": [
+                {
+                    "block": b.index,
+                    "seed": b.seed,
+                    "gate": b.passed,
+                    "checks": b.checks,
+                    "p": b.p,
+                    "cp_mean": b.cp_mean,
+                }
+                for b in ma.blocks
+            ],
+            "equivalence": {k: e.as_dict() for k, e in ma.equivalence.items()},
+            # The groups the equivalence tests compare: every usable trial of every block.
+            "pooled": {k: {who: asdict(GroupSummary.of(ma.pooled(who, k)))
+                           for who in ("cp", "target")} for k in PAPER_METRICS},
+            "by_neighbour_count": {str(c): {k: e.as_dict() for k, e in eq.items()}
+                                   for c, eq in ma.by_neighbour_count().items()},
+        }  # fmt: skip
+    return {"modes": modes, "target": res.target_name, "config": asdict(res.config),
+            "wall_time_s": round(res.wall_time_s, 3)}  # fmt: skip
+
+
+def _cell(value: float | None) -> str:
+    return "" if value is None or not np.isfinite(value) else f"{value:.6g}"
+
+
+def blocks_table(res: AssessResult) -> list[list[str]]:
+    """One row per mode and block: seed, gate, the five p-values and the CP's means."""
+    rows = [["mode", "block", "seed", "gate", *(f"p_{k}" for k in PAPER_METRICS),
+             *(f"cp_{k}" for k in PAPER_METRICS)]]  # fmt: skip
+    for mode, ma in res.modes.items():
+        for b in ma.blocks:
+            rows.append([
+                mode, str(b.index), str(b.seed), str(int(b.passed)),
+                *(_cell(b.p[k]) for k in PAPER_METRICS),
+                *(_cell(b.cp_mean[k]) for k in PAPER_METRICS),
+            ])  # fmt: skip
+    return rows
+
+
+def assessment_trials_table(res: AssessResult) -> list[list[str]]:
+    """Tidy per-trial table: mode, block, trial seed, player (cp/target) and every metric."""
+    names = ("phase_error", "rms", "time_lag", "max_xcov", "group_sync", "dyadic_sync",
+             "velocity_emd")  # fmt: skip
+    rows = [["mode", "block", "trial_seed", "player", "n_neighbours", *names, "degenerate"]]
+    for mode, ma in res.modes.items():
+        for b in ma.blocks:
+            n = b.metrics["cp"]["rms"].size
+            for i in range(n):
+                for who in ("cp", "target"):
+                    m = b.metrics[who]
+                    rows.append([mode, str(b.index), str(b.seed + i), who,
+                                 str(int(m["n_neighbours"][i])),
+                                 *(_cell(float(m[k][i])) for k in names),
+                                 str(int(m["degenerate"][i]))])  # fmt: skip
+    return rows
+
+
+def assessment_markdown(res: AssessResult, policy_name: str) -> str:
+    """``report.md``: the gate per block and the pooled equivalence tests, per mode."""
+    c = res.config
+    last = c.seed + c.blocks * c.trials - 1
+    lines = [
+        "# Assessment of the cyber player",
+        "",
+        f"Cyber player `{policy_name}` against {res.target_name}: {c.blocks} blocks of "
+        f"{c.trials} trials of {c.duration_s:g} s per mode (validation seeds {c.seed}..{last}, "
+        f"block j starting at {c.seed} + {c.trials} j), {c.topology} graph per trial, random "
+        f"actions with probability {c.epsilon:g}. Wall time {res.wall_time_s:.1f} s.",
+        "",
+        "Gate (per block): five paired Wilcoxon p > 0.05, CP RMS <= 0.075, K >= 0.85, group "
+        "synchronisation >= 0.75. Equivalence (pooled over every paired trial): mean CP - "
+        "target difference in units of the target's between-trial sd, 90% t interval, "
+        f"equivalent when the interval lies inside ±{c.margin:g} sd (two one-sided tests, "
+        "alpha 0.05 each).",
+        "",
+    ]
+    for mode, ma in res.modes.items():
+        lines += [
+            f"## {mode}",
+            "",
+            f"Gate passed in {sum(b.passed for b in ma.blocks)} of {len(ma.blocks)} blocks "
+            f"({ma.gate_pass_fraction:.0%}); equivalent on "
+            f"{sum(e.equivalent for e in ma.equivalence.values())} of {len(ma.equivalence)} "
+            f"metrics ({ma.equivalence[PAPER_METRICS[0]].n} paired trials).",
+            "",
+            "| metric | CP - target (sd) | 90% CI (sd) | TOST p | equivalent |",
+            "| --- | --- | --- | --- | --- |",
+        ]
+        for name, e in ma.equivalence.items():
+            lines.append(f"| {name} | {e.diff_sd:+.3f} | [{e.ci90_sd[0]:+.3f}, "
+                         f"{e.ci90_sd[1]:+.3f}] | {e.p:.3g} | "
+                         f"{'yes' if e.equivalent else 'NO'} |")  # fmt: skip
+        lines += ["", *_by_count_lines(ma)]
+    lines += ["Files: `summary.json`, `summary.csv` (its figures, one row per mode, metric and "
+              "player), `blocks.csv` (one row per block), `trials.csv` (one row per trial and "
+              "player), `equivalence.png` (forest plot).", ""]  # fmt: skip
+    return "\n".join(lines)
+
+
+def _by_count_lines(ma: ModeAssessment) -> list[str]:
+    """``report.md``'s table of the paired differences per number of the target's
+    neighbours (:meth:`ModeAssessment.by_neighbour_count`)."""
+    by = ma.by_neighbour_count()
+    if len(by) < 2:
+        return []
+    lines = ["By the target's number of neighbours (CP - target in the sd of those trials, "
+             "90% CI; a description, not a test):", "",
+             "| neighbours | trials | " + " | ".join(PAPER_METRICS) + " |",
+             "| --- | --- |" + " --- |" * len(PAPER_METRICS)]  # fmt: skip
+    for c, eq in by.items():
+        cells = [
+            f"{e.diff_sd:+.2f} [{e.ci90_sd[0]:+.2f}, {e.ci90_sd[1]:+.2f}]" for e in eq.values()
+        ]
+        lines.append(f"| {c} | {eq[PAPER_METRICS[0]].n} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
+def write_assessment(
+    res: AssessResult, out: Path, *, policy_info: dict[str, Any], extra: dict[str, Any]
+) -> None:
+    """Write every assessment output into the folder ``out`` (``policy_info``: per mode)."""
+    summary = assessment_summary(res)
+    write_json(out / "summary.json", {**summary, "policy": policy_info,
+                                      "provenance": provenance(), **extra})  # fmt: skip
+    rows = []
+    for mode, s in summary["modes"].items():
+        per_metric = {k: {**s["pooled"][k], "n_pairs": e["n"], "equivalence": e}
+                      for k, e in s["equivalence"].items()}  # fmt: skip
+        rows += summary_rows(mode, per_metric, {"cp": "CP", "target": res.target_name})
+    write_summary_table(out, rows)
+    write_table(out / "blocks.csv", blocks_table(res))
+    write_table(out / "trials.csv", assessment_trials_table(res))
+    # One CP, or one per mode: name each distinct one.
+    name = ", ".join(dict.fromkeys(str(i.get("name", "cp")) for i in policy_info.values()))
+    atomic_write_text(out / "report.md", assessment_markdown(res, name))
+    intervals = {mode: {k: (e.diff_sd, *e.ci90_sd) for k, e in ma.equivalence.items()}
+                 for mode, ma in res.modes.items()}  # fmt: skip
+    plot_equivalence(intervals, res.config.margin, out / "equivalence.png",
+                     title=f"{name} vs {res.target_name}: {res.config.blocks} blocks x "
+                     f"{res.config.trials} trials per mode")  # fmt: skip
+
+
+# ----------------------------------------------------------------- reproduce report
+
+_CRITERIA = {
+    "cp_rms<=0.075": "CP RMS error at most 0.075",
+    "cp_K>=0.85": "CP maximum cross-covariance K at least 0.85",
+    "cp_group_sync>=0.75": "CP group synchronisation at least 0.75",
+}
+
+
+def criterion_words(name: str) -> str:
+    """An :func:`~cyberplayer.evaluation.validation.acceptance` check's name in words."""
+    if name.startswith("p>0.05:"):
+        return f"{name.split(':', 1)[1]}: CP and VT4 not significantly different (p > 0.05)"
+    return _CRITERIA.get(name, name)
+
+
+def _reproduce_verdict(res: ValidationResult, shipped: ValidationResult, quick: bool) -> list[str]:
+    """The verdict in words, the criteria table and the metric table, quick CP vs shipped."""
+    mine, theirs = acceptance(res.summary), acceptance(shipped.summary)
+    n_ok, n_all = sum(mine.values()), len(mine)
+    if all(mine.values()):
+        verdict = f"**The CP you trained passes all {n_all} criteria** of the paper's validation."
+    else:
+        failed = [criterion_words(k) for k, ok in mine.items() if not ok]
+        which = f"it fails: {'; '.join(failed)}" if len(failed) <= 2 else "table below"
+        verdict = (f"**The CP you trained passes {n_ok} of {n_all} criteria** of the paper's "
+                   f"validation ({which}).")  # fmt: skip
+    if quick and not all(mine.values()):
+        verdict += (" That is expected of a quick run: a CP needs the full training to move "
+                    "like VT4 (drop `--quick`, about 1.5 minutes).")  # fmt: skip
+    verdict += (
+        f" The shipped CP passes {sum(theirs.values())} of {n_all} on the same trials. One "
+        "validation is a single draw: even VT4's own control law, playing as a CP, fails the "
+        "paper's gate in 30-40% of runs. Whether a CP is *equivalent* to VT4 is what "
+        "`cyberplayer assess` tests, over 20 blocks of 60 trials (README, *Results*)."
+    )
+
+    def cell(s: dict[str, Any], name: str, who: str) -> str:
+        e = s[name].get(f"{who}_all", s[name][who])
+        if e.get("mean") is None:
+            return "n/a"
+        return f"{e['mean']:.3g} ± {e['sd']:.2g}" if e.get("sd") is not None else f"{e['mean']:.3g}"
+
+    def pval(s: dict[str, Any], name: str) -> str:
+        return "n/a" if s[name].get("p") is None else f"{s[name]['p']:.3f}"
+
+    return [
+        "## Verdict", "", verdict, "",
+        "| criterion | your CP | shipped CP |", "| --- | --- | --- |",
+        *[f"| {criterion_words(k)} | {'pass' if mine[k] else 'FAIL'} | "
+          f"{'pass' if theirs[k] else 'FAIL'} |" for k in mine],
+        "", "Mean ± sd over the trials, and the paired Wilcoxon p against VT4:", "",
+        "| metric | your CP | shipped CP | VT4 | p (your CP) | p (shipped CP) |",
+        "| --- | --- | --- | --- | --- | --- |",
+        *[f"| {k} | {cell(res.summary, k, 'cp')} | {cell(shipped.summary, k, 'cp')} | "
+          f"{cell(res.summary, k, 'target')} | {pval(res.summary, k)} | "
+          f"{pval(shipped.summary, k)} |" for k in PAPER_METRICS],
+        "",
+    ]  # fmt: skip
+
+
+_REPRODUCE_FIGURES = [
+    "## Figures", "",
+    "**Training** (paper Figure 2): RMS error of the CP and of VT4 against each neighbour, "
+    "per trial.", "", "![training curve](train/training_curve.png)", "",
+    "**A validation trial** (paper Figure 3): your CP, then the shipped CP.", "",
+    "![your CP](validate/sample_trial.png)", "![shipped CP](validate_shipped/sample_trial.png)",
+    "", "**The five metrics over all trials** (paper Figure 4): your CP, then the shipped CP.",
+    "", "![your CP](validate/boxplots.png)", "![shipped CP](validate_shipped/boxplots.png)", "",
+    "**Velocity distributions** of the CP and VT4.", "",
+    "![your CP](validate/velocity_distributions.png)",
+    "![shipped CP](validate_shipped/velocity_distributions.png)", "",
+    "Each folder's `report.md` has the full table (W, effect sizes, the paper's figures) and "
+    "its `summary.json` the numbers.", "",
+]  # fmt: skip
+
+
+def reproduce_markdown(
+    res: ValidationResult,
+    shipped: ValidationResult,
+    *,
+    training: str,
+    shipped_name: str,
+    quick: bool,
+    train_meta: str,
+) -> str:
+    """``report.md`` of ``cyberplayer reproduce``: what was done and the verdicts in words,
+    the figures, the CP just trained beside the shipped one, the configuration last.
+
+    ``training`` is a sentence on the training run; ``train_meta`` its ``meta.json``.
+    """
+    cfg = res.config
+    lines = [
+        "# cyberplayer reproduce: a cyber player trained and validated", "",
+        "## What was done", "",
+        "1. **Training** (`train/`): a cyber player (deep Q-network) learnt to move like the "
+        f"virtual trainer VT4 while coordinating with its neighbours. {training}",
+        f"2. **Validation** (`validate/`): the paper's protocol on {cfg.n_trials} trials of "
+        f"{cfg.duration_s:g} s (the paper uses 60): the group VT5, VT6, VT7, VT4 on a new "
+        "random graph per trial, the CP in shadow mode (it sees VT4's neighbours, nobody sees "
+        f"it) with {cfg.epsilon:.0%} random actions, compared with VT4 trial by trial.",
+        f"3. **For comparison** (`validate_shipped/`): the shipped shadow-mode CP "
+        f"(`{shipped_name}`, a full training) on the same trials.", "",
+        *_reproduce_verdict(res, shipped, quick),
+        *_REPRODUCE_FIGURES,
+        "## Appendix: configuration", "",
+        "The training run's `train/meta.json` (configuration, seed, versions):", "",
+        "```json", train_meta.rstrip(), "```", "",
+    ]  # fmt: skip
+    return "\n".join(lines)

@@ -1,0 +1,604 @@
+"""Result files: atomic output folders, tidy tables (CSV or Parquet), metadata JSON.
+
+Every output folder holds the resolved configuration, the seed and the package version
+beside the data and figures (``meta.json``). Folders are written under a temporary name
+next to the destination and renamed into place only when complete, so an interrupted or
+failed run never leaves a half-written folder behind.
+
+Tables are tidy (one row per observation, one column per variable) and written by one CSV
+writer (:func:`csv_rows`, the standard :mod:`csv` module) or, with ``--format parquet``, as
+Parquet files holding the same columns, values and types (:func:`write_table`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import itertools
+import json
+import os
+import platform
+import shutil
+import sys
+import tempfile
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.core.version import __version__
+
+if TYPE_CHECKING:
+    import pyarrow as pa
+
+TRAJECTORY_COLUMNS = ("trial", "t", "agent", "name", "x", "v", "sigma_v")
+#: Type of each trajectory column, in the CSV (as read) and in the Parquet file.
+TRAJECTORY_TYPES = {"trial": "int64", "t": "float64", "agent": "int64", "name": "string",
+                    "x": "float64", "v": "float64", "sigma_v": "float64"}  # fmt: skip
+#: File formats of the tidy tables (``--format``).
+TABLE_FORMATS = ("csv", "parquet")
+#: Bytes per block of the CSV reader (1 MiB: fastest on a 60 x 60 s trajectory file, 2 cores).
+_CSV_BLOCK = 1 << 20
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+#: How this process's command was invoked (set by the command line, else None).
+_INVOCATION: dict[str, Any] | None = None
+
+
+def record_invocation(
+    command: str | None,
+    options: dict[str, Any] | None = None,
+    config_file: str | None = None,
+    argv: Sequence[str] | None = None,
+) -> None:
+    """Remember the running command and its resolved options for :func:`provenance`
+    (``None`` forgets them)."""
+    global _INVOCATION
+    if command is None:
+        _INVOCATION = None
+        return
+    _INVOCATION = {"command": command, "argv": list(argv or []), "config_file": config_file,
+                   "options": dict(options or {})}  # fmt: skip
+
+
+def provenance() -> dict[str, Any]:
+    """Package, interpreter and library versions, the time of the run and, when run from
+    the command line, the command with its resolved options (TOML-loadable values)."""
+    import numba
+    import scipy
+
+    out = {
+        "cyberplayer": __version__,
+        "python": sys.version.split()[0],
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "numba": numba.__version__,
+        "platform": platform.platform(),
+        "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+    }
+    if _INVOCATION is not None:
+        out["invocation"] = _INVOCATION
+    return out
+
+
+@contextlib.contextmanager
+def atomic_output_dir(out: str | Path, *, force: bool = False) -> Iterator[Path]:
+    """Yield a temporary folder that becomes ``out`` only if the block succeeds.
+
+    Parameters
+    ----------
+    out : path
+        Destination folder. It must not exist, or be replaced with ``force=True``
+        (the old folder is removed only after the new one is complete).
+
+    Raises
+    ------
+    CyberplayerError
+        If ``out`` exists (without ``force``) or is not a folder, or its parent cannot
+        be created.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise CyberplayerError(f"output path {str(out)!r} exists and is not a folder")
+    if out.exists() and any(out.iterdir()) and not force:
+        raise CyberplayerError(
+            f"output folder {str(out)!r} already exists and is not empty (use --force to replace)"
+        )
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CyberplayerError(f"cannot create {str(out.parent)!r}: {exc.strerror}") from None
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    except OSError as exc:
+        raise CyberplayerError(f"cannot write in {str(out.parent)!r}: {exc.strerror}") from None
+    tmp.chmod(0o777 & ~_umask())  # mkdtemp makes it private; results are ordinary files
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    old = None
+    if out.exists():
+        old = out.with_name(f".{out.name}.old-{os.getpid()}")
+        out.rename(old)
+    tmp.rename(out)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary path beside ``path`` that replaces ``path`` if the block succeeds.
+
+    The one atomic writer of the package: whatever the block writes to the yielded path
+    appears at ``path`` in one rename (an ordinary file mode, as the umask allows), or not
+    at all when the block raises (the temporary file is removed).
+    """
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def claim_output_dir(out: str | Path, *, force: bool) -> None:
+    """Refuse an existing file or non-empty folder at ``out``; with ``force``, remove it.
+
+    For commands that write their folder as they go (``train``, ``emulate``) rather than
+    atomically at the end (:func:`atomic_output_dir`).
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise CyberplayerError(f"output path {str(out)!r} exists and is not a folder")
+    if out.exists() and any(out.iterdir()):
+        if not force:
+            raise CyberplayerError(
+                f"output folder {str(out)!r} already exists and is not empty "
+                "(use --resume to continue it or --force to replace it)"
+            )
+        shutil.rmtree(out)
+    require_writable(out)
+
+
+def require_writable(folder: str | Path) -> None:
+    """Refuse (one line) a folder where no file can be written: its nearest existing
+    ancestor is probed with a temporary file, so nothing is created."""
+    probe = Path(folder)
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    try:
+        if not probe.is_dir():
+            raise NotADirectoryError(20, "Not a directory")
+        with tempfile.TemporaryFile(dir=probe):
+            pass
+    except OSError as exc:
+        raise CyberplayerError(f"cannot write in {str(probe)!r}: {exc.strerror}") from None
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (:func:`atomic_path`)."""
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (:func:`atomic_path`)."""
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+
+
+def csv_rows(rows: Iterable[Sequence[str | None]]) -> str:
+    """CSV text of ``rows``: the one CSV writer of the package (the standard :mod:`csv` module).
+
+    Comma-separated, ``\\n`` line ends; a cell is quoted only when it holds a comma, a double
+    quote (doubled inside the quotes) or a line break, so any text (a player named ``x,y``)
+    reads back unchanged in pandas (``read_csv``), R (``read.csv``) and MATLAB
+    (``readtable``). Cells are strings as the file shows them (``None`` is an empty cell):
+    format numbers before.
+
+    Examples
+    --------
+    >>> print(csv_rows([["name", "x"], ['VT "4", left', "0.5"], ["CP", None]]), end="")
+    name,x
+    "VT ""4"", left",0.5
+    CP,
+    """
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerows(rows)
+    return buf.getvalue()
+
+
+def csv_text(rows: Sequence[dict[str, Any]], columns: Sequence[str]) -> str:
+    """CSV text of ``rows`` (header ``columns``): floats as ``%.6g``, anything else as text."""
+    return csv_rows([list(columns)] + [
+        [f"{r[c]:.6g}" if isinstance(r[c], float) else str(r[c]) for c in columns] for r in rows
+    ])  # fmt: skip
+
+
+def check_format(fmt: str) -> str:
+    """``fmt`` if it is one of :data:`TABLE_FORMATS`, else :class:`CyberplayerError`."""
+    if fmt not in TABLE_FORMATS:
+        raise CyberplayerError(f"unknown table format {fmt!r}; choose {' or '.join(TABLE_FORMATS)}")
+    return fmt
+
+
+def write_table(
+    path: str | Path,
+    rows: Iterable[Sequence[str | None]],
+    *,
+    fmt: str = "csv",
+    types: Mapping[str, str] | None = None,
+) -> Path:
+    """Write a tidy table as CSV or Parquet, atomically; return the path written.
+
+    Parameters
+    ----------
+    path : path
+        Destination; its suffix becomes ``.csv`` or ``.parquet`` (``fmt``).
+    rows : iterable of sequences of str
+        The header, then the data rows, each cell as the CSV shows it (:func:`csv_rows`).
+    fmt : {"csv", "parquet"}
+    types : mapping, optional
+        Arrow type names (``"int64"``, ``"float64"``, ``"string"``) of some columns; the
+        others' types are inferred from the cells, as ``pandas.read_csv`` infers them.
+
+    Notes
+    -----
+    The Parquet file is the table the CSV reads as (:func:`read_table`): the same columns,
+    types and values (numbers rounded as the CSV prints them), so both give the same results.
+    """
+    import pyarrow as pa
+
+    path = Path(path).with_suffix("." + check_format(fmt))
+    data = csv_rows(rows).encode("utf-8")
+    if fmt == "csv":
+        atomic_write_bytes(path, data)
+    else:
+        write_parquet(path, _parse_csv(pa.BufferReader(data), types, quoted=b'"' in data))
+    return path
+
+
+def write_parquet(path: str | Path, table: pa.Table) -> None:
+    """Write an Arrow table as a Parquet file (Snappy, readable everywhere) atomically."""
+    import pyarrow.parquet as pq
+
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp)
+
+
+def read_table(
+    path: str | Path,
+    types: Mapping[str, str] | None = None,
+    columns: Sequence[str] | None = None,
+) -> pa.Table:
+    """Read a CSV or Parquet table file (told apart by content) as an Arrow table.
+
+    CSV goes through Arrow's multithreaded C++ reader: empty cells are nulls, the columns
+    named in ``types`` get those types and the others inferred ones (an empty column is
+    float64, as in ``pandas.read_csv``). Raises :class:`CyberplayerError` (one line) for a
+    missing, empty or malformed file: a row with too few or too many cells, a cell of the
+    wrong type, a Parquet file cut short. ``columns``: read only these (all if None).
+    """
+    import pyarrow as pa
+
+    path = Path(path)
+    try:
+        with path.open("rb") as fh:
+            parquet = fh.read(4) == b"PAR1"
+            size = os.fstat(fh.fileno()).st_size
+    except OSError as exc:
+        raise CyberplayerError(f"cannot read {str(path)!r}: {exc.strerror or exc}") from None
+    if not size:
+        raise CyberplayerError(f"{path}: empty file")
+    try:
+        if parquet:
+            import pyarrow.parquet as pq
+
+            return pq.read_table(path, columns=None if columns is None else list(columns))
+        try:
+            with pa.memory_map(str(path)) as source:
+                return _parse_csv(source, types, quoted=False, columns=columns)
+        except pa.ArrowInvalid:
+            # A quoted cell holding a line break splits its row into two that both have
+            # the wrong number of cells, so it never passes unseen: read again, quote-aware.
+            with pa.memory_map(str(path)) as source:
+                return _parse_csv(source, types, quoted=True, columns=columns)
+    except (pa.ArrowException, ValueError, OSError) as exc:
+        what = "Parquet file (cut short?)" if parquet else "CSV table"
+        reason = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else type(exc).__name__
+        raise CyberplayerError(f"{path}: not a readable {what}: {reason}") from None
+
+
+def _parse_csv(
+    source: Any,
+    types: Mapping[str, str] | None,
+    *,
+    quoted: bool,
+    columns: Sequence[str] | None = None,
+) -> pa.Table:
+    import pyarrow as pa
+    import pyarrow.csv as pc
+
+    column_types = {k: pa.type_for_alias(v) for k, v in (types or {}).items()}
+    table = pc.read_csv(
+        source,
+        read_options=pc.ReadOptions(block_size=_CSV_BLOCK),
+        parse_options=pc.ParseOptions(newlines_in_values=quoted),
+        convert_options=pc.ConvertOptions(column_types=column_types, null_values=[""],
+                                          strings_can_be_null=True,
+                                          include_columns=list(columns or []),
+                                          include_missing_columns=False),
+    )  # fmt: skip
+    for i, field in enumerate(table.schema):
+        if pa.types.is_null(field.type):  # an empty column: all NaN, as pandas reads it
+            table = table.set_column(i, field.name, table.column(i).cast(pa.float64()))
+    return table
+
+
+def sha256_file(path: str | Path) -> str:
+    """Hex SHA-256 of a file's content."""
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj
+
+
+def write_json(path: str | Path, data: dict[str, Any]) -> None:
+    """Write ``data`` as indented JSON (NumPy values converted, NaN as null)."""
+    atomic_write_text(path, json.dumps(_jsonable(data), indent=2, allow_nan=False) + "\n")
+
+
+def write_trajectories(
+    path: str | Path,
+    t: NDArray[np.float64],
+    x: NDArray[np.float64],
+    v: NDArray[np.float64],
+    names: Sequence[str],
+    sigma_v: NDArray[np.float64] | None = None,
+    *,
+    fmt: str = "csv",
+) -> Path:
+    """Write trajectories as a tidy table, one row per (trial, sample, agent).
+
+    Columns: ``trial`` (0-based), ``t`` (s), ``agent`` (0-based index), ``name``,
+    ``x`` (position), ``v`` (velocity, units/s), ``sigma_v`` (signature velocity, empty
+    where there is none); ``t`` printed to 0.01 s, the others to 7 significant digits.
+    Readable by pandas (``read_csv``, ``read_parquet``), R (``read.csv``,
+    ``arrow::read_parquet``), MATLAB (``readtable``, ``parquetread``) and
+    :func:`read_trajectories`.
+
+    Parameters
+    ----------
+    path : path
+        Destination; the suffix is set by ``fmt`` (:func:`write_table`).
+    t : ndarray, shape (samples,)
+    x, v, sigma_v : ndarray, shape (trials, agents, samples)
+    fmt : {"csv", "parquet"}
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    x = np.asarray(x)
+    n_trials, n_agents, n_samples = x.shape
+    if len(names) != n_agents or v.shape != x.shape or t.shape != (n_samples,):
+        raise ValueError("trajectory arrays and names do not have matching shapes")
+    # (trials, samples, agents) order: all agents of one instant are adjacent rows.
+    trial = np.repeat(np.arange(n_trials), n_samples * n_agents)
+    sample = np.tile(np.repeat(np.arange(n_samples), n_agents), n_trials)
+    agent = np.tile(np.arange(n_agents), n_trials * n_samples)
+
+    def labels(cells: Iterable[str], index: NDArray[np.int_]) -> list[str]:
+        return np.asarray(list(cells), dtype=object)[index].tolist()
+
+    def numbers(a: NDArray[np.float64]) -> list[str]:
+        return list(map("%.7g".__mod__, a.transpose(0, 2, 1).reshape(-1).tolist()))
+
+    sigma = [""] * trial.size
+    if sigma_v is not None:
+        sigma = numbers(np.asarray(sigma_v))
+        for i in np.flatnonzero(~np.isfinite(np.asarray(sigma_v).transpose(0, 2, 1))):
+            sigma[i] = ""
+    cols = [labels(map(str, range(n_trials)), trial),
+            labels(map("%.2f".__mod__, t.tolist()), sample),
+            labels(map(str, range(n_agents)), agent), labels(map(str, names), agent),
+            numbers(x), numbers(np.asarray(v)), sigma]  # fmt: skip
+    rows = itertools.chain([TRAJECTORY_COLUMNS], zip(*cols, strict=True))
+    return write_table(path, rows, fmt=fmt, types=TRAJECTORY_TYPES)
+
+
+def read_trajectories(path: str | Path) -> dict[str, Any]:
+    """Read a ``trajectories.csv`` or ``trajectories.parquet`` back into arrays.
+
+    Either format (:func:`read_table`: Arrow's C++ reader, about as fast as
+    ``pandas.read_csv``); the rows must be every agent's row of every sample of every
+    trial, in that order, with one time base (a file cut short, e.g. a recording that
+    stopped mid-trial, is refused in one line).
+
+    Returns
+    -------
+    dict
+        ``t`` (samples,), ``x``, ``v``, ``sigma_v`` (trials, agents, samples) and
+        ``names`` (agents,).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CyberplayerError(f"trajectory file {str(path)!r} not found")
+    # The name column is the costly one to parse and only its first rows are needed: a
+    # CSV is read without it and its names are taken from the head of the file. A file as
+    # this package writes it (plain numbers) is parsed in one pass (csv_numbers); anything
+    # else, and every error message, goes through Arrow's reader.
+    header = _csv_header(path)
+    columns: dict[str, NDArray[Any]] | None = None
+    empty: set[str] = set()  # the columns with empty cells
+    table = None
+    if header is not None:
+        from cyberplayer.io.csv_numbers import FLOAT, INT, parse_columns
+
+        kinds = {c: INT if TRAJECTORY_TYPES[c] == "int64" else FLOAT
+                 for c in TRAJECTORY_COLUMNS if c != "name"}  # fmt: skip
+        columns = parse_columns(path, header, kinds)  # empty numbers come back as NaN
+        if columns is not None and "t" in columns and np.isnan(columns["t"]).any():
+            empty.add("t")
+    if columns is None:
+        numeric = None if header is None else [c for c in header if c != "name"]
+        table = read_table(path, TRAJECTORY_TYPES, columns=numeric)
+        columns, empty = _table_columns(table)
+    missing = [c for c in ("trial", "t", "agent", "x", "v") if c not in columns]
+    if missing:
+        raise CyberplayerError(f"{path}: missing column(s) {', '.join(missing)}")
+    n_rows = len(columns["trial"])
+    if n_rows == 0:
+        raise CyberplayerError(f"{path}: no data rows")
+
+    def column(name: str, dtype: type, *, empty_ok: bool = True) -> NDArray[Any]:
+        if name not in columns:
+            return np.full(n_rows, np.nan)
+        if name in empty and not empty_ok:
+            raise CyberplayerError(f"{path}: malformed row (an empty {name!r} cell)")
+        try:
+            return np.asarray(columns[name], dtype=dtype)
+        except (TypeError, ValueError) as exc:  # e.g. a Parquet file of text
+            raise CyberplayerError(f"{path}: column {name!r} is not numeric ({exc})") from None
+
+    trial = column("trial", np.int64, empty_ok=False)
+    agent = column("agent", np.int64, empty_ok=False)
+    t = column("t", np.float64, empty_ok=False)
+    shape = _trial_shape(path, trial, agent, t)
+    n_agents = shape[2]
+    if header is not None and "name" in header:
+        names = _csv_head_cells(path, header.index("name"), n_agents)
+    elif table is not None and "name" in table.column_names:
+        head = table.column("name").slice(0, n_agents).to_pylist()
+        names = ["" if n is None else str(n) for n in head]
+    else:
+        names = [str(i) for i in range(n_agents)]
+
+    def players(name: str) -> NDArray[np.float64]:
+        return column(name, np.float64).reshape(shape).transpose(0, 2, 1)
+
+    return {"t": t.reshape(shape)[0, :, 0], "x": players("x"), "v": players("v"),
+            "sigma_v": players("sigma_v"), "names": names}  # fmt: skip
+
+
+def _table_columns(table: pa.Table) -> tuple[dict[str, NDArray[Any]], set[str]]:
+    """An Arrow table's columns but the names as NumPy arrays (empty numbers as NaN) and
+    the names of those with empty cells."""
+    import pyarrow as pa
+
+    out: dict[str, NDArray[Any]] = {}
+    for name in table.column_names:
+        col = table.column(name)
+        if name == "name":
+            continue
+        if pa.types.is_integer(col.type) or pa.types.is_floating(col.type):
+            if col.null_count:
+                col = col.cast(pa.float64())  # nulls become NaN
+            out[name] = col.to_numpy()
+        else:
+            out[name] = np.asarray(col.to_pylist(), dtype=object)
+    return out, {name for name in table.column_names if table.column(name).null_count}
+
+
+def _csv_header(path: Path) -> list[str] | None:
+    """The column names of a CSV file (None for a Parquet or unreadable file)."""
+    try:
+        with path.open("rb") as fh:
+            if fh.read(4) == b"PAR1":
+                return None
+        with path.open(newline="", encoding="utf-8") as fh:
+            return next(csv.reader(fh), None)
+    except (OSError, UnicodeDecodeError, csv.Error):
+        return None  # read_table gives the error
+
+
+def _csv_head_cells(path: Path, column: int, n: int) -> list[str]:
+    """Column ``column`` of the first ``n`` data rows of a CSV file (quotes honoured)."""
+    with path.open(newline="", encoding="utf-8") as fh:
+        rows = csv.reader(fh)
+        next(rows)
+        head = itertools.islice(rows, n)
+        return [row[column] if column < len(row) else "" for row in head]
+
+
+def _trial_shape(
+    path: Path, trial: NDArray[np.int_], agent: NDArray[np.int_], t: NDArray[np.float64]
+) -> tuple[int, int, int]:
+    """``(trials, samples, agents)`` of the rows, or CyberplayerError if they are not every
+    agent's row of every sample of every trial, in that order, with one time base."""
+    # Fast path (read time matters here): the shape the last row implies, checked by two
+    # broadcast comparisons that hold only for that complete, ordered layout.
+    n_trials, n_agents = int(trial[-1]) + 1, int(agent.max()) + 1
+    if n_trials > 0 and n_agents > 0 and trial.size % (n_trials * n_agents) == 0:
+        shape = (n_trials, trial.size // (n_trials * n_agents), n_agents)
+        if ((trial.reshape(n_trials, -1) == np.arange(n_trials)[:, None]).all()
+                and (agent.reshape(-1, n_agents) == np.arange(n_agents)).all()):  # fmt: skip
+            _check_time_base(path, t, shape)
+            return shape
+    # Otherwise say what is wrong.
+    if trial.min() < 0 or agent.min() < 0:
+        raise CyberplayerError(f"{path}: negative trial or agent number")
+    n_trials, n_agents = int(trial.max()) + 1, int(agent.max()) + 1
+    rows = np.bincount(trial, minlength=n_trials)
+    if np.any(rows % n_agents) or np.any(rows == 0):
+        bad = int(np.flatnonzero((rows % n_agents) | (rows == 0))[0])
+        raise CyberplayerError(
+            f"{path}: trial {bad} has {rows[bad]} rows, not whole samples of {n_agents} agents "
+            "(the file was cut short, e.g. a recording that stopped, or rows are missing)"
+        )
+    samples = rows // n_agents
+    if np.any(samples != samples[0]):
+        bad = int(np.flatnonzero(samples != samples[0])[0])
+        raise CyberplayerError(
+            f"{path}: trial {bad} has {samples[bad]} samples but trial 0 has {samples[0]} "
+            "(the file was cut short, e.g. a recording that stopped mid-trial); keep only "
+            "trials of equal length to read it"
+        )
+    shape = (n_trials, int(samples[0]), n_agents)
+    # Broadcast comparisons: no index arrays as long as the file (read time matters here).
+    if not ((trial.reshape(n_trials, -1) == np.arange(n_trials)[:, None]).all()
+            and (agent.reshape(-1, n_agents) == np.arange(n_agents)).all()):  # fmt: skip
+        raise CyberplayerError(f"{path}: rows are not in (trial, t, agent) order")
+    _check_time_base(path, t, shape)
+    return shape
+
+
+def _check_time_base(path: Path, t: NDArray[np.float64], shape: tuple[int, int, int]) -> None:
+    tt = t.reshape(shape)
+    if (tt == tt[:1, :, :1]).all():  # the usual case: the same time text in every row
+        return
+    if not np.abs(tt - tt[:1, :, :1]).max() <= 1e-6:  # also refuses NaN times
+        raise CyberplayerError(f"{path}: the agents or trials do not share one time base")

@@ -1,0 +1,628 @@
+"""Deep-Q training of the cyber player (paper sections 3.2 and 4.1).
+
+The CP plays 15 s trials of the mirror game in a group of virtual trainers (VT1..VT4, a
+new random graph per trial) in *shadow* mode: it observes the target VT4's neighbours and
+is rewarded for moving like VT4 (paper Eq. 1 with a = 0.7, b = 0.3, eta = 1e-4). After every
+step one mini-batch from the replay buffer updates the network (Eq. 2); the target network
+is refreshed every 150 steps; epsilon is multiplied by 0.9 after every trial down to 0.1.
+
+Training stops at the paper's termination criterion, ``|RMS_TP,i - RMS_CP,i| <= epsilon``
+for every real neighbour ``i`` of the target, here averaged over a moving window of
+trials (see :meth:`DQNTrainer.converged`), or at a trial cap.
+
+Presets (:data:`PRESETS`):
+
+``paper``
+    The original's hyper-parameters (docs/original.md): buffer 200,000, batch 32, target
+    refresh 150 steps, discount 0.95, gradient descent with momentum, learning rate 0.1
+    and momentum 0.95 with MATLAB's ``traingdm`` semantics, MATLAB's ``mse`` over all
+    nine outputs, min-max input scaling fitted to [0, 1] as in the published network.
+``default``
+    Same algorithm and network; Adam (lr 1e-4), Huber loss on the taken action, double
+    DQN, inputs scaled by their physical ranges, a fixed budget of 1000 trials, and a
+    *signature-driven* CP (beyond the paper): one extra input, the CP's own draw of the
+    target's motor signature seen a few samples ahead, learnt against a detached copy of
+    the target carrying that signature, with the reward taken as far ahead (the lead is
+    calibrated per target, :mod:`cyberplayer.learn.anticipation`: 0.18 s for the
+    built-in VT4, 0.03-0.09 s for slow human movers). A CP of the
+    paper's architecture, trained well, coordinates *better* than the target (it cannot
+    see the target's signature-driven deviations); this one is statistically
+    indistinguishable from it (README, docs/experiments.md).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.envs.mirror_game import VectorMirrorGame
+from cyberplayer.io.files import sha256_file
+from cyberplayer.learn.action_range import ActionCalibration, calibrate_action_scale
+from cyberplayer.learn.anticipation import LeadCalibration, calibrate_lead
+from cyberplayer.learn.config import (  # noqa: F401  (re-exported: the configuration lives there)
+    ANTICIPATION,
+    PRESETS,
+    DQNConfig,
+    parse_overrides,
+    preset,
+)
+from cyberplayer.learn.imitation import expert_scores
+from cyberplayer.learn.numpy_learner import FastQLearner, UpdateStats
+from cyberplayer.learn.qnet import init_params, layer_sizes
+from cyberplayer.learn.replay import ReplayBuffer
+from cyberplayer.learn.vt_player import VirtualTrainerPlayer
+from cyberplayer.policy import ACTIONS, MinMaxScaling, MLPPolicy, action_set, observation_size
+
+if TYPE_CHECKING:
+    from cyberplayer.game.presets import VirtualTrainerSpec
+
+
+class TrainingDiverged(CyberplayerError):
+    """Q-values became NaN or exploded; the last good checkpoint is kept."""
+
+
+def input_scaling(kind: str, max_neighbours: int, signature_inputs: int = 0) -> MinMaxScaling:
+    """The observation scaling of a preset, for ``N`` neighbour slots.
+
+    ``"unit"`` maps [0, 1] to [-1, 1] for every input (the published network's stored
+    settings look fitted to random data in [0, 1], docs/original.md); ``"physical"`` maps each
+    input's natural range to [-1, 1]: positions [-0.5, 0.5], velocities [-2, 2], position
+    errors [-1, 1], velocity errors [-4, 4].
+    """
+    n = observation_size(max_neighbours) + signature_inputs
+    if kind == "unit":
+        return MinMaxScaling.from_range(np.zeros(n), np.ones(n))
+    half = np.tile([0.5, 2.0], max_neighbours)
+    span = np.concatenate([half, 2 * half, np.full(signature_inputs, 2.0)])
+    return MinMaxScaling.from_range(-span, span)
+
+
+@dataclass
+class TrialLog:
+    """One row of ``training.csv``."""
+
+    trial: int
+    epsilon: float
+    steps: int
+    total_steps: int
+    mean_reward: float
+    mean_loss: float
+    max_abs_q: float
+    n_neighbours: int
+    rms_vt: list[float]
+    rms_cp: list[float]
+    rms_gap: float
+    rms_gap_max: float
+    moving_gap: float
+    steps_per_s: float
+    wall_s: float
+
+    def row(self, n_slots: int) -> dict[str, Any]:
+        """Flat dictionary for CSV (missing neighbour slots as empty)."""
+        d: dict[str, Any] = {
+            k: getattr(self, k)
+            for k in ("trial", "epsilon", "steps", "total_steps", "mean_reward", "mean_loss",
+                      "max_abs_q", "n_neighbours")
+        }  # fmt: skip
+        for i in range(n_slots):
+            d[f"rms_vt_{i + 1}"] = self.rms_vt[i] if i < len(self.rms_vt) else ""
+            d[f"rms_cp_{i + 1}"] = self.rms_cp[i] if i < len(self.rms_cp) else ""
+        d.update(rms_gap=self.rms_gap, rms_gap_max=self.rms_gap_max, moving_gap=self.moving_gap,
+                 steps_per_s=self.steps_per_s, wall_s=self.wall_s)  # fmt: skip
+        return d
+
+
+_CALIBRATIONS: dict[tuple[Any, ...], LeadCalibration] = {}
+_ACTION_CALIBRATIONS: dict[tuple[Any, ...], ActionCalibration] = {}
+
+
+def needs_lead_calibration(config: DQNConfig) -> bool:
+    """Whether training with ``config`` measures its anticipation lead first."""
+    return (
+        config.anticipation == "calibrated"
+        and config.signature_input
+        and config.signature_training == "detached"
+        and config.mode == "shadow"
+    )
+
+
+def training_members(config: DQNConfig) -> list[VirtualTrainerSpec]:
+    """The training group of ``config``, target last, carrying ``target_signature`` if set
+    and the neighbours' ``group_signatures``."""
+    from cyberplayer.game import presets
+    from cyberplayer.game.signature import load as load_signature
+
+    members = presets.group(config.group)
+    numbers = presets.group_members(config.group)
+    for key, file in config.group_signature_files().items():  # in order: a later entry wins
+        person = load_signature(file)
+        for i in presets.neighbour_positions(key, numbers, context="group_signatures"):
+            members[i] = replace(members[i], signature=person)
+    if config.target_signature:
+        members[-1] = replace(members[-1], signature=load_signature(config.target_signature))
+    return members
+
+
+def lead_calibration(config: DQNConfig, progress: bool | None = False) -> LeadCalibration:
+    """The calibrated anticipation lead for ``config``'s target and group (memoised).
+
+    Depends on the group, topology, neighbour slots and target signature (its file's
+    content), not on the training seed. ``progress``: a bar while it is measured.
+    """
+    key = (config.group, config.topology, config.max_neighbours, _signatures_key(config))
+    if key not in _CALIBRATIONS:
+        _CALIBRATIONS[key] = calibrate_lead(
+            training_members(config), topology=config.topology,
+            max_neighbours=config.max_neighbours,
+            progress=progress,
+        )  # fmt: skip
+    return _CALIBRATIONS[key]
+
+
+def action_calibration(config: DQNConfig) -> ActionCalibration:
+    """The action scale for ``config``'s target and group (memoised; ``action_range =
+    "target"``). Depends on the group, topology and target signature (its file's
+    content), not on the training seed."""
+    key = (config.group, config.topology, _signatures_key(config))
+    if key not in _ACTION_CALIBRATIONS:
+        _ACTION_CALIBRATIONS[key] = calibrate_action_scale(training_members(config),
+                                                           topology=config.topology)  # fmt: skip
+    return _ACTION_CALIBRATIONS[key]
+
+
+def _signatures_key(config: DQNConfig) -> tuple[str, ...]:
+    """The contents of the target's and each named neighbour's signature file (memo keys:
+    the same file on another VT is another group)."""
+    target = sha256_file(config.target_signature) if config.target_signature else ""
+    return (target, *(f"{k}:{sha256_file(f)}"
+                      for k, f in config.group_signature_files().items()))  # fmt: skip
+
+
+def _checkpoint_hash(arrays: dict[str, NDArray[Any]], header: dict[str, Any]) -> str:
+    """SHA-256 of a checkpoint's arrays (name, dtype, shape, bytes) and header (without the
+    hash itself), stored in the header and checked on resume."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for k in sorted(arrays):
+        if k == "header":
+            continue
+        a = np.ascontiguousarray(arrays[k])
+        h.update(f"{k}:{a.dtype.str}:{a.shape}".encode())
+        h.update(a.tobytes())
+    h.update(json.dumps({k: v for k, v in header.items() if k != "sha256"},
+                        sort_keys=True).encode())  # fmt: skip
+    return h.hexdigest()
+
+
+def _read_checkpoint(path: Path) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
+    """A checkpoint's arrays and header, its integrity checked (one line if not)."""
+    import zipfile
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+        header = json.loads(str(data.pop("header")))
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        raise CyberplayerError(f"{path}: not a readable training checkpoint ({exc})") from None
+    if not isinstance(header, dict) or header.get("format") != "cyberplayer-dqn-checkpoint":
+        raise CyberplayerError(f"{path}: not a cyberplayer training checkpoint")
+    if "sha256" not in header or _checkpoint_hash(data, header) != header["sha256"]:
+        raise CyberplayerError(f"{path}: checkpoint is corrupted (content hash mismatch)")
+    return data, header
+
+
+def trial_seed(seed: int, trial: int) -> int:
+    """Environment seed of training trial ``trial`` (independent of any other state)."""
+    return int(np.random.SeedSequence([seed, trial]).generate_state(1)[0])
+
+
+class DQNTrainer:
+    """Trains a cyber player with deep Q-learning.
+
+    Parameters
+    ----------
+    config : DQNConfig
+    seed : int
+        Root seed: network initialisation, exploration, replay sampling and trials.
+    """
+
+    def __init__(self, config: DQNConfig, seed: int = 0, backend: str = "numpy"):
+        self.config = config
+        self.backend = backend
+        self.seed = int(seed)
+        N = config.max_neighbours
+        self.signature_inputs = 1 if config.signature_input else 0
+        self.n_inputs = observation_size(N) + self.signature_inputs
+        self.sizes = layer_sizes(self.n_inputs, len(ACTIONS), config.hidden)
+        root = np.random.SeedSequence(self.seed)
+        init_ss, self._rng_ss = root.spawn(2)
+        self.rng = np.random.default_rng(self._rng_ss)
+        self.scaling = input_scaling(config.input_scaling, N, self.signature_inputs)
+        if backend not in ("numpy", "torch"):
+            raise CyberplayerError(f"unknown backend {backend!r}; choose numpy or torch")
+        learner_cls: Any = FastQLearner
+        if backend == "torch":
+            from cyberplayer.learn.torch_learner import TorchQLearner
+
+            learner_cls = TorchQLearner
+        self.learner = learner_cls(
+            self.sizes,
+            init_params(self.sizes, np.random.default_rng(init_ss)),
+            gamma=config.gamma,
+            lr=config.torch_lr,
+            optimizer=config.optimizer,
+            momentum=config.momentum,
+            loss=config.loss,
+            double_dqn=config.double_dqn,
+            in_offset=self.scaling.xoffset,
+            in_gain=self.scaling.gain,
+            in_ymin=self.scaling.ymin,
+        )
+        self.buffer = ReplayBuffer(config.buffer_size, self.n_inputs)
+        #: The leads in use (``config``'s, or the calibrated one) and the calibration.
+        self.calibration: LeadCalibration | None = None
+        self.target_lead, self.signature_lead = config.target_lead, config.signature_lead
+        # The calibration measures the lag of the detached copy the CP learns from.
+        if needs_lead_calibration(config):
+            self.calibration = lead_calibration(config)
+            self.target_lead = self.signature_lead = self.calibration.lead
+        if config.imitation_trials and backend != "numpy":
+            raise CyberplayerError("imitation_trials need the numpy backend")
+        if config.imitation_trials and not (
+            config.signature_input and self.signature_lead == config.imitation_lead
+        ):
+            raise CyberplayerError("imitation_trials need signature_input=true and a signature "
+                                   f"lead of imitation_lead = {config.imitation_lead} (got "
+                                   f"{self.signature_lead})")  # fmt: skip
+        #: The CP's accelerations (``config.action_scale`` times the paper's, or the
+        #: scale calibrated for the target) and that calibration.
+        self.action_calibration: ActionCalibration | None = None
+        scale = config.action_scale
+        if config.action_range == "target":
+            self.action_calibration = action_calibration(config)
+            scale = self.action_calibration.scale
+        self.actions = action_set(scale)
+        self.game = self._make_game()
+        self.expert = self._make_expert()
+        self.epsilon = config.epsilon_start
+        #: Q-learning steps as one compiled call each (see :meth:`_one_call_steps`).
+        self.one_call_steps = True
+        self.trial = 0
+        self.total_steps = 0
+        self.logs: list[TrialLog] = []
+        self.wall_s = 0.0
+
+    def _make_game(self) -> VectorMirrorGame:
+        """The one-trial training game of ``config`` (its target signature, mode, leads)."""
+        config = self.config
+        custom = config.target_signature or config.group_signatures
+        members = training_members(config) if custom else None
+        return VectorMirrorGame(
+            1, max_neighbours=config.max_neighbours,
+            group=None if members is not None else config.group, members=members,
+            topology=config.topology, duration_s=config.trial_s, mode=config.mode,
+            reward_weights=config.reward_weights,
+            cp_signature=config.signature_training if config.signature_input else None,
+            cp_signature_lead=self.signature_lead, target_lead=self.target_lead,
+            actions=self.actions, target_degrees=config.target_degrees,
+        )  # fmt: skip
+
+    def _make_expert(self) -> VirtualTrainerPlayer:
+        """The control law imitation trials learn from: the target's, or its anticipating
+        version (``imitation_*`` fields)."""
+        config = self.config
+        p = self.game.members[self.game.target].params
+        return VirtualTrainerPlayer(
+            replace(p, theta_s=p.theta_s * config.imitation_signature_gain),
+            config.max_neighbours, lead=config.imitation_lead,
+            extrapolation=(None if config.imitation_extrapolation < 0
+                           else config.imitation_extrapolation),
+            hold=config.imitation_hold,
+            extrapolation_by_count=config.imitation_extrapolations(),
+        )  # fmt: skip
+
+    # ----------------------------------------------------------------- policy
+    def policy(self) -> MLPPolicy:
+        """The current greedy network as a :class:`~cyberplayer.policy.MLPPolicy`."""
+        if self.backend == "torch":
+            arrays = self.learner.flat_params()
+        else:
+            arrays = self.learner.online.copy_arrays()
+        return MLPPolicy(
+            weights=[a.astype(np.float64) for a in arrays[0::2]],
+            biases=[a.astype(np.float64) for a in arrays[1::2]],
+            max_neighbours=self.config.max_neighbours,
+            actions=self.actions,
+            input_scaling=self.scaling,
+            name=f"cyberplayer-dqn-{self.config.preset}",
+            metadata=self.metadata(),
+            signature_inputs=self.signature_inputs,
+        )
+
+    def metadata(self) -> dict[str, Any]:
+        """Model metadata (written with the model)."""
+        from cyberplayer.core.version import __version__
+
+        return {
+            "format": "cyberplayer-dqn",
+            "format_version": 1,
+            "cyberplayer_version": __version__,
+            "max_neighbours": self.config.max_neighbours,
+            "signature_inputs": self.signature_inputs,
+            "signature_lead": self.signature_lead,
+            "target_lead": self.target_lead,
+            **({"lead_calibration": self.calibration.to_dict()} if self.calibration else {}),
+            "actions": self.actions.tolist(),
+            **(
+                {"action_calibration": self.action_calibration.to_dict()}
+                if self.action_calibration
+                else {}
+            ),
+            "layer_sizes": self.sizes,
+            "activation": "tanh",
+            "input_scaling": self.scaling.to_dict(),
+            "preset": self.config.preset,
+            "config": self.config.to_dict(),
+            "seed": self.seed,
+            "trials": self.trial,
+            "total_steps": self.total_steps,
+            "train_wall_s": round(self.wall_s, 3),
+            **(
+                {"target_signature_sha256": sha256_file(self.config.target_signature)}
+                if self.config.target_signature
+                else {}
+            ),
+            **(
+                {
+                    "group_signatures_sha256": {
+                        k: sha256_file(f) for k, f in self.config.group_signature_files().items()
+                    }
+                }
+                if self.config.group_signatures
+                else {}
+            ),
+        }
+
+    # ----------------------------------------------------------------- training
+    def run_trial(self) -> TrialLog:
+        """Play and learn one training trial; returns its log row."""
+        cfg = self.config
+        t0 = time.perf_counter()
+        game, learner, buf, rng = self.game, self.learner, self.buffer, self.rng
+        obs, _ = game.reset(seed=trial_seed(self.seed, self.trial))
+        idx, mask = game.target_neighbours
+        m = int(mask[0].sum())
+        n_samples = game.n_samples
+        cp_x = np.zeros(n_samples)
+        vt_x = np.zeros((n_samples, len(game.members)))
+        target = game.target
+        act_idx = np.zeros(1, np.int64)
+        rewards = losses = max_q = 0.0
+        n_updates = k = 0
+        eps = self.epsilon
+        imitating = self.trial < cfg.imitation_trials
+        fast = self._one_call_steps(imitating)
+        learn_from = max(cfg.learning_starts, cfg.batch_size)
+        greedy_next = -1  # the one-call step's greedy action for the next observation
+        for _ in range(game.steps_left):
+            if rng.random() < eps:
+                a = int(rng.integers(len(ACTIONS)))
+            elif greedy_next >= 0:
+                a = greedy_next
+            else:
+                a = learner.greedy_action(obs[0])
+            act_idx[0] = a
+            next_obs, reward = game.step_unchecked(act_idx)
+            k += 1
+            x_cp, x_vt = game.positions()
+            cp_x[k] = x_cp[0]
+            vt_x[k] = x_vt[0]
+            r = float(reward[0])
+            rewards += r
+            self.total_steps += 1
+            if fast:
+                st, greedy_next = learner.replay_step(buf, (obs[0], a, r, next_obs[0]), rng,
+                                                      cfg.batch_size, learn_from)  # fmt: skip
+                if st is not None:
+                    self._check(st, k)
+            else:
+                buf.add(obs[0], a, r, next_obs[0])
+                st = self._learn(imitating, k) if len(buf) >= learn_from else None
+            obs = next_obs
+            if st is not None:
+                losses += st.loss
+                max_q = max(max_q, st.max_abs_q)
+                n_updates += 1
+            if self.total_steps % cfg.target_update == 0:
+                learner.sync_target()
+        # Paper's termination quantities: RMS of the target VT and of the CP against each
+        # of the target's real neighbours over the trial.
+        nbs = idx[0, :m]
+        rms_vt = [float(np.sqrt(np.mean((vt_x[:, target] - vt_x[:, j]) ** 2))) for j in nbs]
+        rms_cp = [float(np.sqrt(np.mean((cp_x - vt_x[:, j]) ** 2))) for j in nbs]
+        # Signed: positive while the CP is further from the neighbours than the target VT.
+        diffs = [c - v for v, c in zip(rms_vt, rms_cp, strict=True)]
+        gap = float(np.mean(diffs))
+        window = [lg.rms_gap for lg in self.logs[-(cfg.stop_window - 1) :]] + [gap]
+        dt = time.perf_counter() - t0
+        self.wall_s += dt
+        log = TrialLog(
+            trial=self.trial,
+            epsilon=eps,
+            steps=k,
+            total_steps=self.total_steps,
+            mean_reward=rewards / max(k, 1),
+            mean_loss=losses / max(n_updates, 1),
+            max_abs_q=max_q,
+            n_neighbours=m,
+            rms_vt=rms_vt,
+            rms_cp=rms_cp,
+            rms_gap=gap,
+            rms_gap_max=float(max(abs(d) for d in diffs)),
+            moving_gap=float(np.mean(window)),
+            steps_per_s=k / dt,
+            wall_s=self.wall_s,
+        )
+        self.logs.append(log)
+        self.trial += 1
+        self.epsilon = max(cfg.epsilon_min, eps * cfg.epsilon_decay)
+        return log
+
+    def _learn(self, imitating: bool, k: int) -> UpdateStats:
+        """One update from a replay mini-batch (imitation or Q-learning); divergence raises."""
+        idx = self.buffer.indices(self.config.batch_size, self.rng)
+        if imitating:
+            b = self.buffer.take(idx)
+            scores = expert_scores(self.expert, b.obs, self.actions)
+            st = self.learner.regression_update(b.obs, scores)
+        else:
+            st = self.learner.update_from(self.buffer, idx)
+        self._check(st, k)
+        return st
+
+    def _check(self, st: UpdateStats, k: int) -> None:
+        """Raise :class:`TrainingDiverged` on a non-finite or exploding update."""
+        if not (math.isfinite(st.loss) and math.isfinite(st.max_abs_q)) or st.max_abs_q > 1e4:
+            raise TrainingDiverged(f"training diverged at trial {self.trial} (step {k}): loss "
+                                   f"{st.loss:.3g}, max |Q| {st.max_abs_q:.3g}")  # fmt: skip
+
+    def _one_call_steps(self, imitating: bool) -> bool:
+        """Whether a trial's Q-learning steps run as one compiled call each
+        (:meth:`FastQLearner.replay_step`: the buffer's add, the replay draw, the update and
+        the next greedy action, the same results as one by one; ``one_call_steps = False``
+        gives the step by step path, which tests compare it with)."""
+        return (self.one_call_steps and self.backend == "numpy" and not imitating
+                and self.learner.kernel == "fused"
+                and type(self.rng.bit_generator) is np.random.PCG64)  # fmt: skip
+
+    def converged(self) -> bool:
+        """Termination criterion of paper section 3.2, on a moving window.
+
+        The paper stops when ``|RMS_TP,i - RMS_CP,i| <= epsilon`` for every real neighbour
+        ``i``: the CP is as close to each neighbour as the target is, no closer and no
+        further (it emulates the target; it does not outperform it). Neighbours change with
+        every random graph and one trial's RMS is noisy, so the criterion is applied to the
+        mean over the last ``stop_window`` trials of the per-trial mean over neighbours of
+        ``RMS_CP,i - RMS_TP,i``; exploration must have reached its floor.
+        """
+        cfg = self.config
+        if self.trial < max(cfg.min_trials, cfg.stop_window) or not self.logs:
+            return False
+        return abs(self.logs[-1].moving_gap) <= cfg.stop_rms_gap and self.epsilon <= cfg.epsilon_min
+
+    def train(
+        self,
+        *,
+        on_trial: Callable[[TrialLog], None] | None = None,
+        checkpoint: Callable[[DQNTrainer], None] | None = None,
+        max_trials: int | None = None,
+    ) -> str:
+        """Train until the termination criterion or the trial cap; returns why it stopped."""
+        cap = self.config.max_trials if max_trials is None else max_trials
+        while self.trial < cap:
+            log = self.run_trial()
+            if on_trial is not None:
+                on_trial(log)
+            done = self.converged()
+            if checkpoint is not None and (done or self.trial % self.config.checkpoint_every == 0):
+                checkpoint(self)
+            if done:
+                return "converged"
+        return "trial cap"
+
+    # ----------------------------------------------------------------- state
+    def state(self) -> dict[str, Any]:
+        """Everything needed to continue exactly: arrays and a JSON-able header."""
+        if self.backend != "numpy":
+            raise CyberplayerError("checkpoints are implemented for the numpy backend only")
+        header = {
+            "format": "cyberplayer-dqn-checkpoint",
+            "format_version": 1,
+            "config": self.config.to_dict(),
+            "seed": self.seed,
+            "trial": self.trial,
+            "total_steps": self.total_steps,
+            "epsilon": self.epsilon,
+            "wall_s": self.wall_s,
+            "rng": self.rng.bit_generator.state,
+            "logs": [asdict(lg) for lg in self.logs],
+        }
+        arrays: dict[str, NDArray[Any]] = {}
+        for k, v in self.learner.state().items():
+            arrays[f"learner_{k}"] = np.asarray(v)
+        for k, v in self.buffer.state().items():
+            arrays[f"replay_{k}"] = np.asarray(v)
+        header["sha256"] = _checkpoint_hash(arrays, header)
+        arrays["header"] = np.array(json.dumps(header))
+        return arrays
+
+    def save_checkpoint(self, path: str | Path) -> None:
+        """Write the state atomically (temporary file, then rename)."""
+        from cyberplayer.io.files import atomic_path
+
+        with atomic_path(path) as tmp, tmp.open("wb") as fh:
+            np.savez(fh, **self.state())
+
+    @classmethod
+    def from_checkpoint(
+        cls, path: str | Path, config: DQNConfig | None = None, *, max_trials: int | None = None
+    ) -> DQNTrainer:
+        """Continue a run exactly where its checkpoint left it.
+
+        ``config``, when given, must equal the checkpoint's but for ``max_trials`` and
+        ``checkpoint_every`` (a checkpoint from another preset or configuration is
+        refused). The trial cap is the checkpoint's unless ``max_trials`` (or ``config``)
+        gives another, to extend a run; the checkpoint cadence, which changes no result,
+        is ``config``'s when given.
+        """
+        path = Path(path)
+        data, header = _read_checkpoint(path)
+        saved = DQNConfig.from_dict(header["config"])
+        # The trial cap may change on resume (to extend a run); nothing else may.
+        if max_trials is not None or config is not None:
+            cap = max_trials if max_trials is not None else config.max_trials  # type: ignore[union-attr]
+            if cap < int(header["trial"]):
+                raise CyberplayerError(f"{path}: the run is at trial {header['trial']}, beyond "
+                                       f"the cap of {cap} trials")  # fmt: skip
+            saved = replace(saved, max_trials=cap)
+        if config is not None:
+            config = replace(config, max_trials=saved.max_trials)
+            saved = replace(saved, checkpoint_every=config.checkpoint_every)
+        if config is not None and config != saved:
+            diff = [
+                f"{k}: checkpoint {getattr(saved, k)!r} vs {getattr(config, k)!r}"
+                for k in (f.name for f in fields(DQNConfig))
+                if getattr(saved, k) != getattr(config, k)
+            ]
+            raise CyberplayerError(
+                f"{path}: checkpoint is from another configuration ({'; '.join(diff)})"
+            )
+        tr = cls(saved, seed=int(header["seed"]))
+        try:
+            tr.learner.load_state({k.removeprefix("learner_"): v for k, v in data.items()
+                                   if k.startswith("learner_")})  # fmt: skip
+            tr.buffer.load_state({k.removeprefix("replay_"): v for k, v in data.items()
+                                  if k.startswith("replay_")})  # fmt: skip
+            tr.rng.bit_generator.state = header["rng"]
+            tr.trial = int(header["trial"])
+            tr.total_steps = int(header["total_steps"])
+            tr.epsilon = float(header["epsilon"])
+            tr.wall_s = float(header["wall_s"])
+            tr.logs = [TrialLog(**lg) for lg in header["logs"]]
+        except (KeyError, TypeError, ValueError) as exc:
+            raise CyberplayerError(f"{path}: checkpoint is incomplete ({exc!r})") from None
+        if not (0 <= tr.trial <= saved.max_trials and len(tr.logs) == tr.trial
+                and 0.0 <= tr.epsilon <= 1.0 and tr.total_steps >= 0):  # fmt: skip
+            raise CyberplayerError(f"{path}: checkpoint state is inconsistent (trial "
+                                   f"{tr.trial}, epsilon {tr.epsilon})")  # fmt: skip
+        return tr
