@@ -714,10 +714,11 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
     group is made of virtual trainers (VTs, HKB oscillators under the optimal control of
     paper Eq. 4 driven by a motor signature, :mod:`cyberplayer.game.optimal_control`)
     connected by an undirected graph (:mod:`cyberplayer.game.graphs`). The agent is a
-    cyber player (CP): an HKB oscillator (paper Eq. 3) with the target VT's parameters (``omega = 0.75`` for VT4),
-    moved by one classical RK4 step of 0.03 s per decision under the chosen acceleration;
-    its position is clipped to the track after each step (its velocity is not). It must
-    learn to move like the target VT, seeing only the target's neighbours.
+    cyber player (CP): an HKB oscillator (paper Eq. 3) with the target VT's parameters
+    (``omega = 0.75`` for VT4), moved by one classical RK4 step of 0.03 s per decision
+    under the chosen acceleration; its position is clipped to the track after each step
+    (its velocity is not). It must learn to move like the target VT, seeing only the
+    target's neighbours.
 
     Two couplings (``mode``):
 
