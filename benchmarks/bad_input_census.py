@@ -89,8 +89,13 @@ def main() -> int:
             before = set(tmp.rglob("*"))
             args = [x.replace("{tmp}", str(tmp)) for x in argv]
             try:
-                r = subprocess.run([str(exe), *args], capture_output=True, text=True,
-                                   timeout=a.timeout, preexec_fn=_limit)  # fmt: skip
+                r = subprocess.run(
+                    [str(exe), *args],
+                    capture_output=True,
+                    text=True,
+                    timeout=a.timeout,
+                    preexec_fn=_limit,
+                )
                 lines = r.stderr.strip().splitlines()
                 if "Traceback" in r.stderr:
                     kind = "traceback"

@@ -11,14 +11,18 @@ from cyberplayer.evaluation.validation import ValidationConfig, validate_modes
 
 
 def run(quick: bool = False) -> dict[str, float]:
-    policies = {m: cyberplayer.load_policy(cyberplayer.pretrained_policy_path(m))
-                for m in ("shadow", "closed_loop")}  # fmt: skip
-    validate_modes(policies, ValidationConfig(n_trials=2, duration_s=12.0),
-                   ("shadow", "closed_loop"))  # warm-up (JIT)  # fmt: skip
+    policies = {
+        m: cyberplayer.load_policy(cyberplayer.pretrained_policy_path(m))
+        for m in ("shadow", "closed_loop")
+    }
+    validate_modes(
+        policies, ValidationConfig(n_trials=2, duration_s=12.0), ("shadow", "closed_loop")
+    )  # warm-up (JIT)
     blocks = 2 if quick else 20
     t0 = time.perf_counter()
-    validate_modes(policies, ValidationConfig(n_trials=60, duration_s=60.0, seed=1),
-                   ("shadow", "closed_loop"))  # fmt: skip
+    validate_modes(
+        policies, ValidationConfig(n_trials=60, duration_s=60.0, seed=1), ("shadow", "closed_loop")
+    )
     one = time.perf_counter() - t0
     t0 = time.perf_counter()
     assess(policies, AssessConfig(blocks=blocks, seed=5_000_000), workers=2)

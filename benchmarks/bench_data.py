@@ -40,19 +40,25 @@ def run(quick: bool = False) -> dict[str, float]:
         paths = {}
         for fmt in ("csv", "parquet"):
             t0 = time.perf_counter()
-            paths[fmt] = write_trajectories(Path(d) / "trajectories", res.t, res.x, res.v,
-                                            res.names, res.sigma_v, fmt=fmt)  # fmt: skip
+            paths[fmt] = write_trajectories(
+                Path(d) / "trajectories", res.t, res.x, res.v, res.names, res.sigma_v, fmt=fmt
+            )
             out[f"data_write_{fmt}_{trials}x60s_s"] = time.perf_counter() - t0
         repeats = 5 if quick else 15
         for fmt, path in paths.items():
             read_trajectories(path)  # warm: the file in the page cache, the readers imported
             out[f"data_{fmt}_{trials}x60s_mb"] = path.stat().st_size / 1e6
-        out.update(_median_s({
-            "data_read_trajectories_csv_s": lambda: read_trajectories(paths["csv"]),
-            "data_pandas_read_csv_s": lambda: pd.read_csv(paths["csv"]),
-            "data_read_trajectories_parquet_s": lambda: read_trajectories(paths["parquet"]),
-            "data_pandas_read_parquet_s": lambda: pd.read_parquet(paths["parquet"]),
-        }, repeats))  # fmt: skip
+        out.update(
+            _median_s(
+                {
+                    "data_read_trajectories_csv_s": lambda: read_trajectories(paths["csv"]),
+                    "data_pandas_read_csv_s": lambda: pd.read_csv(paths["csv"]),
+                    "data_read_trajectories_parquet_s": lambda: read_trajectories(paths["parquet"]),
+                    "data_pandas_read_parquet_s": lambda: pd.read_parquet(paths["parquet"]),
+                },
+                repeats,
+            )
+        )
     out["data_read_trajectories_vs_pandas_read_csv_ratio"] = (
         out["data_read_trajectories_csv_s"] / out["data_pandas_read_csv_s"]
     )

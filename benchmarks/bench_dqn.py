@@ -103,15 +103,23 @@ def _update_us(kernel: str, reps: int) -> float:
 
     cfg = preset("paper")
     sizes = layer_sizes(12, 9, cfg.hidden)
-    learner = FastQLearner(sizes, init_params(sizes, np.random.default_rng(0)), kernel=kernel,
-                           gamma=cfg.gamma, lr=cfg.torch_lr, optimizer=cfg.optimizer,
-                           momentum=cfg.momentum, loss=cfg.loss)  # fmt: skip
+    learner = FastQLearner(
+        sizes,
+        init_params(sizes, np.random.default_rng(0)),
+        kernel=kernel,
+        gamma=cfg.gamma,
+        lr=cfg.torch_lr,
+        optimizer=cfg.optimizer,
+        momentum=cfg.momentum,
+        loss=cfg.loss,
+    )
     rng = np.random.default_rng(1)
     obs = rng.normal(size=(16, 32, 12)).astype(np.float32)
     nxt = rng.normal(size=(16, 32, 12)).astype(np.float32)
     rew = rng.normal(size=(16, 32)).astype(np.float32)
-    batches = [(obs[k], rng.integers(0, 9, 32), rew[k], nxt[k], np.ones(32, np.float32))
-               for k in range(16)]  # fmt: skip
+    batches = [
+        (obs[k], rng.integers(0, 9, 32), rew[k], nxt[k], np.ones(32, np.float32)) for k in range(16)
+    ]
     learner.update(*batches[0])
     times = np.empty(reps)
     for k in range(reps):
@@ -146,8 +154,17 @@ def _whole_training_s() -> tuple[float, float]:
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "cp"
-        cmd = [sys.executable, "-m", "cyberplayer", "train", "--seed", "0", "--out", str(out),
-               "--no-progress"]  # fmt: skip
+        cmd = [
+            sys.executable,
+            "-m",
+            "cyberplayer",
+            "train",
+            "--seed",
+            "0",
+            "--out",
+            str(out),
+            "--no-progress",
+        ]
         t0 = time.perf_counter()
         subprocess.run(cmd, check=True, capture_output=True)
         wall = time.perf_counter() - t0

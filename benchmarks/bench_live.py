@@ -111,8 +111,10 @@ def run(quick: bool = False) -> dict[str, float]:
                 time.sleep(0.05)
             info = json.loads((out / "info.json").read_text())
             res = asyncio.run(_clients(info, duration + 60))
-            url = (f"http://127.0.0.1:{info['port']}/api/{info['room']}/stats"
-                   f"?token={info['experimenter']}")  # fmt: skip
+            url = (
+                f"http://127.0.0.1:{info['port']}/api/{info['room']}/stats"
+                f"?token={info['experimenter']}"
+            )
             with urllib.request.urlopen(url, timeout=10) as r:
                 stats = json.load(r)
         finally:

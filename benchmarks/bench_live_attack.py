@@ -149,8 +149,9 @@ class _Players:
         t0 = time.perf_counter()
         try:
             async with asyncio.timeout(5):
-                async with connect(f"{self.base}?seat={seat}&token={self.info['tokens'][seat]}",
-                                   open_timeout=5) as ws:  # fmt: skip
+                async with connect(
+                    f"{self.base}?seat={seat}&token={self.info['tokens'][seat]}", open_timeout=5
+                ) as ws:
                     while json.loads(await ws.recv()).get("type") != "welcome":
                         pass
                     return time.perf_counter() - t0
@@ -175,13 +176,23 @@ async def _scenario(info: dict[str, Any], proc: subprocess.Popen[bytes]) -> dict
 
     async def attack(mode: str, n: int, *extra: str) -> None:
         attacker = await asyncio.create_subprocess_exec(
-            sys.executable, "-c", _ATTACKER, mode, str(info["port"]), info["room"], str(n),
-            ATTACKER_IP, *extra)  # fmt: skip
+            sys.executable,
+            "-c",
+            _ATTACKER,
+            mode,
+            str(info["port"]),
+            info["room"],
+            str(n),
+            ATTACKER_IP,
+            *extra,
+        )
         await asyncio.wait_for(attacker.wait(), 60)
 
     async with connect(f"{players.base}/experimenter?token={info['experimenter']}") as exp:
-        tasks = [asyncio.create_task(players.player(s, info["tokens"][s], running))
-                 for s in seats[:PLAYERS]]  # fmt: skip
+        tasks = [
+            asyncio.create_task(players.player(s, info["tokens"][s], running))
+            for s in seats[:PLAYERS]
+        ]
         await exp.send(json.dumps({"type": "start"}))
         await asyncio.wait_for(running.wait(), 20)
         await asyncio.sleep(1.0)
@@ -225,8 +236,11 @@ def run(quick: bool = False) -> dict[str, float]:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
         with (out / "server.log").open("wb") as log:
-            proc = subprocess.Popen([sys.executable, "-c", _SERVER, str(out), str(PLAYERS)],
-                                    stdin=subprocess.PIPE, stderr=log)  # fmt: skip
+            proc = subprocess.Popen(
+                [sys.executable, "-c", _SERVER, str(out), str(PLAYERS)],
+                stdin=subprocess.PIPE,
+                stderr=log,
+            )
         try:
             deadline = time.monotonic() + 60
             while not (out / "info.json").is_file():

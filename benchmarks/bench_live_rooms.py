@@ -90,8 +90,9 @@ async def _player(url: str, stop: asyncio.Event, flood: asyncio.Event | None = N
                             continue
                         m = json.loads(raw)
                         if m.get("type") == "ping":
-                            await ws.send(json.dumps({"type": "pong", "s": m["s"],
-                                                      "c": time.perf_counter()}))  # fmt: skip
+                            await ws.send(
+                                json.dumps({"type": "pong", "s": m["s"], "c": time.perf_counter()})
+                            )
                 finally:
                     task.cancel()
         except (ConnectionClosed, OSError):
@@ -146,8 +147,9 @@ def _figures(out: Path) -> dict[str, float]:
         res[f"rooms_{room}_cp_decision_p99_ms"] = _p(data["decisions"][room], 0.99) * 1e3
         if room != "r0":
             change.append(res[f"rooms_{room}_flood_tick_p99_ms"] - res[f"rooms_{room}_tick_p99_ms"])
-    res["rooms_tick_p99_max_ms"] = max(v for k, v in res.items() if k.endswith("_tick_p99_ms")
-                                       and "flood" not in k)  # fmt: skip
+    res["rooms_tick_p99_max_ms"] = max(
+        v for k, v in res.items() if k.endswith("_tick_p99_ms") and "flood" not in k
+    )
     res["rooms_cp_decision_p99_max_ms"] = max(
         v for k, v in res.items() if k.endswith("cp_decision_p99_ms")
     )
@@ -160,8 +162,10 @@ def run(quick: bool = False, duration: float | None = None) -> dict[str, float]:
     duration = duration if duration is not None else (10.0 if quick else 60.0)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        proc = subprocess.Popen([sys.executable, "-c", _SERVER, str(out), str(duration),
-                                 str(ROOMS), str(HUMANS)], stdin=subprocess.PIPE)  # fmt: skip
+        proc = subprocess.Popen(
+            [sys.executable, "-c", _SERVER, str(out), str(duration), str(ROOMS), str(HUMANS)],
+            stdin=subprocess.PIPE,
+        )
         try:
             deadline = time.monotonic() + 90
             while not (out / "info.json").is_file():
@@ -179,8 +183,12 @@ def run(quick: bool = False, duration: float | None = None) -> dict[str, float]:
                 proc.kill()
                 proc.wait(timeout=5)
         res = _figures(out)
-    res = {"rooms": float(ROOMS), "rooms_humans_each": float(HUMANS),
-           "rooms_duration_s": duration, **dict(sorted(res.items()))}  # fmt: skip
+    res = {
+        "rooms": float(ROOMS),
+        "rooms_humans_each": float(HUMANS),
+        "rooms_duration_s": duration,
+        **dict(sorted(res.items())),
+    }
     return res
 
 

@@ -31,8 +31,12 @@ print(json.dumps({"wall": wall, "rss": rss, "samples": res.x.shape[2],
 
 
 def _run(n: int, p: float, duration: float) -> dict[str, float]:
-    out = subprocess.run([sys.executable, "-c", _CHILD, str(n), str(p), str(duration)],
-                         capture_output=True, text=True, check=True)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-c", _CHILD, str(n), str(p), str(duration)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     return json.loads(out.stdout.strip().splitlines()[-1])  # type: ignore[no-any-return]
 
 

@@ -50,11 +50,23 @@ def run(quick: bool = False) -> dict[str, float]:
 
     workers = 2
     if quick:
-        sizes = {"trials": 2, "extra": "trial_s = 3\nlearning_starts = 64\n", "blocks": 2,
-                 "assess_trials": 4, "duration": 10.5, "seed": 0}  # fmt: skip
+        sizes = {
+            "trials": 2,
+            "extra": "trial_s = 3\nlearning_starts = 64\n",
+            "blocks": 2,
+            "assess_trials": 4,
+            "duration": 10.5,
+            "seed": 0,
+        }
     else:
-        sizes = {"trials": 80, "extra": "", "blocks": 3, "assess_trials": 60, "duration": 60.0,
-                 "seed": 5_000_000}  # fmt: skip
+        sizes = {
+            "trials": 80,
+            "extra": "",
+            "blocks": 3,
+            "assess_trials": 60,
+            "duration": 60.0,
+            "seed": 5_000_000,
+        }
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "sweep.toml"
         path.write_text(SPEC.format(**sizes))

@@ -26,9 +26,14 @@ ROLES = [LEADER, FOLLOWER] + [
 
 def _cases(rng: np.random.Generator, n: int) -> np.ndarray:
     return np.column_stack(
-        [rng.uniform(-0.5, 0.5, n), rng.uniform(-2, 2, n), rng.uniform(-0.5, 0.5, n),
-         rng.uniform(-2, 2, n), rng.uniform(-2, 2, n)]
-    )  # fmt: skip
+        [
+            rng.uniform(-0.5, 0.5, n),
+            rng.uniform(-2, 2, n),
+            rng.uniform(-0.5, 0.5, n),
+            rng.uniform(-2, 2, n),
+            rng.uniform(-2, 2, n),
+        ]
+    )
 
 
 def run(quick: bool = False) -> dict[str, float]:

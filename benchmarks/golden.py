@@ -112,8 +112,9 @@ def _live_hash() -> str:
     from cyberplayer.app.live.game import LiveConfig, LiveGame
 
     policy = cyberplayer.load_policy(cyberplayer.pretrained_policy_path())
-    game = LiveGame(LiveConfig(humans=2, cp=1, vt=1, topology="complete", duration_s=12.0,
-                               seed=9), policy)  # fmt: skip
+    game = LiveGame(
+        LiveConfig(humans=2, cp=1, vt=1, topology="complete", duration_s=12.0, seed=9), policy
+    )
     game.set_connected(0, True)
     game.set_connected(1, True)
     h = hashlib.sha256()
@@ -147,8 +148,9 @@ def _signature_fit_hash(tmp: Path, *extra: str) -> str | None:
 
 
 def _run(argv: list[str]) -> None:
-    proc = subprocess.run([sys.executable, "-m", "cyberplayer", *argv], capture_output=True,
-                          text=True, cwd=ROOT)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, "-m", "cyberplayer", *argv], capture_output=True, text=True, cwd=ROOT
+    )
     if proc.returncode != 0:
         raise SystemExit(f"cyberplayer {' '.join(argv)} failed:\n{proc.stderr}")
 

@@ -40,9 +40,11 @@ def main() -> None:
         _, rho = group_synchronization(th)
         chance, _ = group_synchronization_surrogates(th, np.random.default_rng(args.seed))
         excess = rho - chance
-        print(f"| {size} | {rho.mean():.3f} +- {rho.std(ddof=1):.3f} | "
-              f"{chance.mean():.3f} +- {chance.std(ddof=1):.3f} | "
-              f"{excess.mean():.3f} +- {excess.std(ddof=1):.3f} |")  # fmt: skip
+        print(
+            f"| {size} | {rho.mean():.3f} +- {rho.std(ddof=1):.3f} | "
+            f"{chance.mean():.3f} +- {chance.std(ddof=1):.3f} | "
+            f"{excess.mean():.3f} +- {excess.std(ddof=1):.3f} |"
+        )
 
 
 if __name__ == "__main__":

@@ -39,13 +39,29 @@ def _run(folder: Path, name: str, index: int, out: Path) -> Path:
     ):
         return person
     resume = ["--resume"] if (person / "signature.npz").is_file() else ["--force"]
-    cmd = [sys.executable, "-m", "cyberplayer", "emulate", str(folder / name), "--index",
-           str(index), "--out", str(person), "--seed", "0", "--no-progress", *resume]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "cyberplayer",
+        "emulate",
+        str(folder / name),
+        "--index",
+        str(index),
+        "--out",
+        str(person),
+        "--seed",
+        "0",
+        "--no-progress",
+        *resume,
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     (out / f"{person.name}.log").write_text(proc.stdout + proc.stderr)
     if proc.returncode != 0:
-        print(f"{person.name}: emulate failed (exit {proc.returncode}): "
-              f"{proc.stderr.strip().splitlines()[-1:]}", file=sys.stderr)  # fmt: skip
+        print(
+            f"{person.name}: emulate failed (exit {proc.returncode}): "
+            f"{proc.stderr.strip().splitlines()[-1:]}",
+            file=sys.stderr,
+        )
     return person
 
 
@@ -95,10 +111,12 @@ def _row(person: Path, folder: Path) -> dict[str, Any] | None:
 
 
 def _markdown(rows: list[dict[str, Any]]) -> str:
-    head = ("| recording | velocity sd | actions x (shadow / closed loop) | lead | closed-loop "
-            "gain (tried) | shadow: gate, "
-            "equivalent (largest CI bound) | closed loop: gate, equivalent (largest CI bound) "
-            "| EMD to VT (shadow CP / closed-loop CP / person) |")  # fmt: skip
+    head = (
+        "| recording | velocity sd | actions x (shadow / closed loop) | lead | closed-loop "
+        "gain (tried) | shadow: gate, "
+        "equivalent (largest CI bound) | closed loop: gate, equivalent (largest CI bound) "
+        "| EMD to VT (shadow CP / closed-loop CP / person) |"
+    )
     lines = [head, "| " + " | ".join(["---"] * 8) + " |"]
     for r in rows:
 
@@ -106,21 +124,25 @@ def _markdown(rows: list[dict[str, Any]]) -> str:
             eq = "**yes**" if r[f"{m}_equivalent"] else "no"
             return f"{r[f'{m}_gate']:.0%}, {eq} ({r[f'{m}_max_ci']:.2f}, {r[f'{m}_worst']})"
 
-        lines.append(f"| {r['recording']} | {r['velocity_sd']:.2f} | "
-                     f"{r['action_scale_shadow']:g} / {r['action_scale_closed_loop']:g} | "
-                     f"{r['lead']} | {r['closed_loop_gain']:g} ({r['gains_tried'] or 'given'}) | "
-                     f"{mode('shadow')} | {mode('closed_loop')} | "
-                     f"{r['emd_shadow_cp']:.3f} / {r['emd_closed_loop_cp']:.3f} / "
-                     f"{r['emd_person']:.3f} |")  # fmt: skip
+        lines.append(
+            f"| {r['recording']} | {r['velocity_sd']:.2f} | "
+            f"{r['action_scale_shadow']:g} / {r['action_scale_closed_loop']:g} | "
+            f"{r['lead']} | {r['closed_loop_gain']:g} ({r['gains_tried'] or 'given'}) | "
+            f"{mode('shadow')} | {mode('closed_loop')} | "
+            f"{r['emd_shadow_cp']:.3f} / {r['emd_closed_loop_cp']:.3f} / "
+            f"{r['emd_person']:.3f} |"
+        )
     n = len(rows)
     lines.append("")
     for m, label in (("shadow", "shadow mode"), ("closed_loop", "closed loop")):
         fast = [r for r in rows if r["recording"].startswith("reference1")]
         k, kf = (sum(r[f"{m}_holds"] for r in g) for g in (rows, fast))
         e, ef = (sum(r[f"{m}_equivalent"] for r in g) for g in (rows, fast))
-        lines.append(f"- {label}: the emulation criteria hold for {k} of {n} people ({kf} of "
-                     f"{len(fast)} fast movers); all five metrics are equivalent for {e} of {n} "
-                     f"({ef} of {len(fast)} fast movers).")  # fmt: skip
+        lines.append(
+            f"- {label}: the emulation criteria hold for {k} of {n} people ({kf} of "
+            f"{len(fast)} fast movers); all five metrics are equivalent for {e} of {n} "
+            f"({ef} of {len(fast)} fast movers)."
+        )
     return "\n".join(lines) + "\n"
 
 

@@ -66,11 +66,28 @@ from cyberplayer.learn.vt_player import VirtualTrainerPlayer, matched_hold, obse
 from cyberplayer.policy import ACTIONS
 
 DEFAULTS: dict[str, Any] = {
-    "Ls": 4, "Lr": 4.5, "cs": 0.925, "cx": 1.0, "cp": 1.0, "eps": 0.0, "tau": 0.0,
-    "jit": 0.0, "jtau": 1.0, "vnoise": 0.0, "vtau": 0.5, "g": 0.0, "A0": 0.15, "w": 1.4,
-    "seed": 0, "mean_acc": 0, "qeps": 0.0, "qA": 0.05, "qmag": 1.0,
-    "emag": 1.0, "matched": 0,
-}  # fmt: skip
+    "Ls": 4,
+    "Lr": 4.5,
+    "cs": 0.925,
+    "cx": 1.0,
+    "cp": 1.0,
+    "eps": 0.0,
+    "tau": 0.0,
+    "jit": 0.0,
+    "jtau": 1.0,
+    "vnoise": 0.0,
+    "vtau": 0.5,
+    "g": 0.0,
+    "A0": 0.15,
+    "w": 1.4,
+    "seed": 0,
+    "mean_acc": 0,
+    "qeps": 0.0,
+    "qA": 0.05,
+    "qmag": 1.0,
+    "emag": 1.0,
+    "matched": 0,
+}
 PER_COUNT = ("Lr", "cs", "cx", "cp")
 
 
@@ -123,8 +140,11 @@ class AnticipatingLaw(VirtualTrainerPlayer):
         gain = self.table["cs"][m]
         if k["g"] != 0:
             gain = gain * np.clip(1 + k["g"] * (k["A0"] - amplitude) / k["A0"], 0.2, 3.0)
-        p = replace(self.params, theta_s=self.params.theta_s * gain,
-                    theta_p=self.params.theta_p * self.table["cp"][m])  # fmt: skip
+        p = replace(
+            self.params,
+            theta_s=self.params.theta_s * gain,
+            theta_p=self.params.theta_p * self.table["cp"][m],
+        )
         x_next, v_next, info = optimal_control_solve(x, v, r_p, r_v, sig, p)
         u = (v_next - v) / DT if k["mean_acc"] else -info.l2_0 / self.params.eta
         if k["matched"]:
@@ -156,8 +176,13 @@ def run(
     """One setting on ``blocks`` blocks of 60 trials of 60 s from ``seed``: one line."""
     start = time.perf_counter()
     # The group as training builds it: the target's and the neighbours' signatures.
-    members = training_members(DQNConfig(group=group, target_signature=signature or "",
-                                         group_signatures=";".join(member_signatures)))  # fmt: skip
+    members = training_members(
+        DQNConfig(
+            group=group,
+            target_signature=signature or "",
+            group_signatures=";".join(member_signatures),
+        )
+    )
     target = members[-1]
     cfg = AssessConfig(blocks=blocks, seed=seed, modes=(mode,), group=group)
     law = AnticipatingLaw(target.params, knobs, n_steps(cfg.duration_s) - 1, slots)
@@ -167,12 +192,19 @@ def run(
         vcfg = cfg.block_config(j)
         r = validate_modes(law, vcfg, (mode,), members=members)[mode]
         sel = np.array([count is None or len(nb) == count for nb in r.neighbours])
-        kept.append(Block(
-            index=j, seed=vcfg.seed, checks=acceptance(r.summary),
-            p={name: r.summary[name]["p"] for name in PAPER_METRICS}, cp_mean={},
-            metrics={who: {name: r.metrics[who][name][sel] for name in _KEEP}
-                     for who in ("cp", "target")},
-        ))  # fmt: skip
+        kept.append(
+            Block(
+                index=j,
+                seed=vcfg.seed,
+                checks=acceptance(r.summary),
+                p={name: r.summary[name]["p"] for name in PAPER_METRICS},
+                cp_mean={},
+                metrics={
+                    who: {name: r.metrics[who][name][sel] for name in _KEEP}
+                    for who in ("cp", "target")
+                },
+            )
+        )
     ma = _pool(mode, kept, cfg.margin)
     eq = ma.equivalence
     diffs = " ".join(f"{eq[name].diff_sd:+.2f}" for name in PAPER_METRICS)
@@ -186,8 +218,10 @@ def run(
             fails[check] = fails.get(check, 0) + (not ok)
     failed = ", ".join(f"{c} {v}" for c, v in fails.items() if v)
     took = time.perf_counter() - start
-    return (f"{json.dumps(knobs)} {mode} gate {ma.gate_pass_fraction:.0%} | {diffs} | z {z} "
-            f"| n {eq['rms'].n} | failed: {failed or 'none'} | {took:.0f} s")  # fmt: skip
+    return (
+        f"{json.dumps(knobs)} {mode} gate {ma.gate_pass_fraction:.0%} | {diffs} | z {z} "
+        f"| n {eq['rms'].n} | failed: {failed or 'none'} | {took:.0f} s"
+    )
 
 
 def main() -> None:
@@ -201,19 +235,37 @@ def main() -> None:
     ap.add_argument("--slots", type=int, default=3, help="neighbour slots N of the law")
     ap.add_argument("--signature", default=None, help="the target's fitted signature (.npz)")
     ap.add_argument("--scale", type=float, default=1.0, help="the law's actions times this")
-    ap.add_argument("--member-signature", action="append", default=[], metavar="KEY=FILE",
-                    help="a neighbour's fitted signature: '#i=FILE' (the i-th member) or "
-                    "'VTk=FILE' (every copy of VTk); repeatable")  # fmt: skip
-    ap.add_argument("--search", default="", metavar="K1,K2,...",
-                    help="Nelder-Mead over these knobs from each setting, minimising the sum "
-                    "of the five squared z statistics; every evaluation printed")  # fmt: skip
+    ap.add_argument(
+        "--member-signature",
+        action="append",
+        default=[],
+        metavar="KEY=FILE",
+        help="a neighbour's fitted signature: '#i=FILE' (the i-th member) or "
+        "'VTk=FILE' (every copy of VTk); repeatable",
+    )
+    ap.add_argument(
+        "--search",
+        default="",
+        metavar="K1,K2,...",
+        help="Nelder-Mead over these knobs from each setting, minimising the sum "
+        "of the five squared z statistics; every evaluation printed",
+    )
     ap.add_argument("--evals", type=int, default=40, help="evaluations of --search")
     args = ap.parse_args()
 
     def line_of(knobs: dict[str, Any]) -> str:
-        return run(knobs, args.seed, args.blocks, args.mode, args.count, args.group,
-                   args.slots, args.signature, args.scale,
-                   tuple(args.member_signature))  # fmt: skip
+        return run(
+            knobs,
+            args.seed,
+            args.blocks,
+            args.mode,
+            args.count,
+            args.group,
+            args.slots,
+            args.signature,
+            args.scale,
+            tuple(args.member_signature),
+        )
 
     for text in args.settings:
         if args.search:
@@ -235,8 +287,9 @@ def search(start: dict[str, Any], names: list[str], evals: int, line_of: Any) ->
         return value
 
     x0 = [float({**DEFAULTS, **start}[n]) for n in names]
-    res = minimize(objective, x0, method="Nelder-Mead",
-                   options={"maxfev": evals, "xatol": 0.01, "fatol": 0.5})  # fmt: skip
+    res = minimize(
+        objective, x0, method="Nelder-Mead", options={"maxfev": evals, "xatol": 0.01, "fatol": 0.5}
+    )
     best = dict(zip(names, np.round(res.x, 4).tolist(), strict=True))
     print(f"best {best} sum z^2 {res.fun:.1f}")
 

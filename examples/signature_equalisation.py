@@ -40,8 +40,10 @@ def main() -> int:
                 rng = np.random.default_rng(12345)
                 x = np.stack([sig.generate(60.0, rng)[0] for _ in range(args.minutes)])
                 f = kinematic_features(x)
-                row += [f[key] / person[key] - 1
-                        for key in ("position_sd", "velocity_sd", "frequency_hz")]  # fmt: skip
+                row += [
+                    f[key] / person[key] - 1
+                    for key in ("position_sd", "velocity_sd", "frequency_hz")
+                ]
             cells = " ".join(f"{r:+.0%}" for r in row)
             print(f"{name}@{k} | {person['velocity_sd']:.3f} | {cells}")
     return 0

@@ -68,10 +68,17 @@ class Learner:
         sizes = layer_sizes(n_inputs, len(ACTIONS))
         scaling = input_scaling("physical", n_inputs // 4)
         self.q = FastQLearner(
-            sizes, init_params(sizes, np.random.default_rng(init_ss)), gamma=0.95, lr=args.lr,
-            optimizer="adam", loss="huber", double_dqn=True, in_offset=scaling.xoffset,
-            in_gain=scaling.gain, in_ymin=scaling.ymin,
-        )  # fmt: skip
+            sizes,
+            init_params(sizes, np.random.default_rng(init_ss)),
+            gamma=0.95,
+            lr=args.lr,
+            optimizer="adam",
+            loss="huber",
+            double_dqn=True,
+            in_offset=scaling.xoffset,
+            in_gain=scaling.gain,
+            in_ymin=scaling.ymin,
+        )
         self.buffer = ReplayBuffer(200_000, n_inputs)
         self.rng = np.random.default_rng(rng_ss)
 
@@ -81,8 +88,14 @@ class Learner:
             return int(self.rng.integers(len(ACTIONS)))
         return int(np.argmax(self.q.q_values(obs[None])[0]))
 
-    def learn(self, obs: np.ndarray, action: int, reward: float, next_obs: np.ndarray,
-              learning_starts: int) -> None:  # fmt: skip
+    def learn(
+        self,
+        obs: np.ndarray,
+        action: int,
+        reward: float,
+        next_obs: np.ndarray,
+        learning_starts: int,
+    ) -> None:
         """Store the transition; one batch-32 update; the target network every 150 updates."""
         self.buffer.add(obs, action, reward, next_obs)
         if len(self.buffer) >= learning_starts:
@@ -131,8 +144,11 @@ def play(
         cp, vt = np.array(x[a]), np.array(ref[a])
         nbs = infos[a]["neighbours"]
         gap = np.mean([rms(cp, xs[:, j]) - rms(vt, xs[:, j]) for j in nbs])
-        out[a] = {"reward": rewards[a] / steps, "rms_to_reference": rms(cp, vt),
-                  "rms_gap": float(gap)}  # fmt: skip
+        out[a] = {
+            "reward": rewards[a] / steps,
+            "rms_to_reference": rms(cp, vt),
+            "rms_gap": float(gap),
+        }
     return out
 
 
@@ -167,18 +183,25 @@ def main(argv: Sequence[str] | None = None) -> dict[str, dict[str, float]]:
         runs["cp"].append(play(env, seed, greedy))
         runs["random"].append(play(env, seed, uniform))
     table = {
-        a: {f"{name}_{who}": float(np.mean([r[a][name] for r in runs[who]]))
-            for who in ("cp", "random") for name in ("reward", "rms_to_reference", "rms_gap")}
+        a: {
+            f"{name}_{who}": float(np.mean([r[a][name] for r in runs[who]]))
+            for who in ("cp", "random")
+            for name in ("reward", "rms_to_reference", "rms_gap")
+        }
         for a in env.possible_agents
-    }  # fmt: skip
+    }
     steps = args.trials * (n_steps(args.duration) - 1)
-    print(f"trained {len(learners)} agents for {args.trials} trials ({steps} steps each) in "
-          f"{train_s:.1f} s; validation over {args.validation_trials} unseen trials:")  # fmt: skip
+    print(
+        f"trained {len(learners)} agents for {args.trials} trials ({steps} steps each) in "
+        f"{train_s:.1f} s; validation over {args.validation_trials} unseen trials:"
+    )
     print(f"{'agent':10} {'reward':>18} {'RMS to reference':>18} {'RMS gap':>18}")
     print(f"{'':10} {'CP / random':>18} {'CP / random':>18} {'CP / random':>18}")
     for a, row in table.items():
-        cells = [f"{row[f'{m}_cp']:.4f} / {row[f'{m}_random']:.4f}"
-                 for m in ("reward", "rms_to_reference", "rms_gap")]  # fmt: skip
+        cells = [
+            f"{row[f'{m}_cp']:.4f} / {row[f'{m}_random']:.4f}"
+            for m in ("reward", "rms_to_reference", "rms_gap")
+        ]
         print(f"{a:10} " + " ".join(f"{c:>18}" for c in cells))
     return table
 

@@ -46,8 +46,12 @@ from cyberplayer.game.optimal_control import VTParams
 
 #: Matched features, in the order of :func:`kinematic_features`.
 FEATURES: tuple[str, ...] = (
-    "position_sd", "velocity_sd", "speed_median", "speed_q90", "frequency_hz",
-)  # fmt: skip
+    "position_sd",
+    "velocity_sd",
+    "speed_median",
+    "speed_q90",
+    "frequency_hz",
+)
 #: theta_v of every fitted VT (the paper's value).
 THETA_V = 0.05
 #: Search grids: omega (coarse, log-spaced) and theta_s (theta_p = 1 - THETA_V - theta_s).
@@ -199,15 +203,29 @@ def fit_vt_params(
     base = replace(members[-1], signature=signature)
 
     def features(omega: float, theta_s: float) -> dict[str, float]:
-        p = replace(base.params, omega=omega, theta_s=theta_s, theta_v=THETA_V,
-                    theta_p=1.0 - THETA_V - theta_s)  # fmt: skip
-        res = simulate([*members[:-1], replace(base, params=p)], n_trials=n_trials,
-                       duration_s=duration_s, seed=seed)  # fmt: skip
+        p = replace(
+            base.params,
+            omega=omega,
+            theta_s=theta_s,
+            theta_v=THETA_V,
+            theta_p=1.0 - THETA_V - theta_s,
+        )
+        res = simulate(
+            [*members[:-1], replace(base, params=p)],
+            n_trials=n_trials,
+            duration_s=duration_s,
+            seed=seed,
+        )
         return kinematic_features(res.x[:, -1])
 
     grid = np.full((len(OMEGA_GRID), len(THETA_S_GRID)), np.inf)
-    with tqdm(total=grid.size, desc="fitting VT", unit="VT", leave=False,
-              disable=not progress if progress is not None else None) as bar:  # fmt: skip
+    with tqdm(
+        total=grid.size,
+        desc="fitting VT",
+        unit="VT",
+        leave=False,
+        disable=not progress if progress is not None else None,
+    ) as bar:
         for i, om in enumerate(OMEGA_GRID):
             for j, ts in enumerate(THETA_S_GRID):
                 grid[i, j] = _objective(features(om, ts), person)
@@ -220,8 +238,11 @@ def fit_vt_params(
         h = THETA_S_GRID[j + 1] - THETA_S_GRID[j]
         denom = a - 2 * b + c
         if denom > 0:
-            theta_s = float(np.clip(theta_s + 0.5 * h * (a - c) / denom,
-                                    THETA_S_GRID[j - 1], THETA_S_GRID[j + 1]))  # fmt: skip
+            theta_s = float(
+                np.clip(
+                    theta_s + 0.5 * h * (a - c) / denom, THETA_S_GRID[j - 1], THETA_S_GRID[j + 1]
+                )
+            )
     vt = features(omega, theta_s)
     best = _objective(vt, person)
     prof_om = grid.min(axis=1)
@@ -233,31 +254,49 @@ def fit_vt_params(
         "omega": bool(om_far) and float(prof_om[om_far].min()) > best + IDENTIFIED_RISE,
         "theta_s": bool(ts_far) and float(prof_ts[ts_far].min()) > best + IDENTIFIED_RISE,
     }
-    at_bound = tuple(name for name, k, n in (("omega", i, len(OMEGA_GRID)),
-                                             ("theta_s", j, len(THETA_S_GRID)))
-                     if k in (0, n - 1))  # fmt: skip
-    params = replace(base.params, omega=float(omega), theta_s=float(theta_s), theta_v=THETA_V,
-                     theta_p=1.0 - THETA_V - float(theta_s))  # fmt: skip
+    at_bound = tuple(
+        name
+        for name, k, n in (("omega", i, len(OMEGA_GRID)), ("theta_s", j, len(THETA_S_GRID)))
+        if k in (0, n - 1)
+    )
+    params = replace(
+        base.params,
+        omega=float(omega),
+        theta_s=float(theta_s),
+        theta_v=THETA_V,
+        theta_p=1.0 - THETA_V - float(theta_s),
+    )
     finite = [float(v) if math.isfinite(v) else None for v in prof_om]
     return VTFit(
-        params=params, person=person, vt=vt, objective=best, identified=identified,
+        params=params,
+        person=person,
+        vt=vt,
+        objective=best,
+        identified=identified,
         at_bound=at_bound,
-        profile={"omega": {"grid": list(OMEGA_GRID), "objective": finite},  # type: ignore[dict-item]
-                 "theta_s": {"grid": list(THETA_S_GRID),
-                             "objective": [float(v) for v in prof_ts]}},
-        n_trials=n_trials, duration_s=duration_s, seed=seed, group=group,
-    )  # fmt: skip
+        profile={
+            "omega": {"grid": list(OMEGA_GRID), "objective": finite},  # type: ignore[dict-item]
+            "theta_s": {"grid": list(THETA_S_GRID), "objective": [float(v) for v in prof_ts]},
+        },
+        n_trials=n_trials,
+        duration_s=duration_s,
+        seed=seed,
+        group=group,
+    )
 
 
 def describe_fit(fit: VTFit) -> str:
     """One line: the fitted parameters, what is identified, the feature errors."""
     p = fit.params
-    ident = ", ".join(f"{k} {'identified' if v else 'not identified'}"
-                      for k, v in fit.identified.items())  # fmt: skip
+    ident = ", ".join(
+        f"{k} {'identified' if v else 'not identified'}" for k, v in fit.identified.items()
+    )
     errs = ", ".join(f"{k} {100 * (fit.vt[k] / fit.person[k] - 1):+.0f}%" for k in FEATURES)
     bound = f"; at the grid edge: {', '.join(fit.at_bound)}" if fit.at_bound else ""
-    return (f"omega {p.omega:.3g}, theta_p {p.theta_p:.3g}, theta_s {p.theta_s:.3g}, "
-            f"theta_v {p.theta_v:.3g} ({ident}); VT vs person: {errs}{bound}")  # fmt: skip
+    return (
+        f"omega {p.omega:.3g}, theta_p {p.theta_p:.3g}, theta_s {p.theta_s:.3g}, "
+        f"theta_v {p.theta_v:.3g} ({ident}); VT vs person: {errs}{bound}"
+    )
 
 
 def main() -> None:

@@ -51,7 +51,7 @@ def run_cli(*args: object) -> CliResult:
     be in a real run (the commands record it in their metadata). An unexpected exception
     propagates, failing the test with its traceback (a subprocess would print it and exit 1).
     """
-    from cyberplayer.app.cli import main
+    from cyberplayer.app.main import main
 
     argv = [str(a) for a in args]
     out, err = io.StringIO(), io.StringIO()

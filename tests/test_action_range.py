@@ -49,8 +49,16 @@ def test_the_builtin_vt4_keeps_the_papers_actions_and_a_fast_mover_gets_more(tmp
 
 def test_a_trained_model_records_and_replays_its_scaled_actions(tmp_path):
     fast = str(_fast_mover(tmp_path))
-    cfg = preset("closed_loop", target_signature=fast, action_range="target", max_trials=1,
-                 min_trials=1, imitation_trials=1, trial_s=3.0, learning_starts=32)  # fmt: skip
+    cfg = preset(
+        "closed_loop",
+        target_signature=fast,
+        action_range="target",
+        max_trials=1,
+        min_trials=1,
+        imitation_trials=1,
+        trial_s=3.0,
+        learning_starts=32,
+    )
     tr = DQNTrainer(cfg, seed=0)
     scale = tr.action_calibration.scale
     assert scale > 1.5 and tr.game.actions.tolist() == (scale * ACTIONS).tolist()

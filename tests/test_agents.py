@@ -72,8 +72,9 @@ def test_fused_kernel_gradient_equals_torch_autograd(loss, double, scaled):
     rng = np.random.default_rng(0)
     init = init_params(SIZES, rng)
     kw = SCALE if scaled else {}
-    fused = FastQLearner(SIZES, init, loss=loss, double_dqn=double, optimizer="sgd", lr=0.1,
-                         kernel="fused", **kw)  # fmt: skip
+    fused = FastQLearner(
+        SIZES, init, loss=loss, double_dqn=double, optimizer="sgd", lr=0.1, kernel="fused", **kw
+    )
     ref = TorchQLearner(SIZES, init, loss=loss, double_dqn=double, optimizer="sgd", lr=0.1, **kw)
     fused.online.flat[:] += 0.01
     ref.online.set_flat(fused.online.copy_arrays())
@@ -87,15 +88,27 @@ def test_fused_kernel_gradient_equals_torch_autograd(loss, double, scaled):
     assert st_fused.loss == pytest.approx(st_ref.loss, rel=1e-5)
 
 
-@pytest.mark.parametrize(("optimizer", "momentum", "loss", "double"), [
-    ("adam", 0.0, "mse", False), ("sgd", 0.95, "huber", True), ("sgd", 0.0, "mse_all", False),
-])  # fmt: skip
-def test_fused_kernel_equals_the_numpy_kernel_on_the_same_batches(optimizer, momentum, loss,
-                                                                  double):  # fmt: skip
+@pytest.mark.parametrize(
+    ("optimizer", "momentum", "loss", "double"),
+    [
+        ("adam", 0.0, "mse", False),
+        ("sgd", 0.95, "huber", True),
+        ("sgd", 0.0, "mse_all", False),
+    ],
+)
+def test_fused_kernel_equals_the_numpy_kernel_on_the_same_batches(
+    optimizer, momentum, loss, double
+):
     rng = np.random.default_rng(2)
     init = init_params(SIZES, rng)
-    kw = {"optimizer": optimizer, "momentum": momentum, "lr": 1e-3, "loss": loss,
-          "double_dqn": double, **SCALE}  # fmt: skip
+    kw = {
+        "optimizer": optimizer,
+        "momentum": momentum,
+        "lr": 1e-3,
+        "loss": loss,
+        "double_dqn": double,
+        **SCALE,
+    }
     fused = FastQLearner(SIZES, init, kernel="fused", **kw)
     numpy_ = FastQLearner(SIZES, init, kernel="numpy", **kw)
     for k in range(100):

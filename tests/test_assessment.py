@@ -126,12 +126,14 @@ def test_blocks_are_disjoint_and_the_result_does_not_depend_on_workers(pretraine
     # Block 1 is exactly a validation run on seed 11.
     from cyberplayer.evaluation.validation import ValidationConfig, validate
 
-    v = validate(pretrained, ValidationConfig(n_trials=4, duration_s=12.0, seed=11,
-                                              mode="closed_loop"))  # fmt: skip
+    v = validate(
+        pretrained, ValidationConfig(n_trials=4, duration_s=12.0, seed=11, mode="closed_loop")
+    )
     np.testing.assert_array_equal(blocks[1].metrics["cp"]["rms"], v.metrics["cp"]["rms"])
     # Each trial's count of the target's neighbours is that trial's graph's.
-    np.testing.assert_array_equal(blocks[1].metrics["target"]["n_neighbours"],
-                                  [len(nb) for nb in v.neighbours])  # fmt: skip
+    np.testing.assert_array_equal(
+        blocks[1].metrics["target"]["n_neighbours"], [len(nb) for nb in v.neighbours]
+    )
 
 
 def test_the_differences_by_neighbour_count_are_those_of_each_subset() -> None:
@@ -143,11 +145,15 @@ def test_the_differences_by_neighbour_count_are_those_of_each_subset() -> None:
     counts = np.repeat([1.0, 2.0, 3.0], 30)
     target = {k: rng.normal(0, 1, n) for k in PAPER_METRICS}
     # The CP is +0.5 target sd off with one neighbour and exactly the target otherwise.
-    cp = {k: v + np.where(counts == 1, 0.5 * np.std(v[counts == 1], ddof=1), 0.0)
-          for k, v in target.items()}  # fmt: skip
+    cp = {
+        k: v + np.where(counts == 1, 0.5 * np.std(v[counts == 1], ddof=1), 0.0)
+        for k, v in target.items()
+    }
     zeros = np.zeros(n)
-    metrics = {who: {**m, "degenerate": zeros, "n_neighbours": counts}
-               for who, m in (("cp", cp), ("target", target))}  # fmt: skip
+    metrics = {
+        who: {**m, "degenerate": zeros, "n_neighbours": counts}
+        for who, m in (("cp", cp), ("target", target))
+    }
     block = Block(index=0, seed=0, checks={}, p={}, cp_mean={}, metrics=metrics)
     ma = ModeAssessment(mode="shadow", blocks=[block], equivalence={})
     ma.equivalence = {k: equivalence_test(cp[k], target[k]) for k in PAPER_METRICS}
@@ -179,8 +185,22 @@ def test_bad_config_is_refused(kwargs: dict[str, object], message: str) -> None:
 
 def test_assess_command_writes_every_file(cli, tmp_path) -> None:
     out = tmp_path / "a"
-    r = cli("assess", "--blocks", "2", "--trials", "3", "--duration", "12", "--seed", "50",
-            "--workers", "1", "--no-progress", "--out", str(out))  # fmt: skip
+    r = cli(
+        "assess",
+        "--blocks",
+        "2",
+        "--trials",
+        "3",
+        "--duration",
+        "12",
+        "--seed",
+        "50",
+        "--workers",
+        "1",
+        "--no-progress",
+        "--out",
+        str(out),
+    )
     assert r.returncode == 0, r.stderr
     for name in ("summary.json", "blocks.csv", "trials.csv", "report.md", "equivalence.png"):
         assert (out / name).is_file(), name
@@ -212,8 +232,14 @@ def test_assess_command_writes_every_file(cli, tmp_path) -> None:
 )
 def test_assess_bad_input_exits_2_and_writes_nothing(cli, tmp_path, args, message) -> None:
     out = tmp_path / "a"
-    r = cli("assess", *args, "--blocks" if "--blocks" not in args else "--trials",
-            "1" if "--blocks" not in args else "3", "--out", str(out))  # fmt: skip
+    r = cli(
+        "assess",
+        *args,
+        "--blocks" if "--blocks" not in args else "--trials",
+        "1" if "--blocks" not in args else "3",
+        "--out",
+        str(out),
+    )
     assert r.returncode == 2
     assert message in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
@@ -232,13 +258,39 @@ def test_assess_applies_validates_slot_rules_to_a_larger_group(cli, tmp_path) ->
     # Five players: VT4 could have 4 neighbours, the shipped CP has 3 slots. As in
     # validate, random graphs are redrawn to fit the slots, and a fixed graph that gives
     # VT4 four neighbours is refused.
-    ok = cli("assess", "--members", "1,2,3,5,4", "--blocks", "1", "--trials", "3",
-             "--duration", "10", "--modes", "shadow", "--out", str(tmp_path / "a"))  # fmt: skip
+    ok = cli(
+        "assess",
+        "--members",
+        "1,2,3,5,4",
+        "--blocks",
+        "1",
+        "--trials",
+        "3",
+        "--duration",
+        "10",
+        "--modes",
+        "shadow",
+        "--out",
+        str(tmp_path / "a"),
+    )
     assert ok.returncode == 0, ok.stderr
     # The resolved configuration names the group that played, not the default preset.
     summary = json.loads((tmp_path / "a" / "summary.json").read_text())
     assert summary["config"]["group"] == "1,2,3,5,4"
-    bad = cli("assess", "--members", "1,2,3,5,4", "--topology", "complete", "--blocks", "1",
-              "--trials", "3", "--duration", "10", "--out", str(tmp_path / "b"))  # fmt: skip
+    bad = cli(
+        "assess",
+        "--members",
+        "1,2,3,5,4",
+        "--topology",
+        "complete",
+        "--blocks",
+        "1",
+        "--trials",
+        "3",
+        "--duration",
+        "10",
+        "--out",
+        str(tmp_path / "b"),
+    )
     assert bad.returncode == 2 and "use max_neighbours >= 4" in bad.stderr, bad.stderr
     assert not (tmp_path / "b").exists()

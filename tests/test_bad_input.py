@@ -209,5 +209,19 @@ def fitted(tmp_path_factory, cli) -> dict[str, np.ndarray]:  # type: ignore[no-u
 def test_a_corrupted_signature_file_is_refused(cli, tmp_path, fitted, change, words) -> None:
     bad = tmp_path / "bad.npz"
     np.savez(bad, **{**fitted, **{k: np.asarray(v) for k, v in change.items()}})
-    _run(cli, tmp_path, ["validate", "--signature", f"VT4={bad}", "--trials", "2",
-                         "--duration", "10", "--out", "{tmp}/out"], words)  # fmt: skip
+    _run(
+        cli,
+        tmp_path,
+        [
+            "validate",
+            "--signature",
+            f"VT4={bad}",
+            "--trials",
+            "2",
+            "--duration",
+            "10",
+            "--out",
+            "{tmp}/out",
+        ],
+        words,
+    )

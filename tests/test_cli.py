@@ -15,8 +15,21 @@ from cyberplayer.io.files import read_trajectories
 
 def test_simulate_end_to_end(cli, entry_point, tmp_path):
     out = tmp_path / "run"
-    r = cli("simulate", "--preset", "validation", "--topology", "random", "--duration", "6",
-                "--trials", "2", "--seed", "3", "--out", out)  # fmt: skip
+    r = cli(
+        "simulate",
+        "--preset",
+        "validation",
+        "--topology",
+        "random",
+        "--duration",
+        "6",
+        "--trials",
+        "2",
+        "--seed",
+        "3",
+        "--out",
+        out,
+    )
     assert r.returncode == 0, r.stderr
     assert sorted(p.name for p in out.iterdir()) == ["meta.json", "trajectories.csv", "trial.png"]
     assert (out / "trial.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -7,7 +7,7 @@ import re
 
 import pytest
 
-from cyberplayer.app.cli import build_parser
+from cyberplayer.app.main import build_parser
 
 
 def _parsers() -> list[tuple[str, argparse.ArgumentParser]]:
@@ -27,8 +27,17 @@ PARSERS = _parsers()
 
 def test_every_command_is_listed():
     names = {n for n, _ in PARSERS}
-    for cmd in ("simulate", "train", "validate", "assess", "reproduce", "emulate", "serve",
-                "signature fit", "signature compare"):  # fmt: skip
+    for cmd in (
+        "simulate",
+        "train",
+        "validate",
+        "assess",
+        "reproduce",
+        "emulate",
+        "serve",
+        "signature fit",
+        "signature compare",
+    ):
         assert f"cyberplayer {cmd}" in names
 
 
@@ -39,8 +48,15 @@ def test_help_is_plain_text(name, parser):
     assert "``" not in text and not re.search(r":(func|mod|class|data|meth):`", text), name
 
 
-@pytest.mark.parametrize("cmd, flag", [("serve", "--topology"), ("simulate", "--topology"),
-                                       ("validate", "--mode"), ("simulate", "--role")])  # fmt: skip
+@pytest.mark.parametrize(
+    "cmd, flag",
+    [
+        ("serve", "--topology"),
+        ("simulate", "--topology"),
+        ("validate", "--mode"),
+        ("simulate", "--role"),
+    ],
+)
 def test_choices_are_in_the_usage(cmd, flag):
     parser = dict(PARSERS)[f"cyberplayer {cmd}"]
     usage = parser.format_usage()

@@ -10,8 +10,17 @@ import pytest
 import cyberplayer
 from cyberplayer.pipelines import workflows
 
-QUICK = ["--set", "trial_s=3", "--set", "learning_starts=64", "--set", "buffer_size=5000",
-         "--set", "checkpoint_every=2", "--no-progress"]  # fmt: skip
+QUICK = [
+    "--set",
+    "trial_s=3",
+    "--set",
+    "learning_starts=64",
+    "--set",
+    "buffer_size=5000",
+    "--set",
+    "checkpoint_every=2",
+    "--no-progress",
+]
 # The default preset's leads without the 8 s calibration (its tests: test_anticipation.py
 # and the emulate tests below).
 FIXED = [*QUICK, "--set", "anticipation=fixed"]
@@ -68,9 +77,24 @@ def test_resume_with_another_preset_or_existing_output_is_refused(cli, tmp_path)
 
 def test_divergence_is_reported_and_checkpoint_kept(cli, tmp_path):
     out = tmp_path / "d"
-    r = cli("train", "--out", out, "--max-trials", "6", *FIXED, "--set", "optimizer=sgd",
-                "--set", "lr=10000", "--set", "loss=mse", "--set", "checkpoint_every=1",
-                "--set", "learning_starts=200")  # fmt: skip
+    r = cli(
+        "train",
+        "--out",
+        out,
+        "--max-trials",
+        "6",
+        *FIXED,
+        "--set",
+        "optimizer=sgd",
+        "--set",
+        "lr=10000",
+        "--set",
+        "loss=mse",
+        "--set",
+        "checkpoint_every=1",
+        "--set",
+        "learning_starts=200",
+    )
     assert r.returncode == 2, r.stderr
     assert "diverged at trial" in r.stderr and "checkpoint kept" in r.stderr
     assert (out / "checkpoint.npz").is_file() and not (out / "model.pt").exists()
@@ -84,8 +108,14 @@ def test_reproduce_trains_validates_and_reports(cli, tmp_path, monkeypatch):
     assert r.returncode == 0, r.stderr
     assert json.loads((out / "train" / "meta.json").read_text())["trials"] == 4
     assert ".partial" not in r.stdout and str(out) in r.stdout
-    for f in ("report.md", "train/model.pt", "train/training_curve.png", "validate/summary.json",
-              "validate/boxplots.png", "validate/metrics.csv"):  # fmt: skip
+    for f in (
+        "report.md",
+        "train/model.pt",
+        "train/training_curve.png",
+        "validate/summary.json",
+        "validate/boxplots.png",
+        "validate/metrics.csv",
+    ):
         assert (out / f).is_file(), f
     summary = json.loads((out / "validate" / "summary.json").read_text())
     assert summary["config"]["n_trials"] == 20 and summary["policy"]["source"].endswith("model.pt")
@@ -116,16 +146,35 @@ def _person_csv(path, seconds=120.0, seed=3):
 def test_emulate_fits_trains_validates_and_resumes(cli, tmp_path):
     rec = _person_csv(tmp_path / "person.csv")
     out = tmp_path / "em"
-    tiny = ["--set", "max_trials=3", "--set", "min_trials=1", "--blocks", "1", "--gain-blocks", "1",
-            *QUICK]  # fmt: skip
+    tiny = [
+        "--set",
+        "max_trials=3",
+        "--set",
+        "min_trials=1",
+        "--blocks",
+        "1",
+        "--gain-blocks",
+        "1",
+        *QUICK,
+    ]
     r = cli("emulate", rec, "--out", out, *tiny)
     assert r.returncode == 0, r.stderr
     assert "validation criteria" in r.stdout and "anticipation lead" in r.stderr
     assert "the emulation criteria hold (shadow " in r.stdout
-    for f in ("signature.npz", "train/model.pt", "train/meta.json", "validate/summary.json",
-              "validate/boxplots.png", "closed_loop/model.pt", "assess/summary.json",
-              "assess/blocks.csv", "velocity.png", "velocity.json", "report.md",
-              "meta.json"):  # fmt: skip
+    for f in (
+        "signature.npz",
+        "train/model.pt",
+        "train/meta.json",
+        "validate/summary.json",
+        "validate/boxplots.png",
+        "closed_loop/model.pt",
+        "assess/summary.json",
+        "assess/blocks.csv",
+        "velocity.png",
+        "velocity.json",
+        "report.md",
+        "meta.json",
+    ):
         assert (out / f).is_file(), f
     # Both CPs assessed against the person's VT on blocks apart from every other trial;
     # the report says per mode and criterion whether the emulation holds.
@@ -208,8 +257,17 @@ def test_emulate_fits_trains_validates_and_resumes(cli, tmp_path):
     last.mkdir()
     shutil.copy2(out / "signature.npz", last / "signature.npz")
     shutil.copytree(out / "train", last / "train")
-    r = cli("emulate", rec, "--out", last, "--select", "last", "--resume", "--no-gain-calibration",
-            *tiny)  # fmt: skip
+    r = cli(
+        "emulate",
+        rec,
+        "--out",
+        last,
+        "--select",
+        "last",
+        "--resume",
+        "--no-gain-calibration",
+        *tiny,
+    )
     assert r.returncode == 0, r.stderr
     assert (
         not (last / "gain").exists()

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from cyberplayer.app.cli import main
+from cyberplayer.app.main import main
 from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.learn.dqn import preset
 

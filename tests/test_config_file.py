@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from cyberplayer.app.cli import _command_parser, _parse, build_parser, main
+from cyberplayer.app.main import _parse, build_parser, main
+from cyberplayer.app.parsing import command_parser as _command_parser
 from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.io.config_file import apply_config, load_config, to_toml
 
@@ -41,8 +42,10 @@ def test_every_example_file_is_valid_for_its_command(name):
 
 
 def test_simulate_from_a_file_flags_override_and_options_recorded(tmp_path, capsys):
-    cfg = _write(tmp_path / "sim.toml", 'duration = 1.5\ntrials = 2\nseed = 5\n'
-                 f'out = "{tmp_path / "a"}"\nno-progress = true\n')  # fmt: skip
+    cfg = _write(
+        tmp_path / "sim.toml",
+        f'duration = 1.5\ntrials = 2\nseed = 5\nout = "{tmp_path / "a"}"\nno-progress = true\n',
+    )
     assert main(["simulate", "--config", str(cfg), "--seed", "6"]) == 0
     meta = json.loads((tmp_path / "a" / "meta.json").read_text())
     inv = meta["provenance"]["invocation"]
@@ -62,9 +65,12 @@ def test_simulate_from_a_file_flags_override_and_options_recorded(tmp_path, caps
 
 
 def test_set_table_and_switches_become_flags(tmp_path):
-    cfg = _write(tmp_path / "t.toml", f'out = "{tmp_path / "m"}"\nforce = true\n'
-                 "max-trials = 3\n[set]\nlr = 3e-4\ndouble_dqn = false\n"
-                 'hidden = [64, 64]\n')  # fmt: skip
+    cfg = _write(
+        tmp_path / "t.toml",
+        f'out = "{tmp_path / "m"}"\nforce = true\n'
+        "max-trials = 3\n[set]\nlr = 3e-4\ndouble_dqn = false\n"
+        "hidden = [64, 64]\n",
+    )
     args = _parse(["train", "--config", str(cfg), "--set", "lr=1e-3", "--max-trials", "7"])
     assert args.force is True and args.max_trials == 7 and args.out == tmp_path / "m"
     assert args.set == ["lr=0.0003", "double_dqn=false", "hidden=64,64", "lr=1e-3"]
@@ -128,6 +134,12 @@ def test_bad_choice_and_missing_file(tmp_path, capsys):
 
 
 def test_to_toml_round_trips_awkward_values():
-    opts = {"name": 'a "b"\n\tc\\d\x01é', "n": 3, "x": 0.1, "flag": False,
-            "list": ["p,q", "r"], "plot-trial": 0}  # fmt: skip
+    opts = {
+        "name": 'a "b"\n\tc\\d\x01é',
+        "n": 3,
+        "x": 0.1,
+        "flag": False,
+        "list": ["p,q", "r"],
+        "plot-trial": 0,
+    }
     assert tomllib.loads(to_toml(opts)) == opts

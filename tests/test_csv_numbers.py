@@ -25,11 +25,12 @@ def test_numbers_are_converted_bit_for_bit_as_float_does(tmp_path) -> None:
     rng = np.random.default_rng(3)
     all_formats = ("%.7g", "%.2f", "%.15g", "%.10e")
     groups = [  # (values, formats): what the package writes and more, inside the fast path
-        (rng.normal(0, 1, 3000), all_formats), (rng.normal(0, 1e9, 1000), all_formats),
+        (rng.normal(0, 1, 3000), all_formats),
+        (rng.normal(0, 1e9, 1000), all_formats),
         (rng.normal(0, 1e-6, 1000), ("%.7g", "%.10e")),
         (10.0 ** rng.uniform(-6, 6, 1000), ("%.7g", "%.10e")),
         (np.array([0.0, -0.0, 1.0, 0.1, 0.3, 1e22, 1e-22]), ("%.7g",)),
-    ]  # fmt: skip
+    ]
     texts = [fmt % v for values, formats in groups for v in values for fmt in formats]
     texts += [
         "+1.5",
@@ -55,23 +56,44 @@ def test_numbers_are_converted_bit_for_bit_as_float_does(tmp_path) -> None:
     assert np.array_equal(cols["i"], np.arange(len(texts)))
 
 
-@pytest.mark.parametrize("cell", [
-    '"1"', "nan", "inf", "-inf", "1e", "-", ".", "+", "1.2.3", "1x", "12345678901234567890",
-    "9007199254740993", "1e23", "1e-23", "0x10", " 1", "1234567890123456789e-5",
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "cell",
+    [
+        '"1"',
+        "nan",
+        "inf",
+        "-inf",
+        "1e",
+        "-",
+        ".",
+        "+",
+        "1.2.3",
+        "1x",
+        "12345678901234567890",
+        "9007199254740993",
+        "1e23",
+        "1e-23",
+        "0x10",
+        " 1",
+        "1234567890123456789e-5",
+    ],
+)
 def test_anything_outside_the_plain_subset_is_left_to_arrow(tmp_path, cell) -> None:
     lines = ["0,a,1.5,2", f"1,b,{cell},2", "2,c,3,4"]
     assert parse_columns(_file(tmp_path, lines), HEADER, KINDS) is None
 
 
-@pytest.mark.parametrize("lines", [
-    ["0,a,1,2", "1,b,1,2,3"],  # a cell too many
-    ["0,a,1,2", "1,b,1"],  # a cell missing
-    ["0,a,1,2", ",b,1,2"],  # an empty integer
-    ["0,a,1,2", "1.5,b,1,2"],  # a fraction in an integer column
-    ["0,\"a,b\",1,2"],  # a quoted name (may hold a comma)
-    ["0,a,1,2", ""],  # an empty line
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "lines",
+    [
+        ["0,a,1,2", "1,b,1,2,3"],  # a cell too many
+        ["0,a,1,2", "1,b,1"],  # a cell missing
+        ["0,a,1,2", ",b,1,2"],  # an empty integer
+        ["0,a,1,2", "1.5,b,1,2"],  # a fraction in an integer column
+        ['0,"a,b",1,2'],  # a quoted name (may hold a comma)
+        ["0,a,1,2", ""],  # an empty line
+    ],
+)
 def test_malformed_rows_are_left_to_arrow(tmp_path, lines) -> None:
     assert parse_columns(_file(tmp_path, lines), HEADER, KINDS) is None
 

@@ -109,8 +109,9 @@ def test_sb3_check_env_and_make_vec_env_with_its_defaults() -> None:
 
 
 def test_make_vec_gives_the_fast_vector_env() -> None:
-    envs = gym.make_vec(ENV_ID, num_envs=64, vectorization_mode="vector_entry_point",
-                        duration_s=SHORT)  # fmt: skip
+    envs = gym.make_vec(
+        ENV_ID, num_envs=64, vectorization_mode="vector_entry_point", duration_s=SHORT
+    )
     assert type(envs) is MirrorGameVectorEnv and isinstance(envs, VectorEnv)
     assert envs.num_envs == 64 and envs.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP
     single = MirrorGameEnv()
@@ -274,11 +275,23 @@ def test_sb3_dqn_learns_on_the_adapter() -> None:
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        model = DQN("MlpPolicy", MirrorGameVecEnv(8, duration_s=1.0), learning_starts=256,
-                    buffer_size=20_000, batch_size=64, gamma=0.9, learning_rate=1e-3,
-                    train_freq=1, gradient_steps=2, target_update_interval=100,
-                    exploration_fraction=0.5, exploration_final_eps=0.05,
-                    policy_kwargs={"net_arch": [64, 64]}, seed=0, device="cpu")  # fmt: skip
+        model = DQN(
+            "MlpPolicy",
+            MirrorGameVecEnv(8, duration_s=1.0),
+            learning_starts=256,
+            buffer_size=20_000,
+            batch_size=64,
+            gamma=0.9,
+            learning_rate=1e-3,
+            train_freq=1,
+            gradient_steps=2,
+            target_update_interval=100,
+            exploration_fraction=0.5,
+            exploration_final_eps=0.05,
+            policy_kwargs={"net_arch": [64, 64]},
+            seed=0,
+            device="cpu",
+        )
         model.learn(2000)
     finally:
         torch.set_num_threads(threads)
@@ -332,8 +345,13 @@ def test_agents_see_each_other_and_are_rewarded_against_their_references() -> No
         assert obs["player_3"][10] == me["cp_position"] - other["cp_position"]
         for agent, a in actions.items():
             inf = infos[agent]
-            expected = tracking_reward(inf["cp_position"], inf["cp_velocity"], ACTIONS[a],
-                                       inf["target_position"], inf["target_velocity"])  # fmt: skip
+            expected = tracking_reward(
+                inf["cp_position"],
+                inf["cp_velocity"],
+                ACTIONS[a],
+                inf["target_position"],
+                inf["target_velocity"],
+            )
             assert rewards[agent] == pytest.approx(float(expected), rel=1e-12)
         assert me["cp_position"] == 0.0  # u = 0 from rest: the HKB oscillator stays at 0
     assert other["cp_position"] > 0.1 and me["neighbours"] == (0, 1, 2)
@@ -406,8 +424,11 @@ def test_two_cps_example_trains_and_validates_both(
     out = capsys.readouterr().out
     assert list(table) == ["player_2", "player_3"]
     for agent, row in table.items():
-        assert sorted(row) == sorted(f"{m}_{who}" for m in ("reward", "rms_to_reference",
-                                     "rms_gap") for who in ("cp", "random"))  # fmt: skip
+        assert sorted(row) == sorted(
+            f"{m}_{who}"
+            for m in ("reward", "rms_to_reference", "rms_gap")
+            for who in ("cp", "random")
+        )
         assert row["reward_cp"] < 0 and row["reward_random"] < 0 and row["rms_to_reference_cp"] > 0
         assert agent in out
     assert "trained 2 agents for 2 trials (118 steps each)" in out
@@ -415,7 +436,9 @@ def test_two_cps_example_trains_and_validates_both(
 
 
 def test_the_package_imports_without_sb3_and_pettingzoo() -> None:
-    code = ("import sys, gymnasium, cyberplayer.envs; "
-            "print('stable_baselines3' in sys.modules, 'pettingzoo' in sys.modules)")  # fmt: skip
+    code = (
+        "import sys, gymnasium, cyberplayer.envs; "
+        "print('stable_baselines3' in sys.modules, 'pettingzoo' in sys.modules)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"]

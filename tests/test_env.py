@@ -192,8 +192,10 @@ def _rk4_by_hand(x, v, u, omega, dt=DT):
     k2x, k2v = v + 0.5 * dt * k1v, f(x + 0.5 * dt * k1x, v + 0.5 * dt * k1v)
     k3x, k3v = v + 0.5 * dt * k2v, f(x + 0.5 * dt * k2x, v + 0.5 * dt * k2v)
     k4x, k4v = v + dt * k3v, f(x + dt * k3x, v + dt * k3v)
-    return (x + dt / 6 * (k1x + 2 * k2x + 2 * k3x + k4x),
-            v + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v))  # fmt: skip
+    return (
+        x + dt / 6 * (k1x + 2 * k2x + 2 * k3x + k4x),
+        v + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v),
+    )
 
 
 def test_cp_rows_of_the_engine_move_by_rk4_and_are_clipped() -> None:
@@ -210,8 +212,14 @@ def test_cp_rows_of_the_engine_move_by_rk4_and_are_clipped() -> None:
     np.testing.assert_allclose(nxt.v[:, 1], vr, rtol=1e-14, atol=1e-16)
     assert (np.abs(xr) > 0.5).any()  # the clip was exercised
     # The VT row took its optimal-control step towards the CP's state it saw.
-    xv, vv = optimal_control_step(x[:, 0], v[:, 0], x[:, 1] + DT * v[:, 1], v[:, 1], 0.0,
-                                  replace(members[0].params, omega=0.4))  # fmt: skip
+    xv, vv = optimal_control_step(
+        x[:, 0],
+        v[:, 0],
+        x[:, 1] + DT * v[:, 1],
+        v[:, 1],
+        0.0,
+        replace(members[0].params, omega=0.4),
+    )
     np.testing.assert_array_equal(nxt.x[:, 0], np.clip(xv, -0.5, 0.5))
     np.testing.assert_array_equal(nxt.v[:, 0], vv)
 
@@ -337,8 +345,9 @@ def test_random_graphs_are_redrawn_to_fit_the_slots() -> None:
 def test_uniform_target_degrees_give_every_count_its_share() -> None:
     # A group of 7, six slots: the original graph gives the target 1 or 6 neighbours in
     # about 10% and 2% of trials (Binomial(6, 1/2) without 0); uniform: 1/6 each.
-    game = VectorMirrorGame(600, max_neighbours=6, group="all", duration_s=0.5,
-                            target_degrees="uniform")  # fmt: skip
+    game = VectorMirrorGame(
+        600, max_neighbours=6, group="all", duration_s=0.5, target_degrees="uniform"
+    )
     game.reset(seed=3)
     _, mask = game.target_neighbours
     counts = np.bincount(mask.sum(axis=1), minlength=7)

@@ -23,8 +23,21 @@ from cyberplayer.policy import ACTIONS, MinMaxScaling, MLPPolicy
 pytestmark = pytest.mark.filterwarnings("ignore:`torch.jit.:DeprecationWarning")
 
 MODES = ("shadow", "closed_loop")
-NAMES_N3_SIG = ["y1", "v1", "y2", "v2", "y3", "v3", "x-y1", "v-v1", "x-y2", "v-v2", "x-y3",
-                "v-v3", "sigma_v"]  # fmt: skip
+NAMES_N3_SIG = [
+    "y1",
+    "v1",
+    "y2",
+    "v2",
+    "y3",
+    "v3",
+    "x-y1",
+    "v-v1",
+    "x-y2",
+    "v-v2",
+    "x-y3",
+    "v-v3",
+    "sigma_v",
+]
 
 
 def _payload(mode: str) -> dict:  # type: ignore[type-arg]
@@ -62,7 +75,7 @@ def test_the_module_of_a_hand_made_policy_gives_the_hand_worked_q_values() -> No
     scale_in = MinMaxScaling(np.full(4, 0.5), np.full(4, 2.0), -1.0)
     scale_out = MinMaxScaling(np.full(9, 3.0), np.full(9, 2.0), -1.0)
     policy = MLPPolicy([W], [b], max_neighbours=1, input_scaling=scale_in, output_scaling=scale_out)
-    module = policy.to_torch()
+    module = PolicyNetwork.from_policy(policy)
     assert isinstance(module, PolicyNetwork) and not module.training
     obs = torch.ones((1, 4), dtype=torch.float64)
     expected = (b + 1.0) / 2.0 + 3.0
@@ -77,13 +90,17 @@ def test_the_module_of_a_hand_made_policy_gives_the_hand_worked_q_values() -> No
 def test_to_torch_takes_raw_observations(mode: str) -> None:
     policy = cyberplayer.load_policy(cyberplayer.pretrained_policy_path(mode))
     obs = random_observations(policy, 257, np.random.default_rng(1))
-    module = policy.to_torch()
+    module = PolicyNetwork.from_policy(policy)
     with torch.no_grad():
         q = module(torch.from_numpy(obs)).numpy()
         unscaled = module.net(torch.from_numpy(obs)).numpy()  # the scaling left out
     np.testing.assert_allclose(q, policy.q_values(obs), rtol=0, atol=1e-12)
     assert np.abs(unscaled - q).max() > 0.1  # what forgetting the scaling would cost
-    q32 = policy.to_torch(torch.float32)(torch.from_numpy(obs).float()).detach().numpy()
+    q32 = (
+        PolicyNetwork.from_policy(policy, torch.float32)(torch.from_numpy(obs).float())
+        .detach()
+        .numpy()
+    )
     np.testing.assert_allclose(q32, policy.q_values(obs), rtol=0, atol=1e-4)
 
 
@@ -95,8 +112,9 @@ def exported(tmp_path_factory, cli):  # type: ignore[no-untyped-def]
     for mode in MODES:
         for fmt, ext in (("onnx", "onnx"), ("torchscript", "pt")):
             out = tmp / f"{mode}.{ext}"
-            r = cli("export", cyberplayer.pretrained_policy_path(mode), "--format", fmt,
-                    "--out", out)  # fmt: skip
+            r = cli(
+                "export", cyberplayer.pretrained_policy_path(mode), "--format", fmt, "--out", out
+            )
             assert r.returncode == 0, r.stderr
             assert "max |Q - q_values|" in r.stdout and str(out) in r.stdout
             files[mode, fmt] = out

@@ -25,8 +25,9 @@ def _tmpfs(where: Path, options: str) -> Iterator[Path]:
     where.mkdir(parents=True, exist_ok=True)
     if os.geteuid() != 0:
         pytest.skip("mounting a tmpfs needs root")
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(where)],
-                       capture_output=True, text=True)  # fmt: skip
+    r = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(where)], capture_output=True, text=True
+    )
     if r.returncode != 0:
         pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip()}")
     try:
@@ -38,16 +39,59 @@ def _tmpfs(where: Path, options: str) -> Iterator[Path]:
 WRITERS = [
     ["simulate", "--trials", "30", "--duration", "60", "--no-progress"],
     ["validate", "--trials", "2", "--duration", "10"],
-    ["assess", "--blocks", "1", "--trials", "2", "--duration", "10", "--workers", "1",
-     "--no-progress"],
-    ["train", "--set", "max_trials=2", "--set", "min_trials=0", "--set", "trial_s=5",
-     "--set", "anticipation=fixed", "--no-progress"],
-    ["emulate", "{rec}", "--quick", "--set", "max_trials=2", "--set", "min_trials=0",
-     "--set", "trial_s=5", "--set", "anticipation=fixed", "--no-progress"],
+    [
+        "assess",
+        "--blocks",
+        "1",
+        "--trials",
+        "2",
+        "--duration",
+        "10",
+        "--workers",
+        "1",
+        "--no-progress",
+    ],
+    [
+        "train",
+        "--set",
+        "max_trials=2",
+        "--set",
+        "min_trials=0",
+        "--set",
+        "trial_s=5",
+        "--set",
+        "anticipation=fixed",
+        "--no-progress",
+    ],
+    [
+        "emulate",
+        "{rec}",
+        "--quick",
+        "--set",
+        "max_trials=2",
+        "--set",
+        "min_trials=0",
+        "--set",
+        "trial_s=5",
+        "--set",
+        "anticipation=fixed",
+        "--no-progress",
+    ],
     ["signature", "fit", "{rec}"],
-    ["reproduce", "--quick", "--set", "max_trials=2", "--set", "min_trials=0", "--set",
-     "trial_s=5", "--set", "anticipation=fixed", "--no-progress"],
-]  # fmt: skip
+    [
+        "reproduce",
+        "--quick",
+        "--set",
+        "max_trials=2",
+        "--set",
+        "min_trials=0",
+        "--set",
+        "trial_s=5",
+        "--set",
+        "anticipation=fixed",
+        "--no-progress",
+    ],
+]
 
 
 def _args(argv: list[str], tmp: Path, out: Path) -> list[str]:
@@ -112,8 +156,12 @@ def _command() -> list[str]:
 )
 def test_sigterm_leaves_no_temporary_files(tmp_path, argv, wait_for) -> None:
     out = tmp_path / "out"
-    proc = subprocess.Popen([*_command(), *argv, "--out", str(out)], stderr=subprocess.PIPE,
-                            stdout=subprocess.DEVNULL, text=True)  # fmt: skip
+    proc = subprocess.Popen(
+        [*_command(), *argv, "--out", str(out)],
+        stderr=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        text=True,
+    )
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
         if wait_for is None and any(tmp_path.glob(".out.*.partial")):
@@ -131,9 +179,23 @@ def test_sigterm_leaves_no_temporary_files(tmp_path, argv, wait_for) -> None:
     if wait_for is None:
         assert not out.exists()
     else:  # the checkpoint left is complete: the run resumes from it
-        r = subprocess.run([*_command(), "train", "--resume", "--out", str(out), "--set",
-                            "max_trials=1", "--set", "min_trials=0", "--no-progress"],
-                           capture_output=True, text=True, timeout=120)  # fmt: skip
+        r = subprocess.run(
+            [
+                *_command(),
+                "train",
+                "--resume",
+                "--out",
+                str(out),
+                "--set",
+                "max_trials=1",
+                "--set",
+                "min_trials=0",
+                "--no-progress",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         assert "Traceback" not in r.stderr, r.stderr
 
 

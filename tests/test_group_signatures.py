@@ -37,18 +37,22 @@ def test_the_same_file_on_another_neighbour_is_another_calibration_group(
     from cyberplayer.learn.dqn import _signatures_key
 
     sig = person_signature(tmp_path / "p.npz")
-    keys = {_signatures_key(DQNConfig(group="5,6,4", group_signatures=f"VT{k}={sig}"))
-            for k in (5, 6)}  # fmt: skip
+    keys = {
+        _signatures_key(DQNConfig(group="5,6,4", group_signatures=f"VT{k}={sig}")) for k in (5, 6)
+    }
     assert len(keys) == 2
 
 
-@pytest.mark.parametrize(("entry", "match"), [
-    ("VT5", "give VTk=FILE"),
-    ("VT5=", "give VTk=FILE"),
-    ("VT9=x.npz", "unknown virtual trainer 'VT9'"),
-    ("VT4=FILE", "VT4 is not a neighbour"),
-    ("VT6=missing.npz", "file not found"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("entry", "match"),
+    [
+        ("VT5", "give VTk=FILE"),
+        ("VT5=", "give VTk=FILE"),
+        ("VT9=x.npz", "unknown virtual trainer 'VT9'"),
+        ("VT4=FILE", "VT4 is not a neighbour"),
+        ("VT6=missing.npz", "file not found"),
+    ],
+)
 def test_bad_entries_are_refused_with_one_line(tmp_path, person_signature, entry, match):
     sig = person_signature(tmp_path / "p.npz")
     entry = entry.replace("FILE", str(sig))
@@ -61,8 +65,19 @@ def test_train_records_the_neighbours_signatures_and_refuses_a_bad_one(
 ):
     sig = person_signature(tmp_path / "p.npz")
     out = tmp_path / "cp"
-    tiny = ["--set", "trial_s=3", "--set", "max_trials=1", "--set", "min_trials=1", "--set",
-            "learning_starts=64", "--set", "anticipation=fixed", "--no-progress"]  # fmt: skip
+    tiny = [
+        "--set",
+        "trial_s=3",
+        "--set",
+        "max_trials=1",
+        "--set",
+        "min_trials=1",
+        "--set",
+        "learning_starts=64",
+        "--set",
+        "anticipation=fixed",
+        "--no-progress",
+    ]
     # The default training group is VT1, VT2, VT3 and the target VT4.
     r = cli("train", "--set", f"group_signatures=VT1={sig}", "--out", out, *tiny)
     assert r.returncode == 0, r.stderr
@@ -100,12 +115,15 @@ def test_a_member_position_gives_one_copy_a_person_and_a_later_entry_wins(
     assert config.group_signature_files() == {"VT6": str(sig), "#3": str(rec)}
 
 
-@pytest.mark.parametrize(("entry", "match"), [
-    ("#4=FILE", "#4 is not a neighbour"),
-    ("#5=FILE", "member '#5' is not in the group of 4"),
-    ("#0=FILE", "member '#0' is not in the group of 4"),
-    ("#x=FILE", "member '#x' is not in the group of 4"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("entry", "match"),
+    [
+        ("#4=FILE", "#4 is not a neighbour"),
+        ("#5=FILE", "member '#5' is not in the group of 4"),
+        ("#0=FILE", "member '#0' is not in the group of 4"),
+        ("#x=FILE", "member '#x' is not in the group of 4"),
+    ],
+)
 def test_bad_member_positions_are_refused_with_one_line(tmp_path, person_signature, entry, match):
     sig = person_signature(tmp_path / "p.npz")
     with pytest.raises(CyberplayerError, match=match):
@@ -118,8 +136,13 @@ def test_the_command_line_gives_a_member_position_its_own_signature(tmp_path, pe
     from cyberplayer.app.cli import resolve_group
 
     sig = person_signature(tmp_path / "p.npz")
-    args = argparse.Namespace(role="joint_improviser", matlab_signatures=None, preset="all",
-                              members="5,6,6,4", signature=[f"#3={sig}"])  # fmt: skip
+    args = argparse.Namespace(
+        role="joint_improviser",
+        matlab_signatures=None,
+        preset="all",
+        members="5,6,6,4",
+        signature=[f"#3={sig}"],
+    )
     got = resolve_group(args)
     plain = presets.group("5,6,6,4")
     assert [m == p for m, p in zip(got, plain, strict=True)] == [True, True, False, True]

@@ -34,8 +34,9 @@ def test_vt_player_reads_the_vt_reference_from_the_observation() -> None:
 
 def test_vt_player_without_neighbours_follows_itself() -> None:
     x, v = np.array([0.0]), np.array([0.0])
-    obs = engine.observe(x, v, np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3), bool),
-                         np.array([0.0]))  # fmt: skip
+    obs = engine.observe(
+        x, v, np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3), bool), np.array([0.0])
+    )
     assert VirtualTrainerPlayer(VT4).accelerations(obs)[0] == pytest.approx(0.0, abs=1e-9)
 
 
@@ -57,9 +58,13 @@ def test_extrapolation_by_count_applies_each_rows_own_count() -> None:
 
 @pytest.mark.parametrize(
     ("text", "words"),
-    [("1,2", "must be 3 comma-separated numbers"), ("1,x,3", "must be 3 comma-separated"),
-     ("1,2,300", "in [0, 200]"), ("1,nan,2", "in [0, 200]")],
-)  # fmt: skip
+    [
+        ("1,2", "must be 3 comma-separated numbers"),
+        ("1,x,3", "must be 3 comma-separated"),
+        ("1,2,300", "in [0, 200]"),
+        ("1,nan,2", "in [0, 200]"),
+    ],
+)
 def test_extrapolation_by_count_is_checked_in_the_config(text: str, words: str) -> None:
     with pytest.raises(CyberplayerError, match=words.replace("[", r"\[")):
         preset("shadow", imitation_extrapolation_by_count=text)
@@ -92,8 +97,7 @@ def test_expert_scores_peak_at_the_nearest_action() -> None:
 
 
 def _vt_states(n_trials: int, seed: int) -> np.ndarray:
-    game = VectorMirrorGame(n_trials, mode="closed_loop", cp_signature="independent",
-                            duration_s=15)  # fmt: skip
+    game = VectorMirrorGame(n_trials, mode="closed_loop", cp_signature="independent", duration_s=15)
     obs, _ = game.reset(seed=seed)
     expert = VirtualTrainerPlayer(VT4)
     out = []
@@ -126,8 +130,14 @@ def test_regression_update_teaches_the_network_the_vt_law() -> None:
 
 
 def test_imitation_trials_update_by_regression_then_q_learning() -> None:
-    cfg = preset("closed_loop", imitation_trials=1, max_trials=2, min_trials=0,
-                 trial_s=6.0, learning_starts=64)  # fmt: skip
+    cfg = preset(
+        "closed_loop",
+        imitation_trials=1,
+        max_trials=2,
+        min_trials=0,
+        trial_s=6.0,
+        learning_starts=64,
+    )
     tr = DQNTrainer(cfg, seed=2)
     tr.one_call_steps = False  # count the step-by-step calls (the one-call path equals it)
     calls = {"regression": 0, "td": 0}
@@ -153,8 +163,12 @@ def test_imitation_needs_the_signature_input_at_lead_zero() -> None:
         CyberplayerError,
         match="a signature lead of imitation_lead = 0",
     ):
-        DQNTrainer(preset("default", imitation_trials=5, anticipation="fixed", target_lead=0,
-                          signature_lead=3), seed=0)  # fmt: skip
+        DQNTrainer(
+            preset(
+                "default", imitation_trials=5, anticipation="fixed", target_lead=0, signature_lead=3
+            ),
+            seed=0,
+        )
     with pytest.raises(CyberplayerError, match="imitation_trials must be"):
         preset("closed_loop", imitation_trials=-1)
 
@@ -177,8 +191,10 @@ def test_matched_hold_ends_the_cps_step_nearest_the_vts_state() -> None:
 
     def error(u: np.ndarray) -> np.ndarray:
         # The CP's RK4 step under constant u, against the VT's: (2 dx / dt, dv).
-        ends = [rk4_scalar(x[b], v[b], u[b], VT4.omega, VT4.alpha, VT4.beta, VT4.gamma, DT)
-                for b in range(2)]  # fmt: skip
+        ends = [
+            rk4_scalar(x[b], v[b], u[b], VT4.omega, VT4.alpha, VT4.beta, VT4.gamma, DT)
+            for b in range(2)
+        ]
         xx, vv = np.array(ends).T
         return (2 * (xx - x_vt) / DT) ** 2 + (vv - v_vt) ** 2
 
@@ -196,5 +212,9 @@ def test_matched_hold_ends_the_cps_step_nearest_the_vts_state() -> None:
         VirtualTrainerPlayer(VT4, hold="end")
     with pytest.raises(CyberplayerError, match="imitation_hold need imitation_trials"):
         preset("default", imitation_hold="matched")
-    assert DQNTrainer(preset("closed_loop", imitation_hold="matched", max_trials=1),
-                      seed=0).expert.hold == "matched"  # fmt: skip
+    assert (
+        DQNTrainer(
+            preset("closed_loop", imitation_hold="matched", max_trials=1), seed=0
+        ).expert.hold
+        == "matched"
+    )

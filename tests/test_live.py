@@ -212,8 +212,17 @@ async def _play_game(srv: ServerThread, rec: Path) -> dict[str, Any]:
 
 def test_game_over_websockets(tmp_path: Path, policy: Any) -> None:
     rec = tmp_path / "rec"
-    config = LiveConfig(humans=2, cp=1, vt=1, topology="complete", duration_s=3.0,
-                        countdown_s=0.3, record=rec, seed=1, labels=True)  # fmt: skip
+    config = LiveConfig(
+        humans=2,
+        cp=1,
+        vt=1,
+        topology="complete",
+        duration_s=3.0,
+        countdown_s=0.3,
+        record=rec,
+        seed=1,
+        labels=True,
+    )
     with ServerThread(create_app(config, policy=policy)) as srv:
         out = asyncio.run(_play_game(srv, rec))
         stats = srv.app.state.room.stats()
@@ -293,8 +302,9 @@ async def _flood(srv: ServerThread) -> dict[str, Any]:
 
 def test_flood_is_throttled(tmp_path: Path, policy: Any) -> None:
     rec = tmp_path / "rec"
-    config = LiveConfig(humans=2, cp=0, vt=1, topology="complete", duration_s=3.0,
-                        countdown_s=0.2, record=rec)  # fmt: skip
+    config = LiveConfig(
+        humans=2, cp=0, vt=1, topology="complete", duration_s=3.0, countdown_s=0.2, record=rec
+    )
     with ServerThread(create_app(config, policy=policy)) as srv:
         out = asyncio.run(_flood(srv))
         stats = srv.app.state.room.stats()
@@ -323,8 +333,9 @@ async def _two_trials(srv: ServerThread) -> list[int]:
 
 def test_experimenter_starts_trials(tmp_path: Path, policy: Any) -> None:
     rec = tmp_path / "rec"
-    config = LiveConfig(humans=1, cp=1, vt=1, duration_s=1.5, countdown_s=0.1, record=rec,
-                        auto_start=False)  # fmt: skip
+    config = LiveConfig(
+        humans=1, cp=1, vt=1, duration_s=1.5, countdown_s=0.1, record=rec, auto_start=False
+    )
     with ServerThread(create_app(config, policy=policy)) as srv:
         assert asyncio.run(_two_trials(srv)) == [0, 1]
     traj = read_trajectories(rec / "trajectories.csv")
@@ -371,11 +382,18 @@ def test_a_cp_trained_on_a_person_plays_with_that_persons_signature_after_a_move
     rng = np.random.default_rng(1)
     sizes = [13, 16, 9]
     sha = hashlib.sha256(sig_path.read_bytes()).hexdigest()
-    meta = {"signature_lead": 1, "config": {"target_signature": str(sig_path)},
-            "target_signature_sha256": sha}  # fmt: skip
-    pol = MLPPolicy([rng.normal(0, 0.3, (b, a)) for a, b in itertools.pairwise(sizes)],
-                    [np.zeros(b) for b in sizes[1:]], max_neighbours=3, signature_inputs=1,
-                    metadata=meta)  # fmt: skip
+    meta = {
+        "signature_lead": 1,
+        "config": {"target_signature": str(sig_path)},
+        "target_signature_sha256": sha,
+    }
+    pol = MLPPolicy(
+        [rng.normal(0, 0.3, (b, a)) for a, b in itertools.pairwise(sizes)],
+        [np.zeros(b) for b in sizes[1:]],
+        max_neighbours=3,
+        signature_inputs=1,
+        metadata=meta,
+    )
     # The emulate layout, moved elsewhere: DIR/signature.npz beside DIR/model.pt.
     moved = tmp_path / "moved"
     moved.mkdir()

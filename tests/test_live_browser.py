@@ -18,11 +18,18 @@ import pytest
 
 CHROMIUM = Path("/usr/bin/chromium")
 ARGS = [
-    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-    "--disable-background-networking", "--disable-component-update", "--disable-sync",
-    "--disable-renderer-backgrounding", "--disable-background-timer-throttling",
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--disable-renderer-backgrounding",
+    "--disable-background-timer-throttling",
     "--disable-backgrounding-occluded-windows",
-]  # fmt: skip
+]
 
 
 VIEWPORTS = ({"width": 1280, "height": 720}, {"width": 844, "height": 390})  # desktop, phone
@@ -45,8 +52,9 @@ def _play(pages, box, duration, shots) -> bool:
     deadline = time.monotonic() + 30
     key, shot_taken = None, False
     while time.monotonic() < deadline:
-        state = p0.evaluate("window.__mirror.last && [window.__mirror.last.phase,"
-                            " window.__mirror.last.t]")  # fmt: skip
+        state = p0.evaluate(
+            "window.__mirror.last && [window.__mirror.last.phase, window.__mirror.last.t]"
+        )
         if state and state[0] == "running":
             t = state[1]
             want = "ArrowRight" if math.sin(2 * math.pi * 0.6 * t) > 0 else "ArrowLeft"
@@ -60,9 +68,14 @@ def _play(pages, box, duration, shots) -> bool:
             if t > duration / 2 and not shot_taken:
                 for page, path in zip(pages, shots, strict=True):
                     page.locator("#track").screenshot(path=str(path))
-                    path.with_suffix(".json").write_text(json.dumps(page.evaluate(
-                        "[window.__mirror.css, window.__mirror.labelsDrawn,"
-                        " window.__mirror.last.players]")))  # fmt: skip
+                    path.with_suffix(".json").write_text(
+                        json.dumps(
+                            page.evaluate(
+                                "[window.__mirror.css, window.__mirror.labelsDrawn,"
+                                " window.__mirror.last.players]"
+                            )
+                        )
+                    )
                 shot_taken = True
         if all(p.evaluate("window.__mirror.ended !== null") for p in pages):
             break
@@ -88,8 +101,15 @@ def test_two_browsers_play_a_game(tmp_path: Path) -> None:
         pytest.skip("pretrained CP not available")
     rec = tmp_path / "rec"
     duration = 4.0
-    config = LiveConfig(humans=2, cp=1, vt=1, duration_s=duration, countdown_s=1.5, record=rec,
-                        participants=("alice", "bob"))  # fmt: skip
+    config = LiveConfig(
+        humans=2,
+        cp=1,
+        vt=1,
+        duration_s=duration,
+        countdown_s=1.5,
+        record=rec,
+        participants=("alice", "bob"),
+    )
     shots = [tmp_path / f"live_{v['width']}x{v['height']}.png" for v in VIEWPORTS]
     with ServerThread(create_app(config)) as srv, sync_api.sync_playwright() as pw:
         urls = srv.app.state.room.join_urls()
@@ -166,8 +186,9 @@ def test_the_experimenter_page_shows_a_full_disk(tmp_path: Path, monkeypatch) ->
         return os.write(fd, data)  # type: ignore[arg-type]
 
     monkeypatch.setattr(Recorder, "_write_some", staticmethod(write))
-    config = LiveConfig(humans=0, cp=0, vt=2, duration_s=30.0, countdown_s=0.5,
-                        record=tmp_path / "rec")  # fmt: skip
+    config = LiveConfig(
+        humans=0, cp=0, vt=2, duration_s=30.0, countdown_s=0.5, record=tmp_path / "rec"
+    )
     with ServerThread(create_app(config)) as srv, sync_api.sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
         try:
@@ -229,8 +250,9 @@ def test_four_pages_in_two_rooms_run_a_two_trial_protocol(tmp_path: Path) -> Non
             ctx = browser.new_context(viewport={"width": 844, "height": 390})
             rooms = list(app.state.rooms.values())
             people = [ctx.new_page() for _ in range(4)]
-            for page, (room, seat) in zip(people, [(r, s) for r in rooms for s in (0, 1)],
-                                          strict=True):  # fmt: skip
+            for page, (room, seat) in zip(
+                people, [(r, s) for r in rooms for s in (0, 1)], strict=True
+            ):
                 page.goto(room.join_urls()[seat])
                 page.locator("#agree").click()
             exps = [ctx.new_page() for _ in rooms]
@@ -265,4 +287,5 @@ def test_four_pages_in_two_rooms_run_a_two_trial_protocol(tmp_path: Path) -> Non
         assert [p["participant"] for p in summary["participants"]] == ids
         assert [t["participants"] for t in summary["trials"]] == [{"0": ids[0], "1": ids[1]}] * 2
         assert [t["protocol"]["topology"] for t in summary["trials"]] == (
-            ["complete", "ring"] if name == "a" else ["ring", "complete"])  # fmt: skip
+            ["complete", "ring"] if name == "a" else ["ring", "complete"]
+        )

@@ -276,8 +276,11 @@ def test_bad_seats_numbers_and_origins_get_a_clean_answer(policy_free_config: Li
 
         out = asyncio.run(scenario())
         stats = room.stats()
-        rebound = _raw(srv, f"GET /play/{room.id} HTTP/1.1\r\nHost: evil.example:{srv.port}\r\n"
-                            "Connection: close\r\n\r\n".encode())  # fmt: skip
+        rebound = _raw(
+            srv,
+            f"GET /play/{room.id} HTTP/1.1\r\nHost: evil.example:{srv.port}\r\n"
+            "Connection: close\r\n\r\n".encode(),
+        )
         out["host"] = b"".join(iter(lambda: rebound.recv(4096), b""))
         rebound.close()
     assert out["seat_sup2"] == out["seat_long"] == out["refusal"]
@@ -435,9 +438,13 @@ def test_serve_refuses_a_model_with_a_negative_signature_lead(tmp_path, entry_po
     rng = np.random.default_rng(1)
     sizes = [13, 16, 9]
     meta = {"signature_lead": -3, "config": {}}
-    pol = MLPPolicy([rng.normal(0, 0.3, (b, a)) for a, b in itertools.pairwise(sizes)],
-                    [np.zeros(b) for b in sizes[1:]], max_neighbours=3, signature_inputs=1,
-                    metadata=meta)  # fmt: skip
+    pol = MLPPolicy(
+        [rng.normal(0, 0.3, (b, a)) for a, b in itertools.pairwise(sizes)],
+        [np.zeros(b) for b in sizes[1:]],
+        max_neighbours=3,
+        signature_inputs=1,
+        metadata=meta,
+    )
     save_model(tmp_path / "model.pt", pol, meta)
     res = entry_point("serve", "--port", "0", "--model", tmp_path / "model.pt", timeout=120)
     assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr

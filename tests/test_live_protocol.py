@@ -186,8 +186,9 @@ def test_two_rooms_run_their_protocols(tmp_path: Path) -> None:
         trials = summary["trials"]
         assert [t["protocol"]["aborted"] for t in trials] == [False, False, True]
         topologies = [t["protocol"]["topology"] for t in trials]
-        assert topologies == (["complete", "ring", "ring"] if name == "a"
-                              else ["ring", "complete", "complete"])  # fmt: skip
+        assert topologies == (
+            ["complete", "ring", "ring"] if name == "a" else ["ring", "complete", "complete"]
+        )
         ring = topologies.index("ring")
         assert p["seen"][ring] == {1}  # visibility "none": only their own dot
         assert p["seen"][1 - ring] == {3}
@@ -204,8 +205,12 @@ def test_a_restart_continues_the_protocol_in_new_files(tmp_path: Path) -> None:
     rec = tmp_path / "rec"
     (rec / "a").mkdir(parents=True)
     (rec / "a" / "meta.json").write_text('{"command": "serve"}')
-    done = {"trials": [{"protocol": {"position": 0, "aborted": False}},
-                       {"protocol": {"position": 1, "aborted": True}}]}  # fmt: skip
+    done = {
+        "trials": [
+            {"protocol": {"position": 0, "aborted": False}},
+            {"protocol": {"position": 1, "aborted": True}},
+        ]
+    }
     (rec / "a" / "summary.json").write_text(json.dumps(done))
     a, b = study_rooms(proto, rec)
     assert a.recorder is not None and a.recorder.session == 1 and b.recorder is not None

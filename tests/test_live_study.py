@@ -103,9 +103,13 @@ def test_a_recording_folder_continues_in_new_files(tmp_path: Path) -> None:
             r.sample(0, k, names, np.full(2, session / 10), np.zeros(2), np.zeros(2))
         r.close()
     assert sorted(p.name for p in rec.iterdir()) == [
-        "meta-1.json", "meta-2.json", "meta.json",
-        "trajectories-1.csv", "trajectories-2.csv", "trajectories.csv",
-    ]  # fmt: skip
+        "meta-1.json",
+        "meta-2.json",
+        "meta.json",
+        "trajectories-1.csv",
+        "trajectories-2.csv",
+        "trajectories.csv",
+    ]
     assert read_trajectories(rec / "trajectories.csv")["x"].max() == 0.0  # not overwritten
     assert read_trajectories(rec / "trajectories-2.csv")["x"].max() == pytest.approx(0.2)
     (tmp_path / "other").mkdir()
@@ -143,18 +147,29 @@ async def _timed_player(url: str, offset: float, out: dict[str, Any], leave_at: 
 
 def test_blinded_frames_timing_and_stand_in_flags(tmp_path: Path) -> None:
     rec = tmp_path / "rec"
-    config = LiveConfig(humans=2, cp=0, vt=1, duration_s=3.0, countdown_s=0.2, record=rec,
-                        participants=("p-one",), seed=3)  # fmt: skip
+    config = LiveConfig(
+        humans=2,
+        cp=0,
+        vt=1,
+        duration_s=3.0,
+        countdown_s=0.2,
+        record=rec,
+        participants=("p-one",),
+        seed=3,
+    )
     with ServerThread(create_app(config)) as srv:
         room = srv.app.state.room
-        urls = {k: u.replace("http://", "ws://").replace("/play/", "/ws/")
-                for k, u in room.join_urls().items()}  # fmt: skip
+        urls = {
+            k: u.replace("http://", "ws://").replace("/play/", "/ws/")
+            for k, u in room.join_urls().items()
+        }
         a: dict[str, Any] = {}
         b: dict[str, Any] = {}
 
         async def both() -> None:
-            await asyncio.gather(_timed_player(urls[0], 1000.0, a),
-                                 _timed_player(urls[1], -5.0, b, leave_at=1.5))  # fmt: skip
+            await asyncio.gather(
+                _timed_player(urls[0], 1000.0, a), _timed_player(urls[1], -5.0, b, leave_at=1.5)
+            )
 
         asyncio.run(both())
     assert room.pids[0] == "p-one" and room.pids[1].startswith("P-")
@@ -195,10 +210,24 @@ def test_blinded_frames_timing_and_stand_in_flags(tmp_path: Path) -> None:
 
 def _serve(cwd: Path, *args: str) -> tuple[subprocess.Popen[str], list[str]]:
     """Start ``cyberplayer serve`` (two VTs, no people) and read its start-up lines."""
-    cmd = [sys.executable, "-m", "cyberplayer", "serve", "--port", "0", "--humans", "0",
-           "--cp", "0", "--vt", "2", "--countdown", "0", *args]  # fmt: skip
-    proc = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "cyberplayer",
+        "serve",
+        "--port",
+        "0",
+        "--humans",
+        "0",
+        "--cp",
+        "0",
+        "--vt",
+        "2",
+        "--countdown",
+        "0",
+        *args,
+    ]
+    proc = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines: list[str] = []
     assert proc.stdout is not None
     while not lines or not lines[-1].startswith("press Ctrl-C"):

@@ -116,8 +116,9 @@ def test_slots_follow_player_order_and_the_signature_input_comes_last() -> None:
     assert mask.tolist() == [[True, True, False], [True, False, False]]
     pos = np.append(POSITIONS, X)
     vel = np.append(VELOCITIES, V)
-    obs = engine.observe(np.full(2, X), np.full(2, V), pos[idx], vel[idx], mask,
-                         np.array([0.25, -0.5]))  # fmt: skip
+    obs = engine.observe(
+        np.full(2, X), np.full(2, V), pos[idx], vel[idx], mask, np.array([0.25, -0.5])
+    )
     assert obs.shape == (2, 13)
     assert obs[:, -1].tolist() == [0.25, -0.5]
     np.testing.assert_array_equal(obs[1, :12], [20, 200, 1, 2, 1, 2, -19, -198, 0, 0, 0, 0])

@@ -130,8 +130,12 @@ def test_a_plugin_policy_validates_like_the_same_model(cli, plugin, tmp_path) ->
     )
     assert plug == ref and plug.count("\n") > 2
     info = json.loads((tmp_path / "plug" / "summary.json").read_text())["policy"]
-    assert info == {"kind": "Delegate", "max_neighbours": 3, "source": "cp_plugin:factory",
-                    "name": "delegate"}  # fmt: skip
+    assert info == {
+        "kind": "Delegate",
+        "max_neighbours": 3,
+        "source": "cp_plugin:factory",
+        "name": "delegate",
+    }
 
 
 def test_the_sb3_example_trains_and_validates(cli, tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
@@ -155,17 +159,36 @@ def test_the_sb3_example_trains_and_validates(cli, tmp_path, monkeypatch) -> Non
     monkeypatch.chdir(EXAMPLES)
     monkeypatch.setenv("SB3_DQN_MODEL", str(model))
     out = tmp_path / "val"
-    r = cli("validate", "--policy", "sb3_policy:make_policy", "--trials", "2", "--duration", "10",
-            "--out", out)  # fmt: skip
+    r = cli(
+        "validate",
+        "--policy",
+        "sb3_policy:make_policy",
+        "--trials",
+        "2",
+        "--duration",
+        "10",
+        "--out",
+        out,
+    )
     assert r.returncode == 0, r.stderr
     assert sys.path[0] == str(EXAMPLES)
     assert "validated sb3-dqn (sb3_policy:make_policy)" in r.stdout
-    names = {"metrics.csv", "summary.json", "report.md", "boxplots.png", "sample_trial.png",
-             "velocity_distributions.png"}  # fmt: skip
+    names = {
+        "metrics.csv",
+        "summary.json",
+        "report.md",
+        "boxplots.png",
+        "sample_trial.png",
+        "velocity_distributions.png",
+    }
     assert names <= {p.name for p in out.iterdir()}
     info = json.loads((out / "summary.json").read_text())["policy"]
-    assert info == {"kind": "stable-baselines3 DQN", "name": "sb3-dqn", "sb3_model": str(model),
-                    "source": "sb3_policy:make_policy"}  # fmt: skip
+    assert info == {
+        "kind": "stable-baselines3 DQN",
+        "name": "sb3-dqn",
+        "sb3_model": str(model),
+        "source": "sb3_policy:make_policy",
+    }
     rows = (out / "metrics.csv").read_text().splitlines()
     assert len(rows) == 1 + 2 * 2  # header, then CP and VT4 of 2 trials
 

@@ -9,13 +9,24 @@ from pathlib import Path
 import numpy as np
 
 import cyberplayer
-from cyberplayer.app.cli import main
+from cyberplayer.app.main import main
 from cyberplayer.evaluation.validation import ValidationConfig, validate
 from cyberplayer.game.presets import group
 from cyberplayer.learn.anticipation import calibrate_lead
 
-QUICK = ["--set", "trial_s=3", "--set", "learning_starts=64", "--set", "buffer_size=5000",
-         "--set", "checkpoint_every=2", "--set", "anticipation=fixed", "--no-progress"]  # fmt: skip
+QUICK = [
+    "--set",
+    "trial_s=3",
+    "--set",
+    "learning_starts=64",
+    "--set",
+    "buffer_size=5000",
+    "--set",
+    "checkpoint_every=2",
+    "--set",
+    "anticipation=fixed",
+    "--no-progress",
+]
 
 
 def _scalars(folder: Path) -> dict[str, dict[int, float]]:
@@ -37,10 +48,26 @@ def _scalars(folder: Path) -> dict[str, dict[int, float]]:
 
 def test_tensorboard_scalars_equal_training_csv_and_resume_continues(tmp_path, capsys):
     out, board = tmp_path / "run", tmp_path / "tb"
-    assert main(["train", "--out", str(out), "--max-trials", "2", "--tensorboard", str(board),
-                 *QUICK]) == 0  # fmt: skip
-    assert main(["train", "--out", str(out), "--max-trials", "4", "--resume",
-                 "--tensorboard", str(board), *QUICK]) == 0  # fmt: skip
+    assert (
+        main(["train", "--out", str(out), "--max-trials", "2", "--tensorboard", str(board), *QUICK])
+        == 0
+    )
+    assert (
+        main(
+            [
+                "train",
+                "--out",
+                str(out),
+                "--max-trials",
+                "4",
+                "--resume",
+                "--tensorboard",
+                str(board),
+                *QUICK,
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     rows = list(csv.DictReader((out / "training.csv").open()))
     scalars = _scalars(board)
@@ -55,8 +82,18 @@ def test_tensorboard_scalars_equal_training_csv_and_resume_continues(tmp_path, c
 
 def test_tensorboard_refuses_a_file(tmp_path, capsys):
     (tmp_path / "f").write_text("x")
-    code = main(["train", "--out", str(tmp_path / "r"), "--max-trials", "2",
-                 "--tensorboard", str(tmp_path / "f"), *QUICK])  # fmt: skip
+    code = main(
+        [
+            "train",
+            "--out",
+            str(tmp_path / "r"),
+            "--max-trials",
+            "2",
+            "--tensorboard",
+            str(tmp_path / "f"),
+            *QUICK,
+        ]
+    )
     err = capsys.readouterr().err
     assert code == 2 and "is a file, not a folder" in err and err.count("\n") == 1
     assert not (tmp_path / "r").exists()

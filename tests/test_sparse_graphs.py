@@ -87,8 +87,13 @@ def test_an_isolated_node_is_refused() -> None:
 
 def test_a_large_group_simulates_on_sparse_graphs_reproducibly() -> None:
     members = [presets.paper_vt(1 + i % 7) for i in range(SPARSE_FROM + 3)]
-    kwargs = {"duration_s": 1.5, "n_trials": 2, "topology": "erdos-renyi",
-              "topology_options": {"p": 0.05}, "seed": 3}  # fmt: skip
+    kwargs = {
+        "duration_s": 1.5,
+        "n_trials": 2,
+        "topology": "erdos-renyi",
+        "topology_options": {"p": 0.05},
+        "seed": 3,
+    }
     a = simulate(members, **kwargs)
     b = simulate(members, **kwargs)
     assert a.is_sparse and len(a.graphs) == 2 and a.graphs[0].shape == (260, 260)
@@ -104,8 +109,17 @@ def test_a_large_group_simulates_on_sparse_graphs_reproducibly() -> None:
 
 def test_simulate_cli_with_a_large_group(cli, tmp_path) -> None:
     out = tmp_path / "big"
-    r = cli("simulate", "--members", "4*200,5*60", "--topology", "ring", "--duration", "1",
-            "--out", str(out))  # fmt: skip
+    r = cli(
+        "simulate",
+        "--members",
+        "4*200,5*60",
+        "--topology",
+        "ring",
+        "--duration",
+        "1",
+        "--out",
+        str(out),
+    )
     assert r.returncode == 0
     assert "260 players (200 VT4, 60 VT5)" in r.stdout and "VT4, VT4" not in r.stdout
     meta = json.loads((out / "meta.json").read_text())

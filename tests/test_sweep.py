@@ -179,8 +179,9 @@ def test_a_recording_target_runs_emulate_then_assess_with_its_signature(tmp_path
     (tmp_path / "person.csv").write_text("t,x\n" + rows)
     text = SPEC.split("[train.set]")[1].replace("[assess]", '[emulate]\nselect = "last"\n[assess]')
     spec_file = tmp_path / "s.toml"
-    spec_file.write_text(f'[grid]\nseeds = [0]\ntargets = ["{tmp_path}/person.csv"]\n'
-                         f"[train.set]{text}")  # fmt: skip
+    spec_file.write_text(
+        f'[grid]\nseeds = [0]\ntargets = ["{tmp_path}/person.csv"]\n[train.set]{text}'
+    )
     (cell,) = load_spec(spec_file).cells
     record = run_cell_task(cell, str(tmp_path))
     assert record["status"] == "done", record
@@ -256,21 +257,35 @@ def cluster() -> Iterator[str]:
         pytest.skip("the ray command is not installed")
     tmp = tempfile.mkdtemp(prefix="cpray-")  # short: Ray's socket paths must fit 107 bytes
     port = _free_port()
-    head = [ray, "start", "--head", f"--port={port}", "--node-ip-address=127.0.0.1",
-            "--num-cpus=0", "--include-dashboard=false", f"--temp-dir={tmp}",
-            f"--ray-client-server-port={_free_port()}", "--disable-usage-stats"]  # fmt: skip
-    worker = [ray, "start", f"--address=127.0.0.1:{port}", "--num-cpus=2",
-              "--disable-usage-stats"]  # fmt: skip
+    head = [
+        ray,
+        "start",
+        "--head",
+        f"--port={port}",
+        "--node-ip-address=127.0.0.1",
+        "--num-cpus=0",
+        "--include-dashboard=false",
+        f"--temp-dir={tmp}",
+        f"--ray-client-server-port={_free_port()}",
+        "--disable-usage-stats",
+    ]
+    worker = [ray, "start", f"--address=127.0.0.1:{port}", "--num-cpus=2", "--disable-usage-stats"]
     groups: list[int] = []
     # Ray's nodes authenticate with the machine's token (~/.ray/auth_token), which a bare
     # ray.init() creates when missing but ray start does not: make sure it exists.
-    subprocess.run([ray, "get-auth-token", "--generate"], stdout=subprocess.DEVNULL,
-                   stderr=subprocess.DEVNULL, timeout=120, check=False)  # fmt: skip
+    subprocess.run(
+        [ray, "get-auth-token", "--generate"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        timeout=120,
+        check=False,
+    )
     try:
         for cmd in (head, worker):
             with open(Path(tmp) / "start.log", "ab") as log:
-                p = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
-                                     start_new_session=True)  # fmt: skip
+                p = subprocess.Popen(
+                    cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+                )
             groups.append(p.pid)
             try:
                 status = p.wait(timeout=120)
@@ -290,9 +305,12 @@ def test_a_killed_worker_is_retried_and_the_results_are_the_same(
 ) -> None:
     out = tmp_path / "cluster"
     script = Path(sys.executable).with_name("cyberplayer")
-    proc = subprocess.Popen([script, "sweep", spec, "--out", out, "--address", cluster,
-                             "--no-progress"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    proc = subprocess.Popen(
+        [script, "sweep", spec, "--out", out, "--address", cluster, "--no-progress"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     killed = None
     try:
         deadline = time.monotonic() + 120
@@ -319,8 +337,20 @@ def test_a_killed_worker_is_retried_and_the_results_are_the_same(
 
 
 def test_assess_blocks_as_ray_tasks_give_the_sequential_numbers(cluster, cli, tmp_path) -> None:
-    args = ["assess", "--blocks", "3", "--trials", "3", "--duration", "12", "--seed", "40",
-            "--modes", "closed_loop", "--no-progress"]  # fmt: skip
+    args = [
+        "assess",
+        "--blocks",
+        "3",
+        "--trials",
+        "3",
+        "--duration",
+        "12",
+        "--seed",
+        "40",
+        "--modes",
+        "closed_loop",
+        "--no-progress",
+    ]
     seq = cli(*args, "--workers", "1", "--out", tmp_path / "seq")
     par = cli(*args, "--address", cluster, "--out", tmp_path / "ray")
     assert seq.returncode == 0 and par.returncode == 0, par.stderr
@@ -343,13 +373,21 @@ def test_resume_continues_an_interrupted_training(cluster, local_runs, tmp_path,
     (cell / "cell.json").unlink()
     items = json.loads((local_runs[2] / "meta.json").read_text())["cells"]
     assert "builtin-base-s1" in items
-    over = parse_overrides(["trial_s=3", "learning_starts=64", "buffer_size=5000",
-                            "anticipation=fixed", "checkpoint_every=1"])  # fmt: skip
+    over = parse_overrides(
+        [
+            "trial_s=3",
+            "learning_starts=64",
+            "buffer_size=5000",
+            "anticipation=fixed",
+            "checkpoint_every=1",
+        ]
+    )
     train(preset("default", **over, max_trials=1), cell / "train", seed=1, progress=False)
     (cell / "train" / "model.pt").unlink()
     (cell / "train" / "meta.json").unlink()
-    r = cli("sweep", out / "spec.toml", "--out", out, "--resume", "--address", cluster,
-            "--no-progress")  # fmt: skip
+    r = cli(
+        "sweep", out / "spec.toml", "--out", out, "--resume", "--address", cluster, "--no-progress"
+    )
     assert r.returncode == 0, r.stderr
     meta = json.loads((cell / "train" / "meta.json").read_text())
     assert "--resume" in meta["argv"] and meta["trials"] == 2

@@ -31,8 +31,12 @@ AWKWARD = ["x,y", 'say "hi"', "two\nlines", "cr\r\nlf", " lead space", "VT4"]
 def no_figures(monkeypatch: pytest.MonkeyPatch) -> None:
     """The commands without their figures (these tests are about the tables)."""
     for module in (plots, report):
-        for name in ("plot_trial", "plot_metric_boxplots", "plot_velocity_distributions",
-                     "plot_equivalence"):  # fmt: skip
+        for name in (
+            "plot_trial",
+            "plot_metric_boxplots",
+            "plot_velocity_distributions",
+            "plot_equivalence",
+        ):
             if hasattr(module, name):
                 monkeypatch.setattr(module, name, lambda *a, **k: None)
 
@@ -87,7 +91,9 @@ def test_summary_csv_of_validate_holds_the_figures_of_summary_json(cli, tmp_path
     assert table["mean"].dtype == float and table["n"].dtype == np.int64
     assert len(table) == 2 * len(metrics) and set(table["mode"]) == {"shadow"}
     assert table.set_index(["metric", "player"])["name"].loc["rms"].to_dict() == {
-        "cp": "CP", "target": "VT4"}  # fmt: skip
+        "cp": "CP",
+        "target": "VT4",
+    }
     for _, row in table.iterrows():
         entry = metrics[row["metric"]]
         _check_summary(row, entry, entry.get("equivalence"))
@@ -95,8 +101,20 @@ def test_summary_csv_of_validate_holds_the_figures_of_summary_json(cli, tmp_path
 
 def test_summary_csv_of_assess_holds_the_pooled_figures_and_equivalence(cli, tmp_path, no_figures):
     out = tmp_path / "ass"
-    r = cli("assess", "--blocks", "2", "--trials", "3", "--duration", "10", "--workers", "1",
-            "--no-progress", "--out", out)  # fmt: skip
+    r = cli(
+        "assess",
+        "--blocks",
+        "2",
+        "--trials",
+        "3",
+        "--duration",
+        "10",
+        "--workers",
+        "1",
+        "--no-progress",
+        "--out",
+        out,
+    )
     assert r.returncode == 0, r.stderr
     modes = json.loads((out / "summary.json").read_text())["modes"]
     table = pd.read_csv(out / "summary.csv")
@@ -124,8 +142,9 @@ def test_csv_rows_quotes_what_needs_it_and_only_that() -> None:
 @pytest.mark.parametrize("fmt", ["csv", "parquet"])
 def test_awkward_player_names_round_trip(tmp_path, fmt) -> None:
     d = _trajectories(agents=len(AWKWARD))
-    path = write_trajectories(tmp_path / "trajectories.csv", d["t"], d["x"], d["v"], AWKWARD,
-                              d["sigma_v"], fmt=fmt)  # fmt: skip
+    path = write_trajectories(
+        tmp_path / "trajectories.csv", d["t"], d["x"], d["v"], AWKWARD, d["sigma_v"], fmt=fmt
+    )
     assert path.suffix == f".{fmt}"
     back = read_trajectories(path)
     assert back["names"] == AWKWARD
@@ -153,8 +172,20 @@ def simulated(cli, tmp_path_factory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("sim")
     out = {}
     for fmt in ("csv", "parquet"):
-        r = cli("simulate", "--trials", "3", "--duration", "8", "--seed", "4", "--format",
-                    fmt, "--no-progress", "--out", root / fmt)  # fmt: skip
+        r = cli(
+            "simulate",
+            "--trials",
+            "3",
+            "--duration",
+            "8",
+            "--seed",
+            "4",
+            "--format",
+            fmt,
+            "--no-progress",
+            "--out",
+            root / fmt,
+        )
         assert r.returncode == 0, r.stderr
         out[fmt] = root / fmt / f"trajectories.{fmt}"
     return out
@@ -216,13 +247,26 @@ def test_simulate_parquet_reads_back_equal_to_the_csv(simulated) -> None:
 
 def test_validate_parquet_reads_back_equal_to_the_csv(cli, tmp_path, no_figures) -> None:
     for fmt in ("csv", "parquet"):
-        r = cli("validate", "--trials", "3", "--duration", "10", "--seed", "1", "--format", fmt,
-                "--out", tmp_path / fmt)  # fmt: skip
+        r = cli(
+            "validate",
+            "--trials",
+            "3",
+            "--duration",
+            "10",
+            "--seed",
+            "1",
+            "--format",
+            fmt,
+            "--out",
+            tmp_path / fmt,
+        )
         assert r.returncode == 0, r.stderr
     for table in ("metrics", "summary"):
         assert not (tmp_path / "parquet" / f"{table}.csv").exists()
-        pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "parquet" / f"{table}.parquet"),
-                                      pd.read_csv(tmp_path / "csv" / f"{table}.csv"))  # fmt: skip
+        pd.testing.assert_frame_equal(
+            pd.read_parquet(tmp_path / "parquet" / f"{table}.parquet"),
+            pd.read_csv(tmp_path / "csv" / f"{table}.csv"),
+        )
 
 
 def test_a_live_recording_in_parquet_equals_the_csv_one(tmp_path) -> None:
@@ -232,16 +276,27 @@ def test_a_live_recording_in_parquet_equals_the_csv_one(tmp_path) -> None:
         rec = Recorder(tmp_path / fmt, fmt)
         for trial in range(2):
             for k in range(d["x"].shape[2]):
-                rec.sample(trial, k, names, d["x"][trial, :, k], d["v"][trial, :, k],
-                           d["sigma_v"][trial, :, k])  # fmt: skip
+                rec.sample(
+                    trial,
+                    k,
+                    names,
+                    d["x"][trial, :, k],
+                    d["v"][trial, :, k],
+                    d["sigma_v"][trial, :, k],
+                )
             rec.sync()  # end of a trial: the Parquet file holds every trial so far
             if fmt == "parquet":
                 assert read_trajectories(tmp_path / fmt / "trajectories.parquet")["x"].shape == (
-                    trial + 1, 3, 40)  # fmt: skip
+                    trial + 1,
+                    3,
+                    40,
+                )
         rec.close()
     assert sorted(p.name for p in (tmp_path / "parquet").iterdir()) == ["trajectories.parquet"]
-    pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "parquet" / "trajectories.parquet"),
-                                  pd.read_csv(tmp_path / "csv" / "trajectories.csv"))  # fmt: skip
+    pd.testing.assert_frame_equal(
+        pd.read_parquet(tmp_path / "parquet" / "trajectories.parquet"),
+        pd.read_csv(tmp_path / "csv" / "trajectories.csv"),
+    )
 
 
 def test_a_failed_parquet_write_leaves_nothing(tmp_path, monkeypatch) -> None:

@@ -181,8 +181,11 @@ def _summary(cp: dict[str, float], target: dict[str, float]) -> dict:
     """A summary with every p = 0.5 and the given CP / target means."""
     out = {}
     for name in ("phase_error", "rms", "time_lag", "max_xcov", "group_sync"):
-        out[name] = {"p": 0.5, "cp": {"mean": cp.get(name, 0.0)},
-                     "target": {"mean": target.get(name, 0.0)}}  # fmt: skip
+        out[name] = {
+            "p": 0.5,
+            "cp": {"mean": cp.get(name, 0.0)},
+            "target": {"mean": target.get(name, 0.0)},
+        }
     return out
 
 

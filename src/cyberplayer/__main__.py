@@ -2,6 +2,6 @@
 
 import sys
 
-from cyberplayer.app.cli import main
+from cyberplayer.app.main import main
 
 sys.exit(main())

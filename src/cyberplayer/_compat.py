@@ -35,7 +35,7 @@ OLD_PATHS: dict[str, str] = {
     "cyberplayer.agents.vt_player": "cyberplayer.learn.vt_player",
     "cyberplayer.argtypes": "cyberplayer.app.argtypes",
     "cyberplayer.assessment": "cyberplayer.evaluation.assessment",
-    "cyberplayer.cli": "cyberplayer.app.cli",
+    "cyberplayer.cli": "cyberplayer.app.main",
     "cyberplayer.cluster": "cyberplayer.core.cluster",
     "cyberplayer.config_file": "cyberplayer.io.config_file",
     "cyberplayer.constants": "cyberplayer.core.constants",

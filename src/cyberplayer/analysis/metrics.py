@@ -883,8 +883,9 @@ def group_synchronization_surrogates(
         shifted = np.take_along_axis(th, (idx + lags) % n, axis=-1)
         values.append(group_synchronization(shifted)[1])
     stack = np.stack([np.asarray(v) for v in values])
-    return _out(stack.mean(axis=0)), _out(stack.std(axis=0, ddof=1) if n_surrogates > 1
-                                          else np.zeros(stack.shape[1:]))  # fmt: skip
+    return _out(stack.mean(axis=0)), _out(
+        stack.std(axis=0, ddof=1) if n_surrogates > 1 else np.zeros(stack.shape[1:])
+    )
 
 
 def group_synchronization_from_positions(

@@ -708,10 +708,16 @@ class Equivalence:
     def as_dict(self) -> dict[str, object]:
         """JSON-ready fields (``ci90_sd`` as a list)."""
         return {
-            "n": self.n, "diff": self.diff, "scale": self.scale, "diff_sd": self.diff_sd,
-            "ci90_sd": list(self.ci90_sd), "margin": self.margin, "alpha": self.alpha,
-            "p_tost": self.p, "equivalent": self.equivalent,
-        }  # fmt: skip
+            "n": self.n,
+            "diff": self.diff,
+            "scale": self.scale,
+            "diff_sd": self.diff_sd,
+            "ci90_sd": list(self.ci90_sd),
+            "margin": self.margin,
+            "alpha": self.alpha,
+            "p_tost": self.p,
+            "equivalent": self.equivalent,
+        }
 
 
 def equivalence_test(
@@ -762,6 +768,13 @@ def equivalence_test(
     else:  # identical differences: the interval is a point
         p = 0.0 if abs(mean) < bound else 1.0
     return Equivalence(
-        n=n, diff=mean, scale=scale, diff_sd=mean / scale, ci90_sd=(lo, hi), margin=margin,
-        alpha=alpha, p=p, equivalent=bool(p < alpha),
-    )  # fmt: skip
+        n=n,
+        diff=mean,
+        scale=scale,
+        diff_sd=mean / scale,
+        ci90_sd=(lo, hi),
+        margin=margin,
+        alpha=alpha,
+        p=p,
+        equivalent=bool(p < alpha),
+    )

@@ -10,31 +10,20 @@ folder unless the whole run succeeds.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NoReturn
+from typing import TYPE_CHECKING, Any
 
 from cyberplayer.app.argtypes import non_negative_int, positive_float, positive_int
+from cyberplayer.app.parsing import Parser, add_config_option
 from cyberplayer.core.constants import MODES
-from cyberplayer.core.errors import CyberplayerError, SolverError
-from cyberplayer.core.version import __version__
+from cyberplayer.core.errors import CyberplayerError
 
 if TYPE_CHECKING:
     from cyberplayer.game.presets import VirtualTrainerSpec
     from cyberplayer.game.signature import Signature
     from cyberplayer.policy import Policy
-
-EXIT_USAGE = 2
-
-
-class _Parser(argparse.ArgumentParser):
-    """An argument parser whose errors are one line and exit status 2."""
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(EXIT_USAGE, f"error: {self.prog}: {message}\n")
-
 
 # ------------------------------------------------------------------- shared options
 
@@ -43,30 +32,51 @@ def _add_group_options(p: argparse.ArgumentParser) -> None:
     from cyberplayer.game.graphs import TOPOLOGIES
     from cyberplayer.game.presets import GROUPS, ROLES
 
-    p.add_argument("--preset", default="validation",
-                   help=f"group of paper VTs: {', '.join(sorted(GROUPS))} (default: validation "
-                   "= VT5, VT6, VT7, VT4)")  # fmt: skip
-    p.add_argument("--members", default=None,
-                   help="explicit comma-separated VT list, e.g. 5,6,7,4; VTk*N is N copies, "
-                   "e.g. 1*500,4*500 (overrides --preset)")  # fmt: skip
-    p.add_argument("--role", default="joint_improviser", choices=ROLES,
-                   help="VT role (default: %(default)s)")  # fmt: skip
-    p.add_argument("--topology", default="random", choices=TOPOLOGIES,
-                   help="interaction graph (default: random, a new graph per "
-                   "trial)")  # fmt: skip
-    p.add_argument("--adjacency", type=Path, default=None,
-                   help="adjacency matrix file for --topology custom")  # fmt: skip
+    p.add_argument(
+        "--preset",
+        default="validation",
+        help=f"group of paper VTs: {', '.join(sorted(GROUPS))} (default: validation "
+        "= VT5, VT6, VT7, VT4)",
+    )
+    p.add_argument(
+        "--members",
+        default=None,
+        help="explicit comma-separated VT list, e.g. 5,6,7,4; VTk*N is N copies, "
+        "e.g. 1*500,4*500 (overrides --preset)",
+    )
+    p.add_argument(
+        "--role", default="joint_improviser", choices=ROLES, help="VT role (default: %(default)s)"
+    )
+    p.add_argument(
+        "--topology",
+        default="random",
+        choices=TOPOLOGIES,
+        help="interaction graph (default: random, a new graph per trial)",
+    )
+    p.add_argument(
+        "--adjacency", type=Path, default=None, help="adjacency matrix file for --topology custom"
+    )
     p.add_argument("--centre", type=int, default=None, help="centre node of a star (default 0)")
     p.add_argument("--p", type=float, default=None, help="edge probability for erdos-renyi")
-    p.add_argument("--matlab-signatures", type=Path, default=None, metavar="DIR",
-                   help="use the authors' Markov-chain models from DIR (trained_MM_player*.mat, "
-                   "codebook256.mat) instead of the built-in signatures")  # fmt: skip
-    p.add_argument("--signature", action="append", default=[], metavar="[VTk=|#i=]FILE[@INDEX]",
-                   help="motor signature from a file for every copy of VTk, for the i-th "
-                   "member alone with '#i=' (1-based), or for every VT without either: "
-                   "a fitted model (.npz), a recording (.csv with t,x[,v]), an authors' "
-                   "trained_MM_playerK.mat, or a mirror-game struct .mat with @INDEX choosing "
-                   "the recording (0-based); repeatable")  # fmt: skip
+    p.add_argument(
+        "--matlab-signatures",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="use the authors' Markov-chain models from DIR (trained_MM_player*.mat, "
+        "codebook256.mat) instead of the built-in signatures",
+    )
+    p.add_argument(
+        "--signature",
+        action="append",
+        default=[],
+        metavar="[VTk=|#i=]FILE[@INDEX]",
+        help="motor signature from a file for every copy of VTk, for the i-th "
+        "member alone with '#i=' (1-based), or for every VT without either: "
+        "a fitted model (.npz), a recording (.csv with t,x[,v]), an authors' "
+        "trained_MM_playerK.mat, or a mirror-game struct .mat with @INDEX choosing "
+        "the recording (0-based); repeatable",
+    )
 
 
 def _add_out(p: argparse.ArgumentParser, what: str = "output folder (must not exist)") -> None:
@@ -75,17 +85,26 @@ def _add_out(p: argparse.ArgumentParser, what: str = "output folder (must not ex
 
 
 def _add_set(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a training configuration field, e.g. --set lr=3e-4 --set "
-                   "max_neighbours=4 (repeatable)")  # fmt: skip
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a training configuration field, e.g. --set lr=3e-4 --set "
+        "max_neighbours=4 (repeatable)",
+    )
 
 
 def _add_format(p: argparse.ArgumentParser, tables: str) -> None:
     from cyberplayer.io.files import TABLE_FORMATS
 
-    p.add_argument("--format", default="csv", choices=TABLE_FORMATS,
-                   help=f"file format of {tables}: csv, or parquet (the same columns and "
-                   "types, smaller and faster to read) (default csv)")  # fmt: skip
+    p.add_argument(
+        "--format",
+        default="csv",
+        choices=TABLE_FORMATS,
+        help=f"file format of {tables}: csv, or parquet (the same columns and "
+        "types, smaller and faster to read) (default csv)",
+    )
 
 
 def _progress(args: argparse.Namespace) -> bool | None:
@@ -110,8 +129,12 @@ def resolve_group(args: argparse.Namespace) -> list[VirtualTrainerSpec]:
     else:
         presets.group(args.preset)  # raises the error naming the valid presets
     overrides = _parse_signature_specs(args.signature, ks)
-    return [presets.paper_vt(k, role=args.role, matlab_dir=args.matlab_signatures,
-                             signature=overrides.get(i)) for i, k in enumerate(ks)]  # fmt: skip
+    return [
+        presets.paper_vt(
+            k, role=args.role, matlab_dir=args.matlab_signatures, signature=overrides.get(i)
+        )
+        for i, k in enumerate(ks)
+    ]
 
 
 def _parse_signature_specs(specs: Sequence[str], members: Sequence[int]) -> dict[int, Signature]:
@@ -131,8 +154,11 @@ def _parse_signature_specs(specs: Sequence[str], members: Sequence[int]) -> dict
             path_text, index = rest, None
         else:
             index = int(index_text)
-        positions = (signature_positions(target, members, context=f"--signature {spec!r}")
-                     if target else range(len(members)))  # fmt: skip
+        positions = (
+            signature_positions(target, members, context=f"--signature {spec!r}")
+            if target
+            else range(len(members))
+        )
         out.update(dict.fromkeys(positions, sig.load(Path(path_text), index=index)))
     return out
 
@@ -178,12 +204,16 @@ def _graph_options(args: argparse.Namespace, n: int) -> dict[str, Any]:
 
 def add_simulate_parser(sub: Any) -> None:
     """``cyberplayer simulate``."""
-    p = sub.add_parser("simulate", help="simulate virtual trainers playing the group mirror game",
-                       description="Simulate a group of virtual trainers and write "
-                       "trajectories.csv, meta.json and trial.png to --out.")  # fmt: skip
+    p = sub.add_parser(
+        "simulate",
+        help="simulate virtual trainers playing the group mirror game",
+        description="Simulate a group of virtual trainers and write "
+        "trajectories.csv, meta.json and trial.png to --out.",
+    )
     _add_group_options(p)
-    p.add_argument("--duration", type=positive_float, default=60.0,
-                   help="trial length, s (default 60)")  # fmt: skip
+    p.add_argument(
+        "--duration", type=positive_float, default=60.0, help="trial length, s (default 60)"
+    )
     p.add_argument("--trials", type=positive_int, default=1, help="number of trials (default 1)")
     p.add_argument("--seed", type=non_negative_int, default=0, help="root random seed (default 0)")
     _add_out(p)
@@ -212,13 +242,25 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     members = resolve_group(args)
     opts, adjacency = resolve_topology(args, len(members))
     start = time.perf_counter()
-    res = run_simulate(members, args.out, duration_s=args.duration, n_trials=args.trials,
-                       topology=args.topology, seed=args.seed, adjacency=adjacency,
-                       topology_options=opts, plot_trial=args.plot_trial, force=args.force,
-                       progress=_progress(args), fmt=args.format,
-                       argv=sys.argv[1:])  # fmt: skip
-    print(f"simulated {args.trials} trial(s) of {args.duration:g} s with {_group_words(res.names)}"
-          f" in {time.perf_counter() - start:.2f} s -> {args.out}")  # fmt: skip
+    res = run_simulate(
+        members,
+        args.out,
+        duration_s=args.duration,
+        n_trials=args.trials,
+        topology=args.topology,
+        seed=args.seed,
+        adjacency=adjacency,
+        topology_options=opts,
+        plot_trial=args.plot_trial,
+        force=args.force,
+        progress=_progress(args),
+        fmt=args.format,
+        argv=sys.argv[1:],
+    )
+    print(
+        f"simulated {args.trials} trial(s) of {args.duration:g} s with {_group_words(res.names)}"
+        f" in {time.perf_counter() - start:.2f} s -> {args.out}"
+    )
     return 0
 
 
@@ -228,30 +270,44 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def add_train_parser(sub: Any) -> None:
     """``cyberplayer train``."""
     p = sub.add_parser(
-        "train", help="train a cyber player by deep Q-learning against virtual trainers",
+        "train",
+        help="train a cyber player by deep Q-learning against virtual trainers",
         description="Train a cyber player (DQN) to move like the target VT4 while coordinating "
         "with its neighbours. Writes model.pt, training.csv, training_curve.png, meta.json and "
         "a checkpoint (checkpoint.npz) to --out; --resume continues an interrupted run exactly.",
-    )  # fmt: skip
-    p.add_argument("--preset", default="default",
-                   help="training preset: default (a CP for shadow mode, the paper's validation "
-                   "protocol), closed_loop (a CP for closed loop, where its neighbours follow "
-                   "it: live play with people; same as --set mode=closed_loop with no "
-                   "anticipation lead) or paper (default: default)")  # fmt: skip
+    )
+    p.add_argument(
+        "--preset",
+        default="default",
+        help="training preset: default (a CP for shadow mode, the paper's validation "
+        "protocol), closed_loop (a CP for closed loop, where its neighbours follow "
+        "it: live play with people; same as --set mode=closed_loop with no "
+        "anticipation lead) or paper (default: default)",
+    )
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--seed", type=non_negative_int, default=0, help="root random seed (default 0)")
-    p.add_argument("--max-trials", type=positive_int, default=None,
-                   help="trial cap (default: the preset's)")  # fmt: skip
+    p.add_argument(
+        "--max-trials", type=positive_int, default=None, help="trial cap (default: the preset's)"
+    )
     _add_set(p)
-    p.add_argument("--snapshot-every", type=non_negative_int, default=0, metavar="N",
-                   help="also save the model every N trials to --out/snapshots/trial_NNNNN.pt "
-                   "(default: no)")  # fmt: skip
+    p.add_argument(
+        "--snapshot-every",
+        type=non_negative_int,
+        default=0,
+        metavar="N",
+        help="also save the model every N trials to --out/snapshots/trial_NNNNN.pt (default: no)",
+    )
     p.add_argument("--resume", action="store_true", help="continue from --out/checkpoint.npz")
     p.add_argument("--force", action="store_true", help="replace an existing --out")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    p.add_argument("--tensorboard", type=Path, default=None, metavar="DIR",
-                   help="also write the per-trial figures of training.csv as TensorBoard "
-                   "scalars to DIR (tensorboard --logdir DIR)")  # fmt: skip
+    p.add_argument(
+        "--tensorboard",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="also write the per-trial figures of training.csv as TensorBoard "
+        "scalars to DIR (tensorboard --logdir DIR)",
+    )
     p.set_defaults(func=_cmd_train)
 
 
@@ -265,19 +321,29 @@ def _cmd_train(args: argparse.Namespace) -> int:
     # On --resume the checkpoint's configuration (and trial cap) holds unless --set is given.
     config = None if args.resume and not args.set else preset(args.preset, **overrides)
     try:
-        run = train(config, args.out, seed=args.seed, resume=args.resume, force=args.force,
-                    max_trials=args.max_trials,
-                    snapshot_every=args.snapshot_every, progress=_progress(args),
-                    tensorboard=args.tensorboard, argv=sys.argv[1:])  # fmt: skip
+        run = train(
+            config,
+            args.out,
+            seed=args.seed,
+            resume=args.resume,
+            force=args.force,
+            max_trials=args.max_trials,
+            snapshot_every=args.snapshot_every,
+            progress=_progress(args),
+            tensorboard=args.tensorboard,
+            argv=sys.argv[1:],
+        )
     except KeyboardInterrupt:
         ck = args.out / "checkpoint.npz"
         msg = f"continue with --resume (checkpoint: {ck})" if ck.is_file() else "no checkpoint yet"
         print(f"interrupted; {msg}", file=sys.stderr)
         return 130
     tr = run.trainer
-    print(f"trained {tr.trial} trials ({tr.total_steps} steps, {run.steps_per_s:.0f} steps/s) "
-          f"in {run.wall_s:.1f} s: {run.stop_reason}; moving RMS gap "
-          f"{tr.logs[-1].moving_gap:.4f} -> {args.out / 'model.pt'}")  # fmt: skip
+    print(
+        f"trained {tr.trial} trials ({tr.total_steps} steps, {run.steps_per_s:.0f} steps/s) "
+        f"in {run.wall_s:.1f} s: {run.stop_reason}; moving RMS gap "
+        f"{tr.logs[-1].moving_gap:.4f} -> {args.out / 'model.pt'}"
+    )
     return 0
 
 
@@ -287,25 +353,34 @@ def _cmd_train(args: argparse.Namespace) -> int:
 def add_validate_parser(sub: Any) -> None:
     """``cyberplayer validate``."""
     p = sub.add_parser(
-        "validate", help="validate a cyber player against the VT it emulates (paper section 4.2)",
+        "validate",
+        help="validate a cyber player against the VT it emulates (paper section 4.2)",
         description="The paper's validation protocol: group VT5, VT6, VT7, VT4 (target VT4), a "
         "new random graph per trial, CP in shadow mode with 10% random actions. Writes "
         "metrics.csv, summary.json, summary.csv (its figures as a tidy table), report.md, "
         "boxplots.png, sample_trial.png and velocity_distributions.png to --out.",
-    )  # fmt: skip
+    )
     _add_group_options(p)
     _add_cp_options(p, "the shipped CP made for --mode")
     p.add_argument("--trials", type=positive_int, default=60, help="trials (default 60)")
-    p.add_argument("--duration", type=positive_float, default=60.0,
-                   help="trial length, s (default 60)")  # fmt: skip
+    p.add_argument(
+        "--duration", type=positive_float, default=60.0, help="trial length, s (default 60)"
+    )
     p.add_argument("--seed", type=non_negative_int, default=0, help="root seed (default 0)")
-    p.add_argument("--mode", default="shadow", choices=MODES,
-                   help="shadow (the paper's protocol) or closed_loop (the CP in VT4's seat, as "
-                   "in play with people); without --model the shipped CP made for that mode is "
-                   "validated (default shadow)")  # fmt: skip
-    p.add_argument("--epsilon", type=float, default=0.1,
-                   help="probability of a random CP action (default 0.1, as the "
-                   "original)")  # fmt: skip
+    p.add_argument(
+        "--mode",
+        default="shadow",
+        choices=MODES,
+        help="shadow (the paper's protocol) or closed_loop (the CP in VT4's seat, as "
+        "in play with people); without --model the shipped CP made for that mode is "
+        "validated (default shadow)",
+    )
+    p.add_argument(
+        "--epsilon",
+        type=float,
+        default=0.1,
+        help="probability of a random CP action (default 0.1, as the original)",
+    )
     p.add_argument("--greedy", action="store_true", help="no random actions (same as --epsilon 0)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     _add_out(p)
@@ -316,17 +391,33 @@ def add_validate_parser(sub: Any) -> None:
 def _add_cp_options(p: argparse.ArgumentParser, default: str) -> None:
     """``--model``, ``--matlab-qnet``, ``--policy`` and ``--max-neighbours`` (read by
     :func:`load_cp`)."""
-    p.add_argument("--model", type=Path, default=None,
-                   help=f"model.pt of cyberplayer train (default: {default})")  # fmt: skip
-    p.add_argument("--matlab-qnet", type=Path, default=None, metavar="FILE",
-                   help="the authors' MATLAB network (Q_nn_1500trials.mat) instead")  # fmt: skip
-    p.add_argument("--policy", default=None, metavar="MODULE:ATTR",
-                   help="any cyber player instead: an object implementing "
-                   "cyberplayer.policy.Policy, or a zero-argument factory of one, in a module "
-                   "importable from here, e.g. sb3_policy:make_policy")  # fmt: skip
-    p.add_argument("--max-neighbours", type=positive_int, default=None,
-                   help="refuse a model made for another number of neighbour "
-                   "slots")  # fmt: skip
+    p.add_argument(
+        "--model",
+        type=Path,
+        default=None,
+        help=f"model.pt of cyberplayer train (default: {default})",
+    )
+    p.add_argument(
+        "--matlab-qnet",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="the authors' MATLAB network (Q_nn_1500trials.mat) instead",
+    )
+    p.add_argument(
+        "--policy",
+        default=None,
+        metavar="MODULE:ATTR",
+        help="any cyber player instead: an object implementing "
+        "cyberplayer.policy.Policy, or a zero-argument factory of one, in a module "
+        "importable from here, e.g. sb3_policy:make_policy",
+    )
+    p.add_argument(
+        "--max-neighbours",
+        type=positive_int,
+        default=None,
+        help="refuse a model made for another number of neighbour slots",
+    )
 
 
 def load_cp(args: argparse.Namespace, mode: str = "shadow") -> tuple[Policy, str]:
@@ -352,8 +443,10 @@ def load_cp(args: argparse.Namespace, mode: str = "shadow") -> tuple[Policy, str
                 pickle.dumps(policy)
             except Exception as exc:
                 why = f"{type(exc).__name__}: {exc}".splitlines()[0]
-                raise CyberplayerError(f"{source}: the policy cannot be sent to worker "
-                                       f"processes ({why}); use --workers 1") from None  # fmt: skip
+                raise CyberplayerError(
+                    f"{source}: the policy cannot be sent to worker "
+                    f"processes ({why}); use --workers 1"
+                ) from None
     elif args.matlab_qnet is not None:
         if not args.matlab_qnet.is_file():
             raise CyberplayerError(f"MATLAB network {str(args.matlab_qnet)!r} not found")
@@ -366,8 +459,10 @@ def load_cp(args: argparse.Namespace, mode: str = "shadow") -> tuple[Policy, str
         policy = load_policy(path)
         source = str(path)
     if args.max_neighbours is not None and policy.max_neighbours != args.max_neighbours:
-        raise CyberplayerError(f"{source}: model has N = {policy.max_neighbours} neighbour "
-                               f"slots, not {args.max_neighbours}")  # fmt: skip
+        raise CyberplayerError(
+            f"{source}: model has N = {policy.max_neighbours} neighbour "
+            f"slots, not {args.max_neighbours}"
+        )
     return policy, source
 
 
@@ -379,25 +474,41 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
     policy, source = load_cp(args, args.mode)
     members = resolve_group(args)
-    cfg = ValidationConfig(n_trials=args.trials, duration_s=args.duration, seed=args.seed,
-                           epsilon=0.0 if args.greedy else args.epsilon, mode=args.mode,
-                           group=args.members or args.preset,
-                           **_graph_options(args, len(members)))  # fmt: skip
-    res = run_validate(policy, args.out, cfg, members=members, source=source, force=args.force,
-                       progress=_progress(args), fmt=args.format,
-                       argv=sys.argv[1:])  # fmt: skip
+    cfg = ValidationConfig(
+        n_trials=args.trials,
+        duration_s=args.duration,
+        seed=args.seed,
+        epsilon=0.0 if args.greedy else args.epsilon,
+        mode=args.mode,
+        group=args.members or args.preset,
+        **_graph_options(args, len(members)),
+    )
+    res = run_validate(
+        policy,
+        args.out,
+        cfg,
+        members=members,
+        source=source,
+        force=args.force,
+        progress=_progress(args),
+        fmt=args.format,
+        argv=sys.argv[1:],
+    )
 
     def mean(who: str, name: str) -> float:
         return float(np.nanmean(res.metrics[who][name]))
 
     n_bad = int(res.summary["rms"]["n_degenerate"])
     name = getattr(policy, "name", "cp")
-    print(f"validated {name} ({source}) in {cfg.mode} mode over {cfg.n_trials} trials of "
-          f"{cfg.duration_s:g} s in "
-          f"{res.wall_time_s:.2f} s: RMS CP {mean('cp', 'rms'):.4f} vs "
-          f"{res.names[res.target]} {mean('target', 'rms'):.4f}, K {mean('cp', 'max_xcov'):.3f}, "
-          f"group sync {mean('cp', 'group_sync'):.3f}"
-          + (f" ({n_bad} degenerate trials)" if n_bad else "") + f" -> {args.out}")  # fmt: skip
+    print(
+        f"validated {name} ({source}) in {cfg.mode} mode over {cfg.n_trials} trials of "
+        f"{cfg.duration_s:g} s in "
+        f"{res.wall_time_s:.2f} s: RMS CP {mean('cp', 'rms'):.4f} vs "
+        f"{res.names[res.target]} {mean('target', 'rms'):.4f}, K {mean('cp', 'max_xcov'):.3f}, "
+        f"group sync {mean('cp', 'group_sync'):.3f}"
+        + (f" ({n_bad} degenerate trials)" if n_bad else "")
+        + f" -> {args.out}"
+    )
     print(f"wall_time_s: {res.wall_time_s:.3f}")
     return 0
 
@@ -408,7 +519,8 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 def add_assess_parser(sub: Any) -> None:
     """``cyberplayer assess``."""
     p = sub.add_parser(
-        "assess", help="is the CP equivalent to the VT it emulates? many validations on "
+        "assess",
+        help="is the CP equivalent to the VT it emulates? many validations on "
         "disjoint seed blocks, equivalence tests over all their trials",
         description="Runs --blocks validations of the paper's protocol (--trials trials each, "
         "block j on seeds SEED + j * TRIALS) per mode; per block the paper's gate, pooled over "
@@ -417,26 +529,43 @@ def add_assess_parser(sub: Any) -> None:
         "+-MARGIN sd). Without --model each mode assesses the shipped CP made for it. Writes "
         "summary.json, summary.csv, blocks.csv, trials.csv, report.md and equivalence.png to "
         "--out.",
-    )  # fmt: skip
+    )
     _add_group_options(p)
     _add_cp_options(p, "the shipped CP of each mode; a model given is used in every mode")
     p.add_argument("--blocks", type=positive_int, default=20, help="seed blocks (default 20)")
     p.add_argument("--trials", type=positive_int, default=60, help="trials per block (default 60)")
-    p.add_argument("--duration", type=positive_float, default=60.0,
-                   help="trial length, s (default 60)")  # fmt: skip
+    p.add_argument(
+        "--duration", type=positive_float, default=60.0, help="trial length, s (default 60)"
+    )
     p.add_argument("--seed", type=non_negative_int, default=0, help="first seed (default 0)")
-    p.add_argument("--modes", default=",".join(MODES),
-                   help="comma-separated modes (default: shadow,closed_loop)")  # fmt: skip
-    p.add_argument("--margin", type=positive_float, default=0.2,
-                   help="equivalence margin, target sd units (default 0.2)")  # fmt: skip
-    p.add_argument("--epsilon", type=float, default=0.1,
-                   help="probability of a random CP action (default 0.1)")  # fmt: skip
-    p.add_argument("--workers", type=positive_int, default=2,
-                   help="processes (default 2; the result does not depend on it)")  # fmt: skip
-    p.add_argument("--address", default=None, metavar="ADDRESS",
-                   help="validate the blocks as tasks of a running Ray cluster instead of "
-                   "--workers processes: auto (the one started on this machine with ray "
-                   "start), HOST:PORT or ray://HOST:PORT; same result")  # fmt: skip
+    p.add_argument(
+        "--modes",
+        default=",".join(MODES),
+        help="comma-separated modes (default: shadow,closed_loop)",
+    )
+    p.add_argument(
+        "--margin",
+        type=positive_float,
+        default=0.2,
+        help="equivalence margin, target sd units (default 0.2)",
+    )
+    p.add_argument(
+        "--epsilon", type=float, default=0.1, help="probability of a random CP action (default 0.1)"
+    )
+    p.add_argument(
+        "--workers",
+        type=positive_int,
+        default=2,
+        help="processes (default 2; the result does not depend on it)",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        metavar="ADDRESS",
+        help="validate the blocks as tasks of a running Ray cluster instead of "
+        "--workers processes: auto (the one started on this machine with ray "
+        "start), HOST:PORT or ray://HOST:PORT; same result",
+    )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     _add_out(p)
     p.set_defaults(func=_cmd_assess)
@@ -448,22 +577,39 @@ def _cmd_assess(args: argparse.Namespace) -> int:
 
     modes = tuple(m.strip() for m in args.modes.split(",") if m.strip())
     members = resolve_group(args)
-    cfg = AssessConfig(blocks=args.blocks, trials=args.trials, duration_s=args.duration,
-                       seed=args.seed, modes=modes, margin=args.margin, epsilon=args.epsilon,
-                       group=args.members or args.preset,
-                       **_graph_options(args, len(members)))  # fmt: skip
+    cfg = AssessConfig(
+        blocks=args.blocks,
+        trials=args.trials,
+        duration_s=args.duration,
+        seed=args.seed,
+        modes=modes,
+        margin=args.margin,
+        epsilon=args.epsilon,
+        group=args.members or args.preset,
+        **_graph_options(args, len(members)),
+    )
     loaded = {m: load_cp(args, m) for m in cfg.modes}
     # The group-size rules are validate's (docs/group-size.md), applied by every block: a
     # group of at least N + 1, random graphs redrawn until the target has at most N
     # neighbours, a fixed graph with more refused.
-    res = run_assess({m: p for m, (p, _) in loaded.items()}, args.out, cfg, members=members,
-                     source={m: s for m, (_, s) in loaded.items()}, workers=args.workers,
-                     force=args.force, progress=not args.no_progress, argv=sys.argv[1:],
-                     address=args.address)  # fmt: skip
+    res = run_assess(
+        {m: p for m, (p, _) in loaded.items()},
+        args.out,
+        cfg,
+        members=members,
+        source={m: s for m, (_, s) in loaded.items()},
+        workers=args.workers,
+        force=args.force,
+        progress=not args.no_progress,
+        argv=sys.argv[1:],
+        address=args.address,
+    )
     for mode, ma in res.modes.items():
-        eq = ", ".join(f"{k} {e.diff_sd:+.2f} [{e.ci90_sd[0]:+.2f}, {e.ci90_sd[1]:+.2f}]"
-                       f"{'' if e.equivalent else '*'}"
-                       for k, e in ma.equivalence.items())  # fmt: skip
+        eq = ", ".join(
+            f"{k} {e.diff_sd:+.2f} [{e.ci90_sd[0]:+.2f}, {e.ci90_sd[1]:+.2f}]"
+            f"{'' if e.equivalent else '*'}"
+            for k, e in ma.equivalence.items()
+        )
         print(
             f"{mode} ({loaded[mode][1]}): gate {ma.gate_pass_fraction:.0%} of "
             f"{len(ma.blocks)} blocks; equivalent {'yes' if ma.all_equivalent else 'NO'} "
@@ -479,18 +625,20 @@ def _cmd_assess(args: argparse.Namespace) -> int:
 def add_reproduce_parser(sub: Any) -> None:
     """``cyberplayer reproduce``."""
     p = sub.add_parser(
-        "reproduce", help="train a cyber player and validate it: the paper's section 4 with one "
-        "command",
+        "reproduce",
+        help="train a cyber player and validate it: the paper's section 4 with one command",
         description="Train a CP with the default preset (--out/train), validate it with the "
         "paper's protocol (--out/validate) and write --out/report.md. --quick trains fewer "
         "trials and validates 20 trials, for a first look.",
-    )  # fmt: skip
+    )
     _add_out(p)
     p.add_argument("--preset", default="default", help="training preset (default: default)")
     p.add_argument("--seed", type=non_negative_int, default=0, help="root seed (default 0)")
-    p.add_argument("--quick", action="store_true",
-                   help="at most 400 training trials, 20 validation trials, 2 assessment "
-                   "blocks")  # fmt: skip
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="at most 400 training trials, 20 validation trials, 2 assessment blocks",
+    )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     _add_set(p)
     p.set_defaults(func=_cmd_reproduce)
@@ -500,12 +648,20 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from cyberplayer.learn.dqn import parse_overrides
     from cyberplayer.pipelines.workflows import reproduce
 
-    run = reproduce(args.out, preset=args.preset, seed=args.seed, quick=args.quick,
-                    overrides=parse_overrides(args.set), force=args.force,
-                    progress=_progress(args))  # fmt: skip
+    run = reproduce(
+        args.out,
+        preset=args.preset,
+        seed=args.seed,
+        quick=args.quick,
+        overrides=parse_overrides(args.set),
+        force=args.force,
+        progress=_progress(args),
+    )
     tr = run.training.trainer
-    print(f"trained {tr.trial} trials in {run.training.wall_s:.1f} s: "
-          f"{run.training.stop_reason} -> {args.out / 'train' / 'model.pt'}")  # fmt: skip
+    print(
+        f"trained {tr.trial} trials in {run.training.wall_s:.1f} s: "
+        f"{run.training.stop_reason} -> {args.out / 'train' / 'model.pt'}"
+    )
     print(f"validated over {run.validation.config.n_trials} trials -> {args.out / 'validate'}")
     print(f"reproduced in {run.wall_s:.1f} s -> {run.report}")
     return 0
@@ -517,8 +673,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 def add_emulate_parser(sub: Any) -> None:
     """``cyberplayer emulate``."""
     p = sub.add_parser(
-        "emulate", help="a cyber player that moves like a person: fit, train, validate from "
-        "recordings",
+        "emulate",
+        help="a cyber player that moves like a person: fit, train, validate from recordings",
         description="From one person's recordings to a validated CP: fit their motor "
         "signature (--out/signature.npz, as signature fit), train a CP to emulate VT4 "
         "carrying it (--out/train, default preset, anticipation lead calibrated for this "
@@ -531,35 +687,61 @@ def add_emulate_parser(sub: Any) -> None:
         "--out/velocity.png and write --out/report.md. Each step's "
         "files are written atomically; --resume continues an interrupted run from its last "
         "finished step or training checkpoint.",
-    )  # fmt: skip
-    p.add_argument("inputs", nargs="+", metavar="INPUT",
-                   help="recording file(s), as for signature fit")  # fmt: skip
+    )
+    p.add_argument(
+        "inputs", nargs="+", metavar="INPUT", help="recording file(s), as for signature fit"
+    )
     p.add_argument("--out", type=Path, required=True, help="output folder (must not exist)")
-    p.add_argument("--index", type=non_negative_int, default=None, metavar="K",
-                   help="recording of a struct-array .mat, 0-based")  # fmt: skip
-    p.add_argument("--agent", default=None, metavar="A",
-                   help="agent of a trajectories.csv (seat or name)")  # fmt: skip
+    p.add_argument(
+        "--index",
+        type=non_negative_int,
+        default=None,
+        metavar="K",
+        help="recording of a struct-array .mat, 0-based",
+    )
+    p.add_argument(
+        "--agent", default=None, metavar="A", help="agent of a trajectories.csv (seat or name)"
+    )
     p.add_argument("--seed", type=non_negative_int, default=0, help="root seed (default 0)")
-    p.add_argument("--quick", action="store_true",
-                   help="at most 400 training trials, 20 validation trials, 2 assessment "
-                   "blocks")  # fmt: skip
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="at most 400 training trials, 20 validation trials, 2 assessment blocks",
+    )
     _add_set(p)
-    p.add_argument("--select", choices=("calibration", "last"), default="calibration",
-                   help="which CP to validate: the training snapshot that does best on "
-                   "calibration trials the final validation never sees (default), or the last "
-                   "one")  # fmt: skip
-    p.add_argument("--blocks", type=positive_int, default=None,
-                   help="assessment blocks per mode (default 20; --quick: 2)")  # fmt: skip
-    p.add_argument("--shadow-only", action="store_true",
-                   help="stop after the shadow CP's validation: no closed-loop CP, no "
-                   "assessment (what a sweep cell runs before its own assess stage)")  # fmt: skip
-    p.add_argument("--no-gain-calibration", action="store_true",
-                   help="train the closed-loop CP at the preset's signature gain instead of "
-                   "choosing it on calibration blocks (also implied by --set "
-                   "imitation_signature_gain=G)")  # fmt: skip
-    p.add_argument("--gain-blocks", type=positive_int, default=None,
-                   help="calibration blocks of 60 trials per candidate gain (default 5; "
-                   "--quick: 1)")  # fmt: skip
+    p.add_argument(
+        "--select",
+        choices=("calibration", "last"),
+        default="calibration",
+        help="which CP to validate: the training snapshot that does best on "
+        "calibration trials the final validation never sees (default), or the last "
+        "one",
+    )
+    p.add_argument(
+        "--blocks",
+        type=positive_int,
+        default=None,
+        help="assessment blocks per mode (default 20; --quick: 2)",
+    )
+    p.add_argument(
+        "--shadow-only",
+        action="store_true",
+        help="stop after the shadow CP's validation: no closed-loop CP, no "
+        "assessment (what a sweep cell runs before its own assess stage)",
+    )
+    p.add_argument(
+        "--no-gain-calibration",
+        action="store_true",
+        help="train the closed-loop CP at the preset's signature gain instead of "
+        "choosing it on calibration blocks (also implied by --set "
+        "imitation_signature_gain=G)",
+    )
+    p.add_argument(
+        "--gain-blocks",
+        type=positive_int,
+        default=None,
+        help="calibration blocks of 60 trials per candidate gain (default 5; --quick: 1)",
+    )
     p.add_argument("--resume", action="store_true", help="continue an interrupted run")
     p.add_argument("--force", action="store_true", help="replace --out if it exists")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
@@ -570,18 +752,31 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
     from cyberplayer.learn.dqn import parse_overrides
     from cyberplayer.pipelines.emulation import emulate
 
-    run = emulate(args.inputs, args.out, index=args.index, agent=args.agent, seed=args.seed,
-                  quick=args.quick, overrides=parse_overrides(args.set), select=args.select,
-                  resume=args.resume, force=args.force, progress=_progress(args),
-                  argv=sys.argv[1:], blocks=args.blocks,
-                  closed_loop=not args.shadow_only,
-                  gain_calibration=not args.no_gain_calibration,
-                  gain_blocks=args.gain_blocks)  # fmt: skip
+    run = emulate(
+        args.inputs,
+        args.out,
+        index=args.index,
+        agent=args.agent,
+        seed=args.seed,
+        quick=args.quick,
+        overrides=parse_overrides(args.set),
+        select=args.select,
+        resume=args.resume,
+        force=args.force,
+        progress=_progress(args),
+        argv=sys.argv[1:],
+        blocks=args.blocks,
+        closed_loop=not args.shadow_only,
+        gain_calibration=not args.no_gain_calibration,
+        gain_blocks=args.gain_blocks,
+    )
     verdict = "passes" if run.passed else "does not pass"
     holds = ", ".join(f"{m} {'yes' if ok else 'no'}" for m, ok in run.holds.items())
     also = f"; the emulation criteria hold ({holds})" if holds else ""
-    print(f"emulated in {run.wall_s:.1f} s: the CP {verdict} the validation criteria against "
-          f"the person's VT{also} -> {run.out / 'report.md'}")  # fmt: skip
+    print(
+        f"emulated in {run.wall_s:.1f} s: the CP {verdict} the validation criteria against "
+        f"the person's VT{also} -> {run.out / 'report.md'}"
+    )
     return 0
 
 
@@ -591,19 +786,27 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
 def add_export_parser(sub: Any) -> None:
     """``cyberplayer export``."""
     p = sub.add_parser(
-        "export", help="export a cyber player's Q-network to ONNX or TorchScript",
+        "export",
+        help="export a cyber player's Q-network to ONNX or TorchScript",
         description="Writes the Q-function of MODEL (a model.pt of cyberplayer train, or the "
         "authors' .mat network) with its input scaling folded in: input 'obs' (batch, 4N "
         "[+ 1]) raw observations, output 'q' (batch, 9) Q-values, any batch size. The file "
         "records the model's content hash, the actions and the input names.",
-    )  # fmt: skip
+    )
     p.add_argument("model", type=Path, metavar="MODEL", help="model.pt (or .mat) to export")
-    p.add_argument("--format", default="onnx", choices=("onnx", "torchscript"),
-                   help="onnx (any ONNX runtime) or torchscript (torch.jit.load); default "
-                   "onnx")  # fmt: skip
-    p.add_argument("--dtype", default="float64", choices=("float64", "float32"),
-                   help="precision of weights and input (default float64: the Q-values of "
-                   "the NumPy policy to ~1e-15; float32: to ~1e-5)")  # fmt: skip
+    p.add_argument(
+        "--format",
+        default="onnx",
+        choices=("onnx", "torchscript"),
+        help="onnx (any ONNX runtime) or torchscript (torch.jit.load); default onnx",
+    )
+    p.add_argument(
+        "--dtype",
+        default="float64",
+        choices=("float64", "float32"),
+        help="precision of weights and input (default float64: the Q-values of "
+        "the NumPy policy to ~1e-15; float32: to ~1e-5)",
+    )
     p.add_argument("--out", type=Path, required=True, metavar="FILE", help="file to write")
     p.add_argument("--force", action="store_true", help="replace --out if it exists")
     p.set_defaults(func=_cmd_export)
@@ -613,26 +816,20 @@ def _cmd_export(args: argparse.Namespace) -> int:
     from cyberplayer.learn.export import export_model
 
     res = export_model(args.model, args.out, args.format, dtype=args.dtype, force=args.force)
-    err = "not checked (onnxruntime not installed)" if res.max_abs_error is None else (
-        f"max |Q - q_values| {res.max_abs_error:.1e} on 1000 random observations")  # fmt: skip
+    err = (
+        "not checked (onnxruntime not installed)"
+        if res.max_abs_error is None
+        else (f"max |Q - q_values| {res.max_abs_error:.1e} on 1000 random observations")
+    )
     print(f"exported {args.model} as {args.format} ({args.dtype}; {err}) -> {args.out}")
     return 0
 
 
-# -------------------------------------------------------------------------- main
+# ---------------------------------------------------------------------- the parser
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The ``cyberplayer`` parser with every sub-command."""
-    from cyberplayer.app.live.cli import add_serve_parser
-    from cyberplayer.app.signature_cli import add_signature_parser
-    from cyberplayer.app.sweep.cli import add_sweep_parser
-
-    parser = _Parser(prog="cyberplayer",
-                     description="Multi-agent mirror game with virtual trainers and cyber "
-                     "players (Lombardi, Liuzza, di Bernardo 2021).")  # fmt: skip
-    parser.add_argument("--version", action="version", version=f"cyberplayer {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+def add_commands(sub: Any) -> None:
+    """The single commands (each runs one pipeline) on a sub-command action."""
     add_simulate_parser(sub)
     add_train_parser(sub)
     add_validate_parser(sub)
@@ -640,114 +837,12 @@ def build_parser() -> argparse.ArgumentParser:
     add_reproduce_parser(sub)
     add_emulate_parser(sub)
     add_export_parser(sub)
-    add_sweep_parser(sub)
-    add_signature_parser(sub, _Parser)
-    add_serve_parser(sub, _Parser)
-    _add_config_option(parser)
+
+
+def commands_parser() -> argparse.ArgumentParser:
+    """A parser of the single commands alone, for a sweep cell to record the command each
+    of its stages runs exactly as ``cyberplayer`` would parse it."""
+    parser = Parser(prog="cyberplayer")
+    add_commands(parser.add_subparsers(dest="command", required=True, parser_class=Parser))
+    add_config_option(parser)
     return parser
-
-
-def _add_config_option(parser: argparse.ArgumentParser) -> None:
-    """``--config FILE.toml`` in the help of every (sub-)sub-command that runs something."""
-    for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            for sub in action.choices.values():
-                if any(isinstance(a, argparse._SubParsersAction) for a in sub._actions):
-                    _add_config_option(sub)
-                else:
-                    sub.add_argument("--config", metavar="FILE.toml", default=None,
-                                     help="options from a TOML file: the same keys as the "
-                                     "flags, e.g. seed = 3 (flags given here override "
-                                     "it)")  # fmt: skip
-
-
-def _interrupt_on_sigterm() -> None:
-    """SIGTERM (``timeout``, ``kill``) interrupts like Ctrl-C, so that temporary folders and
-    files are removed on the way out."""
-    import signal
-
-    def interrupt(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
-
-    with contextlib.suppress(ValueError):  # not the main thread (in-process callers)
-        signal.signal(signal.SIGTERM, interrupt)
-
-
-def _command_parser(
-    parser: argparse.ArgumentParser, tokens: Sequence[str]
-) -> tuple[str, argparse.ArgumentParser] | None:
-    """The (sub-)sub-command named by ``tokens`` and its parser, e.g. ``signature fit``."""
-    names: list[str] = []
-    current = parser
-    for token in tokens:
-        if token.startswith("-"):
-            continue
-        subs = [a for a in current._actions if isinstance(a, argparse._SubParsersAction)]
-        if not subs or token not in subs[0].choices:
-            break
-        names.append(token)
-        current = subs[0].choices[token]
-    return (" ".join(names), current) if names else None
-
-
-def _parse(argv: Sequence[str]) -> argparse.Namespace:
-    """Parse ``argv``, ``--config FILE.toml`` first (flags override it); record the options."""
-    from cyberplayer.io.config_file import (
-        apply_config,
-        load_config,
-        resolved_options,
-        split_config_argument,
-    )
-    from cyberplayer.io.files import record_invocation
-
-    parser = build_parser()
-    rest, config_path = split_config_argument(argv)
-    found = _command_parser(parser, rest)
-    if config_path is not None:
-        if found is None:
-            raise CyberplayerError("--config goes after a command, e.g. cyberplayer train "
-                                   "--config train.toml")  # fmt: skip
-        apply_config(found[1], load_config(config_path), config_path, found[0])
-    args = parser.parse_args(rest)
-    if found is not None:
-        record_invocation(found[0], resolved_options(found[1], args), config_path, list(argv))
-    return args
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``cyberplayer`` command; returns the exit status."""
-    from cyberplayer.io.files import record_invocation
-
-    argv = list(sys.argv[1:] if argv is None else argv)
-    try:
-        args = _parse(argv)
-    except CyberplayerError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    _interrupt_on_sigterm()
-    try:
-        return int(args.func(args))
-    except CyberplayerError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-    except SolverError as exc:  # parameters or a signature beyond what the solver handles
-        print(f"error: {exc}; the run did not complete", file=sys.stderr)
-        return 1
-    except OSError as exc:  # a fault of the machine during the run (disk full, I/O error)
-        where = f" ({exc.filename})" if exc.filename else ""
-        print(f"error: {exc.strerror or exc}{where}; the run did not complete (its partial "
-              "output was removed; a training run keeps its last checkpoint)",
-              file=sys.stderr)  # fmt: skip
-        return 1
-    except BrokenPipeError:  # output piped into e.g. `head`: not an error of the run
-        sys.stderr.close()
-        return 0
-    finally:
-        record_invocation(None)
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

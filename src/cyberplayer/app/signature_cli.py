@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import time
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +28,13 @@ import numpy as np
 
 from cyberplayer.app.argtypes import non_negative_int, positive_float, positive_int
 from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.game.signature.inputs import (
+    check_defaults,
+    read_input,
+    read_inputs,
+    save_signature,
+    split_spec,
+)
 
 __all__ = ["add_signature_parser", "read_inputs", "save_signature"]
 
@@ -159,74 +165,6 @@ def _add_compare_parser(sub: Any, features: Any) -> None:
 # -- helpers ----------------------------------------------------------------------------
 
 
-def _split_spec(spec: str) -> tuple[Path, str | None]:
-    """``FILE@SEL`` -> (FILE, SEL); a path that exists as written is taken whole."""
-    if Path(spec).exists():
-        return Path(spec), None
-    path_text, at, sel = spec.rpartition("@")
-    if at and path_text and sel:
-        return Path(path_text), sel
-    return Path(spec), None
-
-
-def _read_input(spec: str, index: int | None, agent: str | None) -> list[Any]:
-    from cyberplayer.game.signature.fit import read_recordings
-
-    path, sel = _split_spec(spec)
-    if not path.is_file():
-        raise CyberplayerError(f"input file {str(path)!r} not found")
-    is_mat = path.suffix.lower() == ".mat"
-    if sel is not None:
-        if is_mat:
-            if not sel.isdigit():
-                raise CyberplayerError(f"{spec}: recording index must be a whole number >= 0")
-            index, agent = int(sel), None
-        else:
-            agent, index = sel, None
-    else:
-        if not is_mat:
-            index = None
-        if path.suffix.lower() not in (".csv", ".txt", ".parquet"):
-            agent = None
-    return read_recordings(path, index=index, agent=agent)
-
-
-def _check_defaults(specs: list[str], index: int | None, agent: str | None) -> None:
-    """Refuse ``--index`` / ``--agent`` that no input could use."""
-    paths = [_split_spec(s)[0] for s in specs]
-    if index is not None and not any(p.suffix.lower() == ".mat" for p in paths):
-        raise CyberplayerError(f"--index {index} needs a struct-array .mat input")
-    if agent is not None and not any(
-        p.suffix.lower() in (".csv", ".txt", ".parquet") for p in paths
-    ):
-        raise CyberplayerError(f"--agent {agent!r} needs a trajectories.csv input")
-
-
-def read_inputs(specs: Sequence[str], index: int | None, agent: str | None) -> list[Any]:
-    """The recordings named by ``FILE[@SEL]`` specs (``--index`` / ``--agent`` defaults)."""
-    _check_defaults(list(specs), index, agent)
-    recordings = []
-    for spec in specs:
-        recordings.extend(_read_input(spec, index, agent))
-    return recordings
-
-
-def save_signature(sig: Any, out: Path, force: bool) -> None:
-    """Save a fitted signature atomically; refuse an existing ``out`` without ``force``."""
-    if out.exists() and (out.is_dir() or not force):
-        raise CyberplayerError(
-            f"output {str(out)!r} already exists" + ("" if out.is_dir() else " (use --force)")
-        )
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise CyberplayerError(f"cannot create {str(out.parent)!r}: {exc.strerror}") from None
-    from cyberplayer.io.files import atomic_path
-
-    with atomic_path(out) as tmp:
-        sig.save(tmp)
-
-
 # -- commands ---------------------------------------------------------------------------
 
 
@@ -262,13 +200,13 @@ def _compare_item(spec: str, index: int | None, agent: str | None) -> Any:
     from cyberplayer.game.signature import _io
     from cyberplayer.game.signature.fit import Recording
 
-    path, sel = _split_spec(spec)
+    path, sel = split_spec(spec)
     if path.is_file() and sel is None:
         if _io.is_npz(path) and _io.npz_kind(path) != "recorded":
             return sigmod.load(path)
         if path.suffix.lower() == ".mat" and "trained_MM" in _io.read_mat(path):
             return sigmod.load(path)
-    recs = _read_input(spec, index, agent)
+    recs = read_input(spec, index, agent)
     if len(recs) == 1:
         return recs[0]
     return Recording(
@@ -284,7 +222,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
     if len(args.inputs) < 2:
         raise CyberplayerError("compare needs at least two recordings or models")
-    _check_defaults(args.inputs, args.index, args.agent)
+    check_defaults(args.inputs, args.index, args.agent)
     features = list(dict.fromkeys(args.feature or ["velocity"]))
     items = [_compare_item(s, args.index, args.agent) for s in args.inputs]
     labels: list[str] = []

@@ -46,8 +46,12 @@ class RayInfo:
     ray_version: str
 
     def as_dict(self) -> dict[str, Any]:
-        return {"address": self.address, "cpus": self.cpus, "nodes": self.nodes,
-                "ray": self.ray_version}  # fmt: skip
+        return {
+            "address": self.address,
+            "cpus": self.cpus,
+            "nodes": self.nodes,
+            "ray": self.ray_version,
+        }
 
 
 def _host_port(text: str, default_port: int | None, address: str) -> tuple[str, int]:
@@ -69,8 +73,10 @@ def _probe(host: str, port: int, address: str) -> None:
             pass
     except OSError as exc:
         why = exc.strerror or type(exc).__name__
-        raise CyberplayerError(f"--address {address!r}: cannot reach {host}:{port} ({why}); is "
-                               "the Ray head running (ray start --head)?") from None  # fmt: skip
+        raise CyberplayerError(
+            f"--address {address!r}: cannot reach {host}:{port} ({why}); is "
+            "the Ray head running (ray start --head)?"
+        ) from None
 
 
 def resolve_address(address: str) -> str:
@@ -121,10 +127,16 @@ def _start_local(num_cpus: int, temp_dir: str) -> None:
     with contextlib.suppress(AttributeError):
         ray_constants.ENABLE_RAY_CLUSTER = False
     try:
-        ray.init(address="local", num_cpus=num_cpus, include_dashboard=False,
-                 _node_ip_address="127.0.0.1", _temp_dir=temp_dir, log_to_driver=False,
-                 logging_level=logging.WARNING,
-                 object_store_memory=_LOCAL_OBJECT_STORE_BYTES)  # fmt: skip
+        ray.init(
+            address="local",
+            num_cpus=num_cpus,
+            include_dashboard=False,
+            _node_ip_address="127.0.0.1",
+            _temp_dir=temp_dir,
+            log_to_driver=False,
+            logging_level=logging.WARNING,
+            object_store_memory=_LOCAL_OBJECT_STORE_BYTES,
+        )
     finally:
         if saved is not None:
             ray_constants.ENABLE_RAY_CLUSTER = saved
@@ -192,8 +204,12 @@ def ray_session(address: str | None = None, *, num_cpus: int | None = None) -> I
         owned = True
     try:
         resources = ray.cluster_resources()
-        yield RayInfo(address, float(resources.get("CPU", 0.0)),
-                      sum(1 for n in ray.nodes() if n.get("Alive")), ray.__version__)  # fmt: skip
+        yield RayInfo(
+            address,
+            float(resources.get("CPU", 0.0)),
+            sum(1 for n in ray.nodes() if n.get("Alive")),
+            ray.__version__,
+        )
     finally:
         if owned:
             ray.shutdown()

@@ -55,5 +55,7 @@ def require_memory(nbytes: float, what: str) -> None:
     """
     avail = available_memory()
     if nbytes > MEMORY_SHARE * avail:
-        raise CyberplayerError(f"{what} needs about {human_bytes(nbytes)} of memory; "
-                               f"{human_bytes(avail)} is available (ask for less)")  # fmt: skip
+        raise CyberplayerError(
+            f"{what} needs about {human_bytes(nbytes)} of memory; "
+            f"{human_bytes(avail)} is available (ask for less)"
+        )

@@ -130,11 +130,13 @@ def _setup(
         raise CyberplayerError(f"adjacency applies only to topology='custom', not {topology!r}")
     topo = graphs_mod.Topology(topology, centre=centre, p=p, adjacency=cast(Any, adjacency))
     if target_degrees not in TARGET_DEGREES:
-        raise CyberplayerError(f"unknown target_degrees {target_degrees!r}; choose one of "
-                               f"{', '.join(TARGET_DEGREES)}")  # fmt: skip
+        raise CyberplayerError(
+            f"unknown target_degrees {target_degrees!r}; choose one of {', '.join(TARGET_DEGREES)}"
+        )
     if target_degrees != "graph" and not topo.is_random:
-        raise CyberplayerError(f"target_degrees={target_degrees!r} needs a random topology, "
-                               f"not {topology!r}")  # fmt: skip
+        raise CyberplayerError(
+            f"target_degrees={target_degrees!r} needs a random topology, not {topology!r}"
+        )
     fixed = None
     if not topo.is_random:
         fixed = topo.graph(n)
@@ -393,9 +395,20 @@ class VectorMirrorGame:
             )
         self._target_lead = int(target_lead)
         self._setup = s = _setup(
-            max_neighbours, group, members, target, topology, adjacency, centre, p,
-            duration_s, mode, reward_weights, cp_signature, target_degrees=target_degrees,
-        )  # fmt: skip
+            max_neighbours,
+            group,
+            members,
+            target,
+            topology,
+            adjacency,
+            centre,
+            p,
+            duration_s,
+            mode,
+            reward_weights,
+            cp_signature,
+            target_degrees=target_degrees,
+        )
         low, high = _observation_bounds(s.n_slots, 1 if cp_signature else 0)
         self.single_observation_space = spaces.Box(low, high, dtype=np.float64)
         self.single_action_space = spaces.Discrete(len(ACTIONS))
@@ -671,8 +684,9 @@ class VectorMirrorGame:
             v_seen = self._vg.copy()
             x_seen[:, tgt] = self._x
             v_seen[:, tgt] = self._v
-            nxt = engine.step(self._xg, self._vg, self._W, self._v_sigma[:, :, k], s.params,
-                              seen=(x_seen, v_seen))  # fmt: skip
+            nxt = engine.step(
+                self._xg, self._vg, self._W, self._v_sigma[:, :, k], s.params, seen=(x_seen, v_seen)
+            )
             self._xg, self._vg = nxt.x, nxt.v
             y = np.take_along_axis(self._xg, self._idx, axis=1)
             vy = np.take_along_axis(self._vg, self._idx, axis=1)
@@ -680,8 +694,9 @@ class VectorMirrorGame:
             self._v_tp = self._vg[:, tgt].copy()
             self._nb_mean = engine.neighbour_mean_series(self._W_target, self._xg)
         reward = np.empty(self.num_envs)
-        engine.cp_step_with_reward(self._x, self._v, u, self._hkb, self._y_tp, self._v_tp,
-                                   s.weights, reward)  # fmt: skip
+        engine.cp_step_with_reward(
+            self._x, self._v, u, self._hkb, self._y_tp, self._v_tp, s.weights, reward
+        )
         self._k = k + 1
         return self._observe(self._x, self._v, y, vy), reward
 

@@ -137,8 +137,20 @@ class MirrorGameParallelEnv(ParallelEnv[str, FloatArray, int]):
         self.render_mode = render_mode
         members = None if members is None else list(members)
         seats = self._seats(controlled, members, group)
-        s = _setup(max_neighbours, group, members, None, topology, adjacency, centre, p,
-                   duration_s, mode, reward_weights, seats=seats)  # fmt: skip
+        s = _setup(
+            max_neighbours,
+            group,
+            members,
+            None,
+            topology,
+            adjacency,
+            centre,
+            p,
+            duration_s,
+            mode,
+            reward_weights,
+            seats=seats,
+        )
         self._s = s
         self.seats = seats
         n, c = s.n_players, len(seats)
@@ -147,16 +159,20 @@ class MirrorGameParallelEnv(ParallelEnv[str, FloatArray, int]):
         extra = n + np.arange(c)
         self._cp_rows = np.array(seats) if mode == "closed_loop" else extra
         self._ref_rows = extra if mode == "closed_loop" else np.array(seats)
-        self._params = VTParams.stack([m.params for m in s.members] +
-                                      [s.members[i].params for i in seats])  # fmt: skip
+        self._params = VTParams.stack(
+            [m.params for m in s.members] + [s.members[i].params for i in seats]
+        )
         low, high = _observation_bounds(s.n_slots)
-        self.observation_spaces = {a: spaces.Box(low, high, dtype=np.float64)
-                                   for a in self.possible_agents}  # fmt: skip
+        self.observation_spaces = {
+            a: spaces.Box(low, high, dtype=np.float64) for a in self.possible_agents
+        }
         self.action_spaces = {a: spaces.Discrete(len(ACTIONS)) for a in self.possible_agents}
         m = n + c
-        self.state_space = spaces.Box(np.r_[np.full(m, X_MIN), np.full(m, -np.inf)],
-                                      np.r_[np.full(m, X_MAX), np.full(m, np.inf)],
-                                      dtype=np.float64)  # fmt: skip
+        self.state_space = spaces.Box(
+            np.r_[np.full(m, X_MIN), np.full(m, -np.inf)],
+            np.r_[np.full(m, X_MAX), np.full(m, np.inf)],
+            dtype=np.float64,
+        )
         self._np_random: np.random.Generator | None = None
         self._k = -1
 
@@ -213,8 +229,11 @@ class MirrorGameParallelEnv(ParallelEnv[str, FloatArray, int]):
             W[0, n:, :n] = W[0, seats, :n]  # each reference sees its seat's neighbours
         self._W = W
         # The references play their seats' signatures; agents' rows ignore theirs.
-        self._sigma = np.concatenate([v_sigma, v_sigma[seats]]) if s.mode == "closed_loop" \
-            else np.concatenate([v_sigma, np.zeros((c, s.n_samples))])  # fmt: skip
+        self._sigma = (
+            np.concatenate([v_sigma, v_sigma[seats]])
+            if s.mode == "closed_loop"
+            else np.concatenate([v_sigma, np.zeros((c, s.n_samples))])
+        )
         slots = [engine.neighbour_slots(graph, i, s.n_slots) for i in seats]
         self._idx = np.concatenate([i for i, _ in slots])
         self._mask = np.concatenate([mk for _, mk in slots])
@@ -226,30 +245,48 @@ class MirrorGameParallelEnv(ParallelEnv[str, FloatArray, int]):
         self.agents = list(self.possible_agents)
         return self._observations(), self._infos()
 
-    def step(self, actions: dict[str, int]) -> tuple[
-        dict[str, FloatArray], dict[str, float], dict[str, bool], dict[str, bool],
+    def step(
+        self, actions: dict[str, int]
+    ) -> tuple[
+        dict[str, FloatArray],
+        dict[str, float],
+        dict[str, bool],
+        dict[str, bool],
         dict[str, dict[str, Any]],
-    ]:  # fmt: skip
+    ]:
         """Move every player by 0.03 s; ``actions`` maps every live agent to an index."""
         self._require_reset()
         if not self.agents:
             raise ResetNeeded("the episode is over (truncated); call reset()")
         self._u = ACTIONS[self._check_actions(actions)]
         s, k = self._s, self._k
-        nxt = engine.step(self._x[None], self._v[None], self._W, self._sigma[None, :, k],
-                          self._params, cp=self._cp_rows, cp_accel=self._u[None])  # fmt: skip
+        nxt = engine.step(
+            self._x[None],
+            self._v[None],
+            self._W,
+            self._sigma[None, :, k],
+            self._params,
+            cp=self._cp_rows,
+            cp_accel=self._u[None],
+        )
         self._x, self._v = nxt.x[0], nxt.v[0]
         self._k = k + 1
         cp, ref = self._cp_rows, self._ref_rows
-        reward = engine.tracking_reward(self._x[cp], self._v[cp], self._u, self._x[ref],
-                                        self._v[ref], s.weights)  # fmt: skip
+        reward = engine.tracking_reward(
+            self._x[cp], self._v[cp], self._u, self._x[ref], self._v[ref], s.weights
+        )
         done = self._k == s.n_samples - 1
         obs, infos = self._observations(), self._infos()
         agents = self.agents
         if done:
             self.agents = []
-        return (obs, {a: float(r) for a, r in zip(agents, reward.tolist(), strict=True)},
-                dict.fromkeys(agents, False), dict.fromkeys(agents, done), infos)  # fmt: skip
+        return (
+            obs,
+            {a: float(r) for a, r in zip(agents, reward.tolist(), strict=True)},
+            dict.fromkeys(agents, False),
+            dict.fromkeys(agents, done),
+            infos,
+        )
 
     def render(self) -> NDArray[np.uint8] | None:
         """A frame of every row (``render_mode="rgb_array"``), else None."""
@@ -278,8 +315,9 @@ class MirrorGameParallelEnv(ParallelEnv[str, FloatArray, int]):
         unknown = sorted(set(actions) - set(self.agents))
         missing = [a for a in self.agents if a not in actions]
         if unknown or missing:
-            raise CyberplayerError(f"actions must name every live agent: missing {missing}, "
-                                   f"unknown {unknown}")  # fmt: skip
+            raise CyberplayerError(
+                f"actions must name every live agent: missing {missing}, unknown {unknown}"
+            )
         out = np.empty(len(self.agents), dtype=np.intp)
         for j, agent in enumerate(self.agents):
             a = actions[agent]

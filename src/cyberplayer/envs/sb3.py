@@ -219,6 +219,8 @@ class MirrorGameVecEnv(VecEnv):
         """The single environment's info of every trial."""
         cols = self.venv.info_columns()
         keys = list(cols)
-        values = [cols[k].tolist() if cols[k].ndim == 1 and k != "neighbours" else list(cols[k])
-                  for k in keys]  # fmt: skip
+        values = [
+            cols[k].tolist() if cols[k].ndim == 1 and k != "neighbours" else list(cols[k])
+            for k in keys
+        ]
         return [dict(zip(keys, row, strict=True)) for row in zip(*values, strict=True)]

@@ -92,10 +92,16 @@ class AssessConfig:
     def block_config(self, j: int) -> ValidationConfig:
         """The validation of block ``j`` (its mode is set per run)."""
         return ValidationConfig(
-            n_trials=self.trials, duration_s=self.duration_s, seed=self.seed + j * self.trials,
-            epsilon=self.epsilon, topology=self.topology, group=self.group,
-            adjacency=self.adjacency, centre=self.centre, p=self.p,
-        )  # fmt: skip
+            n_trials=self.trials,
+            duration_s=self.duration_s,
+            seed=self.seed + j * self.trials,
+            epsilon=self.epsilon,
+            topology=self.topology,
+            group=self.group,
+            adjacency=self.adjacency,
+            centre=self.centre,
+            p=self.p,
+        )
 
 
 @dataclass
@@ -146,10 +152,14 @@ class ModeAssessment:
             if sel.sum() < max(min_trials, 2):
                 continue
             try:
-                out[c] = {name: equivalence_test(self.pooled("cp", name)[sel],
-                                                 self.pooled("target", name)[sel],
-                                                 self.equivalence[name].margin)
-                          for name in PAPER_METRICS}  # fmt: skip
+                out[c] = {
+                    name: equivalence_test(
+                        self.pooled("cp", name)[sel],
+                        self.pooled("target", name)[sel],
+                        self.equivalence[name].margin,
+                    )
+                    for name in PAPER_METRICS
+                }
             except CyberplayerError:  # a subset in which the target never varies
                 continue
         return out
@@ -192,12 +202,16 @@ def _run_block(
         s = res.summary
         counts = np.array([len(nb) for nb in res.neighbours], dtype=np.float64)
         out[mode] = Block(
-            index=j, seed=vcfg.seed, checks=acceptance(s),
+            index=j,
+            seed=vcfg.seed,
+            checks=acceptance(s),
             p={k: s[k]["p"] for k in PAPER_METRICS},
             cp_mean={k: float(np.nanmean(res.metrics["cp"][k])) for k in PAPER_METRICS},
-            metrics={who: {**{k: res.metrics[who][k] for k in _KEEP}, "n_neighbours": counts}
-                     for who in ("cp", "target")},
-        )  # fmt: skip
+            metrics={
+                who: {**{k: res.metrics[who][k] for k in _KEEP}, "n_neighbours": counts}
+                for who in ("cp", "target")
+            },
+        )
     return name, out
 
 
@@ -252,8 +266,9 @@ def assess(
         from cyberplayer.core.cluster import map_ordered, ray_session
 
         with ray_session(address):
-            done = map_ordered(_run_shared_block, (policy, cfg, members), range(cfg.blocks),
-                               on_done=on_block)  # fmt: skip
+            done = map_ordered(
+                _run_shared_block, (policy, cfg, members), range(cfg.blocks), on_done=on_block
+            )
     elif workers == 1 or cfg.blocks == 1:
         for job in jobs:
             done.append(_run_block(job))

@@ -301,8 +301,10 @@ def plot_training_curve(
         raise ValueError("need the same, non-zero number of trials for the VT and the CP")
     fig = Figure(figsize=(_WIDTH_IN, _HEIGHT_IN))
     ax = fig.add_subplot(1, 1, 1)
-    for vals, colour, label in ((rms_vt, "tab:blue", "VT vs neighbour"),
-                                (rms_cp, "tab:red", "CP vs neighbour")):  # fmt: skip
+    for vals, colour, label in (
+        (rms_vt, "tab:blue", "VT vs neighbour"),
+        (rms_cp, "tab:red", "CP vs neighbour"),
+    ):
         xs = [k for k, v in enumerate(vals) for _ in v]
         ys = [y for v in vals for y in v]
         ax.scatter(xs, ys, s=4, color=colour, alpha=0.35, linewidths=0, label=label)
@@ -310,8 +312,13 @@ def plot_training_curve(
         w = max(1, min(window, means.size))
         kernel = np.ones(w) / w
         smooth = np.convolve(np.nan_to_num(means), kernel, mode="valid")
-        ax.plot(np.arange(w - 1, means.size), smooth, color=colour, lw=2,
-                label=f"{label.split()[0]} mean ({w}-trial moving average)")  # fmt: skip
+        ax.plot(
+            np.arange(w - 1, means.size),
+            smooth,
+            color=colour,
+            lw=2,
+            label=f"{label.split()[0]} mean ({w}-trial moving average)",
+        )
     ax.set_xlabel("trial")
     ax.set_ylabel("RMS position error")
     ax.set_ylim(bottom=0)
@@ -360,8 +367,15 @@ def plot_metric_boxplots(
         ax.boxplot(data, tick_labels=list(labels), widths=0.6)
         ax.set_title(_METRIC_LABELS.get(name, name), fontsize=8)
         if p_values and p_values.get(name) is not None:
-            ax.text(0.5, 0.98, f"p = {p_values[name]:.3f}", transform=ax.transAxes,
-                    ha="center", va="top", fontsize=8)  # fmt: skip
+            ax.text(
+                0.5,
+                0.98,
+                f"p = {p_values[name]:.3f}",
+                transform=ax.transAxes,
+                ha="center",
+                va="top",
+                fontsize=8,
+            )
         ax.grid(alpha=0.3, axis="y")
         ax.tick_params(labelsize=8)
     if title:
@@ -432,17 +446,25 @@ def plot_equivalence(
             y = -(i * (len(modes) + 0.6) + j)
             d, lo, hi = intervals[mode][name]
             inside = -margin < lo and hi < margin
-            ax.errorbar([d], [y], xerr=[[d - lo], [hi - d]], fmt="o" if inside else "s",
-                        color=colours[j % len(colours)], capsize=3,
-                        label=mode if i == 0 else None)  # fmt: skip
+            ax.errorbar(
+                [d],
+                [y],
+                xerr=[[d - lo], [hi - d]],
+                fmt="o" if inside else "s",
+                color=colours[j % len(colours)],
+                capsize=3,
+                label=mode if i == 0 else None,
+            )
             ticks.append(y)
             labels.append(f"{_METRIC_LABELS.get(name, name)} ({mode})")
     reach = max([margin, *(abs(v) for m in intervals.values() for t in m.values() for v in t)])
     ax.set_xlim(-1.15 * reach, 1.15 * reach)
     ax.xaxis.set_major_locator(MaxNLocator(7, symmetric=True))
     ax.set_yticks(ticks, labels, fontsize=7)
-    ax.set_xlabel("CP - target, in target between-trial sd (mean, 90% CI; circle: equivalent, "
-                  "square: not)", fontsize=8)  # fmt: skip
+    ax.set_xlabel(
+        "CP - target, in target between-trial sd (mean, 90% CI; circle: equivalent, square: not)",
+        fontsize=8,
+    )
     ax.grid(alpha=0.3, axis="x")
     ax.legend(fontsize=7, loc="best")
     if title:
@@ -495,8 +517,15 @@ def plot_sweep(
                     continue
                 d, lo, hi = iv
                 inside = -margin < lo and hi < margin
-                ax.errorbar([d], [-y], xerr=[[d - lo], [hi - d]], fmt="o" if inside else "s",
-                            ms=3, capsize=2, color="tab:blue" if inside else "tab:red")  # fmt: skip
+                ax.errorbar(
+                    [d],
+                    [-y],
+                    xerr=[[d - lo], [hi - d]],
+                    fmt="o" if inside else "s",
+                    ms=3,
+                    capsize=2,
+                    color="tab:blue" if inside else "tab:red",
+                )
             for y in range(1, n):
                 if groups[order[y]] != groups[order[y - 1]]:
                     ax.axhline(-y + 0.5, color="0.6", lw=0.6)
@@ -508,8 +537,11 @@ def plot_sweep(
             ax.set_title(f"{_METRIC_LABELS.get(name, name).split(' (')[0]} ({mode})", fontsize=7)
         axes[r][0].set_yticks([-y for y in range(n)], [cells[i] for i in order], fontsize=6)
         axes[r][0].set_ylim(-n + 0.5, 0.5)
-    fig.supxlabel("CP - target, in target sd (mean, 90% CI; the band: ±margin; circle: "
-                  "equivalent, square: not)", fontsize=7)  # fmt: skip
+    fig.supxlabel(
+        "CP - target, in target sd (mean, 90% CI; the band: ±margin; circle: "
+        "equivalent, square: not)",
+        fontsize=7,
+    )
     if title:
         fig.suptitle(title, fontsize=8)
     fig.tight_layout()

@@ -36,9 +36,14 @@ from cyberplayer.io.files import atomic_write_text, provenance, write_json, writ
 
 _CSV_METRICS = (*METRICS[:1], "phase_error_plain", *METRICS[1:])
 #: Types of ``metrics.csv``'s columns (its Parquet file).
-_METRICS_TYPES = {"trial": "int64", "player": "string",
-                  **dict.fromkeys(_CSV_METRICS, "float64"), "degenerate": "int64",
-                  "n_neighbours": "int64", "neighbours": "string"}  # fmt: skip
+_METRICS_TYPES = {
+    "trial": "int64",
+    "player": "string",
+    **dict.fromkeys(_CSV_METRICS, "float64"),
+    "degenerate": "int64",
+    "n_neighbours": "int64",
+    "neighbours": "string",
+}
 
 #: Columns of ``summary.csv``, one row per mode, metric and player (``cp``, ``target``).
 #: ``mean, sd, n``: the trials the Wilcoxon test used (outlier pairs removed; over every
@@ -46,9 +51,29 @@ _METRICS_TYPES = {"trial": "int64", "player": "string",
 #: (the paper's mean +- sd); ``W, p, effect_size``: the paired Wilcoxon test (per metric,
 #: on both players' rows); ``margin`` to ``equivalent`` (1/0): the equivalence test (TOST)
 #: of the CP - target difference in target sd units, where there is one; empty: none.
-SUMMARY_COLUMNS = ("mode", "metric", "player", "name", "mean", "sd", "n", "mean_all", "sd_all",
-                   "n_all", "n_pairs", "n_degenerate", "W", "p", "effect_size", "margin",
-                   "diff_sd", "ci90_lo", "ci90_hi", "p_tost", "equivalent")  # fmt: skip
+SUMMARY_COLUMNS = (
+    "mode",
+    "metric",
+    "player",
+    "name",
+    "mean",
+    "sd",
+    "n",
+    "mean_all",
+    "sd_all",
+    "n_all",
+    "n_pairs",
+    "n_degenerate",
+    "W",
+    "p",
+    "effect_size",
+    "margin",
+    "diff_sd",
+    "ci90_lo",
+    "ci90_hi",
+    "p_tost",
+    "equivalent",
+)
 _SUMMARY_TYPES = {
     **dict.fromkeys(SUMMARY_COLUMNS, "float64"),
     **dict.fromkeys(("mode", "metric", "player", "name"), "string"),
@@ -95,21 +120,39 @@ def summary_rows(
     for metric, e in metrics.items():
         eq = e.get("equivalence") or {}
         lo, hi = eq.get("ci90_sd") or (None, None)
-        shared = [e.get("n_pairs"), e.get("n_degenerate"), e.get("W"), e.get("p"),
-                  e.get("effect_size"), eq.get("margin"), eq.get("diff_sd"), lo, hi,
-                  eq.get("p_tost"), eq.get("equivalent")]  # fmt: skip
+        shared = [
+            e.get("n_pairs"),
+            e.get("n_degenerate"),
+            e.get("W"),
+            e.get("p"),
+            e.get("effect_size"),
+            eq.get("margin"),
+            eq.get("diff_sd"),
+            lo,
+            hi,
+            eq.get("p_tost"),
+            eq.get("equivalent"),
+        ]
         for who in ("cp", "target"):
             g, a = e.get(who) or {}, e.get(f"{who}_all") or {}
-            figures = [g.get("mean"), g.get("sd"), g.get("n"), a.get("mean"), a.get("sd"),
-                       a.get("n"), *shared]  # fmt: skip
+            figures = [
+                g.get("mean"),
+                g.get("sd"),
+                g.get("n"),
+                a.get("mean"),
+                a.get("sd"),
+                a.get("n"),
+                *shared,
+            ]
             rows.append([mode, metric, who, names[who], *map(_figure, figures)])
     return rows
 
 
 def write_summary_table(out: Path, rows: list[list[str]], fmt: str = "csv") -> Path:
     """Write ``summary.csv`` (or ``.parquet``) in ``out``."""
-    return write_table(out / "summary.csv", [list(SUMMARY_COLUMNS), *rows], fmt=fmt,
-                       types=_SUMMARY_TYPES)  # fmt: skip
+    return write_table(
+        out / "summary.csv", [list(SUMMARY_COLUMNS), *rows], fmt=fmt, types=_SUMMARY_TYPES
+    )
 
 
 def _fmt(entry: dict[str, Any] | None, digits: int = 3) -> str:
@@ -234,10 +277,11 @@ def write_validation(
     name = str(policy_info.get("name", "cp"))
     atomic_write_text(out / "report.md", report_markdown(res, title, name))
     plot_metric_boxplots(
-        res.metrics, out / "boxplots.png",
+        res.metrics,
+        out / "boxplots.png",
         p_values={k: res.summary[k].get("p") for k in PAPER_METRICS},
         title=f"CP vs {res.names[res.target]} over {res.config.n_trials} trials",
-    )  # fmt: skip
+    )
     b = 0
     t = res.t
     tgt = res.target
@@ -250,19 +294,25 @@ def write_validation(
     for j in res.neighbours[b]:
         graph[0, j + 1] = graph[j + 1, 0] = True
     plot_trial(
-        t, positions, labels, out / "sample_trial.png",
+        t,
+        positions,
+        labels,
+        out / "sample_trial.png",
         title=f"trial {b}: CP ({res.config.mode}) and the group; {res.names[tgt]}'s neighbours: "
         f"{', '.join(res.names[j] for j in res.neighbours[b])}",
-        highlight="CP", neighbour_mean=res.cp_neighbour_mean[b],
+        highlight="CP",
+        neighbour_mean=res.cp_neighbour_mean[b],
         neighbour_mean_label=f"mean of {res.names[tgt]}'s neighbours",
         graph=graph,
-    )  # fmt: skip
+    )
     plot_velocity_distributions(
-        res.cp_v, res.vt_v[:, tgt], out / "velocity_distributions.png",
+        res.cp_v,
+        res.vt_v[:, tgt],
+        out / "velocity_distributions.png",
         labels=("CP", res.names[tgt]),
         title=f"velocity distributions over {res.config.n_trials} trials "
         f"(mean EMD CP-{res.names[tgt]} {np.mean(res.metrics['cp']['velocity_emd']):.3f})",
-    )  # fmt: skip
+    )
 
 
 # ------------------------------------------------------------------------- assessment
@@ -290,13 +340,21 @@ def assessment_summary(res: AssessResult) -> dict[str, Any]:
             ],
             "equivalence": {k: e.as_dict() for k, e in ma.equivalence.items()},
             # The groups the equivalence tests compare: every usable trial of every block.
-            "pooled": {k: {who: asdict(GroupSummary.of(ma.pooled(who, k)))
-                           for who in ("cp", "target")} for k in PAPER_METRICS},
-            "by_neighbour_count": {str(c): {k: e.as_dict() for k, e in eq.items()}
-                                   for c, eq in ma.by_neighbour_count().items()},
-        }  # fmt: skip
-    return {"modes": modes, "target": res.target_name, "config": asdict(res.config),
-            "wall_time_s": round(res.wall_time_s, 3)}  # fmt: skip
+            "pooled": {
+                k: {who: asdict(GroupSummary.of(ma.pooled(who, k))) for who in ("cp", "target")}
+                for k in PAPER_METRICS
+            },
+            "by_neighbour_count": {
+                str(c): {k: e.as_dict() for k, e in eq.items()}
+                for c, eq in ma.by_neighbour_count().items()
+            },
+        }
+    return {
+        "modes": modes,
+        "target": res.target_name,
+        "config": asdict(res.config),
+        "wall_time_s": round(res.wall_time_s, 3),
+    }
 
 
 def _cell(value: float | None) -> str:
@@ -305,22 +363,42 @@ def _cell(value: float | None) -> str:
 
 def blocks_table(res: AssessResult) -> list[list[str]]:
     """One row per mode and block: seed, gate, the five p-values and the CP's means."""
-    rows = [["mode", "block", "seed", "gate", *(f"p_{k}" for k in PAPER_METRICS),
-             *(f"cp_{k}" for k in PAPER_METRICS)]]  # fmt: skip
+    rows = [
+        [
+            "mode",
+            "block",
+            "seed",
+            "gate",
+            *(f"p_{k}" for k in PAPER_METRICS),
+            *(f"cp_{k}" for k in PAPER_METRICS),
+        ]
+    ]
     for mode, ma in res.modes.items():
         for b in ma.blocks:
-            rows.append([
-                mode, str(b.index), str(b.seed), str(int(b.passed)),
-                *(_cell(b.p[k]) for k in PAPER_METRICS),
-                *(_cell(b.cp_mean[k]) for k in PAPER_METRICS),
-            ])  # fmt: skip
+            rows.append(
+                [
+                    mode,
+                    str(b.index),
+                    str(b.seed),
+                    str(int(b.passed)),
+                    *(_cell(b.p[k]) for k in PAPER_METRICS),
+                    *(_cell(b.cp_mean[k]) for k in PAPER_METRICS),
+                ]
+            )
     return rows
 
 
 def assessment_trials_table(res: AssessResult) -> list[list[str]]:
     """Tidy per-trial table: mode, block, trial seed, player (cp/target) and every metric."""
-    names = ("phase_error", "rms", "time_lag", "max_xcov", "group_sync", "dyadic_sync",
-             "velocity_emd")  # fmt: skip
+    names = (
+        "phase_error",
+        "rms",
+        "time_lag",
+        "max_xcov",
+        "group_sync",
+        "dyadic_sync",
+        "velocity_emd",
+    )
     rows = [["mode", "block", "trial_seed", "player", "n_neighbours", *names, "degenerate"]]
     for mode, ma in res.modes.items():
         for b in ma.blocks:
@@ -328,10 +406,17 @@ def assessment_trials_table(res: AssessResult) -> list[list[str]]:
             for i in range(n):
                 for who in ("cp", "target"):
                     m = b.metrics[who]
-                    rows.append([mode, str(b.index), str(b.seed + i), who,
-                                 str(int(m["n_neighbours"][i])),
-                                 *(_cell(float(m[k][i])) for k in names),
-                                 str(int(m["degenerate"][i]))])  # fmt: skip
+                    rows.append(
+                        [
+                            mode,
+                            str(b.index),
+                            str(b.seed + i),
+                            who,
+                            str(int(m["n_neighbours"][i])),
+                            *(_cell(float(m[k][i])) for k in names),
+                            str(int(m["degenerate"][i])),
+                        ]
+                    )
     return rows
 
 
@@ -367,13 +452,18 @@ def assessment_markdown(res: AssessResult, policy_name: str) -> str:
             "| --- | --- | --- | --- | --- |",
         ]
         for name, e in ma.equivalence.items():
-            lines.append(f"| {name} | {e.diff_sd:+.3f} | [{e.ci90_sd[0]:+.3f}, "
-                         f"{e.ci90_sd[1]:+.3f}] | {e.p:.3g} | "
-                         f"{'yes' if e.equivalent else 'NO'} |")  # fmt: skip
+            lines.append(
+                f"| {name} | {e.diff_sd:+.3f} | [{e.ci90_sd[0]:+.3f}, "
+                f"{e.ci90_sd[1]:+.3f}] | {e.p:.3g} | "
+                f"{'yes' if e.equivalent else 'NO'} |"
+            )
         lines += ["", *_by_count_lines(ma)]
-    lines += ["Files: `summary.json`, `summary.csv` (its figures, one row per mode, metric and "
-              "player), `blocks.csv` (one row per block), `trials.csv` (one row per trial and "
-              "player), `equivalence.png` (forest plot).", ""]  # fmt: skip
+    lines += [
+        "Files: `summary.json`, `summary.csv` (its figures, one row per mode, metric and "
+        "player), `blocks.csv` (one row per block), `trials.csv` (one row per trial and "
+        "player), `equivalence.png` (forest plot).",
+        "",
+    ]
     return "\n".join(lines)
 
 
@@ -383,10 +473,13 @@ def _by_count_lines(ma: ModeAssessment) -> list[str]:
     by = ma.by_neighbour_count()
     if len(by) < 2:
         return []
-    lines = ["By the target's number of neighbours (CP - target in the sd of those trials, "
-             "90% CI; a description, not a test):", "",
-             "| neighbours | trials | " + " | ".join(PAPER_METRICS) + " |",
-             "| --- | --- |" + " --- |" * len(PAPER_METRICS)]  # fmt: skip
+    lines = [
+        "By the target's number of neighbours (CP - target in the sd of those trials, "
+        "90% CI; a description, not a test):",
+        "",
+        "| neighbours | trials | " + " | ".join(PAPER_METRICS) + " |",
+        "| --- | --- |" + " --- |" * len(PAPER_METRICS),
+    ]
     for c, eq in by.items():
         cells = [
             f"{e.diff_sd:+.2f} [{e.ci90_sd[0]:+.2f}, {e.ci90_sd[1]:+.2f}]" for e in eq.values()
@@ -400,12 +493,16 @@ def write_assessment(
 ) -> None:
     """Write every assessment output into the folder ``out`` (``policy_info``: per mode)."""
     summary = assessment_summary(res)
-    write_json(out / "summary.json", {**summary, "policy": policy_info,
-                                      "provenance": provenance(), **extra})  # fmt: skip
+    write_json(
+        out / "summary.json",
+        {**summary, "policy": policy_info, "provenance": provenance(), **extra},
+    )
     rows = []
     for mode, s in summary["modes"].items():
-        per_metric = {k: {**s["pooled"][k], "n_pairs": e["n"], "equivalence": e}
-                      for k, e in s["equivalence"].items()}  # fmt: skip
+        per_metric = {
+            k: {**s["pooled"][k], "n_pairs": e["n"], "equivalence": e}
+            for k, e in s["equivalence"].items()
+        }
         rows += summary_rows(mode, per_metric, {"cp": "CP", "target": res.target_name})
     write_summary_table(out, rows)
     write_table(out / "blocks.csv", blocks_table(res))
@@ -413,11 +510,17 @@ def write_assessment(
     # One CP, or one per mode: name each distinct one.
     name = ", ".join(dict.fromkeys(str(i.get("name", "cp")) for i in policy_info.values()))
     atomic_write_text(out / "report.md", assessment_markdown(res, name))
-    intervals = {mode: {k: (e.diff_sd, *e.ci90_sd) for k, e in ma.equivalence.items()}
-                 for mode, ma in res.modes.items()}  # fmt: skip
-    plot_equivalence(intervals, res.config.margin, out / "equivalence.png",
-                     title=f"{name} vs {res.target_name}: {res.config.blocks} blocks x "
-                     f"{res.config.trials} trials per mode")  # fmt: skip
+    intervals = {
+        mode: {k: (e.diff_sd, *e.ci90_sd) for k, e in ma.equivalence.items()}
+        for mode, ma in res.modes.items()
+    }
+    plot_equivalence(
+        intervals,
+        res.config.margin,
+        out / "equivalence.png",
+        title=f"{name} vs {res.target_name}: {res.config.blocks} blocks x "
+        f"{res.config.trials} trials per mode",
+    )
 
 
 # ----------------------------------------------------------------- reproduce report
@@ -445,11 +548,15 @@ def _reproduce_verdict(res: ValidationResult, shipped: ValidationResult, quick: 
     else:
         failed = [criterion_words(k) for k, ok in mine.items() if not ok]
         which = f"it fails: {'; '.join(failed)}" if len(failed) <= 2 else "table below"
-        verdict = (f"**The CP you trained passes {n_ok} of {n_all} criteria** of the paper's "
-                   f"validation ({which}).")  # fmt: skip
+        verdict = (
+            f"**The CP you trained passes {n_ok} of {n_all} criteria** of the paper's "
+            f"validation ({which})."
+        )
     if quick and not all(mine.values()):
-        verdict += (" That is expected of a quick run: a CP needs the full training to move "
-                    "like VT4 (drop `--quick`, about 1.5 minutes).")  # fmt: skip
+        verdict += (
+            " That is expected of a quick run: a CP needs the full training to move "
+            "like VT4 (drop `--quick`, about 1.5 minutes)."
+        )
     verdict += (
         f" The shipped CP passes {sum(theirs.values())} of {n_all} on the same trials. One "
         "validation is a single draw: even VT4's own control law, playing as a CP, fails the "
@@ -467,34 +574,59 @@ def _reproduce_verdict(res: ValidationResult, shipped: ValidationResult, quick: 
         return "n/a" if s[name].get("p") is None else f"{s[name]['p']:.3f}"
 
     return [
-        "## Verdict", "", verdict, "",
-        "| criterion | your CP | shipped CP |", "| --- | --- | --- |",
-        *[f"| {criterion_words(k)} | {'pass' if mine[k] else 'FAIL'} | "
-          f"{'pass' if theirs[k] else 'FAIL'} |" for k in mine],
-        "", "Mean ± sd over the trials, and the paired Wilcoxon p against VT4:", "",
+        "## Verdict",
+        "",
+        verdict,
+        "",
+        "| criterion | your CP | shipped CP |",
+        "| --- | --- | --- |",
+        *[
+            f"| {criterion_words(k)} | {'pass' if mine[k] else 'FAIL'} | "
+            f"{'pass' if theirs[k] else 'FAIL'} |"
+            for k in mine
+        ],
+        "",
+        "Mean ± sd over the trials, and the paired Wilcoxon p against VT4:",
+        "",
         "| metric | your CP | shipped CP | VT4 | p (your CP) | p (shipped CP) |",
         "| --- | --- | --- | --- | --- | --- |",
-        *[f"| {k} | {cell(res.summary, k, 'cp')} | {cell(shipped.summary, k, 'cp')} | "
-          f"{cell(res.summary, k, 'target')} | {pval(res.summary, k)} | "
-          f"{pval(shipped.summary, k)} |" for k in PAPER_METRICS],
+        *[
+            f"| {k} | {cell(res.summary, k, 'cp')} | {cell(shipped.summary, k, 'cp')} | "
+            f"{cell(res.summary, k, 'target')} | {pval(res.summary, k)} | "
+            f"{pval(shipped.summary, k)} |"
+            for k in PAPER_METRICS
+        ],
         "",
-    ]  # fmt: skip
+    ]
 
 
 _REPRODUCE_FIGURES = [
-    "## Figures", "",
+    "## Figures",
+    "",
     "**Training** (paper Figure 2): RMS error of the CP and of VT4 against each neighbour, "
-    "per trial.", "", "![training curve](train/training_curve.png)", "",
-    "**A validation trial** (paper Figure 3): your CP, then the shipped CP.", "",
-    "![your CP](validate/sample_trial.png)", "![shipped CP](validate_shipped/sample_trial.png)",
-    "", "**The five metrics over all trials** (paper Figure 4): your CP, then the shipped CP.",
-    "", "![your CP](validate/boxplots.png)", "![shipped CP](validate_shipped/boxplots.png)", "",
-    "**Velocity distributions** of the CP and VT4.", "",
+    "per trial.",
+    "",
+    "![training curve](train/training_curve.png)",
+    "",
+    "**A validation trial** (paper Figure 3): your CP, then the shipped CP.",
+    "",
+    "![your CP](validate/sample_trial.png)",
+    "![shipped CP](validate_shipped/sample_trial.png)",
+    "",
+    "**The five metrics over all trials** (paper Figure 4): your CP, then the shipped CP.",
+    "",
+    "![your CP](validate/boxplots.png)",
+    "![shipped CP](validate_shipped/boxplots.png)",
+    "",
+    "**Velocity distributions** of the CP and VT4.",
+    "",
     "![your CP](validate/velocity_distributions.png)",
-    "![shipped CP](validate_shipped/velocity_distributions.png)", "",
+    "![shipped CP](validate_shipped/velocity_distributions.png)",
+    "",
     "Each folder's `report.md` has the full table (W, effect sizes, the paper's figures) and "
-    "its `summary.json` the numbers.", "",
-]  # fmt: skip
+    "its `summary.json` the numbers.",
+    "",
+]
 
 
 def reproduce_markdown(
@@ -513,8 +645,10 @@ def reproduce_markdown(
     """
     cfg = res.config
     lines = [
-        "# cyberplayer reproduce: a cyber player trained and validated", "",
-        "## What was done", "",
+        "# cyberplayer reproduce: a cyber player trained and validated",
+        "",
+        "## What was done",
+        "",
         "1. **Training** (`train/`): a cyber player (deep Q-network) learnt to move like the "
         f"virtual trainer VT4 while coordinating with its neighbours. {training}",
         f"2. **Validation** (`validate/`): the paper's protocol on {cfg.n_trials} trials of "
@@ -522,11 +656,17 @@ def reproduce_markdown(
         "random graph per trial, the CP in shadow mode (it sees VT4's neighbours, nobody sees "
         f"it) with {cfg.epsilon:.0%} random actions, compared with VT4 trial by trial.",
         f"3. **For comparison** (`validate_shipped/`): the shipped shadow-mode CP "
-        f"(`{shipped_name}`, a full training) on the same trials.", "",
+        f"(`{shipped_name}`, a full training) on the same trials.",
+        "",
         *_reproduce_verdict(res, shipped, quick),
         *_REPRODUCE_FIGURES,
-        "## Appendix: configuration", "",
-        "The training run's `train/meta.json` (configuration, seed, versions):", "",
-        "```json", train_meta.rstrip(), "```", "",
-    ]  # fmt: skip
+        "## Appendix: configuration",
+        "",
+        "The training run's `train/meta.json` (configuration, seed, versions):",
+        "",
+        "```json",
+        train_meta.rstrip(),
+        "```",
+        "",
+    ]
     return "\n".join(lines)

@@ -57,26 +57,41 @@ PAPER_METRICS = METRICS[:5]
 #: Paper section 4.2 (60 trials of 60 s): mean, sd for CP and VT4, and W, p, effect size.
 PAPER_RESULTS: dict[str, dict[str, Any]] = {
     "phase_error": {
-        "cp": (-5.127e-4, 0.032), "target": (-2.506e-4, 0.023),
-        "W": 732, "p": 0.753, "effect_size": -0.049,
+        "cp": (-5.127e-4, 0.032),
+        "target": (-2.506e-4, 0.023),
+        "W": 732,
+        "p": 0.753,
+        "effect_size": -0.049,
     },
     "rms": {
-        "cp": (0.062, 0.018), "target": (0.054, 0.006),
-        "W": 606, "p": 0.171, "effect_size": -0.213,
+        "cp": (0.062, 0.018),
+        "target": (0.054, 0.006),
+        "W": 606,
+        "p": 0.171,
+        "effect_size": -0.213,
     },
     "time_lag": {
-        "cp": (-0.021, 0.031), "target": (-0.034, 0.051),
-        "W": 469.5, "p": 0.096, "effect_size": -0.264,
+        "cp": (-0.021, 0.031),
+        "target": (-0.034, 0.051),
+        "W": 469.5,
+        "p": 0.096,
+        "effect_size": -0.264,
     },
     "max_xcov": {
-        "cp": (0.881, 0.064), "target": (0.887, 0.024),
-        "W": 801, "p": 0.798, "effect_size": -0.040,
+        "cp": (0.881, 0.064),
+        "target": (0.887, 0.024),
+        "W": 801,
+        "p": 0.798,
+        "effect_size": -0.040,
     },
     "group_sync": {
-        "cp": (0.821, 0.086), "target": (0.804, 0.046),
-        "W": 593, "p": 0.139, "effect_size": -0.230,
+        "cp": (0.821, 0.086),
+        "target": (0.804, 0.046),
+        "W": 593,
+        "p": 0.139,
+        "effect_size": -0.230,
     },
-}  # fmt: skip
+}
 
 #: Equivalence margin of the CP-target comparison, in units of the target's between-trial
 #: standard deviation (see :func:`cyberplayer.analysis.stats.equivalence_test`).
@@ -187,8 +202,10 @@ def _play(
     n_players = len(members) if members is not None else len(group_members(cfg.group))
     samples = n_steps(cfg.duration_s)
     # The shadow world (x, v, slots and references per sample) and the recorded states.
-    require_memory(8.0 * cfg.n_trials * samples * (6 * n_players + 12),
-                   f"validating {cfg.n_trials} trials of {samples} samples")  # fmt: skip
+    require_memory(
+        8.0 * cfg.n_trials * samples * (6 * n_players + 12),
+        f"validating {cfg.n_trials} trials of {samples} samples",
+    )
     game = VectorMirrorGame(
         cfg.n_trials,
         max_neighbours=policy.max_neighbours,
@@ -303,8 +320,11 @@ def validate_modes(
     neighbours = [tuple(int(j) for j in idx[b, mask[b]]) for b in range(cfg.n_trials)]
     others = np.delete(vt_x, tgt, axis=1)
     # VT4's own yardstick for the velocity distributions: VT4 in the next trial (cyclic).
-    m_vt = _table(M.trial_metrics(vt_x[:, tgt], vt_v[:, tgt], nb_mean, others,
-                                  np.roll(vt_v[:, tgt], -1, axis=0)))  # fmt: skip
+    m_vt = _table(
+        M.trial_metrics(
+            vt_x[:, tgt], vt_v[:, tgt], nb_mean, others, np.roll(vt_v[:, tgt], -1, axis=0)
+        )
+    )
     shared = time.perf_counter() - start - t_cl
     out = {}
     for mode in modes:
@@ -318,12 +338,20 @@ def validate_modes(
             cp_others = np.delete(cl_x, tgt, axis=1)
         m_cp = _table(M.trial_metrics(x, v, cp_nb_mean, cp_others, vt_v[:, tgt]))
         res = ValidationResult(
-            config=replace(cfg, mode=mode), names=tuple(m.name for m in game.members),
-            target=tgt, t=np.arange(game.n_samples, dtype=np.float64) * DT, cp_x=x, cp_v=v,
-            vt_x=vt_x, vt_v=vt_v, graphs=np.asarray(game.graphs).copy(), neighbours=neighbours,
-            neighbour_mean=nb_mean, cp_neighbour_mean=cp_nb_mean,
+            config=replace(cfg, mode=mode),
+            names=tuple(m.name for m in game.members),
+            target=tgt,
+            t=np.arange(game.n_samples, dtype=np.float64) * DT,
+            cp_x=x,
+            cp_v=v,
+            vt_x=vt_x,
+            vt_v=vt_v,
+            graphs=np.asarray(game.graphs).copy(),
+            neighbours=neighbours,
+            neighbour_mean=nb_mean,
+            cp_neighbour_mean=cp_nb_mean,
             metrics={"cp": m_cp, "target": m_vt},
-        )  # fmt: skip
+        )
         res.summary = summarize(res.metrics)
         res.wall_time_s = shared + time.perf_counter() - t0
         out[mode] = res
@@ -376,14 +404,24 @@ def summarize(table: dict[str, dict[str, FloatArray]]) -> dict[str, Any]:
             with contextlib.suppress(CyberplayerError, ValueError, ZeroDivisionError):
                 pa = power_analysis(cp, tg, power=0.9)
                 # The paper chose its 60 trials by a power analysis at power 0.9.
-                entry["power_0.9"] = {"effect_size_dz": pa.effect_size,
-                                      "n_trials_needed": pa.n_trials,
-                                      "observed_power": pa.observed_power}  # fmt: skip
+                entry["power_0.9"] = {
+                    "effect_size_dz": pa.effect_size,
+                    "n_trials_needed": pa.n_trials,
+                    "observed_power": pa.observed_power,
+                }
             entry.update(
-                cp=asdict(w.cp), target=asdict(w.target), cp_all=asdict(w.cp_all),
-                target_all=asdict(w.target_all), W=w.W, p=w.p, effect_size=w.effect_size,
-                r_z=w.r_z, z=w.z, n_pairs=w.n, method=w.method,
-            )  # fmt: skip
+                cp=asdict(w.cp),
+                target=asdict(w.target),
+                cp_all=asdict(w.cp_all),
+                target_all=asdict(w.target_all),
+                W=w.W,
+                p=w.p,
+                effect_size=w.effect_size,
+                r_z=w.r_z,
+                z=w.z,
+                n_pairs=w.n,
+                method=w.method,
+            )
         else:
 
             def plain(x: FloatArray) -> dict[str, Any]:
@@ -432,8 +470,11 @@ def bars_waived(summary: dict[str, Any]) -> list[str]:
     Such a bar is waived: the CP is then judged against the target by the paired tests
     and the equivalence test alone.
     """
-    return [name for name, (metric, bound, sense) in BARS.items()
-            if not _meets(_mean(summary, "target", metric), bound, sense)]  # fmt: skip
+    return [
+        name
+        for name, (metric, bound, sense) in BARS.items()
+        if not _meets(_mean(summary, "target", metric), bound, sense)
+    ]
 
 
 def acceptance(summary: dict[str, Any]) -> dict[str, bool]:

@@ -272,14 +272,22 @@ def step(
         vt[cp_rows] = False
     solver_failure: Literal["raise", "nan"] = "raise" if on_failure == "raise" else "nan"
     if vt.all():
-        x_next, v_next = optimal_control_step(x, v, mean_x + dt * mean_v, mean_v, v_sigma,
-                                              params, dt=dt, on_failure=solver_failure)  # fmt: skip
+        x_next, v_next = optimal_control_step(
+            x, v, mean_x + dt * mean_v, mean_v, v_sigma, params, dt=dt, on_failure=solver_failure
+        )
     elif vt.any():
         rows = np.flatnonzero(vt)
         r_p = mean_x[..., rows] + dt * mean_v[..., rows]
-        xv, vv = optimal_control_step(x[..., rows], v[..., rows], r_p, mean_v[..., rows],
-                                      v_sigma[..., rows], params.take(rows), dt=dt,
-                                      on_failure=solver_failure)  # fmt: skip
+        xv, vv = optimal_control_step(
+            x[..., rows],
+            v[..., rows],
+            r_p,
+            mean_v[..., rows],
+            v_sigma[..., rows],
+            params.take(rows),
+            dt=dt,
+            on_failure=solver_failure,
+        )
         x_next[..., rows], v_next[..., rows] = xv, vv
     if vt.any() and on_failure == "hold":
         bad = ~(np.isfinite(x_next) & np.isfinite(v_next))

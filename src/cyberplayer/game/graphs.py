@@ -482,12 +482,14 @@ def load_adjacency(path: str | os.PathLike[str]) -> BoolMatrix:
                 # Memory-mapped first: the header's shape is checked before anything is read.
                 data: ArrayLike = np.load(file, allow_pickle=False, mmap_mode="r")
             except (ValueError, EOFError) as exc:
-                raise CyberplayerError(f"{file}: not a numeric .npy array ({exc or 'empty'})"
-                                       ) from None  # fmt: skip
+                raise CyberplayerError(
+                    f"{file}: not a numeric .npy array ({exc or 'empty'})"
+                ) from None
             shape = np.shape(data)
             if len(shape) != 2:
-                raise CyberplayerError(f"{file}: an adjacency matrix must be 2-D, got shape "
-                                       f"{shape}")  # fmt: skip
+                raise CyberplayerError(
+                    f"{file}: an adjacency matrix must be 2-D, got shape {shape}"
+                )
             require_memory(2.0 * np.asarray(data).nbytes, f"{file}: a {shape} matrix")
             data = np.array(data)
         else:

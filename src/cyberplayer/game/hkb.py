@@ -78,8 +78,9 @@ def rk4_clipped(x0, v0, u, omega, alpha, beta, gamma, dt, lo, hi):
 def rk4_kernel(x, v, u, omega, alpha, beta, gamma, dt, lo, hi):
     """:func:`rk4_clipped` in place over 1-D arrays, parameters per element."""
     for b in range(x.shape[0]):
-        x[b], v[b] = rk4_clipped(x[b], v[b], u[b], omega[b], alpha[b], beta[b], gamma[b], dt,
-                                 lo, hi)  # fmt: skip
+        x[b], v[b] = rk4_clipped(
+            x[b], v[b], u[b], omega[b], alpha[b], beta[b], gamma[b], dt, lo, hi
+        )
 
 
 _acceleration_ufunc = numba.vectorize(cache=True)(hkb_acceleration.py_func)

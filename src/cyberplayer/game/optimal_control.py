@@ -148,8 +148,9 @@ class VTParams:
     @classmethod
     def stack(cls, params: Sequence[VTParams]) -> VTParams:
         """One object of arrays, shape ``(len(params),)``, from per-VT parameters."""
-        return cls(**{n: np.array([getattr(p, n) for p in params], dtype=float)
-                      for n in cls.names()})  # fmt: skip
+        return cls(
+            **{n: np.array([getattr(p, n) for p in params], dtype=float) for n in cls.names()}
+        )
 
     def arrays(self) -> tuple[FloatArray, ...]:
         """Every field as a float64 array, in the kernel's order (computed once: the
@@ -162,14 +163,16 @@ class VTParams:
 
     def take(self, rows: Any) -> VTParams:
         """The parameters of some VTs of a stacked object (``rows`` indexes every field)."""
-        return replace(self, **{n: a[rows] for n, a in zip(self.names(), self.arrays(),
-                                                            strict=True)})  # fmt: skip
+        return replace(
+            self, **{n: a[rows] for n, a in zip(self.names(), self.arrays(), strict=True)}
+        )
 
     def append(self, row: int) -> VTParams:
         """A stacked object with VT ``row`` repeated at the end (a detached copy of it)."""
-        return replace(self, **{n: np.append(a, a[row]) for n, a in zip(self.names(),
-                                                                       self.arrays(),
-                                                                       strict=True)})  # fmt: skip
+        return replace(
+            self,
+            **{n: np.append(a, a[row]) for n, a in zip(self.names(), self.arrays(), strict=True)},
+        )
 
     def as_dict(self) -> dict[str, Any]:
         """The fields by name (JSON-ready for one VT)."""
@@ -238,14 +241,20 @@ def _derivatives(y, a, b, args, vs, rv):
 def _rk4_sensitivities(y, a, b, args, vs, rv, h, half, c):
     # One RK4 step of the state-costate 4-vector y and its two sensitivity columns a, b.
     k1, ka1, kb1 = _derivatives(y, a, b, args, vs, rv)
-    k2, ka2, kb2 = _derivatives(_shift(y, k1, half), _shift(a, ka1, half),
-                                _shift(b, kb1, half), args, vs, rv)  # fmt: skip
-    k3, ka3, kb3 = _derivatives(_shift(y, k2, half), _shift(a, ka2, half),
-                                _shift(b, kb2, half), args, vs, rv)  # fmt: skip
-    k4, ka4, kb4 = _derivatives(_shift(y, k3, h), _shift(a, ka3, h), _shift(b, kb3, h),
-                                args, vs, rv)  # fmt: skip
-    return (_combine(y, k1, k2, k3, k4, c), _combine(a, ka1, ka2, ka3, ka4, c),
-            _combine(b, kb1, kb2, kb3, kb4, c))  # fmt: skip
+    k2, ka2, kb2 = _derivatives(
+        _shift(y, k1, half), _shift(a, ka1, half), _shift(b, kb1, half), args, vs, rv
+    )
+    k3, ka3, kb3 = _derivatives(
+        _shift(y, k2, half), _shift(a, ka2, half), _shift(b, kb2, half), args, vs, rv
+    )
+    k4, ka4, kb4 = _derivatives(
+        _shift(y, k3, h), _shift(a, ka3, h), _shift(b, kb3, h), args, vs, rv
+    )
+    return (
+        _combine(y, k1, k2, k3, k4, c),
+        _combine(a, ka1, ka2, ka3, ka4, c),
+        _combine(b, kb1, kb2, kb3, kb4, c),
+    )
 
 
 @numba.njit(cache=True, inline="always")
@@ -344,8 +353,7 @@ def _block_shots(lanes, prm, vs, rv, horizon, nsub, sens, S):
                 y = (S[0, j], S[1, j], S[2, j], S[3, j])
                 a = (S[4, j], S[5, j], S[6, j], S[7, j])
                 b = (S[8, j], S[9, j], S[10, j], S[11, j])
-                args = (prm[0, j], prm[5, j], prm[6, j], prm[7, j], prm[4, j], prm[2, j],
-                        prm[3, j])  # fmt: skip
+                args = (prm[0, j], prm[5, j], prm[6, j], prm[7, j], prm[4, j], prm[2, j], prm[3, j])
                 y, a, b = _rk4_sensitivities(y, a, b, args, vs[j], rv[j], h, half, c)
                 S[0, j], S[1, j], S[2, j], S[3, j] = y
                 S[4, j], S[5, j], S[6, j], S[7, j] = a
@@ -354,8 +362,17 @@ def _block_shots(lanes, prm, vs, rv, horizon, nsub, sens, S):
         for _ in range(nsub):
             for j in range(lanes):
                 y = (S[0, j], S[1, j], S[2, j], S[3, j])
-                state_args = (prm[0, j], prm[5, j], prm[6, j], prm[7, j], prm[4, j],
-                              prm[2, j], prm[3, j], vs[j], rv[j])  # fmt: skip
+                state_args = (
+                    prm[0, j],
+                    prm[5, j],
+                    prm[6, j],
+                    prm[7, j],
+                    prm[4, j],
+                    prm[2, j],
+                    prm[3, j],
+                    vs[j],
+                    rv[j],
+                )
                 S[0, j], S[1, j], S[2, j], S[3, j] = _rk4_state(y, state_args, h, half, c)
 
 
@@ -370,9 +387,21 @@ def _solve_block(lanes, x0, v0, rp, rv, vs, prm, horizon, nsub, out, S, J, st):
     thp = prm[1]
     for j in range(lanes):
         st[0, j], st[1, j] = _initial_costates(
-            x0[j], v0[j], rp[j], rv[j], vs[j], prm[0, j], thp[j], prm[2, j], prm[3, j],
-            prm[4, j], prm[5, j], prm[6, j], prm[7, j], horizon,
-        )  # fmt: skip
+            x0[j],
+            v0[j],
+            rp[j],
+            rv[j],
+            vs[j],
+            prm[0, j],
+            thp[j],
+            prm[2, j],
+            prm[3, j],
+            prm[4, j],
+            prm[5, j],
+            prm[6, j],
+            prm[7, j],
+            horizon,
+        )
         st[2, j] = 1.0  # still iterating (coarse phase)
         st[3, j] = np.inf  # size of the previous chord step
         out[4, j] = 0.0
@@ -383,21 +412,38 @@ def _solve_block(lanes, x0, v0, rp, rv, vs, prm, horizon, nsub, out, S, J, st):
             S[1, :lanes] = v0[:lanes]
             S[2, :lanes] = st[0, :lanes]
             S[3, :lanes] = st[1, :lanes]
-            _block_shots(lanes, prm, vs, rv, horizon, nsub if fine else COARSE_SUBSTEPS,
-                         not fine, S)  # fmt: skip
+            _block_shots(
+                lanes, prm, vs, rv, horizon, nsub if fine else COARSE_SUBSTEPS, not fine, S
+            )
             busy = 0.0
             for j in range(lanes):
                 if not fine and st[2, j]:  # the Jacobian of the lane's last coarse shot
                     J[0, j], J[1, j], J[2, j], J[3, j] = S[4, j], S[5, j], S[6, j], S[7, j]
                     J[4, j], J[5, j], J[6, j], J[7, j] = S[8, j], S[9, j], S[10, j], S[11, j]
-                dp, dq, dx, dv = _newton((S[0, j], S[1, j], S[2, j], S[3, j], J[0, j], J[1, j],
-                                          J[2, j], J[3, j], J[4, j], J[5, j], J[6, j],
-                                          J[7, j]), thp[j], rp[j])  # fmt: skip
+                dp, dq, dx, dv = _newton(
+                    (
+                        S[0, j],
+                        S[1, j],
+                        S[2, j],
+                        S[3, j],
+                        J[0, j],
+                        J[1, j],
+                        J[2, j],
+                        J[3, j],
+                        J[4, j],
+                        J[5, j],
+                        J[6, j],
+                        J[7, j],
+                    ),
+                    thp[j],
+                    rp[j],
+                )
                 go = st[2, j]
                 size = abs(dx) + abs(dv)
                 if fine:
-                    done = (abs(dx) <= 1e-8 * (1.0 + abs(S[0, j]))
-                            and abs(dv) <= 1e-7 * (1.0 + abs(S[1, j])))  # fmt: skip
+                    done = abs(dx) <= 1e-8 * (1.0 + abs(S[0, j])) and abs(dv) <= 1e-7 * (
+                        1.0 + abs(S[1, j])
+                    )
                     ok = done and size < 0.5 * st[3, j]
                     if go and (done or not size < 0.5 * st[3, j]):  # converged or stuck
                         out[0, j] = S[0, j] + dx
@@ -501,14 +547,41 @@ def _solve_many(x0, v0, rp, rv, vs, prm, horizon, nsub, out):
         for k, a in enumerate((x0, v0, rp, rv, vs)):
             inputs[k, :lanes] = a[start : start + lanes]
         block_prm[:, :lanes] = prm[:, start : start + lanes]
-        _solve_block(lanes, inputs[0], inputs[1], inputs[2], inputs[3], inputs[4],
-                     block_prm, horizon, nsub, block_out, S, J, st)  # fmt: skip
+        _solve_block(
+            lanes,
+            inputs[0],
+            inputs[1],
+            inputs[2],
+            inputs[3],
+            inputs[4],
+            block_prm,
+            horizon,
+            nsub,
+            block_out,
+            S,
+            J,
+            st,
+        )
         out[:, start : start + lanes] = block_out[:, :lanes]
     for i in range(n):
         if out[5, i] != _OK:  # the robust path: damped Newton with fine sensitivities
-            r = _solve_one(x0[i], v0[i], rp[i], rv[i], vs[i], prm[0, i], prm[1, i],
-                           prm[2, i], prm[3, i], prm[4, i], prm[5, i], prm[6, i], prm[7, i],
-                           horizon, nsub)  # fmt: skip
+            r = _solve_one(
+                x0[i],
+                v0[i],
+                rp[i],
+                rv[i],
+                vs[i],
+                prm[0, i],
+                prm[1, i],
+                prm[2, i],
+                prm[3, i],
+                prm[4, i],
+                prm[5, i],
+                prm[6, i],
+                prm[7, i],
+                horizon,
+                nsub,
+            )
             out[0, i], out[1, i], out[2, i], out[3, i] = r[0], r[1], r[2], r[3]
             out[4, i] += r[4]
             out[5, i] = r[5]
@@ -594,9 +667,17 @@ def optimal_control_step(
     True
     """
     x_next, v_next, _ = optimal_control_solve(
-        x, v, r_p, r_v, v_sigma, params, dt=dt, n_substeps=n_substeps, on_failure=on_failure,
+        x,
+        v,
+        r_p,
+        r_v,
+        v_sigma,
+        params,
+        dt=dt,
+        n_substeps=n_substeps,
+        on_failure=on_failure,
         **param_fields,
-    )  # fmt: skip
+    )
     return x_next, v_next
 
 
@@ -630,8 +711,9 @@ def optimal_control_solve(
     for row, a in zip(flat, inputs, strict=True):
         row.reshape(shape)[...] = a
     out = np.empty((6, flat.shape[1]))
-    _solve_many(flat[0], flat[1], flat[2], flat[3], flat[4], flat[5:], float(dt),
-                int(n_substeps), out)  # fmt: skip
+    _solve_many(
+        flat[0], flat[1], flat[2], flat[3], flat[4], flat[5:], float(dt), int(n_substeps), out
+    )
     x_next = out[0].reshape(shape)
     v_next = out[1].reshape(shape)
     converged = (out[5] == _OK).reshape(shape)

@@ -172,8 +172,10 @@ def signature_positions(key: str, members: Sequence[int], *, context: str) -> li
     if key.startswith("#"):
         s = key[1:]
         if not s.isdigit() or not 1 <= int(s) <= len(members):
-            raise CyberplayerError(f"{context}: member {key!r} is not in the group of "
-                                   f"{len(members)} (give #1..#{len(members)})")  # fmt: skip
+            raise CyberplayerError(
+                f"{context}: member {key!r} is not in the group of "
+                f"{len(members)} (give #1..#{len(members)})"
+            )
         return [int(s) - 1]
     k = parse_vt(key)
     positions = [i for i, m in enumerate(members) if m == k]
@@ -198,8 +200,9 @@ def parse_members(text: str) -> tuple[int, ...]:
     for item in text.split(","):
         name, star, count = item.partition("*")
         if star and not (count.strip().isdigit() and int(count) >= 1):
-            raise CyberplayerError(f"--members item {item.strip()!r}: the count after '*' must "
-                                   "be a positive integer")  # fmt: skip
+            raise CyberplayerError(
+                f"--members item {item.strip()!r}: the count after '*' must be a positive integer"
+            )
         out += (parse_vt(name),) * (int(count) if star else 1)
     if len(out) < 2:
         raise CyberplayerError(f"a group needs at least two players, got {text!r}")

@@ -87,8 +87,12 @@ class SimulationResult:
     def neighbour_mean(self, agent: int) -> FloatArray:
         """Mean position of ``agent``'s neighbours in each trial, shape (trials, samples)."""
         if self.is_sparse:
-            return np.stack([self.x[k, A.indices[A.indptr[agent] : A.indptr[agent + 1]]]
-                             .mean(axis=0) for k, A in enumerate(self.graphs)])  # fmt: skip
+            return np.stack(
+                [
+                    self.x[k, A.indices[A.indptr[agent] : A.indptr[agent + 1]]].mean(axis=0)
+                    for k, A in enumerate(self.graphs)
+                ]
+            )
         W = graphs_mod.neighbour_mean_matrix(self.graphs)
         return engine.neighbour_mean_series(W[:, agent, :], self.x)
 
@@ -160,10 +164,12 @@ def simulate(
         graphs = tuple(sparse_graph(topo, n, g_rng) for g_rng, _ in rngs)
         W = neighbour_mean_operator(graphs)
     else:
-        graphs = np.stack([
-            graphs_mod.make_topology(topology, n, rng=g_rng, adjacency=adjacency, **opts)  # type: ignore[arg-type]
-            for g_rng, _ in rngs
-        ]).astype(bool)  # fmt: skip
+        graphs = np.stack(
+            [
+                graphs_mod.make_topology(topology, n, rng=g_rng, adjacency=adjacency, **opts)  # type: ignore[arg-type]
+                for g_rng, _ in rngs
+            ]
+        ).astype(bool)
         W = graphs_mod.neighbour_mean_matrix(graphs)
 
     sigma_x = np.empty((n_trials, n, steps))
@@ -174,8 +180,13 @@ def simulate(
             sigma_x[k, i], sigma_v[k, i] = px[:steps], pv[:steps]
 
     params = stack_params(members)
-    bar = tqdm(total=steps - 1, disable=not progress if progress is not None else None,
-               desc="simulating", unit="step", leave=False)  # fmt: skip
+    bar = tqdm(
+        total=steps - 1,
+        disable=not progress if progress is not None else None,
+        desc="simulating",
+        unit="step",
+        leave=False,
+    )
     with bar:
         if sparse:
             x = np.zeros((n_trials, n, steps))

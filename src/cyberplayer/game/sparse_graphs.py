@@ -58,9 +58,13 @@ def _pairs(n: int, k: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.
 
 
 def erdos_renyi_sparse(
-    n: int, p: float, rng: np.random.Generator, connected: bool = True, *,
+    n: int,
+    p: float,
+    rng: np.random.Generator,
+    connected: bool = True,
+    *,
     max_tries: int = _MAX_TRIES,
-) -> Any:  # fmt: skip
+) -> Any:
     """G(n, p) as a sparse matrix, by default resampled until it is connected.
 
     The number of edges is drawn from Binomial(n (n - 1) / 2, p), then that many distinct

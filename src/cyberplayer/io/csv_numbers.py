@@ -85,10 +85,15 @@ def _significant(buf: NDArray[np.uint8], start: int, end: int) -> int:
 
 @numba.njit(cache=True, nogil=True)
 def _parse(
-    buf: NDArray[np.uint8], start: int, end: int, kinds: NDArray[np.int64],
-    slots: NDArray[np.int64], floats: NDArray[np.float64], ints: NDArray[np.int64],
+    buf: NDArray[np.uint8],
+    start: int,
+    end: int,
+    kinds: NDArray[np.int64],
+    slots: NDArray[np.int64],
+    floats: NDArray[np.float64],
+    ints: NDArray[np.int64],
     pow10: NDArray[np.float64],
-) -> int:  # fmt: skip
+) -> int:
     """Parse the lines of ``buf[start:end]`` (whole lines; ``buf[end - 1]`` is a newline)
     into the rows of ``floats`` / ``ints`` (one row per line, ``slots[c]`` the column of
     cell ``c`` in its array; rows, not columns, so that one line's writes are adjacent).

@@ -38,8 +38,15 @@ if TYPE_CHECKING:
 
 TRAJECTORY_COLUMNS = ("trial", "t", "agent", "name", "x", "v", "sigma_v")
 #: Type of each trajectory column, in the CSV (as read) and in the Parquet file.
-TRAJECTORY_TYPES = {"trial": "int64", "t": "float64", "agent": "int64", "name": "string",
-                    "x": "float64", "v": "float64", "sigma_v": "float64"}  # fmt: skip
+TRAJECTORY_TYPES = {
+    "trial": "int64",
+    "t": "float64",
+    "agent": "int64",
+    "name": "string",
+    "x": "float64",
+    "v": "float64",
+    "sigma_v": "float64",
+}
 #: File formats of the tidy tables (``--format``).
 TABLE_FORMATS = ("csv", "parquet")
 #: Bytes per block of the CSV reader (1 MiB: fastest on a 60 x 60 s trajectory file, 2 cores).
@@ -68,8 +75,12 @@ def record_invocation(
     if command is None:
         _INVOCATION = None
         return
-    _INVOCATION = {"command": command, "argv": list(argv or []), "config_file": config_file,
-                   "options": dict(options or {})}  # fmt: skip
+    _INVOCATION = {
+        "command": command,
+        "argv": list(argv or []),
+        "config_file": config_file,
+        "options": dict(options or {}),
+    }
 
 
 def provenance() -> dict[str, Any]:
@@ -227,9 +238,10 @@ def csv_rows(rows: Iterable[Sequence[str | None]]) -> str:
 
 def csv_text(rows: Sequence[dict[str, Any]], columns: Sequence[str]) -> str:
     """CSV text of ``rows`` (header ``columns``): floats as ``%.6g``, anything else as text."""
-    return csv_rows([list(columns)] + [
-        [f"{r[c]:.6g}" if isinstance(r[c], float) else str(r[c]) for c in columns] for r in rows
-    ])  # fmt: skip
+    return csv_rows(
+        [list(columns)]
+        + [[f"{r[c]:.6g}" if isinstance(r[c], float) else str(r[c]) for c in columns] for r in rows]
+    )
 
 
 def check_format(fmt: str) -> str:
@@ -341,11 +353,14 @@ def _parse_csv(
         source,
         read_options=pc.ReadOptions(block_size=_CSV_BLOCK),
         parse_options=pc.ParseOptions(newlines_in_values=quoted),
-        convert_options=pc.ConvertOptions(column_types=column_types, null_values=[""],
-                                          strings_can_be_null=True,
-                                          include_columns=list(columns or []),
-                                          include_missing_columns=False),
-    )  # fmt: skip
+        convert_options=pc.ConvertOptions(
+            column_types=column_types,
+            null_values=[""],
+            strings_can_be_null=True,
+            include_columns=list(columns or []),
+            include_missing_columns=False,
+        ),
+    )
     for i, field in enumerate(table.schema):
         if pa.types.is_null(field.type):  # an empty column: all NaN, as pandas reads it
             table = table.set_column(i, field.name, table.column(i).cast(pa.float64()))
@@ -432,10 +447,15 @@ def write_trajectories(
         sigma = numbers(np.asarray(sigma_v))
         for i in np.flatnonzero(~np.isfinite(np.asarray(sigma_v).transpose(0, 2, 1))):
             sigma[i] = ""
-    cols = [labels(map(str, range(n_trials)), trial),
-            labels(map("%.2f".__mod__, t.tolist()), sample),
-            labels(map(str, range(n_agents)), agent), labels(map(str, names), agent),
-            numbers(x), numbers(np.asarray(v)), sigma]  # fmt: skip
+    cols = [
+        labels(map(str, range(n_trials)), trial),
+        labels(map("%.2f".__mod__, t.tolist()), sample),
+        labels(map(str, range(n_agents)), agent),
+        labels(map(str, names), agent),
+        numbers(x),
+        numbers(np.asarray(v)),
+        sigma,
+    ]
     rows = itertools.chain([TRAJECTORY_COLUMNS], zip(*cols, strict=True))
     return write_table(path, rows, fmt=fmt, types=TRAJECTORY_TYPES)
 
@@ -468,8 +488,11 @@ def read_trajectories(path: str | Path) -> dict[str, Any]:
     if header is not None:
         from cyberplayer.io.csv_numbers import FLOAT, INT, parse_columns
 
-        kinds = {c: INT if TRAJECTORY_TYPES[c] == "int64" else FLOAT
-                 for c in TRAJECTORY_COLUMNS if c != "name"}  # fmt: skip
+        kinds = {
+            c: INT if TRAJECTORY_TYPES[c] == "int64" else FLOAT
+            for c in TRAJECTORY_COLUMNS
+            if c != "name"
+        }
         columns = parse_columns(path, header, kinds)  # empty numbers come back as NaN
         if columns is not None and "t" in columns and np.isnan(columns["t"]).any():
             empty.add("t")
@@ -510,8 +533,13 @@ def read_trajectories(path: str | Path) -> dict[str, Any]:
     def players(name: str) -> NDArray[np.float64]:
         return column(name, np.float64).reshape(shape).transpose(0, 2, 1)
 
-    return {"t": t.reshape(shape)[0, :, 0], "x": players("x"), "v": players("v"),
-            "sigma_v": players("sigma_v"), "names": names}  # fmt: skip
+    return {
+        "t": t.reshape(shape)[0, :, 0],
+        "x": players("x"),
+        "v": players("v"),
+        "sigma_v": players("sigma_v"),
+        "names": names,
+    }
 
 
 def _table_columns(table: pa.Table) -> tuple[dict[str, NDArray[Any]], set[str]]:
@@ -564,8 +592,9 @@ def _trial_shape(
     n_trials, n_agents = int(trial[-1]) + 1, int(agent.max()) + 1
     if n_trials > 0 and n_agents > 0 and trial.size % (n_trials * n_agents) == 0:
         shape = (n_trials, trial.size // (n_trials * n_agents), n_agents)
-        if ((trial.reshape(n_trials, -1) == np.arange(n_trials)[:, None]).all()
-                and (agent.reshape(-1, n_agents) == np.arange(n_agents)).all()):  # fmt: skip
+        if (trial.reshape(n_trials, -1) == np.arange(n_trials)[:, None]).all() and (
+            agent.reshape(-1, n_agents) == np.arange(n_agents)
+        ).all():
             _check_time_base(path, t, shape)
             return shape
     # Otherwise say what is wrong.
@@ -589,8 +618,10 @@ def _trial_shape(
         )
     shape = (n_trials, int(samples[0]), n_agents)
     # Broadcast comparisons: no index arrays as long as the file (read time matters here).
-    if not ((trial.reshape(n_trials, -1) == np.arange(n_trials)[:, None]).all()
-            and (agent.reshape(-1, n_agents) == np.arange(n_agents)).all()):  # fmt: skip
+    if not (
+        (trial.reshape(n_trials, -1) == np.arange(n_trials)[:, None]).all()
+        and (agent.reshape(-1, n_agents) == np.arange(n_agents)).all()
+    ):
         raise CyberplayerError(f"{path}: rows are not in (trial, t, agent) order")
     _check_time_base(path, t, shape)
     return shape

@@ -103,8 +103,9 @@ def calibrate_action_scale(
 
     if n_trials < 1:
         raise CyberplayerError(f"calibration needs at least one trial, got {n_trials}")
-    res = simulate(list(members), duration_s=duration_s, n_trials=n_trials, topology=topology,
-                   seed=seed)  # fmt: skip
+    res = simulate(
+        list(members), duration_s=duration_s, n_trials=n_trials, topology=topology, seed=seed
+    )
     v = np.asarray(res.v)[:, -1]
     q99 = float(np.percentile(np.abs(np.diff(v, axis=-1)) / DT, QUANTILE))
     return ActionCalibration(scale_for(q99), q99, int(n_trials), float(duration_s), int(seed))

@@ -212,33 +212,44 @@ class DQNConfig:
         # its value and its valid range (the table is _RANGES, the choices _CHOICES).
         for name, choices in _choices().items():
             if getattr(self, name) not in choices:
-                raise CyberplayerError(f"unknown {name} {getattr(self, name)!r}; choose one of "
-                                       f"{', '.join(map(str, choices))}")  # fmt: skip
+                raise CyberplayerError(
+                    f"unknown {name} {getattr(self, name)!r}; choose one of "
+                    f"{', '.join(map(str, choices))}"
+                )
         if not isinstance(self.group, str):
-            raise CyberplayerError(f"group must be a group preset or a members list, got "
-                                   f"{self.group!r}")  # fmt: skip
+            raise CyberplayerError(
+                f"group must be a group preset or a members list, got {self.group!r}"
+            )
         if "," not in self.group and self.group not in GROUPS:
-            raise CyberplayerError(f"unknown group {self.group!r}; choose one of "
-                                   f"{', '.join(GROUPS)}, or give a members list such as "
-                                   f"5,6,7,4")  # fmt: skip
+            raise CyberplayerError(
+                f"unknown group {self.group!r}; choose one of "
+                f"{', '.join(GROUPS)}, or give a members list such as "
+                f"5,6,7,4"
+            )
         group_members(self.group)  # a members list: one-line error naming a bad item
         self.group_signature_files()  # one-line error naming a bad entry
         for name, (lo, hi, kind) in _RANGES.items():
             _check_range(name, getattr(self, name), lo, hi, kind)
         if not self.epsilon_min <= self.epsilon_start:
-            raise CyberplayerError(f"epsilon_min ({self.epsilon_min}) must not exceed "
-                                   f"epsilon_start ({self.epsilon_start})")  # fmt: skip
+            raise CyberplayerError(
+                f"epsilon_min ({self.epsilon_min}) must not exceed "
+                f"epsilon_start ({self.epsilon_start})"
+            )
         if self.batch_size > self.buffer_size:
-            raise CyberplayerError(f"batch_size ({self.batch_size}) must not exceed buffer_size "
-                                   f"({self.buffer_size})")  # fmt: skip
+            raise CyberplayerError(
+                f"batch_size ({self.batch_size}) must not exceed buffer_size ({self.buffer_size})"
+            )
         weights = tuple(self.reward_weights)
         if len(weights) != 3 or not all(_is_number(w) and 0 <= w < 1e6 for w in weights):
-            raise CyberplayerError(f"reward_weights must be three numbers in [0, 1e6) (a, b, "
-                                   f"eta), got {self.reward_weights!r}")  # fmt: skip
+            raise CyberplayerError(
+                f"reward_weights must be three numbers in [0, 1e6) (a, b, "
+                f"eta), got {self.reward_weights!r}"
+            )
         hidden = tuple(self.hidden)
         if not 1 <= len(hidden) <= 8 or not all(_is_int(h) and 1 <= h <= 4096 for h in hidden):
-            raise CyberplayerError(f"hidden must be 1 to 8 layer sizes in 1..4096, got "
-                                   f"{self.hidden!r}")  # fmt: skip
+            raise CyberplayerError(
+                f"hidden must be 1 to 8 layer sizes in 1..4096, got {self.hidden!r}"
+            )
         if not self.imitation_trials and (
             self.imitation_lead != 0
             or self.imitation_signature_gain != 1.0
@@ -254,24 +265,30 @@ class DQNConfig:
         from cyberplayer.game.graphs import RANDOM_TOPOLOGIES
 
         if self.target_degrees != "graph" and self.topology not in RANDOM_TOPOLOGIES:
-            raise CyberplayerError(f"target_degrees={self.target_degrees!r} needs a random "
-                                   f"topology, not {self.topology!r}")  # fmt: skip
+            raise CyberplayerError(
+                f"target_degrees={self.target_degrees!r} needs a random "
+                f"topology, not {self.topology!r}"
+            )
         if self.mode == "closed_loop" and self.target_lead:
-            raise CyberplayerError(f"target_lead must be 0 in closed_loop mode (the future "
-                                   f"depends on the CP), got {self.target_lead}")  # fmt: skip
+            raise CyberplayerError(
+                f"target_lead must be 0 in closed_loop mode (the future "
+                f"depends on the CP), got {self.target_lead}"
+            )
         samples = n_steps(self.trial_s)
         for name in ("target_lead", "signature_lead"):
             if getattr(self, name) >= samples:
-                raise CyberplayerError(f"{name} must be below the trial's {samples} samples, "
-                                       f"got {getattr(self, name)}")  # fmt: skip
+                raise CyberplayerError(
+                    f"{name} must be below the trial's {samples} samples, got {getattr(self, name)}"
+                )
 
     def imitation_extrapolations(self) -> tuple[float, ...] | None:
         """``imitation_extrapolation_by_count`` as numbers (None when empty); a one-line
         error unless it holds ``max_neighbours`` numbers in [0, 200]."""
         text = self.imitation_extrapolation_by_count
         if not isinstance(text, str):
-            raise CyberplayerError(f"imitation_extrapolation_by_count must be text such as "
-                                   f"'1.5,2.8,5.2', got {text!r}")  # fmt: skip
+            raise CyberplayerError(
+                f"imitation_extrapolation_by_count must be text such as '1.5,2.8,5.2', got {text!r}"
+            )
         if not text.strip():
             return None
         try:
@@ -279,9 +296,11 @@ class DQNConfig:
         except ValueError:
             values = ()
         if len(values) != self.max_neighbours or not all(0 <= x <= 200 for x in values):
-            raise CyberplayerError(f"imitation_extrapolation_by_count must be "
-                                   f"{self.max_neighbours} comma-separated numbers in [0, 200] "
-                                   f"(one per neighbour count), got {text!r}")  # fmt: skip
+            raise CyberplayerError(
+                f"imitation_extrapolation_by_count must be "
+                f"{self.max_neighbours} comma-separated numbers in [0, 200] "
+                f"(one per neighbour count), got {text!r}"
+            )
         return values
 
     def group_signature_files(self) -> dict[str, str]:
@@ -293,19 +312,24 @@ class DQNConfig:
         from cyberplayer.game.presets import neighbour_positions, parse_vt
 
         if not isinstance(self.group_signatures, str):
-            raise CyberplayerError(f"group_signatures must be text such as 'VT5=a.npz;#2=b.npz', "
-                                   f"got {self.group_signatures!r}")  # fmt: skip
+            raise CyberplayerError(
+                f"group_signatures must be text such as 'VT5=a.npz;#2=b.npz', "
+                f"got {self.group_signatures!r}"
+            )
         out: dict[str, str] = {}
         members = group_members(self.group)
         for entry in filter(None, (e.strip() for e in self.group_signatures.split(";"))):
             key, sep, path = entry.partition("=")
             if not sep or not path.strip():
-                raise CyberplayerError(f"group_signatures entry {entry!r}: give VTk=FILE or "
-                                       f"#i=FILE")  # fmt: skip
+                raise CyberplayerError(
+                    f"group_signatures entry {entry!r}: give VTk=FILE or #i=FILE"
+                )
             where = f"group_signatures entry {entry!r}"
             if not neighbour_positions(key, members, context=where):
-                raise CyberplayerError(f"{where}: {key.strip()} is not a neighbour (the target "
-                                       f"is the last member: use target_signature)")  # fmt: skip
+                raise CyberplayerError(
+                    f"{where}: {key.strip()} is not a neighbour (the target "
+                    f"is the last member: use target_signature)"
+                )
             if not Path(path.strip()).is_file():
                 raise CyberplayerError(f"{where}: file not found")
             name = key.strip()

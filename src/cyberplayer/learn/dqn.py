@@ -110,14 +110,27 @@ class TrialLog:
         """Flat dictionary for CSV (missing neighbour slots as empty)."""
         d: dict[str, Any] = {
             k: getattr(self, k)
-            for k in ("trial", "epsilon", "steps", "total_steps", "mean_reward", "mean_loss",
-                      "max_abs_q", "n_neighbours")
-        }  # fmt: skip
+            for k in (
+                "trial",
+                "epsilon",
+                "steps",
+                "total_steps",
+                "mean_reward",
+                "mean_loss",
+                "max_abs_q",
+                "n_neighbours",
+            )
+        }
         for i in range(n_slots):
             d[f"rms_vt_{i + 1}"] = self.rms_vt[i] if i < len(self.rms_vt) else ""
             d[f"rms_cp_{i + 1}"] = self.rms_cp[i] if i < len(self.rms_cp) else ""
-        d.update(rms_gap=self.rms_gap, rms_gap_max=self.rms_gap_max, moving_gap=self.moving_gap,
-                 steps_per_s=self.steps_per_s, wall_s=self.wall_s)  # fmt: skip
+        d.update(
+            rms_gap=self.rms_gap,
+            rms_gap_max=self.rms_gap_max,
+            moving_gap=self.moving_gap,
+            steps_per_s=self.steps_per_s,
+            wall_s=self.wall_s,
+        )
         return d
 
 
@@ -161,10 +174,11 @@ def lead_calibration(config: DQNConfig, progress: bool | None = False) -> LeadCa
     key = (config.group, config.topology, config.max_neighbours, _signatures_key(config))
     if key not in _CALIBRATIONS:
         _CALIBRATIONS[key] = calibrate_lead(
-            training_members(config), topology=config.topology,
+            training_members(config),
+            topology=config.topology,
             max_neighbours=config.max_neighbours,
             progress=progress,
-        )  # fmt: skip
+        )
     return _CALIBRATIONS[key]
 
 
@@ -174,8 +188,9 @@ def action_calibration(config: DQNConfig) -> ActionCalibration:
     content), not on the training seed."""
     key = (config.group, config.topology, _signatures_key(config))
     if key not in _ACTION_CALIBRATIONS:
-        _ACTION_CALIBRATIONS[key] = calibrate_action_scale(training_members(config),
-                                                           topology=config.topology)  # fmt: skip
+        _ACTION_CALIBRATIONS[key] = calibrate_action_scale(
+            training_members(config), topology=config.topology
+        )
     return _ACTION_CALIBRATIONS[key]
 
 
@@ -183,8 +198,7 @@ def _signatures_key(config: DQNConfig) -> tuple[str, ...]:
     """The contents of the target's and each named neighbour's signature file (memo keys:
     the same file on another VT is another group)."""
     target = sha256_file(config.target_signature) if config.target_signature else ""
-    return (target, *(f"{k}:{sha256_file(f)}"
-                      for k, f in config.group_signature_files().items()))  # fmt: skip
+    return (target, *(f"{k}:{sha256_file(f)}" for k, f in config.group_signature_files().items()))
 
 
 def _checkpoint_hash(arrays: dict[str, NDArray[Any]], header: dict[str, Any]) -> str:
@@ -199,8 +213,9 @@ def _checkpoint_hash(arrays: dict[str, NDArray[Any]], header: dict[str, Any]) ->
         a = np.ascontiguousarray(arrays[k])
         h.update(f"{k}:{a.dtype.str}:{a.shape}".encode())
         h.update(a.tobytes())
-    h.update(json.dumps({k: v for k, v in header.items() if k != "sha256"},
-                        sort_keys=True).encode())  # fmt: skip
+    h.update(
+        json.dumps({k: v for k, v in header.items() if k != "sha256"}, sort_keys=True).encode()
+    )
     return h.hexdigest()
 
 
@@ -281,9 +296,11 @@ class DQNTrainer:
         if config.imitation_trials and not (
             config.signature_input and self.signature_lead == config.imitation_lead
         ):
-            raise CyberplayerError("imitation_trials need signature_input=true and a signature "
-                                   f"lead of imitation_lead = {config.imitation_lead} (got "
-                                   f"{self.signature_lead})")  # fmt: skip
+            raise CyberplayerError(
+                "imitation_trials need signature_input=true and a signature "
+                f"lead of imitation_lead = {config.imitation_lead} (got "
+                f"{self.signature_lead})"
+            )
         #: The CP's accelerations (``config.action_scale`` times the paper's, or the
         #: scale calibrated for the target) and that calibration.
         self.action_calibration: ActionCalibration | None = None
@@ -308,14 +325,20 @@ class DQNTrainer:
         custom = config.target_signature or config.group_signatures
         members = training_members(config) if custom else None
         return VectorMirrorGame(
-            1, max_neighbours=config.max_neighbours,
-            group=None if members is not None else config.group, members=members,
-            topology=config.topology, duration_s=config.trial_s, mode=config.mode,
+            1,
+            max_neighbours=config.max_neighbours,
+            group=None if members is not None else config.group,
+            members=members,
+            topology=config.topology,
+            duration_s=config.trial_s,
+            mode=config.mode,
             reward_weights=config.reward_weights,
             cp_signature=config.signature_training if config.signature_input else None,
-            cp_signature_lead=self.signature_lead, target_lead=self.target_lead,
-            actions=self.actions, target_degrees=config.target_degrees,
-        )  # fmt: skip
+            cp_signature_lead=self.signature_lead,
+            target_lead=self.target_lead,
+            actions=self.actions,
+            target_degrees=config.target_degrees,
+        )
 
     def _make_expert(self) -> VirtualTrainerPlayer:
         """The control law imitation trials learn from: the target's, or its anticipating
@@ -324,12 +347,14 @@ class DQNTrainer:
         p = self.game.members[self.game.target].params
         return VirtualTrainerPlayer(
             replace(p, theta_s=p.theta_s * config.imitation_signature_gain),
-            config.max_neighbours, lead=config.imitation_lead,
-            extrapolation=(None if config.imitation_extrapolation < 0
-                           else config.imitation_extrapolation),
+            config.max_neighbours,
+            lead=config.imitation_lead,
+            extrapolation=(
+                None if config.imitation_extrapolation < 0 else config.imitation_extrapolation
+            ),
             hold=config.imitation_hold,
             extrapolation_by_count=config.imitation_extrapolations(),
-        )  # fmt: skip
+        )
 
     # ----------------------------------------------------------------- policy
     def policy(self) -> MLPPolicy:
@@ -431,8 +456,9 @@ class DQNTrainer:
             rewards += r
             self.total_steps += 1
             if fast:
-                st, greedy_next = learner.replay_step(buf, (obs[0], a, r, next_obs[0]), rng,
-                                                      cfg.batch_size, learn_from)  # fmt: skip
+                st, greedy_next = learner.replay_step(
+                    buf, (obs[0], a, r, next_obs[0]), rng, cfg.batch_size, learn_from
+                )
                 if st is not None:
                     self._check(st, k)
             else:
@@ -493,17 +519,23 @@ class DQNTrainer:
     def _check(self, st: UpdateStats, k: int) -> None:
         """Raise :class:`TrainingDiverged` on a non-finite or exploding update."""
         if not (math.isfinite(st.loss) and math.isfinite(st.max_abs_q)) or st.max_abs_q > 1e4:
-            raise TrainingDiverged(f"training diverged at trial {self.trial} (step {k}): loss "
-                                   f"{st.loss:.3g}, max |Q| {st.max_abs_q:.3g}")  # fmt: skip
+            raise TrainingDiverged(
+                f"training diverged at trial {self.trial} (step {k}): loss "
+                f"{st.loss:.3g}, max |Q| {st.max_abs_q:.3g}"
+            )
 
     def _one_call_steps(self, imitating: bool) -> bool:
         """Whether a trial's Q-learning steps run as one compiled call each
         (:meth:`FastQLearner.replay_step`: the buffer's add, the replay draw, the update and
         the next greedy action, the same results as one by one; ``one_call_steps = False``
         gives the step by step path, which tests compare it with)."""
-        return (self.one_call_steps and self.backend == "numpy" and not imitating
-                and self.learner.kernel == "fused"
-                and type(self.rng.bit_generator) is np.random.PCG64)  # fmt: skip
+        return (
+            self.one_call_steps
+            and self.backend == "numpy"
+            and not imitating
+            and self.learner.kernel == "fused"
+            and type(self.rng.bit_generator) is np.random.PCG64
+        )
 
     def converged(self) -> bool:
         """Termination criterion of paper section 3.2, on a moving window.
@@ -592,8 +624,9 @@ class DQNTrainer:
         if max_trials is not None or config is not None:
             cap = max_trials if max_trials is not None else config.max_trials  # type: ignore[union-attr]
             if cap < int(header["trial"]):
-                raise CyberplayerError(f"{path}: the run is at trial {header['trial']}, beyond "
-                                       f"the cap of {cap} trials")  # fmt: skip
+                raise CyberplayerError(
+                    f"{path}: the run is at trial {header['trial']}, beyond the cap of {cap} trials"
+                )
             saved = replace(saved, max_trials=cap)
         if config is not None:
             config = replace(config, max_trials=saved.max_trials)
@@ -609,10 +642,12 @@ class DQNTrainer:
             )
         tr = cls(saved, seed=int(header["seed"]))
         try:
-            tr.learner.load_state({k.removeprefix("learner_"): v for k, v in data.items()
-                                   if k.startswith("learner_")})  # fmt: skip
-            tr.buffer.load_state({k.removeprefix("replay_"): v for k, v in data.items()
-                                  if k.startswith("replay_")})  # fmt: skip
+            tr.learner.load_state(
+                {k.removeprefix("learner_"): v for k, v in data.items() if k.startswith("learner_")}
+            )
+            tr.buffer.load_state(
+                {k.removeprefix("replay_"): v for k, v in data.items() if k.startswith("replay_")}
+            )
             tr.rng.bit_generator.state = header["rng"]
             tr.trial = int(header["trial"])
             tr.total_steps = int(header["total_steps"])
@@ -621,8 +656,13 @@ class DQNTrainer:
             tr.logs = [TrialLog(**lg) for lg in header["logs"]]
         except (KeyError, TypeError, ValueError) as exc:
             raise CyberplayerError(f"{path}: checkpoint is incomplete ({exc!r})") from None
-        if not (0 <= tr.trial <= saved.max_trials and len(tr.logs) == tr.trial
-                and 0.0 <= tr.epsilon <= 1.0 and tr.total_steps >= 0):  # fmt: skip
-            raise CyberplayerError(f"{path}: checkpoint state is inconsistent (trial "
-                                   f"{tr.trial}, epsilon {tr.epsilon})")  # fmt: skip
+        if not (
+            0 <= tr.trial <= saved.max_trials
+            and len(tr.logs) == tr.trial
+            and 0.0 <= tr.epsilon <= 1.0
+            and tr.total_steps >= 0
+        ):
+            raise CyberplayerError(
+                f"{path}: checkpoint state is inconsistent (trial {tr.trial}, epsilon {tr.epsilon})"
+            )
         return tr

@@ -139,10 +139,12 @@ def export_policy(policy: MLPPolicy, fmt: str, metadata: dict[str, Any]) -> byte
     """The bytes of ``policy``'s Q-function in format ``fmt``, with ``metadata`` inside."""
     import torch
 
+    from cyberplayer.learn.qnet import PolicyNetwork
+
     if fmt not in FORMATS:
         raise CyberplayerError(f"unknown export format {fmt!r}; choose one of {', '.join(FORMATS)}")
     dtype = getattr(torch, str(metadata.get("dtype", "float64")))
-    module = policy.to_torch(dtype)
+    module = PolicyNetwork.from_policy(policy, dtype)
     with _quiet_deprecations():
         if fmt == "torchscript":
             buf = io.BytesIO()
@@ -152,9 +154,16 @@ def export_policy(policy: MLPPolicy, fmt: str, metadata: dict[str, Any]) -> byte
         example = torch.zeros((1, policy.layer_sizes[0]), dtype=dtype)
         with tempfile.TemporaryDirectory() as tmp:
             graph = Path(tmp) / "graph.onnx"
-            torch.onnx.export(module, (example,), graph, input_names=[INPUT],
-                              output_names=[OUTPUT], opset_version=OPSET, dynamo=False,
-                              dynamic_axes={INPUT: {0: "batch"}, OUTPUT: {0: "batch"}})  # fmt: skip
+            torch.onnx.export(
+                module,
+                (example,),
+                graph,
+                input_names=[INPUT],
+                output_names=[OUTPUT],
+                opset_version=OPSET,
+                dynamo=False,
+                dynamic_axes={INPUT: {0: "batch"}, OUTPUT: {0: "batch"}},
+            )
             raw = graph.read_bytes()
     import onnx
 
@@ -283,9 +292,9 @@ def export_model(
     model, out = Path(model), Path(out)
     if out.is_dir() or (out.exists() and not force):
         raise CyberplayerError(
-            f"output {str(out)!r} already exists" + (" and is a folder" if out.is_dir()
-                                                     else " (use --force to replace it)")
-        )  # fmt: skip
+            f"output {str(out)!r} already exists"
+            + (" and is a folder" if out.is_dir() else " (use --force to replace it)")
+        )
     require_writable(out.parent)
     policy = load_policy(model)
     if not isinstance(policy, MLPPolicy):  # pragma: no cover - load_policy gives MLPPolicy

@@ -180,26 +180,103 @@ def _optimiser_step(online, grad, m, v, lr, momentum, b1, b2, eps, steps, opt_co
 
 @numba.njit(cache=True, error_model="numpy")
 def fused_update(
-    online, target, grad, m, v, lay, obs, action, reward, next_obs, bootstrap,
-    in_offset, in_gain, in_ymin, out_offset, out_gain, out_ymin,
-    gamma, lr, momentum, b1, b2, eps, steps, loss_code, opt_code, double_dqn, acts,
-):  # fmt: skip
+    online,
+    target,
+    grad,
+    m,
+    v,
+    lay,
+    obs,
+    action,
+    reward,
+    next_obs,
+    bootstrap,
+    in_offset,
+    in_gain,
+    in_ymin,
+    out_offset,
+    out_gain,
+    out_ymin,
+    gamma,
+    lr,
+    momentum,
+    b1,
+    b2,
+    eps,
+    steps,
+    loss_code,
+    opt_code,
+    double_dqn,
+    acts,
+):
     """One DQN update (paper Eq. 2), in place on the flat float32 buffers ``online``,
     ``grad``, ``m`` and ``v``; ``steps`` is the optimiser step after this one. Returns
     (loss, max |Q| of the batch), as :meth:`FastQLearner.update`."""
     return fused_update_from(
-        online, target, grad, m, v, lay, obs, action, reward, next_obs, bootstrap,
-        np.arange(obs.shape[0]), in_offset, in_gain, in_ymin, out_offset, out_gain, out_ymin,
-        gamma, lr, momentum, b1, b2, eps, steps, loss_code, opt_code, double_dqn, acts,
-    )  # fmt: skip
+        online,
+        target,
+        grad,
+        m,
+        v,
+        lay,
+        obs,
+        action,
+        reward,
+        next_obs,
+        bootstrap,
+        np.arange(obs.shape[0]),
+        in_offset,
+        in_gain,
+        in_ymin,
+        out_offset,
+        out_gain,
+        out_ymin,
+        gamma,
+        lr,
+        momentum,
+        b1,
+        b2,
+        eps,
+        steps,
+        loss_code,
+        opt_code,
+        double_dqn,
+        acts,
+    )
 
 
 @numba.njit(cache=True, error_model="numpy")
 def fused_update_from(
-    online, target, grad, m, v, lay, buf_obs, buf_action, buf_reward, buf_next, buf_boot, idx,
-    in_offset, in_gain, in_ymin, out_offset, out_gain, out_ymin,
-    gamma, lr, momentum, b1, b2, eps, steps, loss_code, opt_code, double_dqn, acts,
-):  # fmt: skip
+    online,
+    target,
+    grad,
+    m,
+    v,
+    lay,
+    buf_obs,
+    buf_action,
+    buf_reward,
+    buf_next,
+    buf_boot,
+    idx,
+    in_offset,
+    in_gain,
+    in_ymin,
+    out_offset,
+    out_gain,
+    out_ymin,
+    gamma,
+    lr,
+    momentum,
+    b1,
+    b2,
+    eps,
+    steps,
+    loss_code,
+    opt_code,
+    double_dqn,
+    acts,
+):
     """:func:`fused_update` on the replay rows ``idx`` (the mini-batch gathered here)."""
     B = idx.size
     n_in, n_out = lay[0, 2], lay[-1, 3]
@@ -244,8 +321,9 @@ def fused_update_from(
 
 
 @numba.njit(cache=True, error_model="numpy")
-def greedy_action(flat, lay, obs, in_offset, in_gain, in_ymin, out_offset, out_gain, out_ymin,
-                  acts):  # fmt: skip
+def greedy_action(
+    flat, lay, obs, in_offset, in_gain, in_ymin, out_offset, out_gain, out_ymin, acts
+):
     """The action of largest Q-value for one observation (the first of ties)."""
     zT = ((obs - in_offset) * in_gain + in_ymin).astype(np.float32).reshape(-1, 1)
     q = (_forward(flat, lay, zT, acts, False)[0] - out_ymin) / out_gain + out_offset
@@ -254,11 +332,45 @@ def greedy_action(flat, lay, obs, in_offset, in_gain, in_ymin, out_offset, out_g
 
 @numba.njit(cache=True, error_model="numpy")
 def replay_step(
-    online, target, grad, m, v, lay, buf_obs, buf_action, buf_reward, buf_next, buf_boot,
-    pos, size, obs, action, reward, next_obs, learn_from, batch, next_uint32, rng_state,
-    in_offset, in_gain, in_ymin, out_offset, out_gain, out_ymin,
-    gamma, lr, momentum, b1, b2, eps, steps, loss_code, opt_code, double_dqn, acts,
-):  # fmt: skip
+    online,
+    target,
+    grad,
+    m,
+    v,
+    lay,
+    buf_obs,
+    buf_action,
+    buf_reward,
+    buf_next,
+    buf_boot,
+    pos,
+    size,
+    obs,
+    action,
+    reward,
+    next_obs,
+    learn_from,
+    batch,
+    next_uint32,
+    rng_state,
+    in_offset,
+    in_gain,
+    in_ymin,
+    out_offset,
+    out_gain,
+    out_ymin,
+    gamma,
+    lr,
+    momentum,
+    b1,
+    b2,
+    eps,
+    steps,
+    loss_code,
+    opt_code,
+    double_dqn,
+    acts,
+):
     """One training step after the game's: store the transition at row ``pos`` of the
     replay buffer (holding ``size`` rows before it); once it holds ``learn_from`` rows,
     draw the mini-batch rows from the generator state ``rng_state`` (as
@@ -280,10 +392,46 @@ def replay_step(
         idx = np.empty(batch, np.int64)
         lemire_fill(next_uint32, rng_state, size, idx)
         loss, max_q = fused_update_from(
-            online, target, grad, m, v, lay, buf_obs, buf_action, buf_reward, buf_next,
-            buf_boot, idx, in_offset, in_gain, in_ymin, out_offset, out_gain, out_ymin,
-            gamma, lr, momentum, b1, b2, eps, steps, loss_code, opt_code, double_dqn, acts,
-        )  # fmt: skip
-    a = greedy_action(online, lay, buf_next[pos], in_offset, in_gain, in_ymin, out_offset,
-                      out_gain, out_ymin, acts)  # fmt: skip
+            online,
+            target,
+            grad,
+            m,
+            v,
+            lay,
+            buf_obs,
+            buf_action,
+            buf_reward,
+            buf_next,
+            buf_boot,
+            idx,
+            in_offset,
+            in_gain,
+            in_ymin,
+            out_offset,
+            out_gain,
+            out_ymin,
+            gamma,
+            lr,
+            momentum,
+            b1,
+            b2,
+            eps,
+            steps,
+            loss_code,
+            opt_code,
+            double_dqn,
+            acts,
+        )
+    a = greedy_action(
+        online,
+        lay,
+        buf_next[pos],
+        in_offset,
+        in_gain,
+        in_ymin,
+        out_offset,
+        out_gain,
+        out_ymin,
+        acts,
+    )
     return updated, loss, max_q, a

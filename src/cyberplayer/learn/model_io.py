@@ -126,8 +126,17 @@ def _load_torch(p: Path) -> MLPPolicy:
 
     try:
         payload = torch.load(p, map_location="cpu", weights_only=True)
-    except (RuntimeError, pickle.UnpicklingError, zipfile.BadZipFile, EOFError, ValueError,
-            OSError, IndexError, KeyError, TypeError) as exc:  # fmt: skip
+    except (
+        RuntimeError,
+        pickle.UnpicklingError,
+        zipfile.BadZipFile,
+        EOFError,
+        ValueError,
+        OSError,
+        IndexError,
+        KeyError,
+        TypeError,
+    ) as exc:
         reason = str(exc).splitlines()[0][:120] if str(exc) else type(exc).__name__
         raise CyberplayerError(f"{p}: not a readable model file ({reason})") from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
@@ -184,12 +193,14 @@ def _check_model(
     if sig not in (0, 1, True, False) or not 1 <= n <= 1024:
         raise CyberplayerError(f"{p}: bad signature_inputs {sig!r} or max_neighbours {n}")
     if sizes[0] != 4 * n + int(sig) or sizes[-1] != ACTIONS.size:
-        raise CyberplayerError(f"{p}: layer sizes {sizes} do not fit N = {n} and "
-                               f"{ACTIONS.size} actions")  # fmt: skip
+        raise CyberplayerError(
+            f"{p}: layer sizes {sizes} do not fit N = {n} and {ACTIONS.size} actions"
+        )
     for k, (w, b) in enumerate(zip(weights, biases, strict=True)):
         if w.shape != (sizes[k + 1], sizes[k]) or b.shape != (sizes[k + 1],):
-            raise CyberplayerError(f"{p}: layer {k} has shape {w.shape}, expected "
-                                   f"{(sizes[k + 1], sizes[k])}")  # fmt: skip
+            raise CyberplayerError(
+                f"{p}: layer {k} has shape {w.shape}, expected {(sizes[k + 1], sizes[k])}"
+            )
         if not (np.isfinite(w).all() and np.isfinite(b).all()):
             raise CyberplayerError(f"{p}: layer {k} has non-finite weights")
 

@@ -295,8 +295,9 @@ class FastQLearner:
         err = o - ((y - self.out_offset) * self.out_gain + self.out_ymin)
         self._backprop(err * np.float32(2.0 / err.size), hs)
         self.apply_gradient()
-        return UpdateStats(loss=float((err * err).mean()),
-                           max_abs_q=float(np.abs(self.unscale(o)).max()))  # fmt: skip
+        return UpdateStats(
+            loss=float((err * err).mean()), max_abs_q=float(np.abs(self.unscale(o)).max())
+        )
 
     def apply_gradient(self) -> None:
         """One optimiser step with :attr:`grad` on the flat buffer."""
@@ -341,17 +342,35 @@ class FastQLearner:
         if self._acts is None or self._acts.size < need:
             self._acts = np.empty(max(need, sum(self.sizes[1:-1])), np.float32)
             self._layout = fused.layout(self.sizes)
-        return (self.in_offset, self.in_gain, self.in_ymin, self.out_offset, self.out_gain,
-                self.out_ymin, self.gamma, self.lr, self.momentum, *self.betas, self.eps,
-                self.steps, fused.LOSS_CODES[self.loss], fused.OPTIMIZER_CODES[self.optimizer],
-                self.double_dqn, self._acts)  # fmt: skip
+        return (
+            self.in_offset,
+            self.in_gain,
+            self.in_ymin,
+            self.out_offset,
+            self.out_gain,
+            self.out_ymin,
+            self.gamma,
+            self.lr,
+            self.momentum,
+            *self.betas,
+            self.eps,
+            self.steps,
+            fused.LOSS_CODES[self.loss],
+            fused.OPTIMIZER_CODES[self.optimizer],
+            self.double_dqn,
+            self._acts,
+        )
 
     def _fused_update(
         self, obs: F32, action: NDArray[np.integer], reward: F32, next_obs: F32, bootstrap: F32
     ) -> UpdateStats:
-        data = (np.asarray(obs, np.float32), np.asarray(action, np.int64),
-                np.asarray(reward, np.float32), np.asarray(next_obs, np.float32),
-                np.asarray(bootstrap, np.float32))  # fmt: skip
+        data = (
+            np.asarray(obs, np.float32),
+            np.asarray(action, np.int64),
+            np.asarray(reward, np.float32),
+            np.asarray(next_obs, np.float32),
+            np.asarray(bootstrap, np.float32),
+        )
         return self._run_fused(fused.fused_update, len(data[0]), data)
 
     def update_from(self, buffer: ReplayBuffer, idx: NDArray[np.integer]) -> UpdateStats:
@@ -360,8 +379,14 @@ class FastQLearner:
         if self.kernel != "fused":
             b = buffer.take(idx)
             return self.update(b.obs, b.action, b.reward, b.next_obs, b.bootstrap)
-        data = (buffer.obs, buffer.action, buffer.reward, buffer.next_obs, buffer.bootstrap,
-                np.asarray(idx, np.int64))  # fmt: skip
+        data = (
+            buffer.obs,
+            buffer.action,
+            buffer.reward,
+            buffer.next_obs,
+            buffer.bootstrap,
+            np.asarray(idx, np.int64),
+        )
         return self._run_fused(fused.fused_update_from, len(idx), data)
 
     def _run_fused(self, kernel: Any, batch: int, data: tuple[Any, ...]) -> UpdateStats:
@@ -369,14 +394,26 @@ class FastQLearner:
         self.steps += 1
         args = self._fused_args(batch)
         v = self.m if self.v is None else self.v  # unused by SGD
-        loss, max_q = kernel(self.online.flat, self.target.flat, self.grad.flat, self.m, v,
-                             self._layout, *data, *args)  # fmt: skip
+        loss, max_q = kernel(
+            self.online.flat,
+            self.target.flat,
+            self.grad.flat,
+            self.m,
+            v,
+            self._layout,
+            *data,
+            *args,
+        )
         return UpdateStats(loss=float(loss), max_abs_q=float(max_q))
 
     def replay_step(
-        self, buffer: ReplayBuffer, transition: tuple[Any, int, float, Any],
-        rng: np.random.Generator, batch: int, learn_from: int,
-    ) -> tuple[UpdateStats | None, int]:  # fmt: skip
+        self,
+        buffer: ReplayBuffer,
+        transition: tuple[Any, int, float, Any],
+        rng: np.random.Generator,
+        batch: int,
+        learn_from: int,
+    ) -> tuple[UpdateStats | None, int]:
         """``buffer.add(*transition)``; once the buffer holds ``learn_from`` rows,
         :meth:`update_from` on ``buffer.indices(batch, rng)``; then :meth:`greedy_action`
         of the transition's next observation: the same results, in one compiled call
@@ -386,12 +423,31 @@ class FastQLearner:
         args = self._fused_args(batch)
         v = self.m if self.v is None else self.v  # unused by SGD
         updated, loss, max_q, greedy = fused.replay_step(  # type: ignore[call-arg]
-            self.online.flat, self.target.flat, self.grad.flat, self.m, v, self._layout,
-            buffer.obs, buffer.action, buffer.reward, buffer.next_obs, buffer.bootstrap,
-            buffer.pos, buffer.size, obs, action, reward, next_obs, learn_from, batch,
-            NEXT_UINT32, rng.bit_generator.ctypes.state_address, *args[:12], self.steps + 1,
+            self.online.flat,
+            self.target.flat,
+            self.grad.flat,
+            self.m,
+            v,
+            self._layout,
+            buffer.obs,
+            buffer.action,
+            buffer.reward,
+            buffer.next_obs,
+            buffer.bootstrap,
+            buffer.pos,
+            buffer.size,
+            obs,
+            action,
+            reward,
+            next_obs,
+            learn_from,
+            batch,
+            NEXT_UINT32,
+            rng.bit_generator.ctypes.state_address,
+            *args[:12],
+            self.steps + 1,
             *args[13:],
-        )  # fmt: skip
+        )
         buffer.pos = (buffer.pos + 1) % buffer.capacity
         buffer.size = min(buffer.size + 1, buffer.capacity)
         if not updated:
@@ -404,9 +460,15 @@ class FastQLearner:
         if self.kernel != "fused":
             return int(np.argmax(self.q_values(np.reshape(obs, (1, -1)))[0]))
         args = self._fused_args(1)
-        return int(fused.greedy_action(self.online.flat, self._layout,  # type: ignore[call-arg]
-                                 np.asarray(obs, np.float32).reshape(-1), *args[:6],
-                                 self._acts))  # fmt: skip
+        return int(
+            fused.greedy_action(
+                self.online.flat,
+                self._layout,  # type: ignore[call-arg]
+                np.asarray(obs, np.float32).reshape(-1),
+                *args[:6],
+                self._acts,
+            )
+        )
 
     # ------------------------------------------------------------------ state
     def state(self) -> dict[str, NDArray[np.floating] | int]:

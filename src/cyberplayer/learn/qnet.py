@@ -136,7 +136,7 @@ class PolicyNetwork(nn.Module):
     >>> import numpy as np, cyberplayer
     >>> cp = cyberplayer.load_policy(cyberplayer.pretrained_policy_path())
     >>> obs = np.zeros((1, 13))
-    >>> q = cp.to_torch()(torch.from_numpy(obs)).detach().numpy()
+    >>> q = PolicyNetwork.from_policy(cp)(torch.from_numpy(obs)).detach().numpy()
     >>> bool(np.abs(q - cp.q_values(obs)).max() < 1e-12)
     True
     """

@@ -88,8 +88,13 @@ class ReplayBuffer:
 
     def take(self, idx: NDArray[np.integer]) -> Batch:
         """The transitions of rows ``idx``."""
-        return Batch(self.obs[idx], self.action[idx], self.reward[idx], self.next_obs[idx],
-                     self.bootstrap[idx])  # fmt: skip
+        return Batch(
+            self.obs[idx],
+            self.action[idx],
+            self.reward[idx],
+            self.next_obs[idx],
+            self.bootstrap[idx],
+        )
 
     def state(self) -> dict[str, NDArray[np.generic] | int]:
         """Contents for a checkpoint (only the filled part)."""

@@ -95,12 +95,20 @@ def matched_hold(
     (least squares on ``(2 dx / dt, dv)``), shape ``(batch,)``."""
     p = params
     out = np.array(u, dtype=np.float64).reshape(-1)
-    _matched_kernel(np.asarray(x, dtype=np.float64).reshape(-1),
-                    np.asarray(v, dtype=np.float64).reshape(-1), out,
-                    np.asarray(x_next, dtype=np.float64).reshape(-1),
-                    np.asarray(v_next, dtype=np.float64).reshape(-1),
-                    float(p.omega), float(p.alpha), float(p.beta), float(p.gamma), DT,
-                    _MATCH_ITERATIONS, _MATCH_DU)  # fmt: skip
+    _matched_kernel(
+        np.asarray(x, dtype=np.float64).reshape(-1),
+        np.asarray(v, dtype=np.float64).reshape(-1),
+        out,
+        np.asarray(x_next, dtype=np.float64).reshape(-1),
+        np.asarray(v_next, dtype=np.float64).reshape(-1),
+        float(p.omega),
+        float(p.alpha),
+        float(p.beta),
+        float(p.gamma),
+        DT,
+        _MATCH_ITERATIONS,
+        _MATCH_DU,
+    )
     return out
 
 
@@ -162,8 +170,10 @@ class VirtualTrainerPlayer:
         if extrapolation_by_count is not None:
             by = np.asarray(extrapolation_by_count, dtype=np.float64)
             if by.shape != (self._n,) or not np.all((by >= 0) & (by <= 200)):
-                raise CyberplayerError(f"extrapolation_by_count must be {self._n} values in "
-                                       f"[0, 200], got {list(extrapolation_by_count)}")  # fmt: skip
+                raise CyberplayerError(
+                    f"extrapolation_by_count must be {self._n} values in "
+                    f"[0, 200], got {list(extrapolation_by_count)}"
+                )
             self.by_count = np.concatenate(([self.extrapolation], by))
 
     @property
@@ -207,5 +217,9 @@ class VirtualTrainerPlayer:
         raise CyberplayerError("a virtual-trainer player moves by accelerations(), not actions")
 
     def describe(self) -> dict[str, Any]:
-        return {"kind": "virtual-trainer-player", "name": self.name,
-                "max_neighbours": self._n, "params": self.params.as_dict()}  # fmt: skip
+        return {
+            "kind": "virtual-trainer-player",
+            "name": self.name,
+            "max_neighbours": self._n,
+            "params": self.params.as_dict(),
+        }

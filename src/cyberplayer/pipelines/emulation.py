@@ -101,16 +101,24 @@ def select_emulation_model(
     if method == "calibration" and len(order) > 1:
         members = _emulation_members(signature)
         with threadpool_limits(1):
-            best, scores = select_snapshot([str(cands[t]) for t in order],
-                                           ValidationConfig(n_trials=n_val, seed=cal_seed),
-                                           members=members,
-                                           progress=progress is not False)  # fmt: skip
+            best, scores = select_snapshot(
+                [str(cands[t]) for t in order],
+                ValidationConfig(n_trials=n_val, seed=cal_seed),
+                members=members,
+                progress=progress is not False,
+            )
         chosen = order[best]
         rows = [
-            {"trial": t, "n_pass": sc.n_pass, "n_checks": sc.n_checks, "min_p": sc.min_p,
-             **{f"p_{k}": v for k, v in sc.p.items()}, "selected": int(i == best)}
+            {
+                "trial": t,
+                "n_pass": sc.n_pass,
+                "n_checks": sc.n_checks,
+                "min_p": sc.min_p,
+                **{f"p_{k}": v for k, v in sc.p.items()},
+                "selected": int(i == best),
+            }
             for i, (t, sc) in enumerate(zip(order, scores, strict=True))
-        ]  # fmt: skip
+        ]
         summary = (
             f"the snapshot of trial {chosen} of {trials}, selected among {len(order)} "
             f"(trials {order[0]}-{order[-1]}) on calibration trials with seeds {cal_seed}-"
@@ -120,11 +128,22 @@ def select_emulation_model(
     else:
         chosen = trials
         summary = f"the final model of training (trial {trials})."
-    columns = ["trial", "n_pass", "n_checks", "min_p", *(f"p_{k}" for k in PAPER_METRICS),
-               "selected"]  # fmt: skip
+    columns = [
+        "trial",
+        "n_pass",
+        "n_checks",
+        "min_p",
+        *(f"p_{k}" for k in PAPER_METRICS),
+        "selected",
+    ]
     atomic_write_text(out / "selection.csv", csv_text(rows, columns))
-    info = {"method": method, "trial": chosen, "calibration_seed": cal_seed,
-            "n_candidates": len(order), "summary": summary}  # fmt: skip
+    info = {
+        "method": method,
+        "trial": chosen,
+        "calibration_seed": cal_seed,
+        "n_candidates": len(order),
+        "summary": summary,
+    }
     write_json(out / "selection.json", info)
     # Last: emulate takes an existing model.pt for a finished selection (resume).
     atomic_write_bytes(out / "model.pt", cands[chosen].read_bytes())
@@ -180,8 +199,9 @@ def emulate(
     if select not in ("calibration", "last"):
         raise CyberplayerError(f"unknown selection {select!r}; choose calibration or last")
     for flag, value in (("--blocks", blocks), ("--gain-blocks", gain_blocks)):
-        if value is not None and (isinstance(value, bool) or not isinstance(value, int)
-                                  or not 1 <= value <= 1000):  # fmt: skip
+        if value is not None and (
+            isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 1000
+        ):
             raise CyberplayerError(f"{flag} must be a whole number in 1..1000, got {value!r}")
     if not resume:
         claim_output_dir(out, force=force)
@@ -202,29 +222,51 @@ def emulate(
         raise
     train_dir = out / "train"
     if not (train_dir / "model.pt").is_file():
-        train(config, train_dir, seed=seed, resume=(train_dir / "checkpoint.npz").is_file(),
-              force=True, snapshot_every=max(1, cap // 20), progress=progress)  # fmt: skip
+        train(
+            config,
+            train_dir,
+            seed=seed,
+            resume=(train_dir / "checkpoint.npz").is_file(),
+            force=True,
+            snapshot_every=max(1, cap // 20),
+            progress=progress,
+        )
     n_val = QUICK_VALIDATION_TRIALS if quick else 60
     chosen = out / "model.pt"
     if not chosen.is_file():
-        select_emulation_model(out, model, train_dir, cap=cap, n_val=n_val, seed=seed,
-                               method=select, progress=progress)  # fmt: skip
+        select_emulation_model(
+            out, model, train_dir, cap=cap, n_val=n_val, seed=seed, method=select, progress=progress
+        )
     selection = json.loads((out / "selection.json").read_text(encoding="utf-8"))
     val_dir = out / "validate"
     if not (val_dir / "summary.json").is_file():
         _validate_emulation(chosen, model, val_dir, seed=seed, n_val=n_val, progress=progress)
     if not closed_loop:  # the shadow CP alone (a sweep assesses it itself)
-        run = _write_emulation_report(out, inputs, index, agent, seed, quick, over, selection,
-                                      argv)  # fmt: skip
+        run = _write_emulation_report(out, inputs, index, agent, seed, quick, over, selection, argv)
         run.wall_s = time.perf_counter() - start
         return run
     if not (out / "closed_loop" / "model.pt").is_file():
-        _closed_loop_cp(cl_config, out, model, seed=seed, quick=quick, n_val=n_val,
-                        calibrate=gain_calibration and "imitation_signature_gain" not in over,
-                        blocks=gain_blocks, progress=progress)  # fmt: skip
+        _closed_loop_cp(
+            cl_config,
+            out,
+            model,
+            seed=seed,
+            quick=quick,
+            n_val=n_val,
+            calibrate=gain_calibration and "imitation_signature_gain" not in over,
+            blocks=gain_blocks,
+            progress=progress,
+        )
     if not (out / "assess" / "summary.json").is_file():
-        _assess_emulation(out, model, out / "assess", seed=seed, trials=n_val, progress=progress,
-                          blocks=blocks or (QUICK_BLOCKS if quick else EMULATE_BLOCKS))  # fmt: skip
+        _assess_emulation(
+            out,
+            model,
+            out / "assess",
+            seed=seed,
+            trials=n_val,
+            progress=progress,
+            blocks=blocks or (QUICK_BLOCKS if quick else EMULATE_BLOCKS),
+        )
     if not (out / "velocity.png").is_file():
         _velocity_figure(inputs, index, agent, out, model, seed=seed)
     run = _write_emulation_report(out, inputs, index, agent, seed, quick, over, selection, argv)
@@ -244,15 +286,24 @@ def _emulation_configs(
         over["max_trials"] = QUICK_TRIALS
     config = dqn_preset("default", **{**SHADOW_EMULATION, **over}, target_signature=str(signature))
     cl_over = {**CLOSED_LOOP_EMULATION, **over}
-    cl_over.setdefault("min_trials", min(dqn_preset("closed_loop").min_trials,
-                                         cl_over.get("max_trials", 10**9)))  # fmt: skip
+    cl_over.setdefault(
+        "min_trials", min(dqn_preset("closed_loop").min_trials, cl_over.get("max_trials", 10**9))
+    )
     return cap, config, dqn_preset("closed_loop", **cl_over, target_signature=str(signature))
 
 
 def _closed_loop_cp(
-    config: DQNConfig, out: Path, signature: Path, *, seed: int, quick: bool, n_val: int,
-    calibrate: bool, blocks: int | None, progress: bool | None,
-) -> None:  # fmt: skip
+    config: DQNConfig,
+    out: Path,
+    signature: Path,
+    *,
+    seed: int,
+    quick: bool,
+    n_val: int,
+    calibrate: bool,
+    blocks: int | None,
+    progress: bool | None,
+) -> None:
     """Train ``closed_loop/``: at the configuration's gain, or with ``calibrate`` at the
     gain chosen on ``blocks`` calibration blocks (None: the default), copied whole from its
     candidate folder (``gain/gain-G/``, atomically)."""
@@ -263,15 +314,29 @@ def _closed_loop_cp(
 
     if not calibrate:
         cl_dir = out / "closed_loop"
-        train(config, cl_dir, seed=seed, resume=(cl_dir / "checkpoint.npz").is_file(),
-              force=True, progress=progress)  # fmt: skip
+        train(
+            config,
+            cl_dir,
+            seed=seed,
+            resume=(cl_dir / "checkpoint.npz").is_file(),
+            force=True,
+            progress=progress,
+        )
         return
 
     n = 2 if quick else 3
     blocks = blocks or (1 if quick else GAIN_BLOCKS)
-    gain, where, _ = calibrate_gain(config, out / "gain", _emulation_members(signature),
-                                    seed=seed, blocks=blocks, trials=n_val, candidates=n,
-                                    train=train, progress=progress)  # fmt: skip
+    gain, where, _ = calibrate_gain(
+        config,
+        out / "gain",
+        _emulation_members(signature),
+        seed=seed,
+        blocks=blocks,
+        trials=n_val,
+        candidates=n,
+        train=train,
+        progress=progress,
+    )
     say(f"closed-loop CP: signature gain {gain:.3f}, chosen on calibration blocks")
     with atomic_output_dir(out / "closed_loop", force=True) as tmp:
         shutil.copytree(where, tmp, dirs_exist_ok=True)
@@ -284,8 +349,9 @@ def emulation_verdicts(summary: dict[str, Any]) -> dict[str, dict[str, bool]]:
     out: dict[str, dict[str, bool]] = {}
     for mode, s in summary["modes"].items():
         checks = {f"gate>={GATE_FRACTION:.0%}": s["gate_pass_fraction"] >= GATE_FRACTION}
-        checks.update({f"equivalent:{k}": bool(e["equivalent"])
-                       for k, e in s["equivalence"].items()})  # fmt: skip
+        checks.update(
+            {f"equivalent:{k}": bool(e["equivalent"]) for k, e in s["equivalence"].items()}
+        )
         out[mode] = checks
     return out
 
@@ -300,46 +366,66 @@ def _emulation_members(signature: Path) -> list[VirtualTrainerSpec]:
 
 
 def _assess_emulation(
-    out: Path, signature: Path, as_dir: Path, *, seed: int, blocks: int, trials: int,
+    out: Path,
+    signature: Path,
+    as_dir: Path,
+    *,
+    seed: int,
+    blocks: int,
+    trials: int,
     progress: bool | None,
-) -> None:  # fmt: skip
+) -> None:
     """Assess the shadow CP (``model.pt``) and the closed-loop CP (``closed_loop/``) on
     blocks the selection and the validation never saw (``assess/``)."""
     from cyberplayer.evaluation.assessment import AssessConfig
     from cyberplayer.learn.model_io import load_policy
 
     models = {"shadow": out / "model.pt", "closed_loop": out / "closed_loop" / "model.pt"}
-    run_assess({m: load_policy(p) for m, p in models.items()}, as_dir,
-               AssessConfig(blocks=blocks, trials=trials, seed=seed + ASSESS_SEED_OFFSET),
-               members=_emulation_members(signature),
-               source={m: str(p) for m, p in models.items()}, force=True,
-               progress=progress is not False)  # fmt: skip
+    run_assess(
+        {m: load_policy(p) for m, p in models.items()},
+        as_dir,
+        AssessConfig(blocks=blocks, trials=trials, seed=seed + ASSESS_SEED_OFFSET),
+        members=_emulation_members(signature),
+        source={m: str(p) for m, p in models.items()},
+        force=True,
+        progress=progress is not False,
+    )
 
 
 def _velocity_figure(
-    inputs: Sequence[str], index: int | None, agent: str | None, out: Path, signature: Path,
-    *, seed: int,
-) -> None:  # fmt: skip
+    inputs: Sequence[str],
+    index: int | None,
+    agent: str | None,
+    out: Path,
+    signature: Path,
+    *,
+    seed: int,
+) -> None:
     """``velocity.png`` and ``velocity.json``: the velocity distributions of the person,
     their VT and the two CPs (20 trials of the validation group, the assessment's first
     seeds) and the EMDs to the VT."""
     import numpy as np
 
     from cyberplayer.analysis.metrics import velocity_emd
-    from cyberplayer.app.signature_cli import read_inputs
     from cyberplayer.evaluation.plots import plot_velocity_distributions
     from cyberplayer.evaluation.validation import ValidationConfig, validate_modes
+    from cyberplayer.game.signature.inputs import read_inputs
     from cyberplayer.io.files import write_json
     from cyberplayer.learn.model_io import load_policy
 
     person = np.concatenate([r.velocity for r in read_inputs(list(inputs), index, agent)])
     cfg = ValidationConfig(n_trials=20, seed=seed + ASSESS_SEED_OFFSET)
-    cps = {"shadow": load_policy(out / "model.pt"),
-           "closed_loop": load_policy(out / "closed_loop" / "model.pt")}  # fmt: skip
+    cps = {
+        "shadow": load_policy(out / "model.pt"),
+        "closed_loop": load_policy(out / "closed_loop" / "model.pt"),
+    }
     res = validate_modes(cps, cfg, tuple(cps), members=_emulation_members(signature))
     vt = res["shadow"].vt_v[:, res["shadow"].target].ravel()
-    series = {"person (recording)": person, "CP, shadow mode": res["shadow"].cp_v.ravel(),
-              "CP, closed loop": res["closed_loop"].cp_v.ravel()}  # fmt: skip
+    series = {
+        "person (recording)": person,
+        "CP, shadow mode": res["shadow"].cp_v.ravel(),
+        "CP, closed loop": res["closed_loop"].cp_v.ravel(),
+    }
     emd = {k: float(velocity_emd(v, vt)) for k, v in series.items()}
     plot_velocity_distributions(
         series["CP, closed loop"],
@@ -349,16 +435,25 @@ def _velocity_figure(
         more={k: series[k] for k in ("person (recording)", "CP, shadow mode")},
         title=f"velocity: the person, their VT and the CPs ({cfg.n_trials} trials)",
     )
-    write_json(out / "velocity.json", {
-        "emd_to_vt": emd, "n_trials": cfg.n_trials, "seed": cfg.seed,
-        "sd": {"VT": float(np.std(vt)), **{k: float(np.std(v)) for k, v in series.items()}},
-    })  # fmt: skip
+    write_json(
+        out / "velocity.json",
+        {
+            "emd_to_vt": emd,
+            "n_trials": cfg.n_trials,
+            "seed": cfg.seed,
+            "sd": {"VT": float(np.std(vt)), **{k: float(np.std(v)) for k, v in series.items()}},
+        },
+    )
 
 
 def _emulation_lines(
-    meta: dict[str, Any], cl_meta: dict[str, Any], assessed: dict[str, Any],
-    velocity: dict[str, Any], verdicts: dict[str, dict[str, bool]], holds: dict[str, bool],
-) -> list[str]:  # fmt: skip
+    meta: dict[str, Any],
+    cl_meta: dict[str, Any],
+    assessed: dict[str, Any],
+    velocity: dict[str, Any],
+    verdicts: dict[str, dict[str, bool]],
+    holds: dict[str, bool],
+) -> list[str]:
     """The report's lines on the closed-loop CP, the assessment and the velocities."""
     return [
         f"- `closed_loop/`: the closed-loop CP (imitation of the VT's law, matched hold, "
@@ -407,8 +502,11 @@ def _actions_words(meta: dict[str, Any]) -> str:
     actions = meta.get("actions") or []
     top = f"largest {max(actions):g} units/s^2" if actions else "unknown"
     cal = meta.get("action_calibration")
-    why = (f", scaled for the VT's 99th-percentile acceleration {cal['target_accel_q99']:.2f}"
-           if cal else "")  # fmt: skip
+    why = (
+        f", scaled for the VT's 99th-percentile acceleration {cal['target_accel_q99']:.2f}"
+        if cal
+        else ""
+    )
     return f"the paper's nine x{(max(actions) / 4 if actions else 1):g} ({top}{why})"
 
 
@@ -437,12 +535,13 @@ def fit_signature_file(
     force: bool = False,
 ) -> Any:
     """Fit a motor signature to recordings (``signature fit``) and save it atomically."""
-    from cyberplayer.app.signature_cli import read_inputs, save_signature
     from cyberplayer.game.signature.fit import fit_signature
+    from cyberplayer.game.signature.inputs import read_inputs, save_signature
 
     recordings = read_inputs(inputs, index, agent)
-    res = fit_signature(recordings, n_states=n_states, n_codewords=n_codewords, seed=seed,
-                        name=name or out.stem)  # fmt: skip
+    res = fit_signature(
+        recordings, n_states=n_states, n_codewords=n_codewords, seed=seed, name=name or out.stem
+    )
     save_signature(res.signature, out, force)
     return res
 
@@ -454,9 +553,15 @@ def _validate_emulation(
     from cyberplayer.learn.model_io import load_policy
 
     members = _emulation_members(signature)
-    run_validate(load_policy(model), out, ValidationConfig(n_trials=n_val, seed=seed),
-                 members=members, source=str(model), force=True,
-                 progress=progress)  # fmt: skip
+    run_validate(
+        load_policy(model),
+        out,
+        ValidationConfig(n_trials=n_val, seed=seed),
+        members=members,
+        source=str(model),
+        force=True,
+        progress=progress,
+    )
 
 
 def _write_emulation_report(
@@ -495,17 +600,28 @@ def _write_emulation_report(
         lines_full = _emulation_lines(meta, cl_meta, assessed, velocity, verdicts, holds)
         gain, gain_lines = _gain_lines(out / "gain" / "calibration.json", cl_meta)
         lines_full = gain_lines + lines_full
-        extra = {"emulation": verdicts, "holds": holds, "closed_loop_gain": gain,
-                 "actions": {"shadow": meta.get("actions"), "closed_loop": cl_meta.get("actions")},
-                 "velocity_emd_to_vt": velocity["emd_to_vt"]}  # fmt: skip
-        files.update(closed_loop="closed_loop/", assess="assess/", velocity="velocity.png",
-                     **({"gain": "gain/"} if gain else {}))  # fmt: skip
+        extra = {
+            "emulation": verdicts,
+            "holds": holds,
+            "closed_loop_gain": gain,
+            "actions": {"shadow": meta.get("actions"), "closed_loop": cl_meta.get("actions")},
+            "velocity_emd_to_vt": velocity["emd_to_vt"],
+        }
+        files.update(
+            closed_loop="closed_loop/",
+            assess="assess/",
+            velocity="velocity.png",
+            **({"gain": "gain/"} if gain else {}),
+        )
     checks = summary.get("acceptance", {})
     passed = bool(checks) and all(checks.values())
     cal = meta.get("lead_calibration") or {}
     lead = meta.get("target_lead")
-    calibrated = (f", calibrated: the detached copy lags the VT by {cal['copy_delay']:.2f} "
-                  "samples" if cal else "")  # fmt: skip
+    calibrated = (
+        f", calibrated: the detached copy lags the VT by {cal['copy_delay']:.2f} samples"
+        if cal
+        else ""
+    )
     lines = [
         "# cyberplayer emulate",
         "",
@@ -530,13 +646,22 @@ def _write_emulation_report(
     ]
     atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
     info = {
-        "command": "emulate", "argv": list(argv or []), "inputs": list(inputs), "index": index,
-        "agent": agent, "seed": seed, "quick": quick,
+        "command": "emulate",
+        "argv": list(argv or []),
+        "inputs": list(inputs),
+        "index": index,
+        "agent": agent,
+        "seed": seed,
+        "quick": quick,
         "set": [f"{k}={v}" for k, v in overrides.items() if k != "max_trials"],
-        "target_lead": lead, "lead_calibration": cal or None, "selection": selection,
-        "passes": passed, "acceptance": checks,
-        "files": files, **extra,
+        "target_lead": lead,
+        "lead_calibration": cal or None,
+        "selection": selection,
+        "passes": passed,
+        "acceptance": checks,
+        "files": files,
+        **extra,
         "provenance": provenance(),
-    }  # fmt: skip
+    }
     write_json(out / "meta.json", info)
     return EmulateRun(out, passed, checks, selection, 0.0, info)

@@ -67,9 +67,14 @@ class GainCandidate:
         return self.diff_sd[IMBALANCE[0]] - self.diff_sd[IMBALANCE[1]]
 
     def to_dict(self) -> dict[str, Any]:
-        return {"gain": self.gain, "score": self.score, "imbalance": self.imbalance,
-                "gate_pass_fraction": self.gate_pass_fraction, "diff_sd": self.diff_sd,
-                "max_abs_bound": self.bound}  # fmt: skip
+        return {
+            "gain": self.gain,
+            "score": self.score,
+            "imbalance": self.imbalance,
+            "gate_pass_fraction": self.gate_pass_fraction,
+            "diff_sd": self.diff_sd,
+            "max_abs_bound": self.bound,
+        }
 
 
 def next_gain(first: GainCandidate, second: GainCandidate | None = None) -> float:
@@ -132,17 +137,34 @@ def calibrate_gain(
     tried: list[GainCandidate] = []
     gain = config.imitation_signature_gain
     while len(tried) < max(1, candidates):
-        tried.append(_candidate(config, gain, out, members, seed=seed, blocks=blocks,
-                                trials=trials, train=train, progress=progress))  # fmt: skip
+        tried.append(
+            _candidate(
+                config,
+                gain,
+                out,
+                members,
+                seed=seed,
+                blocks=blocks,
+                trials=trials,
+                train=train,
+                progress=progress,
+            )
+        )
         gain = next_gain(*tried[:2])
         if any(c.gain == gain for c in tried):  # pinned at the range's edge: nothing new
             break
     best = min(tried, key=lambda c: c.score)  # min keeps the first of equal scores
-    write_json(out / "calibration.json", {
-        "chosen": best.gain, "seed": seed + GAIN_SEED_OFFSET, "blocks": blocks,
-        "trials": trials, "rule": "lowest largest |90% CI bound| of the five metrics",
-        "candidates": [c.to_dict() for c in tried],
-    })  # fmt: skip
+    write_json(
+        out / "calibration.json",
+        {
+            "chosen": best.gain,
+            "seed": seed + GAIN_SEED_OFFSET,
+            "blocks": blocks,
+            "trials": trials,
+            "rule": "lowest largest |90% CI bound| of the five metrics",
+            "candidates": [c.to_dict() for c in tried],
+        },
+    )
     return best.gain, _folder(out, best.gain), tried
 
 
@@ -151,9 +173,17 @@ def _folder(out: Path, gain: float) -> Path:
 
 
 def _candidate(
-    config: DQNConfig, gain: float, out: Path, members: Sequence[VirtualTrainerSpec], *,
-    seed: int, blocks: int, trials: int, train: Callable[..., Any], progress: bool | None,
-) -> GainCandidate:  # fmt: skip
+    config: DQNConfig,
+    gain: float,
+    out: Path,
+    members: Sequence[VirtualTrainerSpec],
+    *,
+    seed: int,
+    blocks: int,
+    trials: int,
+    train: Callable[..., Any],
+    progress: bool | None,
+) -> GainCandidate:
     from threadpoolctl import threadpool_limits
 
     from cyberplayer.evaluation.assessment import AssessConfig, assess
@@ -168,11 +198,17 @@ def _candidate(
         return GainCandidate(d["gain"], d["diff_sd"], d["max_abs_bound"], d["gate_pass_fraction"])
     if not (where / "model.pt").is_file():
         say(f"{config.mode} CP with signature gain {gain:.3f}")
-        train(replace(config, imitation_signature_gain=gain), where, seed=seed,
-              resume=(where / "checkpoint.npz").is_file(), force=True,
-              progress=progress)  # fmt: skip
-    cfg = AssessConfig(blocks=blocks, trials=trials, seed=seed + GAIN_SEED_OFFSET,
-                       modes=(config.mode,))  # fmt: skip
+        train(
+            replace(config, imitation_signature_gain=gain),
+            where,
+            seed=seed,
+            resume=(where / "checkpoint.npz").is_file(),
+            force=True,
+            progress=progress,
+        )
+    cfg = AssessConfig(
+        blocks=blocks, trials=trials, seed=seed + GAIN_SEED_OFFSET, modes=(config.mode,)
+    )
     with threadpool_limits(1):
         res = assess(load_policy(where / "model.pt"), cfg, members=members).modes[config.mode]
     cand = GainCandidate(
@@ -181,7 +217,9 @@ def _candidate(
         {k: float(max(abs(b) for b in e.ci90_sd)) for k, e in res.equivalence.items()},
         float(res.gate_pass_fraction),
     )
-    say(f"gain {gain:.3f}: largest |CI bound| {cand.score:.2f} sd, imbalance "
-        f"{cand.imbalance:+.2f} (calibration blocks)")  # fmt: skip
+    say(
+        f"gain {gain:.3f}: largest |CI bound| {cand.score:.2f} sd, imbalance "
+        f"{cand.imbalance:+.2f} (calibration blocks)"
+    )
     write_json(done, cand.to_dict())
     return cand

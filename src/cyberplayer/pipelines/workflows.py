@@ -100,42 +100,72 @@ def run_simulate(
         raise CyberplayerError(f"--plot-trial must be in 0..{n_trials - 1}, got {plot_trial}")
     start = time.perf_counter()
     with atomic_output_dir(out, force=force) as tmp:
-        result = simulate(members, duration_s=duration_s, n_trials=n_trials, topology=topology,
-                          seed=seed, adjacency=adjacency, topology_options=topology_options,
-                          progress=progress)  # fmt: skip
-        data = write_trajectories(tmp / "trajectories.csv", result.t, result.x, result.v,
-                                  result.names, result.sigma_v, fmt=fmt)  # fmt: skip
+        result = simulate(
+            members,
+            duration_s=duration_s,
+            n_trials=n_trials,
+            topology=topology,
+            seed=seed,
+            adjacency=adjacency,
+            topology_options=topology_options,
+            progress=progress,
+        )
+        data = write_trajectories(
+            tmp / "trajectories.csv",
+            result.t,
+            result.x,
+            result.v,
+            result.names,
+            result.sigma_v,
+            fmt=fmt,
+        )
         k = plot_trial
         shown = min(len(result.names), PLOTTED_PLAYERS)
-        names = ", ".join(result.names) if shown == len(result.names) else (
-            f"{shown} of {len(result.names)} players")  # fmt: skip
+        names = (
+            ", ".join(result.names)
+            if shown == len(result.names)
+            else (f"{shown} of {len(result.names)} players")
+        )
         draw_trial(
-            result.t, result.x[k, :shown], list(result.names[:shown]), tmp / "trial.png",
+            result.t,
+            result.x[k, :shown],
+            list(result.names[:shown]),
+            tmp / "trial.png",
             title=f"{names}: {topology} graph, trial {k}, seed {seed}",
             graph=None if result.is_sparse else result.graphs[k],
             highlight="VT4" if "VT4" in result.names[:shown] else None,
-        )  # fmt: skip
+        )
         files = {"trajectories": data.name, "plot": "trial.png"}
         if isinstance(result.graphs, tuple):  # sparse: one row per edge, not matrices in JSON
             from cyberplayer.game.sparse_graphs import degree_summary, edge_rows
 
             edges = ((str(k), str(i), str(j)) for k, i, j in edge_rows(result.graphs))
-            graph_file = write_table(tmp / "graphs.csv", [("trial", "i", "j"), *edges], fmt=fmt,
-                                     types=dict.fromkeys(("trial", "i", "j"), "int64"))  # fmt: skip
+            graph_file = write_table(
+                tmp / "graphs.csv",
+                [("trial", "i", "j"), *edges],
+                fmt=fmt,
+                types=dict.fromkeys(("trial", "i", "j"), "int64"),
+            )
             files["graphs"] = graph_file.name
-            graphs_meta: object = {"file": graph_file.name, "degree": degree_summary(result.graphs),
-                                   "edges": [int(A.nnz // 2) for A in result.graphs]}  # fmt: skip
+            graphs_meta: object = {
+                "file": graph_file.name,
+                "degree": degree_summary(result.graphs),
+                "edges": [int(A.nnz // 2) for A in result.graphs],
+            }
         else:
             graphs_meta = result.graphs.astype(int)
-        write_json(tmp / "meta.json", {
-            "command": "simulate",
-            "argv": list(argv or []),
-            "config": result.config,
-            "graphs": graphs_meta,
-            "files": files,
-            "wall_time_s": round(time.perf_counter() - start, 3),
-            "provenance": provenance(),
-        })  # fmt: skip
+        write_json(
+            tmp / "meta.json",
+            {
+                "command": "simulate",
+                "argv": list(argv or []),
+                "config": result.config,
+                "graphs": graphs_meta,
+                "files": files,
+                "wall_time_s": round(time.perf_counter() - start, 3),
+                "provenance": provenance(),
+            },
+        )
     return result
 
 
@@ -223,8 +253,10 @@ def train(
         from cyberplayer.core.constants import DT
 
         cal = trainer.calibration
-        say(f"anticipation lead {_samples(cal.lead)} ({cal.lead * DT:.2f} s): the detached copy "
-            f"of the target lags it by {cal.copy_delay:.2f} samples (calibrated)")  # fmt: skip
+        say(
+            f"anticipation lead {_samples(cal.lead)} ({cal.lead * DT:.2f} s): the detached copy "
+            f"of the target lags it by {cal.copy_delay:.2f} samples (calibrated)"
+        )
     board = _tensorboard_writer(tensorboard, trainer.trial)
     bar = progress_bar(config.max_trials, "training", "trial", progress, initial=trainer.trial)
 
@@ -238,8 +270,9 @@ def train(
             snap.parent.mkdir(exist_ok=True)
             save_model(snap, trainer.policy(), {**trainer.metadata(), "snapshot": True})
         bar.update(1)
-        bar.set_postfix(eps=f"{lg.epsilon:.2f}", gap=f"{lg.moving_gap:.3f}",
-                        steps_s=f"{lg.steps_per_s:.0f}")  # fmt: skip
+        bar.set_postfix(
+            eps=f"{lg.epsilon:.2f}", gap=f"{lg.moving_gap:.3f}", steps_s=f"{lg.steps_per_s:.0f}"
+        )
 
     start = time.perf_counter()
     try:
@@ -270,8 +303,12 @@ def _tensorboard_writer(folder: str | Path | None, trial: int) -> Any:
     require_writable(path)
     # purge_step drops events of trials after the checkpoint that a resumed run replays.
     # The suffix keeps a resumed run (maybe within the same second) from overwriting a file.
-    return SummaryWriter(str(path), purge_step=trial + 1 if trial else None, flush_secs=10,
-                         filename_suffix=f".{os.getpid()}.from{trial}")  # fmt: skip
+    return SummaryWriter(
+        str(path),
+        purge_step=trial + 1 if trial else None,
+        flush_secs=10,
+        filename_suffix=f".{os.getpid()}.from{trial}",
+    )
 
 
 def _write_training_results(
@@ -288,34 +325,42 @@ def _write_training_results(
     metadata["command"] = "cyberplayer " + " ".join(list(argv or []) or ["train"])
     save_model(out / "model.pt", trainer.policy(), metadata)
     plot_training_curve(
-        [lg.rms_vt for lg in trainer.logs], [lg.rms_cp for lg in trainer.logs],
+        [lg.rms_vt for lg in trainer.logs],
+        [lg.rms_cp for lg in trainer.logs],
         out / "training_curve.png",
         title=f"DQN training ({config.preset} preset, seed {trainer.seed}): RMS vs each neighbour",
         window=config.stop_window,
-    )  # fmt: skip
+    )
     steps_per_s = trainer.total_steps / trainer.wall_s if trainer.wall_s else float("nan")
-    write_json(out / "meta.json", {
-        "command": "train",
-        "argv": list(argv or []),
-        "config": config.to_dict(),
-        "seed": trainer.seed,
-        "stop_reason": reason,
-        "target_lead": trainer.target_lead,
-        "signature_lead": trainer.signature_lead,
-        "lead_calibration": trainer.calibration.to_dict() if trainer.calibration else None,
-        "actions": trainer.actions.tolist(),
-        "action_calibration": (
-            trainer.action_calibration.to_dict() if trainer.action_calibration else None
-        ),
-        "trials": trainer.trial,
-        "total_steps": trainer.total_steps,
-        "train_wall_s": round(trainer.wall_s, 3),
-        "env_steps_per_s": round(steps_per_s, 1),
-        "final_moving_rms_gap": trainer.logs[-1].moving_gap if trainer.logs else None,
-        "files": {"model": "model.pt", "log": "training.csv", "curve": "training_curve.png",
-                  "checkpoint": "checkpoint.npz"},
-        "provenance": provenance(),
-    })  # fmt: skip
+    write_json(
+        out / "meta.json",
+        {
+            "command": "train",
+            "argv": list(argv or []),
+            "config": config.to_dict(),
+            "seed": trainer.seed,
+            "stop_reason": reason,
+            "target_lead": trainer.target_lead,
+            "signature_lead": trainer.signature_lead,
+            "lead_calibration": trainer.calibration.to_dict() if trainer.calibration else None,
+            "actions": trainer.actions.tolist(),
+            "action_calibration": (
+                trainer.action_calibration.to_dict() if trainer.action_calibration else None
+            ),
+            "trials": trainer.trial,
+            "total_steps": trainer.total_steps,
+            "train_wall_s": round(trainer.wall_s, 3),
+            "env_steps_per_s": round(steps_per_s, 1),
+            "final_moving_rms_gap": trainer.logs[-1].moving_gap if trainer.logs else None,
+            "files": {
+                "model": "model.pt",
+                "log": "training.csv",
+                "curve": "training_curve.png",
+                "checkpoint": "checkpoint.npz",
+            },
+            "provenance": provenance(),
+        },
+    )
 
 
 # --------------------------------------------------------------------------- validate
@@ -356,8 +401,13 @@ def run_validate(
     # One BLAS thread: two collapse when the other core is busy (and gain little here).
     with atomic_output_dir(out, force=force) as tmp, threadpool_limits(1):
         res = validate(policy, config, members=members, progress=progress)
-        write_validation(res, tmp, policy_info=policy_info(policy, source),
-                         extra={"argv": list(argv or [])}, fmt=fmt)  # fmt: skip
+        write_validation(
+            res,
+            tmp,
+            policy_info=policy_info(policy, source),
+            extra={"argv": list(argv or [])},
+            fmt=fmt,
+        )
     return res
 
 
@@ -397,12 +447,17 @@ def run_assess(
     with atomic_output_dir(out, force=force) as tmp:
         bar = progress_bar(cfg.blocks, "assessing", "block", None if progress else False)
         with bar:
-            res = assess(policies, cfg, members=members, workers=workers,
-                         on_block=lambda k: bar.update(k - bar.n), address=address)  # fmt: skip
+            res = assess(
+                policies,
+                cfg,
+                members=members,
+                workers=workers,
+                on_block=lambda k: bar.update(k - bar.n),
+                address=address,
+            )
         info = {m: policy_info(policies[m], sources[m]) for m in cfg.modes}
         run = {"workers": workers} if address is None else {"workers": None, "address": address}
-        write_assessment(res, tmp, policy_info=info,
-                         extra={"argv": list(argv or []), **run})  # fmt: skip
+        write_assessment(res, tmp, policy_info=info, extra={"argv": list(argv or []), **run})
     return res
 
 
@@ -448,23 +503,42 @@ def reproduce(
         policy = load_policy(tmp / "train" / "model.pt")
         n_val = QUICK_VALIDATION_TRIALS if quick else 60
         val_cfg = ValidationConfig(n_trials=n_val, seed=seed)
-        res = run_validate(policy, tmp / "validate", val_cfg,
-                           source=str(out / "train" / "model.pt"),
-                           progress=progress)  # fmt: skip
+        res = run_validate(
+            policy,
+            tmp / "validate",
+            val_cfg,
+            source=str(out / "train" / "model.pt"),
+            progress=progress,
+        )
         # The shipped shadow-mode CP on the same trials: what a full training gives.
         shipped_path = pretrained_policy_path("shadow")
-        shipped = run_validate(load_policy(shipped_path), tmp / "validate_shipped", val_cfg,
-                               source=str(shipped_path), progress=progress)  # fmt: skip
+        shipped = run_validate(
+            load_policy(shipped_path),
+            tmp / "validate_shipped",
+            val_cfg,
+            source=str(shipped_path),
+            progress=progress,
+        )
         tr = run.trainer
-        budget = (f"capped at {QUICK_TRIALS} trials by `--quick`" if quick
-                  else "the preset's full budget")  # fmt: skip
-        training = (f"Preset `{preset}`, seed {seed}, {tr.trial} trials ({budget}), "
-                    f"{run.wall_s:.0f} s; it stopped because: {run.stop_reason}.")  # fmt: skip
+        budget = (
+            f"capped at {QUICK_TRIALS} trials by `--quick`" if quick else "the preset's full budget"
+        )
+        training = (
+            f"Preset `{preset}`, seed {seed}, {tr.trial} trials ({budget}), "
+            f"{run.wall_s:.0f} s; it stopped because: {run.stop_reason}."
+        )
         meta = (tmp / "train" / "meta.json").read_text(encoding="utf-8")
-        atomic_write_text(tmp / "report.md",
-                          reproduce_markdown(res, shipped, training=training,
-                                             shipped_name=shipped_path.name, quick=quick,
-                                             train_meta=meta))  # fmt: skip
+        atomic_write_text(
+            tmp / "report.md",
+            reproduce_markdown(
+                res,
+                shipped,
+                training=training,
+                shipped_name=shipped_path.name,
+                quick=quick,
+                train_meta=meta,
+            ),
+        )
     run.out = out / "train"
     return ReproduceRun(run, res, out / "report.md", time.perf_counter() - start)
 

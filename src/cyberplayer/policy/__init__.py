@@ -37,16 +37,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Protocol, cast, runtime_checkable
+from typing import Any, Protocol, cast, runtime_checkable
 
 import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cyberplayer.core.errors import CyberplayerError
-
-if TYPE_CHECKING:
-    import torch
 
 __all__ = [
     "ACTIONS",
@@ -101,9 +98,11 @@ def action_scale(actions: ArrayLike, where: str = "actions") -> float:
     lo, hi = ACTION_SCALE_RANGE
     scale = float(a[-1] / ACTIONS[-1]) if a.shape == ACTIONS.shape else float("nan")
     if not (lo <= scale <= hi) or not np.allclose(a, scale * ACTIONS, rtol=1e-9, atol=0.0):
-        raise CyberplayerError(f"{where}: actions must be the game's {ACTIONS.tolist()} units/s^2 "
-                               f"times a scale in [{lo:g}, {hi:g}] (the action set s * ACTIONS), "
-                               f"got {np.ravel(a).tolist()}")  # fmt: skip
+        raise CyberplayerError(
+            f"{where}: actions must be the game's {ACTIONS.tolist()} units/s^2 "
+            f"times a scale in [{lo:g}, {hi:g}] (the action set s * ACTIONS), "
+            f"got {np.ravel(a).tolist()}"
+        )
     return scale
 
 
@@ -350,8 +349,16 @@ class Policy(Protocol):
 
 
 #: What :func:`check_policy` requires: the members of :class:`Policy`.
-POLICY_MEMBERS = ("max_neighbours", "signature_inputs", "signature_lead", "metadata", "actions",
-                  "q_values", "act", "describe")  # fmt: skip
+POLICY_MEMBERS = (
+    "max_neighbours",
+    "signature_inputs",
+    "signature_lead",
+    "metadata",
+    "actions",
+    "q_values",
+    "act",
+    "describe",
+)
 
 
 def _first_line(exc: BaseException) -> str:
@@ -377,15 +384,20 @@ def _check_members(obj: Any, where: str) -> None:
             f"callable: {', '.join(missing)}; see cyberplayer.policy.Policy)"
         )
     n, sig, lead = obj.max_neighbours, obj.signature_inputs, obj.signature_lead
-    for name, value, low, high in (("max_neighbours", n, 1, 1024), ("signature_inputs", sig, 0, 1),
-                                   ("signature_lead", lead, 0, 20_000)):  # fmt: skip
+    for name, value, low, high in (
+        ("max_neighbours", n, 1, 1024),
+        ("signature_inputs", sig, 0, 1),
+        ("signature_lead", lead, 0, 20_000),
+    ):
         if (
             isinstance(value, bool)
             or not isinstance(value, int | np.integer)
             or not (low <= value <= high)
         ):
-            raise CyberplayerError(f"{where}: {name} must be a whole number in {low}..{high} "
-                                   f"(see cyberplayer.policy.Policy), got {value!r}")  # fmt: skip
+            raise CyberplayerError(
+                f"{where}: {name} must be a whole number in {low}..{high} "
+                f"(see cyberplayer.policy.Policy), got {value!r}"
+            )
     action_scale(obj.actions, where)
     if not isinstance(obj.metadata, dict):
         raise CyberplayerError(
@@ -422,15 +434,20 @@ def check_policy(obj: Any, where: str = "policy") -> Policy:
         info = obj.describe()
         json.dumps(_jsonable(info), allow_nan=False)
     except Exception as exc:
-        raise CyberplayerError(f"{where}: {step}() failed on observations of shape {obs.shape} "
-                               f"({_first_line(exc)})") from None  # fmt: skip
+        raise CyberplayerError(
+            f"{where}: {step}() failed on observations of shape {obs.shape} ({_first_line(exc)})"
+        ) from None
     n = ACTIONS.size
     if q.shape != (2, n) or not np.isfinite(q).all():
-        raise CyberplayerError(f"{where}: q_values of 2 observations must be finite, shape "
-                               f"(2, {n}); got shape {q.shape}")  # fmt: skip
+        raise CyberplayerError(
+            f"{where}: q_values of 2 observations must be finite, shape "
+            f"(2, {n}); got shape {q.shape}"
+        )
     if a.shape != (2,) or a.dtype.kind not in "iu" or not ((a >= 0) & (a < n)).all():
-        raise CyberplayerError(f"{where}: act of 2 observations must return 2 action indices "
-                               f"in 0..{n - 1}, got {a.tolist()!r}")  # fmt: skip
+        raise CyberplayerError(
+            f"{where}: act of 2 observations must return 2 action indices "
+            f"in 0..{n - 1}, got {a.tolist()!r}"
+        )
     if not isinstance(info, dict):
         raise CyberplayerError(f"{where}: describe() must return a dict, not {type(info).__name__}")
     return cast(Policy, obj)
@@ -463,8 +480,9 @@ def policy_from_spec(spec: str) -> Policy:
 
     module_name, _, attr = (part.strip() for part in spec.partition(":"))
     if not module_name or not attr:
-        raise CyberplayerError(f"a policy is named module:attribute (e.g. "
-                               f"sb3_policy:make_policy), got {spec!r}")  # fmt: skip
+        raise CyberplayerError(
+            f"a policy is named module:attribute (e.g. sb3_policy:make_policy), got {spec!r}"
+        )
     if "" not in sys.path and os.getcwd() not in sys.path:
         sys.path.insert(0, os.getcwd())
     try:
@@ -484,8 +502,9 @@ def policy_from_spec(spec: str) -> Policy:
         try:
             obj = obj()
         except Exception as exc:
-            raise CyberplayerError(f"{spec}: the policy factory {attr}() failed "
-                                   f"({_first_line(exc)})") from None  # fmt: skip
+            raise CyberplayerError(
+                f"{spec}: the policy factory {attr}() failed ({_first_line(exc)})"
+            ) from None
     return check_policy(obj, spec)
 
 
@@ -712,30 +731,6 @@ class MLPPolicy:
         lowest index), or uniformly random with probability ``epsilon`` drawn from ``rng``
         (see :func:`epsilon_greedy`)."""
         return epsilon_greedy(self.q_values(obs), rng, epsilon)
-
-    def to_torch(self, dtype: torch.dtype | None = None) -> torch.nn.Module:
-        """This policy's Q-function as a PyTorch module taking the *raw* observation.
-
-        Parameters
-        ----------
-        dtype : torch.dtype, optional
-            Of the weights and the input (default ``torch.float64``, in which the module
-            gives :meth:`q_values` to about 1e-15; ``torch.float32`` to about 1e-5).
-
-        Returns
-        -------
-        cyberplayer.learn.qnet.PolicyNetwork
-            ``module(obs)`` for a tensor of shape ``(batch, 4N [+ 1])``: the input scaling,
-            the layers and the output un-scaling in one module (in eval mode), which
-            ``torch.jit.script`` and ``torch.onnx.export`` accept. Imports PyTorch and
-            :mod:`cyberplayer.learn.qnet` when called: this module's one import of a
-            higher layer, kept out of its import time so that it stays NumPy only.
-        """
-        import torch
-
-        from cyberplayer.learn.qnet import PolicyNetwork
-
-        return PolicyNetwork.from_policy(self, torch.float64 if dtype is None else dtype)
 
     def describe(self) -> dict[str, Any]:
         """JSON-ready description: kind, name, sizes, activations, scalings, metadata."""

@@ -53,8 +53,12 @@ def add_serve_parser(subparsers: Any, parser_class: type[argparse.ArgumentParser
     from cyberplayer.game.graphs import TOPOLOGIES
 
     live_topologies = [t for t in TOPOLOGIES if t != "custom"]
-    p.add_argument("--topology", default="complete", choices=live_topologies,
-                   help="interaction graph (default complete)")  # fmt: skip
+    p.add_argument(
+        "--topology",
+        default="complete",
+        choices=live_topologies,
+        help="interaction graph (default complete)",
+    )
     p.add_argument("--duration", type=_seconds, default=60.0, help="trial length, s (default 60)")
     p.add_argument("--countdown", type=_seconds, default=3.0, help="countdown, s (default 3)")
     p.add_argument("--seed", type=non_negative_int, default=0, help="root random seed (default 0)")
@@ -66,36 +70,66 @@ def add_serve_parser(subparsers: Any, parser_class: type[argparse.ArgumentParser
         "made for play where its neighbours follow it)",
     )
     p.add_argument("--room", default=None, help="room name in the URLs (default: random)")
-    p.add_argument("--record", type=Path, default=None, metavar="DIR",
-                   help=f"recording folder: new, empty, or of an earlier recording, continued "
-                   f"in new files (default {DEFAULT_RECORD})")  # fmt: skip
+    p.add_argument(
+        "--record",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help=f"recording folder: new, empty, or of an earlier recording, continued "
+        f"in new files (default {DEFAULT_RECORD})",
+    )
     p.add_argument(
         "--no-record",
         action="store_true",
         help="record nothing (a trial run; the server says so at start)",
     )
-    p.add_argument("--labels", action="store_true",
-                   help="show participants who the others are (their names); default: "
-                   "blinded, every other dot looks alike")  # fmt: skip
-    p.add_argument("--participant", action="append", default=[], metavar="ID",
-                   help="participant id of the next human seat, in seat order; repeatable "
-                   "(default: generated ids); carried by the join links and recorded")  # fmt: skip
+    p.add_argument(
+        "--labels",
+        action="store_true",
+        help="show participants who the others are (their names); default: "
+        "blinded, every other dot looks alike",
+    )
+    p.add_argument(
+        "--participant",
+        action="append",
+        default=[],
+        metavar="ID",
+        help="participant id of the next human seat, in seat order; repeatable "
+        "(default: generated ids); carried by the join links and recorded",
+    )
     from cyberplayer.io.files import TABLE_FORMATS
 
-    p.add_argument("--format", default="csv", choices=TABLE_FORMATS,
-                   help="file format of the recorded trajectories: csv (default), or parquet "
-                   "(trajectories.parquet rewritten after every trial; trajectories.csv, the "
-                   "crash-safe journal, removed when the server stops)")  # fmt: skip
-    p.add_argument("--allow-origin", action="append", default=[], metavar="URL",
-                   help="also let pages of this origin (http://host:port) open the WebSockets; "
-                   "repeatable (default: only the server's own pages)")  # fmt: skip
-    p.add_argument("--manual-start", action="store_true",
-                   help="the experimenter starts the first trial (default: it starts when "
-                   "every human seat is connected)")  # fmt: skip
-    p.add_argument("--protocol", type=Path, default=None, metavar="FILE.toml",
-                   help="run an experiment protocol: its rooms (one group each, all on this "
-                   "server), seats, blocks of trials and texts; replaces --humans, --cp, --vt, "
-                   "--topology, --duration, --model, --room, --labels, --participant")  # fmt: skip
+    p.add_argument(
+        "--format",
+        default="csv",
+        choices=TABLE_FORMATS,
+        help="file format of the recorded trajectories: csv (default), or parquet "
+        "(trajectories.parquet rewritten after every trial; trajectories.csv, the "
+        "crash-safe journal, removed when the server stops)",
+    )
+    p.add_argument(
+        "--allow-origin",
+        action="append",
+        default=[],
+        metavar="URL",
+        help="also let pages of this origin (http://host:port) open the WebSockets; "
+        "repeatable (default: only the server's own pages)",
+    )
+    p.add_argument(
+        "--manual-start",
+        action="store_true",
+        help="the experimenter starts the first trial (default: it starts when "
+        "every human seat is connected)",
+    )
+    p.add_argument(
+        "--protocol",
+        type=Path,
+        default=None,
+        metavar="FILE.toml",
+        help="run an experiment protocol: its rooms (one group each, all on this "
+        "server), seats, blocks of trials and texts; replaces --humans, --cp, --vt, "
+        "--topology, --duration, --model, --room, --labels, --participant",
+    )
     p.set_defaults(func=_cmd_serve)
 
 
@@ -125,13 +159,24 @@ def config_from_args(args: argparse.Namespace) -> Any:
             f"{len(args.participant)} --participant ids for {args.humans} human seats"
         )
     config = LiveConfig(
-        humans=args.humans, cp=args.cp, vt=args.vt, topology=args.topology,
-        duration_s=args.duration, countdown_s=args.countdown, seed=args.seed,
-        model=args.model, record=record, record_format=args.format, host=args.host,
-        port=args.port, room=args.room, auto_start=not args.manual_start,
+        humans=args.humans,
+        cp=args.cp,
+        vt=args.vt,
+        topology=args.topology,
+        duration_s=args.duration,
+        countdown_s=args.countdown,
+        seed=args.seed,
+        model=args.model,
+        record=record,
+        record_format=args.format,
+        host=args.host,
+        port=args.port,
+        room=args.room,
+        auto_start=not args.manual_start,
         allow_origins=tuple(check_origin_url(o) for o in args.allow_origin),
-        labels=args.labels, participants=tuple(args.participant),
-    )  # fmt: skip
+        labels=args.labels,
+        participants=tuple(args.participant),
+    )
     config.validate()
     if args.duration <= 0:
         raise CyberplayerError("--duration must be positive")
@@ -162,9 +207,16 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     if protocol is not None:
         from cyberplayer.app.live.study import study_rooms
 
-        app = create_app(study_rooms(protocol, config.record, host=config.host, port=config.port,
-                                     allow_origins=config.allow_origins,
-                                     record_format=config.record_format))  # fmt: skip
+        app = create_app(
+            study_rooms(
+                protocol,
+                config.record,
+                host=config.host,
+                port=config.port,
+                allow_origins=config.allow_origins,
+                record_format=config.record_format,
+            )
+        )
         config = app.state.room.config
     else:
         app = create_app(config)
@@ -174,8 +226,10 @@ def _cmd_serve(args: argparse.Namespace) -> int:
             print(f"  seat {seat} ({room.names[seat]}, participant {room.pids[seat]}): {url}")
         print(f"  experimenter: {room.experimenter_url()}")
         if getattr(room, "resumed", 0):
-            print(f"  continuing the protocol at trial {room.resumed + 1} (earlier sessions "
-                  f"completed {room.resumed})")  # fmt: skip
+            print(
+                f"  continuing the protocol at trial {room.resumed + 1} (earlier sessions "
+                f"completed {room.resumed})"
+            )
     print(f"study overview: {app.state.room.base_url()}/study?token={app.state.study_token}")
     room = app.state.room
     if config.cp:
@@ -185,8 +239,9 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         print(f"cyber player: {model}")
     if room.recorder is not None:
         where = room.recorder.dir if protocol is None else f"{room.recorder.dir.parent}/<room>"
-        print(f"recording to {where} (session {room.recorder.session}: "
-              f"{room.recorder.csv_path.name})")  # fmt: skip
+        print(
+            f"recording to {where} (session {room.recorder.session}: {room.recorder.csv_path.name})"
+        )
     else:
         print("NOT recording (--no-record)")
     print(f"participants: {'labelled' if config.labels else 'blinded'}")

@@ -179,8 +179,12 @@ def check_participant_id(pid: object) -> str:
     >>> check_participant_id("P-017")
     'P-017'
     """
-    if (not isinstance(pid, str) or not 0 < len(pid) <= 64 or not pid.isascii()
-            or not pid.replace("-", "").replace("_", "").replace(".", "").isalnum()):  # fmt: skip
+    if (
+        not isinstance(pid, str)
+        or not 0 < len(pid) <= 64
+        or not pid.isascii()
+        or not pid.replace("-", "").replace("_", "").replace(".", "").isalnum()
+    ):
         raise CyberplayerError(
             f"a participant id must be 1-64 letters, digits, '-', '_' or '.', got {pid!r}"
         )
@@ -354,8 +358,10 @@ class LiveGame:
                     )
             pairs = [engine.neighbour_slots(graph, int(c), slots) for c in self.cps]
             if pairs:
-                self._slots = (np.concatenate([i for i, _ in pairs]),
-                               np.concatenate([m for _, m in pairs]))  # fmt: skip
+                self._slots = (
+                    np.concatenate([i for i, _ in pairs]),
+                    np.concatenate([m for _, m in pairs]),
+                )
         sigma = np.zeros((self.n, self.n_samples))
         for s in self.seats:
             if s.kind != "cp":
@@ -367,8 +373,12 @@ class LiveGame:
         # samples ahead; drawn after the VTs' so their signatures do not change.
         self.cp_sigma: NDArray[np.float64] | None = None
         if self.cps.size and self.policy is not None and self.policy.signature_inputs > 0:
-            draws = [(self._cp_source or self.seats[c].vt.signature).generate(
-                self.config.duration_s, s_rng)[1][: self.n_samples] for c in self.cps]  # fmt: skip
+            draws = [
+                (self._cp_source or self.seats[c].vt.signature).generate(
+                    self.config.duration_s, s_rng
+                )[1][: self.n_samples]
+                for c in self.cps
+            ]
             self.cp_sigma = engine.signature_ahead(np.stack(draws), self.policy.signature_lead)
         self.k = 0
         for i in range(self.n):
@@ -436,8 +446,17 @@ class LiveGame:
             t0 = time.perf_counter()
             accel = np.asarray(self.policy.actions)[self.policy.act(obs)]
             self.decision_s.append(time.perf_counter() - t0)
-        nxt = engine.step(x[None], v[None], self.W, self.sigma_v[None, :, k], self.params,
-                          vt=vt_rows, cp=self.cps, cp_accel=accel, on_failure="hold")  # fmt: skip
+        nxt = engine.step(
+            x[None],
+            v[None],
+            self.W,
+            self.sigma_v[None, :, k],
+            self.params,
+            vt=vt_rows,
+            cp=self.cps,
+            cp_accel=accel,
+            on_failure="hold",
+        )
         self.solver_failures += int(nxt.failed.sum())
         x_next, v_next = nxt.x[0], nxt.v[0]
         for i in self.humans:

@@ -196,9 +196,12 @@ class GuardedH11Protocol(H11Protocol):
         payload = struct.pack("!H", 1008) + reason.encode()[:123]
         self.transport.write(
             b"HTTP/1.1 101 Switching Protocols\r\nUpgrade: websocket\r\n"
-            b"Connection: Upgrade\r\nSec-WebSocket-Accept: " + accept + b"\r\n\r\n"
-            + bytes([0x88, len(payload)]) + payload
-        )  # fmt: skip
+            b"Connection: Upgrade\r\nSec-WebSocket-Accept: "
+            + accept
+            + b"\r\n\r\n"
+            + bytes([0x88, len(payload)])
+            + payload
+        )
         self.transport.close()
         return True
 
@@ -299,9 +302,16 @@ def check_origin_url(text: str) -> str:
         port = parts.port
     except ValueError:
         port = -1
-    if (parts.scheme not in ("http", "https") or not parts.hostname or port == -1
-            or parts.path not in ("", "/") or parts.query or parts.fragment
-            or parts.username or parts.password):  # fmt: skip
+    if (
+        parts.scheme not in ("http", "https")
+        or not parts.hostname
+        or port == -1
+        or parts.path not in ("", "/")
+        or parts.query
+        or parts.fragment
+        or parts.username
+        or parts.password
+    ):
         raise CyberplayerError(
             f"--allow-origin must look like http://host:port (no path), got {text!r}"
         )
@@ -359,8 +369,9 @@ def decode_message(message: Mapping[str, Any]) -> tuple[Any, str | None]:
     """The JSON value of a text or bytes message, or (None, why it is not one)."""
     data = message.get("text")
     try:
-        payload = json.loads(data if data is not None else (message.get("bytes") or b""),
-                             parse_constant=_no_constant)  # fmt: skip
+        payload = json.loads(
+            data if data is not None else (message.get("bytes") or b""), parse_constant=_no_constant
+        )
     except RecursionError:
         return None, "message nested too deeply"
     except (ValueError, UnicodeDecodeError):  # also ints of over 4,300 digits
@@ -394,12 +405,22 @@ def uvicorn_config(app: Starlette, host: str, port: int, **kwargs: Any) -> Any:
 
     install_log_limits()
     return uvicorn.Config(
-        app, host=host, port=port, ws_max_size=4 * MAX_MESSAGE_BYTES,
-        ws_per_message_deflate=False, log_level=kwargs.pop("log_level", "warning"),
-        lifespan="on", http=GuardedH11Protocol, ws=GuardedWSProtocol, backlog=ACCEPT_BATCH,
-        ws_ping_interval=PING_INTERVAL_S, ws_ping_timeout=PING_INTERVAL_S,
-        timeout_keep_alive=int(HANDSHAKE_TIMEOUT_S), proxy_headers=False, **kwargs,
-    )  # fmt: skip
+        app,
+        host=host,
+        port=port,
+        ws_max_size=4 * MAX_MESSAGE_BYTES,
+        ws_per_message_deflate=False,
+        log_level=kwargs.pop("log_level", "warning"),
+        lifespan="on",
+        http=GuardedH11Protocol,
+        ws=GuardedWSProtocol,
+        backlog=ACCEPT_BATCH,
+        ws_ping_interval=PING_INTERVAL_S,
+        ws_ping_timeout=PING_INTERVAL_S,
+        timeout_keep_alive=int(HANDSHAKE_TIMEOUT_S),
+        proxy_headers=False,
+        **kwargs,
+    )
 
 
 class ServerThread:

@@ -73,8 +73,12 @@ class Condition:
     visibility: str = "neighbours"
 
     def describe(self) -> dict[str, Any]:
-        return {"topology": self.topology, "duration_s": self.duration_s,
-                "cp_model": self.cp_model, "visibility": self.visibility}  # fmt: skip
+        return {
+            "topology": self.topology,
+            "duration_s": self.duration_s,
+            "cp_model": self.cp_model,
+            "visibility": self.visibility,
+        }
 
 
 @dataclass(frozen=True)
@@ -136,13 +140,22 @@ class Protocol:
         name, pids = self.rooms[room_index]
         first = self.plan(room_index)[0].condition
         return LiveConfig(
-            humans=self.humans, cp=self.cp, vt=len(self.vt_seats), topology=first.topology,
-            duration_s=first.duration_s, countdown_s=self.countdown_s,
+            humans=self.humans,
+            cp=self.cp,
+            vt=len(self.vt_seats),
+            topology=first.topology,
+            duration_s=first.duration_s,
+            countdown_s=self.countdown_s,
             seed=int(np.random.SeedSequence([self.seed, room_index]).generate_state(1)[0]),
-            model=model_path(first.cp_model or self.cp_model), room=name, labels=self.labels,
-            participants=pids, vt_seats=self.vt_seats, auto_start=False,
-            record=None if record is None else record / name, **kw,
-        )  # fmt: skip
+            model=model_path(first.cp_model or self.cp_model),
+            room=name,
+            labels=self.labels,
+            participants=pids,
+            vt_seats=self.vt_seats,
+            auto_start=False,
+            record=None if record is None else record / name,
+            **kw,
+        )
 
 
 def model_path(name: str | None) -> Path | None:
@@ -179,8 +192,9 @@ class _Table:
     def choice(self, key: str, options: tuple[str, ...], default: str) -> str:
         value = self.get(key, str, default)
         if value not in options:
-            raise CyberplayerError(f"{self.where}: {key} = {value!r}: choose one of "
-                                   f"{', '.join(options)}")  # fmt: skip
+            raise CyberplayerError(
+                f"{self.where}: {key} = {value!r}: choose one of {', '.join(options)}"
+            )
         return str(value)
 
     def number(self, key: str, default: float, *, positive: bool = False) -> float:
@@ -193,8 +207,9 @@ class _Table:
     def done(self) -> None:
         unknown = sorted(set(self.data) - self.read)
         if unknown:
-            raise CyberplayerError(f"{self.where}: unknown key {unknown[0]!r} (known: "
-                                   f"{', '.join(sorted(self.read))})")  # fmt: skip
+            raise CyberplayerError(
+                f"{self.where}: unknown key {unknown[0]!r} (known: {', '.join(sorted(self.read))})"
+            )
 
 
 def _condition(data: Any, where: str, base: Path) -> Condition:
@@ -237,8 +252,9 @@ def _seats(items: Any, where: str, base: Path) -> tuple[int, int, list[str], str
             preset, sig = t.get("preset", int), t.get("signature", str)
             t.done()
             if (preset is None) == (sig is None):
-                raise CyberplayerError(f"{t.where}: a vt seat needs preset = 1..7 or "
-                                       "signature = FILE (one of them)")  # fmt: skip
+                raise CyberplayerError(
+                    f"{t.where}: a vt seat needs preset = 1..7 or signature = FILE (one of them)"
+                )
             if sig is not None and not (base / sig).is_file() and not Path(sig).is_file():
                 raise CyberplayerError(f"{t.where}: signature file {sig!r} not found")
             vts.append(str(preset) if sig is None else str(base / sig))
@@ -263,13 +279,17 @@ def _blocks(items: Any, where: str, base: Path) -> tuple[Block, ...]:
         repeat = t.get("repeat", int, 1)
         if repeat < 1:
             raise CyberplayerError(f"{t.where}: repeat = {repeat}: must be >= 1")
-        out.append(Block(
-            name=t.get("name", str, f"block {k + 1}"),
-            conditions=tuple(_condition(c, f"{t.where}: conditions[{j}]", base)
-                             for j, c in enumerate(conds)),
-            order=t.choice("order", ORDERS, "fixed"), repeat=repeat,
-            break_s=t.number("break", 0.0),
-        ))  # fmt: skip
+        out.append(
+            Block(
+                name=t.get("name", str, f"block {k + 1}"),
+                conditions=tuple(
+                    _condition(c, f"{t.where}: conditions[{j}]", base) for j, c in enumerate(conds)
+                ),
+                order=t.choice("order", ORDERS, "fixed"),
+                repeat=repeat,
+                break_s=t.number("break", 0.0),
+            )
+        )
         t.done()
     return tuple(out)
 
@@ -312,26 +332,47 @@ def load_protocol(path: str | Path) -> Protocol:
     if seed < 0:
         raise CyberplayerError(f"{where}: seed = {seed}: must be >= 0")
     proto = Protocol(
-        path=p, name=t.get("name", str, p.stem), rooms=_rooms(t.get("rooms", list), where, humans),
-        humans=humans, cp=cp, vt_seats=tuple(vts), cp_model=cp_model,
-        blocks=_blocks(t.get("blocks", list), where, base), seed=seed,
-        labels=t.get("labels", bool, False), countdown_s=t.number("countdown", 3.0),
-        instructions=t.get("instructions", str, ""), consent=t.get("consent", str, ""),
-    )  # fmt: skip
+        path=p,
+        name=t.get("name", str, p.stem),
+        rooms=_rooms(t.get("rooms", list), where, humans),
+        humans=humans,
+        cp=cp,
+        vt_seats=tuple(vts),
+        cp_model=cp_model,
+        blocks=_blocks(t.get("blocks", list), where, base),
+        seed=seed,
+        labels=t.get("labels", bool, False),
+        countdown_s=t.number("countdown", 3.0),
+        instructions=t.get("instructions", str, ""),
+        consent=t.get("consent", str, ""),
+    )
     t.done()
     for i in range(len(proto.rooms)):
         for trial in proto.plan(i):  # every condition makes a valid room
             c = trial.condition
-            LiveConfig(humans=humans, cp=cp, vt=len(vts), topology=c.topology,
-                       duration_s=c.duration_s).validate()  # fmt: skip
+            LiveConfig(
+                humans=humans, cp=cp, vt=len(vts), topology=c.topology, duration_s=c.duration_s
+            ).validate()
     return proto
 
 
 def describe(proto: Protocol) -> dict[str, Any]:
     """JSON-ready protocol for ``meta.json``."""
     return {
-        "file": str(proto.path), "name": proto.name, "seed": proto.seed,
-        "labels": proto.labels, "instructions": proto.instructions, "consent": proto.consent,
-        "blocks": [{"name": b.name, "order": b.order, "repeat": b.repeat, "break_s": b.break_s,
-                    "conditions": [c.describe() for c in b.conditions]} for b in proto.blocks],
-    }  # fmt: skip
+        "file": str(proto.path),
+        "name": proto.name,
+        "seed": proto.seed,
+        "labels": proto.labels,
+        "instructions": proto.instructions,
+        "consent": proto.consent,
+        "blocks": [
+            {
+                "name": b.name,
+                "order": b.order,
+                "repeat": b.repeat,
+                "break_s": b.break_s,
+                "conditions": [c.describe() for c in b.conditions],
+            }
+            for b in proto.blocks
+        ],
+    }

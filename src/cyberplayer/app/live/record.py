@@ -53,8 +53,12 @@ FLUSH_EVERY_S = 0.5
 #: Columns of a live recording after the ``simulate`` ones (see above).
 LIVE_COLUMNS = ("controller", "server_time", "client_time", "latency_s")
 #: Types of the live recording's columns (``controller`` inferred: empty without a game).
-LIVE_TYPES = {**TRAJECTORY_TYPES, "server_time": "float64", "client_time": "float64",
-              "latency_s": "float64"}  # fmt: skip
+LIVE_TYPES = {
+    **TRAJECTORY_TYPES,
+    "server_time": "float64",
+    "client_time": "float64",
+    "latency_s": "float64",
+}
 _STEMS = ("trajectories.csv", "trajectories.parquet", "meta.json", "summary.json")
 
 
@@ -139,11 +143,13 @@ class Recorder:
         self.csv_path = self.dir / session_name("trajectories.csv", self.session)
         self.error: str | None = None
         try:  # O_EXCL: never truncate a file of another session or process
-            self._fd: int | None = os.open(self.csv_path, os.O_WRONLY | os.O_CREAT | os.O_EXCL,
-                                           0o666)  # fmt: skip
+            self._fd: int | None = os.open(
+                self.csv_path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666
+            )
         except OSError as exc:
-            raise CyberplayerError(f"cannot record to {str(self.csv_path)!r}: "
-                                   f"{exc.strerror}") from None  # fmt: skip
+            raise CyberplayerError(
+                f"cannot record to {str(self.csv_path)!r}: {exc.strerror}"
+            ) from None
         self._size = 0  # bytes of complete samples in the file
         self._pending: list[list[str]] = []
         self._every = max(1, round(FLUSH_EVERY_S / DT))
@@ -173,12 +179,21 @@ class Recorder:
         t = "%.2f" % (k * DT)
         st = _time(server_time)
         for i, name in enumerate(names):
-            self._pending.append([
-                str(trial), t, str(i), name, _num(x[i]), _num(v[i]), _num(sigma_v[i]),
-                "" if controller is None else controller[i], st,
-                "" if client_time is None else _time(client_time[i]),
-                "" if latency is None else _num(latency[i]),
-            ])  # fmt: skip
+            self._pending.append(
+                [
+                    str(trial),
+                    t,
+                    str(i),
+                    name,
+                    _num(x[i]),
+                    _num(v[i]),
+                    _num(sigma_v[i]),
+                    "" if controller is None else controller[i],
+                    st,
+                    "" if client_time is None else _time(client_time[i]),
+                    "" if latency is None else _num(latency[i]),
+                ]
+            )
         self.rows += len(names)
         if len(self._pending) >= self._every * len(names):
             self.flush()

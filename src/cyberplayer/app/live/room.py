@@ -52,14 +52,19 @@ PING = "\0ping"
 CLOSE_REPLACED = 4001
 
 
+async def close_ws(ws: WebSocket, code: int, reason: str) -> None:
+    """Close ``ws`` with ``code``; a socket already gone is not an error."""
+    with contextlib.suppress(Exception):
+        await ws.close(code=code, reason=reason)
+
+
 class Client:
     """One WebSocket connection and its bounded send queue.
 
     ``stats`` (a human seat's input counters) counts the frames dropped for it.
     """
 
-    def __init__(self, ws: WebSocket, stats: InputStats | None = None,
-                 clock: Any = None) -> None:  # fmt: skip
+    def __init__(self, ws: WebSocket, stats: InputStats | None = None, clock: Any = None) -> None:
         self.ws = ws
         self.queue: asyncio.Queue[str | None] = asyncio.Queue(maxsize=SEND_QUEUE)
         self.rate = MessageRate()
@@ -113,8 +118,10 @@ class Room:
         self.port = config.port  # the port actually bound, for the printed URLs
         self.tokens = {i: secrets.token_urlsafe(16) for i in self.game.humans}
         given = list(config.participants)
-        self.pids = {i: given[k] if k < len(given) else f"P-{secrets.token_hex(3)}"
-                     for k, i in enumerate(self.game.humans)}  # fmt: skip
+        self.pids = {
+            i: given[k] if k < len(given) else f"P-{secrets.token_hex(3)}"
+            for k, i in enumerate(self.game.humans)
+        }
         self.participant = dict(self.pids)  # the id of who plays each seat now
         self.experimenter_token = secrets.token_urlsafe(16)
         self.players: dict[int, Client] = {}
@@ -134,8 +141,9 @@ class Room:
         self._summary_task: asyncio.Task[None] | None = None
         self._task: asyncio.Task[None] | None = None
         self._epoch = (time.time(), time.monotonic())
-        self.recorder = (None if config.record is None
-                         else Recorder(config.record, config.record_format))  # fmt: skip
+        self.recorder = (
+            None if config.record is None else Recorder(config.record, config.record_format)
+        )
         self.recording_error: str | None = None  # set when the recording stopped
         self.game.warm_up()
         self.names = [s.name for s in self.game.seats]
@@ -245,13 +253,18 @@ class Room:
         out = []
         for i in self.game.humans:
             st = self.game.stats[i]
-            out.append({
-                "seat": i, "name": self.names[i], "participant": self.participant[i],
-                **self.clocks[i].describe(),
-                "dropped_messages": st.throttled + st.malformed + st.oversized,
-                "dropped_frames": st.dropped_frames,
-                "connects": st.connects, "disconnects": st.disconnects,
-            })  # fmt: skip
+            out.append(
+                {
+                    "seat": i,
+                    "name": self.names[i],
+                    "participant": self.participant[i],
+                    **self.clocks[i].describe(),
+                    "dropped_messages": st.throttled + st.malformed + st.oversized,
+                    "dropped_frames": st.dropped_frames,
+                    "connects": st.connects,
+                    "disconnects": st.disconnects,
+                }
+            )
         return out
 
     # --------------------------------------------------------------- the loop
@@ -391,10 +404,18 @@ class Room:
             for i in g.humans:
                 if g.connected[i]:
                     sent[i], latency[i] = self.clocks[i].last_sent, self.clocks[i].last_latency
-            self.recorder.sample(g.trial, g.k, self.names, g.x, g.v, g.sample_sigma(),
-                                 controller=[g.controller(i) for i in range(g.n)],
-                                 server_time=self.server_now(), client_time=sent,
-                                 latency=latency)  # fmt: skip
+            self.recorder.sample(
+                g.trial,
+                g.k,
+                self.names,
+                g.x,
+                g.v,
+                g.sample_sigma(),
+                controller=[g.controller(i) for i in range(g.n)],
+                server_time=self.server_now(),
+                client_time=sent,
+                latency=latency,
+            )
             self._check_recorder()
 
     def _check_recorder(self) -> None:
@@ -409,9 +430,14 @@ class Room:
         logging.getLogger("cyberplayer.app.live").error(
             "recording stopped at %s: %s", where, self.recording_error
         )
-        msg = json.dumps({"type": "error", "recording": False, "reason":
-                          f"recording stopped at {where}: {self.recording_error}; the "
-                          "samples before are kept in trajectories.csv"})  # fmt: skip
+        msg = json.dumps(
+            {
+                "type": "error",
+                "recording": False,
+                "reason": f"recording stopped at {where}: {self.recording_error}; the "
+                "samples before are kept in trajectories.csv",
+            }
+        )
         for c in list(self.experimenters):
             c.push(msg)
 
@@ -470,8 +496,14 @@ class Room:
 
         self._summary_task = asyncio.get_running_loop().create_task(finish())
 
-    def _finish_trial(self, summary: dict[str, Any], trial: int, stopped: str | None,
-                      graph: np.ndarray, x: np.ndarray) -> None:  # fmt: skip
+    def _finish_trial(
+        self,
+        summary: dict[str, Any],
+        trial: int,
+        stopped: str | None,
+        graph: np.ndarray,
+        x: np.ndarray,
+    ) -> None:
         g = self.game
         summary["trial"] = trial
         if stopped is not None:
@@ -484,8 +516,13 @@ class Room:
                 p["participant"] = self.participant[p["seat"]]
         self.summaries.append(summary)
         if self.recorder is not None:
-            self.recorder.write_summary({"trials": self.summaries, "names": self.names,
-                                         "participants": self.participant_report()})  # fmt: skip
+            self.recorder.write_summary(
+                {
+                    "trials": self.summaries,
+                    "names": self.names,
+                    "participants": self.participant_report(),
+                }
+            )
             self.recorder.write_meta(self.meta())
             self._check_recorder()
         for seat, client in list(self.players.items()):
@@ -507,13 +544,15 @@ class Room:
         g = self.game
         t = round(self._t(now), 3)
         xs = [round(float(v), 5) for v in g.x]
-        head = {"t": t, "ts": round(self.server_now(), 4), "phase": self.phase,
-                "trial": g.trial}  # fmt: skip
+        head = {"t": t, "ts": round(self.server_now(), 4), "phase": self.phase, "trial": g.trial}
         labels = self.config.labels
         for seat, client in list(self.players.items()):
-            others = [{"name": self.names[i], "kind": self.kinds[i], "seat": i, "x": xs[i]}
-                      if labels else {"id": self.aliases[i], "x": xs[i]}
-                      for i in self.visible(seat)]  # fmt: skip
+            others = [
+                {"name": self.names[i], "kind": self.kinds[i], "seat": i, "x": xs[i]}
+                if labels
+                else {"id": self.aliases[i], "x": xs[i]}
+                for i in self.visible(seat)
+            ]
             own: dict[str, Any] = {"seat": seat, "x": xs[seat]}
             if labels:
                 own.update(name=self.names[seat], kind=self.kinds[seat])
@@ -528,12 +567,18 @@ class Room:
                 "commands": self.command_states(),
                 "protocol": self.protocol_state(),
                 "players": [
-                    {"seat": i, "kind": self.kinds[i], "name": self.names[i], "x": xs[i],
-                     "controller": g.controller(i), "participant": self.participant.get(i),
-                     "latency_ms": self._latency_ms(i)}
+                    {
+                        "seat": i,
+                        "kind": self.kinds[i],
+                        "name": self.names[i],
+                        "x": xs[i],
+                        "controller": g.controller(i),
+                        "participant": self.participant.get(i),
+                        "latency_ms": self._latency_ms(i),
+                    }
                     for i in range(g.n)
                 ],
-            }  # fmt: skip
+            }
             text = json.dumps(msg)
             for c in list(self.experimenters):
                 c.push(text)
@@ -551,8 +596,6 @@ class Room:
         old = self.players.get(seat)
         if old is not None:
             old.push(None)
-            from cyberplayer.app.live.server import close_ws
-
             asyncio.get_running_loop().create_task(close_ws(old.ws, CLOSE_REPLACED, "replaced"))
         self.players[seat] = client
         if pid is not None:
@@ -563,8 +606,14 @@ class Room:
         self._event("connect", seat)
 
     def _event(self, event: str, seat: int) -> None:
-        self.events.append({"event": event, "seat": seat, "participant": self.participant[seat],
-                            "server_time": round(self.server_now(), 4)})  # fmt: skip
+        self.events.append(
+            {
+                "event": event,
+                "seat": seat,
+                "participant": self.participant[seat],
+                "server_time": round(self.server_now(), 4),
+            }
+        )
 
     def detach(self, seat: int, client: Client) -> None:
         if self.players.get(seat) is client:

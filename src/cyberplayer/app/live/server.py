@@ -44,6 +44,7 @@ from cyberplayer.app.live.room import (
     Client,
     Room,
     check_query,
+    close_ws,
 )
 from cyberplayer.core.constants import DT, X_MAX, X_MIN
 from cyberplayer.core.errors import CyberplayerError
@@ -75,11 +76,6 @@ def load_policy_for(config: LiveConfig) -> Policy | None:
 
     path = config.model if config.model is not None else pretrained_policy_path("closed_loop")
     return load_policy(path)
-
-
-async def close_ws(ws: WebSocket, code: int, reason: str) -> None:
-    with contextlib.suppress(Exception):
-        await ws.close(code=code, reason=reason)
 
 
 # ------------------------------------------------------------------ handlers
@@ -153,13 +149,25 @@ async def _player_ws(ws: WebSocket) -> None:
     client = Client(ws, g.stats[seat], room.server_now)
     room.attach(seat, client, pid)
     labels = room.config.labels
-    client.push(json.dumps({
-        "type": "welcome", "seat": seat, "kind": "human", "name": room.names[seat],
-        "participant": room.participant[seat], "labels": labels,
-        "neighbours": [int(j) if labels else room.aliases[j] for j in g.neighbours[seat]],
-        "dt": DT, "duration": g.n_samples * DT, "track": [X_MIN, X_MAX], "x": float(g.x[seat]),
-        "server_time": room.server_now(), **room.welcome_extra(seat),
-    }))  # fmt: skip
+    client.push(
+        json.dumps(
+            {
+                "type": "welcome",
+                "seat": seat,
+                "kind": "human",
+                "name": room.names[seat],
+                "participant": room.participant[seat],
+                "labels": labels,
+                "neighbours": [int(j) if labels else room.aliases[j] for j in g.neighbours[seat]],
+                "dt": DT,
+                "duration": g.n_samples * DT,
+                "track": [X_MIN, X_MAX],
+                "x": float(g.x[seat]),
+                "server_time": room.server_now(),
+                **room.welcome_extra(seat),
+            }
+        )
+    )
     sender = asyncio.get_running_loop().create_task(client.sender())
     try:
         await _player_messages(room, seat, client)
@@ -217,7 +225,8 @@ async def _player_messages(room: Room, seat: int, client: Client) -> None:
 async def _experimenter_ws(ws: WebSocket) -> None:
     room = _room(ws.app, ws.path_params["room"])
     ok = room is not None and room.check_experimenter(
-        ws.path_params["room"], ws.query_params.get("token"))  # fmt: skip
+        ws.path_params["room"], ws.query_params.get("token")
+    )
     if not await _admit(ws, ok, "unknown room or wrong token"):
         return
     assert room is not None
@@ -228,14 +237,24 @@ async def _experimenter_ws(ws: WebSocket) -> None:
         oldest.push(None)
         asyncio.get_running_loop().create_task(close_ws(oldest.ws, CLOSE_REPLACED, "replaced"))
     room.experimenters[client] = None
-    client.push(json.dumps({
-        "type": "welcome", "room": room.id, "names": room.names, "kinds": room.kinds,
-        "graph": room.game.graph.astype(int).tolist(), "summaries": room.summaries,
-        "sync": room.sync_t[-300:], "join_urls": room.join_urls(),
-        "participants": {str(k): v for k, v in room.participant.items()},
-        "recording_error": room.recording_error, "sync_window_s": SYNC_WINDOW_S,
-        "protocol": room.protocol_state(),
-    }))  # fmt: skip
+    client.push(
+        json.dumps(
+            {
+                "type": "welcome",
+                "room": room.id,
+                "names": room.names,
+                "kinds": room.kinds,
+                "graph": room.game.graph.astype(int).tolist(),
+                "summaries": room.summaries,
+                "sync": room.sync_t[-300:],
+                "join_urls": room.join_urls(),
+                "participants": {str(k): v for k, v in room.participant.items()},
+                "recording_error": room.recording_error,
+                "sync_window_s": SYNC_WINDOW_S,
+                "protocol": room.protocol_state(),
+            }
+        )
+    )
     sender = asyncio.get_running_loop().create_task(client.sender())
     try:
         await _experimenter_messages(room, client)
@@ -345,14 +364,19 @@ async def _study_api(request: Request) -> Response:
         return refused
     rooms = []
     for room in request.app.state.rooms.values():
-        rooms.append({
-            "room": room.id, "phase": room.phase, "trial": room.game.trial,
-            "t": round(room.game.k * DT, 2), "protocol": room.protocol_state(),
-            "connected": sorted(int(i) for i in room.players),
-            "humans": [int(i) for i in room.game.humans],
-            "experimenter_url": room.experimenter_url(),
-            "recording_error": room.recording_error,
-        })  # fmt: skip
+        rooms.append(
+            {
+                "room": room.id,
+                "phase": room.phase,
+                "trial": room.game.trial,
+                "t": round(room.game.k * DT, 2),
+                "protocol": room.protocol_state(),
+                "connected": sorted(int(i) for i in room.players),
+                "humans": [int(i) for i in room.game.humans],
+                "experimenter_url": room.experimenter_url(),
+                "recording_error": room.recording_error,
+            }
+        )
     return JSONResponse({"rooms": rooms})
 
 

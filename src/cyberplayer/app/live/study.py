@@ -53,8 +53,9 @@ class PolicyCache:
 class StudyRoom(Room):
     """A room playing ``protocol``'s plan for room ``index``."""
 
-    def __init__(self, protocol: Protocol, index: int, record: Path | None,
-                 policies: PolicyCache, **kw: Any) -> None:  # fmt: skip
+    def __init__(
+        self, protocol: Protocol, index: int, record: Path | None, policies: PolicyCache, **kw: Any
+    ) -> None:
         self.protocol = protocol
         self.index = index
         self.plan: list[Trial] = protocol.plan(index)
@@ -126,8 +127,12 @@ class StudyRoom(Room):
         return [] if vis == "none" else list(self.game.neighbours[seat])
 
     def welcome_extra(self, seat: int) -> dict[str, Any]:
-        return {"instructions": self.protocol.instructions, "consent": self.protocol.consent,
-                "consented": seat in self.consented, "stage": self.stage}  # fmt: skip
+        return {
+            "instructions": self.protocol.instructions,
+            "consent": self.protocol.consent,
+            "consented": seat in self.consented,
+            "stage": self.stage,
+        }
 
     def consent(self, seat: int) -> None:
         super().consent(seat)
@@ -189,8 +194,13 @@ class StudyRoom(Room):
     def _begin(self, trial: Trial) -> None:
         c = trial.condition
         model = model_path(c.cp_model or self.protocol.cp_model)
-        config = replace(self.config, topology=c.topology, duration_s=c.duration_s, model=model,
-                         seed=self.config.seed + len(self.played) + 1)  # fmt: skip
+        config = replace(
+            self.config,
+            topology=c.topology,
+            duration_s=c.duration_s,
+            model=model,
+            seed=self.config.seed + len(self.played) + 1,
+        )
         old = self.game
         game = LiveGame(config, self._policies.get(model) if config.cp else None)
         game.connected[:], game.latest[:], game.stats = old.connected, old.latest, old.stats
@@ -206,13 +216,18 @@ class StudyRoom(Room):
         for c in list(self.players.values()):
             c.push(msg)
 
-    def _finish_trial(self, summary: dict[str, Any], trial: int, stopped: str | None,
-                      graph: Any, x: Any) -> None:  # fmt: skip
+    def _finish_trial(
+        self, summary: dict[str, Any], trial: int, stopped: str | None, graph: Any, x: Any
+    ) -> None:
         current = self.current
         aborted, self._aborting = self._aborting, False
         if current is not None:
-            summary["protocol"] = {**_trial(current), "room": self.id, "aborted": aborted,
-                                   "position": self.pos}  # fmt: skip
+            summary["protocol"] = {
+                **_trial(current),
+                "room": self.id,
+                "aborted": aborted,
+                "position": self.pos,
+            }
             if not aborted:
                 self.played.append(current)
                 if self.pos < len(self.plan) and current is self.plan[self.pos]:

@@ -46,21 +46,30 @@ def explain(lag_s: float | None, rms: float | None, sync: float | None) -> list[
     """
     lines = []
     if sync is not None:
-        lines.append(f"Group synchronisation: {sync:.2f} (1 = everyone moved in perfect step, "
-                     "0 = no common rhythm).")  # fmt: skip
+        lines.append(
+            f"Group synchronisation: {sync:.2f} (1 = everyone moved in perfect step, "
+            "0 = no common rhythm)."
+        )
     if lag_s is not None:
         if abs(lag_s) < 0.015:
-            lines.append(f"Your lag: {lag_s:.2f} s. About zero: you moved at the same time as "
-                         "the others.")  # fmt: skip
+            lines.append(
+                f"Your lag: {lag_s:.2f} s. About zero: you moved at the same time as the others."
+            )
         elif lag_s < 0:
-            lines.append(f"Your lag: {lag_s:.2f} s. Negative: you moved after the others (you "
-                         f"followed them by {-lag_s:.2f} s).")  # fmt: skip
+            lines.append(
+                f"Your lag: {lag_s:.2f} s. Negative: you moved after the others (you "
+                f"followed them by {-lag_s:.2f} s)."
+            )
         else:
-            lines.append(f"Your lag: +{lag_s:.2f} s. Positive: you moved before the others "
-                         f"(you led them by {lag_s:.2f} s).")  # fmt: skip
+            lines.append(
+                f"Your lag: +{lag_s:.2f} s. Positive: you moved before the others "
+                f"(you led them by {lag_s:.2f} s)."
+            )
     if rms is not None:
-        lines.append(f"Your distance to the others: {rms:.3f} track units on average (RMS; "
-                     "0 = always on the same spot).")  # fmt: skip
+        lines.append(
+            f"Your distance to the others: {rms:.3f} track units on average (RMS; "
+            "0 = always on the same spot)."
+        )
     return lines
 
 
@@ -98,8 +107,16 @@ def trial_summary(
         stand_in = np.zeros(x.shape, dtype=bool)
     with warnings.catch_warnings(), np.errstate(all="ignore"):
         warnings.simplefilter("ignore")
-        return _trial_summary(x, graph, names, kinds, stand_in, cross_covariance,
-                              group_synchronization_from_positions, rms_error)  # fmt: skip
+        return _trial_summary(
+            x,
+            graph,
+            names,
+            kinds,
+            stand_in,
+            cross_covariance,
+            group_synchronization_from_positions,
+            rms_error,
+        )
 
 
 def _figures(entry, ref, xi, name, notes, cross_covariance, rms_error):
@@ -134,8 +151,10 @@ def _trial_summary(x, graph, names, kinds, stand_in, cross_covariance, group_syn
             entry["samples_used"] = [a, b]
             n_vt = int(vt.sum())
             entry["stand_in"] = {"samples": n_vt, "seconds": round(n_vt * DT, 3)}
-            notes.append(f"{name}: played by the stand-in VT for {vt.sum() * DT:.2f} s; the "
-                         f"figures use samples {a}..{b - 1}, played by the person")  # fmt: skip
+            notes.append(
+                f"{name}: played by the stand-in VT for {vt.sum() * DT:.2f} s; the "
+                f"figures use samples {a}..{b - 1}, played by the person"
+            )
             _figures(entry, ref[a:b], x[i, a:b], name, notes, cross_covariance, rms_error)
         else:
             _figures(entry, ref, x[i], name, notes, cross_covariance, rms_error)
@@ -145,8 +164,9 @@ def _trial_summary(x, graph, names, kinds, stand_in, cross_covariance, group_syn
     return out
 
 
-def feedback(summary: dict[str, Any], x: NDArray[np.float64], seat: int,
-             graph: NDArray[np.bool_]) -> dict[str, Any]:  # fmt: skip
+def feedback(
+    summary: dict[str, Any], x: NDArray[np.float64], seat: int, graph: NDArray[np.bool_]
+) -> dict[str, Any]:
     """The participant's end-of-trial message: figures, lines in words and a small plot.
 
     ``plot`` holds at most :data:`FEEDBACK_POINTS` samples of the seat's position (``you``)

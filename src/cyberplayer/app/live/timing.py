@@ -60,8 +60,12 @@ def percentiles_ms(values: Any) -> dict[str, float | None]:
     if a.size == 0:
         return {"p50_ms": None, "p95_ms": None, "p99_ms": None, "max_ms": None}
     p = np.percentile(a, [50, 95, 99]) * 1e3
-    return {"p50_ms": round(float(p[0]), 3), "p95_ms": round(float(p[1]), 3),
-            "p99_ms": round(float(p[2]), 3), "max_ms": round(float(a.max() * 1e3), 3)}  # fmt: skip
+    return {
+        "p50_ms": round(float(p[0]), 3),
+        "p95_ms": round(float(p[1]), 3),
+        "p99_ms": round(float(p[2]), 3),
+        "max_ms": round(float(a.max() * 1e3), 3),
+    }
 
 
 @dataclass
@@ -117,8 +121,12 @@ class ClientClock:
         """A position message sent at client time ``c`` (or None) received at ``s1``."""
         if c is not None:
             self.timed = True
-        if (self.offset is None or isinstance(c, bool) or not isinstance(c, int | float)
-                or not math.isfinite(c)):  # fmt: skip
+        if (
+            self.offset is None
+            or isinstance(c, bool)
+            or not isinstance(c, int | float)
+            or not math.isfinite(c)
+        ):
             self.last_sent = self.last_latency = math.nan
             return
         sent = float(c) - self.offset

@@ -48,10 +48,11 @@ def read_record(folder: Path) -> dict[str, Any] | None:
 @contextlib.contextmanager
 def _invocation(argv: list[str]) -> Iterator[None]:
     """Record ``cyberplayer ARGV`` as the running command, as the command line would."""
-    from cyberplayer.app.cli import _parse
+    from cyberplayer.app.cli import commands_parser
+    from cyberplayer.app.parsing import parse
     from cyberplayer.io.files import record_invocation
 
-    _parse(argv)
+    parse(commands_parser(), argv)
     try:
         yield
     finally:
@@ -64,13 +65,31 @@ def _train(cell: Cell, out: Path) -> Path:
 
     if not (out / "meta.json").is_file():
         resume = (out / "checkpoint.npz").is_file()
-        argv = ["train", "--preset", cell.preset, "--seed", str(cell.seed),
-                *(a for item in cell.set_items for a in ("--set", item)),
-                "--snapshot-every", str(cell.snapshot_every), "--no-progress",
-                *(["--resume"] if resume else []), "--out", str(out)]  # fmt: skip
+        argv = [
+            "train",
+            "--preset",
+            cell.preset,
+            "--seed",
+            str(cell.seed),
+            *(a for item in cell.set_items for a in ("--set", item)),
+            "--snapshot-every",
+            str(cell.snapshot_every),
+            "--no-progress",
+            *(["--resume"] if resume else []),
+            "--out",
+            str(out),
+        ]
         with _invocation(argv):
-            train(cell.train_config(), out, seed=cell.seed, resume=resume, force=not resume,
-                  snapshot_every=cell.snapshot_every, progress=False, argv=argv)  # fmt: skip
+            train(
+                cell.train_config(),
+                out,
+                seed=cell.seed,
+                resume=resume,
+                force=not resume,
+                snapshot_every=cell.snapshot_every,
+                progress=False,
+                argv=argv,
+            )
     return out / "model.pt"
 
 
@@ -81,13 +100,23 @@ def _emulate(cell: Cell, out: Path) -> Path:
     t = cell.target
     if not (out / "meta.json").is_file():
         resume = (out / "signature.npz").is_file()
-        argv = ["emulate", str(t.file),
-                *(["--index", str(t.index)] if t.index is not None else []),
-                *(["--agent", t.agent] if t.agent is not None else []),
-                "--seed", str(cell.seed), *(["--quick"] if cell.quick else []),
-                *(a for item in cell.set_items for a in ("--set", item)),
-                "--select", cell.select, "--shadow-only", "--no-progress",
-                *(["--resume"] if resume else []), "--out", str(out)]  # fmt: skip
+        argv = [
+            "emulate",
+            str(t.file),
+            *(["--index", str(t.index)] if t.index is not None else []),
+            *(["--agent", t.agent] if t.agent is not None else []),
+            "--seed",
+            str(cell.seed),
+            *(["--quick"] if cell.quick else []),
+            *(a for item in cell.set_items for a in ("--set", item)),
+            "--select",
+            cell.select,
+            "--shadow-only",
+            "--no-progress",
+            *(["--resume"] if resume else []),
+            "--out",
+            str(out),
+        ]
         with _invocation(argv):
             emulate(
                 [str(t.file)],
@@ -102,8 +131,8 @@ def _emulate(cell: Cell, out: Path) -> Path:
                 force=not resume,
                 progress=False,
                 argv=argv,
-                closed_loop=False,
-            )  # fmt: skip  (the cell's assess stage assesses it)
+                closed_loop=False,  # the cell's assess stage assesses it
+            )
     return out / "model.pt"
 
 
@@ -122,19 +151,48 @@ def _assess(cell: Cell, out: Path, model: Path, signature: Path | None) -> None:
     if signature is not None:
         members[-1] = replace(members[-1], signature=load_signature(signature))
     if policy.max_neighbours < len(members) - 1:
-        raise CyberplayerError(f"{model}: the CP has {policy.max_neighbours} neighbour "
-                               f"slots, but the target can have {len(members) - 1} "
-                               "neighbours")  # fmt: skip
-    argv = ["assess", "--model", str(model),
-            *(["--signature", f"VT4={signature}"] if signature is not None else []),
-            "--blocks", str(c.blocks), "--trials", str(c.trials), "--duration",
-            f"{c.duration_s!r}", "--seed", str(c.seed), "--modes", ",".join(c.modes),
-            "--margin", f"{c.margin!r}", "--epsilon", f"{c.epsilon!r}", "--workers", "1",
-            "--no-progress", "--out", str(out)]  # fmt: skip
+        raise CyberplayerError(
+            f"{model}: the CP has {policy.max_neighbours} neighbour "
+            f"slots, but the target can have {len(members) - 1} "
+            "neighbours"
+        )
+    argv = [
+        "assess",
+        "--model",
+        str(model),
+        *(["--signature", f"VT4={signature}"] if signature is not None else []),
+        "--blocks",
+        str(c.blocks),
+        "--trials",
+        str(c.trials),
+        "--duration",
+        f"{c.duration_s!r}",
+        "--seed",
+        str(c.seed),
+        "--modes",
+        ",".join(c.modes),
+        "--margin",
+        f"{c.margin!r}",
+        "--epsilon",
+        f"{c.epsilon!r}",
+        "--workers",
+        "1",
+        "--no-progress",
+        "--out",
+        str(out),
+    ]
     with _invocation(argv):
-        run_assess(policy, out, c, members=members if signature is not None else None,
-                   source=str(model), workers=1, force=True, progress=False,
-                   argv=argv)  # fmt: skip
+        run_assess(
+            policy,
+            out,
+            c,
+            members=members if signature is not None else None,
+            source=str(model),
+            workers=1,
+            force=True,
+            progress=False,
+            argv=argv,
+        )
 
 
 def _remove_partials(folder: Path) -> None:
@@ -182,11 +240,16 @@ def run_cell_task(cell: Cell, out: str) -> dict[str, Any]:
 
     root = Path(out)
     if not root.is_dir():
-        return {"cell": cell.id, "status": "failed", "failure": "error", "wall_s": 0.0,
-                "attempt": 1,
-                "host": socket.gethostname(),
-                "error": f"the sweep folder {out!r} is not visible on {socket.gethostname()} "
-                "(on a cluster, --out must be on a filesystem every node shares)"}  # fmt: skip
+        return {
+            "cell": cell.id,
+            "status": "failed",
+            "failure": "error",
+            "wall_s": 0.0,
+            "attempt": 1,
+            "host": socket.gethostname(),
+            "error": f"the sweep folder {out!r} is not visible on {socket.gethostname()} "
+            "(on a cluster, --out must be on a filesystem every node shares)",
+        }
     folder = cell_dir(root, cell)
     folder.mkdir(parents=True, exist_ok=True)
     marker = folder / MARKER
@@ -203,11 +266,15 @@ def run_cell_task(cell: Cell, out: str) -> dict[str, Any]:
     except OSError as exc:  # the machine's (a full disk): worth running again
         record.update(status="failed", failure="error", error=one_line(exc))
     except (Exception, SystemExit) as exc:
-        record.update(status="failed", failure="error",
-                      error=f"{type(exc).__name__}: {one_line(exc)}",
-                      traceback=traceback.format_exc())  # fmt: skip
-    record.update(wall_s=round(time.perf_counter() - start, 3), attempt=attempt,
-                  host=socket.gethostname())  # fmt: skip
+        record.update(
+            status="failed",
+            failure="error",
+            error=f"{type(exc).__name__}: {one_line(exc)}",
+            traceback=traceback.format_exc(),
+        )
+    record.update(
+        wall_s=round(time.perf_counter() - start, 3), attempt=attempt, host=socket.gethostname()
+    )
     write_record(folder, record)
     marker.unlink(missing_ok=True)
     return record

@@ -13,7 +13,8 @@ from cyberplayer.app.argtypes import positive_int
 def add_sweep_parser(sub: Any) -> None:
     """``cyberplayer sweep``."""
     p = sub.add_parser(
-        "sweep", help="many cyber players at once: a grid of training seeds x targets x "
+        "sweep",
+        help="many cyber players at once: a grid of training seeds x targets x "
         "overrides, each trained and assessed, on Ray (this machine or a cluster)",
         description="Runs every cell of the grid of SPEC (training seeds x targets, the "
         "built-in VT4 or a person's recording, x named overrides) as a Ray task: train (or "
@@ -22,22 +23,37 @@ def add_sweep_parser(sub: Any) -> None:
         "report.md, spec.toml and meta.json to --out. Without --address a private Ray runs "
         "on this machine; a cell that fails is recorded and the sweep goes on; --resume "
         "continues an interrupted sweep.",
-    )  # fmt: skip
-    p.add_argument("spec", type=Path, metavar="SPEC.toml",
-                   help="the sweep specification ([grid], [train], [emulate], [assess]; "
-                   "examples/sweep.toml)")  # fmt: skip
+    )
+    p.add_argument(
+        "spec",
+        type=Path,
+        metavar="SPEC.toml",
+        help="the sweep specification ([grid], [train], [emulate], [assess]; examples/sweep.toml)",
+    )
     p.add_argument("--out", type=Path, required=True, help="output folder (must not exist)")
-    p.add_argument("--address", default=None, metavar="ADDRESS",
-                   help="join a running Ray cluster: auto (the one started on this machine "
-                   "with ray start), HOST:PORT (the head's port) or ray://HOST:PORT (default: "
-                   "a private Ray on this machine)")  # fmt: skip
-    p.add_argument("--workers", type=positive_int, default=None, metavar="N",
-                   help="cells run at once (default: this machine's cores, or every CPU of "
-                   "the cluster; the results do not depend on it)")  # fmt: skip
-    p.add_argument("--resume", action="store_true",
-                   help="continue the sweep in --out: cells done or failed on their own "
-                   "input are kept (delete --out/cells/ID to run one again), the others run "
-                   "again, an interrupted training from its checkpoint")  # fmt: skip
+    p.add_argument(
+        "--address",
+        default=None,
+        metavar="ADDRESS",
+        help="join a running Ray cluster: auto (the one started on this machine "
+        "with ray start), HOST:PORT (the head's port) or ray://HOST:PORT (default: "
+        "a private Ray on this machine)",
+    )
+    p.add_argument(
+        "--workers",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="cells run at once (default: this machine's cores, or every CPU of "
+        "the cluster; the results do not depend on it)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the sweep in --out: cells done or failed on their own "
+        "input are kept (delete --out/cells/ID to run one again), the others run "
+        "again, an interrupted training from its checkpoint",
+    )
     p.add_argument("--force", action="store_true", help="replace --out if it exists")
     p.add_argument("--no-progress", action="store_true", help="hide the progress")
     p.set_defaults(func=_cmd_sweep)
@@ -47,17 +63,27 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     from cyberplayer.app.sweep import run_sweep
 
     try:
-        res = run_sweep(args.spec, args.out, address=args.address, workers=args.workers,
-                        resume=args.resume, force=args.force,
-                        progress=False if args.no_progress else None,
-                        argv=sys.argv[1:])  # fmt: skip
+        res = run_sweep(
+            args.spec,
+            args.out,
+            address=args.address,
+            workers=args.workers,
+            resume=args.resume,
+            force=args.force,
+            progress=False if args.no_progress else None,
+            argv=sys.argv[1:],
+        )
     except KeyboardInterrupt:
-        print(f"interrupted; continue with: cyberplayer sweep {args.spec} --out {args.out} "
-              "--resume", file=sys.stderr)  # fmt: skip
+        print(
+            f"interrupted; continue with: cyberplayer sweep {args.spec} --out {args.out} --resume",
+            file=sys.stderr,
+        )
         return 130
     n, bad = len(res.rows), res.failed
-    print(f"swept {n} cells ({res.ran} run now, {n - len(bad)} done, {len(bad)} failed) in "
-          f"{res.wall_s:.1f} s on {res.where} -> {res.out / 'results.csv'}")  # fmt: skip
+    print(
+        f"swept {n} cells ({res.ran} run now, {n - len(bad)} done, {len(bad)} failed) in "
+        f"{res.wall_s:.1f} s on {res.where} -> {res.out / 'results.csv'}"
+    )
     for r in bad:
         print(f"failed: {r['cell']}: {r['error'] or r['status']}")
     return 0

@@ -32,14 +32,32 @@ from cyberplayer.app.sweep.cell import cell_dir, read_record
 from cyberplayer.app.sweep.spec import Cell, Spec
 from cyberplayer.evaluation.validation import PAPER_METRICS
 
-_SHORT = {"phase_error": "phase", "rms": "RMS", "time_lag": "lag", "max_xcov": "K",
-          "group_sync": "sync"}  # fmt: skip
+_SHORT = {
+    "phase_error": "phase",
+    "rms": "RMS",
+    "time_lag": "lag",
+    "max_xcov": "K",
+    "group_sync": "sync",
+}
 
 
 def columns(spec: Spec) -> list[str]:
     """The columns of ``results.csv`` for ``spec``'s modes."""
-    cols = ["cell", "target", "target_file", "override", "preset", "set", "seed", "stage",
-            "status", "error", "wall_s", "trials", "stop_reason"]  # fmt: skip
+    cols = [
+        "cell",
+        "target",
+        "target_file",
+        "override",
+        "preset",
+        "set",
+        "seed",
+        "stage",
+        "status",
+        "error",
+        "wall_s",
+        "trials",
+        "stop_reason",
+    ]
     for mode in spec.assess.modes:
         cols += [f"{mode}_gate", f"{mode}_equivalent"]
         for m in PAPER_METRICS:
@@ -60,11 +78,18 @@ def cell_row(cell: Cell, out: Path) -> dict[str, Any]:
     rec = read_record(folder) or {"status": "not run", "error": "", "wall_s": None}
     t = cell.target
     row: dict[str, Any] = {
-        "cell": cell.id, "target": t.name, "target_file": t.given if t.file else "",
-        "override": cell.override, "preset": cell.preset, "set": ";".join(cell.set_items),
-        "seed": cell.seed, "stage": t.stage, "status": rec.get("status"),
-        "error": rec.get("error", ""), "wall_s": rec.get("wall_s"),
-    }  # fmt: skip
+        "cell": cell.id,
+        "target": t.name,
+        "target_file": t.given if t.file else "",
+        "override": cell.override,
+        "preset": cell.preset,
+        "set": ";".join(cell.set_items),
+        "seed": cell.seed,
+        "stage": t.stage,
+        "status": rec.get("status"),
+        "error": rec.get("error", ""),
+        "wall_s": rec.get("wall_s"),
+    }
     train_dir = folder / "train" if t.file is None else folder / "emulate" / "train"
     meta = _json(train_dir / "meta.json")
     row["trials"], row["stop_reason"] = meta.get("trials"), meta.get("stop_reason")
@@ -76,9 +101,14 @@ def cell_row(cell: Cell, out: Path) -> dict[str, Any]:
         for m in PAPER_METRICS:
             e = ma.get("equivalence", {}).get(m, {})
             ci = e.get("ci90_sd") or [None, None]
-            row.update({f"{mode}_{m}_diff_sd": e.get("diff_sd"), f"{mode}_{m}_ci_lo": ci[0],
-                        f"{mode}_{m}_ci_hi": ci[1],
-                        f"{mode}_{m}_equivalent": e.get("equivalent")})  # fmt: skip
+            row.update(
+                {
+                    f"{mode}_{m}_diff_sd": e.get("diff_sd"),
+                    f"{mode}_{m}_ci_lo": ci[0],
+                    f"{mode}_{m}_ci_hi": ci[1],
+                    f"{mode}_{m}_equivalent": e.get("equivalent"),
+                }
+            )
     return row
 
 
@@ -115,12 +145,19 @@ def plot_results(spec: Spec, rows: Sequence[dict[str, Any]], path: Path) -> None
     from cyberplayer.evaluation.plots import plot_sweep
 
     modes = spec.assess.modes
-    intervals = {mode: {m: [_interval(r, mode, m) for r in rows] for m in PAPER_METRICS}
-                 for mode in modes}  # fmt: skip
+    intervals = {
+        mode: {m: [_interval(r, mode, m) for r in rows] for m in PAPER_METRICS} for mode in modes
+    }
     a = spec.assess
-    plot_sweep([r["cell"] for r in rows], [r["target"] for r in rows], intervals, a.margin, path,
-               title=f"{len(rows)} cells, each assessed over {a.blocks} blocks x {a.trials} "
-               f"trials of {a.duration_s:g} s per mode")  # fmt: skip
+    plot_sweep(
+        [r["cell"] for r in rows],
+        [r["target"] for r in rows],
+        intervals,
+        a.margin,
+        path,
+        title=f"{len(rows)} cells, each assessed over {a.blocks} blocks x {a.trials} "
+        f"trials of {a.duration_s:g} s per mode",
+    )
 
 
 def _fmt_interval(row: dict[str, Any], mode: str, m: str) -> str:
@@ -154,8 +191,12 @@ def report_markdown(spec: Spec, rows: Sequence[dict[str, Any]], where: str, wall
     ]
     for mode in a.modes:
         head = " | ".join(_SHORT[m] for m in PAPER_METRICS)
-        lines += [f"## {mode}", "", f"| cell | wall (s) | gate | {head} |",
-                  "| --- | --- | --- |" + " --- |" * len(PAPER_METRICS)]  # fmt: skip
+        lines += [
+            f"## {mode}",
+            "",
+            f"| cell | wall (s) | gate | {head} |",
+            "| --- | --- | --- |" + " --- |" * len(PAPER_METRICS),
+        ]
         for r in rows:
             if r["status"] != "done":
                 lines.append(f"| {r['cell']} | | {r['status']} |" + " |" * len(PAPER_METRICS))
@@ -163,14 +204,18 @@ def report_markdown(spec: Spec, rows: Sequence[dict[str, Any]], where: str, wall
             gate = r.get(f"{mode}_gate")
             cells = " | ".join(_fmt_interval(r, mode, m) for m in PAPER_METRICS)
             wall = "" if r["wall_s"] is None else f"{r['wall_s']:.1f}"
-            lines.append(f"| {r['cell']} | {wall} | "
-                         f"{'' if gate is None else f'{gate:.0%}'} | {cells} |")  # fmt: skip
+            lines.append(
+                f"| {r['cell']} | {wall} | {'' if gate is None else f'{gate:.0%}'} | {cells} |"
+            )
         lines.append("")
     if failed:
         lines += ["## Failed cells", ""]
         lines += [f"- `{r['cell']}`: {r['error'] or r['status']}" for r in failed]
         lines.append("")
-    lines += ["Files: `results.csv` (one row per cell), `results.png` (every interval against "
-              "the margin), `cells/<cell>/` (the folders of `train` or `emulate` and `assess`, "
-              "with `cell.json`), `spec.toml`, `meta.json`.", ""]  # fmt: skip
+    lines += [
+        "Files: `results.csv` (one row per cell), `results.png` (every interval against "
+        "the margin), `cells/<cell>/` (the folders of `train` or `emulate` and `assess`, "
+        "with `cell.json`), `spec.toml`, `meta.json`.",
+        "",
+    ]
     return "\n".join(lines)

@@ -63,15 +63,18 @@ def _check_out(spec: Spec, out: Path, *, resume: bool, force: bool) -> None:
         raise CyberplayerError(f"output path {str(out)!r} exists and is not a folder")
     if resume:
         if not (out / "spec.toml").is_file():
-            raise CyberplayerError(f"nothing to resume: {str(out)!r} holds no sweep (no "
-                                   "spec.toml)")  # fmt: skip
+            raise CyberplayerError(f"nothing to resume: {str(out)!r} holds no sweep (no spec.toml)")
         if read_table(out / "spec.toml")[0] != spec.table:
-            raise CyberplayerError(f"{spec.path} differs from {out / 'spec.toml'}, the spec "
-                                   "this sweep started with; resume with that one")  # fmt: skip
+            raise CyberplayerError(
+                f"{spec.path} differs from {out / 'spec.toml'}, the spec "
+                "this sweep started with; resume with that one"
+            )
     elif out.exists() and any(out.iterdir()) and not force:
-        raise CyberplayerError(f"output folder {str(out)!r} already exists and is not "
-                               "empty (use --resume to continue it or --force to replace "
-                               "it)")  # fmt: skip
+        raise CyberplayerError(
+            f"output folder {str(out)!r} already exists and is not "
+            "empty (use --resume to continue it or --force to replace "
+            "it)"
+        )
     require_writable(out)
 
 
@@ -108,10 +111,15 @@ def _run_cells(
                 try:
                     record = ray.get(ref)
                 except ray.exceptions.RayError as exc:
-                    record = {"cell": cell.id, "status": "failed", "failure": "error",
-                              "wall_s": 0.0, "error": f"its Ray task failed (retried up to "
-                              f"{MAX_RETRIES} times if its worker died): "
-                              f"{type(exc).__name__}: {one_line(exc)}"}  # fmt: skip
+                    record = {
+                        "cell": cell.id,
+                        "status": "failed",
+                        "failure": "error",
+                        "wall_s": 0.0,
+                        "error": f"its Ray task failed (retried up to "
+                        f"{MAX_RETRIES} times if its worker died): "
+                        f"{type(exc).__name__}: {one_line(exc)}",
+                    }
                     write_record(cell_dir(out, cell), record)
                 else:
                     if not (cell_dir(out, cell) / RECORD).is_file():  # the worker could not
@@ -123,9 +131,12 @@ def _run_cells(
                     bar.write(f"cell {cell.id} failed: {record['error']}", file=sys.stderr)
                 elif lines:
                     left = (time.perf_counter() - start) / ran * (len(todo) - ran)
-                    bar.write(f"cell {cell.id} done in {record['wall_s']:.1f} s "
-                              f"({total - len(todo) + ran}/{total} done, {failed} failed, "
-                              f"about {left:.0f} s left)", file=sys.stderr)  # fmt: skip
+                    bar.write(
+                        f"cell {cell.id} done in {record['wall_s']:.1f} s "
+                        f"({total - len(todo) + ran}/{total} done, {failed} failed, "
+                        f"about {left:.0f} s left)",
+                        file=sys.stderr,
+                    )
             running = sum((cell_dir(out, c) / MARKER).is_file() for c in pending.values())
             bar.set_postfix(running=running, failed=failed, refresh=False)
     except BaseException:
@@ -139,8 +150,15 @@ def _run_cells(
         bar.close()
 
 
-def _write_results(spec: Spec, out: Path, info: Any, wall_s: float, ran: int,
-                   argv: list[str], timings: dict[str, float]) -> list[dict[str, Any]]:  # fmt: skip
+def _write_results(
+    spec: Spec,
+    out: Path,
+    info: Any,
+    wall_s: float,
+    ran: int,
+    argv: list[str],
+    timings: dict[str, float],
+) -> list[dict[str, Any]]:
     """``results.csv``, ``results.png``, ``report.md`` and ``meta.json`` of the sweep."""
     import json
 
@@ -154,22 +172,40 @@ def _write_results(spec: Spec, out: Path, info: Any, wall_s: float, ran: int,
         runs = list(json.loads((out / "meta.json").read_text(encoding="utf-8"))["runs"])
     except (OSError, ValueError, KeyError, TypeError):
         runs = []
-    runs.append({"argv": argv, "cells_run": ran, "wall_time_s": round(wall_s, 3),
-                 **{k: round(v, 3) for k, v in timings.items()},
-                 "ray": None if info is None else info.as_dict()})  # fmt: skip
-    write_json(out / "meta.json", {
-        "command": "sweep", "argv": argv, "spec": "spec.toml",
-        "cells": [c.id for c in spec.cells],
-        "grid": {"seeds": sorted({c.seed for c in spec.cells}), "targets": spec.targets,
-                 "overrides": list(dict.fromkeys(c.override for c in spec.cells))},
-        "assess": asdict(spec.assess),
-        "done": sum(r["status"] == "done" for r in rows),
-        "failed": sum(r["status"] != "done" for r in rows),
-        "runs": runs,
-        "files": {"results": "results.csv", "plot": "results.png", "report": "report.md",
-                  "cells": "cells/"},
-        "provenance": provenance(),
-    })  # fmt: skip
+    runs.append(
+        {
+            "argv": argv,
+            "cells_run": ran,
+            "wall_time_s": round(wall_s, 3),
+            **{k: round(v, 3) for k, v in timings.items()},
+            "ray": None if info is None else info.as_dict(),
+        }
+    )
+    write_json(
+        out / "meta.json",
+        {
+            "command": "sweep",
+            "argv": argv,
+            "spec": "spec.toml",
+            "cells": [c.id for c in spec.cells],
+            "grid": {
+                "seeds": sorted({c.seed for c in spec.cells}),
+                "targets": spec.targets,
+                "overrides": list(dict.fromkeys(c.override for c in spec.cells)),
+            },
+            "assess": asdict(spec.assess),
+            "done": sum(r["status"] == "done" for r in rows),
+            "failed": sum(r["status"] != "done" for r in rows),
+            "runs": runs,
+            "files": {
+                "results": "results.csv",
+                "plot": "results.png",
+                "report": "report.md",
+                "cells": "cells/",
+            },
+            "provenance": provenance(),
+        },
+    )
     return rows
 
 

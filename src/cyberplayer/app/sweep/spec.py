@@ -127,8 +127,9 @@ class Spec:
 def _check_keys(table: Mapping[str, Any], allowed: tuple[str, ...], where: str, what: str) -> None:
     for key in table:
         if key not in allowed:
-            raise CyberplayerError(f"{where}: unknown key '{what}{key}' (expected one of: "
-                                   f"{', '.join(allowed)})")  # fmt: skip
+            raise CyberplayerError(
+                f"{where}: unknown key '{what}{key}' (expected one of: {', '.join(allowed)})"
+            )
 
 
 def _table(value: Any, where: str, what: str) -> dict[str, Any]:
@@ -139,8 +140,9 @@ def _table(value: Any, where: str, what: str) -> dict[str, Any]:
 
 def _int(value: Any, where: str, what: str, minimum: int = 0) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise CyberplayerError(f"{where}: {what} must be a whole number >= {minimum}, got "
-                               f"{value!r}")  # fmt: skip
+        raise CyberplayerError(
+            f"{where}: {what} must be a whole number >= {minimum}, got {value!r}"
+        )
     return value
 
 
@@ -200,8 +202,10 @@ def _target(item: Any, where: str) -> Target:
 
 def _name(name: Any, where: str, what: str) -> str:
     if not isinstance(name, str) or not _NAME.fullmatch(name):
-        raise CyberplayerError(f"{where}: {what} {name!r}: use letters, digits, '_', '.' "
-                               "and '-' only (it names folders)")  # fmt: skip
+        raise CyberplayerError(
+            f"{where}: {what} {name!r}: use letters, digits, '_', '.' "
+            "and '-' only (it names folders)"
+        )
     return name
 
 
@@ -220,15 +224,21 @@ def _grid(table: dict[str, Any], where: str) -> tuple[list[int], list[Target], d
     found = [_target(t, where) for t in targets]
     names = [t.name for t in found]
     if dup := next((n for n in names if names.count(n) > 1), None):
-        raise CyberplayerError(f"{where}: two targets are named {dup!r}; give them names "
-                               "({file = \"...\", name = \"...\"})")  # fmt: skip
+        raise CyberplayerError(
+            f"{where}: two targets are named {dup!r}; give them names "
+            '({file = "...", name = "..."})'
+        )
     overrides = _table(grid.get("overrides", {"base": {}}), where, "grid.overrides")
     if not overrides:
         raise CyberplayerError(f"{where}: the grid is empty: grid.overrides has no entry")
     for name, body in overrides.items():
         _name(name, where, "override")
-        _check_keys(_table(body, where, f"grid.overrides.{name}"), _OVERRIDE_KEYS, where,
-                    f"grid.overrides.{name}.")  # fmt: skip
+        _check_keys(
+            _table(body, where, f"grid.overrides.{name}"),
+            _OVERRIDE_KEYS,
+            where,
+            f"grid.overrides.{name}.",
+        )
     return seeds, found, overrides
 
 
@@ -278,25 +288,43 @@ def _options(table: dict[str, Any], where: str) -> dict[str, Any]:
     }
 
 
-def _cell(target: Target, name: str, body: dict[str, Any], seed: int, width: int,
-          opts: dict[str, Any], assess: AssessConfig, where: str) -> Cell:  # fmt: skip
+def _cell(
+    target: Target,
+    name: str,
+    body: dict[str, Any],
+    seed: int,
+    width: int,
+    opts: dict[str, Any],
+    assess: AssessConfig,
+    where: str,
+) -> Cell:
     from cyberplayer.learn.dqn import preset as dqn_preset
 
     items = {**opts["set"], **_set_items(body.get("set", {}), where, f"grid.overrides.{name}.set")}
     chosen = body.get("preset", opts["preset"])
     if not isinstance(chosen, str):
         raise CyberplayerError(f"{where}: a preset must be a name, got {chosen!r}")
-    cell = Cell(id=f"{target.name}-{name}-s{seed:0{width}d}", target=target, override=name,
-                seed=seed, preset=chosen, set_items=tuple(items.values()),
-                snapshot_every=opts["snapshot_every"], select=opts["select"],
-                quick=opts["quick"], assess=assess)  # fmt: skip
+    cell = Cell(
+        id=f"{target.name}-{name}-s{seed:0{width}d}",
+        target=target,
+        override=name,
+        seed=seed,
+        preset=chosen,
+        set_items=tuple(items.values()),
+        snapshot_every=opts["snapshot_every"],
+        select=opts["select"],
+        quick=opts["quick"],
+        assess=assess,
+    )
     try:
         if target.file is None:
             cell.train_config()
             return cell
         if chosen != "default":
-            raise CyberplayerError(f"emulate trains with the default preset, not {chosen!r}; "
-                                   "use set values for the recording targets")  # fmt: skip
+            raise CyberplayerError(
+                f"emulate trains with the default preset, not {chosen!r}; "
+                "use set values for the recording targets"
+            )
         over = cell.overrides()
         if "target_signature" in over:
             raise CyberplayerError("set target_signature: emulate fits the signature itself")
@@ -310,21 +338,34 @@ def parse_spec(table: dict[str, Any], where: str, text: str = "", path: Path | N
     """Check a spec's table (:func:`load_spec` reads it) and expand its grid into cells."""
     _check_keys(table, tuple(SECTIONS), where, "")
     if "assess" not in table:
-        raise CyberplayerError(f"{where}: no [assess] table (the stage after training: "
-                               "blocks, trials, duration, seed, modes)")  # fmt: skip
+        raise CyberplayerError(
+            f"{where}: no [assess] table (the stage after training: "
+            "blocks, trials, duration, seed, modes)"
+        )
     seeds, targets, overrides = _grid(table, where)
     assess = _assess_config(table, where)
     opts = _options(table, where)
     width = len(str(max(seeds)))
-    cells = [_cell(t, name, body, s, width, opts, assess, where)
-             for t in targets for name, body in overrides.items() for s in seeds]  # fmt: skip
+    cells = [
+        _cell(t, name, body, s, width, opts, assess, where)
+        for t in targets
+        for name, body in overrides.items()
+        for s in seeds
+    ]
     ids = [c.id for c in cells]
     if len(set(ids)) != len(ids):
         dup = next(i for i in ids if ids.count(i) > 1)
-        raise CyberplayerError(f"{where}: two cells are both named {dup!r}; rename a target "
-                               "or an override")  # fmt: skip
-    return Spec(path or Path(where), text, table, tuple(sorted(cells, key=lambda c: c.id)),
-                assess, tuple(t.name for t in targets))  # fmt: skip
+        raise CyberplayerError(
+            f"{where}: two cells are both named {dup!r}; rename a target or an override"
+        )
+    return Spec(
+        path or Path(where),
+        text,
+        table,
+        tuple(sorted(cells, key=lambda c: c.id)),
+        assess,
+        tuple(t.name for t in targets),
+    )
 
 
 def read_table(path: str | Path) -> tuple[dict[str, Any], str]:

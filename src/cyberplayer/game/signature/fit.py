@@ -611,10 +611,12 @@ def equalise_signature(
     for _ in range(iterations):
         rng = np.random.default_rng(np.random.SeedSequence([seed, _EQUALISE_STREAM]))
         power = np.mean(
-            [_bin_power(stft_codewords(sig.generate(60.0, rng)[0] * _MODEL_SCALE))
-             for _ in range(minutes)],
+            [
+                _bin_power(stft_codewords(sig.generate(60.0, rng)[0] * _MODEL_SCALE))
+                for _ in range(minutes)
+            ],
             axis=0,
-        )  # fmt: skip
+        )
         live = power > 1e-12 * max(float(power.max()), 1e-300)
         gain = np.ones(n_bins)
         gain[live] = np.sqrt(target[live] / power[live])
@@ -624,9 +626,12 @@ def equalise_signature(
         codebook[:n_bins] *= gain[:, None]
         codebook[n_bins:] *= gain[1 : n_bins - 1, None]
         sig = MarkovChainSignature(
-            signature.transition, signature.emission, codebook.copy(), name=signature.name,
+            signature.transition,
+            signature.emission,
+            codebook.copy(),
+            name=signature.name,
             position_scale=signature.position_scale,
-        )  # fmt: skip
+        )
     return sig, total
 
 

@@ -160,14 +160,17 @@ class MarkovChainSignature:
             )
         # The low-pass filter of the generated positions (a Butterworth filter, filtfilt).
         if not (isinstance(self.filter_order, int) and 1 <= self.filter_order <= 12):
-            raise CyberplayerError(f"filter order must be a whole number in 1..12, got "
-                                   f"{self.filter_order!r}")  # fmt: skip
+            raise CyberplayerError(
+                f"filter order must be a whole number in 1..12, got {self.filter_order!r}"
+            )
         if not (math.isfinite(self.filter_cutoff) and 0 < self.filter_cutoff < 1):
-            raise CyberplayerError(f"filter cutoff must be a fraction of Nyquist in (0, 1), got "
-                                   f"{self.filter_cutoff!r}")  # fmt: skip
+            raise CyberplayerError(
+                f"filter cutoff must be a fraction of Nyquist in (0, 1), got {self.filter_cutoff!r}"
+            )
         if not (isinstance(self.filter_padlen, int) and 0 <= self.filter_padlen <= 10_000):
-            raise CyberplayerError(f"filter padlen must be a whole number in 0..10000, got "
-                                   f"{self.filter_padlen!r}")  # fmt: skip
+            raise CyberplayerError(
+                f"filter padlen must be a whole number in 0..10000, got {self.filter_padlen!r}"
+            )
         trc = _cumulative_rows("transition matrix", A, allow_zero_rows=False)
         ec = _cumulative_rows("emission matrix", B, allow_zero_rows=True)
         # One windowed, scaled 60-sample frame per codeword: overlap-adding the rows of

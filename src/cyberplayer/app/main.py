@@ -1,0 +1,94 @@
+"""The ``cyberplayer`` command: every sub-command's parser, and the one place where errors
+become exit statuses (2: bad input, one ``error:`` line; 1: a fault of the machine during
+the run; 130: interrupted, SIGTERM included)."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import sys
+from collections.abc import Sequence
+
+from cyberplayer.app.parsing import EXIT_USAGE, Parser, add_config_option, parse
+from cyberplayer.core.errors import CyberplayerError, SolverError
+from cyberplayer.core.version import __version__
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``cyberplayer`` parser with every sub-command."""
+    from cyberplayer.app.cli import add_commands
+    from cyberplayer.app.live.cli import add_serve_parser
+    from cyberplayer.app.signature_cli import add_signature_parser
+    from cyberplayer.app.sweep.cli import add_sweep_parser
+
+    parser = Parser(
+        prog="cyberplayer",
+        description="Multi-agent mirror game with virtual trainers and cyber players "
+        "(Lombardi, Liuzza, di Bernardo 2021).",
+    )
+    parser.add_argument("--version", action="version", version=f"cyberplayer {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
+    add_commands(sub)
+    add_sweep_parser(sub)
+    add_signature_parser(sub, Parser)
+    add_serve_parser(sub, Parser)
+    add_config_option(parser)
+    return parser
+
+
+def _interrupt_on_sigterm() -> None:
+    """SIGTERM (``timeout``, ``kill``) interrupts like Ctrl-C, so that temporary folders and
+    files are removed on the way out."""
+    import signal
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    with contextlib.suppress(ValueError):  # not the main thread (in-process callers)
+        signal.signal(signal.SIGTERM, interrupt)
+
+
+def _parse(argv: Sequence[str]) -> argparse.Namespace:
+    """Parse ``argv`` with the whole parser (``--config`` applied, the options recorded)."""
+    return parse(build_parser(), argv)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``cyberplayer`` command; returns the exit status."""
+    from cyberplayer.io.files import record_invocation
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        args = _parse(argv)
+    except CyberplayerError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    _interrupt_on_sigterm()
+    try:
+        return int(args.func(args))
+    except CyberplayerError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except SolverError as exc:  # parameters or a signature beyond what the solver handles
+        print(f"error: {exc}; the run did not complete", file=sys.stderr)
+        return 1
+    except BrokenPipeError:  # output piped into e.g. `head`: not an error of the run
+        sys.stderr.close()
+        return 0
+    except OSError as exc:  # a fault of the machine during the run (disk full, I/O error)
+        where = f" ({exc.filename})" if exc.filename else ""
+        print(
+            f"error: {exc.strerror or exc}{where}; the run did not complete (its partial "
+            "output was removed; a training run keeps its last checkpoint)",
+            file=sys.stderr,
+        )
+        return 1
+    finally:
+        record_invocation(None)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
