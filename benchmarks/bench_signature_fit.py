@@ -10,7 +10,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cyberplayer.game.signature.fit import fidelity_check, plot_distance_matrix
+from cyberplayer.evaluation.plots import plot_distance_matrix
+from cyberplayer.game.signature.fit import fidelity_check
 
 MIRRORGAME = Path(__file__).resolve().parents[1].parent / "shared" / "reference-data" / "mirrorgame"
 

@@ -217,7 +217,8 @@ def _compare_item(spec: str, index: int | None, agent: str | None) -> Any:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from cyberplayer.game.signature.fit import Recording, compare_signatures, plot_distance_matrix
+    from cyberplayer.evaluation.plots import plot_distance_matrix
+    from cyberplayer.game.signature.fit import Recording, compare_signatures
     from cyberplayer.io.files import atomic_output_dir, provenance, write_json, write_table
 
     if len(args.inputs) < 2:

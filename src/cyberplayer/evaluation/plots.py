@@ -29,7 +29,37 @@ from numpy.typing import ArrayLike, NDArray
 
 from cyberplayer.core.constants import X_MAX, X_MIN
 
-__all__ = ["plot_graph", "plot_trial"]
+__all__ = [
+    "CP_COLOUR",
+    "OTHER_COLOURS",
+    "PERSON_COLOUR",
+    "TARGET_COLOUR",
+    "player_colours",
+    "plot_distance_matrix",
+    "plot_equivalence",
+    "plot_graph",
+    "plot_metric_boxplots",
+    "plot_sweep",
+    "plot_training_curve",
+    "plot_trial",
+    "plot_velocity_distributions",
+]
+
+#: One colour per role, the same in every figure: the cyber player, the target it emulates
+#: (the VT whose seat it takes), a person, and every other player by its place in the group.
+#: The neighbours' mean is a dashed black line.
+CP_COLOUR = "tab:red"
+TARGET_COLOUR = "tab:blue"
+PERSON_COLOUR = "tab:green"
+OTHER_COLOURS = (
+    "tab:orange",
+    "tab:purple",
+    "tab:brown",
+    "tab:pink",
+    "tab:olive",
+    "tab:cyan",
+    "tab:gray",
+)
 
 #: Resolution of the saved figures, dots per inch.
 DPI = 120
@@ -72,6 +102,29 @@ def _check_adjacency(A: ArrayLike) -> NDArray[np.bool_]:
     return arr != 0
 
 
+def player_colours(labels: Sequence[str], target: int | None = None) -> list[str]:
+    """The colour of each player: :data:`CP_COLOUR` for a label starting with ``CP``,
+    :data:`PERSON_COLOUR` for one starting with ``person``, :data:`TARGET_COLOUR` for the
+    player at index ``target``, and :data:`OTHER_COLOURS` in turn for the others.
+
+    >>> player_colours(["CP", "VT5", "VT6", "VT4"], target=3)
+    ['tab:red', 'tab:orange', 'tab:purple', 'tab:blue']
+    """
+    out: list[str] = []
+    others = 0
+    for k, label in enumerate(labels):
+        if label.startswith("CP"):
+            out.append(CP_COLOUR)
+        elif label.lower().startswith("person"):
+            out.append(PERSON_COLOUR)
+        elif k == target:
+            out.append(TARGET_COLOUR)
+        else:
+            out.append(OTHER_COLOURS[others % len(OTHER_COLOURS)])
+            others += 1
+    return out
+
+
 def _save(fig: Figure, path: str | os.PathLike[str]) -> Path:
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -80,13 +133,16 @@ def _save(fig: Figure, path: str | os.PathLike[str]) -> Path:
 
 
 def _draw_graph(
-    ax: Axes, A: NDArray[np.bool_], labels: Sequence[str], highlight: int | None
+    ax: Axes,
+    A: NDArray[np.bool_],
+    labels: Sequence[str],
+    highlight: int | None,
+    colours: Sequence[str],
 ) -> None:
     """Nodes on a circle (node 0 at the top, clockwise), edges as straight lines."""
     n = A.shape[0]
     angle = np.pi / 2 - 2 * np.pi * np.arange(n) / n
     xy = np.stack([np.cos(angle), np.sin(angle)], axis=1)
-    colours = [f"C{k % 10}" for k in range(n)]
     for i, j in zip(*np.nonzero(np.triu(A | A.T, k=1)), strict=True):
         ax.plot(xy[[i, j], 0], xy[[i, j], 1], color="0.45", lw=1.0, zorder=1)
     size = [420 if k == highlight else 260 for k in range(n)]
@@ -114,6 +170,7 @@ def plot_trial(
     *,
     title: str | None = None,
     highlight: int | str | None = None,
+    target: int | str | None = None,
     neighbour_mean: ArrayLike | None = None,
     neighbour_mean_label: str = "neighbour mean",
     graph: ArrayLike | None = None,
@@ -135,6 +192,9 @@ def plot_trial(
         Figure title.
     highlight : int or str, optional
         Agent (index or label) drawn with a thicker line on top, e.g. the CP.
+    target : int or str, optional
+        The target VT (index or label), drawn in :data:`TARGET_COLOUR`; by default the
+        highlighted agent unless that is the CP. Colours follow :func:`player_colours`.
     neighbour_mean : array_like, shape (samples,), optional
         Drawn as a dashed black line, e.g. the mean position of the highlighted
         agent's neighbours (the series the CP is compared against).
@@ -176,6 +236,10 @@ def plot_trial(
         raise ValueError("t and positions must be finite")
     names = _check_labels(labels, x.shape[0], "agents")
     focus = _resolve_agent(highlight, names)
+    role = _resolve_agent(target, names)
+    if role is None and focus is not None and not names[focus].startswith("CP"):
+        role = focus
+    colours = player_colours(names, role)
     mean = None
     if neighbour_mean is not None:
         mean = np.asarray(neighbour_mean, dtype=float)
@@ -193,7 +257,7 @@ def plot_trial(
     if adj is not None:
         grid = fig.add_gridspec(1, 2, width_ratios=[_WIDTH_IN, 2.4])
         ax = fig.add_subplot(grid[0, 0])
-        _draw_graph(fig.add_subplot(grid[0, 1]), adj, names, focus)
+        _draw_graph(fig.add_subplot(grid[0, 1]), adj, names, focus, colours)
     else:
         ax = fig.add_subplot()
     show_all = len(names) <= _MAX_LEGEND_AGENTS
@@ -201,7 +265,7 @@ def plot_trial(
         ax.plot(
             t_arr,
             row,
-            color=f"C{k % 10}",
+            color=colours[k],
             lw=_HIGHLIGHT_WIDTH if k == focus else _LINE_WIDTH,
             zorder=3 if k == focus else 2,
             label=label if show_all or k == focus else "_nolegend_",
@@ -252,7 +316,8 @@ def plot_graph(
     title : str, optional
         Figure title.
     highlight : int or str, optional
-        Node (index or label) drawn larger, e.g. the target VT.
+        Node (index or label) drawn larger, e.g. the target VT (in :data:`TARGET_COLOUR`
+        unless it is the CP).
 
     Returns
     -------
@@ -271,7 +336,7 @@ def plot_graph(
     focus = _resolve_agent(highlight, names)
     fig = Figure(figsize=(3.6, 3.6))
     ax = fig.add_subplot()
-    _draw_graph(ax, adj, names, focus)
+    _draw_graph(ax, adj, names, focus, player_colours(names, focus))
     if title is not None:
         ax.set_title(title)
     fig.tight_layout()
@@ -302,16 +367,19 @@ def plot_training_curve(
     fig = Figure(figsize=(_WIDTH_IN, _HEIGHT_IN))
     ax = fig.add_subplot(1, 1, 1)
     for vals, colour, label in (
-        (rms_vt, "tab:blue", "VT vs neighbour"),
-        (rms_cp, "tab:red", "CP vs neighbour"),
+        (rms_vt, TARGET_COLOUR, "VT vs neighbour"),
+        (rms_cp, CP_COLOUR, "CP vs neighbour"),
     ):
         xs = [k for k, v in enumerate(vals) for _ in v]
         ys = [y for v in vals for y in v]
         ax.scatter(xs, ys, s=4, color=colour, alpha=0.35, linewidths=0, label=label)
         means = np.array([np.mean(v) if len(v) else np.nan for v in vals])
-        w = max(1, min(window, means.size))
+        # A short run still gets a curve: at most half its trials per average.
+        w = max(1, min(window, (means.size + 1) // 2))
         kernel = np.ones(w) / w
         smooth = np.convolve(np.nan_to_num(means), kernel, mode="valid")
+        if smooth.size < 2:  # a single point draws no line: no legend entry for it
+            continue
         ax.plot(
             np.arange(w - 1, means.size),
             smooth,
@@ -339,6 +407,11 @@ _METRIC_LABELS = {
     "dyadic_sync": "dyadic synchronisation",
     "velocity_emd": "velocity EMD to VT4",
 }
+
+
+def _metric_name(name: str) -> str:
+    """A metric's name without its unit: for axes in target sd units."""
+    return _METRIC_LABELS.get(name, name).split(" (")[0]
 
 
 def plot_metric_boxplots(
@@ -403,9 +476,12 @@ def plot_velocity_distributions(
     edges = np.linspace(-lim, lim, bins + 1).tolist()
     fig = Figure(figsize=(6.0, 3.6))
     ax = fig.add_subplot(1, 1, 1)
-    ax.hist(b, bins=edges, density=True, alpha=0.5, color="tab:blue", label=labels[1])
-    ax.hist(a, bins=edges, density=True, histtype="step", lw=1.8, color="tab:red", label=labels[0])
-    for (label, v), color in zip(extra.items(), ("black", "tab:green", "tab:purple"), strict=False):
+    ax.hist(b, bins=edges, density=True, alpha=0.5, color=TARGET_COLOUR, label=labels[1])
+    ax.hist(a, bins=edges, density=True, histtype="step", lw=1.8, color=CP_COLOUR, label=labels[0])
+    # The further series are neither the CP nor the target: a person, another CP.
+    others = iter(OTHER_COLOURS)
+    colours = [PERSON_COLOUR if k.lower().startswith("person") else next(others) for k in extra]
+    for (label, v), color in zip(extra.items(), colours, strict=True):
         ax.hist(v, bins=edges, density=True, histtype="step", lw=1.4, color=color, label=label)
     ax.set_xlabel("velocity (units/s)")
     ax.set_ylabel("density")
@@ -456,7 +532,7 @@ def plot_equivalence(
                 label=mode if i == 0 else None,
             )
             ticks.append(y)
-            labels.append(f"{_METRIC_LABELS.get(name, name)} ({mode})")
+            labels.append(f"{_metric_name(name)} ({mode})")
     reach = max([margin, *(abs(v) for m in intervals.values() for t in m.values() for v in t)])
     ax.set_xlim(-1.15 * reach, 1.15 * reach)
     ax.xaxis.set_major_locator(MaxNLocator(7, symmetric=True))
@@ -534,7 +610,7 @@ def plot_sweep(
             ax.xaxis.set_major_locator(MaxNLocator(5, symmetric=True))
             ax.tick_params(labelsize=6)
             ax.grid(alpha=0.3, axis="x")
-            ax.set_title(f"{_METRIC_LABELS.get(name, name).split(' (')[0]} ({mode})", fontsize=7)
+            ax.set_title(f"{_metric_name(name)} ({mode})", fontsize=7)
         axes[r][0].set_yticks([-y for y in range(n)], [cells[i] for i in order], fontsize=6)
         axes[r][0].set_ylim(-n + 0.5, 0.5)
     fig.supxlabel(
@@ -544,5 +620,42 @@ def plot_sweep(
     )
     if title:
         fig.suptitle(title, fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_distance_matrix(
+    matrix: ArrayLike,
+    labels: Sequence[str],
+    path: str | os.PathLike[str],
+    *,
+    title: str = "velocity distribution distance (1-D Wasserstein)",
+) -> Path:
+    """A heat map of a distance matrix (``signature compare``), each cell's value written
+    in it for up to 20 items."""
+    m = np.asarray(matrix, dtype=np.float64)
+    n = m.shape[0]
+    names = _check_labels(labels, n, "items")
+    size = max(4.0, 0.45 * n + 2.0)
+    fig = Figure(figsize=(size + 1.0, size))
+    ax = fig.add_subplot()
+    im = ax.imshow(m, cmap="viridis", origin="upper")
+    ax.set_xticks(range(n), names, rotation=90, fontsize=8)
+    ax.set_yticks(range(n), names, fontsize=8)
+    if n <= 20:
+        top = float(np.nanmax(m)) if m.size else 0.0
+        for i in range(n):
+            for j in range(n):
+                ax.text(
+                    j,
+                    i,
+                    f"{m[i, j]:.2f}",
+                    ha="center",
+                    va="center",
+                    fontsize=8 if n <= 12 else 7,
+                    color="w" if m[i, j] < 0.6 * top else "k",
+                )
+    fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
+    ax.set_title(title, fontsize=9)
     fig.tight_layout()
     return _save(fig, path)

@@ -301,6 +301,7 @@ def write_validation(
         title=f"trial {b}: CP ({res.config.mode}) and the group; {res.names[tgt]}'s neighbours: "
         f"{', '.join(res.names[j] for j in res.neighbours[b])}",
         highlight="CP",
+        target=tgt + 1,
         neighbour_mean=res.cp_neighbour_mean[b],
         neighbour_mean_label=f"mean of {res.names[tgt]}'s neighbours",
         graph=graph,

@@ -96,7 +96,6 @@ __all__ = [
     "feature_values",
     "fidelity_check",
     "fit_signature",
-    "plot_distance_matrix",
     "read_recordings",
     "stft_codewords",
     "wasserstein_1d",
@@ -709,47 +708,6 @@ def compare_signatures(
                 m[i, j] = m[j, i] = wasserstein_1d(vals[i], vals[j])
         out[f] = m
     return out
-
-
-def plot_distance_matrix(
-    matrix: ArrayLike,
-    labels: Sequence[str],
-    path: str | os.PathLike[str],
-    *,
-    title: str = "velocity distribution distance (1-D Wasserstein)",
-) -> None:
-    """Save a heat map of a distance matrix (PNG, written to ``path``)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    m = np.asarray(matrix, dtype=np.float64)
-    n = m.shape[0]
-    size = max(4.0, 0.45 * n + 2.0)
-    fig, ax = plt.subplots(figsize=(size + 1.0, size))
-    try:
-        im = ax.imshow(m, cmap="viridis", origin="upper")
-        ax.set_xticks(range(n), labels, rotation=90, fontsize=7)
-        ax.set_yticks(range(n), labels, fontsize=7)
-        if n <= 20:
-            for i in range(n):
-                for j in range(n):
-                    ax.text(
-                        j,
-                        i,
-                        f"{m[i, j]:.2f}",
-                        ha="center",
-                        va="center",
-                        fontsize=5,
-                        color="w" if m[i, j] < 0.6 * np.nanmax(m) else "k",
-                    )
-        fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
-        ax.set_title(title, fontsize=9)
-        fig.tight_layout()
-        fig.savefig(path, dpi=120, format="png")
-    finally:
-        plt.close(fig)
 
 
 def fidelity_check(
