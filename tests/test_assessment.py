@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import importlib.metadata
 import json
 
 import numpy as np
 import pytest
 
+import cyberplayer
 from cyberplayer.analysis.stats import equivalence_test
 from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.evaluation.assessment import AssessConfig, assess
 from cyberplayer.game import presets
+from cyberplayer.io.files import sha256_file
 from cyberplayer.learn.vt_player import VirtualTrainerPlayer
 
 # ----------------------------------------------------------------- synthetic paired data
@@ -210,6 +213,11 @@ def test_assess_command_writes_every_file(cli, tmp_path) -> None:
     assert len(eq["ci90_sd"]) == 2 and isinstance(eq["equivalent"], bool)
     assert s["policy"]["closed_loop"]["source"].endswith("pretrained_cp_closed_loop.pt")
     assert s["policy"]["shadow"]["source"].endswith("pretrained_cp.pt")
+    for mode in ("shadow", "closed_loop"):  # the shipped model's file, named by its hash
+        shipped = cyberplayer.pretrained_policy_path(mode)
+        assert s["policy"][mode]["source_sha256"] == sha256_file(shipped)
+    assert s["provenance"]["torch"] == importlib.metadata.version("torch")
+    assert {"gymnasium", "pyarrow"} <= set(s["provenance"])
     rows = (out / "blocks.csv").read_text().splitlines()
     assert rows[0].startswith("mode,block,seed,gate,p_phase_error") and len(rows) == 5
     trials = (out / "trials.csv").read_text().splitlines()

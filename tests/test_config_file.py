@@ -55,10 +55,13 @@ def test_simulate_from_a_file_flags_override_and_options_recorded(tmp_path, caps
     assert opts["no-progress"] is True
     assert meta["config"]["seed"] == 6 and meta["config"]["n_trials"] == 2
 
-    # The recorded options are a configuration file that repeats the run exactly.
-    opts["out"] = str(tmp_path / "b")
-    again = _write(tmp_path / "again.toml", to_toml(opts))
-    assert main(["simulate", "--config", str(again)]) == 0
+    # The recorded options are a configuration file that repeats the run exactly, in a
+    # place given anew: where the first run wrote is not in it.
+    text = to_toml(opts)
+    assert "out" not in tomllib.loads(text)
+    assert tomllib.loads(to_toml(opts, keep_places=True))["out"] == str(tmp_path / "a")
+    again = _write(tmp_path / "again.toml", text)
+    assert main(["simulate", "--config", str(again), "--out", str(tmp_path / "b")]) == 0
     a = (tmp_path / "a" / "trajectories.csv").read_bytes()
     assert a == (tmp_path / "b" / "trajectories.csv").read_bytes()
     capsys.readouterr()
@@ -143,3 +146,6 @@ def test_to_toml_round_trips_awkward_values():
         "plot-trial": 0,
     }
     assert tomllib.loads(to_toml(opts)) == opts
+    places = {"out": "/r", "tensorboard": "/tb", "force": True, "resume": True}
+    assert tomllib.loads(to_toml({**opts, **places})) == opts
+    assert tomllib.loads(to_toml(places, keep_places=True)) == places

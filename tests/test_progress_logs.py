@@ -72,12 +72,14 @@ def test_tensorboard_scalars_equal_training_csv_and_resume_continues(tmp_path, c
     rows = list(csv.DictReader((out / "training.csv").open()))
     scalars = _scalars(board)
     assert len(rows) == 4
+    trials = [int(r["trial"]) for r in rows]
+    assert trials == [0, 1, 2, 3]
     for name in ("epsilon", "mean_reward", "rms_gap", "moving_gap", "steps"):
         got = scalars[f"train/{name}"]
-        assert sorted(got) == [1, 2, 3, 4], name
+        assert sorted(got) == trials, name  # the step is training.csv's trial
         want = [float(r[name]) for r in rows]
         # the CSV keeps 6 digits
-        np.testing.assert_allclose([got[k] for k in (1, 2, 3, 4)], want, rtol=1e-5)
+        np.testing.assert_allclose([got[k] for k in trials], want, rtol=1e-5)
 
 
 def test_tensorboard_refuses_a_file(tmp_path, capsys):

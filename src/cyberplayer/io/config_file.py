@@ -212,10 +212,20 @@ def _toml_scalar(value: Any) -> str:
     raise CyberplayerError(f"cannot write {value!r} as TOML")
 
 
-def to_toml(options: Mapping[str, Any]) -> str:
-    """A flat TOML document of ``options`` (strings, numbers, booleans, lists of them)."""
+#: Options that say where a run writes or whether it may replace or continue an earlier
+#: one: :func:`to_toml` leaves them out, so that a file made from a run's recorded options
+#: repeats the run in a new place (given with ``--out``) and never appends to or replaces
+#: the first run's folders.
+RUN_PLACES = ("out", "tensorboard", "force", "resume")
+
+
+def to_toml(options: Mapping[str, Any], *, keep_places: bool = False) -> str:
+    """A flat TOML document of ``options`` (strings, numbers, booleans, lists of them),
+    without the :data:`RUN_PLACES` unless ``keep_places``."""
     lines = []
     for key, value in options.items():
+        if not keep_places and key.replace("_", "-") in RUN_PLACES:
+            continue
         bare = key.replace("-", "").replace("_", "").isalnum()
         lines.append(f"{key if bare else _toml_scalar(key)} = {_toml_scalar(value)}")
     return "\n".join(lines) + "\n"

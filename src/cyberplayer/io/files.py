@@ -83,18 +83,40 @@ def record_invocation(
     }
 
 
+#: The libraries whose versions every output records (read from the installed
+#: distributions' metadata: nothing is imported).
+RECORDED_LIBRARIES = (
+    "numpy",
+    "scipy",
+    "numba",
+    "torch",
+    "gymnasium",
+    "pyarrow",
+    "matplotlib",
+    "scikit-learn",
+)
+
+
+def library_versions() -> dict[str, str | None]:
+    """The installed version of each of :data:`RECORDED_LIBRARIES` (None: not installed)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out: dict[str, str | None] = {}
+    for name in RECORDED_LIBRARIES:
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = None
+    return out
+
+
 def provenance() -> dict[str, Any]:
     """Package, interpreter and library versions, the time of the run and, when run from
     the command line, the command with its resolved options (TOML-loadable values)."""
-    import numba
-    import scipy
-
-    out = {
+    out: dict[str, Any] = {
         "cyberplayer": __version__,
         "python": sys.version.split()[0],
-        "numpy": np.__version__,
-        "scipy": scipy.__version__,
-        "numba": numba.__version__,
+        **library_versions(),
         "platform": platform.platform(),
         "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
     }

@@ -264,7 +264,7 @@ def train(
         if board is not None:
             for key, value in lg.row(config.max_neighbours).items():
                 if key != "trial" and isinstance(value, int | float):
-                    board.add_scalar(f"train/{key}", value, trainer.trial)
+                    board.add_scalar(f"train/{key}", value, lg.trial)  # training.csv's trial
         if snapshot_every and trainer.trial % snapshot_every == 0:
             snap = out / "snapshots" / f"trial_{trainer.trial:05d}.pt"
             snap.parent.mkdir(exist_ok=True)
@@ -367,9 +367,15 @@ def _write_training_results(
 
 
 def policy_info(policy: Policy, source: str) -> dict[str, Any]:
-    """What ``summary.json`` records about the validated policy (no weights)."""
+    """What ``summary.json`` records about the validated policy (no weights): its
+    description, where it came from, and the SHA-256 of that file when it is one (the
+    shipped CPs included), so that a result names exactly the model that made it."""
+    from cyberplayer.io.files import sha256_file
+
     info = {k: v for k, v in policy.describe().items() if k not in ("weights", "biases")}
     info["source"] = source
+    path = Path(source) if source else None
+    info["source_sha256"] = sha256_file(path) if path is not None and path.is_file() else None
     info.setdefault("name", getattr(policy, "name", "cp"))
     return info
 
