@@ -83,3 +83,14 @@ def test_a_negative_seed_is_refused(
     assert exc.value.code == 2
     assert "argument --seed: must be >= 0, got -1" in capsys.readouterr().err
     assert not (tmp_path / "X").exists()
+
+
+def test_reproduce_quick_keeps_the_users_trial_cap() -> None:
+    from cyberplayer.pipelines.workflows import QUICK_TRIALS, quick_overrides
+
+    assert quick_overrides({"max_trials": 40, "lr": 1e-3}, quick=True) == {
+        "max_trials": 40,
+        "lr": 1e-3,
+    }
+    assert quick_overrides(None, quick=True) == {"max_trials": QUICK_TRIALS}
+    assert quick_overrides({"lr": 1e-3}, quick=False) == {"lr": 1e-3}

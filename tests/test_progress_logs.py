@@ -126,3 +126,25 @@ def test_lead_calibration_in_batches_is_the_same_and_shows_progress(capsys):
         anticipation._BATCH = saved
     assert one == whole
     assert "calibrating the lead" in capsys.readouterr().err
+
+
+def test_a_finished_run_resumes_to_a_larger_cap_as_if_run_at_once(tmp_path, capsys):
+    # Fewer trials than checkpoint_every (100): the run still ends with a checkpoint, as
+    # its meta.json says, and the resumed run equals one run to the larger cap.
+    quick = [a for a in QUICK if a != "checkpoint_every=2"]
+    quick = [a for i, a in enumerate(quick) if not (a == "--set" and quick[i + 1] == "--set")]
+    short, long = tmp_path / "short", tmp_path / "long"
+    assert main(["train", "--out", str(short), "--max-trials", "3", "--seed", "4", *quick]) == 0
+    assert (short / "checkpoint.npz").is_file()
+    argv = ["train", "--out", str(short), "--max-trials", "5", "--resume", *quick]
+    assert main(argv) == 0
+    assert main(["train", "--out", str(long), "--max-trials", "5", "--seed", "4", *quick]) == 0
+    capsys.readouterr()
+    a = list(csv.DictReader((short / "training.csv").open()))
+    b = list(csv.DictReader((long / "training.csv").open()))
+    assert len(a) == 5
+    keep = ("trial", "epsilon", "mean_reward", "rms_gap", "steps")
+    assert [{k: r[k] for k in keep} for r in a] == [{k: r[k] for k in keep} for r in b]
+    wa = cyberplayer.load_policy(short / "model.pt").weights
+    wb = cyberplayer.load_policy(long / "model.pt").weights
+    assert all(np.array_equal(x, y) for x, y in zip(wa, wb, strict=True))

@@ -570,6 +570,8 @@ class DQNTrainer:
                 checkpoint(self)
             if done:
                 return "converged"
+        if checkpoint is not None and self.trial % self.config.checkpoint_every:
+            checkpoint(self)  # the last state, so that a larger cap can resume from it
         return "trial cap"
 
     # ----------------------------------------------------------------- state

@@ -480,6 +480,15 @@ class ReproduceRun:
     wall_s: float
 
 
+def quick_overrides(overrides: Mapping[str, Any] | None, quick: bool) -> dict[str, Any]:
+    """The training overrides of ``reproduce``: ``--quick`` caps the trials at
+    :data:`QUICK_TRIALS` unless the user set ``max_trials`` (their value wins)."""
+    over = dict(overrides or {})
+    if quick:
+        over.setdefault("max_trials", QUICK_TRIALS)
+    return over
+
+
 def reproduce(
     out: str | Path,
     *,
@@ -499,10 +508,7 @@ def reproduce(
     from cyberplayer.policy.pretrained import pretrained_policy_path
 
     out = Path(out)
-    over = dict(overrides or {})
-    if quick:
-        over["max_trials"] = QUICK_TRIALS
-    config = dqn_preset(preset, **over)
+    config = dqn_preset(preset, **quick_overrides(overrides, quick))
     start = time.perf_counter()
     with atomic_output_dir(out, force=force) as tmp:
         run = train(config, tmp / "train", seed=seed, progress=progress)
