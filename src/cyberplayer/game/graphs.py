@@ -50,8 +50,12 @@ from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.core.limits import require_memory
 
 __all__ = [
+    "MAX_TRIES",
     "TOPOLOGIES",
     "Topology",
+    "check_n",
+    "check_p",
+    "check_rng",
     "complete",
     "components",
     "degrees",
@@ -84,7 +88,7 @@ TOPOLOGIES: tuple[str, ...] = (
 RANDOM_TOPOLOGIES = frozenset({"random", "erdos-renyi"})
 
 #: Default bound on the number of draws of the resampling constructors.
-_MAX_TRIES = 1000
+MAX_TRIES = 1000
 
 BoolMatrix = NDArray[np.bool_]
 
@@ -92,7 +96,9 @@ BoolMatrix = NDArray[np.bool_]
 # --------------------------------------------------------------------------- checks
 
 
-def _check_n(n: int, *, minimum: int = 2, what: str = "a group") -> int:
+def check_n(n: int, *, minimum: int = 2, what: str = "a group") -> int:
+    """``n`` as a number of players (an integer of at least ``minimum``), or a one-line
+    error."""
     if isinstance(n, bool) or not isinstance(n, int | np.integer):
         raise CyberplayerError(f"number of players must be an integer, got {n!r}")
     if n < minimum:
@@ -100,7 +106,8 @@ def _check_n(n: int, *, minimum: int = 2, what: str = "a group") -> int:
     return int(n)
 
 
-def _check_rng(rng: object, what: str) -> np.random.Generator:
+def check_rng(rng: object, what: str) -> np.random.Generator:
+    """``rng`` if it is an explicit ``numpy.random.Generator``, else a one-line error."""
     if not isinstance(rng, np.random.Generator):
         raise CyberplayerError(
             f"{what} draws random graphs and needs a numpy.random.Generator as rng, got {rng!r}"
@@ -108,7 +115,8 @@ def _check_rng(rng: object, what: str) -> np.random.Generator:
     return rng
 
 
-def _check_p(p: object) -> float:
+def check_p(p: object) -> float:
+    """``p`` as an edge probability in (0, 1], or a one-line error."""
     if isinstance(p, bool) or not isinstance(p, int | float | np.integer | np.floating):
         raise CyberplayerError(f"edge probability p must be a number, got {p!r}")
     if not (math.isfinite(p) and 0 < p <= 1):
@@ -169,7 +177,7 @@ def complete(n: int) -> BoolMatrix:
            [1, 0, 1],
            [1, 1, 0]])
     """
-    n = _check_n(n, what="a complete graph")
+    n = check_n(n, what="a complete graph")
     return ~np.eye(n, dtype=bool)
 
 
@@ -191,7 +199,7 @@ def ring(n: int) -> BoolMatrix:
     >>> degrees(ring(5))
     array([2, 2, 2, 2, 2])
     """
-    n = _check_n(n, minimum=3, what="a ring")
+    n = check_n(n, minimum=3, what="a ring")
     A = np.zeros((n, n), dtype=bool)
     i = np.arange(n)
     A[i, (i + 1) % n] = True
@@ -217,7 +225,7 @@ def path(n: int) -> BoolMatrix:
     >>> degrees(path(4))
     array([1, 2, 2, 1])
     """
-    n = _check_n(n, what="a path")
+    n = check_n(n, what="a path")
     i = np.arange(n - 1)
     A = np.zeros((n, n), dtype=bool)
     A[i, i + 1] = True
@@ -246,7 +254,7 @@ def star(n: int, centre: int = 0) -> BoolMatrix:
     >>> degrees(star(4, centre=2))
     array([1, 1, 3, 1])
     """
-    n = _check_n(n, what="a star")
+    n = check_n(n, what="a star")
     centre = _check_index(centre, "star centre")
     if centre >= n:
         raise CyberplayerError(f"star centre must be a node in 0..{n - 1}, got {centre}")
@@ -266,7 +274,7 @@ def _bernoulli_graph(n: int, p: float, rng: np.random.Generator) -> BoolMatrix:
     return A | A.T
 
 
-def original_random(n: int, rng: np.random.Generator, *, max_tries: int = _MAX_TRIES) -> BoolMatrix:
+def original_random(n: int, rng: np.random.Generator, *, max_tries: int = MAX_TRIES) -> BoolMatrix:
     """The authors' random graph: pairs are edges with probability 1/2, no isolated node.
 
     Every off-diagonal pair ``(i, j)``, ``i < j``, is an edge with probability 1/2,
@@ -310,8 +318,8 @@ def original_random(n: int, rng: np.random.Generator, *, max_tries: int = _MAX_T
     >>> bool((A == A.T).all()), bool(A.diagonal().any()), bool(degrees(A).min() >= 1)
     (True, False, True)
     """
-    n = _check_n(n, what="a random graph")
-    rng = _check_rng(rng, "the 'random' topology")
+    n = check_n(n, what="a random graph")
+    rng = check_rng(rng, "the 'random' topology")
     for _ in range(max_tries):
         A = _bernoulli_graph(n, 0.5, rng)
         if A.any(axis=1).all():
@@ -327,7 +335,7 @@ def erdos_renyi(
     rng: np.random.Generator,
     connected: bool = True,
     *,
-    max_tries: int = _MAX_TRIES,
+    max_tries: int = MAX_TRIES,
 ) -> BoolMatrix:
     """Erdos-Renyi graph G(n, p), by default resampled until it is connected.
 
@@ -364,9 +372,9 @@ def erdos_renyi(
     >>> is_connected(A)
     True
     """
-    n = _check_n(n, what="an Erdos-Renyi graph")
-    p = _check_p(p)
-    rng = _check_rng(rng, "the 'erdos-renyi' topology")
+    n = check_n(n, what="an Erdos-Renyi graph")
+    p = check_p(p)
+    rng = check_rng(rng, "the 'erdos-renyi' topology")
     if not connected:
         return _bernoulli_graph(n, p, rng)
     for _ in range(max_tries):
@@ -727,7 +735,7 @@ class Topology:
         if self.name == "erdos-renyi" and self.p is None:
             raise CyberplayerError("the 'erdos-renyi' topology needs an edge probability p")
         if self.name == "erdos-renyi":
-            object.__setattr__(self, "p", _check_p(self.p))
+            object.__setattr__(self, "p", check_p(self.p))
         if self.centre is not None:
             _check_index(self.centre, "star centre")
         if self.adjacency is not None and self.name != "custom":
@@ -769,11 +777,11 @@ class Topology:
         if self.name == "star":
             return star(n, 0 if self.centre is None else self.centre)
         if self.name == "random":
-            return original_random(n, _check_rng(rng, "the 'random' topology"))
+            return original_random(n, check_rng(rng, "the 'random' topology"))
         if self.name == "erdos-renyi":
             p = cast(float, self.p)  # required by __post_init__
-            return erdos_renyi(n, p, _check_rng(rng, "the 'erdos-renyi' topology"))
-        n = _check_n(n)
+            return erdos_renyi(n, p, check_rng(rng, "the 'erdos-renyi' topology"))
+        n = check_n(n)
         matrix = np.array(self.adjacency, dtype=bool)
         if matrix.shape[0] != n:
             raise CyberplayerError(
@@ -804,7 +812,7 @@ class Topology:
         if n_trials < 1:
             raise CyberplayerError(f"number of trials must be at least 1, got {n_trials}")
         if self.is_random:
-            rng = _check_rng(rng, f"the {self.name!r} topology")
+            rng = check_rng(rng, f"the {self.name!r} topology")
             return np.stack([self.graph(n, rng) for _ in range(n_trials)])
         one = self.graph(n)
         return np.repeat(one[None], n_trials, axis=0)

@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cyberplayer.core.errors import CyberplayerError
-from cyberplayer.game.graphs import _MAX_TRIES, Topology, _check_n, _check_p, _check_rng
+from cyberplayer.game.graphs import MAX_TRIES, Topology, check_n, check_p, check_rng
 
 #: Groups of at least this many players get sparse graphs.
 SPARSE_FROM = 257
@@ -63,7 +63,7 @@ def erdos_renyi_sparse(
     rng: np.random.Generator,
     connected: bool = True,
     *,
-    max_tries: int = _MAX_TRIES,
+    max_tries: int = MAX_TRIES,
 ) -> Any:
     """G(n, p) as a sparse matrix, by default resampled until it is connected.
 
@@ -78,8 +78,8 @@ def erdos_renyi_sparse(
     """
     from scipy.sparse.csgraph import connected_components
 
-    n = _check_n(n, what="an Erdos-Renyi graph")
-    p = _check_p(p)
+    n = check_n(n, what="an Erdos-Renyi graph")
+    p = check_p(p)
     pairs = n * (n - 1) // 2
     for _ in range(max_tries if connected else 1):
         m = int(rng.binomial(pairs, p))
@@ -99,12 +99,12 @@ def sparse_graph(topology: Topology, n: int, rng: np.random.Generator | None = N
     :meth:`Topology.graph`)."""
     idx = np.arange(n, dtype=np.int64)
     if topology.name == "erdos-renyi":
-        rng = _check_rng(rng, "the 'erdos-renyi' topology")
+        rng = check_rng(rng, "the 'erdos-renyi' topology")
         return erdos_renyi_sparse(n, float(topology.p or 0.0), rng)
     if topology.name == "ring":
-        return _from_edges(_check_n(n, minimum=3, what="a ring"), idx, (idx + 1) % n)
+        return _from_edges(check_n(n, minimum=3, what="a ring"), idx, (idx + 1) % n)
     if topology.name == "path":
-        return _from_edges(_check_n(n, what="a path"), idx[:-1], idx[1:])
+        return _from_edges(check_n(n, what="a path"), idx[:-1], idx[1:])
     if topology.name == "star":
         centre = 0 if topology.centre is None else topology.centre
         if centre >= n:
