@@ -134,6 +134,7 @@ def test_a_plugin_policy_validates_like_the_same_model(cli, plugin, tmp_path) ->
         "kind": "Delegate",
         "max_neighbours": 3,
         "source": "cp_plugin:factory",
+        "source_sha256": None,  # a plugin is no file
         "name": "delegate",
     }
 
@@ -188,6 +189,7 @@ def test_the_sb3_example_trains_and_validates(cli, tmp_path, monkeypatch) -> Non
         "name": "sb3-dqn",
         "sb3_model": str(model),
         "source": "sb3_policy:make_policy",
+        "source_sha256": None,
     }
     rows = (out / "metrics.csv").read_text().splitlines()
     assert len(rows) == 1 + 2 * 2  # header, then CP and VT4 of 2 trials
