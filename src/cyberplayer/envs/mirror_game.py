@@ -30,7 +30,7 @@ from gymnasium.error import ResetNeeded
 from gymnasium.utils import seeding
 from numpy.typing import ArrayLike, NDArray
 
-from cyberplayer.core.constants import DT, MODES, X_MAX, X_MIN, n_steps
+from cyberplayer.core.constants import DT, MODES, n_steps
 from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.envs.render import RENDER_MODES, HumanViewer, frame, has_display
 from cyberplayer.game import engine, presets
@@ -38,7 +38,8 @@ from cyberplayer.game import graphs as graphs_mod
 from cyberplayer.game.engine import DEFAULT_REWARD_WEIGHTS
 from cyberplayer.game.optimal_control import VTParams
 from cyberplayer.game.presets import VirtualTrainerSpec
-from cyberplayer.policy import ACTIONS, action_scale, action_set, observation_size
+from cyberplayer.policy import ACTIONS, action_scale, action_set
+from cyberplayer.policy import observation as observation_mod
 
 __all__ = [
     "ENV_ID",
@@ -114,7 +115,7 @@ def _setup(
 ) -> _Setup:
     """Validated options; ``seats``: the players whose neighbours must fit the ``N`` slots
     (default: the target); ``target_degrees``: :data:`TARGET_DEGREES`."""
-    n_slots = observation_size(max_neighbours) // 4  # validates N >= 1
+    n_slots = observation_mod.check_neighbour_slots(max_neighbours)
     agents, target = _players(group, members, target, seats)
     n = len(agents)
     if mode not in MODES:
@@ -209,18 +210,6 @@ def _check_degrees(
                 f"{who} has {degree} neighbours in the {topology!r} graph but "
                 f"max_neighbours is {n_slots}; use max_neighbours >= {degree}"
             )
-
-
-def _observation_bounds(n_slots: int, extra: int = 0) -> tuple[FloatArray, FloatArray]:
-    """Box bounds of the ``4N`` layout (positions, velocities, position and velocity errors),
-    then ``extra`` unbounded signature inputs."""
-    low = np.array(
-        [X_MIN, -np.inf] * n_slots + [X_MIN - X_MAX, -np.inf] * n_slots + [-np.inf] * extra
-    )
-    high = np.array(
-        [X_MAX, np.inf] * n_slots + [X_MAX - X_MIN, np.inf] * n_slots + [np.inf] * extra
-    )
-    return low, high
 
 
 def _with_uniform_target_degree(
@@ -409,7 +398,9 @@ class VectorMirrorGame:
             cp_signature,
             target_degrees=target_degrees,
         )
-        low, high = _observation_bounds(s.n_slots, 1 if cp_signature else 0)
+        low, high = observation_mod.bounds(
+            s.n_slots, observation_mod.signature_inputs(bool(cp_signature))
+        )
         self.single_observation_space = spaces.Box(low, high, dtype=np.float64)
         self.single_action_space = spaces.Discrete(len(ACTIONS))
         B = self.num_envs

@@ -30,13 +30,14 @@ from pettingzoo import ParallelEnv
 from cyberplayer.core.constants import DT, X_MAX, X_MIN
 from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.envs import render
-from cyberplayer.envs.mirror_game import _draw_trial, _observation_bounds, _setup
+from cyberplayer.envs.mirror_game import _draw_trial, _setup
 from cyberplayer.game import engine
 from cyberplayer.game import graphs as graphs_mod
 from cyberplayer.game.engine import DEFAULT_REWARD_WEIGHTS
 from cyberplayer.game.optimal_control import VTParams
 from cyberplayer.game.presets import VirtualTrainerSpec
 from cyberplayer.policy import ACTIONS
+from cyberplayer.policy import observation as observation_mod
 
 __all__ = ["MirrorGameParallelEnv"]
 
@@ -162,7 +163,7 @@ class MirrorGameParallelEnv(ParallelEnv[str, FloatArray, int]):
         self._params = VTParams.stack(
             [m.params for m in s.members] + [s.members[i].params for i in seats]
         )
-        low, high = _observation_bounds(s.n_slots)
+        low, high = observation_mod.bounds(s.n_slots)
         self.observation_spaces = {
             a: spaces.Box(low, high, dtype=np.float64) for a in self.possible_agents
         }

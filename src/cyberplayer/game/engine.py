@@ -15,7 +15,7 @@ observation with :func:`observe`:
     caller gave it. Positions are clipped to the track.
 :func:`observe`
     A cyber player's observation: its neighbours in ``N`` slots padded with "ghosts"
-    (paper section 3, :func:`cyberplayer.policy.build_observation`), then, for a
+    (paper section 3, laid out as :mod:`cyberplayer.policy.observation` defines), then, for a
     signature-driven CP, its own signature velocity seen ``lead`` samples ahead
     (:func:`signature_ahead`).
 
@@ -49,7 +49,7 @@ from cyberplayer.game.optimal_control import (
     _solve_many,
     optimal_control_step,
 )
-from cyberplayer.policy import build_observation
+from cyberplayer.policy.observation import build_observation
 
 FloatArray = NDArray[np.float64]
 
@@ -492,7 +492,4 @@ def observe(
     -------
     ndarray, shape (B, 4N) or (B, 4N + 1)
     """
-    obs = build_observation(x, v, y, vy, mask)
-    if sigma is None:
-        return obs
-    return np.concatenate([obs, np.asarray(sigma, dtype=np.float64).reshape(-1, 1)], axis=1)
+    return build_observation(x, v, y, vy, mask, sigma)

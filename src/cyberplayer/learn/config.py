@@ -17,6 +17,7 @@ from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.game.presets import GROUPS, group_members
 from cyberplayer.learn.numpy_learner import LOSSES, OPTIMIZERS
 from cyberplayer.learn.qnet import HIDDEN
+from cyberplayer.policy.observation import INPUT_SCALINGS
 
 #: Choices of :attr:`DQNConfig.anticipation`.
 ANTICIPATION = ("fixed", "calibrated")
@@ -65,8 +66,8 @@ class DQNConfig:
         Double-DQN targets.
     input_scaling : str
         ``"unit"`` (min-max from [0, 1] to [-1, 1], like the published network) or
-        ``"physical"`` (positions from [-0.5, 0.5], velocities from [-2, 2], errors from
-        twice those ranges, to [-1, 1]).
+        ``"physical"`` (each input's range to [-1, 1]); the table of
+        :mod:`cyberplayer.policy.observation`.
     epsilon_start, epsilon_decay, epsilon_min : float
         Exploration: epsilon multiplied by ``epsilon_decay`` after every trial.
     learning_starts : int
@@ -404,7 +405,7 @@ def _choices() -> dict[str, tuple[Any, ...]]:
         "mode": MODES,
         "optimizer": tuple(OPTIMIZERS),
         "loss": tuple(LOSSES),
-        "input_scaling": ("unit", "physical"),
+        "input_scaling": INPUT_SCALINGS,
         "topology": tuple(t for t in TOPOLOGIES if t != "custom"),
         "signature_training": ("detached", "target"),
         "imitation_hold": HOLDS,

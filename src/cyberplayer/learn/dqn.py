@@ -60,7 +60,8 @@ from cyberplayer.learn.numpy_learner import FastQLearner, UpdateStats
 from cyberplayer.learn.qnet import init_params, layer_sizes
 from cyberplayer.learn.replay import ReplayBuffer
 from cyberplayer.learn.vt_player import VirtualTrainerPlayer
-from cyberplayer.policy import ACTIONS, MinMaxScaling, MLPPolicy, action_set, observation_size
+from cyberplayer.policy import ACTIONS, MinMaxScaling, MLPPolicy, action_set
+from cyberplayer.policy import observation as observation_mod
 
 if TYPE_CHECKING:
     from cyberplayer.game.presets import VirtualTrainerSpec
@@ -71,19 +72,11 @@ class TrainingDiverged(CyberplayerError):
 
 
 def input_scaling(kind: str, max_neighbours: int, signature_inputs: int = 0) -> MinMaxScaling:
-    """The observation scaling of a preset, for ``N`` neighbour slots.
-
-    ``"unit"`` maps [0, 1] to [-1, 1] for every input (the published network's stored
-    settings look fitted to random data in [0, 1], docs/original.md); ``"physical"`` maps each
-    input's natural range to [-1, 1]: positions [-0.5, 0.5], velocities [-2, 2], position
-    errors [-1, 1], velocity errors [-4, 4].
-    """
-    n = observation_size(max_neighbours) + signature_inputs
-    if kind == "unit":
-        return MinMaxScaling.from_range(np.zeros(n), np.ones(n))
-    half = np.tile([0.5, 2.0], max_neighbours)
-    span = np.concatenate([half, 2 * half, np.full(signature_inputs, 2.0)])
-    return MinMaxScaling.from_range(-span, span)
+    """The observation scaling ``kind`` of a preset (``"unit"`` or ``"physical"``), for ``N``
+    neighbour slots: :func:`cyberplayer.policy.observation.scaling_range` to [-1, 1]."""
+    return MinMaxScaling.from_range(
+        *observation_mod.scaling_range(kind, max_neighbours, signature_inputs)
+    )
 
 
 @dataclass
@@ -256,8 +249,8 @@ class DQNTrainer:
         self.backend = backend
         self.seed = int(seed)
         N = config.max_neighbours
-        self.signature_inputs = 1 if config.signature_input else 0
-        self.n_inputs = observation_size(N) + self.signature_inputs
+        self.signature_inputs = observation_mod.signature_inputs(config.signature_input)
+        self.n_inputs = observation_mod.observation_size(N, self.signature_inputs)
         self.sizes = layer_sizes(self.n_inputs, len(ACTIONS), config.hidden)
         root = np.random.SeedSequence(self.seed)
         init_ss, self._rng_ss = root.spawn(2)

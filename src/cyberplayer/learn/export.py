@@ -33,7 +33,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cyberplayer.core.errors import CyberplayerError
-from cyberplayer.policy import MLPPolicy, Policy, build_observation
+from cyberplayer.policy import MLPPolicy, Policy
+from cyberplayer.policy.observation import build_observation, input_names
 
 __all__ = [
     "DTYPES",
@@ -74,20 +75,6 @@ class ExportResult:
     max_abs_error: float | None = None
 
 
-def input_names(max_neighbours: int, signature_inputs: int = 0) -> list[str]:
-    """Names of the observation's values in order (:mod:`cyberplayer.policy` layout).
-
-    Examples
-    --------
-    >>> input_names(2, 1)
-    ['y1', 'v1', 'y2', 'v2', 'x-y1', 'v-v1', 'x-y2', 'v-v2', 'sigma_v']
-    """
-    n = range(1, int(max_neighbours) + 1)
-    states = [f"{q}{k}" for k in n for q in ("y", "v")]
-    errors = [f"{q}{k}" for k in n for q in ("x-y", "v-v")]
-    return states + errors + ["sigma_v"] * int(signature_inputs)
-
-
 def random_observations(policy: Policy, n: int, rng: np.random.Generator) -> NDArray[np.float64]:
     """``n`` observations of the kinds the game produces: positions uniform on the track
     [-0.5, 0.5], velocities (and the signature input) standard normal, units/s."""
@@ -98,10 +85,8 @@ def random_observations(policy: Policy, n: int, rng: np.random.Generator) -> NDA
         rng.uniform(-0.5, 0.5, shape),
         rng.normal(size=shape),
     )
-    obs = build_observation(x, v, y, vy)
-    if policy.signature_inputs:
-        obs = np.hstack([obs, rng.normal(size=(n, policy.signature_inputs))])
-    return obs
+    sigma = rng.normal(size=n) if policy.signature_inputs else None
+    return build_observation(x, v, y, vy, sigma=sigma)
 
 
 def export_metadata(policy: MLPPolicy, model_sha256: str, dtype: str) -> dict[str, Any]:

@@ -25,6 +25,7 @@ import numpy as np
 from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.io.files import atomic_write_bytes
 from cyberplayer.policy import ACTIONS, MinMaxScaling, MLPPolicy, Policy, action_scale
+from cyberplayer.policy.observation import observation_size
 
 FORMAT = "cyberplayer-dqn"
 
@@ -192,7 +193,7 @@ def _check_model(
         raise CyberplayerError(f"{p}: signature_lead must be a whole number >= 0, got {lead!r}")
     if sig not in (0, 1, True, False) or not 1 <= n <= 1024:
         raise CyberplayerError(f"{p}: bad signature_inputs {sig!r} or max_neighbours {n}")
-    if sizes[0] != 4 * n + int(sig) or sizes[-1] != ACTIONS.size:
+    if sizes[0] != observation_size(n, int(sig)) or sizes[-1] != ACTIONS.size:
         raise CyberplayerError(
             f"{p}: layer sizes {sizes} do not fit N = {n} and {ACTIONS.size} actions"
         )

@@ -48,6 +48,7 @@ from cyberplayer.learn import fused_learner as fused
 from cyberplayer.learn.fast_random import NEXT_UINT32
 from cyberplayer.learn.qnet import param_shapes
 from cyberplayer.learn.replay import ReplayBuffer
+from cyberplayer.policy.mlp import mlp_forward
 
 F32 = NDArray[np.float32]
 LOSSES = ("mse", "huber", "mse_all")
@@ -107,18 +108,11 @@ class FlatParams:
 
 
 def forward(params: FlatParams, z: F32, keep: bool = False) -> tuple[F32, list[F32]]:
-    """Network output for scaled inputs ``z`` (batch, n_in); hidden activations if ``keep``."""
-    h = z
+    """Network output for scaled inputs ``z`` (batch, n_in) and ``[z, h_1, ...]``, the
+    hidden activations only if ``keep`` (:func:`cyberplayer.policy.mlp.mlp_forward`, the
+    policy's own forward pass, in float32)."""
     hs = [z]
-    Ws, bs = params.weights, params.biases
-    for W, b in zip(Ws[:-1], bs[:-1], strict=True):
-        h = h @ W.T
-        h += b
-        np.tanh(h, out=h)
-        if keep:
-            hs.append(h)
-    out = h @ Ws[-1].T
-    out += bs[-1]
+    out = mlp_forward(params.weights, params.biases, z, hs if keep else None)
     return out, hs
 
 

@@ -24,6 +24,7 @@ from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.game.hkb import rk4_scalar
 from cyberplayer.game.optimal_control import VTParams, optimal_control_solve
 from cyberplayer.policy import ACTIONS
+from cyberplayer.policy.observation import SIGNATURE_INPUTS, SLOT_FIELDS, columns, observation_size
 
 FloatArray = NDArray[np.float64]
 
@@ -70,16 +71,16 @@ def observed_state(
     neighbours and the signature input.
     """
     o = np.atleast_2d(np.asarray(obs, dtype=np.float64))
-    if o.shape[1] != 4 * n + 1:
-        raise CyberplayerError(f"observation has {o.shape[1]} values, expected {4 * n + 1}")
-    y, vy = o[:, 0 : 2 * n : 2], o[:, 1 : 2 * n : 2]
-    ex, ev = o[:, 2 * n : 4 * n : 2], o[:, 2 * n + 1 : 4 * n : 2]
+    size = observation_size(n, SIGNATURE_INPUTS)
+    if o.shape[1] != size:
+        raise CyberplayerError(f"observation has {o.shape[1]} values, expected {size}")
+    y, vy, ex, ev = (o[:, columns(f.name, n)] for f in SLOT_FIELDS)
     x, v = y[:, 0] + ex[:, 0], vy[:, 0] + ev[:, 0]  # slot 1 and its error give the CP
     real = (ex != 0.0) | (ev != 0.0)
     m = real.sum(axis=1)
     r_p = np.where(m > 0, (y * real).sum(axis=1) / np.maximum(m, 1), x)
     r_v = np.where(m > 0, (vy * real).sum(axis=1) / np.maximum(m, 1), v)
-    return x, v, r_p, r_v, m, o[:, 4 * n]
+    return x, v, r_p, r_v, m, o[:, observation_size(n)]  # the signature input
 
 
 def matched_hold(
@@ -140,7 +141,7 @@ class VirtualTrainerPlayer:
         sense on ``(2 dx / dt, dv)`` (:data:`HOLDS`).
     """
 
-    signature_inputs = 1
+    signature_inputs = SIGNATURE_INPUTS
 
     def __init__(
         self,
