@@ -160,9 +160,32 @@ def test_the_damped_newton_fallback_gives_the_same_answer():
     cases = _cases(rng, 50)
     x_fast, v_fast = optimal_control_step(*cases.T, **LEADER)
     out = np.empty((6, 50))
-    prm = np.array([np.full(50, float(a)) for a in VTParams(**LEADER).arrays()])
+    prm = oc.param_rows(VTParams(**LEADER), (50,))  # rows in _solve_one's argument order
     for i in range(50):
         r = oc._solve_one(*cases[i], *prm[:, i], 0.03, oc.DEFAULT_SUBSTEPS)
         out[:, i] = r
     assert (out[5] == 0).all()
     assert np.abs(out[0] - x_fast).max() < 1e-9 and np.abs(out[1] - v_fast).max() < 1e-7
+
+
+def test_param_rows_layout_agrees_with_the_dataclass_fields() -> None:
+    # Every VTParams field has its own row, the rows are 0..7, and the row named for a
+    # field holds that field's values (distinct per field and per agent, so a swap shows).
+    from dataclasses import fields
+
+    from cyberplayer.game import optimal_control as oc
+
+    names = [f.name for f in fields(VTParams)]
+    assert list(oc.PARAM_ROWS) == names
+    assert sorted(oc.PARAM_ROWS.values()) == list(range(oc.N_PARAM_ROWS)) == list(range(8))
+    for name, row in oc.PARAM_ROWS.items():
+        assert getattr(oc, f"ROW_{name.upper()}") == row
+    values = {n: 1.0 + k + np.array([0.0, 0.25, 0.5]) for k, n in enumerate(names)}
+    rows = oc.param_rows(VTParams(**values), (3,))
+    assert rows.shape == (8, 3) and rows.flags.c_contiguous
+    for name in names:
+        np.testing.assert_array_equal(rows[oc.PARAM_ROWS[name]], values[name])
+    # Broadcast to (B, n) agents, flattened row-major: a per-player field repeats per batch.
+    per_player = oc.param_rows(VTParams(omega=[1.0, 2.0], theta_p=0.5, theta_s=0.1), (2, 2))
+    assert per_player[oc.ROW_OMEGA].tolist() == [1.0, 2.0, 1.0, 2.0]
+    assert per_player[oc.ROW_GAMMA].tolist() == [-1.0] * 4

@@ -48,6 +48,7 @@ from cyberplayer.game.optimal_control import (
     VTParams,
     _solve_many,
     optimal_control_step,
+    param_rows,
 )
 from cyberplayer.policy.observation import build_observation
 
@@ -381,9 +382,7 @@ def play_vts(
     X = np.zeros((B, n, n_samples))
     V = np.zeros((B, n, n_samples))
     sig = np.ascontiguousarray(v_sigma, dtype=np.float64)
-    prm = np.empty((8, B * n))
-    for row, a in zip(prm, params.arrays(), strict=True):
-        row.reshape(B, n)[...] = a
+    prm = param_rows(params, (B, n))
     for k0 in range(0, n_samples - 1, _PLAY_CHUNK):
         k1 = min(n_samples - 1, k0 + _PLAY_CHUNK)
         bad = _play_kernel(W, X, V, sig, prm, float(dt), DEFAULT_SUBSTEPS, k0, k1)

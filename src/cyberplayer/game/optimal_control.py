@@ -105,8 +105,9 @@ class VTParams:
     """Parameters of virtual trainers (paper Eqs. 3-4, docs/original.md).
 
     One object carries a VT's parameters from the presets and the command line to the
-    solver kernel; the kernel's positional order is the order of these fields. Each
-    field is a number (one VT) or an array (one value per VT, :meth:`stack`).
+    solver kernel, whose parameter rows :func:`param_rows` builds (row ``ROW_<FIELD>``
+    for each field). Each field is a number (one VT) or an array (one value per VT,
+    :meth:`stack`).
 
     Attributes
     ----------
@@ -142,7 +143,7 @@ class VTParams:
 
     @classmethod
     def names(cls) -> tuple[str, ...]:
-        """Field names, in the kernel's order."""
+        """Field names, in the dataclass's order."""
         return _FIELD_NAMES
 
     @classmethod
@@ -153,7 +154,7 @@ class VTParams:
         )
 
     def arrays(self) -> tuple[FloatArray, ...]:
-        """Every field as a float64 array, in the kernel's order (computed once: the
+        """Every field as a float64 array, in the dataclass's order (computed once: the
         object is frozen, and a VT step of a small group is dominated by such costs)."""
         cached: tuple[FloatArray, ...] | None = self.__dict__.get("_arrays")
         if cached is None:
@@ -180,6 +181,54 @@ class VTParams:
 
 
 _FIELD_NAMES: tuple[str, ...] = tuple(f.name for f in fields(VTParams))
+
+# The solver kernel's parameter rows: one row per VTParams field, one column per agent
+# (:func:`param_rows` builds them). The kernel reads row ``ROW_<FIELD>`` for a field,
+# never a bare number; ``tests/test_optimal_control.py`` checks that the rows and the
+# dataclass's fields agree.
+ROW_OMEGA = 0
+ROW_THETA_P = 1
+ROW_THETA_S = 2
+ROW_THETA_V = 3
+ROW_ETA = 4
+ROW_ALPHA = 5
+ROW_BETA = 6
+ROW_GAMMA = 7
+#: The row of each VTParams field in :func:`param_rows`.
+PARAM_ROWS: dict[str, int] = {
+    "omega": ROW_OMEGA,
+    "theta_p": ROW_THETA_P,
+    "theta_s": ROW_THETA_S,
+    "theta_v": ROW_THETA_V,
+    "eta": ROW_ETA,
+    "alpha": ROW_ALPHA,
+    "beta": ROW_BETA,
+    "gamma": ROW_GAMMA,
+}
+#: Number of parameter rows.
+N_PARAM_ROWS = len(PARAM_ROWS)
+
+
+def param_rows(
+    params: VTParams, shape: tuple[int, ...] = (), out: FloatArray | None = None
+) -> FloatArray:
+    """The solver kernel's parameters: row ``PARAM_ROWS[name]`` holds field ``name`` of
+    ``params`` broadcast to ``shape`` (the agents), flattened; shape ``(8, prod(shape))``.
+
+    ``out``, when given, is filled instead (C-contiguous rows, as the kernel wants).
+
+    Examples
+    --------
+    >>> rows = param_rows(VTParams(omega=[1.0, 2.0], theta_p=0.5, theta_s=0.1), (2,))
+    >>> rows[ROW_OMEGA].tolist(), rows[ROW_THETA_P].tolist(), rows.shape
+    ([1.0, 2.0], [0.5, 0.5], (8, 2))
+    """
+    if out is None:
+        out = np.empty((N_PARAM_ROWS, math.prod(shape)))
+    for name, a in zip(_FIELD_NAMES, params.arrays(), strict=True):
+        out[PARAM_ROWS[name]].reshape(shape)[...] = a
+    return out
+
 
 #: Role presets of docs/original.md (leader and follower ignore the neighbours' velocity).
 #: The joint-improviser role uses each VT's own parameters (see ``cyberplayer.game.presets``).
@@ -353,7 +402,15 @@ def _block_shots(lanes, prm, vs, rv, horizon, nsub, sens, S):
                 y = (S[0, j], S[1, j], S[2, j], S[3, j])
                 a = (S[4, j], S[5, j], S[6, j], S[7, j])
                 b = (S[8, j], S[9, j], S[10, j], S[11, j])
-                args = (prm[0, j], prm[5, j], prm[6, j], prm[7, j], prm[4, j], prm[2, j], prm[3, j])
+                args = (
+                    prm[ROW_OMEGA, j],
+                    prm[ROW_ALPHA, j],
+                    prm[ROW_BETA, j],
+                    prm[ROW_GAMMA, j],
+                    prm[ROW_ETA, j],
+                    prm[ROW_THETA_S, j],
+                    prm[ROW_THETA_V, j],
+                )
                 y, a, b = _rk4_sensitivities(y, a, b, args, vs[j], rv[j], h, half, c)
                 S[0, j], S[1, j], S[2, j], S[3, j] = y
                 S[4, j], S[5, j], S[6, j], S[7, j] = a
@@ -363,13 +420,13 @@ def _block_shots(lanes, prm, vs, rv, horizon, nsub, sens, S):
             for j in range(lanes):
                 y = (S[0, j], S[1, j], S[2, j], S[3, j])
                 state_args = (
-                    prm[0, j],
-                    prm[5, j],
-                    prm[6, j],
-                    prm[7, j],
-                    prm[4, j],
-                    prm[2, j],
-                    prm[3, j],
+                    prm[ROW_OMEGA, j],
+                    prm[ROW_ALPHA, j],
+                    prm[ROW_BETA, j],
+                    prm[ROW_GAMMA, j],
+                    prm[ROW_ETA, j],
+                    prm[ROW_THETA_S, j],
+                    prm[ROW_THETA_V, j],
                     vs[j],
                     rv[j],
                 )
@@ -378,13 +435,13 @@ def _block_shots(lanes, prm, vs, rv, horizon, nsub, sens, S):
 
 @numba.njit(cache=True, error_model="numpy")
 def _solve_block(lanes, x0, v0, rp, rv, vs, prm, horizon, nsub, out, S, J, st):
-    """Coarse-to-fine shooting for a block of agents (``prm``: their VTParams rows; the
+    """Coarse-to-fine shooting for a block of agents (``prm``: their param_rows; the
     module docstring gives the method). The lanes shoot together; a lane that has
     converged is frozen (its shots repeat at the same costates), so its result does not
     depend on the other lanes. ``out[5]`` is _OK where the chord converged; the others
     are solved again by the damped Newton of :func:`_solve_one`. ``out[4]`` counts shots.
     """
-    thp = prm[1]
+    thp = prm[ROW_THETA_P]
     for j in range(lanes):
         st[0, j], st[1, j] = _initial_costates(
             x0[j],
@@ -392,14 +449,14 @@ def _solve_block(lanes, x0, v0, rp, rv, vs, prm, horizon, nsub, out, S, J, st):
             rp[j],
             rv[j],
             vs[j],
-            prm[0, j],
+            prm[ROW_OMEGA, j],
             thp[j],
-            prm[2, j],
-            prm[3, j],
-            prm[4, j],
-            prm[5, j],
-            prm[6, j],
-            prm[7, j],
+            prm[ROW_THETA_S, j],
+            prm[ROW_THETA_V, j],
+            prm[ROW_ETA, j],
+            prm[ROW_ALPHA, j],
+            prm[ROW_BETA, j],
+            prm[ROW_GAMMA, j],
             horizon,
         )
         st[2, j] = 1.0  # still iterating (coarse phase)
@@ -533,14 +590,14 @@ def _solve_one(x0, v0, rp, rv, vs, omega, thp, ths, thv, eta, alpha, beta, gamma
 
 @numba.njit(cache=True, error_model="numpy")
 def _solve_many(x0, v0, rp, rv, vs, prm, horizon, nsub, out):
-    # prm: the VTParams fields (rows, in field order) of every agent. Each block of agents
+    # prm: the parameter rows of every agent (param_rows). Each block of agents
     # is copied into contiguous scratch arrays, the layout the vectorised kernels want.
     n = x0.shape[0]
     S = np.empty((12, _BLOCK))
     J = np.empty((8, _BLOCK))
     st = np.empty((4, _BLOCK))
     inputs = np.empty((5, _BLOCK))
-    block_prm = np.empty((8, _BLOCK))
+    block_prm = np.empty((N_PARAM_ROWS, _BLOCK))
     block_out = np.empty((6, _BLOCK))
     for start in range(0, n, _BLOCK):
         lanes = min(n, start + _BLOCK) - start
@@ -571,14 +628,14 @@ def _solve_many(x0, v0, rp, rv, vs, prm, horizon, nsub, out):
                 rp[i],
                 rv[i],
                 vs[i],
-                prm[0, i],
-                prm[1, i],
-                prm[2, i],
-                prm[3, i],
-                prm[4, i],
-                prm[5, i],
-                prm[6, i],
-                prm[7, i],
+                prm[ROW_OMEGA, i],
+                prm[ROW_THETA_P, i],
+                prm[ROW_THETA_S, i],
+                prm[ROW_THETA_V, i],
+                prm[ROW_ETA, i],
+                prm[ROW_ALPHA, i],
+                prm[ROW_BETA, i],
+                prm[ROW_GAMMA, i],
                 horizon,
                 nsub,
             )
@@ -703,13 +760,15 @@ def optimal_control_solve(
         raise ValueError(f"n_substeps must be at least 1, got {n_substeps}")
     if not dt > 0:
         raise ValueError(f"dt must be positive, got {dt}")
-    inputs = [np.asarray(a, dtype=np.float64) for a in (x, v, r_p, r_v, v_sigma, *params.arrays())]
-    shape = np.broadcast_shapes(*(a.shape for a in inputs))
-    # One contiguous (13, agents) block, filled by broadcasting (Numba wants contiguous,
-    # writable rows; one allocation is also the cheapest for a group of four).
-    flat = np.empty((len(inputs), math.prod(shape)))
-    for row, a in zip(flat, inputs, strict=True):
+    inputs = [np.asarray(a, dtype=np.float64) for a in (x, v, r_p, r_v, v_sigma)]
+    shape = np.broadcast_shapes(*(a.shape for a in inputs), *(a.shape for a in params.arrays()))
+    # One contiguous (5 + 8, agents) block, filled by broadcasting (Numba wants contiguous,
+    # writable rows; one allocation is also the cheapest for a group of four): the state
+    # inputs, then the parameter rows.
+    flat = np.empty((len(inputs) + N_PARAM_ROWS, math.prod(shape)))
+    for row, a in zip(flat[: len(inputs)], inputs, strict=True):
         row.reshape(shape)[...] = a
+    param_rows(params, shape, out=flat[len(inputs) :])
     out = np.empty((6, flat.shape[1]))
     _solve_many(
         flat[0], flat[1], flat[2], flat[3], flat[4], flat[5:], float(dt), int(n_substeps), out
@@ -721,8 +780,9 @@ def optimal_control_solve(
         if on_failure == "raise":
             bad = np.flatnonzero(~converged.reshape(-1))
             i = int(bad[0])
-            names = ("x", "v", "r_p", "r_v", "v_sigma", *VTParams.names()[:4])
-            case = ", ".join(f"{n}={flat[k][i]:.6g}" for k, n in enumerate(names))
+            rows = {n: k for k, n in enumerate(("x", "v", "r_p", "r_v", "v_sigma"))}
+            rows.update({n: len(inputs) + PARAM_ROWS[n] for n in VTParams.names()[:4]})
+            case = ", ".join(f"{n}={flat[k][i]:.6g}" for n, k in rows.items())
             raise SolverError(
                 f"optimal-control BVP not solved for {bad.size} of {converged.size} agents "
                 f"(first: {case})"
