@@ -346,3 +346,58 @@ def test_config_validation():
         0.1,
         15.0,
     )
+
+
+def test_the_fused_forward_pass_gives_the_policys_q_values() -> None:
+    # The fused training kernel keeps its own forward pass (compiled, transposed, with a
+    # rational tanh): on random weights and observations it gives the Q-values of the one
+    # NumPy forward pass (mlp_forward, through the MLPPolicy those weights make) to float32
+    # rounding, and the same greedy actions.
+    from cyberplayer.learn import fused_learner as fused
+    from cyberplayer.learn.numpy_learner import FlatParams
+    from cyberplayer.policy import MLPPolicy
+
+    rng = np.random.default_rng(7)
+    for n_slots, hidden in ((3, (100, 50, 50)), (1, (8,)), (5, (20, 20))):
+        sizes = layer_sizes(4 * n_slots, 9, hidden)
+        params = FlatParams(sizes, init_params(sizes, rng))
+        obs = rng.normal(0.0, 0.5, (64, sizes[0])).astype(np.float32)
+        got = fused._forward(
+            params.flat,
+            fused.layout(sizes),
+            np.ascontiguousarray(obs.T),
+            np.empty(1, np.float32),
+            False,
+        )
+        arrays = params.copy_arrays()
+        policy = MLPPolicy(
+            [a.astype(np.float64) for a in arrays[0::2]],
+            [a.astype(np.float64) for a in arrays[1::2]],
+            max_neighbours=n_slots,
+        )
+        want = policy.q_values(obs.astype(np.float64))
+        assert got.shape == want.shape == (64, 9)
+        np.testing.assert_allclose(got, want, rtol=0, atol=2e-5)
+        learner = FastQLearner(sizes, arrays)
+        greedy = [learner.greedy_action(o) for o in obs]
+        # A near-tie may flip at float32 rounding; every pick is within it of the best.
+        best = want[np.arange(64), greedy]
+        assert (best >= want.max(axis=1) - 4e-5).all()
+
+
+def test_numpy_sampler_trains_the_same_bits_as_the_compiled_one():
+    # replay_step's mini-batch rows drawn by Generator.integers before the compiled call
+    # instead of inside it (fast_random): the same numbers, so the same training.
+    cfg = preset("default", **SHORT)
+    runs = []
+    for sampler in ("compiled", "numpy"):
+        tr = DQNTrainer(cfg, seed=6)
+        tr.learner.sampler = sampler
+        tr.train(max_trials=3)
+        runs.append(tr)
+    a, b = runs
+    assert a.learner.steps == b.learner.steps > 0
+    np.testing.assert_array_equal(a.learner.online.flat, b.learner.online.flat)
+    assert a.rng.bit_generator.state == b.rng.bit_generator.state
+    with pytest.raises(ValueError, match="unknown sampler"):
+        FastQLearner(SIZES, init_params(SIZES, np.random.default_rng(0)), sampler="ctypes")

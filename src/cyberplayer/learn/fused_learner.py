@@ -350,7 +350,8 @@ def replay_step(
     reward,
     next_obs,
     learn_from,
-    batch,
+    idx,
+    draw,
     next_uint32,
     rng_state,
     in_offset,
@@ -373,9 +374,10 @@ def replay_step(
 ):
     """One training step after the game's: store the transition at row ``pos`` of the
     replay buffer (holding ``size`` rows before it); once it holds ``learn_from`` rows,
-    draw the mini-batch rows from the generator state ``rng_state`` (as
-    :func:`cyberplayer.learn.fast_random.uniform_indices`) and run :func:`fused_update_from`;
-    then the greedy action for ``next_obs`` with the updated network.
+    run :func:`fused_update_from` on the mini-batch rows ``idx``: with ``draw``, drawn here
+    into ``idx`` from the generator state ``rng_state`` (as
+    :func:`cyberplayer.learn.fast_random.uniform_indices`), else drawn by the caller; then
+    the greedy action for ``next_obs`` with the updated network.
 
     The same operations, in the same order, as ``ReplayBuffer.add``,
     ``ReplayBuffer.indices``, ``FastQLearner.update_from`` and ``FastQLearner.greedy_action``
@@ -389,8 +391,8 @@ def replay_step(
     updated = size >= learn_from
     loss, max_q = 0.0, 0.0
     if updated:
-        idx = np.empty(batch, np.int64)
-        lemire_fill(next_uint32, rng_state, size, idx)
+        if draw:
+            lemire_fill(next_uint32, rng_state, size, idx)
         loss, max_q = fused_update_from(
             online,
             target,

@@ -57,6 +57,11 @@ OPTIMIZERS = ("sgd", "adam")
 #: :mod:`cyberplayer.learn.fused_learner`) or these NumPy operations (``"numpy"``, the
 #: reference the fused kernel is tested against).
 KERNELS = ("fused", "numpy")
+#: How :meth:`FastQLearner.replay_step` draws its mini-batch rows, the same numbers either
+#: way: inside the compiled step (``"compiled"``, :mod:`cyberplayer.learn.fast_random`) or
+#: by ``Generator.integers`` before it (``"numpy"``; ``benchmarks/bench_fast_random.py``
+#: measures the two).
+SAMPLERS = ("compiled", "numpy")
 
 
 @dataclass
@@ -162,6 +167,7 @@ class FastQLearner:
         adam_betas: tuple[float, float] = (0.9, 0.999),
         adam_eps: float = 1e-8,
         kernel: str = "fused",
+        sampler: str = "compiled",
     ):
         if loss not in LOSSES:
             raise ValueError(f"unknown loss {loss!r}; choose one of {', '.join(LOSSES)}")
@@ -171,7 +177,10 @@ class FastQLearner:
             )
         if kernel not in KERNELS:
             raise ValueError(f"unknown kernel {kernel!r}; choose one of {', '.join(KERNELS)}")
+        if sampler not in SAMPLERS:
+            raise ValueError(f"unknown sampler {sampler!r}; choose one of {', '.join(SAMPLERS)}")
         self.kernel = kernel
+        self.sampler = sampler
         self.sizes = [int(s) for s in sizes]
         n_in, n_out = self.sizes[0], self.sizes[-1]
         self.online = FlatParams(self.sizes, init)
@@ -415,6 +424,12 @@ class FastQLearner:
         the greedy action)."""
         obs, action, reward, next_obs = transition
         args = self._fused_args(batch)
+        draw = self.sampler == "compiled"
+        rows = min(buffer.size + 1, buffer.capacity)
+        if draw or rows < learn_from:
+            idx = np.empty(batch, np.int64)
+        else:
+            idx = rng.integers(0, rows, batch)
         v = self.m if self.v is None else self.v  # unused by SGD
         updated, loss, max_q, greedy = fused.replay_step(  # type: ignore[call-arg]
             self.online.flat,
@@ -435,7 +450,8 @@ class FastQLearner:
             reward,
             next_obs,
             learn_from,
-            batch,
+            idx,
+            draw,
             NEXT_UINT32,
             rng.bit_generator.ctypes.state_address,
             *args[:12],
