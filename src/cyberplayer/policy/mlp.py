@@ -33,9 +33,12 @@ def mlp_forward(
 
     Examples
     --------
-    >>> W1, W2 = np.array([[1.0, -1.0]]), np.array([[2.0], [0.0]])
-    >>> mlp_forward([W1, W2], [np.zeros(1), np.ones(2)], np.array([[0.3, 0.3]])).tolist()
-    [[0.0, 1.0]]
+    One hidden neuron, ``tanh(0.25 - (-0.25)) = tanh(0.5)``, then ``(2 h, 1 - h)``:
+
+    >>> W1, W2 = np.array([[1.0, -1.0]]), np.array([[2.0], [-1.0]])
+    >>> z = np.array([[0.25, -0.25]])
+    >>> mlp_forward([W1, W2], [np.zeros(1), np.array([0.0, 1.0])], z).round(3).tolist()
+    [[0.924, 0.538]]
     """
     h = z
     last = len(weights) - 1
