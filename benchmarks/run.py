@@ -19,6 +19,7 @@ BENCHMARKS = [
     "bench_population",
     "bench_data",
     "bench_dqn",
+    "bench_fast_random",
     "bench_sb3_vec",
     "bench_export",
     "bench_anticipation",
