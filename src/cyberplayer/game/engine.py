@@ -15,7 +15,7 @@ observation with :func:`observe`:
     caller gave it. Positions are clipped to the track.
 :func:`observe`
     A cyber player's observation: its neighbours in ``N`` slots padded with "ghosts"
-    (paper section 3, :func:`cyberplayer.policy.build_observation`), then, for a
+    (paper section 3, laid out as :mod:`cyberplayer.policy.observation` defines), then, for a
     signature-driven CP, its own signature velocity seen ``lead`` samples ahead
     (:func:`signature_ahead`).
 
@@ -48,8 +48,9 @@ from cyberplayer.game.optimal_control import (
     VTParams,
     _solve_many,
     optimal_control_step,
+    param_rows,
 )
-from cyberplayer.policy import build_observation
+from cyberplayer.policy.observation import build_observation
 
 FloatArray = NDArray[np.float64]
 
@@ -381,9 +382,7 @@ def play_vts(
     X = np.zeros((B, n, n_samples))
     V = np.zeros((B, n, n_samples))
     sig = np.ascontiguousarray(v_sigma, dtype=np.float64)
-    prm = np.empty((8, B * n))
-    for row, a in zip(prm, params.arrays(), strict=True):
-        row.reshape(B, n)[...] = a
+    prm = param_rows(params, (B, n))
     for k0 in range(0, n_samples - 1, _PLAY_CHUNK):
         k1 = min(n_samples - 1, k0 + _PLAY_CHUNK)
         bad = _play_kernel(W, X, V, sig, prm, float(dt), DEFAULT_SUBSTEPS, k0, k1)
@@ -492,7 +491,4 @@ def observe(
     -------
     ndarray, shape (B, 4N) or (B, 4N + 1)
     """
-    obs = build_observation(x, v, y, vy, mask)
-    if sigma is None:
-        return obs
-    return np.concatenate([obs, np.asarray(sigma, dtype=np.float64).reshape(-1, 1)], axis=1)
+    return build_observation(x, v, y, vy, mask, sigma)

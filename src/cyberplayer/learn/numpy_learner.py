@@ -48,6 +48,7 @@ from cyberplayer.learn import fused_learner as fused
 from cyberplayer.learn.fast_random import NEXT_UINT32
 from cyberplayer.learn.qnet import param_shapes
 from cyberplayer.learn.replay import ReplayBuffer
+from cyberplayer.policy.mlp import mlp_forward
 
 F32 = NDArray[np.float32]
 LOSSES = ("mse", "huber", "mse_all")
@@ -56,6 +57,11 @@ OPTIMIZERS = ("sgd", "adam")
 #: :mod:`cyberplayer.learn.fused_learner`) or these NumPy operations (``"numpy"``, the
 #: reference the fused kernel is tested against).
 KERNELS = ("fused", "numpy")
+#: How :meth:`FastQLearner.replay_step` draws its mini-batch rows, the same numbers either
+#: way: inside the compiled step (``"compiled"``, :mod:`cyberplayer.learn.fast_random`) or
+#: by ``Generator.integers`` before it (``"numpy"``; ``benchmarks/bench_fast_random.py``
+#: measures the two).
+SAMPLERS = ("compiled", "numpy")
 
 
 @dataclass
@@ -107,18 +113,11 @@ class FlatParams:
 
 
 def forward(params: FlatParams, z: F32, keep: bool = False) -> tuple[F32, list[F32]]:
-    """Network output for scaled inputs ``z`` (batch, n_in); hidden activations if ``keep``."""
-    h = z
+    """Network output for scaled inputs ``z`` (batch, n_in) and ``[z, h_1, ...]``, the
+    hidden activations only if ``keep`` (:func:`cyberplayer.policy.mlp.mlp_forward`, the
+    policy's own forward pass, in float32)."""
     hs = [z]
-    Ws, bs = params.weights, params.biases
-    for W, b in zip(Ws[:-1], bs[:-1], strict=True):
-        h = h @ W.T
-        h += b
-        np.tanh(h, out=h)
-        if keep:
-            hs.append(h)
-    out = h @ Ws[-1].T
-    out += bs[-1]
+    out = mlp_forward(params.weights, params.biases, z, hs if keep else None)
     return out, hs
 
 
@@ -168,6 +167,7 @@ class FastQLearner:
         adam_betas: tuple[float, float] = (0.9, 0.999),
         adam_eps: float = 1e-8,
         kernel: str = "fused",
+        sampler: str = "compiled",
     ):
         if loss not in LOSSES:
             raise ValueError(f"unknown loss {loss!r}; choose one of {', '.join(LOSSES)}")
@@ -177,7 +177,10 @@ class FastQLearner:
             )
         if kernel not in KERNELS:
             raise ValueError(f"unknown kernel {kernel!r}; choose one of {', '.join(KERNELS)}")
+        if sampler not in SAMPLERS:
+            raise ValueError(f"unknown sampler {sampler!r}; choose one of {', '.join(SAMPLERS)}")
         self.kernel = kernel
+        self.sampler = sampler
         self.sizes = [int(s) for s in sizes]
         n_in, n_out = self.sizes[0], self.sizes[-1]
         self.online = FlatParams(self.sizes, init)
@@ -421,6 +424,12 @@ class FastQLearner:
         the greedy action)."""
         obs, action, reward, next_obs = transition
         args = self._fused_args(batch)
+        draw = self.sampler == "compiled"
+        rows = min(buffer.size + 1, buffer.capacity)
+        if draw or rows < learn_from:
+            idx = np.empty(batch, np.int64)
+        else:
+            idx = rng.integers(0, rows, batch)
         v = self.m if self.v is None else self.v  # unused by SGD
         updated, loss, max_q, greedy = fused.replay_step(  # type: ignore[call-arg]
             self.online.flat,
@@ -441,7 +450,8 @@ class FastQLearner:
             reward,
             next_obs,
             learn_from,
-            batch,
+            idx,
+            draw,
             NEXT_UINT32,
             rng.bit_generator.ctypes.state_address,
             *args[:12],
