@@ -791,7 +791,9 @@ def add_export_parser(sub: Any) -> None:
         description="Writes the Q-function of MODEL (a model.pt of cyberplayer train, or the "
         "authors' .mat network) with its input scaling folded in: input 'obs' (batch, 4N "
         "[+ 1]) raw observations, output 'q' (batch, 9) Q-values, any batch size. The file "
-        "records the model's content hash, the actions and the input names.",
+        "records the model's content hash, the actions and the input names. For a browser "
+        "(ONNX Runtime Web): --format onnx --dtype float32 --signature-samples FILE "
+        "(docs/browser.md).",
     )
     p.add_argument("model", type=Path, metavar="MODEL", help="model.pt (or .mat) to export")
     p.add_argument(
@@ -805,16 +807,91 @@ def add_export_parser(sub: Any) -> None:
         default="float64",
         choices=("float64", "float32"),
         help="precision of weights and input (default float64: the Q-values of "
-        "the NumPy policy to ~1e-15; float32: to ~1e-5)",
+        "the NumPy policy to ~1e-15; float32: to ~3e-5, the same greedy actions, and the "
+        "one ONNX Runtime Web runs: the browser route, docs/browser.md)",
     )
     p.add_argument("--out", type=Path, required=True, metavar="FILE", help="file to write")
-    p.add_argument("--force", action="store_true", help="replace --out if it exists")
+    p.add_argument(
+        "--force", action="store_true", help="replace --out (and --signature-samples) if it exists"
+    )
+    p.add_argument(
+        "--signature-samples",
+        type=Path,
+        metavar="FILE",
+        help="also write precomputed draws of the CP's signature input (its target's "
+        "velocity series, units/s, every 0.03 s) as JSON, for a client that cannot draw "
+        "them (docs/browser.md); only for a CP with a signature input",
+    )
+    p.add_argument(
+        "--signature-from",
+        type=Path,
+        metavar="SIGFILE",
+        help="signature file to draw from (as signature fit writes; default: the signature "
+        "the CP was trained to emulate, else the built-in signature of the target VT4)",
+    )
+    p.add_argument(
+        "--signature-trials",
+        type=positive_int,
+        default=8,
+        metavar="K",
+        help="number of draws in --signature-samples (default 8)",
+    )
+    p.add_argument(
+        "--signature-duration",
+        type=positive_float,
+        default=60.0,
+        metavar="SECONDS",
+        help="length of each draw (default 60 s: 2010 samples)",
+    )
+    p.add_argument("--seed", type=non_negative_int, default=0, help="seed of the draws (default 0)")
     p.set_defaults(func=_cmd_export)
 
 
+def _signature_samples_for(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``--signature-samples`` document, every check done before anything is written."""
+    from cyberplayer.learn.model_io import load_policy
+    from cyberplayer.learn.signature_samples import signature_samples
+
+    path: Path = args.signature_samples
+    if path.resolve() == Path(args.out).resolve():
+        raise CyberplayerError("--signature-samples must name another file than --out")
+    if path.is_dir() or (path.exists() and not args.force):
+        raise CyberplayerError(
+            f"output {str(path)!r} already exists"
+            + (" and is a folder" if path.is_dir() else " (use --force to replace it)")
+        )
+    policy = load_policy(args.model)
+    if not policy.signature_inputs:
+        raise CyberplayerError(
+            f"{args.model}: this CP has no signature input, so --signature-samples has "
+            "nothing to give it"
+        )
+    if args.signature_from is not None:
+        from cyberplayer.game.signature import load
+
+        signature = load(args.signature_from)
+    else:  # the signature the CP was trained to emulate, else the built-in VT4's
+        from cyberplayer.game.presets import TARGET_VT, paper_vt
+        from cyberplayer.learn.model_io import trained_target_signature
+
+        metadata = getattr(policy, "metadata", {})
+        trained = trained_target_signature(metadata, args.model)
+        signature = trained if trained is not None else paper_vt(TARGET_VT).signature
+    return signature_samples(
+        signature, args.signature_trials, args.signature_duration, args.seed, policy.signature_lead
+    )
+
+
 def _cmd_export(args: argparse.Namespace) -> int:
+    from cyberplayer.io.files import require_writable
     from cyberplayer.learn.export import export_model
 
+    samples = None
+    if args.signature_samples is not None:
+        require_writable(args.signature_samples.parent)
+        samples = _signature_samples_for(args)
+    elif args.signature_from is not None:
+        raise CyberplayerError("--signature-from needs --signature-samples FILE")
     res = export_model(args.model, args.out, args.format, dtype=args.dtype, force=args.force)
     err = (
         "not checked (onnxruntime not installed)"
@@ -822,6 +899,17 @@ def _cmd_export(args: argparse.Namespace) -> int:
         else (f"max |Q - q_values| {res.max_abs_error:.1e} on 1000 random observations")
     )
     print(f"exported {args.model} as {args.format} ({args.dtype}; {err}) -> {args.out}")
+    if samples is not None:
+        from cyberplayer.learn.signature_samples import write_signature_samples
+
+        path: Path = args.signature_samples
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_signature_samples(path, samples)
+        n = len(samples["velocity"])
+        print(
+            f"signature samples: {n} draws of {samples['signature']}, "
+            f"{samples['duration_s']:g} s each, lead {samples['lead']} -> {path}"
+        )
     return 0
 
 
