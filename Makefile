@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 DEMO_OUT ?= demo-output
 
-.PHONY: demo test bench lint typecheck clean install browser
+.PHONY: demo test bench lint typecheck clean install browser browser-deps
 
 install: $(STAMP)
 
@@ -36,11 +36,24 @@ browser:
 			|| echo "chromium could not be installed: the browser test will be skipped"; \
 	fi
 
+# ONNX Runtime Web for examples/browser (docs/browser.md), at the version package-lock.json
+# pins; without npm the page's test skips itself.
+BROWSER_DIR := examples/browser
+BROWSER_STAMP := $(BROWSER_DIR)/node_modules/.installed-stamp
+
+browser-deps: $(BROWSER_STAMP)
+
+$(BROWSER_STAMP): $(BROWSER_DIR)/package.json $(BROWSER_DIR)/package-lock.json
+	@if command -v npm >/dev/null; then \
+		cd $(BROWSER_DIR) && npm ci --ignore-scripts --no-audit --no-fund --loglevel=error \
+			&& touch node_modules/.installed-stamp; \
+	else echo "npm not found: the browser page's test will be skipped"; fi
+
 # Two test processes (pytest-xdist): the suite's long tests wait on servers, Ray and
 # subprocesses, so two share two cores well. TEST_WORKERS=0 runs it in one process.
 TEST_WORKERS ?= 2
 
-test: $(STAMP) lint typecheck browser
+test: $(STAMP) lint typecheck browser browser-deps
 	$(BIN)/python -m pytest -n $(TEST_WORKERS) src tests
 
 # The benchmarks' baselines (Stable-Baselines3, ONNX Runtime) are in the dev extra.
@@ -48,4 +61,4 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py
 
 clean:
-	rm -rf $(VENV) $(DEMO_OUT) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(DEMO_OUT) .pytest_cache .mypy_cache .ruff_cache $(BROWSER_DIR)/node_modules
