@@ -218,3 +218,11 @@ def test_signature_samples_file_and_its_refusals(tmp_path: Path, cli: Any) -> No
         assert r.returncode == 2 and message in r.stderr, (extra, r.stderr)
         assert r.stderr.startswith("error: ") and len(r.stderr.strip().splitlines()) == 1
         assert not bad.exists()
+    # A CP without a signature input (the paper's): no samples to give it.
+    from cyberplayer.learn.model_io import save_model
+    from cyberplayer.policy import MLPPolicy
+
+    paper_cp = MLPPolicy([np.ones((9, 4))], [np.zeros(9)], max_neighbours=1)
+    plain = save_model(tmp_path / "plain.pt", paper_cp, {})
+    r = cli("export", plain, "--out", bad / "cp.onnx", "--signature-samples", bad / "s.json")
+    assert r.returncode == 2 and "no signature input" in r.stderr and not bad.exists()
