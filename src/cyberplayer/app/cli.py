@@ -21,8 +21,8 @@ from cyberplayer.core.constants import MODES
 from cyberplayer.core.errors import CyberplayerError
 
 if TYPE_CHECKING:
+    from cyberplayer.game.group import Group
     from cyberplayer.game.presets import VirtualTrainerSpec
-    from cyberplayer.game.signature import Signature
     from cyberplayer.policy import Policy
 
 # ------------------------------------------------------------------- shared options
@@ -112,91 +112,29 @@ def _progress(args: argparse.Namespace) -> bool | None:
     return False if getattr(args, "no_progress", False) else None
 
 
+def group_from_args(args: argparse.Namespace) -> Group:
+    """The one :class:`~cyberplayer.game.group.Group` of a command's group options
+    (``--preset`` / ``--members`` / ``--role`` / ``--topology`` / ``--adjacency`` /
+    ``--centre`` / ``--p`` / ``--signature`` / ``--matlab-signatures``), checked before any
+    work."""
+    from cyberplayer.game.group import Group
+
+    return Group.from_options(vars(args))
+
+
 def resolve_group(args: argparse.Namespace) -> list[VirtualTrainerSpec]:
-    """The VTs named by ``--preset`` / ``--members`` / ``--role`` / ``--signature``."""
-    from cyberplayer.game import presets
-
-    if args.role not in presets.ROLES:
-        raise CyberplayerError(
-            f"unknown role {args.role!r}; choose one of {', '.join(presets.ROLES)}"
-        )
-    if args.matlab_signatures is not None and not args.matlab_signatures.is_dir():
-        raise CyberplayerError(f"signature folder {str(args.matlab_signatures)!r} not found")
-    if args.members:
-        ks = presets.parse_members(args.members)
-    elif args.preset in presets.GROUPS:
-        ks = presets.GROUPS[args.preset]
-    else:
-        presets.group(args.preset)  # raises the error naming the valid presets
-    overrides = _parse_signature_specs(args.signature, ks)
-    return [
-        presets.paper_vt(
-            k, role=args.role, matlab_dir=args.matlab_signatures, signature=overrides.get(i)
-        )
-        for i, k in enumerate(ks)
-    ]
-
-
-def _parse_signature_specs(specs: Sequence[str], members: Sequence[int]) -> dict[int, Signature]:
-    """``[KEY=]FILE[@INDEX]`` options -> {member position: signature}, in the order given (a
-    later option wins). KEY ``VTk`` names every copy of VT k, ``#i`` the i-th member alone;
-    no KEY, every member."""
-    from cyberplayer.game import signature as sig
-    from cyberplayer.game.presets import signature_positions
-
-    out: dict[int, Signature] = {}
-    for spec in specs:
-        target, sep, rest = spec.partition("=")
-        if not sep:
-            target, rest = "", spec
-        path_text, at, index_text = rest.rpartition("@")
-        if not at or not index_text.isdigit():
-            path_text, index = rest, None
-        else:
-            index = int(index_text)
-        positions = (
-            signature_positions(target, members, context=f"--signature {spec!r}")
-            if target
-            else range(len(members))
-        )
-        out.update(dict.fromkeys(positions, sig.load(Path(path_text), index=index)))
-    return out
+    """The VTs named by the group options (:func:`group_from_args`), signatures loaded."""
+    return group_from_args(args).vt_specs()
 
 
 def resolve_topology(args: argparse.Namespace, n: int) -> tuple[dict[str, object], Any]:
-    """``--topology`` and its options, checked before any work: (options, adjacency)."""
-    from cyberplayer.game import graphs
+    """``--topology`` and its options, checked before any work: (options, adjacency).
 
-    if args.topology not in graphs.TOPOLOGIES:
-        raise CyberplayerError(
-            f"unknown topology {args.topology!r}; choose one of {', '.join(graphs.TOPOLOGIES)}"
-        )
-    adjacency = None
-    if args.topology == "custom":
-        if args.adjacency is None:
-            raise CyberplayerError("--topology custom needs --adjacency FILE")
-        adjacency = graphs.load_adjacency(args.adjacency)
-        if adjacency.shape[0] != n:
-            raise CyberplayerError(
-                f"adjacency matrix {str(args.adjacency)!r} has {adjacency.shape[0]} nodes but the "
-                f"group has {n} players"
-            )
-    elif args.adjacency is not None:
-        raise CyberplayerError("--adjacency is only used with --topology custom")
-    opts: dict[str, object] = {}
-    if args.centre is not None:
-        opts["centre"] = args.centre
-    if args.p is not None:
-        opts["p"] = args.p
-    graphs.Topology(name=args.topology, adjacency=adjacency, **opts)  # type: ignore[arg-type]
-    return opts, adjacency
-
-
-def _graph_options(args: argparse.Namespace, n: int) -> dict[str, Any]:
-    """``--topology`` and its options as ValidationConfig / AssessConfig fields."""
-    opts, adjacency = resolve_topology(args, n)
-    rows = None if adjacency is None else tuple(tuple(bool(b) for b in r) for r in adjacency)
-    return {"topology": args.topology, "adjacency": rows, **opts}
+    Deprecated: use ``group_from_args(args).topology_options()``."""
+    group = group_from_args(args)
+    if len(group) != n:
+        raise CyberplayerError(f"the group has {len(group)} players, not {n}")
+    return group.topology_options()
 
 
 # ---------------------------------------------------------------------- simulate
@@ -239,8 +177,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     from cyberplayer.pipelines.workflows import run_simulate
 
-    members = resolve_group(args)
-    opts, adjacency = resolve_topology(args, len(members))
+    group = group_from_args(args)
+    members = group.vt_specs()
+    opts, adjacency = group.topology_options()
     start = time.perf_counter()
     res = run_simulate(
         members,
@@ -473,7 +412,8 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     from cyberplayer.pipelines.workflows import run_validate
 
     policy, source = load_cp(args, args.mode)
-    members = resolve_group(args)
+    group = group_from_args(args)
+    members = group.vt_specs()
     cfg = ValidationConfig(
         n_trials=args.trials,
         duration_s=args.duration,
@@ -481,7 +421,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         epsilon=0.0 if args.greedy else args.epsilon,
         mode=args.mode,
         group=args.members or args.preset,
-        **_graph_options(args, len(members)),
+        **group.graph_options(),
     )
     res = run_validate(
         policy,
@@ -576,7 +516,8 @@ def _cmd_assess(args: argparse.Namespace) -> int:
     from cyberplayer.pipelines.workflows import run_assess
 
     modes = tuple(m.strip() for m in args.modes.split(",") if m.strip())
-    members = resolve_group(args)
+    group = group_from_args(args)
+    members = group.vt_specs()
     cfg = AssessConfig(
         blocks=args.blocks,
         trials=args.trials,
@@ -586,7 +527,7 @@ def _cmd_assess(args: argparse.Namespace) -> int:
         margin=args.margin,
         epsilon=args.epsilon,
         group=args.members or args.preset,
-        **_graph_options(args, len(members)),
+        **group.graph_options(),
     )
     loaded = {m: load_cp(args, m) for m in cfg.modes}
     # The group-size rules are validate's (docs/group-size.md), applied by every block: a

@@ -33,9 +33,10 @@ from numpy.typing import ArrayLike, NDArray
 from cyberplayer.core.constants import DT, MODES, X_MAX, X_MIN, n_steps
 from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.envs.render import RENDER_MODES, HumanViewer, frame, has_display
-from cyberplayer.game import engine, presets
+from cyberplayer.game import engine
 from cyberplayer.game import graphs as graphs_mod
 from cyberplayer.game.engine import DEFAULT_REWARD_WEIGHTS
+from cyberplayer.game.group import Group
 from cyberplayer.game.optimal_control import VTParams
 from cyberplayer.game.presets import VirtualTrainerSpec
 from cyberplayer.policy import ACTIONS, action_scale, action_set, observation_size
@@ -98,7 +99,7 @@ class _Setup:
 
 def _setup(
     max_neighbours: int,
-    group: str | None,
+    group: str | Group | None,
     members: Sequence[VirtualTrainerSpec] | None,
     target: int | None,
     topology: str | None,
@@ -115,6 +116,13 @@ def _setup(
     """Validated options; ``seats``: the players whose neighbours must fit the ``N`` slots
     (default: the target); ``target_degrees``: :data:`TARGET_DEGREES`."""
     n_slots = observation_size(max_neighbours) // 4  # validates N >= 1
+    if isinstance(group, Group):
+        given = {"topology": topology, "adjacency": adjacency, "centre": centre, "p": p}
+        if any(v is not None for v in given.values()):
+            named = ", ".join(k for k, v in given.items() if v is not None)
+            raise CyberplayerError(f"a Group carries its topology: give {named} in it, not here")
+        topology, centre, p = group.topology, group.centre, group.p
+        adjacency = None if group.adjacency is None else np.array(group.adjacency, dtype=bool)
     agents, target = _players(group, members, target, seats)
     n = len(agents)
     if mode not in MODES:
@@ -169,7 +177,7 @@ def _setup(
 
 
 def _players(
-    group: str | None,
+    group: str | Group | None,
     members: Sequence[VirtualTrainerSpec] | None,
     target: int | None,
     seats: Sequence[int] | None,
@@ -178,7 +186,7 @@ def _players(
     if members is not None and group is not None:
         raise CyberplayerError("give either a group preset name or a members list, not both")
     if members is None:
-        agents = tuple(presets.group("training" if group is None else group))
+        agents = tuple(_group(group).vt_specs())
     else:
         agents = tuple(members)
         if not all(isinstance(m, VirtualTrainerSpec) for m in agents):
@@ -195,6 +203,11 @@ def _players(
     if seats is not None and not all(0 <= i < n for i in seats):
         raise CyberplayerError(f"seats must be player indices in 0..{n - 1}, got {list(seats)}")
     return agents, int(target)
+
+
+def _group(group: str | Group | None) -> Group:
+    """``group`` as a :class:`~cyberplayer.game.group.Group` (default: ``"training"``)."""
+    return group if isinstance(group, Group) else Group.parse(group or "training")
 
 
 def _check_degrees(
@@ -362,7 +375,7 @@ class VectorMirrorGame:
         num_envs: int = 1,
         *,
         max_neighbours: int = 3,
-        group: str | None = None,
+        group: str | Group | None = None,
         members: Sequence[VirtualTrainerSpec] | None = None,
         target: int | None = None,
         topology: str | None = None,
@@ -822,7 +835,10 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
 
     * ``max_neighbours`` (int, default 3): neighbour slots ``N >= 1``.
     * ``group`` (str, default ``"training"``): preset of :data:`cyberplayer.game.presets.GROUPS`
-      (``"training"`` = VT1..VT4, ``"validation"`` = VT5, VT6, VT7, VT4).
+      (``"training"`` = VT1..VT4, ``"validation"`` = VT5, VT6, VT7, VT4) or a members list
+      (``"5,6*2,4"``), or a :class:`~cyberplayer.game.group.Group`, whose topology and
+      signatures are then the game's (``topology``, ``adjacency``, ``centre``, ``p`` not
+      given).
     * ``members`` (list of :class:`~cyberplayer.game.presets.VirtualTrainerSpec`): a custom
       group instead of ``group``.
     * ``target`` (int, default last = the VT4 seat): index of the target VT.
@@ -881,7 +897,7 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
         self,
         *,
         max_neighbours: int = 3,
-        group: str | None = None,
+        group: str | Group | None = None,
         members: Sequence[VirtualTrainerSpec] | None = None,
         target: int | None = None,
         topology: str | None = None,

@@ -30,10 +30,11 @@ from pettingzoo import ParallelEnv
 from cyberplayer.core.constants import DT, X_MAX, X_MIN
 from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.envs import render
-from cyberplayer.envs.mirror_game import _draw_trial, _observation_bounds, _setup
+from cyberplayer.envs.mirror_game import _draw_trial, _group, _observation_bounds, _setup
 from cyberplayer.game import engine
 from cyberplayer.game import graphs as graphs_mod
 from cyberplayer.game.engine import DEFAULT_REWARD_WEIGHTS
+from cyberplayer.game.group import Group
 from cyberplayer.game.optimal_control import VTParams
 from cyberplayer.game.presets import VirtualTrainerSpec
 from cyberplayer.policy import ACTIONS
@@ -119,7 +120,7 @@ class MirrorGameParallelEnv(ParallelEnv[str, FloatArray, int]):
         *,
         controlled: Sequence[int] | None = None,
         max_neighbours: int = 3,
-        group: str | None = None,
+        group: str | Group | None = None,
         members: Sequence[VirtualTrainerSpec] | None = None,
         topology: str | None = None,
         adjacency: ArrayLike | None = None,
@@ -178,14 +179,11 @@ class MirrorGameParallelEnv(ParallelEnv[str, FloatArray, int]):
 
     @staticmethod
     def _seats(
-        controlled: Sequence[int] | None, members: list[Any] | None, group: str | None
+        controlled: Sequence[int] | None, members: list[Any] | None, group: str | Group | None
     ) -> list[int]:
         """The controlled seats, sorted (every seat by default); ranges checked by _setup."""
         if controlled is None:
-            from cyberplayer.game import presets
-
-            vts = members if members is not None else presets.group(group or "training")
-            return list(range(len(vts)))
+            return list(range(len(members) if members is not None else len(_group(group))))
         try:
             seats = sorted(operator.index(i) for i in controlled)
         except TypeError:

@@ -39,6 +39,7 @@ from cyberplayer.evaluation.validation import (
     acceptance,
     validate_modes,
 )
+from cyberplayer.game.group import Group
 from cyberplayer.game.presets import VirtualTrainerSpec
 from cyberplayer.policy import Policy
 
@@ -88,6 +89,11 @@ class AssessConfig:
         if self.seed < 0:
             raise CyberplayerError(f"the seed must be >= 0, got {self.seed}")
         self.block_config(0)  # the validation's own checks (trials, duration, epsilon)
+
+    def to_group(self) -> Group:
+        """The group every block validates when no members are given
+        (:meth:`ValidationConfig.to_group`)."""
+        return self.block_config(0).to_group()
 
     def block_config(self, j: int) -> ValidationConfig:
         """The validation of block ``j`` (its mode is set per run)."""

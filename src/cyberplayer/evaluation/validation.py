@@ -36,7 +36,8 @@ from cyberplayer.core.limits import require_memory
 from cyberplayer.envs.mirror_game import MODES, VectorMirrorGame
 from cyberplayer.game.engine import neighbour_mean_series
 from cyberplayer.game.graphs import neighbour_mean_matrix
-from cyberplayer.game.presets import VirtualTrainerSpec, group_members
+from cyberplayer.game.group import Group
+from cyberplayer.game.presets import VirtualTrainerSpec
 from cyberplayer.learn.vt_player import VirtualTrainerPlayer
 from cyberplayer.policy import Policy
 
@@ -151,6 +152,18 @@ class ValidationConfig:
         if self.mode not in MODES:
             raise CyberplayerError(f"unknown mode {self.mode!r}; choose one of {', '.join(MODES)}")
 
+    def to_group(self) -> Group:
+        """``group`` with ``topology``, ``adjacency``, ``centre`` and ``p`` as a
+        :class:`~cyberplayer.game.group.Group` (the group validated when no members are
+        given)."""
+        return Group.parse(
+            self.group,
+            topology=self.topology,
+            adjacency=self.adjacency,
+            centre=self.centre,
+            p=self.p,
+        )
+
 
 @dataclass
 class ValidationResult:
@@ -199,7 +212,9 @@ def _play(
     """Run all trials at once; returns CP x, v (B, S), VT x, v (B, n, S), neighbour mean.
 
     ``bar`` (a tqdm bar) advances by one per step."""
-    n_players = len(members) if members is not None else len(group_members(cfg.group))
+    if members is None:
+        members = cfg.to_group().vt_specs()
+    n_players = len(members)
     samples = n_steps(cfg.duration_s)
     # The shadow world (x, v, slots and references per sample) and the recorded states.
     require_memory(
@@ -209,7 +224,6 @@ def _play(
     game = VectorMirrorGame(
         cfg.n_trials,
         max_neighbours=policy.max_neighbours,
-        group=None if members is not None else cfg.group,
         members=members,
         topology=cfg.topology,
         adjacency=None if cfg.adjacency is None else np.array(cfg.adjacency, dtype=bool),
@@ -293,7 +307,7 @@ def validate_modes(
     from cyberplayer.core.progress import bar as progress_bar
 
     policies = per_mode(policy, modes, "CP")
-    n_players = len(members) if members is not None else len(group_members(cfg.group))
+    n_players = len(members) if members is not None else len(cfg.to_group())
     for cp in policies.values():
         slots = int(getattr(cp, "max_neighbours", 0) or 0)
         if slots and n_players < slots + 1:

@@ -14,7 +14,8 @@ from typing import Any
 
 from cyberplayer.core.constants import MODES, n_steps
 from cyberplayer.core.errors import CyberplayerError
-from cyberplayer.game.presets import GROUPS, group_members
+from cyberplayer.game.group import Group
+from cyberplayer.game.presets import GROUPS
 from cyberplayer.learn.numpy_learner import LOSSES, OPTIMIZERS
 from cyberplayer.learn.qnet import HIDDEN
 
@@ -226,8 +227,7 @@ class DQNConfig:
                 f"{', '.join(GROUPS)}, or give a members list such as "
                 f"5,6,7,4"
             )
-        group_members(self.group)  # a members list: one-line error naming a bad item
-        self.group_signature_files()  # one-line error naming a bad entry
+        self.training_group()  # one-line error naming a bad member or signature entry
         for name, (lo, hi, kind) in _RANGES.items():
             _check_range(name, getattr(self, name), lo, hi, kind)
         if not self.epsilon_min <= self.epsilon_start:
@@ -303,38 +303,23 @@ class DQNConfig:
             )
         return values
 
+    def training_group(self) -> Group:
+        """The group of the training trials: ``group`` parsed with ``topology``, the
+        neighbours' ``group_signatures`` and the ``target_signature`` (the one place the
+        text becomes a :class:`~cyberplayer.game.group.Group`); a one-line error for a bad
+        member, a malformed entry, a key that is not among the target's neighbours, or a
+        missing file."""
+        return Group.parse(
+            self.group,
+            topology=self.topology,
+            neighbour_signatures=self.group_signatures,
+            target_signature=self.target_signature,
+        )
+
     def group_signature_files(self) -> dict[str, str]:
         """``group_signatures`` as {key: file} in the order given (``"VTk"``: every copy of
-        VT k; ``"#i"``: the i-th member alone); a one-line error for a malformed entry, a
-        key that is not among the target's neighbours, or a missing file."""
-        from pathlib import Path
-
-        from cyberplayer.game.presets import neighbour_positions, parse_vt
-
-        if not isinstance(self.group_signatures, str):
-            raise CyberplayerError(
-                f"group_signatures must be text such as 'VT5=a.npz;#2=b.npz', "
-                f"got {self.group_signatures!r}"
-            )
-        out: dict[str, str] = {}
-        members = group_members(self.group)
-        for entry in filter(None, (e.strip() for e in self.group_signatures.split(";"))):
-            key, sep, path = entry.partition("=")
-            if not sep or not path.strip():
-                raise CyberplayerError(
-                    f"group_signatures entry {entry!r}: give VTk=FILE or #i=FILE"
-                )
-            where = f"group_signatures entry {entry!r}"
-            if not neighbour_positions(key, members, context=where):
-                raise CyberplayerError(
-                    f"{where}: {key.strip()} is not a neighbour (the target "
-                    f"is the last member: use target_signature)"
-                )
-            if not Path(path.strip()).is_file():
-                raise CyberplayerError(f"{where}: file not found")
-            name = key.strip()
-            out[name if name.startswith("#") else f"VT{parse_vt(name)}"] = path.strip()
-        return out
+        VT k; ``"#i"``: the i-th member alone), checked as :meth:`training_group` does."""
+        return self.training_group().neighbour_signature_files()
 
     @property
     def torch_lr(self) -> float:

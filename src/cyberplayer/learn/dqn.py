@@ -149,20 +149,9 @@ def needs_lead_calibration(config: DQNConfig) -> bool:
 
 
 def training_members(config: DQNConfig) -> list[VirtualTrainerSpec]:
-    """The training group of ``config``, target last, carrying ``target_signature`` if set
-    and the neighbours' ``group_signatures``."""
-    from cyberplayer.game import presets
-    from cyberplayer.game.signature import load as load_signature
-
-    members = presets.group(config.group)
-    numbers = presets.group_members(config.group)
-    for key, file in config.group_signature_files().items():  # in order: a later entry wins
-        person = load_signature(file)
-        for i in presets.neighbour_positions(key, numbers, context="group_signatures"):
-            members[i] = replace(members[i], signature=person)
-    if config.target_signature:
-        members[-1] = replace(members[-1], signature=load_signature(config.target_signature))
-    return members
+    """The training group of ``config`` (:meth:`DQNConfig.training_group`) as VTs, target
+    last, carrying ``target_signature`` if set and the neighbours' ``group_signatures``."""
+    return config.training_group().vt_specs()
 
 
 def lead_calibration(config: DQNConfig, progress: bool | None = False) -> LeadCalibration:
@@ -322,14 +311,10 @@ class DQNTrainer:
     def _make_game(self) -> VectorMirrorGame:
         """The one-trial training game of ``config`` (its target signature, mode, leads)."""
         config = self.config
-        custom = config.target_signature or config.group_signatures
-        members = training_members(config) if custom else None
         return VectorMirrorGame(
             1,
             max_neighbours=config.max_neighbours,
-            group=None if members is not None else config.group,
-            members=members,
-            topology=config.topology,
+            group=config.training_group(),
             duration_s=config.trial_s,
             mode=config.mode,
             reward_weights=config.reward_weights,
