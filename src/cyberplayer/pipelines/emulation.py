@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -357,12 +357,10 @@ def emulation_verdicts(summary: dict[str, Any]) -> dict[str, dict[str, bool]]:
 
 
 def _emulation_members(signature: Path) -> list[VirtualTrainerSpec]:
-    from cyberplayer.game import presets
-    from cyberplayer.game.signature import load as load_signature
+    """The validation group, the target carrying the person's signature."""
+    from cyberplayer.game.group import Group
 
-    members = presets.group("validation")
-    members[-1] = replace(members[-1], signature=load_signature(signature))
-    return members
+    return Group.parse("validation", target_signature=str(signature)).vt_specs()
 
 
 def _assess_emulation(
