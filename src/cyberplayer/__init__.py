@@ -67,6 +67,7 @@ if TYPE_CHECKING:
     from cyberplayer.envs import ENV_ID, MirrorGameEnv, VectorMirrorGame
     from cyberplayer.evaluation.validation import ValidationConfig, ValidationResult, validate
     from cyberplayer.game.engine import step
+    from cyberplayer.game.group import Group
     from cyberplayer.game.optimal_control import VTParams, optimal_control_step
     from cyberplayer.game.presets import VirtualTrainerSpec, group, paper_vt
     from cyberplayer.game.simulation import SimulationResult, simulate
@@ -97,6 +98,7 @@ _LAZY: dict[str, str] = {
     "VirtualTrainerSpec": "game.presets",
     "paper_vt": "game.presets",
     "group": "game.presets",
+    "Group": "game.group",
     "MirrorGameEnv": "envs",
     "VectorMirrorGame": "envs",
     "ENV_ID": "envs",
@@ -111,6 +113,7 @@ __all__ = [
     "CyberplayerError",
     "DQNConfig",
     "DQNTrainer",
+    "Group",
     "MLPPolicy",
     "MirrorGameEnv",
     "Policy",
