@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 DEMO_OUT ?= demo-output
 
-.PHONY: demo test bench lint typecheck clean install browser
+.PHONY: demo test bench lint typecheck clean install browser docs
 
 install: $(STAMP)
 
@@ -42,6 +42,11 @@ TEST_WORKERS ?= 2
 
 test: $(STAMP) lint typecheck browser
 	$(BIN)/python -m pytest -n $(TEST_WORKERS) src tests
+
+# The command reference, generated from the parsers and docs/cli-notes/ (a test fails when
+# the committed docs/cli.md differs from it).
+docs: $(STAMP)
+	$(BIN)/python -m cyberplayer.app.reference --out docs/cli.md
 
 # The benchmarks' baselines (Stable-Baselines3, ONNX Runtime) are in the dev extra.
 bench: $(STAMP)

@@ -1,4 +1,4 @@
-"""Every Python snippet of the README runs as written."""
+"""Every Python snippet of the README and of the docs it points to runs as written."""
 
 from __future__ import annotations
 
@@ -7,19 +7,41 @@ from pathlib import Path
 
 import pytest
 
-README = Path(__file__).resolve().parent.parent / "README.md"
-BLOCKS = re.findall(r"```python\n(.*?)```", README.read_text(encoding="utf-8"), flags=re.S)
+ROOT = Path(__file__).resolve().parent.parent
+README = ROOT / "README.md"
+#: The pages whose ```python blocks must run (docs/cli.md: from docs/cli-notes/).
+PAGES = (README, ROOT / "docs" / "python.md", ROOT / "docs" / "cli.md")
 
 
-def test_the_readme_has_python_snippets() -> None:
-    assert BLOCKS, "no ```python block in README.md"
+def _blocks(page: Path) -> list[str]:
+    return re.findall(r"```python\n(.*?)```", page.read_text(encoding="utf-8"), flags=re.S)
 
 
-@pytest.mark.parametrize("code", BLOCKS, ids=[f"block{i}" for i in range(len(BLOCKS))])
-def test_readme_snippet_runs(code: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+BLOCKS = [(page, code) for page in PAGES for code in _blocks(page)]
+
+
+def test_the_readme_has_a_python_snippet() -> None:
+    assert _blocks(README), "no ```python block in README.md"
+
+
+def test_the_readme_is_short() -> None:
+    lines = README.read_text(encoding="utf-8").splitlines()
+    assert len(lines) <= 300, f"README.md has {len(lines)} lines; the details go to docs/"
+
+
+@pytest.mark.parametrize(
+    "page, code",
+    BLOCKS,
+    ids=[f"{page.relative_to(ROOT)}-{i}" for i, (page, _) in enumerate(BLOCKS)],
+)
+def test_snippet_runs(
+    page: Path, code: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.chdir(tmp_path)
     namespace: dict[str, object] = {}
-    exec(compile(code, str(README), "exec"), namespace)
-    # The first snippet's shapes, stated in its comments, are what it computes.
+    exec(compile(code, str(page), "exec"), namespace)
+    # The snippets that simulate, state the shapes in their comments; check them.
     if "res" in namespace:
         assert namespace["res"].x.shape == (4, 4, 510)  # type: ignore[attr-defined]
+    if page == README:
+        assert 0.0 <= namespace["out"].summary["rms"]["p"] <= 1.0  # type: ignore[attr-defined]

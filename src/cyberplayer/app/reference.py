@@ -97,7 +97,8 @@ def options_table(parser: argparse.ArgumentParser) -> list[str]:
             continue
         invocation = formatter._format_action_invocation(action)
         help_text = formatter._expand_help(action) if action.help else ""
-        rows.append(f"| `{invocation}` | {_cell(_default(action))} | {_cell(help_text)} |")
+        option = invocation.replace("|", "\\|")  # a pipe ends a table cell, even in code
+        rows.append(f"| `{option}` | {_cell(_default(action))} | {_cell(help_text)} |")
     if not rows:
         return []
     return ["| option | default | meaning |", "| --- | --- | --- |", *rows]
@@ -121,7 +122,9 @@ def read_notes(notes_dir: Path) -> dict[str, str]:
             f"the notes folder {notes_dir} does not exist (the reference is generated in a "
             "checkout of the repository)"
         )
-    return {p.stem: p.read_text(encoding="utf-8").strip("\n") for p in sorted(notes_dir.glob("*.md"))}
+    return {
+        p.stem: p.read_text(encoding="utf-8").strip("\n") for p in sorted(notes_dir.glob("*.md"))
+    }
 
 
 def render(
@@ -154,7 +157,7 @@ def render(
     if "intro" in notes:
         lines += [notes["intro"], ""]
     lines += ["## Commands", "", "| command | what it does |", "| --- | --- |"]
-    for name, sub in found[1:]:
+    for name, _sub in found[1:]:
         title = f"{prog} {name}"
         what = parser.description if not name else _summary(found, name)
         lines.append(f"| [`{title}`](#{_anchor(title)}) | {_cell(what or '')} |")
@@ -166,7 +169,7 @@ def render(
         if sub.description:
             lines += [sub.description, ""]
         lines += ["```", usage(sub), "```", ""]
-        subs = _sub_commands(sub)
+        subs = _sub_commands(sub) if name else []  # the top level's: the table of commands
         if subs:
             lines += ["| sub-command | what it does |", "| --- | --- |"]
             lines += [f"| `{title} {n}` | {_cell(h)} |" for n, h in subs]
