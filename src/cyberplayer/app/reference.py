@@ -58,7 +58,8 @@ def _sub_commands(parser: argparse.ArgumentParser) -> list[tuple[str, str]]:
 
 
 def _cell(text: str) -> str:
-    """``text`` as one Markdown table cell (no line break, no pipe, no emphasis)."""
+    """``text`` as one line of Markdown (a table cell or a paragraph: no line break, no
+    pipe, no emphasis, no HTML tag)."""
     text = " ".join(text.split())
     for char in ("\\", "|", "*", "<"):
         text = text.replace(char, "\\" + char)
@@ -167,7 +168,7 @@ def render(
         level = "#" * (2 + max(0, name.count(" ")))
         lines += [f"{level} {title}", ""]
         if sub.description:
-            lines += [sub.description, ""]
+            lines += [_cell(sub.description), ""]
         lines += ["```", usage(sub), "```", ""]
         subs = _sub_commands(sub) if name else []  # the top level's: the table of commands
         if subs:
