@@ -19,7 +19,7 @@ from cyberplayer.learn.export import input_names, random_observations, read_meta
 from cyberplayer.learn.qnet import PolicyNetwork, QNetwork
 from cyberplayer.policy import ACTIONS, MinMaxScaling, MLPPolicy
 
-# TorchScript is deprecated in PyTorch 2.13 (README, "Export"): still what is asked for.
+# TorchScript is deprecated in PyTorch 2.13 (docs/cli.md, export): still what is asked for.
 pytestmark = pytest.mark.filterwarnings("ignore:`torch.jit.:DeprecationWarning")
 
 MODES = ("shadow", "closed_loop")

@@ -152,8 +152,9 @@ def test_the_sb3_example_trains_and_validates(cli, tmp_path, monkeypatch) -> Non
     obs[:, 1::2] += np.linspace(-1, 1, 8)[:, None]  # varied velocities, so actions differ
     sb3_actions, _ = policy.model.predict(obs.astype(np.float32), deterministic=True)  # type: ignore[attr-defined]
     np.testing.assert_array_equal(policy.act(obs), sb3_actions)
-    # The command as the README shows it: run from the examples folder, which is searched
-    # for the module first (the console script's sys.path does not hold the current folder).
+    # The command as docs/cli.md shows it (validate --policy): run from the examples folder,
+    # which is searched for the module first (the console script's sys.path does not hold
+    # the current folder).
     monkeypatch.setattr(sys, "path", [p for p in sys.path if p not in ("", str(EXAMPLES))])
     monkeypatch.delitem(sys.modules, "sb3_policy")
     monkeypatch.chdir(EXAMPLES)

@@ -159,7 +159,7 @@ def test_shipped_pretrained_cp_validates_by_default(cli, tmp_path):
     assert summary["policy"]["source"].endswith("pretrained_cp.pt")
     assert summary["policy"]["signature_inputs"] == 1  # the signature-driven default
     # The pretrained CP coordinates: close to its neighbours, well correlated with them
-    # (full 60 x 60 s figures: README; this is a short smoke-size check).
+    # (full 60 x 60 s figures: docs/results.md; this is a short smoke-size check).
     assert summary["metrics"]["rms"]["cp"]["mean"] < 0.085
     assert summary["metrics"]["max_xcov"]["cp"]["mean"] > 0.8
 
