@@ -53,9 +53,48 @@ def _parse(argv: Sequence[str]) -> argparse.Namespace:
     return parse(build_parser(), argv)
 
 
+#: Options naming one input file or folder.
+_INPUT_OPTIONS = ("model", "matlab_qnet", "matlab_signatures", "adjacency", "spec", "protocol")
+#: ``--set`` fields naming input files (``group_signatures``: ``KEY=FILE;...``).
+_INPUT_FIELDS = ("target_signature", "group_signatures")
+
+
+def command_inputs(args: argparse.Namespace, config_file: str | None = None) -> list[str]:
+    """Every existing file or folder the parsed command reads: its file options, its
+    positional inputs and ``--signature`` files (``[KEY=]FILE[@SEL]``), the files its
+    ``--set`` values name, its ``--config`` file. A text that could be read two ways
+    (``a=b.npz``) gives both readings; only paths that exist are kept."""
+    import os
+
+    texts: list[str] = [config_file or ""]
+    texts += [str(getattr(args, name, None) or "") for name in _INPUT_OPTIONS]
+    for spec in [*(getattr(args, "inputs", None) or []), *(getattr(args, "signature", []) or [])]:
+        for part in (spec, spec.partition("=")[2]):
+            texts += [part, part.rpartition("@")[0]]
+    for item in getattr(args, "set", []) or []:
+        key, _, value = item.partition("=")
+        if key.strip() in _INPUT_FIELDS:
+            for entry in value.strip().strip("'\"").split(";"):
+                texts += [entry.strip(), entry.partition("=")[2].strip()]
+    return list(dict.fromkeys(t for t in texts if t and os.path.lexists(t)))
+
+
+def _protect(args: argparse.Namespace, argv: Sequence[str]) -> None:
+    """Record the command's inputs (no output helper replaces them) and refuse an
+    ``--out`` that is, holds or lies inside one before anything runs."""
+    from cyberplayer.io.config_file import split_config_argument
+    from cyberplayer.io.files import check_output, protect_inputs
+
+    inputs = command_inputs(args, split_config_argument(argv)[1])
+    protect_inputs(inputs)
+    for name in ("out", "record"):
+        if getattr(args, name, None) is not None and not getattr(args, "resume", False):
+            check_output(getattr(args, name), folder=None)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``cyberplayer`` command; returns the exit status."""
-    from cyberplayer.io.files import record_invocation
+    from cyberplayer.io.files import protect_inputs, record_invocation
 
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
@@ -65,6 +104,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     _interrupt_on_sigterm()
     try:
+        _protect(args, argv)
         return int(args.func(args))
     except CyberplayerError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -88,6 +128,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     finally:
         record_invocation(None)
+        protect_inputs(None)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -170,8 +170,10 @@ def _add_compare_parser(sub: Any, features: Any) -> None:
 
 def _cmd_fit(args: argparse.Namespace) -> int:
     from cyberplayer.game.signature.fit import fit_signature
-    from cyberplayer.io.files import require_writable
+    from cyberplayer.io.files import check_output, require_writable
 
+    files = [split_spec(spec)[0] for spec in args.inputs]
+    check_output(args.out, files, folder=False)
     require_writable(args.out.parent)
     recordings = read_inputs(args.inputs, args.index, args.agent)
     t0 = time.perf_counter()
@@ -184,7 +186,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         name=name,
         equalise=args.equalise,
     )
-    save_signature(res.signature, args.out, args.force)
+    save_signature(res.signature, args.out, args.force, files)
     print(
         f"fitted {name!r}: {len(recordings)} recording(s), {res.n_frames} frames, "
         f"{res.n_codewords} codewords, {res.n_states} states, "

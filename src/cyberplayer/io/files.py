@@ -104,7 +104,9 @@ def provenance() -> dict[str, Any]:
 
 
 @contextlib.contextmanager
-def atomic_output_dir(out: str | Path, *, force: bool = False) -> Iterator[Path]:
+def atomic_output_dir(
+    out: str | Path, *, force: bool = False, inputs: Iterable[str | Path | None] = ()
+) -> Iterator[Path]:
     """Yield a temporary folder that becomes ``out`` only if the block succeeds.
 
     Parameters
@@ -112,41 +114,126 @@ def atomic_output_dir(out: str | Path, *, force: bool = False) -> Iterator[Path]
     out : path
         Destination folder. It must not exist, or be replaced with ``force=True``
         (the old folder is removed only after the new one is complete).
+    inputs : paths
+        The run's input files and folders (besides those :func:`protect_inputs`
+        recorded): an ``out`` that is, holds or lies inside one is refused
+        (:func:`check_output`).
 
     Raises
     ------
     CyberplayerError
-        If ``out`` exists (without ``force``) or is not a folder, or its parent cannot
-        be created.
+        If ``out`` exists (without ``force``) or is not a folder, overlaps an input, or
+        its parent cannot be created.
     """
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise CyberplayerError(f"output path {str(out)!r} exists and is not a folder")
-    if out.exists() and any(out.iterdir()) and not force:
+    out = check_output(out, inputs, folder=True)
+    if out.is_dir() and any(out.iterdir()) and not force:
         raise CyberplayerError(
-            f"output folder {str(out)!r} already exists and is not empty (use --force to replace)"
+            f"output folder {_shown(out)} already exists and is not empty (use --force to replace)"
         )
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise CyberplayerError(f"cannot create {str(out.parent)!r}: {exc.strerror}") from None
-    try:
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
-    except OSError as exc:
-        raise CyberplayerError(f"cannot write in {str(out.parent)!r}: {exc.strerror}") from None
-    tmp.chmod(0o777 & ~_umask())  # mkdtemp makes it private; results are ordinary files
+    tmp = _sibling_dir(out)
     try:
         yield tmp
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    _swap_into_place(tmp, out)
+
+
+def _sibling_dir(out: Path) -> Path:
+    """A new empty folder beside ``out`` (hidden, ``.partial``), with an ordinary mode."""
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CyberplayerError(f"cannot create {_shown(out.parent)}: {exc.strerror}") from None
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    except OSError as exc:
+        raise CyberplayerError(f"cannot write in {_shown(out.parent)}: {exc.strerror}") from None
+    tmp.chmod(0o777 & ~_umask())  # mkdtemp makes it private; results are ordinary files
+    return tmp
+
+
+def _swap_into_place(new: Path, out: Path) -> None:
+    """Rename the finished folder ``new`` to ``out``; an old ``out`` is renamed aside
+    first and removed only once ``new`` is in place."""
     old = None
     if out.exists():
         old = out.with_name(f".{out.name}.old-{os.getpid()}")
         out.rename(old)
-    tmp.rename(out)
+    new.rename(out)
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
+
+
+#: Resolved input paths of the running command (:func:`protect_inputs`).
+_PROTECTED: tuple[Path, ...] = ()
+
+
+def protect_inputs(paths: Iterable[str | Path | None] | None) -> None:
+    """Record the running command's input files and folders: every output helper of this
+    module then refuses an output that is, holds or lies inside one (``None`` forgets)."""
+    global _PROTECTED
+    _PROTECTED = () if paths is None else tuple(_resolved(p) for p in paths if p)
+
+
+def _resolved(path: str | Path) -> Path:
+    return Path(os.path.realpath(os.path.expanduser(os.fspath(path))))
+
+
+def shown_path(path: str | Path) -> str:
+    """``path`` quoted for a one-line message: a line break, a control character or an
+    undecodable byte in it is escaped, never printed raw."""
+    text = os.fspath(path)
+    return repr(text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace"))
+
+
+_shown = shown_path
+
+
+def check_output(
+    out: str | Path, inputs: Iterable[str | Path | None] = (), *, folder: bool | None
+) -> Path:
+    """Refuse an output path that would destroy an input; return it absolute.
+
+    ``out`` (a folder with ``folder=True``, else a file) is refused in one line when it
+    is, holds or lies inside any of ``inputs`` or of the inputs :func:`protect_inputs`
+    recorded, symlinks followed and hard links seen through; when it exists and is not a
+    folder (``folder=True``) or not a regular file (``folder=False``: a device node, a
+    FIFO, a socket is never replaced; ``None``: either kind); and when it names no file at
+    all (``/``).
+    """
+    given = Path(out)
+    absolute = Path(os.path.abspath(os.path.expanduser(os.fspath(given))))
+    if absolute.parent == absolute:
+        raise CyberplayerError(f"output path {_shown(given)} is a filesystem root")
+    real = _resolved(absolute)
+    for source in (*(_resolved(p) for p in inputs if p), *_PROTECTED):
+        same = real == source or _same_file(real, source)
+        if same or real in source.parents or source in real.parents:
+            how = "is" if same else ("holds" if real in source.parents else "lies inside")
+            raise CyberplayerError(
+                f"output path {_shown(given)} {how} the input {_shown(source)}: choose "
+                "another --out (an input is never replaced)"
+            )
+    if folder is not None and os.path.lexists(absolute):
+        import stat
+
+        mode = os.stat(absolute).st_mode if absolute.exists() else 0
+        if folder and not stat.S_ISDIR(mode):
+            raise CyberplayerError(f"output path {_shown(given)} exists and is not a folder")
+        if not folder and not stat.S_ISREG(mode):
+            what = "a folder" if stat.S_ISDIR(mode) else "not a regular file"
+            raise CyberplayerError(
+                f"output {_shown(given)} exists and is {what}; it is never replaced"
+            )
+    return absolute
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
 
 
 @contextlib.contextmanager
@@ -170,23 +257,36 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         raise
 
 
-def claim_output_dir(out: str | Path, *, force: bool) -> None:
-    """Refuse an existing file or non-empty folder at ``out``; with ``force``, remove it.
+@contextlib.contextmanager
+def claimed_output_dir(
+    out: str | Path, *, force: bool, inputs: Iterable[str | Path | None] = ()
+) -> Iterator[Path]:
+    """Yield the folder a run writes as it goes (``train``, ``emulate``, ``sweep``).
 
-    For commands that write their folder as they go (``train``, ``emulate``) rather than
-    atomically at the end (:func:`atomic_output_dir`).
+    An absent or empty ``out`` is yielded itself (what the run leaves there if it stops
+    is its checkpoint to resume). An existing file or non-empty folder is refused, or with
+    ``force`` the run is built in a new folder beside it that replaces ``out`` (by rename)
+    only when the block succeeds: a refused, failed or interrupted run leaves the earlier
+    one intact and its own folder removed. ``out`` is checked against the inputs first
+    (:func:`check_output`).
     """
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise CyberplayerError(f"output path {str(out)!r} exists and is not a folder")
-    if out.exists() and any(out.iterdir()):
-        if not force:
-            raise CyberplayerError(
-                f"output folder {str(out)!r} already exists and is not empty "
-                "(use --resume to continue it or --force to replace it)"
-            )
-        shutil.rmtree(out)
-    require_writable(out)
+    out = check_output(out, inputs, folder=True)
+    if not (out.is_dir() and any(out.iterdir())):
+        require_writable(out)
+        yield out
+        return
+    if not force:
+        raise CyberplayerError(
+            f"output folder {_shown(out)} already exists and is not empty "
+            "(use --resume to continue it or --force to replace it)"
+        )
+    tmp = _sibling_dir(out)
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    _swap_into_place(tmp, out)
 
 
 def require_writable(folder: str | Path) -> None:

@@ -282,7 +282,7 @@ def export_model(
         (without ``force``) or a folder there, an ``out`` that cannot be written. Nothing
         is written then.
     """
-    from cyberplayer.io.files import atomic_write_bytes, require_writable
+    from cyberplayer.io.files import atomic_write_bytes, check_output, require_writable
     from cyberplayer.learn.model_io import load_policy
 
     if fmt not in FORMATS:
@@ -290,11 +290,9 @@ def export_model(
     if dtype not in DTYPES:
         raise CyberplayerError(f"unknown dtype {dtype!r}; choose one of {', '.join(DTYPES)}")
     model, out = Path(model), Path(out)
-    if out.is_dir() or (out.exists() and not force):
-        raise CyberplayerError(
-            f"output {str(out)!r} already exists"
-            + (" and is a folder" if out.is_dir() else " (use --force to replace it)")
-        )
+    check_output(out, [model], folder=False)
+    if out.exists() and not force:
+        raise CyberplayerError(f"output {str(out)!r} already exists (use --force to replace it)")
     require_writable(out.parent)
     policy = load_policy(model)
     if not isinstance(policy, MLPPolicy):  # pragma: no cover - load_policy gives MLPPolicy

@@ -190,7 +190,8 @@ def emulate(
     ``closed_loop=False`` stops after the validation (no closed-loop CP, no assessment).
     A refused input leaves no folder behind.
     """
-    from cyberplayer.io.files import claim_output_dir
+    from cyberplayer.game.signature.inputs import split_spec
+    from cyberplayer.io.files import claimed_output_dir
 
     out = Path(out)
     over = dict(overrides or {})
@@ -203,13 +204,59 @@ def emulate(
             isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 1000
         ):
             raise CyberplayerError(f"{flag} must be a whole number in 1..1000, got {value!r}")
-    if not resume:
-        claim_output_dir(out, force=force)
-    elif not (out / "signature.npz").is_file():
-        raise CyberplayerError(f"nothing to resume: {str(out)!r} holds no emulation run")
+
+    def run_in(folder: Path) -> EmulateRun:
+        return _emulate_in(
+            inputs,
+            folder.resolve(),
+            index=index,
+            agent=agent,
+            seed=seed,
+            quick=quick,
+            over=over,
+            select=select,
+            progress=progress,
+            argv=argv,
+            blocks=blocks,
+            closed_loop=closed_loop,
+            gain_calibration=gain_calibration,
+            gain_blocks=gain_blocks,
+        )
+
+    if resume:
+        if not (out / "signature.npz").is_file():
+            raise CyberplayerError(f"nothing to resume: {str(out)!r} holds no emulation run")
+        return run_in(out)
+    # Every training value is checked before the signature is fitted (nothing left behind).
+    _emulation_configs(dict(over), quick, out / "signature.npz")
+    recordings = [split_spec(spec)[0] for spec in inputs]
+    with claimed_output_dir(out, force=force, inputs=recordings) as work:
+        run = run_in(work)
+    run.out = out.resolve()
+    return run
+
+
+def _emulate_in(
+    inputs: Sequence[str],
+    out: Path,
+    *,
+    index: int | None,
+    agent: str | None,
+    seed: int,
+    quick: bool,
+    over: dict[str, Any],
+    select: str,
+    progress: bool | None,
+    argv: Sequence[str] | None,
+    blocks: int | None,
+    closed_loop: bool,
+    gain_calibration: bool,
+    gain_blocks: int | None,
+) -> EmulateRun:
+    """The steps of :func:`emulate` in the folder ``out`` (absolute), each skipped when
+    finished."""
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
-    out = out.resolve()
     start = time.perf_counter()
     try:
         model = out / "signature.npz"

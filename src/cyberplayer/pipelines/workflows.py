@@ -213,30 +213,61 @@ def train(
     every N trials (``snapshots/trial_NNNNN.pt``). On resume ``config`` may be None (the
     checkpoint's, with the trial cap ``max_trials`` if given); a config given must equal it.
     """
-    from threadpoolctl import threadpool_limits
-
-    from cyberplayer.core.progress import bar as progress_bar
-    from cyberplayer.io.files import atomic_write_text, claim_output_dir, csv_text
-    from cyberplayer.learn.dqn import DQNTrainer, TrainingDiverged, TrialLog
-    from cyberplayer.learn.model_io import save_model
+    from cyberplayer.io.files import claimed_output_dir
+    from cyberplayer.learn.dqn import DQNTrainer
 
     out = Path(out)
     ckpt = out / "checkpoint.npz"
-    if tensorboard is not None and Path(tensorboard).exists() and not Path(tensorboard).is_dir():
-        raise CyberplayerError(f"--tensorboard {str(tensorboard)!r} is a file, not a folder")
+    if tensorboard is not None:
+        _check_tensorboard(Path(tensorboard))
     if resume:
         if not ckpt.is_file():
             raise CyberplayerError(f"nothing to resume: {str(ckpt)!r} not found")
         trainer = DQNTrainer.from_checkpoint(ckpt, config, max_trials=max_trials)
-    else:
-        if config is None:
-            raise CyberplayerError("a new training run needs a configuration")
-        claim_output_dir(out, force=force)
+        return _train_in(trainer, out, True, snapshot_every, progress, tensorboard, argv)
+    if config is None:
+        raise CyberplayerError("a new training run needs a configuration")
+    inputs = [config.target_signature, *config.group_signature_files().values()]
+    with claimed_output_dir(out, force=force, inputs=inputs) as work:
         from cyberplayer.learn.dqn import lead_calibration, needs_lead_calibration
 
         if needs_lead_calibration(config):  # memoised: here with a bar, then the trainer's
             lead_calibration(config, progress=progress)
         trainer = DQNTrainer(config, seed=seed)
+        # Built beside an earlier run (--force): a failed run leaves no checkpoint of its own.
+        keeps = work.resolve() == out.resolve()
+        run = _train_in(trainer, work, keeps, snapshot_every, progress, tensorboard, argv)
+    run.out = out
+    return run
+
+
+def _check_tensorboard(path: Path) -> None:
+    """Refuse a ``--tensorboard`` folder that cannot be written, before any work."""
+    from cyberplayer.io.files import require_writable, shown_path
+
+    if path.exists() and not path.is_dir():
+        raise CyberplayerError(f"--tensorboard {shown_path(path)} is a file, not a folder")
+    require_writable(path)
+
+
+def _train_in(
+    trainer: DQNTrainer,
+    out: Path,
+    keeps_checkpoint: bool,
+    snapshot_every: int,
+    progress: bool | None,
+    tensorboard: str | Path | None,
+    argv: Sequence[str] | None,
+) -> TrainRun:
+    """Run ``trainer`` writing its files into ``out`` (:func:`train`)."""
+    from threadpoolctl import threadpool_limits
+
+    from cyberplayer.core.progress import bar as progress_bar
+    from cyberplayer.io.files import atomic_write_text, csv_text
+    from cyberplayer.learn.dqn import TrainingDiverged, TrialLog
+    from cyberplayer.learn.model_io import save_model
+
+    ckpt = out / "checkpoint.npz"
     config = trainer.config
     out.mkdir(parents=True, exist_ok=True)
 
@@ -279,7 +310,11 @@ def train(
         with threadpool_limits(1):  # tiny matrices: one BLAS thread is fastest (benchmarks)
             reason = trainer.train(on_trial=on_trial, checkpoint=checkpoint)
     except TrainingDiverged as exc:
-        kept = f"; last good checkpoint kept at {ckpt}" if ckpt.is_file() else ""
+        kept = (
+            f"; last good checkpoint kept at {ckpt}"
+            if keeps_checkpoint and ckpt.is_file()
+            else ("" if keeps_checkpoint else "; the earlier run in --out is unchanged")
+        )
         raise CyberplayerError(f"{exc}{kept}") from None
     finally:
         bar.close()
@@ -299,8 +334,8 @@ def _tensorboard_writer(folder: str | Path | None, trial: int) -> Any:
     from cyberplayer.io.files import require_writable
 
     path = Path(folder)
-    path.mkdir(parents=True, exist_ok=True)
     require_writable(path)
+    path.mkdir(parents=True, exist_ok=True)
     # purge_step drops events of trials after the checkpoint that a resumed run replays.
     # The suffix keeps a resumed run (maybe within the same second) from overwriting a file.
     return SummaryWriter(
@@ -497,8 +532,9 @@ def reproduce(
     if quick:
         over["max_trials"] = QUICK_TRIALS
     config = dqn_preset(preset, **over)
+    inputs = [config.target_signature, *config.group_signature_files().values()]
     start = time.perf_counter()
-    with atomic_output_dir(out, force=force) as tmp:
+    with atomic_output_dir(out, force=force, inputs=inputs) as tmp:
         run = train(config, tmp / "train", seed=seed, progress=progress)
         policy = load_policy(tmp / "train" / "model.pt")
         n_val = QUICK_VALIDATION_TRIALS if quick else 60

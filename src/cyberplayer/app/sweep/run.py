@@ -55,27 +55,25 @@ class SweepResult:
         return [r for r in self.rows if r["status"] != "done"]
 
 
-def _check_out(spec: Spec, out: Path, *, resume: bool, force: bool) -> None:
-    """Refuse an output folder the sweep cannot use, before anything starts."""
+def _check_resume(spec: Spec, out: Path) -> None:
+    """Refuse a sweep folder ``--resume`` cannot continue, before anything starts."""
     from cyberplayer.io.files import require_writable
 
     if out.exists() and not out.is_dir():
         raise CyberplayerError(f"output path {str(out)!r} exists and is not a folder")
-    if resume:
-        if not (out / "spec.toml").is_file():
-            raise CyberplayerError(f"nothing to resume: {str(out)!r} holds no sweep (no spec.toml)")
-        if read_table(out / "spec.toml")[0] != spec.table:
-            raise CyberplayerError(
-                f"{spec.path} differs from {out / 'spec.toml'}, the spec "
-                "this sweep started with; resume with that one"
-            )
-    elif out.exists() and any(out.iterdir()) and not force:
+    if not (out / "spec.toml").is_file():
+        raise CyberplayerError(f"nothing to resume: {str(out)!r} holds no sweep (no spec.toml)")
+    if read_table(out / "spec.toml")[0] != spec.table:
         raise CyberplayerError(
-            f"output folder {str(out)!r} already exists and is not "
-            "empty (use --resume to continue it or --force to replace "
-            "it)"
+            f"{spec.path} differs from {out / 'spec.toml'}, the spec "
+            "this sweep started with; resume with that one"
         )
     require_writable(out)
+
+
+def _inputs(spec: Spec) -> list[str | Path | None]:
+    """The files a sweep reads: its spec and its recording targets."""
+    return [spec.path, *(c.target.file for c in spec.cells)]
 
 
 def _where(info: Any) -> str:
@@ -250,13 +248,33 @@ def run_sweep(
     CyberplayerError
         For a bad spec, output folder or address, before anything starts.
     """
-    from cyberplayer.core.cluster import ray_session
-    from cyberplayer.io.files import atomic_write_text, claim_output_dir
-    from cyberplayer.pipelines.workflows import say
+    from cyberplayer.io.files import claimed_output_dir
 
     spec = spec if isinstance(spec, Spec) else load_spec(spec)
     out = Path(out)
-    _check_out(spec, out, resume=resume, force=force)
+    if resume:
+        _check_resume(spec, out)
+        return _sweep_in(spec, out, address, workers, True, progress, argv)
+    with claimed_output_dir(out, force=force, inputs=_inputs(spec)) as work:
+        res = _sweep_in(spec, work, address, workers, False, progress, argv)
+    res.out = out
+    return res
+
+
+def _sweep_in(
+    spec: Spec,
+    out: Path,
+    address: str | None,
+    workers: int | None,
+    resume: bool,
+    progress: bool | None,
+    argv: list[str] | None,
+) -> SweepResult:
+    """Run the cells of ``spec`` still to do into the sweep folder ``out`` (:func:`run_sweep`)."""
+    from cyberplayer.core.cluster import ray_session
+    from cyberplayer.io.files import atomic_write_text
+    from cyberplayer.pipelines.workflows import say
+
     todo = [c for c in spec.cells if not (resume and finished(cell_dir(out, c)))]
     start = time.perf_counter()
     info = None
@@ -265,7 +283,6 @@ def run_sweep(
         with ray_session(address, num_cpus=workers) as info:
             timings["ray_start_s"] = time.perf_counter() - start
             if not resume:
-                claim_output_dir(out, force=force)
                 out.mkdir(parents=True, exist_ok=True)
                 atomic_write_text(out / "spec.toml", spec.text)
             if progress is not False:

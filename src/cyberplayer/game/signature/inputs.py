@@ -62,12 +62,15 @@ def read_inputs(specs: Sequence[str], index: int | None, agent: str | None) -> l
     return recordings
 
 
-def save_signature(sig: Any, out: Path, force: bool) -> None:
-    """Save a fitted signature atomically; refuse an existing ``out`` without ``force``."""
-    if out.exists() and (out.is_dir() or not force):
-        raise CyberplayerError(
-            f"output {str(out)!r} already exists" + ("" if out.is_dir() else " (use --force)")
-        )
+def save_signature(sig: Any, out: Path, force: bool, inputs: Sequence[str | Path] = ()) -> None:
+    """Save a fitted signature atomically; refuse an existing ``out`` without ``force``,
+    and an ``out`` that is one of ``inputs`` or a special file even with it
+    (:func:`cyberplayer.io.files.check_output`)."""
+    from cyberplayer.io.files import check_output
+
+    check_output(out, inputs, folder=False)
+    if out.exists() and not force:
+        raise CyberplayerError(f"output {str(out)!r} already exists (use --force)")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
