@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 from cyberplayer.app.argtypes import non_negative_int, positive_float, positive_int
 from cyberplayer.app.parsing import Parser, add_config_option
 from cyberplayer.core.constants import MODES
-from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.core.errors import CyberplayerError, is_decimal
 
 if TYPE_CHECKING:
     from cyberplayer.game.presets import VirtualTrainerSpec
@@ -150,7 +150,7 @@ def _parse_signature_specs(specs: Sequence[str], members: Sequence[int]) -> dict
         if not sep:
             target, rest = "", spec
         path_text, at, index_text = rest.rpartition("@")
-        if not at or not index_text.isdigit():
+        if not at or not is_decimal(index_text):
             path_text, index = rest, None
         else:
             index = int(index_text)

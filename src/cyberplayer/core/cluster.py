@@ -22,7 +22,7 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.core.errors import CyberplayerError, is_decimal
 
 #: Times Ray re-runs a task whose worker process (or node) died.
 MAX_RETRIES = 3
@@ -61,7 +61,7 @@ def _host_port(text: str, default_port: int | None, address: str) -> tuple[str, 
     if not port_text and default_port is not None:
         port_text = str(default_port)
     host = host.strip("[]")
-    if not host or not port_text.isdigit() or not 0 < int(port_text) < 65536:
+    if not host or not is_decimal(port_text) or not 0 < int(port_text) < 65536:
         raise CyberplayerError(f"--address {address!r}: expected {_ADDRESS_FORMS}")
     return host, int(port_text)
 

@@ -11,3 +11,14 @@ class CyberplayerError(ValueError):
 
 class SolverError(RuntimeError):
     """The optimal-control boundary-value problem could not be solved to tolerance."""
+
+
+def is_decimal(text: str) -> bool:
+    """True for a non-empty run of the ASCII digits 0-9: what ``int`` reads as a count or
+    an index. ``str.isdigit`` also accepts ``'²'`` and other Unicode digits, which ``int``
+    refuses with a traceback.
+
+    >>> is_decimal("42"), is_decimal("4²"), is_decimal("")
+    (True, False, False)
+    """
+    return text.isascii() and text.isdigit()

@@ -475,7 +475,9 @@ def load_adjacency(path: str | os.PathLike[str]) -> BoolMatrix:
         If the file cannot be read or parsed, or the matrix is invalid; the message
         starts with the file name.
     """
-    file = Path(path)
+    from cyberplayer.io.files import check_input_file
+
+    file = check_input_file(Path(path), "adjacency file")
     try:
         if file.suffix.lower() == ".npy":
             try:

@@ -15,7 +15,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.core.errors import CyberplayerError, is_decimal
 from cyberplayer.game.optimal_control import FOLLOWER, LEADER, VTParams
 from cyberplayer.game.signature import MarkovChainSignature, Signature, builtin_signature
 
@@ -152,7 +152,7 @@ def group_members(name: str) -> tuple[int, ...]:
 def parse_vt(text: str) -> int:
     """``"VT4"``, ``"vt4"`` or ``"4"`` -> 4; a one-line error for anything else."""
     s = text.strip().upper().removeprefix("VT")
-    if not s.isdigit() or int(s) not in PAPER_VT:
+    if not is_decimal(s) or int(s) not in PAPER_VT:
         raise CyberplayerError(f"unknown virtual trainer {text.strip()!r} (the paper has VT1..VT7)")
     return int(s)
 
@@ -171,7 +171,7 @@ def signature_positions(key: str, members: Sequence[int], *, context: str) -> li
     key = key.strip()
     if key.startswith("#"):
         s = key[1:]
-        if not s.isdigit() or not 1 <= int(s) <= len(members):
+        if not is_decimal(s) or not 1 <= int(s) <= len(members):
             raise CyberplayerError(
                 f"{context}: member {key!r} is not in the group of "
                 f"{len(members)} (give #1..#{len(members)})"
@@ -199,9 +199,13 @@ def parse_members(text: str) -> tuple[int, ...]:
     out: tuple[int, ...] = ()
     for item in text.split(","):
         name, star, count = item.partition("*")
-        if star and not (count.strip().isdigit() and int(count) >= 1):
+        digits = count.strip()
+        # ASCII digits only ('²' is a digit to str.isdigit but not to int), and few enough
+        # that the count is a group size, not an overflow.
+        if star and not (is_decimal(digits) and len(digits) <= 9 and int(digits) >= 1):
             raise CyberplayerError(
-                f"--members item {item.strip()!r}: the count after '*' must be a positive integer"
+                f"--members item {item.strip()!r}: the count after '*' must be a positive "
+                "integer below 10**9"
             )
         out += (parse_vt(name),) * (int(count) if star else 1)
     if len(out) < 2:

@@ -119,9 +119,15 @@ def _convert(action: argparse.Action, key: str, value: Any, where: str) -> Any:
     return out
 
 
+#: Largest TOML file read (a config or spec is a few KiB; an endless file is refused).
+MAX_TOML_BYTES = 16 << 20
+
+
 def read_toml(path: str | Path, what: str = "config file") -> tuple[dict[str, Any], str]:
     """The table of a TOML file and its text, or a one-line error naming it as ``what``."""
-    p = Path(path)
+    from cyberplayer.io.files import check_input_file
+
+    p = check_input_file(path, what, max_bytes=MAX_TOML_BYTES)
     try:
         text = p.read_bytes().decode("utf-8")
         return tomllib.loads(text), text

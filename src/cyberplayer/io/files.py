@@ -229,6 +229,33 @@ def check_output(
     return absolute
 
 
+def check_input_file(path: str | Path, what: str, *, max_bytes: int | None = None) -> Path:
+    """``path`` if it is a regular file (of at most ``max_bytes``), else a one-line error
+    naming it as ``what``: a missing file, a folder, and a FIFO, device or socket (which
+    could block or never end) are refused before anything is read."""
+    import stat
+
+    p = Path(path)
+    try:
+        st = os.stat(p)
+    except FileNotFoundError:
+        raise CyberplayerError(f"{what} {_shown(p)} not found") from None
+    except OSError as exc:
+        raise CyberplayerError(f"cannot read {what} {_shown(p)}: {exc.strerror}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise CyberplayerError(f"{what} {_shown(p)} is a folder, not a file")
+    if not stat.S_ISREG(st.st_mode):
+        raise CyberplayerError(
+            f"{what} {_shown(p)} is not a regular file (a FIFO, device or socket)"
+        )
+    if max_bytes is not None and st.st_size > max_bytes:
+        raise CyberplayerError(
+            f"{what} {_shown(p)} is {st.st_size / 2**20:.0f} MiB, more than the "
+            f"{max_bytes / 2**20:.0f} MiB one may be"
+        )
+    return p
+
+
 def _same_file(a: Path, b: Path) -> bool:
     try:
         return os.path.samefile(a, b)

@@ -213,7 +213,7 @@ def train(
     every N trials (``snapshots/trial_NNNNN.pt``). On resume ``config`` may be None (the
     checkpoint's, with the trial cap ``max_trials`` if given); a config given must equal it.
     """
-    from cyberplayer.io.files import claimed_output_dir
+    from cyberplayer.io.files import check_input_file, claimed_output_dir
     from cyberplayer.learn.dqn import DQNTrainer
 
     out = Path(out)
@@ -227,6 +227,8 @@ def train(
         return _train_in(trainer, out, True, snapshot_every, progress, tensorboard, argv)
     if config is None:
         raise CyberplayerError("a new training run needs a configuration")
+    if config.target_signature:
+        check_input_file(config.target_signature, "target_signature file")
     inputs = [config.target_signature, *config.group_signature_files().values()]
     with claimed_output_dir(out, force=force, inputs=inputs) as work:
         from cyberplayer.learn.dqn import lead_calibration, needs_lead_calibration

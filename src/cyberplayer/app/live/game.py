@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 
 from cyberplayer.app.live.summary import trial_summary as trial_summary
 from cyberplayer.core.constants import DT, X_MAX, X_MIN, n_steps
-from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.core.errors import CyberplayerError, is_decimal
 from cyberplayer.game import engine
 from cyberplayer.game.graphs import (
     TOPOLOGIES,
@@ -237,7 +237,7 @@ def vt_spec(text: str) -> VirtualTrainerSpec:
     (``VT-<stem>``).
     """
     stripped = text.strip().upper().removeprefix("VT")
-    if stripped.isdigit():
+    if is_decimal(stripped):
         return paper_vt(parse_vt(text))
     from cyberplayer.game.signature import load as load_signature
 

@@ -47,7 +47,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.core.errors import CyberplayerError, is_decimal
 from cyberplayer.evaluation.assessment import AssessConfig
 from cyberplayer.io.config_file import read_toml
 
@@ -177,7 +177,9 @@ def _target(item: Any, where: str) -> Target:
             path_text, tail = item, ""
         entry: dict[str, Any] = {"file": path_text}
         if tail:
-            entry["index" if tail.isdigit() else "agent"] = int(tail) if tail.isdigit() else tail
+            entry["index" if is_decimal(tail) else "agent"] = (
+                int(tail) if is_decimal(tail) else tail
+            )
     else:
         entry = _table(item, where, "a target")
         _check_keys(entry, _TARGET_KEYS, where, "grid.targets[].")

@@ -80,7 +80,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cyberplayer.core.constants import DT, FRAME_LEN, HOP, X_MAX
-from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.core.errors import CyberplayerError, is_decimal
 from cyberplayer.game.signature import _dsp
 from cyberplayer.game.signature.base import Signature
 from cyberplayer.game.signature.markov import DEFAULT_POSITION_SCALE, MarkovChainSignature
@@ -239,7 +239,7 @@ def _read_trajectory_csv(p: Path, agent: str | None) -> list[Recording]:
         j = 0
     elif agent in names:
         j = names.index(agent)
-    elif agent.isdigit() and int(agent) < len(names):
+    elif is_decimal(agent) and int(agent) < len(names):
         j = int(agent)
     else:
         raise CyberplayerError(

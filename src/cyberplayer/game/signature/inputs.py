@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.core.errors import CyberplayerError, is_decimal
 
 
 def split_spec(spec: str) -> tuple[Path, str | None]:
@@ -29,7 +29,7 @@ def read_input(spec: str, index: int | None, agent: str | None) -> list[Any]:
     is_mat = path.suffix.lower() == ".mat"
     if sel is not None:
         if is_mat:
-            if not sel.isdigit():
+            if not is_decimal(sel):
                 raise CyberplayerError(f"{spec}: recording index must be a whole number >= 0")
             index, agent = int(sel), None
         else:
