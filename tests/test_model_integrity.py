@@ -101,3 +101,23 @@ def test_a_saved_model_round_trips_with_its_hash(tmp_path) -> None:
     f = tmp_path / "m.pt"
     save_model(f, good, dict(good.metadata))
     assert _same(load_policy(f), good)
+
+
+def test_a_tampered_model_without_its_hash_is_refused(tmp_path, cli) -> None:  # type: ignore[no-untyped-def]
+    # Weights multiplied by 100 and the hash entry deleted: integrity is not optional.
+    import torch
+
+    payload = torch.load(cyberplayer.pretrained_policy_path(), weights_only=True)
+    payload["state_dict"] = {k: v * 100 for k, v in payload["state_dict"].items()}
+    del payload["sha256"]
+    f = tmp_path / "tampered.pt"
+    torch.save(payload, f)
+    with pytest.raises(CyberplayerError, match="no content hash"):
+        load_policy(f)
+    r = cli("export", str(f), "--out", str(tmp_path / "m.onnx"))
+    assert r.returncode == 2 and "--trust-unhashed" in r.stderr, r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tampered.pt"]
+    # Vouched for explicitly, it loads: the weights as written.
+    good = load_policy(cyberplayer.pretrained_policy_path())
+    p = load_policy(f, trust_unhashed=True)
+    assert np.allclose(p.weights[0], 100 * good.weights[0])

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from cyberplayer.app.argtypes import non_negative_int, positive_float, positive_int
+from cyberplayer.app.argtypes import duration, non_negative_int, positive_float, positive_int
 from cyberplayer.app.parsing import Parser, add_config_option
 from cyberplayer.core.constants import MODES
 from cyberplayer.core.errors import CyberplayerError, is_decimal
@@ -211,9 +211,7 @@ def add_simulate_parser(sub: Any) -> None:
         "trajectories.csv, meta.json and trial.png to --out.",
     )
     _add_group_options(p)
-    p.add_argument(
-        "--duration", type=positive_float, default=60.0, help="trial length, s (default 60)"
-    )
+    p.add_argument("--duration", type=duration, default=60.0, help="trial length, s (default 60)")
     p.add_argument("--trials", type=positive_int, default=1, help="number of trials (default 1)")
     p.add_argument("--seed", type=non_negative_int, default=0, help="root random seed (default 0)")
     _add_out(p)
@@ -363,9 +361,7 @@ def add_validate_parser(sub: Any) -> None:
     _add_group_options(p)
     _add_cp_options(p, "the shipped CP made for --mode")
     p.add_argument("--trials", type=positive_int, default=60, help="trials (default 60)")
-    p.add_argument(
-        "--duration", type=positive_float, default=60.0, help="trial length, s (default 60)"
-    )
+    p.add_argument("--duration", type=duration, default=60.0, help="trial length, s (default 60)")
     p.add_argument("--seed", type=non_negative_int, default=0, help="root seed (default 0)")
     p.add_argument(
         "--mode",
@@ -418,6 +414,16 @@ def _add_cp_options(p: argparse.ArgumentParser, default: str) -> None:
         default=None,
         help="refuse a model made for another number of neighbour slots",
     )
+    _add_trust_unhashed(p)
+
+
+def _add_trust_unhashed(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--trust-unhashed",
+        action="store_true",
+        help="load a model.pt without a content hash (written before version 0.3); "
+        "refused otherwise, since such a file could hold any weights",
+    )
 
 
 def load_cp(args: argparse.Namespace, mode: str = "shadow") -> tuple[Policy, str]:
@@ -456,7 +462,7 @@ def load_cp(args: argparse.Namespace, mode: str = "shadow") -> tuple[Policy, str
         source = str(args.matlab_qnet)
     else:
         path = args.model if args.model is not None else pretrained_policy_path(mode)
-        policy = load_policy(path)
+        policy = load_policy(path, trust_unhashed=args.trust_unhashed)
         source = str(path)
     if args.max_neighbours is not None and policy.max_neighbours != args.max_neighbours:
         raise CyberplayerError(
@@ -534,9 +540,7 @@ def add_assess_parser(sub: Any) -> None:
     _add_cp_options(p, "the shipped CP of each mode; a model given is used in every mode")
     p.add_argument("--blocks", type=positive_int, default=20, help="seed blocks (default 20)")
     p.add_argument("--trials", type=positive_int, default=60, help="trials per block (default 60)")
-    p.add_argument(
-        "--duration", type=positive_float, default=60.0, help="trial length, s (default 60)"
-    )
+    p.add_argument("--duration", type=duration, default=60.0, help="trial length, s (default 60)")
     p.add_argument("--seed", type=non_negative_int, default=0, help="first seed (default 0)")
     p.add_argument(
         "--modes",
@@ -809,13 +813,21 @@ def add_export_parser(sub: Any) -> None:
     )
     p.add_argument("--out", type=Path, required=True, metavar="FILE", help="file to write")
     p.add_argument("--force", action="store_true", help="replace --out if it exists")
+    _add_trust_unhashed(p)
     p.set_defaults(func=_cmd_export)
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
     from cyberplayer.learn.export import export_model
 
-    res = export_model(args.model, args.out, args.format, dtype=args.dtype, force=args.force)
+    res = export_model(
+        args.model,
+        args.out,
+        args.format,
+        dtype=args.dtype,
+        force=args.force,
+        trust_unhashed=args.trust_unhashed,
+    )
     err = (
         "not checked (onnxruntime not installed)"
         if res.max_abs_error is None

@@ -260,6 +260,7 @@ def export_model(
     *,
     dtype: str = "float64",
     force: bool = False,
+    trust_unhashed: bool = False,
 ) -> ExportResult:
     """Export the cyber player in ``model`` to ``out`` (written atomically).
 
@@ -274,6 +275,8 @@ def export_model(
         Precision of the weights and of the input the graph takes.
     force : bool
         Replace an existing ``out``.
+    trust_unhashed : bool
+        Export a model file without a content hash (:func:`load_policy`).
 
     Raises
     ------
@@ -294,7 +297,7 @@ def export_model(
     if out.exists() and not force:
         raise CyberplayerError(f"output {str(out)!r} already exists (use --force to replace it)")
     require_writable(out.parent)
-    policy = load_policy(model)
+    policy = load_policy(model, trust_unhashed=trust_unhashed)
     if not isinstance(policy, MLPPolicy):  # pragma: no cover - load_policy gives MLPPolicy
         raise CyberplayerError(f"{model}: only network policies can be exported")
     meta = export_metadata(policy, _model_sha256(model), dtype)

@@ -80,6 +80,7 @@ def load_policy(
     path: str | os.PathLike[str],
     *,
     max_neighbours: int | None = None,
+    trust_unhashed: bool = False,
 ) -> Policy:
     """Load a cyber-player policy from a file.
 
@@ -90,6 +91,9 @@ def load_policy(
         authors' MATLAB network (``.mat``, via :func:`cyberplayer.policy.interop.load_matlab_qnet`).
     max_neighbours : int, optional
         Refuse a model made for another number of neighbour slots ``N``.
+    trust_unhashed : bool
+        Load a ``model.pt`` that carries no content hash (refused otherwise: a file
+        whose hash entry was deleted could hold any weights).
 
     Returns
     -------
@@ -109,7 +113,7 @@ def load_policy(
 
         policy: Policy = load_matlab_qnet(p)
     else:
-        policy = _load_torch(p)
+        policy = _load_torch(p, trust_unhashed)
     if max_neighbours is not None and policy.max_neighbours != max_neighbours:
         raise CyberplayerError(
             f"{p}: model was trained for N = {policy.max_neighbours} neighbour slots, "
@@ -118,7 +122,7 @@ def load_policy(
     return policy
 
 
-def _load_torch(p: Path) -> MLPPolicy:
+def _load_torch(p: Path, trust_unhashed: bool = False) -> MLPPolicy:
     import pickle
     import zipfile
 
@@ -146,6 +150,13 @@ def _load_torch(p: Path) -> MLPPolicy:
     if not isinstance(meta, dict) or not isinstance(sd, dict):
         raise CyberplayerError(f"{p}: model file is incomplete (no metadata or weights)")
     stored = payload.get("sha256")  # files of versions before 0.3 carry none
+    if stored is None and not trust_unhashed:
+        # Integrity that cannot be switched off by deleting one entry: an unhashed file is
+        # refused unless the caller vouches for it (--trust-unhashed).
+        raise CyberplayerError(
+            f"{p}: model file has no content hash (written before version 0.3, or its hash "
+            "was removed); load it only if you trust it, with --trust-unhashed"
+        )
     if stored is not None:
         try:
             ok = content_hash(sd, meta) == stored
