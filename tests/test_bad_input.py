@@ -47,6 +47,14 @@ SIMULATE = [
     (["--trials", "10000000"], "needs about"),
     (["--duration", "-1"], "--duration"),
     (["--duration", "nan"], "--duration"),
+    (["--duration", "1e-300"], "at least one step"),
+    (["--duration", "0.01"], "at least one step"),
+    (["--duration", "١٠"], "not a number"),
+    (["--trials", "٣"], "not a whole number"),
+    (["--members", "4*²"], "positive integer"),
+    (["--members", "4*99999999999999999999"], "below 10**9"),
+    (["--members", "VT²,4"], "unknown virtual trainer"),
+    (["--config", "/dev/zero"], "not a regular file"),
     (["--trials", "0"], "--trials"),
     (["--seed", "-1"], "--seed"),
     (["--members", "99"], "99"),
@@ -105,6 +113,7 @@ ASSESS = [
 
 EMULATE = [
     (["{tmp}/rec.csv", "--set", "bogus=1"], "bogus"),
+    (["{tmp}/rec.csv", "--set", "max_neighbours=0"], "max_neighbours"),  # before fitting
     (["{tmp}/rec.csv", "--set", "target_signature=x.npz"], "emulate fits the signature itself"),
     (["{tmp}/rec.csv", "--select", "best"], "invalid choice"),
     (["{tmp}/rec.csv", "--resume"], "nothing to resume"),
@@ -136,6 +145,9 @@ OUTPUT_PATHS = [
     (["simulate", "--duration", "1", "--out", "/proc/cyberplayer-test"], "cannot write in"),
     (["validate", "--trials", "2", "--duration", "10", "--out", "/proc/x"], "cannot write in"),
     (["train", "--out", "/proc/cyberplayer-test"], "cannot"),
+    (["train", "--tensorboard", "/proc/tb", "--out", "{tmp}/out"], "cannot write in"),
+    (["train", "--tensorboard", "{tmp}/afile/tb", "--out", "{tmp}/out"], "cannot write in"),
+    (["train", "--set", "target_signature={tmp}/missing.npz", "--out", "{tmp}/out"], "not found"),
 ]
 
 

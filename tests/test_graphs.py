@@ -363,7 +363,7 @@ def test_load_adjacency_errors_name_the_file(tmp_path: Path, text: str, message:
 
 def test_load_adjacency_missing_file(tmp_path: Path) -> None:
     file = tmp_path / "missing.csv"
-    with pytest.raises(CyberplayerError, match=r"cannot read adjacency file .*missing\.csv"):
+    with pytest.raises(CyberplayerError, match=r"adjacency file .*missing\.csv.* not found"):
         load_adjacency(file)
 
 

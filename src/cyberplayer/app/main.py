@@ -10,7 +10,7 @@ import sys
 from collections.abc import Sequence
 
 from cyberplayer.app.parsing import EXIT_USAGE, Parser, add_config_option, parse
-from cyberplayer.core.errors import CyberplayerError, SolverError
+from cyberplayer.core.errors import CyberplayerError, SolverError, one_line
 from cyberplayer.core.version import __version__
 
 
@@ -97,23 +97,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     from cyberplayer.io.files import protect_inputs, record_invocation
 
     argv = list(sys.argv[1:] if argv is None else argv)
+    # First thing: a SIGTERM while the parser and the libraries are imported interrupts
+    # like one during the run (130, one line), not the default silent 143.
+    _interrupt_on_sigterm()
     try:
         args = _parse(argv)
     except CyberplayerError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {one_line(str(exc))}", file=sys.stderr)
         return EXIT_USAGE
-    _interrupt_on_sigterm()
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
     try:
         _protect(args, argv)
         return int(args.func(args))
     except CyberplayerError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {one_line(str(exc))}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
     except SolverError as exc:  # parameters or a signature beyond what the solver handles
-        print(f"error: {exc}; the run did not complete", file=sys.stderr)
+        print(f"error: {one_line(str(exc))}; the run did not complete", file=sys.stderr)
         return 1
     except BrokenPipeError:  # output piped into e.g. `head`: not an error of the run
         sys.stderr.close()
@@ -121,7 +126,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as exc:  # a fault of the machine during the run (disk full, I/O error)
         where = f" ({exc.filename})" if exc.filename else ""
         print(
-            f"error: {exc.strerror or exc}{where}; the run did not complete (its partial "
+            f"error: {one_line(f'{exc.strerror or exc}{where}')}; the run did not complete (its partial "
             "output was removed; a training run keeps its last checkpoint)",
             file=sys.stderr,
         )

@@ -8,7 +8,7 @@ import argparse
 from collections.abc import Sequence
 from typing import NoReturn
 
-from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.core.errors import CyberplayerError, one_line
 
 EXIT_USAGE = 2
 
@@ -17,7 +17,7 @@ class Parser(argparse.ArgumentParser):
     """An argument parser whose errors are one line and exit status 2."""
 
     def error(self, message: str) -> NoReturn:
-        self.exit(EXIT_USAGE, f"error: {self.prog}: {message}\n")
+        self.exit(EXIT_USAGE, f"error: {self.prog}: {one_line(message)}\n")
 
 
 def add_config_option(parser: argparse.ArgumentParser) -> None:

@@ -22,3 +22,15 @@ def is_decimal(text: str) -> bool:
     (True, False, False)
     """
     return text.isascii() and text.isdigit()
+
+
+def one_line(text: str) -> str:
+    """``text`` with every non-printable character escaped (a line break in a file name
+    becomes ``\\n``, an undecodable byte ``\\udcff``): an error message stays one line.
+
+    >>> one_line("bad\\nname")
+    'bad\\\\nname'
+    """
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
