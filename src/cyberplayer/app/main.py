@@ -125,8 +125,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     except OSError as exc:  # a fault of the machine during the run (disk full, I/O error)
         where = f" ({exc.filename})" if exc.filename else ""
+        what = one_line(f"{exc.strerror or exc}{where}")
         print(
-            f"error: {one_line(f'{exc.strerror or exc}{where}')}; the run did not complete (its partial "
+            f"error: {what}; the run did not complete (its partial "
             "output was removed; a training run keeps its last checkpoint)",
             file=sys.stderr,
         )
