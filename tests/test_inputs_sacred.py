@@ -203,3 +203,17 @@ def test_property_force_never_touches_an_input(tmp_path_factory, inputs, out, fa
     for k, v in protected.items():  # the inputs, byte for byte
         assert after.get(k) == v, k
     assert (tmp / out / "result").read_text() == "new run"
+
+
+def test_resume_removes_the_partial_file_a_kill_left(tmp_path) -> None:
+    from cyberplayer.io.files import remove_partials
+
+    ck = tmp_path / "checkpoint.npz"
+    ck.write_bytes(b"the checkpoint")
+    (tmp_path / ".checkpoint.npz.ab12.partial").write_bytes(b"")  # cut by kill -9
+    (tmp_path / ".other.npz.cd34.partial").write_bytes(b"")  # another file's: kept
+    assert remove_partials(ck) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        ".other.npz.cd34.partial",
+        "checkpoint.npz",
+    ]

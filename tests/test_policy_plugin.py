@@ -61,6 +61,10 @@ def failing_factory():
     raise ValueError("no model here")
 
 
+def exiting_factory():
+    raise SystemExit(0)
+
+
 class OneSlot:
     """A CP for one neighbour slot that never accelerates."""
 
@@ -201,6 +205,7 @@ VALIDATE = [
     (["--policy", "cp_plugin"], "module:attribute"),
     (["--policy", "cp_plugin:NOT_A_POLICY"], "'int' object is not a cyberplayer Policy"),
     (["--policy", "cp_plugin:failing_factory"], "factory failing_factory() failed (ValueError"),
+    (["--policy", "cp_plugin:exiting_factory"], "factory exiting_factory() failed (SystemExit"),
     (["--policy", "cp_plugin:five_actions"], "actions must be the game's"),
     (
         ["--policy", "cp_plugin:WrongShape"],

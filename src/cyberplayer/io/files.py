@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import glob
 import io
 import itertools
 import json
@@ -282,6 +283,18 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def remove_partials(path: str | Path) -> int:
+    """Remove the temporary files :func:`atomic_path` left beside ``path`` when its
+    process was killed (``kill -9``: no clean-up ran); return how many. Call it only
+    where no other process writes ``path`` (a run resumed from its folder)."""
+    path = Path(path)
+    stale = list(path.parent.glob(f".{glob.escape(path.name)}.*.partial"))
+    for f in stale:
+        with contextlib.suppress(OSError):
+            f.unlink()
+    return len(stale)
 
 
 @contextlib.contextmanager

@@ -213,7 +213,7 @@ def train(
     every N trials (``snapshots/trial_NNNNN.pt``). On resume ``config`` may be None (the
     checkpoint's, with the trial cap ``max_trials`` if given); a config given must equal it.
     """
-    from cyberplayer.io.files import check_input_file, claimed_output_dir
+    from cyberplayer.io.files import check_input_file, claimed_output_dir, remove_partials
     from cyberplayer.learn.dqn import DQNTrainer
 
     out = Path(out)
@@ -223,6 +223,7 @@ def train(
     if resume:
         if not ckpt.is_file():
             raise CyberplayerError(f"nothing to resume: {str(ckpt)!r} not found")
+        remove_partials(ckpt)  # a checkpoint cut by kill -9 left its temporary file
         trainer = DQNTrainer.from_checkpoint(ckpt, config, max_trials=max_trials)
         return _train_in(trainer, out, True, snapshot_every, progress, tensorboard, argv)
     if config is None:

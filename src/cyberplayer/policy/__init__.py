@@ -487,7 +487,7 @@ def policy_from_spec(spec: str) -> Policy:
         sys.path.insert(0, os.getcwd())
     try:
         obj: Any = importlib.import_module(module_name)
-    except Exception as exc:  # ImportError, or whatever the module raises at import
+    except (Exception, SystemExit) as exc:  # ImportError, or whatever the module raises
         verb = "cannot import" if isinstance(exc, ImportError) else "error while importing"
         raise CyberplayerError(
             f"{spec}: {verb} module {module_name!r} ({_first_line(exc)})"
@@ -501,7 +501,7 @@ def policy_from_spec(spec: str) -> Policy:
     if inspect.isclass(obj) or (callable(obj) and not isinstance(obj, Policy)):
         try:
             obj = obj()
-        except Exception as exc:
+        except (Exception, SystemExit) as exc:  # a plugin's sys.exit() is its failure too
             raise CyberplayerError(
                 f"{spec}: the policy factory {attr}() failed ({_first_line(exc)})"
             ) from None
