@@ -293,3 +293,15 @@ def test_serve_refuses_an_unwritable_recording_folder_in_one_line(tmp_path, cli)
         res = cli("serve", "--port", "0", *argv)
         assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
         assert res.stderr.startswith("error: ") and words in res.stderr
+
+
+def test_a_clock_survives_numbers_beyond_float() -> None:
+    # After one valid pong, 400-digit integers in a pong's s/c or a sample's t are not
+    # numbers the clock can use: ignored, never an OverflowError.
+    clock = ClientClock()
+    assert clock.pong(0.0, 100.02, 0.04)
+    huge = 10**400
+    assert not clock.pong(huge, 1.0, 2.0) and not clock.pong(1.0, huge, 1.01)
+    clock.position(huge, 5.0)
+    assert math.isnan(clock.last_latency) and clock.pongs == 1
+    assert clock.offset == pytest.approx(100.0)

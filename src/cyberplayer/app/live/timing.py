@@ -68,6 +68,18 @@ def percentiles_ms(values: Any) -> dict[str, float | None]:
     }
 
 
+def finite_number(value: Any) -> float | None:
+    """``value`` as a float if a client sent a finite number (JSON int or float, not a
+    boolean); None otherwise, a 400-digit integer beyond float included."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    try:
+        number = float(value)
+    except OverflowError:
+        return None
+    return number if math.isfinite(number) else None
+
+
 @dataclass
 class ClientClock:
     """The clock of one client: offset to the server's clock and its latencies.
@@ -106,12 +118,10 @@ class ClientClock:
 
     def pong(self, s0: Any, c: Any, s1: float) -> bool:
         """Take the client's answer to the ping sent at ``s0``; False if it is not one."""
-        if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in (s0, c)):
+        s0, c = finite_number(s0), finite_number(c)
+        if s0 is None or c is None or not 0 <= s1 - s0 < 60:
             return False
-        s0, c = float(s0), float(c)
         rtt = s1 - s0
-        if not (math.isfinite(s0) and math.isfinite(c)) or not 0 <= rtt < 60:
-            return False
         self.pongs += 1
         self.exchanges.append((rtt, c - (s0 + s1) / 2))
         self.rtt, self.offset = min(self.exchanges)
@@ -121,15 +131,11 @@ class ClientClock:
         """A position message sent at client time ``c`` (or None) received at ``s1``."""
         if c is not None:
             self.timed = True
-        if (
-            self.offset is None
-            or isinstance(c, bool)
-            or not isinstance(c, int | float)
-            or not math.isfinite(c)
-        ):
+        c = finite_number(c)
+        if self.offset is None or c is None:
             self.last_sent = self.last_latency = math.nan
             return
-        sent = float(c) - self.offset
+        sent = c - self.offset
         self.last_sent, self.last_latency = sent, s1 - sent
         self.latencies.append(self.last_latency)
 
