@@ -60,7 +60,8 @@ def test_seat_numbers_are_ascii_and_short() -> None:
 def test_host_and_origin_checks() -> None:
     lab = (check_origin_url("http://Lab.Example:8000/"),)
     assert lab == ("http://lab.example:8000",)
-    for bad in ("ftp://x", "http://x/path", "lab.example", "http://x:99999", "http://u@x"):
+    bad_origins = ("ftp://x", "http://x/path", "lab.example", "http://x:99999", "http://u@x")
+    for bad in (*bad_origins, "http://[::1", "http://a b", "http://ä.example"):
         with pytest.raises(CyberplayerError, match="--allow-origin"):
             check_origin_url(bad)
     for host in ("127.0.0.1:8000", "[::1]:8000", "localhost:1", "192.168.1.5", "lab.example:8000"):

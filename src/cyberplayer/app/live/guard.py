@@ -297,13 +297,16 @@ def install_log_limits() -> None:
 
 def check_origin_url(text: str) -> str:
     """``text`` as an origin (``scheme://host[:port]``, lower case), or CyberplayerError."""
-    parts = urlsplit(text.strip())
     try:
+        parts = urlsplit(text.strip())  # 'http://[::1' is a ValueError here
         port = parts.port
     except ValueError:
-        port = -1
+        parts, port = urlsplit(""), -1
+    host = parts.hostname or ""
     if (
-        parts.scheme not in ("http", "https")
+        not host.isascii()
+        or not all(c.isalnum() or c in ".-:" for c in host)  # 'http://a b': no host
+        or parts.scheme not in ("http", "https")
         or not parts.hostname
         or port == -1
         or parts.path not in ("", "/")
