@@ -7,10 +7,14 @@ real installed command under a 4 GiB address-space cap and a time limit, classif
 * accepted: exit status 0;
 * other: any other exit status without a traceback;
 
-and whether any file was left in the case's folder. Prints one table row per command and
-``name: value`` lines::
+and whether any file was left in the case's folder. The data-loss cases of
+``tests/test_inputs_sacred.py`` (an ``--out`` that is, holds or lies inside an input, a
+special file, ``--force`` over an earlier run with a bad option) run in a folder of inputs
+and earlier runs and also count ``inputs_changed``: any path, file kind or byte of that
+folder different afterwards. Prints one table row per command (``COMMAND (inputs)`` for
+the data-loss class) and ``name: value`` lines::
 
-    python benchmarks/bad_input_census.py [--timeout 60]
+    python benchmarks/bad_input_census.py [--timeout 60] [--only inputs]
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 
 import test_bad_input as T  # noqa: E402
+import test_inputs_sacred as S  # noqa: E402
 
 #: More cases beyond the test tables: (command, arguments, uses --out).
 EXTRA: list[tuple[list[str], bool]] = [
@@ -61,13 +66,16 @@ EXTRA: list[tuple[list[str], bool]] = [
 ]
 
 
-def _cases() -> list[tuple[str, list[str]]]:
+def _cases() -> list[tuple[str, list[str], bool]]:
+    """(row of the table, arguments, a data-loss case)."""
     out = []
     for param in T.CASES:
         argv = list(param.values[0])
-        out.append((argv[0], argv))
+        out.append((argv[0], argv, False))
     for argv, with_out in EXTRA:
-        out.append((argv[0], [*argv, *(["--out", "{tmp}/out"] if with_out else [])]))
+        out.append((argv[0], [*argv, *(["--out", "{tmp}/out"] if with_out else [])], False))
+    for argv, _ in S.DATA_LOSS:
+        out.append((f"{argv[0]} (inputs)", list(argv), True))
     return out
 
 
@@ -78,15 +86,27 @@ def _limit() -> None:  # in the child: 4 GiB of address space
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--timeout", type=float, default=60.0)
+    ap.add_argument(
+        "--only",
+        default="",
+        metavar="TEXT",
+        help="run only the rows whose name holds TEXT (a quick slice, e.g. 'inputs')",
+    )
     a = ap.parse_args()
     exe = Path(sys.executable).with_name("cyberplayer")
     rows: dict[str, Counter[str]] = defaultdict(Counter)
     bad: list[str] = []
-    for command, argv in _cases():
+    for command, argv, sacred in _cases():
+        if a.only not in command:
+            continue
         with tempfile.TemporaryDirectory() as d:
             tmp = Path(d)
-            T._files(tmp)
+            if sacred:
+                S._tree(tmp)
+            else:
+                T._files(tmp)
             before = set(tmp.rglob("*"))
+            snap = S.snapshot(tmp)
             args = [x.replace("{tmp}", str(tmp)) for x in argv]
             try:
                 r = subprocess.run(
@@ -108,12 +128,25 @@ def main() -> int:
             except subprocess.TimeoutExpired:
                 kind = "timeout"
             left = set(tmp.rglob("*")) - before
+            after = S.snapshot(tmp)
+            changed = any(after.get(k) != v for k, v in snap.items())
         rows[command]["cases"] += 1
         rows[command][kind] += 1
         rows[command]["files_left"] += bool(left)
-        if kind != "clean" or left:
-            bad.append(f"{kind}{' +files' if left else ''}: cyberplayer {' '.join(argv)}")
-    cols = ("cases", "clean", "traceback", "timeout", "accepted", "other", "files_left")
+        rows[command]["inputs_changed"] += changed
+        if kind != "clean" or left or changed:
+            flags = (" +files" if left else "") + (" +inputs changed" if changed else "")
+            bad.append(f"{kind}{flags}: cyberplayer {' '.join(argv)}")
+    cols = (
+        "cases",
+        "clean",
+        "traceback",
+        "timeout",
+        "accepted",
+        "other",
+        "files_left",
+        "inputs_changed",
+    )
     print("| command | " + " | ".join(cols) + " |")
     print("|" + " --- |" * (len(cols) + 1))
     total: Counter[str] = Counter()
