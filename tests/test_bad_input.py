@@ -215,6 +215,12 @@ def fitted(tmp_path_factory, cli) -> dict[str, np.ndarray]:  # type: ignore[no-u
         ({"position_scale": 1e300}, "position scale must be a number in (0, 1000]"),
         ({"codebook": np.zeros((60, 100_000))}, "codebook must have shape"),
         ({"transition": np.full((4, 4), np.nan)}, "transition matrix"),
+        ({"filter_order": 2.7}, "'filter_order' must be one int, got 2.7"),
+        ({"filter_order": np.array([2, 3])}, "an array of shape (2,)"),
+        ({"position_scale": "big"}, "'position_scale' must be one float"),
+        ({"position_scale": 0.1 + 1j}, "'position_scale' must be one float"),
+        ({"format_version": np.array([1, 2])}, "'format_version' must be one int"),
+        ({"name": np.array(["a", "b"])}, "'name' must be one str"),
     ],
     ids=lambda v: str(v)[:30],
 )

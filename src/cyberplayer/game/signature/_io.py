@@ -116,7 +116,7 @@ def read_npz(
     found = str(data["kind"])
     if kind is not None and found != kind:
         raise CyberplayerError(f"{p}: holds a {found!r} signature, expected {kind!r}")
-    version = int(data.get("format_version", -1))
+    version = npz_scalar(data, "format_version", -1, int, p)
     if version > NPZ_FORMAT_VERSION:
         raise CyberplayerError(
             f"{p}: format version {version} is newer than this library's {NPZ_FORMAT_VERSION}"
@@ -125,3 +125,35 @@ def read_npz(
     if missing:
         raise CyberplayerError(f"{p}: missing entries {', '.join(missing)}")
     return data
+
+
+def npz_scalar(
+    data: dict[str, Any],
+    key: str,
+    default: Any,
+    kind: type,
+    where: str | os.PathLike[str] | None = None,
+) -> Any:
+    """The entry ``key`` of a loaded ``.npz`` as one ``kind`` (``int``, ``float``, ``bool``
+    or ``str``), ``default`` when absent; a one-line error for an array of several values,
+    a complex number, a string where a number belongs or a fraction where a whole number
+    does (``filter_order = 2.7`` is not truncated). The range is the signature's to check.
+    ``where`` (a file name) opens the message."""
+    if key not in data:
+        return default
+    a = np.asarray(data[key])
+    bad = (
+        "" if where is None else f"{where}: "
+    ) + f"entry {key!r} must be one {kind.__name__}, got "
+    if a.ndim != 0:
+        raise CyberplayerError(bad + f"an array of shape {a.shape}")
+    if kind is str:
+        if a.dtype.kind != "U":
+            raise CyberplayerError(bad + f"a {a.dtype} value")
+        return str(a)
+    if a.dtype.kind not in ("b", "i", "u", "f") or (kind is not float and a.dtype.kind == "f"):
+        if not (a.dtype.kind == "f" and kind is int and float(a).is_integer()):
+            raise CyberplayerError(bad + f"{a.item()!r}"[:80])
+    if kind is bool:
+        return bool(a)
+    return kind(a.item())

@@ -379,11 +379,15 @@ class MarkovChainSignature:
                 data["transition"],
                 data["emission"],
                 data["codebook"],
-                name=str(data.get("name", Path(path).stem)),
-                position_scale=float(data.get("position_scale", DEFAULT_POSITION_SCALE)),
-                filter_order=int(data.get("filter_order", _dsp.FILTER_ORDER)),
-                filter_cutoff=float(data.get("filter_cutoff", _dsp.FILTER_CUTOFF)),
-                filter_padlen=int(data.get("filter_padlen", _dsp.FILTER_PADLEN)),
+                name=_io.npz_scalar(data, "name", Path(path).stem, str),
+                position_scale=_io.npz_scalar(
+                    data, "position_scale", DEFAULT_POSITION_SCALE, float, path
+                ),
+                filter_order=_io.npz_scalar(data, "filter_order", _dsp.FILTER_ORDER, int),
+                filter_cutoff=_io.npz_scalar(
+                    data, "filter_cutoff", _dsp.FILTER_CUTOFF, float, path
+                ),
+                filter_padlen=_io.npz_scalar(data, "filter_padlen", _dsp.FILTER_PADLEN, int),
             )
         except CyberplayerError as exc:
             raise CyberplayerError(f"{path}: {exc}") from exc

@@ -514,9 +514,9 @@ class RecordedSignature:
             return cls(
                 data["position"],
                 data.get("velocity"),
-                name=str(data.get("name", Path(path).stem)),
-                random_start=bool(data.get("random_start", True)),
-                crossfade_s=float(data.get("crossfade_s", 1.0)),
+                name=_io.npz_scalar(data, "name", Path(path).stem, str),
+                random_start=_io.npz_scalar(data, "random_start", True, bool),
+                crossfade_s=_io.npz_scalar(data, "crossfade_s", 1.0, float),
             )
         except CyberplayerError as exc:
             raise CyberplayerError(f"{path}: {exc}") from exc
