@@ -10,7 +10,7 @@ import sys
 from collections.abc import Sequence
 
 from cyberplayer.app.parsing import EXIT_USAGE, Parser, add_config_option, parse
-from cyberplayer.core.errors import CyberplayerError, SolverError
+from cyberplayer.core.errors import CyberplayerError, SolverError, one_line
 from cyberplayer.core.version import __version__
 
 
@@ -53,41 +53,88 @@ def _parse(argv: Sequence[str]) -> argparse.Namespace:
     return parse(build_parser(), argv)
 
 
+#: Options naming one input file or folder.
+_INPUT_OPTIONS = ("model", "matlab_qnet", "matlab_signatures", "adjacency", "spec", "protocol")
+#: ``--set`` fields naming input files (``group_signatures``: ``KEY=FILE;...``).
+_INPUT_FIELDS = ("target_signature", "group_signatures")
+
+
+def command_inputs(args: argparse.Namespace, config_file: str | None = None) -> list[str]:
+    """Every existing file or folder the parsed command reads: its file options, its
+    positional inputs and ``--signature`` files (``[KEY=]FILE[@SEL]``), the files its
+    ``--set`` values name, its ``--config`` file. A text that could be read two ways
+    (``a=b.npz``) gives both readings; only paths that exist are kept."""
+    import os
+
+    texts: list[str] = [config_file or ""]
+    texts += [str(getattr(args, name, None) or "") for name in _INPUT_OPTIONS]
+    for spec in [*(getattr(args, "inputs", None) or []), *(getattr(args, "signature", []) or [])]:
+        for part in (spec, spec.partition("=")[2]):
+            texts += [part, part.rpartition("@")[0]]
+    for item in getattr(args, "set", []) or []:
+        key, _, value = item.partition("=")
+        if key.strip() in _INPUT_FIELDS:
+            for entry in value.strip().strip("'\"").split(";"):
+                texts += [entry.strip(), entry.partition("=")[2].strip()]
+    return list(dict.fromkeys(t for t in texts if t and os.path.lexists(t)))
+
+
+def _protect(args: argparse.Namespace, argv: Sequence[str]) -> None:
+    """Record the command's inputs (no output helper replaces them) and refuse an
+    ``--out`` that is, holds or lies inside one before anything runs."""
+    from cyberplayer.io.config_file import split_config_argument
+    from cyberplayer.io.files import check_output, protect_inputs
+
+    inputs = command_inputs(args, split_config_argument(argv)[1])
+    protect_inputs(inputs)
+    for name in ("out", "record"):
+        if getattr(args, name, None) is not None and not getattr(args, "resume", False):
+            check_output(getattr(args, name), folder=None)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``cyberplayer`` command; returns the exit status."""
-    from cyberplayer.io.files import record_invocation
+    from cyberplayer.io.files import protect_inputs, record_invocation
 
     argv = list(sys.argv[1:] if argv is None else argv)
+    # First thing: a SIGTERM while the parser and the libraries are imported interrupts
+    # like one during the run (130, one line), not the default silent 143.
+    _interrupt_on_sigterm()
     try:
         args = _parse(argv)
     except CyberplayerError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {one_line(str(exc))}", file=sys.stderr)
         return EXIT_USAGE
-    _interrupt_on_sigterm()
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
     try:
+        _protect(args, argv)
         return int(args.func(args))
     except CyberplayerError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {one_line(str(exc))}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
     except SolverError as exc:  # parameters or a signature beyond what the solver handles
-        print(f"error: {exc}; the run did not complete", file=sys.stderr)
+        print(f"error: {one_line(str(exc))}; the run did not complete", file=sys.stderr)
         return 1
     except BrokenPipeError:  # output piped into e.g. `head`: not an error of the run
         sys.stderr.close()
         return 0
     except OSError as exc:  # a fault of the machine during the run (disk full, I/O error)
         where = f" ({exc.filename})" if exc.filename else ""
+        what = one_line(f"{exc.strerror or exc}{where}")
         print(
-            f"error: {exc.strerror or exc}{where}; the run did not complete (its partial "
+            f"error: {what}; the run did not complete (its partial "
             "output was removed; a training run keeps its last checkpoint)",
             file=sys.stderr,
         )
         return 1
     finally:
         record_invocation(None)
+        protect_inputs(None)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -18,7 +18,7 @@ from typing import Any, cast
 import numpy as np
 from numpy.typing import ArrayLike
 
-from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.core.errors import CyberplayerError, is_decimal
 from cyberplayer.game import graphs
 from cyberplayer.game.presets import (
     GROUPS,
@@ -200,7 +200,7 @@ class Group:
             raise CyberplayerError(f"group must be a group preset or a members list, got {text!r}")
         preset = text if text in GROUPS else None
         looks_like_members = (
-            "," in text or "*" in text or text.strip().upper().removeprefix("VT").isdigit()
+            "," in text or "*" in text or is_decimal(text.strip().upper().removeprefix("VT"))
         )
         ks = group_members(text) if preset or not looks_like_members else parse_members(text)
         if matlab_dir is not None and not Path(matlab_dir).is_dir():
@@ -447,7 +447,7 @@ def _signature_options(specs: Sequence[str], members: tuple[int, ...]) -> list[M
         if not sep:
             key, rest = "", spec
         path_text, at, index_text = rest.rpartition("@")
-        if not at or not index_text.isdigit():
+        if not at or not is_decimal(index_text):
             path_text, index = rest, None
         else:
             index = int(index_text)

@@ -245,6 +245,7 @@ def export_model(
     *,
     dtype: str = "float64",
     force: bool = False,
+    trust_unhashed: bool = False,
 ) -> ExportResult:
     """Export the cyber player in ``model`` to ``out`` (written atomically).
 
@@ -259,6 +260,8 @@ def export_model(
         Precision of the weights and of the input the graph takes.
     force : bool
         Replace an existing ``out``.
+    trust_unhashed : bool
+        Export a model file without a content hash (:func:`load_policy`).
 
     Raises
     ------
@@ -267,7 +270,7 @@ def export_model(
         (without ``force``) or a folder there, an ``out`` that cannot be written. Nothing
         is written then.
     """
-    from cyberplayer.io.files import atomic_write_bytes, require_writable
+    from cyberplayer.io.files import atomic_write_bytes, check_output, require_writable
     from cyberplayer.learn.model_io import load_policy
 
     if fmt not in FORMATS:
@@ -275,13 +278,11 @@ def export_model(
     if dtype not in DTYPES:
         raise CyberplayerError(f"unknown dtype {dtype!r}; choose one of {', '.join(DTYPES)}")
     model, out = Path(model), Path(out)
-    if out.is_dir() or (out.exists() and not force):
-        raise CyberplayerError(
-            f"output {str(out)!r} already exists"
-            + (" and is a folder" if out.is_dir() else " (use --force to replace it)")
-        )
+    check_output(out, [model], folder=False)
+    if out.exists() and not force:
+        raise CyberplayerError(f"output {str(out)!r} already exists (use --force to replace it)")
     require_writable(out.parent)
-    policy = load_policy(model)
+    policy = load_policy(model, trust_unhashed=trust_unhashed)
     if not isinstance(policy, MLPPolicy):  # pragma: no cover - load_policy gives MLPPolicy
         raise CyberplayerError(f"{model}: only network policies can be exported")
     meta = export_metadata(policy, _model_sha256(model), dtype)

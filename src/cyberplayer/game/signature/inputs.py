@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.core.errors import CyberplayerError, is_decimal
 
 
 def split_spec(spec: str) -> tuple[Path, str | None]:
@@ -29,7 +29,7 @@ def read_input(spec: str, index: int | None, agent: str | None) -> list[Any]:
     is_mat = path.suffix.lower() == ".mat"
     if sel is not None:
         if is_mat:
-            if not sel.isdigit():
+            if not is_decimal(sel):
                 raise CyberplayerError(f"{spec}: recording index must be a whole number >= 0")
             index, agent = int(sel), None
         else:
@@ -62,12 +62,15 @@ def read_inputs(specs: Sequence[str], index: int | None, agent: str | None) -> l
     return recordings
 
 
-def save_signature(sig: Any, out: Path, force: bool) -> None:
-    """Save a fitted signature atomically; refuse an existing ``out`` without ``force``."""
-    if out.exists() and (out.is_dir() or not force):
-        raise CyberplayerError(
-            f"output {str(out)!r} already exists" + ("" if out.is_dir() else " (use --force)")
-        )
+def save_signature(sig: Any, out: Path, force: bool, inputs: Sequence[str | Path] = ()) -> None:
+    """Save a fitted signature atomically; refuse an existing ``out`` without ``force``,
+    and an ``out`` that is one of ``inputs`` or a special file even with it
+    (:func:`cyberplayer.io.files.check_output`)."""
+    from cyberplayer.io.files import check_output
+
+    check_output(out, inputs, folder=False)
+    if out.exists() and not force:
+        raise CyberplayerError(f"output {str(out)!r} already exists (use --force)")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
