@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 DEMO_OUT ?= demo-output
 
-.PHONY: demo test bench lint typecheck clean install browser
+.PHONY: demo test bench lint typecheck clean install browser figures
 
 install: $(STAMP)
 
@@ -46,6 +46,11 @@ test: $(STAMP) lint typecheck browser
 # The benchmarks' baselines (Stable-Baselines3, ONNX Runtime) are in the dev extra.
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py
+
+# Every figure of docs/method.md (PNG, docs/figures/): a trial, an oracle sweep and the gate
+# rate of VT4's own law recomputed (about 5-10 minutes), the rest replotted from docs/lab/data.
+figures: $(STAMP)
+	$(BIN)/python examples/method_figures.py --out docs/figures
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT) .pytest_cache .mypy_cache .ruff_cache

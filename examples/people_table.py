@@ -1,4 +1,4 @@
-"""The table of all 18 mirror-game people (docs/people.md): ``cyberplayer emulate`` for each
+"""The table of all 18 mirror-game people (docs/lab/people.md): ``cyberplayer emulate`` for each
 recording, then one row per person::
 
     python examples/people_table.py ../shared/reference-data/mirrorgame --out people [--jobs 2]

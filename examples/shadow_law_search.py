@@ -1,4 +1,5 @@
-"""Shadow-mode experiments with an anticipating version of VT4's law (docs/experiments.md).
+"""Shadow-mode experiments with an anticipating version of VT4's law (docs/method.md,
+"Finding: the shadow-mode bound"; the runs: docs/lab/experiments.md).
 
 Each setting is a JSON object of knobs of :class:`AnticipatingLaw`; every setting is
 assessed on the same seed blocks (no training: the law plays the CP's part, rounded to the

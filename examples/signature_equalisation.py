@@ -1,6 +1,6 @@
 """How well fitted signatures carry each mirror-game person's kinematics, with and without
-the spectral equalisation of ``fit_signature`` (docs/experiments.md, "A CP for a fast
-mover", section 1)::
+the spectral equalisation of ``fit_signature`` (docs/lab/experiments.md, "A CP for a
+fast mover", section 1)::
 
     python examples/signature_equalisation.py ../shared/reference-data/mirrorgame
 

@@ -1,5 +1,5 @@
-"""Probe (session 7, not a package feature): can a person's VT parameters be fitted from
-their recording? docs/experiments.md, "VT parameters from a recording", has the answer so
+"""Probe (not a package feature): can a person's VT parameters be fitted from their
+recording? docs/lab/experiments.md, "VT parameters from a recording", has the answer so
 far (not yet: every fit ends on a grid edge)::
 
     python examples/vt_fit_probe.py ../shared/reference-data/mirrorgame/reference2.mat 4

@@ -82,10 +82,11 @@ def test_a_slow_human_mover_gets_a_short_lead(tmp_path):
     from cyberplayer.game.signature.fit import fit_signature, read_recordings
 
     path = tmp_path / "person.npz"
-    # The rule was fitted on the plain signature fit (docs/experiments.md, session 2).
+    # The rule was fitted on the plain signature fit (docs/lab/experiments.md, "A VT built
+    # from a human recording").
     fit_signature(read_recordings(mat, index=1), seed=0, equalise=False).signature.save(path)
     cfg = preset("default", target_signature=str(path))
     cal = lead_calibration(cfg)
-    # reference2.mat recording 1 mostly follows its neighbours (docs/experiments.md).
+    # reference2.mat recording 1 mostly follows its neighbours (docs/lab/experiments.md).
     assert 0.4 < cal.copy_delay < 1.2 and cal.lead == 1
     assert DQNTrainer(cfg, seed=0).target_lead == 1

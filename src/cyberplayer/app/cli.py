@@ -589,7 +589,7 @@ def _cmd_assess(args: argparse.Namespace) -> int:
         **_graph_options(args, len(members)),
     )
     loaded = {m: load_cp(args, m) for m in cfg.modes}
-    # The group-size rules are validate's (docs/group-size.md), applied by every block: a
+    # The group-size rules are validate's (docs/lab/group-size.md), applied by every block: a
     # group of at least N + 1, random graphs redrawn until the target has at most N
     # neighbours, a fixed graph with more refused.
     res = run_assess(

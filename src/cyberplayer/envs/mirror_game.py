@@ -67,7 +67,7 @@ CP_SIGNATURES: tuple[str | None, ...] = (None, "target", "independent", "detache
 _MAX_GRAPH_DRAWS = 1000
 #: How a random graph sets the target's number of neighbours: as the topology draws it
 #: (``"graph"``, the validation protocol), or uniform on 1..N (``"uniform"``: each count
-#: gets the same share of a training's trials, docs/group-size.md).
+#: gets the same share of a training's trials, docs/method.md, "Finding: group size").
 TARGET_DEGREES = ("graph", "uniform")
 
 

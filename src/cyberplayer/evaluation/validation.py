@@ -466,7 +466,8 @@ def bars_waived(summary: dict[str, Any]) -> list[str]:
     The paper's bars (CP RMS <= 0.075, K >= 0.85, group sync >= 0.75) are the level of a
     player of its group of four; VT4 clears them with room to spare. In larger groups the
     target itself is below them (a group of seven: K about 0.79, raw group sync about 0.65,
-    docs/group-size.md), and a CP that emulates the target cannot be asked to do better.
+    docs/method.md, "Finding: group size"), and a CP that emulates the target cannot be
+    asked to do better.
     Such a bar is waived: the CP is then judged against the target by the paired tests
     and the equivalence test alone.
     """

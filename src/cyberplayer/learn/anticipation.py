@@ -18,10 +18,11 @@ training reward and of the CP's signature input::
 (target vs neighbour mean and copy vs neighbour mean, paper section 4.2), each refined by
 parabolic interpolation, so it resolves fractions of a sample.
 
-The gain is empirical (docs/experiments.md): a trained CP lags the copy it imitates a
-little more than the copy lags the target. ``5/4`` turns the measured delays of the two
-targets it was chosen on into the leads that passed validation (built-in VT4: ``d`` 4.3-5.1
-over calibration seeds -> 6; ``reference2.mat@1``: ``d`` 0.66-0.91 -> 1); held-out
+The gain is empirical (docs/lab/experiments.md, "The lead calibrated per target"): a
+trained CP lags the copy it imitates a little more than the copy lags the target.
+``5/4`` turns the measured delays of the two targets it was chosen on into the leads that
+passed validation (built-in VT4: ``d`` 4.3-5.1 over calibration seeds -> 6;
+``reference2.mat@1``: ``d`` 0.66-0.91 -> 1); held-out
 recordings are reported there. The calibration seed is fixed, so a target always gets the
 same lead.
 """

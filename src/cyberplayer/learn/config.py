@@ -117,7 +117,8 @@ class DQNConfig:
         to ``imitation_lead``.
     imitation_lead : int
         The imitated law anticipates: it sees the signature this many samples ahead (0:
-        the target's own law; shadow mode needs a lead, see docs/experiments.md).
+        the target's own law; shadow mode needs a lead, see docs/method.md, "Finding:
+        the shadow-mode bound").
     imitation_extrapolation : float
         ... and the neighbours' mean position extrapolated this many samples ahead
         (-1: as ``imitation_lead``).
@@ -138,7 +139,7 @@ class DQNConfig:
         (:data:`cyberplayer.envs.mirror_game.TARGET_DEGREES`): ``"graph"`` (default: as the
         topology draws it, as validation does) or ``"uniform"`` (uniform on 1..N, the
         target's edges redrawn: a CP with many slots then sees few and many neighbours as
-        often as the middle counts; docs/group-size.md).
+        often as the middle counts; docs/method.md, "Finding: group size").
     target_signature : str
         A signature file (fitted ``.npz``, ``.csv`` recording, ...; see
         :func:`cyberplayer.game.signature.load`) for the target VT instead of its built-in
@@ -451,7 +452,7 @@ PRESETS: dict[str, DQNConfig] = {
     # copy's state a few samples ahead (anticipation: in shadow mode nobody follows the CP,
     # while the target's neighbours follow the target), the signature seen as far ahead.
     # The lead is calibrated per target (agents/anticipation.py): 6 samples = 0.18 s for
-    # the built-in VT4. See docs/experiments.md for what this changes in validation.
+    # the built-in VT4. See docs/method.md, "How a CP is made", for what this changes.
     "default": DQNConfig(
         preset="default",
         signature_input=True,
@@ -464,7 +465,8 @@ PRESETS: dict[str, DQNConfig] = {
     # A CP for shadow mode (the paper's validation protocol) learnt by imitation of an
     # anticipating version of VT4's law: signature seen 4 samples ahead, the neighbours'
     # mean extrapolated 4.5 samples ahead, signature weight x0.925 (calibrated for VT4 on
-    # calibration seeds, docs/experiments.md, "Towards equivalence"). In shadow mode nobody
+    # calibration seeds, docs/lab/experiments.md, "Shadow mode: an anticipating law to
+    # imitate"). In shadow mode nobody
     # follows the CP, so VT4's own law would lag VT4.
     "shadow": DQNConfig(
         preset="shadow",
@@ -480,10 +482,10 @@ PRESETS: dict[str, DQNConfig] = {
     ),
     # A CP for closed loop (the CP in VT4's seat, its neighbours following it, as in play
     # with people), learnt by imitation of VT4's control law at the states it visits
-    # (agents/imitation.py); no anticipation lead. docs/experiments.md, "Towards
-    # equivalence", for why (Q-learning in closed loop gives a CP more coordinated than VT4).
-    # The signature weight x1.02 centres K and RMS on VT4's (chosen on development seeds:
-    # "Closed loop, session 7"); with x1 the CP was about 0.09 sd more correlated than VT4.
+    # (agents/imitation.py); no anticipation lead. docs/method.md, "Finding: imitation, not
+    # Q-learning", for why (Q-learning in closed loop gives a CP more coordinated than VT4).
+    # The signature weight x1.02 centres K and RMS on VT4's (chosen on development seeds,
+    # same section); with x1 the CP was about 0.09 sd more correlated than VT4.
     "closed_loop": DQNConfig(
         preset="closed_loop",
         mode="closed_loop",

@@ -27,7 +27,8 @@ Presets (:data:`PRESETS`):
     built-in VT4, 0.03-0.09 s for slow human movers). A CP of the
     paper's architecture, trained well, coordinates *better* than the target (it cannot
     see the target's signature-driven deviations); this one is statistically
-    indistinguishable from it (README, docs/experiments.md).
+    indistinguishable from it (README; docs/method.md,
+    "Finding: imitation, not Q-learning").
 """
 
 from __future__ import annotations

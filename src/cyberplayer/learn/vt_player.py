@@ -30,7 +30,7 @@ FloatArray = NDArray[np.float64]
 #: Choices of :attr:`VirtualTrainerPlayer.hold`. A CP holds its acceleration over the
 #: 0.03 s step; the VT's optimal control varies within it. Holding the start-of-step value
 #: is exact for slow movers, but for a fast mover (``reference1.mat``) the CP that does so
-#: is about 0.2 sd more correlated with its group than the VT (docs/experiments.md,
+#: is about 0.2 sd more correlated with its group than the VT (docs/lab/experiments.md,
 #: "A CP for a fast mover"); ``"matched"`` removes that.
 HOLDS = ("start", "matched")
 #: Most Gauss-Newton iterations of the matched hold (they stop when every step < 1e-9).
@@ -132,7 +132,7 @@ class VirtualTrainerPlayer:
         One extrapolation per number of real neighbours, 1 to ``max_neighbours``, in
         place of ``extrapolation`` (which stays for a row without any): with few
         neighbours the group is steadier to anticipate than with many
-        (docs/group-size.md).
+        (docs/lab/group-size.md).
     hold : str
         The acceleration held over the step: ``"start"`` (default), the optimal control
         at the start of the step; ``"matched"``, the constant acceleration with which the

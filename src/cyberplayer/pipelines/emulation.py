@@ -35,7 +35,7 @@ if TYPE_CHECKING:
 SELECTION_SEED_OFFSET = 100_000
 #: What ``emulate`` adds to the presets for a person: actions scaled to the person's VT
 #: (both CPs), and the closed-loop CP's imitation of the law with the matched hold
-#: (docs/experiments.md, "A CP for a fast mover").
+#: (docs/lab/experiments.md, "A CP for a fast mover").
 SHADOW_EMULATION: dict[str, Any] = {"action_range": "target"}
 CLOSED_LOOP_EMULATION: dict[str, Any] = {"action_range": "target", "imitation_hold": "matched"}
 #: Offset of the assessment's first seed from the validation's; its blocks of 60 trials
@@ -78,7 +78,8 @@ def select_emulation_model(
 ) -> dict[str, Any]:
     """Pick the CP that :func:`emulate` validates: a snapshot chosen on calibration trials.
 
-    DQN policies keep changing from snapshot to snapshot (docs/experiments.md), so with
+    DQN policies keep changing from snapshot to snapshot (docs/lab/experiments.md,
+    "Session 2: snapshot selection on calibration trials"), so with
     ``method="calibration"`` every snapshot of the second half of training is validated on
     trials the final validation never sees (seed + :data:`SELECTION_SEED_OFFSET`) and the
     best is kept (:func:`cyberplayer.evaluation.validation.select_snapshot`); ``"last"`` keeps the

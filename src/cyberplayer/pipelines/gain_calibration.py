@@ -4,8 +4,8 @@ The closed-loop CP imitates its VT's optimal-control law with the signature weig
 ``theta_s`` times ``imitation_signature_gain`` (:class:`cyberplayer.learn.dqn.DQNConfig`).
 The CP quantises that law to nine held accelerations and plays 10 % random actions, so the
 law that makes it move like the VT is not quite the VT's own: for VT4 the gain 1.02 centres
-it, and for a person's VT the right gain differs (docs/experiments.md, "A CP for a fast
-mover", section 5). :func:`calibrate_gain` trains the CP at up to three gains with the same
+it, and for a person's VT the right gain differs (docs/lab/experiments.md, "A CP for a
+fast mover", section 5). :func:`calibrate_gain` trains the CP at up to three gains with the same
 training seed and keeps the one whose CP is nearest its VT on calibration blocks that the
 assessment never plays (seeds ``seed +`` :data:`GAIN_SEED_OFFSET`):
 

@@ -31,7 +31,7 @@ Fitting (:func:`fit_signature`)
    the person (k-means centroids of complex frames shrink, and frames the chain joins
    without phase continuity partly cancel). With it, for the 18 mirror-game recordings,
    position sd is within -5..+8 % and velocity sd within -5..+14 % of the person's
-   (docs/people.md); the mean frequency of three slow movers stays 43-53 % high, since
+   (docs/lab/people.md); the mean frequency of three slow movers stays 43-53 % high, since
    their slow drift lies below the frames' 0.56 Hz bin spacing. ``equalise=False``
    (``signature fit --no-equalise``) gives the plain fit.
 
@@ -595,7 +595,7 @@ def equalise_signature(
     Codewords are k-means centroids of complex frames, and averaging frames of different
     phases shrinks them; frames drawn by the chain also overlap without phase continuity
     and partly cancel. Both lower the generated power, most at the frequencies of a
-    person's strokes (docs/experiments.md, "VT parameters from a recording"). Each
+    person's strokes (docs/lab/experiments.md, "VT parameters from a recording"). Each
     iteration generates ``minutes`` one-minute trials (a fixed stream from ``seed``),
     measures the mean power per bin of their STFT frames and multiplies the codebook's
     bin ``k`` (real and imaginary part) by ``sqrt(P_recording[k] / P_generated[k])``,
