@@ -47,7 +47,6 @@ from cyberplayer.evaluation.validation import (
     ValidationConfig,
     _play,
     _table,
-    validate_modes,
 )
 from cyberplayer.game import presets
 from cyberplayer.io.files import atomic_write_text, csv_text
@@ -56,7 +55,7 @@ from cyberplayer.learn.vt_player import VirtualTrainerPlayer
 from cyberplayer.policy.pretrained import pretrained_policy_path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from shadow_law_search import AnticipatingLaw  # noqa: E402  (the lab's law, examples/)
+from shadow_law_search import AnticipatingLaw  # the lab's law, beside this script
 
 FloatArray = NDArray[np.float64]
 REPO = Path(__file__).resolve().parents[1]
@@ -65,11 +64,13 @@ DATA = REPO / "docs" / "lab" / "data"
 SHORT = ("phase", "rms", "lag", "k", "sync")
 TITLES = ("phase error", "RMS", "time lag", "K", "group sync")
 MARGIN = 0.2
+#: Ticks of the forest plots' axis (linear within +-0.5 sd, logarithmic beyond).
+FOREST_TICKS = (-1.0, -0.2, 0.0, 0.2, 1.0)
 OVERVIEW_SEED = 60_000_000
 ORACLE_SEED = 61_000_000
 GATE_SEED = 62_000_000
-ORACLE_GAINS = (1.0, 0.95, 0.9, 0.85)
-ORACLE_ADVANCES = (0, 2, 4, 5)
+#: (signature gain, advance in samples) of the recomputed oracle points.
+ORACLE_POINTS = ((1.0, 0), (1.0, 4), (0.95, 4), (0.9, 4), (0.85, 4))
 #: The lab's fitted line through every causal law: sync excess = a + b x RMS excess.
 TRADEOFF_LINE = (0.073, -0.126)
 
@@ -128,77 +129,76 @@ def overview_trial(seed: int = OVERVIEW_SEED) -> Overview:
 
 def oracle_sweep(
     seed: int = ORACLE_SEED,
-    blocks: int = 2,
-    gains: Sequence[float] = ORACLE_GAINS,
-    advances: Sequence[int] = ORACLE_ADVANCES,
+    blocks: int = 1,
+    points: Sequence[tuple[float, int]] = ORACLE_POINTS,
     start: float | None = None,
 ) -> list[dict[str, Any]]:
-    """The detached copy at each signature gain, advanced by each ``d`` samples after the
-    fact (``x(t + d)``; no causal player can do this), against VT4 on the same trials.
-    Rows: gain, advance and the five pooled CP - VT4 differences in VT4 sd."""
+    """The detached copy at signature gain ``g``, its trajectory advanced by ``d`` samples
+    after the fact (``x(t + d)``; no causal player can do this), against VT4 on the same
+    trials, for each ``(g, d)`` of ``points``. Rows: the five pooled CP - VT4 differences
+    in VT4 sd with their 90 % CIs; both players are scored on the same window."""
     start = time.perf_counter() if start is None else start
     vt4 = presets.group("validation")[-1].params
     steps = n_steps(60.0) - 1
     pooled: dict[tuple[float, int], dict[str, dict[str, list[FloatArray]]]] = {}
-    for gain in gains:
-        for j in range(blocks):
+    for j in range(blocks):
+        cfg = ValidationConfig(seed=seed + 60 * j)
+        target: dict[int, dict[str, FloatArray]] = {}  # VT4's metrics per advance
+        for gain in sorted({g for g, _ in points}, reverse=True):
             law = AnticipatingLaw(vt4, {"Ls": 0, "Lr": 0, "cs": gain}, steps)
-            cfg = ValidationConfig(seed=seed + 60 * j)
-            r = validate_modes(law, cfg, ("shadow",))["shadow"]
-            tgt = r.target
-            others = np.delete(r.vt_x, tgt, axis=1)
-            S = r.cp_x.shape[1]
-            for d in advances:
-                w = S - d  # the window both players are scored on
+            game, x, v, vt_x, vt_v, nb_mean = _play(law, cfg, None, "shadow")
+            tgt = game.target
+            others = np.delete(vt_x, tgt, axis=1)
+            S = x.shape[1]
+            for d in sorted({d for g, d in points if g == gain}):
+                w = S - d
+                if d not in target:  # the shadow world does not depend on the CP
+                    target[d] = _table(
+                        M.trial_metrics(
+                            vt_x[:, tgt, :w],
+                            vt_v[:, tgt, :w],
+                            nb_mean[:, :w],
+                            others[..., :w],
+                            np.roll(vt_v[:, tgt, :w], -1, axis=0),
+                        )
+                    )
                 cp = _table(
                     M.trial_metrics(
-                        r.cp_x[:, d:],
-                        r.cp_v[:, d:],
-                        r.neighbour_mean[:, :w],
-                        others[..., :w],
-                        r.vt_v[:, tgt, :w],
+                        x[:, d:], v[:, d:], nb_mean[:, :w], others[..., :w], vt_v[:, tgt, :w]
                     )
                 )
-                vt = _table(
-                    M.trial_metrics(
-                        r.vt_x[:, tgt, :w],
-                        r.vt_v[:, tgt, :w],
-                        r.neighbour_mean[:, :w],
-                        others[..., :w],
-                        np.roll(r.vt_v[:, tgt, :w], -1, axis=0),
-                    )
-                )
-                ok = (cp["degenerate"] == 0) & (vt["degenerate"] == 0)
+                ok = (cp["degenerate"] == 0) & (target[d]["degenerate"] == 0)
                 cell = pooled.setdefault((gain, d), {"cp": {}, "target": {}})
-                for who, table in (("cp", cp), ("target", vt)):
+                for who, table in (("cp", cp), ("target", target[d])):
                     for name in PAPER_METRICS:
                         cell[who].setdefault(name, []).append(table[name][ok])
-            _progress(f"oracle: gain {gain:g}, block {j + 1} of {blocks}", start)
+                _progress(f"oracle: block {j + 1} of {blocks}, gain {gain:g}, advance {d}", start)
     rows = []
-    for (gain, d), cell in pooled.items():
+    for gain, d in points:
+        cell = pooled[(gain, d)]
         row: dict[str, Any] = {"figure": "oracle", "player": f"gain {gain:g}, advance {d}"}
-        row.update(gain=gain, advance=d, seeds=seed, blocks=blocks)
+        row.update(seeds=seed, blocks=blocks)
         for short, name in zip(SHORT, PAPER_METRICS, strict=True):
             eq = equivalence_test(
                 np.concatenate(cell["cp"][name]), np.concatenate(cell["target"][name]), MARGIN
             )
             row[short] = round(eq.diff_sd, 3)
+            row[f"{short}_lo"], row[f"{short}_hi"] = (round(c, 3) for c in eq.ci90_sd)
         rows.append(row)
     return rows
 
 
 def gate_rate(
-    seed: int = GATE_SEED, blocks: int = 4, start: float | None = None
+    seed: int = GATE_SEED, blocks: int = 4, with_cp: bool = True, start: float | None = None
 ) -> list[dict[str, Any]]:
-    """VT4's own law as the CP in closed loop, and the shipped closed-loop CP, on the same
-    ``blocks`` blocks of the paper's protocol: the gate's pass rate and the five pooled
-    differences (VT4 sd) with their 90 % CIs."""
+    """VT4's own law as the CP in closed loop (and, ``with_cp``, the shipped closed-loop
+    CP) on the same ``blocks`` blocks of the paper's protocol: the gate's pass rate and
+    the five pooled differences (VT4 sd) with their 90 % CIs."""
     start = time.perf_counter() if start is None else start
     vt4 = presets.group("validation")[-1].params
-    players = {
-        "VT4's own law": VirtualTrainerPlayer(vt4),
-        "shipped closed-loop CP": load_policy(pretrained_policy_path("closed_loop")),
-    }
+    players: dict[str, Any] = {"VT4's own law": VirtualTrainerPlayer(vt4)}
+    if with_cp:
+        players["shipped closed-loop CP"] = load_policy(pretrained_policy_path("closed_loop"))
     rows = []
     for label, player in players.items():
         cfg = AssessConfig(blocks=blocks, seed=seed, modes=("closed_loop",))
@@ -232,7 +232,8 @@ def plot_overview(ov: Overview, path: Path) -> Path:
     for ax, (world, who, colour) in zip(axes, panels, strict=True):
         for k, name in enumerate(ov.names):
             if k != ov.target:
-                ax.plot(ov.t, world[k], lw=0.8, color=f"C{k}", alpha=0.7, label=name)
+                label = f"{name} (neighbour)" if k in ov.neighbours else name
+                ax.plot(ov.t, world[k], lw=0.8, color=f"C{k}", alpha=0.7, label=label)
         ax.plot(ov.t, world[ov.target], lw=2.0, color=colour, label=who)
         ax.set_ylabel("position")
         ax.set_ylim(-0.55, 0.55)
@@ -256,14 +257,18 @@ def plot_forest(rows: Sequence[dict[str, Any]], path: Path, title: str) -> Path:
         ax.axvspan(-MARGIN, MARGIN, color="0.9")
         ax.axvline(0.0, color="0.5", lw=0.8)
         for yi, row in zip(y, rows, strict=True):
-            c = colours.get(str(row.get("method", "")), "C0" if row.get("mode") != "shadow" else "C1")
+            c = colours.get(
+                str(row.get("method", "")), "C0" if row.get("mode") != "shadow" else "C1"
+            )
             mid, lo, hi = value(row, short), value(row, f"{short}_lo"), value(row, f"{short}_hi")
             if np.isfinite(lo) and np.isfinite(hi):
                 ax.plot([lo, hi], [yi, yi], color=c, lw=2)
             ax.plot([mid], [yi], "o", color=c, ms=4)
         ax.set_title(name, fontsize=9)
         ax.set_xlabel("CP - target (target sd)", fontsize=7)
-        ax.set_xscale("symlog", linthresh=0.5)
+        ax.set_xscale("symlog", linthresh=0.5, linscale=2.0)
+        ax.set_xlim(-3.0, 3.0)
+        ax.set_xticks(FOREST_TICKS, [f"{t:g}" for t in FOREST_TICKS], fontsize=6)
     labels = [
         f"{r['player'] if 'player' in r else r['cp']} ({r['mode'].replace('_', ' ')}, "
         f"gate {value(r, 'gate'):.0%})"
@@ -282,8 +287,8 @@ def plot_tradeoff(
     time), and the line fitted through the causal laws."""
     fig = Figure(figsize=(7, 5), layout="constrained")
     ax = fig.subplots()
-    ax.axvspan(-MARGIN, MARGIN, color="0.92")
-    ax.axhspan(-MARGIN, MARGIN, color="0.92")
+    box = [-MARGIN, MARGIN]
+    ax.fill_between(box, -MARGIN, MARGIN, color="0.92", label="both within the ±0.2 margin")
     styles = {
         "law": ("o", "C0", "causal anticipating laws (recorded)"),
         "oracle": ("s", "C3", "oracle: detached copy advanced in time (recorded)"),
@@ -315,11 +320,13 @@ def plot_tradeoff(
     ax.plot(x, a + b * x, color="0.3", lw=1, ls="--", label=f"sync = {a} {b:+} x RMS (lab fit)")
     ax.plot([0], [0], "P", color="black", ms=10, label="VT4 (the target)")
     ax.set_xlim(-1.0, 2.0)
-    ax.set_ylim(-0.1, 0.4)
+    ax.set_ylim(-0.1, 0.25)
     ax.set_xlabel("RMS excess over VT4 (VT4 sd)")
     ax.set_ylabel("group-sync excess over VT4 (VT4 sd)")
-    ax.set_title("Shadow mode: matching VT4's RMS costs about +0.1 sd of synchronisation", fontsize=9)
-    ax.legend(fontsize=7, loc="upper right")
+    ax.set_title(
+        "Shadow mode: matching VT4's RMS costs about +0.1 sd of synchronisation", fontsize=9
+    )
+    ax.legend(fontsize=7, loc="upper right", framealpha=0.9)
     return _save(fig, path)
 
 
@@ -330,7 +337,7 @@ def plot_gate(
     equivalent to their target; this run's recomputed rates hatched."""
     rows = [dict(r, source="recorded") for r in recorded]
     rows += [dict(r, source="recomputed", mode="closed_loop", equivalent="") for r in recomputed]
-    fig = Figure(figsize=(8, 0.3 * len(rows) + 1.4), layout="constrained")
+    fig = Figure(figsize=(10, 0.3 * len(rows) + 1.4), layout="constrained")
     ax = fig.subplots()
     y = np.arange(len(rows))[::-1]
     for yi, r in zip(y, rows, strict=True):
@@ -348,8 +355,10 @@ def plot_gate(
     )
     ax.set_xlim(0, 1)
     ax.axvline(0.6, color="0.4", ls="--", lw=1)
-    ax.set_xlabel("share of blocks passing the paper's gate (five paired p > 0.05 and the bars)")
-    ax.set_title("The gate is noisy: the target's own law passes it in 60-70 % of blocks", fontsize=9)
+    ax.set_xlabel("share of blocks passing the paper's gate")
+    fig.suptitle(
+        "The gate is noisy: the target's own law passes it in 60-70 % of blocks", fontsize=9
+    )
     return _save(fig, path)
 
 
@@ -395,8 +404,12 @@ def plot_sync_by_size(rows: Sequence[dict[str, Any]], path: Path) -> Path:
         ("excess", "excess"),
     ):
         ax.errorbar(
-            n, [value(r, key) for r in rows], [value(r, f"{key}_sd") for r in rows], marker="o",
-            capsize=3, label=label,
+            n,
+            [value(r, key) for r in rows],
+            [value(r, f"{key}_sd") for r in rows],
+            marker="o",
+            capsize=3,
+            label=label,
         )
     ax.set_xscale("log")
     ax.set_xticks(n, [f"{int(k)}" for k in n])
@@ -406,8 +419,12 @@ def plot_sync_by_size(rows: Sequence[dict[str, Any]], path: Path) -> Path:
     return _save(fig, path)
 
 
-def replot(data: Path, out: Path, oracle: Sequence[dict[str, Any]] = (),
-           gate: Sequence[dict[str, Any]] = ()) -> list[Path]:
+def replot(
+    data: Path,
+    out: Path,
+    oracle: Sequence[dict[str, Any]] = (),
+    gate: Sequence[dict[str, Any]] = (),
+) -> list[Path]:
     """Every figure from the lab's CSV files in ``data`` (plus any recomputed rows)."""
     verdicts = read_rows(data / "verdicts.csv")
     return [
@@ -432,7 +449,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=REPO / "docs" / "figures")
     ap.add_argument("--data", type=Path, default=DATA, help="the lab's CSV files")
-    ap.add_argument("--oracle-blocks", type=int, default=2, help="blocks of 60 trials per gain")
+    ap.add_argument("--oracle-blocks", type=int, default=1, help="blocks of 60 trials")
     ap.add_argument("--gate-blocks", type=int, default=4, help="blocks of 60 trials per player")
     args = ap.parse_args()
     start = time.perf_counter()

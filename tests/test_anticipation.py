@@ -82,8 +82,8 @@ def test_a_slow_human_mover_gets_a_short_lead(tmp_path):
     from cyberplayer.game.signature.fit import fit_signature, read_recordings
 
     path = tmp_path / "person.npz"
-    # The rule was fitted on the plain signature fit (docs/lab/experiments.md, "A VT built
-    # from a human recording").
+    # The rule was fitted on the plain signature fit (docs/lab/experiments.md, "The lead
+    # calibrated per target").
     fit_signature(read_recordings(mat, index=1), seed=0, equalise=False).signature.save(path)
     cfg = preset("default", target_signature=str(path))
     cal = lead_calibration(cfg)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -17,8 +18,10 @@ PNG = b"\x89PNG\r\n\x1a\n"
 def mf():
     spec = importlib.util.spec_from_file_location("method_figures", SCRIPT)
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclass looks its module up there
     spec.loader.exec_module(module)
-    return module
+    yield module
+    del sys.modules[spec.name]
 
 
 def _is_png(path: Path) -> bool:
@@ -28,7 +31,9 @@ def _is_png(path: Path) -> bool:
 def test_every_figure_is_written_from_tiny_data(mf, tmp_path):
     data = tmp_path / "data"
     data.mkdir()
-    diffs = "phase,phase_lo,phase_hi,rms,rms_lo,rms_hi,lag,lag_lo,lag_hi,k,k_lo,k_hi,sync,sync_lo,sync_hi"
+    diffs = ",".join(
+        f"{m}{e}" for m in ("phase", "rms", "lag", "k", "sync") for e in ("", "_lo", "_hi")
+    )
     (data / "verdicts.csv").write_text(
         f"player,method,mode,seeds,blocks,gate,{diffs}\n"
         "a,q-learning,closed_loop,1,2,0.0,0.3,0.2,0.4,-0.6,-0.7,-0.5,0,,,0.6,0.5,0.7,0.2,0.1,0.3\n"
@@ -72,8 +77,14 @@ def test_every_figure_is_written_from_tiny_data(mf, tmp_path):
 
     t = np.arange(50) * 0.03
     x = np.sin(np.outer(np.arange(1, 5), t)) * 0.3
-    ov = mf.Overview(t=t, names=("VT5", "VT6", "VT7", "VT4"), target=3, closed_loop=x,
-                     own=x[::-1].copy(), neighbours=(0, 2))
+    ov = mf.Overview(
+        t=t,
+        names=("VT5", "VT6", "VT7", "VT4"),
+        target=3,
+        closed_loop=x,
+        own=x[::-1].copy(),
+        neighbours=(0, 2),
+    )
     assert _is_png(mf.plot_overview(ov, out / "overview.png"))
 
 
