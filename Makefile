@@ -48,7 +48,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py
 
 # Every figure of docs/method.md (PNG, docs/figures/): a trial, an oracle sweep and the gate
-# rate of VT4's own law recomputed (about 5-10 minutes), the rest replotted from docs/lab/data.
+# rate of VT4's own law recomputed (2-3 CPU minutes), the rest replotted from docs/lab/data.
 figures: $(STAMP)
 	$(BIN)/python examples/method_figures.py --out docs/figures
 

@@ -2,8 +2,9 @@
 
     python examples/method_figures.py --out docs/figures        # or: make figures
 
-Recomputed here (about 5-10 minutes on a 2-core machine, progress printed; every seed is
-from 60,000,000 on, disjoint from every range the lab notes report):
+Recomputed here (about 2-3 minutes of CPU; on the 2-core machine shared with others, 8
+minutes at a load of 10 and 17 at a load of 20-30; progress printed; every seed is from
+60,000,000 on, disjoint from every range the lab notes report):
 
 - ``overview.png``: one 60 s trial of the paper's group of four (VT5, VT6, VT7 and VT4's
   seat) with the shipped closed-loop CP in VT4's seat, and the same trial with VT4 itself
