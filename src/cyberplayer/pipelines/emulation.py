@@ -79,7 +79,7 @@ def select_emulation_model(
     """Pick the CP that :func:`emulate` validates: a snapshot chosen on calibration trials.
 
     DQN policies keep changing from snapshot to snapshot (docs/lab/experiments.md,
-    "Session 2: snapshot selection on calibration trials"), so with
+    "Snapshot selection on calibration trials"), so with
     ``method="calibration"`` every snapshot of the second half of training is validated on
     trials the final validation never sees (seed + :data:`SELECTION_SEED_OFFSET`) and the
     best is kept (:func:`cyberplayer.evaluation.validation.select_snapshot`); ``"last"`` keeps the
