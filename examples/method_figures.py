@@ -41,6 +41,7 @@ from numpy.typing import NDArray
 from cyberplayer.analysis import metrics as M
 from cyberplayer.analysis.stats import equivalence_test
 from cyberplayer.core.constants import DT, n_steps
+from cyberplayer.evaluation import plots
 from cyberplayer.evaluation.assessment import AssessConfig, assess
 from cyberplayer.evaluation.plots import _save
 from cyberplayer.evaluation.validation import (
@@ -226,15 +227,16 @@ def plot_overview(ov: Overview, path: Path) -> Path:
     axes = fig.subplots(2, 1, sharex=True, sharey=True)
     tgt_name = ov.names[ov.target]
     panels = (
-        (ov.closed_loop, f"closed-loop CP in {tgt_name}'s seat", "C3"),
-        (ov.own, f"{tgt_name} (the CP's target) in its seat", "black"),
+        (ov.closed_loop, f"closed-loop CP in {tgt_name}'s seat", plots.CP_COLOUR),
+        (ov.own, f"{tgt_name} (the CP's target) in its seat", plots.TARGET_COLOUR),
     )
     nb = ", ".join(ov.names[j] for j in ov.neighbours)
+    others = plots.player_colours(list(ov.names), ov.target)  # the package's role colours
     for ax, (world, who, colour) in zip(axes, panels, strict=True):
         for k, name in enumerate(ov.names):
             if k != ov.target:
                 label = f"{name} (neighbour)" if k in ov.neighbours else name
-                ax.plot(ov.t, world[k], lw=0.8, color=f"C{k}", alpha=0.7, label=label)
+                ax.plot(ov.t, world[k], lw=0.8, color=others[k], alpha=0.7, label=label)
         ax.plot(ov.t, world[ov.target], lw=2.0, color=colour, label=who)
         ax.set_ylabel("position")
         ax.set_ylim(-0.55, 0.55)
