@@ -14,8 +14,10 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/python -m pip install -q --disable-pip-version-check -c constraints.txt -e '.[dev]'
 	@touch $(STAMP)
 
-# The main job on built-in defaults: train a cyber player, validate it, write the report
-# (--quick: at most 400 training trials and 20 validation trials; drop it for the full run).
+# The main job on built-in defaults: train a cyber player by the default method (imitation
+# of VT4's control law, closed loop), validate it, assess its equivalence to VT4 beside the
+# shipped CP's, write the report (--quick: 20 validation trials and 4 assessment blocks;
+# drop it for the full run: 60 trials and 20 blocks).
 demo: $(STAMP)
 	$(BIN)/cyberplayer reproduce --quick --out $(DEMO_OUT) --force
 

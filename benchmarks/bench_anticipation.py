@@ -28,7 +28,7 @@ def run(quick: bool = False) -> dict[str, float]:
         t0 = time.perf_counter()
         cal = calibrate_lead(members, n_trials=n_trials)
         wall = time.perf_counter() - t0
-        cfg = preset("default", anticipation="fixed")
+        cfg = preset("dqn_signature", anticipation="fixed")
         tr = DQNTrainer(cfg, seed=0)
         n_train = 3 if quick else 20
         tr.train(max_trials=n_train)  # past learning_starts: updates every step

@@ -102,16 +102,16 @@ def _update_us(kernel: str, reps: int) -> float:
     from cyberplayer.learn.numpy_learner import FastQLearner
 
     cfg = preset("paper")
-    sizes = layer_sizes(12, 9, cfg.hidden)
+    sizes = layer_sizes(12, 9, cfg.learner.hidden)
     learner = FastQLearner(
         sizes,
         init_params(sizes, np.random.default_rng(0)),
         kernel=kernel,
-        gamma=cfg.gamma,
-        lr=cfg.torch_lr,
-        optimizer=cfg.optimizer,
-        momentum=cfg.momentum,
-        loss=cfg.loss,
+        gamma=cfg.dqn.gamma,
+        lr=cfg.learner.torch_lr,
+        optimizer=cfg.learner.optimizer,
+        momentum=cfg.learner.momentum,
+        loss=cfg.dqn.loss,
     )
     rng = np.random.default_rng(1)
     obs = rng.normal(size=(16, 32, 12)).astype(np.float32)

@@ -34,11 +34,11 @@ ROOT = Path(__file__).resolve().parent.parent
 #: name -> (command line after ``cyberplayer``, files to hash inside --out)
 COMMANDS: dict[str, tuple[list[str], list[str]]] = {
     "simulate_validation": (
-        ["simulate", "--preset", "validation", "--trials", "3", "--duration", "15", "--seed", "3"],
+        ["simulate", "--group", "validation", "--trials", "3", "--duration", "15", "--seed", "3"],
         ["trajectories.csv"],
     ),
     "simulate_er_all": (
-        "simulate --preset all --topology erdos-renyi --p 0.5 --trials 2 --duration 20 "
+        "simulate --group all --topology erdos-renyi --p 0.5 --trials 2 --duration 20 "
         "--seed 11 --role leader".split(),
         ["trajectories.csv"],
     ),
@@ -50,8 +50,18 @@ COMMANDS: dict[str, tuple[list[str], list[str]]] = {
         ["validate", "--trials", "6", "--duration", "15", "--seed", "7", "--mode", "closed_loop"],
         ["metrics.csv"],
     ),
-    "train_default": (
-        ["train", "--preset", "default", "--max-trials", "12", "--seed", "2", "--no-progress"],
+    # The Q-learning preset called `default` before 0.2 (renamed: its hashes are the same).
+    "train_dqn_signature": (
+        [
+            "train",
+            "--preset",
+            "dqn_signature",
+            "--max-trials",
+            "12",
+            "--seed",
+            "2",
+            "--no-progress",
+        ],
         ["training.csv", "model.pt"],
     ),
     "train_paper": (

@@ -61,7 +61,8 @@ from cyberplayer.core.constants import DT, n_steps
 from cyberplayer.evaluation.assessment import _KEEP, AssessConfig, Block, _pool
 from cyberplayer.evaluation.validation import PAPER_METRICS, acceptance, validate_modes
 from cyberplayer.game.optimal_control import VTParams, optimal_control_solve
-from cyberplayer.learn.dqn import DQNConfig, training_members
+from cyberplayer.learn.config import TrainingConfig
+from cyberplayer.learn.dqn import training_members
 from cyberplayer.learn.vt_player import VirtualTrainerPlayer, matched_hold, observed_state
 from cyberplayer.policy import ACTIONS
 
@@ -177,10 +178,12 @@ def run(
     start = time.perf_counter()
     # The group as training builds it: the target's and the neighbours' signatures.
     members = training_members(
-        DQNConfig(
-            group=group,
-            target_signature=signature or "",
-            group_signatures=";".join(member_signatures),
+        TrainingConfig.from_dict(
+            {
+                "group": group,
+                "target_signature": signature or "",
+                "group_signatures": ";".join(member_signatures),
+            }
         )
     )
     target = members[-1]

@@ -83,11 +83,14 @@ def test_a_trained_model_records_and_replays_its_scaled_actions(tmp_path):
 
 
 def test_fixed_scale_and_refusals(tmp_path):
-    assert DQNTrainer(preset("default", action_scale=2.0, max_trials=1), seed=0).actions[-1] == 8.0
-    assert preset("default", action_scale=2.0).action_range == "fixed"
+    assert (
+        DQNTrainer(preset("dqn_signature", action_scale=2.0, max_trials=1), seed=0).actions[-1]
+        == 8.0
+    )
+    assert preset("dqn_signature", action_scale=2.0).game.action_range == "fixed"
     with pytest.raises(CyberplayerError, match=r"action_scale must be a number in \[0.25, 16\]"):
-        preset("default", action_scale=20.0)
+        preset("dqn_signature", action_scale=20.0)
     with pytest.raises(CyberplayerError, match="unknown action_range 'huge'"):
-        preset("default", action_range="huge")
+        preset("dqn_signature", action_range="huge")
     with pytest.raises(CyberplayerError, match="actions must be the game's"):
         VectorMirrorGame(1, actions=[1.0, 2.0])

@@ -1,8 +1,6 @@
 """Deep-Q learning: the NumPy kernel against PyTorch autograd, TD targets, replay,
 training improvement, determinism, checkpoint/resume, divergence, saved models."""
 
-import dataclasses
-
 import numpy as np
 import pytest
 import torch
@@ -157,7 +155,7 @@ def test_td_target_on_hand_made_batch():
 def test_matlab_momentum_semantics():
     # traingdm: dX = mc dX + lr (1 - mc) g  ==  torch SGD with lr (1 - mc).
     cfg = preset("paper")
-    assert cfg.torch_lr == pytest.approx(0.1 * 0.05)
+    assert cfg.learner.torch_lr == pytest.approx(0.1 * 0.05)
 
 
 def test_replay_buffer_is_circular_and_uniform():
@@ -192,7 +190,7 @@ def _flat(tr):
 
 
 def test_same_seed_same_training_and_resume_is_exact(tmp_path):
-    cfg = preset("default", **SHORT)
+    cfg = preset("dqn_signature", **SHORT)
     a = DQNTrainer(cfg, seed=3)
     a.train(max_trials=4)
     b = DQNTrainer(cfg, seed=3)
@@ -206,9 +204,9 @@ def test_same_seed_same_training_and_resume_is_exact(tmp_path):
     d = DQNTrainer(cfg, seed=3)
     d.train(max_trials=2)
     d.save_checkpoint(tmp_path / "ck.npz")
-    cadence = dataclasses.replace(cfg, checkpoint_every=7)
+    cadence = cfg.replace(checkpoint_every=7)
     e = DQNTrainer.from_checkpoint(tmp_path / "ck.npz", cadence)
-    assert e.config.checkpoint_every == 7
+    assert e.config.learner.checkpoint_every == 7
     e.train(max_trials=4)
     np.testing.assert_array_equal(_flat(a), _flat(e))
     assert [lg.rms_gap for lg in a.logs] == [lg.rms_gap for lg in e.logs]
@@ -219,7 +217,7 @@ def test_one_call_steps_equal_the_step_by_step_path():
     # FastQLearner.replay_step (buffer add, replay draw, fused update, next greedy action
     # in one compiled call) against ReplayBuffer.add, .indices, update_from and
     # greedy_action called one by one: the same bits everywhere.
-    cfg = preset("default", **SHORT)
+    cfg = preset("dqn_signature", **SHORT)
     runs = []
     for one_call in (True, False):
         tr = DQNTrainer(cfg, seed=5)
@@ -241,7 +239,7 @@ def test_one_call_steps_equal_the_step_by_step_path():
 
 
 def test_checkpoint_from_another_configuration_is_refused(tmp_path):
-    cfg = preset("default", **SHORT)
+    cfg = preset("dqn_signature", **SHORT)
     tr = DQNTrainer(cfg, seed=0)
     tr.train(max_trials=1)
     tr.save_checkpoint(tmp_path / "ck.npz")
@@ -254,7 +252,7 @@ def test_checkpoint_from_another_configuration_is_refused(tmp_path):
 
 
 def test_divergence_is_detected_with_trial_number():
-    cfg = preset("default", **SHORT, optimizer="sgd", lr=1e4, loss="mse")
+    cfg = preset("dqn_signature", **SHORT, optimizer="sgd", lr=1e4, loss="mse")
     tr = DQNTrainer(cfg, seed=0)
     with pytest.raises(TrainingDiverged, match=r"diverged at trial \d+"):
         tr.train(max_trials=5)
@@ -272,7 +270,7 @@ def _greedy_tracking_error(policy, seeds=(101, 102, 103, 104)):
 
 def test_short_training_measurably_improves_the_cp():
     # The paper's observation (4N inputs) with the default optimiser settings.
-    cfg = preset("default", learning_starts=500, signature_input=False, target_lead=0)
+    cfg = preset("dqn_signature", learning_starts=500, signature_input=False, target_lead=0)
     tr = DQNTrainer(cfg, seed=0)
     before = _greedy_tracking_error(tr.policy())
     tr.train(max_trials=40)
@@ -285,7 +283,7 @@ def test_short_training_measurably_improves_the_cp():
 
 
 def test_model_roundtrip_and_bad_model_files(tmp_path):
-    cfg = preset("default", **SHORT)
+    cfg = preset("dqn_signature", **SHORT)
     tr = DQNTrainer(cfg, seed=0)
     tr.train(max_trials=2)
     pol = tr.policy()
@@ -295,7 +293,8 @@ def test_model_roundtrip_and_bad_model_files(tmp_path):
     assert loaded.signature_inputs == 1 and loaded.metadata["signature_lead"] == 6
     np.testing.assert_allclose(loaded.q_values(obs), pol.q_values(obs), rtol=1e-6, atol=1e-7)
     np.testing.assert_allclose(loaded.q_values(obs), tr.learner.q_values(obs), rtol=1e-4, atol=1e-5)
-    assert loaded.describe()["metadata"]["preset"] == "default"
+    assert loaded.describe()["metadata"]["preset"] == "dqn_signature"
+    assert loaded.metadata["algorithm"] == loaded.metadata["config"]["algorithm"] == "dqn"
     with pytest.raises(CyberplayerError, match="N = 3"):
         load_policy(path, max_neighbours=4)
     with pytest.raises(CyberplayerError, match="expects 4N"):
@@ -332,15 +331,21 @@ def test_qnetwork_matches_flat_layout():
 
 def test_config_validation():
     with pytest.raises(CyberplayerError, match="max_neighbours"):
-        preset("default", max_neighbours=0)
+        preset("dqn_signature", max_neighbours=0)
     with pytest.raises(CyberplayerError, match="unknown training preset"):
         preset("fastest")
     with pytest.raises(CyberplayerError, match="gamma"):
-        preset("default", gamma=1.5)
+        preset("dqn_signature", gamma=1.5)
     cfg = preset("paper")
-    assert dataclasses.asdict(cfg)["buffer_size"] == 200_000
-    assert (cfg.batch_size, cfg.target_update, cfg.gamma) == (32, 150, 0.95)
-    assert (cfg.epsilon_start, cfg.epsilon_decay, cfg.epsilon_min, cfg.trial_s) == (
+    assert cfg.to_dict()["buffer_size"] == 200_000 and cfg.algorithm == "dqn"
+    assert (cfg.learner.batch_size, cfg.dqn.target_update, cfg.dqn.gamma) == (32, 150, 0.95)
+    learner = cfg.learner
+    assert (
+        learner.epsilon_start,
+        learner.epsilon_decay,
+        learner.epsilon_min,
+        cfg.game.trial_s,
+    ) == (
         1.0,
         0.9,
         0.1,

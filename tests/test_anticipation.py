@@ -53,26 +53,26 @@ def test_a_vt_its_neighbours_follow_is_lagged_by_its_copy_and_calibration_is_det
 
 
 def test_the_default_preset_calibrates_and_an_explicit_lead_fixes_it():
-    cfg = preset("default", max_trials=1)
-    assert cfg.anticipation == "calibrated"
+    cfg = preset("dqn_signature", max_trials=1)
+    assert cfg.game.anticipation == "calibrated"
     tr = DQNTrainer(cfg, seed=0)
     cal = lead_calibration(cfg)
     # The built-in VT4 gets the 6 samples its shipped CP was trained with.
     assert cal.lead == 6 and tr.target_lead == tr.signature_lead == 6
     meta = tr.metadata()
     assert meta["lead_calibration"]["lead"] == 6 and meta["target_lead"] == 6
-    fixed = preset("default", target_lead=2)
+    fixed = preset("dqn_signature", target_lead=2)
     assert fixed.anticipation == "fixed"
     tr2 = DQNTrainer(fixed, seed=0)
     assert (tr2.target_lead, tr2.signature_lead, tr2.calibration) == (2, 6, None)
     assert "lead_calibration" not in tr2.metadata()
     # The paper's CP (no signature input) is never calibrated.
-    tr3 = DQNTrainer(preset("default", signature_input=False), seed=0)
+    tr3 = DQNTrainer(preset("dqn_signature", signature_input=False), seed=0)
     assert tr3.calibration is None
     with pytest.raises(CyberplayerError, match="unknown anticipation"):
-        preset("default", anticipation="psychic")
+        preset("dqn_signature", anticipation="psychic")
     with pytest.raises(CyberplayerError, match=r"target_lead must be a whole number in \[0,"):
-        preset("default", target_lead=-1)
+        preset("dqn_signature", target_lead=-1)
 
 
 def test_a_slow_human_mover_gets_a_short_lead(tmp_path):
@@ -84,7 +84,7 @@ def test_a_slow_human_mover_gets_a_short_lead(tmp_path):
     path = tmp_path / "person.npz"
     # The rule was fitted on the plain signature fit (docs/experiments.md, session 2).
     fit_signature(read_recordings(mat, index=1), seed=0, equalise=False).signature.save(path)
-    cfg = preset("default", target_signature=str(path))
+    cfg = preset("dqn_signature", target_signature=str(path))
     cal = lead_calibration(cfg)
     # reference2.mat recording 1 mostly follows its neighbours (docs/experiments.md).
     assert 0.4 < cal.copy_delay < 1.2 and cal.lead == 1

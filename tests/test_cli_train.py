@@ -33,7 +33,9 @@ def test_train_writes_everything_and_resume_is_exact(cli, tmp_path):
     for f in ("model.pt", "training.csv", "training_curve.png", "meta.json", "checkpoint.npz"):
         assert (full / f).is_file(), f
     meta = json.loads((full / "meta.json").read_text())
-    assert meta["trials"] == 4 and meta["config"]["preset"] == "default" and meta["seed"] == 0
+    assert meta["trials"] == 4 and meta["config"]["preset"] == "closed_loop" and meta["seed"] == 0
+    # No preset: the default method, imitation of VT4's law (recorded in the metadata).
+    assert meta["algorithm"] == meta["config"]["algorithm"] == "imitation"
     rows = (full / "training.csv").read_text().splitlines()
     assert len(rows) == 5 and rows[0].startswith("trial,epsilon")
     # Interrupted after 2 trials, then resumed to 4: the same model.
@@ -101,8 +103,11 @@ def test_divergence_is_reported_and_checkpoint_kept(cli, tmp_path):
 
 
 def test_reproduce_trains_validates_and_reports(cli, tmp_path, monkeypatch):
-    # --quick caps the training at workflows.QUICK_TRIALS (400): a handful checks the pipeline.
+    # --quick caps the training at workflows.QUICK_TRIALS (400): a handful checks the
+    # pipeline, and one assessment block of 4 trials.
     monkeypatch.setattr(workflows, "QUICK_TRIALS", 4)
+    monkeypatch.setattr(workflows, "QUICK_ASSESS_BLOCKS", 1)
+    monkeypatch.setattr(workflows, "ASSESS_TRIALS", 4)
     out = tmp_path / "paper"
     r = cli("reproduce", "--quick", "--out", out, *FIXED)
     assert r.returncode == 0, r.stderr
@@ -115,6 +120,8 @@ def test_reproduce_trains_validates_and_reports(cli, tmp_path, monkeypatch):
         "validate/summary.json",
         "validate/boxplots.png",
         "validate/metrics.csv",
+        "assess/summary.json",
+        "assess_shipped/summary.json",
     ):
         assert (out / f).is_file(), f
     summary = json.loads((out / "validate" / "summary.json").read_text())
@@ -122,7 +129,18 @@ def test_reproduce_trains_validates_and_reports(cli, tmp_path, monkeypatch):
     report = (out / "report.md").read_text()
     # It opens with what was done and the verdicts in words, the configuration last.
     heads = [line for line in report.splitlines() if line.startswith("## ")]
-    assert heads == ["## What was done", "## Verdict", "## Figures", "## Appendix: configuration"]
+    assert heads == [
+        "## What was done",
+        "## Verdict",
+        "## Equivalence (a short assessment)",
+        "## Figures",
+        "## Appendix: configuration",
+    ]
+    # The default method, in closed loop, beside the shipped closed-loop CP; the short
+    # assessment says what it cannot show.
+    assert "imitation of the target VT's control law" in report
+    assert summary["config"]["mode"] == "closed_loop"
+    assert "What 1 block can show" in report and "cannot show: that a CP is equivalent" in report
     assert "passes" in report.split("## Figures")[0] and "expected of a quick run" in report
     assert report.index("```json") > report.index("## Appendix")
     # Every embedded figure exists; the shipped CP was validated on the same trials.
@@ -130,7 +148,10 @@ def test_reproduce_trains_validates_and_reports(cli, tmp_path, monkeypatch):
         assert (out / image).is_file(), image
     shipped = json.loads((out / "validate_shipped" / "summary.json").read_text())
     assert shipped["config"] == summary["config"]
-    assert shipped["policy"]["source"].endswith("pretrained_cp.pt")
+    assert shipped["policy"]["source"].endswith("pretrained_cp_closed_loop.pt")
+    assert shipped["policy"]["algorithm"] == "imitation"  # an older file, described right
+    assessed = json.loads((out / "assess" / "summary.json").read_text())
+    assert assessed["modes"].keys() == {"closed_loop"}
 
 
 def _person_csv(path, seconds=120.0, seed=3):

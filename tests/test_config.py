@@ -29,9 +29,11 @@ BAD = [
     ("lr=0", "lr must be a number in (0, 1e+06)"),
     ("group=nobody", "unknown group 'nobody'"),
     ("topology=custom", "unknown topology 'custom'"),
-    ("signature_training=maybe", "unknown signature_training"),
+    ("algorithm=genetic", "unknown algorithm 'genetic'; choose one of imitation, dqn"),
+    ("algorithm=dqn", "need imitation (algorithm=imitation"),
+    ("signature_training=target", "expected KEY=VALUE with KEY one of"),
     ("target_degrees=often", "unknown target_degrees 'often'"),
-    ("imitation_extrapolation_by_count=1,2,3", "need imitation_trials > 0"),
+    ("imitation_trials=5", "is a Q-learning warm start"),
 ]
 
 
@@ -49,16 +51,16 @@ def test_train_refuses_each_out_of_range_field(
 
 def test_ranges_that_depend_on_each_other() -> None:
     with pytest.raises(CyberplayerError, match=r"epsilon_min .* must not exceed epsilon_start"):
-        preset("default", epsilon_start=0.5, epsilon_min=0.9)
+        preset("dqn_signature", epsilon_start=0.5, epsilon_min=0.9)
     with pytest.raises(CyberplayerError, match=r"batch_size .* must not exceed buffer_size"):
-        preset("default", batch_size=64, buffer_size=32)
+        preset("dqn_signature", batch_size=64, buffer_size=32)
     with pytest.raises(CyberplayerError, match="target_degrees='uniform' needs a random"):
-        preset("default", target_degrees="uniform", topology="complete")
+        preset("dqn_signature", target_degrees="uniform", topology="complete")
     with pytest.raises(CyberplayerError, match="below the trial's 510 samples"):
-        preset("default", target_lead=510)
+        preset("dqn_signature", target_lead=510)
     # The presets themselves are valid, and so are the bounds.
-    assert preset("paper").lr == pytest.approx(0.1)
-    assert preset("default", target_lead=509, epsilon_min=1.0).target_lead == 509
+    assert preset("paper").learner.lr == pytest.approx(0.1)
+    assert preset("dqn_signature", target_lead=509, epsilon_min=1.0).game.target_lead == 509
 
 
 @pytest.mark.parametrize(

@@ -11,12 +11,17 @@ import pytest
 from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.game import presets
 from cyberplayer.game.signature import load as load_signature
-from cyberplayer.learn.dqn import DQNConfig, training_members
+from cyberplayer.learn.config import TrainingConfig
+from cyberplayer.learn.dqn import training_members
+
+
+def _config(**flat: object) -> TrainingConfig:
+    return TrainingConfig.from_dict(flat)
 
 
 def test_the_named_neighbours_carry_the_person_and_nobody_else(tmp_path, person_signature):
     sig = person_signature(tmp_path / "p.npz")
-    config = DQNConfig(group="5,6,6,4", group_signatures=f"VT6={sig}")
+    config = _config(group="5,6,6,4", group_signatures=f"VT6={sig}")
     members = training_members(config)
     plain = presets.group("5,6,6,4")
     person = load_signature(sig)
@@ -28,7 +33,7 @@ def test_the_named_neighbours_carry_the_person_and_nobody_else(tmp_path, person_
         np.testing.assert_array_equal(got, want)
     for i in (0, 3):
         assert members[i] == plain[i]
-    assert config.group_signature_files() == {"VT6": str(sig)}
+    assert config.game.group_signature_files() == {"VT6": str(sig)}
 
 
 def test_the_same_file_on_another_neighbour_is_another_calibration_group(
@@ -38,7 +43,7 @@ def test_the_same_file_on_another_neighbour_is_another_calibration_group(
 
     sig = person_signature(tmp_path / "p.npz")
     keys = {
-        _signatures_key(DQNConfig(group="5,6,4", group_signatures=f"VT{k}={sig}")) for k in (5, 6)
+        _signatures_key(_config(group="5,6,4", group_signatures=f"VT{k}={sig}")) for k in (5, 6)
     }
     assert len(keys) == 2
 
@@ -57,7 +62,7 @@ def test_bad_entries_are_refused_with_one_line(tmp_path, person_signature, entry
     sig = person_signature(tmp_path / "p.npz")
     entry = entry.replace("FILE", str(sig))
     with pytest.raises(CyberplayerError, match=match):
-        DQNConfig(group="validation", group_signatures=entry)
+        _config(group="validation", group_signatures=entry)
 
 
 def test_train_records_the_neighbours_signatures_and_refuses_a_bad_one(
@@ -103,16 +108,16 @@ def test_a_member_position_gives_one_copy_a_person_and_a_later_entry_wins(
     sig = person_signature(tmp_path / "p.npz")
     rec = sig.with_suffix(".csv")  # the recording the fixture fitted: another signature
     plain = presets.group("5,6,6,4")
-    one = training_members(DQNConfig(group="5,6,6,4", group_signatures=f"#2={sig}"))
+    one = training_members(_config(group="5,6,6,4", group_signatures=f"#2={sig}"))
     assert [m == p for m, p in zip(one, plain, strict=True)] == [True, False, True, True]
     # VT6's two copies get the fitted model, then the third member alone the recording.
-    config = DQNConfig(group="5,6,6,4", group_signatures=f"VT6={sig};#3={rec}")
+    config = _config(group="5,6,6,4", group_signatures=f"VT6={sig};#3={rec}")
     both = training_members(config)
     rng = np.random.default_rng
     for i, file in ((1, sig), (2, rec)):
         want = load_signature(file).generate(100, rng(0))[0]
         np.testing.assert_array_equal(both[i].signature.generate(100, rng(0))[0], want)
-    assert config.group_signature_files() == {"VT6": str(sig), "#3": str(rec)}
+    assert config.game.group_signature_files() == {"VT6": str(sig), "#3": str(rec)}
 
 
 @pytest.mark.parametrize(
@@ -127,7 +132,7 @@ def test_a_member_position_gives_one_copy_a_person_and_a_later_entry_wins(
 def test_bad_member_positions_are_refused_with_one_line(tmp_path, person_signature, entry, match):
     sig = person_signature(tmp_path / "p.npz")
     with pytest.raises(CyberplayerError, match=match):
-        DQNConfig(group="5,6,6,4", group_signatures=entry.replace("FILE", str(sig)))
+        _config(group="5,6,6,4", group_signatures=entry.replace("FILE", str(sig)))
 
 
 def test_the_command_line_gives_a_member_position_its_own_signature(tmp_path, person_signature):

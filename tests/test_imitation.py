@@ -40,41 +40,6 @@ def test_vt_player_without_neighbours_follows_itself() -> None:
     assert VirtualTrainerPlayer(VT4).accelerations(obs)[0] == pytest.approx(0.0, abs=1e-9)
 
 
-def test_extrapolation_by_count_applies_each_rows_own_count() -> None:
-    # Three rows with 1, 2 and 3 real neighbours (ghost slots hold the CP's own state).
-    x, v = np.array([0.1, 0.1, 0.1]), np.array([0.3, 0.3, 0.3])
-    y = np.array([[0.2, 9.0, 9.0], [0.2, -0.1, 9.0], [0.2, -0.1, 0.0]])
-    vy = np.array([[0.5, 9.0, 9.0], [0.5, 0.1, 9.0], [0.5, 0.1, -0.2]])
-    mask = np.array([[True, False, False], [True, True, False], [True, True, True]])
-    obs = engine.observe(x, v, y, vy, mask, np.array([0.7, 0.7, 0.7]))
-    by = VirtualTrainerPlayer(VT4, lead=4, extrapolation_by_count=[1.5, 2.8, 5.2])
-    for row, ext in enumerate([1.5, 2.8, 5.2]):
-        alone = VirtualTrainerPlayer(VT4, lead=4, extrapolation=ext)
-        assert by.accelerations(obs)[row] == alone.accelerations(obs)[row]
-    assert by.accelerations(obs)[0] != VirtualTrainerPlayer(VT4, lead=4).accelerations(obs)[0]
-    with pytest.raises(CyberplayerError, match="must be 3 values in"):
-        VirtualTrainerPlayer(VT4, extrapolation_by_count=[1.0, 2.0])
-
-
-@pytest.mark.parametrize(
-    ("text", "words"),
-    [
-        ("1,2", "must be 3 comma-separated numbers"),
-        ("1,x,3", "must be 3 comma-separated"),
-        ("1,2,300", "in [0, 200]"),
-        ("1,nan,2", "in [0, 200]"),
-    ],
-)
-def test_extrapolation_by_count_is_checked_in_the_config(text: str, words: str) -> None:
-    with pytest.raises(CyberplayerError, match=words.replace("[", r"\[")):
-        preset("shadow", imitation_extrapolation_by_count=text)
-    with pytest.raises(CyberplayerError, match="need imitation_trials > 0"):
-        preset("default", imitation_extrapolation_by_count="1,2,3")
-    cfg = preset("shadow", imitation_extrapolation_by_count="1.5, 2.8,5.2")
-    assert cfg.imitation_extrapolations() == (1.5, 2.8, 5.2)
-    assert DQNTrainer(cfg, seed=0).expert.by_count.tolist() == [4.5, 1.5, 2.8, 5.2]
-
-
 def test_vt_player_refuses_an_observation_without_signature() -> None:
     with pytest.raises(CyberplayerError, match="expected 13"):
         VirtualTrainerPlayer(VT4).accelerations(np.zeros((1, 12)))
@@ -165,7 +130,11 @@ def test_imitation_needs_the_signature_input_at_lead_zero() -> None:
     ):
         DQNTrainer(
             preset(
-                "default", imitation_trials=5, anticipation="fixed", target_lead=0, signature_lead=3
+                "dqn_signature",
+                imitation_trials=5,
+                anticipation="fixed",
+                target_lead=0,
+                signature_lead=3,
             ),
             seed=0,
         )
@@ -210,8 +179,8 @@ def test_matched_hold_ends_the_cps_step_nearest_the_vts_state() -> None:
     assert np.all(error(u_matched) < 0.1 * error(u_start))
     with pytest.raises(CyberplayerError, match="unknown hold 'end'"):
         VirtualTrainerPlayer(VT4, hold="end")
-    with pytest.raises(CyberplayerError, match="imitation_hold need imitation_trials"):
-        preset("default", imitation_hold="matched")
+    with pytest.raises(CyberplayerError, match="imitation_hold need imitation"):
+        preset("dqn_signature", imitation_hold="matched")
     assert (
         DQNTrainer(
             preset("closed_loop", imitation_hold="matched", max_trials=1), seed=0

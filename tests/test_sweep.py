@@ -70,14 +70,14 @@ def test_the_spec_expands_its_grid_into_checked_cells(tmp_path: Path) -> None:
     assert spec.targets == ("builtin", "p-3")
     cell = next(c for c in spec.cells if c.id == "builtin-slow-s10")
     assert cell.set_items == ("lr=0.0001", "max_trials=7", "gamma=0.9")  # override wins
-    assert cell.train_config().lr == 1e-4 and cell.train_config().max_trials == 7
+    assert cell.train_config().learner.lr == 1e-4 and cell.train_config().learner.max_trials == 7
     rec = next(c for c in spec.cells if c.id == "p-3-fast-s02").target
     assert (rec.stage, rec.index, rec.file) == ("emulate", 3, str(tmp_path / "p.csv"))
     assert spec.assess.blocks == 3 and spec.assess.modes == ("closed_loop",)
     for change, words in [
         (
             ("[grid.overrides.fast]", '[grid.overrides.fast]\npreset = "shadow"'),
-            "emulate trains with the default preset",
+            "emulate trains with the dqn_signature preset",
         ),
         (("gamma = 0.9", "gamma = 2"), "gamma"),
         (("seeds = [10, 2]", "seeds = [2, 2]"), "repeats a seed"),
@@ -382,7 +382,7 @@ def test_resume_continues_an_interrupted_training(cluster, local_runs, tmp_path,
             "checkpoint_every=1",
         ]
     )
-    train(preset("default", **over, max_trials=1), cell / "train", seed=1, progress=False)
+    train(preset("dqn_signature", **over, max_trials=1), cell / "train", seed=1, progress=False)
     (cell / "train" / "model.pt").unlink()
     (cell / "train" / "meta.json").unlink()
     r = cli(

@@ -103,7 +103,9 @@ def test_authors_network_in_this_simulator(tmp_path, markov_dir):
 @pytest.fixture(scope="module")
 def small_model(tmp_path_factory):
     # The default preset's leads, without their 8 s calibration (not what these tests check).
-    cfg = preset("default", trial_s=3.0, learning_starts=64, buffer_size=5000, anticipation="fixed")
+    cfg = preset(
+        "dqn_signature", trial_s=3.0, learning_starts=64, buffer_size=5000, anticipation="fixed"
+    )
     tr = DQNTrainer(cfg, seed=0)
     tr.train(max_trials=2)
     return save_model(tmp_path_factory.mktemp("m") / "model.pt", tr.policy(), tr.metadata())

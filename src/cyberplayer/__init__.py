@@ -70,6 +70,7 @@ if TYPE_CHECKING:
     from cyberplayer.game.optimal_control import VTParams, optimal_control_step
     from cyberplayer.game.presets import VirtualTrainerSpec, group, paper_vt
     from cyberplayer.game.simulation import SimulationResult, simulate
+    from cyberplayer.learn.config import TrainingConfig
     from cyberplayer.learn.dqn import DQNConfig, DQNTrainer
     from cyberplayer.learn.model_io import load_policy
     from cyberplayer.pipelines.emulation import emulate
@@ -87,6 +88,7 @@ _LAZY: dict[str, str] = {
     "reproduce": "pipelines.workflows",
     "emulate": "pipelines.emulation",
     "DQNConfig": "learn.dqn",
+    "TrainingConfig": "learn.config",
     "DQNTrainer": "learn.dqn",
     "load_policy": "learn.model_io",
     "Policy": "policy",
@@ -116,6 +118,7 @@ __all__ = [
     "Policy",
     "SimulationResult",
     "SolverError",
+    "TrainingConfig",
     "VTParams",
     "ValidationConfig",
     "ValidationResult",

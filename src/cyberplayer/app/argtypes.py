@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
+from collections.abc import Sequence
+from typing import Any
 
 
 def whole_number(text: str, minimum: int = 0) -> int:
@@ -37,3 +40,44 @@ def positive_float(text: str) -> float:
     if not math.isfinite(value) or value <= 0:
         raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
     return value
+
+
+class DeprecatedFlag(argparse.Action):
+    """An old spelling of a flag, kept for one version: it stores into the new flag's
+    destination and prints one ``warning:`` line naming the new spelling."""
+
+    def __init__(self, *args: Any, new: str, **kwargs: Any) -> None:
+        self.new = new
+        super().__init__(*args, **kwargs)
+
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: str | Sequence[Any] | None,
+        option_string: str | None = None,
+    ) -> None:
+        print(
+            f"warning: {option_string} is deprecated here; use {self.new} (the old spelling "
+            "goes in the next version)",
+            file=sys.stderr,
+        )
+        setattr(namespace, self.dest, values)
+
+
+def training_preset(text: str) -> str:
+    """A training preset's name; an old name prints one ``warning:`` line naming the new."""
+    from cyberplayer.learn.config import PRESETS, RENAMED_PRESETS
+
+    if text in RENAMED_PRESETS:
+        print(
+            f"warning: training preset {text!r} is now called {RENAMED_PRESETS[text]!r} "
+            "(the old name goes in the next version)",
+            file=sys.stderr,
+        )
+        return RENAMED_PRESETS[text]
+    if text not in PRESETS:
+        raise argparse.ArgumentTypeError(
+            f"unknown training preset {text!r}; choose one of {', '.join(PRESETS)}"
+        )
+    return text

@@ -15,7 +15,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from cyberplayer.app.argtypes import non_negative_int, positive_float, positive_int
+from cyberplayer.app.argtypes import (
+    DeprecatedFlag,
+    non_negative_int,
+    positive_float,
+    positive_int,
+    training_preset,
+)
 from cyberplayer.app.parsing import Parser, add_config_option
 from cyberplayer.core.constants import MODES
 from cyberplayer.core.errors import CyberplayerError
@@ -32,8 +38,13 @@ def _add_group_options(p: argparse.ArgumentParser) -> None:
     from cyberplayer.game.graphs import TOPOLOGIES
     from cyberplayer.game.presets import GROUPS, ROLES
 
+    # --preset: this flag's name until 0.2 (now a training preset's flag), kept for one
+    # version. Added first, so that --group is the flag configuration files name.
     p.add_argument(
-        "--preset",
+        "--preset", dest="group", action=DeprecatedFlag, new="--group", help=argparse.SUPPRESS
+    )
+    p.add_argument(
+        "--group",
         default="validation",
         help=f"group of paper VTs: {', '.join(sorted(GROUPS))} (default: validation "
         "= VT5, VT6, VT7, VT4)",
@@ -42,7 +53,7 @@ def _add_group_options(p: argparse.ArgumentParser) -> None:
         "--members",
         default=None,
         help="explicit comma-separated VT list, e.g. 5,6,7,4; VTk*N is N copies, "
-        "e.g. 1*500,4*500 (overrides --preset)",
+        "e.g. 1*500,4*500 (overrides --group)",
     )
     p.add_argument(
         "--role", default="joint_improviser", choices=ROLES, help="VT role (default: %(default)s)"
@@ -91,7 +102,7 @@ def _add_set(p: argparse.ArgumentParser) -> None:
         default=[],
         metavar="KEY=VALUE",
         help="override a training configuration field, e.g. --set lr=3e-4 --set "
-        "max_neighbours=4 (repeatable)",
+        "max_neighbours=4 --set algorithm=dqn (repeatable)",
     )
 
 
@@ -113,7 +124,7 @@ def _progress(args: argparse.Namespace) -> bool | None:
 
 
 def resolve_group(args: argparse.Namespace) -> list[VirtualTrainerSpec]:
-    """The VTs named by ``--preset`` / ``--members`` / ``--role`` / ``--signature``."""
+    """The VTs named by ``--group`` / ``--members`` / ``--role`` / ``--signature``."""
     from cyberplayer.game import presets
 
     if args.role not in presets.ROLES:
@@ -124,10 +135,10 @@ def resolve_group(args: argparse.Namespace) -> list[VirtualTrainerSpec]:
         raise CyberplayerError(f"signature folder {str(args.matlab_signatures)!r} not found")
     if args.members:
         ks = presets.parse_members(args.members)
-    elif args.preset in presets.GROUPS:
-        ks = presets.GROUPS[args.preset]
+    elif args.group in presets.GROUPS:
+        ks = presets.GROUPS[args.group]
     else:
-        presets.group(args.preset)  # raises the error naming the valid presets
+        presets.group(args.group)  # raises the error naming the valid presets
     overrides = _parse_signature_specs(args.signature, ks)
     return [
         presets.paper_vt(
@@ -267,23 +278,47 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 # ------------------------------------------------------------------------- train
 
 
+def _presets_epilog() -> str:
+    """The training presets, one paragraph each, for ``train --help``."""
+    import textwrap
+
+    from cyberplayer.learn.config import PRESET_HELP, PRESETS
+
+    lines = ["training presets (--preset; algorithm in brackets):"]
+    for name, text in PRESET_HELP.items():
+        head = f"  {name} [{PRESETS[name].algorithm}]: "
+        lines += textwrap.wrap(text, 88, initial_indent=head, subsequent_indent="    ")
+    return "\n".join(lines)
+
+
+def _add_training_preset(p: argparse.ArgumentParser) -> None:
+    from cyberplayer.learn.config import DEFAULT_PRESET, PRESETS
+
+    p.add_argument(
+        "--preset",
+        type=training_preset,
+        default=DEFAULT_PRESET,
+        help=f"training preset: {', '.join(PRESETS)} (default: {DEFAULT_PRESET}; see below)",
+    )
+
+
 def add_train_parser(sub: Any) -> None:
     """``cyberplayer train``."""
     p = sub.add_parser(
         "train",
-        help="train a cyber player by deep Q-learning against virtual trainers",
-        description="Train a cyber player (DQN) to move like the target VT4 while coordinating "
-        "with its neighbours. Writes model.pt, training.csv, training_curve.png, meta.json and "
-        "a checkpoint (checkpoint.npz) to --out; --resume continues an interrupted run exactly.",
+        help="train a cyber player to move like a virtual trainer (imitation of its control "
+        "law by default; deep Q-learning with --preset paper)",
+        description="Train a cyber player (a Q-network) to move like the target VT4 while "
+        "coordinating with its neighbours. The default learns by imitation of VT4's control "
+        "law at the states the CP visits (algorithm imitation, preset closed_loop); the "
+        "paper's deep Q-learning is --preset paper (algorithm dqn). The model's metadata "
+        "records the algorithm. Writes model.pt, training.csv, training_curve.png, meta.json "
+        "and a checkpoint (checkpoint.npz) to --out; --resume continues an interrupted run "
+        "exactly.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=_presets_epilog(),
     )
-    p.add_argument(
-        "--preset",
-        default="default",
-        help="training preset: default (a CP for shadow mode, the paper's validation "
-        "protocol), closed_loop (a CP for closed loop, where its neighbours follow "
-        "it: live play with people; same as --set mode=closed_loop with no "
-        "anticipation lead) or paper (default: default)",
-    )
+    _add_training_preset(p)
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--seed", type=non_negative_int, default=0, help="root random seed (default 0)")
     p.add_argument(
@@ -480,7 +515,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         seed=args.seed,
         epsilon=0.0 if args.greedy else args.epsilon,
         mode=args.mode,
-        group=args.members or args.preset,
+        group=args.members or args.group,
         **_graph_options(args, len(members)),
     )
     res = run_validate(
@@ -585,7 +620,7 @@ def _cmd_assess(args: argparse.Namespace) -> int:
         modes=modes,
         margin=args.margin,
         epsilon=args.epsilon,
-        group=args.members or args.preset,
+        group=args.members or args.group,
         **_graph_options(args, len(members)),
     )
     loaded = {m: load_cp(args, m) for m in cfg.modes}
@@ -627,17 +662,21 @@ def add_reproduce_parser(sub: Any) -> None:
     p = sub.add_parser(
         "reproduce",
         help="train a cyber player and validate it: the paper's section 4 with one command",
-        description="Train a CP with the default preset (--out/train), validate it with the "
-        "paper's protocol (--out/validate) and write --out/report.md. --quick trains fewer "
-        "trials and validates 20 trials, for a first look.",
+        description="Train a CP with the default method (--out/train: imitation of VT4's "
+        "law, closed loop), validate it with the paper's protocol in its mode "
+        "(--out/validate), assess its equivalence to VT4 (--out/assess) beside the shipped "
+        "CP's (--out/*_shipped) and write --out/report.md. --quick trains at most 400 "
+        "trials, validates 20 trials and assesses 4 blocks, for a first look.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=_presets_epilog(),
     )
     _add_out(p)
-    p.add_argument("--preset", default="default", help="training preset (default: default)")
+    _add_training_preset(p)
     p.add_argument("--seed", type=non_negative_int, default=0, help="root seed (default 0)")
     p.add_argument(
         "--quick",
         action="store_true",
-        help="at most 400 training trials, 20 validation trials, 2 assessment blocks",
+        help="at most 400 training trials, 20 validation trials, 4 assessment blocks",
     )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     _add_set(p)
@@ -706,7 +745,7 @@ def add_emulate_parser(sub: Any) -> None:
     p.add_argument(
         "--quick",
         action="store_true",
-        help="at most 400 training trials, 20 validation trials, 2 assessment blocks",
+        help="at most 400 training trials, 20 validation trials, 4 assessment blocks",
     )
     _add_set(p)
     p.add_argument(

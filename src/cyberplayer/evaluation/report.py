@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from cyberplayer.analysis.stats import GroupSummary
-from cyberplayer.evaluation.assessment import AssessResult, ModeAssessment
+from cyberplayer.analysis.stats import Equivalence, GroupSummary
+from cyberplayer.evaluation.assessment import AssessConfig, AssessResult, ModeAssessment
 from cyberplayer.evaluation.plots import (
     plot_equivalence,
     plot_metric_boxplots,
@@ -166,6 +166,15 @@ def _fmt(entry: dict[str, Any] | None, digits: int = 3) -> str:
     )
 
 
+def policy_label(info: Mapping[str, Any]) -> str:
+    """A policy as reports name it: its name and, for a model cyberplayer trained, the
+    algorithm that made it (``info``: :func:`cyberplayer.pipelines.workflows.policy_info`)."""
+    name = f"`{info.get('name', 'cp')}`"
+    if info.get("algorithm"):
+        name += f" (trained by {info['algorithm']}: {info['algorithm_description']})"
+    return name
+
+
 def report_markdown(res: ValidationResult, title: str, policy_name: str) -> str:
     """The paper's table beside this run's, and the acceptance checks."""
     s = res.summary
@@ -173,7 +182,7 @@ def report_markdown(res: ValidationResult, title: str, policy_name: str) -> str:
     lines = [
         f"# {title}",
         "",
-        f"Cyber player `{policy_name}` against {res.names[res.target]} in the group "
+        f"Cyber player {policy_name} against {res.names[res.target]} in the group "
         f"{', '.join(res.names)}: {cfg.n_trials} trials of {cfg.duration_s:g} s, "
         f"{cfg.topology} graph per trial, {cfg.mode} mode, random actions with probability "
         f"{cfg.epsilon:g}, seed {cfg.seed}. Wall time {res.wall_time_s:.1f} s.",
@@ -274,8 +283,7 @@ def write_validation(
     write_json(out / "summary.json", summary)
     names = {"cp": "CP", "target": res.names[res.target]}
     write_summary_table(out, summary_rows(res.config.mode, res.summary, names), fmt)
-    name = str(policy_info.get("name", "cp"))
-    atomic_write_text(out / "report.md", report_markdown(res, title, name))
+    atomic_write_text(out / "report.md", report_markdown(res, title, policy_label(policy_info)))
     plot_metric_boxplots(
         res.metrics,
         out / "boxplots.png",
@@ -427,7 +435,7 @@ def assessment_markdown(res: AssessResult, policy_name: str) -> str:
     lines = [
         "# Assessment of the cyber player",
         "",
-        f"Cyber player `{policy_name}` against {res.target_name}: {c.blocks} blocks of "
+        f"Cyber player {policy_name} against {res.target_name}: {c.blocks} blocks of "
         f"{c.trials} trials of {c.duration_s:g} s per mode (validation seeds {c.seed}..{last}, "
         f"block j starting at {c.seed} + {c.trials} j), {c.topology} graph per trial, random "
         f"actions with probability {c.epsilon:g}. Wall time {res.wall_time_s:.1f} s.",
@@ -508,7 +516,7 @@ def write_assessment(
     write_table(out / "blocks.csv", blocks_table(res))
     write_table(out / "trials.csv", assessment_trials_table(res))
     # One CP, or one per mode: name each distinct one.
-    name = ", ".join(dict.fromkeys(str(i.get("name", "cp")) for i in policy_info.values()))
+    name = ", ".join(dict.fromkeys(policy_label(i) for i in policy_info.values()))
     atomic_write_text(out / "report.md", assessment_markdown(res, name))
     intervals = {
         mode: {k: (e.diff_sd, *e.ci90_sd) for k, e in ma.equivalence.items()}
@@ -537,6 +545,79 @@ def criterion_words(name: str) -> str:
     if name.startswith("p>0.05:"):
         return f"{name.split(':', 1)[1]}: CP and VT4 not significantly different (p > 0.05)"
     return _CRITERIA.get(name, name)
+
+
+#: Blocks of a full assessment (``cyberplayer assess``'s default): fewer are a short one.
+FULL_ASSESSMENT_BLOCKS = 20
+
+
+def _margin(ma: ModeAssessment) -> float:
+    """The equivalence margin of an assessment (target sd)."""
+    e = next(iter(ma.equivalence.values()))
+    return float(e.margin)
+
+
+def _count(n: int, noun: str) -> str:
+    """``"1 block"``, ``"4 blocks"``."""
+    return f"{n} {noun}{'' if n == 1 else 's'}"
+
+
+def _reproduce_equivalence(mine: ModeAssessment, shipped: ModeAssessment) -> list[str]:
+    """The short assessment of ``reproduce``: both CPs' equivalence, and in words what so
+    few blocks can and cannot show."""
+    blocks, margin = len(mine.blocks), _margin(mine)
+    half = max((e.ci90_sd[1] - e.ci90_sd[0]) / 2 for e in mine.equivalence.values())
+
+    def said(ma: ModeAssessment) -> str:
+        n_eq = sum(e.equivalent for e in ma.equivalence.values())
+        gate = sum(b.passed for b in ma.blocks)
+        return (
+            f"equivalent on {n_eq} of {len(ma.equivalence)} metrics, gate passed in {gate} "
+            f"of {_count(blocks, 'block')}"
+        )
+
+    def cell(e: Equivalence) -> str:
+        verdict = "yes" if e.equivalent else "NO"
+        return f"{e.diff_sd:+.2f} [{e.ci90_sd[0]:+.2f}, {e.ci90_sd[1]:+.2f}] {verdict}"
+
+    short = blocks < FULL_ASSESSMENT_BLOCKS
+    if short:
+        words = [
+            f"What {_count(blocks, 'block')} can show: a CP clearly unlike VT4 (an interval "
+            f"beyond ±{margin:g} sd) and roughly where each metric lies (the widest interval "
+            f"here is ±{half:.2f} sd). What they cannot show: that a CP is equivalent to VT4. "
+            "With intervals this wide, a CP whose true difference lies near the margin falls "
+            f"inside or outside it by chance; a gate count over {_count(blocks, 'block')} "
+            f"moves in steps of {1 / blocks:.0%}; and one seed range can favour a CP (the "
+            "shipped closed-loop CP's lag ranged from +0.04 to +0.14 sd over four 20-block "
+            "seed ranges). "
+            f"The project's equivalence claims rest on {FULL_ASSESSMENT_BLOCKS} blocks on "
+            f"seeds never used in development (`cyberplayer assess --modes {mine.mode} "
+            f"--blocks {FULL_ASSESSMENT_BLOCKS} --seed S`, docs/experiments.md)."
+        ]
+    else:
+        words = [
+            f"{_count(blocks, 'block')}: the assessment the project's equivalence claims rest "
+            f"on (the widest interval here is ±{half:.2f} sd), provided its seeds were never "
+            "used to choose the CP's settings (docs/experiments.md)."
+        ]
+    return [
+        "## Equivalence (a short assessment)" if short else "## Equivalence",
+        "",
+        f"Your CP: {said(mine)}. The shipped CP: {said(shipped)}. CP - VT4 in VT4's sd, "
+        "90% interval, equivalent when the interval lies inside "
+        f"±{margin:g} sd (`assess/report.md`, `assess_shipped/report.md`):",
+        "",
+        "| metric | your CP | shipped CP |",
+        "| --- | --- | --- |",
+        *[
+            f"| {k} | {cell(e)} | {cell(shipped.equivalence[k])} |"
+            for k, e in mine.equivalence.items()
+        ],
+        "",
+        *words,
+        "",
+    ]
 
 
 def _reproduce_verdict(res: ValidationResult, shipped: ValidationResult, quick: bool) -> list[str]:
@@ -629,36 +710,53 @@ _REPRODUCE_FIGURES = [
 ]
 
 
+_MODE_WORDS = {
+    "shadow": "in shadow mode (it sees VT4's neighbours, nobody sees it)",
+    "closed_loop": "in closed loop (in VT4's seat: VT4's neighbours see it and follow it)",
+}
+
+
 def reproduce_markdown(
     res: ValidationResult,
     shipped: ValidationResult,
+    assessed: ModeAssessment,
+    shipped_assessed: ModeAssessment,
     *,
     training: str,
     shipped_name: str,
     quick: bool,
     train_meta: str,
+    assess_config: AssessConfig,
 ) -> str:
     """``report.md`` of ``cyberplayer reproduce``: what was done and the verdicts in words,
-    the figures, the CP just trained beside the shipped one, the configuration last.
+    the equivalence of a short assessment, the figures, the CP just trained beside the
+    shipped one, the configuration last.
 
     ``training`` is a sentence on the training run; ``train_meta`` its ``meta.json``.
     """
     cfg = res.config
+    mode = _MODE_WORDS.get(cfg.mode, f"in {cfg.mode} mode")
+    blocks = len(assessed.blocks)
     lines = [
         "# cyberplayer reproduce: a cyber player trained and validated",
         "",
         "## What was done",
         "",
-        "1. **Training** (`train/`): a cyber player (deep Q-network) learnt to move like the "
+        "1. **Training** (`train/`): a cyber player (a Q-network) learnt to move like the "
         f"virtual trainer VT4 while coordinating with its neighbours. {training}",
         f"2. **Validation** (`validate/`): the paper's protocol on {cfg.n_trials} trials of "
         f"{cfg.duration_s:g} s (the paper uses 60): the group VT5, VT6, VT7, VT4 on a new "
-        "random graph per trial, the CP in shadow mode (it sees VT4's neighbours, nobody sees "
-        f"it) with {cfg.epsilon:.0%} random actions, compared with VT4 trial by trial.",
-        f"3. **For comparison** (`validate_shipped/`): the shipped shadow-mode CP "
-        f"(`{shipped_name}`, a full training) on the same trials.",
+        f"random graph per trial, the CP {mode} with {cfg.epsilon:.0%} random actions, "
+        "compared with VT4 trial by trial.",
+        f"3. **Equivalence** (`assess/`): {_count(blocks, 'block')} of "
+        f"{_count(assess_config.trials, 'trial')} of {assess_config.duration_s:g} s from seed "
+        f"{assess_config.seed}, the same mode: is the CP within ±{assess_config.margin:g} sd "
+        "of VT4 on each of the five metrics?",
+        f"4. **For comparison** (`validate_shipped/`, `assess_shipped/`): the shipped CP for "
+        f"this mode (`{shipped_name}`, a full training) on the same trials.",
         "",
         *_reproduce_verdict(res, shipped, quick),
+        *_reproduce_equivalence(assessed, shipped_assessed),
         *_REPRODUCE_FIGURES,
         "## Appendix: configuration",
         "",

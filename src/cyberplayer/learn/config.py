@@ -1,15 +1,34 @@
-"""Training configuration of the cyber player: :class:`DQNConfig`, its valid ranges and
-the named presets (:data:`PRESETS`, :func:`preset`, :func:`parse_overrides`).
+"""Training configuration of the cyber player: :class:`TrainingConfig`, made of one part per
+concern, their valid ranges and the named presets (:data:`PRESETS`, :func:`preset`,
+:func:`parse_overrides`).
 
-Every field has a stated valid range or set of choices, checked in one place
-(``DQNConfig.__post_init__``) before any work starts.
+A training run is
+
+* a **game** (:class:`GameConfig`): the group, graph, trial length and coupling mode of the
+  training trials, the target VT and its neighbours' signatures, what the CP sees (its
+  neighbour slots, its own signature input and the leads) and can do (its actions), and
+  the reward;
+* a **learner** (:class:`LearnerConfig`): the network and its input scaling, the optimiser,
+  the replay buffer, exploration and when to stop;
+* an **algorithm** (:attr:`TrainingConfig.algorithm`, :data:`ALGORITHMS`) with its own
+  options: ``"imitation"`` (:class:`ImitationOptions`: every update regresses the
+  Q-network to the target VT's control law at the states the CP visits,
+  :mod:`cyberplayer.learn.imitation`; the project's method, which emulates VT4) or
+  ``"dqn"`` (:class:`DQNOptions`: deep Q-learning on the paper's reward, Eq. 1-2).
+
+Model files and checkpoints store the configuration as one flat dictionary
+(:meth:`TrainingConfig.to_dict`; its keys are the ``--set`` keys), which
+:meth:`TrainingConfig.from_dict` reads back, files of earlier versions included.
+
+Every field has a stated valid range or set of choices, checked before any work starts.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, fields, replace
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from cyberplayer.core.constants import MODES, n_steps
@@ -18,20 +37,23 @@ from cyberplayer.game.presets import GROUPS, group_members
 from cyberplayer.learn.numpy_learner import LOSSES, OPTIMIZERS
 from cyberplayer.learn.qnet import HIDDEN
 
-#: Choices of :attr:`DQNConfig.anticipation`.
+#: Choices of :attr:`GameConfig.anticipation`.
 ANTICIPATION = ("fixed", "calibrated")
-#: Choices of :attr:`DQNConfig.action_range`.
+#: Choices of :attr:`GameConfig.action_range`.
 ACTION_RANGES = ("fixed", "target")
+#: Choices of :attr:`TrainingConfig.algorithm`, with what each does in one line.
+ALGORITHMS: dict[str, str] = {
+    "imitation": "imitation of the target VT's control law at the states the CP visits",
+    "dqn": "deep Q-learning on the paper's reward",
+}
 
 
 @dataclass(frozen=True)
-class DQNConfig:
-    """Hyper-parameters of one training run (every field is written to the model's metadata).
+class GameConfig:
+    """The training trials, the target and what the CP sees and does.
 
     Attributes
     ----------
-    preset : str
-        Name of the preset this configuration came from.
     max_neighbours : int
         Neighbour slots ``N`` of the observation (``4N`` inputs).
     group : str
@@ -41,104 +63,14 @@ class DQNConfig:
         Graph of the training trials (paper: ``random``, new per trial).
     trial_s : float
         Trial length, s (paper: 15 s = 510 samples).
-    buffer_size : int
-        Replay capacity, transitions.
-    batch_size : int
-        Mini-batch size.
-    target_update : int
-        Env steps between target-network refreshes.
-    gamma : float
-        Discount factor.
-    optimizer : str
-        ``"sgd"`` (with momentum) or ``"adam"``.
-    lr : float
-        Learning rate as the optimiser's own convention defines it (MATLAB's for the
-        ``paper`` preset, see ``matlab_momentum``).
-    momentum : float
-        SGD momentum.
-    matlab_momentum : bool
-        Interpret ``lr``/``momentum`` as MATLAB ``traingdm`` (``dX = mc dX + lr (1 - mc) g``),
-        i.e. a PyTorch-style learning rate of ``lr (1 - mc)``.
-    loss : str
-        ``"mse"``, ``"huber"`` or ``"mse_all"`` (see :mod:`cyberplayer.learn.numpy_learner`).
-    double_dqn : bool
-        Double-DQN targets.
-    input_scaling : str
-        ``"unit"`` (min-max from [0, 1] to [-1, 1], like the published network) or
-        ``"physical"`` (positions from [-0.5, 0.5], velocities from [-2, 2], errors from
-        twice those ranges, to [-1, 1]).
-    epsilon_start, epsilon_decay, epsilon_min : float
-        Exploration: epsilon multiplied by ``epsilon_decay`` after every trial.
-    learning_starts : int
-        Transitions collected before the first update.
-    max_trials : int
-        Trial cap.
-    min_trials : int
-        No stop before this many trials.
-    stop_rms_gap : float
-        ``epsilon`` of the termination criterion (track units).
-    stop_window : int
-        Trials averaged by the termination criterion.
-    checkpoint_every : int
-        Trials between checkpoints (100: about 6 s of training; a checkpoint of a full
-        replay buffer is 25 MB). It changes no result, and a resumed run may use another.
-    reward_weights : tuple
-        ``(a, b, eta)`` of paper Eq. 1.
-    signature_input : bool
-        Beyond the paper: give the CP its own motor-signature velocity as one extra input
-        (the target's own signature during training; an independent draw from the
-        target's signature model in validation and play), so that it can carry the
-        target's individual variability instead of only the group's mean response.
-    signature_lead : int
-        The signature input is the CP's signature velocity this many samples ahead (its
-        own intended motion, known in advance).
-    signature_training : str
-        Source of the CP's signature during training: ``"detached"`` (default; see
-        :data:`cyberplayer.envs.mirror_game.CP_SIGNATURES`) or ``"target"``.
-    target_lead : int
-        Reward against the target's state this many samples ahead (anticipation; 0 in
-        the paper).
-    anticipation : str
-        ``"fixed"``: use ``target_lead`` and ``signature_lead`` as given; ``"calibrated"``:
-        set both to the lead :func:`cyberplayer.learn.anticipation.calibrate_lead`
-        measures for this target and group (recorded in the model's metadata; only for a
-        signature-driven CP learning from a detached copy, else as ``"fixed"``). Setting
-        either lead in :func:`preset` overrides implies ``"fixed"``.
     mode : str
         Coupling of the training trials (:data:`cyberplayer.envs.mirror_game.MODES`):
         ``"shadow"`` (the paper: nobody observes the CP) or ``"closed_loop"`` (the CP in the
         target's seat, observed by the target's neighbours, as when people play with it;
         the reward reference is then the shadow target; ``target_lead`` must be 0 and
         ``"calibrated"`` anticipation leaves the leads as given).
-    imitation_trials : int
-        Beyond the paper: the first this many trials learn by imitation of the target VT's
-        control law at the states the CP visits (:mod:`cyberplayer.learn.imitation`)
-        instead of by Q-learning; needs ``signature_input``, with the signature lead equal
-        to ``imitation_lead``.
-    imitation_lead : int
-        The imitated law anticipates: it sees the signature this many samples ahead (0:
-        the target's own law; shadow mode needs a lead, see docs/experiments.md).
-    imitation_extrapolation : float
-        ... and the neighbours' mean position extrapolated this many samples ahead
-        (-1: as ``imitation_lead``).
-    imitation_extrapolation_by_count : str
-        ... or one extrapolation per number of the target's real neighbours, 1 to
-        ``max_neighbours``, comma-separated (e.g. ``"1.5,2.8,5.2,5.7,7.5,6.5"`` for six
-        slots; empty: ``imitation_extrapolation`` for every count).
-    imitation_signature_gain : float
-        The imitated law's signature weight ``theta_s`` is the target's times this
-        (1: the target's own law).
-    imitation_hold : str
-        The acceleration the imitated law holds over a step
-        (:data:`cyberplayer.learn.vt_player.HOLDS`): ``"start"`` (its value at the start)
-        or ``"matched"`` (the constant acceleration that ends the CP's step nearest the
-        VT's state; needed for fast movers).
-    target_degrees : str
-        How a training trial's random graph sets the target's number of neighbours
-        (:data:`cyberplayer.envs.mirror_game.TARGET_DEGREES`): ``"graph"`` (default: as the
-        topology draws it, as validation does) or ``"uniform"`` (uniform on 1..N, the
-        target's edges redrawn: a CP with many slots then sees few and many neighbours as
-        often as the middle counts; docs/group-size.md).
+    reward_weights : tuple
+        ``(a, b, eta)`` of paper Eq. 1.
     target_signature : str
         A signature file (fitted ``.npz``, ``.csv`` recording, ...; see
         :func:`cyberplayer.game.signature.load`) for the target VT instead of its built-in
@@ -150,6 +82,30 @@ class DQNConfig:
         i-th member alone (1-based), so that each member can be another person. Entries
         apply in order, a later one winning. Validate and assess such a CP with the same
         ``--signature VTk=FILE`` / ``--signature '#i=FILE'`` options.
+    target_degrees : str
+        How a training trial's random graph sets the target's number of neighbours
+        (:data:`cyberplayer.envs.mirror_game.TARGET_DEGREES`): ``"graph"`` (default: as the
+        topology draws it, as validation does) or ``"uniform"`` (uniform on 1..N, the
+        target's edges redrawn: a CP with many slots then sees few and many neighbours as
+        often as the middle counts; docs/group-size.md).
+    signature_input : bool
+        Beyond the paper: give the CP its own motor-signature velocity as one extra input
+        (during training the signature of a detached copy of the target, see
+        :data:`cyberplayer.envs.mirror_game.CP_SIGNATURES`; an independent draw from the
+        target's signature model in validation and play), so that it can carry the
+        target's individual variability instead of only the group's mean response.
+    signature_lead : int
+        The signature input is the CP's signature velocity this many samples ahead (its
+        own intended motion, known in advance).
+    target_lead : int
+        Reward against the target's state this many samples ahead (anticipation; 0 in
+        the paper).
+    anticipation : str
+        ``"fixed"``: use ``target_lead`` and ``signature_lead`` as given; ``"calibrated"``:
+        set both to the lead :func:`cyberplayer.learn.anticipation.calibrate_lead`
+        measures for this target and group (recorded in the model's metadata; only for a
+        signature-driven CP in shadow mode, else as ``"fixed"``). Setting either lead in
+        :func:`preset` overrides implies ``"fixed"``.
     action_scale : float
         The CP's nine accelerations are ``action_scale`` times the paper's
         (:func:`cyberplayer.policy.action_set`; 1: the paper's, at most 4 units/s^2).
@@ -162,60 +118,24 @@ class DQNConfig:
         implies ``"fixed"``.
     """
 
-    preset: str = "default"
     max_neighbours: int = 3
     group: str = "training"
     topology: str = "random"
     trial_s: float = 15.0
-    buffer_size: int = 200_000
-    batch_size: int = 32
-    target_update: int = 150
-    gamma: float = 0.95
-    optimizer: str = "adam"
-    lr: float = 1e-4
-    momentum: float = 0.0
-    matlab_momentum: bool = False
-    loss: str = "huber"
-    double_dqn: bool = True
-    input_scaling: str = "physical"
-    epsilon_start: float = 1.0
-    epsilon_decay: float = 0.9
-    epsilon_min: float = 0.1
-    learning_starts: int = 1000
-    max_trials: int = 1500
-    min_trials: int = 300
-    stop_rms_gap: float = 0.005
-    stop_window: int = 20
-    checkpoint_every: int = 100
+    mode: str = "shadow"
     reward_weights: tuple[float, float, float] = (0.7, 0.3, 1e-4)
-    hidden: tuple[int, ...] = field(default=HIDDEN)
-    signature_input: bool = False
-    signature_lead: int = 0
-    signature_training: str = "detached"
     target_signature: str = ""
     group_signatures: str = ""
+    target_degrees: str = "graph"
+    signature_input: bool = False
+    signature_lead: int = 0
     target_lead: int = 0
     anticipation: str = "fixed"
-    mode: str = "shadow"
-    imitation_trials: int = 0
-    imitation_lead: int = 0
-    imitation_extrapolation: float = -1.0
-    imitation_extrapolation_by_count: str = ""
-    imitation_signature_gain: float = 1.0
-    imitation_hold: str = "start"
-    target_degrees: str = "graph"
     action_scale: float = 1.0
     action_range: str = "fixed"
 
     def __post_init__(self) -> None:
-        # Every field is checked here, before any work starts: one line naming the field,
-        # its value and its valid range (the table is _RANGES, the choices _CHOICES).
-        for name, choices in _choices().items():
-            if getattr(self, name) not in choices:
-                raise CyberplayerError(
-                    f"unknown {name} {getattr(self, name)!r}; choose one of "
-                    f"{', '.join(map(str, choices))}"
-                )
+        _check_part(self, "")
         if not isinstance(self.group, str):
             raise CyberplayerError(
                 f"group must be a group preset or a members list, got {self.group!r}"
@@ -228,40 +148,12 @@ class DQNConfig:
             )
         group_members(self.group)  # a members list: one-line error naming a bad item
         self.group_signature_files()  # one-line error naming a bad entry
-        for name, (lo, hi, kind) in _RANGES.items():
-            _check_range(name, getattr(self, name), lo, hi, kind)
-        if not self.epsilon_min <= self.epsilon_start:
-            raise CyberplayerError(
-                f"epsilon_min ({self.epsilon_min}) must not exceed "
-                f"epsilon_start ({self.epsilon_start})"
-            )
-        if self.batch_size > self.buffer_size:
-            raise CyberplayerError(
-                f"batch_size ({self.batch_size}) must not exceed buffer_size ({self.buffer_size})"
-            )
         weights = tuple(self.reward_weights)
         if len(weights) != 3 or not all(_is_number(w) and 0 <= w < 1e6 for w in weights):
             raise CyberplayerError(
                 f"reward_weights must be three numbers in [0, 1e6) (a, b, "
                 f"eta), got {self.reward_weights!r}"
             )
-        hidden = tuple(self.hidden)
-        if not 1 <= len(hidden) <= 8 or not all(_is_int(h) and 1 <= h <= 4096 for h in hidden):
-            raise CyberplayerError(
-                f"hidden must be 1 to 8 layer sizes in 1..4096, got {self.hidden!r}"
-            )
-        if not self.imitation_trials and (
-            self.imitation_lead != 0
-            or self.imitation_signature_gain != 1.0
-            or self.imitation_extrapolation != -1.0
-            or self.imitation_extrapolation_by_count
-            or self.imitation_hold != "start"
-        ):
-            raise CyberplayerError(
-                "imitation_lead, imitation_extrapolation(_by_count), imitation_signature_gain "
-                "and imitation_hold need imitation_trials > 0"
-            )
-        self.imitation_extrapolations()  # one-line error for a malformed list
         from cyberplayer.game.graphs import RANDOM_TOPOLOGIES
 
         if self.target_degrees != "graph" and self.topology not in RANDOM_TOPOLOGIES:
@@ -280,28 +172,6 @@ class DQNConfig:
                 raise CyberplayerError(
                     f"{name} must be below the trial's {samples} samples, got {getattr(self, name)}"
                 )
-
-    def imitation_extrapolations(self) -> tuple[float, ...] | None:
-        """``imitation_extrapolation_by_count`` as numbers (None when empty); a one-line
-        error unless it holds ``max_neighbours`` numbers in [0, 200]."""
-        text = self.imitation_extrapolation_by_count
-        if not isinstance(text, str):
-            raise CyberplayerError(
-                f"imitation_extrapolation_by_count must be text such as '1.5,2.8,5.2', got {text!r}"
-            )
-        if not text.strip():
-            return None
-        try:
-            values = tuple(float(t) for t in text.split(","))
-        except ValueError:
-            values = ()
-        if len(values) != self.max_neighbours or not all(0 <= x <= 200 for x in values):
-            raise CyberplayerError(
-                f"imitation_extrapolation_by_count must be "
-                f"{self.max_neighbours} comma-separated numbers in [0, 200] "
-                f"(one per neighbour count), got {text!r}"
-            )
-        return values
 
     def group_signature_files(self) -> dict[str, str]:
         """``group_signatures`` as {key: file} in the order given (``"VTk"``: every copy of
@@ -336,34 +206,341 @@ class DQNConfig:
             out[name if name.startswith("#") else f"VT{parse_vt(name)}"] = path.strip()
         return out
 
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    """The network, the optimiser, the replay buffer, exploration and stopping (used by
+    either algorithm).
+
+    Attributes
+    ----------
+    hidden : tuple of int
+        Hidden layer sizes.
+    input_scaling : str
+        ``"unit"`` (min-max from [0, 1] to [-1, 1], like the published network) or
+        ``"physical"`` (positions from [-0.5, 0.5], velocities from [-2, 2], errors from
+        twice those ranges, to [-1, 1]).
+    optimizer : str
+        ``"sgd"`` (with momentum) or ``"adam"``.
+    lr : float
+        Learning rate as the optimiser's own convention defines it (MATLAB's for the
+        ``paper`` preset, see ``matlab_momentum``).
+    momentum : float
+        SGD momentum.
+    matlab_momentum : bool
+        Interpret ``lr``/``momentum`` as MATLAB ``traingdm`` (``dX = mc dX + lr (1 - mc) g``),
+        i.e. a PyTorch-style learning rate of ``lr (1 - mc)``.
+    buffer_size : int
+        Replay capacity, transitions.
+    batch_size : int
+        Mini-batch size.
+    learning_starts : int
+        Transitions collected before the first update.
+    epsilon_start, epsilon_decay, epsilon_min : float
+        Exploration: epsilon multiplied by ``epsilon_decay`` after every trial.
+    max_trials : int
+        Trial cap.
+    min_trials : int
+        No stop before this many trials.
+    stop_rms_gap : float
+        ``epsilon`` of the termination criterion (track units).
+    stop_window : int
+        Trials averaged by the termination criterion.
+    checkpoint_every : int
+        Trials between checkpoints (100: about 6 s of training; a checkpoint of a full
+        replay buffer is 25 MB). It changes no result, and a resumed run may use another.
+    """
+
+    hidden: tuple[int, ...] = field(default=HIDDEN)
+    input_scaling: str = "physical"
+    optimizer: str = "adam"
+    lr: float = 1e-4
+    momentum: float = 0.0
+    matlab_momentum: bool = False
+    buffer_size: int = 200_000
+    batch_size: int = 32
+    learning_starts: int = 1000
+    epsilon_start: float = 1.0
+    epsilon_decay: float = 0.9
+    epsilon_min: float = 0.1
+    max_trials: int = 1500
+    min_trials: int = 300
+    stop_rms_gap: float = 0.005
+    stop_window: int = 20
+    checkpoint_every: int = 100
+
+    def __post_init__(self) -> None:
+        _check_part(self, "")
+        hidden = tuple(self.hidden)
+        if not 1 <= len(hidden) <= 8 or not all(_is_int(h) and 1 <= h <= 4096 for h in hidden):
+            raise CyberplayerError(
+                f"hidden must be 1 to 8 layer sizes in 1..4096, got {self.hidden!r}"
+            )
+        if not self.epsilon_min <= self.epsilon_start:
+            raise CyberplayerError(
+                f"epsilon_min ({self.epsilon_min}) must not exceed "
+                f"epsilon_start ({self.epsilon_start})"
+            )
+        if self.batch_size > self.buffer_size:
+            raise CyberplayerError(
+                f"batch_size ({self.batch_size}) must not exceed buffer_size ({self.buffer_size})"
+            )
+
     @property
     def torch_lr(self) -> float:
         """Learning rate in PyTorch's convention."""
         return self.lr * (1.0 - self.momentum) if self.matlab_momentum else self.lr
 
+
+@dataclass(frozen=True)
+class ImitationOptions:
+    """Options of imitation (:mod:`cyberplayer.learn.imitation`); flat keys
+    ``imitation_<name>``. Anything but the defaults needs imitation (algorithm
+    ``"imitation"``, or a Q-learning run's warm start, ``trials > 0``).
+
+    Attributes
+    ----------
+    trials : int
+        With algorithm ``"dqn"``: the first this many trials imitate (a warm start before
+        Q-learning; 0: none). With ``"imitation"`` every trial imitates and this is 0 (an
+        older file's count of at least ``max_trials`` reads as 0).
+    lead : int
+        The imitated law anticipates: it sees the signature this many samples ahead (0:
+        the target's own law; shadow mode needs a lead, see docs/experiments.md). The CP's
+        ``signature_lead`` must equal it.
+    extrapolation : float
+        ... and the neighbours' mean position extrapolated this many samples ahead
+        (-1: as ``lead``).
+    signature_gain : float
+        The imitated law's signature weight ``theta_s`` is the target's times this
+        (1: the target's own law).
+    hold : str
+        The acceleration the imitated law holds over a step
+        (:data:`cyberplayer.learn.vt_player.HOLDS`): ``"start"`` (its value at the start)
+        or ``"matched"`` (the constant acceleration that ends the CP's step nearest the
+        VT's state; needed for fast movers).
+    """
+
+    trials: int = 0
+    lead: int = 0
+    extrapolation: float = -1.0
+    signature_gain: float = 1.0
+    hold: str = "start"
+
+    def __post_init__(self) -> None:
+        _check_part(self, "imitation_")
+
+    def is_neutral(self) -> bool:
+        """Whether every option but ``trials`` is at its default (the target's own law)."""
+        base = ImitationOptions(trials=self.trials)
+        return self == base
+
+
+@dataclass(frozen=True)
+class DQNOptions:
+    """Options of deep Q-learning only (unused by imitation).
+
+    Attributes
+    ----------
+    gamma : float
+        Discount factor.
+    loss : str
+        ``"mse"``, ``"huber"`` or ``"mse_all"`` (see :mod:`cyberplayer.learn.numpy_learner`).
+    double_dqn : bool
+        Double-DQN targets.
+    target_update : int
+        Env steps between target-network refreshes.
+    """
+
+    gamma: float = 0.95
+    loss: str = "huber"
+    double_dqn: bool = True
+    target_update: int = 150
+
+    def __post_init__(self) -> None:
+        _check_part(self, "")
+
+
+#: The parts of :class:`TrainingConfig`: attribute -> (class, prefix of its flat keys).
+_PARTS: dict[str, tuple[type, str]] = {
+    "game": (GameConfig, ""),
+    "learner": (LearnerConfig, ""),
+    "imitation": (ImitationOptions, "imitation_"),
+    "dqn": (DQNOptions, ""),
+}
+
+#: The flat keys of earlier versions that were deleted (their experiments failed,
+#: docs/experiments.md and docs/group-size.md) -> their neutral value: a file that sets
+#: one to it loads, any other value is refused.
+DELETED_KEYS: dict[str, Any] = {
+    # The CP's training signature as the target's own draw: it leaks the group's
+    # reaction to the CP and failed the gate (docs/experiments.md, "A shared signature
+    # draw does not rescue the gate either").
+    "signature_training": "detached",
+    # One imitated extrapolation per neighbour count: no better on fresh seeds
+    # (docs/group-size.md, "Session 10: the extrapolation per neighbour count, trained").
+    "imitation_extrapolation_by_count": "",
+}
+
+
+@dataclass(frozen=True)
+class TrainingConfig:
+    """One training run (every resolved value is written to the model's metadata).
+
+    Attributes
+    ----------
+    preset : str
+        Name of the preset this configuration came from.
+    algorithm : str
+        ``"imitation"`` or ``"dqn"`` (:data:`ALGORITHMS`).
+    game, learner, imitation, dqn
+        The parts (:class:`GameConfig`, :class:`LearnerConfig`, :class:`ImitationOptions`,
+        :class:`DQNOptions`).
+    """
+
+    preset: str = "base"
+    algorithm: str = "dqn"
+    game: GameConfig = field(default_factory=GameConfig)
+    learner: LearnerConfig = field(default_factory=LearnerConfig)
+    imitation: ImitationOptions = field(default_factory=ImitationOptions)
+    dqn: DQNOptions = field(default_factory=DQNOptions)
+
+    def __post_init__(self) -> None:
+        if self.algorithm not in ALGORITHMS:
+            raise CyberplayerError(
+                f"unknown algorithm {self.algorithm!r}; choose one of {', '.join(ALGORITHMS)}"
+            )
+        if not isinstance(self.preset, str):
+            raise CyberplayerError(f"preset must be a name, got {self.preset!r}")
+        trials, cap = self.imitation.trials, self.learner.max_trials
+        if self.algorithm == "imitation" and trials:
+            raise CyberplayerError(
+                f"imitation_trials ({trials}) is a Q-learning warm start: with "
+                "algorithm=imitation every trial imitates"
+            )
+        if self.algorithm == "dqn" and trials >= cap:
+            raise CyberplayerError(
+                f"imitation_trials ({trials}) >= max_trials ({cap}): every trial would "
+                "imitate; set algorithm=imitation"
+            )
+        if not self.imitates and not self.imitation.is_neutral():
+            raise CyberplayerError(
+                "imitation_lead, imitation_extrapolation, imitation_signature_gain and "
+                "imitation_hold need imitation (algorithm=imitation, or imitation_trials > 0)"
+            )
+
+    @property
+    def imitates(self) -> bool:
+        """Whether any trial learns by imitation."""
+        return self.algorithm == "imitation" or self.imitation.trials > 0
+
+    def imitation_trials(self) -> int:
+        """How many trials, from the first, learn by imitation."""
+        return self.learner.max_trials if self.algorithm == "imitation" else self.imitation.trials
+
+    def describe(self) -> str:
+        """One line: the algorithm in words (the imitated law's options if not VT's own)."""
+        return describe_algorithm(self.algorithm, self.imitation.trials)
+
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dictionary."""
-        d = asdict(self)
-        d["reward_weights"] = list(self.reward_weights)
-        d["hidden"] = list(self.hidden)
+        """JSON-ready flat dictionary (the ``--set`` keys; :meth:`from_dict` reads it).
+        ``imitation_trials`` is the resolved count (``max_trials`` with algorithm
+        imitation)."""
+        return {**self._flat(), "imitation_trials": self.imitation_trials()}
+
+    def _flat(self) -> dict[str, Any]:
+        """Flat keys, each as its field holds it."""
+        d: dict[str, Any] = {"preset": self.preset, "algorithm": self.algorithm}
+        for key, (part, name) in FLAT_KEYS.items():
+            value = getattr(getattr(self, part), name)
+            d[key] = list(value) if isinstance(value, tuple) else value
         return d
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> DQNConfig:
-        """Inverse of :meth:`to_dict` (unknown keys are an error)."""
-        names = {f.name for f in fields(cls)}
-        unknown = set(d) - names
+    def from_dict(cls, d: Mapping[str, Any]) -> TrainingConfig:
+        """A configuration from flat keys (:meth:`to_dict`, a model's or checkpoint's
+        ``config``, of this version or an earlier one); a missing key takes its default.
+
+        Without ``algorithm`` (files of earlier versions) it is ``"imitation"`` when
+        imitation covers every trial (``imitation_trials >= max_trials``), else ``"dqn"``.
+        A deleted key (:data:`DELETED_KEYS`) is accepted at its neutral value only;
+        unknown keys are an error.
+        """
+        d = dict(d)
+        for key, neutral in DELETED_KEYS.items():
+            value = d.pop(key, neutral)
+            if value != neutral:
+                raise CyberplayerError(
+                    f"{key}={value!r} is no longer supported (the option was removed after "
+                    f"its experiment failed; only {neutral!r} loads)"
+                )
+        unknown = set(d) - set(FLAT_KEYS) - {"preset", "algorithm"}
         if unknown:
             raise CyberplayerError(f"unknown configuration keys: {', '.join(sorted(unknown))}")
-        d = dict(d)
-        if "reward_weights" in d:
-            d["reward_weights"] = tuple(d["reward_weights"])
-        if "hidden" in d:
-            d["hidden"] = tuple(d["hidden"])
-        return cls(**d)
+        learner_cap = d.get("max_trials", LearnerConfig.max_trials)
+        trials = d.get("imitation_trials", 0)
+        if "algorithm" not in d:
+            covers = _is_int(trials) and _is_int(learner_cap) and 0 < learner_cap <= trials
+            d["algorithm"] = "imitation" if covers else "dqn"
+        if d["algorithm"] == "imitation" and _is_int(trials) and _is_int(learner_cap):
+            if trials >= learner_cap:
+                d["imitation_trials"] = 0  # every trial imitates
+        parts: dict[str, Any] = {}
+        for part, (part_cls, prefix) in _PARTS.items():
+            kwargs = {}
+            for f in fields(part_cls):
+                if prefix + f.name in d:
+                    value = d[prefix + f.name]
+                    kwargs[f.name] = tuple(value) if isinstance(value, list) else value
+            parts[part] = part_cls(**kwargs)
+        top = {k: d[k] for k in ("preset", "algorithm") if k in d}
+        return cls(**top, **parts)
+
+    def replace(self, **flat: Any) -> TrainingConfig:
+        """A copy with flat keys changed (as ``--set`` names them)."""
+        return TrainingConfig.from_dict({**self._flat(), **flat})
 
 
-#: Valid range of every numeric field of DQNConfig: (low, high, kind), bounds included;
+def describe_algorithm(algorithm: str, warm_start: int = 0) -> str:
+    """The algorithm in words (``warm_start``: a Q-learning run's imitation trials)."""
+    text = ALGORITHMS.get(algorithm, f"unknown algorithm {algorithm!r}")
+    if algorithm == "dqn" and warm_start:
+        text += f", after {warm_start} trials of imitation"
+    return text
+
+
+def model_algorithm(metadata: Mapping[str, Any]) -> tuple[str, str] | None:
+    """``(algorithm, in words)`` of a model trained by cyberplayer, from its metadata (the
+    ``config`` it records; models of earlier versions included), or None (another model:
+    a MATLAB network, a plug-in)."""
+    config = metadata.get("config")
+    if not isinstance(config, Mapping) or metadata.get("format") != "cyberplayer-dqn":
+        return None
+    algorithm = config.get("algorithm")
+    trials, cap = config.get("imitation_trials", 0), config.get("max_trials", 0)
+    if not isinstance(trials, int) or not isinstance(cap, int):
+        return None
+    if algorithm is None:
+        algorithm = "imitation" if 0 < cap <= trials else "dqn"
+    warm = trials if algorithm == "dqn" else 0
+    return str(algorithm), describe_algorithm(str(algorithm), warm)
+
+
+def _check_part(obj: Any, prefix: str) -> None:
+    """Every field of one part in its range or choices (one line naming the flat key)."""
+    choices = _choices()
+    for f in fields(obj):
+        name, value = prefix + f.name, getattr(obj, f.name)
+        if name in choices and value not in choices[name]:
+            raise CyberplayerError(
+                f"unknown {name} {value!r}; choose one of {', '.join(map(str, choices[name]))}"
+            )
+        if name in _RANGES:
+            lo, hi, kind = _RANGES[name]
+            _check_range(name, value, lo, hi, kind)
+
+
+#: Valid range of every numeric field (flat key): (low, high, kind), bounds included;
 #: kind "int" (a whole number), "float" (finite) or "open" (finite, bounds excluded).
 _RANGES: dict[str, tuple[float, float, str]] = {
     "max_neighbours": (1, 256, "int"),
@@ -406,7 +583,6 @@ def _choices() -> dict[str, tuple[Any, ...]]:
         "loss": tuple(LOSSES),
         "input_scaling": ("unit", "physical"),
         "topology": tuple(t for t in TOPOLOGIES if t != "custom"),
-        "signature_training": ("detached", "target"),
         "imitation_hold": HOLDS,
         "target_degrees": TARGET_DEGREES,
         "matlab_momentum": (True, False),
@@ -433,9 +609,57 @@ def _check_range(name: str, value: Any, lo: float, hi: float, kind: str) -> None
         raise CyberplayerError(f"{name} must be {what} in {span}, got {value!r}")
 
 
-PRESETS: dict[str, DQNConfig] = {
-    "paper": DQNConfig(
-        preset="paper",
+#: Every flat key of a part -> (part, field name), in :meth:`TrainingConfig.to_dict` order.
+FLAT_KEYS: dict[str, tuple[str, str]] = {
+    prefix + f.name: (part, f.name) for part, (cls, prefix) in _PARTS.items() for f in fields(cls)
+}
+
+
+def _config(preset_name: str, algorithm: str, **flat: Any) -> TrainingConfig:
+    return TrainingConfig.from_dict({"preset": preset_name, "algorithm": algorithm, **flat})
+
+
+#: The preset ``train`` uses when none is named: the method that emulates VT4.
+DEFAULT_PRESET = "closed_loop"
+
+PRESETS: dict[str, TrainingConfig] = {
+    # A CP for closed loop (the CP in VT4's seat, its neighbours following it, as in play
+    # with people), learnt by imitation of VT4's control law at the states it visits
+    # (learn/imitation.py); no anticipation lead. docs/experiments.md, "Towards
+    # equivalence", for why (Q-learning in closed loop gives a CP more coordinated than VT4).
+    # The signature weight x1.02 centres K and RMS on VT4's (chosen on development seeds:
+    # "Closed loop, session 7"); with x1 the CP was about 0.09 sd more correlated than VT4.
+    # The default method, shipped as pretrained_cp_closed_loop.pt (seed 0).
+    "closed_loop": _config(
+        "closed_loop",
+        "imitation",
+        mode="closed_loop",
+        signature_input=True,
+        imitation_signature_gain=1.02,
+        max_trials=300,
+        min_trials=300,
+    ),
+    # A CP for shadow mode (the paper's validation protocol) learnt by imitation of an
+    # anticipating version of VT4's law: signature seen 4 samples ahead, the neighbours'
+    # mean extrapolated 4.5 samples ahead, signature weight x0.925 (calibrated for VT4 on
+    # calibration seeds, docs/experiments.md, "Towards equivalence"). In shadow mode nobody
+    # follows the CP, so VT4's own law would lag VT4. Shipped as pretrained_cp.pt.
+    "shadow": _config(
+        "shadow",
+        "imitation",
+        signature_input=True,
+        signature_lead=4,
+        target_lead=4,
+        imitation_lead=4,
+        imitation_extrapolation=4.5,
+        imitation_signature_gain=0.925,
+        max_trials=300,
+        min_trials=300,
+    ),
+    # The paper's deep Q-learning with the original's hyper-parameters (docs/original.md).
+    "paper": _config(
+        "paper",
+        "dqn",
         optimizer="sgd",
         lr=0.1,
         momentum=0.95,
@@ -446,14 +670,17 @@ PRESETS: dict[str, DQNConfig] = {
         learning_starts=32,
         max_trials=1500,
     ),
-    # Beyond the paper: the CP carries its own draw of the target's motor signature and
-    # learns from a detached copy of the target with that signature, rewarded against the
-    # copy's state a few samples ahead (anticipation: in shadow mode nobody follows the CP,
-    # while the target's neighbours follow the target), the signature seen as far ahead.
-    # The lead is calibrated per target (agents/anticipation.py): 6 samples = 0.18 s for
-    # the built-in VT4. See docs/experiments.md for what this changes in validation.
-    "default": DQNConfig(
-        preset="default",
+    # Deep Q-learning beyond the paper (the `default` preset until version 0.2): the CP
+    # carries its own draw of the target's motor signature and learns from a detached
+    # copy of the target with that signature, rewarded against the copy's state a few
+    # samples ahead (anticipation: in shadow mode nobody follows the CP, while the
+    # target's neighbours follow the target), the signature seen as far ahead. The lead is
+    # calibrated per target (learn/anticipation.py): 6 samples = 0.18 s for the built-in
+    # VT4. It passed the gate on the paper's validation seed but is not equivalent to VT4
+    # on fresh seeds (docs/experiments.md). `cyberplayer emulate` trains it.
+    "dqn_signature": _config(
+        "dqn_signature",
+        "dqn",
         signature_input=True,
         signature_lead=6,
         target_lead=6,
@@ -461,71 +688,85 @@ PRESETS: dict[str, DQNConfig] = {
         max_trials=1000,
         min_trials=1000,
     ),
-    # A CP for shadow mode (the paper's validation protocol) learnt by imitation of an
-    # anticipating version of VT4's law: signature seen 4 samples ahead, the neighbours'
-    # mean extrapolated 4.5 samples ahead, signature weight x0.925 (calibrated for VT4 on
-    # calibration seeds, docs/experiments.md, "Towards equivalence"). In shadow mode nobody
-    # follows the CP, so VT4's own law would lag VT4.
-    "shadow": DQNConfig(
-        preset="shadow",
-        signature_input=True,
-        signature_lead=4,
-        target_lead=4,
-        imitation_trials=300,
-        imitation_lead=4,
-        imitation_extrapolation=4.5,
-        imitation_signature_gain=0.925,
-        max_trials=300,
-        min_trials=300,
-    ),
-    # A CP for closed loop (the CP in VT4's seat, its neighbours following it, as in play
-    # with people), learnt by imitation of VT4's control law at the states it visits
-    # (agents/imitation.py); no anticipation lead. docs/experiments.md, "Towards
-    # equivalence", for why (Q-learning in closed loop gives a CP more coordinated than VT4).
-    # The signature weight x1.02 centres K and RMS on VT4's (chosen on development seeds:
-    # "Closed loop, session 7"); with x1 the CP was about 0.09 sd more correlated than VT4.
-    "closed_loop": DQNConfig(
-        preset="closed_loop",
-        mode="closed_loop",
-        signature_input=True,
-        imitation_trials=300,
-        imitation_signature_gain=1.02,
-        max_trials=300,
-        min_trials=300,
-    ),
+}
+
+#: Old preset names -> their preset now (accepted for one version, with a warning).
+RENAMED_PRESETS: dict[str, str] = {"default": "dqn_signature"}
+
+#: One line per training preset, for ``train --help``.
+PRESET_HELP: dict[str, str] = {
+    "closed_loop": "the default: imitation of VT4's control law in closed loop, the CP in "
+    "VT4's seat (live play with people); equivalent to VT4 (within 0.2 sd on all five "
+    "metrics) on the fresh seeds of docs/experiments.md",
+    "shadow": "imitation of VT4's anticipating law for shadow mode (the paper's validation "
+    "protocol, nobody follows the CP)",
+    "paper": "the paper's deep Q-learning and hyper-parameters; it does not emulate VT4 on "
+    "unseen trials (lag, K and group synchronisation differ from VT4's, p < .005 over 60 "
+    "validation trials, docs/experiments.md)",
+    "dqn_signature": "deep Q-learning with the CP's own signature input and a calibrated "
+    "anticipation lead (called default before 0.2; emulate uses it)",
 }
 
 
-def preset(name: str, **overrides: Any) -> DQNConfig:
-    """A named preset, with field overrides."""
+def resolve_preset_name(name: str) -> str:
+    """``name``, or the preset an old name now means (a ``DeprecationWarning``); a
+    one-line error for an unknown name."""
+    if name in RENAMED_PRESETS:
+        new = RENAMED_PRESETS[name]
+        warnings.warn(
+            f"training preset {name!r} is now called {new!r}",
+            DeprecationWarning,
+            stacklevel=3,
+        )
+        return new
     if name not in PRESETS:
         raise CyberplayerError(
             f"unknown training preset {name!r}; choose one of {', '.join(PRESETS)}"
         )
+    return name
+
+
+def preset(name: str, **overrides: Any) -> TrainingConfig:
+    """A named preset, with flat-key overrides (as ``--set`` names them)."""
+    name = resolve_preset_name(name)
     if ("target_lead" in overrides or "signature_lead" in overrides) and (
         "anticipation" not in overrides
     ):
         overrides = {**overrides, "anticipation": "fixed"}  # an explicit lead is meant
     if "action_scale" in overrides and "action_range" not in overrides:
         overrides = {**overrides, "action_range": "fixed"}  # an explicit scale is meant
-    try:
-        return replace(PRESETS[name], **overrides)
-    except TypeError as exc:
-        raise CyberplayerError(str(exc)) from None
+    if "preset" in overrides:
+        raise CyberplayerError("preset is the preset's name, not an override")
+    return PRESETS[name].replace(**overrides)
+
+
+def DQNConfig(**flat: Any) -> TrainingConfig:
+    """Deprecated: the flat configuration of version 0.1; use :class:`TrainingConfig`
+    (``TrainingConfig.from_dict(flat)`` takes the same keyword names)."""
+    warnings.warn(
+        "DQNConfig is deprecated; use TrainingConfig.from_dict", DeprecationWarning, stacklevel=2
+    )
+    return TrainingConfig.from_dict(flat)
+
+
+def _flat_defaults() -> dict[str, Any]:
+    return TrainingConfig().to_dict()
 
 
 def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
-    """``KEY=VALUE`` strings (``--set``) -> typed :class:`DQNConfig` overrides."""
-    types = {f.name: f.type for f in fields(DQNConfig)}
-    defaults = DQNConfig()
+    """``KEY=VALUE`` strings (``--set``) -> typed flat overrides (:data:`FLAT_KEYS` and
+    ``algorithm``)."""
+    defaults = _flat_defaults()
+    keys = [k for k in defaults if k != "preset"]
     out: dict[str, Any] = {}
     for item in items:
         key, sep, text = item.partition("=")
         key = key.strip().replace("-", "_")
-        if not sep or key not in types or key == "preset":
-            valid = ", ".join(k for k in types if k != "preset")
-            raise CyberplayerError(f"--set {item!r}: expected KEY=VALUE with KEY one of {valid}")
-        default = getattr(defaults, key)
+        if not sep or key not in keys:
+            raise CyberplayerError(
+                f"--set {item!r}: expected KEY=VALUE with KEY one of {', '.join(keys)}"
+            )
+        default = defaults[key]
         try:
             if isinstance(default, bool):
                 if text.lower() not in ("true", "false", "1", "0"):
@@ -535,7 +776,7 @@ def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
                 value = int(text)
             elif isinstance(default, float):
                 value = float(text)
-            elif isinstance(default, tuple):
+            elif isinstance(default, list):
                 value = tuple(type(default[0])(v) for v in text.split(","))
             else:
                 value = text

@@ -1,33 +1,26 @@
-"""Deep-Q training of the cyber player (paper sections 3.2 and 4.1).
+"""Training of the cyber player: :class:`DQNTrainer` runs either algorithm of a
+:class:`~cyberplayer.learn.config.TrainingConfig` (paper sections 3.2 and 4.1).
 
 The CP plays 15 s trials of the mirror game in a group of virtual trainers (VT1..VT4, a
-new random graph per trial) in *shadow* mode: it observes the target VT4's neighbours and
-is rewarded for moving like VT4 (paper Eq. 1 with a = 0.7, b = 0.3, eta = 1e-4). After every
-step one mini-batch from the replay buffer updates the network (Eq. 2); the target network
-is refreshed every 150 steps; epsilon is multiplied by 0.9 after every trial down to 0.1.
+new random graph per trial), in *shadow* mode (it observes the target VT4's neighbours,
+nobody observes it; the paper) or in *closed loop* (in VT4's seat). After every step one
+mini-batch from the replay buffer updates the network:
+
+``algorithm = "imitation"`` (the default preset, ``closed_loop``; and ``shadow``)
+    Every output of the Q-network regresses to a score of VT4's own optimal acceleration
+    at the visited state (:mod:`cyberplayer.learn.imitation`), so that the greedy action
+    is the one nearest VT4's: the CP learns the target's control law, not a reward.
+``algorithm = "dqn"`` (presets ``paper`` and ``dqn_signature``)
+    Deep Q-learning on the paper's reward (Eq. 1 with a = 0.7, b = 0.3, eta = 1e-4; Eq. 2);
+    the target network is refreshed every 150 steps; epsilon is multiplied by 0.9 after
+    every trial down to 0.1. ``paper`` has the original's hyper-parameters
+    (docs/original.md); ``dqn_signature`` adds the CP's own signature input and an
+    anticipation lead calibrated per target (:mod:`cyberplayer.learn.anticipation`).
 
 Training stops at the paper's termination criterion, ``|RMS_TP,i - RMS_CP,i| <= epsilon``
 for every real neighbour ``i`` of the target, here averaged over a moving window of
-trials (see :meth:`DQNTrainer.converged`), or at a trial cap.
-
-Presets (:data:`PRESETS`):
-
-``paper``
-    The original's hyper-parameters (docs/original.md): buffer 200,000, batch 32, target
-    refresh 150 steps, discount 0.95, gradient descent with momentum, learning rate 0.1
-    and momentum 0.95 with MATLAB's ``traingdm`` semantics, MATLAB's ``mse`` over all
-    nine outputs, min-max input scaling fitted to [0, 1] as in the published network.
-``default``
-    Same algorithm and network; Adam (lr 1e-4), Huber loss on the taken action, double
-    DQN, inputs scaled by their physical ranges, a fixed budget of 1000 trials, and a
-    *signature-driven* CP (beyond the paper): one extra input, the CP's own draw of the
-    target's motor signature seen a few samples ahead, learnt against a detached copy of
-    the target carrying that signature, with the reward taken as far ahead (the lead is
-    calibrated per target, :mod:`cyberplayer.learn.anticipation`: 0.18 s for the
-    built-in VT4, 0.03-0.09 s for slow human movers). A CP of the
-    paper's architecture, trained well, coordinates *better* than the target (it cannot
-    see the target's signature-driven deviations); this one is statistically
-    indistinguishable from it (README, docs/experiments.md).
+trials (see :meth:`DQNTrainer.converged`), or at a trial cap. Presets:
+:data:`cyberplayer.learn.config.PRESETS`; what each gives: docs/experiments.md.
 """
 
 from __future__ import annotations
@@ -36,7 +29,7 @@ import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -52,6 +45,7 @@ from cyberplayer.learn.config import (  # noqa: F401  (re-exported: the configur
     ANTICIPATION,
     PRESETS,
     DQNConfig,
+    TrainingConfig,
     parse_overrides,
     preset,
 )
@@ -138,67 +132,74 @@ _CALIBRATIONS: dict[tuple[Any, ...], LeadCalibration] = {}
 _ACTION_CALIBRATIONS: dict[tuple[Any, ...], ActionCalibration] = {}
 
 
-def needs_lead_calibration(config: DQNConfig) -> bool:
+def needs_lead_calibration(config: TrainingConfig) -> bool:
     """Whether training with ``config`` measures its anticipation lead first."""
     return (
-        config.anticipation == "calibrated"
-        and config.signature_input
-        and config.signature_training == "detached"
-        and config.mode == "shadow"
+        config.game.anticipation == "calibrated"
+        and config.game.signature_input
+        and config.game.mode == "shadow"
     )
 
 
-def training_members(config: DQNConfig) -> list[VirtualTrainerSpec]:
+def training_members(config: TrainingConfig) -> list[VirtualTrainerSpec]:
     """The training group of ``config``, target last, carrying ``target_signature`` if set
     and the neighbours' ``group_signatures``."""
     from cyberplayer.game import presets
     from cyberplayer.game.signature import load as load_signature
 
-    members = presets.group(config.group)
-    numbers = presets.group_members(config.group)
-    for key, file in config.group_signature_files().items():  # in order: a later entry wins
+    members = presets.group(config.game.group)
+    numbers = presets.group_members(config.game.group)
+    for key, file in config.game.group_signature_files().items():  # in order: a later entry wins
         person = load_signature(file)
         for i in presets.neighbour_positions(key, numbers, context="group_signatures"):
             members[i] = replace(members[i], signature=person)
-    if config.target_signature:
-        members[-1] = replace(members[-1], signature=load_signature(config.target_signature))
+    if config.game.target_signature:
+        members[-1] = replace(members[-1], signature=load_signature(config.game.target_signature))
     return members
 
 
-def lead_calibration(config: DQNConfig, progress: bool | None = False) -> LeadCalibration:
+def lead_calibration(config: TrainingConfig, progress: bool | None = False) -> LeadCalibration:
     """The calibrated anticipation lead for ``config``'s target and group (memoised).
 
     Depends on the group, topology, neighbour slots and target signature (its file's
     content), not on the training seed. ``progress``: a bar while it is measured.
     """
-    key = (config.group, config.topology, config.max_neighbours, _signatures_key(config))
+    key = (
+        config.game.group,
+        config.game.topology,
+        config.game.max_neighbours,
+        _signatures_key(config),
+    )
     if key not in _CALIBRATIONS:
         _CALIBRATIONS[key] = calibrate_lead(
             training_members(config),
-            topology=config.topology,
-            max_neighbours=config.max_neighbours,
+            topology=config.game.topology,
+            max_neighbours=config.game.max_neighbours,
             progress=progress,
         )
     return _CALIBRATIONS[key]
 
 
-def action_calibration(config: DQNConfig) -> ActionCalibration:
+def action_calibration(config: TrainingConfig) -> ActionCalibration:
     """The action scale for ``config``'s target and group (memoised; ``action_range =
     "target"``). Depends on the group, topology and target signature (its file's
     content), not on the training seed."""
-    key = (config.group, config.topology, _signatures_key(config))
+    key = (config.game.group, config.game.topology, _signatures_key(config))
     if key not in _ACTION_CALIBRATIONS:
         _ACTION_CALIBRATIONS[key] = calibrate_action_scale(
-            training_members(config), topology=config.topology
+            training_members(config), topology=config.game.topology
         )
     return _ACTION_CALIBRATIONS[key]
 
 
-def _signatures_key(config: DQNConfig) -> tuple[str, ...]:
+def _signatures_key(config: TrainingConfig) -> tuple[str, ...]:
     """The contents of the target's and each named neighbour's signature file (memo keys:
     the same file on another VT is another group)."""
-    target = sha256_file(config.target_signature) if config.target_signature else ""
-    return (target, *(f"{k}:{sha256_file(f)}" for k, f in config.group_signature_files().items()))
+    target = sha256_file(config.game.target_signature) if config.game.target_signature else ""
+    return (
+        target,
+        *(f"{k}:{sha256_file(f)}" for k, f in config.game.group_signature_files().items()),
+    )
 
 
 def _checkpoint_hash(arrays: dict[str, NDArray[Any]], header: dict[str, Any]) -> str:
@@ -242,27 +243,27 @@ def trial_seed(seed: int, trial: int) -> int:
 
 
 class DQNTrainer:
-    """Trains a cyber player with deep Q-learning.
+    """Trains a cyber player by imitation or deep Q-learning (``config.algorithm``).
 
     Parameters
     ----------
-    config : DQNConfig
+    config : TrainingConfig
     seed : int
         Root seed: network initialisation, exploration, replay sampling and trials.
     """
 
-    def __init__(self, config: DQNConfig, seed: int = 0, backend: str = "numpy"):
+    def __init__(self, config: TrainingConfig, seed: int = 0, backend: str = "numpy"):
         self.config = config
         self.backend = backend
         self.seed = int(seed)
-        N = config.max_neighbours
-        self.signature_inputs = 1 if config.signature_input else 0
+        N = config.game.max_neighbours
+        self.signature_inputs = 1 if config.game.signature_input else 0
         self.n_inputs = observation_size(N) + self.signature_inputs
-        self.sizes = layer_sizes(self.n_inputs, len(ACTIONS), config.hidden)
+        self.sizes = layer_sizes(self.n_inputs, len(ACTIONS), config.learner.hidden)
         root = np.random.SeedSequence(self.seed)
         init_ss, self._rng_ss = root.spawn(2)
         self.rng = np.random.default_rng(self._rng_ss)
-        self.scaling = input_scaling(config.input_scaling, N, self.signature_inputs)
+        self.scaling = input_scaling(config.learner.input_scaling, N, self.signature_inputs)
         if backend not in ("numpy", "torch"):
             raise CyberplayerError(f"unknown backend {backend!r}; choose numpy or torch")
         learner_cls: Any = FastQLearner
@@ -273,45 +274,45 @@ class DQNTrainer:
         self.learner = learner_cls(
             self.sizes,
             init_params(self.sizes, np.random.default_rng(init_ss)),
-            gamma=config.gamma,
-            lr=config.torch_lr,
-            optimizer=config.optimizer,
-            momentum=config.momentum,
-            loss=config.loss,
-            double_dqn=config.double_dqn,
+            gamma=config.dqn.gamma,
+            lr=config.learner.torch_lr,
+            optimizer=config.learner.optimizer,
+            momentum=config.learner.momentum,
+            loss=config.dqn.loss,
+            double_dqn=config.dqn.double_dqn,
             in_offset=self.scaling.xoffset,
             in_gain=self.scaling.gain,
             in_ymin=self.scaling.ymin,
         )
-        self.buffer = ReplayBuffer(config.buffer_size, self.n_inputs)
+        self.buffer = ReplayBuffer(config.learner.buffer_size, self.n_inputs)
         #: The leads in use (``config``'s, or the calibrated one) and the calibration.
         self.calibration: LeadCalibration | None = None
-        self.target_lead, self.signature_lead = config.target_lead, config.signature_lead
+        self.target_lead, self.signature_lead = config.game.target_lead, config.game.signature_lead
         # The calibration measures the lag of the detached copy the CP learns from.
         if needs_lead_calibration(config):
             self.calibration = lead_calibration(config)
             self.target_lead = self.signature_lead = self.calibration.lead
-        if config.imitation_trials and backend != "numpy":
-            raise CyberplayerError("imitation_trials need the numpy backend")
-        if config.imitation_trials and not (
-            config.signature_input and self.signature_lead == config.imitation_lead
+        if config.imitates and backend != "numpy":
+            raise CyberplayerError("imitation needs the numpy backend")
+        if config.imitates and not (
+            config.game.signature_input and self.signature_lead == config.imitation.lead
         ):
             raise CyberplayerError(
-                "imitation_trials need signature_input=true and a signature "
-                f"lead of imitation_lead = {config.imitation_lead} (got "
+                "imitation needs signature_input=true and a signature "
+                f"lead of imitation_lead = {config.imitation.lead} (got "
                 f"{self.signature_lead})"
             )
-        #: The CP's accelerations (``config.action_scale`` times the paper's, or the
+        #: The CP's accelerations (``config.game.action_scale`` times the paper's, or the
         #: scale calibrated for the target) and that calibration.
         self.action_calibration: ActionCalibration | None = None
-        scale = config.action_scale
-        if config.action_range == "target":
+        scale = config.game.action_scale
+        if config.game.action_range == "target":
             self.action_calibration = action_calibration(config)
             scale = self.action_calibration.scale
         self.actions = action_set(scale)
         self.game = self._make_game()
         self.expert = self._make_expert()
-        self.epsilon = config.epsilon_start
+        self.epsilon = config.learner.epsilon_start
         #: Q-learning steps as one compiled call each (see :meth:`_one_call_steps`).
         self.one_call_steps = True
         self.trial = 0
@@ -322,22 +323,22 @@ class DQNTrainer:
     def _make_game(self) -> VectorMirrorGame:
         """The one-trial training game of ``config`` (its target signature, mode, leads)."""
         config = self.config
-        custom = config.target_signature or config.group_signatures
+        custom = config.game.target_signature or config.game.group_signatures
         members = training_members(config) if custom else None
         return VectorMirrorGame(
             1,
-            max_neighbours=config.max_neighbours,
-            group=None if members is not None else config.group,
+            max_neighbours=config.game.max_neighbours,
+            group=None if members is not None else config.game.group,
             members=members,
-            topology=config.topology,
-            duration_s=config.trial_s,
-            mode=config.mode,
-            reward_weights=config.reward_weights,
-            cp_signature=config.signature_training if config.signature_input else None,
+            topology=config.game.topology,
+            duration_s=config.game.trial_s,
+            mode=config.game.mode,
+            reward_weights=config.game.reward_weights,
+            cp_signature="detached" if config.game.signature_input else None,
             cp_signature_lead=self.signature_lead,
             target_lead=self.target_lead,
             actions=self.actions,
-            target_degrees=config.target_degrees,
+            target_degrees=config.game.target_degrees,
         )
 
     def _make_expert(self) -> VirtualTrainerPlayer:
@@ -346,14 +347,13 @@ class DQNTrainer:
         config = self.config
         p = self.game.members[self.game.target].params
         return VirtualTrainerPlayer(
-            replace(p, theta_s=p.theta_s * config.imitation_signature_gain),
-            config.max_neighbours,
-            lead=config.imitation_lead,
+            replace(p, theta_s=p.theta_s * config.imitation.signature_gain),
+            config.game.max_neighbours,
+            lead=config.imitation.lead,
             extrapolation=(
-                None if config.imitation_extrapolation < 0 else config.imitation_extrapolation
+                None if config.imitation.extrapolation < 0 else config.imitation.extrapolation
             ),
-            hold=config.imitation_hold,
-            extrapolation_by_count=config.imitation_extrapolations(),
+            hold=config.imitation.hold,
         )
 
     # ----------------------------------------------------------------- policy
@@ -366,7 +366,7 @@ class DQNTrainer:
         return MLPPolicy(
             weights=[a.astype(np.float64) for a in arrays[0::2]],
             biases=[a.astype(np.float64) for a in arrays[1::2]],
-            max_neighbours=self.config.max_neighbours,
+            max_neighbours=self.config.game.max_neighbours,
             actions=self.actions,
             input_scaling=self.scaling,
             name=f"cyberplayer-dqn-{self.config.preset}",
@@ -382,7 +382,7 @@ class DQNTrainer:
             "format": "cyberplayer-dqn",
             "format_version": 1,
             "cyberplayer_version": __version__,
-            "max_neighbours": self.config.max_neighbours,
+            "max_neighbours": self.config.game.max_neighbours,
             "signature_inputs": self.signature_inputs,
             "signature_lead": self.signature_lead,
             "target_lead": self.target_lead,
@@ -397,23 +397,26 @@ class DQNTrainer:
             "activation": "tanh",
             "input_scaling": self.scaling.to_dict(),
             "preset": self.config.preset,
+            "algorithm": self.config.algorithm,
+            "algorithm_description": self.config.describe(),
             "config": self.config.to_dict(),
             "seed": self.seed,
             "trials": self.trial,
             "total_steps": self.total_steps,
             "train_wall_s": round(self.wall_s, 3),
             **(
-                {"target_signature_sha256": sha256_file(self.config.target_signature)}
-                if self.config.target_signature
+                {"target_signature_sha256": sha256_file(self.config.game.target_signature)}
+                if self.config.game.target_signature
                 else {}
             ),
             **(
                 {
                     "group_signatures_sha256": {
-                        k: sha256_file(f) for k, f in self.config.group_signature_files().items()
+                        k: sha256_file(f)
+                        for k, f in self.config.game.group_signature_files().items()
                     }
                 }
-                if self.config.group_signatures
+                if self.config.game.group_signatures
                 else {}
             ),
         }
@@ -435,9 +438,9 @@ class DQNTrainer:
         rewards = losses = max_q = 0.0
         n_updates = k = 0
         eps = self.epsilon
-        imitating = self.trial < cfg.imitation_trials
+        imitating = self.trial < cfg.imitation_trials()
         fast = self._one_call_steps(imitating)
-        learn_from = max(cfg.learning_starts, cfg.batch_size)
+        learn_from = max(cfg.learner.learning_starts, cfg.learner.batch_size)
         greedy_next = -1  # the one-call step's greedy action for the next observation
         for _ in range(game.steps_left):
             if rng.random() < eps:
@@ -457,7 +460,7 @@ class DQNTrainer:
             self.total_steps += 1
             if fast:
                 st, greedy_next = learner.replay_step(
-                    buf, (obs[0], a, r, next_obs[0]), rng, cfg.batch_size, learn_from
+                    buf, (obs[0], a, r, next_obs[0]), rng, cfg.learner.batch_size, learn_from
                 )
                 if st is not None:
                     self._check(st, k)
@@ -469,7 +472,7 @@ class DQNTrainer:
                 losses += st.loss
                 max_q = max(max_q, st.max_abs_q)
                 n_updates += 1
-            if self.total_steps % cfg.target_update == 0:
+            if self.total_steps % cfg.dqn.target_update == 0:
                 learner.sync_target()
         # Paper's termination quantities: RMS of the target VT and of the CP against each
         # of the target's real neighbours over the trial.
@@ -479,7 +482,7 @@ class DQNTrainer:
         # Signed: positive while the CP is further from the neighbours than the target VT.
         diffs = [c - v for v, c in zip(rms_vt, rms_cp, strict=True)]
         gap = float(np.mean(diffs))
-        window = [lg.rms_gap for lg in self.logs[-(cfg.stop_window - 1) :]] + [gap]
+        window = [lg.rms_gap for lg in self.logs[-(cfg.learner.stop_window - 1) :]] + [gap]
         dt = time.perf_counter() - t0
         self.wall_s += dt
         log = TrialLog(
@@ -501,12 +504,12 @@ class DQNTrainer:
         )
         self.logs.append(log)
         self.trial += 1
-        self.epsilon = max(cfg.epsilon_min, eps * cfg.epsilon_decay)
+        self.epsilon = max(cfg.learner.epsilon_min, eps * cfg.learner.epsilon_decay)
         return log
 
     def _learn(self, imitating: bool, k: int) -> UpdateStats:
         """One update from a replay mini-batch (imitation or Q-learning); divergence raises."""
-        idx = self.buffer.indices(self.config.batch_size, self.rng)
+        idx = self.buffer.indices(self.config.learner.batch_size, self.rng)
         if imitating:
             b = self.buffer.take(idx)
             scores = expert_scores(self.expert, b.obs, self.actions)
@@ -548,9 +551,12 @@ class DQNTrainer:
         ``RMS_CP,i - RMS_TP,i``; exploration must have reached its floor.
         """
         cfg = self.config
-        if self.trial < max(cfg.min_trials, cfg.stop_window) or not self.logs:
+        if self.trial < max(cfg.learner.min_trials, cfg.learner.stop_window) or not self.logs:
             return False
-        return abs(self.logs[-1].moving_gap) <= cfg.stop_rms_gap and self.epsilon <= cfg.epsilon_min
+        return (
+            abs(self.logs[-1].moving_gap) <= cfg.learner.stop_rms_gap
+            and self.epsilon <= cfg.learner.epsilon_min
+        )
 
     def train(
         self,
@@ -560,13 +566,15 @@ class DQNTrainer:
         max_trials: int | None = None,
     ) -> str:
         """Train until the termination criterion or the trial cap; returns why it stopped."""
-        cap = self.config.max_trials if max_trials is None else max_trials
+        cap = self.config.learner.max_trials if max_trials is None else max_trials
         while self.trial < cap:
             log = self.run_trial()
             if on_trial is not None:
                 on_trial(log)
             done = self.converged()
-            if checkpoint is not None and (done or self.trial % self.config.checkpoint_every == 0):
+            if checkpoint is not None and (
+                done or self.trial % self.config.learner.checkpoint_every == 0
+            ):
                 checkpoint(self)
             if done:
                 return "converged"
@@ -607,7 +615,11 @@ class DQNTrainer:
 
     @classmethod
     def from_checkpoint(
-        cls, path: str | Path, config: DQNConfig | None = None, *, max_trials: int | None = None
+        cls,
+        path: str | Path,
+        config: TrainingConfig | None = None,
+        *,
+        max_trials: int | None = None,
     ) -> DQNTrainer:
         """Continue a run exactly where its checkpoint left it.
 
@@ -619,23 +631,24 @@ class DQNTrainer:
         """
         path = Path(path)
         data, header = _read_checkpoint(path)
-        saved = DQNConfig.from_dict(header["config"])
+        saved = TrainingConfig.from_dict(header["config"])
         # The trial cap may change on resume (to extend a run); nothing else may.
         if max_trials is not None or config is not None:
-            cap = max_trials if max_trials is not None else config.max_trials  # type: ignore[union-attr]
+            cap = max_trials if max_trials is not None else config.learner.max_trials  # type: ignore[union-attr]
             if cap < int(header["trial"]):
                 raise CyberplayerError(
                     f"{path}: the run is at trial {header['trial']}, beyond the cap of {cap} trials"
                 )
-            saved = replace(saved, max_trials=cap)
+            saved = saved.replace(max_trials=cap)
         if config is not None:
-            config = replace(config, max_trials=saved.max_trials)
-            saved = replace(saved, checkpoint_every=config.checkpoint_every)
+            config = config.replace(max_trials=saved.learner.max_trials)
+            saved = saved.replace(checkpoint_every=config.learner.checkpoint_every)
         if config is not None and config != saved:
+            mine, theirs = saved.to_dict(), config.to_dict()
             diff = [
-                f"{k}: checkpoint {getattr(saved, k)!r} vs {getattr(config, k)!r}"
-                for k in (f.name for f in fields(DQNConfig))
-                if getattr(saved, k) != getattr(config, k)
+                f"{k}: checkpoint {mine[k]!r} vs {theirs[k]!r}"
+                for k in mine
+                if mine[k] != theirs[k]
             ]
             raise CyberplayerError(
                 f"{path}: checkpoint is from another configuration ({'; '.join(diff)})"
@@ -657,7 +670,7 @@ class DQNTrainer:
         except (KeyError, TypeError, ValueError) as exc:
             raise CyberplayerError(f"{path}: checkpoint is incomplete ({exc!r})") from None
         if not (
-            0 <= tr.trial <= saved.max_trials
+            0 <= tr.trial <= saved.learner.max_trials
             and len(tr.logs) == tr.trial
             and 0.0 <= tr.epsilon <= 1.0
             and tr.total_steps >= 0

@@ -3,8 +3,9 @@
 In simulation the target's control law is known: at any state the CP visits, the VT's
 optimal acceleration (paper Eq. 4) given the CP's position and velocity, the mean state of
 its neighbours and its signature is what the target would do there
-(:class:`cyberplayer.learn.vt_player.VirtualTrainerPlayer`). Imitation trials
-(``DQNConfig.imitation_trials``) regress every output of the Q-network to a score that
+(:class:`cyberplayer.learn.vt_player.VirtualTrainerPlayer`). Imitation
+(``TrainingConfig.algorithm = "imitation"``, or a Q-learning run's first
+``imitation_trials``) regresses every output of the Q-network to a score that
 is highest for the action nearest that acceleration, on the states the CP itself visits
 (the replay buffer of its own play, so the learner sees the consequences of its own
 mistakes, as in DAgger). The network keeps the DQN's architecture and file format, and

@@ -12,7 +12,6 @@ to the target. It is not a trained CP and is never saved as one.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any
 
 import numba
@@ -128,11 +127,6 @@ class VirtualTrainerPlayer:
     extrapolation : float, optional
         The neighbours' mean position is extrapolated this many samples further ahead
         than the VT's own one-step reference (default: ``lead``; 0: the VT).
-    extrapolation_by_count : sequence of float, optional
-        One extrapolation per number of real neighbours, 1 to ``max_neighbours``, in
-        place of ``extrapolation`` (which stays for a row without any): with few
-        neighbours the group is steadier to anticipate than with many
-        (docs/group-size.md).
     hold : str
         The acceleration held over the step: ``"start"`` (default), the optimal control
         at the start of the step; ``"matched"``, the constant acceleration with which the
@@ -150,7 +144,6 @@ class VirtualTrainerPlayer:
         lead: int = 0,
         extrapolation: float | None = None,
         hold: str = "start",
-        extrapolation_by_count: Sequence[float] | None = None,
     ):
         if hold not in HOLDS:
             raise CyberplayerError(f"unknown hold {hold!r}; choose one of {', '.join(HOLDS)}")
@@ -166,15 +159,6 @@ class VirtualTrainerPlayer:
         self.extrapolation = float(lead if extrapolation is None else extrapolation)
         if not 0 <= self.extrapolation <= 200:
             raise CyberplayerError(f"extrapolation must be in [0, 200], got {extrapolation}")
-        self.by_count: FloatArray | None = None
-        if extrapolation_by_count is not None:
-            by = np.asarray(extrapolation_by_count, dtype=np.float64)
-            if by.shape != (self._n,) or not np.all((by >= 0) & (by <= 200)):
-                raise CyberplayerError(
-                    f"extrapolation_by_count must be {self._n} values in "
-                    f"[0, 200], got {list(extrapolation_by_count)}"
-                )
-            self.by_count = np.concatenate(([self.extrapolation], by))
 
     @property
     def signature_lead(self) -> int:
@@ -195,13 +179,10 @@ class VirtualTrainerPlayer:
 
     def accelerations(self, obs: ArrayLike) -> FloatArray:
         """The VT's optimal acceleration at the start of the step, shape ``(batch,)``."""
-        x, v, r_p, r_v, m, v_sigma = observed_state(obs, self._n)
+        x, v, r_p, r_v, _, v_sigma = observed_state(obs, self._n)
         # The VT's reference: the neighbours' mean position one step ahead (engine.step);
         # an anticipating player extrapolates it ``extrapolation`` samples further.
-        if self.by_count is None:
-            r_p = r_p + (1 + self.extrapolation) * DT * r_v
-        else:
-            r_p = r_p + (1 + self.by_count[m]) * DT * r_v
+        r_p = r_p + (1 + self.extrapolation) * DT * r_v
         x_next, v_next, info = optimal_control_solve(x, v, r_p, r_v, v_sigma, self.params)
         u = np.asarray(-info.l2_0 / self.params.eta, dtype=np.float64)
         if self.hold == "start":

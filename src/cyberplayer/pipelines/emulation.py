@@ -29,7 +29,7 @@ from cyberplayer.pipelines.workflows import (
 
 if TYPE_CHECKING:
     from cyberplayer.game.presets import VirtualTrainerSpec
-    from cyberplayer.learn.dqn import DQNConfig
+    from cyberplayer.learn.config import TrainingConfig
 
 #: Offset of the calibration trials' seed from the final validation's (no shared trials).
 SELECTION_SEED_OFFSET = 100_000
@@ -37,6 +37,9 @@ SELECTION_SEED_OFFSET = 100_000
 #: (both CPs), and the closed-loop CP's imitation of the law with the matched hold
 #: (docs/experiments.md, "A CP for a fast mover").
 SHADOW_EMULATION: dict[str, Any] = {"action_range": "target"}
+#: The training preset of the shadow-mode CP of ``emulate`` (deep Q-learning with the
+#: anticipation lead calibrated for the person).
+EMULATION_PRESET = "dqn_signature"
 CLOSED_LOOP_EMULATION: dict[str, Any] = {"action_range": "target", "imitation_hold": "matched"}
 #: Offset of the assessment's first seed from the validation's; its blocks of 60 trials
 #: never meet the validation's or the selection's trials.
@@ -276,24 +279,27 @@ def emulate(
 
 def _emulation_configs(
     over: dict[str, Any], quick: bool, signature: Path
-) -> tuple[int, DQNConfig, DQNConfig]:
+) -> tuple[int, TrainingConfig, TrainingConfig]:
     """The trial cap and the two CPs' configurations (``over``: the ``--set`` overrides,
     completed in place with ``--quick``'s cap)."""
     from cyberplayer.learn.dqn import preset as dqn_preset
 
-    cap = QUICK_TRIALS if quick else dqn_preset("default", **over).max_trials
+    cap = QUICK_TRIALS if quick else dqn_preset(EMULATION_PRESET, **over).learner.max_trials
     if quick:
         over["max_trials"] = QUICK_TRIALS
-    config = dqn_preset("default", **{**SHADOW_EMULATION, **over}, target_signature=str(signature))
+    config = dqn_preset(
+        EMULATION_PRESET, **{**SHADOW_EMULATION, **over}, target_signature=str(signature)
+    )
     cl_over = {**CLOSED_LOOP_EMULATION, **over}
     cl_over.setdefault(
-        "min_trials", min(dqn_preset("closed_loop").min_trials, cl_over.get("max_trials", 10**9))
+        "min_trials",
+        min(dqn_preset("closed_loop").learner.min_trials, cl_over.get("max_trials", 10**9)),
     )
     return cap, config, dqn_preset("closed_loop", **cl_over, target_signature=str(signature))
 
 
 def _closed_loop_cp(
-    config: DQNConfig,
+    config: TrainingConfig,
     out: Path,
     signature: Path,
     *,

@@ -1,7 +1,7 @@
 """The closed-loop CP's signature weight, chosen per person on calibration blocks.
 
 The closed-loop CP imitates its VT's optimal-control law with the signature weight
-``theta_s`` times ``imitation_signature_gain`` (:class:`cyberplayer.learn.dqn.DQNConfig`).
+``theta_s`` times ``imitation_signature_gain`` (:class:`cyberplayer.learn.config.ImitationOptions`).
 The CP quantises that law to nine held accelerations and plays 10 % random actions, so the
 law that makes it move like the VT is not quite the VT's own: for VT4 the gain 1.02 centres
 it, and for a person's VT the right gain differs (docs/experiments.md, "A CP for a fast
@@ -26,13 +26,13 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from cyberplayer.game.presets import VirtualTrainerSpec
-    from cyberplayer.learn.dqn import DQNConfig
+    from cyberplayer.learn.config import TrainingConfig
 
 #: Offset of the calibration blocks' first seed from the emulation seed: apart from the
 #: validation (seed + 0..59), the selection (+100,000) and the assessment (+1,000,000).
@@ -111,7 +111,7 @@ def _round(g: float) -> float:
 
 
 def calibrate_gain(
-    config: DQNConfig,
+    config: TrainingConfig,
     out: Path,
     members: Sequence[VirtualTrainerSpec],
     *,
@@ -126,7 +126,7 @@ def calibrate_gain(
 
     Every candidate trains into ``out/gain-G/`` (same training ``seed``; ``train`` is
     :func:`cyberplayer.pipelines.workflows.train`) and is assessed in the configuration's mode
-    (``config.mode``) on ``blocks`` blocks of ``trials`` trials from ``seed +``
+    (``config.game.mode``) on ``blocks`` blocks of ``trials`` trials from ``seed +``
     :data:`GAIN_SEED_OFFSET`, its figures kept
     in ``out/gain-G/calibration.json`` so that a resumed run retrains nothing.
     ``out/calibration.json`` lists every candidate and the choice. Returns the chosen gain,
@@ -135,7 +135,7 @@ def calibrate_gain(
     from cyberplayer.io.files import write_json
 
     tried: list[GainCandidate] = []
-    gain = config.imitation_signature_gain
+    gain = config.imitation.signature_gain
     while len(tried) < max(1, candidates):
         tried.append(
             _candidate(
@@ -173,7 +173,7 @@ def _folder(out: Path, gain: float) -> Path:
 
 
 def _candidate(
-    config: DQNConfig,
+    config: TrainingConfig,
     gain: float,
     out: Path,
     members: Sequence[VirtualTrainerSpec],
@@ -197,9 +197,9 @@ def _candidate(
         d = json.loads(done.read_text(encoding="utf-8"))
         return GainCandidate(d["gain"], d["diff_sd"], d["max_abs_bound"], d["gate_pass_fraction"])
     if not (where / "model.pt").is_file():
-        say(f"{config.mode} CP with signature gain {gain:.3f}")
+        say(f"{config.game.mode} CP with signature gain {gain:.3f}")
         train(
-            replace(config, imitation_signature_gain=gain),
+            config.replace(imitation_signature_gain=gain),
             where,
             seed=seed,
             resume=(where / "checkpoint.npz").is_file(),
@@ -207,10 +207,10 @@ def _candidate(
             progress=progress,
         )
     cfg = AssessConfig(
-        blocks=blocks, trials=trials, seed=seed + GAIN_SEED_OFFSET, modes=(config.mode,)
+        blocks=blocks, trials=trials, seed=seed + GAIN_SEED_OFFSET, modes=(config.game.mode,)
     )
     with threadpool_limits(1):
-        res = assess(load_policy(where / "model.pt"), cfg, members=members).modes[config.mode]
+        res = assess(load_policy(where / "model.pt"), cfg, members=members).modes[config.game.mode]
     cand = GainCandidate(
         gain,
         {k: float(e.diff_sd) for k, e in res.equivalence.items()},

@@ -43,7 +43,8 @@ if TYPE_CHECKING:
     from cyberplayer.evaluation.validation import ValidationConfig, ValidationResult
     from cyberplayer.game.presets import VirtualTrainerSpec
     from cyberplayer.game.simulation import SimulationResult
-    from cyberplayer.learn.dqn import DQNConfig, DQNTrainer
+    from cyberplayer.learn.config import TrainingConfig
+    from cyberplayer.learn.dqn import DQNTrainer
     from cyberplayer.policy import Policy
 
 #: Training-trial cap and validation trials of ``--quick`` runs.
@@ -51,6 +52,10 @@ QUICK_TRIALS = 400
 #: Players drawn in a simulation's trial.png (the first ones of a larger group).
 PLOTTED_PLAYERS = 16
 QUICK_VALIDATION_TRIALS = 20
+#: Assessment blocks of ``reproduce``, and of ``reproduce --quick``; trials per block.
+ASSESS_BLOCKS = 20
+QUICK_ASSESS_BLOCKS = 4
+ASSESS_TRIALS = 60
 
 
 def say(message: str) -> None:
@@ -189,7 +194,7 @@ class TrainRun:
 
 
 def train(
-    config: DQNConfig | None,
+    config: TrainingConfig | None,
     out: str | Path,
     *,
     seed: int = 0,
@@ -208,7 +213,7 @@ def train(
     after the checkpoint's trial are dropped, so the curves continue exactly.
 
     Writes ``model.pt``, ``training.csv``, ``training_curve.png``, ``meta.json`` and an
-    atomic ``checkpoint.npz`` every ``config.checkpoint_every`` trials; ``resume``
+    atomic ``checkpoint.npz`` every ``config.learner.checkpoint_every`` trials; ``resume``
     continues from that checkpoint bit for bit. ``snapshot_every`` also saves the model
     every N trials (``snapshots/trial_NNNNN.pt``). On resume ``config`` may be None (the
     checkpoint's, with the trial cap ``max_trials`` if given); a config given must equal it.
@@ -241,7 +246,7 @@ def train(
     out.mkdir(parents=True, exist_ok=True)
 
     def write_log() -> None:
-        rows = [lg.row(config.max_neighbours) for lg in trainer.logs]
+        rows = [lg.row(config.game.max_neighbours) for lg in trainer.logs]
         if rows:
             atomic_write_text(out / "training.csv", csv_text(rows, list(rows[0])))
 
@@ -258,11 +263,13 @@ def train(
             f"of the target lags it by {cal.copy_delay:.2f} samples (calibrated)"
         )
     board = _tensorboard_writer(tensorboard, trainer.trial)
-    bar = progress_bar(config.max_trials, "training", "trial", progress, initial=trainer.trial)
+    bar = progress_bar(
+        config.learner.max_trials, "training", "trial", progress, initial=trainer.trial
+    )
 
     def on_trial(lg: TrialLog) -> None:
         if board is not None:
-            for key, value in lg.row(config.max_neighbours).items():
+            for key, value in lg.row(config.game.max_neighbours).items():
                 if key != "trial" and isinstance(value, int | float):
                     board.add_scalar(f"train/{key}", value, trainer.trial)
         if snapshot_every and trainer.trial % snapshot_every == 0:
@@ -328,8 +335,9 @@ def _write_training_results(
         [lg.rms_vt for lg in trainer.logs],
         [lg.rms_cp for lg in trainer.logs],
         out / "training_curve.png",
-        title=f"DQN training ({config.preset} preset, seed {trainer.seed}): RMS vs each neighbour",
-        window=config.stop_window,
+        title=f"training by {config.algorithm} ({config.preset} preset, seed {trainer.seed}): "
+        "RMS vs each neighbour",
+        window=config.learner.stop_window,
     )
     steps_per_s = trainer.total_steps / trainer.wall_s if trainer.wall_s else float("nan")
     write_json(
@@ -337,6 +345,8 @@ def _write_training_results(
         {
             "command": "train",
             "argv": list(argv or []),
+            "algorithm": config.algorithm,
+            "algorithm_description": config.describe(),
             "config": config.to_dict(),
             "seed": trainer.seed,
             "stop_reason": reason,
@@ -367,10 +377,17 @@ def _write_training_results(
 
 
 def policy_info(policy: Policy, source: str) -> dict[str, Any]:
-    """What ``summary.json`` records about the validated policy (no weights)."""
+    """What ``summary.json`` records about the validated policy (no weights), with the
+    algorithm that trained it when cyberplayer did (``algorithm``, in words
+    ``algorithm_description``)."""
+    from cyberplayer.learn.config import model_algorithm
+
     info = {k: v for k, v in policy.describe().items() if k not in ("weights", "biases")}
     info["source"] = source
     info.setdefault("name", getattr(policy, "name", "cp"))
+    found = model_algorithm(policy.metadata)
+    if found is not None:
+        info["algorithm"], info["algorithm_description"] = found
     return info
 
 
@@ -477,70 +494,90 @@ class ReproduceRun:
 def reproduce(
     out: str | Path,
     *,
-    preset: str = "default",
+    preset: str | None = None,
     seed: int = 0,
     quick: bool = False,
     overrides: dict[str, Any] | None = None,
     force: bool = False,
     progress: bool | None = None,
 ) -> ReproduceRun:
-    """Train a CP (``out/train``), validate it (``out/validate``), write ``out/report.md``."""
+    """Train a CP (``out/train``; ``preset`` None: the default method), validate it in its
+    own mode (``out/validate``) and assess its equivalence to VT4 (``out/assess``), the
+    shipped CP of that mode beside it on the same trials (``out/validate_shipped``,
+    ``out/assess_shipped``); write ``out/report.md``. ``quick``: at most
+    :data:`QUICK_TRIALS` training trials, :data:`QUICK_VALIDATION_TRIALS` validation
+    trials and :data:`QUICK_ASSESS_BLOCKS` assessment blocks."""
+    from cyberplayer.evaluation.assessment import AssessConfig
     from cyberplayer.evaluation.report import reproduce_markdown
     from cyberplayer.evaluation.validation import ValidationConfig
     from cyberplayer.io.files import atomic_output_dir, atomic_write_text
+    from cyberplayer.learn.config import DEFAULT_PRESET
     from cyberplayer.learn.dqn import preset as dqn_preset
     from cyberplayer.learn.model_io import load_policy
     from cyberplayer.policy.pretrained import pretrained_policy_path
 
     out = Path(out)
     over = dict(overrides or {})
-    if quick:
-        over["max_trials"] = QUICK_TRIALS
-    config = dqn_preset(preset, **over)
+    config = dqn_preset(preset or DEFAULT_PRESET, **over)
+    full_budget = config.learner.max_trials
+    if quick and full_budget > QUICK_TRIALS:
+        config = config.replace(max_trials=QUICK_TRIALS)
+    mode = config.game.mode
     start = time.perf_counter()
     with atomic_output_dir(out, force=force) as tmp:
         run = train(config, tmp / "train", seed=seed, progress=progress)
-        policy = load_policy(tmp / "train" / "model.pt")
-        n_val = QUICK_VALIDATION_TRIALS if quick else 60
-        val_cfg = ValidationConfig(n_trials=n_val, seed=seed)
-        res = run_validate(
-            policy,
-            tmp / "validate",
-            val_cfg,
-            source=str(out / "train" / "model.pt"),
-            progress=progress,
+        shipped_path = pretrained_policy_path(mode)  # what a full training gives
+        policies = {
+            "": load_policy(tmp / "train" / "model.pt"),
+            "_shipped": load_policy(shipped_path),
+        }
+        sources = {"": str(out / "train" / "model.pt"), "_shipped": str(shipped_path)}
+        val_cfg = ValidationConfig(
+            n_trials=QUICK_VALIDATION_TRIALS if quick else 60, seed=seed, mode=mode
         )
-        # The shipped shadow-mode CP on the same trials: what a full training gives.
-        shipped_path = pretrained_policy_path("shadow")
-        shipped = run_validate(
-            load_policy(shipped_path),
-            tmp / "validate_shipped",
-            val_cfg,
-            source=str(shipped_path),
-            progress=progress,
+        acfg = AssessConfig(
+            blocks=QUICK_ASSESS_BLOCKS if quick else ASSESS_BLOCKS,
+            trials=ASSESS_TRIALS,
+            seed=seed,
+            modes=(mode,),
         )
+        validations = {
+            k: run_validate(p, tmp / f"validate{k}", val_cfg, source=sources[k], progress=progress)
+            for k, p in policies.items()
+        }
+        assessments = {
+            k: run_assess(
+                p, tmp / f"assess{k}", acfg, source=sources[k], progress=progress is not False
+            ).modes[mode]
+            for k, p in policies.items()
+        }
         tr = run.trainer
         budget = (
-            f"capped at {QUICK_TRIALS} trials by `--quick`" if quick else "the preset's full budget"
+            f"capped at {QUICK_TRIALS} trials by `--quick`; the full run trains {full_budget}"
+            if tr.trial < full_budget and quick
+            else "the preset's full budget"
         )
         training = (
-            f"Preset `{preset}`, seed {seed}, {tr.trial} trials ({budget}), "
-            f"{run.wall_s:.0f} s; it stopped because: {run.stop_reason}."
+            f"Preset `{config.preset}` ({config.describe()}), seed {seed}, {tr.trial} trials "
+            f"({budget}), {run.wall_s:.0f} s; it stopped because: {run.stop_reason}."
         )
         meta = (tmp / "train" / "meta.json").read_text(encoding="utf-8")
         atomic_write_text(
             tmp / "report.md",
             reproduce_markdown(
-                res,
-                shipped,
+                validations[""],
+                validations["_shipped"],
+                assessments[""],
+                assessments["_shipped"],
                 training=training,
                 shipped_name=shipped_path.name,
                 quick=quick,
                 train_meta=meta,
+                assess_config=acfg,
             ),
         )
     run.out = out / "train"
-    return ReproduceRun(run, res, out / "report.md", time.perf_counter() - start)
+    return ReproduceRun(run, validations[""], out / "report.md", time.perf_counter() - start)
 
 
 # ---------------------------------------------------------------------------- emulate

@@ -16,8 +16,8 @@ person's recording, :func:`cyberplayer.pipelines.emulation.emulate`), then ``ass
     set = {lr = 3e-4}
 
     [train]                                  # every cell's training
-    preset = "default"                       # built-in target only: emulate uses default
-    set = {max_trials = 300}                 # DQNConfig fields, as --set KEY=VALUE
+    preset = "dqn_signature"                 # built-in target only: emulate uses dqn_signature
+    set = {max_trials = 300}                 # training configuration keys, as --set KEY=VALUE
     snapshot_every = 0
 
     [emulate]                                # recording targets
@@ -99,7 +99,8 @@ class Cell:
     assess: AssessConfig
 
     def overrides(self) -> dict[str, Any]:
-        """The ``--set`` values as typed :class:`~cyberplayer.learn.dqn.DQNConfig` fields."""
+        """The ``--set`` values as typed flat keys of a
+        :class:`~cyberplayer.learn.config.TrainingConfig`."""
         from cyberplayer.learn.dqn import parse_overrides
 
         return parse_overrides(self.set_items)
@@ -269,7 +270,10 @@ def _assess_config(table: dict[str, Any], where: str) -> AssessConfig:
 
 
 def _options(table: dict[str, Any], where: str) -> dict[str, Any]:
-    """The ``[train]`` and ``[emulate]`` options shared by every cell."""
+    """The ``[train]`` and ``[emulate]`` options shared by every cell (a sweep trains the
+    preset ``emulate`` uses unless ``[train]`` names another)."""
+    from cyberplayer.pipelines.emulation import EMULATION_PRESET
+
     train = _table(table.get("train", {}), where, "[train]")
     _check_keys(train, SECTIONS["train"], where, "train.")
     em = _table(table.get("emulate", {}), where, "[emulate]")
@@ -280,7 +284,7 @@ def _options(table: dict[str, Any], where: str) -> dict[str, Any]:
     if not isinstance(quick, bool):
         raise CyberplayerError(f"{where}: emulate.quick must be true or false")
     return {
-        "preset": train.get("preset", "default"),
+        "preset": train.get("preset", EMULATION_PRESET),
         "set": _set_items(train.get("set", {}), where, "train.set"),
         "snapshot_every": _int(train.get("snapshot_every", 0), where, "train.snapshot_every"),
         "select": select,
@@ -298,7 +302,9 @@ def _cell(
     assess: AssessConfig,
     where: str,
 ) -> Cell:
+    from cyberplayer.learn.config import RENAMED_PRESETS
     from cyberplayer.learn.dqn import preset as dqn_preset
+    from cyberplayer.pipelines.emulation import EMULATION_PRESET
 
     items = {**opts["set"], **_set_items(body.get("set", {}), where, f"grid.overrides.{name}.set")}
     chosen = body.get("preset", opts["preset"])
@@ -320,15 +326,15 @@ def _cell(
         if target.file is None:
             cell.train_config()
             return cell
-        if chosen != "default":
+        if RENAMED_PRESETS.get(chosen, chosen) != EMULATION_PRESET:
             raise CyberplayerError(
-                f"emulate trains with the default preset, not {chosen!r}; "
+                f"emulate trains with the {EMULATION_PRESET} preset, not {chosen!r}; "
                 "use set values for the recording targets"
             )
         over = cell.overrides()
         if "target_signature" in over:
             raise CyberplayerError("set target_signature: emulate fits the signature itself")
-        dqn_preset("default", **over)
+        dqn_preset(EMULATION_PRESET, **over)
     except CyberplayerError as exc:
         raise CyberplayerError(f"{where}: cell {cell.id}: {exc}") from None
     return cell
