@@ -62,7 +62,7 @@ def test_the_default_preset_calibrates_and_an_explicit_lead_fixes_it():
     meta = tr.metadata()
     assert meta["lead_calibration"]["lead"] == 6 and meta["target_lead"] == 6
     fixed = preset("dqn_signature", target_lead=2)
-    assert fixed.anticipation == "fixed"
+    assert fixed.game.anticipation == "fixed"
     tr2 = DQNTrainer(fixed, seed=0)
     assert (tr2.target_lead, tr2.signature_lead, tr2.calibration) == (2, 6, None)
     assert "lead_calibration" not in tr2.metadata()

@@ -97,6 +97,7 @@ def test_regression_update_teaches_the_network_the_vt_law() -> None:
 def test_imitation_trials_update_by_regression_then_q_learning() -> None:
     cfg = preset(
         "closed_loop",
+        algorithm="dqn",  # a warm start: imitation for the first trial, then Q-learning
         imitation_trials=1,
         max_trials=2,
         min_trials=0,
