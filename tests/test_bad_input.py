@@ -71,7 +71,7 @@ TRAIN = [
     (["--set", "checkpoint_every=0"], "checkpoint_every"),
     (["--set", "imitation_trials=-2"], "imitation_trials"),
     (["--set", "mode=sideways"], "unknown mode"),
-    (["--set", "imitation_lead=3"], "need imitation_trials > 0"),
+    (["--preset", "paper", "--set", "imitation_lead=3"], "need imitation"),
     (["--preset", "closed_loop", "--set", "target_lead=3"], "target_lead must be 0"),
     (["--preset", "nonsense"], "unknown training preset"),
     (["--seed", "-1"], "--seed"),

@@ -17,7 +17,7 @@ def test_simulate_end_to_end(cli, entry_point, tmp_path):
     out = tmp_path / "run"
     r = cli(
         "simulate",
-        "--preset",
+        "--group",
         "validation",
         "--topology",
         "random",
@@ -83,7 +83,7 @@ def _expect_error(cli, tmp_path, *args, match):
 @pytest.mark.parametrize(
     ("args", "match"),
     [
-        (("--preset", "nonsense"), "unknown group preset"),
+        (("--group", "nonsense"), "unknown group preset"),
         (("--topology", "lattice"), "invalid choice: 'lattice'"),
         (("--duration", "-5"), "positive"),
         (("--duration", "abc"), "not a number"),

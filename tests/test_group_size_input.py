@@ -12,7 +12,7 @@ import pytest
     [
         (("--members", "5,4"), "at least 4 players"),
         (("--members", "5,6,4", "--mode", "closed_loop"), "this group has 3"),
-        (("--preset", "all", "--topology", "complete"), "use max_neighbours >= 6"),
+        (("--group", "all", "--topology", "complete"), "use max_neighbours >= 6"),
         (("--members", "5,6,VT8,4"), "unknown virtual trainer 'VT8'"),
     ],
 )
@@ -69,7 +69,7 @@ def test_assess_applies_the_group_size_rules_of_validate(cli, tmp_path) -> None:
     # with one line, nothing written.
     refused = [
         (("--members", "5,4"), "at least 4 players"),
-        (("--preset", "all", "--topology", "complete"), "max_neighbours >= 6"),
+        (("--group", "all", "--topology", "complete"), "max_neighbours >= 6"),
     ]
     for args, match in refused:
         out = tmp_path / "refused"
@@ -96,7 +96,7 @@ def test_assess_applies_the_group_size_rules_of_validate(cli, tmp_path) -> None:
     out = tmp_path / "ok"
     r = cli(
         "assess",
-        "--preset",
+        "--group",
         "all",
         "--blocks",
         "1",

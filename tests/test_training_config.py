@@ -166,6 +166,8 @@ def test_a_checkpoint_of_version_01_resumes_exactly(tmp_path: Path) -> None:
 def test_group_and_training_presets_have_their_own_flags(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
+    args = parse(commands_parser(), ["simulate", "--out", "x"])
+    assert args.group == "validation"  # --group's default, not the old spelling's
     args = parse(commands_parser(), ["simulate", "--group", "all", "--out", "x"])
     assert args.group == "all" and capsys.readouterr().err == ""
     args = parse(

@@ -41,7 +41,12 @@ def _add_group_options(p: argparse.ArgumentParser) -> None:
     # --preset: this flag's name until 0.2 (now a training preset's flag), kept for one
     # version. Added first, so that --group is the flag configuration files name.
     p.add_argument(
-        "--preset", dest="group", action=DeprecatedFlag, new="--group", help=argparse.SUPPRESS
+        "--preset",
+        dest="group",
+        action=DeprecatedFlag,
+        new="--group",
+        default=argparse.SUPPRESS,  # the default is --group's
+        help=argparse.SUPPRESS,
     )
     p.add_argument(
         "--group",
