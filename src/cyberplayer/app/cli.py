@@ -283,6 +283,13 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 # ------------------------------------------------------------------------- train
 
 
+def _wrapped(text: str) -> str:
+    """A description for a parser whose epilog is laid out by hand (raw formatting)."""
+    import textwrap
+
+    return textwrap.fill(text, 88)
+
+
 def _presets_epilog() -> str:
     """The training presets, one paragraph each, for ``train --help``."""
     import textwrap
@@ -313,13 +320,15 @@ def add_train_parser(sub: Any) -> None:
         "train",
         help="train a cyber player to move like a virtual trainer (imitation of its control "
         "law by default; deep Q-learning with --preset paper)",
-        description="Train a cyber player (a Q-network) to move like the target VT4 while "
-        "coordinating with its neighbours. The default learns by imitation of VT4's control "
-        "law at the states the CP visits (algorithm imitation, preset closed_loop); the "
-        "paper's deep Q-learning is --preset paper (algorithm dqn). The model's metadata "
-        "records the algorithm. Writes model.pt, training.csv, training_curve.png, meta.json "
-        "and a checkpoint (checkpoint.npz) to --out; --resume continues an interrupted run "
-        "exactly.",
+        description=_wrapped(
+            "Train a cyber player (a Q-network) to move like the target VT4 while "
+            "coordinating with its neighbours. The default learns by imitation of VT4's "
+            "control law at the states the CP visits (algorithm imitation, preset "
+            "closed_loop); the paper's deep Q-learning is --preset paper (algorithm dqn). "
+            "The model's metadata records the algorithm. Writes model.pt, training.csv, "
+            "training_curve.png, meta.json and a checkpoint (checkpoint.npz) to --out; "
+            "--resume continues an interrupted run exactly."
+        ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog=_presets_epilog(),
     )
@@ -667,11 +676,13 @@ def add_reproduce_parser(sub: Any) -> None:
     p = sub.add_parser(
         "reproduce",
         help="train a cyber player and validate it: the paper's section 4 with one command",
-        description="Train a CP with the default method (--out/train: imitation of VT4's "
-        "law, closed loop), validate it with the paper's protocol in its mode "
-        "(--out/validate), assess its equivalence to VT4 (--out/assess) beside the shipped "
-        "CP's (--out/*_shipped) and write --out/report.md. --quick trains at most 400 "
-        "trials, validates 20 trials and assesses 4 blocks, for a first look.",
+        description=_wrapped(
+            "Train a CP with the default method (--out/train: imitation of VT4's law, "
+            "closed loop), validate it with the paper's protocol in its mode "
+            "(--out/validate), assess its equivalence to VT4 (--out/assess) beside the "
+            "shipped CP's (--out/*_shipped) and write --out/report.md. --quick trains at "
+            "most 400 trials, validates 20 trials and assesses 4 blocks, for a first look."
+        ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog=_presets_epilog(),
     )
