@@ -439,7 +439,7 @@ class TrainingConfig:
         return self.learner.max_trials if self.algorithm == "imitation" else self.imitation.trials
 
     def describe(self) -> str:
-        """One line: the algorithm in words (the imitated law's options if not VT's own)."""
+        """The algorithm in words (a Q-learning run's imitation warm start included)."""
         return describe_algorithm(self.algorithm, self.imitation.trials)
 
     def to_dict(self) -> dict[str, Any]:
@@ -749,14 +749,10 @@ def DQNConfig(**flat: Any) -> TrainingConfig:
     return TrainingConfig.from_dict(flat)
 
 
-def _flat_defaults() -> dict[str, Any]:
-    return TrainingConfig().to_dict()
-
-
 def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
     """``KEY=VALUE`` strings (``--set``) -> typed flat overrides (:data:`FLAT_KEYS` and
     ``algorithm``)."""
-    defaults = _flat_defaults()
+    defaults = TrainingConfig().to_dict()
     keys = [k for k in defaults if k != "preset"]
     out: dict[str, Any] = {}
     for item in items:
