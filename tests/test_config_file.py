@@ -105,7 +105,7 @@ BAD = [
     ("trials = true\n", "expected a whole number"),
     ("trials = 0\n", "must be at least 1"),
     ('duration = "long"\n', "expected a number"),
-    ("preset = 4\n", "expected a string"),
+    ("group = 4\n", "expected a string"),
     ("force = 1\n", "expected true or false"),
     ("signature = 3\n", "expected a list of strings"),
     ("trials = [\n", "is not valid TOML"),
@@ -149,3 +149,14 @@ def test_to_toml_round_trips_awkward_values():
     places = {"out": "/r", "tensorboard": "/tb", "force": True, "resume": True}
     assert tomllib.loads(to_toml({**opts, **places})) == opts
     assert tomllib.loads(to_toml(places, keep_places=True)) == places
+
+
+def test_an_old_key_of_a_renamed_flag_still_configures_with_a_warning(tmp_path, capsys):
+    # simulate's group was --preset before --group: a file of the earlier version still runs.
+    cfg = _write(tmp_path / "old.toml", 'preset = "training"\nduration = 1.5\nno-progress = true\n')
+    out = tmp_path / "run"
+    assert main(["simulate", "--config", str(cfg), "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "warning: preset is deprecated here; use group" in err
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["provenance"]["invocation"]["options"]["group"] == "training"

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -67,6 +68,23 @@ def _kind(action: argparse.Action) -> str:
 def _options(parser: argparse.ArgumentParser) -> dict[str, argparse.Action]:
     """The parser's configurable actions by destination."""
     return {a.dest: a for a in parser._actions if a.dest not in _SKIP and a.dest != "==SUPPRESS=="}
+
+
+def _deprecated_spelling(parser: argparse.ArgumentParser, key: str) -> argparse.Action | None:
+    """The action of an old flag name kept for one version (an action with a ``new``
+    spelling, e.g. ``--preset`` for ``--group`` in simulate), with one ``warning:`` line on
+    stderr naming the new key; None when ``key`` is no such flag."""
+    flag = "--" + key.replace("_", "-")
+    for action in parser._actions:
+        new = getattr(action, "new", None)
+        if new is not None and flag in action.option_strings:
+            print(
+                f"warning: {key} is deprecated here; use {new.lstrip('-')} (the old key goes "
+                "in the next version)",
+                file=sys.stderr,
+            )
+            return action
+    return None
 
 
 def _scalar_text(value: Any) -> str:
@@ -160,7 +178,9 @@ def apply_config(
     defaults: dict[str, Any] = {}
     for raw_key, value in table.items():
         dest = raw_key.replace("-", "_")
-        action = actions.get(dest)
+        action = actions.get(dest) or _deprecated_spelling(parser, raw_key)
+        if action is not None:
+            dest = action.dest
         if action is None:
             known = ", ".join(sorted(k.replace("_", "-") for k in actions))
             raise CyberplayerError(
