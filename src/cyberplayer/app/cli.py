@@ -678,8 +678,8 @@ def add_emulate_parser(sub: Any) -> None:
         help="a cyber player that moves like a person: fit, train, validate from recordings",
         description="From one person's recordings to a validated CP: fit their motor "
         "signature (--out/signature.npz, as signature fit), train a CP to emulate VT4 "
-        "carrying it (--out/train, default preset, anticipation lead calibrated for this "
-        "VT), pick the training snapshot that does best on calibration trials "
+        "carrying it (--out/train, the dqn_signature preset, anticipation lead calibrated "
+        "for this VT), pick the training snapshot that does best on calibration trials "
         "(--out/model.pt, selection.csv), validate it against that VT with the paper's "
         "protocol on other trials (--out/validate), train a closed-loop CP (--out/closed_loop; "
         "its signature gain chosen among up to three on calibration blocks, --out/gain), "
