@@ -594,13 +594,13 @@ def _reproduce_equivalence(mine: ModeAssessment, shipped: ModeAssessment) -> lis
             "seed ranges). "
             f"The project's equivalence claims rest on {FULL_ASSESSMENT_BLOCKS} blocks on "
             f"seeds never used in development (`cyberplayer assess --modes {mine.mode} "
-            f"--blocks {FULL_ASSESSMENT_BLOCKS} --seed S`, docs/experiments.md)."
+            f"--blocks {FULL_ASSESSMENT_BLOCKS} --seed S`, docs/method.md)."
         ]
     else:
         words = [
             f"{_count(blocks, 'block')}: the assessment the project's equivalence claims rest "
             f"on (the widest interval here is ±{half:.2f} sd), provided its seeds were never "
-            "used to choose the CP's settings (docs/experiments.md)."
+            "used to choose the CP's settings (docs/method.md, 'How a CP is assessed')."
         ]
     return [
         "## Equivalence (a short assessment)" if short else "## Equivalence",

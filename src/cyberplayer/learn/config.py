@@ -88,7 +88,7 @@ class GameConfig:
         (:data:`cyberplayer.envs.mirror_game.TARGET_DEGREES`): ``"graph"`` (default: as the
         topology draws it, as validation does) or ``"uniform"`` (uniform on 1..N, the
         target's edges redrawn: a CP with many slots then sees few and many neighbours as
-        often as the middle counts; docs/group-size.md).
+        often as the middle counts; docs/method.md, "Finding: group size").
     signature_input : bool
         Beyond the paper: give the CP its own motor-signature velocity as one extra input
         (during training the signature of a detached copy of the target, see
@@ -291,7 +291,7 @@ class ImitationOptions:
         older file's count of at least ``max_trials`` reads as 0).
     lead : int
         The imitated law anticipates: it sees the signature this many samples ahead (0:
-        the target's own law; shadow mode needs a lead, see docs/experiments.md). The CP's
+        the target's own law; shadow mode needs a lead, docs/method.md). The CP's
         ``signature_lead`` must equal it.
     extrapolation : float
         ... and the neighbours' mean position extrapolated this many samples ahead
@@ -355,15 +355,15 @@ _PARTS: dict[str, tuple[type, str]] = {
 }
 
 #: The flat keys of earlier versions that were deleted (their experiments failed,
-#: docs/experiments.md and docs/group-size.md) -> their neutral value: a file that sets
+#: docs/lab/experiments.md and docs/lab/group-size.md) -> their neutral value: a file that sets
 #: one to it loads, any other value is refused.
 DELETED_KEYS: dict[str, Any] = {
     # The CP's training signature as the target's own draw: it leaks the group's
-    # reaction to the CP and failed the gate (docs/experiments.md, "A shared signature
-    # draw does not rescue the gate either").
+    # reaction to the CP and failed the gate (docs/lab/experiments.md, "Shadow mode: knobs
+    # beyond the lead, and a shared signature draw").
     "signature_training": "detached",
     # One imitated extrapolation per neighbour count: no better on fresh seeds
-    # (docs/group-size.md, "Session 10: the extrapolation per neighbour count, trained").
+    # (docs/lab/group-size.md, "The extrapolation per neighbour count, trained").
     "imitation_extrapolation_by_count": "",
 }
 
@@ -614,10 +614,10 @@ DEFAULT_PRESET = "closed_loop"
 PRESETS: dict[str, TrainingConfig] = {
     # A CP for closed loop (the CP in VT4's seat, its neighbours following it, as in play
     # with people), learnt by imitation of VT4's control law at the states it visits
-    # (learn/imitation.py); no anticipation lead. docs/experiments.md, "Towards
-    # equivalence", for why (Q-learning in closed loop gives a CP more coordinated than VT4).
-    # The signature weight x1.02 centres K and RMS on VT4's (chosen on development seeds:
-    # "Closed loop, session 7"); with x1 the CP was about 0.09 sd more correlated than VT4.
+    # (learn/imitation.py); no anticipation lead. docs/method.md, "Finding: imitation, not
+    # Q-learning", for why (Q-learning in closed loop gives a CP more coordinated than VT4).
+    # The signature weight x1.02 centres K and RMS on VT4's (chosen on development seeds,
+    # same section); with x1 the CP was about 0.09 sd more correlated than VT4.
     # The default method, shipped as pretrained_cp_closed_loop.pt (seed 0).
     "closed_loop": _config(
         "closed_loop",
@@ -631,7 +631,8 @@ PRESETS: dict[str, TrainingConfig] = {
     # A CP for shadow mode (the paper's validation protocol) learnt by imitation of an
     # anticipating version of VT4's law: signature seen 4 samples ahead, the neighbours'
     # mean extrapolated 4.5 samples ahead, signature weight x0.925 (calibrated for VT4 on
-    # calibration seeds, docs/experiments.md, "Towards equivalence"). In shadow mode nobody
+    # calibration seeds, docs/lab/experiments.md, "Shadow mode: an anticipating law to
+    # imitate"). In shadow mode nobody
     # follows the CP, so VT4's own law would lag VT4. Shipped as pretrained_cp.pt.
     "shadow": _config(
         "shadow",
@@ -666,7 +667,8 @@ PRESETS: dict[str, TrainingConfig] = {
     # target's neighbours follow the target), the signature seen as far ahead. The lead is
     # calibrated per target (learn/anticipation.py): 6 samples = 0.18 s for the built-in
     # VT4. It passed the gate on the paper's validation seed but is not equivalent to VT4
-    # on fresh seeds (docs/experiments.md). `cyberplayer emulate` trains it.
+    # on fresh seeds (docs/method.md, "Finding: imitation, not Q-learning"). `cyberplayer
+    # emulate` trains it.
     "dqn_signature": _config(
         "dqn_signature",
         "dqn",
@@ -686,12 +688,12 @@ RENAMED_PRESETS: dict[str, str] = {"default": "dqn_signature"}
 PRESET_HELP: dict[str, str] = {
     "closed_loop": "the default: imitation of VT4's control law in closed loop, the CP in "
     "VT4's seat (live play with people); equivalent to VT4 (within 0.2 sd on all five "
-    "metrics) on the fresh seeds of docs/experiments.md",
+    "metrics) on fresh seeds (docs/method.md)",
     "shadow": "imitation of VT4's anticipating law for shadow mode (the paper's validation "
     "protocol, nobody follows the CP)",
     "paper": "the paper's deep Q-learning and hyper-parameters; it does not emulate VT4 on "
     "unseen trials (lag, K and group synchronisation differ from VT4's, p < .005 over 60 "
-    "validation trials, docs/experiments.md)",
+    "validation trials, docs/method.md)",
     "dqn_signature": "deep Q-learning with the CP's own signature input and a calibrated "
     "anticipation lead (called default before 0.2; emulate uses it)",
 }
