@@ -102,13 +102,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     _interrupt_on_sigterm()
     try:
         args = _parse(argv)
-    except CyberplayerError as exc:
-        print(f"error: {one_line(str(exc))}", file=sys.stderr)
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-    try:
         _protect(args, argv)
         return int(args.func(args))
     except CyberplayerError as exc:

@@ -153,13 +153,8 @@ def atomic_output_dir(
         raise CyberplayerError(
             f"output folder {_shown(out)} already exists and is not empty (use --force to replace)"
         )
-    tmp = _sibling_dir(out)
-    try:
+    with _built_beside(out) as tmp:
         yield tmp
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    _swap_into_place(tmp, out)
 
 
 def _sibling_dir(out: Path) -> Path:
@@ -174,6 +169,19 @@ def _sibling_dir(out: Path) -> Path:
         raise CyberplayerError(f"cannot write in {_shown(out.parent)}: {exc.strerror}") from None
     tmp.chmod(0o777 & ~_umask())  # mkdtemp makes it private; results are ordinary files
     return tmp
+
+
+@contextlib.contextmanager
+def _built_beside(out: Path) -> Iterator[Path]:
+    """A new folder beside ``out`` that replaces it (:func:`_swap_into_place`) only when
+    the block succeeds; removed when it does not."""
+    tmp = _sibling_dir(out)
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    _swap_into_place(tmp, out)
 
 
 def _swap_into_place(new: Path, out: Path) -> None:
@@ -342,13 +350,8 @@ def claimed_output_dir(
             f"output folder {_shown(out)} already exists and is not empty "
             "(use --resume to continue it or --force to replace it)"
         )
-    tmp = _sibling_dir(out)
-    try:
+    with _built_beside(out) as tmp:
         yield tmp
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    _swap_into_place(tmp, out)
 
 
 def require_writable(folder: str | Path) -> None:
