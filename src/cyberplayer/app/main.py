@@ -18,6 +18,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The ``cyberplayer`` parser with every sub-command."""
     from cyberplayer.app.cli import add_commands
     from cyberplayer.app.live.cli import add_serve_parser
+    from cyberplayer.app.live.pilot import add_pilot_parser
     from cyberplayer.app.signature_cli import add_signature_parser
     from cyberplayer.app.sweep.cli import add_sweep_parser
 
@@ -32,6 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_sweep_parser(sub)
     add_signature_parser(sub, Parser)
     add_serve_parser(sub, Parser)
+    add_pilot_parser(sub, Parser)
     add_config_option(parser)
     return parser
 

@@ -1,0 +1,300 @@
+"""Synthetic participants: hidden virtual trainers that play human seats over the WebSocket.
+
+A :class:`SyntheticParticipant` is a client of ``cyberplayer serve`` that behaves like the
+participant page (:file:`static/play.html`): it opens the seat's join link as a
+WebSocket, answers the clock's pings, agrees to the consent text after a reading time,
+and during a trial sends its position at its own rate. What it sends comes from a
+*hidden* virtual trainer (its parameters and signature are the client's; the server is
+never told them): at every game step the VT solves its optimal-control problem (paper
+Eq. 4) against the mean of the dots the page shows it, as they were ``delay_s`` ago (a
+perceptual delay), and moves. Where a condition shows no other dot (visibility
+``"none"``) the VT follows its own signature only (its position weight set to zero).
+
+:func:`run_experimenter` plays the experimenter's side of a protocol room: ``next``
+whenever the room allows it, ``end`` once every planned trial is played.
+
+Both are coroutines; :mod:`cyberplayer.app.live.pilot` runs a whole study with them.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import time
+from collections import deque
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from cyberplayer.core.constants import DT, X_MAX, X_MIN
+from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.game.presets import VirtualTrainerSpec
+
+#: What a hidden VT's neighbour buffer keeps (s): longer than any delay it may have.
+_BUFFER_S = 5.0
+#: Longest perceptual delay, send interval and jitter a synthetic participant may have (s).
+MAX_DELAY_S = 2.0
+
+
+@dataclass(frozen=True)
+class SyntheticParticipant:
+    """One synthetic participant: a hidden VT and how its client behaves.
+
+    Attributes
+    ----------
+    vt : VirtualTrainerSpec
+        The hidden virtual trainer (parameters and motor signature).
+    delay_s : float
+        Perceptual delay: the VT reacts to the others' dots as they were this long ago.
+    send_hz : float
+        Positions sent per second (the participant page sends at the display's rate).
+    jitter_s : float
+        Standard deviation of the send interval's random part, s.
+    consent_s : float
+        Time taken to read and agree to the consent text, s.
+    seed : int
+        Seed of the client's generator (signature draws and send jitter).
+    """
+
+    vt: VirtualTrainerSpec
+    delay_s: float = 0.15
+    send_hz: float = 60.0
+    jitter_s: float = 0.002
+    consent_s: float = 0.5
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        checks = {
+            "delay_s": 0 <= self.delay_s <= MAX_DELAY_S,
+            "send_hz": 1 <= self.send_hz <= 240,
+            "jitter_s": 0 <= self.jitter_s <= MAX_DELAY_S,
+            "consent_s": 0 <= self.consent_s <= 600,
+        }
+        for name, ok in checks.items():
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and ok):
+                raise CyberplayerError(f"synthetic participant: {name} out of range: {value!r}")
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-ready: the hidden VT and the client's timing."""
+        return {
+            "vt": self.vt.describe(),
+            "delay_s": self.delay_s,
+            "send_hz": self.send_hz,
+            "jitter_s": self.jitter_s,
+            "consent_s": self.consent_s,
+            "seed": self.seed,
+        }
+
+
+@dataclass
+class TrialLog:
+    """What a synthetic participant did in one trial (its hidden VT's own motion)."""
+
+    trial: int
+    samples: list[int] = field(default_factory=list)
+    x: list[float] = field(default_factory=list)
+    v: list[float] = field(default_factory=list)
+    seen: list[int] = field(default_factory=list)  # dots shown besides its own
+
+
+@dataclass
+class ParticipantLog:
+    """A synthetic participant's session: welcome, trials and message counts."""
+
+    welcome: dict[str, Any] | None = None
+    consented: bool = False
+    finished: bool = False
+    sent: int = 0
+    pongs: int = 0
+    trials: dict[int, TrialLog] = field(default_factory=dict)
+    ends: list[dict[str, Any]] = field(default_factory=list)
+
+
+class HiddenVT:
+    """The participant's virtual trainer, stepped once per game step of the server."""
+
+    def __init__(self, spec: SyntheticParticipant, rng: np.random.Generator) -> None:
+        self.spec, self.rng = spec, rng
+        self.alone = replace(spec.vt.params, theta_p=0.0, theta_v=0.0)
+        self.x, self.v, self.k = 0.0, 0.0, -1
+        self.v_sigma = np.zeros(0)
+        # (client time, server trial time, mean position of the others or None)
+        self.seen: deque[tuple[float, float, float | None]] = deque()
+
+    def start(self, x0: float, duration_s: float) -> None:
+        """A new trial from position ``x0`` at rest, with a fresh draw of the signature."""
+        self.x, self.v, self.k = float(x0), 0.0, 0
+        _, self.v_sigma = self.spec.vt.signature.generate(duration_s + 1.0, self.rng)
+        self.seen.clear()
+
+    def observe(self, now: float, t: float, others: list[float]) -> None:
+        """The dots a frame shows (``now``: this client's clock, ``t``: the trial's time)."""
+        self.seen.append((now, t, float(np.mean(others)) if others else None))
+        while self.seen and self.seen[0][0] < now - _BUFFER_S:
+            self.seen.popleft()
+
+    def _perceived(self, now: float) -> tuple[float | None, float]:
+        """The others' mean position and velocity as seen ``delay_s`` ago."""
+        cut = now - self.spec.delay_s
+        frames = [f for f in self.seen if f[0] <= cut] or list(self.seen)[:1]
+        if not frames or frames[-1][2] is None:
+            return None, 0.0
+        _, t1, m1 = frames[-1]
+        earlier = [f for f in frames[:-1] if f[1] < t1 and f[2] is not None]
+        if not earlier or m1 is None:
+            return m1, 0.0
+        _, t0, m0 = earlier[-1]
+        assert m0 is not None
+        return m1, (m1 - m0) / (t1 - t0)
+
+    def advance(self, k: int, now: float) -> None:
+        """Step the VT up to game step ``k`` (the server may have skipped frames)."""
+        from cyberplayer.game.optimal_control import optimal_control_step
+
+        while self.k < k:
+            mean_x, mean_v = self._perceived(now)
+            sigma = float(self.v_sigma[min(self.k, self.v_sigma.size - 1)])
+            params = self.spec.vt.params if mean_x is not None else self.alone
+            ref_x = mean_x if mean_x is not None else self.x
+            xs, vs = optimal_control_step(
+                self.x, self.v, ref_x + DT * mean_v, mean_v, sigma, params, on_failure="nan"
+            )
+            x1, v1 = float(xs), float(vs)
+            if not (math.isfinite(x1) and math.isfinite(v1)):
+                x1, v1 = self.x, 0.0  # as a VT seat that cannot solve: it holds
+            self.x, self.v = min(X_MAX, max(X_MIN, x1)), v1
+            self.k += 1
+
+
+def _ws_url(url: str) -> str:
+    """The WebSocket address of a seat's join link (``http://.../play/ROOM?...``)."""
+    return url.replace("https://", "wss://").replace("http://", "ws://").replace("/play/", "/ws/")
+
+
+async def play_participant(
+    url: str, spec: SyntheticParticipant, *, timeout_s: float = 3600.0
+) -> ParticipantLog:
+    """Play the seat of join link ``url`` as ``spec`` until the protocol finishes.
+
+    Returns the session's log; the connection closing (the server stopping) ends it too.
+    """
+    from websockets.asyncio.client import connect
+    from websockets.exceptions import ConnectionClosed
+
+    rng = np.random.default_rng(spec.seed)
+    vt = HiddenVT(spec, rng)
+    log = ParticipantLog()
+    state: dict[str, Any] = {"running": False, "trial": None}
+    t0 = time.perf_counter()
+
+    def clock() -> float:
+        return time.perf_counter() - t0
+
+    async with connect(_ws_url(url)) as ws:
+
+        async def agree() -> None:
+            await asyncio.sleep(spec.consent_s)
+            await ws.send(json.dumps({"type": "consent"}))
+            log.consented = True
+
+        async def sender() -> None:
+            period = 1.0 / spec.send_hz
+            while True:
+                gap = period + spec.jitter_s * float(rng.standard_normal())
+                await asyncio.sleep(min(MAX_DELAY_S, max(0.001, gap)))
+                if state["running"]:
+                    await ws.send(json.dumps({"x": round(vt.x, 6), "t": clock()}))
+                    log.sent += 1
+
+        tasks = [asyncio.create_task(sender())]
+        try:
+            async with asyncio.timeout(timeout_s):
+                async for raw in ws:
+                    m = json.loads(raw)
+                    kind = m.get("type")
+                    if kind == "ping":
+                        await ws.send(json.dumps({"type": "pong", "s": m["s"], "c": clock()}))
+                        log.pongs += 1
+                    elif kind == "welcome":
+                        log.welcome = m
+                        if m.get("consent") and m.get("stage") == "consent" and not log.consented:
+                            tasks.append(asyncio.create_task(agree()))
+                    elif kind == "end":
+                        log.ends.append(m)
+                        state["running"] = False
+                    elif kind == "finished":
+                        log.finished = True
+                        return log
+                    elif "phase" in m:
+                        _frame(m, vt, log, state, clock())
+        except ConnectionClosed:
+            return log
+        finally:
+            for task in tasks:
+                task.cancel()
+    return log
+
+
+def _frame(
+    m: dict[str, Any], vt: HiddenVT, log: ParticipantLog, state: dict[str, Any], now: float
+) -> None:
+    """One game frame: start a trial's VT, step it, note what it saw."""
+    players = m.get("players") or []
+    if not players:
+        return
+    own, others = players[0], [float(p["x"]) for p in players[1:]]
+    trial = int(m["trial"])
+    if m["phase"] != "running":
+        state["running"] = False
+        if m["phase"] == "countdown":
+            vt.x, vt.v = float(own["x"]), 0.0
+        return
+    if state["trial"] != trial or not state["running"]:
+        if state["trial"] != trial:
+            duration = float((log.welcome or {}).get("duration", 60.0))
+            vt.start(float(own["x"]), max(duration, float(m["t"]) + 1.0))
+            log.trials[trial] = TrialLog(trial)
+        state["trial"], state["running"] = trial, True
+    vt.observe(now, float(m["t"]), others)
+    k = round(float(m["t"]) / DT)
+    vt.advance(k, now)
+    tl = log.trials[trial]
+    tl.samples.append(k)
+    tl.x.append(vt.x)
+    tl.v.append(vt.v)
+    tl.seen.append(len(others))
+
+
+async def run_experimenter(url: str, *, timeout_s: float = 3600.0) -> list[dict[str, Any]]:
+    """Drive a protocol room from its experimenter WebSocket ``url`` to its end.
+
+    Sends ``next`` whenever the room allows it (every seat connected and agreed, no trial
+    or break under way) and ``end`` once every planned trial is played; returns the
+    replies to those commands. Refused commands are not errors: the room says why.
+    """
+    from websockets.asyncio.client import connect
+
+    replies: list[dict[str, Any]] = []
+    async with connect(url) as ws, asyncio.timeout(timeout_s):
+        pending: str | None = None
+        async for raw in ws:
+            m = json.loads(raw)
+            if m.get("type") in ("next", "end"):
+                replies.append(m)
+                pending = None
+                continue
+            if m.get("type") != "state" or pending is not None:
+                continue
+            proto, commands = m.get("protocol") or {}, m.get("commands") or {}
+            if proto.get("stage") == "finished":
+                return replies
+            if commands.get("next"):
+                pending = "next"
+            elif proto.get("next") is None and proto.get("current") is None and commands.get("end"):
+                pending = "end"
+            if pending is not None:
+                await ws.send(json.dumps({"type": pending}))
+    return replies
