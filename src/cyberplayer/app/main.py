@@ -17,6 +17,7 @@ from cyberplayer.core.version import __version__
 def build_parser() -> argparse.ArgumentParser:
     """The ``cyberplayer`` parser with every sub-command."""
     from cyberplayer.app.cli import add_commands
+    from cyberplayer.app.fit_vt_cli import add_fit_vt_parser
     from cyberplayer.app.live.cli import add_serve_parser
     from cyberplayer.app.live.pilot import add_pilot_parser
     from cyberplayer.app.signature_cli import add_signature_parser
@@ -34,6 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_signature_parser(sub, Parser)
     add_serve_parser(sub, Parser)
     add_pilot_parser(sub, Parser)
+    add_fit_vt_parser(sub, Parser)
     add_config_option(parser)
     return parser
 

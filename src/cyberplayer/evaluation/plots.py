@@ -20,6 +20,7 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -657,5 +658,27 @@ def plot_distance_matrix(
                 )
     fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
     ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_vt_fit(fit: Any, path: str | os.PathLike[str]) -> Path:
+    """A fitted VT's search: every candidate's synthetic log-likelihood against each
+    parameter, the estimate and its 90 % interval (``fit``: a
+    :class:`cyberplayer.game.vt_fit.VTFit`)."""
+    names = list(fit.parameters)
+    fig = Figure(figsize=(3.2 * len(names), 3.2))
+    axes = fig.subplots(1, len(names), sharey=True)
+    ll = np.array([e["log_likelihood"] for e in fit.evaluated])
+    keep = ll > np.nanmax(ll) - 40  # the candidates near the top
+    for ax, k in zip(axes, names, strict=True):
+        vals = np.array([e[k] for e in fit.evaluated])
+        ax.scatter(vals[keep], ll[keep], s=8, color="0.45", label="candidates")
+        p = fit.parameters[k]
+        ax.axvspan(*p.ci90, color=TARGET_COLOUR, alpha=0.15, label="90% interval")
+        ax.axvline(p.estimate, color=TARGET_COLOUR, label="estimate")
+        ax.set_xlabel(k if p.identified else f"{k} (not identified)")
+    axes[0].set_ylabel("synthetic log-likelihood")
+    axes[0].legend(fontsize=8, loc="lower left")
     fig.tight_layout()
     return _save(fig, path)

@@ -1,0 +1,414 @@
+"""A person's virtual trainer from their recorded group play: synthetic-likelihood fit.
+
+The data of one participant are trials in which they saw others: their own position
+``y(t)`` and the mean position ``m(t)`` of the dots they saw, every 0.03 s. The model is a
+VT (paper Eq. 4) with parameters ``omega, theta_p, theta_s, theta_v`` and a motor
+signature (fitted beforehand, from the trials they played alone). Its exact likelihood is
+out of reach: what the person meant to do at each instant (the draw of their signature) is
+never observed, so it would have to be integrated out along every trial. The fit is
+therefore *simulation-based*, by the synthetic likelihood of Wood (2010):
+
+1. **Replays.** For a candidate ``theta`` the recorded group plays every recorded trial
+   again, in closed loop: the participant's seat is the candidate VT, every other seat the
+   VT that models it (a VT seat its own VT, a CP its target VT, another person their
+   fitted VT or, until one is fitted, VT4), on the trial's graph, with what each person
+   saw (visibility), ``R`` times with independent draws of every signature. The same draws
+   serve every candidate (common random numbers), so the criterion is smooth in
+   ``theta``. Replaying the recorded neighbours' motion as given (open loop) is not an
+   option: they followed the participant, so a VT that plays against their recorded
+   motion lags them where the participant led (measured: a replay of the true VT is
+   0.26 s later and 25 % further from its neighbours than the recording it replays).
+2. **Statistics.** Each trial gives :data:`STATISTICS`: the RMS distance to ``m``, the
+   maximum normalised cross-covariance ``K`` with ``m`` and its lag, the sd of the
+   position and of the velocity, and the velocity's zero-crossing rate; a replay's
+   statistics are their means over the trials, as are the data's.
+3. **Likelihood.** The replays' statistics have a mean ``mu(theta)`` and a covariance
+   ``S(theta)``; the synthetic log-likelihood of the data is the Gaussian one,
+   ``l(theta) = -1/2 (s - mu)' S^-1 (s - mu) - 1/2 log det S``.
+4. **Search.** A space-filling design over the box :data:`BOUNDS` (log scale for
+   ``omega``, ``theta_p``, ``theta_s``), then rounds of a quadratic model of ``l`` fitted to
+   the points nearest the best, each round evaluating a design around the model's maximum.
+5. **Uncertainty.** The last quadratic's curvature gives the covariance of the estimate
+   (``-H^-1``, the observed information of the synthetic likelihood); a parameter's 90 %
+   interval is the estimate +- 1.645 sd, in the fitted scale. A parameter is called
+   *identified* when the curvature in its direction is negative and its interval is
+   narrower than half of its search range and inside it; otherwise the data do not pin it
+   down, and the estimate is reported but flagged.
+
+Everything random comes from one generator; the replays are vectorised over candidates,
+replays and trials (one group each) in :func:`cyberplayer.game.engine.play_vts`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cyberplayer.core.constants import DT
+from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.game.optimal_control import VTParams
+from cyberplayer.game.signature.base import Signature
+
+FloatArray = NDArray[np.float64]
+
+#: The fitted parameters and their search box (``theta_v`` on a linear scale, the others
+#: on a log scale).
+PARAMETERS = ("omega", "theta_p", "theta_s", "theta_v")
+BOUNDS: dict[str, tuple[float, float]] = {
+    "omega": (0.1, 3.0),
+    "theta_p": (0.05, 3.0),
+    "theta_s": (0.01, 1.0),
+    "theta_v": (0.0, 0.5),
+}
+_LOG = ("omega", "theta_p", "theta_s")
+#: The per-trial statistics of the synthetic likelihood.
+STATISTICS = ("rms", "K", "lag_s", "position_sd", "velocity_sd", "crossings_hz")
+#: Replays per candidate; points of the first design and of each later round; rounds.
+REPLAYS = 16
+FIRST_DESIGN = 40
+ROUND_DESIGN = 20
+ROUNDS = 3
+#: Shortest trial that gives the statistics (the cross-covariance window is 2 x 1.5 s).
+MIN_TRIAL_S = 6.0
+#: z of a two-sided 90 % interval.
+_Z90 = 1.6448536269514722
+
+
+@dataclass(frozen=True)
+class GroupTrial:
+    """One recorded trial of a group, from the participant's seat (every 0.03 s).
+
+    ``positions`` (n, L) holds every seat's recorded position, ``W`` (n, n) the trial's
+    row-normalised neighbour matrix, each person's row what they saw (zero for a person
+    who saw nobody), and ``seat`` the participant's row.
+    """
+
+    positions: FloatArray
+    W: FloatArray
+    seat: int
+
+    def __post_init__(self) -> None:
+        x, W = np.asarray(self.positions, np.float64), np.asarray(self.W, np.float64)
+        if x.ndim != 2 or W.shape != (x.shape[0], x.shape[0]) or not 0 <= self.seat < x.shape[0]:
+            raise CyberplayerError("a group trial needs positions (n, L), W (n, n) and a seat < n")
+        if not (np.isfinite(x).all() and np.isfinite(W).all()):
+            raise CyberplayerError("a group trial holds a position that is not a number")
+        if x.shape[1] * DT < MIN_TRIAL_S:
+            raise CyberplayerError(
+                f"a group trial of {x.shape[1] * DT:.2f} s is too short to fit a VT "
+                f"(at least {MIN_TRIAL_S:g} s)"
+            )
+        if not W[self.seat].any():
+            raise CyberplayerError("in a group trial the participant must see someone")
+        object.__setattr__(self, "positions", x)
+        object.__setattr__(self, "W", W)
+
+    @property
+    def own(self) -> FloatArray:
+        return self.positions[self.seat]
+
+    @property
+    def seen(self) -> FloatArray:
+        """The mean position of the dots the participant saw."""
+        return self.W[self.seat] @ self.positions
+
+
+@dataclass(frozen=True)
+class ParameterFit:
+    """One parameter's estimate, 90 % interval and whether the data identify it."""
+
+    estimate: float
+    ci90: tuple[float, float]
+    identified: bool
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"estimate": self.estimate, "ci90": list(self.ci90), "identified": self.identified}
+
+
+@dataclass
+class VTFit:
+    """The result of :func:`fit_vt`."""
+
+    parameters: dict[str, ParameterFit]
+    log_likelihood: float
+    observed: dict[str, float]
+    evaluated: list[dict[str, float]] = field(default_factory=list)  # every candidate
+    base: VTParams | None = None
+
+    @property
+    def params(self) -> VTParams:
+        """The fitted VT's parameters (the others as in ``base``)."""
+        est = {k: p.estimate for k, p in self.parameters.items()}
+        if self.base is None:
+            return VTParams(**est)
+        from dataclasses import replace
+
+        return replace(self.base, **est)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: p.to_dict() for k, p in self.parameters.items()}
+
+
+# ------------------------------------------------------------------------------ statistics
+
+
+def trial_statistics(own: FloatArray, seen: FloatArray) -> FloatArray:
+    """:data:`STATISTICS` of trials: ``own``, ``seen`` of shape (..., L) -> (..., 6)."""
+    from cyberplayer.analysis.metrics import cross_covariance
+
+    own, seen = np.asarray(own, np.float64), np.asarray(seen, np.float64)
+    rms = np.sqrt(np.mean((own - seen) ** 2, axis=-1))
+    cc = cross_covariance(seen, own)
+    v = np.diff(own, axis=-1) / DT
+    sign = np.signbit(v - v.mean(axis=-1, keepdims=True))
+    crossings = np.count_nonzero(np.diff(sign, axis=-1), axis=-1) / (own.shape[-1] * DT) / 2
+    return np.stack(
+        [
+            rms,
+            np.asarray(cc.K, np.float64),
+            np.asarray(cc.lag_s, np.float64),
+            own.std(axis=-1),
+            v.std(axis=-1),
+            crossings,
+        ],
+        axis=-1,
+    )
+
+
+# ------------------------------------------------------------------------------- replays
+
+
+class Replays:
+    """The recorded trials, ready to be replayed in closed loop by many candidates at once.
+
+    ``members`` are the VTs that model the seats (the participant's seat gives the
+    parameters that are not fitted, and its signature is ``signature``).
+    """
+
+    def __init__(
+        self,
+        trials: Sequence[GroupTrial],
+        members: Sequence[Any],
+        signature: Signature,
+        rng: np.random.Generator,
+        replays: int = REPLAYS,
+    ) -> None:
+        if not trials:
+            raise CyberplayerError("no trial in which the participant saw others: nothing to fit")
+        n = trials[0].positions.shape[0]
+        if any(t.positions.shape[0] != n or t.seat != trials[0].seat for t in trials):
+            raise CyberplayerError("the group trials of one fit must have the same seats")
+        if len(members) != n:
+            raise CyberplayerError(f"{len(members)} seat models for a group of {n}")
+        self.trials, self.R, self.n, self.seat = list(trials), int(replays), n, trials[0].seat
+        self.L = min(t.positions.shape[1] for t in self.trials)
+        T = len(self.trials)
+        self.base = members[self.seat].params
+        from cyberplayer.game.simulation import stack_params
+
+        self.others = stack_params(list(members))  # fields (n,)
+        self.W = np.stack([t.W for t in self.trials])  # (T, n, n)
+        sig = np.empty((self.R, T, n, self.L))  # common random numbers: one set for all
+        for r in range(self.R):
+            for j in range(T):
+                for i, m in enumerate(members):
+                    source = signature if i == self.seat else m.signature
+                    _, v = source.generate((self.L + 1) * DT, rng)
+                    sig[r, j, i] = v[: self.L]
+        self.sigma = sig
+        own = np.stack([t.own[: self.L] for t in self.trials])
+        seen = np.stack([t.seen[: self.L] for t in self.trials])
+        self.observed = trial_statistics(own, seen).mean(axis=0)
+
+    def simulate(self, thetas: FloatArray) -> FloatArray:
+        """Replay statistics of candidates ``thetas`` (C, 4): shape (C, R, 6)."""
+        from cyberplayer.game.engine import play_vts
+
+        C, R, T, n, L = thetas.shape[0], self.R, len(self.trials), self.n, self.L
+        B = C * R * T
+        fields = {}
+        for name in VTParams.names():
+            col = np.broadcast_to(np.asarray(getattr(self.others, name), np.float64), (C, n)).copy()
+            if name in PARAMETERS:
+                col[:, self.seat] = thetas[:, PARAMETERS.index(name)]
+            fields[name] = np.broadcast_to(col[:, None, None, :], (C, R, T, n)).reshape(B, n)
+        W = np.broadcast_to(self.W, (C, R, T, n, n)).reshape(B, n, n)
+        sig = np.broadcast_to(self.sigma, (C, R, T, n, L)).reshape(B, n, L)
+        X, _ = play_vts(W, sig, VTParams(**fields), L)
+        own = X[:, self.seat]
+        seen = np.einsum("bj,bjl->bl", W[:, self.seat], X)
+        stats = trial_statistics(own, seen)  # (B, 6)
+        return stats.reshape(C, R, T, -1).mean(axis=2)
+
+    def log_likelihood(self, stats: FloatArray) -> FloatArray:
+        """Synthetic log-likelihood of the data per candidate, from ``stats`` (C, R, 6)."""
+        mu = stats.mean(axis=1)
+        dev = stats - mu[:, None, :]
+        cov = np.einsum("cri,crj->cij", dev, dev) / (stats.shape[1] - 1)
+        scale = np.maximum(np.abs(self.observed), 1e-3)
+        ridge = np.eye(cov.shape[-1]) * (1e-4 * scale**2)[None, :]
+        cov = cov + ridge
+        d = self.observed[None, :] - mu
+        sol = np.linalg.solve(cov, d[..., None])[..., 0]
+        _, logdet = np.linalg.slogdet(cov)
+        return -0.5 * np.einsum("ci,ci->c", d, sol) - 0.5 * logdet
+
+
+# ------------------------------------------------------------------------------- search
+
+
+def _to_unit(theta: FloatArray) -> FloatArray:
+    """Parameters -> the search scale (log for :data:`_LOG`), each bound box to [0, 1]."""
+    u = np.empty_like(theta)
+    for i, k in enumerate(PARAMETERS):
+        lo, hi = BOUNDS[k]
+        if k in _LOG:
+            u[..., i] = (np.log(theta[..., i]) - math.log(lo)) / (math.log(hi) - math.log(lo))
+        else:
+            u[..., i] = (theta[..., i] - lo) / (hi - lo)
+    return u
+
+
+def _from_unit(u: FloatArray) -> FloatArray:
+    theta = np.empty_like(u)
+    for i, k in enumerate(PARAMETERS):
+        lo, hi = BOUNDS[k]
+        if k in _LOG:
+            theta[..., i] = np.exp(math.log(lo) + u[..., i] * (math.log(hi) - math.log(lo)))
+        else:
+            theta[..., i] = lo + u[..., i] * (hi - lo)
+    return theta
+
+
+def _design(n: int, rng: np.random.Generator, centre: FloatArray | None, half: float) -> FloatArray:
+    """A Latin hypercube of ``n`` points in the unit box (or around ``centre``, +-half)."""
+    d = len(PARAMETERS)
+    cells = np.stack([rng.permutation(n) for _ in range(d)], axis=1)
+    u = (cells + rng.random((n, d))) / n
+    if centre is None:
+        return u
+    return np.clip(centre + (2 * u - 1) * half, 0.0, 1.0)
+
+
+def _quadratic_features(u: FloatArray) -> FloatArray:
+    d = u.shape[1]
+    cols = [np.ones(len(u))] + [u[:, i] for i in range(d)]
+    cols += [u[:, i] * u[:, j] for i in range(d) for j in range(i, d)]
+    return np.stack(cols, axis=1)
+
+
+def _fit_quadratic(u: FloatArray, ll: FloatArray) -> tuple[FloatArray, FloatArray, float]:
+    """Least-squares quadratic ``l(u) = c + g'u + u'Au/2``: (g, H, c)."""
+    d = u.shape[1]
+    coef, *_ = np.linalg.lstsq(_quadratic_features(u), ll, rcond=None)
+    c, g = coef[0], np.asarray(coef[1 : 1 + d], np.float64)
+    H = np.zeros((d, d))
+    idx = 1 + d
+    for i in range(d):
+        for j in range(i, d):
+            if i == j:
+                H[i, i] = 2 * coef[idx]
+            else:
+                H[i, j] = H[j, i] = coef[idx]
+            idx += 1
+    return g, H, float(c)
+
+
+def fit_vt(
+    trials: Sequence[GroupTrial],
+    members: Sequence[Any],
+    signature: Signature,
+    *,
+    rng: np.random.Generator,
+    replays: int = REPLAYS,
+    first_design: int = FIRST_DESIGN,
+    round_design: int = ROUND_DESIGN,
+    rounds: int = ROUNDS,
+    progress: Callable[[int, int], None] | None = None,
+) -> VTFit:
+    """Fit ``omega, theta_p, theta_s, theta_v`` to a participant's group trials.
+
+    ``members`` (VirtualTrainerSpec per seat) model the group's seats; the participant's
+    gives the parameters that are not fitted (eta and the HKB coefficients).
+    ``signature`` is the participant's (fitted from their solo trials). See the module
+    docstring for the estimator.
+    """
+    rep = Replays(trials, members, signature, rng, replays)
+    us: list[FloatArray] = []
+    lls: list[FloatArray] = []
+    total = first_design + rounds * round_design
+
+    def evaluate(u: FloatArray) -> None:
+        stats = rep.simulate(_from_unit(u))
+        us.append(u)
+        lls.append(rep.log_likelihood(stats))
+        if progress is not None:
+            progress(sum(len(x) for x in us), total)
+
+    evaluate(_design(first_design, rng, None, 0.5))
+    half = 0.25
+    g = H = None
+    for _ in range(rounds):
+        U, L = np.concatenate(us), np.concatenate(lls)
+        ok = np.isfinite(L)
+        U, L = U[ok], L[ok]
+        best = U[np.argmax(L)]
+        near = np.argsort(np.linalg.norm(U - best, axis=1))[: max(30, 2 * _n_quad())]
+        g, H, _ = _fit_quadratic(U[near], L[near])
+        centre = best
+        if np.all(np.linalg.eigvalsh(H) < 0):
+            centre = np.clip(np.linalg.solve(-H, g), 0.0, 1.0)
+        evaluate(_design(round_design, rng, centre, half))
+        half *= 0.6
+    U, L = np.concatenate(us), np.concatenate(lls)
+    ok = np.isfinite(L)
+    U, L = U[ok], L[ok]
+    best = U[np.argmax(L)]
+    near = np.argsort(np.linalg.norm(U - best, axis=1))[: max(30, 2 * _n_quad())]
+    g, H, _ = _fit_quadratic(U[near], L[near])
+    estimate = best
+    if np.all(np.linalg.eigvalsh(H) < 0):
+        peak = np.linalg.solve(-H, g)
+        if np.all((peak >= 0) & (peak <= 1)):
+            estimate = peak
+    cov_u = _covariance(H)
+    theta = _from_unit(estimate[None, :])[0]
+    fits: dict[str, ParameterFit] = {}
+    for i, k in enumerate(PARAMETERS):
+        sd = math.sqrt(cov_u[i, i]) if np.isfinite(cov_u[i, i]) and cov_u[i, i] > 0 else math.inf
+        lo_u, hi_u = estimate[i] - _Z90 * sd, estimate[i] + _Z90 * sd
+        identified = bool(H[i, i] < 0 and math.isfinite(sd) and 2 * _Z90 * sd < 0.5)
+        identified = identified and lo_u > 0 and hi_u < 1
+        bounds = _from_unit(
+            np.array([[min(max(lo_u, 0.0), 1.0)] * 4, [min(max(hi_u, 0.0), 1.0)] * 4])
+        )
+        fits[k] = ParameterFit(
+            float(theta[i]), (float(bounds[0, i]), float(bounds[1, i])), identified
+        )
+    evaluated = [
+        {**dict(zip(PARAMETERS, map(float, t), strict=True)), "log_likelihood": float(ll)}
+        for t, ll in zip(_from_unit(U), L, strict=True)
+    ]
+    observed = dict(zip(STATISTICS, map(float, rep.observed), strict=True))
+    return VTFit(fits, float(np.max(L)), observed, evaluated, rep.base)
+
+
+def _n_quad() -> int:
+    d = len(PARAMETERS)
+    return 1 + d + d * (d + 1) // 2
+
+
+def _covariance(H: FloatArray) -> FloatArray:
+    """``-H^-1`` where ``H`` is negative definite; infinite variances where it is not."""
+    try:
+        w, V = np.linalg.eigh(-H)
+    except np.linalg.LinAlgError:
+        return np.full(H.shape, math.inf)
+    if np.any(w <= 0):  # flat or upward directions: no information there
+        w = np.where(w > 0, w, 1e-12)
+    return (V / w) @ V.T
