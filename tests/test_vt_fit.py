@@ -65,7 +65,10 @@ def test_a_search_reports_every_parameter_with_its_interval() -> None:
         rounds=1,
     )
     assert set(fit.parameters) == set(PARAMETERS) and len(fit.evaluated) == 18
-    for p in fit.parameters.values():
+    assert set(fit.ratios) == {"theta_s/theta_p", "theta_v/theta_p"}
+    assert fit.parameters["theta_p"].estimate == 0.8  # the seat's: the scale is not fitted
+    assert not fit.parameters["theta_p"].identified
+    for p in [*fit.parameters.values(), *fit.ratios.values()]:
         lo, hi = p.ci90
         assert lo <= p.estimate <= hi and isinstance(p.identified, bool)
     assert fit.log_likelihood == max(e["log_likelihood"] for e in fit.evaluated)

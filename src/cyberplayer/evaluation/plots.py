@@ -666,15 +666,17 @@ def plot_vt_fit(fit: Any, path: str | os.PathLike[str]) -> Path:
     """A fitted VT's search: every candidate's synthetic log-likelihood against each
     parameter, the estimate and its 90 % interval (``fit``: a
     :class:`cyberplayer.game.vt_fit.VTFit`)."""
-    names = list(fit.parameters)
+    names = ["omega", *fit.ratios] if fit.ratios else list(fit.parameters)
+    fits = {**fit.parameters, **fit.ratios}
     fig = Figure(figsize=(3.2 * len(names), 3.2))
     axes = fig.subplots(1, len(names), sharey=True)
     ll = np.array([e["log_likelihood"] for e in fit.evaluated])
     keep = ll > np.nanmax(ll) - 40  # the candidates near the top
     for ax, k in zip(axes, names, strict=True):
-        vals = np.array([e[k] for e in fit.evaluated])
+        key = {"theta_s/theta_p": "rho_s", "theta_v/theta_p": "rho_v"}.get(k, k)
+        vals = np.array([e[key] for e in fit.evaluated])
         ax.scatter(vals[keep], ll[keep], s=8, color="0.45", label="candidates")
-        p = fit.parameters[k]
+        p = fits[k]
         ax.axvspan(*p.ci90, color=TARGET_COLOUR, alpha=0.15, label="90% interval")
         ax.axvline(p.estimate, color=TARGET_COLOUR, label="estimate")
         ax.set_xlabel(k if p.identified else f"{k} (not identified)")

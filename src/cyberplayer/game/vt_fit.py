@@ -25,15 +25,24 @@ therefore *simulation-based*, by the synthetic likelihood of Wood (2010):
 3. **Likelihood.** The replays' statistics have a mean ``mu(theta)`` and a covariance
    ``S(theta)``; the synthetic log-likelihood of the data is the Gaussian one,
    ``l(theta) = -1/2 (s - mu)' S^-1 (s - mu) - 1/2 log det S``.
-4. **Search.** A space-filling design over the box :data:`BOUNDS` (log scale for
-   ``omega``, ``theta_p``, ``theta_s``), then rounds of a quadratic model of ``l`` fitted to
-   the points nearest the best, each round evaluating a design around the model's maximum.
+4. **Search**, over :data:`SEARCH`: ``omega`` and the weights *relative to* ``theta_p``,
+   ``rho_s = theta_s / theta_p`` and ``rho_v = theta_v / theta_p``, with ``theta_p`` held
+   at the seat's value. The overall scale of the three weights is not identified: the
+   effort weight ``eta`` (1e-4) is so small beside them that multiplying all three by 0.5,
+   2 or 4 leaves the replays' statistics unchanged (measured: synthetic log-likelihoods
+   24.2, 23.5 and 23.8 against 24.5 at the hidden VT), so only their ratios can be fitted
+   and a VT with the fitted ratios plays like one with the true scale. A space-filling
+   design over the box :data:`BOUNDS` (log scale for ``omega`` and ``rho_s``), then
+   rounds of a quadratic model of ``l`` fitted to the points nearest the best, each round
+   evaluating a design around the model's maximum.
 5. **Uncertainty.** The last quadratic's curvature gives the covariance of the estimate
    (``-H^-1``, the observed information of the synthetic likelihood); a parameter's 90 %
    interval is the estimate +- 1.645 sd, in the fitted scale. A parameter is called
    *identified* when the curvature in its direction is negative and its interval is
    narrower than half of its search range and inside it; otherwise the data do not pin it
-   down, and the estimate is reported but flagged.
+   down, and the estimate is reported but flagged. ``theta_p`` (held) is never identified,
+   nor are ``theta_s`` and ``theta_v`` themselves: their ratios to ``theta_p`` are what
+   a fit can identify (:attr:`VTFit.ratios`).
 
 Everything random comes from one generator; the replays are vectorised over candidates,
 replays and trials (one group each) in :func:`cyberplayer.game.engine.play_vts`.
@@ -56,16 +65,17 @@ from cyberplayer.game.signature.base import Signature
 
 FloatArray = NDArray[np.float64]
 
-#: The fitted parameters and their search box (``theta_v`` on a linear scale, the others
-#: on a log scale).
+#: The VT parameters a fit reports.
 PARAMETERS = ("omega", "theta_p", "theta_s", "theta_v")
+#: What the search fits, and its box (``rho_v`` on a linear scale, the others on a log
+#: scale): omega and the weights relative to theta_p.
+SEARCH = ("omega", "rho_s", "rho_v")
 BOUNDS: dict[str, tuple[float, float]] = {
     "omega": (0.1, 3.0),
-    "theta_p": (0.05, 3.0),
-    "theta_s": (0.01, 1.0),
-    "theta_v": (0.0, 0.5),
+    "rho_s": (0.02, 2.0),
+    "rho_v": (0.0, 1.0),
 }
-_LOG = ("omega", "theta_p", "theta_s")
+_LOG = ("omega", "rho_s")
 #: The per-trial statistics of the synthetic likelihood.
 STATISTICS = ("rms", "K", "lag_s", "position_sd", "velocity_sd", "crossings_hz")
 #: Replays per candidate; points of the first design and of each later round; rounds.
@@ -139,6 +149,8 @@ class VTFit:
     observed: dict[str, float]
     evaluated: list[dict[str, float]] = field(default_factory=list)  # every candidate
     base: VTParams | None = None
+    #: What the data identify of the weights: their ratios to theta_p.
+    ratios: dict[str, ParameterFit] = field(default_factory=dict)
 
     @property
     def params(self) -> VTParams:
@@ -151,7 +163,10 @@ class VTFit:
         return replace(self.base, **est)
 
     def to_dict(self) -> dict[str, Any]:
-        return {k: p.to_dict() for k, p in self.parameters.items()}
+        """The four parameters, and the ratios of the weights under ``"ratios"``."""
+        out: dict[str, Any] = {k: p.to_dict() for k, p in self.parameters.items()}
+        out["ratios"] = {k: p.to_dict() for k, p in self.ratios.items()}
+        return out
 
 
 # ------------------------------------------------------------------------------ statistics
@@ -225,8 +240,15 @@ class Replays:
         seen = np.stack([t.seen[: self.L] for t in self.trials])
         self.observed = trial_statistics(own, seen).mean(axis=0)
 
+    def thetas(self, search: FloatArray) -> FloatArray:
+        """VT parameters (C, 4) of search points (C, 3): theta_p the seat's."""
+        theta_p = float(np.asarray(self.base.theta_p))
+        omega, rho_s, rho_v = search[:, 0], search[:, 1], search[:, 2]
+        return np.stack([omega, np.full_like(omega, theta_p), rho_s * theta_p, rho_v * theta_p], 1)
+
     def simulate(self, thetas: FloatArray) -> FloatArray:
-        """Replay statistics of candidates ``thetas`` (C, 4): shape (C, R, 6)."""
+        """Replay statistics of candidates ``thetas`` (C, 4, as :data:`PARAMETERS`):
+        shape (C, R, 6)."""
         from cyberplayer.game.engine import play_vts
 
         C, R, T, n, L = thetas.shape[0], self.R, len(self.trials), self.n, self.L
@@ -265,7 +287,7 @@ class Replays:
 def _to_unit(theta: FloatArray) -> FloatArray:
     """Parameters -> the search scale (log for :data:`_LOG`), each bound box to [0, 1]."""
     u = np.empty_like(theta)
-    for i, k in enumerate(PARAMETERS):
+    for i, k in enumerate(SEARCH):
         lo, hi = BOUNDS[k]
         if k in _LOG:
             u[..., i] = (np.log(theta[..., i]) - math.log(lo)) / (math.log(hi) - math.log(lo))
@@ -276,7 +298,7 @@ def _to_unit(theta: FloatArray) -> FloatArray:
 
 def _from_unit(u: FloatArray) -> FloatArray:
     theta = np.empty_like(u)
-    for i, k in enumerate(PARAMETERS):
+    for i, k in enumerate(SEARCH):
         lo, hi = BOUNDS[k]
         if k in _LOG:
             theta[..., i] = np.exp(math.log(lo) + u[..., i] * (math.log(hi) - math.log(lo)))
@@ -287,7 +309,7 @@ def _from_unit(u: FloatArray) -> FloatArray:
 
 def _design(n: int, rng: np.random.Generator, centre: FloatArray | None, half: float) -> FloatArray:
     """A Latin hypercube of ``n`` points in the unit box (or around ``centre``, +-half)."""
-    d = len(PARAMETERS)
+    d = len(SEARCH)
     cells = np.stack([rng.permutation(n) for _ in range(d)], axis=1)
     u = (cells + rng.random((n, d))) / n
     if centre is None:
@@ -344,7 +366,7 @@ def fit_vt(
     total = first_design + rounds * round_design
 
     def evaluate(u: FloatArray) -> None:
-        stats = rep.simulate(_from_unit(u))
+        stats = rep.simulate(rep.thetas(_from_unit(u)))
         us.append(u)
         lls.append(rep.log_likelihood(stats))
         if progress is not None:
@@ -377,29 +399,44 @@ def fit_vt(
         if np.all((peak >= 0) & (peak <= 1)):
             estimate = peak
     cov_u = _covariance(H)
-    theta = _from_unit(estimate[None, :])[0]
-    fits: dict[str, ParameterFit] = {}
-    for i, k in enumerate(PARAMETERS):
-        sd = math.sqrt(cov_u[i, i]) if np.isfinite(cov_u[i, i]) and cov_u[i, i] > 0 else math.inf
+    point = _from_unit(estimate[None, :])[0]
+    search: dict[str, ParameterFit] = {}
+    for i, k in enumerate(SEARCH):
+        var = cov_u[i, i]
+        sd = math.sqrt(var) if np.isfinite(var) and var > 0 else math.inf
         lo_u, hi_u = estimate[i] - _Z90 * sd, estimate[i] + _Z90 * sd
-        identified = bool(H[i, i] < 0 and math.isfinite(sd) and 2 * _Z90 * sd < 0.5)
-        identified = identified and lo_u > 0 and hi_u < 1
-        bounds = _from_unit(
-            np.array([[min(max(lo_u, 0.0), 1.0)] * 4, [min(max(hi_u, 0.0), 1.0)] * 4])
-        )
-        fits[k] = ParameterFit(
-            float(theta[i]), (float(bounds[0, i]), float(bounds[1, i])), identified
-        )
+        identified = bool(H[i, i] < 0 and 2 * _Z90 * sd < 0.5 and lo_u > 0 and hi_u < 1)
+        ends = np.clip(np.array([[lo_u] * len(SEARCH), [hi_u] * len(SEARCH)]), 0.0, 1.0)
+        ci = _from_unit(ends)[:, i]
+        search[k] = ParameterFit(float(point[i]), (float(ci[0]), float(ci[1])), identified)
+    theta_p = float(np.asarray(rep.base.theta_p))
+
+    def scaled(fit: ParameterFit) -> ParameterFit:
+        lo, hi = fit.ci90
+        return ParameterFit(fit.estimate * theta_p, (lo * theta_p, hi * theta_p), False)
+
+    fits = {
+        "omega": search["omega"],
+        "theta_p": ParameterFit(theta_p, (theta_p, theta_p), False),
+        "theta_s": scaled(search["rho_s"]),
+        "theta_v": scaled(search["rho_v"]),
+    }
+    thetas = rep.thetas(_from_unit(U))
     evaluated = [
-        {**dict(zip(PARAMETERS, map(float, t), strict=True)), "log_likelihood": float(ll)}
-        for t, ll in zip(_from_unit(U), L, strict=True)
+        {
+            **dict(zip(SEARCH, map(float, u), strict=True)),
+            **dict(zip(PARAMETERS, map(float, t), strict=True)),
+            "log_likelihood": float(ll),
+        }
+        for u, t, ll in zip(_from_unit(U), thetas, L, strict=True)
     ]
     observed = dict(zip(STATISTICS, map(float, rep.observed), strict=True))
-    return VTFit(fits, float(np.max(L)), observed, evaluated, rep.base)
+    ratios = {"theta_s/theta_p": search["rho_s"], "theta_v/theta_p": search["rho_v"]}
+    return VTFit(fits, float(np.max(L)), observed, evaluated, rep.base, ratios)
 
 
 def _n_quad() -> int:
-    d = len(PARAMETERS)
+    d = len(SEARCH)
     return 1 + d + d * (d + 1) // 2
 
 

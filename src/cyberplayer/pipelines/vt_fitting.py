@@ -193,9 +193,20 @@ def fit_participant(
     from cyberplayer.core.progress import bar
     from cyberplayer.evaluation.plots import plot_vt_fit
     from cyberplayer.game.signature.fit import Recording, fit_signature
-    from cyberplayer.game.vt_fit import PARAMETERS, fit_vt
-    from cyberplayer.io.files import atomic_output_dir, csv_text, provenance, write_json
+    from cyberplayer.game.vt_fit import PARAMETERS, SEARCH, fit_vt
+    from cyberplayer.io.files import (
+        atomic_output_dir,
+        check_output,
+        csv_text,
+        provenance,
+        write_json,
+    )
 
+    target = check_output(out, [path], folder=True)  # before any work
+    if target.is_dir() and any(target.iterdir()) and not force:
+        raise CyberplayerError(
+            f"output folder {out} already exists and is not empty (use --force to replace)"
+        )
     data = read_participant(path, participant)
     if not data.group:
         raise CyberplayerError(
@@ -228,6 +239,9 @@ def fit_participant(
         "signature_from": "solo trials" if data.solo else "all trials (no solo trial)",
         "trials": {"solo": len(data.solo), "group": len(data.group), "left_out": data.left_out},
         "estimator": "synthetic likelihood of closed-loop replays (cyberplayer.game.vt_fit)",
+        "identification": "theta_p is held at its seat's value: only the ratios of the three "
+        "weights can be fitted (the effort weight eta is too small beside them for their "
+        "scale to matter); see ratios",
         "observed_statistics": fit.observed,
         "log_likelihood": fit.log_likelihood,
         "seed": seed,
@@ -237,7 +251,7 @@ def fit_participant(
     with atomic_output_dir(out, force=force, inputs=[path]) as work:
         fitted_sig.save(work / "signature.npz")
         write_json(work / "vt.json", result)
-        cols = [*PARAMETERS, "log_likelihood"]
+        cols = [*SEARCH, *PARAMETERS, "log_likelihood"]
         (work / "candidates.csv").write_text(csv_text(fit.evaluated, cols))
         plot_vt_fit(fit, work / "profile.png")
     return result
