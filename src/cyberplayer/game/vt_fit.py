@@ -20,8 +20,9 @@ therefore *simulation-based*, by the synthetic likelihood of Wood (2010):
    0.26 s later and 25 % further from its neighbours than the recording it replays).
 2. **Statistics.** Each trial gives :data:`STATISTICS`: the RMS distance to ``m``, the
    maximum normalised cross-covariance ``K`` with ``m`` and its lag, the sd of the
-   position and of the velocity, and the velocity's zero-crossing rate; a replay's
-   statistics are their means over the trials, as are the data's.
+   position and of the velocity, the velocity's zero-crossing rate, and of the velocity
+   against the seen mean velocity the maximum cross-covariance, its lag and the RMS
+   difference; a replay's statistics are their means over the trials, as are the data's.
 3. **Likelihood.** The replays' statistics have a mean ``mu(theta)`` and a covariance
    ``S(theta)``; the synthetic log-likelihood of the data is the Gaussian one,
    ``l(theta) = -1/2 (s - mu)' S^-1 (s - mu) - 1/2 log det S``.
@@ -77,7 +78,17 @@ BOUNDS: dict[str, tuple[float, float]] = {
 }
 _LOG = ("omega", "rho_s")
 #: The per-trial statistics of the synthetic likelihood.
-STATISTICS = ("rms", "K", "lag_s", "position_sd", "velocity_sd", "crossings_hz")
+STATISTICS = (
+    "rms",
+    "K",
+    "lag_s",
+    "position_sd",
+    "velocity_sd",
+    "crossings_hz",
+    "velocity_K",
+    "velocity_lag_s",
+    "velocity_rms",
+)
 #: Replays per candidate; points of the first design and of each later round; rounds.
 REPLAYS = 16
 FIRST_DESIGN = 40
@@ -173,15 +184,17 @@ class VTFit:
 
 
 def trial_statistics(own: FloatArray, seen: FloatArray) -> FloatArray:
-    """:data:`STATISTICS` of trials: ``own``, ``seen`` of shape (..., L) -> (..., 6)."""
+    """:data:`STATISTICS` of trials: ``own``, ``seen`` of shape (..., L) -> (..., 9)."""
     from cyberplayer.analysis.metrics import cross_covariance
 
     own, seen = np.asarray(own, np.float64), np.asarray(seen, np.float64)
     rms = np.sqrt(np.mean((own - seen) ** 2, axis=-1))
     cc = cross_covariance(seen, own)
     v = np.diff(own, axis=-1) / DT
+    seen_v = np.diff(seen, axis=-1) / DT
     sign = np.signbit(v - v.mean(axis=-1, keepdims=True))
     crossings = np.count_nonzero(np.diff(sign, axis=-1), axis=-1) / (own.shape[-1] * DT) / 2
+    ccv = cross_covariance(seen_v, v)
     return np.stack(
         [
             rms,
@@ -190,6 +203,9 @@ def trial_statistics(own: FloatArray, seen: FloatArray) -> FloatArray:
             own.std(axis=-1),
             v.std(axis=-1),
             crossings,
+            np.asarray(ccv.K, np.float64),
+            np.asarray(ccv.lag_s, np.float64),
+            np.sqrt(np.mean((v - seen_v) ** 2, axis=-1)),
         ],
         axis=-1,
     )
@@ -248,7 +264,7 @@ class Replays:
 
     def simulate(self, thetas: FloatArray) -> FloatArray:
         """Replay statistics of candidates ``thetas`` (C, 4, as :data:`PARAMETERS`):
-        shape (C, R, 6)."""
+        shape (C, R, 9)."""
         from cyberplayer.game.engine import play_vts
 
         C, R, T, n, L = thetas.shape[0], self.R, len(self.trials), self.n, self.L
