@@ -134,6 +134,14 @@ def test_a_pilot_plays_the_protocol_and_the_server_records_the_hidden_vts(tmp_pa
                 for k, x in zip(ks[5:], xs[5:], strict=True)
             ]
             assert np.mean(np.array(gaps) < 1e-5) > 0.9, gaps
+    # fit-vt reads the room: the solo trial for the signature; the group trial too short
+    from cyberplayer.pipelines.vt_fitting import read_participant
+
+    data = read_participant(out / "a", "S02")
+    assert data.seat == 1 and len(data.solo) == 1 and not data.group
+    assert len(data.left_out) == 1 and data.left_out[0].startswith("trial 0: ")
+    assert data.left_out[0].endswith("s, too short")
+    assert [m.name for m in data.members][2] == "VT5"
 
 
 def test_the_pilot_command_refuses_in_one_line(tmp_path: Path, cli) -> None:
