@@ -111,3 +111,51 @@ def test_a_jerky_copy_is_told_apart_by_its_jerk(vt4_trials: O.ObservedTrials) ->
     assert row.window_auc > 0.9
     top = max(row.group_importance, key=row.group_importance.__getitem__)
     assert top in ("acceleration", "jerk")
+
+
+_CHEAP = O.ObserverConfig(seed=110_031_003, n_boot=50, n_splits=2, n_repeats=1, max_iter=10)
+
+
+def test_validate_writes_the_observer_beside_its_block(tmp_path) -> None:
+    import json
+
+    import cyberplayer
+    from cyberplayer.evaluation.validation import ValidationConfig
+    from cyberplayer.pipelines.workflows import run_validate
+
+    cp = cyberplayer.load_policy(cyberplayer.pretrained_policy_path("closed_loop"))
+    cfg = ValidationConfig(n_trials=4, duration_s=12.0, seed=110_031_004, mode="closed_loop")
+    res = run_validate(cp, tmp_path / "v", cfg, observer=_CHEAP)
+    assert res.observer is not None
+    summary = json.loads((tmp_path / "v" / "summary.json").read_text())
+    rows = summary["observer"]["closed_loop"]["rows"]
+    assert set(rows) == {f"{r}@{rate:.0f}Hz" for r in O.ROWS for rate in _CHEAP.rates}
+    assert rows["cp@33Hz"]["n_trials"] == [4, 4]
+    assert rows["self@33Hz"]["n_trials"] == [2, 2]
+    assert rows["cp@33Hz"]["window_auc"] == res.observer.row("cp").window_auc
+    assert "## Observer test" in (tmp_path / "v" / "report.md").read_text()
+    assert (tmp_path / "v" / "observer.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_assess_observes_the_first_blocks_the_same_whatever_the_workers() -> None:
+    from cyberplayer.evaluation.assessment import AssessConfig, assess
+    from cyberplayer.learn.vt_player import VirtualTrainerPlayer
+
+    vt4 = VirtualTrainerPlayer(group("validation")[-1].params)
+    cfg = AssessConfig(
+        blocks=2,
+        trials=4,
+        duration_s=12.0,
+        seed=110_031_005,
+        modes=("closed_loop",),
+        observer_blocks=1,
+    )
+    one = assess(vt4, cfg, workers=1, observer=_CHEAP)
+    obs = one.observer["closed_loop"]
+    assert obs.row("cp").n_trials == (4, 4)  # the first block only
+    two = assess(vt4, cfg, workers=2, observer=_CHEAP)
+    assert two.observer["closed_loop"].row("cp").window_auc == obs.row("cp").window_auc
+    with pytest.raises(CyberplayerError, match="observer_blocks"):
+        AssessConfig(blocks=2, observer_blocks=3)
+    with pytest.raises(CyberplayerError, match="needs at least 10 trials"):
+        assess(vt4, AssessConfig(blocks=1, trials=4, duration_s=12.0, observer_blocks=1))

@@ -367,6 +367,13 @@ def add_validate_parser(sub: Any) -> None:
         help="probability of a random CP action (default 0.1, as the original)",
     )
     p.add_argument("--greedy", action="store_true", help="no random actions (same as --epsilon 0)")
+    p.add_argument(
+        "--observer",
+        action="store_true",
+        help="also run the observer test on these trials: can a classifier tell the CP's "
+        "positions from the target's (window and trial AUC with 90%% CI at 33 and 13 Hz, "
+        "sanity rows; observer.png, report.md, summary.json)",
+    )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     _add_out(p)
     _add_format(p, "the tables (metrics and summary, .csv or .parquet)")
@@ -464,6 +471,7 @@ def load_cp(args: argparse.Namespace, mode: str = "shadow") -> tuple[Policy, str
 def _cmd_validate(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from cyberplayer.evaluation.observer import ObserverConfig
     from cyberplayer.evaluation.validation import ValidationConfig
     from cyberplayer.pipelines.workflows import run_validate
 
@@ -489,6 +497,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         progress=_progress(args),
         fmt=args.format,
         argv=sys.argv[1:],
+        observer=ObserverConfig(seed=args.seed) if args.observer else None,
     )
 
     def mean(who: str, name: str) -> float:
@@ -505,8 +514,26 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         + (f" ({n_bad} degenerate trials)" if n_bad else "")
         + f" -> {args.out}"
     )
+    if res.observer is not None:
+        print(_observer_line(cfg.mode, res.observer))
     print(f"wall_time_s: {res.wall_time_s:.3f}")
     return 0
+
+
+def _observer_line(mode: str, res: Any) -> str:
+    """One line of the observer test: the CP's window AUC with its CI at each rate."""
+    cells = []
+    for rate in res.config.rates:
+        r = res.rows[f"cp@{rate:.0f}Hz"]
+        cells.append(
+            f"{rate:.0f} Hz {r.window_auc:.2f} [{r.window_ci[0]:.2f}, {r.window_ci[1]:.2f}]"
+        )
+    self_row = res.rows[f"self@{res.config.rates[0]:.0f}Hz"]
+    return (
+        f"{mode}: observer window AUC "
+        + ", ".join(cells)
+        + f" (target vs itself {self_row.window_auc:.2f}; {res.wall_time_s:.1f} s)"
+    )
 
 
 # ------------------------------------------------------------------------ assess
@@ -560,6 +587,18 @@ def add_assess_parser(sub: Any) -> None:
         "--workers processes: auto (the one started on this machine with ray "
         "start), HOST:PORT or ray://HOST:PORT; same result",
     )
+    p.add_argument(
+        "--observer",
+        type=non_negative_int,
+        nargs="?",
+        const=1,
+        default=0,
+        metavar="BLOCKS",
+        help="also run the observer test per mode on the trials of the first BLOCKS blocks "
+        "(default without the flag: 0, none; --observer alone: 1 block): can a classifier "
+        "tell the CP's positions from the target's (window and trial AUC with 90%% CI at 33 "
+        "and 13 Hz, sanity rows; observer.png, report.md, summary.json)",
+    )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     _add_out(p)
     p.set_defaults(func=_cmd_assess)
@@ -581,6 +620,7 @@ def _cmd_assess(args: argparse.Namespace) -> int:
         margin=args.margin,
         epsilon=args.epsilon,
         group=args.members or args.group,
+        observer_blocks=args.observer,
         **group.graph_options(),
     )
     loaded = {m: load_cp(args, m) for m in cfg.modes}
@@ -610,6 +650,8 @@ def _cmd_assess(args: argparse.Namespace) -> int:
             f"{len(ma.blocks)} blocks; equivalent {'yes' if ma.all_equivalent else 'NO'} "
             f"(CP - {res.target_name} in sd, 90% CI, * outside +-{cfg.margin:g}): {eq}"
         )
+        if mode in res.observer:
+            print(_observer_line(mode, res.observer[mode]))
     print(f"wall_time_s: {res.wall_time_s:.3f} -> {args.out}")
     return 0
 

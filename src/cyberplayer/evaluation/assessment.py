@@ -14,6 +14,10 @@ requested mode, and reports:
   interval and an equivalence verdict at ``margin`` sd (two one-sided tests at alpha 0.05,
   :func:`cyberplayer.analysis.stats.equivalence_test`).
 
+With ``observer_blocks`` > 0 the first that many blocks keep every trial's positions (the
+CP's and the target's, and their neighbours' means) and each mode reports the observer test
+over them (:func:`cyberplayer.evaluation.observer.observer_test`, seeded by ``seed``).
+
 Blocks are independent validations, so the result does not depend on ``workers``.
 """
 
@@ -33,6 +37,13 @@ from numpy.typing import NDArray
 from cyberplayer.analysis.stats import Equivalence, equivalence_test
 from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.envs.mirror_game import MODES
+from cyberplayer.evaluation.observer import (
+    ObservedTrials,
+    ObserverConfig,
+    ObserverResult,
+    from_validation,
+    observer_test,
+)
 from cyberplayer.evaluation.validation import (
     PAPER_METRICS,
     ValidationConfig,
@@ -55,8 +66,9 @@ class AssessConfig:
 
     ``blocks`` validations of ``trials`` trials of ``duration_s`` s per mode; block ``j``
     uses the validation seed ``seed + j * trials``. ``margin`` is the equivalence margin in
-    target standard deviations. The rest is as
-    :class:`cyberplayer.evaluation.validation.ValidationConfig`.
+    target standard deviations. ``observer_blocks``: the first that many blocks feed the
+    observer test (0: none; 1: 60 trials per mode at the default ``trials``). The rest is
+    as :class:`cyberplayer.evaluation.validation.ValidationConfig`.
     """
 
     blocks: int = 20
@@ -71,6 +83,7 @@ class AssessConfig:
     adjacency: tuple[tuple[bool, ...], ...] | None = None
     centre: int | None = None
     p: float | None = None
+    observer_blocks: int = 0
 
     def __post_init__(self) -> None:
         if isinstance(self.blocks, bool) or not isinstance(self.blocks, int) or self.blocks < 1:
@@ -88,6 +101,11 @@ class AssessConfig:
             raise CyberplayerError(f"a mode is given twice: {', '.join(self.modes)}")
         if self.seed < 0:
             raise CyberplayerError(f"the seed must be >= 0, got {self.seed}")
+        if not 0 <= self.observer_blocks <= self.blocks:
+            raise CyberplayerError(
+                f"observer_blocks must be in 0..{self.blocks} (the blocks), "
+                f"got {self.observer_blocks}"
+            )
         self.block_config(0)  # the validation's own checks (trials, duration, epsilon)
 
     def to_group(self) -> Group:
@@ -112,7 +130,8 @@ class AssessConfig:
 
 @dataclass
 class Block:
-    """One block of one mode: its seed, the gate's checks, p-values and per-trial metrics."""
+    """One block of one mode: its seed, the gate's checks, p-values and per-trial metrics;
+    ``observed``: the CP's and the target's trials for the observer test, or None."""
 
     index: int
     seed: int
@@ -120,6 +139,7 @@ class Block:
     p: dict[str, float | None]
     cp_mean: dict[str, float]
     metrics: dict[str, dict[str, FloatArray]]
+    observed: tuple[ObservedTrials, ObservedTrials] | None = None
 
     @property
     def passed(self) -> bool:
@@ -178,6 +198,7 @@ class AssessResult:
     config: AssessConfig
     target_name: str
     modes: dict[str, ModeAssessment] = field(default_factory=dict)
+    observer: dict[str, ObserverResult] = field(default_factory=dict)
     wall_time_s: float = 0.0
 
 
@@ -217,6 +238,7 @@ def _run_block(
                 who: {**{k: res.metrics[who][k] for k in _KEEP}, "n_neighbours": counts}
                 for who in ("cp", "target")
             },
+            observed=from_validation(res) if j < cfg.observer_blocks else None,
         )
     return name, out
 
@@ -243,6 +265,7 @@ def assess(
     workers: int = 1,
     on_block: Callable[[int], None] | None = None,
     address: str | None = None,
+    observer: ObserverConfig | None = None,
 ) -> AssessResult:
     """Assess ``policy`` over ``config.blocks`` seed blocks in each of ``config.modes``.
 
@@ -261,8 +284,14 @@ def assess(
     address : str, optional
         A Ray cluster (``"auto"``, ``"HOST:PORT"``, ``"ray://HOST:PORT"``) that validates
         the blocks as tasks, one CPU each (:mod:`cyberplayer.core.cluster`); same result.
+    observer : ObserverConfig, optional
+        The observer test of the first ``config.observer_blocks`` blocks (default:
+        :class:`~cyberplayer.evaluation.observer.ObserverConfig` seeded by ``config.seed``).
     """
     cfg = config or AssessConfig()
+    obs_cfg = observer or ObserverConfig(seed=cfg.seed)
+    if cfg.observer_blocks:
+        obs_cfg.check_trials(cfg.observer_blocks * cfg.trials)
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise CyberplayerError(f"workers must be an integer >= 1, got {workers!r}")
     start = time.perf_counter()
@@ -291,8 +320,23 @@ def assess(
     for mode in cfg.modes:
         blocks = [blocks_by_mode[mode] for _, blocks_by_mode in done]
         result.modes[mode] = _pool(mode, blocks, cfg.margin)
+        if cfg.observer_blocks:
+            result.observer[mode] = _observe(blocks[: cfg.observer_blocks], obs_cfg)
     result.wall_time_s = time.perf_counter() - start
     return result
+
+
+def _observe(blocks: list[Block], config: ObserverConfig) -> ObserverResult:
+    """The observer test over the trials kept by ``blocks``."""
+    kept = [b.observed for b in blocks if b.observed is not None]
+    cp, target = (
+        ObservedTrials(
+            np.concatenate([k[who].x for k in kept]),
+            np.concatenate([k[who].neighbours for k in kept]),
+        )
+        for who in (0, 1)
+    )
+    return observer_test(cp, target, config)
 
 
 def _pool(mode: str, blocks: list[Block], margin: float) -> ModeAssessment:

@@ -326,6 +326,16 @@ class ObserverConfig:
         if not self.noise_sd >= 0:
             raise CyberplayerError(f"noise_sd must be >= 0, got {self.noise_sd}")
 
+    def check_trials(self, n: int) -> None:
+        """Refuse fewer trials than :func:`observer_test` needs: the sanity rows split the
+        target's trials in two halves, each with at least one trial per fold."""
+        if n < 2 * self.n_splits:
+            raise CyberplayerError(
+                f"the observer test needs at least {2 * self.n_splits} trials (the sanity "
+                f"rows split the target's in two halves of at least {self.n_splits}, one "
+                f"per fold), got {n}"
+            )
+
 
 @dataclass
 class ObserverRow:
@@ -570,6 +580,10 @@ def observer_test(
     wanted = tuple(rows) if rows is not None else ROWS
     if bad := [r for r in wanted if r not in ROWS]:
         raise CyberplayerError(f"unknown observer row {bad[0]!r}; choose from {', '.join(ROWS)}")
+    if len(cp) != len(target):
+        raise CyberplayerError(f"got {len(cp)} CP trials and {len(target)} target trials")
+    if {"self", "noise"} & set(wanted):
+        cfg.check_trials(len(target))
     start = time.perf_counter()
     ss = np.random.SeedSequence([cfg.seed, 31])
     noise_rng = np.random.default_rng(ss.spawn(1)[0])

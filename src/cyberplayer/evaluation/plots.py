@@ -18,8 +18,9 @@ True
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -28,6 +29,9 @@ from matplotlib.ticker import MaxNLocator
 from numpy.typing import ArrayLike, NDArray
 
 from cyberplayer.core.constants import X_MAX, X_MIN
+
+if TYPE_CHECKING:
+    from cyberplayer.evaluation.observer import ObserverResult
 
 __all__ = [
     "CP_COLOUR",
@@ -39,6 +43,7 @@ __all__ = [
     "plot_equivalence",
     "plot_graph",
     "plot_metric_boxplots",
+    "plot_observer",
     "plot_sweep",
     "plot_training_curve",
     "plot_trial",
@@ -657,5 +662,67 @@ def plot_distance_matrix(
                 )
     fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
     ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_observer(
+    results: Mapping[str, ObserverResult],
+    path: str | os.PathLike[str],
+    *,
+    title: str | None = None,
+) -> Path:
+    """The observer test per mode: window ROC curves (the CP against the target with all
+    features at each rate in :data:`CP_COLOUR`, the target against itself in
+    :data:`TARGET_COLOUR`, the noise row in grey) and the permutation importance of the
+    feature groups and of the ten most important features (the CP row at the game's rate).
+
+    ``results``: ``{mode: ObserverResult}`` (:func:`cyberplayer.evaluation.observer.observer_test`).
+    """
+    modes = list(results)
+    fig = Figure(figsize=(4.2 * max(len(modes), 1), 7.4))
+    for j, mode in enumerate(modes):
+        res = results[mode]
+        rates = res.config.rates
+        ax = fig.add_subplot(2, len(modes), j + 1)
+        ax.plot([0, 1], [0, 1], color="0.7", lw=0.8, ls=":")
+        styles = ("-", "--", "-.", ":")
+        for k, rate in enumerate(rates):
+            for name, colour in (("cp", CP_COLOUR), ("self", TARGET_COLOUR), ("noise", "0.45")):
+                key = f"{name}@{rate:.0f}Hz"
+                if key not in res.rows:
+                    continue
+                row = res.rows[key]
+                fpr, tpr = row.roc["window"]
+                label = {"cp": "CP vs target", "self": "target vs itself", "noise": "+ noise"}
+                ax.plot(
+                    fpr,
+                    tpr,
+                    color=colour,
+                    ls=styles[k % len(styles)],
+                    lw=_LINE_WIDTH,
+                    label=f"{label[name]}, {rate:.0f} Hz: {row.window_auc:.2f}",
+                )
+        ax.set_xlabel("false positive rate (target windows)", fontsize=8)
+        ax.set_ylabel("true positive rate", fontsize=8)
+        ax.set_title(f"{mode}: window ROC (AUC)", fontsize=9)
+        ax.legend(fontsize=6, loc="lower right")
+        ax.set_aspect("equal")
+        bx = fig.add_subplot(2, len(modes), len(modes) + j + 1)
+        main = res.rows.get(f"cp@{rates[0]:.0f}Hz")
+        if main is not None and main.importance:
+            groups = [(f"[{g}]", v) for g, v in main.group_importance.items()]
+            top = sorted(main.importance.items(), key=lambda kv: -kv[1])[:10]
+            bars = [*groups, *top]
+            y = np.arange(len(bars))[::-1]
+            colours = [TARGET_COLOUR if n.startswith("[") else CP_COLOUR for n, _ in bars]
+            bx.barh(y, [v for _, v in bars], color=colours)
+            bx.set_yticks(y, [n for n, _ in bars], fontsize=7)
+            bx.axvline(0.0, color="0.4", lw=0.8)
+        bx.set_xlabel("drop of the window AUC when permuted", fontsize=8)
+        bx.set_title("importance: [groups], then the top features", fontsize=9)
+        bx.grid(alpha=0.3, axis="x")
+    if title:
+        fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     return _save(fig, path)

@@ -18,9 +18,11 @@ import numpy as np
 
 from cyberplayer.analysis.stats import Equivalence, GroupSummary
 from cyberplayer.evaluation.assessment import AssessConfig, AssessResult, ModeAssessment
+from cyberplayer.evaluation.observer import FEATURE_SETS, ROWS, ObserverResult
 from cyberplayer.evaluation.plots import (
     plot_equivalence,
     plot_metric_boxplots,
+    plot_observer,
     plot_trial,
     plot_velocity_distributions,
 )
@@ -254,6 +256,80 @@ def report_markdown(res: ValidationResult, title: str, policy_name: str) -> str:
     return "\n".join(lines)
 
 
+_OBSERVER_ROW_WORDS = {
+    "cp": "CP vs target, all features",
+    "cp_no_acc_jerk": "CP vs target, without acceleration and jerk",
+    "cp_own_motion": "CP vs target, own motion only",
+    "cp_relation": "CP vs target, relation to the group only",
+    "self": "sanity: target vs itself on other seeds (about 0.5)",
+    "noise": "sanity: target vs target + white noise (must be detected)",
+}
+
+
+def observer_markdown(results: Mapping[str, ObserverResult]) -> list[str]:
+    """``report.md``'s observer section: every row per mode and rate, the importance."""
+    if not results:
+        return []
+    cfg = next(iter(results.values())).config
+    lines = [
+        "## Observer test",
+        "",
+        f"Can a classifier tell the CP's positions from the target's? Windows of "
+        f"{cfg.window_s:g} s, features of the positions by finite differences (velocity, "
+        "acceleration, jerk; rhythm; the relation to the neighbours' mean), a gradient-"
+        f"boosting classifier cross-validated over {cfg.n_splits} folds grouped by trial; "
+        "window AUC and whole-trial AUC (mean window score per trial), 90% CI by bootstrap "
+        f"over trials ({cfg.n_boot} replicates), seed {cfg.seed}. 0.5: indistinguishable; 1: "
+        "always told apart. The second rate resamples the positions (linear interpolation) "
+        f"to a person recording's {cfg.rates[-1]:g} Hz. The relation to the group is apart "
+        "from the own motion: in shadow mode the neighbours follow the target and not the "
+        "CP, a difference the protocol itself makes. Feature sets: "
+        + "; ".join(f"`{k}` = {', '.join(v)}" for k, v in FEATURE_SETS.items())
+        + ".",
+        "",
+    ]
+    for mode, res in results.items():
+        lines += [
+            f"### {mode}",
+            "",
+            "| comparison | rate | trials | window AUC [90% CI] | trial AUC [90% CI] |",
+            "| --- | --- | --- | --- | --- |",
+        ]
+        for rate in res.config.rates:
+            for name in ROWS:
+                key = f"{name}@{rate:.0f}Hz"
+                if key not in res.rows:
+                    continue
+                r = res.rows[key]
+                lines.append(
+                    f"| {_OBSERVER_ROW_WORDS[name]} | {rate:.0f} Hz | "
+                    f"{r.n_trials[0]} vs {r.n_trials[1]} | {r.window_auc:.3f} "
+                    f"[{r.window_ci[0]:.3f}, {r.window_ci[1]:.3f}] | {r.trial_auc:.3f} "
+                    f"[{r.trial_ci[0]:.3f}, {r.trial_ci[1]:.3f}] |"
+                )
+        main = res.rows.get(f"cp@{res.config.rates[0]:.0f}Hz")
+        if main is not None and main.importance:
+            top = sorted(main.importance.items(), key=lambda kv: -kv[1])[:5]
+            lines += [
+                "",
+                "Permutation importance (drop of the window AUC, all features, "
+                f"{res.config.rates[0]:.0f} Hz): groups "
+                + ", ".join(f"{g} {v:.3f}" for g, v in main.group_importance.items())
+                + "; top features "
+                + ", ".join(f"{f} {v:.3f}" for f, v in top)
+                + ".",
+            ]
+        lines.append("")
+    lines += ["Figure: `observer.png` (ROC curves, importance).", ""]
+    return lines
+
+
+def write_observer(results: Mapping[str, ObserverResult], out: Path, title: str) -> None:
+    """``observer.png`` of :func:`plot_observer` when there is an observer test."""
+    if results:
+        plot_observer(results, out / "observer.png", title=title)
+
+
 def write_validation(
     res: ValidationResult,
     out: Path,
@@ -263,7 +339,10 @@ def write_validation(
     title: str = "Validation of the cyber player",
     fmt: str = "csv",
 ) -> None:
-    """Write every validation output into the folder ``out`` (tables in ``fmt``)."""
+    """Write every validation output into the folder ``out`` (tables in ``fmt``), with the
+    observer test's section, figure and ``summary.json`` entry when ``res.observer`` holds
+    one."""
+    observed = {} if res.observer is None else {res.config.mode: res.observer}
     write_table(out / "metrics.csv", metrics_table(res), fmt=fmt, types=_METRICS_TYPES)
     summary = {
         "metrics": res.summary,
@@ -277,13 +356,16 @@ def write_validation(
         },
         "policy": policy_info,
         "wall_time_s": round(res.wall_time_s, 3),
+        **({"observer": {m: o.as_dict() for m, o in observed.items()}} if observed else {}),
         "provenance": provenance(),
         **(extra or {}),
     }
     write_json(out / "summary.json", summary)
     names = {"cp": "CP", "target": res.names[res.target]}
     write_summary_table(out, summary_rows(res.config.mode, res.summary, names), fmt)
-    atomic_write_text(out / "report.md", report_markdown(res, title, policy_label(policy_info)))
+    text = report_markdown(res, title, policy_label(policy_info))
+    atomic_write_text(out / "report.md", "\n".join([text, *observer_markdown(observed)]))
+    write_observer(observed, out, f"CP vs {res.names[res.target]}: the observer test")
     plot_metric_boxplots(
         res.metrics,
         out / "boxplots.png",
@@ -358,9 +440,11 @@ def assessment_summary(res: AssessResult) -> dict[str, Any]:
                 for c, eq in ma.by_neighbour_count().items()
             },
         }
+    observer = {m: o.as_dict() for m, o in res.observer.items()}
     return {
         "modes": modes,
         "target": res.target_name,
+        **({"observer": observer} if observer else {}),
         "config": asdict(res.config),
         "wall_time_s": round(res.wall_time_s, 3),
     }
@@ -467,6 +551,7 @@ def assessment_markdown(res: AssessResult, policy_name: str) -> str:
                 f"{'yes' if e.equivalent else 'NO'} |"
             )
         lines += ["", *_by_count_lines(ma)]
+    lines += observer_markdown(res.observer)
     lines += [
         "Files: `summary.json`, `summary.csv` (its figures, one row per mode, metric and "
         "player), `blocks.csv` (one row per block), `trials.csv` (one row per trial and "
@@ -530,6 +615,7 @@ def write_assessment(
         title=f"{name} vs {res.target_name}: {res.config.blocks} blocks x "
         f"{res.config.trials} trials per mode",
     )
+    write_observer(res.observer, out, f"{name} vs {res.target_name}: the observer test")
 
 
 # ----------------------------------------------------------------- reproduce report

@@ -34,6 +34,7 @@ from cyberplayer.core.constants import DT, n_steps
 from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.core.limits import require_memory
 from cyberplayer.envs.mirror_game import MODES, VectorMirrorGame
+from cyberplayer.evaluation.observer import ObserverResult
 from cyberplayer.game.engine import neighbour_mean_series
 from cyberplayer.game.graphs import neighbour_mean_matrix
 from cyberplayer.game.group import Group
@@ -183,6 +184,9 @@ class ValidationResult:
         ``{"cp": {name: (trials,)}, "target": {...}}`` plus ``degenerate`` flags.
     summary : dict
         Per metric: cp and target mean/sd/n, W, p, effect size (``summary.json``).
+    observer : ObserverResult or None
+        The observer test of these trials, when it was asked for
+        (:func:`cyberplayer.evaluation.observer.observer_test`; ``validate --observer``).
     """
 
     config: ValidationConfig
@@ -200,6 +204,7 @@ class ValidationResult:
     metrics: dict[str, dict[str, FloatArray]] = field(default_factory=dict)
     summary: dict[str, Any] = field(default_factory=dict)
     wall_time_s: float = 0.0
+    observer: ObserverResult | None = None
 
 
 def _play(

@@ -40,6 +40,7 @@ if TYPE_CHECKING:
     from numpy.typing import NDArray
 
     from cyberplayer.evaluation.assessment import AssessConfig, AssessResult
+    from cyberplayer.evaluation.observer import ObserverConfig
     from cyberplayer.evaluation.validation import ValidationConfig, ValidationResult
     from cyberplayer.game.presets import VirtualTrainerSpec
     from cyberplayer.game.simulation import SimulationResult
@@ -445,22 +446,31 @@ def run_validate(
     progress: bool | None = False,
     fmt: str = "csv",
     argv: Sequence[str] | None = None,
+    observer: ObserverConfig | None = None,
 ) -> ValidationResult:
     """Validate ``policy`` and write ``metrics.csv``, ``summary.json``, ``summary.csv``,
     ``report.md``, figures.
 
     ``progress``: a bar on stderr (None: only on a terminal). ``fmt="parquet"``: the tables
-    as ``metrics.parquet`` and ``summary.parquet``."""
+    as ``metrics.parquet`` and ``summary.parquet``. ``observer``: also run the observer test
+    on these trials (``res.observer``; ``observer.png``, a section of ``report.md`` and an
+    entry of ``summary.json``)."""
     from threadpoolctl import threadpool_limits
 
     from cyberplayer.evaluation.report import write_validation
-    from cyberplayer.evaluation.validation import validate
+    from cyberplayer.evaluation.validation import ValidationConfig, validate
     from cyberplayer.io.files import atomic_output_dir, check_format
 
     check_format(fmt)
+    if observer is not None:
+        observer.check_trials((config or ValidationConfig()).n_trials)
     # One BLAS thread: two collapse when the other core is busy (and gain little here).
     with atomic_output_dir(out, force=force) as tmp, threadpool_limits(1):
         res = validate(policy, config, members=members, progress=progress)
+        if observer is not None:
+            from cyberplayer.evaluation.observer import from_validation, observer_test
+
+            res.observer = observer_test(*from_validation(res), observer)
         write_validation(
             res,
             tmp,
