@@ -7,8 +7,10 @@ Trials (fresh, reporting seeds): the shipped shadow CP in shadow mode and the sh
 closed-loop CP in closed loop, both with the protocol's 10% random actions, on validation
 seeds 110_000_000 .. 110_000_059 (one shared shadow world); the closed-loop CP greedy on
 110_000_100 .. 110_000_159. The observer's own randomness (folds, classifier, bootstrap,
-permutations, the noise row): seed 110_000_900. Writes ``OUT_DIR/observer.json`` and
-prints the markdown tables of the note.
+permutations, the noise row): seed 110_000_900. The live dot (what ``serve``'s page draws:
+the ticks linearly interpolated at a 60 Hz display, ``observer.DISPLAY_FS``) on the same
+trials, observer seed 110_000_901. Writes ``OUT_DIR/observer.json`` and prints the markdown
+tables of the note.
 """
 
 from __future__ import annotations
@@ -76,7 +78,30 @@ def main() -> None:
             f: (float(np.nanmean(fc[:, k])), float(np.nanmean(ft[:, k])))
             for k, f in enumerate(O.FEATURES)
         }
-        out[label] = {**res.as_dict(), "feature_means_cp_target": means}
+        # Which features give the CP away once acceleration and jerk are left out.
+        w = (cp.x.shape[1] - 3) // round(cfg.window_s * O.FS)
+        nj = O.compare(
+            fc,
+            ft,
+            windows_per_trial=w,
+            name="cp_no_acc_jerk",
+            rate_hz=O.FS,
+            feature_set="no_acc_jerk",
+            config=cfg,
+            seed=SEED_OBSERVER + 1,
+        )
+        live = O.observer_test(
+            cp,
+            target,
+            O.ObserverConfig(seed=SEED_OBSERVER + 1, rates=(O.DISPLAY_FS,)),
+            rows=("cp", "cp_no_acc_jerk", "self", "noise"),
+        )
+        out[label] = {
+            "live_dot": live.as_dict(),
+            **res.as_dict(),
+            "feature_means_cp_target": means,
+            "no_acc_jerk_importance": nj.as_dict(),
+        }
         print(f"{label}: observer {res.wall_time_s:.0f} s", flush=True)
     (args.out / "observer.json").write_text(json.dumps(out, indent=1))
     names = [k for k in out if isinstance(out[k], dict) and "rows" in out[k]]
@@ -100,6 +125,15 @@ def main() -> None:
         r = out[names[0]]["rows"]
         print(f"| VT4 against VT4 on other seeds (sanity) | {cell(r[f'self@{rate}'])} | | | |")
         print(f"| VT4 + 1 mm white noise (power) | {cell(r[f'noise@{rate}'])} | | | |")
+    print("\n#### The live dot (60 Hz display): window AUC [90% CI] / whole-trial AUC [90% CI]\n")
+    print("| CP, mode | all features | without acceleration and jerk |")
+    print("| --- | --- | --- |")
+    for n in names:
+        r = out[n]["live_dot"]["rows"]
+        print(f"| {n} | {cell(r['cp@60Hz'])} | {cell(r['cp_no_acc_jerk@60Hz'])} |")
+    r = out[names[0]]["live_dot"]["rows"]
+    print(f"| VT4 against VT4 on other seeds (sanity) | {cell(r['self@60Hz'])} | |")
+    print(f"| VT4 + 1 mm white noise (power) | {cell(r['noise@60Hz'])} | |")
     print("\n#### Feature means (CP / VT4, 33 Hz) and the permutation importance of the groups\n")
     for n in names:
         m = out[n]["feature_means_cp_target"]
@@ -113,6 +147,14 @@ def main() -> None:
             + ", ".join(f"{g} {v:.3f}" for g, v in gi.items())
             + "; top features "
             + ", ".join(f"{f} {v:.3f}" for f, v in top)
+        )
+        nj = out[n]["no_acc_jerk_importance"]
+        top = sorted(nj["importance"].items(), key=lambda kv: -kv[1])[:3]
+        print(
+            f"  - without acceleration and jerk (window AUC {nj['window_auc']:.2f}): groups "
+            + ", ".join(f"{g} {v:.3f}" for g, v in nj["group_importance"].items())
+            + "; top features "
+            + ", ".join(f"{f} {v:.3f} (CP {m[f][0]:.3g}, VT4 {m[f][1]:.3g})" for f, v in top)
         )
 
 

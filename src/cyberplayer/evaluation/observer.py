@@ -63,6 +63,12 @@ FloatArray = NDArray[np.float64]
 FS = 1.0 / DT
 #: The rate of a person recording (the reference data), Hz: the second figure.
 PERSON_FS = 13.0
+#: The live page's frame rate, Hz (a typical display): ``serve``'s page draws the other
+#: players' dots linearly interpolated between the server's ticks (timestamps of the
+#: server's clock, 50 ms behind the newest tick) at every animation frame, so what a
+#: participant sees of a CP is ``resample(x, DISPLAY_FS)`` (delayed; the delay is the same
+#: for every dot and does not change the features).
+DISPLAY_FS = 60.0
 
 #: Feature names by group, in column order. ``relation`` is the relation to the
 #: neighbours' mean; the others are the player's own motion.
