@@ -283,7 +283,10 @@ def observer_markdown(results: Mapping[str, ObserverResult]) -> list[str]:
         "always told apart. The second rate resamples the positions (linear interpolation) "
         f"to a person recording's {cfg.rates[-1]:g} Hz. The relation to the group is apart "
         "from the own motion: in shadow mode the neighbours follow the target and not the "
-        "CP, a difference the protocol itself makes. Feature sets: "
+        "CP, a difference the protocol itself makes. With few trials the AUC of two "
+        "indistinguishable players scatters widely around 0.5, below it as often as above; "
+        "the interval covers the sampling of trials, not the refitting of the classifier. "
+        "Feature sets: "
         + "; ".join(f"`{k}` = {', '.join(v)}" for k, v in FEATURE_SETS.items())
         + ".",
         "",
