@@ -41,7 +41,7 @@ Examples
 >>> x = 0.3 * np.sin(2 * np.pi * 0.8 * t + rng.uniform(0, 6, (8, 1)))
 >>> trials = ObservedTrials(x, x)
 >>> window_features(trials.x[:1], trials.neighbours[:1], FS, 4.0).shape
-(4, 27)
+(4, 25)
 """
 
 from __future__ import annotations
