@@ -88,6 +88,7 @@ TRAIN = [
 
 VALIDATE = [
     (["--model", "{tmp}/missing.pt"], "not found"),
+    (["--observer", "--trials", "4", "--duration", "12"], "observer test needs at least 10"),
     (["--model", "{tmp}/model.csv"], "not a readable model file"),
     (["--model", "{tmp}/model.pt"], "not a readable model file"),
     (["--trials", "1"], "at least 2 trials"),
@@ -101,6 +102,8 @@ VALIDATE = [
 
 ASSESS = [
     (["--model", "{tmp}/missing.pt"], "not found"),
+    (["--observer", "2"], "observer_blocks must be in 0..1"),
+    (["--observer", "--trials", "4", "--duration", "12"], "observer test needs at least 10"),
     (["--model", "{tmp}/model.csv"], "not a readable model file"),
     (["--margin", "0"], "must be a positive number"),
     (["--blocks", "0"], "--blocks"),
