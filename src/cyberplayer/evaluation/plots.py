@@ -686,6 +686,8 @@ def plot_vt_fit(fit: Any, path: str | os.PathLike[str]) -> Path:
         ax.set_xlabel(k if p.identified else f"{k} (not identified)")
     axes[0].set_ylabel("synthetic log-likelihood")
     axes[0].legend(fontsize=8, loc="lower left")
+    fig.tight_layout()
+    return _save(fig, path)
 
 
 def plot_observer(
