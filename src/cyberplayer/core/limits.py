@@ -59,3 +59,25 @@ def require_memory(nbytes: float, what: str) -> None:
             f"{what} needs about {human_bytes(nbytes)} of memory; "
             f"{human_bytes(avail)} is available (ask for less)"
         )
+
+
+#: Most cells a sweep spec may expand to (each trains and assesses a cyber player: far
+#: beyond what any machine runs, while a spec of that size is still checked in seconds).
+MAX_SWEEP_CELLS = 100_000
+
+#: Most trials one room of a live protocol may plan (a session of 10,000 trials of even
+#: 10 s is more than a day of play).
+MAX_PROTOCOL_TRIALS = 10_000
+
+
+def require_count(count: int, limit: int, what: str) -> None:
+    """Raise :class:`CyberplayerError` if ``count`` exceeds ``limit``: one line naming both.
+
+    >>> require_count(3, 10, "cells")
+    >>> require_count(11, 10, "a sweep's cells")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    cyberplayer.core.errors.CyberplayerError: a sweep's cells: 11 is more than the limit of 10...
+    """
+    if count > limit:
+        raise CyberplayerError(f"{what}: {count:,} is more than the limit of {limit:,}")

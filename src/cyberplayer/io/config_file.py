@@ -87,12 +87,23 @@ def _deprecated_spelling(parser: argparse.ArgumentParser, key: str) -> argparse.
     return None
 
 
-def _scalar_text(value: Any) -> str:
+def set_value_text(value: Any, what: str) -> str:
+    """A TOML value of a ``set`` table as ``--set`` text: a boolean as ``true``/``false``,
+    a number or string as written, a flat list joined by commas. A list of lists or a
+    table has no ``--set`` spelling and is refused (not flattened), ``what`` naming it.
+
+    >>> set_value_text([1, 2.5, True], "x")
+    '1,2.5,true'
+    """
     if isinstance(value, bool):
         return "true" if value else "false"
-    if isinstance(value, list | tuple):
-        return ",".join(_scalar_text(v) for v in value)
-    return str(value)
+    if isinstance(value, int | float | str):
+        return str(value)
+    if isinstance(value, list | tuple) and not any(
+        isinstance(v, list | tuple | Mapping) for v in value
+    ):
+        return ",".join(set_value_text(v, what) for v in value)
+    raise CyberplayerError(f"{what}: {value!r} is not a number, text or flat list")
 
 
 def _convert(action: argparse.Action, key: str, value: Any, where: str) -> Any:
@@ -105,7 +116,7 @@ def _convert(action: argparse.Action, key: str, value: Any, where: str) -> Any:
         return value if isinstance(action, argparse._StoreTrueAction) else not value
     if kind == "list":
         if action.dest == "set" and isinstance(value, Mapping):
-            items = [f"{k}={_scalar_text(v)}" for k, v in value.items()]
+            items = [f"{k}={set_value_text(v, f'{where}: set.{k}')}" for k, v in value.items()]
         elif isinstance(value, str):
             items = [value]
         elif isinstance(value, list) and all(isinstance(v, str) for v in value):

@@ -630,14 +630,16 @@ def read_trajectories(path: str | Path) -> dict[str, Any]:
 
     Either format (:func:`read_table`: Arrow's C++ reader, about as fast as
     ``pandas.read_csv``); the rows must be every agent's row of every sample of every
-    trial, in that order, with one time base (a file cut short, e.g. a recording that
-    stopped mid-trial, is refused in one line).
+    trial, in that order, with one time base. A recording whose last trial was cut
+    short (a server stopped mid-trial) reads as its complete trials, the cut one named in
+    ``cut_trial``; any other file cut short is refused in one line.
 
     Returns
     -------
     dict
-        ``t`` (samples,), ``x``, ``v``, ``sigma_v`` (trials, agents, samples) and
-        ``names`` (agents,).
+        ``t`` (samples,), ``x``, ``v``, ``sigma_v`` (trials, agents, samples),
+        ``names`` (agents,) and ``cut_trial`` (the number of a last trial left out because
+        it was cut short, else None).
     """
     path = Path(path)
     if not path.is_file():
@@ -678,11 +680,18 @@ def read_trajectories(path: str | Path) -> dict[str, Any]:
         if name in empty and not empty_ok:
             raise CyberplayerError(f"{path}: malformed row (an empty {name!r} cell)")
         try:
-            return np.asarray(columns[name], dtype=dtype)
+            return np.asarray(columns[name][:n_rows], dtype=dtype)
         except (TypeError, ValueError) as exc:  # e.g. a Parquet file of text
             raise CyberplayerError(f"{path}: column {name!r} is not numeric ({exc})") from None
 
     trial = column("trial", np.int64, empty_ok=False)
+    # A recording stopped in a later trial (a killed server): the complete trials before
+    # it are read, and the cut one is named in ``cut_trial``.
+    cut_trial, n_rows = _cut_last_trial(trial)
+    trial = trial[:n_rows]
+    if cut_trial is not None and "t" in empty:  # only the kept rows' times must be there
+        if not np.isnan(np.asarray(columns["t"][:n_rows], dtype=np.float64)).any():
+            empty.discard("t")
     agent = column("agent", np.int64, empty_ok=False)
     t = column("t", np.float64, empty_ok=False)
     shape = _trial_shape(path, trial, agent, t)
@@ -704,7 +713,28 @@ def read_trajectories(path: str | Path) -> dict[str, Any]:
         "v": players("v"),
         "sigma_v": players("sigma_v"),
         "names": names,
+        "cut_trial": cut_trial,
     }
+
+
+def _cut_last_trial(trial: NDArray[np.int_]) -> tuple[int | None, int]:
+    """``(k, rows)`` when the last trial ``k >= 1`` has fewer rows than each of the trials
+    before it (``rows``: theirs, all of equal length), else ``(None, len(trial))``.
+
+    >>> _cut_last_trial(np.array([0, 0, 0, 1, 1, 1, 2]))
+    (2, 6)
+    >>> _cut_last_trial(np.array([0, 0, 1, 1]))
+    (None, 4)
+    """
+    n = int(trial.size)
+    last = int(trial[-1])
+    if last < 1:
+        return None, n
+    before = np.flatnonzero(trial != last)
+    start = int(before[-1]) + 1 if before.size else 0
+    if start == 0 or start % last or trial[start - 1] != last - 1 or n - start >= start // last:
+        return None, n  # not a short last trial after equal ones: _trial_shape says why
+    return last, start
 
 
 def _table_columns(table: pa.Table) -> tuple[dict[str, NDArray[Any]], set[str]]:

@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 from cyberplayer.analysis import metrics as M
 from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.game.presets import VirtualTrainerSpec
+from cyberplayer.game.presets import group as group_preset
 
 #: Root seed of the calibration trials: fixed, so the lead is a property of the target VT
 #: and the group, not of a training seed.
@@ -96,6 +97,12 @@ def _pooled_peak(curve: NDArray[np.float64], lags_s: NDArray[np.float64]) -> flo
     return float(lags_s[k] + shift * dt)
 
 
+#: Most player-steps (trials x steps x players) a lead calibration may play: 16 players
+#: at the default 200 trials of 60 s (about 40 s on one core); beyond it the command
+#: would sit silent for minutes, so it is refused with the estimate.
+MAX_CALIBRATION_WORK = 200 * 2000 * 16
+
+
 def calibrate_lead(
     members: Sequence[VirtualTrainerSpec] | None = None,
     *,
@@ -148,6 +155,15 @@ def calibrate_lead(
         raise CyberplayerError(f"calibration needs at least one trial, got {n_trials}")
     if not gain > 0:
         raise CyberplayerError(f"gain must be positive, got {gain}")
+    n_players = len(members) if members is not None else len(group_preset(group))
+    work = n_trials * round(duration_s / DT) * n_players
+    if work > MAX_CALIBRATION_WORK:
+        raise CyberplayerError(
+            f"the lead calibration would play {n_trials} trials of {duration_s:g} s with "
+            f"{n_players} players ({work:.3g} player-steps, more than the limit of "
+            f"{MAX_CALIBRATION_WORK:.3g}, several minutes); use a smaller group, or "
+            "anticipation=fixed with signature_lead and target_lead"
+        )
     from cyberplayer.core.progress import bar as progress_bar
 
     curves_target, curves_copy = [], []

@@ -205,19 +205,52 @@ def _checkpoint_hash(arrays: dict[str, NDArray[Any]], header: dict[str, Any]) ->
 
 def _read_checkpoint(path: Path) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
     """A checkpoint's arrays and header, its integrity checked (one line if not)."""
-    import zipfile
+    from cyberplayer.io.arrays import load_npz
 
     try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
+        data = load_npz(path)  # every entry's header checked before it is read
         header = json.loads(str(data.pop("header")))
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+    except CyberplayerError as exc:
+        raise CyberplayerError(f"not a readable training checkpoint: {exc}") from None
+    except (ValueError, KeyError) as exc:
         raise CyberplayerError(f"{path}: not a readable training checkpoint ({exc})") from None
     if not isinstance(header, dict) or header.get("format") != "cyberplayer-dqn-checkpoint":
         raise CyberplayerError(f"{path}: not a cyberplayer training checkpoint")
     if "sha256" not in header or _checkpoint_hash(data, header) != header["sha256"]:
         raise CyberplayerError(f"{path}: checkpoint is corrupted (content hash mismatch)")
+    _check_header_fields(path, header)
     return data, header
+
+
+#: The fields of a checkpoint's header and the JSON types each must have.
+_HEADER_FIELDS: dict[str, tuple[type, ...]] = {
+    "config": (dict,),
+    "seed": (int,),
+    "trial": (int,),
+    "total_steps": (int,),
+    "epsilon": (int, float),
+    "wall_s": (int, float),
+    "rng": (dict,),
+    "logs": (list,),
+}
+
+
+def _check_header_fields(path: Path, header: dict[str, Any]) -> None:
+    """Each field of :data:`_HEADER_FIELDS` present with its type (a bool is no number),
+    the seed in NumPy's range and every log a mapping (one line if not)."""
+    for key, kinds in _HEADER_FIELDS.items():
+        if key not in header:
+            raise CyberplayerError(f"{path}: checkpoint has no {key!r} field")
+        value = header[key]
+        if isinstance(value, bool) or not isinstance(value, kinds):
+            want = " or ".join(k.__name__ for k in kinds)
+            raise CyberplayerError(
+                f"{path}: checkpoint field {key!r} must be a {want}, got {type(value).__name__}"
+            )
+    if not 0 <= header["seed"] < 2**63:
+        raise CyberplayerError(f"{path}: checkpoint seed {header['seed']} is out of range")
+    if not all(isinstance(lg, dict) for lg in header["logs"]):
+        raise CyberplayerError(f"{path}: checkpoint field 'logs' must hold one mapping per trial")
 
 
 def trial_seed(seed: int, trial: int) -> int:

@@ -187,11 +187,40 @@ def _load_torch(p: Path, trust_unhashed: bool = False) -> MLPPolicy:
         biases=biases,
         max_neighbours=n,
         actions=actions,
-        input_scaling=MinMaxScaling(**scaling) if scaling else None,
+        input_scaling=_scaling(p, scaling, sizes[0]) if scaling else None,
         name=str(meta.get("name", f"cyberplayer-dqn:{p.name}")),
         metadata=dict(meta),
         signature_inputs=int(meta.get("signature_inputs", 0)),
     )
+
+
+def _scaling(p: Path, block: Any, size: int) -> MinMaxScaling:
+    """A model's ``input_scaling`` block as a :class:`MinMaxScaling`: exactly the fields
+    ``xoffset``, ``gain`` (``size`` finite numbers each) and ``ymin`` (one finite number)."""
+    fields = {"xoffset", "gain", "ymin"}
+    where = f"{p}: model's input_scaling"
+    if not isinstance(block, dict):
+        raise CyberplayerError(f"{where} must be a mapping, got {type(block).__name__}")
+    if set(block) != fields:
+        extra, missing = sorted(set(block) - fields), sorted(fields - set(block))
+        raise CyberplayerError(
+            f"{where} must have the fields gain, xoffset and ymin"
+            + (f"; unknown: {', '.join(map(str, extra))}" if extra else "")
+            + (f"; missing: {', '.join(missing)}" if missing else "")
+        )
+    values: dict[str, Any] = {}
+    for key, shape in (("xoffset", (size,)), ("gain", (size,)), ("ymin", ())):
+        raw = block[key]
+        ok = isinstance(raw, int | float | list | tuple) and not isinstance(raw, bool)
+        try:
+            a = np.asarray(raw, dtype=float) if ok else None
+        except (TypeError, ValueError):
+            a = None
+        if a is None or a.shape != shape or not np.isfinite(a).all():
+            want = f"{size} finite numbers" if shape else "one finite number"
+            raise CyberplayerError(f"{where} field {key!r} must be {want}, got {raw!r:.60}")
+        values[key] = a if shape else float(a)
+    return MinMaxScaling(**values)
 
 
 def _check_model(

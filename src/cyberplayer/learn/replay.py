@@ -7,6 +7,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from cyberplayer.core.limits import require_memory
 from cyberplayer.learn.fast_random import uniform_indices
 
 
@@ -46,6 +47,11 @@ class ReplayBuffer:
     def __init__(self, capacity: int, obs_size: int):
         if capacity < 1:
             raise ValueError(f"replay capacity must be at least 1, got {capacity}")
+        # Two float32 observations, an int64 action, a float32 reward and bootstrap a row.
+        require_memory(
+            float(capacity) * (8 * obs_size + 16),
+            f"a replay buffer of {capacity} transitions of {obs_size} inputs (buffer_size)",
+        )
         self.capacity = int(capacity)
         self.obs = np.zeros((capacity, obs_size), np.float32)
         self.next_obs = np.zeros((capacity, obs_size), np.float32)

@@ -54,6 +54,7 @@ import numpy as np
 
 from cyberplayer.app.live.game import LiveConfig, check_participant_id
 from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.core.limits import MAX_PROTOCOL_TRIALS, require_count
 from cyberplayer.game.graphs import TOPOLOGIES
 
 ORDERS = ("fixed", "counterbalanced", "random")
@@ -271,6 +272,7 @@ def _blocks(items: Any, where: str, base: Path) -> tuple[Block, ...]:
     if not isinstance(items, list) or not items:
         raise CyberplayerError(f"{where}: blocks must be a list of tables ([[blocks]])")
     out = []
+    planned = 0  # trials of a room: each block's conditions times its repeat
     for k, item in enumerate(items):
         t = _Table(item, f"{where}: blocks[{k}]")
         conds = t.get("conditions", list, [])
@@ -279,6 +281,8 @@ def _blocks(items: Any, where: str, base: Path) -> tuple[Block, ...]:
         repeat = t.get("repeat", int, 1)
         if repeat < 1:
             raise CyberplayerError(f"{t.where}: repeat = {repeat}: must be >= 1")
+        planned += repeat * len(conds)
+        require_count(planned, MAX_PROTOCOL_TRIALS, f"{t.where}: the trials planned so far")
         out.append(
             Block(
                 name=t.get("name", str, f"block {k + 1}"),
@@ -298,6 +302,7 @@ def _rooms(items: Any, where: str, humans: int) -> tuple[tuple[str, tuple[str, .
     if not isinstance(items, list) or not items:
         raise CyberplayerError(f"{where}: rooms must be a list of tables ([[rooms]])")
     out = []
+    seen: dict[str, str] = {}  # participant id -> its room: one person, one seat
     for k, item in enumerate(items):
         t = _Table(item, f"{where}: rooms[{k}]")
         name = t.get("name", str, f"room{k + 1}")
@@ -306,6 +311,11 @@ def _rooms(items: Any, where: str, humans: int) -> tuple[tuple[str, tuple[str, .
         pids = t.get("participants", list, [])
         for pid in pids:
             check_participant_id(pid)
+            if pid in seen:
+                raise CyberplayerError(
+                    f"{t.where}: participant {pid!r} is already seated in room {seen[pid]!r}"
+                )
+            seen[pid] = name
         if len(pids) > humans:
             raise CyberplayerError(f"{t.where}: {len(pids)} participants for {humans} human seats")
         out.append((name, tuple(pids)))

@@ -48,8 +48,9 @@ from pathlib import Path
 from typing import Any
 
 from cyberplayer.core.errors import CyberplayerError, is_decimal
+from cyberplayer.core.limits import MAX_SWEEP_CELLS, require_count
 from cyberplayer.evaluation.assessment import AssessConfig
-from cyberplayer.io.config_file import read_toml
+from cyberplayer.io.config_file import read_toml, set_value_text
 
 #: Sections of a spec and their keys.
 SECTIONS: dict[str, tuple[str, ...]] = {
@@ -151,16 +152,10 @@ def _set_items(value: Any, where: str, what: str) -> dict[str, str]:
     """A ``set`` table -> ``{key: "key=value"}`` (checked by ``parse_overrides``)."""
     from cyberplayer.learn.dqn import parse_overrides
 
-    def text(v: Any) -> str:
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, list):
-            return ",".join(text(x) for x in v)
-        if isinstance(v, int | float | str):
-            return str(v)
-        raise CyberplayerError(f"{where}: {what}: {v!r} is not a number, text or list")
-
-    items = {k: f"{k}={text(v)}" for k, v in _table(value, where, what).items()}
+    items = {
+        k: f"{k}={set_value_text(v, f'{where}: {what}.{k}')}"
+        for k, v in _table(value, where, what).items()
+    }
     try:
         parse_overrides(list(items.values()))
     except CyberplayerError as exc:
@@ -212,6 +207,16 @@ def _name(name: Any, where: str, what: str) -> str:
     return name
 
 
+def _first_repeat(values: list[Any]) -> tuple[Any] | None:
+    """``(v,)`` for the first value seen twice (in one pass), else None."""
+    seen: set[Any] = set()
+    for v in values:
+        if v in seen:
+            return (v,)
+        seen.add(v)
+    return None
+
+
 def _grid(table: dict[str, Any], where: str) -> tuple[list[int], list[Target], dict[str, Any]]:
     grid = _table(table.get("grid", {}), where, "[grid]")
     _check_keys(grid, SECTIONS["grid"], where, "grid.")
@@ -221,17 +226,24 @@ def _grid(table: dict[str, Any], where: str) -> tuple[list[int], list[Target], d
     if not seeds or not targets:
         empty = "grid.seeds" if not seeds else "grid.targets"
         raise CyberplayerError(f"{where}: the grid is empty: {empty} has no entry")
+    overrides = _table(grid.get("overrides", {"base": {}}), where, "grid.overrides")
+    # Bounded before anything per entry is checked: a spec of millions of seeds is
+    # refused in one line, not checked for minutes.
+    require_count(
+        len(seeds) * len(targets) * max(len(overrides), 1),
+        MAX_SWEEP_CELLS,
+        f"{where}: the grid's cells (seeds x targets x overrides)",
+    )
     seeds = [_int(s, where, "a seed") for s in seeds]
-    if len(set(seeds)) != len(seeds):
-        raise CyberplayerError(f"{where}: grid.seeds repeats a seed: {seeds}")
+    if dup_seed := _first_repeat(seeds):
+        raise CyberplayerError(f"{where}: grid.seeds repeats a seed: {dup_seed[0]}")
     found = [_target(t, where) for t in targets]
-    names = [t.name for t in found]
-    if dup := next((n for n in names if names.count(n) > 1), None):
+    if dup := _first_repeat([t.name for t in found]):
+        dup = dup[0]
         raise CyberplayerError(
             f"{where}: two targets are named {dup!r}; give them names "
             '({file = "...", name = "..."})'
         )
-    overrides = _table(grid.get("overrides", {"base": {}}), where, "grid.overrides")
     if not overrides:
         raise CyberplayerError(f"{where}: the grid is empty: grid.overrides has no entry")
     for name, body in overrides.items():
@@ -303,6 +315,7 @@ def _cell(
     opts: dict[str, Any],
     assess: AssessConfig,
     where: str,
+    check: bool = True,
 ) -> Cell:
     from cyberplayer.learn.config import RENAMED_PRESETS
     from cyberplayer.learn.dqn import preset as dqn_preset
@@ -324,6 +337,8 @@ def _cell(
         quick=opts["quick"],
         assess=assess,
     )
+    if not check:
+        return cell
     try:
         if target.file is None:
             cell.train_config()
@@ -354,15 +369,16 @@ def parse_spec(table: dict[str, Any], where: str, text: str = "", path: Path | N
     assess = _assess_config(table, where)
     opts = _options(table, where)
     width = len(str(max(seeds)))
+    # A cell's configuration does not depend on its seed: each (target, override) is
+    # checked once, on its first seed.
     cells = [
-        _cell(t, name, body, s, width, opts, assess, where)
+        _cell(t, name, body, s, width, opts, assess, where, check=k == 0)
         for t in targets
         for name, body in overrides.items()
-        for s in seeds
+        for k, s in enumerate(seeds)
     ]
-    ids = [c.id for c in cells]
-    if len(set(ids)) != len(ids):
-        dup = next(i for i in ids if ids.count(i) > 1)
+    if repeated := _first_repeat([c.id for c in cells]):
+        dup = repeated[0]
         raise CyberplayerError(
             f"{where}: two cells are both named {dup!r}; rename a target or an override"
         )

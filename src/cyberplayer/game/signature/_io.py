@@ -7,7 +7,6 @@ whose message starts with the file name and says what is wrong.
 from __future__ import annotations
 
 import os
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +14,7 @@ import numpy as np
 import scipy.io
 
 from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.io.arrays import load_npz
 
 __all__ = [
     "NPZ_FORMAT_VERSION",
@@ -22,6 +22,7 @@ __all__ = [
     "npz_kind",
     "read_mat",
     "read_npz",
+    "real_array",
     "require_file",
     "write_npz",
 ]
@@ -54,6 +55,18 @@ def read_mat(path: str | os.PathLike[str]) -> dict[str, Any]:
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise CyberplayerError(f"{p}: not a readable MAT file ({reason})") from exc
     return {k: v for k, v in data.items() if not k.startswith("__")}
+
+
+def real_array(value: Any, what: str) -> np.ndarray:
+    """``value`` as float64 values, refusing complex numbers (NumPy would warn and drop
+    their imaginary part) and anything not numeric: one line naming ``what``."""
+    a = np.asarray(value)
+    if np.iscomplexobj(a) or (a.dtype == object and any(isinstance(e, complex) for e in a.flat)):
+        raise CyberplayerError(f"{what} holds complex numbers; expected real numbers")
+    try:
+        return np.asarray(a, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise CyberplayerError(f"{what} is not numeric ({exc})") from None
 
 
 def is_npz(path: str | os.PathLike[str]) -> bool:
@@ -101,16 +114,10 @@ def read_npz(
         All arrays, loaded eagerly (no pickles are allowed).
     """
     p = require_file(path)
-    try:
-        with np.load(p, allow_pickle=False) as npz:
-            if not isinstance(npz, np.lib.npyio.NpzFile):
-                raise CyberplayerError(f"{p}: not a signature .npz file (a bare .npy array)")
-            data = {k: npz[k] for k in npz.files}
-    except CyberplayerError:
-        raise
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise CyberplayerError(f"{p}: not a readable .npz file ({reason})") from exc
+    with open(p, "rb") as fh:
+        if fh.read(6) == b"\x93NUMPY":
+            raise CyberplayerError(f"{p}: not a signature .npz file (a bare .npy array)")
+    data = load_npz(p)  # every entry's header checked before it is read
     if "kind" not in data:
         raise CyberplayerError(f"{p}: not a signature .npz file (no 'kind' entry)")
     found = str(data["kind"])

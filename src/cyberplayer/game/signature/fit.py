@@ -71,6 +71,7 @@ import contextlib
 import logging
 import math
 import os
+import sys
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -81,10 +82,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from cyberplayer.core.constants import DT, FRAME_LEN, HOP, X_MAX
 from cyberplayer.core.errors import CyberplayerError, is_decimal
+from cyberplayer.core.limits import require_memory
 from cyberplayer.game.signature import _dsp
 from cyberplayer.game.signature.base import Signature
 from cyberplayer.game.signature.markov import DEFAULT_POSITION_SCALE, MarkovChainSignature
-from cyberplayer.game.signature.recorded import RecordedSignature
+from cyberplayer.game.signature.recorded import MAX_SPEED, RecordedSignature
 
 __all__ = [
     "DEFAULT_GRID",
@@ -193,6 +195,11 @@ def stft_codewords(x: ArrayLike, hop: int = HOP) -> NDArray[np.float64]:
     )
 
 
+#: Least span of a recording's positions (track units, the track is 1 long): a recording
+#: that never moves has no motor signature to fit (and its training would not end).
+MIN_MOTION_SPAN: float = 1e-3
+
+
 def _check_series(name: str, x: NDArray[np.float64], v: NDArray[np.float64] | None) -> None:
     if x.size < FRAME_LEN:
         raise CyberplayerError(
@@ -201,10 +208,21 @@ def _check_series(name: str, x: NDArray[np.float64], v: NDArray[np.float64] | No
         )
     if not np.all(np.isfinite(x)) or (v is not None and not np.all(np.isfinite(v))):
         raise CyberplayerError(f"{name}: recording contains NaN or infinite values")
+    if v is not None and v.size and np.max(np.abs(v)) > MAX_SPEED:
+        raise CyberplayerError(
+            f"{name}: recorded velocity reaches {np.max(np.abs(v)):.3g} track units/s, "
+            f"beyond {MAX_SPEED:g}: not a player's motion"
+        )
     if np.max(np.abs(x)) > X_MAX + 1e-9:
         raise CyberplayerError(
             f"{name}: positions outside the track [-0.5, 0.5] (max |x| = "
             f"{np.max(np.abs(x)):.4g}); rescale the recording"
+        )
+    span = float(np.ptp(x))
+    if span < MIN_MOTION_SPAN:
+        raise CyberplayerError(
+            f"{name}: the recording never moves (its positions span {span:.3g} of the "
+            f"track, less than {MIN_MOTION_SPAN:g}); a signature is fitted to motion"
         )
 
 
@@ -228,6 +246,12 @@ def _read_trajectory_csv(p: Path, agent: str | None) -> list[Recording]:
     from cyberplayer.io.files import read_trajectories
 
     data = read_trajectories(p)
+    if data["cut_trial"] is not None:
+        print(
+            f"warning: {p}: trial {data['cut_trial']} was cut short (the recording stopped); "
+            f"fitting the {data['x'].shape[0]} complete trial(s) before it",
+            file=sys.stderr,
+        )
     names = [str(n) for n in data["names"]]
     if agent is None:
         if len(names) != 1:
@@ -260,6 +284,11 @@ def _read_trajectory_csv(p: Path, agent: str | None) -> list[Recording]:
         name = f"{p.stem}[{names[j]}, trial {trial}]"
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(v))):
             raise CyberplayerError(f"{name}: recording contains NaN or infinite values")
+    if v is not None and v.size and np.max(np.abs(v)) > MAX_SPEED:
+        raise CyberplayerError(
+            f"{name}: recorded velocity reaches {np.max(np.abs(v)):.3g} track units/s, "
+            f"beyond {MAX_SPEED:g}: not a player's motion"
+        )
         if abs(period / DT - 1.0) > 1e-3:
             rec = RecordedSignature.from_samples(x, v, sample_period=period, name=name)
             out.append(_from_signature(rec, name))
@@ -518,6 +547,13 @@ def fit_signature(
             f"{n_codewords} codewords but only {n_frames} STFT frames in the recordings; "
             "use fewer codewords or longer recordings"
         )
+    if n_states is not None or n_codewords is not None:
+        # The HMM's transition, emission and forward-backward arrays, and the codebook.
+        ss, kk = (n_states or 1) + 1, n_codewords or 1
+        require_memory(
+            8.0 * (4 * ss * ss + 4 * n_frames * ss + 2 * ss * kk + FRAME_LEN * kk),
+            f"a Markov signature of {ss - 1} states and {kk} codewords",
+        )
     scores: dict[str, float] = {}
     if n_states is not None and n_codewords is not None:
         k, s = n_codewords, n_states
@@ -691,6 +727,13 @@ def compare_signatures(
     for f in features:
         if f not in FEATURES:
             raise CyberplayerError(f"unknown feature {f!r}; choose from {', '.join(FEATURES)}")
+    if not all(isinstance(item, Recording) for item in items) and not (
+        math.isfinite(duration_s) and duration_s >= FRAME_LEN * DT
+    ):
+        raise CyberplayerError(
+            f"--duration {duration_s:g} s is shorter than one frame of a signature model "
+            f"({FRAME_LEN} samples = {FRAME_LEN * DT:.2f} s): nothing to compare"
+        )
     series: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
     for i, item in enumerate(items):
         if isinstance(item, Recording):

@@ -57,10 +57,7 @@ _NPZ_KIND = "markov"
 
 
 def _as_matrix(name: str, value: ArrayLike) -> NDArray[np.float64]:
-    try:
-        m = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise CyberplayerError(f"{name} is not a numeric matrix ({exc})") from exc
+    m = np.array(_io.real_array(value, name))
     if m.ndim != 2 or 0 in m.shape:
         raise CyberplayerError(f"{name} must be a non-empty 2-D matrix, got shape {m.shape}")
     if not np.all(np.isfinite(m)):

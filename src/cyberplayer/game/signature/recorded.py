@@ -58,6 +58,12 @@ __all__ = ["MIN_SAMPLES", "MIRRORGAME_SAMPLE_PERIOD", "RecordedSignature"]
 MIRRORGAME_SAMPLE_PERIOD: float = 1.0 / 13.0
 #: Shortest usable recording after resampling to 0.03 s (1 s; also >= the 5-point stencil).
 MIN_SAMPLES: int = 34
+#: Longest step between two samples of a usable recording, seconds: the players' motion
+#: (up to about 1 Hz) is lost at one sample a second or fewer, and a file whose time
+#: stamps are in milliseconds would otherwise be upsampled 1000-fold.
+MAX_SAMPLE_PERIOD: float = 1.0
+#: Largest |velocity| of a recording, track units per second (the track is 1 long).
+MAX_SPEED: float = 1000.0
 #: Relative tolerance on the deviation of time stamps from a uniform grid.
 _GRID_TOL: float = 0.01
 #: Tolerance on |x| beyond the track half-length (rounding in files).
@@ -154,6 +160,11 @@ class RecordedSignature:
                 )
             if not np.all(np.isfinite(v)):
                 raise CyberplayerError("recorded velocity contains NaN or infinite values")
+            if np.max(np.abs(v)) > MAX_SPEED:
+                raise CyberplayerError(
+                    f"recorded velocity reaches {np.max(np.abs(v)):.3g} track units/s, beyond "
+                    f"{MAX_SPEED:g} (the whole track in a millisecond): not a player's motion"
+                )
         if not (math.isfinite(crossfade_s) and crossfade_s >= 0):
             raise CyberplayerError(
                 f"crossfade must be a non-negative number of seconds, got {crossfade_s!r}"
@@ -307,6 +318,12 @@ class RecordedSignature:
             n_out = _n_resampled(x.size, sample_period)
             x = _resample(x, sample_period, n_out)
             v = None if v is None else _resample(v, sample_period, n_out)
+        if sample_period > MAX_SAMPLE_PERIOD:
+            raise CyberplayerError(
+                f"one sample every {sample_period:.4g} s is too slow for the motion "
+                f"(at most {MAX_SAMPLE_PERIOD:g} s between samples); time stamps in "
+                "milliseconds? give them in seconds"
+            )
         return cls(x, v, name=name, random_start=random_start)
 
     @classmethod
@@ -360,11 +377,8 @@ class RecordedSignature:
                 f"{path}: recording index {index} out of range 0..{len(records) - 1}"
             )
         rec = records[int(index)]
-        try:
-            x = np.asarray(rec.x, dtype=np.float64).ravel()
-            v = np.asarray(rec.v, dtype=np.float64).ravel()
-        except (TypeError, ValueError) as exc:
-            raise CyberplayerError(f"{path}: recording {index} is not numeric ({exc})") from exc
+        x = _io.real_array(rec.x, f"{path}: recording {index}").ravel()
+        v = _io.real_array(rec.v, f"{path}: recording {index}").ravel()
         if x.shape != v.shape:
             raise CyberplayerError(
                 f"{path}: recording {index} has {x.size} positions but {v.size} velocities"
