@@ -129,22 +129,38 @@ def _two_trials(path: Path, samples: int = 675, agents: int = 4) -> None:
     write_trajectories(path, t, x, x / 2, [f"H{i}" for i in range(agents)])
 
 
-def test_read_trajectories_refuses_a_recording_cut_short_in_a_later_trial(tmp_path, cli):
+def test_read_trajectories_reads_the_complete_trials_of_a_recording_cut_in_a_later_one(
+    tmp_path, cli
+):
     path = tmp_path / "trajectories.csv"
     _two_trials(path)
     ok = read_trajectories(path)
     assert ok["x"].shape == (2, 4, 675) and ok["t"][-1] == pytest.approx(674 * 0.03)
+    assert ok["cut_trial"] is None
     lines = path.read_text().splitlines(keepends=True)
-    # Trial 0 complete (675 samples), trial 1 cut after 221: 896 = 2 x 448 samples, which
-    # used to be read as two trials of 448.
-    path.write_text("".join(lines[: 1 + 4 * (675 + 221)]))
-    with pytest.raises(CyberplayerError, match="trial 1 has 221 samples but trial 0 has 675"):
-        read_trajectories(path)
-    res = cli("signature", "fit", f"{path}@H0", "--out", tmp_path / "sig.npz")
-    assert res.returncode == 2 and res.stderr.count("\n") == 1
-    assert res.stderr.startswith("error: ") and "cut short" in res.stderr
-    path.write_text("".join(lines[: 1 + 4 * 675 + 2]))  # a sample with 2 of its 4 rows
-    with pytest.raises(CyberplayerError, match="trial 1 has 2 rows"):
+    # Trial 0 complete (675 samples), trial 1 cut after 221 (a server killed mid-trial):
+    # 896 = 2 x 448 samples, once read as two trials of 448, then refused whole; now trial
+    # 0 is read as written and trial 1 is flagged.
+    for kept in (4 * (675 + 221), 4 * 675 + 2):  # whole samples, and half of one
+        path.write_text("".join(lines[: 1 + kept]))
+        cut = read_trajectories(path)
+        assert cut["cut_trial"] == 1 and cut["x"].shape == (1, 4, 675)
+        np.testing.assert_array_equal(cut["x"][0], ok["x"][0])
+        np.testing.assert_array_equal(cut["t"], ok["t"])
+    # The package's own fit reads it too, saying what it left out.
+    t = np.arange(675) * 0.03
+    moving = np.broadcast_to(0.3 * np.sin(2 * t), (2, 1, 675))
+    rec = tmp_path / "moving.csv"
+    write_trajectories(rec, t, moving, moving, ["H0"])
+    rec.write_text("".join(rec.read_text().splitlines(keepends=True)[: 1 + 675 + 221]))
+    res = cli("signature", "fit", rec, "--out", tmp_path / "sig.npz")
+    assert res.returncode == 0, res.stderr
+    assert res.stderr.startswith("warning: ") and "trial 1 was cut short" in res.stderr
+    assert "fitting the 1 complete trial(s)" in res.stderr
+    path.write_text("".join(lines[: 1 + 4 * 300]))  # a single trial cut: nothing to tell
+    assert read_trajectories(path)["x"].shape == (1, 4, 300)
+    path.write_text("".join(lines[: 1 + 4 * 300 + 2]))  # a first trial cut mid-sample
+    with pytest.raises(CyberplayerError, match="trial 0 has 1202 rows"):
         read_trajectories(path)
     row = lines[2].split(",")
     row[1] = "0.09"  # one agent's row at another time than the others' of that sample

@@ -284,11 +284,6 @@ def _read_trajectory_csv(p: Path, agent: str | None) -> list[Recording]:
         name = f"{p.stem}[{names[j]}, trial {trial}]"
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(v))):
             raise CyberplayerError(f"{name}: recording contains NaN or infinite values")
-    if v is not None and v.size and np.max(np.abs(v)) > MAX_SPEED:
-        raise CyberplayerError(
-            f"{name}: recorded velocity reaches {np.max(np.abs(v)):.3g} track units/s, "
-            f"beyond {MAX_SPEED:g}: not a player's motion"
-        )
         if abs(period / DT - 1.0) > 1e-3:
             rec = RecordedSignature.from_samples(x, v, sample_period=period, name=name)
             out.append(_from_signature(rec, name))
