@@ -315,13 +315,14 @@ def _cell(
     opts: dict[str, Any],
     assess: AssessConfig,
     where: str,
+    items: dict[str, str],
     check: bool = True,
 ) -> Cell:
+    """One cell; ``items``: its ``set`` values (the options' and the override's)."""
     from cyberplayer.learn.config import RENAMED_PRESETS
     from cyberplayer.learn.dqn import preset as dqn_preset
     from cyberplayer.pipelines.emulation import EMULATION_PRESET
 
-    items = {**opts["set"], **_set_items(body.get("set", {}), where, f"grid.overrides.{name}.set")}
     chosen = body.get("preset", opts["preset"])
     if not isinstance(chosen, str):
         raise CyberplayerError(f"{where}: a preset must be a name, got {chosen!r}")
@@ -371,8 +372,15 @@ def parse_spec(table: dict[str, Any], where: str, text: str = "", path: Path | N
     width = len(str(max(seeds)))
     # A cell's configuration does not depend on its seed: each (target, override) is
     # checked once, on its first seed.
+    items = {
+        name: {
+            **opts["set"],
+            **_set_items(body.get("set", {}), where, f"grid.overrides.{name}.set"),
+        }
+        for name, body in overrides.items()
+    }
     cells = [
-        _cell(t, name, body, s, width, opts, assess, where, check=k == 0)
+        _cell(t, name, body, s, width, opts, assess, where, items[name], check=k == 0)
         for t in targets
         for name, body in overrides.items()
         for k, s in enumerate(seeds)
