@@ -20,10 +20,12 @@ the data-loss class) and ``name: value`` lines::
 from __future__ import annotations
 
 import argparse
+import io
 import resource
 import subprocess
 import sys
 import tempfile
+import zipfile
 from collections import Counter, defaultdict
 from pathlib import Path
 
@@ -66,6 +68,78 @@ EXTRA: list[tuple[list[str], bool]] = [
 ]
 
 
+_BIG_GROUP = ["--set", "group=VT1*60,VT4", "--set", "max_neighbours=60"]
+
+#: Classes of issue #29's second round, each a row ``COMMAND [class]``: inputs that scale
+#: (memory estimates, grid and plan bounds), hang, or hide in a file's fields. Their files
+#: are made by :func:`_limit_files`.
+LIMITS: list[tuple[str, list[str]]] = [
+    ("memory", ["train", "--set", "buffer_size=10000000", "--set", "max_neighbours=256"]),
+    ("memory", ["signature", "fit", "{tmp}/rec.csv", "--states", "1000000"]),
+    ("npy headers", ["validate", "--signature", "VT4={tmp}/bomb.npz"]),
+    ("npy headers", ["validate", "--signature", "VT4={tmp}/objects.npz"]),
+    ("hangs", ["signature", "fit", "{tmp}/ms.csv"]),
+    ("hangs", ["emulate", "{tmp}/still.csv", "--quick"]),
+    ("hangs", ["train", "--preset", "dqn_signature", "--set", "mode=shadow", *_BIG_GROUP]),
+    ("exit status", ["simulate", "--signature", "VT4={tmp}/v308.csv", "--duration", "5"]),
+    ("exit status", ["simulate", "--signature", "VT4={tmp}/cpx.mat@0", "--duration", "5"]),
+    ("exit status", ["signature", "compare", "{tmp}/s.npz", "{tmp}/rec.csv", "--duration", "0.5"]),
+    ("exit status", ["train", "--config", "{tmp}/nested.toml"]),
+    ("exit status", ["assess", "--blocks", "1", "--address", "ray://127.0.0.1:1"]),
+    ("spec scaling", ["sweep", "{tmp}/seeds.toml"]),
+    ("spec scaling", ["serve", "--protocol", "{tmp}/repeat.toml", "--record", "{tmp}/r"]),
+    ("spec scaling", ["serve", "--protocol", "{tmp}/twice.toml", "--record", "{tmp}/r"]),
+]
+
+
+def _limit_files(tmp: Path) -> None:
+    """The files of :data:`LIMITS` (beside :func:`test_bad_input._files`')."""
+    import numpy as np
+    import scipy.io
+
+    T._files(tmp)
+    t = np.arange(2000) * 0.03
+    x = 0.3 * np.sin(2 * t)
+    (tmp / "ms.csv").write_text("t,x\n" + "".join(f"{30 * k},{a:.4f}\n" for k, a in enumerate(x)))
+    (tmp / "still.csv").write_text("t,x\n" + "".join(f"{a:.2f},0.1\n" for a in t))
+    (tmp / "v308.csv").write_text(
+        "t,x,v\n" + "".join(f"{a:.2f},{b:.4f},1e308\n" for a, b in zip(t, x, strict=True))
+    )
+    rec = np.zeros(1, dtype=[("x", "O"), ("v", "O")])
+    rec[0]["x"] = rec[0]["v"] = x[:500] + 0.01j
+    scipy.io.savemat(tmp / "cpx.mat", {"cpx": rec})
+    (tmp / "nested.toml").write_text("[set]\nhidden = [[8, 8]]\n")
+    seeds = ", ".join(map(str, range(500_000)))
+    (tmp / "seeds.toml").write_text(f"[grid]\nseeds = [{seeds}]\ntargets = ['builtin']\n[assess]\n")
+    room = '[[rooms]]\nname = "{}"\nparticipants = ["{}"]\n'
+    rest = (
+        '[[seats]]\nkind = "human"\n[[seats]]\nkind = "vt"\npreset = 4\n[[blocks]]\n'
+        'repeat = {}\nconditions = [{{topology = "complete", duration = 1.2}}]\n'
+    )
+    (tmp / "repeat.toml").write_text(room.format("a", "P1") + rest.format(3_000_000))
+    (tmp / "twice.toml").write_text(
+        room.format("a", "P1") + room.format("b", "P1") + rest.format(1)
+    )
+    # A fitted signature (the generator's own), and two tampered copies of it.
+    from cyberplayer.game.signature.fit import fit_signature, read_recordings
+
+    fit_signature(read_recordings(tmp / "rec.csv"), n_states=3, n_codewords=4).signature.save(
+        tmp / "s.npz"
+    )
+    with np.load(tmp / "s.npz", allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    for name, descr, shape in (("bomb", "<f8", (100_000, 100_000)), ("objects", "|O", (3,))):
+        with zipfile.ZipFile(tmp / f"{name}.npz", "w") as zf:
+            for k, a in arrays.items():
+                buf = io.BytesIO()
+                if k == "transition":
+                    header = {"descr": descr, "fortran_order": False, "shape": shape}
+                    np.lib.format.write_array_header_1_0(buf, header)
+                else:
+                    np.lib.format.write_array(buf, a, allow_pickle=False)
+                zf.writestr(f"{k}.npy", buf.getvalue())
+
+
 def _cases() -> list[tuple[str, list[str], bool]]:
     """(row of the table, arguments, a data-loss case)."""
     out = []
@@ -76,6 +150,9 @@ def _cases() -> list[tuple[str, list[str], bool]]:
         out.append((argv[0], [*argv, *(["--out", "{tmp}/out"] if with_out else [])], False))
     for argv, _ in S.DATA_LOSS:
         out.append((f"{argv[0]} (inputs)", list(argv), True))
+    for kind, argv in LIMITS:
+        tail = [] if argv[0] == "serve" else ["--out", "{tmp}/out"]  # serve: --record
+        out.append((f"{argv[0]} [{kind}]", [*argv, *tail], False))
     return out
 
 
@@ -103,6 +180,8 @@ def main() -> int:
             tmp = Path(d)
             if sacred:
                 S._tree(tmp)
+            elif "[" in command:
+                _limit_files(tmp)
             else:
                 T._files(tmp)
             before = set(tmp.rglob("*"))
