@@ -14,6 +14,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 BENCHMARKS = [
+    "bench_cli_startup",
     "bench_trainer",
     "bench_simulate",
     "bench_population",

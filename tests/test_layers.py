@@ -4,6 +4,7 @@ same module objects, so that patches, pickles and old plugins keep working."""
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import warnings
 
 import pytest

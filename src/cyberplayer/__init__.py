@@ -34,7 +34,6 @@ def numba_cache_dir(package_dir: Path, home: Path, env: dict[str, str]) -> str |
     fails at import. Then the cache goes to the temporary folder. None: leave Numba be.
     """
     import os
-    import tempfile
 
     if env.get("NUMBA_CACHE_DIR") or os.access(package_dir, os.W_OK):
         return None
@@ -44,6 +43,8 @@ def numba_cache_dir(package_dir: Path, home: Path, env: dict[str, str]) -> str |
         probe = probe.parent
     if os.access(probe, os.W_OK):
         return None
+    import tempfile
+
     return str(Path(tempfile.gettempdir()) / f"cyberplayer-numba-{os.getuid()}")
 
 

@@ -9,8 +9,6 @@ same way. The layers and their folders: ``docs/architecture.md``.
 from __future__ import annotations
 
 import importlib
-import importlib.abc
-import importlib.util
 import sys
 import warnings
 from types import ModuleType
@@ -89,7 +87,10 @@ OLD_PATHS: dict[str, str] = {
 }
 
 
-class _Alias(importlib.abc.Loader):
+# The loader and the finder are plain classes with the methods the import system calls
+# (not subclasses of importlib.abc's, whose import costs every command's start a few
+# hundredths of a second).
+class _Alias:
     def __init__(self, target: str) -> None:
         self.target = target
 
@@ -103,15 +104,18 @@ class _Alias(importlib.abc.Loader):
         module.__spec__ = self.spec
 
 
-class _OldPaths(importlib.abc.MetaPathFinder):
+class _OldPaths:
     """Finds the modules of :data:`OLD_PATHS` under their old names."""
 
     def find_spec(self, fullname: str, path: Any = None, target: Any = None) -> Any:
         new = OLD_PATHS.get(fullname)
         if new is None:
             return None
+        import importlib.util
+
         warnings.warn(f"{fullname} is deprecated; import {new}", DeprecationWarning, stacklevel=2)
-        return importlib.util.spec_from_loader(fullname, _Alias(new))
+        loader: Any = _Alias(new)  # a loader by its methods (create_module, exec_module)
+        return importlib.util.spec_from_loader(fullname, loader)
 
 
 def install() -> None:

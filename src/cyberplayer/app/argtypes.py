@@ -82,7 +82,8 @@ class DeprecatedFlag(argparse.Action):
 
 def training_preset(text: str) -> str:
     """A training preset's name; an old name prints one ``warning:`` line naming the new."""
-    from cyberplayer.learn.config import PRESETS, RENAMED_PRESETS
+    from cyberplayer.learn.preset_names import PRESET_ALGORITHMS as PRESETS
+    from cyberplayer.learn.preset_names import RENAMED_PRESETS
 
     if text in RENAMED_PRESETS:
         print(

@@ -23,6 +23,7 @@ from cyberplayer.app.argtypes import (
     positive_int,
     training_preset,
 )
+from cyberplayer.app.commands import command_help
 from cyberplayer.app.parsing import Parser, add_config_option
 from cyberplayer.core.constants import MODES
 from cyberplayer.core.errors import CyberplayerError
@@ -36,8 +37,7 @@ if TYPE_CHECKING:
 
 
 def _add_group_options(p: argparse.ArgumentParser) -> None:
-    from cyberplayer.game.graphs import TOPOLOGIES
-    from cyberplayer.game.presets import GROUPS, ROLES
+    from cyberplayer.game.names import GROUPS, ROLES, TOPOLOGIES
 
     # --preset: this flag's name until 0.2 (now a training preset's flag), kept for one
     # version. Added first, so that --group is the flag configuration files name.
@@ -161,7 +161,7 @@ def add_simulate_parser(sub: Any) -> None:
     """``cyberplayer simulate``."""
     p = sub.add_parser(
         "simulate",
-        help="simulate virtual trainers playing the group mirror game",
+        help=command_help("simulate"),
         description="Simulate a group of virtual trainers and write "
         "trajectories.csv, meta.json and trial.png to --out.",
     )
@@ -232,23 +232,24 @@ def _presets_epilog() -> str:
     """The training presets, one paragraph each, for ``train --help``."""
     import textwrap
 
-    from cyberplayer.learn.config import PRESET_HELP, PRESETS
+    from cyberplayer.learn.preset_names import PRESET_ALGORITHMS, PRESET_HELP
 
     lines = ["training presets (--preset; algorithm in brackets):"]
     for name, text in PRESET_HELP.items():
-        head = f"  {name} [{PRESETS[name].algorithm}]: "
+        head = f"  {name} [{PRESET_ALGORITHMS[name]}]: "
         lines += textwrap.wrap(text, 88, initial_indent=head, subsequent_indent="    ")
     return "\n".join(lines)
 
 
 def _add_training_preset(p: argparse.ArgumentParser) -> None:
-    from cyberplayer.learn.config import DEFAULT_PRESET, PRESETS
+    from cyberplayer.learn.preset_names import DEFAULT_PRESET, PRESET_ALGORITHMS
 
     p.add_argument(
         "--preset",
         type=training_preset,
         default=DEFAULT_PRESET,
-        help=f"training preset: {', '.join(PRESETS)} (default: {DEFAULT_PRESET}; see below)",
+        help=f"training preset: {', '.join(PRESET_ALGORITHMS)} (default: {DEFAULT_PRESET}; "
+        "see below)",
     )
 
 
@@ -256,8 +257,7 @@ def add_train_parser(sub: Any) -> None:
     """``cyberplayer train``."""
     p = sub.add_parser(
         "train",
-        help="train a cyber player to move like a virtual trainer (imitation of its control "
-        "law by default; deep Q-learning with --preset paper)",
+        help=command_help("train"),
         description=_wrapped(
             "Train a cyber player (a Q-network) to move like the target VT4 while "
             "coordinating with its neighbours. The default learns by imitation of VT4's "
@@ -341,7 +341,7 @@ def add_validate_parser(sub: Any) -> None:
     """``cyberplayer validate``."""
     p = sub.add_parser(
         "validate",
-        help="validate a cyber player against the VT it emulates (paper section 4.2)",
+        help=command_help("validate"),
         description="The paper's validation protocol: group VT5, VT6, VT7, VT4 (target VT4), a "
         "new random graph per trial, CP in shadow mode with 10% random actions. Writes "
         "metrics.csv, summary.json, summary.csv (its figures as a tidy table), report.md, "
@@ -516,8 +516,7 @@ def add_assess_parser(sub: Any) -> None:
     """``cyberplayer assess``."""
     p = sub.add_parser(
         "assess",
-        help="is the CP equivalent to the VT it emulates? many validations on "
-        "disjoint seed blocks, equivalence tests over all their trials",
+        help=command_help("assess"),
         description="Runs --blocks validations of the paper's protocol (--trials trials each, "
         "block j on seeds SEED + j * TRIALS) per mode; per block the paper's gate, pooled over "
         "every paired trial the mean CP - target difference of each paper metric in target sd "
@@ -621,7 +620,7 @@ def add_reproduce_parser(sub: Any) -> None:
     """``cyberplayer reproduce``."""
     p = sub.add_parser(
         "reproduce",
-        help="train a cyber player and validate it: the paper's section 4 with one command",
+        help=command_help("reproduce"),
         description=_wrapped(
             "Train a CP with the default method (--out/train: imitation of VT4's law, "
             "closed loop), validate it with the paper's protocol in its mode "
@@ -675,7 +674,7 @@ def add_emulate_parser(sub: Any) -> None:
     """``cyberplayer emulate``."""
     p = sub.add_parser(
         "emulate",
-        help="a cyber player that moves like a person: fit, train, validate from recordings",
+        help=command_help("emulate"),
         description="From one person's recordings to a validated CP: fit their motor "
         "signature (--out/signature.npz, as signature fit), train a CP to emulate VT4 "
         "carrying it (--out/train, the dqn_signature preset, anticipation lead calibrated "
@@ -788,7 +787,7 @@ def add_export_parser(sub: Any) -> None:
     """``cyberplayer export``."""
     p = sub.add_parser(
         "export",
-        help="export a cyber player's Q-network to ONNX or TorchScript",
+        help=command_help("export"),
         description="Writes the Q-function of MODEL (a model.pt of cyberplayer train, or the "
         "authors' .mat network) with its input scaling folded in: input 'obs' (batch, 4N "
         "[+ 1]) raw observations, output 'q' (batch, 9) Q-values, any batch size. The file "

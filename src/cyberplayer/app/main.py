@@ -13,13 +13,21 @@ from cyberplayer.app.parsing import EXIT_USAGE, Parser, add_config_option, parse
 from cyberplayer.core.errors import CyberplayerError, SolverError, one_line
 from cyberplayer.core.version import __version__
 
+#: ``build_parser(command=ALL)``: the parser of every command (the command reference's).
+ALL = "*"
 
-def build_parser() -> argparse.ArgumentParser:
-    """The ``cyberplayer`` parser with every sub-command."""
-    from cyberplayer.app.cli import add_commands
-    from cyberplayer.app.live.cli import add_serve_parser
-    from cyberplayer.app.signature_cli import add_signature_parser
-    from cyberplayer.app.sweep.cli import add_sweep_parser
+
+def build_parser(command: str | None = ALL) -> argparse.ArgumentParser:
+    """The ``cyberplayer`` parser: by default with every sub-command's parser.
+
+    With ``command`` a command's name, only that command's parser is built (its modules
+    imported); every other command is listed by its one-line help alone
+    (:data:`cyberplayer.app.commands.COMMANDS`). With None, no command's parser is built:
+    enough for ``--help``, ``--version`` and the error of an unknown command.
+    """
+    import importlib
+
+    from cyberplayer.app.commands import COMMANDS
 
     parser = Parser(
         prog="cyberplayer",
@@ -28,12 +36,25 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"cyberplayer {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
-    add_commands(sub)
-    add_sweep_parser(sub)
-    add_signature_parser(sub, Parser)
-    add_serve_parser(sub, Parser)
+    for name, entry in COMMANDS.items():
+        if command == ALL or command == name:
+            module, _, function = entry.adder.partition(":")
+            getattr(importlib.import_module(module), function)(sub)
+        else:
+            sub.add_parser(name, help=entry.help)
     add_config_option(parser)
     return parser
+
+
+def chosen_command(argv: Sequence[str]) -> str | None:
+    """The command ``argv`` names (its first word that is not an option, ``--config FILE``
+    aside), if it is one (:data:`~cyberplayer.app.commands.COMMANDS`); None otherwise."""
+    from cyberplayer.app.commands import COMMANDS
+    from cyberplayer.io.config_file import split_config_argument
+
+    rest = split_config_argument(argv)[0]
+    word = next((token for token in rest if not token.startswith("-")), None)
+    return word if word in COMMANDS else None
 
 
 def _interrupt_on_sigterm() -> None:
@@ -49,8 +70,9 @@ def _interrupt_on_sigterm() -> None:
 
 
 def _parse(argv: Sequence[str]) -> argparse.Namespace:
-    """Parse ``argv`` with the whole parser (``--config`` applied, the options recorded)."""
-    return parse(build_parser(), argv)
+    """Parse ``argv`` with the parser of the command it names alone (``--config``
+    applied, the options recorded)."""
+    return parse(build_parser(chosen_command(argv)), argv)
 
 
 #: Options naming one input file or folder.

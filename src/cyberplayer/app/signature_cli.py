@@ -22,21 +22,26 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from cyberplayer.app.argtypes import non_negative_int, positive_float, positive_int
+from cyberplayer.app.commands import command_help
 from cyberplayer.core.errors import CyberplayerError
-from cyberplayer.game.signature.inputs import (
-    check_defaults,
-    read_input,
-    read_inputs,
-    save_signature,
-    split_spec,
-)
+
+if TYPE_CHECKING:
+    from cyberplayer.game.signature.inputs import read_inputs, save_signature
 
 __all__ = ["add_signature_parser", "read_inputs", "save_signature"]
+
+
+def __getattr__(name: str) -> Any:
+    """``read_inputs`` and ``save_signature`` of :mod:`cyberplayer.game.signature.inputs`,
+    imported on first use (the parser is built without the signature code)."""
+    if name in ("read_inputs", "save_signature"):
+        from cyberplayer.game.signature import inputs
+
+        return getattr(inputs, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 _nonneg_int = non_negative_int
@@ -44,7 +49,9 @@ _pos_int = positive_int
 _pos_float = positive_float
 
 
-def add_signature_parser(subparsers: Any, parser_class: type[argparse.ArgumentParser]) -> None:
+def add_signature_parser(
+    subparsers: Any, parser_class: type[argparse.ArgumentParser] | None = None
+) -> None:
     """Add the ``signature`` sub-command (``fit``, ``compare``) to ``subparsers``.
 
     Parameters
@@ -52,13 +59,18 @@ def add_signature_parser(subparsers: Any, parser_class: type[argparse.ArgumentPa
     subparsers
         The object returned by ``ArgumentParser.add_subparsers``.
     parser_class
-        Parser class of the nested sub-commands (the main CLI's one-line-error parser).
+        Parser class of the nested sub-commands (default: the main CLI's one-line-error
+        parser, :class:`~cyberplayer.app.parsing.Parser`).
     """
-    from cyberplayer.game.signature.fit import FEATURES
+    if parser_class is None:
+        from cyberplayer.app.parsing import Parser
+
+        parser_class = Parser
+    from cyberplayer.game.names import FEATURES
 
     sig = subparsers.add_parser(
         "signature",
-        help="fit a motor-signature model to recordings, compare signatures",
+        help=command_help("signature"),
         description="Motor signatures from recordings: 'fit' learns a Markov-chain model of a "
         "person's velocity from their recordings; 'compare' measures the distances between the "
         "velocity distributions of recordings and models.",
@@ -170,6 +182,7 @@ def _add_compare_parser(sub: Any, features: Any) -> None:
 
 def _cmd_fit(args: argparse.Namespace) -> int:
     from cyberplayer.game.signature.fit import fit_signature
+    from cyberplayer.game.signature.inputs import read_inputs, save_signature, split_spec
     from cyberplayer.io.files import check_output, require_writable
 
     files = [split_spec(spec)[0] for spec in args.inputs]
@@ -198,9 +211,12 @@ def _cmd_fit(args: argparse.Namespace) -> int:
 
 def _compare_item(spec: str, index: int | None, agent: str | None) -> Any:
     """A model (Signature) or a Recording (trials concatenated) for ``spec``."""
+    import numpy as np
+
     from cyberplayer.game import signature as sigmod
     from cyberplayer.game.signature import _io
     from cyberplayer.game.signature.fit import Recording
+    from cyberplayer.game.signature.inputs import read_input, split_spec
 
     path, sel = split_spec(spec)
     if path.is_file() and sel is None:
@@ -221,6 +237,7 @@ def _compare_item(spec: str, index: int | None, agent: str | None) -> Any:
 def _cmd_compare(args: argparse.Namespace) -> int:
     from cyberplayer.evaluation.plots import plot_distance_matrix
     from cyberplayer.game.signature.fit import Recording, compare_signatures
+    from cyberplayer.game.signature.inputs import check_defaults
     from cyberplayer.io.files import atomic_output_dir, provenance, write_json, write_table
 
     if len(args.inputs) < 2:

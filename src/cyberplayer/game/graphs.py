@@ -48,6 +48,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.core.limits import require_memory
+from cyberplayer.game.names import TOPOLOGIES as TOPOLOGIES
 
 __all__ = [
     "MAX_TRIES",
@@ -72,17 +73,6 @@ __all__ = [
     "sample_graphs",
     "star",
 ]
-
-#: Names accepted by :class:`Topology`, :func:`make_topology` and :func:`sample_graphs`.
-TOPOLOGIES: tuple[str, ...] = (
-    "complete",
-    "ring",
-    "path",
-    "star",
-    "random",
-    "erdos-renyi",
-    "custom",
-)
 
 #: Topologies that draw a new graph every trial and so need a random generator.
 RANDOM_TOPOLOGIES = frozenset({"random", "erdos-renyi"})

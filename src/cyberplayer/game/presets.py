@@ -16,13 +16,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from cyberplayer.core.errors import CyberplayerError, is_decimal
+from cyberplayer.game.names import GROUPS as GROUPS
+from cyberplayer.game.names import ROLES as ROLES
 from cyberplayer.game.optimal_control import FOLLOWER, LEADER, VTParams
 from cyberplayer.game.signature import MarkovChainSignature, Signature, builtin_signature
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
-ROLES: tuple[str, ...] = ("joint_improviser", "leader", "follower")
 
 #: Paper section 4.1: VT_i -> (omega rad/s, theta_p, theta_s).
 PAPER_VT: dict[int, tuple[float, float, float]] = {
@@ -35,12 +36,6 @@ PAPER_VT: dict[int, tuple[float, float, float]] = {
     7: (0.5, 0.75, 0.2),
 }
 
-#: Paper section 4.1: the groups, as VT numbers; the target (VT4) is last.
-GROUPS: dict[str, tuple[int, ...]] = {
-    "training": (1, 2, 3, 4),
-    "validation": (5, 6, 7, 4),
-    "all": (1, 2, 3, 5, 6, 7, 4),
-}
 #: The VT the cyber player learns to emulate (paper section 4.1).
 TARGET_VT = 4
 

@@ -18,6 +18,7 @@ import glob
 import io
 import itertools
 import json
+import math
 import os
 import platform
 import shutil
@@ -28,14 +29,13 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-from numpy.typing import NDArray
-
 from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.core.version import __version__
 
 if TYPE_CHECKING:
+    import numpy as np
     import pyarrow as pa
+    from numpy.typing import NDArray
 
 TRAJECTORY_COLUMNS = ("trial", "t", "agent", "name", "x", "v", "sigma_v")
 #: Type of each trajectory column, in the CSV (as read) and in the Parquet file.
@@ -544,13 +544,14 @@ def _jsonable(obj: Any) -> Any:
         return {str(k): _jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
+    numpy = sys.modules.get("numpy")  # no NumPy value without NumPy imported
+    if numpy is not None and isinstance(obj, numpy.ndarray):
         return _jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
+    if numpy is not None and isinstance(obj, numpy.generic):
         return obj.item()
     if isinstance(obj, Path):
         return str(obj)
-    if isinstance(obj, float) and not np.isfinite(obj):
+    if isinstance(obj, float) and not math.isfinite(obj):
         return None
     return obj
 
@@ -592,6 +593,8 @@ def write_trajectories(
     Path
         The file written.
     """
+    import numpy as np
+
     x = np.asarray(x)
     n_trials, n_agents, n_samples = x.shape
     if len(names) != n_agents or v.shape != x.shape or t.shape != (n_samples,):
@@ -639,6 +642,8 @@ def read_trajectories(path: str | Path) -> dict[str, Any]:
         ``t`` (samples,), ``x``, ``v``, ``sigma_v`` (trials, agents, samples) and
         ``names`` (agents,).
     """
+    import numpy as np
+
     path = Path(path)
     if not path.is_file():
         raise CyberplayerError(f"trajectory file {str(path)!r} not found")
@@ -710,6 +715,7 @@ def read_trajectories(path: str | Path) -> dict[str, Any]:
 def _table_columns(table: pa.Table) -> tuple[dict[str, NDArray[Any]], set[str]]:
     """An Arrow table's columns but the names as NumPy arrays (empty numbers as NaN) and
     the names of those with empty cells."""
+    import numpy as np
     import pyarrow as pa
 
     out: dict[str, NDArray[Any]] = {}
@@ -752,6 +758,8 @@ def _trial_shape(
 ) -> tuple[int, int, int]:
     """``(trials, samples, agents)`` of the rows, or CyberplayerError if they are not every
     agent's row of every sample of every trial, in that order, with one time base."""
+    import numpy as np
+
     # Fast path (read time matters here): the shape the last row implies, checked by two
     # broadcast comparisons that hold only for that complete, ordered layout.
     n_trials, n_agents = int(trial[-1]) + 1, int(agent.max()) + 1
@@ -793,6 +801,8 @@ def _trial_shape(
 
 
 def _check_time_base(path: Path, t: NDArray[np.float64], shape: tuple[int, int, int]) -> None:
+    import numpy as np
+
     tt = t.reshape(shape)
     if (tt == tt[:1, :, :1]).all():  # the usual case: the same time text in every row
         return

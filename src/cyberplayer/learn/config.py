@@ -36,6 +36,11 @@ from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.game.group import Group
 from cyberplayer.game.presets import GROUPS
 from cyberplayer.learn.numpy_learner import LOSSES, OPTIMIZERS
+from cyberplayer.learn.preset_names import (  # the presets' names, help and default
+    DEFAULT_PRESET as DEFAULT_PRESET,
+)
+from cyberplayer.learn.preset_names import PRESET_ALGORITHMS, RENAMED_PRESETS
+from cyberplayer.learn.preset_names import PRESET_HELP as PRESET_HELP
 from cyberplayer.learn.qnet import HIDDEN
 
 #: Choices of :attr:`GameConfig.anticipation`.
@@ -604,12 +609,10 @@ FLAT_KEYS: dict[str, tuple[str, str]] = {
 }
 
 
-def _config(preset_name: str, algorithm: str, **flat: Any) -> TrainingConfig:
+def _config(preset_name: str, **flat: Any) -> TrainingConfig:
+    algorithm = PRESET_ALGORITHMS[preset_name]
     return TrainingConfig.from_dict({"preset": preset_name, "algorithm": algorithm, **flat})
 
-
-#: The preset ``train`` uses when none is named: the method that emulates VT4.
-DEFAULT_PRESET = "closed_loop"
 
 PRESETS: dict[str, TrainingConfig] = {
     # A CP for closed loop (the CP in VT4's seat, its neighbours following it, as in play
@@ -621,7 +624,6 @@ PRESETS: dict[str, TrainingConfig] = {
     # The default method, shipped as pretrained_cp_closed_loop.pt (seed 0).
     "closed_loop": _config(
         "closed_loop",
-        "imitation",
         mode="closed_loop",
         signature_input=True,
         imitation_signature_gain=1.02,
@@ -636,7 +638,6 @@ PRESETS: dict[str, TrainingConfig] = {
     # follows the CP, so VT4's own law would lag VT4. Shipped as pretrained_cp.pt.
     "shadow": _config(
         "shadow",
-        "imitation",
         signature_input=True,
         signature_lead=4,
         target_lead=4,
@@ -649,7 +650,6 @@ PRESETS: dict[str, TrainingConfig] = {
     # The paper's deep Q-learning with the original's hyper-parameters (docs/original.md).
     "paper": _config(
         "paper",
-        "dqn",
         optimizer="sgd",
         lr=0.1,
         momentum=0.95,
@@ -671,7 +671,6 @@ PRESETS: dict[str, TrainingConfig] = {
     # emulate` trains it.
     "dqn_signature": _config(
         "dqn_signature",
-        "dqn",
         signature_input=True,
         signature_lead=6,
         target_lead=6,
@@ -679,23 +678,6 @@ PRESETS: dict[str, TrainingConfig] = {
         max_trials=1000,
         min_trials=1000,
     ),
-}
-
-#: Old preset names -> their preset now (accepted for one version, with a warning).
-RENAMED_PRESETS: dict[str, str] = {"default": "dqn_signature"}
-
-#: One line per training preset, for ``train --help``.
-PRESET_HELP: dict[str, str] = {
-    "closed_loop": "the default: imitation of VT4's control law in closed loop, the CP in "
-    "VT4's seat (live play with people); equivalent to VT4 (within 0.2 sd on all five "
-    "metrics) on fresh seeds (docs/method.md)",
-    "shadow": "imitation of VT4's anticipating law for shadow mode (the paper's validation "
-    "protocol, nobody follows the CP)",
-    "paper": "the paper's deep Q-learning and hyper-parameters; it does not emulate VT4 on "
-    "unseen trials (lag, K and group synchronisation differ from VT4's, p < .005 over 60 "
-    "validation trials, docs/method.md)",
-    "dqn_signature": "deep Q-learning with the CP's own signature input and a calibrated "
-    "anticipation lead (called default before 0.2; emulate uses it)",
 }
 
 

@@ -7,8 +7,25 @@ blinding, recording) :mod:`cyberplayer.app.live.room`; trial figures
 recordings :mod:`cyberplayer.app.live.record`; experiment protocols
 :mod:`cyberplayer.app.live.protocol` and the rooms that run them :mod:`cyberplayer.app.live.study`;
 defences :mod:`cyberplayer.app.live.guard`.
+
+The names below are imported on first use: ``cyberplayer serve --help`` builds its parser
+(:mod:`cyberplayer.app.live.cli`) without importing the game.
 """
 
-from cyberplayer.app.live.game import LiveConfig, LiveGame
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from cyberplayer.app.live.game import LiveConfig, LiveGame
 
 __all__ = ["LiveConfig", "LiveGame"]
+
+
+def __getattr__(name: str) -> Any:
+    if name in __all__:
+        value = getattr(importlib.import_module("cyberplayer.app.live.game"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from cyberplayer.app.argtypes import non_negative_int
+from cyberplayer.app.commands import command_help
 from cyberplayer.core.errors import CyberplayerError
 
 #: Recording folder when ``--record`` is not given (relative to the current folder).
@@ -35,12 +36,14 @@ def _seconds(text: str) -> float:
     return value
 
 
-def add_serve_parser(subparsers: Any, parser_class: type[argparse.ArgumentParser]) -> None:
+def add_serve_parser(
+    subparsers: Any, parser_class: type[argparse.ArgumentParser] | None = None
+) -> None:
     """Add ``serve`` to ``subparsers`` (an ``add_subparsers`` result); ``func`` returns int."""
     del parser_class  # the sub-parser class is set by add_subparsers(parser_class=...)
     p = subparsers.add_parser(
         "serve",
-        help="serve a live mirror game to people in web browsers",
+        help=command_help("serve"),
         description="Start a web server for one room of the multi-agent mirror game: human "
         "seats played in browsers, cyber players and virtual trainers on the server. Prints "
         "one join URL per human seat (with its secret token) and the experimenter URL.",
@@ -50,7 +53,7 @@ def add_serve_parser(subparsers: Any, parser_class: type[argparse.ArgumentParser
     p.add_argument("--humans", type=_count, default=2, help="human seats (default 2)")
     p.add_argument("--cp", type=_count, default=1, help="cyber players (default 1)")
     p.add_argument("--vt", type=_count, default=1, help="virtual trainers (default 1)")
-    from cyberplayer.game.graphs import TOPOLOGIES
+    from cyberplayer.game.names import TOPOLOGIES
 
     live_topologies = [t for t in TOPOLOGIES if t != "custom"]
     p.add_argument(

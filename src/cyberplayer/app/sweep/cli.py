@@ -8,14 +8,14 @@ from pathlib import Path
 from typing import Any
 
 from cyberplayer.app.argtypes import positive_int
+from cyberplayer.app.commands import command_help
 
 
 def add_sweep_parser(sub: Any) -> None:
     """``cyberplayer sweep``."""
     p = sub.add_parser(
         "sweep",
-        help="many cyber players at once: a grid of training seeds x targets x "
-        "overrides, each trained and assessed, on Ray (this machine or a cluster)",
+        help=command_help("sweep"),
         description="Runs every cell of the grid of SPEC (training seeds x targets, the "
         "built-in VT4 or a person's recording, x named overrides) as a Ray task: train (or "
         "emulate for a recording), then assess. Each cell's folder --out/cells/ID is what "

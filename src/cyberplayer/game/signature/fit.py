@@ -81,6 +81,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from cyberplayer.core.constants import DT, FRAME_LEN, HOP, X_MAX
 from cyberplayer.core.errors import CyberplayerError, is_decimal
+from cyberplayer.game.names import FEATURES as FEATURES
 from cyberplayer.game.signature import _dsp
 from cyberplayer.game.signature.base import Signature
 from cyberplayer.game.signature.markov import DEFAULT_POSITION_SCALE, MarkovChainSignature
@@ -128,8 +129,6 @@ EQUALISE_MINUTES: int = 10
 EQUALISE_BAND_HZ: float = 2.0
 #: Stream of the equalisation's generator, apart from k-means and Baum-Welch (same seed).
 _EQUALISE_STREAM: int = 0x45_51
-#: Kinematic features known to :func:`feature_values`.
-FEATURES: tuple[str, ...] = ("velocity", "position", "speed", "acceleration")
 #: Positions are fitted on the authors' model scale, x * 10.
 _MODEL_SCALE: float = 1.0 / DEFAULT_POSITION_SCALE
 
