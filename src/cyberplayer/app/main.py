@@ -116,6 +116,7 @@ def _protect(args: argparse.Namespace, argv: Sequence[str]) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``cyberplayer`` command; returns the exit status."""
+    from cyberplayer.core.jit import compile_notice
     from cyberplayer.io.files import protect_inputs, record_invocation
 
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -125,7 +126,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = _parse(argv)
         _protect(args, argv)
-        return int(args.func(args))
+        with compile_notice():  # one line before a first run's Numba compile
+            return int(args.func(args))
     except CyberplayerError as exc:
         print(f"error: {one_line(str(exc))}", file=sys.stderr)
         return EXIT_USAGE
