@@ -3,7 +3,9 @@ the ``cyberplayer`` command, run in-process (``cli``) or as the installed script
 (``entry_point``), and a fitted signature of a synthetic person (``person_signature``)."""
 
 import contextlib
+import csv
 import io
+import json
 import subprocess
 import sys
 from collections.abc import Callable
@@ -116,3 +118,36 @@ def pretrained():  # type: ignore[no-untyped-def]
     import cyberplayer
 
     return cyberplayer.load_policy(cyberplayer.pretrained_policy_path())
+
+
+def assert_codebook(folder: Path) -> dict[str, list[str]]:
+    """``folder/columns.json`` names, in order, every column of every CSV and Parquet file
+    of ``folder`` (read back from the files themselves), each with a unit, a definition
+    and a type; every Parquet file carries the same entries in its schema metadata.
+    Returns ``{file: columns}``."""
+    import pyarrow.parquet as pq
+
+    book = json.loads((folder / "columns.json").read_text(encoding="utf-8"))["files"]
+    written: dict[str, list[str]] = {}
+    for path in sorted(folder.iterdir()):
+        if path.suffix == ".csv":
+            with path.open(newline="", encoding="utf-8") as f:
+                written[path.name] = next(csv.reader(f))
+        elif path.suffix == ".parquet":
+            schema = pq.read_schema(path)
+            written[path.name] = list(schema.names)
+            meta = json.loads(schema.metadata[b"cyberplayer.columns"])
+            assert meta == book[path.name], path.name
+    assert written, f"no table in {folder}"
+    assert {name: [e["name"] for e in entries] for name, entries in book.items()} == written
+    for name, entries in book.items():
+        for e in entries:
+            assert e["definition"] and e["type"] in ("int64", "float64", "string"), (name, e)
+            assert isinstance(e["unit"], str), (name, e)
+    return written
+
+
+@pytest.fixture(scope="session")
+def codebook() -> Callable[[Path], dict[str, list[str]]]:
+    """:func:`assert_codebook`: an output folder's ``columns.json`` names every column."""
+    return assert_codebook

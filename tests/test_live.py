@@ -210,7 +210,7 @@ async def _play_game(srv: ServerThread, rec: Path) -> dict[str, Any]:
     return out
 
 
-def test_game_over_websockets(tmp_path: Path, policy: Any) -> None:
+def test_game_over_websockets(tmp_path: Path, policy: Any, codebook: Any) -> None:
     rec = tmp_path / "rec"
     config = LiveConfig(
         humans=2,
@@ -230,6 +230,12 @@ def test_game_over_websockets(tmp_path: Path, policy: Any) -> None:
     assert out["oversized_close"] == 1009
     assert out["controllers1"] == {"human", "vt"}  # taken over, then back to the person
     assert out["rows_mid_game"] > 1  # flushed while the game ran
+    assert codebook(rec)["trajectories.csv"][-4:] == [  # columns.json: the live columns too
+        "controller",
+        "server_time",
+        "client_time",
+        "latency_s",
+    ]
 
     # Every tick: t, players = own seat and its neighbours (complete graph: all four).
     running = [m for m in out["ticks0"] if m["phase"] == "running"]

@@ -120,7 +120,9 @@ def local_runs(spec: Path, tmp_path_factory: pytest.TempPathFactory, cli) -> dic
     return outs
 
 
-def test_results_do_not_depend_on_the_number_of_workers(local_runs: dict[int, Path]) -> None:
+def test_results_do_not_depend_on_the_number_of_workers(
+    local_runs: dict[int, Path], codebook
+) -> None:
     one, two = _rows(local_runs[1]), _rows(local_runs[2])
     assert one == two
     assert [r["cell"] for r in one] == sorted(r["cell"] for r in one) and len(one) == 4
@@ -137,6 +139,10 @@ def test_results_do_not_depend_on_the_number_of_workers(local_runs: dict[int, Pa
     out = local_runs[2]
     for name in ("results.png", "report.md", "spec.toml", "meta.json"):
         assert (out / name).is_file(), name
+    assert list(codebook(out)) == ["results.csv"]  # columns.json: every column defined
+    cell = out / "cells" / BUILTIN_CELLS[0]  # each stage's folder its own
+    assert list(codebook(cell / "train")) == ["training.csv"]
+    assert set(codebook(cell / "assess")) == {"summary.csv", "blocks.csv", "trials.csv"}
     meta = json.loads((out / "meta.json").read_text())
     assert meta["done"] == 2 and meta["failed"] == 2 and meta["runs"][0]["ray"]["cpus"] == 2
     assert meta["provenance"]["invocation"]["command"] == "sweep"

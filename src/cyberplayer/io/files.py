@@ -155,6 +155,7 @@ def atomic_output_dir(
         )
     with _built_beside(out) as tmp:
         yield tmp
+        write_codebook(tmp)
 
 
 def _sibling_dir(out: Path) -> Path:
@@ -344,6 +345,7 @@ def claimed_output_dir(
     if not (out.is_dir() and any(out.iterdir())):
         require_writable(out)
         yield out
+        write_codebook(out)
         return
     if not force:
         raise CyberplayerError(
@@ -352,6 +354,7 @@ def claimed_output_dir(
         )
     with _built_beside(out) as tmp:
         yield tmp
+        write_codebook(tmp)
 
 
 def require_writable(folder: str | Path) -> None:
@@ -456,6 +459,10 @@ def write_parquet(path: str | Path, table: pa.Table) -> None:
     """Write an Arrow table as a Parquet file (Snappy, readable everywhere) atomically."""
     import pyarrow.parquet as pq
 
+    from cyberplayer.io.columns import parquet_metadata
+
+    own = parquet_metadata(list(table.column_names), Path(path).name)
+    table = table.replace_schema_metadata({**(table.schema.metadata or {}), **own})
     with atomic_path(path) as tmp:
         pq.write_table(table, tmp)
 
@@ -554,6 +561,18 @@ def _jsonable(obj: Any) -> Any:
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     return obj
+
+
+def write_codebook(folder: str | Path) -> Path:
+    """Write ``columns.json``, the data dictionary of the tables of ``folder``
+    (:func:`cyberplayer.io.columns.codebook`: unit, definition and type of every column),
+    atomically; return its path. The output-folder helpers call it when a folder is
+    complete."""
+    from cyberplayer.io.columns import CODEBOOK, codebook
+
+    path = Path(folder) / CODEBOOK
+    write_json(path, codebook(Path(folder)))
+    return path
 
 
 def write_json(path: str | Path, data: dict[str, Any]) -> None:

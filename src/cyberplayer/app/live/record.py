@@ -44,6 +44,7 @@ from cyberplayer.io.files import (
     csv_rows,
     read_table,
     require_writable,
+    write_codebook,
     write_json,
     write_parquet,
 )
@@ -249,6 +250,15 @@ class Recorder:
 
     def write_meta(self, meta: dict[str, Any]) -> None:
         self._write_json(session_name("meta.json", self.session), meta)
+        self.write_codebook()
+
+    def write_codebook(self) -> None:
+        """``columns.json``: the data dictionary of every table of the folder
+        (:func:`cyberplayer.io.files.write_codebook`), sessions before this one included."""
+        try:
+            write_codebook(self.dir)
+        except OSError as exc:
+            self._fail(exc, self.dir / "columns.json")
 
     def write_summary(self, summary: dict[str, Any]) -> None:
         self._write_json(session_name("summary.json", self.session), summary)
@@ -270,3 +280,4 @@ class Recorder:
             if self.fmt == "parquet":  # sync wrote the Parquet file of every sample
                 with contextlib.suppress(OSError):
                     self.csv_path.unlink()
+            self.write_codebook()
