@@ -224,7 +224,10 @@ def test_cli_fit_trajectories_csv(tmp_path: Path) -> None:
     assert len(got) == 2 and np.allclose(got[0].position, recs[1].position, atol=1e-6)
 
 
-def test_cli_compare_writes_matrix_figure_and_meta(tmp_path: Path) -> None:
+LABELS = ("r0.csv", "r1.csv", "m.npz")
+
+
+def test_cli_compare_writes_long_distances_figure_and_meta(tmp_path: Path, codebook) -> None:
     files = []
     for seed in (0, 1):
         rec = _noisy_recording(seed)
@@ -261,13 +264,22 @@ def test_cli_compare_writes_matrix_figure_and_meta(tmp_path: Path) -> None:
         == 0
     )
     assert sorted(p.name for p in out.iterdir()) == [
+        "columns.json",
         "distances.csv",
         "distances.png",
-        "distances_position.csv",
         "meta.json",
     ]
     rows = (out / "distances.csv").read_text().splitlines()
-    assert rows[0] == ",r0.csv,r1.csv,m.npz" and len(rows) == 4
+    assert rows[0] == "feature,a,b,distance" and len(rows) == 1 + 2 * 9  # long form
+    cells = [r.split(",") for r in rows[1:]]
+    assert [c[:3] for c in cells[:3]] == [["velocity", "r0.csv", b] for b in LABELS]
+    assert {c[0] for c in cells[9:]} == {"position"}
+    assert codebook(out) == {"distances.csv": ["feature", "a", "b", "distance"]}
+    dist = {(f, a, b): float(d) for f, a, b, d in cells}
+    for f in ("velocity", "position"):  # a symmetric matrix, zero on its diagonal
+        for a in LABELS:
+            assert dist[f, a, a] == 0.0
+            assert all(dist[f, a, b] == dist[f, b, a] > 0 for b in LABELS if b != a)
     meta = json.loads((out / "meta.json").read_text())
     assert meta["kinds"] == ["recording", "recording", "model"]
     assert (out / "distances.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -139,8 +139,8 @@ def _add_compare_parser(sub: Any, features: Any) -> None:
         help="distances between the velocity distributions of recordings and/or models",
         description="1-D Wasserstein distances between kinematic feature distributions of "
         "recordings and/or signature models (models generate --duration seconds). Writes "
-        "distances.csv (velocity; distances_<feature>.csv for other features), a "
-        "distances.png heat map and meta.json to --out DIR.",
+        "distances.csv (long form: feature, a, b, distance, for every pair and feature), "
+        "a distances.png heat map (the first feature) and meta.json to --out DIR.",
     )
     cmp_.add_argument(
         "inputs", nargs="+", metavar="ITEM", help="recording or model file, FILE or FILE@SEL"
@@ -252,12 +252,11 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         labels.append(label)
     mats = compare_signatures(items, features=features, duration_s=args.duration, seed=args.seed)
     with atomic_output_dir(args.out, force=args.force) as tmp:
+        rows = [["feature", "a", "b", "distance"]]  # long form: one row per pair
         for f in features:
-            m = mats[f]
-            rows = [["", *labels]]
-            rows += [[lab, *(f"{d:.6g}" for d in row)] for lab, row in zip(labels, m, strict=True)]
-            fname = "distances.csv" if f == features[0] else f"distances_{f}.csv"
-            write_table(tmp / fname, rows)
+            for a, row in zip(labels, mats[f], strict=True):
+                rows += [[f, a, b, f"{d:.6g}"] for b, d in zip(labels, row, strict=True)]
+        write_table(tmp / "distances.csv", rows)
         plot_distance_matrix(
             mats[features[0]],
             labels,

@@ -139,6 +139,17 @@ COLUMNS: dict[str, Column] = {
     "n_checks": Column("", "criteria of the paper's gate checked", "int64"),
     "min_p": Column("1", "smallest p value of the five paired Wilcoxon tests", "float64"),
     "selected": Column("", "1 for the snapshot selected, else 0", "int64"),
+    # distances.csv (signature compare)
+    "feature": Column(
+        "", "the kinematic feature compared: velocity, position, speed or acceleration", "string"
+    ),
+    "a": Column("", "the first input (its file name; #k: the k-th input of that name)", "string"),
+    "b": Column("", "the second input", "string"),
+    "distance": Column(
+        "the feature's",
+        "1-D Wasserstein distance between the two inputs' distributions of the feature",
+        "float64",
+    ),
     # results.csv (sweep)
     "cell": Column("", "the cell's id (its folder under cells/)", "string"),
     "target": Column("", "the VT the cell's CP emulates (VT4, or a recording's name)", "string"),
