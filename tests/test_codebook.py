@@ -27,9 +27,18 @@ def test_simulate_csv_and_parquet(cli, codebook, tmp_path: Path) -> None:
 def test_validate_assess_and_train(cli, codebook, tmp_path: Path) -> None:
     quick = ["--trials", "2", "--duration", "10", "--no-progress"]
     assert cli("validate", *quick, "--out", tmp_path / "v", "--format", "parquet").returncode == 0
-    assert set(codebook(tmp_path / "v")) == {"metrics.parquet", "summary.parquet"}
+    assert set(codebook(tmp_path / "v")) == {
+        "metrics.parquet",
+        "summary.parquet",
+        "comparison.parquet",
+    }
     assert cli("assess", *quick, "--blocks", "2", "--out", tmp_path / "a").returncode == 0
-    assert set(codebook(tmp_path / "a")) == {"summary.csv", "blocks.csv", "trials.csv"}
+    assert set(codebook(tmp_path / "a")) == {
+        "summary.csv",
+        "comparison.csv",
+        "blocks.csv",
+        "trials.csv",
+    }
     args = ["train", "--max-trials", "2", "--out", tmp_path / "t", "--no-progress"]
     assert cli(*args).returncode == 0
     assert "rms_cp_3" in codebook(tmp_path / "t")["training.csv"]
@@ -40,8 +49,8 @@ def test_validate_assess_and_train(cli, codebook, tmp_path: Path) -> None:
     [
         ("x", "trajectories.csv", "track units", "position"),
         ("time_lag", "metrics.csv", "s", "lag"),
-        ("player", "metrics.csv", "", "name"),
-        ("player", "summary.csv", "", "role"),
+        ("player", "metrics.csv", "", "role"),
+        ("name", "metrics.csv", "", "name"),
         ("trial", "training-2.csv", "", "training trial"),  # a session's file
         ("rms_vt_4", "training.csv", "track units", "slot 4"),
         ("p_group_sync", "blocks.csv", "1", "group_sync"),

@@ -43,5 +43,9 @@ def test_snippet_runs(
     # The snippets that simulate, state the shapes in their comments; check them.
     if "res" in namespace:
         assert namespace["res"].x.shape == (4, 4, 510)  # type: ignore[attr-defined]
-    if page == README:
+    if page == README and "out" in namespace:  # the validation snippet's p value
         assert 0.0 <= namespace["out"].summary["rms"]["p"] <= 1.0  # type: ignore[attr-defined]
+    # The quickstart's table: one row per sample and player.
+    if page == README and "traj" in namespace:
+        assert len(namespace["traj"]) == 2 * 510 * 4  # type: ignore[arg-type]
+        assert namespace["x"].shape == (2 * 510, 4)  # type: ignore[attr-defined]

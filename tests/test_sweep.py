@@ -142,7 +142,12 @@ def test_results_do_not_depend_on_the_number_of_workers(
     assert list(codebook(out)) == ["results.csv"]  # columns.json: every column defined
     cell = out / "cells" / BUILTIN_CELLS[0]  # each stage's folder its own
     assert list(codebook(cell / "train")) == ["training.csv"]
-    assert set(codebook(cell / "assess")) == {"summary.csv", "blocks.csv", "trials.csv"}
+    assert set(codebook(cell / "assess")) == {
+        "summary.csv",
+        "comparison.csv",
+        "blocks.csv",
+        "trials.csv",
+    }
     meta = json.loads((out / "meta.json").read_text())
     assert meta["done"] == 2 and meta["failed"] == 2 and meta["runs"][0]["ray"]["cpus"] == 2
     assert meta["provenance"]["invocation"]["command"] == "sweep"

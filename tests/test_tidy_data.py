@@ -56,29 +56,33 @@ def _values(table: pd.DataFrame, shape: tuple[int, int, int], name: str) -> np.n
 # ------------------------------------------------------------------ summary.csv
 
 
-def _check_summary(row: pd.Series, entry: dict[str, Any], eq: dict[str, Any] | None) -> None:
-    """Every figure of one summary.csv row against its summary.json entry (exactly)."""
+def _same(where: Any, cell: Any, figure: Any) -> None:
+    if figure is None:
+        assert math.isnan(cell), (where, cell)
+    else:
+        assert cell == figure, (where, cell, figure)  # full precision: equal
 
-    def same(cell: Any, figure: Any) -> None:
-        if figure is None:
-            assert math.isnan(cell), (row["metric"], cell)
-        else:
-            assert cell == figure, (row["metric"], cell, figure)  # full precision: equal
 
+def _check_summary(row: pd.Series, entry: dict[str, Any]) -> None:
+    """Every figure of one summary.csv row (a player's) against its summary.json entry."""
     group, everyone = entry[row["player"]], entry.get(f"{row['player']}_all") or {}
     for col, key in (("mean", "mean"), ("sd", "sd"), ("n", "n")):
-        same(row[col], group[key])
-        same(row[f"{col}_all"], everyone.get(key))
+        _same(row["metric"], row[col], group[key])
+        _same(row["metric"], row[f"{col}_all"], everyone.get(key))
+
+
+def _check_comparison(row: pd.Series, entry: dict[str, Any], eq: dict[str, Any] | None) -> None:
+    """Every figure of one comparison.csv row against its summary.json entry (exactly)."""
     for col in ("W", "p", "effect_size", "n_degenerate"):
-        same(row[col], entry.get(col))
+        _same(row["metric"], row[col], entry.get(col))
     if eq is None:
         assert np.isnan(row[["diff_sd", "ci90_lo", "p_tost", "equivalent"]].to_numpy(float)).all()
         return
     for col in ("diff_sd", "p_tost", "margin"):
-        same(row[col], eq[col])
-    same(row["ci90_lo"], eq["ci90_sd"][0])
-    same(row["ci90_hi"], eq["ci90_sd"][1])
-    same(row["equivalent"], int(eq["equivalent"]))
+        _same(row["metric"], row[col], eq[col])
+    _same(row["metric"], row["ci90_lo"], eq["ci90_sd"][0])
+    _same(row["metric"], row["ci90_hi"], eq["ci90_sd"][1])
+    _same(row["metric"], row["equivalent"], int(eq["equivalent"]))
 
 
 def test_summary_csv_of_validate_holds_the_figures_of_summary_json(cli, tmp_path, no_figures):
@@ -95,8 +99,13 @@ def test_summary_csv_of_validate_holds_the_figures_of_summary_json(cli, tmp_path
         "target": "VT4",
     }
     for _, row in table.iterrows():
+        _check_summary(row, metrics[row["metric"]])
+    pairs = pd.read_csv(out / "comparison.csv")  # the pair's figures, once per metric
+    assert tuple(pairs.columns) == report.COMPARISON_COLUMNS
+    assert list(pairs["metric"]) == list(metrics) and pairs["n_pairs"].dtype == np.int64
+    for _, row in pairs.iterrows():
         entry = metrics[row["metric"]]
-        _check_summary(row, entry, entry.get("equivalence"))
+        _check_comparison(row, entry, entry.get("equivalence"))
 
 
 def test_summary_csv_of_assess_holds_the_pooled_figures_and_equivalence(cli, tmp_path, no_figures):
@@ -119,12 +128,18 @@ def test_summary_csv_of_assess_holds_the_pooled_figures_and_equivalence(cli, tmp
     modes = json.loads((out / "summary.json").read_text())["modes"]
     table = pd.read_csv(out / "summary.csv")
     assert tuple(table.columns) == report.SUMMARY_COLUMNS
-    assert len(table) == 2 * 2 * 5  # modes x paper metrics x players
+    assert len(table) == 2 * 5 * 2  # modes x paper metrics x players
     for _, row in table.iterrows():
         s = modes[row["mode"]]
+        _check_summary(row, s["pooled"][row["metric"]])
+        assert row["n"] == s["equivalence"][row["metric"]]["n"]  # the pairs compared
+    pairs = pd.read_csv(out / "comparison.csv")
+    assert len(pairs) == 2 * 5  # modes x paper metrics: once each
+    for _, row in pairs.iterrows():
+        s = modes[row["mode"]]
         eq = s["equivalence"][row["metric"]]
-        _check_summary(row, s["pooled"][row["metric"]], eq)
-        assert row["n"] == eq["n"] == row["n_pairs"]  # the pairs the test compared
+        _check_comparison(row, s["pooled"][row["metric"]], eq)
+        assert row["n_pairs"] == eq["n"]
 
 
 # ---------------------------------------------------------------- CSV quoting
@@ -292,7 +307,10 @@ def test_a_live_recording_in_parquet_equals_the_csv_one(tmp_path) -> None:
                     40,
                 )
         rec.close()
-    assert sorted(p.name for p in (tmp_path / "parquet").iterdir()) == ["trajectories.parquet"]
+    assert sorted(p.name for p in (tmp_path / "parquet").iterdir()) == [
+        "columns.json",
+        "trajectories.parquet",
+    ]
     pd.testing.assert_frame_equal(
         pd.read_parquet(tmp_path / "parquet" / "trajectories.parquet"),
         pd.read_csv(tmp_path / "csv" / "trajectories.csv"),

@@ -95,7 +95,8 @@ def test_authors_network_in_this_simulator(tmp_path, markov_dir):
         assert {"cp", "target", "W", "p", "effect_size"} <= set(entry)
         assert {"mean", "sd", "n"} <= set(entry["cp"])
     rows = (tmp_path / "metrics.csv").read_text().splitlines()
-    assert len(rows) == 1 + 2 * 12 and rows[0].startswith("trial,player,phase_error")
+    assert len(rows) == 1 + 2 * 12 and rows[0].startswith("trial,player,name,phase_error")
+    assert rows[1].startswith("0,cp,CP,") and rows[2].startswith("0,target,VT4,")  # roles
     for f in ("report.md", "boxplots.png", "sample_trial.png", "velocity_distributions.png"):
         assert (tmp_path / f).stat().st_size > 500
 

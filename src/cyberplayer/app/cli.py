@@ -344,7 +344,8 @@ def add_validate_parser(sub: Any) -> None:
         help=command_help("validate"),
         description="The paper's validation protocol: group VT5, VT6, VT7, VT4 (target VT4), a "
         "new random graph per trial, CP in shadow mode with 10% random actions. Writes "
-        "metrics.csv, summary.json, summary.csv (its figures as a tidy table), report.md, "
+        "metrics.csv, summary.json, summary.csv and comparison.csv (its figures as tidy "
+        "tables), report.md, "
         "boxplots.png, sample_trial.png and velocity_distributions.png to --out.",
     )
     _add_group_options(p)
@@ -522,7 +523,8 @@ def add_assess_parser(sub: Any) -> None:
         "every paired trial the mean CP - target difference of each paper metric in target sd "
         "units with its 90% CI and an equivalence verdict (two one-sided tests against "
         "+-MARGIN sd). Without --model each mode assesses the shipped CP made for it. Writes "
-        "summary.json, summary.csv, blocks.csv, trials.csv, report.md and equivalence.png to "
+        "summary.json, summary.csv, comparison.csv, blocks.csv, trials.csv, report.md and "
+        "equivalence.png to "
         "--out.",
     )
     _add_group_options(p)

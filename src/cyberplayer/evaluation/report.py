@@ -1,9 +1,11 @@
 """Files of a validation run (``metrics.csv``, ``summary.json``, ``summary.csv``,
-``report.md``, figures) and of an assessment (``summary.json``, ``summary.csv``,
-``blocks.csv``, ``trials.csv``, ``report.md``, ``equivalence.png``).
+``comparison.csv``, ``report.md``, figures) and of an assessment (``summary.json``,
+``summary.csv``, ``comparison.csv``, ``blocks.csv``, ``trials.csv``, ``report.md``,
+``equivalence.png``).
 
 Every table is tidy and written by :func:`cyberplayer.io.files.write_table`; ``summary.csv``
-holds the figures of ``summary.json`` (full precision), one row per mode, metric and player.
+and ``comparison.csv`` hold the figures of ``summary.json`` (full precision), one row per
+mode, metric and player, and one per mode and metric (the CP against the target).
 """
 
 from __future__ import annotations
@@ -35,63 +37,54 @@ from cyberplayer.evaluation.validation import (
 from cyberplayer.io.files import atomic_write_text, provenance, write_json, write_table
 
 _CSV_METRICS = (*METRICS[:1], "phase_error_plain", *METRICS[1:])
+#: The ``player`` column of every table: the cyber player or the VT it emulates. The
+#: player's name (``CP``, ``VT4``) is the ``name`` column.
+PLAYERS = ("cp", "target")
+
 #: Types of ``metrics.csv``'s columns (its Parquet file).
 _METRICS_TYPES = {
     "trial": "int64",
     "player": "string",
+    "name": "string",
     **dict.fromkeys(_CSV_METRICS, "float64"),
     "degenerate": "int64",
     "n_neighbours": "int64",
     "neighbours": "string",
 }
 
-#: Columns of ``summary.csv``, one row per mode, metric and player (``cp``, ``target``).
-#: ``mean, sd, n``: the trials the Wilcoxon test used (outlier pairs removed; over every
-#: usable trial in an assessment); ``mean_all, sd_all, n_all``: every non-degenerate trial
-#: (the paper's mean +- sd); ``W, p, effect_size``: the paired Wilcoxon test (per metric,
-#: on both players' rows); ``margin`` to ``equivalent`` (1/0): the equivalence test (TOST)
-#: of the CP - target difference in target sd units, where there is one; empty: none.
-SUMMARY_COLUMNS = (
-    "mode",
-    "metric",
-    "player",
-    "name",
-    "mean",
-    "sd",
-    "n",
-    "mean_all",
-    "sd_all",
-    "n_all",
-    "n_pairs",
-    "n_degenerate",
-    "W",
-    "p",
-    "effect_size",
-    "margin",
-    "diff_sd",
-    "ci90_lo",
-    "ci90_hi",
-    "p_tost",
-    "equivalent",
-)
+#: Columns of ``summary.csv``: one row per mode, metric and player (``cp``, ``target``:
+#: :data:`PLAYERS`). ``mean, sd, n``: the trials the Wilcoxon test used (outlier pairs
+#: removed; over every usable trial in an assessment); ``mean_all, sd_all, n_all``: every
+#: non-degenerate trial (the paper's mean +- sd).
+SUMMARY_COLUMNS = ("mode", "metric", "player", "name", "mean", "sd", "n")
+SUMMARY_COLUMNS += ("mean_all", "sd_all", "n_all")
+#: Columns of ``comparison.csv``: one row per mode and metric, the paired comparison of the
+#: CP with the target (once, not on both players' rows). ``n_pairs, n_degenerate``; ``W,
+#: p, effect_size``: the paired Wilcoxon test; ``margin`` to ``equivalent`` (1/0): the
+#: equivalence test (TOST) of the CP - target difference in target sd units, where there
+#: is one; empty: none.
+COMPARISON_COLUMNS = ("mode", "metric", "n_pairs", "n_degenerate", "W", "p", "effect_size")
+COMPARISON_COLUMNS += ("margin", "diff_sd", "ci90_lo", "ci90_hi", "p_tost", "equivalent")
 _SUMMARY_TYPES = {
-    **dict.fromkeys(SUMMARY_COLUMNS, "float64"),
+    **dict.fromkeys(SUMMARY_COLUMNS + COMPARISON_COLUMNS, "float64"),
     **dict.fromkeys(("mode", "metric", "player", "name"), "string"),
     **dict.fromkeys(("n", "n_all", "n_pairs", "n_degenerate", "equivalent"), "int64"),
 }
 
 
 def metrics_table(res: ValidationResult) -> list[list[str]]:
-    """``metrics.csv``: one row per trial and player (``CP`` and the target), header first."""
+    """``metrics.csv``: one row per trial and player (``player``: ``cp`` or ``target``,
+    :data:`PLAYERS`; ``name``: ``CP`` or the target's name), header first."""
     target_name = res.names[res.target]
-    rows = [["trial", "player", *_CSV_METRICS, "degenerate", "n_neighbours", "neighbours"]]
+    head = ["trial", "player", "name", *_CSV_METRICS, "degenerate", "n_neighbours", "neighbours"]
+    rows = [head]
     for b in range(res.config.n_trials):
         nbs = ";".join(res.names[j] for j in res.neighbours[b])
         for who, label in (("cp", "CP"), ("target", target_name)):
             m = res.metrics[who]
             vals = [f"{m[k][b]:.6g}" for k in _CSV_METRICS]
             flag = "1" if m["degenerate"][b] else "0"
-            rows.append([str(b), label, *vals, flag, str(len(res.neighbours[b])), nbs])
+            rows.append([str(b), who, label, *vals, flag, str(len(res.neighbours[b])), nbs])
     return rows
 
 
@@ -109,49 +102,40 @@ def _figure(value: Any) -> str:
 
 def summary_rows(
     mode: str, metrics: Mapping[str, Any], names: Mapping[str, str]
-) -> list[list[str]]:
-    """Rows of ``summary.csv`` (:data:`SUMMARY_COLUMNS`) for one mode.
+) -> tuple[list[list[str]], list[list[str]]]:
+    """Rows of ``summary.csv`` (:data:`SUMMARY_COLUMNS`) and of ``comparison.csv``
+    (:data:`COMPARISON_COLUMNS`) for one mode.
 
     ``metrics``: ``summary.json``'s entries, metric -> {``cp``, ``target`` (mean, sd, n),
     optionally ``cp_all``, ``target_all``, ``n_pairs``, ``W``, ``p``, ``equivalence``...};
     ``names``: the players' names (``cp`` -> ``CP``, ``target`` -> ``VT4``).
     """
-    rows = []
+    players, pairs = [], []
     for metric, e in metrics.items():
         eq = e.get("equivalence") or {}
         lo, hi = eq.get("ci90_sd") or (None, None)
-        shared = [
-            e.get("n_pairs"),
-            e.get("n_degenerate"),
-            e.get("W"),
-            e.get("p"),
-            e.get("effect_size"),
-            eq.get("margin"),
-            eq.get("diff_sd"),
-            lo,
-            hi,
-            eq.get("p_tost"),
-            eq.get("equivalent"),
-        ]
         for who in ("cp", "target"):
             g, a = e.get(who) or {}, e.get(f"{who}_all") or {}
-            figures = [
-                g.get("mean"),
-                g.get("sd"),
-                g.get("n"),
-                a.get("mean"),
-                a.get("sd"),
-                a.get("n"),
-                *shared,
-            ]
-            rows.append([mode, metric, who, names[who], *map(_figure, figures)])
-    return rows
+            own = [g.get("mean"), g.get("sd"), g.get("n"), a.get("mean"), a.get("sd"), a.get("n")]
+            players.append([mode, metric, who, names[who], *map(_figure, own)])
+        shared = [e.get("n_pairs"), e.get("n_degenerate"), e.get("W"), e.get("p")]
+        shared += [e.get("effect_size"), eq.get("margin"), eq.get("diff_sd"), lo, hi]
+        shared += [eq.get("p_tost"), eq.get("equivalent")]
+        pairs.append([mode, metric, *map(_figure, shared)])
+    return players, pairs
 
 
-def write_summary_table(out: Path, rows: list[list[str]], fmt: str = "csv") -> Path:
-    """Write ``summary.csv`` (or ``.parquet``) in ``out``."""
+def write_summary_table(
+    out: Path, rows: tuple[list[list[str]], list[list[str]]], fmt: str = "csv"
+) -> Path:
+    """Write ``summary.csv`` and ``comparison.csv`` (or ``.parquet``) in ``out``
+    (:func:`summary_rows`); return the first."""
+    players, pairs = rows
+    write_table(
+        out / "comparison.csv", [list(COMPARISON_COLUMNS), *pairs], fmt=fmt, types=_SUMMARY_TYPES
+    )
     return write_table(
-        out / "summary.csv", [list(SUMMARY_COLUMNS), *rows], fmt=fmt, types=_SUMMARY_TYPES
+        out / "summary.csv", [list(SUMMARY_COLUMNS), *players], fmt=fmt, types=_SUMMARY_TYPES
     )
 
 
@@ -469,8 +453,9 @@ def assessment_markdown(res: AssessResult, policy_name: str) -> str:
         lines += ["", *_by_count_lines(ma)]
     lines += [
         "Files: `summary.json`, `summary.csv` (its figures, one row per mode, metric and "
-        "player), `blocks.csv` (one row per block), `trials.csv` (one row per trial and "
-        "player), `equivalence.png` (forest plot).",
+        "player), `comparison.csv` (one row per mode and metric), `blocks.csv` (one row per "
+        "block), `trials.csv` (one row per trial and player), `columns.json` (every "
+        "column's unit and definition), `equivalence.png` (forest plot).",
         "",
     ]
     return "\n".join(lines)
@@ -506,14 +491,19 @@ def write_assessment(
         out / "summary.json",
         {**summary, "policy": policy_info, "provenance": provenance(), **extra},
     )
-    rows = []
+    players: list[list[str]] = []
+    pairs: list[list[str]] = []
     for mode, s in summary["modes"].items():
         per_metric = {
             k: {**s["pooled"][k], "n_pairs": e["n"], "equivalence": e}
             for k, e in s["equivalence"].items()
         }
-        rows += summary_rows(mode, per_metric, {"cp": "CP", "target": res.target_name})
-    write_summary_table(out, rows)
+        mode_players, mode_pairs = summary_rows(
+            mode, per_metric, {"cp": "CP", "target": res.target_name}
+        )
+        players += mode_players
+        pairs += mode_pairs
+    write_summary_table(out, (players, pairs))
     write_table(out / "blocks.csv", blocks_table(res))
     write_table(out / "trials.csv", assessment_trials_table(res))
     # One CP, or one per mode: name each distinct one.

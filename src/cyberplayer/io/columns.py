@@ -56,7 +56,6 @@ METRICS: dict[str, tuple[str, str]] = {
 }
 
 _METRIC = "|".join(METRICS)
-_PLAYER = "the player's role: cp (the cyber player) or target (the VT it emulates)"
 
 #: Every column by name (a table's own meaning of a name: :data:`PER_FILE`).
 COLUMNS: dict[str, Column] = {
@@ -64,7 +63,7 @@ COLUMNS: dict[str, Column] = {
     "trial": Column("", "trial number, from 0 in the run", "int64"),
     "t": Column("s", "time since the start of the trial", "float64"),
     "agent": Column("", "the player's seat in the group, from 0", "int64"),
-    "name": Column("", "the player's name (VT4, CP, a human seat's name)", "string"),
+    "name": Column("", "the player's name (CP, or the target's: VT4)", "string"),
     "x": Column("track units", "end-effector position, in [-0.5, 0.5]", "float64"),
     "v": Column("track units/s", "end-effector velocity", "float64"),
     "sigma_v": Column(
@@ -82,7 +81,12 @@ COLUMNS: dict[str, Column] = {
     "i": Column("", "one end of an edge of the trial's graph (a seat, i < j)", "int64"),
     "j": Column("", "the other end of the edge (a seat)", "int64"),
     # metrics.csv, trials.csv
-    "player": Column("", "the player measured: its name (CP or the target, VT4)", "string"),
+    "player": Column(
+        "",
+        "the player's role: cp (the cyber player) or target (the VT it "
+        "emulates); its name is the name column",
+        "string",
+    ),
     **{m: Column(u, what, "float64") for m, (u, what) in METRICS.items()},
     "degenerate": Column("", "1 when the trial has no well-defined phase, else 0", "int64"),
     "n_neighbours": Column("", "the number of the target's neighbours in the trial", "int64"),
@@ -215,8 +219,9 @@ FAMILIES: list[tuple[re.Pattern[str], Column]] = [
 
 #: A table's own meaning of a name: file name (a live session's number dropped) -> columns.
 PER_FILE: dict[str, dict[str, Column]] = {
-    "summary.csv": {"player": Column("", _PLAYER, "string")},
-    "trials.csv": {"player": Column("", _PLAYER, "string")},
+    "trajectories.csv": {
+        "name": Column("", "the player's name (VT4, CP0, a human seat's)", "string")
+    },
     "training.csv": {
         "trial": Column("", "training trial, from 1", "int64"),
         "n_neighbours": Column("", "the target's neighbours in the trial", "int64"),
