@@ -91,6 +91,90 @@ def test_the_spec_expands_its_grid_into_checked_cells(tmp_path: Path) -> None:
             load_spec(path)
 
 
+GRID_SET = """\
+[grid]
+seeds = [0]
+targets = ["builtin"]
+
+[grid.set]
+lr = [1e-4, 3e-4, 1e-3]
+gamma = [0.9, 0.95, 0.99]
+
+[train.set]
+trial_s = 3
+learning_starts = 64
+buffer_size = 5000
+max_trials = 1
+anticipation = "fixed"
+
+[assess]
+blocks = 1
+trials = 2
+duration = 10.5
+seed = 0
+modes = "closed_loop"
+"""
+
+
+def test_grid_set_axes_are_a_product_named_from_their_values(tmp_path: Path) -> None:
+    from cyberplayer.app.sweep import load_spec
+    from cyberplayer.core.errors import CyberplayerError
+
+    path = tmp_path / "s.toml"
+    path.write_text(GRID_SET)
+    cells = load_spec(path).cells
+    assert len(cells) == 9
+    cell = next(c for c in cells if c.id == "builtin-lr0.0003_gamma0.99-s0")
+    assert cell.override == "lr0.0003_gamma0.99"
+    config = cell.train_config()
+    assert (config.learner.lr, config.dqn.gamma, config.learner.max_trials) == (3e-4, 0.99, 1)
+    pairs = {(c.train_config().learner.lr, c.train_config().dqn.gamma) for c in cells}
+    assert pairs == {(lr, g) for lr in (1e-4, 3e-4, 1e-3) for g in (0.9, 0.95, 0.99)}
+    # with named overrides: their product, the axis's value winning over the override's
+    path.write_text(
+        GRID_SET.replace(
+            "[grid.set]",
+            "[grid.overrides.a]\nset = {lr = 5e-4, batch_size = 16}\n"
+            "[grid.overrides.b]\n[grid.set]",
+        )
+    )
+    cells = load_spec(path).cells
+    assert len(cells) == 18
+    cell = next(c for c in cells if c.id == "builtin-a_lr0.001_gamma0.9-s0")
+    assert (cell.train_config().learner.lr, cell.train_config().learner.batch_size) == (1e-3, 16)
+    for change, words in [
+        (("gamma = [0.9, 0.95, 0.99]", "gamma = []"), "non-empty list"),
+        (("gamma = [0.9, 0.95, 0.99]", "gamma = [0.9, 0.9]"), "repeats a value"),
+        (("gamma = [0.9, 0.95, 0.99]", "gamma = [0.9, 2]"), "cell builtin-lr0.0001_gamma2-s0"),
+        (("gamma = [0.9, 0.95, 0.99]", "gama = [0.9]"), "gama"),
+    ]:
+        path.write_text(GRID_SET.replace(*change))
+        with pytest.raises(CyberplayerError, match=words):
+            load_spec(path)
+
+
+def test_a_grid_set_sweep_runs_and_resumes(tmp_path: Path, cli, codebook) -> None:
+    spec = tmp_path / "grid.toml"
+    spec.write_text(GRID_SET)
+    out = tmp_path / "out"
+    r = cli("sweep", spec, "--out", out, "--workers", "2", "--no-progress")
+    if r.returncode != 0 and "cannot start a local Ray" in r.stderr:
+        pytest.skip(f"Ray cannot start here: {r.stderr.strip()}")
+    assert r.returncode == 0, r.stderr
+    assert "9 cells (9 run now, 9 done, 0 failed)" in r.stdout
+    rows = _rows(out)
+    assert [r["override"] for r in rows] == sorted(r["override"] for r in rows)
+    row = next(r for r in rows if r["cell"] == "builtin-lr0.001_gamma0.95-s0")
+    assert "lr=0.001" in row["set"] and "gamma=0.95" in row["set"] and row["status"] == "done"
+    assert "closed_loop_rms_diff_sd" in codebook(out)["results.csv"]
+    # an interrupted sweep: one cell's folder gone; resume runs that one alone, same rows
+    shutil.rmtree(out / "cells" / "builtin-lr0.0001_gamma0.9-s0")
+    r = cli("sweep", spec, "--out", out, "--resume", "--no-progress")
+    assert r.returncode == 0, r.stderr
+    assert "9 cells (1 run now, 9 done, 0 failed)" in r.stdout
+    assert _rows(out) == rows
+
+
 def _rows(out: Path) -> list[dict[str, str]]:
     """``results.csv`` without the one column that differs between runs (wall time)."""
     with (out / "results.csv").open(newline="") as fh:

@@ -1,6 +1,7 @@
 """The sweep specification: a TOML file naming a grid of cells and the stages of each.
 
-A cell is one training seed x one target x one named override. Its stages: ``train``
+A cell is one training seed x one target x one named override x one combination of the
+values of the ``[grid.set]`` axes (training configuration keys, as ``--set``). Its stages: ``train``
 (the built-in target VT4, :func:`cyberplayer.pipelines.workflows.train`) or ``emulate`` (a
 person's recording, :func:`cyberplayer.pipelines.emulation.emulate`), then ``assess``
 (:func:`cyberplayer.pipelines.workflows.run_assess` of the CP it trained)::
@@ -14,6 +15,11 @@ person's recording, :func:`cyberplayer.pipelines.emulation.emulate`), then ``ass
     set = {lr = 1e-4}
     [grid.overrides.lr_high]
     set = {lr = 3e-4}
+
+    [grid.set]                               # axes: every combination of their values,
+    gamma = [0.9, 0.95, 0.99]                # times the overrides (3 x 2 here); a cell's
+    batch_size = [32, 64]                    # override is named from its values:
+                                             # lr_low_gamma0.9_batch_size32
 
     [train]                                  # every cell's training
     preset = "dqn_signature"                 # built-in target only: emulate uses dqn_signature
@@ -53,7 +59,7 @@ from cyberplayer.io.config_file import read_toml
 
 #: Sections of a spec and their keys.
 SECTIONS: dict[str, tuple[str, ...]] = {
-    "grid": ("seeds", "targets", "overrides"),
+    "grid": ("seeds", "targets", "overrides", "set"),
     "train": ("preset", "set", "snapshot_every"),
     "emulate": ("select", "quick"),
     "assess": ("blocks", "trials", "duration", "seed", "modes", "margin", "epsilon"),
@@ -231,6 +237,7 @@ def _grid(table: dict[str, Any], where: str) -> tuple[list[int], list[Target], d
             f"{where}: two targets are named {dup!r}; give them names "
             '({file = "...", name = "..."})'
         )
+    named = "overrides" in grid
     overrides = _table(grid.get("overrides", {"base": {}}), where, "grid.overrides")
     if not overrides:
         raise CyberplayerError(f"{where}: the grid is empty: grid.overrides has no entry")
@@ -242,7 +249,50 @@ def _grid(table: dict[str, Any], where: str) -> tuple[list[int], list[Target], d
             where,
             f"grid.overrides.{name}.",
         )
+    if "set" in grid:
+        overrides = _with_axes(overrides, grid["set"], named, where)
     return seeds, found, overrides
+
+
+def _axis_text(value: Any) -> str:
+    """A value of an axis as a cell's name shows it (``1e-4`` -> ``0.0001``)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", str(value))
+
+
+def _with_axes(
+    overrides: dict[str, Any], axes_table: Any, named: bool, where: str
+) -> dict[str, Any]:
+    """The overrides times every combination of the ``[grid.set]`` axes' values: each
+    override's ``set`` with one value per axis (the axis's value wins), named
+    ``OVERRIDE_KEYVALUE_...`` (without ``base_`` when no override is named)."""
+    import itertools
+
+    axes = _table(axes_table, where, "grid.set")
+    if not axes:
+        raise CyberplayerError(f"{where}: the grid is empty: grid.set has no axis")
+    for key, values in axes.items():
+        if not isinstance(values, list) or not values:
+            raise CyberplayerError(
+                f"{where}: grid.set.{key} must be a non-empty list of values, got {values!r}"
+            )
+        if len({_axis_text(v) for v in values}) != len(values):
+            raise CyberplayerError(f"{where}: grid.set.{key} repeats a value: {values}")
+    out: dict[str, Any] = {}
+    for name, body in overrides.items():
+        for combination in itertools.product(*axes.values()):
+            point = dict(zip(axes, combination, strict=True))
+            label = "_".join(f"{k}{_axis_text(v)}" for k, v in point.items())
+            cell_name = f"{name}_{label}" if named else label
+            out[_name(cell_name, where, "cell name")] = {
+                **body,
+                "set": {
+                    **_table(body.get("set", {}), where, f"grid.overrides.{name}.set"),
+                    **point,
+                },
+            }
+    return out
 
 
 def _assess_config(table: dict[str, Any], where: str) -> AssessConfig:
