@@ -104,12 +104,12 @@ gamma = [0.9, 0.95, 0.99]
 trial_s = 3
 learning_starts = 64
 buffer_size = 5000
-max_trials = 1
+max_trials = 2
 anticipation = "fixed"
 
 [assess]
 blocks = 1
-trials = 2
+trials = 4
 duration = 10.5
 seed = 0
 modes = "closed_loop"
@@ -127,7 +127,7 @@ def test_grid_set_axes_are_a_product_named_from_their_values(tmp_path: Path) -> 
     cell = next(c for c in cells if c.id == "builtin-lr0.0003_gamma0.99-s0")
     assert cell.override == "lr0.0003_gamma0.99"
     config = cell.train_config()
-    assert (config.learner.lr, config.dqn.gamma, config.learner.max_trials) == (3e-4, 0.99, 1)
+    assert (config.learner.lr, config.dqn.gamma, config.learner.max_trials) == (3e-4, 0.99, 2)
     pairs = {(c.train_config().learner.lr, c.train_config().dqn.gamma) for c in cells}
     assert pairs == {(lr, g) for lr in (1e-4, 3e-4, 1e-3) for g in (0.9, 0.95, 0.99)}
     # with named overrides: their product, the axis's value winning over the override's

@@ -54,7 +54,8 @@ COMMANDS: dict[str, Command] = {
     ),
     "sweep": Command(
         "many cyber players at once: a grid of training seeds x targets x "
-        "overrides, each trained and assessed, on Ray (this machine or a cluster)",
+        "overrides x [grid.set] axes, each trained and assessed, on Ray (this machine or a "
+        "cluster)",
         "cyberplayer.app.sweep.cli:add_sweep_parser",
     ),
     "signature": Command(

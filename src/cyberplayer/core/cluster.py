@@ -180,18 +180,21 @@ def ray_session(address: str | None = None, *, num_cpus: int | None = None) -> I
     import ray
 
     owned, temp_dir = False, None
+    saved_env: dict[str, str | None] = {}
     if not ray.is_initialized():
         target = None if address is None else resolve_address(address)
         handler = _sigterm_handler()
         try:
             if target is None:
                 temp_dir = tempfile.mkdtemp(prefix="cyberplayer-ray-")
+                saved_env = _private_token(temp_dir)
                 _start_local(num_cpus or os.cpu_count() or 1, temp_dir)
             else:
                 ray.init(address=target, log_to_driver=False, logging_level=logging.WARNING)
         except BaseException as exc:
             with contextlib.suppress(Exception):
                 ray.shutdown()
+            _restore_env(saved_env)
             if temp_dir is not None:
                 shutil.rmtree(temp_dir, ignore_errors=True)
             if not isinstance(exc, Exception):
@@ -213,8 +216,40 @@ def ray_session(address: str | None = None, *, num_cpus: int | None = None) -> I
     finally:
         if owned:
             ray.shutdown()
+            _restore_env(saved_env)
             if temp_dir is not None:
                 shutil.rmtree(temp_dir, ignore_errors=True)
+
+
+#: The environment variables by which Ray finds its authentication token.
+_TOKEN_VARS = ("RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH")
+
+
+def _private_token(temp_dir: str) -> dict[str, str | None]:
+    """A private Ray's authentication token in a file of its temporary folder (removed
+    with it), named by ``RAY_AUTH_TOKEN_PATH`` for this process and the Ray processes it
+    starts: Ray would otherwise write ``~/.ray/auth_token``, outside every folder of the
+    run. A token the user gave (either variable) is left as it is. Returns the variables'
+    earlier values, for :func:`_restore_env`."""
+    import secrets
+
+    if any(os.environ.get(name) for name in _TOKEN_VARS):
+        return {}
+    saved = {name: os.environ.get(name) for name in _TOKEN_VARS}
+    path = os.path.join(temp_dir, "auth_token")
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(secrets.token_hex(32))
+    os.environ["RAY_AUTH_TOKEN_PATH"] = path
+    return saved
+
+
+def _restore_env(saved: dict[str, str | None]) -> None:
+    for name, value in saved.items():
+        if value is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = value
 
 
 def _call(fn: Callable[[Any, Any], Any], shared: Any, item: Any) -> Any:

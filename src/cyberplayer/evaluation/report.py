@@ -56,14 +56,15 @@ _METRICS_TYPES = {
 #: :data:`PLAYERS`). ``mean, sd, n``: the trials the Wilcoxon test used (outlier pairs
 #: removed; over every usable trial in an assessment); ``mean_all, sd_all, n_all``: every
 #: non-degenerate trial (the paper's mean +- sd).
-SUMMARY_COLUMNS = ("mode", "metric", "player", "name", "mean", "sd", "n")
+SUMMARY_COLUMNS: tuple[str, ...] = ("mode", "metric", "player", "name", "mean", "sd", "n")
 SUMMARY_COLUMNS += ("mean_all", "sd_all", "n_all")
 #: Columns of ``comparison.csv``: one row per mode and metric, the paired comparison of the
 #: CP with the target (once, not on both players' rows). ``n_pairs, n_degenerate``; ``W,
 #: p, effect_size``: the paired Wilcoxon test; ``margin`` to ``equivalent`` (1/0): the
 #: equivalence test (TOST) of the CP - target difference in target sd units, where there
 #: is one; empty: none.
-COMPARISON_COLUMNS = ("mode", "metric", "n_pairs", "n_degenerate", "W", "p", "effect_size")
+COMPARISON_COLUMNS: tuple[str, ...] = ("mode", "metric", "n_pairs", "n_degenerate", "W", "p")
+COMPARISON_COLUMNS += ("effect_size",)
 COMPARISON_COLUMNS += ("margin", "diff_sd", "ci90_lo", "ci90_hi", "p_tost", "equivalent")
 _SUMMARY_TYPES = {
     **dict.fromkeys(SUMMARY_COLUMNS + COMPARISON_COLUMNS, "float64"),

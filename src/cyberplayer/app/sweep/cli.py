@@ -17,7 +17,8 @@ def add_sweep_parser(sub: Any) -> None:
         "sweep",
         help=command_help("sweep"),
         description="Runs every cell of the grid of SPEC (training seeds x targets, the "
-        "built-in VT4 or a person's recording, x named overrides) as a Ray task: train (or "
+        "built-in VT4 or a person's recording, x named overrides x every combination of "
+        "the [grid.set] axes' values) as a Ray task: train (or "
         "emulate for a recording), then assess. Each cell's folder --out/cells/ID is what "
         "those commands write. Writes results.csv (one row per cell), results.png, "
         "report.md, spec.toml and meta.json to --out. Without --address a private Ray runs "
@@ -28,7 +29,8 @@ def add_sweep_parser(sub: Any) -> None:
         "spec",
         type=Path,
         metavar="SPEC.toml",
-        help="the sweep specification ([grid], [train], [emulate], [assess]; examples/sweep.toml)",
+        help="the sweep specification ([grid], [grid.set], [train], [emulate], [assess]; "
+        "examples/sweep.toml)",
     )
     p.add_argument("--out", type=Path, required=True, help="output folder (must not exist)")
     p.add_argument(
