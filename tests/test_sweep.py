@@ -153,7 +153,10 @@ def test_grid_set_axes_are_a_product_named_from_their_values(tmp_path: Path) -> 
             load_spec(path)
 
 
-def test_a_grid_set_sweep_runs_and_resumes(tmp_path: Path, cli, codebook) -> None:
+def test_a_grid_set_sweep_runs_and_resumes(tmp_path: Path, cli, codebook, monkeypatch) -> None:
+    home = tmp_path / "home"  # where Ray would write ~/.ray/auth_token
+    home.mkdir()
+    monkeypatch.setenv("HOME", str(home))
     spec = tmp_path / "grid.toml"
     spec.write_text(GRID_SET)
     out = tmp_path / "out"
@@ -173,6 +176,25 @@ def test_a_grid_set_sweep_runs_and_resumes(tmp_path: Path, cli, codebook) -> Non
     assert r.returncode == 0, r.stderr
     assert "9 cells (1 run now, 9 done, 0 failed)" in r.stdout
     assert _rows(out) == rows
+    assert list(home.iterdir()) == []  # Ray's files stayed in its temporary folder
+
+
+def test_a_private_rays_token_is_in_its_temporary_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from cyberplayer.core import cluster
+
+    for name in cluster._TOKEN_VARS:
+        monkeypatch.delenv(name, raising=False)
+    saved = cluster._private_token(str(tmp_path))
+    token = tmp_path / "auth_token"
+    assert os.environ["RAY_AUTH_TOKEN_PATH"] == str(token)
+    assert len(token.read_text()) == 64 and token.stat().st_mode & 0o777 == 0o600
+    cluster._restore_env(saved)
+    assert not any(name in os.environ for name in cluster._TOKEN_VARS)
+    monkeypatch.setenv("RAY_AUTH_TOKEN", "given")  # the user's token is left alone
+    assert cluster._private_token(str(tmp_path / "other")) == {}
+    assert os.environ["RAY_AUTH_TOKEN"] == "given" and "RAY_AUTH_TOKEN_PATH" not in os.environ
 
 
 def _rows(out: Path) -> list[dict[str, str]]:
