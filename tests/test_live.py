@@ -230,11 +230,14 @@ def test_game_over_websockets(tmp_path: Path, policy: Any, codebook: Any) -> Non
     assert out["oversized_close"] == 1009
     assert out["controllers1"] == {"human", "vt"}  # taken over, then back to the person
     assert out["rows_mid_game"] > 1  # flushed while the game ran
-    assert codebook(rec)["trajectories.csv"][-4:] == [  # columns.json: the live columns too
+    assert codebook(rec)["trajectories.csv"][-7:] == [  # columns.json: the live columns too
         "controller",
         "server_time",
         "client_time",
         "latency_s",
+        "participant",
+        "block",
+        "condition",
     ]
 
     # Every tick: t, players = own seat and its neighbours (complete graph: all four).

@@ -194,6 +194,22 @@ def test_two_rooms_run_their_protocols(tmp_path: Path) -> None:
         assert p["seen"][1 - ring] == {3}
         pid = summary["participants"][0]["participant"]
         assert pid == ("PA" if name == "a" else rooms[name].pids[0])
+        # The recording names who played, the block and the condition: no join needed.
+        assert set(table[table.agent == 0].participant) == {pid}
+        assert table[table.agent > 0].participant.isna().all()  # the VTs' seats
+        by_trial = table.groupby("trial")[["block", "condition"]].agg(set)
+        block = trials[0]["protocol"]["block"]
+        assert all(b == {block} for b in by_trial.block)
+        want = [
+            f"topology={t}"
+            + (
+                ";duration_s=1.2;visibility=none"
+                if t == "ring"
+                else ";duration_s=1.2;visibility=neighbours"
+            )
+            for t in topologies
+        ]
+        assert [next(iter(c)) for c in by_trial.condition] == want
         meta = json.loads((rec / name / "meta.json").read_text())
         assert meta["protocol"]["name"] == "short" and len(meta["plan"]) == 2
         assert any(e["event"] == "consent" for e in meta["connections"])

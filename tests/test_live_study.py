@@ -103,6 +103,7 @@ def test_a_recording_folder_continues_in_new_files(tmp_path: Path) -> None:
             r.sample(0, k, names, np.full(2, session / 10), np.zeros(2), np.zeros(2))
         r.close()
     assert sorted(p.name for p in rec.iterdir()) == [
+        "columns.json",  # one data dictionary for every session's tables
         "meta-1.json",
         "meta-2.json",
         "meta.json",
@@ -187,6 +188,9 @@ def test_blinded_frames_timing_and_stand_in_flags(tmp_path: Path) -> None:
     assert seat1.latency_s[seat1.controller == "vt"].isna().all()
     seat0 = table[table.agent == 0]
     assert set(seat0.controller) == {"human"}
+    assert set(seat0.participant) == {"p-one"} and set(seat1.participant) == {room.pids[1]}
+    assert table[table.agent == 2].participant.isna().all()  # a CP or VT seat: nobody
+    assert table.block.isna().all() and table.condition.isna().all()  # not a study
     lat = seat0.latency_s.dropna()
     assert len(lat) > 0.8 * len(seat0) and lat.between(-0.01, 0.2).all()
     sent = seat0.client_time.notna()

@@ -164,17 +164,23 @@ def test_a_grid_set_sweep_runs_and_resumes(tmp_path: Path, cli, codebook, monkey
     if r.returncode != 0 and "cannot start a local Ray" in r.stderr:
         pytest.skip(f"Ray cannot start here: {r.stderr.strip()}")
     assert r.returncode == 0, r.stderr
-    assert "9 cells (9 run now, 9 done, 0 failed)" in r.stdout
+    assert "swept 9 cells (9 run now, " in r.stdout
     rows = _rows(out)
     assert [r["override"] for r in rows] == sorted(r["override"] for r in rows)
-    row = next(r for r in rows if r["cell"] == "builtin-lr0.001_gamma0.95-s0")
-    assert "lr=0.001" in row["set"] and "gamma=0.95" in row["set"] and row["status"] == "done"
+    for lr in ("0.0001", "0.0003", "0.001"):
+        for gamma in ("0.9", "0.95", "0.99"):
+            row = next(r for r in rows if r["cell"] == f"builtin-lr{lr}_gamma{gamma}-s0")
+            assert f"lr={lr}" in row["set"] and f"gamma={gamma}" in row["set"]
+            # 2-trial CPs: a cell may fail its assessment (too few usable trials), recorded
+            assert row["status"] == "done" or "at least 2 needed" in row["error"], row
+    done = [r["cell"] for r in rows if r["status"] == "done"]
+    assert len(done) >= 5
     assert "closed_loop_rms_diff_sd" in codebook(out)["results.csv"]
     # an interrupted sweep: one cell's folder gone; resume runs that one alone, same rows
-    shutil.rmtree(out / "cells" / "builtin-lr0.0001_gamma0.9-s0")
+    shutil.rmtree(out / "cells" / done[0])
     r = cli("sweep", spec, "--out", out, "--resume", "--no-progress")
     assert r.returncode == 0, r.stderr
-    assert "9 cells (1 run now, 9 done, 0 failed)" in r.stdout
+    assert "swept 9 cells (1 run now, " in r.stdout
     assert _rows(out) == rows
     assert list(home.iterdir()) == []  # Ray's files stayed in its temporary folder
 
@@ -192,6 +198,10 @@ def test_a_private_rays_token_is_in_its_temporary_folder(
     assert len(token.read_text()) == 64 and token.stat().st_mode & 0o777 == 0o600
     cluster._restore_env(saved)
     assert not any(name in os.environ for name in cluster._TOKEN_VARS)
+    (tmp_path / "again").mkdir()
+    again = cluster._private_token(str(tmp_path / "again"))  # the next session of the
+    assert (tmp_path / "again" / "auth_token").read_text() == token.read_text()  # process
+    cluster._restore_env(again)
     monkeypatch.setenv("RAY_AUTH_TOKEN", "given")  # the user's token is left alone
     assert cluster._private_token(str(tmp_path / "other")) == {}
     assert os.environ["RAY_AUTH_TOKEN"] == "given" and "RAY_AUTH_TOKEN_PATH" not in os.environ

@@ -223,6 +223,8 @@ def ray_session(address: str | None = None, *, num_cpus: int | None = None) -> I
 
 #: The environment variables by which Ray finds its authentication token.
 _TOKEN_VARS = ("RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH")
+#: This process's private-Ray token (:func:`_private_token`).
+_TOKEN: str | None = None
 
 
 def _private_token(temp_dir: str) -> dict[str, str | None]:
@@ -233,13 +235,16 @@ def _private_token(temp_dir: str) -> dict[str, str | None]:
     earlier values, for :func:`_restore_env`."""
     import secrets
 
+    global _TOKEN
     if any(os.environ.get(name) for name in _TOKEN_VARS):
         return {}
     saved = {name: os.environ.get(name) for name in _TOKEN_VARS}
+    # One token per process: Ray keeps the first it reads for the process's later sessions.
+    _TOKEN = _TOKEN or secrets.token_hex(32)
     path = os.path.join(temp_dir, "auth_token")
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     with os.fdopen(fd, "w") as f:
-        f.write(secrets.token_hex(32))
+        f.write(_TOKEN)
     os.environ["RAY_AUTH_TOKEN_PATH"] = path
     return saved
 

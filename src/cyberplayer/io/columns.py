@@ -77,6 +77,14 @@ COLUMNS: dict[str, Column] = {
         "s", "when the client sent the position in use, on the server's clock", "float64"
     ),
     "latency_s": Column("s", "that message's one-way latency", "float64"),
+    "participant": Column(
+        "", "the id of the person playing the seat (empty for a CP or a VT)", "string"
+    ),
+    "condition": Column(
+        "",
+        "the trial's condition in the study protocol, as key=value;... (empty outside a study)",
+        "string",
+    ),
     # graphs.csv
     "i": Column("", "one end of an edge of the trial's graph (a seat, i < j)", "int64"),
     "j": Column("", "the other end of the edge (a seat)", "int64"),
@@ -220,7 +228,10 @@ FAMILIES: list[tuple[re.Pattern[str], Column]] = [
 #: A table's own meaning of a name: file name (a live session's number dropped) -> columns.
 PER_FILE: dict[str, dict[str, Column]] = {
     "trajectories.csv": {
-        "name": Column("", "the player's name (VT4, CP0, a human seat's)", "string")
+        "name": Column("", "the player's name (VT4, CP0, a human seat's)", "string"),
+        "block": Column(
+            "", "the study protocol's block of the trial (empty outside a study)", "string"
+        ),
     },
     "training.csv": {
         "trial": Column("", "training trial, from 1", "int64"),

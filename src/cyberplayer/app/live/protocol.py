@@ -80,6 +80,16 @@ class Condition:
             "visibility": self.visibility,
         }
 
+    def label(self) -> str:
+        """The condition as one cell of a recording's ``condition`` column:
+        ``topology=complete;duration_s=60;visibility=neighbours`` (``;cp_model=...`` when
+        the condition names a model)."""
+        return ";".join(
+            f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
+            for k, v in self.describe().items()
+            if v is not None
+        )
+
 
 @dataclass(frozen=True)
 class Block:

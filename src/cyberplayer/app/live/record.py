@@ -12,7 +12,10 @@ The live columns: ``controller`` (who moved the seat at that sample: ``human``, 
 ``server_time`` (the server's clock at the sample, Unix seconds), ``client_time`` (when
 the client sent the position in use, mapped to the server's clock: see
 :mod:`cyberplayer.app.live.timing`) and ``latency_s`` (that message's one-way latency; both
-empty for seats without a timed client).
+empty for seats without a timed client); ``participant`` (the id of who plays a human
+seat, empty for a CP or a VT), ``block`` and ``condition`` (a study's trial: its block and
+its condition as ``key=value;...``, empty outside a study), so that no join with
+``meta.json`` is needed.
 
 A folder may be used again: a server started on a folder holding an earlier recording
 continues it in new files of the next session number (``trajectories-1.csv``,
@@ -52,8 +55,17 @@ from cyberplayer.io.files import (
 #: Longest time, in seconds of game, between two flushes of ``trajectories.csv``.
 FLUSH_EVERY_S = 0.5
 #: Columns of a live recording after the ``simulate`` ones (see above).
-LIVE_COLUMNS = ("controller", "server_time", "client_time", "latency_s")
-#: Types of the live recording's columns (``controller`` inferred: empty without a game).
+LIVE_COLUMNS = (
+    "controller",
+    "server_time",
+    "client_time",
+    "latency_s",
+    "participant",
+    "block",
+    "condition",
+)
+#: Types of the live recording's columns (``controller``, ``participant``, ``block`` and
+#: ``condition`` inferred: empty without a game, a person or a study).
 LIVE_TYPES = {
     **TRAJECTORY_TYPES,
     "server_time": "float64",
@@ -172,9 +184,13 @@ class Recorder:
         server_time: float = math.nan,
         client_time: np.ndarray | None = None,
         latency: np.ndarray | None = None,
+        participant: list[str] | None = None,
+        block: str = "",
+        condition: str = "",
     ) -> None:
         """Append sample ``k`` (time ``k * DT``) of every player, with the live columns
-        (:data:`LIVE_COLUMNS`; empty when not given)."""
+        (:data:`LIVE_COLUMNS`; empty when not given): ``participant`` per seat (empty for
+        a CP or a VT), the trial's ``block`` and ``condition`` (a study's)."""
         if self._fd is None:
             return
         t = "%.2f" % (k * DT)
@@ -193,6 +209,9 @@ class Recorder:
                     st,
                     "" if client_time is None else _time(client_time[i]),
                     "" if latency is None else _num(latency[i]),
+                    "" if participant is None else participant[i],
+                    block,
+                    condition,
                 ]
             )
         self.rows += len(names)

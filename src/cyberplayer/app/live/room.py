@@ -415,8 +415,15 @@ class Room:
                 server_time=self.server_now(),
                 client_time=sent,
                 latency=latency,
+                participant=[self.participant.get(i, "") for i in range(g.n)],
+                **self.trial_labels(),
             )
             self._check_recorder()
+
+    def trial_labels(self) -> dict[str, str]:
+        """The ``block`` and ``condition`` of the running trial in the recording (a free
+        room has neither; a study room names them)."""
+        return {"block": "", "condition": ""}
 
     def _check_recorder(self) -> None:
         """After a failed write: tell the experimenters (once); the trial then ends."""

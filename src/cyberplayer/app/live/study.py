@@ -210,6 +210,12 @@ class StudyRoom(Room):
         self.game, self.current, self.stage = game, trial, "trial"
         self._countdown()
 
+    def trial_labels(self) -> dict[str, str]:
+        """The running trial's block name and condition (:meth:`Condition.label`)."""
+        if self.current is None:
+            return super().trial_labels()
+        return {"block": self.current.block, "condition": self.current.condition.label()}
+
     def _finish_protocol(self) -> None:
         self.stage = "finished"
         msg = json.dumps({"type": "finished", "text": "The study is over. Thank you!"})
