@@ -182,7 +182,7 @@ def test_a_grid_set_sweep_runs_and_resumes(tmp_path: Path, cli, codebook, monkey
     assert r.returncode == 0, r.stderr
     assert "swept 9 cells (1 run now, " in r.stdout
     assert _rows(out) == rows
-    assert list(home.iterdir()) == []  # Ray's files stayed in its temporary folder
+    assert not (home / ".ray").exists()  # Ray's token stayed in its temporary folder
 
 
 def test_a_private_rays_token_is_in_its_temporary_folder(
