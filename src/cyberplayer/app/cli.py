@@ -927,14 +927,14 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 
 def add_commands(sub: Any) -> None:
-    """The single commands (each runs one pipeline) on a sub-command action."""
-    add_simulate_parser(sub)
-    add_train_parser(sub)
-    add_validate_parser(sub)
-    add_assess_parser(sub)
-    add_reproduce_parser(sub)
-    add_emulate_parser(sub)
-    add_export_parser(sub)
+    """The single commands (each runs one pipeline; the commands of this module in
+    :data:`~cyberplayer.app.commands.COMMANDS`, in its order) on a sub-command action."""
+    from cyberplayer.app.commands import COMMANDS
+
+    for entry in COMMANDS.values():
+        module, _, function = entry.adder.partition(":")
+        if module == __name__:
+            globals()[function](sub)
 
 
 def commands_parser() -> argparse.ArgumentParser:
