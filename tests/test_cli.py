@@ -31,7 +31,12 @@ def test_simulate_end_to_end(cli, entry_point, tmp_path):
         out,
     )
     assert r.returncode == 0, r.stderr
-    assert sorted(p.name for p in out.iterdir()) == ["meta.json", "trajectories.csv", "trial.png"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "columns.json",
+        "meta.json",
+        "trajectories.csv",
+        "trial.png",
+    ]
     assert (out / "trial.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     meta = json.loads((out / "meta.json").read_text())
     assert meta["config"]["seed"] == 3 and meta["config"]["n_trials"] == 2

@@ -199,8 +199,8 @@ def test_a_private_rays_token_is_in_its_temporary_folder(
     cluster._restore_env(saved)
     assert not any(name in os.environ for name in cluster._TOKEN_VARS)
     (tmp_path / "again").mkdir()
-    again = cluster._private_token(str(tmp_path / "again"))  # the next session of the
-    assert (tmp_path / "again" / "auth_token").read_text() == token.read_text()  # process
+    again = cluster._private_token(str(tmp_path / "again"))  # the next session: its own
+    assert len((tmp_path / "again" / "auth_token").read_text()) == 64
     cluster._restore_env(again)
     monkeypatch.setenv("RAY_AUTH_TOKEN", "given")  # the user's token is left alone
     assert cluster._private_token(str(tmp_path / "other")) == {}

@@ -223,8 +223,6 @@ def ray_session(address: str | None = None, *, num_cpus: int | None = None) -> I
 
 #: The environment variables by which Ray finds its authentication token.
 _TOKEN_VARS = ("RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH")
-#: This process's private-Ray token (:func:`_private_token`).
-_TOKEN: str | None = None
 
 
 def _private_token(temp_dir: str) -> dict[str, str | None]:
@@ -235,26 +233,38 @@ def _private_token(temp_dir: str) -> dict[str, str | None]:
     earlier values, for :func:`_restore_env`."""
     import secrets
 
-    global _TOKEN
     if any(os.environ.get(name) for name in _TOKEN_VARS):
         return {}
     saved = {name: os.environ.get(name) for name in _TOKEN_VARS}
-    # One token per process: Ray keeps the first it reads for the process's later sessions.
-    _TOKEN = _TOKEN or secrets.token_hex(32)
     path = os.path.join(temp_dir, "auth_token")
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     with os.fdopen(fd, "w") as f:
-        f.write(_TOKEN)
+        f.write(secrets.token_hex(32))
     os.environ["RAY_AUTH_TOKEN_PATH"] = path
+    _forget_token()
     return saved
 
 
 def _restore_env(saved: dict[str, str | None]) -> None:
+    """The token variables as they were before :func:`_private_token`; Ray then reads its
+    token again (a later session of this process joins a cluster with its own)."""
     for name, value in saved.items():
         if value is None:
             os.environ.pop(name, None)
         else:
             os.environ[name] = value
+    if saved:
+        _forget_token()
+
+
+def _forget_token() -> None:
+    """Make Ray read its token again: it keeps the first one it read in a process."""
+    import importlib
+
+    raylet = importlib.import_module("ray._raylet")
+    loader = getattr(raylet, "AuthenticationTokenLoader", None)  # None: no token auth
+    if loader is not None:
+        loader.instance().reset_cache()
 
 
 def _call(fn: Callable[[Any, Any], Any], shared: Any, item: Any) -> Any:

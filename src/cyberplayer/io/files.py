@@ -563,15 +563,18 @@ def _jsonable(obj: Any) -> Any:
     return obj
 
 
-def write_codebook(folder: str | Path) -> Path:
+def write_codebook(folder: str | Path) -> Path | None:
     """Write ``columns.json``, the data dictionary of the tables of ``folder``
     (:func:`cyberplayer.io.columns.codebook`: unit, definition and type of every column),
-    atomically; return its path. The output-folder helpers call it when a folder is
-    complete."""
+    atomically; return its path (None: a folder without tables gets none). The
+    output-folder helpers call it when a folder is complete."""
     from cyberplayer.io.columns import CODEBOOK, codebook
 
+    book = codebook(Path(folder))
+    if not book["files"]:
+        return None
     path = Path(folder) / CODEBOOK
-    write_json(path, codebook(Path(folder)))
+    write_json(path, book)
     return path
 
 
