@@ -91,6 +91,122 @@ def test_the_spec_expands_its_grid_into_checked_cells(tmp_path: Path) -> None:
             load_spec(path)
 
 
+GRID_SET = """\
+[grid]
+seeds = [0]
+targets = ["builtin"]
+
+[grid.set]
+lr = [1e-4, 3e-4, 1e-3]
+gamma = [0.9, 0.95, 0.99]
+
+[train.set]
+trial_s = 3
+learning_starts = 64
+buffer_size = 5000
+max_trials = 2
+anticipation = "fixed"
+
+[assess]
+blocks = 1
+trials = 4
+duration = 10.5
+seed = 0
+modes = "closed_loop"
+"""
+
+
+def test_grid_set_axes_are_a_product_named_from_their_values(tmp_path: Path) -> None:
+    from cyberplayer.app.sweep import load_spec
+    from cyberplayer.core.errors import CyberplayerError
+
+    path = tmp_path / "s.toml"
+    path.write_text(GRID_SET)
+    cells = load_spec(path).cells
+    assert len(cells) == 9
+    cell = next(c for c in cells if c.id == "builtin-lr0.0003_gamma0.99-s0")
+    assert cell.override == "lr0.0003_gamma0.99"
+    config = cell.train_config()
+    assert (config.learner.lr, config.dqn.gamma, config.learner.max_trials) == (3e-4, 0.99, 2)
+    pairs = {(c.train_config().learner.lr, c.train_config().dqn.gamma) for c in cells}
+    assert pairs == {(lr, g) for lr in (1e-4, 3e-4, 1e-3) for g in (0.9, 0.95, 0.99)}
+    # with named overrides: their product, the axis's value winning over the override's
+    path.write_text(
+        GRID_SET.replace(
+            "[grid.set]",
+            "[grid.overrides.a]\nset = {lr = 5e-4, batch_size = 16}\n"
+            "[grid.overrides.b]\n[grid.set]",
+        )
+    )
+    cells = load_spec(path).cells
+    assert len(cells) == 18
+    cell = next(c for c in cells if c.id == "builtin-a_lr0.001_gamma0.9-s0")
+    assert (cell.train_config().learner.lr, cell.train_config().learner.batch_size) == (1e-3, 16)
+    for change, words in [
+        (("gamma = [0.9, 0.95, 0.99]", "gamma = []"), "non-empty list"),
+        (("gamma = [0.9, 0.95, 0.99]", "gamma = [0.9, 0.9]"), "repeats a value"),
+        (("gamma = [0.9, 0.95, 0.99]", "gamma = [0.9, 2]"), "cell builtin-lr0.0001_gamma2-s0"),
+        (("gamma = [0.9, 0.95, 0.99]", "gama = [0.9]"), "gama"),
+    ]:
+        path.write_text(GRID_SET.replace(*change))
+        with pytest.raises(CyberplayerError, match=words):
+            load_spec(path)
+
+
+def test_a_grid_set_sweep_runs_and_resumes(tmp_path: Path, cli, codebook, monkeypatch) -> None:
+    home = tmp_path / "home"  # where Ray would write ~/.ray/auth_token
+    home.mkdir()
+    monkeypatch.setenv("HOME", str(home))
+    spec = tmp_path / "grid.toml"
+    spec.write_text(GRID_SET)
+    out = tmp_path / "out"
+    r = cli("sweep", spec, "--out", out, "--workers", "2", "--no-progress")
+    if r.returncode != 0 and "cannot start a local Ray" in r.stderr:
+        pytest.skip(f"Ray cannot start here: {r.stderr.strip()}")
+    assert r.returncode == 0, r.stderr
+    assert "swept 9 cells (9 run now, " in r.stdout
+    rows = _rows(out)
+    assert [r["override"] for r in rows] == sorted(r["override"] for r in rows)
+    for lr in ("0.0001", "0.0003", "0.001"):
+        for gamma in ("0.9", "0.95", "0.99"):
+            row = next(r for r in rows if r["cell"] == f"builtin-lr{lr}_gamma{gamma}-s0")
+            assert f"lr={lr}" in row["set"] and f"gamma={gamma}" in row["set"]
+            # 2-trial CPs: a cell may fail its assessment (too few usable trials), recorded
+            assert row["status"] == "done" or "at least 2 needed" in row["error"], row
+    done = [r["cell"] for r in rows if r["status"] == "done"]
+    assert len(done) >= 5
+    assert "closed_loop_rms_diff_sd" in codebook(out)["results.csv"]
+    # an interrupted sweep: one cell's folder gone; resume runs that one alone, same rows
+    shutil.rmtree(out / "cells" / done[0])
+    r = cli("sweep", spec, "--out", out, "--resume", "--no-progress")
+    assert r.returncode == 0, r.stderr
+    assert "swept 9 cells (1 run now, " in r.stdout
+    assert _rows(out) == rows
+    assert not (home / ".ray").exists()  # Ray's token stayed in its temporary folder
+
+
+def test_a_private_rays_token_is_in_its_temporary_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from cyberplayer.core import cluster
+
+    for name in cluster._TOKEN_VARS:
+        monkeypatch.delenv(name, raising=False)
+    saved = cluster._private_token(str(tmp_path))
+    token = tmp_path / "auth_token"
+    assert os.environ["RAY_AUTH_TOKEN_PATH"] == str(token)
+    assert len(token.read_text()) == 64 and token.stat().st_mode & 0o777 == 0o600
+    cluster._restore_env(saved)
+    assert not any(name in os.environ for name in cluster._TOKEN_VARS)
+    (tmp_path / "again").mkdir()
+    again = cluster._private_token(str(tmp_path / "again"))  # the next session: its own
+    assert len((tmp_path / "again" / "auth_token").read_text()) == 64
+    cluster._restore_env(again)
+    monkeypatch.setenv("RAY_AUTH_TOKEN", "given")  # the user's token is left alone
+    assert cluster._private_token(str(tmp_path / "other")) == {}
+    assert os.environ["RAY_AUTH_TOKEN"] == "given" and "RAY_AUTH_TOKEN_PATH" not in os.environ
+
+
 def _rows(out: Path) -> list[dict[str, str]]:
     """``results.csv`` without the one column that differs between runs (wall time)."""
     with (out / "results.csv").open(newline="") as fh:
@@ -120,7 +236,9 @@ def local_runs(spec: Path, tmp_path_factory: pytest.TempPathFactory, cli) -> dic
     return outs
 
 
-def test_results_do_not_depend_on_the_number_of_workers(local_runs: dict[int, Path]) -> None:
+def test_results_do_not_depend_on_the_number_of_workers(
+    local_runs: dict[int, Path], codebook
+) -> None:
     one, two = _rows(local_runs[1]), _rows(local_runs[2])
     assert one == two
     assert [r["cell"] for r in one] == sorted(r["cell"] for r in one) and len(one) == 4
@@ -137,6 +255,15 @@ def test_results_do_not_depend_on_the_number_of_workers(local_runs: dict[int, Pa
     out = local_runs[2]
     for name in ("results.png", "report.md", "spec.toml", "meta.json"):
         assert (out / name).is_file(), name
+    assert list(codebook(out)) == ["results.csv"]  # columns.json: every column defined
+    cell = out / "cells" / BUILTIN_CELLS[0]  # each stage's folder its own
+    assert list(codebook(cell / "train")) == ["training.csv"]
+    assert set(codebook(cell / "assess")) == {
+        "summary.csv",
+        "comparison.csv",
+        "blocks.csv",
+        "trials.csv",
+    }
     meta = json.loads((out / "meta.json").read_text())
     assert meta["done"] == 2 and meta["failed"] == 2 and meta["runs"][0]["ray"]["cpus"] == 2
     assert meta["provenance"]["invocation"]["command"] == "sweep"

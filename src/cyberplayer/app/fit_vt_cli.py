@@ -7,14 +7,17 @@ from pathlib import Path
 from typing import Any
 
 
-def add_fit_vt_parser(subparsers: Any, parser_class: type[argparse.ArgumentParser]) -> None:
+def add_fit_vt_parser(
+    subparsers: Any, parser_class: type[argparse.ArgumentParser] | None = None
+) -> None:
     """Add ``fit-vt`` to ``subparsers``; its ``func`` returns the exit status."""
     del parser_class
     from cyberplayer.app.argtypes import non_negative_int
+    from cyberplayer.app.commands import command_help
 
     p = subparsers.add_parser(
         "fit-vt",
-        help="fit a participant's VT (signature and parameters) from a group recording",
+        help=command_help("fit-vt"),
         description="Fit one participant's virtual trainer from a serve recording (a room "
         "folder) or a simulate output: the motor signature from the trials they played "
         "alone (visibility none; else from every trial), and omega, theta_p, theta_s, "

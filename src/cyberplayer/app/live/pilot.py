@@ -219,14 +219,17 @@ async def _run(
 # ------------------------------------------------------------------------------ the command
 
 
-def add_pilot_parser(subparsers: Any, parser_class: type[argparse.ArgumentParser]) -> None:
+def add_pilot_parser(
+    subparsers: Any, parser_class: type[argparse.ArgumentParser] | None = None
+) -> None:
     """Add ``pilot`` to ``subparsers``; its ``func`` returns the exit status."""
     del parser_class
     from cyberplayer.app.argtypes import non_negative_int
+    from cyberplayer.app.commands import command_help
 
     p = subparsers.add_parser(
         "pilot",
-        help="run a study protocol with synthetic participants (hidden VTs), no people",
+        help=command_help("pilot"),
         description="Serve PROTOCOL.toml as serve --protocol does and play every human seat "
         "over its WebSocket with a synthetic participant: a hidden virtual trainer that "
         "sees the dots the participant page shows, with a perceptual delay, and sends its "
