@@ -41,6 +41,7 @@ from cyberplayer.game.optimal_control import VTParams
 from cyberplayer.game.presets import VirtualTrainerSpec
 from cyberplayer.policy import ACTIONS, action_scale, action_set
 from cyberplayer.policy import observation as observation_mod
+from cyberplayer.policy.actuation import SET, Actuation
 
 __all__ = [
     "ENV_ID",
@@ -325,6 +326,10 @@ class VectorMirrorGame:
     actions : array_like, optional
         Acceleration of each action index: the paper's :data:`cyberplayer.policy.ACTIONS`
         (default) or a CP's scaled set (:func:`cyberplayer.policy.action_set`).
+    actuation : Actuation, optional
+        The CP's actuator between the commanded and the applied acceleration
+        (:mod:`cyberplayer.policy.actuation`; default: none, the command applied as it
+        is); its state, the last applied acceleration, starts at 0 at every reset.
     **kwargs
         The arguments of :class:`MirrorGameEnv`.
 
@@ -379,7 +384,12 @@ class VectorMirrorGame:
         target_lead: int = 0,
         actions: ArrayLike | None = None,
         target_degrees: str = "graph",
+        actuation: Actuation = SET,
     ) -> None:
+        if not isinstance(actuation, Actuation):
+            raise CyberplayerError(f"actuation must be an Actuation, got {actuation!r}")
+        #: The CP's actuation; its actuator turns commands into applied accelerations.
+        self.actuation = actuation
         #: Acceleration of each action index (the paper's :data:`ACTIONS` unless a CP's
         #: own scaled set, :func:`cyberplayer.policy.action_set`).
         self.actions = ACTIONS if actions is None else action_set(action_scale(actions))
@@ -388,6 +398,7 @@ class VectorMirrorGame:
         if num_envs < 1:
             raise CyberplayerError(f"num_envs must be at least 1, got {num_envs}")
         self.num_envs = int(num_envs)
+        self._actuator = actuation.actuator(self.num_envs)
         if cp_signature_lead < 0:
             raise CyberplayerError(f"cp_signature_lead must be >= 0, got {cp_signature_lead}")
         self._lead = int(cp_signature_lead)
@@ -542,9 +553,9 @@ class VectorMirrorGame:
         return self._advance(self.actions[actions])
 
     def step_accelerations(self, u: ArrayLike) -> tuple[FloatArray, FloatArray]:
-        """:meth:`step_unchecked` with the CP's accelerations ``(B,)`` (units/s^2) instead of
-        action indices: for players outside the discrete action set (e.g.
-        :class:`cyberplayer.learn.vt_player.VirtualTrainerPlayer`)."""
+        """:meth:`step_unchecked` with the CP's commanded accelerations ``(B,)`` (units/s^2)
+        instead of action indices: for players outside the discrete action set (e.g.
+        :class:`cyberplayer.learn.vt_player.VirtualTrainerPlayer`, a continuous decoding)."""
         a = np.asarray(u, dtype=np.float64).reshape(self.num_envs)
         if not np.isfinite(a).all():
             raise CyberplayerError("CP accelerations must be finite")
@@ -633,6 +644,7 @@ class VectorMirrorGame:
         self._neighbours0 = tuple(int(j) for j in idx[0, : self._m[0]])
         self._x = np.zeros(B)
         self._v = np.zeros(B)
+        self._actuator.reset()
         self._xg = np.zeros((B, n))
         self._vg = np.zeros((B, n))
         if s.mode == "shadow":
@@ -676,6 +688,7 @@ class VectorMirrorGame:
             raise ResetNeeded("call reset() before step()")
         if k >= s.n_samples - 1:
             raise ResetNeeded("the trial is over (truncated); call reset()")
+        u = self._actuator.apply(u)
         if s.mode == "shadow":
             k1 = k + 1
             y, vy = self._Y[k1], self._VY[k1]
@@ -856,6 +869,11 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
       frame, a lane per player with the CP's dot in red, :mod:`cyberplayer.envs.render`)
       or ``"human"`` (a Matplotlib window, refused without a display). An instance's
       ``metadata["render_modes"]`` lists the modes it can render on this machine.
+    * ``actuation`` (:class:`cyberplayer.policy.actuation.Actuation`, default the
+      paper's): the CP's actuator between the commanded and the applied acceleration (a
+      first-order lag, a jerk limit); with decoding ``"continuous"`` the action space is
+      ``Box(1,)``, the commanded acceleration in [-4, 4] units/s^2. A model's own is
+      ``actuation_of(policy)``.
 
     Bad values raise :class:`~cyberplayer.core.errors.CyberplayerError` (a ``ValueError``).
 
@@ -902,6 +920,7 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
         cp_signature_lead: int = 0,
         target_lead: int = 0,
         render_mode: str | None = None,
+        actuation: Actuation = SET,
     ) -> None:
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise CyberplayerError(
@@ -928,9 +947,15 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
             cp_signature=cp_signature,
             cp_signature_lead=cp_signature_lead,
             target_lead=target_lead,
+            actuation=actuation,
         )
         self.observation_space = self._game.single_observation_space
         self.action_space = self._game.single_action_space
+        self._continuous = actuation.decoding == "continuous"
+        if self._continuous:
+            self.action_space = spaces.Box(  # type: ignore[assignment]
+                ACTIONS[0], ACTIONS[-1], shape=(1,), dtype=np.float64
+            )
         self._last = self._game.n_samples - 1
         self._u = np.zeros(1)
 
@@ -952,7 +977,18 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
     def step(
         self, action: int | np.integer[Any]
     ) -> tuple[FloatArray, float, bool, bool, dict[str, Any]]:
-        """Apply acceleration ``ACTIONS[action]`` for 0.03 s; see the class docstring."""
+        """Apply acceleration ``ACTIONS[action]`` for 0.03 s (through the actuation's
+        actuator; with a ``"continuous"`` decoding ``action`` is the acceleration itself,
+        clipped to [-4, 4]); see the class docstring."""
+        if self._continuous:
+            try:
+                u = float(np.asarray(action, dtype=np.float64).reshape(-1)[0])
+            except (TypeError, ValueError, IndexError):
+                u = float("nan")
+            if not np.isfinite(u):
+                raise CyberplayerError(f"action must be a finite acceleration, got {action!r}")
+            self._u[0] = min(max(u, ACTIONS[0]), ACTIONS[-1])
+            return self._after_step()
         try:
             a = operator.index(action)
         except TypeError:
@@ -960,6 +996,9 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
         if not 0 <= a < 9:
             raise CyberplayerError(f"action must be in 0..8, got {a}")
         self._u[0] = ACTIONS[a]
+        return self._after_step()
+
+    def _after_step(self) -> tuple[FloatArray, float, bool, bool, dict[str, Any]]:
         obs, reward = self._game._advance(self._u)
         if self._viewer is not None:
             self.render()

@@ -16,6 +16,7 @@ Examples
 
 from __future__ import annotations
 
+import math
 import operator
 from collections.abc import Sequence
 from typing import Any, ClassVar
@@ -39,6 +40,7 @@ from cyberplayer.game.optimal_control import VTParams
 from cyberplayer.game.presets import VirtualTrainerSpec
 from cyberplayer.policy import ACTIONS
 from cyberplayer.policy import observation as observation_mod
+from cyberplayer.policy.actuation import SET, Actuation
 
 __all__ = ["MirrorGameParallelEnv"]
 
@@ -68,7 +70,10 @@ class MirrorGameParallelEnv(ParallelEnv[str, FloatArray, int]):
 
     ## Action Space
 
-    Per agent ``Discrete(9)``: indices into :data:`cyberplayer.policy.ACTIONS`.
+    Per agent ``Discrete(9)``: indices into :data:`cyberplayer.policy.ACTIONS`; with
+    ``actuation`` of decoding ``"continuous"`` (:mod:`cyberplayer.policy.actuation`), a
+    ``Box(1,)`` acceleration in [-4, 4] units/s^2. The command goes through the
+    actuation's actuator (a lag, a jerk limit; none by default) before it moves the agent.
 
     ## Observation Space
 
@@ -94,8 +99,9 @@ class MirrorGameParallelEnv(ParallelEnv[str, FloatArray, int]):
     ``controlled`` (seats played by agents; default every seat) and ``render_mode``
     (None or ``"rgb_array"``: a lane per seat, then per reference; agents red, references
     orange, VTs blue); ``max_neighbours``, ``group``, ``members``, ``topology``,
-    ``adjacency``, ``centre``, ``p``, ``duration_s``, ``mode`` and ``reward_weights`` as
-    in :class:`~cyberplayer.envs.MirrorGameEnv` (the signature inputs are not offered).
+    ``adjacency``, ``centre``, ``p``, ``duration_s``, ``mode``, ``reward_weights`` and
+    ``actuation`` as in :class:`~cyberplayer.envs.MirrorGameEnv` (the signature inputs
+    are not offered).
 
     Randomness: :meth:`reset` seeds one generator (``reset(seed=s)``; without a seed the
     generator continues) and draws each episode from it as the single environment does,
@@ -131,7 +137,11 @@ class MirrorGameParallelEnv(ParallelEnv[str, FloatArray, int]):
         mode: str = "closed_loop",
         reward_weights: Sequence[float] = DEFAULT_REWARD_WEIGHTS,
         render_mode: str | None = None,
+        actuation: Actuation = SET,
     ) -> None:
+        if not isinstance(actuation, Actuation):
+            raise CyberplayerError(f"actuation must be an Actuation, got {actuation!r}")
+        self.actuation = actuation
         if render_mode not in (None, "rgb_array"):
             raise CyberplayerError(
                 f"unknown render_mode {render_mode!r}; choose None or 'rgb_array'"
@@ -168,7 +178,13 @@ class MirrorGameParallelEnv(ParallelEnv[str, FloatArray, int]):
         self.observation_spaces = {
             a: spaces.Box(low, high, dtype=np.float64) for a in self.possible_agents
         }
-        self.action_spaces = {a: spaces.Discrete(len(ACTIONS)) for a in self.possible_agents}
+        self._actuator = actuation.actuator(c)
+        space: spaces.Space[Any] = (
+            spaces.Discrete(len(ACTIONS))
+            if actuation.decoding == "set"
+            else spaces.Box(ACTIONS[0], ACTIONS[-1], shape=(1,), dtype=np.float64)
+        )
+        self.action_spaces = dict.fromkeys(self.possible_agents, space)
         m = n + c
         self.state_space = spaces.Box(
             np.r_[np.full(m, X_MIN), np.full(m, -np.inf)],
@@ -240,6 +256,7 @@ class MirrorGameParallelEnv(ParallelEnv[str, FloatArray, int]):
         self._x = np.zeros(n + c)
         self._v = np.zeros(n + c)
         self._u = np.zeros(c)
+        self._actuator.reset()
         self._k = 0
         self.agents = list(self.possible_agents)
         return self._observations(), self._infos()
@@ -257,7 +274,7 @@ class MirrorGameParallelEnv(ParallelEnv[str, FloatArray, int]):
         self._require_reset()
         if not self.agents:
             raise ResetNeeded("the episode is over (truncated); call reset()")
-        self._u = ACTIONS[self._check_actions(actions)]
+        self._u = self._actuator.apply(self._commands(actions))
         s, k = self._s, self._k
         nxt = engine.step(
             self._x[None],
@@ -308,7 +325,26 @@ class MirrorGameParallelEnv(ParallelEnv[str, FloatArray, int]):
         if self._k < 0:
             raise ResetNeeded("call reset() before step()")
 
-    def _check_actions(self, actions: dict[str, int]) -> NDArray[np.intp]:
+    def _commands(self, actions: dict[str, Any]) -> FloatArray:
+        """The agents' commanded accelerations: the chosen actions' (decoding ``"set"``)
+        or the accelerations given (``"continuous"``, clipped to the action range)."""
+        if self.actuation.decoding == "set":
+            return np.asarray(ACTIONS[self._check_actions(actions)], dtype=np.float64)
+        self._check_agents(actions)
+        out = np.empty(len(self.agents))
+        for j, agent in enumerate(self.agents):
+            try:
+                u = float(np.asarray(actions[agent], dtype=np.float64).reshape(-1)[0])
+            except (TypeError, ValueError, IndexError):
+                u = math.nan
+            if not math.isfinite(u):
+                raise CyberplayerError(
+                    f"action of {agent} must be a finite acceleration, got {actions[agent]!r}"
+                )
+            out[j] = min(max(u, ACTIONS[0]), ACTIONS[-1])
+        return out
+
+    def _check_agents(self, actions: dict[str, Any]) -> None:
         if not isinstance(actions, dict):
             raise CyberplayerError(f"actions must be a dict agent -> action index, got {actions!r}")
         unknown = sorted(set(actions) - set(self.agents))
@@ -317,6 +353,9 @@ class MirrorGameParallelEnv(ParallelEnv[str, FloatArray, int]):
             raise CyberplayerError(
                 f"actions must name every live agent: missing {missing}, unknown {unknown}"
             )
+
+    def _check_actions(self, actions: dict[str, int]) -> NDArray[np.intp]:
+        self._check_agents(actions)
         out = np.empty(len(self.agents), dtype=np.intp)
         for j, agent in enumerate(self.agents):
             a = actions[agent]

@@ -40,6 +40,7 @@ from cyberplayer.game.group import Group
 from cyberplayer.game.presets import VirtualTrainerSpec
 from cyberplayer.learn.vt_player import VirtualTrainerPlayer
 from cyberplayer.policy import Policy
+from cyberplayer.policy.actuation import actuation_of, commanded_accelerations
 
 FloatArray = NDArray[np.float64]
 
@@ -235,6 +236,7 @@ def _play(
         cp_signature="independent" if policy.signature_inputs else None,
         cp_signature_lead=policy.signature_lead,
         actions=policy.actions,
+        actuation=actuation_of(policy),
     )
     obs, _ = game.reset(seed=cfg.seed)
     B, S, n = cfg.n_trials, game.n_samples, len(game.members)
@@ -247,6 +249,15 @@ def _play(
     while game.steps_left > 0:
         if isinstance(policy, VirtualTrainerPlayer):  # moves by accelerations, no epsilon
             obs, _ = game.step_accelerations(policy.accelerations(obs))
+        elif game.actuation.decoding != "set":
+            u = commanded_accelerations(
+                policy.q_values(obs),
+                policy.actions,
+                game.actuation,
+                rng if cfg.epsilon > 0 else None,
+                cfg.epsilon,
+            )
+            obs, _ = game.step_accelerations(u)
         else:
             a = policy.act(obs, rng=rng if cfg.epsilon > 0 else None, epsilon=cfg.epsilon)
             obs, _ = game.step_unchecked(np.asarray(a, dtype=np.int64))

@@ -37,6 +37,7 @@ from cyberplayer.game.group import Group
 from cyberplayer.game.presets import GROUPS
 from cyberplayer.learn.numpy_learner import LOSSES, OPTIMIZERS
 from cyberplayer.learn.qnet import HIDDEN
+from cyberplayer.policy.actuation import DECODINGS, MAX_JERK_LIMIT, MAX_TAU_S, Actuation
 
 #: Choices of :attr:`GameConfig.anticipation`.
 ANTICIPATION = ("fixed", "calibrated")
@@ -117,6 +118,18 @@ class GameConfig:
         for the built-in VTs and the slow movers, about 2-3 for a fast mover; recorded
         in the model's metadata). Setting ``action_scale`` in :func:`preset` overrides
         implies ``"fixed"``.
+    actuation : str
+        How the network's outputs become the CP's commanded acceleration
+        (:data:`cyberplayer.policy.actuation.DECODINGS`): ``"set"`` (the paper's: the best
+        of nine accelerations) or ``"continuous"`` (the vertex of the parabola through
+        the nine outputs: the imitated acceleration itself; needs imitation).
+    actuator_tau : float
+        Time constant, s, of a first-order lag between the commanded and the applied
+        acceleration (0: none, the paper's).
+    actuator_jerk : float
+        Largest change of the applied acceleration per second, units/s^3 (0: no limit,
+        the paper's). :mod:`cyberplayer.policy.actuation`; recorded in the model's
+        metadata (``"actuation"``) and played by everything that plays the model.
     """
 
     max_neighbours: int = 3
@@ -134,6 +147,9 @@ class GameConfig:
     anticipation: str = "fixed"
     action_scale: float = 1.0
     action_range: str = "fixed"
+    actuation: str = "set"
+    actuator_tau: float = 0.0
+    actuator_jerk: float = 0.0
 
     def __post_init__(self) -> None:
         _check_part(self, "")
@@ -172,6 +188,10 @@ class GameConfig:
                 raise CyberplayerError(
                     f"{name} must be below the trial's {samples} samples, got {getattr(self, name)}"
                 )
+
+    def resolved_actuation(self) -> Actuation:
+        """The CP's actuation (:class:`cyberplayer.policy.actuation.Actuation`)."""
+        return Actuation(self.actuation, self.actuator_tau, self.actuator_jerk)
 
     def training_group(self) -> Group:
         """The group of the training trials: ``group`` parsed with ``topology``, the
@@ -408,6 +428,11 @@ class TrainingConfig:
                 f"imitation_trials ({trials}) >= max_trials ({cap}): every trial would "
                 "imitate; set algorithm=imitation"
             )
+        if self.game.actuation != "set" and self.algorithm != "imitation":
+            raise CyberplayerError(
+                f"actuation={self.game.actuation!r} needs algorithm=imitation (Q-learning "
+                "values the nine actions, not the decoded acceleration)"
+            )
         if not self.imitates and not self.imitation.is_neutral():
             raise CyberplayerError(
                 "imitation_lead, imitation_extrapolation, imitation_signature_gain and "
@@ -556,6 +581,8 @@ _RANGES: dict[str, tuple[float, float, str]] = {
     "imitation_extrapolation": (-1.0, 200.0, "float"),
     "imitation_signature_gain": (0.0, 10.0, "float"),
     "action_scale": (0.25, 16.0, "float"),
+    "actuator_tau": (0.0, MAX_TAU_S, "float"),
+    "actuator_jerk": (0.0, MAX_JERK_LIMIT, "float"),
 }
 
 
@@ -567,6 +594,7 @@ def _choices() -> dict[str, tuple[Any, ...]]:
     return {
         "anticipation": tuple(ANTICIPATION),
         "action_range": tuple(ACTION_RANGES),
+        "actuation": DECODINGS,
         "mode": MODES,
         "optimizer": tuple(OPTIMIZERS),
         "loss": tuple(LOSSES),

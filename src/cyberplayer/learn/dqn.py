@@ -56,6 +56,7 @@ from cyberplayer.learn.replay import ReplayBuffer
 from cyberplayer.learn.vt_player import VirtualTrainerPlayer
 from cyberplayer.policy import ACTIONS, MinMaxScaling, MLPPolicy, action_set
 from cyberplayer.policy import observation as observation_mod
+from cyberplayer.policy.actuation import vertex_accelerations
 
 if TYPE_CHECKING:
     from cyberplayer.game.presets import VirtualTrainerSpec
@@ -293,6 +294,8 @@ class DQNTrainer:
             self.action_calibration = action_calibration(config)
             scale = self.action_calibration.scale
         self.actions = action_set(scale)
+        #: How the network's outputs move the CP (recorded in the metadata).
+        self.actuation = config.game.resolved_actuation()
         self.game = self._make_game()
         self.expert = self._make_expert()
         self.epsilon = config.learner.epsilon_start
@@ -318,6 +321,7 @@ class DQNTrainer:
             target_lead=self.target_lead,
             actions=self.actions,
             target_degrees=config.game.target_degrees,
+            actuation=self.actuation,
         )
 
     def _make_expert(self) -> VirtualTrainerPlayer:
@@ -367,6 +371,7 @@ class DQNTrainer:
             "target_lead": self.target_lead,
             **({"lead_calibration": self.calibration.to_dict()} if self.calibration else {}),
             "actions": self.actions.tolist(),
+            **({} if self.actuation.is_set else {"actuation": self.actuation.to_dict()}),
             **(
                 {"action_calibration": self.action_calibration.to_dict()}
                 if self.action_calibration
@@ -421,15 +426,24 @@ class DQNTrainer:
         fast = self._one_call_steps(imitating)
         learn_from = max(cfg.learner.learning_starts, cfg.learner.batch_size)
         greedy_next = -1  # the one-call step's greedy action for the next observation
+        continuous = self.actuation.decoding == "continuous"
         for _ in range(game.steps_left):
             if rng.random() < eps:
                 a = int(rng.integers(len(ACTIONS)))
+                u = float(self.actions[a])
             elif greedy_next >= 0:
                 a = greedy_next
+            elif continuous:
+                q = learner.q_values(obs[:1].astype(np.float32))
+                a = int(np.argmax(q[0]))
+                u = float(vertex_accelerations(q, self.actions)[0])
             else:
                 a = learner.greedy_action(obs[0])
-            act_idx[0] = a
-            next_obs, reward = game.step_unchecked(act_idx)
+            if continuous:
+                next_obs, reward = game.step_accelerations(np.array([u]))
+            else:
+                act_idx[0] = a
+                next_obs, reward = game.step_unchecked(act_idx)
             k += 1
             x_cp, x_vt = game.positions()
             cp_x[k] = x_cp[0]

@@ -5,7 +5,13 @@ observation laid out as in :mod:`cyberplayer.policy` (input ``obs``, shape
 ``(batch, 4N [+ 1])``, any batch size) and returns the Q-values (output ``q``, shape
 ``(batch, n_actions)``), the min-max input scaling and any output un-scaling folded in,
 so that a runtime needs no preprocessing. The greedy action is ``argmax(q)`` (ties to the
-lowest index), the acceleration ``actions[argmax(q)]`` in units/s^2.
+lowest index), the acceleration ``actions[argmax(q)]`` in units/s^2, for a model of the
+paper's actuation. The file records the model's actuation
+(:mod:`cyberplayer.policy.actuation`, metadata ``actuation``): with decoding
+``"continuous"`` the commanded acceleration is ``-c1 / (2 c2)`` clipped to the action
+range (``actions[argmax(q)]`` where ``c2 >= 0``), ``c1 = vertex_rows[0] . q`` and
+``c2 = vertex_rows[1] . q`` (metadata ``vertex_rows``); a lag ``tau_s`` or a jerk limit
+is then applied to the command as :class:`~cyberplayer.policy.actuation.Actuator` does.
 
 Each file carries its provenance (:func:`export_metadata`): the model's content hash,
 the action set, the names of the inputs. ONNX stores it as ``metadata_props`` (lists as
@@ -34,6 +40,7 @@ from numpy.typing import NDArray
 
 from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.policy import MLPPolicy, Policy
+from cyberplayer.policy.actuation import actuation_of, vertex_rows
 from cyberplayer.policy.observation import build_observation, input_names
 
 __all__ = [
@@ -93,6 +100,7 @@ def export_metadata(policy: MLPPolicy, model_sha256: str, dtype: str) -> dict[st
     """What an exported file records about its model (JSON-ready)."""
     from cyberplayer.core.version import __version__
 
+    actuation = actuation_of(policy)
     return {
         "producer": f"cyberplayer {__version__}",
         "model_sha256": model_sha256,
@@ -106,6 +114,8 @@ def export_metadata(policy: MLPPolicy, model_sha256: str, dtype: str) -> dict[st
         "signature_lead": policy.signature_lead,
         "dtype": dtype,
         "input_scaling": "included",
+        "actuation": actuation.to_dict(),
+        **({} if actuation.decoding == "set" else {"vertex_rows": vertex_rows(policy.actions)}),
     }
 
 

@@ -25,6 +25,7 @@ import numpy as np
 from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.io.files import atomic_write_bytes
 from cyberplayer.policy import ACTIONS, MinMaxScaling, MLPPolicy, Policy, action_scale
+from cyberplayer.policy.actuation import Actuation
 from cyberplayer.policy.observation import observation_size
 
 FORMAT = "cyberplayer-dqn"
@@ -179,6 +180,10 @@ def _load_torch(p: Path, trust_unhashed: bool = False) -> MLPPolicy:
             f"{p}: model file is incomplete ({exc!r} missing or malformed)"
         ) from None
     action_scale(actions, f"{p}: model")
+    try:
+        Actuation.from_dict(meta.get("actuation"))
+    except CyberplayerError as exc:
+        raise CyberplayerError(f"{p}: model {exc}") from None
     if meta.get("activation", "tanh") != "tanh":
         raise CyberplayerError(f"{p}: unsupported activation {meta.get('activation')!r}")
     _check_model(p, meta, n, sizes, weights, biases)

@@ -13,7 +13,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from cyberplayer.core.errors import CyberplayerError
 
-__all__ = ["ACTIONS", "ACTION_SCALE_RANGE", "action_scale", "action_set", "epsilon_greedy"]
+__all__ = [
+    "ACTIONS",
+    "ACTION_SCALE_RANGE",
+    "action_scale",
+    "action_set",
+    "epsilon_greedy",
+    "exploration_draws",
+]
 
 #: The CP's accelerations (units/s^2): a maximum of 4 and its halves, quarters, eighths.
 ACTIONS: NDArray[np.float64] = np.array([-4, -2, -1, -0.5, 0, 0.5, 1, 2, 4], float)
@@ -95,16 +102,31 @@ def epsilon_greedy(
     qa = np.asarray(q, dtype=np.float64)
     if qa.ndim != 2 or qa.shape[1] == 0:
         raise CyberplayerError(f"Q-values must have shape (batch, n_actions), got {qa.shape}")
+    greedy = np.argmax(qa, axis=1)
+    if float(epsilon) == 0.0:
+        _check_epsilon(epsilon)
+        return greedy
+    explore, random_action = exploration_draws(qa.shape[0], qa.shape[1], rng, epsilon)
+    return np.where(explore, random_action, greedy)
+
+
+def _check_epsilon(epsilon: float) -> float:
     eps = float(epsilon)
     if not 0.0 <= eps <= 1.0:
         raise CyberplayerError(f"epsilon must be in [0, 1], got {epsilon!r}")
-    greedy = np.argmax(qa, axis=1)
-    if eps == 0.0:
-        return greedy
+    return eps
+
+
+def exploration_draws(
+    batch: int, n_actions: int, rng: np.random.Generator | None, epsilon: float
+) -> tuple[NDArray[np.bool_], NDArray[np.intp]]:
+    """The random-action draws of :func:`epsilon_greedy` for ``batch`` rows: which rows
+    explore (probability ``epsilon``) and the uniformly drawn action index of every row,
+    in that order (``batch`` uniforms, then ``batch`` integers) whatever the outcome."""
+    eps = _check_epsilon(epsilon)
     if rng is None:
         raise CyberplayerError(
             f"epsilon = {eps} > 0 needs a numpy.random.Generator (rng) for exploration"
         )
-    explore = rng.random(qa.shape[0]) < eps
-    random_action = rng.integers(0, qa.shape[1], size=qa.shape[0])
-    return np.where(explore, random_action, greedy)
+    explore = rng.random(batch) < eps
+    return explore, rng.integers(0, n_actions, size=batch)

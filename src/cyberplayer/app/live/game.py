@@ -49,6 +49,7 @@ from cyberplayer.game.presets import GROUPS, TARGET_VT, VirtualTrainerSpec, pape
 from cyberplayer.io.files import check_format
 from cyberplayer.learn.model_io import trained_target_signature
 from cyberplayer.policy import Policy
+from cyberplayer.policy.actuation import actuation_of, commanded_accelerations
 
 FloatArray = NDArray[np.float64]
 
@@ -331,6 +332,9 @@ class LiveGame:
         self.stats = {i: InputStats() for i in self.humans}
         self.solver_failures = 0
         self.decision_s: deque[float] = deque(maxlen=100_000)  # CP decision per tick, s
+        #: The CPs' actuation (the model's own) and its actuator, at rest every trial.
+        self.actuation = actuation_of(policy)
+        self.actuator = self.actuation.actuator(self.cps.size)
         self.new_trial()
 
     # ----------------------------------------------------------------- set-up
@@ -381,6 +385,7 @@ class LiveGame:
             ]
             self.cp_sigma = engine.signature_ahead(np.stack(draws), self.policy.signature_lead)
         self.k = 0
+        self.actuator.reset()
         for i in range(self.n):
             if self.seats[i].kind != "human":
                 self.x[i] = 0.0
@@ -425,9 +430,9 @@ class LiveGame:
 
     def warm_up(self) -> None:
         """Run one step and undo it, so compiled kernels are ready before the first tick."""
-        saved = (self.x.copy(), self.v.copy(), self.k)
+        saved = (self.x.copy(), self.v.copy(), self.k, self.actuator.acceleration.copy())
         self.step()
-        self.x, self.v, self.k = saved
+        self.x, self.v, self.k, self.actuator.acceleration[:] = saved
 
     def step(self) -> None:
         """Advance every player from sample ``k`` to ``k + 1`` (synchronous update)."""
@@ -444,7 +449,12 @@ class LiveGame:
             sigma = None if self.cp_sigma is None else self.cp_sigma[:, min(k, self.n_samples - 1)]
             obs = engine.observe(x[c], v[c], x[idx], v[idx], mask, sigma)
             t0 = time.perf_counter()
-            accel = np.asarray(self.policy.actions)[self.policy.act(obs)]
+            if self.actuation.decoding == "set":
+                accel = np.asarray(self.policy.actions)[self.policy.act(obs)]
+            else:
+                q = self.policy.q_values(obs)
+                accel = commanded_accelerations(q, self.policy.actions, self.actuation)
+            accel = self.actuator.apply(accel)
             self.decision_s.append(time.perf_counter() - t0)
         nxt = engine.step(
             x[None],
