@@ -46,9 +46,12 @@ def smoothness(x: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def parse_actuation(text: str) -> Actuation:
-    """``decoding[:tau_s[:jerk_limit]]``."""
+    """``decoding[:tau_s[:jerk_limit[:order[:random_tau_s[:random_order]]]]]``."""
     parts = text.split(":")
-    return Actuation(parts[0], *(float(p) for p in parts[1:]))
+    kinds = (float, float, int, float, int)
+    names = ("tau_s", "jerk_limit", "order", "random_tau_s", "random_order")
+    kw = {n: k(p) for n, k, p in zip(names, kinds, parts[1:], strict=False)}
+    return Actuation(parts[0], **kw)
 
 
 def with_actuation(policy: Any, actuation: Actuation) -> Any:
@@ -77,7 +80,7 @@ def main() -> None:
         "--actuation",
         action="append",
         default=None,
-        help="decoding[:tau_s[:jerk_limit]], default: the model's own",
+        help="decoding[:tau_s[:jerk_limit[:order[:random_tau_s[:random_order]]]]]",
     )
     ap.add_argument("--seed", type=int, required=True)
     ap.add_argument("--trials", type=int, default=20)

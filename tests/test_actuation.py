@@ -21,7 +21,6 @@ from cyberplayer.policy.actuation import (
     SET,
     Actuation,
     actuation_of,
-    commanded_accelerations,
     vertex_accelerations,
     vertex_rows,
 )
@@ -48,18 +47,33 @@ def test_vertex_recovers_the_imitated_acceleration() -> None:
 
 def test_commands_use_the_epsilon_greedy_draws() -> None:
     q = np.stack([_scores(u) for u in np.linspace(-3, 3, 50)])
-    set_cmd = commanded_accelerations(q, ACTIONS, SET, np.random.default_rng(5), 0.3)
+    set_cmd = SET.commands(ACTIONS, 50)(q, np.random.default_rng(5), 0.3)
     idx = epsilon_greedy(q, np.random.default_rng(5), 0.3)
     assert np.array_equal(set_cmd, ACTIONS[idx])
-    cont = commanded_accelerations(
-        q, ACTIONS, Actuation("continuous"), np.random.default_rng(5), 0.3
-    )
+    cont = Actuation("continuous").commands(ACTIONS, 50)(q, np.random.default_rng(5), 0.3)
     rng = np.random.default_rng(5)
     explore = rng.random(50) < 0.3
     drawn = rng.integers(0, 9, size=50)
     assert explore.any() and (~explore).any()
     assert np.array_equal(cont[explore], ACTIONS[drawn[explore]])
     assert cont[~explore] == pytest.approx(np.linspace(-3, 3, 50)[~explore])
+    with pytest.raises(CyberplayerError, match="epsilon"):
+        SET.commands(ACTIONS, 50)(q, None, 1.5)
+
+
+def test_lagged_random_actions_keep_the_impulse() -> None:
+    """A lagged random action adds deviations that sum to the paper's one-step kick."""
+    for order in (1, 2):
+        cmd = Actuation("continuous", random_tau_s=0.1, random_order=order).commands(ACTIONS, 1)
+        q = _scores(0.5)[None]
+        first = cmd.mix(cmd.decode(q), np.array([True]), np.array([4.0]))
+        later = [cmd.mix(cmd.decode(q), np.array([False]), np.array([0.0])) for _ in range(400)]
+        dev = np.concatenate([first, *later]) - 0.5
+        assert dev.sum() == pytest.approx(4.0 - 0.5)
+        k = 1.0 - math.exp(-DT / 0.1)
+        assert dev[0] == pytest.approx(3.5 * k**order)
+        cmd.reset()
+        assert cmd.mix(cmd.decode(q), np.array([False]), np.array([0.0])) == pytest.approx([0.5])
 
 
 def test_actuator_lag_and_jerk_limit_known_answers() -> None:
@@ -70,6 +84,11 @@ def test_actuator_lag_and_jerk_limit_known_answers() -> None:
     assert lag.apply(np.array([2.0]))[0] == pytest.approx(2.0 * k + (2.0 - 2.0 * k) * k)
     lag.reset()
     assert lag.acceleration.tolist() == [0.0]
+    two = Actuation(tau_s=0.1, order=2).actuator(1)
+    assert two.apply(np.array([2.0]))[0] == pytest.approx(2.0 * k * k)
+    s1 = 2.0 * k + (2.0 - 2.0 * k) * k
+    assert two.apply(np.array([2.0]))[0] == pytest.approx(2.0 * k * k + (s1 - 2.0 * k * k) * k)
+    assert two.state[0, 0] == pytest.approx(s1)
     limit = Actuation(jerk_limit=10.0).actuator(2)
     assert limit.apply(np.array([4.0, 0.1])) == pytest.approx([10.0 * DT, 0.1])
     assert limit.apply(np.array([-4.0, 0.1])) == pytest.approx([0.0, 0.1])
@@ -77,7 +96,13 @@ def test_actuator_lag_and_jerk_limit_known_answers() -> None:
 
 @pytest.mark.parametrize(
     "kwargs",
-    [{"decoding": "smooth"}, {"tau_s": -0.1}, {"tau_s": 2.0}, {"jerk_limit": math.inf}],
+    [
+        {"decoding": "smooth"},
+        {"tau_s": -0.1},
+        {"tau_s": 2.0},
+        {"jerk_limit": math.inf},
+        {"order": 3},
+    ],
 )
 def test_bad_actuation_is_one_clear_error(kwargs: dict[str, object]) -> None:
     with pytest.raises(CyberplayerError, match="actuat"):
@@ -159,13 +184,20 @@ def test_training_records_and_plays_its_actuation() -> None:
     trainer = DQNTrainer(cfg, seed=1)
     trainer.run_trial()
     meta = trainer.metadata()
-    assert meta["actuation"] == {"decoding": "continuous", "tau_s": 0.05, "jerk_limit": 0.0}
+    assert meta["actuation"] == {
+        "decoding": "continuous",
+        "tau_s": 0.05,
+        "jerk_limit": 0.0,
+        "order": 1,
+        "random_tau_s": 0.0,
+        "random_order": 1,
+    }
     assert meta["config"]["actuation"] == "continuous"
     policy = trainer.policy()
     assert actuation_of(policy) == Actuation("continuous", 0.05)
     assert trainer.game.actuation == Actuation("continuous", 0.05)
     assert "actuation" not in DQNTrainer(preset("closed_loop", max_trials=1), seed=1).metadata()
-    with pytest.raises(CyberplayerError, match="needs algorithm=imitation"):
+    with pytest.raises(CyberplayerError, match="need algorithm=imitation"):
         preset("paper", actuation="continuous")
     with pytest.raises(CyberplayerError, match="actuator_tau"):
         preset("closed_loop", actuator_tau=5.0)
@@ -174,7 +206,14 @@ def test_training_records_and_plays_its_actuation() -> None:
 def test_export_records_the_actuation() -> None:
     pol = _constant_policy(0.7, Actuation("continuous", jerk_limit=20.0))
     meta = export_metadata(pol, "0" * 64, "float64")
-    assert meta["actuation"] == {"decoding": "continuous", "tau_s": 0.0, "jerk_limit": 20.0}
+    assert meta["actuation"] == {
+        "decoding": "continuous",
+        "tau_s": 0.0,
+        "jerk_limit": 20.0,
+        "order": 1,
+        "random_tau_s": 0.0,
+        "random_order": 1,
+    }
     assert np.array(meta["vertex_rows"]).shape == (2, 9)
     plain = export_metadata(dataclasses.replace(pol, metadata={}), "0" * 64, "float64")
     assert plain["actuation"] == SET.to_dict() and "vertex_rows" not in plain

@@ -40,7 +40,7 @@ from cyberplayer.game.group import Group
 from cyberplayer.game.presets import VirtualTrainerSpec
 from cyberplayer.learn.vt_player import VirtualTrainerPlayer
 from cyberplayer.policy import Policy
-from cyberplayer.policy.actuation import actuation_of, commanded_accelerations
+from cyberplayer.policy.actuation import actuation_of
 
 FloatArray = NDArray[np.float64]
 
@@ -245,18 +245,14 @@ def _play(
     vt_x = np.zeros((B, n, S))
     vt_v = np.zeros((B, n, S))
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 1]))
+    act = game.actuation
+    commands = act.commands(policy.actions, B) if act.plays_commands else None
     k = 0
     while game.steps_left > 0:
         if isinstance(policy, VirtualTrainerPlayer):  # moves by accelerations, no epsilon
             obs, _ = game.step_accelerations(policy.accelerations(obs))
-        elif game.actuation.decoding != "set":
-            u = commanded_accelerations(
-                policy.q_values(obs),
-                policy.actions,
-                game.actuation,
-                rng if cfg.epsilon > 0 else None,
-                cfg.epsilon,
-            )
+        elif commands is not None:
+            u = commands(policy.q_values(obs), rng if cfg.epsilon > 0 else None, cfg.epsilon)
             obs, _ = game.step_accelerations(u)
         else:
             a = policy.act(obs, rng=rng if cfg.epsilon > 0 else None, epsilon=cfg.epsilon)

@@ -126,6 +126,12 @@ class GameConfig:
     actuator_tau : float
         Time constant, s, of a first-order lag between the commanded and the applied
         acceleration (0: none, the paper's).
+    actuator_order : int
+        Lag stages in cascade, each of time constant ``actuator_tau`` (1 or 2).
+    actuator_random_tau, actuator_random_order : float, int
+        A random action's deviation from the decoded command passes through this many
+        lags of this time constant, s (0: the paper's, the random action replaces the
+        step's command; :class:`cyberplayer.policy.actuation.Commands`).
     actuator_jerk : float
         Largest change of the applied acceleration per second, units/s^3 (0: no limit,
         the paper's). :mod:`cyberplayer.policy.actuation`; recorded in the model's
@@ -150,6 +156,9 @@ class GameConfig:
     actuation: str = "set"
     actuator_tau: float = 0.0
     actuator_jerk: float = 0.0
+    actuator_order: int = 1
+    actuator_random_tau: float = 0.0
+    actuator_random_order: int = 1
 
     def __post_init__(self) -> None:
         _check_part(self, "")
@@ -191,7 +200,14 @@ class GameConfig:
 
     def resolved_actuation(self) -> Actuation:
         """The CP's actuation (:class:`cyberplayer.policy.actuation.Actuation`)."""
-        return Actuation(self.actuation, self.actuator_tau, self.actuator_jerk)
+        return Actuation(
+            self.actuation,
+            self.actuator_tau,
+            self.actuator_jerk,
+            self.actuator_order,
+            self.actuator_random_tau,
+            self.actuator_random_order,
+        )
 
     def training_group(self) -> Group:
         """The group of the training trials: ``group`` parsed with ``topology``, the
@@ -428,10 +444,10 @@ class TrainingConfig:
                 f"imitation_trials ({trials}) >= max_trials ({cap}): every trial would "
                 "imitate; set algorithm=imitation"
             )
-        if self.game.actuation != "set" and self.algorithm != "imitation":
+        if self.game.resolved_actuation().plays_commands and self.algorithm != "imitation":
             raise CyberplayerError(
-                f"actuation={self.game.actuation!r} needs algorithm=imitation (Q-learning "
-                "values the nine actions, not the decoded acceleration)"
+                "actuation=continuous and actuator_random_tau need algorithm=imitation "
+                "(Q-learning values the nine actions, not the commanded acceleration)"
             )
         if not self.imitates and not self.imitation.is_neutral():
             raise CyberplayerError(
@@ -583,6 +599,9 @@ _RANGES: dict[str, tuple[float, float, str]] = {
     "action_scale": (0.25, 16.0, "float"),
     "actuator_tau": (0.0, MAX_TAU_S, "float"),
     "actuator_jerk": (0.0, MAX_JERK_LIMIT, "float"),
+    "actuator_order": (1, 2, "int"),
+    "actuator_random_tau": (0.0, MAX_TAU_S, "float"),
+    "actuator_random_order": (1, 2, "int"),
 }
 
 

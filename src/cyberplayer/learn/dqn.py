@@ -56,7 +56,6 @@ from cyberplayer.learn.replay import ReplayBuffer
 from cyberplayer.learn.vt_player import VirtualTrainerPlayer
 from cyberplayer.policy import ACTIONS, MinMaxScaling, MLPPolicy, action_set
 from cyberplayer.policy import observation as observation_mod
-from cyberplayer.policy.actuation import vertex_accelerations
 
 if TYPE_CHECKING:
     from cyberplayer.game.presets import VirtualTrainerSpec
@@ -296,6 +295,7 @@ class DQNTrainer:
         self.actions = action_set(scale)
         #: How the network's outputs move the CP (recorded in the metadata).
         self.actuation = config.game.resolved_actuation()
+        self._commands = self.actuation.commands(self.actions, 1)
         self.game = self._make_game()
         self.expert = self._make_expert()
         self.epsilon = config.learner.epsilon_start
@@ -426,22 +426,27 @@ class DQNTrainer:
         fast = self._one_call_steps(imitating)
         learn_from = max(cfg.learner.learning_starts, cfg.learner.batch_size)
         greedy_next = -1  # the one-call step's greedy action for the next observation
-        continuous = self.actuation.decoding == "continuous"
+        commands = self._commands if self.actuation.plays_commands else None
+        if commands is not None:
+            commands.reset()
         for _ in range(game.steps_left):
-            if rng.random() < eps:
-                a = int(rng.integers(len(ACTIONS)))
-                u = float(self.actions[a])
-            elif greedy_next >= 0:
-                a = greedy_next
-            elif continuous:
+            if commands is not None:
+                # The same draws as below; the command mixes them as the actuation says.
                 q = learner.q_values(obs[:1].astype(np.float32))
-                a = int(np.argmax(q[0]))
-                u = float(vertex_accelerations(q, self.actions)[0])
+                explore = rng.random() < eps
+                drawn = int(rng.integers(len(ACTIONS))) if explore else -1
+                a = drawn if explore else int(np.argmax(q[0]))
+                u = commands.mix(
+                    commands.decode(q), np.array([explore]), self.actions[[max(drawn, 0)]]
+                )
+                next_obs, reward = game.step_accelerations(u)
             else:
-                a = learner.greedy_action(obs[0])
-            if continuous:
-                next_obs, reward = game.step_accelerations(np.array([u]))
-            else:
+                if rng.random() < eps:
+                    a = int(rng.integers(len(ACTIONS)))
+                elif greedy_next >= 0:
+                    a = greedy_next
+                else:
+                    a = learner.greedy_action(obs[0])
                 act_idx[0] = a
                 next_obs, reward = game.step_unchecked(act_idx)
             k += 1

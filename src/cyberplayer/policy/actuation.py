@@ -19,26 +19,34 @@ the **decoding** (:attr:`Actuation.decoding`, :data:`DECODINGS`)
     It is one fixed linear map of the outputs (:func:`vertex_accelerations`), so it
     moves as smoothly as the network's outputs do.
 
-the **actuator** (:attr:`Actuation.tau_s`, :attr:`Actuation.jerk_limit`)
+the **actuator** (:attr:`Actuation.tau_s`, :attr:`Actuation.order`,
+:attr:`Actuation.jerk_limit`)
     The plant between the commanded acceleration and the one applied over the step: a
-    state, the acceleration applied at the last step (0 at the start of a trial).
-    ``tau_s > 0``: a first-order lag, ``a <- a + (1 - exp(-dt / tau)) (command - a)``;
-    ``jerk_limit > 0``: the change of ``a`` per step is at most ``jerk_limit * dt``
-    (a rate limit, units/s^3, applied after the lag). Both 0 (the default): the command
-    is applied as it is, today's CP.
+    state, the output of each lag stage (0 at the start of a trial). ``tau_s > 0``:
+    ``order`` (1 or 2) first-order lags in cascade, each
+    ``a_j <- a_j + (1 - exp(-dt / tau)) (a_{j-1} - a_j)`` with ``a_0`` the command, the
+    last stage applied (two stages: a muscle's activation, then its force, so that a
+    sudden command changes the jerk gradually); ``jerk_limit > 0``: the change of the
+    applied acceleration per step is at most ``jerk_limit * dt`` (a rate limit,
+    units/s^3, after the lags). ``tau_s = jerk_limit = 0`` (the default): the command is
+    applied as it is, today's CP.
 
-Random actions (the validation protocol's ``epsilon``, 0.1): with probability
-``epsilon`` a step's *command* is an acceleration drawn uniformly from the nine of the
+Random actions (the validation protocol's ``epsilon``, 0.1, :class:`Commands`): with
+probability ``epsilon`` a step draws an acceleration uniformly from the nine of the
 action set, whatever the decoding, from the same draws as
-:func:`~cyberplayer.policy.actions.epsilon_greedy`; the actuator then applies it as it
-applies any command (docs/lab/actuation.md).
+:func:`~cyberplayer.policy.actions.epsilon_greedy`. With ``random_tau_s = 0`` (the
+paper's) it replaces the step's command; with ``random_tau_s > 0`` its deviation from the
+decoded command passes through ``random_order`` lags of that time constant: the same
+impulse as the paper's random action, spread out in time like a motor command through a
+limb, added to the commands that follow. The actuator then applies the command as any
+other (docs/lab/actuation.md).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -53,8 +61,8 @@ __all__ = [
     "SET",
     "Actuation",
     "Actuator",
+    "Commands",
     "actuation_of",
-    "commanded_accelerations",
     "vertex_accelerations",
     "vertex_rows",
 ]
@@ -63,6 +71,8 @@ FloatArray = NDArray[np.float64]
 
 #: Choices of :attr:`Actuation.decoding` (module docstring).
 DECODINGS: tuple[str, ...] = ("set", "continuous")
+#: Choices of :attr:`Actuation.order`: lag stages in cascade.
+ORDERS = (1, 2)
 #: Largest time constant of the first-order actuator, s, and largest jerk limit, units/s^3.
 MAX_TAU_S = 1.0
 MAX_JERK_LIMIT = 1e4
@@ -75,19 +85,27 @@ class Actuation:
     decoding: str = "set"
     tau_s: float = 0.0
     jerk_limit: float = 0.0
+    order: int = 1
+    random_tau_s: float = 0.0
+    random_order: int = 1
 
     def __post_init__(self) -> None:
         if self.decoding not in DECODINGS:
             raise CyberplayerError(
                 f"unknown actuation {self.decoding!r}; choose one of {', '.join(DECODINGS)}"
             )
-        for name, hi in (("tau_s", MAX_TAU_S), ("jerk_limit", MAX_JERK_LIMIT)):
+        limits = (("tau_s", MAX_TAU_S), ("jerk_limit", MAX_JERK_LIMIT), ("random_tau_s", MAX_TAU_S))
+        for name, hi in limits:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise CyberplayerError(f"actuator {name} must be a number, got {value!r}")
             if not (math.isfinite(value) and 0.0 <= value <= hi):
                 raise CyberplayerError(f"actuator {name} must be in [0, {hi:g}], got {value!r}")
             object.__setattr__(self, name, float(value))
+        for name in ("order", "random_order"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or value not in ORDERS:
+                raise CyberplayerError(f"actuator {name} must be 1 or 2 lag stages, got {value!r}")
 
     @property
     def is_set(self) -> bool:
@@ -95,26 +113,36 @@ class Actuation:
         return self == SET
 
     @property
+    def plays_commands(self) -> bool:
+        """Whether a player needs :class:`Commands` (a continuous decoding or lagged random
+        actions), not only the chosen action's acceleration."""
+        return self.decoding != "set" or self.random_tau_s > 0.0
+
+    @property
     def has_state(self) -> bool:
         """Whether the actuator keeps a state (a lag or a jerk limit)."""
         return self.tau_s > 0.0 or self.jerk_limit > 0.0
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready ``{"decoding", "tau_s", "jerk_limit"}`` (the model metadata's)."""
-        return {"decoding": self.decoding, "tau_s": self.tau_s, "jerk_limit": self.jerk_limit}
+        """JSON-ready: every field by name (the model metadata's ``actuation``)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any] | None) -> Actuation:
         """An actuation from :meth:`to_dict` (``None``: the paper's); unknown keys raise."""
         if d is None:
             return SET
-        if not isinstance(d, Mapping) or set(d) - {"decoding", "tau_s", "jerk_limit"}:
+        if not isinstance(d, Mapping) or set(d) - {f.name for f in fields(cls)}:
             raise CyberplayerError(f"a model's actuation must be {SET.to_dict()}-like, got {d!r}")
         return cls(**dict(d))
 
     def actuator(self, batch: int, dt: float = DT) -> Actuator:
         """The plant of ``batch`` CPs with this actuation, at rest."""
         return Actuator(self, batch, dt)
+
+    def commands(self, actions: ArrayLike, batch: int, dt: float = DT) -> Commands:
+        """The commands of ``batch`` CPs with this actuation and action set."""
+        return Commands(self, actions, batch, dt)
 
 
 #: The paper's actuation: one of nine accelerations, applied as chosen.
@@ -164,26 +192,63 @@ def vertex_accelerations(q: ArrayLike, actions: ArrayLike) -> FloatArray:
     return np.where(concave, vertex, acts[np.argmax(qa, axis=1)])
 
 
-def commanded_accelerations(
-    q: ArrayLike,
-    actions: ArrayLike,
-    actuation: Actuation,
-    rng: np.random.Generator | None = None,
-    epsilon: float = 0.0,
-) -> FloatArray:
-    """The commanded acceleration of each row (``(batch,)``, units/s^2) from action values
-    ``q`` ``(batch, n)``: the decoding, with probability ``epsilon`` a uniformly drawn
-    action instead (the draws of :func:`~cyberplayer.policy.actions.epsilon_greedy`, so
-    that ``"set"`` gives exactly ``actions[epsilon_greedy(q, rng, epsilon)]``)."""
-    acts = np.asarray(actions, dtype=np.float64)
-    if actuation.decoding == "set":
-        return np.asarray(acts[epsilon_greedy(q, rng, epsilon)], dtype=np.float64)
-    qa = np.atleast_2d(np.asarray(q, dtype=np.float64))
-    vertex = vertex_accelerations(qa, acts)
-    if epsilon == 0.0:
-        return vertex
-    explore, drawn = exploration_draws(qa.shape[0], acts.shape[0], rng, epsilon)
-    return np.where(explore, acts[drawn], vertex)
+class Commands:
+    """The commanded accelerations of ``batch`` CPs, step by step: the decoding of their
+    action values and the protocol's random actions (module docstring).
+
+    With ``random_tau_s = 0`` a random action replaces the step's command by the drawn
+    acceleration (the paper's). With ``random_tau_s > 0`` the drawn acceleration's
+    deviation from the decoded one passes through :attr:`Actuation.random_order` lags of
+    that time constant before it is added to the decoded command: the same impulse (the
+    deviations sum to it, ``sum(e) dt = (drawn - decoded) dt``), spread over the time
+    constant as a limb spreads a sudden motor command.
+    """
+
+    def __init__(self, actuation: Actuation, actions: ArrayLike, batch: int, dt: float = DT):
+        self.actuation = actuation
+        self.actions = np.asarray(actions, dtype=np.float64)
+        tau = actuation.random_tau_s
+        self._gain = 1.0 - math.exp(-dt / tau) if tau > 0 else 1.0
+        #: The deviation of each lag stage from the decoded command ``(stages, batch)``.
+        self.deviation = np.zeros((actuation.random_order if tau > 0 else 0, int(batch)))
+
+    def reset(self) -> None:
+        """No deviation left (a new trial)."""
+        self.deviation[:] = 0.0
+
+    def decode(self, q: ArrayLike) -> FloatArray:
+        """The greedy command of each row of ``q`` ``(batch, n)``: the best action's
+        acceleration (``"set"``) or the vertex (``"continuous"``)."""
+        qa = np.atleast_2d(np.asarray(q, dtype=np.float64))
+        if self.actuation.decoding == "set":
+            return np.asarray(self.actions[np.argmax(qa, axis=1)], dtype=np.float64)
+        return vertex_accelerations(qa, self.actions)
+
+    def mix(self, decoded: FloatArray, explore: NDArray[np.bool_], drawn: FloatArray) -> FloatArray:
+        """The commands: ``decoded``, the rows that ``explore`` taking the ``drawn``
+        accelerations (replacing, or as a lagged deviation; class docstring)."""
+        if not self.deviation.shape[0]:
+            return np.where(explore, drawn, decoded)
+        inp = np.where(explore, drawn - decoded, 0.0)
+        for stage in self.deviation:
+            stage += self._gain * (inp - stage)
+            inp = stage
+        return np.asarray(decoded + self.deviation[-1], dtype=np.float64)
+
+    def __call__(
+        self, q: ArrayLike, rng: np.random.Generator | None = None, epsilon: float = 0.0
+    ) -> FloatArray:
+        """The commands for action values ``q`` ``(batch, n)``, random with probability
+        ``epsilon`` from the draws of :func:`~cyberplayer.policy.actions.epsilon_greedy`
+        (so that the paper's actuation gives ``actions[epsilon_greedy(q, rng, epsilon)]``)."""
+        qa = np.atleast_2d(np.asarray(q, dtype=np.float64))
+        decoded = self.decode(qa)
+        if float(epsilon) == 0.0:
+            epsilon_greedy(qa[:, :1], None, epsilon)  # the range check, no draws
+            explore = np.zeros(qa.shape[0], dtype=bool)
+            return self.mix(decoded, explore, decoded)
+        explore, idx = exploration_draws(qa.shape[0], self.actions.shape[0], rng, epsilon)
+        return self.mix(decoded, explore, self.actions[idx])
 
 
 class Actuator:
@@ -194,11 +259,18 @@ class Actuator:
         self.actuation = actuation
         self._gain = 1.0 - math.exp(-dt / actuation.tau_s) if actuation.tau_s > 0 else 1.0
         self._max_change = actuation.jerk_limit * dt if actuation.jerk_limit > 0 else math.inf
-        self.acceleration = np.zeros(int(batch))
+        self._stages = actuation.order if actuation.tau_s > 0 else 1
+        #: The state: each lag stage's output ``(order, batch)``, the last one applied.
+        self.state = np.zeros((self._stages, int(batch)))
+
+    @property
+    def acceleration(self) -> FloatArray:
+        """The acceleration applied at the last step, ``(batch,)`` (a view of the state)."""
+        return self.state[-1]
 
     def reset(self) -> None:
-        """Every CP at rest: the applied acceleration 0."""
-        self.acceleration[:] = 0.0
+        """Every CP at rest: every stage 0."""
+        self.state[:] = 0.0
 
     def apply(self, command: ArrayLike) -> FloatArray:
         """The accelerations applied over this step for ``command`` ``(batch,)``; with no
@@ -206,7 +278,11 @@ class Actuator:
         u = np.asarray(command, dtype=np.float64)
         if not self.actuation.has_state:
             return u
-        a = self.acceleration
-        change = self._gain * (u.reshape(a.shape) - a)
-        a += np.clip(change, -self._max_change, self._max_change)
+        before = self.state[-1].copy()
+        inp = u.reshape(before.shape)
+        for stage in self.state:
+            stage += self._gain * (inp - stage)
+            inp = stage
+        a = self.state[-1]
+        a[:] = before + np.clip(a - before, -self._max_change, self._max_change)
         return a.copy()

@@ -48,8 +48,8 @@ from cyberplayer.game.optimal_control import VTParams
 from cyberplayer.game.presets import GROUPS, TARGET_VT, VirtualTrainerSpec, paper_vt, parse_vt
 from cyberplayer.io.files import check_format
 from cyberplayer.learn.model_io import trained_target_signature
-from cyberplayer.policy import Policy
-from cyberplayer.policy.actuation import actuation_of, commanded_accelerations
+from cyberplayer.policy import ACTIONS, Policy
+from cyberplayer.policy.actuation import actuation_of
 
 FloatArray = NDArray[np.float64]
 
@@ -335,6 +335,9 @@ class LiveGame:
         #: The CPs' actuation (the model's own) and its actuator, at rest every trial.
         self.actuation = actuation_of(policy)
         self.actuator = self.actuation.actuator(self.cps.size)
+        self.commands = self.actuation.commands(
+            ACTIONS if policy is None else policy.actions, self.cps.size
+        )
         self.new_trial()
 
     # ----------------------------------------------------------------- set-up
@@ -430,9 +433,9 @@ class LiveGame:
 
     def warm_up(self) -> None:
         """Run one step and undo it, so compiled kernels are ready before the first tick."""
-        saved = (self.x.copy(), self.v.copy(), self.k, self.actuator.acceleration.copy())
+        saved = (self.x.copy(), self.v.copy(), self.k, self.actuator.state.copy())
         self.step()
-        self.x, self.v, self.k, self.actuator.acceleration[:] = saved
+        self.x, self.v, self.k, self.actuator.state[:] = saved
 
     def step(self) -> None:
         """Advance every player from sample ``k`` to ``k + 1`` (synchronous update)."""
@@ -449,11 +452,10 @@ class LiveGame:
             sigma = None if self.cp_sigma is None else self.cp_sigma[:, min(k, self.n_samples - 1)]
             obs = engine.observe(x[c], v[c], x[idx], v[idx], mask, sigma)
             t0 = time.perf_counter()
-            if self.actuation.decoding == "set":
-                accel = np.asarray(self.policy.actions)[self.policy.act(obs)]
+            if self.actuation.plays_commands:
+                accel = self.commands(self.policy.q_values(obs))  # greedy, as live play is
             else:
-                q = self.policy.q_values(obs)
-                accel = commanded_accelerations(q, self.policy.actions, self.actuation)
+                accel = np.asarray(self.policy.actions)[self.policy.act(obs)]
             accel = self.actuator.apply(accel)
             self.decision_s.append(time.perf_counter() - t0)
         nxt = engine.step(
