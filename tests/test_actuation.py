@@ -16,11 +16,13 @@ from cyberplayer.evaluation.validation import ValidationConfig, validate
 from cyberplayer.learn.config import preset
 from cyberplayer.learn.dqn import DQNTrainer
 from cyberplayer.learn.export import export_metadata
-from cyberplayer.policy import ACTIONS, MLPPolicy, epsilon_greedy
+from cyberplayer.policy import ACTIONS, MLPPolicy, action_set, epsilon_greedy
 from cyberplayer.policy.actuation import (
     SET,
     Actuation,
     actuation_of,
+    regression_accelerations,
+    regression_row,
     vertex_accelerations,
     vertex_rows,
 )
@@ -43,6 +45,19 @@ def test_vertex_recovers_the_imitated_acceleration() -> None:
     rows = np.array(vertex_rows(ACTIONS))
     c1, c2 = rows @ _scores(0.7)
     assert -c1 / (2 * c2) == pytest.approx(0.7)
+
+
+def test_regression_recovers_the_imitated_acceleration() -> None:
+    for scale in (1.0, 2.5):
+        acts = action_set(scale)
+        us = np.array([-3.1, 0.0, 0.35, 3.9]) * scale
+        q = np.stack([-(((acts - u) / (8.0 * scale)) ** 2) for u in us])
+        assert regression_accelerations(q, acts) == pytest.approx(us)
+        row = np.array(regression_row(acts))
+        assert q @ row[:-1] + row[-1] == pytest.approx(us)
+    assert regression_accelerations(_scores(-7.0), ACTIONS).tolist() == [-4.0]
+    # A constant offset of every output changes nothing.
+    assert regression_accelerations(_scores(1.3) + 0.4, ACTIONS) == pytest.approx([1.3])
 
 
 def test_commands_use_the_epsilon_greedy_draws() -> None:

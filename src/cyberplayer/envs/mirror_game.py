@@ -951,7 +951,7 @@ class MirrorGameEnv(gym.Env[NDArray[Any], int | np.integer[Any]]):
         )
         self.observation_space = self._game.single_observation_space
         self.action_space = self._game.single_action_space
-        self._continuous = actuation.decoding == "continuous"
+        self._continuous = actuation.decoding != "set"
         if self._continuous:
             self.action_space = spaces.Box(  # type: ignore[assignment]
                 ACTIONS[0], ACTIONS[-1], shape=(1,), dtype=np.float64

@@ -12,6 +12,8 @@ paper's actuation. The file records the model's actuation
 range (``actions[argmax(q)]`` where ``c2 >= 0``), ``c1 = vertex_rows[0] . q`` and
 ``c2 = vertex_rows[1] . q`` (metadata ``vertex_rows``); a lag ``tau_s`` or a jerk limit
 is then applied to the command as :class:`~cyberplayer.policy.actuation.Actuator` does.
+With decoding ``"regression"`` the command is ``q . w + w0`` clipped to the action range,
+``regression_row = [*w, w0]``.
 
 Each file carries its provenance (:func:`export_metadata`): the model's content hash,
 the action set, the names of the inputs. ONNX stores it as ``metadata_props`` (lists as
@@ -40,7 +42,7 @@ from numpy.typing import NDArray
 
 from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.policy import MLPPolicy, Policy
-from cyberplayer.policy.actuation import actuation_of, vertex_rows
+from cyberplayer.policy.actuation import actuation_of, regression_row, vertex_rows
 from cyberplayer.policy.observation import build_observation, input_names
 
 __all__ = [
@@ -115,7 +117,16 @@ def export_metadata(policy: MLPPolicy, model_sha256: str, dtype: str) -> dict[st
         "dtype": dtype,
         "input_scaling": "included",
         "actuation": actuation.to_dict(),
-        **({} if actuation.decoding == "set" else {"vertex_rows": vertex_rows(policy.actions)}),
+        **(
+            {"vertex_rows": vertex_rows(policy.actions)}
+            if actuation.decoding == "continuous"
+            else {}
+        ),
+        **(
+            {"regression_row": regression_row(policy.actions)}
+            if actuation.decoding == "regression"
+            else {}
+        ),
     }
 
 

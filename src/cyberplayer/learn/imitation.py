@@ -19,12 +19,14 @@ from numpy.typing import NDArray
 
 from cyberplayer.learn.vt_player import VirtualTrainerPlayer
 from cyberplayer.policy import ACTIONS
+from cyberplayer.policy.actuation import SCORE_SCALE
 
 F32 = NDArray[np.float32]
 
 #: Scale of the scores: ``-((a - u*) / SCORE_SCALE)^2`` lies in [-1, 0] for |u*| <= 4
-#: (for a scaled action set, ``SCORE_SCALE`` is scaled alike).
-SCORE_SCALE = 8.0
+#: (for a scaled action set, ``SCORE_SCALE`` is scaled alike); defined with the decodings
+#: that invert it (:mod:`cyberplayer.policy.actuation`).
+__all__ = ["SCORE_SCALE", "expert_scores"]
 
 
 def expert_scores(

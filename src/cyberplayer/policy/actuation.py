@@ -16,8 +16,13 @@ the **decoding** (:attr:`Actuation.decoding`, :data:`DECODINGS`)
     imitation regresses its outputs to ``-((a_i - u*) / s)^2``, a parabola whose vertex
     is the imitated law's acceleration ``u*`` itself: the vertex is a continuous
     (regression) head on the same network, its file format and ONNX graph unchanged.
-    It is one fixed linear map of the outputs (:func:`vertex_accelerations`), so it
-    moves as smoothly as the network's outputs do.
+    It is the ratio of two fixed linear maps of the outputs (:func:`vertex_accelerations`).
+
+    ``"regression"``: the same vertex with the curvature fixed at imitation's
+    (:data:`SCORE_SCALE`): ``u = slope * (SCORE_SCALE s)^2 / 2``, the slope of the
+    least-squares line through ``(a_i, q_i + (a_i / (SCORE_SCALE s))^2)``, clipped to the
+    action range (:func:`regression_accelerations`): one fixed linear map of the outputs,
+    so it moves as smoothly as they do, and the curvature's error does not enter.
 
 the **actuator** (:attr:`Actuation.tau_s`, :attr:`Actuation.order`,
 :attr:`Actuation.jerk_limit`)
@@ -54,15 +59,18 @@ from numpy.typing import ArrayLike, NDArray
 
 from cyberplayer.core.constants import DT
 from cyberplayer.core.errors import CyberplayerError
-from cyberplayer.policy.actions import epsilon_greedy, exploration_draws
+from cyberplayer.policy.actions import ACTIONS, epsilon_greedy, exploration_draws
 
 __all__ = [
     "DECODINGS",
+    "SCORE_SCALE",
     "SET",
     "Actuation",
     "Actuator",
     "Commands",
     "actuation_of",
+    "regression_accelerations",
+    "regression_row",
     "vertex_accelerations",
     "vertex_rows",
 ]
@@ -70,7 +78,11 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 
 #: Choices of :attr:`Actuation.decoding` (module docstring).
-DECODINGS: tuple[str, ...] = ("set", "continuous")
+DECODINGS: tuple[str, ...] = ("set", "continuous", "regression")
+#: Scale of imitation's scores, ``-((a - u*) / (SCORE_SCALE s))^2`` for the action set
+#: ``s * ACTIONS`` (:mod:`cyberplayer.learn.imitation`): the curvature that the
+#: ``"regression"`` decoding assumes.
+SCORE_SCALE = 8.0
 #: Choices of :attr:`Actuation.order`: lag stages in cascade.
 ORDERS = (1, 2)
 #: Largest time constant of the first-order actuator, s, and largest jerk limit, units/s^3.
@@ -169,6 +181,40 @@ def vertex_rows(actions: ArrayLike) -> list[list[float]]:
     return _vertex_map(np.asarray(actions, dtype=np.float64))[1:].tolist()
 
 
+def regression_row(actions: ArrayLike) -> list[float]:
+    """``w`` then ``w0`` of the ``"regression"`` decoding, ``u = q . w + w0`` before the
+    clip, JSON-ready: what an exported model records for its runtime."""
+    w, w0 = _regression_row(np.asarray(actions, dtype=np.float64))
+    return [*w.tolist(), float(w0)]
+
+
+def _regression_row(actions: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``(w, w0)``: ``u = q . w + w0`` is the ``"regression"`` decoding before the clip."""
+    a = np.asarray(actions, dtype=np.float64)
+    curv = (SCORE_SCALE * float(a[-1] / ACTIONS[-1])) ** 2
+    centred = (a - a.mean()) / float(((a - a.mean()) ** 2).sum())
+    w = centred * curv / 2.0
+    return w, np.asarray(float((a * a / curv) @ w), dtype=np.float64)
+
+
+def regression_accelerations(q: ArrayLike, actions: ArrayLike) -> FloatArray:
+    """The ``"regression"`` decoding of each row of ``q`` ``(batch, n)`` (module
+    docstring).
+
+    >>> a = np.array([-4, -2, -1, -0.5, 0, 0.5, 1, 2, 4.0])
+    >>> regression_accelerations(-((a + 2.2) / 8) ** 2, a).round(12).tolist()
+    [-2.2]
+    """
+    qa = np.atleast_2d(np.asarray(q, dtype=np.float64))
+    acts = np.asarray(actions, dtype=np.float64)
+    if qa.ndim != 2 or qa.shape[1] != acts.shape[0]:
+        raise CyberplayerError(
+            f"action values must have shape (batch, {acts.shape[0]}), got {qa.shape}"
+        )
+    w, w0 = _regression_row(acts)
+    return np.clip(qa @ w + w0, acts.min(), acts.max())
+
+
 def vertex_accelerations(q: ArrayLike, actions: ArrayLike) -> FloatArray:
     """The ``"continuous"`` decoding: per row of ``q`` ``(batch, n)``, the vertex of the
     least-squares parabola through ``(actions[i], q[:, i])``, clipped to the action range;
@@ -222,6 +268,8 @@ class Commands:
         qa = np.atleast_2d(np.asarray(q, dtype=np.float64))
         if self.actuation.decoding == "set":
             return np.asarray(self.actions[np.argmax(qa, axis=1)], dtype=np.float64)
+        if self.actuation.decoding == "regression":
+            return regression_accelerations(qa, self.actions)
         return vertex_accelerations(qa, self.actions)
 
     def mix(self, decoded: FloatArray, explore: NDArray[np.bool_], drawn: FloatArray) -> FloatArray:
