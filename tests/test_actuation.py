@@ -260,3 +260,27 @@ def test_pettingzoo_and_gym_envs_take_the_actuation() -> None:
     env.reset(seed=0)
     obs, reward, *_ = env.step(np.array([1.0]))
     assert reward <= 0.0 and obs.shape == (12,)
+
+
+def test_serve_plays_the_recorded_actuation() -> None:
+    """The live game's CP moves under the model's decoding and actuator: from rest, its
+    first step takes the lagged acceleration ``k * 0.7``, then ``0.7 (1 - (1 - k)^2)``."""
+    pytest.importorskip("starlette")
+    from cyberplayer.app.live.game import LiveConfig, LiveGame
+    from cyberplayer.game.hkb import rk4_scalar
+
+    act = Actuation("regression", tau_s=0.1)
+    pol = dataclasses.replace(_constant_policy(0.7, act), signature_inputs=1)
+    g = LiveGame(LiveConfig(humans=0, cp=1, vt=1, duration_s=3.0), pol)
+    assert g.actuation == act
+    cp = int(g.cps[0])
+    p = g.seats[cp].vt.params
+    hkb = (float(p.omega), float(p.alpha), float(p.beta), float(p.gamma))
+    k = 1.0 - math.exp(-DT / 0.1)
+    x, v = 0.0, 0.0
+    for u in (0.7 * k, 0.7 * (1 - (1 - k) ** 2)):
+        g.step()
+        x, v = rk4_scalar(x, v, u, *hkb, DT)
+        assert g.x[cp] == pytest.approx(x, abs=1e-12) and g.v[cp] == pytest.approx(v, abs=1e-12)
+    g.new_trial()
+    assert g.actuator.acceleration.tolist() == [0.0]
