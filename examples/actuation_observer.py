@@ -22,6 +22,8 @@ from typing import Any
 import cyberplayer
 from cyberplayer.evaluation.observer import ObserverConfig, from_validation, observer_test
 from cyberplayer.evaluation.validation import ValidationConfig, validate
+from cyberplayer.game.presets import paper_vt
+from cyberplayer.learn.vt_player import VirtualTrainerPlayer
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from actuation_smoothness import parse_actuation, smoothness, with_actuation
@@ -31,14 +33,22 @@ ROWS = ("cp", "cp_no_acc_jerk", "self", "noise")
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--model", required=True)
+    ap.add_argument("--model", default="", help="a model file, or none for --vt")
+    ap.add_argument(
+        "--vt",
+        action="store_true",
+        help="play VT4's own law as the CP (VirtualTrainerPlayer: no network error; greedy)",
+    )
     ap.add_argument("--actuation", default="", help="as examples/actuation_smoothness.py")
     ap.add_argument("--seed", type=int, required=True)
     ap.add_argument("--trials", type=int, default=60)
     ap.add_argument("--epsilon", type=float, action="append", default=None)
     ap.add_argument("--json", default="")
     args = ap.parse_args()
-    policy = cyberplayer.load_policy(args.model)
+    if args.vt:
+        policy: Any = VirtualTrainerPlayer(paper_vt(4).params, 3, name="VT4 law")
+    else:
+        policy = cyberplayer.load_policy(args.model)
     if args.actuation:
         policy = with_actuation(policy, parse_actuation(args.actuation))
     out: list[dict[str, Any]] = []
@@ -51,8 +61,8 @@ def main() -> None:
         obs = observer_test(cp, target, ObserverConfig(seed=args.seed), rows=ROWS)
         sm_cp, sm_vt = smoothness(res.cp_x), smoothness(res.vt_x[:, res.target])
         entry: dict[str, Any] = {
-            "model": args.model,
-            "actuation": policy.metadata.get("actuation"),
+            "model": args.model or "VT4 law",
+            "actuation": (policy.metadata or {}).get("actuation"),
             "epsilon": eps,
             "seed": args.seed,
             "trials": args.trials,
