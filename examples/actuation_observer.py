@@ -39,6 +39,7 @@ def main() -> None:
         action="store_true",
         help="play VT4's own law as the CP (VirtualTrainerPlayer: no network error; greedy)",
     )
+    ap.add_argument("--vt-hold", default="start", help="the law's hold: start or matched")
     ap.add_argument("--actuation", default="", help="as examples/actuation_smoothness.py")
     ap.add_argument("--seed", type=int, required=True)
     ap.add_argument("--trials", type=int, default=60)
@@ -46,7 +47,7 @@ def main() -> None:
     ap.add_argument("--json", default="")
     args = ap.parse_args()
     if args.vt:
-        policy: Any = VirtualTrainerPlayer(paper_vt(4).params, 3, name="VT4 law")
+        policy: Any = VirtualTrainerPlayer(paper_vt(4).params, 3, name="VT4 law", hold=args.vt_hold)
     else:
         policy = cyberplayer.load_policy(args.model)
     if args.actuation:
@@ -61,7 +62,7 @@ def main() -> None:
         obs = observer_test(cp, target, ObserverConfig(seed=args.seed), rows=ROWS)
         sm_cp, sm_vt = smoothness(res.cp_x), smoothness(res.vt_x[:, res.target])
         entry: dict[str, Any] = {
-            "model": args.model or "VT4 law",
+            "model": args.model or f"VT4 law, hold {args.vt_hold}",
             "actuation": (policy.metadata or {}).get("actuation"),
             "epsilon": eps,
             "seed": args.seed,
