@@ -41,6 +41,7 @@ from cyberplayer.game.group import Group
 from cyberplayer.game.presets import VirtualTrainerSpec
 from cyberplayer.learn.vt_player import VirtualTrainerPlayer
 from cyberplayer.policy import Policy
+from cyberplayer.policy.actuation import actuation_of
 
 FloatArray = NDArray[np.float64]
 
@@ -240,6 +241,7 @@ def _play(
         cp_signature="independent" if policy.signature_inputs else None,
         cp_signature_lead=policy.signature_lead,
         actions=policy.actions,
+        actuation=actuation_of(policy),
     )
     obs, _ = game.reset(seed=cfg.seed)
     B, S, n = cfg.n_trials, game.n_samples, len(game.members)
@@ -248,10 +250,15 @@ def _play(
     vt_x = np.zeros((B, n, S))
     vt_v = np.zeros((B, n, S))
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 1]))
+    act = game.actuation
+    commands = act.commands(policy.actions, B) if act.plays_commands else None
     k = 0
     while game.steps_left > 0:
         if isinstance(policy, VirtualTrainerPlayer):  # moves by accelerations, no epsilon
             obs, _ = game.step_accelerations(policy.accelerations(obs))
+        elif commands is not None:
+            u = commands(policy.q_values(obs), rng if cfg.epsilon > 0 else None, cfg.epsilon)
+            obs, _ = game.step_accelerations(u)
         else:
             a = policy.act(obs, rng=rng if cfg.epsilon > 0 else None, epsilon=cfg.epsilon)
             obs, _ = game.step_unchecked(np.asarray(a, dtype=np.int64))

@@ -42,6 +42,7 @@ from cyberplayer.learn.preset_names import (  # the presets' names, help and def
 from cyberplayer.learn.preset_names import PRESET_ALGORITHMS, RENAMED_PRESETS
 from cyberplayer.learn.preset_names import PRESET_HELP as PRESET_HELP
 from cyberplayer.learn.qnet import HIDDEN
+from cyberplayer.policy.actuation import DECODINGS, MAX_JERK_LIMIT, MAX_TAU_S, Actuation
 
 #: Choices of :attr:`GameConfig.anticipation`.
 ANTICIPATION = ("fixed", "calibrated")
@@ -122,6 +123,24 @@ class GameConfig:
         for the built-in VTs and the slow movers, about 2-3 for a fast mover; recorded
         in the model's metadata). Setting ``action_scale`` in :func:`preset` overrides
         implies ``"fixed"``.
+    actuation : str
+        How the network's outputs become the CP's commanded acceleration
+        (:data:`cyberplayer.policy.actuation.DECODINGS`): ``"set"`` (the paper's: the best
+        of nine accelerations) or ``"continuous"`` (the vertex of the parabola through
+        the nine outputs: the imitated acceleration itself; needs imitation).
+    actuator_tau : float
+        Time constant, s, of a first-order lag between the commanded and the applied
+        acceleration (0: none, the paper's).
+    actuator_order : int
+        Lag stages in cascade, each of time constant ``actuator_tau`` (1 or 2).
+    actuator_random_tau, actuator_random_order : float, int
+        A random action's deviation from the decoded command passes through this many
+        lags of this time constant, s (0: the paper's, the random action replaces the
+        step's command; :class:`cyberplayer.policy.actuation.Commands`).
+    actuator_jerk : float
+        Largest change of the applied acceleration per second, units/s^3 (0: no limit,
+        the paper's). :mod:`cyberplayer.policy.actuation`; recorded in the model's
+        metadata (``"actuation"``) and played by everything that plays the model.
     """
 
     max_neighbours: int = 3
@@ -139,6 +158,12 @@ class GameConfig:
     anticipation: str = "fixed"
     action_scale: float = 1.0
     action_range: str = "fixed"
+    actuation: str = "set"
+    actuator_tau: float = 0.0
+    actuator_jerk: float = 0.0
+    actuator_order: int = 1
+    actuator_random_tau: float = 0.0
+    actuator_random_order: int = 1
 
     def __post_init__(self) -> None:
         _check_part(self, "")
@@ -177,6 +202,17 @@ class GameConfig:
                 raise CyberplayerError(
                     f"{name} must be below the trial's {samples} samples, got {getattr(self, name)}"
                 )
+
+    def resolved_actuation(self) -> Actuation:
+        """The CP's actuation (:class:`cyberplayer.policy.actuation.Actuation`)."""
+        return Actuation(
+            self.actuation,
+            self.actuator_tau,
+            self.actuator_jerk,
+            self.actuator_order,
+            self.actuator_random_tau,
+            self.actuator_random_order,
+        )
 
     def training_group(self) -> Group:
         """The group of the training trials: ``group`` parsed with ``topology``, the
@@ -413,6 +449,11 @@ class TrainingConfig:
                 f"imitation_trials ({trials}) >= max_trials ({cap}): every trial would "
                 "imitate; set algorithm=imitation"
             )
+        if self.game.resolved_actuation().plays_commands and self.algorithm != "imitation":
+            raise CyberplayerError(
+                "actuation=continuous and actuator_random_tau need algorithm=imitation "
+                "(Q-learning values the nine actions, not the commanded acceleration)"
+            )
         if not self.imitates and not self.imitation.is_neutral():
             raise CyberplayerError(
                 "imitation_lead, imitation_extrapolation, imitation_signature_gain and "
@@ -561,6 +602,11 @@ _RANGES: dict[str, tuple[float, float, str]] = {
     "imitation_extrapolation": (-1.0, 200.0, "float"),
     "imitation_signature_gain": (0.0, 10.0, "float"),
     "action_scale": (0.25, 16.0, "float"),
+    "actuator_tau": (0.0, MAX_TAU_S, "float"),
+    "actuator_jerk": (0.0, MAX_JERK_LIMIT, "float"),
+    "actuator_order": (1, 2, "int"),
+    "actuator_random_tau": (0.0, MAX_TAU_S, "float"),
+    "actuator_random_order": (1, 2, "int"),
 }
 
 
@@ -572,6 +618,7 @@ def _choices() -> dict[str, tuple[Any, ...]]:
     return {
         "anticipation": tuple(ANTICIPATION),
         "action_range": tuple(ACTION_RANGES),
+        "actuation": DECODINGS,
         "mode": MODES,
         "optimizer": tuple(OPTIMIZERS),
         "loss": tuple(LOSSES),

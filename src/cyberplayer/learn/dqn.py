@@ -326,6 +326,9 @@ class DQNTrainer:
             self.action_calibration = action_calibration(config)
             scale = self.action_calibration.scale
         self.actions = action_set(scale)
+        #: How the network's outputs move the CP (recorded in the metadata).
+        self.actuation = config.game.resolved_actuation()
+        self._commands = self.actuation.commands(self.actions, 1)
         self.game = self._make_game()
         self.expert = self._make_expert()
         self.epsilon = config.learner.epsilon_start
@@ -351,6 +354,7 @@ class DQNTrainer:
             target_lead=self.target_lead,
             actions=self.actions,
             target_degrees=config.game.target_degrees,
+            actuation=self.actuation,
         )
 
     def _make_expert(self) -> VirtualTrainerPlayer:
@@ -400,6 +404,7 @@ class DQNTrainer:
             "target_lead": self.target_lead,
             **({"lead_calibration": self.calibration.to_dict()} if self.calibration else {}),
             "actions": self.actions.tolist(),
+            **({} if self.actuation.is_set else {"actuation": self.actuation.to_dict()}),
             **(
                 {"action_calibration": self.action_calibration.to_dict()}
                 if self.action_calibration
@@ -454,15 +459,29 @@ class DQNTrainer:
         fast = self._one_call_steps(imitating)
         learn_from = max(cfg.learner.learning_starts, cfg.learner.batch_size)
         greedy_next = -1  # the one-call step's greedy action for the next observation
+        commands = self._commands if self.actuation.plays_commands else None
+        if commands is not None:
+            commands.reset()
         for _ in range(game.steps_left):
-            if rng.random() < eps:
-                a = int(rng.integers(len(ACTIONS)))
-            elif greedy_next >= 0:
-                a = greedy_next
+            if commands is not None:
+                # The same draws as below; the command mixes them as the actuation says.
+                q = learner.q_values(obs[:1].astype(np.float32))
+                explore = rng.random() < eps
+                drawn = int(rng.integers(len(ACTIONS))) if explore else -1
+                a = drawn if explore else int(np.argmax(q[0]))
+                u = commands.mix(
+                    commands.decode(q), np.array([explore]), self.actions[[max(drawn, 0)]]
+                )
+                next_obs, reward = game.step_accelerations(u)
             else:
-                a = learner.greedy_action(obs[0])
-            act_idx[0] = a
-            next_obs, reward = game.step_unchecked(act_idx)
+                if rng.random() < eps:
+                    a = int(rng.integers(len(ACTIONS)))
+                elif greedy_next >= 0:
+                    a = greedy_next
+                else:
+                    a = learner.greedy_action(obs[0])
+                act_idx[0] = a
+                next_obs, reward = game.step_unchecked(act_idx)
             k += 1
             x_cp, x_vt = game.positions()
             cp_x[k] = x_cp[0]
