@@ -84,7 +84,9 @@ def test_group_trials_are_checked() -> None:
         GroupTrial(x, W, 7)
 
 
-def test_fit_vt_reads_a_simulate_folder_and_refuses_in_one_line(tmp_path: Path, cli) -> None:
+def test_fit_vt_reads_a_simulate_folder_and_refuses_in_one_line(
+    tmp_path: Path, cli, codebook
+) -> None:
     rec = tmp_path / "sim"
     res = cli(
         "simulate",
@@ -116,3 +118,16 @@ def test_fit_vt_reads_a_simulate_folder_and_refuses_in_one_line(tmp_path: Path, 
         assert words in res.stderr
         assert not (tmp_path / "fit").exists()
     assert json.loads((rec / "meta.json").read_text())["command"] == "simulate"
+    res = cli("fit-vt", rec, "--participant", "VT4", "--out", tmp_path / "fit", "--no-progress")
+    assert res.returncode == 0, res.stderr
+    doc = json.loads((tmp_path / "fit" / "vt.json").read_text())
+    for k in PARAMETERS:
+        lo, hi = doc[k]["ci90"]
+        assert lo <= doc[k]["estimate"] <= hi and isinstance(doc[k]["identified"], bool)
+    assert doc["signature_from"].startswith("all trials") and doc["trials"]["group"] == 2
+    assert not doc["theta_p"]["identified"]  # the weights' scale: never
+    assert "candidates.csv" in codebook(tmp_path / "fit")
+    from cyberplayer.pipelines.vt_fitting import load_vt
+
+    vt = load_vt(tmp_path / "fit" / "vt.json")
+    assert vt.params.theta_s == pytest.approx(doc["theta_s"]["estimate"])

@@ -238,6 +238,17 @@ PER_FILE: dict[str, dict[str, Column]] = {
         "n_neighbours": Column("", "the target's neighbours in the trial", "int64"),
     },
     "selection.csv": {"trial": Column("", "the training trial of the snapshot", "int64")},
+    "candidates.csv": {  # fit-vt: every candidate VT of the search
+        "omega": Column("rad/s", "the candidate VT's HKB natural frequency", "float64"),
+        "rho_s": Column("1", "the candidate's signature weight over theta_p", "float64"),
+        "rho_v": Column("1", "the candidate's neighbour-velocity weight over theta_p", "float64"),
+        "theta_p": Column("1", "position weight (held at the seat's value)", "float64"),
+        "theta_s": Column("1", "signature-velocity weight (rho_s x theta_p)", "float64"),
+        "theta_v": Column("1", "neighbour-velocity weight (rho_v x theta_p)", "float64"),
+        "log_likelihood": Column(
+            "1", "synthetic log-likelihood of the recording under the candidate", "float64"
+        ),
+    },
 }
 
 

@@ -251,7 +251,7 @@ def fit_participant(
     with atomic_output_dir(out, force=force, inputs=[path]) as work:
         fitted_sig.save(work / "signature.npz")
         write_json(work / "vt.json", result)
-        cols = [*SEARCH, *PARAMETERS, "log_likelihood"]
+        cols = [*SEARCH, *(k for k in PARAMETERS if k not in SEARCH), "log_likelihood"]
         (work / "candidates.csv").write_text(csv_text(fit.evaluated, cols))
         plot_vt_fit(fit, work / "profile.png")
     return result
