@@ -1,6 +1,6 @@
 """Recovery check of game.vt_fit on a simulated group (docs/lab/fit-vt.md).
 
-    python examples/vt_fit_recovery.py SEED OMEGA THETA_P THETA_S
+python examples/vt_fit_recovery.py SEED OMEGA THETA_P THETA_S
 """
 
 import sys
