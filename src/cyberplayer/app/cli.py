@@ -295,12 +295,106 @@ def add_train_parser(sub: Any) -> None:
         help="also write the per-trial figures of training.csv as TensorBoard "
         "scalars to DIR (tensorboard --logdir DIR)",
     )
-    p.set_defaults(func=_cmd_train)
+    t = p.add_argument_group(
+        "a CP for any target (--target: calibrate, train, assess; --preset is then the mode's)"
+    )
+    t.add_argument(
+        "--target",
+        default=None,
+        metavar="VTk|SIG.npz|FILE[@K]",
+        help="whom the CP emulates: a paper VT (VT1..VT7), or VT4's law with the "
+        "signature of a fitted .npz or a recording; the run calibrates the imitated law's "
+        "constants on calibration seeds (calibration.csv), trains, assesses the CP on "
+        "fresh seeds beside the target's own law and writes report.md (its first "
+        "sentence: equivalent or not)",
+    )
+    t.add_argument(
+        "--group",
+        default=None,
+        metavar="MEMBERS",
+        help="with --target: the group it trains and is assessed in, a members list or "
+        "group preset holding the target (the CP takes its seat); default: the paper's "
+        "group of four holding the target (VT1-VT3: training = 1,2,3,4; VT4-VT7 and "
+        "files: validation = 5,6,7,4)",
+    )
+    t.add_argument(
+        "--mode",
+        default=None,
+        choices=("closed_loop", "shadow", "both"),
+        help="with --target: closed_loop (the CP in the target's seat, as with people), "
+        "shadow (the paper's protocol) or both (--out/closed_loop/ and --out/shadow/) "
+        "(default closed_loop)",
+    )
+    t.add_argument(
+        "--blocks",
+        type=int,
+        default=None,
+        help="with --target: assessment blocks of 60 trials on fresh seeds (default 10)",
+    )
+    t.add_argument(
+        "--calibration-blocks",
+        type=int,
+        default=None,
+        help="with --target: calibration blocks per candidate (default 3)",
+    )
+    t.add_argument(
+        "--workers",
+        type=positive_int,
+        default=2,
+        help="with --target: processes of the calibration and assessment (default 2; "
+        "the result does not depend on it)",
+    )
+    p.set_defaults(func=_cmd_train, preset=None)  # None: the default preset, or --target's
+
+
+def _cmd_train_target(args: argparse.Namespace) -> int:
+    from cyberplayer.learn.dqn import parse_overrides
+    from cyberplayer.pipelines.calibration import CALIBRATION_BLOCKS
+    from cyberplayer.pipelines.target import TARGET_BLOCKS, train_target
+
+    for flag in ("resume", "snapshot_every", "tensorboard", "max_trials"):
+        if getattr(args, flag):
+            raise CyberplayerError(f"--{flag.replace('_', '-')} does not go with --target")
+    if args.preset is not None:
+        raise CyberplayerError("--preset does not go with --target (use --mode)")
+    run = train_target(
+        args.target,
+        args.out,
+        group=args.group,
+        mode=args.mode or "closed_loop",
+        seed=args.seed,
+        blocks=TARGET_BLOCKS if args.blocks is None else args.blocks,
+        calibration_blocks=(
+            CALIBRATION_BLOCKS if args.calibration_blocks is None else args.calibration_blocks
+        ),
+        overrides=parse_overrides(args.set),
+        workers=args.workers,
+        force=args.force,
+        progress=_progress(args),
+        argv=sys.argv[1:],
+    )
+    for mode, r in run.runs.items():
+        print(
+            f"{mode}: {'equivalent' if r.equivalent else 'NOT equivalent'} to "
+            f"{run.target.name} in {run.members} (largest |90% CI bound| "
+            f"{r.largest_bound:.2f} sd), gate {r.cp.gate_pass_fraction:.0%} vs the target's "
+            f"law {r.law.gate_pass_fraction:.0%} -> {r.out / 'report.md'}"
+        )
+    print(f"wall_time_s: {run.wall_s:.1f}")
+    return 0
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
+    from cyberplayer.learn.config import DEFAULT_PRESET
     from cyberplayer.learn.dqn import parse_overrides, preset
     from cyberplayer.pipelines.workflows import train
+
+    if args.target is not None:
+        return _cmd_train_target(args)
+    for flag in ("group", "mode", "blocks", "calibration_blocks"):
+        if getattr(args, flag) is not None:
+            raise CyberplayerError(f"--{flag.replace('_', '-')} needs --target")
+    args.preset = args.preset or DEFAULT_PRESET
 
     overrides = parse_overrides(args.set)
     if args.max_trials is not None:
@@ -354,11 +448,11 @@ def add_validate_parser(sub: Any) -> None:
     p.add_argument("--seed", type=non_negative_int, default=0, help="root seed (default 0)")
     p.add_argument(
         "--mode",
-        default="shadow",
+        default=None,
         choices=MODES,
         help="shadow (the paper's protocol) or closed_loop (the CP in VT4's seat, as "
         "in play with people); without --model the shipped CP made for that mode is "
-        "validated (default shadow)",
+        "validated (default shadow, or the mode a --model of train --target was made for)",
     )
     p.add_argument(
         "--epsilon",
@@ -370,7 +464,7 @@ def add_validate_parser(sub: Any) -> None:
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     _add_out(p)
     _add_format(p, "the tables (metrics and summary, .csv or .parquet)")
-    p.set_defaults(func=_cmd_validate)
+    p.set_defaults(func=_cmd_validate, group=None)  # None: validation, or a model's own
 
 
 def _add_cp_options(p: argparse.ArgumentParser, default: str) -> None:
@@ -461,13 +555,39 @@ def load_cp(args: argparse.Namespace, mode: str = "shadow") -> tuple[Policy, str
     return policy, source
 
 
+def _own_modes(
+    args: argparse.Namespace, policy: Policy | None, default: tuple[str, ...]
+) -> tuple[str, ...]:
+    """The mode a ``train --target`` model was made for (its metadata's ``mode``), when
+    ``--model`` names one; else ``default``."""
+    mode = (policy.metadata or {}).get("mode") if policy is not None else None
+    return (mode,) if args.model is not None and mode in MODES else default
+
+
+def _own_group(args: argparse.Namespace, policy: Policy) -> None:
+    """Without ``--group``/``--members``, a ``--model`` of ``train --target`` plays in its
+    own group (its metadata's ``group``), its target carrying the signature it was trained
+    with unless ``--signature`` is given."""
+    meta = policy.metadata or {}
+    own = meta.get("group")
+    if args.model is None or not isinstance(own, str) or args.members or args.group:
+        return
+    args.members = own
+    signature = (meta.get("config") or {}).get("target_signature")
+    if signature and not args.signature:
+        args.signature = [f"#{len(own.split(','))}={signature}"]
+
+
 def _cmd_validate(args: argparse.Namespace) -> int:
     import numpy as np
 
     from cyberplayer.evaluation.validation import ValidationConfig
     from cyberplayer.pipelines.workflows import run_validate
 
-    policy, source = load_cp(args, args.mode)
+    policy, source = load_cp(args, args.mode or "shadow")
+    args.mode = args.mode or _own_modes(args, policy, ("shadow",))[0]
+    _own_group(args, policy)
+    args.group = args.group or "validation"
     group = group_from_args(args)
     members = group.vt_specs()
     cfg = ValidationConfig(
@@ -534,8 +654,9 @@ def add_assess_parser(sub: Any) -> None:
     p.add_argument("--seed", type=non_negative_int, default=0, help="first seed (default 0)")
     p.add_argument(
         "--modes",
-        default=",".join(MODES),
-        help="comma-separated modes (default: shadow,closed_loop)",
+        default=None,
+        help="comma-separated modes (default: shadow,closed_loop, or the mode a --model of "
+        "train --target was made for)",
     )
     p.add_argument(
         "--margin",
@@ -562,14 +683,23 @@ def add_assess_parser(sub: Any) -> None:
     )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     _add_out(p)
-    p.set_defaults(func=_cmd_assess)
+    p.set_defaults(func=_cmd_assess, group=None)  # None: validation, or a model's own
 
 
 def _cmd_assess(args: argparse.Namespace) -> int:
     from cyberplayer.evaluation.assessment import AssessConfig
     from cyberplayer.pipelines.workflows import run_assess
 
-    modes = tuple(m.strip() for m in args.modes.split(",") if m.strip())
+    if args.modes is None:
+        first = load_cp(args)[0] if args.model is not None else None
+        modes = _own_modes(args, first, MODES)
+        if first is not None:
+            _own_group(args, first)
+    else:
+        modes = tuple(m.strip() for m in args.modes.split(",") if m.strip())
+        if args.model is not None:
+            _own_group(args, load_cp(args)[0])
+    args.group = args.group or "validation"
     group = group_from_args(args)
     members = group.vt_specs()
     cfg = AssessConfig(

@@ -58,6 +58,7 @@ from cyberplayer.policy import ACTIONS, MinMaxScaling, MLPPolicy, action_set
 from cyberplayer.policy import observation as observation_mod
 
 if TYPE_CHECKING:
+    from cyberplayer.game.optimal_control import VTParams
     from cyberplayer.game.presets import VirtualTrainerSpec
 
 
@@ -220,6 +221,20 @@ def _read_checkpoint(path: Path) -> tuple[dict[str, NDArray[Any]], dict[str, Any
     return data, header
 
 
+def imitated_expert(config: TrainingConfig, params: VTParams) -> VirtualTrainerPlayer:
+    """The control law imitation trials learn from, for a target with ``params``: the
+    target's own, or its anticipating version (``config``'s ``imitation_*`` fields)."""
+    return VirtualTrainerPlayer(
+        replace(params, theta_s=params.theta_s * config.imitation.signature_gain),
+        config.game.max_neighbours,
+        lead=config.imitation.lead,
+        extrapolation=(
+            None if config.imitation.extrapolation < 0 else config.imitation.extrapolation
+        ),
+        hold=config.imitation.hold,
+    )
+
+
 def trial_seed(seed: int, trial: int) -> int:
     """Environment seed of training trial ``trial`` (independent of any other state)."""
     return int(np.random.SeedSequence([seed, trial]).generate_state(1)[0])
@@ -323,17 +338,7 @@ class DQNTrainer:
     def _make_expert(self) -> VirtualTrainerPlayer:
         """The control law imitation trials learn from: the target's, or its anticipating
         version (``imitation_*`` fields)."""
-        config = self.config
-        p = self.game.members[self.game.target].params
-        return VirtualTrainerPlayer(
-            replace(p, theta_s=p.theta_s * config.imitation.signature_gain),
-            config.game.max_neighbours,
-            lead=config.imitation.lead,
-            extrapolation=(
-                None if config.imitation.extrapolation < 0 else config.imitation.extrapolation
-            ),
-            hold=config.imitation.hold,
-        )
+        return imitated_expert(self.config, self.game.members[self.game.target].params)
 
     # ----------------------------------------------------------------- policy
     def policy(self) -> MLPPolicy:

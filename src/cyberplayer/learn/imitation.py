@@ -14,11 +14,14 @@ deep Q-learning can continue from it.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from cyberplayer.learn.vt_player import VirtualTrainerPlayer
 from cyberplayer.policy import ACTIONS
+from cyberplayer.policy.actions import epsilon_greedy
 
 F32 = NDArray[np.float32]
 
@@ -37,3 +40,71 @@ def expert_scores(
     u = np.clip(expert.accelerations(obs), actions[0], actions[-1])
     d = (actions[None, :] - u[:, None]) / (SCORE_SCALE * float(actions[-1] / ACTIONS[-1]))
     return np.asarray(-(d * d), dtype=np.float32)
+
+
+class ImitatedLaw:
+    """The CP a perfect imitation would give: the law it imitates, rounded to its actions.
+
+    Its action values are :func:`expert_scores` of ``expert`` (the imitation targets of
+    training), so its greedy action is the action nearest the law's acceleration, and it
+    explores as a trained CP does (:func:`cyberplayer.policy.actions.epsilon_greedy`, the
+    validation's ``epsilon``). It plays the CP's part without training: the cheap stand-in
+    of a trained CP on which :mod:`cyberplayer.pipelines.calibration` chooses the law's
+    constants. It is never saved as a model.
+    """
+
+    def __init__(
+        self,
+        expert: VirtualTrainerPlayer,
+        actions: NDArray[np.float64] = ACTIONS,
+        name: str = "imitated-law",
+    ):
+        self.expert = expert
+        self._actions = np.asarray(actions, dtype=np.float64)
+        self.name = name
+
+    @property
+    def max_neighbours(self) -> int:
+        return self.expert.max_neighbours
+
+    @property
+    def signature_inputs(self) -> int:
+        return self.expert.signature_inputs
+
+    @property
+    def signature_lead(self) -> int:
+        return self.expert.signature_lead
+
+    @property
+    def actions(self) -> NDArray[np.float64]:
+        return self._actions
+
+    @property
+    def metadata(self) -> dict[str, Any]:
+        return {"kind": "imitated-law", **self._law()}
+
+    def _law(self) -> dict[str, Any]:
+        e = self.expert
+        return {
+            "params": e.params.as_dict(),
+            "lead": e.lead,
+            "extrapolation": e.extrapolation,
+            "hold": e.hold,
+        }
+
+    def q_values(self, obs: ArrayLike) -> NDArray[np.float64]:
+        return expert_scores(self.expert, np.atleast_2d(obs), self._actions).astype(np.float64)
+
+    def act(
+        self, obs: ArrayLike, rng: np.random.Generator | None = None, epsilon: float = 0.0
+    ) -> NDArray[np.intp]:
+        return epsilon_greedy(self.q_values(obs), rng, epsilon)
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "kind": "imitated-law",
+            "name": self.name,
+            "max_neighbours": self.max_neighbours,
+            "actions": self._actions.tolist(),
+            **self._law(),
+        }

@@ -1,0 +1,475 @@
+"""``cyberplayer train --target``: a CP for any target in any group, calibrated and proved.
+
+:func:`train_target` runs, per mode (``closed_loop``, ``shadow`` or both):
+
+1. **calibration** (:mod:`cyberplayer.pipelines.calibration`): the constants of the law
+   the CP imitates (closed loop: the signature gain; shadow: the extrapolation, the leads
+   and the gain) chosen without training on calibration seeds
+   (:func:`~cyberplayer.pipelines.calibration.calibration_seed`), every candidate written
+   to ``calibration.csv``; the action scale is set from the target
+   (``action_range = "target"``);
+2. **training** of the CP by imitation with those constants, in the target's seat of
+   ``group`` with ``len(group) - 1`` neighbour slots (the preset of the mode for
+   everything else; no value tuned for one target is used);
+3. **assessment** on fresh seeds (:func:`~cyberplayer.pipelines.calibration.assessment_seed`,
+   never the calibration's) in the mode, beside the target's own law played as the CP
+   (:class:`cyberplayer.learn.vt_player.VirtualTrainerPlayer`: the gate's baseline), and
+   ``report.md``, whose first sentence is the verdict: equivalent or not (two one-sided
+   tests at +-0.2 target sd on all five paper metrics).
+
+The model's metadata records ``target``, ``group``, ``mode`` and ``calibration``, so that
+``validate`` and ``assess --model`` play it in its own group and mode unless told
+otherwise. The whole ``--out`` is written atomically: a run that fails leaves nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.pipelines.calibration import (
+    CALIBRATION_BLOCKS,
+    CALIBRATION_TRIALS,
+    Calibration,
+    assessment_seed,
+    calibrate,
+    calibration_seed,
+    check_seed_ranges,
+    proxy_evaluator,
+)
+from cyberplayer.pipelines.workflows import run_assess, say, train
+
+if TYPE_CHECKING:
+    from cyberplayer.evaluation.assessment import AssessConfig, ModeAssessment
+    from cyberplayer.learn.config import TrainingConfig
+
+#: ``--mode`` choices of ``train --target``.
+TARGET_MODES = ("closed_loop", "shadow", "both")
+#: Final assessment blocks (``--blocks``) of 60 trials of 60 s, and the margin.
+TARGET_BLOCKS = 10
+MARGIN = 0.2
+#: The paper's groups of four (section 4.1) by the VT they hold: the default group of a
+#: target VTk (the target moved to the last seat; VT4: the validation group).
+PAPER_GROUP_OF = {1: "training", 2: "training", 3: "training", 4: "validation"}
+PAPER_GROUP_OF.update({5: "validation", 6: "validation", 7: "validation"})
+#: A signature or recording target plays VT4's seat (its parameters, the file's signature).
+FILE_TARGET_VT = 4
+
+
+@dataclass(frozen=True)
+class Target:
+    """Whom the CP emulates: a paper VT, or VT4's law with a signature from a file."""
+
+    text: str
+    vt: int
+    signature: str = ""
+
+    @property
+    def name(self) -> str:
+        return f"VT{self.vt}" if not self.signature else Path(self.signature).name
+
+
+def parse_target(text: str) -> Target:
+    """``VTk`` (k in 1..7) or a signature file (``.npz``, a recording; ``FILE@K``: the
+    recording K of a struct ``.mat``): a one-line error for anything else."""
+    from cyberplayer.game.presets import parse_vt
+
+    t = text.strip()
+    if t.upper().startswith("VT") and "." not in t:
+        return Target(text, parse_vt(t))
+    path = t.rsplit("@", 1)[0] if "@" in t else t
+    if not Path(path).is_file():
+        raise CyberplayerError(
+            f"unknown target {text!r}: give VT1..VT7, or a signature or recording file"
+        )
+    return Target(text, FILE_TARGET_VT, t)
+
+
+def target_members(target: Target, group: str | None) -> str:
+    """The members list of the target's group, the target last (its seat is the CP's).
+
+    ``group`` None: the paper's group of four holding the target (:data:`PAPER_GROUP_OF`).
+    A group given must hold the target (VT4's seat for a file target)."""
+    from cyberplayer.game.group import Group
+
+    text = group if group else PAPER_GROUP_OF[target.vt]
+    members = list(Group.parse(text).members)
+    if target.vt not in members:
+        seat = f"{target.name} (in VT{target.vt}'s seat)" if target.signature else target.name
+        raise CyberplayerError(
+            f"the target {seat} is not in the group {','.join(map(str, members))}"
+        )
+    # The target's seat: its last copy in the list moves to the end.
+    i = len(members) - 1 - members[::-1].index(target.vt)
+    members.append(members.pop(i))
+    return ",".join(map(str, members))
+
+
+def target_config(
+    mode: str, target: Target, members: str, overrides: dict[str, Any] | None = None
+) -> TrainingConfig:
+    """The training configuration of ``mode`` for ``target`` in ``members`` before the
+    calibration: the mode's preset with the target's own law (gain 1, no extrapolation),
+    the action scale from the target and one slot per neighbour."""
+    from cyberplayer.game.group import Group
+    from cyberplayer.learn.dqn import preset
+
+    n = len(Group.parse(members).members)
+    base: dict[str, Any] = {
+        "group": members,
+        "target_signature": target.signature,
+        "max_neighbours": n - 1,
+        "action_range": "target",
+        "imitation_signature_gain": 1.0,
+    }
+    if mode == "shadow":
+        base.update(
+            imitation_lead=0,
+            imitation_extrapolation=0.0,
+            signature_lead=0,
+            target_lead=0,
+            anticipation="fixed",
+        )
+    over = dict(overrides or {})
+    for key in over:
+        if key.startswith("imitation_") or key in ("signature_lead", "target_lead", "group"):
+            raise CyberplayerError(
+                f"--set {key} is calibrated (or set by --target/--group) on the --target path"
+            )
+    return preset(mode, **base, **over)
+
+
+class CalibrationFailed(CyberplayerError):
+    """Every calibration candidate failed (what was tried is kept)."""
+
+    def __init__(self, calibration: Calibration, mode: str):
+        self.calibration = calibration
+        self.mode = mode
+        first = calibration.candidates[0].failed if calibration.candidates else "none tried"
+        super().__init__(f"every {mode} calibration candidate failed ({first})")
+
+
+def write_calibration(out: Path, cal: Calibration) -> None:
+    """``calibration.csv`` (every candidate and its figures) and ``calibration.json``."""
+    from cyberplayer.io.files import atomic_write_text, csv_text, write_json
+
+    rows = [c.row() for c in cal.candidates]
+    columns = list(dict.fromkeys(k for r in rows for k in r))
+    table = [{c: r.get(c, "") for c in columns} for r in rows]
+    atomic_write_text(out / "calibration.csv", csv_text(table, columns))
+    write_json(out / "calibration.json", cal.to_dict())
+
+
+@dataclass
+class ModeRun:
+    """One mode's calibration, training and assessment, and the time of each stage."""
+
+    mode: str
+    out: Path
+    calibration: Calibration
+    cp: ModeAssessment
+    law: ModeAssessment
+    times: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def equivalent(self) -> bool:
+        return self.cp.all_equivalent
+
+    @property
+    def largest_bound(self) -> float:
+        return max(max(abs(b) for b in e.ci90_sd) for e in self.cp.equivalence.values())
+
+
+@dataclass
+class TargetRun:
+    """What :func:`train_target` did, per mode."""
+
+    out: Path
+    target: Target
+    members: str
+    runs: dict[str, ModeRun]
+    wall_s: float
+
+
+def train_target(
+    target_text: str,
+    out: str | Path,
+    *,
+    group: str | None = None,
+    mode: str = "closed_loop",
+    seed: int = 0,
+    blocks: int = TARGET_BLOCKS,
+    calibration_blocks: int = CALIBRATION_BLOCKS,
+    overrides: dict[str, Any] | None = None,
+    workers: int = 2,
+    force: bool = False,
+    progress: bool | None = None,
+    argv: Sequence[str] | None = None,
+    trials: int = CALIBRATION_TRIALS,
+    duration_s: float = 60.0,
+) -> TargetRun:
+    """Calibrate, train and assess a CP for ``target_text`` (module docstring).
+
+    ``mode="both"`` writes ``out/closed_loop/`` and ``out/shadow/``, each a complete
+    training folder; one mode writes ``out/`` itself. Every problem with the input (an
+    unknown target, a target not in the group, a bad signature file, ``blocks`` < 1) is
+    one :class:`CyberplayerError` line before any work. ``trials`` and ``duration_s``: of
+    every calibration and assessment block (60 trials of 60 s; less only for tests)."""
+    from cyberplayer.io.files import atomic_output_dir, atomic_write_text
+
+    if mode not in TARGET_MODES:
+        raise CyberplayerError(f"unknown mode {mode!r}; choose one of {', '.join(TARGET_MODES)}")
+    for flag, value in (("--blocks", blocks), ("--calibration-blocks", calibration_blocks)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise CyberplayerError(f"{flag} must be a whole number >= 1, got {value!r}")
+    check_seed_ranges(seed, calibration_blocks * trials, blocks * trials)
+    target = parse_target(target_text)
+    members = target_members(target, group)
+    modes = ("closed_loop", "shadow") if mode == "both" else (mode,)
+    configs = {m: target_config(m, target, members, overrides) for m in modes}
+    _check_target_fits(configs[modes[0]])
+    out = Path(out)
+    start = time.perf_counter()
+    runs: dict[str, ModeRun] = {}
+    try:
+        with atomic_output_dir(out, force=force, inputs=[target.signature]) as tmp:
+            for m in modes:
+                where = tmp / m if mode == "both" else tmp
+                runs[m] = _one_mode(
+                    configs[m],
+                    where,
+                    target=target,
+                    members=members,
+                    seed=seed,
+                    blocks=blocks,
+                    calibration_blocks=calibration_blocks,
+                    workers=workers,
+                    progress=progress,
+                    argv=argv,
+                    trials=trials,
+                    duration_s=duration_s,
+                )
+                runs[m].out = out / m if mode == "both" else out
+            if mode == "both":
+                atomic_write_text(tmp / "report.md", _both_report(target, members, runs, trials))
+    except CalibrationFailed as exc:
+        # Nothing trained: --out holds what the calibration found, and says so.
+        with atomic_output_dir(out, force=force, inputs=[target.signature]) as tmp:
+            where = tmp / exc.mode if mode == "both" else tmp
+            where.mkdir(parents=True, exist_ok=True)
+            write_calibration(where, exc.calibration)
+            atomic_write_text(
+                tmp / "report.md",
+                f"No CP: {exc}. Every candidate tried is in `calibration.csv`.\n",
+            )
+        shown = out / exc.mode if mode == "both" else out
+        raise CyberplayerError(
+            f"{exc}; no CP was trained; the candidates are in {shown / 'calibration.csv'}"
+        ) from None
+    return TargetRun(out, target, members, runs, time.perf_counter() - start)
+
+
+def _check_target_fits(config: TrainingConfig) -> None:
+    """A signature the training cannot use is one line now, not after the calibration."""
+    from cyberplayer.learn.dqn import training_members
+
+    training_members(config)
+
+
+def _one_mode(
+    base: TrainingConfig,
+    out: Path,
+    *,
+    target: Target,
+    members: str,
+    seed: int,
+    blocks: int,
+    calibration_blocks: int,
+    workers: int,
+    progress: bool | None,
+    argv: Sequence[str] | None,
+    trials: int,
+    duration_s: float,
+) -> ModeRun:
+    from cyberplayer.evaluation.assessment import AssessConfig
+    from cyberplayer.io.files import atomic_write_text, write_json
+    from cyberplayer.learn.dqn import training_members
+    from cyberplayer.learn.model_io import load_policy, save_model
+    from cyberplayer.learn.vt_player import VirtualTrainerPlayer
+    from cyberplayer.policy import MLPPolicy
+
+    mode = base.game.mode
+    vts = training_members(base)
+    times: dict[str, float] = {}
+    t0 = time.perf_counter()
+    say(
+        f"{mode}: calibrating the imitated law for {target.name} in {members} "
+        f"({calibration_blocks} blocks per candidate from seed {calibration_seed(seed)})"
+    )
+    evaluate = proxy_evaluator(
+        base,
+        vts,
+        seed=seed,
+        blocks=calibration_blocks,
+        trials=trials,
+        duration_s=duration_s,
+        workers=workers,
+        group=members,
+    )
+    cal = calibrate(mode, evaluate, say=say)
+    cal.seed, cal.blocks, cal.trials = calibration_seed(seed), calibration_blocks, trials
+    cal.wall_s = time.perf_counter() - t0
+    times["calibration_s"] = cal.wall_s
+    if cal.all_failed:
+        raise CalibrationFailed(cal, mode)
+    config = base.replace(**cal.overrides())
+    say(f"{mode}: chosen {', '.join(f'{k} {v:g}' for k, v in cal.best.constants.items())}")
+    t1 = time.perf_counter()
+    train(config, out, seed=seed, progress=progress, argv=argv)
+    times["training_s"] = time.perf_counter() - t1
+    write_calibration(out, cal)
+    # The model records whom it emulates, in which group and mode, and how it was set.
+    policy = load_policy(out / "model.pt")
+    if not isinstance(policy, MLPPolicy):  # train writes one; anything else is a bug
+        raise CyberplayerError(f"{out / 'model.pt'} is not a trained network")
+    info = {
+        "target": {"text": target.text, "name": target.name, "vt": target.vt},
+        "group": members,
+        "mode": mode,
+        "calibration": cal.to_dict(),
+    }
+    save_model(out / "model.pt", policy, {**policy.metadata, **info})
+    meta_path = out / "meta.json"
+    meta = json.loads(meta_path.read_text(encoding="utf-8"))
+    write_json(meta_path, {**meta, **info})
+    t2 = time.perf_counter()
+    acfg = AssessConfig(
+        blocks=blocks,
+        trials=trials,
+        duration_s=duration_s,
+        seed=assessment_seed(seed),
+        modes=(mode,),
+        group=members,
+    )
+    say(f"{mode}: assessing the CP on {blocks} fresh blocks from seed {acfg.seed}")
+    policy = load_policy(out / "model.pt")
+    cp = run_assess(
+        policy,
+        out / "assess",
+        acfg,
+        members=vts,
+        source=str(out / "model.pt"),
+        workers=workers,
+        progress=progress is not False,
+        argv=argv,
+    ).modes[mode]
+    law_player = VirtualTrainerPlayer(vts[-1].params, policy.max_neighbours, name="target-law")
+    law = run_assess(
+        law_player,
+        out / "assess_law",
+        acfg,
+        members=vts,
+        source="the target's own law",
+        workers=workers,
+        progress=progress is not False,
+        argv=argv,
+    ).modes[mode]
+    times["assessment_s"] = time.perf_counter() - t2
+    run = ModeRun(mode, out, cal, cp, law, times)
+    atomic_write_text(out / "report.md", _report(run, target, members, acfg, seed))
+    write_json(
+        out / "verdict.json",
+        {
+            "target": target.name,
+            "group": members,
+            "mode": mode,
+            "seed": seed,
+            "equivalent": run.equivalent,
+            "largest_abs_bound_sd": run.largest_bound,
+            "gate_pass_fraction": cp.gate_pass_fraction,
+            "law_gate_pass_fraction": law.gate_pass_fraction,
+            "assessment_seed": acfg.seed,
+            "blocks": blocks,
+            "calibration_seed": cal.seed,
+            "chosen": cal.best.constants,
+            "times_s": {k: round(v, 1) for k, v in times.items()},
+            "equivalence": {
+                k: {"diff_sd": e.diff_sd, "ci90_sd": list(e.ci90_sd), "equivalent": e.equivalent}
+                for k, e in cp.equivalence.items()
+            },
+        },
+    )
+    say(
+        f"{mode}: {'equivalent' if run.equivalent else 'NOT equivalent'} to {target.name} "
+        f"(largest |90% CI bound| {run.largest_bound:.2f} sd); gate {cp.gate_pass_fraction:.0%}"
+        f" (the target's law: {law.gate_pass_fraction:.0%}); "
+        + ", ".join(f"{k} {v:.0f} s" for k, v in times.items())
+    )
+    return run
+
+
+_NAMES = {
+    "phase_error": "phase error",
+    "rms": "RMS",
+    "time_lag": "lag",
+    "max_xcov": "K",
+    "group_sync": "group sync",
+}
+
+
+def _verdict(run: ModeRun, target: Target, blocks: int, trials: int) -> str:
+    words = "closed-loop" if run.mode == "closed_loop" else "shadow-mode"
+    yes = "is equivalent" if run.equivalent else "is **not** equivalent"
+    return (
+        f"The {words} CP {yes} to {target.name} (two one-sided tests at +-{MARGIN:g} "
+        f"{target.name} sd on all five paper metrics, {blocks} fresh blocks of {trials} trials): "
+        f"largest |90% CI bound| {run.largest_bound:.2f} sd; the paper's gate passes in "
+        f"{run.cp.gate_pass_fraction:.0%} of blocks, the target's own law's in "
+        f"{run.law.gate_pass_fraction:.0%} (a baseline, not a proof)."
+    )
+
+
+def _report(run: ModeRun, target: Target, members: str, acfg: AssessConfig, seed: int) -> str:
+    cal = run.calibration
+    lines = [_verdict(run, target, acfg.blocks, acfg.trials), ""]
+    lines += [
+        f"# {target.name} in {members}, {run.mode}, training seed {seed}",
+        "",
+        "| metric | CP - target (sd) | 90% CI | equivalent | target's law (sd) |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for k, e in run.cp.equivalence.items():
+        le = run.law.equivalence[k]
+        lines.append(
+            f"| {_NAMES.get(k, k)} | {e.diff_sd:+.2f} | [{e.ci90_sd[0]:+.2f}, "
+            f"{e.ci90_sd[1]:+.2f}] | {'yes' if e.equivalent else 'no'} | {le.diff_sd:+.2f} "
+            f"[{le.ci90_sd[0]:+.2f}, {le.ci90_sd[1]:+.2f}] |"
+        )
+    chosen = ", ".join(f"{k} {v:g}" for k, v in cal.best.constants.items())
+    lines += [
+        "",
+        f"- Assessment: {acfg.blocks} blocks of {acfg.trials} trials of {acfg.duration_s:g} s from "
+        f"seed {acfg.seed} "
+        "(`assess/`; the target's own law as the CP on the same trials: `assess_law/`).",
+        f"- Calibration (`calibration.csv`): {len(cal.candidates)} candidates of the imitated "
+        f"law played as the CP without training, {cal.blocks} blocks each from seed "
+        f"{cal.seed} (never the assessment's); chosen {chosen} (largest |90% CI bound| "
+        f"{cal.best.score:.2f} sd on the calibration blocks).",
+        "- Time per stage: " + ", ".join(f"{k[:-2]} {v:.0f} s" for k, v in run.times.items()) + ".",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _both_report(target: Target, members: str, runs: dict[str, ModeRun], trials: int) -> str:
+    lines = [" ".join(_verdict(r, target, len(r.cp.blocks), trials) for r in runs.values()), ""]
+    lines += [f"Both modes for {target.name} in {members}: `closed_loop/`, `shadow/`."]
+    for m, r in runs.items():
+        t = ", ".join(f"{k[:-2]} {v:.0f} s" for k, v in r.times.items())
+        lines.append(f"- {m}: {t}; see `{m}/report.md`.")
+    return "\n".join(lines) + "\n"
