@@ -84,9 +84,11 @@ def test_calibration_and_assessment_seeds_never_meet():
 
 
 def test_known_gain_of_the_targets_own_law_is_recovered_within_one_step():
-    """The target's own law played as the CP with a known gain offset: VT4 whose signature
-    weight is ``theta_s / c``; the CP's law at gain ``g`` has ``theta_s g / c``, the target's
-    exactly at ``g = c`` (continuous accelerations, no random actions: the yardstick)."""
+    """The target's own law played as the CP with a known gain offset: the target is VT4
+    with the signature weight ``c theta_s``, the CP VT4's law at gain ``g`` (``g theta_s``),
+    the target's own law exactly at ``g = c`` (no random actions, and the matched hold, so
+    that the held acceleration ends each step where the target's law would: the start-of-step
+    hold alone makes the player more coordinated and moves the root to about c + 0.03)."""
     from cyberplayer.evaluation.assessment import AssessConfig, assess
     from cyberplayer.game.group import Group
     from cyberplayer.learn.vt_player import VirtualTrainerPlayer
@@ -94,15 +96,15 @@ def test_known_gain_of_the_targets_own_law_is_recovered_within_one_step():
     c = 1.06
     members = Group.parse("5,6,7,4").vt_specs()
     vt4 = members[-1]
-    target = replace(vt4, params=replace(vt4.params, theta_s=vt4.params.theta_s / c))
+    target = replace(vt4, params=replace(vt4.params, theta_s=vt4.params.theta_s * c))
     members = [*members[:-1], target]
     acfg = AssessConfig(
-        blocks=1, trials=40, duration_s=20.0, seed=calibration_seed(0), modes=("closed_loop",)
+        blocks=1, trials=60, duration_s=60.0, seed=calibration_seed(0), modes=("closed_loop",)
     )
 
     def evaluate(x):
-        p = replace(target.params, theta_s=target.params.theta_s * x["gain"])
-        res = assess(VirtualTrainerPlayer(p, 3), acfg, members=members)
+        p = replace(vt4.params, theta_s=vt4.params.theta_s * x["gain"])
+        res = assess(VirtualTrainerPlayer(p, 3, hold="matched"), acfg, members=members)
         return candidate_from(x, res.modes["closed_loop"])
 
     cal = calibrate("closed_loop", evaluate)
