@@ -268,6 +268,45 @@ def test_a_model_of_train_target_is_validated_in_its_own_group(cli, tmp_path, mo
 
     cfg = json.loads(summary)["config"]
     assert cfg["group"] == "1,3,4,2" and cfg["mode"] == "closed_loop"
+    a = cli(
+        "assess",
+        "--model",
+        out / "model.pt",
+        "--blocks",
+        1,
+        "--trials",
+        3,
+        "--duration",
+        10,
+        "--workers",
+        1,
+        "--out",
+        tmp_path / "a",
+        "--no-progress",
+    )
+    assert a.returncode == 0, a.stderr
+    assessed = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert list(assessed["modes"]) == ["closed_loop"] and "VT2" in a.stdout
+    # Told otherwise, it plays where it is told.
+    b = cli(
+        "validate",
+        "--model",
+        out / "model.pt",
+        "--members",
+        "5,6,7,2",
+        "--mode",
+        "shadow",
+        "--trials",
+        3,
+        "--duration",
+        10,
+        "--out",
+        tmp_path / "b",
+        "--no-progress",
+    )
+    assert b.returncode == 0, b.stderr
+    told = json.loads((tmp_path / "b" / "summary.json").read_text())["config"]
+    assert told["group"] == "5,6,7,2" and told["mode"] == "shadow"
 
 
 def test_every_calibration_candidate_failing_writes_what_it_found(tmp_path, monkeypatch):
