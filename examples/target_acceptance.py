@@ -16,6 +16,7 @@ beside the target's own law's::
 
     nice -n 5 python examples/target_acceptance.py --runs runs/targets --table table.md
     python examples/target_acceptance.py --runs runs/targets --table table.md --only-table
+    nice -n 5 python examples/target_acceptance.py --calibrate-only VT4 shadow
 """
 
 from __future__ import annotations
@@ -100,12 +101,37 @@ def table(runs: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
+def calibrate_only(target: str, mode: str, seed: int) -> None:
+    """The calibration of ``train --target`` alone (no training), each candidate a line."""
+    from cyberplayer.learn.dqn import training_members
+    from cyberplayer.pipelines.calibration import calibrate, proxy_evaluator
+    from cyberplayer.pipelines.target import parse_target, target_config, target_members
+
+    t = parse_target(target)
+    members = target_members(t, None)
+    base = target_config(mode, t, members)
+    evaluate = proxy_evaluator(base, training_members(base), seed=seed, group=members)
+    cal = calibrate(mode, evaluate, say=lambda line: print(line, flush=True))
+    print(f"chosen {cal.best.constants} ({len(cal.candidates)} candidates)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=Path, required=True)
-    ap.add_argument("--table", type=Path, required=True)
+    ap.add_argument("--runs", type=Path)
+    ap.add_argument("--table", type=Path)
     ap.add_argument("--only-table", action="store_true")
+    ap.add_argument(
+        "--calibrate-only",
+        nargs=2,
+        metavar=("TARGET", "MODE"),
+        help="only the calibration of one target and mode (training seed 0), no training",
+    )
     args = ap.parse_args()
+    if args.calibrate_only:
+        calibrate_only(*args.calibrate_only, seed=0)
+        return
+    if args.runs is None or args.table is None:
+        ap.error("--runs and --table are needed")
     args.runs.mkdir(parents=True, exist_ok=True)
     if not args.only_table:
         for item in plan():
