@@ -21,8 +21,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from cyberplayer.learn.vt_player import VirtualTrainerPlayer
 from cyberplayer.policy import ACTIONS
-from cyberplayer.policy.actuation import SCORE_SCALE
 from cyberplayer.policy.actions import epsilon_greedy
+from cyberplayer.policy.actuation import SCORE_SCALE
 
 F32 = NDArray[np.float32]
 
