@@ -221,7 +221,7 @@ def test_read_trajectories_gives_what_pandas_reads(simulated) -> None:
     ("cut", "words"),
     [
         (lambda lines: [*lines[:-1], lines[-1][:9]], "Expected 7 columns"),  # mid-row
-        (lambda lines: lines[:-2], "rows, not whole samples"),  # mid-sample
+        (lambda lines: [lines[0], *lines[3:]], "rows, not whole samples"),  # first trial cut
         (lambda lines: lines[:1], "no data rows"),
         (lambda lines: [], "empty file"),
         (lambda lines: [*lines[:2], "0,0.00,1,VT6,abc,0,0\n", *lines[3:]], "invalid value 'abc'"),
@@ -235,6 +235,16 @@ def test_read_trajectories_refuses_a_damaged_file_in_one_line(simulated, tmp_pat
     with pytest.raises(CyberplayerError, match=words) as info:
         read_trajectories(path)
     assert "\n" not in str(info.value)
+
+
+def test_a_file_cut_in_its_last_trial_reads_as_its_complete_trials(simulated, tmp_path) -> None:
+    lines = simulated["csv"].read_text().splitlines(keepends=True)
+    path = tmp_path / "trajectories.csv"
+    path.write_text("".join(lines[:-2]))  # the third trial cut mid-sample
+    whole = read_trajectories(simulated["csv"])
+    cut = read_trajectories(path)
+    assert cut["cut_trial"] == 2 and whole["cut_trial"] is None
+    np.testing.assert_array_equal(cut["x"], whole["x"][:2])
 
 
 def test_read_trajectories_refuses_a_parquet_file_cut_short(simulated, tmp_path) -> None:

@@ -177,7 +177,7 @@ def test_group_and_training_presets_have_their_own_flags(
     assert args.group == "all" and err.count("\n") == 1
     assert err.startswith("warning: --preset is deprecated here; use --group")
     args = parse(commands_parser(), ["train", "--out", "x"])
-    assert args.preset == "closed_loop"
+    assert args.preset is None  # not given (train --target refuses one): closed_loop at run time
     args = parse(commands_parser(), ["train", "--out", "x", "--preset", "default"])
     err = capsys.readouterr().err
     assert args.preset == "dqn_signature" and err.count("\n") == 1

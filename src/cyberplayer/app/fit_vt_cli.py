@@ -23,7 +23,7 @@ def add_fit_vt_parser(
         "alone (visibility none; else from every trial), and omega, theta_p, theta_s, "
         "theta_v from the trials in which they saw others, by the synthetic likelihood of "
         "closed-loop replays of the recorded group (docs/method.md). Each parameter gets "
-        "a 90%% interval and is flagged when the data do not identify it. Writes vt.json, "
+        "a 90 percent interval and is flagged when the data do not identify it. Writes vt.json, "
         "signature.npz, candidates.csv and profile.png to --out.",
     )
     p.add_argument("recording", type=Path, metavar="RECORDING", help="recording folder")

@@ -748,11 +748,14 @@ def _cut_last_trial(trial: NDArray[np.int_]) -> tuple[int | None, int]:
     """``(k, rows)`` when the last trial ``k >= 1`` has fewer rows than each of the trials
     before it (``rows``: theirs, all of equal length), else ``(None, len(trial))``.
 
+    >>> import numpy as np
     >>> _cut_last_trial(np.array([0, 0, 0, 1, 1, 1, 2]))
     (2, 6)
     >>> _cut_last_trial(np.array([0, 0, 1, 1]))
     (None, 4)
     """
+    import numpy as np
+
     n = int(trial.size)
     last = int(trial[-1])
     if last < 1:
