@@ -28,7 +28,7 @@ from __future__ import annotations
 import os
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -45,7 +45,7 @@ if TYPE_CHECKING:
     from cyberplayer.game.presets import VirtualTrainerSpec
     from cyberplayer.game.simulation import SimulationResult
     from cyberplayer.learn.config import TrainingConfig
-    from cyberplayer.learn.dqn import DQNTrainer
+    from cyberplayer.learn.dqn import DQNTrainer, TrialLog
     from cyberplayer.policy import Policy
 
 #: Training-trial cap and validation trials of ``--quick`` runs.
@@ -206,8 +206,12 @@ def train(
     progress: bool | None = None,
     tensorboard: str | Path | None = None,
     argv: Sequence[str] | None = None,
+    on_trial: Callable[[TrialLog], None] | None = None,
 ) -> TrainRun:
     """Train a cyber player into ``out`` (``cyberplayer train``).
+
+    ``on_trial`` is called with each trial's ``training.csv`` row as it finishes (a sweep's
+    search reports it to its early-stopping scheduler).
 
     ``tensorboard``: a folder that receives every numeric column of ``training.csv`` per
     trial as TensorBoard scalars (``train/<column>``, step = trial); on resume the events
@@ -231,7 +235,7 @@ def train(
             raise CyberplayerError(f"nothing to resume: {str(ckpt)!r} not found")
         remove_partials(ckpt)  # a checkpoint cut by kill -9 left its temporary file
         trainer = DQNTrainer.from_checkpoint(ckpt, config, max_trials=max_trials)
-        return _train_in(trainer, out, True, snapshot_every, progress, tensorboard, argv)
+        return _train_in(trainer, out, True, snapshot_every, progress, tensorboard, argv, on_trial)
     if config is None:
         raise CyberplayerError("a new training run needs a configuration")
     if config.game.target_signature:
@@ -245,7 +249,7 @@ def train(
         trainer = DQNTrainer(config, seed=seed)
         # Built beside an earlier run (--force): a failed run leaves no checkpoint of its own.
         keeps = work.resolve() == out.resolve()
-        run = _train_in(trainer, work, keeps, snapshot_every, progress, tensorboard, argv)
+        run = _train_in(trainer, work, keeps, snapshot_every, progress, tensorboard, argv, on_trial)
     run.out = out
     return run
 
@@ -267,13 +271,14 @@ def _train_in(
     progress: bool | None,
     tensorboard: str | Path | None,
     argv: Sequence[str] | None,
+    report: Callable[[TrialLog], None] | None = None,
 ) -> TrainRun:
     """Run ``trainer`` writing its files into ``out`` (:func:`train`)."""
     from threadpoolctl import threadpool_limits
 
     from cyberplayer.core.progress import bar as progress_bar
     from cyberplayer.io.files import atomic_write_text, csv_text
-    from cyberplayer.learn.dqn import TrainingDiverged, TrialLog
+    from cyberplayer.learn.dqn import TrainingDiverged
     from cyberplayer.learn.model_io import save_model
 
     ckpt = out / "checkpoint.npz"
@@ -315,6 +320,8 @@ def _train_in(
         bar.set_postfix(
             eps=f"{lg.epsilon:.2f}", gap=f"{lg.moving_gap:.3f}", steps_s=f"{lg.steps_per_s:.0f}"
         )
+        if report is not None:
+            report(lg)
 
     start = time.perf_counter()
     try:

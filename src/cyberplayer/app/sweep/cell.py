@@ -20,7 +20,7 @@ import shutil
 import socket
 import time
 import traceback
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -30,6 +30,8 @@ from cyberplayer.core.errors import CyberplayerError, SolverError
 
 #: The per-cell record and the marker of a cell being run.
 RECORD, MARKER = "cell.json", ".running"
+#: The status of a cell a search's early-stopping scheduler stopped.
+STOPPED = "stopped"
 
 
 def cell_dir(out: str | Path, cell: Cell) -> Path:
@@ -59,7 +61,20 @@ def _invocation(argv: list[str]) -> Iterator[None]:
         record_invocation(None)
 
 
-def _train(cell: Cell, out: Path) -> Path:
+#: Called with each training trial's ``training.csv`` row (a search's scheduler).
+Report = Callable[[Any], None]
+
+
+class CellStopped(Exception):
+    """Raised by a :data:`Report` when a search's scheduler stops the cell: it ends
+    ``stopped`` (not failed) after ``trial`` training trials, its figure ``value``."""
+
+    def __init__(self, text: str, trial: int, value: float) -> None:
+        super().__init__(text)
+        self.trial, self.value = trial, value
+
+
+def _train(cell: Cell, out: Path, report: Report | None = None) -> Path:
     """The ``train`` stage: ``cyberplayer train`` into ``out``; returns the model."""
     from cyberplayer.pipelines.workflows import train
 
@@ -89,6 +104,7 @@ def _train(cell: Cell, out: Path) -> Path:
                 snapshot_every=cell.snapshot_every,
                 progress=False,
                 argv=argv,
+                on_trial=report,
             )
     return out / "model.pt"
 
@@ -204,11 +220,13 @@ def _remove_partials(folder: Path) -> None:
             p.unlink(missing_ok=True)
 
 
-def run_cell(cell: Cell, folder: Path) -> None:
-    """Run the stages of ``cell`` in ``folder``, skipping those already finished."""
+def run_cell(cell: Cell, folder: Path, report: Report | None = None) -> None:
+    """Run the stages of ``cell`` in ``folder``, skipping those already finished;
+    ``report`` receives each trial of a built-in target's training (a recording's
+    emulation reports nothing)."""
     _remove_partials(folder)
     if cell.target.file is None:
-        model, signature = _train(cell, folder / "train"), None
+        model, signature = _train(cell, folder / "train", report), None
     else:
         model = _emulate(cell, folder / "emulate")
         signature = folder / "emulate" / "signature.npz"
@@ -229,7 +247,7 @@ def write_record(folder: Path, record: dict[str, Any]) -> None:
     write_json(folder / RECORD, record)
 
 
-def run_cell_task(cell: Cell, out: str) -> dict[str, Any]:
+def run_cell_task(cell: Cell, out: str, report: Report | None = None) -> dict[str, Any]:
     """A cell as a Ray task: run it and return (and write) its record.
 
     A cell that fails on its own input (:class:`CyberplayerError`, a solver failure:
@@ -260,7 +278,15 @@ def run_cell_task(cell: Cell, out: str) -> dict[str, Any]:
     start = time.perf_counter()
     record: dict[str, Any] = {"cell": cell.id, "status": "done", "error": ""}
     try:
-        run_cell(cell, folder)
+        run_cell(cell, folder, report)
+    except CellStopped as exc:
+        record.update(
+            status=STOPPED,
+            failure="",
+            error=one_line(exc),
+            stopped_at_trial=exc.trial,
+            stopped_figure=exc.value,
+        )
     except (CyberplayerError, SolverError) as exc:  # its input: the same on every run
         record.update(status="failed", failure="input", error=one_line(exc))
     except OSError as exc:  # the machine's (a full disk): worth running again
@@ -281,7 +307,10 @@ def run_cell_task(cell: Cell, out: str) -> dict[str, Any]:
 
 
 def finished(folder: Path) -> bool:
-    """Whether ``--resume`` skips the cell: it is done, or failed on its own input (which
-    would fail again). A cell interrupted, or failed for another reason, runs again."""
+    """Whether ``--resume`` skips the cell: it is done, was stopped early by a search's
+    scheduler, or failed on its own input (which would fail again). A cell interrupted,
+    or failed for another reason, runs again."""
     rec = read_record(folder)
-    return rec is not None and (rec.get("status") == "done" or rec.get("failure") == "input")
+    return rec is not None and (
+        rec.get("status") in ("done", STOPPED) or rec.get("failure") == "input"
+    )

@@ -18,18 +18,20 @@ def add_sweep_parser(sub: Any) -> None:
         help=command_help("sweep"),
         description="Runs every cell of the grid of SPEC (training seeds x targets, the "
         "built-in VT4 or a person's recording, x named overrides x every combination of "
-        "the [grid.set] axes' values) as a Ray task: train (or "
+        "the [grid.set] axes' values, or the points of a [search]) as a Ray task: train (or "
         "emulate for a recording), then assess. Each cell's folder --out/cells/ID is what "
         "those commands write. Writes results.csv (one row per cell), results.png, "
         "report.md, spec.toml and meta.json to --out. Without --address a private Ray runs "
         "on this machine; a cell that fails is recorded and the sweep goes on; --resume "
-        "continues an interrupted sweep.",
+        "continues an interrupted sweep. With a [search] the cells are Ray Tune trials under "
+        "an early-stopping scheduler (asha), its files in --out/tune.",
     )
     p.add_argument(
         "spec",
         type=Path,
         metavar="SPEC.toml",
-        help="the sweep specification ([grid], [grid.set], [train], [emulate], [assess]; "
+        help="the sweep specification ([grid], [grid.set], [search], [train], [emulate], "
+        "[assess]; "
         "examples/sweep.toml)",
     )
     p.add_argument("--out", type=Path, required=True, help="output folder (must not exist)")
@@ -81,10 +83,11 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 130
-    n, bad = len(res.rows), res.failed
+    n, bad, stopped = len(res.rows), res.failed, len(res.stopped)
+    halted = f", {stopped} stopped early" if stopped else ""
     print(
-        f"swept {n} cells ({res.ran} run now, {n - len(bad)} done, {len(bad)} failed) in "
-        f"{res.wall_s:.1f} s on {res.where} -> {res.out / 'results.csv'}"
+        f"swept {n} cells ({res.ran} run now, {n - len(bad) - stopped} done{halted}, "
+        f"{len(bad)} failed) in {res.wall_s:.1f} s on {res.where} -> {res.out / 'results.csv'}"
     )
     for r in bad:
         print(f"failed: {r['cell']}: {r['error'] or r['status']}")

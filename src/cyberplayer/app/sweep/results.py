@@ -28,8 +28,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from cyberplayer.app.sweep.cell import cell_dir, read_record
+from cyberplayer.app.sweep.cell import STOPPED, cell_dir, read_record
 from cyberplayer.app.sweep.spec import Cell, Spec
+from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.evaluation.validation import PAPER_METRICS
 
 _SHORT = {
@@ -63,6 +64,51 @@ def columns(spec: Spec) -> list[str]:
         for m in PAPER_METRICS:
             cols += [f"{mode}_{m}_{k}" for k in ("diff_sd", "ci_lo", "ci_hi", "equivalent")]
     return cols
+
+
+#: The ``results.csv`` columns that are not numbers.
+_TEXT_COLUMNS = (
+    "cell",
+    "target",
+    "target_file",
+    "override",
+    "preset",
+    "set",
+    "stage",
+    "status",
+    "error",
+    "stop_reason",
+)
+
+
+def check_metric(spec: Spec) -> None:
+    """Refuse a ``[search]`` metric that is not a numeric column of ``spec``'s
+    ``results.csv`` (one :class:`CyberplayerError` line)."""
+    if spec.search is None:
+        return
+    numeric = [c for c in columns(spec) if c not in _TEXT_COLUMNS]
+    if spec.search.metric not in numeric:
+        raise CyberplayerError(
+            f"{spec.path}: search.metric {spec.search.metric!r} is not a numeric column "
+            f"of results.csv (for the modes {', '.join(spec.assess.modes)}: e.g. "
+            f"{', '.join(numeric[2:6])})"
+        )
+
+
+def best_cell(spec: Spec, rows: Sequence[dict[str, Any]]) -> dict[str, Any] | None:
+    """The done cell with the best ``[search]`` metric (ties: the first by cell id), or
+    None without a search or a done cell with that figure."""
+    if spec.search is None:
+        return None
+    key, sign = spec.search.metric, 1.0 if spec.search.mode == "min" else -1.0
+    scored = [
+        r
+        for r in rows
+        if r["status"] == "done"
+        and isinstance(r.get(key), int | float)
+        and not isinstance(r.get(key), bool)
+    ]
+    return min(scored, key=lambda r: sign * float(r[key])) if scored else None
 
 
 def _json(path: Path) -> dict[str, Any]:
@@ -168,6 +214,32 @@ def _fmt_interval(row: dict[str, Any], mode: str, m: str) -> str:
     return f"**{text}**" if row.get(f"{mode}_{m}_equivalent") else text
 
 
+def _search_lines(spec: Spec, rows: Sequence[dict[str, Any]]) -> list[str]:
+    """``report.md``'s paragraph on a ``[search]`` (none without one)."""
+    s = spec.search
+    if s is None:
+        return []
+    best = best_cell(spec, rows)
+    stopped = sum(r["status"] == STOPPED for r in rows)
+    found = (
+        f"best by {s.metric} ({s.mode}): `{best['cell']}` ({_text(best[s.metric])})"
+        if best is not None
+        else f"no done cell has {s.metric}"
+    )
+    sched = (
+        f"the {s.scheduler} scheduler on each training trial's {s.report} ({s.report_mode}; "
+        f"grace {s.grace_trials} trials, reduction factor {s.reduction_factor}) stopped "
+        f"{stopped}"
+        if s.scheduler != "none"
+        else "no scheduler"
+    )
+    return [
+        f"Search ({s.algorithm}, {s.samples} points drawn from seed {s.seed}, run by Ray "
+        f"Tune, files in `tune/`): {sched}; {found}.",
+        "",
+    ]
+
+
 def report_markdown(spec: Spec, rows: Sequence[dict[str, Any]], where: str, wall_s: float) -> str:
     """``report.md``: the grid, then per mode a table of every cell's verdicts."""
     a = spec.assess
@@ -185,6 +257,7 @@ def report_markdown(spec: Spec, rows: Sequence[dict[str, Any]], where: str, wall
         f"{a.seed}, equivalence margin ±{a.margin:g} sd. Ran on {where} in {wall_s:.1f} s; "
         f"{done} done, {len(failed)} failed.",
         "",
+        *_search_lines(spec, rows),
         "Per mode: the share of blocks passing the paper's gate, then the mean paired CP - "
         "target difference in target sd units with its 90% CI; **bold** = equivalent.",
         "",

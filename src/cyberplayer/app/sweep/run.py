@@ -20,6 +20,7 @@ from typing import Any
 from cyberplayer.app.sweep.cell import (
     MARKER,
     RECORD,
+    STOPPED,
     cell_dir,
     finished,
     one_line,
@@ -27,7 +28,9 @@ from cyberplayer.app.sweep.cell import (
     write_record,
 )
 from cyberplayer.app.sweep.results import (
+    best_cell,
     cell_row,
+    check_metric,
     columns,
     plot_results,
     report_markdown,
@@ -51,8 +54,13 @@ class SweepResult:
 
     @property
     def failed(self) -> list[dict[str, Any]]:
-        """Rows of the cells that did not finish."""
-        return [r for r in self.rows if r["status"] != "done"]
+        """Rows of the cells that did not finish (but those a search's scheduler stopped)."""
+        return [r for r in self.rows if r["status"] not in ("done", STOPPED)]
+
+    @property
+    def stopped(self) -> list[dict[str, Any]]:
+        """Rows of the cells a search's early-stopping scheduler stopped."""
+        return [r for r in self.rows if r["status"] == STOPPED]
 
 
 def _check_resume(spec: Spec, out: Path) -> None:
@@ -192,8 +200,10 @@ def _write_results(
                 "overrides": list(dict.fromkeys(c.override for c in spec.cells)),
             },
             "assess": asdict(spec.assess),
+            **_search_meta(spec, rows),
             "done": sum(r["status"] == "done" for r in rows),
-            "failed": sum(r["status"] != "done" for r in rows),
+            "stopped": sum(r["status"] == STOPPED for r in rows),
+            "failed": sum(r["status"] not in ("done", STOPPED) for r in rows),
             "runs": runs,
             "files": {
                 "results": "results.csv",
@@ -205,6 +215,21 @@ def _write_results(
         },
     )
     return rows
+
+
+def _search_meta(spec: Spec, rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """``meta.json``'s ``search``: the checked ``[search]`` and its best done cell."""
+    if spec.search is None:
+        return {}
+    best = best_cell(spec, rows)
+    return {
+        "search": {
+            **asdict(spec.search),
+            "best": None if best is None else {"cell": best["cell"], "set": best["set"]},
+            "best_value": None if best is None else best[spec.search.metric],
+            "tune": "tune/",
+        }
+    }
 
 
 def run_sweep(
@@ -251,6 +276,7 @@ def run_sweep(
     from cyberplayer.io.files import claimed_output_dir
 
     spec = spec if isinstance(spec, Spec) else load_spec(spec)
+    check_metric(spec)
     out = Path(out)
     if resume:
         _check_resume(spec, out)
@@ -288,7 +314,14 @@ def _sweep_in(
             if progress is not False:
                 say(f"sweep: {len(todo)} of {len(spec.cells)} cells to run on {_where(info)}")
             limit = workers if workers is not None else None
-            _run_cells(todo, out.resolve(), limit, len(spec.cells), progress)
+            if spec.search is None:
+                _run_cells(todo, out.resolve(), limit, len(spec.cells), progress)
+            else:
+                from cyberplayer.app.sweep.search import run_search
+
+                tune_run = run_search(todo, out.resolve(), limit, spec.search)
+                if progress is not False:
+                    say(f"sweep: the search's Tune run is in {out / tune_run}")
             timings["cells_s"] = time.perf_counter() - start - timings["ray_start_s"]
         timings["ray_stop_s"] = time.perf_counter() - start - sum(timings.values())
     wall = time.perf_counter() - start

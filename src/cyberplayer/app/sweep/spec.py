@@ -65,7 +65,29 @@ SECTIONS: dict[str, tuple[str, ...]] = {
     "train": ("preset", "set", "snapshot_every"),
     "emulate": ("select", "quick"),
     "assess": ("blocks", "trials", "duration", "seed", "modes", "margin", "epsilon"),
+    "search": (
+        "algorithm",
+        "samples",
+        "seed",
+        "metric",
+        "mode",
+        "scheduler",
+        "report",
+        "report_mode",
+        "grace_trials",
+        "reduction_factor",
+        "space",
+    ),
 }
+#: Search algorithms of ``[search]``: ``random`` draws ``samples`` points of the space
+#: from the search's seed when the spec is read, so the cells are known before any runs.
+ALGORITHMS = ("random",)
+#: Early-stopping schedulers: ``asha`` (Ray Tune's asynchronous successive halving) on the
+#: figure a training reports per trial; ``none`` runs every cell to its end.
+SCHEDULERS = ("none", "asha")
+#: The ``training.csv`` columns a cell can report per training trial to the scheduler.
+REPORTS = ("moving_gap", "rms_gap", "rms_gap_max", "mean_loss", "mean_reward", "max_abs_q")
+_MODES = ("min", "max")
 _OVERRIDE_KEYS = ("preset", "set")
 _TARGET_KEYS = ("file", "index", "agent", "name")
 _NAME = re.compile(r"[A-Za-z0-9_.-]+")
@@ -121,6 +143,24 @@ class Cell:
 
 
 @dataclass(frozen=True)
+class Search:
+    """A checked ``[search]``: how its points were drawn, the figure that ranks the cells
+    (``metric``, a ``results.csv`` column, by ``mode``) and the early-stopping scheduler
+    with the training figure it compares (``report``, by ``report_mode``)."""
+
+    algorithm: str
+    samples: int
+    seed: int
+    metric: str
+    mode: str
+    scheduler: str
+    report: str
+    report_mode: str
+    grace_trials: int
+    reduction_factor: int
+
+
+@dataclass(frozen=True)
 class Spec:
     """A checked sweep specification: its cells sorted by id, the target names in the
     spec's order, and the file it came from."""
@@ -131,6 +171,7 @@ class Spec:
     cells: tuple[Cell, ...]
     assess: AssessConfig
     targets: tuple[str, ...]
+    search: Search | None = None
 
 
 def _check_keys(table: Mapping[str, Any], allowed: tuple[str, ...], where: str, what: str) -> None:
@@ -263,7 +304,20 @@ def _grid(table: dict[str, Any], where: str) -> tuple[list[int], list[Target], d
             f"grid.overrides.{name}.",
         )
     if "set" in grid:
+        if "search" in table:
+            raise CyberplayerError(
+                f"{where}: grid.set and [search] both name the axes; use one "
+                "([search.space] for a search)"
+            )
         overrides = _with_axes(overrides, grid["set"], named, where, len(seeds) * len(targets))
+    elif "search" in table:
+        points = _search_points(_search(table, where), table["search"].get("space"), where)
+        require_count(
+            len(seeds) * len(targets) * len(overrides) * len(points),
+            MAX_SWEEP_CELLS,
+            f"{where}: the grid's cells (seeds x targets x overrides x search samples)",
+        )
+        overrides = _named_points(overrides, points, named, where)
     return seeds, found, overrides
 
 
@@ -297,10 +351,19 @@ def _with_axes(
         MAX_SWEEP_CELLS,
         f"{where}: the grid's cells (seeds x targets x overrides x grid.set axes)",
     )
+    points = [dict(zip(axes, c, strict=True)) for c in itertools.product(*axes.values())]
+    return _named_points(overrides, points, named, where)
+
+
+def _named_points(
+    overrides: dict[str, Any], points: list[dict[str, Any]], named: bool, where: str
+) -> dict[str, Any]:
+    """Every override times every point (``{key: value}``): the override's ``set`` with the
+    point's values (which win), named ``OVERRIDE_KEYVALUE_...`` (without ``base_`` when no
+    override is named)."""
     out: dict[str, Any] = {}
     for name, body in overrides.items():
-        for combination in itertools.product(*axes.values()):
-            point = dict(zip(axes, combination, strict=True))
+        for point in points:
             label = "_".join(f"{k}{_axis_text(v)}" for k, v in point.items())
             cell_name = f"{name}_{label}" if named else label
             out[_name(cell_name, where, "cell name")] = {
@@ -311,6 +374,105 @@ def _with_axes(
                 },
             }
     return out
+
+
+def _choice(value: Any, where: str, what: str, allowed: tuple[str, ...]) -> str:
+    if value not in allowed:
+        raise CyberplayerError(f"{where}: {what} {value!r} is not one of: {', '.join(allowed)}")
+    return str(value)
+
+
+def _search(table: dict[str, Any], where: str) -> Search:
+    """The ``[search]`` section but its space (``metric`` is checked against the results'
+    columns by :func:`cyberplayer.app.sweep.results.check_metric`)."""
+    s = _table(table["search"], where, "[search]")
+    _check_keys(s, SECTIONS["search"], where, "search.")
+    for key in ("metric", "space"):
+        if key not in s:
+            raise CyberplayerError(f"{where}: [search] needs {key} =")
+    metric = s["metric"]
+    if not isinstance(metric, str) or not metric:
+        raise CyberplayerError(f"{where}: search.metric must be a results.csv column")
+    samples = _int(s.get("samples", 8), where, "search.samples", 1)
+    require_count(samples, MAX_SWEEP_CELLS, f"{where}: search.samples")
+    return Search(
+        algorithm=_choice(s.get("algorithm", "random"), where, "search.algorithm", ALGORITHMS),
+        samples=samples,
+        seed=_int(s.get("seed", 0), where, "search.seed"),
+        metric=metric,
+        mode=_choice(s.get("mode", "min"), where, "search.mode", _MODES),
+        scheduler=_choice(s.get("scheduler", "none"), where, "search.scheduler", SCHEDULERS),
+        report=_choice(s.get("report", "moving_gap"), where, "search.report", REPORTS),
+        report_mode=_choice(s.get("report_mode", "min"), where, "search.report_mode", _MODES),
+        grace_trials=_int(s.get("grace_trials", 1), where, "search.grace_trials", 1),
+        reduction_factor=_int(s.get("reduction_factor", 2), where, "search.reduction_factor", 2),
+    )
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _axis(key: str, value: Any, where: str) -> tuple[str, Any]:
+    """One axis of ``[search.space]``: ``[a, b, ...]`` (choices) or ``{low, high, log}``
+    (a range: whole numbers when both ends are, else real; ``log`` draws its logarithm)."""
+    what = f"search.space.{key}"
+    if isinstance(value, list):
+        if not value:
+            raise CyberplayerError(f"{where}: {what} is an empty list of choices")
+        if len({_axis_text(v) for v in value}) != len(value):
+            raise CyberplayerError(f"{where}: {what} repeats a value: {value}")
+        return "choices", value
+    body = _table(value, where, what)
+    _check_keys(body, ("low", "high", "log"), where, f"{what}.")
+    low, high, log = body.get("low"), body.get("high"), body.get("log", False)
+    if not _number(low) or not _number(high) or not isinstance(log, bool):
+        raise CyberplayerError(
+            f"{where}: {what} needs low and high numbers (and log = true or false)"
+        )
+    if not low < high:
+        raise CyberplayerError(f"{where}: {what} is an empty range: low {low} >= high {high}")
+    if log and low <= 0:
+        raise CyberplayerError(f"{where}: {what}: a log range needs low > 0, got {low}")
+    whole = isinstance(low, int) and isinstance(high, int)
+    return ("log" if log else "uniform") + ("_int" if whole else ""), (low, high)
+
+
+def _draw(rng: Any, kind: str, spec: Any) -> Any:
+    """One value of an axis (reals to 4 significant digits, so a cell's name shows it)."""
+    if kind == "choices":
+        return spec[int(rng.integers(len(spec)))]
+    low, high = spec
+    if kind.startswith("log"):
+        value = math.exp(rng.uniform(math.log(low), math.log(high)))
+    else:
+        value = rng.uniform(low, high)
+    if kind.endswith("_int"):
+        return min(max(round(value), low), high)
+    return float(f"{value:.4g}")
+
+
+def _search_points(search: Search, space: Any, where: str) -> list[dict[str, Any]]:
+    """``search.samples`` distinct points of the space, drawn from ``search.seed``: the same
+    spec gives the same cells."""
+    import numpy as np
+
+    axes = {k: _axis(k, v, where) for k, v in _table(space, where, "search.space").items()}
+    if not axes:
+        raise CyberplayerError(f"{where}: search.space has no axis")
+    rng = np.random.default_rng(search.seed)
+    points: dict[str, dict[str, Any]] = {}
+    for _ in range(100 * search.samples):
+        if len(points) == search.samples:
+            break
+        point = {k: _draw(rng, kind, s) for k, (kind, s) in axes.items()}
+        points.setdefault("_".join(f"{k}{_axis_text(v)}" for k, v in point.items()), point)
+    if len(points) < search.samples:
+        raise CyberplayerError(
+            f"{where}: search.samples = {search.samples}, but only {len(points)} distinct "
+            "points of search.space were drawn; ask for fewer"
+        )
+    return list(points.values())
 
 
 def _assess_config(table: dict[str, Any], where: str) -> AssessConfig:
@@ -453,6 +615,7 @@ def parse_spec(table: dict[str, Any], where: str, text: str = "", path: Path | N
         tuple(sorted(cells, key=lambda c: c.id)),
         assess,
         tuple(t.name for t in targets),
+        _search(table, where) if "search" in table else None,
     )
 
 
