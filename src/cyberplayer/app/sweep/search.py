@@ -129,8 +129,8 @@ def run_search(todo: list[Cell], out: Path, limit: int | None, search: Search) -
         ),
     )
     grid = tuner.fit()
-    for result in grid:
-        cell = cells[result.config["cell"]]
+    for result in (grid[i] for i in range(len(grid))):
+        cell = cells[(result.config or {})["cell"]]
         folder = cell_dir(out, cell)
         if read_record(folder) is not None:
             continue

@@ -425,7 +425,9 @@ def _axis(key: str, value: Any, where: str) -> tuple[str, Any]:
         return "choices", value
     body = _table(value, where, what)
     _check_keys(body, ("low", "high", "log"), where, f"{what}.")
-    low, high, log = body.get("low"), body.get("high"), body.get("log", False)
+    low: Any = body.get("low")
+    high: Any = body.get("high")
+    log = body.get("log", False)
     if not _number(low) or not _number(high) or not isinstance(log, bool):
         raise CyberplayerError(
             f"{where}: {what} needs low and high numbers (and log = true or false)"
