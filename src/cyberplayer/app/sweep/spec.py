@@ -39,6 +39,12 @@ person's recording, :func:`cyberplayer.pipelines.emulation.emulate`), then ``ass
     margin = 0.2
     epsilon = 0.1
 
+Instead of ``[grid.set]``, a ``[search]`` (with ``[search.space]``: ranges
+``{low, high, log}`` or lists of choices) draws ``samples`` points from its ``seed`` when
+the file is read; they are the cells' overrides as the axes' combinations would be, and
+:mod:`cyberplayer.app.sweep.search` runs them as Ray Tune trials under an early-stopping
+scheduler.
+
 Paths are relative to the current folder, as on the command line. Every check is made
 when the file is read (:func:`load_spec`): an unknown key, a value of the wrong kind, an
 empty grid, a target file that does not exist or a training configuration that the
@@ -445,13 +451,15 @@ def _draw(rng: Any, kind: str, spec: Any) -> Any:
     if kind == "choices":
         return spec[int(rng.integers(len(spec)))]
     low, high = spec
+    if kind == "uniform_int":
+        return int(rng.integers(low, high + 1))
     if kind.startswith("log"):
         value = math.exp(rng.uniform(math.log(low), math.log(high)))
     else:
         value = rng.uniform(low, high)
     if kind.endswith("_int"):
         return min(max(round(value), low), high)
-    return float(f"{value:.4g}")
+    return min(max(float(f"{value:.4g}"), low), high)
 
 
 def _search_points(search: Search, space: Any, where: str) -> list[dict[str, Any]]:
