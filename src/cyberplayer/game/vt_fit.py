@@ -388,30 +388,29 @@ def fit_vt(
         if progress is not None:
             progress(sum(len(x) for x in us), total)
 
-    evaluate(_design(first_design, rng, None, 0.5))
-    half = 0.25
-    g = H = None
-    for _ in range(rounds):
+    def local_model() -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """The finite candidates so far, the best, and the quadratic fitted near it."""
         U, L = np.concatenate(us), np.concatenate(lls)
         ok = np.isfinite(L)
         U, L = U[ok], L[ok]
         best = U[np.argmax(L)]
         near = np.argsort(np.linalg.norm(U - best, axis=1))[: max(30, 2 * _n_quad())]
         g, H, _ = _fit_quadratic(U[near], L[near])
+        return U, L, best, g, H
+
+    evaluate(_design(first_design, rng, None, 0.5))
+    half = 0.25
+    for _ in range(rounds):
+        _, _, best, g, H = local_model()
         centre = best
         if np.all(np.linalg.eigvalsh(H) < 0):
             centre = np.clip(np.linalg.solve(-H, g), 0.0, 1.0)
         evaluate(_design(round_design, rng, centre, half))
         half *= 0.6
-    U, L = np.concatenate(us), np.concatenate(lls)
-    ok = np.isfinite(L)
-    U, L = U[ok], L[ok]
-    best = U[np.argmax(L)]
-    near = np.argsort(np.linalg.norm(U - best, axis=1))[: max(30, 2 * _n_quad())]
-    g, H, _ = _fit_quadratic(U[near], L[near])
+    U, L, best, g, H = local_model()
     estimate = best
     if np.all(np.linalg.eigvalsh(H) < 0):
-        peak = np.linalg.solve(-H, g)
+        peak: FloatArray = np.asarray(np.linalg.solve(-H, g), np.float64)
         if np.all((peak >= 0) & (peak <= 1)):
             estimate = peak
     cov_u = _covariance(H)

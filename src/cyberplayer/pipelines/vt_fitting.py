@@ -194,61 +194,51 @@ def fit_participant(
     from cyberplayer.evaluation.plots import plot_vt_fit
     from cyberplayer.game.signature.fit import Recording, fit_signature
     from cyberplayer.game.vt_fit import PARAMETERS, SEARCH, fit_vt
-    from cyberplayer.io.files import (
-        atomic_output_dir,
-        check_output,
-        csv_text,
-        provenance,
-        write_json,
-    )
+    from cyberplayer.io.files import atomic_output_dir, csv_text, provenance, write_json
 
-    target = check_output(out, [path], folder=True)  # before any work
-    if target.is_dir() and any(target.iterdir()) and not force:
-        raise CyberplayerError(
-            f"output folder {out} already exists and is not empty (use --force to replace)"
-        )
-    data = read_participant(path, participant)
-    if not data.group:
-        raise CyberplayerError(
-            f"participant {participant!r} never saw anyone in a usable trial of at least 6 s: "
-            "no VT parameter can be fitted"
-            + (f" ({'; '.join(data.left_out)})" if data.left_out else "")
-        )
-    solo = data.solo or [t.own for t in data.group]
-    recordings = [
-        Recording(f"{data.participant}-{i}", np.asarray(x), np.gradient(np.asarray(x), DT))
-        for i, x in enumerate(solo)
-    ]
-    fitted_sig = fit_signature(recordings, seed=seed, name=data.participant).signature
-    rng = np.random.default_rng(seed)
-    with bar(1, "fit-vt", "candidate", progress) as shown:
-
-        def tick(done: int, total: int) -> None:
-            shown.total = total
-            shown.n = done
-            shown.refresh()
-
-        fit = fit_vt(data.group, data.members, fitted_sig, rng=rng, progress=tick)
-    result = {
-        "version": VT_FILE_VERSION,
-        "participant": data.participant,
-        "seat": data.seat,
-        **fit.to_dict(),
-        "fixed": {k: v for k, v in fit.params.as_dict().items() if k not in PARAMETERS},
-        "signature": "signature.npz",
-        "signature_from": "solo trials" if data.solo else "all trials (no solo trial)",
-        "trials": {"solo": len(data.solo), "group": len(data.group), "left_out": data.left_out},
-        "estimator": "synthetic likelihood of closed-loop replays (cyberplayer.game.vt_fit)",
-        "identification": "theta_p is held at its seat's value: only the ratios of the three "
-        "weights can be fitted (the effort weight eta is too small beside them for their "
-        "scale to matter); see ratios",
-        "observed_statistics": fit.observed,
-        "log_likelihood": fit.log_likelihood,
-        "seed": seed,
-        "recording": str(Path(path).resolve()),
-        "provenance": provenance(),
-    }
+    # the output is checked before any work; a refused or failed fit leaves nothing
     with atomic_output_dir(out, force=force, inputs=[path]) as work:
+        data = read_participant(path, participant)
+        if not data.group:
+            raise CyberplayerError(
+                f"participant {participant!r} never saw anyone in a usable trial of at least 6 s: "
+                "no VT parameter can be fitted"
+                + (f" ({'; '.join(data.left_out)})" if data.left_out else "")
+            )
+        solo = data.solo or [t.own for t in data.group]
+        recordings = [
+            Recording(f"{data.participant}-{i}", np.asarray(x), np.gradient(np.asarray(x), DT))
+            for i, x in enumerate(solo)
+        ]
+        fitted_sig = fit_signature(recordings, seed=seed, name=data.participant).signature
+        rng = np.random.default_rng(seed)
+        with bar(1, "fit-vt", "candidate", progress) as shown:
+
+            def tick(done: int, total: int) -> None:
+                shown.total = total
+                shown.n = done
+                shown.refresh()
+
+            fit = fit_vt(data.group, data.members, fitted_sig, rng=rng, progress=tick)
+        result = {
+            "version": VT_FILE_VERSION,
+            "participant": data.participant,
+            "seat": data.seat,
+            **fit.to_dict(),
+            "fixed": {k: v for k, v in fit.params.as_dict().items() if k not in PARAMETERS},
+            "signature": "signature.npz",
+            "signature_from": "solo trials" if data.solo else "all trials (no solo trial)",
+            "trials": {"solo": len(data.solo), "group": len(data.group), "left_out": data.left_out},
+            "estimator": "synthetic likelihood of closed-loop replays (cyberplayer.game.vt_fit)",
+            "identification": "theta_p is held at its seat's value: only the ratios of the three "
+            "weights can be fitted (the effort weight eta is too small beside them for their "
+            "scale to matter); see ratios",
+            "observed_statistics": fit.observed,
+            "log_likelihood": fit.log_likelihood,
+            "seed": seed,
+            "recording": str(Path(path).resolve()),
+            "provenance": provenance(),
+        }
         fitted_sig.save(work / "signature.npz")
         write_json(work / "vt.json", result)
         cols = [*SEARCH, *(k for k in PARAMETERS if k not in SEARCH), "log_likelihood"]
