@@ -50,12 +50,15 @@ def plan() -> list[tuple[str, int, str, str | None, int]]:
     return runs
 
 
-def run_one(runs: Path, name: str, k: int, mode: str, group: str | None, seed: int) -> None:
+def run_one(
+    runs: Path, name: str, k: int, mode: str, group: str | None, seed: int, workers: int = 2
+) -> None:
     out = runs / name
     if (out / "verdict.json").is_file():
         return
     cmd = [sys.executable, "-m", "cyberplayer", "train", "--target", f"VT{k}", "--mode", mode]
     cmd += ["--seed", str(seed), "--blocks", "20", "--out", str(out), "--no-progress"]
+    cmd += ["--workers", str(workers)]
     if group is not None:
         cmd += ["--group", group]
     if out.exists():
@@ -121,6 +124,12 @@ def main() -> None:
     ap.add_argument("--table", type=Path)
     ap.add_argument("--only-table", action="store_true")
     ap.add_argument(
+        "--only",
+        default="",
+        help="run only the runs whose name contains this text (e.g. shadow-s0, -n16-)",
+    )
+    ap.add_argument("--workers", type=int, default=2, help="processes per run (default 2)")
+    ap.add_argument(
         "--calibrate-only",
         nargs=2,
         metavar=("TARGET", "MODE"),
@@ -135,7 +144,8 @@ def main() -> None:
     args.runs.mkdir(parents=True, exist_ok=True)
     if not args.only_table:
         for item in plan():
-            run_one(args.runs, *item)
+            if args.only in item[0]:
+                run_one(args.runs, *item, workers=args.workers)
             args.table.write_text(table(args.runs))
     args.table.write_text(table(args.runs))
     print(args.table.read_text())
