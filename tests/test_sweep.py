@@ -153,12 +153,95 @@ def test_grid_set_axes_are_a_product_named_from_their_values(tmp_path: Path) -> 
             load_spec(path)
 
 
+def test_axes_over_assessment_and_emulation_keys_set_each_cell(tmp_path: Path) -> None:
+    """``assess.KEY`` and ``emulate.KEY`` axes (TOML dotted or quoted keys) and a named
+    override's ``assess``/``emulate`` tables set the cells' own stages; the training
+    axes stay in ``set``; what cannot vary per cell is one line naming it."""
+    from cyberplayer.app.sweep import load_spec
+    from cyberplayer.core.errors import CyberplayerError
+
+    (tmp_path / "p.csv").write_text("t,x\n" + "".join(f"{i / 13:.4f},0\n" for i in range(40)))
+    axes = (
+        '[grid.set]\nlr = [1e-4, 3e-4]\nassess.epsilon = [0.0, 0.05]\n"emulate.select" = '
+        '["calibration", "last"]\n'
+    )
+    path = tmp_path / "s.toml"
+    path.write_text(
+        GRID_SET.replace("[grid.set]\nlr = [1e-4, 3e-4, 1e-3]\ngamma = [0.9, 0.95, 0.99]\n", axes)
+    )
+    spec = load_spec(path)
+    assert spec.axes == ("train.lr", "assess.epsilon", "emulate.select")
+    assert spec.varied == ("epsilon",) and len(spec.cells) == 8
+    cell = next(
+        c for c in spec.cells if c.id == "builtin-lr0.0003_assess.epsilon0.05_emulate.selectlast-s0"
+    )
+    assert (cell.assess.epsilon, cell.select, cell.train_config().learner.lr) == (
+        0.05,
+        "last",
+        3e-4,
+    )
+    assert (cell.assess.blocks, cell.assess.duration_s) == (1, 10.5)  # the [assess] rest
+    assert dict(cell.axes) == {"train.lr": 3e-4, "assess.epsilon": 0.05, "emulate.select": "last"}
+    assert not any("epsilon" in item for c in spec.cells for item in c.set_items)
+    # a named override's own stages, and an axis winning over it
+    path.write_text(
+        GRID_SET.replace(
+            "[grid.set]\nlr = [1e-4, 3e-4, 1e-3]\ngamma = [0.9, 0.95, 0.99]\n",
+            "[grid.overrides.long]\nassess = {blocks = 3, margin = 0.3}\n"
+            "emulate = {quick = true}\n[grid.overrides.short]\n"
+            "[grid.set]\nassess.seed = [5, 7]\n",
+        )
+    )
+    cells = {c.id: c for c in load_spec(path).cells}
+    long7 = cells["builtin-long_assess.seed7-s0"]
+    assert (long7.assess.blocks, long7.assess.margin, long7.assess.seed, long7.quick) == (
+        3,
+        0.3,
+        7,
+        True,
+    )
+    short5 = cells["builtin-short_assess.seed5-s0"]
+    assert (short5.assess.blocks, short5.assess.margin, short5.assess.seed, short5.quick) == (
+        1,
+        0.2,
+        5,
+        False,
+    )
+    for text, words in [
+        ('assess.modes = ["shadow"]', "'assess.modes' cannot vary per cell .the sweep's modes"),
+        ("assess.blocks = [0, 2]", r"cell builtin-assess.blocks0-s0: assess.blocks must be a whole"),
+        ("assess.epsilon = [true]", "assess.epsilon must be a number"),
+        ("assess.topology = ['ring']", "'assess.topology' cannot vary per cell"),
+        ('emulate.select = ["best"]', "emulate.select must be calibration or last"),
+        ("tests.lr = [1]", "'tests.lr' is not a training key, train.KEY, assess.KEY"),
+        ("lr = [1e-4]\ntrain.lr = [1e-3]", "names train.lr twice"),
+    ]:
+        path.write_text(
+            GRID_SET.replace("gamma = [0.9, 0.95, 0.99]", "").replace(
+                "lr = [1e-4, 3e-4, 1e-3]", text
+            )
+        )
+        with pytest.raises(CyberplayerError, match=words):
+            load_spec(path)
+    path.write_text(
+        GRID_SET.replace(
+            "[grid.set]", "[grid.overrides.a]\nassess = {modes = 'shadow'}\n[grid.set]"
+        )
+    )
+    with pytest.raises(CyberplayerError, match="unknown key 'grid.overrides.a.assess.modes'"):
+        load_spec(path)
+
+
+#: The 3 x 3 sweep that runs: a training axis times an assessment axis.
+GRID_RUN = GRID_SET.replace("gamma = [0.9, 0.95, 0.99]", "assess.epsilon = [0.0, 0.05, 0.1]")
+
+
 def test_a_grid_set_sweep_runs_and_resumes(tmp_path: Path, cli, codebook, monkeypatch) -> None:
     home = tmp_path / "home"  # where Ray would write ~/.ray/auth_token
     home.mkdir()
     monkeypatch.setenv("HOME", str(home))
     spec = tmp_path / "grid.toml"
-    spec.write_text(GRID_SET)
+    spec.write_text(GRID_RUN)
     out = tmp_path / "out"
     r = cli("sweep", spec, "--out", out, "--workers", "2", "--no-progress")
     if r.returncode != 0 and "cannot start a local Ray" in r.stderr:
@@ -168,14 +251,23 @@ def test_a_grid_set_sweep_runs_and_resumes(tmp_path: Path, cli, codebook, monkey
     rows = _rows(out)
     assert [r["override"] for r in rows] == sorted(r["override"] for r in rows)
     for lr in ("0.0001", "0.0003", "0.001"):
-        for gamma in ("0.9", "0.95", "0.99"):
-            row = next(r for r in rows if r["cell"] == f"builtin-lr{lr}_gamma{gamma}-s0")
-            assert f"lr={lr}" in row["set"] and f"gamma={gamma}" in row["set"]
+        for eps in ("0.0", "0.05", "0.1"):
+            row = next(r for r in rows if r["cell"] == f"builtin-lr{lr}_assess.epsilon{eps}-s0")
+            assert f"lr={lr}" in row["set"] and "epsilon" not in row["set"]
+            assert float(row["train.lr"]) == float(lr) and float(row["assess.epsilon"]) == float(
+                eps
+            )
             # 2-trial CPs: a cell may fail its assessment (too few usable trials), recorded
             assert row["status"] == "done" or "at least 2 needed" in row["error"], row
+            if row["status"] == "done":  # the cell's assessment played its own epsilon
+                summary = json.loads(
+                    (out / "cells" / row["cell"] / "assess" / "summary.json").read_text()
+                )
+                assert summary["config"]["epsilon"] == float(eps)
     done = [r["cell"] for r in rows if r["status"] == "done"]
     assert len(done) >= 5
-    assert "closed_loop_rms_diff_sd" in codebook(out)["results.csv"]
+    book = codebook(out)["results.csv"]
+    assert "closed_loop_rms_diff_sd" in book and {"train.lr", "assess.epsilon"} <= set(book)
     # an interrupted sweep: one cell's folder gone; resume runs that one alone, same rows
     shutil.rmtree(out / "cells" / done[0])
     r = cli("sweep", spec, "--out", out, "--resume", "--no-progress")

@@ -71,6 +71,17 @@ def test_a_search_draws_its_points_from_its_seed(tmp_path: Path) -> None:
     path.write_text(SEARCH.replace("gamma = [0.9, 0.95, 0.99]", "batch_size = {low=8, high=9}"))
     sizes = {c.train_config().learner.batch_size for c in load_spec(path).cells}
     assert sizes <= {8, 9}
+    # an assessment key as a search axis: each cell's assessment, not its training
+    path.write_text(
+        SEARCH.replace("gamma = [0.9, 0.95, 0.99]", "assess.epsilon = {low=0.0, high=0.2}")
+    )
+    spec = load_spec(path)
+    assert spec.axes == ("train.lr", "assess.epsilon")
+    for c in spec.cells:
+        eps = dict(c.axes)["assess.epsilon"]
+        assert 0.0 <= c.assess.epsilon == eps <= 0.2 and not any(
+            "epsilon" in i for i in c.set_items
+        )
 
 
 @pytest.mark.parametrize(

@@ -62,6 +62,64 @@ def test_shadow_search_finds_known_extrapolation_and_gain():
     assert over["imitation_lead"] == over["signature_lead"] == over["target_lead"] == 4
 
 
+def _offset(c: Candidate, d_imbalance: float, d_lag: float = 0.0) -> Candidate:
+    """``c`` as a trained CP that sits off the proxy by the given statistics."""
+    diff = {**c.diff_sd, "time_lag": c.diff_sd["time_lag"] + d_lag}
+    diff["rms"] += d_imbalance / 2
+    diff["max_xcov"] -= d_imbalance / 2
+    return Candidate(
+        dict(c.constants), diff, {k: abs(v) + 0.05 for k, v in diff.items()}, 0.5, kind="trained"
+    )
+
+
+@pytest.mark.parametrize("offset", [0.24, -0.12])
+def test_refinement_lands_the_trained_cp_on_the_root_within_one_grid_step(offset):
+    """A trained CP off the proxy by a constant: one Newton step with the proxy's
+    Jacobian gives the constants where the trained CP's statistic is zero (the linear
+    world: imbalance 12 per unit of gain, so the gain moves by -offset / 12)."""
+    evaluate, calls = linear_world({"gain": 1.0})
+    cal = calibrate("closed_loop", evaluate)
+    assert cal.best.constants == {"gain": 1.0} and len(calls) == 1  # on the root at once
+    trained = _offset(cal.best, offset)
+    x = cal_mod.refinement(cal, trained, evaluate)
+    assert len(calls) == 2  # one more proxy candidate: a single one spans no slope
+    assert x is not None and abs(x["gain"] - (1.0 - offset / 12.0)) <= 0.005
+    assert (x["gain"] - 1.0) * offset < 0
+    # close enough already: no second training
+    assert cal_mod.refinement(cal, _offset(cal.best, 0.04), evaluate) is None
+
+
+def test_shadow_refinement_solves_both_statistics_with_the_candidates_plane():
+    evaluate, calls = linear_world({"gain": 0.925, "extrapolation": 4.5})
+    cal = calibrate("shadow", evaluate)
+    n = len(calls)
+    best = cal.best
+    trained = _offset(best, 0.3, -0.3)
+    x = cal_mod.refinement(cal, trained, evaluate)
+    assert len(calls) == n and x is not None  # the search's candidates span the plane
+    # the trained CP's world: the linear one shifted by the offsets; x is its root
+    dg, dl = (
+        x["gain"] - best.constants["gain"],
+        x["extrapolation"] - best.constants["extrapolation"],
+    )
+    f_imb = trained.statistic("imbalance") + 12.0 * dg + 0.05 * dl
+    f_lag = trained.statistic("time_lag") + 0.3 * dl - 4.0 * dg
+    assert abs(f_imb) <= 12.0 * 0.005 + 0.05 * 0.25 and abs(f_lag) <= 0.3 * 0.25 + 4.0 * 0.005
+    assert cal_mod.refinement(cal, replace(trained, failed="no usable trial"), evaluate) is None
+
+
+def test_the_kept_trained_cp_is_the_one_nearer_its_target():
+    evaluate, _ = linear_world({"gain": 1.0})
+    cal = calibrate("closed_loop", evaluate)
+    first = _offset(cal.best, 0.3)
+    second = replace(_offset(cal.best, 0.01), constants={"gain": 0.975})
+    cal.trained += [first, second]
+    assert cal.chosen is second and cal.overrides()["imitation_signature_gain"] == 0.975
+    d = cal.to_dict()
+    assert d["chosen"] == {"gain": 0.975} and d["proxy_best"] == {"gain": 1.0}
+    assert [r["kind"] for r in d["trained"]] == ["trained", "trained"]
+
+
 def test_failed_candidates_are_kept_and_reported():
     def evaluate(x):
         raise CyberplayerError("the group has too few players")
@@ -183,17 +241,31 @@ def test_a_tiny_run_writes_everything_and_never_plays_assessment_seeds_in_calibr
     from cyberplayer.evaluation import assessment
     from cyberplayer.learn.imitation import ImitatedLaw
     from cyberplayer.learn.model_io import load_policy
+    from cyberplayer.pipelines import target as target_mod
     from cyberplayer.pipelines.target import train_target
 
     played: list[tuple[str, int, int]] = []
     real = assessment.validate_modes
+    real_assess = target_mod.run_assess
+    final = []  # set while the final assessment (run_assess) plays
 
     def spy(policy, vcfg, modes, members=None, progress=False):
-        kind = "calibration" if isinstance(policy, ImitatedLaw) else "assessment"
+        if final:
+            kind = "assessment"
+        else:  # the proxy, or a trained CP on the calibration blocks
+            kind = "calibration" if isinstance(policy, ImitatedLaw) else "trained"
         played.append((kind, vcfg.seed, vcfg.n_trials))
         return real(policy, vcfg, modes, members=members, progress=progress)
 
+    def assess_spy(*args, **kwargs):
+        final.append(1)
+        try:
+            return real_assess(*args, **kwargs)
+        finally:
+            final.pop()
+
     monkeypatch.setattr(assessment, "validate_modes", spy)
+    monkeypatch.setattr(target_mod, "run_assess", assess_spy)
     _tiny(monkeypatch)
     out = tmp_path / "run"
     run = train_target(
@@ -211,7 +283,9 @@ def test_a_tiny_run_writes_everything_and_never_plays_assessment_seeds_in_calibr
     )
     cal_seeds = {s + i for k, s, n in played if k == "calibration" for i in range(n)}
     ass_seeds = {s + i for k, s, n in played if k == "assessment" for i in range(n)}
+    trained_seeds = {s + i for k, s, n in played if k == "trained" for i in range(n)}
     assert cal_seeds and ass_seeds and not cal_seeds & ass_seeds
+    assert trained_seeds and trained_seeds <= cal_seeds  # the refinement: calibration blocks
     assert min(cal_seeds) == calibration_seed(3) and min(ass_seeds) == assessment_seed(3)
     for mode in ("closed_loop", "shadow"):
         d = out / mode
@@ -221,8 +295,15 @@ def test_a_tiny_run_writes_everything_and_never_plays_assessment_seeds_in_calibr
         assert meta["target"]["name"] == "VT6" and meta["group"] == "5,7,4,6"
         assert meta["mode"] == mode and meta["calibration"]["chosen"]
         assert meta["config"]["imitation_signature_gain"] == meta["calibration"]["chosen"]["gain"]
+        cal = run.runs[mode].calibration
         rows = (d / "calibration.csv").read_text().splitlines()
-        assert len(rows) == 1 + len(run.runs[mode].calibration.candidates)
+        assert len(rows) == 1 + len(cal.candidates) + len(cal.trained)
+        assert 1 <= len(cal.trained) <= 2 and rows[-1].startswith("trained,")
+        assert meta["calibration"]["chosen"] == cal.chosen.constants
+        assert (d / "rejected_training" / "model.pt").is_file() == (len(cal.trained) == 2)
+        assert not (d / "trainings").exists()
+        book = json.loads((d / "columns.json").read_text())["files"]["calibration.csv"]
+        assert all(e["definition"] for e in book), [e["name"] for e in book if not e["definition"]]
         report = (d / "report.md").read_text()
         assert report.startswith(
             f"The {'closed-loop' if mode == 'closed_loop' else 'shadow-mode'} CP"

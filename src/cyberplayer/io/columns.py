@@ -179,6 +179,41 @@ COLUMNS: dict[str, Column] = {
 #: Columns named after a mode, a metric or a neighbour slot: (pattern, column); the
 #: definition's ``{0}``, ``{1}`` ... are the pattern's groups.
 FAMILIES: list[tuple[re.Pattern[str], Column]] = [
+    # a sweep's axes (results.csv)
+    (
+        re.compile(r"assess\.(blocks|trials|seed)"),
+        Column("", "the cell's assessment {0} (a sweep axis)", "int64"),
+    ),
+    (
+        re.compile(r"assess\.(duration)"),
+        Column("s", "the cell's assessment trial {0} (a sweep axis)", "float64"),
+    ),
+    (
+        re.compile(r"assess\.(margin)"),
+        Column("target sd", "the cell's equivalence {0} (a sweep axis)", "float64"),
+    ),
+    (
+        re.compile(r"assess\.(epsilon)"),
+        Column(
+            "1", "the cell's share of random CP actions in its assessment (a sweep axis)", "float64"
+        ),
+    ),
+    (
+        re.compile(r"emulate\.(select)"),
+        Column("", "the cell's emulate --select (calibration or last; a sweep axis)", "string"),
+    ),
+    (
+        re.compile(r"emulate\.(quick)"),
+        Column("", "1 when the cell's emulate ran --quick, else 0 (a sweep axis)", "int64"),
+    ),
+    (
+        re.compile(r"train\.(\w+)"),
+        Column(
+            "the key's",
+            "the cell's value of the training key {0} (a sweep axis; as in the spec)",
+            "string",
+        ),
+    ),
     (
         re.compile(r"rms_vt_(\d+)"),
         Column("track units", "the target's RMS distance to its neighbour in slot {0}", "float64"),
@@ -248,6 +283,36 @@ PER_FILE: dict[str, dict[str, Column]] = {
         "log_likelihood": Column(
             "1", "synthetic log-likelihood of the recording under the candidate", "float64"
         ),
+    },
+    "calibration.csv": {  # train --target: every candidate of the imitated law's constants
+        "kind": Column(
+            "",
+            "proxy (the imitated law played without training) or trained (a CP trained "
+            "with the constants)",
+            "string",
+        ),
+        "gain": Column("1", "the imitated law's signature gain (theta_s times it)", "float64"),
+        "extrapolation": Column(
+            "samples", "the imitated law's extrapolation of the neighbours' mean", "float64"
+        ),
+        "score": Column(
+            "target sd", "the largest |90% CI bound| of the five paper metrics", "float64"
+        ),
+        "gate_pass_fraction": Column(
+            "1", "share of the calibration blocks passing the paper's gate", "float64"
+        ),
+        "failed": Column("", "why the candidate could not be assessed (empty otherwise)", "string"),
+        **{
+            f"{m}_{stat}": Column(
+                "target sd",
+                f"{m}: mean CP - target difference on the calibration blocks"
+                if stat == "diff_sd"
+                else f"{m}: largest |end| of its 90% interval on the calibration blocks",
+                "float64",
+            )
+            for m in ("phase_error", "rms", "time_lag", "max_xcov", "group_sync")
+            for stat in ("diff_sd", "max_abs_bound")
+        },
     },
 }
 

@@ -27,6 +27,17 @@ each constant sets (CP - target, in target sd):
 
 Every candidate is kept with its figures (``calibration.csv``); the chosen one has the
 lowest largest |90 % CI bound| of the five paper metrics, a tie going to the earlier.
+
+The proxy is not the trained network: a network that imitates the law moves a little
+differently from it (in closed loop about 0.02 of gain; in shadow mode up to 0.2 sd of
+RMS). So the command then *refines* on the trained CP itself (:func:`refinement`): the
+CP trained at the proxy's choice is assessed on the same calibration blocks; if a
+statistic is off by more than :data:`TRAINED_TOLERANCE`, one Newton step from the trained
+CP's statistics, with the Jacobian of the proxy's candidates (a least-squares plane
+through them, measured by one more step of a constant where they do not span it), gives
+the constants of a second training, and the trained CP with the lower largest |90 % CI
+bound| on the calibration blocks is kept. Both trained CPs are rows of
+``calibration.csv`` (``kind`` ``trained``); the assessment's seeds are never played.
 """
 
 from __future__ import annotations
@@ -65,6 +76,12 @@ RANGE = {"gain": (0.7, 1.3), "extrapolation": (0.0, 12.0)}
 STATISTIC = {"gain": "imbalance", "extrapolation": "time_lag"}
 #: Search tolerance: a candidate whose statistics are all within it ends the search.
 TOLERANCE = 0.03
+#: A trained CP whose statistics are all within this on the calibration blocks is kept
+#: without a second training (the trained CP's figures have the noise of a training
+#: seed on top of the blocks').
+TRAINED_TOLERANCE = 0.05
+#: The refinement's Newton step, at most this many of each constant's steps.
+REFINE_STEPS = 3
 
 
 def calibration_seed(seed: int) -> int:
@@ -97,6 +114,9 @@ class Candidate:
     bound: dict[str, float]
     gate_pass_fraction: float
     failed: str = ""
+    #: ``proxy`` (the imitated law, no training) or ``trained`` (a CP trained with the
+    #: constants, on the same calibration blocks).
+    kind: str = "proxy"
 
     @property
     def score(self) -> float:
@@ -111,7 +131,8 @@ class Candidate:
 
     def row(self) -> dict[str, Any]:
         """One row of ``calibration.csv``."""
-        row: dict[str, Any] = {k: round(v, 4) for k, v in self.constants.items()}
+        row: dict[str, Any] = {"kind": self.kind}
+        row.update({k: round(v, 4) for k, v in self.constants.items()})
         row["score"] = round(self.score, 4) if math.isfinite(self.score) else ""
         row["gate_pass_fraction"] = round(self.gate_pass_fraction, 4)
         for k, v in self.diff_sd.items():
@@ -134,9 +155,19 @@ class Calibration:
     trials: int = CALIBRATION_TRIALS
     wall_s: float = 0.0
 
+    #: The trained CPs' figures on the calibration blocks (:func:`refinement`), in order.
+    trained: list[Candidate] = field(default_factory=list)
+
     @property
     def best(self) -> Candidate:
+        """The proxy's best candidate."""
         return min(self.candidates, key=lambda c: c.score)
+
+    @property
+    def chosen(self) -> Candidate:
+        """The trained CP kept (the lower score, a tie to the first), or before any
+        training the proxy's best."""
+        return min(self.trained, key=lambda c: c.score) if self.trained else self.best
 
     @property
     def all_failed(self) -> bool:
@@ -144,23 +175,29 @@ class Calibration:
 
     def overrides(self) -> dict[str, Any]:
         """The chosen constants as training-configuration keys."""
-        return law_overrides(self.best.constants, self.mode)
+        return law_overrides(self.chosen.constants, self.mode)
 
     def to_dict(self) -> dict[str, Any]:
+        chosen = self.chosen
         return {
             "mode": self.mode,
             "searched": list(self.searched),
-            "chosen": self.best.constants,
+            "chosen": chosen.constants,
+            "chosen_kind": chosen.kind,
             "chosen_overrides": self.overrides(),
-            "chosen_score": self.best.score if math.isfinite(self.best.score) else None,
+            "chosen_score": chosen.score if math.isfinite(chosen.score) else None,
+            "proxy_best": self.best.constants,
             "seed": self.seed,
             "blocks": self.blocks,
             "trials": self.trials,
             "proxy": "the imitated law rounded to the CP's actions, with the validation's "
             "random actions (no training)",
-            "rule": "lowest largest |90% CI bound| of the five metrics",
+            "rule": "lowest largest |90% CI bound| of the five metrics; then, of the "
+            "trained CPs on the same blocks, the lower",
+            "trained_tolerance": TRAINED_TOLERANCE,
             "wall_s": round(self.wall_s, 3),
             "candidates": [c.row() for c in self.candidates],
+            "trained": [c.row() for c in self.trained],
         }
 
 
@@ -212,9 +249,44 @@ def proxy_evaluator(
     """Candidates' figures: the proxy of ``config`` with the candidate's constants,
     assessed in ``config.game.mode`` on ``blocks`` blocks from ``calibration_seed(seed)``
     with ``members`` (target last)."""
+    mode = config.game.mode
+    play = policy_evaluator(
+        mode,
+        members,
+        seed=seed,
+        blocks=blocks,
+        trials=trials,
+        duration_s=duration_s,
+        workers=workers,
+        group=group,
+    )
+
+    def evaluate(constants: dict[str, float]) -> Candidate:
+        return play(proxy_policy(config.replace(**law_overrides(constants, mode))), constants)
+
+    return evaluate
+
+
+#: A player's figures on the calibration blocks: (player, its constants) -> Candidate.
+EvaluatePolicy = Callable[["Policy", dict[str, float]], Candidate]
+
+
+def policy_evaluator(
+    mode: str,
+    members: Sequence[VirtualTrainerSpec],
+    *,
+    seed: int,
+    blocks: int = CALIBRATION_BLOCKS,
+    trials: int = CALIBRATION_TRIALS,
+    duration_s: float = 60.0,
+    workers: int = 2,
+    group: str = "validation",
+    kind: str = "proxy",
+) -> EvaluatePolicy:
+    """Any player assessed in ``mode`` on the calibration blocks of training seed ``seed``
+    (``blocks`` from :func:`calibration_seed`) with ``members`` (target last)."""
     from cyberplayer.evaluation.assessment import AssessConfig, assess
 
-    mode = config.game.mode
     acfg = AssessConfig(
         blocks=blocks,
         trials=trials,
@@ -224,20 +296,81 @@ def proxy_evaluator(
         group=group,
     )
 
-    def evaluate(constants: dict[str, float]) -> Candidate:
-        policy = proxy_policy(config.replace(**law_overrides(constants, mode)))
+    def evaluate(policy: Policy, constants: dict[str, float]) -> Candidate:
         res = assess(policy, acfg, members=members, workers=workers).modes[mode]
-        return candidate_from(constants, res)
+        return candidate_from(constants, res, kind)
 
     return evaluate
 
 
-def candidate_from(constants: dict[str, float], res: Any) -> Candidate:
+def candidate_from(constants: dict[str, float], res: Any, kind: str = "proxy") -> Candidate:
     """A :class:`Candidate` from a mode's assessment (``ModeAssessment``)."""
     diff = {k: float(e.diff_sd) for k, e in res.equivalence.items()}
     bound = {k: float(max(abs(b) for b in e.ci90_sd)) for k, e in res.equivalence.items()}
     failed = "" if all(np.isfinite(list(diff.values()))) else "non-finite figures"
-    return Candidate(dict(constants), diff, bound, float(res.gate_pass_fraction), failed)
+    return Candidate(dict(constants), diff, bound, float(res.gate_pass_fraction), failed, kind)
+
+
+def trained_close_enough(cal: Calibration, trained: Candidate) -> bool:
+    """A trained CP whose searched statistics are all within :data:`TRAINED_TOLERANCE`."""
+    return not trained.failed and all(
+        abs(trained.statistic(STATISTIC[k])) <= TRAINED_TOLERANCE for k in cal.searched
+    )
+
+
+def refinement(cal: Calibration, trained: Candidate, evaluate: Evaluate) -> dict[str, float] | None:
+    """The constants of the second training (module docstring), or None when there is
+    nothing to change (the trained CP close enough, failed, or the step rounding to the
+    same constants). ``evaluate`` (the proxy's) measures the Jacobian where the
+    candidates do not span it; what it plays is added to ``cal.candidates``."""
+    names = cal.searched
+    if trained.failed or trained_close_enough(cal, trained):
+        return None
+    x0 = np.array([trained.constants[k] for k in names])
+    f_t = np.array([trained.statistic(STATISTIC[k]) for k in names])
+    J = _jacobian(cal, x0, evaluate)
+    if J is None:
+        return None
+    try:
+        dx = -np.linalg.solve(J, f_t)
+    except np.linalg.LinAlgError:
+        return None
+    steps = np.array([STEP[k] for k in names])
+    if not np.all(np.isfinite(dx)):
+        return None
+    dx = np.clip(dx, -REFINE_STEPS * steps, REFINE_STEPS * steps)
+    x = {k: _round(k, v) for k, v in zip(names, x0 + dx, strict=True)}
+    return None if all(x[k] == trained.constants[k] for k in names) else x
+
+
+def _jacobian(cal: Calibration, x0: np.ndarray, evaluate: Evaluate) -> np.ndarray | None:
+    """d statistics / d constants of the proxy near ``x0``: a least-squares plane through
+    the non-failed candidates, after one more candidate a step from ``x0`` along each
+    constant the candidates do not vary (added to ``cal.candidates``)."""
+    names = cal.searched
+    stats = [STATISTIC[k] for k in names]
+
+    def usable() -> list[Candidate]:
+        return [c for c in cal.candidates if not c.failed]
+
+    for i, k in enumerate(names):
+        if len({round(c.constants[k], 6) for c in usable()}) < 2:
+            x = {n: float(v) for n, v in zip(names, x0, strict=True)}
+            x[k] = _round(k, x[k] + STEP[k])
+            if x[k] == x0[i]:
+                x[k] = _round(k, x[k] - STEP[k])
+            try:
+                cal.candidates.append(evaluate(x))
+            except CyberplayerError as exc:
+                cal.candidates.append(Candidate(x, {}, {}, 0.0, failed=str(exc)))
+    points = usable()
+    X = np.array([[c.constants[k] for k in names] for c in points]) - x0
+    F = np.array([[c.statistic(s) for s in stats] for c in points])
+    A = np.hstack([np.ones((len(points), 1)), X])
+    if len(points) < len(names) + 1 or np.linalg.matrix_rank(A) < len(names) + 1:
+        return None
+    coef, *_ = np.linalg.lstsq(A, F, rcond=None)
+    return np.asarray(coef[1:].T)
 
 
 def _round(name: str, x: float) -> float:

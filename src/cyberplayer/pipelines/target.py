@@ -35,12 +35,16 @@ from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.pipelines.calibration import (
     CALIBRATION_BLOCKS,
     CALIBRATION_TRIALS,
+    STATISTIC,
     Calibration,
     assessment_seed,
     calibrate,
     calibration_seed,
     check_seed_ranges,
+    law_overrides,
+    policy_evaluator,
     proxy_evaluator,
+    refinement,
 )
 from cyberplayer.pipelines.workflows import run_assess, say, train
 
@@ -158,7 +162,7 @@ def write_calibration(out: Path, cal: Calibration) -> None:
     """``calibration.csv`` (every candidate and its figures) and ``calibration.json``."""
     from cyberplayer.io.files import atomic_write_text, csv_text, write_json
 
-    rows = [c.row() for c in cal.candidates]
+    rows = [c.row() for c in [*cal.candidates, *cal.trained]]
     columns = list(dict.fromkeys(k for r in rows for k in r))
     table = [{c: r.get(c, "") for c in columns} for r in rows]
     atomic_write_text(out / "calibration.csv", csv_text(table, columns))
@@ -297,7 +301,7 @@ def _one_mode(
     duration_s: float,
 ) -> ModeRun:
     from cyberplayer.evaluation.assessment import AssessConfig
-    from cyberplayer.io.files import atomic_write_text, write_json
+    from cyberplayer.io.files import atomic_write_text, write_codebook, write_json
     from cyberplayer.learn.dqn import training_members
     from cyberplayer.learn.model_io import load_policy, save_model
     from cyberplayer.learn.vt_player import VirtualTrainerPlayer
@@ -327,11 +331,25 @@ def _one_mode(
     times["calibration_s"] = cal.wall_s
     if cal.all_failed:
         raise CalibrationFailed(cal, mode)
-    config = base.replace(**cal.overrides())
-    say(f"{mode}: chosen {', '.join(f'{k} {v:g}' for k, v in cal.best.constants.items())}")
+    say(f"{mode}: the proxy's choice {_words(cal.best.constants)}")
     t1 = time.perf_counter()
-    train(config, out, seed=seed, progress=progress, argv=argv)
-    times["training_s"] = time.perf_counter() - t1
+    _train_and_refine(
+        base,
+        cal,
+        evaluate,
+        out,
+        vts,
+        members=members,
+        seed=seed,
+        calibration_blocks=calibration_blocks,
+        trials=trials,
+        duration_s=duration_s,
+        workers=workers,
+        progress=progress,
+        argv=argv,
+        times=times,
+    )
+    times["training_s"] = time.perf_counter() - t1 - times["refinement_s"]
     write_calibration(out, cal)
     # The model records whom it emulates, in which group and mode, and how it was set.
     policy = load_policy(out / "model.pt")
@@ -381,6 +399,7 @@ def _one_mode(
     ).modes[mode]
     times["assessment_s"] = time.perf_counter() - t2
     run = ModeRun(mode, out, cal, cp, law, times)
+    write_codebook(out)  # calibration.csv beside the training's tables
     atomic_write_text(out / "report.md", _report(run, target, members, acfg, seed))
     write_json(
         out / "verdict.json",
@@ -396,7 +415,9 @@ def _one_mode(
             "assessment_seed": acfg.seed,
             "blocks": blocks,
             "calibration_seed": cal.seed,
-            "chosen": cal.best.constants,
+            "chosen": cal.chosen.constants,
+            "chosen_kind": cal.chosen.kind,
+            "proxy_choice": cal.best.constants,
             "times_s": {k: round(v, 1) for k, v in times.items()},
             "equivalence": {
                 k: {"diff_sd": e.diff_sd, "ci90_sd": list(e.ci90_sd), "equivalent": e.equivalent}
@@ -411,6 +432,88 @@ def _one_mode(
         + ", ".join(f"{k} {v:.0f} s" for k, v in times.items())
     )
     return run
+
+
+def _words(constants: dict[str, float]) -> str:
+    return ", ".join(f"{k} {v:g}" for k, v in constants.items())
+
+
+def _train_and_refine(
+    base: TrainingConfig,
+    cal: Calibration,
+    evaluate: Any,
+    out: Path,
+    vts: Sequence[Any],
+    *,
+    members: str,
+    seed: int,
+    calibration_blocks: int,
+    trials: int,
+    duration_s: float,
+    workers: int,
+    progress: bool | None,
+    argv: Sequence[str] | None,
+    times: dict[str, float],
+) -> None:
+    """Train at the proxy's choice, assess that CP on the calibration blocks and, when it
+    is off (:func:`~cyberplayer.pipelines.calibration.refinement`), train once more at
+    the corrected constants; the trained CP kept (``cal.chosen``) has its training
+    folder's files in ``out``, the other's in ``out/rejected_training/``.
+    ``times["refinement_s"]``: the trained CPs' calibration blocks and the second
+    training."""
+    import shutil
+
+    from cyberplayer.learn.model_io import load_policy
+
+    play = policy_evaluator(
+        base.game.mode,
+        vts,
+        seed=seed,
+        blocks=calibration_blocks,
+        trials=trials,
+        duration_s=duration_s,
+        workers=workers,
+        group=members,
+        kind="trained",
+    )
+    mode = base.game.mode
+    folders: list[Path] = []
+    refine_s = 0.0
+    constants: dict[str, float] | None = dict(cal.best.constants)
+    while constants is not None and len(folders) < 2:
+        where = out / "trainings" / str(len(folders) + 1)
+        t = time.perf_counter()
+        train(
+            base.replace(**law_overrides(constants, mode)),
+            where,
+            seed=seed,
+            progress=progress,
+            argv=argv,
+        )
+        if folders:
+            refine_s += time.perf_counter() - t
+        folders.append(where)
+        t = time.perf_counter()
+        got = play(load_policy(where / "model.pt"), constants)
+        cal.trained.append(got)
+        say(
+            f"{mode}: the CP trained at {_words(constants)} on the calibration blocks: "
+            + ", ".join(f"{STATISTIC[k]} {got.statistic(STATISTIC[k]):+.2f}" for k in cal.searched)
+            + f" (largest |CI bound| {got.score:.2f} sd)"
+        )
+        constants = refinement(cal, got, evaluate) if len(folders) == 1 else None
+        if constants is not None:
+            say(f"{mode}: refining: a second training at {_words(constants)}")
+        refine_s += time.perf_counter() - t
+    kept = folders[cal.trained.index(cal.chosen)]
+    for item in sorted(kept.iterdir()):
+        item.replace(out / item.name)
+    kept.rmdir()
+    for other in folders:
+        if other != kept:
+            other.replace(out / "rejected_training")
+    shutil.rmtree(out / "trainings")
+    times["refinement_s"] = refine_s
 
 
 _NAMES = {
@@ -450,7 +553,11 @@ def _report(run: ModeRun, target: Target, members: str, acfg: AssessConfig, seed
             f"{e.ci90_sd[1]:+.2f}] | {'yes' if e.equivalent else 'no'} | {le.diff_sd:+.2f} "
             f"[{le.ci90_sd[0]:+.2f}, {le.ci90_sd[1]:+.2f}] |"
         )
-    chosen = ", ".join(f"{k} {v:g}" for k, v in cal.best.constants.items())
+    trained = "; ".join(
+        f"{_words(c.constants)}: largest |90% CI bound| {c.score:.2f} sd"
+        + (" (kept)" if c is cal.chosen else "")
+        for c in cal.trained
+    )
     lines += [
         "",
         f"- Assessment: {acfg.blocks} blocks of {acfg.trials} trials of {acfg.duration_s:g} s from "
@@ -458,8 +565,14 @@ def _report(run: ModeRun, target: Target, members: str, acfg: AssessConfig, seed
         "(`assess/`; the target's own law as the CP on the same trials: `assess_law/`).",
         f"- Calibration (`calibration.csv`): {len(cal.candidates)} candidates of the imitated "
         f"law played as the CP without training, {cal.blocks} blocks each from seed "
-        f"{cal.seed} (never the assessment's); chosen {chosen} (largest |90% CI bound| "
-        f"{cal.best.score:.2f} sd on the calibration blocks).",
+        f"{cal.seed} (never the assessment's); the proxy chose {_words(cal.best.constants)} "
+        f"(largest |90% CI bound| {cal.best.score:.2f} sd on the calibration blocks).",
+        f"- Trained CPs on the same calibration blocks ({len(cal.trained)}): {trained}"
+        + (
+            "; the other's training folder is `rejected_training/`."
+            if len(cal.trained) > 1
+            else "."
+        ),
         "- Time per stage: " + ", ".join(f"{k[:-2]} {v:.0f} s" for k, v in run.times.items()) + ".",
         "",
     ]

@@ -18,7 +18,8 @@ def add_sweep_parser(sub: Any) -> None:
         help=command_help("sweep"),
         description="Runs every cell of the grid of SPEC (training seeds x targets, the "
         "built-in VT4 or a person's recording, x named overrides x every combination of "
-        "the [grid.set] axes' values, or the points of a [search]) as a Ray task: train (or "
+        "the [grid.set] axes' values (training, assess.* and emulate.* keys), or the points "
+        "of a [search]) as a Ray task: train (or "
         "emulate for a recording), then assess. Each cell's folder --out/cells/ID is what "
         "those commands write. Writes results.csv (one row per cell), results.png, "
         "report.md, spec.toml and meta.json to --out. Without --address a private Ray runs "

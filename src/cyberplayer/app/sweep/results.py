@@ -6,6 +6,8 @@ or order produced each cell. ``results.csv`` has one row per cell, sorted by cel
 
 ``cell, target, target_file, override, preset, set, seed, stage``
     the cell's parameters (``set``: the ``--set`` values, ``;``-separated);
+``train.KEY, assess.KEY, emulate.KEY``
+    the cell's value of each ``[grid.set]`` or ``[search.space]`` axis, one column each;
 ``status, error, wall_s``
     ``done`` or ``failed`` with the one-line error; the cell's wall time (s), the only
     column that differs from run to run;
@@ -52,6 +54,7 @@ def columns(spec: Spec) -> list[str]:
         "preset",
         "set",
         "seed",
+        *spec.axes,
         "stage",
         "status",
         "error",
@@ -86,7 +89,7 @@ def check_metric(spec: Spec) -> None:
     ``results.csv`` (one :class:`CyberplayerError` line)."""
     if spec.search is None:
         return
-    numeric = [c for c in columns(spec) if c not in _TEXT_COLUMNS]
+    numeric = [c for c in columns(spec) if c not in _TEXT_COLUMNS and c not in spec.axes]
     if spec.search.metric not in numeric:
         raise CyberplayerError(
             f"{spec.path}: search.metric {spec.search.metric!r} is not a numeric column "
@@ -131,6 +134,7 @@ def cell_row(cell: Cell, out: Path) -> dict[str, Any]:
         "preset": cell.preset,
         "set": ";".join(cell.set_items),
         "seed": cell.seed,
+        **dict(cell.axes),
         "stage": t.stage,
         "status": rec.get("status"),
         "error": rec.get("error", ""),
@@ -201,9 +205,16 @@ def plot_results(spec: Spec, rows: Sequence[dict[str, Any]], path: Path) -> None
         intervals,
         a.margin,
         path,
-        title=f"{len(rows)} cells, each assessed over {a.blocks} blocks x {a.trials} "
-        f"trials of {a.duration_s:g} s per mode",
+        title=f"{len(rows)} cells, each assessed over {_assessed(spec)} per mode",
     )
+
+
+def _assessed(spec: Spec) -> str:
+    """``B blocks x T trials of D s``, or what varies between the cells."""
+    a, varied = spec.assess, spec.varied
+    if any(k in varied for k in ("blocks", "trials", "duration")):
+        return "blocks x trials x duration set per cell (results.csv)"
+    return f"{a.blocks} blocks x {a.trials} trials of {a.duration_s:g} s"
 
 
 def _fmt_interval(row: dict[str, Any], mode: str, m: str) -> str:
@@ -253,9 +264,13 @@ def report_markdown(spec: Spec, rows: Sequence[dict[str, Any]], where: str, wall
         f"{len(rows)} cells (`spec.toml`): seeds {', '.join(map(str, seeds))} x targets "
         f"{', '.join(spec.targets)} x overrides {', '.join(overrides)}. Each cell trains a CP "
         "(`train`, or `emulate` for a recording) and assesses it (`assess`): "
-        f"{a.blocks} blocks of {a.trials} trials of {a.duration_s:g} s per mode from seed "
-        f"{a.seed}, equivalence margin ±{a.margin:g} sd. Ran on {where} in {wall_s:.1f} s; "
-        f"{done} done, {len(failed)} failed.",
+        f"{_assessed(spec)} per mode from seed {a.seed}, equivalence margin ±{a.margin:g} sd"
+        + (
+            f" (set per cell: {', '.join(f'assess.{k}' for k in spec.varied)})"
+            if spec.varied
+            else ""
+        )
+        + f". Ran on {where} in {wall_s:.1f} s; {done} done, {len(failed)} failed.",
         "",
         *_search_lines(spec, rows),
         "Per mode: the share of blocks passing the paper's gate, then the mean paired CP - "

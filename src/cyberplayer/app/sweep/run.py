@@ -198,6 +198,7 @@ def _write_results(
                 "seeds": sorted({c.seed for c in spec.cells}),
                 "targets": spec.targets,
                 "overrides": list(dict.fromkeys(c.override for c in spec.cells)),
+                "axes": list(spec.axes),
             },
             "assess": asdict(spec.assess),
             **_search_meta(spec, rows),

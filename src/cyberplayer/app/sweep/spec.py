@@ -1,7 +1,11 @@
 """The sweep specification: a TOML file naming a grid of cells and the stages of each.
 
 A cell is one training seed x one target x one named override x one combination of the
-values of the ``[grid.set]`` axes (training configuration keys, as ``--set``). Its stages: ``train``
+values of the ``[grid.set]`` axes. An axis is a training configuration key (as ``--set``;
+``train.KEY`` is the same), an assessment key (``assess.blocks``, ``assess.trials``,
+``assess.duration``, ``assess.seed``, ``assess.margin``, ``assess.epsilon``) or an
+emulation key (``emulate.select``, ``emulate.quick``); a named override may likewise hold
+``assess = {...}`` and ``emulate = {...}`` tables. Its stages: ``train``
 (the built-in target VT4, :func:`cyberplayer.pipelines.workflows.train`) or ``emulate`` (a
 person's recording, :func:`cyberplayer.pipelines.emulation.emulate`), then ``assess``
 (:func:`cyberplayer.pipelines.workflows.run_assess` of the CP it trained)::
@@ -17,9 +21,9 @@ person's recording, :func:`cyberplayer.pipelines.emulation.emulate`), then ``ass
     set = {lr = 3e-4}
 
     [grid.set]                               # axes: every combination of their values,
-    gamma = [0.9, 0.95, 0.99]                # times the overrides (3 x 2 here); a cell's
-    batch_size = [32, 64]                    # override is named from its values:
-                                             # lr_low_gamma0.9_batch_size32
+    gamma = [0.9, 0.95, 0.99]                # times the overrides (3 x 2 x 2 here); a
+    assess.epsilon = [0.0, 0.1]              # cell's override is named from its values:
+                                             # lr_low_gamma0.9_assess.epsilon0.0
 
     [train]                                  # every cell's training
     preset = "dqn_signature"                 # built-in target only: emulate uses dqn_signature
@@ -56,7 +60,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -94,7 +98,16 @@ SCHEDULERS = ("none", "asha")
 #: The ``training.csv`` columns a cell can report per training trial to the scheduler.
 REPORTS = ("moving_gap", "rms_gap", "rms_gap_max", "mean_loss", "mean_reward", "max_abs_q")
 _MODES = ("min", "max")
-_OVERRIDE_KEYS = ("preset", "set")
+_OVERRIDE_KEYS = ("preset", "set", "assess", "emulate")
+#: The keys of each stage that a ``[grid.set]`` or ``[search.space]`` axis (``STAGE.KEY``)
+#: or a named override's ``STAGE = {...}`` table may set per cell (``assess.modes`` is the
+#: sweep's, as the columns of ``results.csv`` depend on it); training keys are any of
+#: ``--set``'s, plain or as ``train.KEY``.
+AXIS_KEYS: dict[str, tuple[str, ...]] = {
+    "assess": ("blocks", "trials", "duration", "seed", "margin", "epsilon"),
+    "emulate": ("select", "quick"),
+}
+_STAGES = ("train", *AXIS_KEYS)
 _TARGET_KEYS = ("file", "index", "agent", "name")
 _NAME = re.compile(r"[A-Za-z0-9_.-]+")
 BUILTIN = "builtin"
@@ -133,6 +146,9 @@ class Cell:
     select: str
     quick: bool
     assess: AssessConfig
+    #: The cell's value of each axis of the sweep, as ``(column, text)``: ``train.KEY``,
+    #: ``assess.KEY`` or ``emulate.KEY`` (the columns of ``results.csv``).
+    axes: tuple[tuple[str, str], ...] = ()
 
     def overrides(self) -> dict[str, Any]:
         """The ``--set`` values as typed flat keys of a
@@ -178,6 +194,17 @@ class Spec:
     assess: AssessConfig
     targets: tuple[str, ...]
     search: Search | None = None
+    #: The axes' columns of ``results.csv`` (``train.KEY``, ``assess.KEY``, ``emulate.KEY``).
+    axes: tuple[str, ...] = ()
+
+    @property
+    def varied(self) -> tuple[str, ...]:
+        """The ``[assess]`` keys whose value differs between cells."""
+        return tuple(
+            k
+            for k in AXIS_KEYS["assess"]
+            if len({getattr(c.assess, _ASSESS_FIELDS.get(k, k)) for c in self.cells}) > 1
+        )
 
 
 def _check_keys(table: Mapping[str, Any], allowed: tuple[str, ...], where: str, what: str) -> None:
@@ -309,6 +336,9 @@ def _grid(table: dict[str, Any], where: str) -> tuple[list[int], list[Target], d
             where,
             f"grid.overrides.{name}.",
         )
+        for stage, keys in AXIS_KEYS.items():
+            section = _table(body.get(stage, {}), where, f"grid.overrides.{name}.{stage}")
+            _check_keys(section, keys, where, f"grid.overrides.{name}.{stage}.")
     if "set" in grid:
         if "search" in table:
             raise CyberplayerError(
@@ -342,7 +372,7 @@ def _with_axes(
     ``OVERRIDE_KEYVALUE_...`` (without ``base_`` when no override is named)."""
     import itertools
 
-    axes = _table(axes_table, where, "grid.set")
+    axes = _flat_axes(_table(axes_table, where, "grid.set"), where, "grid.set")
     if not axes:
         raise CyberplayerError(f"{where}: the grid is empty: grid.set has no axis")
     for key, values in axes.items():
@@ -372,14 +402,75 @@ def _named_points(
         for point in points:
             label = "_".join(f"{k}{_axis_text(v)}" for k, v in point.items())
             cell_name = f"{name}_{label}" if named else label
+            parts: dict[str, dict[str, Any]] = {stage: {} for stage in _STAGES}
+            for key, value in point.items():
+                stage, field = _stage_key(key, where, "an axis")
+                parts[stage][field] = value
             out[_name(cell_name, where, "cell name")] = {
                 **body,
-                "set": {
-                    **_table(body.get("set", {}), where, f"grid.overrides.{name}.set"),
-                    **point,
+                **{
+                    section: {
+                        **_table(body.get(section, {}), where, f"grid.overrides.{name}.{section}"),
+                        **parts[stage],
+                    }
+                    for stage, section in (
+                        ("train", "set"),
+                        ("assess", "assess"),
+                        ("emulate", "emulate"),
+                    )
                 },
+                "_axes": {_column(k, where): v for k, v in point.items()},
             }
     return out
+
+
+def _stage_key(key: str, where: str, what: str) -> tuple[str, str]:
+    """An axis's ``KEY``, ``train.KEY``, ``assess.KEY`` or ``emulate.KEY`` -> (stage, key),
+    or one line naming the unknown one."""
+    stage, dot, field = key.partition(".")
+    if not dot:
+        return "train", key
+    if stage not in _STAGES or not field:
+        raise CyberplayerError(
+            f"{where}: {what} {key!r} is not a training key, train.KEY, "
+            + ", ".join(f"{s}.KEY" for s in AXIS_KEYS)
+        )
+    if stage in AXIS_KEYS and field not in AXIS_KEYS[stage]:
+        why = " (the sweep's modes are the same for every cell)" if key == "assess.modes" else ""
+        raise CyberplayerError(
+            f"{where}: {what} {key!r} cannot vary per cell{why}; {stage} keys that can: "
+            + ", ".join(AXIS_KEYS[stage])
+        )
+    return stage, field
+
+
+def _column(key: str, where: str) -> str:
+    """The ``results.csv`` column of an axis: ``STAGE.KEY`` (``train.`` for a plain key)."""
+    stage, field = _stage_key(key, where, "an axis")
+    return f"{stage}.{field}"
+
+
+def _flat_axes(axes: dict[str, Any], where: str, what: str) -> dict[str, Any]:
+    """The axes of a ``[grid.set]`` or ``[search.space]`` with TOML's dotted keys
+    (``assess.epsilon = [...]``, a table ``assess``) as ``STAGE.KEY``, each key checked."""
+    flat: dict[str, Any] = {}
+    for key, value in axes.items():
+        if key in _STAGES and isinstance(value, dict):
+            flat.update({f"{key}.{k}": v for k, v in value.items()})
+        elif isinstance(value, dict) and value and not set(value) <= {"low", "high", "log"}:
+            _stage_key(f"{key}.{next(iter(value))}", where, "an axis")  # TOML's a.b = ...
+            flat[key] = value
+        else:
+            flat[key] = value
+    columns: dict[str, str] = {}
+    for key in flat:
+        column = _column(key, where)
+        if column in columns:
+            raise CyberplayerError(
+                f"{where}: {what} names {column} twice ({columns[column]!r} and {key!r})"
+            )
+        columns[column] = key
+    return flat
 
 
 def _choice(value: Any, where: str, what: str, allowed: tuple[str, ...]) -> str:
@@ -467,7 +558,8 @@ def _search_points(search: Search, space: Any, where: str) -> list[dict[str, Any
     spec gives the same cells."""
     import numpy as np
 
-    axes = {k: _axis(k, v, where) for k, v in _table(space, where, "search.space").items()}
+    space = _flat_axes(_table(space, where, "search.space"), where, "search.space")
+    axes = {k: _axis(k, v, where) for k, v in space.items()}
     if not axes:
         raise CyberplayerError(f"{where}: search.space has no axis")
     rng = np.random.default_rng(search.seed)
@@ -485,19 +577,43 @@ def _search_points(search: Search, space: Any, where: str) -> list[dict[str, Any
     return list(points.values())
 
 
-def _assess_config(table: dict[str, Any], where: str) -> AssessConfig:
-    section = _table(table.get("assess", {}), where, "[assess]")
-    _check_keys(section, SECTIONS["assess"], where, "assess.")
+#: ``[assess]`` keys whose :class:`AssessConfig` field has another name.
+_ASSESS_FIELDS = {"duration": "duration_s"}
+
+
+def _assess_fields(section: dict[str, Any], where: str, what: str) -> dict[str, Any]:
+    """The :class:`AssessConfig` fields of the per-cell ``[assess]`` keys in ``section``."""
     kw: dict[str, Any] = {}
     for key in ("blocks", "trials", "seed"):
         if key in section:
-            kw[key] = _int(section[key], where, f"assess.{key}", 1 if key != "seed" else 0)
-    for key, field in (("duration", "duration_s"), ("margin", "margin"), ("epsilon", "epsilon")):
+            kw[key] = _int(section[key], where, f"{what}.{key}", 1 if key != "seed" else 0)
+    for key in ("duration", "margin", "epsilon"):
         if key in section:
             value = section[key]
             if isinstance(value, bool) or not isinstance(value, int | float):
-                raise CyberplayerError(f"{where}: assess.{key} must be a number, got {value!r}")
-            kw[field] = float(value)
+                raise CyberplayerError(f"{where}: {what}.{key} must be a number, got {value!r}")
+            kw[_ASSESS_FIELDS.get(key, key)] = float(value)
+    return kw
+
+
+def _emulate_fields(section: dict[str, Any], where: str, what: str) -> dict[str, Any]:
+    """``select`` and ``quick`` of an ``[emulate]`` table (only those it names)."""
+    kw: dict[str, Any] = {}
+    if "select" in section:
+        if section["select"] not in ("calibration", "last"):
+            raise CyberplayerError(f"{where}: {what}.select must be calibration or last")
+        kw["select"] = section["select"]
+    if "quick" in section:
+        if not isinstance(section["quick"], bool):
+            raise CyberplayerError(f"{where}: {what}.quick must be true or false")
+        kw["quick"] = section["quick"]
+    return kw
+
+
+def _assess_config(table: dict[str, Any], where: str) -> AssessConfig:
+    section = _table(table.get("assess", {}), where, "[assess]")
+    _check_keys(section, SECTIONS["assess"], where, "assess.")
+    kw = _assess_fields(section, where, "assess")
     if "modes" in section:
         modes = section["modes"]
         if isinstance(modes, str):
@@ -520,17 +636,13 @@ def _options(table: dict[str, Any], where: str) -> dict[str, Any]:
     _check_keys(train, SECTIONS["train"], where, "train.")
     em = _table(table.get("emulate", {}), where, "[emulate]")
     _check_keys(em, SECTIONS["emulate"], where, "emulate.")
-    select, quick = em.get("select", "calibration"), em.get("quick", False)
-    if select not in ("calibration", "last"):
-        raise CyberplayerError(f"{where}: emulate.select must be calibration or last")
-    if not isinstance(quick, bool):
-        raise CyberplayerError(f"{where}: emulate.quick must be true or false")
     return {
         "preset": train.get("preset", EMULATION_PRESET),
         "set": _set_items(train.get("set", {}), where, "train.set"),
         "snapshot_every": _int(train.get("snapshot_every", 0), where, "train.snapshot_every"),
-        "select": select,
-        "quick": quick,
+        "select": "calibration",
+        "quick": False,
+        **_emulate_fields(em, where, "emulate"),
     }
 
 
@@ -554,17 +666,27 @@ def _cell(
     chosen = body.get("preset", opts["preset"])
     if not isinstance(chosen, str):
         raise CyberplayerError(f"{where}: a preset must be a name, got {chosen!r}")
+    cell_id = f"{target.name}-{name}-s{seed:0{width}d}"
+    what = f"cell {cell_id}: assess"
+    own, em = body.get("assess", {}), body.get("emulate", {})  # checked by _grid
+    fields = _assess_fields(own, where, what)
+    try:
+        assess = replace(assess, **fields)
+    except CyberplayerError as exc:
+        raise CyberplayerError(f"{where}: {what}: {exc}") from None
+    emulate = {**opts, **_emulate_fields(em, where, f"cell {cell_id}: emulate")}
     cell = Cell(
-        id=f"{target.name}-{name}-s{seed:0{width}d}",
+        id=cell_id,
         target=target,
         override=name,
         seed=seed,
         preset=chosen,
         set_items=tuple(items.values()),
         snapshot_every=opts["snapshot_every"],
-        select=opts["select"],
-        quick=opts["quick"],
+        select=emulate["select"],
+        quick=emulate["quick"],
         assess=assess,
+        axes=tuple(body.get("_axes", {}).items()),
     )
     if not check:
         return cell
@@ -626,6 +748,7 @@ def parse_spec(table: dict[str, Any], where: str, text: str = "", path: Path | N
         assess,
         tuple(t.name for t in targets),
         _search(table, where) if "search" in table else None,
+        tuple(dict.fromkeys(k for body in overrides.values() for k in body.get("_axes", {}))),
     )
 
 
