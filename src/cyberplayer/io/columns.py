@@ -180,6 +180,10 @@ COLUMNS: dict[str, Column] = {
 #: definition's ``{0}``, ``{1}`` ... are the pattern's groups.
 FAMILIES: list[tuple[re.Pattern[str], Column]] = [
     (
+        re.compile(r"param_(\w+)"),
+        Column("", "the study link's URL parameter {0} (recruitment platform)", "string"),
+    ),
+    (
         re.compile(r"rms_vt_(\d+)"),
         Column("track units", "the target's RMS distance to its neighbour in slot {0}", "float64"),
     ),
@@ -236,6 +240,40 @@ PER_FILE: dict[str, dict[str, Column]] = {
     "training.csv": {
         "trial": Column("", "training trial, from 1", "int64"),
         "n_neighbours": Column("", "the target's neighbours in the trial", "int64"),
+    },
+    "participants.csv": {  # an online study: one row per participant
+        "participant": Column(
+            "", "the participant id (the study link's id parameter, or generated)", "string"
+        ),
+        "outcome": Column(
+            "",
+            "completed, timed_out (the lobby's timeout), withdrew, declined (the consent "
+            "text), dropped (disconnected too long); empty while under way",
+            "string",
+        ),
+        "stage": Column(
+            "", "where the participant is: consent, pre, lobby, playing, post, done", "string"
+        ),
+        "room": Column("", "the room the lobby seated them in (empty: never seated)", "string"),
+        "seat": Column("", "their seat in the room, from 0 (empty: never seated)", "int64"),
+        "arrived_unix": Column("s", "when they opened the study link (Unix time)", "float64"),
+        "consented_unix": Column(
+            "s", "when they agreed to the consent text (Unix time)", "float64"
+        ),
+        "assigned_unix": Column("s", "when the lobby seated them (Unix time)", "float64"),
+        "ended_unix": Column("s", "when their outcome was reached (Unix time)", "float64"),
+        "lobby_wait_s": Column("s", "time in the lobby until seated or timed out", "float64"),
+        "completion_code": Column("", "the code the protocol gives for their outcome", "string"),
+    },
+    "forms.csv": {  # an online study: one row per answer
+        "participant": Column("", "the participant id", "string"),
+        "form": Column("", "pre (before the game) or post (after it)", "string"),
+        "question": Column("", "the question's name in the protocol", "string"),
+        "type": Column("", "text, choice or likert", "string"),
+        "answer": Column(
+            "", "the answer as given (likert: 1..points; empty: an optional one skipped)", "string"
+        ),
+        "answered_unix": Column("s", "when the form was sent (Unix time)", "float64"),
     },
     "selection.csv": {"trial": Column("", "the training trial of the snapshot", "int64")},
     "candidates.csv": {  # fit-vt: every candidate VT of the search

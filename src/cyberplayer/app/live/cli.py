@@ -133,6 +133,15 @@ def add_serve_parser(
         "server), seats, blocks of trials and texts; replaces --humans, --cp, --vt, "
         "--topology, --duration, --model, --room, --labels, --participant",
     )
+    p.add_argument(
+        "--password-file",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="an online study (a protocol with [study]): the experimenter's password, on "
+        "the file's first line (8 or more characters; kept only as its scrypt hash), for "
+        "the login of the study dashboard; without it, the dashboard opens by its token link",
+    )
     p.set_defaults(func=_cmd_serve)
 
 
@@ -198,6 +207,13 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         from cyberplayer.app.live.protocol import load_protocol
 
         protocol = load_protocol(args.protocol)
+    password = None
+    if args.password_file is not None:
+        from cyberplayer.app.live.portal import read_password_file
+
+        if protocol is None or protocol.study is None:
+            raise CyberplayerError("--password-file needs --protocol with a [study] section")
+        password = read_password_file(args.password_file)
     sock = socket.socket(socket.AF_INET6 if ":" in config.host else socket.AF_INET)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
@@ -218,7 +234,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
                 port=config.port,
                 allow_origins=config.allow_origins,
                 record_format=config.record_format,
-            )
+            ),
+            password=password,
         )
         config = app.state.room.config
     else:
@@ -234,6 +251,14 @@ def _cmd_serve(args: argparse.Namespace) -> int:
                 f"completed {room.resumed})"
             )
     print(f"study overview: {app.state.room.base_url()}/study?token={app.state.study_token}")
+    if app.state.lobby is not None:
+        spec = app.state.lobby.spec
+        query = "&".join(f"{p}={{{p}}}" for p in spec.url_params)
+        base = app.state.room.base_url()
+        link = f"{base}/join" + (f"?{query}" if query else "")
+        print(f"STUDY LINK (give this one to participants): {link}")
+        login = "password login" if password is not None else f"?token={app.state.study_token}"
+        print(f"study dashboard: {base}/dashboard ({login}); data: {base}/download.zip")
     room = app.state.room
     if config.cp:
         from cyberplayer.policy.pretrained import pretrained_policy_path

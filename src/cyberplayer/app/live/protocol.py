@@ -45,7 +45,6 @@ exist or a model file that is missing is refused in one line (exit 2).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -53,6 +52,8 @@ from typing import Any
 import numpy as np
 
 from cyberplayer.app.live.game import LiveConfig, check_participant_id
+from cyberplayer.app.live.keys import Table as _Table
+from cyberplayer.app.live.online import StudySpec, parse_study
 from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.core.limits import MAX_PROTOCOL_TRIALS, require_count
 from cyberplayer.game.graphs import TOPOLOGIES
@@ -129,6 +130,7 @@ class Protocol:
     countdown_s: float = 3.0
     instructions: str = ""
     consent: str = ""
+    study: StudySpec | None = None  # an online study ([study]: :mod:`.online`)
 
     def plan(self, room_index: int) -> list[Trial]:
         """The trials of room ``room_index`` in order (orders applied per block)."""
@@ -178,49 +180,6 @@ def model_path(name: str | None) -> Path | None:
 
         return pretrained_policy_path(name)
     return Path(name)
-
-
-class _Table:
-    """Reads the keys of one TOML table, checking kinds; refuses keys left unread."""
-
-    def __init__(self, data: Any, where: str) -> None:
-        if not isinstance(data, dict):
-            raise CyberplayerError(f"{where}: expected a table, got {data!r}")
-        self.data, self.where = data, where
-        self.read: set[str] = set()
-
-    def get(self, key: str, kind: type | tuple[type, ...], default: Any = None) -> Any:
-        self.read.add(key)
-        if key not in self.data:
-            return default
-        value = self.data[key]
-        kinds = kind if isinstance(kind, tuple) else (kind,)
-        if (isinstance(value, bool) and bool not in kinds) or not isinstance(value, kinds):
-            names = " or ".join(k.__name__.replace("str", "string") for k in kinds)
-            raise CyberplayerError(f"{self.where}: {key} = {value!r}: expected a {names}")
-        return value
-
-    def choice(self, key: str, options: tuple[str, ...], default: str) -> str:
-        value = self.get(key, str, default)
-        if value not in options:
-            raise CyberplayerError(
-                f"{self.where}: {key} = {value!r}: choose one of {', '.join(options)}"
-            )
-        return str(value)
-
-    def number(self, key: str, default: float, *, positive: bool = False) -> float:
-        value = float(self.get(key, (int, float), default))
-        if not math.isfinite(value) or value < 0 or (positive and value == 0):
-            bound = "> 0" if positive else ">= 0"
-            raise CyberplayerError(f"{self.where}: {key} = {value!r}: must be {bound}")
-        return value
-
-    def done(self) -> None:
-        unknown = sorted(set(self.data) - self.read)
-        if unknown:
-            raise CyberplayerError(
-                f"{self.where}: unknown key {unknown[0]!r} (known: {', '.join(sorted(self.read))})"
-            )
 
 
 def _condition(data: Any, where: str, base: Path) -> Condition:
@@ -348,13 +307,15 @@ def load_protocol(path: str | Path) -> Protocol:
     t = _Table(table, where)
     base = p.parent
     humans, cp, vts, cp_model = _seats(t.get("seats", list), where, base)
+    rooms = _rooms(t.get("rooms", list), where, humans)
+    study = t.get("study", dict)
     seed = t.get("seed", int, 0)
     if seed < 0:
         raise CyberplayerError(f"{where}: seed = {seed}: must be >= 0")
     proto = Protocol(
         path=p,
         name=t.get("name", str, p.stem),
-        rooms=_rooms(t.get("rooms", list), where, humans),
+        rooms=rooms,
         humans=humans,
         cp=cp,
         vt_seats=tuple(vts),
@@ -365,6 +326,7 @@ def load_protocol(path: str | Path) -> Protocol:
         countdown_s=t.number("countdown", 3.0),
         instructions=t.get("instructions", str, ""),
         consent=t.get("consent", str, ""),
+        study=None if study is None else parse_study(study, where, humans, list(rooms)),
     )
     t.done()
     for i in range(len(proto.rooms)):
@@ -378,7 +340,7 @@ def load_protocol(path: str | Path) -> Protocol:
 
 def describe(proto: Protocol) -> dict[str, Any]:
     """JSON-ready protocol for ``meta.json``."""
-    return {
+    out: dict[str, Any] = {
         "file": str(proto.path),
         "name": proto.name,
         "seed": proto.seed,
@@ -396,3 +358,6 @@ def describe(proto: Protocol) -> dict[str, Any]:
             for b in proto.blocks
         ],
     }
+    if proto.study is not None:
+        out["study"] = proto.study.describe()
+    return out

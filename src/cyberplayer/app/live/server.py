@@ -21,9 +21,9 @@ import asyncio
 import contextlib
 import functools
 import json
+import logging
 import secrets
 from collections.abc import AsyncIterator, Mapping, Sequence
-from importlib import resources
 from typing import Any
 
 from starlette.applications import Starlette
@@ -46,6 +46,10 @@ from cyberplayer.app.live.room import (
     check_query,
     close_ws,
 )
+from cyberplayer.app.live.web import HEADERS as _HEADERS
+from cyberplayer.app.live.web import check_web as check_web
+from cyberplayer.app.live.web import page as _page
+from cyberplayer.app.live.web import refused as _refused
 from cyberplayer.core.constants import DT, X_MAX, X_MIN
 from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.policy import Policy
@@ -84,11 +88,6 @@ def load_policy_for(config: LiveConfig) -> Policy | None:
 def _room(app: Any, name: str) -> Room | None:
     rooms: dict[str, Room] = app.state.rooms
     return rooms.get(name)
-
-
-def check_web(app: Any, headers: Any, scheme: str, websocket: bool) -> str | None:
-    """Why a request's ``Host`` (and a WebSocket's ``Origin``) is refused, or None."""
-    return next(iter(app.state.rooms.values())).check_web(headers, scheme, websocket)
 
 
 def ws_precheck(app: Any, scope: Mapping[str, Any]) -> str | None:
@@ -293,24 +292,6 @@ async def _experimenter_messages(room: Room, client: Client) -> None:
         client.push(json.dumps(reply if refused is None else {**reply, "reason": refused}))
 
 
-@functools.cache
-def _page(name: str) -> str:
-    return resources.files("cyberplayer.app.live").joinpath("static", name).read_text("utf-8")
-
-
-_HEADERS = {
-    "Cache-Control": "no-store",
-    "Referrer-Policy": "no-referrer",
-    "X-Content-Type-Options": "nosniff",
-}
-
-
-def _refused(request: Request) -> Response | None:
-    """A 400 response for a request to a ``Host`` not of this server, else None."""
-    reason = check_web(request.app, request.headers, request.url.scheme, False)
-    return None if reason is None else PlainTextResponse(reason, status_code=400)
-
-
 async def _room_page(request: Request, name: str) -> Response:
     refused = _refused(request)
     if refused is not None:
@@ -387,11 +368,32 @@ async def _index(request: Request) -> Response:
     return PlainTextResponse("cyberplayer live server: open the join URL printed by `serve`\n")
 
 
-def create_app(config: LiveConfig | Sequence[Room], *, policy: Policy | None = None) -> Starlette:
+#: How often an online study's lobby looks at its entrants and rooms (s).
+LOBBY_INTERVAL_S = 0.25
+
+
+async def _lobby(lobby: Any) -> None:
+    """Fill rooms, time out and drop entrants, between the participants' own requests."""
+    while True:
+        await asyncio.sleep(LOBBY_INTERVAL_S)
+        try:
+            lobby.update()
+        except Exception:  # pragma: no cover - keep the study alive, log the cause
+            logging.getLogger("cyberplayer.app.live").exception("lobby update failed")
+
+
+def create_app(
+    config: LiveConfig | Sequence[Room],
+    *,
+    policy: Policy | None = None,
+    password: str | None = None,
+) -> Starlette:
     """The ASGI app of one room (``config``) or of several (a list of rooms).
 
     ``app.state.rooms`` maps room names to rooms; ``app.state.room`` is the first. Every
-    room's game loop runs from server start-up to shutdown (the app lifespan).
+    room's game loop runs from server start-up to shutdown (the app lifespan). Rooms of a
+    protocol with a ``[study]`` section make an online study (:mod:`.portal`): its lobby is
+    ``app.state.lobby``, and ``password`` (hashed at once) opens the experimenter's login.
     """
     if isinstance(config, LiveConfig):
         config.validate()
@@ -403,18 +405,35 @@ def create_app(config: LiveConfig | Sequence[Room], *, policy: Policy | None = N
     if not rooms or len({r.id for r in rooms}) != len(rooms):
         raise CyberplayerError("a server needs one or more rooms, each of its own name")
 
+    lobby = None
+    protocol = getattr(rooms[0], "protocol", None)
+    if protocol is not None and protocol.study is not None:
+        from cyberplayer.app.live.portal import study_lobby
+
+        record = rooms[0].config.record
+        lobby = study_lobby(rooms, None if record is None else record.parent)
+
     @contextlib.asynccontextmanager
     async def lifespan(app: Starlette) -> AsyncIterator[None]:
         for r in rooms:
             r.start()
+        ticker = None if lobby is None else asyncio.get_running_loop().create_task(_lobby(lobby))
         try:
             yield
         finally:
+            if ticker is not None:
+                ticker.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await ticker
+                lobby.save()
             for r in rooms:
                 await r.stop()
 
+    from cyberplayer.app.live.portal import Access, routes
+
     app = Starlette(
         routes=[
+            *(routes() if lobby is not None else []),
             Route("/", _index),
             Route("/play/{room}", _play_page),
             Route("/experimenter/{room}", _experimenter_page),
@@ -429,6 +448,8 @@ def create_app(config: LiveConfig | Sequence[Room], *, policy: Policy | None = N
     app.state.rooms = {r.id: r for r in rooms}
     app.state.room = rooms[0]
     app.state.study_token = secrets.token_urlsafe(16)
+    app.state.lobby = lobby
+    app.state.access = Access(app.state.study_token, password)
     app.state.guard = ConnectionGuard()
     app.state.ws_precheck = functools.partial(ws_precheck, app)
     return app

@@ -20,6 +20,7 @@ screen. Every trial's summary names its block, condition and place in the protoc
 
 from __future__ import annotations
 
+import asyncio
 import json
 import time
 from dataclasses import replace
@@ -28,11 +29,13 @@ from typing import Any
 
 from cyberplayer.app.live.game import LiveGame
 from cyberplayer.app.live.protocol import Protocol, Trial, describe, model_path
-from cyberplayer.app.live.room import Room
+from cyberplayer.app.live.room import Room, close_ws
 from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.policy import Policy
 
 COMMANDS = ("next", "repeat", "abort", "end")
+#: Close code of a seat whose participant withdrew or was dropped (a stand-in plays it).
+CLOSE_RELEASED = 4002
 
 
 class PolicyCache:
@@ -68,6 +71,10 @@ class StudyRoom(Room):
         self._aborting = False
         self._policies = policies
         self.resumed = 0
+        # An online study's room: filled by the lobby, its trials started by the server.
+        self.online = protocol.study is not None
+        self.online_free = self.online
+        self.released: set[int] = set()  # seats given up to a stand-in VT for good
         config = protocol.config(index, record, **kw)
         super().__init__(config, policies.get(config.model) if config.cp else None)
         self.resumed = self._resume()
@@ -138,6 +145,49 @@ class StudyRoom(Room):
         super().consent(seat)
         self.consented.add(seat)
 
+    # ------------------------------------------------------------ online studies
+
+    def fill(self, seats: dict[int, str]) -> None:
+        """The lobby seats these participants (seat -> id; they agreed to the consent text
+        on the study's page); the human seats left are played by stand-in VTs."""
+        self.online_free = False
+        for seat in self.game.humans:
+            if seat in seats:
+                self.participant[seat] = self.pids[seat] = seats[seat]
+                self.consent(seat)
+            else:
+                self.release(seat)
+        if self.recorder is not None:
+            self.recorder.write_meta(self.meta())
+
+    def release(self, seat: int) -> None:
+        """From now on seat ``seat`` is played by its stand-in VT (its person withdrew, was
+        dropped or never came); its connection, if any, is closed."""
+        self.released.add(seat)
+        self._event("released", seat)
+        client = self.players.get(seat)
+        if client is not None:
+            self.detach(seat, client)
+            client.push(None)
+            asyncio.get_running_loop().create_task(close_ws(client.ws, CLOSE_RELEASED, "released"))
+
+    def check_seat(self, room: str, seat: str | None, token: str | None) -> int | None:
+        k = super().check_seat(room, seat, token)
+        return None if k in self.released else k
+
+    def play_path(self, seat: int) -> str:
+        """The participant page of ``seat`` (a path: the study's host and scheme apply)."""
+        url = self.join_urls()[seat]
+        return url[url.index("/play/") :]
+
+    def tick(self, now: float) -> None:
+        super().tick(now)
+        if self.online and not self.online_free and self.stage != "finished":
+            if self._refusal("next") is None:
+                self.command("next")
+            elif self.pos >= len(self.plan) and self._refusal("end") is None:
+                self.command("end")
+
     def meta(self) -> dict[str, Any]:
         out = super().meta()
         if hasattr(self, "plan"):
@@ -165,10 +215,13 @@ class StudyRoom(Room):
             return base
         if self.stage == "break" and time.monotonic() < self.break_until:
             return "the break is not over"
-        missing = [i for i in self.game.humans if not self.game.connected[i]]
+        if self.online_free:
+            return "the lobby has not filled the room yet"
+        present = [i for i in self.game.humans if i not in self.released]
+        missing = [i for i in present if not self.game.connected[i]]
         if missing:
             return f"seat(s) {missing} not connected"
-        if self.protocol.consent and (unsigned := set(self.game.humans) - self.consented):
+        if self.protocol.consent and (unsigned := set(present) - self.consented):
             return f"seat(s) {sorted(unsigned)} have not agreed to the consent text"
         return None
 

@@ -19,6 +19,7 @@ Both are coroutines; :mod:`cyberplayer.app.live.pilot` runs a whole study with t
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import math
 import time
@@ -298,3 +299,85 @@ async def run_experimenter(url: str, *, timeout_s: float = 3600.0) -> list[dict[
             if pending is not None:
                 await ws.send(json.dumps({"type": pending}))
     return replies
+
+
+@dataclass
+class StudyLog:
+    """A synthetic participant's way through an online study (:mod:`.online`)."""
+
+    stages: list[str] = field(default_factory=list)  # as the study page showed them
+    final: dict[str, Any] = field(default_factory=dict)  # the last view: outcome, code
+    play: ParticipantLog | None = None
+
+
+def _http(url: str, body: dict[str, Any] | None = None) -> tuple[str, dict[str, Any]]:
+    """GET (or POST ``body`` as JSON) ``url``: the final URL after redirects, the JSON."""
+    import urllib.request
+
+    data = None if body is None else json.dumps(body).encode()
+    req = urllib.request.Request(url, data=data, headers={"Content-Type": "application/json"})
+    with urllib.request.urlopen(req, timeout=30) as r:
+        text = r.read().decode()
+        final = r.geturl()
+    try:
+        return final, json.loads(text)
+    except ValueError:
+        return final, {}
+
+
+async def join_study(
+    base: str,
+    params: dict[str, str],
+    spec: SyntheticParticipant,
+    *,
+    answers: dict[str, Any] | None = None,
+    decline: bool = False,
+    withdraw_after_s: float | None = None,
+    timeout_s: float = 3600.0,
+) -> StudyLog:
+    """Take part in the online study served at ``base`` as a person would on its pages.
+
+    Opens the study link with the URL ``params``, agrees to the consent text after
+    ``spec.consent_s`` (or declines), answers the forms with ``answers`` (question name ->
+    answer, the same for the pre- and the post-study form), waits in the lobby, plays the
+    room's seat as ``spec`` (:func:`play_participant`; ``withdraw_after_s`` into the game:
+    withdraws instead) and returns the pages' stages and the final view (outcome, code).
+    """
+    from urllib.parse import urlencode
+
+    log = StudyLog()
+    answers = answers or {}
+    final, _ = await asyncio.to_thread(_http, f"{base}/join?{urlencode(params)}")
+    api = f"{base}/api/p/{final.rstrip('/').rsplit('/', 1)[-1]}"
+    async with asyncio.timeout(timeout_s):
+        while True:
+            _, view = await asyncio.to_thread(_http, api)
+            stage = view["stage"]
+            if not log.stages or log.stages[-1] != stage:
+                log.stages.append(stage)
+            if stage == "consent":
+                await asyncio.sleep(spec.consent_s)
+                await asyncio.to_thread(_http, f"{api}/{'decline' if decline else 'consent'}", {})
+            elif stage in ("pre", "post"):
+                mine = {q["name"]: answers.get(q["name"]) for q in view["questions"]}
+                await asyncio.to_thread(_http, f"{api}/{stage}", {"answers": mine})
+            elif stage == "playing":
+                url = base + view["play_url"]
+                if withdraw_after_s is None:
+                    log.play = await play_participant(url, spec, timeout_s=timeout_s)
+                else:
+                    with contextlib.suppress(TimeoutError):
+                        log.play = await play_participant(url, spec, timeout_s=withdraw_after_s)
+                    await asyncio.to_thread(_http, f"{api}/withdraw", {})
+                await _until_left(api, stage)
+            elif stage == "done":
+                log.final = view
+                return log
+            else:
+                await asyncio.sleep(0.2)
+
+
+async def _until_left(api: str, stage: str) -> None:
+    """Wait until the study page's stage is no longer ``stage`` (the lobby moved it on)."""
+    while (await asyncio.to_thread(_http, api))[1]["stage"] == stage:
+        await asyncio.sleep(0.1)

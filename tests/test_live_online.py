@@ -1,0 +1,320 @@
+"""Online studies: the ``[study]`` section, the lobby (a hand-driven clock), and a whole study
+of synthetic participants over the server's real pages and WebSockets (127.0.0.1)."""
+
+from __future__ import annotations
+
+import asyncio
+import csv
+import io
+import json
+import urllib.error
+import urllib.request
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+pytest.importorskip("starlette")
+pytest.importorskip("uvicorn")
+pytest.importorskip("websockets")
+
+from cyberplayer.app.live.online import Lobby
+from cyberplayer.app.live.protocol import load_protocol
+from cyberplayer.app.live.server import ServerThread, create_app
+from cyberplayer.app.live.study import study_rooms
+from cyberplayer.core.constants import n_steps
+from cyberplayer.core.errors import CyberplayerError
+
+EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "online_study.toml"
+
+STUDY = """
+name = "online"
+seed = 3
+countdown = 0.2
+consent = "I agree."
+[[rooms]]
+name = "a"
+[[rooms]]
+name = "b"
+[[seats]]
+kind = "human"
+[[seats]]
+kind = "human"
+[[seats]]
+kind = "vt"
+preset = 4
+[[blocks]]
+conditions = [{topology = "complete", duration = 1.0}, {topology = "ring", duration = 1.0}]
+[study]
+debrief = "It was about moving together."
+[study.lobby]
+timeout = 1.5
+on_timeout = "stand_in"
+[study.recruitment]
+url_params = ["PROLIFIC_PID", "STUDY_ID"]
+id_param = "PROLIFIC_PID"
+[study.outcomes.completed]
+code = "DONE42"
+redirect = "https://example.org/complete?cc=DONE42"
+[study.outcomes.declined]
+code = "NOPE17"
+[[study.forms.post]]
+name = "effort"
+type = "likert"
+prompt = "How hard did you try?"
+points = 7
+[[study.forms.post]]
+name = "computer"
+type = "choice"
+prompt = "Was one of them a computer?"
+options = ["yes", "no"]
+[[study.forms.post]]
+name = "notes"
+type = "text"
+prompt = "Anything else?"
+required = false
+"""
+
+
+def _protocol(tmp_path: Path, text: str = STUDY) -> Any:
+    (tmp_path / "p.toml").write_text(text)
+    return load_protocol(tmp_path / "p.toml")
+
+
+def test_the_example_online_study_reads() -> None:
+    p = load_protocol(EXAMPLE)
+    assert p.study is not None and p.humans == 4
+    assert p.study.outcome("completed").code == "C7Q2XK"
+    assert [q.type for q in p.study.post] == ["likert", "choice", "text"]
+    assert p.study.outcome("dropped").message  # a default message where none is given
+
+
+@pytest.mark.parametrize(
+    ("change", "words"),
+    [
+        (('type = "likert"', 'type = "slider"'), "type = 'slider': choose one of text, choice"),
+        (("timeout = 1.5", "timeout = 1.5\ngroup_size = 3"), "group_size = 3 can never fill"),
+        (("on_timeout", "min_group = 3\non_timeout"), "min_group = 3: must be 1..2"),
+        (
+            ("https://example.org/complete?cc=DONE42", "ftp://example.org/x"),
+            "redirect = 'ftp://example.org/x': an http:// or https:// URL",
+        ),
+        (('id_param = "PROLIFIC_PID"', 'id_param = "PID"'), "id_param = 'PID' is not in"),
+        (('options = ["yes", "no"]', 'options = ["yes"]'), "a choice needs two or more"),
+        (("points = 7", "points = 12"), "points = 12: a Likert scale has 2..11"),
+        (('name = "b"', 'name = "b"\nparticipants = ["X1"]'), "ids come from the study link"),
+        (("timeout = 1.5", 'timeout = 1.5\nassignment = "GROUP"'), "assignment = 'GROUP'"),
+        (("[study.lobby]", "colour = 1\n[study.lobby]"), "unknown key 'colour'"),
+    ],
+)
+def test_a_bad_study_section_is_refused_in_one_line(tmp_path, cli, change, words) -> None:
+    assert change[0] in STUDY
+    (tmp_path / "p.toml").write_text(STUDY.replace(*change, 1))
+    res = cli("serve", "--port", "0", "--no-record", "--protocol", tmp_path / "p.toml")
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert res.stderr.startswith("error: ") and words in res.stderr, res.stderr
+
+
+def test_a_seat_plan_without_people_can_never_fill_a_lobby(tmp_path: Path) -> None:
+    text = STUDY.replace('kind = "human"', 'kind = "vt"\npreset = 5')
+    with pytest.raises(CyberplayerError, match="no human seat: a lobby can never fill"):
+        _protocol(tmp_path, text)
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.t = 1000.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def _lobby(tmp_path: Path, text: str = STUDY, record: bool = True) -> tuple[Lobby, Clock, Any]:
+    proto = _protocol(tmp_path, text)
+    rooms = study_rooms(proto, None)
+    clock = Clock()
+    folder = tmp_path / "rec" / "_study" if record else None
+    assert proto.study is not None
+    return Lobby(proto.study, rooms, folder=folder, clock=clock), clock, rooms
+
+
+def _arrive(lobby: Lobby, pid: str, **extra: str) -> Any:
+    e = lobby.arrive({"PROLIFIC_PID": pid, "STUDY_ID": "S1", **extra})
+    lobby.act(e, "consent", {})
+    return e
+
+
+def test_the_lobby_fills_rooms_by_arrival_and_seats_stand_ins_after_the_timeout(
+    tmp_path: Path,
+) -> None:
+    lobby, clock, (a, b) = _lobby(tmp_path)
+    with pytest.raises(CyberplayerError, match="missing the parameter.s. STUDY_ID"):
+        lobby.arrive({"PROLIFIC_PID": "P1"})
+    p1 = _arrive(lobby, "P1")
+    assert lobby.arrive({"PROLIFIC_PID": "P1", "STUDY_ID": "S1"}) is p1  # the same person
+    clock.t += 0.5
+    p2 = _arrive(lobby, "P2")
+    clock.t += 0.5
+    p3 = _arrive(lobby, "P3")
+    lobby.update()
+    assert (p1.room, p1.seat, p2.room, p2.seat) == ("a", 0, "a", 1)
+    assert p3.stage == "lobby" and b.online_free and not a.online_free
+    assert a.participant == {0: "P1", 1: "P2"} and a.consented == {0, 1}
+    assert lobby.view(p3, {})["waiting"] == 1
+    clock.t += 1.4
+    assert not lobby.update() and p3.stage == "lobby"  # 1.4 s < the 1.5 s timeout
+    clock.t += 0.1
+    lobby.update()
+    assert (p3.room, p3.seat) == ("b", 0) and b.released == {1}  # a stand-in VT plays seat 1
+    assert b._refusal("next") == "seat(s) [0] not connected"  # waits for P3 only
+    head, rows = lobby.participant_rows()
+    table = dict(zip(head, zip(*rows, strict=True), strict=True))
+    assert table["lobby_wait_s"] == ("0.500", "0.000", "1.500")
+    assert table["param_STUDY_ID"] == ("S1", "S1", "S1")
+    p4 = _arrive(lobby, "P4")  # no room is left: after the timeout, sent away
+    clock.t += 2.0
+    lobby.update()
+    assert p4.outcome == "timed_out" and lobby.view(p4, {})["message"].startswith("Sorry")
+    written = (tmp_path / "rec" / "_study" / "participants.csv").read_text()
+    assert written.splitlines()[-1].startswith("P4,timed_out,done,,,")
+    book = json.loads((tmp_path / "rec" / "_study" / "columns.json").read_text())["files"]
+    assert all(c["definition"] for f in book.values() for c in f), book
+
+
+def test_leave_on_timeout_and_grouping_by_a_url_parameter(tmp_path: Path) -> None:
+    text = STUDY.replace('on_timeout = "stand_in"', 'on_timeout = "leave"\nassignment = "STUDY_ID"')
+    lobby, clock, (a, b) = _lobby(tmp_path, text, record=False)
+    x1 = _arrive(lobby, "X1")
+    y1 = lobby.arrive({"PROLIFIC_PID": "Y1", "STUDY_ID": "other"})
+    lobby.act(y1, "consent", {})
+    x2 = _arrive(lobby, "X2")
+    lobby.update()
+    assert (x1.room, x2.room) == ("a", "a") and y1.stage == "lobby"  # not grouped with X
+    clock.t += 1.5
+    lobby.update()
+    assert y1.outcome == "timed_out" and b.online_free
+
+
+def test_answers_are_checked_and_recorded_and_withdrawal_frees_the_seat(tmp_path: Path) -> None:
+    lobby, clock, (a, _) = _lobby(tmp_path)
+    p1, p2 = _arrive(lobby, "P1"), _arrive(lobby, "P2")
+    lobby.update()
+    with pytest.raises(CyberplayerError, match="does not apply now"):
+        lobby.act(p1, "post", {"answers": {}})
+    lobby.act(p2, "withdraw", {})  # mid-game: a stand-in VT takes the seat
+    assert p2.outcome == "withdrew" and a.released == {1}
+    assert lobby.view(p2, {})["code"] == ""  # the protocol gives no code for it
+    a.stage = "finished"
+    lobby.update()
+    assert p1.stage == "post"
+    for bad, words in [
+        ({"effort": 8, "computer": "yes"}, "effort: a whole number 1..7"),
+        ({"effort": 3, "computer": "maybe"}, "computer: choose one of yes, no"),
+        ({"computer": "yes"}, "effort: an answer is needed"),
+    ]:
+        with pytest.raises(CyberplayerError, match=words):
+            lobby.act(p1, "post", {"answers": bad})
+    assert p1.answers == []  # nothing half-recorded
+    lobby.act(p1, "post", {"answers": {"effort": 6, "computer": "no"}})
+    view = lobby.view(p1, {})
+    assert (view["outcome"], view["code"]) == ("completed", "DONE42")
+    assert view["redirect"].startswith("https://") and view["debrief"]
+    rows = list(csv.reader(io.StringIO((tmp_path / "rec/_study/forms.csv").read_text())))
+    assert rows[0] == ["participant", "form", "question", "type", "answer", "answered_unix"]
+    assert [r[:5] for r in rows[1:]] == [
+        ["P1", "post", "effort", "likert", "6"],
+        ["P1", "post", "computer", "choice", "no"],
+        ["P1", "post", "notes", "text", ""],
+    ]
+
+
+def _get(url: str, headers: dict[str, str] | None = None) -> tuple[int, bytes, Any]:
+    req = urllib.request.Request(url, headers=headers or {})
+    try:
+        with urllib.request.urlopen(req, timeout=30) as r:
+            return r.status, r.read(), r.headers
+    except urllib.error.HTTPError as exc:
+        return exc.code, exc.read(), exc.headers
+
+
+def test_a_whole_online_study_with_synthetic_participants(tmp_path: Path) -> None:
+    """Four arrivals: one declines, two fill room a, one waits and plays room b with a
+    stand-in; the experimenter logs in and downloads every table as a ZIP."""
+    from cyberplayer.app.live.synthetic import SyntheticParticipant, join_study
+    from cyberplayer.game.presets import paper_vt
+
+    proto = _protocol(tmp_path)
+    rec = tmp_path / "rec"
+    app = create_app(study_rooms(proto, rec), password="correct horse")
+    answers = {"effort": 5, "computer": "yes", "notes": "fun, thanks"}
+    with ServerThread(app) as srv:
+        status, body, _ = _get(f"{srv.url}/join?PROLIFIC_PID=P9")
+        assert status == 400 and b"missing the parameter(s) STUDY_ID" in body
+
+        async def person(k: int, delay: float, decline: bool = False) -> Any:
+            await asyncio.sleep(delay)
+            spec = SyntheticParticipant(paper_vt(4), consent_s=0.1, seed=k)
+            params = {"PROLIFIC_PID": f"P{k}", "STUDY_ID": "S1"}
+            return await join_study(
+                srv.url, params, spec, answers=answers, decline=decline, timeout_s=60
+            )
+
+        async def run() -> list[Any]:
+            return await asyncio.gather(
+                person(1, 0.0, decline=True), person(2, 0.2), person(3, 0.4), person(4, 0.6)
+            )
+
+        logs = asyncio.run(run())
+        status, _, _ = _get(f"{srv.url}/download.zip")
+        assert status == 403
+        req = urllib.request.Request(
+            f"{srv.url}/api/login", data=json.dumps({"password": "wrong"}).encode()
+        )
+        with pytest.raises(urllib.error.HTTPError):
+            urllib.request.urlopen(req, timeout=30)
+        req = urllib.request.Request(
+            f"{srv.url}/api/login", data=json.dumps({"password": "correct horse"}).encode()
+        )
+        with urllib.request.urlopen(req, timeout=30) as r:
+            cookie = r.headers["set-cookie"]
+        assert "HttpOnly" in cookie and "SameSite=strict" in cookie
+        session = {"Cookie": cookie.split(";")[0]}
+        status, board, _ = _get(f"{srv.url}/api/dashboard", session)
+        status_zip, data, headers = _get(f"{srv.url}/download.zip", session)
+    assert status == 200 and json.loads(board)["outcomes"]["completed"] == 3
+    finals = [log.final for log in logs]
+    assert [(f["outcome"], f["code"]) for f in finals] == [
+        ("declined", "NOPE17"),
+        ("completed", "DONE42"),
+        ("completed", "DONE42"),
+        ("completed", "DONE42"),
+    ]
+    assert logs[0].stages == ["consent", "done"]
+    assert logs[3].stages == ["consent", "lobby", "playing", "post", "done"]
+    assert status_zip == 200 and headers["content-type"] == "application/zip"
+    z = zipfile.ZipFile(io.BytesIO(data))
+    names = set(z.namelist())
+    assert {"_study/participants.csv", "_study/forms.csv", "_study/columns.json"} <= names
+    assert {"a/trajectories.csv", "b/trajectories.csv", "a/columns.json"} <= names
+    people = list(csv.DictReader(io.StringIO(z.read("_study/participants.csv").decode())))
+    assert {p["participant"]: (p["outcome"], p["room"], p["seat"]) for p in people} == {
+        "P1": ("declined", "", ""),
+        "P2": ("completed", "a", "0"),
+        "P3": ("completed", "a", "1"),
+        "P4": ("completed", "b", "0"),
+    }
+    forms = list(csv.DictReader(io.StringIO(z.read("_study/forms.csv").decode())))
+    assert len(forms) == 9 and {f["participant"] for f in forms} == {"P2", "P3", "P4"}
+    assert {f["answer"] for f in forms if f["question"] == "notes"} == {"fun, thanks"}
+    import pandas as pd
+
+    for room, pids in (("a", {0: "P2", 1: "P3"}), ("b", {0: "P4"})):
+        table = pd.read_csv(io.BytesIO(z.read(f"{room}/trajectories.csv")))
+        assert sorted(set(table.trial)) == [0, 1]
+        assert (table.trial == 0).sum() == 3 * n_steps(1.0)
+        for seat, pid in pids.items():
+            assert set(table[table.agent == seat].participant) == {pid}
+    b = pd.read_csv(io.BytesIO(z.read("b/trajectories.csv")))
+    assert set(b[b.agent == 1].controller) == {"vt"}  # the stand-in, flagged as today
+    assert (b[b.agent == 0].controller == "human").mean() > 0.9
