@@ -149,7 +149,7 @@ def test_the_lobby_fills_rooms_by_arrival_and_seats_stand_ins_after_the_timeout(
     tmp_path: Path,
 ) -> None:
     lobby, clock, (a, b) = _lobby(tmp_path)
-    with pytest.raises(CyberplayerError, match="missing the parameter.s. STUDY_ID"):
+    with pytest.raises(CyberplayerError, match=r"missing the parameter\(s\) STUDY_ID"):
         lobby.arrive({"PROLIFIC_PID": "P1"})
     p1 = _arrive(lobby, "P1")
     assert lobby.arrive({"PROLIFIC_PID": "P1", "STUDY_ID": "S1"}) is p1  # the same person
@@ -184,7 +184,7 @@ def test_the_lobby_fills_rooms_by_arrival_and_seats_stand_ins_after_the_timeout(
 
 def test_leave_on_timeout_and_grouping_by_a_url_parameter(tmp_path: Path) -> None:
     text = STUDY.replace('on_timeout = "stand_in"', 'on_timeout = "leave"\nassignment = "STUDY_ID"')
-    lobby, clock, (a, b) = _lobby(tmp_path, text, record=False)
+    lobby, clock, (_, b) = _lobby(tmp_path, text, record=False)
     x1 = _arrive(lobby, "X1")
     y1 = lobby.arrive({"PROLIFIC_PID": "Y1", "STUDY_ID": "other"})
     lobby.act(y1, "consent", {})
@@ -197,7 +197,7 @@ def test_leave_on_timeout_and_grouping_by_a_url_parameter(tmp_path: Path) -> Non
 
 
 def test_answers_are_checked_and_recorded_and_withdrawal_frees_the_seat(tmp_path: Path) -> None:
-    lobby, clock, (a, _) = _lobby(tmp_path)
+    lobby, _, (a, _) = _lobby(tmp_path)
     p1, p2 = _arrive(lobby, "P1"), _arrive(lobby, "P2")
     lobby.update()
     with pytest.raises(CyberplayerError, match="does not apply now"):

@@ -425,6 +425,7 @@ def create_app(
                 ticker.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
                     await ticker
+            if lobby is not None:
                 lobby.save()
             for r in rooms:
                 await r.stop()

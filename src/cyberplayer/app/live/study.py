@@ -155,7 +155,8 @@ class StudyRoom(Room):
             if seat in seats:
                 self.participant[seat] = self.pids[seat] = seats[seat]
                 self.consent(seat)
-            else:
+            else:  # nobody came for it: no participant id in the recording
+                self.participant[seat] = ""
                 self.release(seat)
         if self.recorder is not None:
             self.recorder.write_meta(self.meta())
