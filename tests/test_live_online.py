@@ -318,3 +318,96 @@ def test_a_whole_online_study_with_synthetic_participants(tmp_path: Path) -> Non
     b = pd.read_csv(io.BytesIO(z.read("b/trajectories.csv")))
     assert set(b[b.agent == 1].controller) == {"vt"}  # the stand-in, flagged as today
     assert (b[b.agent == 0].controller == "human").mean() > 0.9
+
+
+def _self_signed(tmp_path: Path) -> tuple[Path, Path]:
+    import shutil
+    import subprocess
+
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl not installed")
+    cert, key = tmp_path / "cert.pem", tmp_path / "key.pem"
+    args = ["req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "1", "-subj", "/CN=x"]
+    subprocess.run(
+        ["openssl", *args, "-keyout", str(key), "-out", str(cert)],
+        check=True,
+        capture_output=True,
+    )
+    return cert, key
+
+
+def test_serve_speaks_https_with_a_certificate_and_the_password_logs_in(tmp_path: Path) -> None:
+    import signal
+    import ssl
+    import subprocess
+    import sys
+
+    cert, key = _self_signed(tmp_path)
+    (tmp_path / "p.toml").write_text(STUDY)
+    (tmp_path / "pw.txt").write_text("a long passphrase\n")
+    cmd = [sys.executable, "-m", "cyberplayer", "serve", "--port", "0", "--no-record"]
+    cmd += ["--protocol", "p.toml", "--password-file", "pw.txt"]
+    cmd += ["--tls-cert", str(cert), "--tls-key", str(key)]
+    import os
+
+    import cyberplayer
+
+    src = str(Path(cyberplayer.__file__).resolve().parents[1])  # this checkout's package
+    env = {**os.environ, "PYTHONPATH": src}
+    proc = subprocess.Popen(
+        cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        lines: list[str] = []
+        assert proc.stdout is not None
+        while not lines or not lines[-1].startswith("press Ctrl-C"):
+            line = proc.stdout.readline()
+            assert line, proc.stderr.read() if proc.stderr else ""
+            lines.append(line.strip())
+        link = next(x for x in lines if x.startswith("STUDY LINK")).split(": ", 1)[1]
+        assert link.startswith("https://127.0.0.1:")
+        assert link.endswith("/join?PROLIFIC_PID={PROLIFIC_PID}&STUDY_ID={STUDY_ID}")
+        base = link.split("/join")[0]
+        context = ssl.create_default_context(cafile=str(cert))
+        context.check_hostname = False  # the certificate names 127.0.0.1 as its CN only
+        url = f"{base}/join?PROLIFIC_PID=P1&STUDY_ID=S1"
+        with urllib.request.urlopen(url, context=context, timeout=30) as r:
+            assert "/p/" in r.geturl() and b"window.__online" in r.read()
+        req = urllib.request.Request(
+            f"{base}/api/login", data=json.dumps({"password": "a long passphrase"}).encode()
+        )
+        with urllib.request.urlopen(req, context=context, timeout=30) as r:
+            assert "Secure" in r.headers["set-cookie"]
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=20)
+        finally:
+            proc.kill()
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (["--tls-cert", "cert.pem"], "--tls-cert and --tls-key go together"),
+        (["--tls-cert", "p.toml", "--tls-key", "p.toml"], "cannot load the certificate"),
+        (["--tls-cert", "none.pem", "--tls-key", "p.toml"], "'none.pem': file not found"),
+        (["--password-file", "short.txt"], "must have 8 or more characters"),
+        (["--password-file", "none.txt"], "cannot read it"),
+    ],
+)
+def test_serve_refuses_bad_tls_and_password_files_in_one_line(
+    tmp_path, cli, monkeypatch, args, words
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "p.toml").write_text(STUDY)
+    (tmp_path / "short.txt").write_text("abc\n")
+    res = cli("serve", "--port", "0", "--no-record", "--protocol", "p.toml", *args)
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert words in res.stderr, res.stderr
+
+
+def test_a_password_needs_an_online_study(tmp_path, cli) -> None:
+    (tmp_path / "pw.txt").write_text("a long passphrase\n")
+    res = cli("serve", "--port", "0", "--no-record", "--password-file", tmp_path / "pw.txt")
+    assert res.returncode == 2 and "needs --protocol with a [study] section" in res.stderr

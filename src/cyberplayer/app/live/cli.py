@@ -142,6 +142,21 @@ def add_serve_parser(
         "the file's first line (8 or more characters; kept only as its scrypt hash), for "
         "the login of the study dashboard; without it, the dashboard opens by its token link",
     )
+    p.add_argument(
+        "--tls-cert",
+        type=Path,
+        default=None,
+        metavar="FILE.pem",
+        help="serve HTTPS (and WSS) with this certificate chain (PEM), without a reverse "
+        "proxy; needs --tls-key",
+    )
+    p.add_argument(
+        "--tls-key",
+        type=Path,
+        default=None,
+        metavar="FILE.pem",
+        help="the private key (PEM) of --tls-cert",
+    )
     p.set_defaults(func=_cmd_serve)
 
 
@@ -166,6 +181,9 @@ def config_from_args(args: argparse.Namespace) -> Any:
         check_record_dir(record)
     elif args.format != "csv":
         raise CyberplayerError(f"--format {args.format} needs a recording (not --no-record)")
+    if (args.tls_cert is None) != (args.tls_key is None):
+        raise CyberplayerError("--tls-cert and --tls-key go together")
+    tls = _check_tls(args.tls_cert, args.tls_key)
     if len(args.participant) > args.humans:
         raise CyberplayerError(
             f"{len(args.participant)} --participant ids for {args.humans} human seats"
@@ -188,11 +206,30 @@ def config_from_args(args: argparse.Namespace) -> Any:
         allow_origins=tuple(check_origin_url(o) for o in args.allow_origin),
         labels=args.labels,
         participants=tuple(args.participant),
+        tls=tls,
     )
     config.validate()
     if args.duration <= 0:
         raise CyberplayerError("--duration must be positive")
     return config
+
+
+def _check_tls(cert: Path | None, key: Path | None) -> bool:
+    """Whether to serve HTTPS: the certificate and key load (one line naming the fault)."""
+    if cert is None or key is None:
+        return False
+    import ssl
+
+    for path, what in ((cert, "--tls-cert"), (key, "--tls-key")):
+        if not path.is_file():
+            raise CyberplayerError(f"{what} {str(path)!r}: file not found")
+    try:
+        ssl.create_default_context(ssl.Purpose.CLIENT_AUTH).load_cert_chain(cert, key)
+    except (ssl.SSLError, OSError) as exc:
+        raise CyberplayerError(
+            f"--tls-cert/--tls-key: cannot load the certificate and key: {exc}"
+        ) from None
+    return True
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:
@@ -234,6 +271,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
                 port=config.port,
                 allow_origins=config.allow_origins,
                 record_format=config.record_format,
+                tls=config.tls,
             ),
             password=password,
         )
@@ -274,6 +312,9 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         print("NOT recording (--no-record)")
     print(f"participants: {'labelled' if config.labels else 'blinded'}")
     print("press Ctrl-C to stop", flush=True)
-    server = LiveServer(uvicorn_config(app, config.host, config.port))
+    tls = {}
+    if config.tls:
+        tls = {"ssl_certfile": str(args.tls_cert), "ssl_keyfile": str(args.tls_key)}
+    server = LiveServer(uvicorn_config(app, config.host, config.port, **tls))
     server.run(sockets=[sock])
     return 0

@@ -115,6 +115,9 @@ class LiveConfig:
         What each VT seat plays, in order: a paper VT (``"5"``, ``"VT5"``) or a motor
         signature file (VT4's control parameters with that signature); empty: the VTs
         of :data:`VT_ORDER` in turn.
+    tls : bool
+        The server speaks HTTPS itself (``serve --tls-cert/--tls-key``): its printed links
+        say ``https://``.
     """
 
     humans: int = 2
@@ -135,6 +138,7 @@ class LiveConfig:
     labels: bool = False
     participants: tuple[str, ...] = ()
     vt_seats: tuple[str, ...] = ()
+    tls: bool = False
 
     def validate(self) -> None:
         """Raise :class:`CyberplayerError` for an unusable configuration."""

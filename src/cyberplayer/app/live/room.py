@@ -163,7 +163,7 @@ class Room:
         host = self.config.host
         if ":" in host and not host.startswith("["):
             host = f"[{host}]"
-        return f"http://{host}:{self.port}"
+        return f"{'https' if self.config.tls else 'http'}://{host}:{self.port}"
 
     def join_urls(self) -> dict[int, str]:
         """One join URL per human seat, each with that seat's token and participant id."""
