@@ -420,3 +420,55 @@ def test_a_password_needs_an_online_study(tmp_path, cli) -> None:
     (tmp_path / "pw.txt").write_text("a long passphrase\n")
     res = cli("serve", "--port", "0", "--no-record", "--password-file", tmp_path / "pw.txt")
     assert res.returncode == 2 and "needs --protocol with a [study] section" in res.stderr
+
+
+def test_a_withdrawal_and_a_dropout_hand_their_seats_to_stand_ins(tmp_path: Path) -> None:
+    """Room a: P2 withdraws 1 s into the game; room b: P4 closes the page 1 s in and never
+    comes back (dropped after 0.5 s). Both rooms play on to the end with a stand-in."""
+    import pandas as pd
+
+    from cyberplayer.app.live.synthetic import SyntheticParticipant, join_study
+    from cyberplayer.game.presets import paper_vt
+
+    text = STUDY.replace("timeout = 1.5", "timeout = 1.5\ndrop_after = 0.5")
+    text = text.replace("duration = 1.0}", "duration = 3.0}")
+    proto = _protocol(tmp_path, text)
+    rec = tmp_path / "rec"
+    app = create_app(study_rooms(proto, rec))
+    answers = {"effort": 2, "computer": "no"}
+    with ServerThread(app) as srv:
+
+        async def person(k: int, **how: float) -> Any:
+            await asyncio.sleep(0.2 * k)
+            spec = SyntheticParticipant(paper_vt(4), consent_s=0.1, seed=k)
+            params = {"PROLIFIC_PID": f"P{k}", "STUDY_ID": "S1"}
+            return await join_study(srv.url, params, spec, answers=answers, timeout_s=60, **how)
+
+        async def run() -> list[Any]:
+            return await asyncio.gather(
+                person(1), person(2, withdraw_after_s=1.0), person(3), person(4, leave_after_s=1.0)
+            )
+
+        logs = asyncio.run(run())
+    assert [log.final["outcome"] for log in logs] == [
+        "completed",
+        "withdrew",
+        "completed",
+        "dropped",
+    ]
+    assert logs[1].stages == ["consent", "playing", "done"]  # P1 was waiting: no lobby
+    assert logs[1].final["debrief"] and logs[3].final["message"].startswith("Your connection")
+    people = pd.read_csv(rec / "_study" / "participants.csv").set_index("participant")
+    assert list(people.outcome) == ["completed", "withdrew", "completed", "dropped"]
+    assert list(people.room) == ["a", "a", "b", "b"]
+    for room, gone in (("a", "P2"), ("b", "P4")):
+        table = pd.read_csv(rec / room / "trajectories.csv")
+        assert sorted(set(table.trial)) == [0, 1]  # the room played its whole protocol
+        seat = table[table.participant == gone]
+        first, second = seat[seat.trial == 0], seat[seat.trial == 1]
+        assert first.controller.iloc[0] == "human" and first.controller.iloc[-1] == "vt"
+        assert set(second.controller) == {"vt"}  # a stand-in for the rest, flagged
+        meta = json.loads((rec / room / "meta.json").read_text())
+        assert any(
+            e["event"] == "released" and e["participant"] == gone for e in meta["connections"]
+        )

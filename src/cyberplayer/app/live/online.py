@@ -13,6 +13,7 @@ A protocol with a ``[study]`` section (:mod:`.protocol`) is served as an online 
     min_group = 2              # stand_in only: people needed before stand-ins fill the rest
     assignment = "arrival"     # arrival order, or the name of a URL parameter whose value
                                # groups participants (e.g. a condition set by the platform)
+    drop_after = 30.0          # s disconnected from the room before a person is dropped
 
     [study.recruitment]
     url_params = ["PROLIFIC_PID", "STUDY_ID", "SESSION_ID"]   # required in the study link
@@ -43,8 +44,9 @@ consent text, with *I agree* and *I decline*) -> ``pre`` (the pre-study form) ->
 -> ``playing`` (the room's participant page, with a *withdraw* control) -> ``post`` (the
 exit form) -> ``done``, with one outcome: ``completed``, ``timed_out`` (the lobby's
 timeout), ``withdrew``, ``declined`` or ``dropped`` (disconnected from the room for longer
-than :data:`DROP_AFTER_S` and not back). Data of people who withdraw are kept and marked by
-their outcome in ``participants.csv``.
+than ``drop_after`` seconds and not back). Data of people who withdraw or are dropped are
+kept and marked by their outcome in ``participants.csv``; a stand-in VT plays their seat
+from then on.
 
 The :class:`Lobby` holds every entrant and writes, in the recording's ``_study/`` folder,
 ``participants.csv`` (one row per participant: outcome, room, seat, times, the URL
@@ -149,6 +151,7 @@ class StudySpec:
     on_timeout: str = "leave"
     min_group: int = 1
     assignment: str = "arrival"
+    drop_after_s: float = DROP_AFTER_S
     url_params: tuple[str, ...] = ()
     id_param: str | None = None
     outcomes: Mapping[str, Outcome] = field(default_factory=dict)
@@ -167,6 +170,7 @@ class StudySpec:
                 "on_timeout": self.on_timeout,
                 "min_group": self.min_group,
                 "assignment": self.assignment,
+                "drop_after_s": self.drop_after_s,
             },
             "recruitment": {"url_params": list(self.url_params), "id_param": self.id_param},
             "outcomes": {k: vars(self.outcome(k)) for k in OUTCOMES},
@@ -175,7 +179,6 @@ class StudySpec:
                 "post": [q.describe() for q in self.post],
             },
             "debrief": self.debrief,
-            "drop_after_s": DROP_AFTER_S,
         }
 
 
@@ -249,6 +252,7 @@ def parse_study(
     min_group = lobby.get("min_group", int, 1)
     size = lobby.get("group_size", int, humans)
     assignment = lobby.get("assignment", str, "arrival")
+    drop_after = lobby.number("drop_after", DROP_AFTER_S, positive=True)
     lobby.done()
     if size != humans:
         raise CyberplayerError(
@@ -299,6 +303,7 @@ def parse_study(
         on_timeout=on_timeout,
         min_group=min_group,
         assignment=assignment,
+        drop_after_s=drop_after,
         url_params=tuple(params),
         id_param=id_param,
         outcomes=outcomes,
@@ -617,7 +622,7 @@ class Lobby:
                 e.away_since = math.nan
             elif not math.isfinite(e.away_since):
                 e.away_since = now
-            elif now - e.away_since >= DROP_AFTER_S:
+            elif now - e.away_since >= self.spec.drop_after_s:
                 room.release(e.seat)
                 self._end(e, "dropped", now)
                 changed = True

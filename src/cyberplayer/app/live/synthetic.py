@@ -333,6 +333,7 @@ async def join_study(
     answers: dict[str, Any] | None = None,
     decline: bool = False,
     withdraw_after_s: float | None = None,
+    leave_after_s: float | None = None,
     timeout_s: float = 3600.0,
 ) -> StudyLog:
     """Take part in the online study served at ``base`` as a person would on its pages.
@@ -340,8 +341,10 @@ async def join_study(
     Opens the study link with the URL ``params``, agrees to the consent text after
     ``spec.consent_s`` (or declines), answers the forms with ``answers`` (question name ->
     answer, the same for the pre- and the post-study form), waits in the lobby, plays the
-    room's seat as ``spec`` (:func:`play_participant`; ``withdraw_after_s`` into the game:
-    withdraws instead) and returns the pages' stages and the final view (outcome, code).
+    room's seat as ``spec`` (:func:`play_participant`) and returns the pages' stages and
+    the final view (outcome, code). ``withdraw_after_s`` into the game it presses
+    *withdraw*; ``leave_after_s`` into it, it closes the connection and never comes back
+    (the lobby drops it).
     """
     from urllib.parse import urlencode
 
@@ -363,12 +366,16 @@ async def join_study(
                 await asyncio.to_thread(_http, f"{api}/{stage}", {"answers": mine})
             elif stage == "playing":
                 url = base + view["play_url"]
-                if withdraw_after_s is None:
+                if leave_after_s is not None:
+                    with contextlib.suppress(TimeoutError):
+                        await play_participant(url, spec, timeout_s=leave_after_s)
+                elif withdraw_after_s is None:
                     log.play = await play_participant(url, spec, timeout_s=timeout_s)
                 else:
-                    with contextlib.suppress(TimeoutError):
-                        log.play = await play_participant(url, spec, timeout_s=withdraw_after_s)
+                    task = asyncio.create_task(play_participant(url, spec, timeout_s=timeout_s))
+                    await asyncio.sleep(withdraw_after_s)
                     await asyncio.to_thread(_http, f"{api}/withdraw", {})
+                    log.play = await task  # the server closes the seat's connection
                 await _until_left(api, stage)
             elif stage == "done":
                 log.final = view
