@@ -472,3 +472,26 @@ def test_a_withdrawal_and_a_dropout_hand_their_seats_to_stand_ins(tmp_path: Path
         assert any(
             e["event"] == "released" and e["participant"] == gone for e in meta["connections"]
         )
+
+
+def test_a_closed_lobby_page_is_not_seated_and_a_restart_keeps_earlier_files(
+    tmp_path: Path,
+) -> None:
+    lobby, clock, (a, _) = _lobby(tmp_path)
+    p1 = _arrive(lobby, "P1")
+    clock.t += 15.5  # P1's page stopped asking (the tab was closed)
+    p2 = _arrive(lobby, "P2")
+    lobby.update()
+    assert p1.outcome == "dropped" and p2.stage == "lobby" and a.online_free
+    folder = tmp_path / "rec" / "_study"
+    before = (folder / "participants.csv").read_bytes()
+    proto = load_protocol(tmp_path / "p.toml")
+    assert proto.study is not None
+    again = Lobby(proto.study, study_rooms(proto, None), folder=folder, clock=clock)
+    assert again.session == 1
+    with pytest.raises(CyberplayerError, match="already taken part"):
+        again.arrive({"PROLIFIC_PID": "P2", "STUDY_ID": "S1"})
+    _arrive(again, "P3")
+    assert (folder / "participants.csv").read_bytes() == before  # never overwritten
+    assert (folder / "participants-1.csv").read_text().splitlines()[1].startswith("P3,")
+    assert json.loads((folder / "meta-1.json").read_text())["session"] == 1

@@ -78,6 +78,9 @@ ON_TIMEOUT = ("leave", "stand_in")
 STUDY_DIR = "_study"
 #: A participant disconnected from their room this long (s) is dropped; a stand-in plays on.
 DROP_AFTER_S = 30.0
+#: A participant in the lobby whose page has not asked for news this long (s) has left:
+#: they are not seated (outcome ``dropped``).
+LOBBY_GONE_S = 15.0
 #: Longest text answer and longest URL parameter value (characters).
 MAX_TEXT = 2000
 MAX_PARAM = 200
@@ -335,6 +338,7 @@ class Entrant:
     assigned: float = math.nan
     ended: float = math.nan
     away_since: float = math.nan  # disconnected from the room since (server time)
+    seen: float = math.nan  # their page's last request (server time)
     answers: list[tuple[str, str, str, str, float]] = field(default_factory=list)
 
     @property
@@ -368,6 +372,7 @@ class Lobby:
         self.session = 0
         self.error: str | None = None
         self._meta = meta or {}
+        self.earlier: set[str] = set()  # ids of earlier sessions' participants
         if folder is not None:
             self._start_folder(folder)
 
@@ -380,6 +385,7 @@ class Lobby:
         try:
             folder.mkdir(parents=True, exist_ok=True)
             self.session = next_session(folder)
+            self.earlier = _earlier_ids(folder)
             write_json(
                 folder / session_name("meta.json", self.session),
                 {
@@ -491,6 +497,8 @@ class Lobby:
                 ) from None
             if pid in self.by_pid:
                 return self.by_pid[pid]
+            if pid in self.earlier:
+                raise CyberplayerError("You have already taken part in this study. Thank you!")
         else:
             pid = f"W-{secrets.token_hex(4)}"
         if len(self.entrants) >= MAX_ENTRANTS:
@@ -498,7 +506,7 @@ class Lobby:
         if self.spec.assignment != "arrival":
             params["__key__"] = params[self.spec.assignment]
         now = self.clock()
-        e = Entrant(pid, secrets.token_urlsafe(16), params, now)
+        e = Entrant(pid, secrets.token_urlsafe(16), params, now, seen=now)
         if not self.asks_consent:
             e.consented = now
             self._after_consent(e, now)
@@ -526,6 +534,7 @@ class Lobby:
         Raises :class:`CyberplayerError` when it does not apply now or an answer is bad.
         """
         now = self.clock()
+        e.seen = now
         if action == "consent" and e.stage == "consent":
             e.consented = now
             self._after_consent(e, now)
@@ -570,6 +579,10 @@ class Lobby:
         now = self.clock()
         changed = self._finish_rooms(now) | self._drop(now)
         free = [r for r in self.rooms if r.online_free]
+        for e in self.entrants.values():
+            if e.stage == "lobby" and now - e.seen > LOBBY_GONE_S:
+                self._end(e, "dropped", now)  # closed the lobby's page: not seated
+                changed = True
         waiting = [e for e in self.entrants.values() if e.stage == "lobby"]
         by_key: dict[str, list[Entrant]] = {}
         for e in waiting:  # arrival order: dicts keep insertion order
@@ -631,7 +644,8 @@ class Lobby:
     # ------------------------------------------------------------ views
 
     def view(self, e: Entrant, protocol_texts: Mapping[str, str]) -> dict[str, Any]:
-        """What the participant's page shows now (JSON)."""
+        """What the participant's page shows now (JSON); their page is there now."""
+        e.seen = self.clock()
         out: dict[str, Any] = {"stage": e.stage, "participant": e.pid}
         if e.stage == "consent":
             out.update(protocol_texts)
@@ -703,6 +717,17 @@ class Lobby:
                 for r in self.rooms
             ],
         }
+
+
+def _earlier_ids(folder: Path) -> set[str]:
+    """The participant ids of the earlier sessions' ``participants*.csv`` in ``folder``."""
+    import csv
+
+    out: set[str] = set()
+    for path in folder.glob("participants*.csv"):
+        with path.open(newline="", encoding="utf-8") as f:
+            out |= {row["participant"] for row in csv.DictReader(f) if row.get("participant")}
+    return out
 
 
 def _t(value: float) -> str:

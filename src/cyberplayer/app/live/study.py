@@ -78,6 +78,8 @@ class StudyRoom(Room):
         config = protocol.config(index, record, **kw)
         super().__init__(config, policies.get(config.model) if config.cp else None)
         self.resumed = self._resume()
+        if self.resumed:  # its group is gone: an online study seats no new one here
+            self.online_free = False
         if self.resumed and self.recorder is not None:
             self.recorder.write_meta(self.meta())
 
