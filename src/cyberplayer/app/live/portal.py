@@ -207,12 +207,13 @@ async def _login(request: Request) -> Response:
         await asyncio.sleep(WRONG_PASSWORD_DELAY_S)
         return JSONResponse({"error": "wrong password"}, status_code=403)
     response = JSONResponse({"ok": True})
-    response.set_cookie(
+    origins = next(iter(request.app.state.rooms.values())).config.allow_origins
+    response.set_cookie(  # Secure over HTTPS, also when a proxy in front speaks it
         COOKIE,
         session,
         httponly=True,
         samesite="strict",
-        secure=request.url.scheme == "https",
+        secure=request.url.scheme == "https" or any(o.startswith("https:") for o in origins),
     )
     return response
 
