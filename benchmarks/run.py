@@ -31,6 +31,7 @@ BENCHMARKS = [
     "bench_live",
     "bench_live_attack",
     "bench_live_rooms",
+    "bench_online_lobby",
 ]
 
 
