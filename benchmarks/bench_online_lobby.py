@@ -109,7 +109,7 @@ def _start(tmp: Path, duration: float) -> tuple[subprocess.Popen[str], list[str]
 
 
 def _get(url: str) -> bytes:
-    for _ in range(100):  # the socket listens once the server's loop runs
+    for _ in range(100):  # a guard: serve listens before it prints its links
         try:
             with urllib.request.urlopen(url, timeout=30) as r:
                 data: bytes = r.read()

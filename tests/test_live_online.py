@@ -7,7 +7,6 @@ import asyncio
 import csv
 import io
 import json
-import time
 import urllib.error
 import urllib.request
 import zipfile
@@ -372,15 +371,8 @@ def test_serve_speaks_https_with_a_certificate_and_the_password_logs_in(tmp_path
         context = ssl.create_default_context(cafile=str(cert))
         context.check_hostname = False  # the certificate names 127.0.0.1 as its CN only
         url = f"{base}/join?PROLIFIC_PID=P1&STUDY_ID=S1"
-        for _ in range(100):  # the socket listens once the server's loop runs
-            try:
-                r = urllib.request.urlopen(url, context=context, timeout=30)
-                break
-            except urllib.error.URLError as exc:
-                if not isinstance(exc.reason, ConnectionRefusedError):
-                    raise
-                time.sleep(0.1)
-        with r:
+        # No retry: serve listens before it prints the links (a link opened at once waits).
+        with urllib.request.urlopen(url, context=context, timeout=30) as r:
             assert "/p/" in r.geturl() and b"window.__online" in r.read()
         req = urllib.request.Request(
             f"{base}/api/login", data=json.dumps({"password": "a long passphrase"}).encode()

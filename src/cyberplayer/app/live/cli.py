@@ -311,6 +311,11 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     else:
         print("NOT recording (--no-record)")
     print(f"participants: {'labelled' if config.labels else 'blinded'}")
+    from cyberplayer.app.live.guard import ACCEPT_BATCH
+
+    # Listen before the links are out: a link opened before the server's loop runs waits
+    # in the backlog (uvicorn accepts it at start) instead of being refused.
+    sock.listen(ACCEPT_BATCH)
     print("press Ctrl-C to stop", flush=True)
     tls = {}
     if config.tls:
