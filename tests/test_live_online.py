@@ -487,3 +487,49 @@ def test_a_closed_lobby_page_is_not_seated_and_a_restart_keeps_earlier_files(
     assert (folder / "participants.csv").read_bytes() == before  # never overwritten
     assert (folder / "participants-1.csv").read_text().splitlines()[1].startswith("P3,")
     assert json.loads((folder / "meta-1.json").read_text())["session"] == 1
+
+
+def _post(url: str, data: bytes) -> tuple[int, Any]:
+    req = urllib.request.Request(url, data=data, headers={"Content-Type": "application/json"})
+    try:
+        with urllib.request.urlopen(req, timeout=30) as r:
+            return r.status, json.loads(r.read())
+    except urllib.error.HTTPError as exc:
+        return exc.code, json.loads(exc.read())
+
+
+def test_bad_requests_get_one_clear_answer_and_change_nothing(tmp_path: Path) -> None:
+    app = create_app(study_rooms(_protocol(tmp_path), None))
+    with ServerThread(app) as srv:
+        status, body, _ = _get(f"{srv.url}/join?PROLIFIC_PID=P%201&STUDY_ID=S1")
+        assert status == 400 and b"PROLIFIC_PID is not a valid participant id" in body
+        status, body, _ = _get(f"{srv.url}/p/no-such-token")
+        assert status == 404 and b"Unknown link" in body
+        status, body, _ = _get(f"{srv.url}/join?PROLIFIC_PID=P1&STUDY_ID=S1")
+        assert status == 200 and b"window.__online" in body  # redirected to their page
+        token = next(iter(app.state.lobby.entrants))
+        api = f"{srv.url}/api/p/{token}"
+        for data, words in [
+            (b"not json", "expected a JSON object"),
+            (b"[" * 5000 + b"]" * 5000, "expected a JSON object"),  # nested too deeply
+            (b'"text"', "expected a JSON object"),
+            (b" " * (70 * 1024), "request too large"),
+        ]:
+            assert _post(f"{api}/consent", data) == (400, {"error": words})
+        assert _post(f"{api}/post", b"{}")[1]["error"].startswith("'post' does not apply now")
+        assert _post(f"{api}/fly", b"{}")[0] == 400
+        assert _post(f"{srv.url}/api/p/nobody/consent", b"{}") == (
+            404,
+            {"error": "unknown participant"},
+        )
+        assert app.state.lobby.entrants[token].stage == "consent"  # nothing changed
+        assert _get(f"{srv.url}/api/dashboard")[0] == 403
+        assert _get(f"{srv.url}/api/dashboard?token=wrong")[0] == 403
+        status, board, _ = _get(f"{srv.url}/api/dashboard?token={app.state.study_token}")
+        assert status == 200 and json.loads(board)["participants"][0]["participant"] == "P1"
+        status, body, _ = _get(f"{srv.url}/download.zip?token={app.state.study_token}")
+        assert status == 404 and b"not recording" in body
+        assert _post(f"{srv.url}/api/login", b'{"password": "x"}') == (
+            403,
+            {"error": "no password was set (use the token link)"},
+        )

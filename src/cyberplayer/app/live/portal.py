@@ -112,6 +112,23 @@ def read_password_file(path: Path) -> str:
     return password
 
 
+async def _json_body(request: Request) -> dict[str, Any]:
+    """The request's JSON object (empty body: ``{}``); :class:`CyberplayerError` for a body
+    over :data:`MAX_BODY`, not JSON, too deeply nested, or not an object."""
+    raw = b""
+    async for chunk in request.stream():
+        raw += chunk
+        if len(raw) > MAX_BODY:
+            raise CyberplayerError("request too large")
+    try:
+        body = json.loads(raw) if raw.strip() else {}
+    except (ValueError, RecursionError):
+        raise CyberplayerError("expected a JSON object") from None
+    if not isinstance(body, dict):
+        raise CyberplayerError("expected a JSON object")
+    return body
+
+
 def _message_page(title: str, text: str, status: int) -> HTMLResponse:
     body = (
         '<!doctype html><html lang="en"><head><meta charset="utf-8">'
@@ -170,15 +187,10 @@ async def _participant_action(request: Request) -> Response:
     entrant = lobby.get(request.path_params["token"])
     if entrant is None:
         return JSONResponse({"error": "unknown participant"}, status_code=404)
-    raw = await request.body()
     try:
-        if len(raw) > MAX_BODY:
-            raise CyberplayerError("request too large")
-        body = json.loads(raw) if raw.strip() else {}
-        if not isinstance(body, dict):
-            raise CyberplayerError("expected a JSON object")
+        body = await _json_body(request)
         lobby.act(entrant, request.path_params["action"], body)
-    except (CyberplayerError, ValueError) as exc:
+    except CyberplayerError as exc:
         return JSONResponse({"error": str(exc)}, status_code=400)
     return JSONResponse(lobby.view(entrant, _texts(request)), headers=HEADERS)
 
@@ -194,9 +206,8 @@ async def _login(request: Request) -> Response:
         return bad
     access: Access = request.app.state.access
     try:
-        body = json.loads(await request.body())
-        password = body["password"] if isinstance(body, dict) else None
-    except (ValueError, KeyError):
+        password = (await _json_body(request)).get("password")
+    except CyberplayerError:
         password = None
     if not access.has_password:
         return JSONResponse({"error": "no password was set (use the token link)"}, status_code=403)
