@@ -7,6 +7,7 @@ import asyncio
 import csv
 import io
 import json
+import re
 import urllib.error
 import urllib.request
 import zipfile
@@ -533,3 +534,28 @@ def test_bad_requests_get_one_clear_answer_and_change_nothing(tmp_path: Path) ->
             403,
             {"error": "no password was set (use the token link)"},
         )
+
+
+def test_rooms_for_gives_each_value_of_a_url_parameter_its_own_rooms(tmp_path: Path) -> None:
+    text = STUDY.replace(
+        'on_timeout = "stand_in"',
+        'on_timeout = "leave"\nassignment = "STUDY_ID"\nrooms_for = {B = ["b"]}',
+    )
+    lobby, _, (a, b) = _lobby(tmp_path, text, record=False)
+    b1, b2 = (lobby.arrive({"PROLIFIC_PID": p, "STUDY_ID": "B"}) for p in ("B1", "B2"))
+    for e in (b1, b2):
+        lobby.act(e, "consent", {})
+    assert (b1.room, b2.room) == ("b", "b") and a.online_free and not b.online_free
+    c1, c2 = (lobby.arrive({"PROLIFIC_PID": p, "STUDY_ID": "C"}) for p in ("C1", "C2"))
+    for e in (c1, c2):
+        lobby.act(e, "consent", {})
+    assert (c1.room, c2.room) == ("a", "a")  # a value not named: the rooms not given
+    for bad, words in [
+        ('{B = ["z"]}', "no room named 'z'"),
+        ('{B = ["b"], C = ["b"]}', "room 'b' is given to both 'B' and 'C'"),
+        ("{B = []}", "rooms_for.B: a list of room names"),
+    ]:
+        with pytest.raises(CyberplayerError, match=re.escape(words)):
+            _protocol(tmp_path, text.replace('{B = ["b"]}', bad))
+    with pytest.raises(CyberplayerError, match="rooms_for needs assignment"):
+        _protocol(tmp_path, text.replace('assignment = "STUDY_ID"\n', ""))

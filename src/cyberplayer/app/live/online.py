@@ -13,6 +13,9 @@ A protocol with a ``[study]`` section (:mod:`.protocol`) is served as an online 
     min_group = 2              # stand_in only: people needed before stand-ins fill the rest
     assignment = "arrival"     # arrival order, or the name of a URL parameter whose value
                                # groups participants (e.g. a condition set by the platform)
+    rooms_for = {A = ["group-a"], B = ["group-b"]}   # with a URL parameter: the rooms
+                               # each value fills (other values: the rooms not named;
+                               # default: any room)
     drop_after = 30.0          # s disconnected from the room before a person is dropped
 
     [study.recruitment]
@@ -154,6 +157,7 @@ class StudySpec:
     on_timeout: str = "leave"
     min_group: int = 1
     assignment: str = "arrival"
+    rooms_for: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     drop_after_s: float = DROP_AFTER_S
     url_params: tuple[str, ...] = ()
     id_param: str | None = None
@@ -173,6 +177,7 @@ class StudySpec:
                 "on_timeout": self.on_timeout,
                 "min_group": self.min_group,
                 "assignment": self.assignment,
+                "rooms_for": {k: list(v) for k, v in self.rooms_for.items()},
                 "drop_after_s": self.drop_after_s,
             },
             "recruitment": {"url_params": list(self.url_params), "id_param": self.id_param},
@@ -197,6 +202,25 @@ def check_redirect(url: str, where: str) -> str:
     if parts.scheme not in ("http", "https") or not parts.netloc:
         raise CyberplayerError(f"{where}: redirect = {url!r}: an http:// or https:// URL")
     return url
+
+
+def _rooms_for(table: dict[str, Any], where: str, names: list[str]) -> dict[str, tuple[str, ...]]:
+    """``rooms_for``: a URL parameter's value -> the rooms it may fill (each room once)."""
+    out: dict[str, tuple[str, ...]] = {}
+    taken: dict[str, str] = {}
+    for value, rooms in table.items():
+        if not isinstance(rooms, list) or not rooms or not all(isinstance(r, str) for r in rooms):
+            raise CyberplayerError(f"{where}: rooms_for.{value}: a list of room names")
+        for r in rooms:
+            if r not in names:
+                raise CyberplayerError(f"{where}: rooms_for.{value}: no room named {r!r}")
+            if r in taken:
+                raise CyberplayerError(
+                    f"{where}: rooms_for: room {r!r} is given to both {taken[r]!r} and {value!r}"
+                )
+            taken[r] = value
+        out[value] = tuple(rooms)
+    return out
 
 
 def _questions(items: Any, where: str) -> tuple[Question, ...]:
@@ -255,6 +279,7 @@ def parse_study(
     min_group = lobby.get("min_group", int, 1)
     size = lobby.get("group_size", int, humans)
     assignment = lobby.get("assignment", str, "arrival")
+    rooms_for = _rooms_for(lobby.get("rooms_for", dict, {}), lobby.where, [n for n, _ in rooms])
     drop_after = lobby.number("drop_after", DROP_AFTER_S, positive=True)
     lobby.done()
     if size != humans:
@@ -278,6 +303,8 @@ def parse_study(
     rec.done()
     if id_param is not None and id_param not in params:
         raise CyberplayerError(f"{rec.where}: id_param = {id_param!r} is not in url_params")
+    if rooms_for and assignment == "arrival":
+        raise CyberplayerError(f"{where}.lobby: rooms_for needs assignment = a URL parameter")
     if assignment != "arrival" and assignment not in params:
         raise CyberplayerError(
             f"{where}.lobby: assignment = {assignment!r}: 'arrival' or one of url_params "
@@ -306,6 +333,7 @@ def parse_study(
         on_timeout=on_timeout,
         min_group=min_group,
         assignment=assignment,
+        rooms_for=rooms_for,
         drop_after_s=drop_after,
         url_params=tuple(params),
         id_param=id_param,
@@ -587,16 +615,20 @@ class Lobby:
         by_key: dict[str, list[Entrant]] = {}
         for e in waiting:  # arrival order: dicts keep insertion order
             by_key.setdefault(e.key, []).append(e)
-        for group in by_key.values():
-            while free and len(group) >= self.humans:
-                self._seat(free.pop(0), group[: self.humans], now)
+        for key, group in by_key.items():
+            mine = [r for r in free if self._may_fill(key, r.id)]
+            while mine and len(group) >= self.humans:
+                room = mine.pop(0)
+                free.remove(room)
+                self._seat(room, group[: self.humans], now)
                 del group[: self.humans]
                 changed = True
             late = [e for e in group if now - e.waiting_since >= self.spec.timeout_s]
             if not late:
                 continue
-            if self.spec.on_timeout == "stand_in" and free and len(group) >= self.spec.min_group:
-                self._seat(free.pop(0), group, now)
+            if self.spec.on_timeout == "stand_in" and mine and len(group) >= self.spec.min_group:
+                free.remove(mine[0])
+                self._seat(mine[0], group, now)
             else:
                 for e in late:
                     self._end(e, "timed_out", now)
@@ -604,6 +636,14 @@ class Lobby:
         if changed:
             self.save()
         return changed
+
+    def _may_fill(self, key: str, room: str) -> bool:
+        """Whether participants of URL-parameter value ``key`` may fill ``room``: its own
+        rooms in ``rooms_for``; a value not named there, the rooms no value is given."""
+        given = self.spec.rooms_for
+        if key in given:
+            return room in given[key]
+        return all(room not in rooms for rooms in given.values())
 
     def _seat(self, room: StudyRoom, group: list[Entrant], now: float) -> None:
         seats = list(room.game.humans)
