@@ -747,7 +747,7 @@ class Lobby:
                     "phase": r.phase,
                     "seats": {
                         str(s): {
-                            "participant": r.participant.get(s),
+                            "participant": None if r.online_free else r.participant.get(s) or None,
                             "connected": bool(r.game.connected[s]),
                             "stand_in": s in r.released,
                         }
