@@ -60,6 +60,8 @@ code = "DONE42"
 redirect = "https://example.org/complete?cc=DONE42"
 [study.outcomes.declined]
 code = "NOPE17"
+redirect = "https://example.org/back?pid={PROLIFIC_PID}&s={STUDY_ID}"
+redirect_after = 2.0
 [[study.forms.post]]
 name = "effort"
 type = "likert"
@@ -107,6 +109,8 @@ def test_the_example_online_study_reads() -> None:
         (('name = "b"', 'name = "b"\nparticipants = ["X1"]'), "ids come from the study link"),
         (("timeout = 1.5", 'timeout = 1.5\nassignment = "GROUP"'), "assignment = 'GROUP'"),
         (("[study.lobby]", "colour = 1\n[study.lobby]"), "unknown key 'colour'"),
+        (("pid={PROLIFIC_PID}", "pid={PID}"), "redirect: {PID} is not one of url_params"),
+        (("redirect_after = 2.0", "redirect_after = -1"), "redirect_after = -1.0: must be >= 0"),
     ],
 )
 def test_a_bad_study_section_is_refused_in_one_line(tmp_path, cli, change, words) -> None:
@@ -292,6 +296,8 @@ def test_a_whole_online_study_with_synthetic_participants(tmp_path: Path) -> Non
         ("completed", "DONE42"),
     ]
     assert logs[0].stages == ["consent", "done"]
+    assert finals[0]["redirect"] == "https://example.org/back?pid=P1&s=S1"
+    assert finals[0]["redirect_after_s"] == 2.0 and finals[1]["redirect_after_s"] is None
     assert logs[3].stages == ["consent", "lobby", "playing", "post", "done"]
     assert status_zip == 200 and headers["content-type"] == "application/zip"
     z = zipfile.ZipFile(io.BytesIO(data))

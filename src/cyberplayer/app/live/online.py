@@ -25,7 +25,10 @@ A protocol with a ``[study]`` section (:mod:`.protocol`) is served as an online 
     [study.outcomes.completed]         # also timed_out, withdrew, declined, dropped
     code = "C1A2B3"
     redirect = "https://app.prolific.com/submissions/complete?cc=C1A2B3"
+                                       # {NAME}: the study link's URL parameter NAME
     message = "Thank you for taking part."
+    redirect_after = 5.0               # s before the page follows the redirect by itself
+                                       # (default: only a link)
 
     [[study.forms.post]]               # also [[study.forms.pre]]
     name = "effort"                    # the question's name in forms.csv
@@ -60,10 +63,11 @@ study section, the seed, the versions) and ``columns.json``.
 from __future__ import annotations
 
 import math
+import re
 import secrets
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 from urllib.parse import urlsplit
@@ -74,6 +78,8 @@ from cyberplayer.core.errors import CyberplayerError
 if TYPE_CHECKING:
     from cyberplayer.app.live.study import StudyRoom
 
+#: A URL parameter's place in a redirect URL: ``{PROLIFIC_PID}``.
+_PLACE = re.compile(r"\{(\w+)\}")
 OUTCOMES = ("completed", "timed_out", "withdrew", "declined", "dropped")
 FORM_TYPES = ("text", "choice", "likert")
 ON_TIMEOUT = ("leave", "stand_in")
@@ -145,8 +151,15 @@ class Question:
 @dataclass(frozen=True)
 class Outcome:
     code: str = ""
-    redirect: str = ""
+    redirect: str = ""  # may hold {NAME}: the URL parameter NAME, URL-encoded
     message: str = ""
+    redirect_after_s: float | None = None  # None: the page shows a link only
+
+    def redirect_for(self, params: Mapping[str, str]) -> str:
+        """The redirect URL with the participant's URL parameters in its ``{NAME}`` places."""
+        from urllib.parse import quote
+
+        return _PLACE.sub(lambda m: quote(params.get(m.group(1), ""), safe=""), self.redirect)
 
 
 @dataclass(frozen=True)
@@ -168,7 +181,7 @@ class StudySpec:
 
     def outcome(self, name: str) -> Outcome:
         found = self.outcomes.get(name, Outcome())
-        return Outcome(found.code, found.redirect, found.message or DEFAULT_MESSAGES[name])
+        return replace(found, message=found.message or DEFAULT_MESSAGES[name])
 
     def describe(self) -> dict[str, Any]:
         return {
@@ -321,7 +334,15 @@ def parse_study(
         redirect = o.get("redirect", str, "")
         if redirect:
             check_redirect(redirect, o.where)
-        outcomes[name] = Outcome(code, redirect, o.get("message", str, ""))
+        for place in _PLACE.findall(redirect):
+            if place not in params:
+                raise CyberplayerError(f"{o.where}: redirect: {{{place}}} is not one of url_params")
+        after = o.get("redirect_after", (int, float))
+        if after is not None:
+            if not redirect:
+                raise CyberplayerError(f"{o.where}: redirect_after needs a redirect")
+            after = o.number("redirect_after", 0.0)
+        outcomes[name] = Outcome(code, redirect, o.get("message", str, ""), after)
         o.done()
     outs.done()
     forms = Table(t.get("forms", dict, {}), f"{where}.forms")
@@ -708,7 +729,13 @@ class Lobby:
         else:
             assert e.outcome is not None
             o = self.spec.outcome(e.outcome)
-            out.update(outcome=e.outcome, code=o.code, redirect=o.redirect, message=o.message)
+            out.update(
+                outcome=e.outcome,
+                code=o.code,
+                redirect=o.redirect_for(e.params),
+                redirect_after_s=o.redirect_after_s,
+                message=o.message,
+            )
             if e.outcome in ("completed", "withdrew", "dropped"):
                 out["debrief"] = self.spec.debrief
         return out
