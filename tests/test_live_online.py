@@ -565,3 +565,29 @@ def test_rooms_for_gives_each_value_of_a_url_parameter_its_own_rooms(tmp_path: P
             _protocol(tmp_path, text.replace('{B = ["b"]}', bad))
     with pytest.raises(CyberplayerError, match="rooms_for needs assignment"):
         _protocol(tmp_path, text.replace('assignment = "STUDY_ID"\n', ""))
+
+
+def test_a_pilot_runs_an_online_study_through_its_link(tmp_path: Path) -> None:
+    import pandas as pd
+
+    from cyberplayer.app.live.pilot import parse_participants, pilot, synthetic_answers
+
+    proto = _protocol(tmp_path)
+    assert synthetic_answers(proto.study) == {
+        "effort": 4,
+        "computer": "yes",
+        "notes": "synthetic participant",
+    }
+    run = pilot(tmp_path / "p.toml", parse_participants("VT4"), tmp_path / "out", consent_s=0.1)
+    assert run.complete
+    assert [(s["room"], s["seat"], s["outcome"]) for s in run.seats] == [
+        ("a", 0, "completed"),
+        ("a", 1, "completed"),
+        ("b", 0, "completed"),
+        ("b", 1, "completed"),
+    ]
+    meta = json.loads((tmp_path / "out" / "pilot.json").read_text())
+    assert [p["outcome"] for p in meta["participants"]] == ["completed"] * 4
+    people = pd.read_csv(tmp_path / "out" / "_study" / "participants.csv")
+    assert list(people.participant) == [s["participant"] for s in run.seats]
+    assert len(pd.read_csv(tmp_path / "out" / "_study" / "forms.csv")) == 4 * 3

@@ -8,6 +8,11 @@ the room allows. The recordings are the server's own (``--out/<room>/``), as a s
 people would leave them; ``--out/pilot.json`` adds what the server is never told: each
 participant's hidden VT and client timing, with the resolved options and versions.
 
+An online study (a protocol with ``[study]``, :mod:`.online`) is piloted through its study
+link: one synthetic participant per human seat arrives, agrees, answers the forms
+(:func:`synthetic_answers`), waits in the lobby, plays the seat it is given and reaches its
+outcome, which ``pilot.json`` records with its room and seat.
+
 Participants are given as a comma-separated list, cycled over the human seats in room
 order: a paper VT (``VT4``), or a signature file (VT4's parameters with that signature),
 each optionally followed by ``:field=value`` overrides of its parameters
@@ -130,8 +135,23 @@ def pilot(
             srv.sock.close()
             raise CyberplayerError(f"{protocol_path}: the protocol has no human seat to pilot")
         budget = timeout_s if timeout_s is not None else _plan_seconds(rooms) * 2 + 60
-        with srv:
-            logs, replies = asyncio.run(_run(srv, rooms, seats, budget))
+        if protocol.study is not None:  # an online study: everyone through the study link
+            budget += protocol.study.timeout_s
+            with srv:
+                logs, finals = asyncio.run(_run_online(srv.url, protocol.study, seats, budget))
+            replies: dict[str, list[dict[str, Any]]] = {}
+            lobby = app.state.lobby
+            for (_, _, info), final in zip(seats, finals, strict=True):
+                e = lobby.by_pid.get(final.get("participant", info["participant"]))
+                info.update(
+                    participant=e.pid if e else info["participant"],
+                    room=e.room if e else None,
+                    seat=e.seat if e else None,
+                    outcome=final.get("outcome"),
+                )
+        else:
+            with srv:
+                logs, replies = asyncio.run(_run(srv, rooms, seats, budget))
         meta = {
             "protocol": str(protocol_path),
             "seed": seed,
@@ -187,6 +207,48 @@ def _plan_seconds(rooms: list[Any]) -> float:
     return longest
 
 
+def synthetic_answers(study: Any) -> dict[str, Any]:
+    """A synthetic participant's answers to an online study's forms: a choice's first
+    option, a Likert scale's middle point, a fixed text."""
+    out: dict[str, Any] = {}
+    for q in (*study.pre, *study.post):
+        if q.type == "choice":
+            out[q.name] = q.options[0]
+        elif q.type == "likert":
+            out[q.name] = (q.points + 1) // 2
+        else:
+            out[q.name] = "synthetic participant"
+    return out
+
+
+async def _run_online(
+    base: str,
+    study: Any,
+    seats: list[tuple[str, SyntheticParticipant, dict[str, Any]]],
+    budget: float,
+) -> tuple[list[ParticipantLog], list[dict[str, Any]]]:
+    """Every seat's synthetic participant through the study link, arriving in seat order;
+    their play logs and their pages' final views (outcome, code, participant id). With an
+    ``id_param``, each gets the participant id of the seat it was given."""
+    from cyberplayer.app.live.synthetic import ParticipantLog, join_study
+
+    answers = synthetic_answers(study)
+
+    async def one(k: int, spec: SyntheticParticipant, pid: str) -> Any:
+        await asyncio.sleep(0.1 * k)  # arrivals in order
+        params = {p: pid if p == study.id_param else "pilot" for p in study.url_params}
+        return await join_study(base, params, spec, answers=answers, timeout_s=budget)
+
+    got = await asyncio.gather(
+        *(one(k, spec, info["participant"]) for k, (_, spec, info) in enumerate(seats)),
+        return_exceptions=True,
+    )
+    logs = [
+        g.play if not isinstance(g, BaseException) and g.play else ParticipantLog() for g in got
+    ]
+    return logs, [{} if isinstance(g, BaseException) else g.final for g in got]
+
+
 async def _run(
     srv: Any, rooms: list[Any], seats: list[tuple[str, SyntheticParticipant, Any]], budget: float
 ) -> tuple[list[ParticipantLog], dict[str, list[dict[str, Any]]]]:
@@ -233,7 +295,9 @@ def add_pilot_parser(
         description="Serve PROTOCOL.toml as serve --protocol does and play every human seat "
         "over its WebSocket with a synthetic participant: a hidden virtual trainer that "
         "sees the dots the participant page shows, with a perceptual delay, and sends its "
-        "position at its own rate; an automatic experimenter starts each planned trial. "
+        "position at its own rate; an automatic experimenter starts each planned trial "
+        "(an online study, a protocol with [study], goes through its study link instead: "
+        "consent, lobby, forms with fixed answers, codes; outcomes in pilot.json). "
         "Writes the server's recordings to --out/<room>/ and the hidden VTs to "
         "--out/pilot.json. Runs in real time (a 60 s trial takes 60 s).",
     )
