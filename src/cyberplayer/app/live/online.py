@@ -389,10 +389,7 @@ class Entrant:
     away_since: float = math.nan  # disconnected from the room since (server time)
     seen: float = math.nan  # their page's last request (server time)
     answers: list[tuple[str, str, str, str, float]] = field(default_factory=list)
-
-    @property
-    def key(self) -> str:
-        return self.params.get("__key__", "")
+    key: str = ""  # the assignment's URL parameter value ("": by arrival)
 
 
 class Lobby:
@@ -552,10 +549,9 @@ class Lobby:
             pid = f"W-{secrets.token_hex(4)}"
         if len(self.entrants) >= MAX_ENTRANTS:
             raise CyberplayerError("This study is full. Thank you for your interest.")
-        if self.spec.assignment != "arrival":
-            params["__key__"] = params[self.spec.assignment]
+        key = "" if self.spec.assignment == "arrival" else params[self.spec.assignment]
         now = self.clock()
-        e = Entrant(pid, secrets.token_urlsafe(16), params, now, seen=now)
+        e = Entrant(pid, secrets.token_urlsafe(16), params, now, seen=now, key=key)
         if not self.asks_consent:
             e.consented = now
             self._after_consent(e, now)
