@@ -591,3 +591,18 @@ def test_a_pilot_runs_an_online_study_through_its_link(tmp_path: Path) -> None:
     people = pd.read_csv(tmp_path / "out" / "_study" / "participants.csv")
     assert list(people.participant) == [s["participant"] for s in run.seats]
     assert len(pd.read_csv(tmp_path / "out" / "_study" / "forms.csv")) == 4 * 3
+
+
+def test_a_room_everyone_left_ends_its_protocol(tmp_path: Path) -> None:
+    lobby, _, (a, _) = _lobby(tmp_path, record=False)
+    p1, p2 = _arrive(lobby, "P1"), _arrive(lobby, "P2")
+    lobby.update()
+    lobby.act(p1, "withdraw", {})
+    assert a._refusal("next") == "seat(s) [1] not connected" and a.stage != "finished"
+    lobby.act(p2, "withdraw", {})
+
+    async def one_tick() -> None:
+        a.tick(asyncio.get_running_loop().time())
+
+    asyncio.run(one_tick())
+    assert a.stage == "finished" and a.played == []  # no trial played by stand-ins alone

@@ -186,7 +186,9 @@ class StudyRoom(Room):
     def tick(self, now: float) -> None:
         super().tick(now)
         if self.online and not self.online_free and self.stage != "finished":
-            if self._refusal("next") is None:
+            if self.released >= set(self.game.humans) and self._refusal("end") is None:
+                self.command("end")  # every person has left: no trials for stand-ins only
+            elif self._refusal("next") is None:
                 self.command("next")
             elif self.pos >= len(self.plan) and self._refusal("end") is None:
                 self.command("end")
