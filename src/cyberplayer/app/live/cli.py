@@ -295,7 +295,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         base = app.state.room.base_url()
         link = f"{base}/join" + (f"?{query}" if query else "")
         print(f"STUDY LINK (give this one to participants): {link}")
-        print("  (the lobby fills the rooms from it; the seat links above bypass the lobby)")
+        print("  (the lobby fills the rooms from it; the seat links above are not for people)")
         login = "password login" if password is not None else f"?token={app.state.study_token}"
         print(f"study dashboard: {base}/dashboard ({login}); data: {base}/download.zip")
     room = app.state.room
