@@ -6,7 +6,9 @@ blinding, recording) :mod:`cyberplayer.app.live.room`; trial figures
 :mod:`cyberplayer.app.live.summary`; client clocks and latencies :mod:`cyberplayer.app.live.timing`;
 recordings :mod:`cyberplayer.app.live.record`; experiment protocols
 :mod:`cyberplayer.app.live.protocol` and the rooms that run them :mod:`cyberplayer.app.live.study`;
-defences :mod:`cyberplayer.app.live.guard`.
+online studies (study link, lobby, forms, codes) :mod:`cyberplayer.app.live.online` and their
+pages, login and data download :mod:`cyberplayer.app.live.portal`; defences
+:mod:`cyberplayer.app.live.guard`.
 
 The names below are imported on first use: ``cyberplayer serve --help`` builds its parser
 (:mod:`cyberplayer.app.live.cli`) without importing the game.
