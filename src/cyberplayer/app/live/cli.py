@@ -133,6 +133,30 @@ def add_serve_parser(
         "server), seats, blocks of trials and texts; replaces --humans, --cp, --vt, "
         "--topology, --duration, --model, --room, --labels, --participant",
     )
+    p.add_argument(
+        "--password-file",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="an online study (a protocol with [study]): the experimenter's password, on "
+        "the file's first line (8 or more characters; kept only as its scrypt hash), for "
+        "the login of the study dashboard; without it, the dashboard opens by its token link",
+    )
+    p.add_argument(
+        "--tls-cert",
+        type=Path,
+        default=None,
+        metavar="FILE.pem",
+        help="serve HTTPS (and WSS) with this certificate chain (PEM), without a reverse "
+        "proxy; needs --tls-key",
+    )
+    p.add_argument(
+        "--tls-key",
+        type=Path,
+        default=None,
+        metavar="FILE.pem",
+        help="the private key (PEM) of --tls-cert",
+    )
     p.set_defaults(func=_cmd_serve)
 
 
@@ -157,6 +181,9 @@ def config_from_args(args: argparse.Namespace) -> Any:
         check_record_dir(record)
     elif args.format != "csv":
         raise CyberplayerError(f"--format {args.format} needs a recording (not --no-record)")
+    if (args.tls_cert is None) != (args.tls_key is None):
+        raise CyberplayerError("--tls-cert and --tls-key go together")
+    tls = _check_tls(args.tls_cert, args.tls_key)
     if len(args.participant) > args.humans:
         raise CyberplayerError(
             f"{len(args.participant)} --participant ids for {args.humans} human seats"
@@ -179,11 +206,30 @@ def config_from_args(args: argparse.Namespace) -> Any:
         allow_origins=tuple(check_origin_url(o) for o in args.allow_origin),
         labels=args.labels,
         participants=tuple(args.participant),
+        tls=tls,
     )
     config.validate()
     if args.duration <= 0:
         raise CyberplayerError("--duration must be positive")
     return config
+
+
+def _check_tls(cert: Path | None, key: Path | None) -> bool:
+    """Whether to serve HTTPS: the certificate and key load (one line naming the fault)."""
+    if cert is None or key is None:
+        return False
+    import ssl
+
+    for path, what in ((cert, "--tls-cert"), (key, "--tls-key")):
+        if not path.is_file():
+            raise CyberplayerError(f"{what} {str(path)!r}: file not found")
+    try:
+        ssl.create_default_context(ssl.Purpose.CLIENT_AUTH).load_cert_chain(cert, key)
+    except (ssl.SSLError, OSError) as exc:
+        raise CyberplayerError(
+            f"--tls-cert/--tls-key: cannot load the certificate and key: {exc}"
+        ) from None
+    return True
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:
@@ -198,6 +244,13 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         from cyberplayer.app.live.protocol import load_protocol
 
         protocol = load_protocol(args.protocol)
+    password = None
+    if args.password_file is not None:
+        from cyberplayer.app.live.portal import read_password_file
+
+        if protocol is None or protocol.study is None:
+            raise CyberplayerError("--password-file needs --protocol with a [study] section")
+        password = read_password_file(args.password_file)
     sock = socket.socket(socket.AF_INET6 if ":" in config.host else socket.AF_INET)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
@@ -218,7 +271,9 @@ def _cmd_serve(args: argparse.Namespace) -> int:
                 port=config.port,
                 allow_origins=config.allow_origins,
                 record_format=config.record_format,
-            )
+                tls=config.tls,
+            ),
+            password=password,
         )
         config = app.state.room.config
     else:
@@ -234,6 +289,15 @@ def _cmd_serve(args: argparse.Namespace) -> int:
                 f"completed {room.resumed})"
             )
     print(f"study overview: {app.state.room.base_url()}/study?token={app.state.study_token}")
+    if app.state.lobby is not None:
+        spec = app.state.lobby.spec
+        query = "&".join(f"{p}={{{p}}}" for p in spec.url_params)
+        base = app.state.room.base_url()
+        link = f"{base}/join" + (f"?{query}" if query else "")
+        print(f"STUDY LINK (give this one to participants): {link}")
+        print("  (the lobby fills the rooms from it; the seat links above are not for people)")
+        login = "password login" if password is not None else f"?token={app.state.study_token}"
+        print(f"study dashboard: {base}/dashboard ({login}); data: {base}/download.zip")
     room = app.state.room
     if config.cp:
         from cyberplayer.policy.pretrained import pretrained_policy_path
@@ -248,7 +312,15 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     else:
         print("NOT recording (--no-record)")
     print(f"participants: {'labelled' if config.labels else 'blinded'}")
+    from cyberplayer.app.live.guard import ACCEPT_BATCH
+
+    # Listen before the links are out: a link opened before the server's loop runs waits
+    # in the backlog (uvicorn accepts it at start) instead of being refused.
+    sock.listen(ACCEPT_BATCH)
     print("press Ctrl-C to stop", flush=True)
-    server = LiveServer(uvicorn_config(app, config.host, config.port))
+    tls = {}
+    if config.tls:
+        tls = {"ssl_certfile": str(args.tls_cert), "ssl_keyfile": str(args.tls_key)}
+    server = LiveServer(uvicorn_config(app, config.host, config.port, **tls))
     server.run(sockets=[sock])
     return 0
