@@ -209,7 +209,7 @@ def test_axes_over_assessment_and_emulation_keys_set_each_cell(tmp_path: Path) -
     )
     for text, words in [
         ('assess.modes = ["shadow"]', "'assess.modes' cannot vary per cell .the sweep's modes"),
-        ("assess.blocks = [0, 2]", r"cell builtin-assess.blocks0-s0: assess.blocks must be a whole"),
+        ("assess.blocks = [0, 2]", r"builtin-assess.blocks0-s0: assess.blocks must be a whole"),
         ("assess.epsilon = [true]", "assess.epsilon must be a number"),
         ("assess.topology = ['ring']", "'assess.topology' cannot vary per cell"),
         ('emulate.select = ["best"]', "emulate.select must be calibration or last"),
@@ -228,7 +228,7 @@ def test_axes_over_assessment_and_emulation_keys_set_each_cell(tmp_path: Path) -
             "[grid.set]", "[grid.overrides.a]\nassess = {modes = 'shadow'}\n[grid.set]"
         )
     )
-    with pytest.raises(CyberplayerError, match="unknown key 'grid.overrides.a.assess.modes'"):
+    with pytest.raises(CyberplayerError, match=r"unknown key 'grid\.overrides\.a\.assess\.modes'"):
         load_spec(path)
 
 
