@@ -285,7 +285,9 @@ def test_a_tiny_run_writes_everything_and_never_plays_assessment_seeds_in_calibr
     ass_seeds = {s + i for k, s, n in played if k == "assessment" for i in range(n)}
     trained_seeds = {s + i for k, s, n in played if k == "trained" for i in range(n)}
     assert cal_seeds and ass_seeds and not cal_seeds & ass_seeds
-    assert trained_seeds and trained_seeds <= cal_seeds  # the refinement: calibration blocks
+    # the refinement: the trained CPs on more calibration blocks, the candidates' first
+    assert trained_seeds > cal_seeds and not trained_seeds & ass_seeds
+    assert max(trained_seeds) < calibration_seed(3) + SEED_STRIDE
     assert min(cal_seeds) == calibration_seed(3) and min(ass_seeds) == assessment_seed(3)
     for mode in ("closed_loop", "shadow"):
         d = out / mode

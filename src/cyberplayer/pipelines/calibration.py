@@ -31,13 +31,16 @@ lowest largest |90 % CI bound| of the five paper metrics, a tie going to the ear
 The proxy is not the trained network: a network that imitates the law moves a little
 differently from it (in closed loop about 0.02 of gain; in shadow mode up to 0.2 sd of
 RMS). So the command then *refines* on the trained CP itself (:func:`refinement`): the
-CP trained at the proxy's choice is assessed on the same calibration blocks; if a
-statistic is off by more than :data:`TRAINED_TOLERANCE`, one Newton step from the trained
-CP's statistics, with the Jacobian of the proxy's candidates (a least-squares plane
-through them, measured by one more step of a constant where they do not span it), gives
-the constants of a second training, and the trained CP with the lower largest |90 % CI
-bound| on the calibration blocks is kept. Both trained CPs are rows of
-``calibration.csv`` (``kind`` ``trained``); the assessment's seeds are never played.
+CP trained at the proxy's choice is assessed on :data:`REFINE_BLOCKS_FACTOR` times as many
+calibration blocks (the candidates' own first: the statistics of 3 blocks of 60 trials
+have a standard error near 0.1 target sd, and every candidate shares it, as they all play
+the same blocks); if a statistic is off by more than :data:`TRAINED_TOLERANCE`, one
+Newton step from the trained CP's statistics, with the Jacobian of the proxy's
+candidates (a least-squares plane through them, measured by one more step of a constant
+where they do not span it), gives the constants of a second training, and the trained
+CP with the lower largest |90 % CI bound| on those blocks is kept. Both trained CPs are
+rows of ``calibration.csv`` (``kind`` ``trained``); the assessment's seeds are never
+played.
 """
 
 from __future__ import annotations
@@ -82,6 +85,8 @@ TOLERANCE = 0.03
 TRAINED_TOLERANCE = 0.05
 #: The refinement's Newton step, at most this many of each constant's steps.
 REFINE_STEPS = 3
+#: A trained CP plays this many times a candidate's calibration blocks.
+REFINE_BLOCKS_FACTOR = 3
 
 
 def calibration_seed(seed: int) -> int:

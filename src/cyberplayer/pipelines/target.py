@@ -35,6 +35,7 @@ from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.pipelines.calibration import (
     CALIBRATION_BLOCKS,
     CALIBRATION_TRIALS,
+    REFINE_BLOCKS_FACTOR,
     STATISTIC,
     Calibration,
     assessment_seed,
@@ -231,7 +232,7 @@ def train_target(
     for flag, value in (("--blocks", blocks), ("--calibration-blocks", calibration_blocks)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise CyberplayerError(f"{flag} must be a whole number >= 1, got {value!r}")
-    check_seed_ranges(seed, calibration_blocks * trials, blocks * trials)
+    check_seed_ranges(seed, REFINE_BLOCKS_FACTOR * calibration_blocks * trials, blocks * trials)
     target = parse_target(target_text)
     members = target_members(target, group)
     modes = ("closed_loop", "shadow") if mode == "both" else (mode,)
@@ -465,11 +466,12 @@ def _train_and_refine(
 
     from cyberplayer.learn.model_io import load_policy
 
+    play_blocks = REFINE_BLOCKS_FACTOR * calibration_blocks
     play = policy_evaluator(
         base.game.mode,
         vts,
         seed=seed,
-        blocks=calibration_blocks,
+        blocks=play_blocks,
         trials=trials,
         duration_s=duration_s,
         workers=workers,
@@ -497,7 +499,7 @@ def _train_and_refine(
         got = play(load_policy(where / "model.pt"), constants)
         cal.trained.append(got)
         say(
-            f"{mode}: the CP trained at {_words(constants)} on the calibration blocks: "
+            f"{mode}: the CP trained at {_words(constants)} on {play_blocks} calibration blocks: "
             + ", ".join(f"{STATISTIC[k]} {got.statistic(STATISTIC[k]):+.2f}" for k in cal.searched)
             + f" (largest |CI bound| {got.score:.2f} sd)"
         )
@@ -567,7 +569,8 @@ def _report(run: ModeRun, target: Target, members: str, acfg: AssessConfig, seed
         f"law played as the CP without training, {cal.blocks} blocks each from seed "
         f"{cal.seed} (never the assessment's); the proxy chose {_words(cal.best.constants)} "
         f"(largest |90% CI bound| {cal.best.score:.2f} sd on the calibration blocks).",
-        f"- Trained CPs on the same calibration blocks ({len(cal.trained)}): {trained}"
+        f"- Trained CPs on {REFINE_BLOCKS_FACTOR * cal.blocks} calibration blocks (the "
+        f"candidates' {cal.blocks} first; {len(cal.trained)} CPs): {trained}"
         + (
             "; the other's training folder is `rejected_training/`."
             if len(cal.trained) > 1
