@@ -94,6 +94,16 @@ def _add_group_options(p: argparse.ArgumentParser) -> None:
         "trained_MM_playerK.mat, or a mirror-game struct .mat with @INDEX choosing "
         "the recording (0-based); repeatable",
     )
+    p.add_argument(
+        "--vt",
+        action="append",
+        default=[],
+        metavar="VTk=|#i=FILE",
+        help="a fitted VT (the vt.json that fit-vt writes, or its folder) for every copy "
+        "of VTk, or for the i-th member alone with '#i=' (1-based): its parameters and its "
+        "signature (beside the file) replace the member's, after any --signature; "
+        "repeatable",
+    )
 
 
 def _add_out(p: argparse.ArgumentParser, what: str = "output folder (must not exist)") -> None:
@@ -301,9 +311,10 @@ def add_train_parser(sub: Any) -> None:
     t.add_argument(
         "--target",
         default=None,
-        metavar="VTk|SIG.npz|FILE[@K]",
-        help="whom the CP emulates: a paper VT (VT1..VT7), or VT4's law with the "
-        "signature of a fitted .npz or a recording; the run calibrates the imitated law's "
+        metavar="VTk|vt.json|SIG.npz|FILE[@K]",
+        help="whom the CP emulates: a paper VT (VT1..VT7), a fitted VT (the vt.json of "
+        "fit-vt, or its folder: its parameters and signature, in VT4's seat), or VT4's law "
+        "with the signature of a fitted .npz or a recording; the run calibrates the imitated law's "
         "constants on calibration seeds (calibration.csv), trains, assesses the CP on "
         "fresh seeds beside the target's own law and writes report.md (its first "
         "sentence: equivalent or not)",
@@ -575,7 +586,8 @@ def _own_modes(
 def _own_group(args: argparse.Namespace, policy: Policy) -> None:
     """Without ``--group``/``--members``, a ``--model`` of ``train --target`` plays in its
     own group (its metadata's ``group``), its target carrying the signature it was trained
-    with unless ``--signature`` is given."""
+    with unless ``--signature`` is given, and the fitted VT it was trained to emulate
+    (``config.target_vt``) unless ``--vt`` is given."""
     meta = policy.metadata or {}
     own = meta.get("group")
     if args.model is None or not isinstance(own, str) or args.members or args.group:
@@ -584,6 +596,9 @@ def _own_group(args: argparse.Namespace, policy: Policy) -> None:
     signature = (meta.get("config") or {}).get("target_signature")
     if signature and not args.signature:
         args.signature = [f"#{len(own.split(','))}={signature}"]
+    fitted = (meta.get("config") or {}).get("target_vt")
+    if fitted and not getattr(args, "vt", None):
+        args.vt = [f"#{len(own.split(','))}={fitted}"]
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:

@@ -78,7 +78,7 @@ def _parse(argv: Sequence[str]) -> argparse.Namespace:
 #: Options naming one input file or folder.
 _INPUT_OPTIONS = ("model", "matlab_qnet", "matlab_signatures", "adjacency", "spec", "protocol")
 #: ``--set`` fields naming input files (``group_signatures``: ``KEY=FILE;...``).
-_INPUT_FIELDS = ("target_signature", "group_signatures")
+_INPUT_FIELDS = ("target_signature", "target_vt", "group_signatures")
 
 
 def command_inputs(args: argparse.Namespace, config_file: str | None = None) -> list[str]:
@@ -90,7 +90,11 @@ def command_inputs(args: argparse.Namespace, config_file: str | None = None) -> 
 
     texts: list[str] = [config_file or ""]
     texts += [str(getattr(args, name, None) or "") for name in _INPUT_OPTIONS]
-    for spec in [*(getattr(args, "inputs", None) or []), *(getattr(args, "signature", []) or [])]:
+    for spec in [
+        *(getattr(args, "inputs", None) or []),
+        *(getattr(args, "signature", []) or []),
+        *(getattr(args, "vt", []) or []),
+    ]:
         for part in (spec, spec.partition("=")[2]):
             texts += [part, part.rpartition("@")[0]]
     for item in getattr(args, "set", []) or []:

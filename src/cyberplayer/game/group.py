@@ -32,7 +32,7 @@ from cyberplayer.game.presets import (
     signature_positions,
 )
 
-__all__ = ["Group", "MemberSignature"]
+__all__ = ["Group", "MemberSignature", "MemberVT"]
 
 #: Rows of booleans: an adjacency matrix that keeps a frozen dataclass hashable.
 BoolRows = tuple[tuple[bool, ...], ...]
@@ -60,6 +60,24 @@ class MemberSignature:
     file: str
     index: int | None = None
     neighbours_only: bool = False
+
+
+@dataclass(frozen=True)
+class MemberVT:
+    """A fitted VT (``fit-vt``'s ``vt.json``) in some seats of a group: its parameters and
+    its signature replace the member's (:func:`cyberplayer.game.fitted_vt.load_vt`).
+
+    Attributes
+    ----------
+    key : str
+        Who plays it: ``"VTk"`` every copy of VT k, ``"#i"`` the i-th member alone
+        (1-based).
+    file : str
+        The ``vt.json`` (or its folder), its signature file beside it.
+    """
+
+    key: str
+    file: str
 
 
 @dataclass(frozen=True)
@@ -92,6 +110,8 @@ class Group:
         Signatures from files, applied in order (a later one wins for a member).
     matlab_dir : str, optional
         A folder of the authors' Markov-chain models: every member's default signature.
+    vts : tuple of MemberVT
+        Fitted VTs in some seats (after the signatures: a fitted VT brings its own).
 
     Examples
     --------
@@ -122,6 +142,7 @@ class Group:
     p: float | None = None
     signatures: tuple[MemberSignature, ...] = field(default=())
     matlab_dir: str | None = None
+    vts: tuple[MemberVT, ...] = field(default=())
 
     def __post_init__(self) -> None:
         if isinstance(self.members, str):
@@ -154,6 +175,13 @@ class Group:
         object.__setattr__(self, "signatures", sigs)
         for s in sigs:
             self.positions(s, context=f"signature {s.key!r}")
+        vts = tuple(v if isinstance(v, MemberVT) else MemberVT(**v) for v in self.vts)
+        object.__setattr__(self, "vts", vts)
+        from cyberplayer.game.fitted_vt import read_vt
+
+        for v in vts:
+            signature_positions(v.key, members, context=f"--vt {v.key}={v.file}")
+            read_vt(v.file)  # every parameter and the signature file checked now
 
     # ------------------------------------------------------------------ constructors
     @classmethod
@@ -170,6 +198,8 @@ class Group:
         neighbour_signatures: str = "",
         target_signature: str = "",
         matlab_dir: str | Path | None = None,
+        vts: Sequence[str] = (),
+        target_vt: str = "",
     ) -> Group:
         """The group named by a preset (``"validation"``) or a members list
         (``"5,6,7,4"``, ``"VT1*500,4*500"``: ``VTk*N`` is N copies, the target last).
@@ -194,6 +224,12 @@ class Group:
             A signature file for the target, applied last.
         matlab_dir : path, optional
             A folder of the authors' models, checked to exist.
+        vts : sequence of str
+            The command line's ``--vt`` options, ``KEY=FILE``: the fitted VT of FILE (a
+            ``vt.json`` or its folder) for every copy of VT k (KEY ``VTk``) or for the
+            i-th member alone (``#i``).
+        target_vt : str
+            A fitted VT for the target (the last member), applied last.
         """
         text = members_or_preset
         if not isinstance(text, str):
@@ -239,6 +275,10 @@ class Group:
             p=p,
             signatures=tuple(sigs),
             matlab_dir=None if matlab_dir is None else str(matlab_dir),
+            vts=(
+                *_vt_options(vts, ks),
+                *((MemberVT(key=f"#{len(ks)}", file=str(target_vt)),) if target_vt else ()),
+            ),
         )
 
     @classmethod
@@ -253,7 +293,7 @@ class Group:
         """
         known = (
             *("members", "group", "preset", "role", "topology", "adjacency", "centre", "p"),
-            *("signature", "matlab_signatures"),
+            *("signature", "matlab_signatures", "vt"),
         )
         o = {k: v for k, v in options.items() if k in known and v is not None}
         text = o.get("members") or o.get("group") or o.get("preset", "validation")
@@ -266,6 +306,7 @@ class Group:
             p=o.get("p"),
             signatures=list(o.get("signature", ())),
             matlab_dir=o.get("matlab_signatures"),
+            vts=list(o.get("vt", ())),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -289,6 +330,8 @@ class Group:
                 for s in self.signatures
             ],
             "matlab_dir": self.matlab_dir,
+            # only when set: the dictionaries (and hashes) of groups without stay as they were
+            **({"vts": [{"key": v.key, "file": v.file} for v in self.vts]} if self.vts else {}),
         }
 
     @classmethod
@@ -305,6 +348,7 @@ class Group:
         if kw.get("adjacency") is not None:
             kw["adjacency"] = _rows(kw["adjacency"])
         kw["signatures"] = tuple(MemberSignature(**s) for s in kw.get("signatures", ()))
+        kw["vts"] = tuple(MemberVT(**v) for v in kw.get("vts", ()))
         return cls(**kw)
 
     # ------------------------------------------------------------------ what callers use
@@ -363,17 +407,23 @@ class Group:
 
     def vt_specs(self) -> list[VirtualTrainerSpec]:
         """The members as virtual trainers, target last, each signature file loaded and
-        applied in order (a later one wins)."""
+        applied in order (a later one wins), then each fitted VT in its seats."""
         from cyberplayer.game import signature as sig
+        from cyberplayer.game.fitted_vt import load_vt
 
         overrides: dict[int, Any] = {}
         for s in self.signatures:
             loaded = sig.load(Path(s.file), index=s.index)
             overrides.update(dict.fromkeys(self.positions(s), loaded))
-        return [
+        specs = [
             paper_vt(k, role=self.role, matlab_dir=self.matlab_dir, signature=overrides.get(i))
             for i, k in enumerate(self.members)
         ]
+        for v in self.vts:
+            fitted = load_vt(v.file, role=self.role)
+            for i in signature_positions(v.key, self.members, context=f"--vt {v.key}"):
+                specs[i] = fitted
+        return specs
 
     def neighbour_signature_files(self) -> dict[str, str]:
         """The neighbours-only signatures as {key: file}, in the order given (training's
@@ -429,6 +479,12 @@ class Group:
             }
         if self.matlab_dir:
             out["matlab_dir"] = self.matlab_dir
+        if self.vts:
+            out["vts"] = {
+                f"#{i + 1}": v.file
+                for v in self.vts
+                for i in signature_positions(v.key, self.members, context="--vt")
+            }
         return out
 
 
@@ -454,6 +510,23 @@ def _signature_options(specs: Sequence[str], members: tuple[int, ...]) -> list[M
         if key:
             signature_positions(key, members, context=f"--signature {spec!r}")
         out.append(MemberSignature(key=_key(key), file=path_text, index=index))
+    return out
+
+
+def _vt_options(specs: Sequence[str], members: tuple[int, ...]) -> list[MemberVT]:
+    """``KEY=FILE`` options of ``--vt`` (KEY ``VTk`` or ``#i``), each checked against the
+    group (one-line error opening with ``--vt 'SPEC'``)."""
+    if isinstance(specs, str):
+        specs = [specs]
+    out = []
+    for spec in specs:
+        key, sep, path = spec.partition("=")
+        if not sep or not key.strip() or not path.strip():
+            raise CyberplayerError(
+                f"--vt {spec!r}: give VTk=FILE or '#i=FILE' (FILE: a fit-vt vt.json or its folder)"
+            )
+        signature_positions(key, members, context=f"--vt {spec!r}")
+        out.append(MemberVT(key=_key(key), file=path.strip()))
     return out
 
 

@@ -82,6 +82,13 @@ class GameConfig:
         A signature file (fitted ``.npz``, ``.csv`` recording, ...; see
         :func:`cyberplayer.game.signature.load`) for the target VT instead of its built-in
         signature: a CP that emulates a VT built from a person's recording.
+    target_vt : str
+        A fitted VT (``cyberplayer fit-vt``'s ``vt.json``, or its folder) for the target:
+        its parameters and its signature replace the target's
+        (:func:`cyberplayer.game.fitted_vt.load_vt`); ``train --target vt.json`` sets it,
+        with ``target_signature`` its signature file (what the CP's signature draws and
+        the model's metadata name). The model's metadata records its parameters
+        (``"target_vt"``).
     group_signatures : str
         Person-derived VTs among the CP's neighbours: ``"VTk=FILE;VTj=FILE2"`` gives every
         member VTk of the group (not the target, the last member) the signature of FILE
@@ -150,6 +157,7 @@ class GameConfig:
     mode: str = "shadow"
     reward_weights: tuple[float, float, float] = (0.7, 0.3, 1e-4)
     target_signature: str = ""
+    target_vt: str = ""
     group_signatures: str = ""
     target_degrees: str = "graph"
     signature_input: bool = False
@@ -216,7 +224,7 @@ class GameConfig:
 
     def training_group(self) -> Group:
         """The group of the training trials: ``group`` parsed with ``topology``, the
-        neighbours' ``group_signatures`` and the ``target_signature`` (the one place the
+        neighbours' ``group_signatures``, the ``target_signature`` and the ``target_vt`` (the one place the
         text becomes a :class:`~cyberplayer.game.group.Group`); a one-line error for a bad
         member, a malformed entry, a key that is not among the target's neighbours, or a
         missing file."""
@@ -225,6 +233,7 @@ class GameConfig:
             topology=self.topology,
             neighbour_signatures=self.group_signatures,
             target_signature=self.target_signature,
+            target_vt=self.target_vt,
         )
 
     def group_signature_files(self) -> dict[str, str]:

@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 
 from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.envs.mirror_game import VectorMirrorGame
+from cyberplayer.game.fitted_vt import fitted_vt_record
 from cyberplayer.io.files import sha256_file
 from cyberplayer.learn.action_range import ActionCalibration, calibrate_action_scale
 from cyberplayer.learn.anticipation import LeadCalibration, calibrate_lead
@@ -180,8 +181,10 @@ def _signatures_key(config: TrainingConfig) -> tuple[str, ...]:
     """The contents of the target's and each named neighbour's signature file (memo keys:
     the same file on another VT is another group)."""
     target = sha256_file(config.game.target_signature) if config.game.target_signature else ""
+    fitted = fitted_vt_record(config.game.target_vt) if config.game.target_vt else None
     return (
         target,
+        *((f"vt:{fitted['sha256']}:{fitted['signature_sha256']}",) if fitted else ()),
         *(f"{k}:{sha256_file(f)}" for k, f in config.game.group_signature_files().items()),
     )
 
@@ -429,6 +432,11 @@ class DQNTrainer:
             **(
                 {"target_signature_sha256": sha256_file(self.config.game.target_signature)}
                 if self.config.game.target_signature
+                else {}
+            ),
+            **(
+                {"target_vt": fitted_vt_record(self.config.game.target_vt)}
+                if self.config.game.target_vt
                 else {}
             ),
             **(

@@ -61,35 +61,52 @@ MARGIN = 0.2
 #: target VTk (the target moved to the last seat; VT4: the validation group).
 PAPER_GROUP_OF = {1: "training", 2: "training", 3: "training", 4: "validation"}
 PAPER_GROUP_OF.update({5: "validation", 6: "validation", 7: "validation"})
-#: A signature or recording target plays VT4's seat (its parameters, the file's signature).
+#: A signature, recording or fitted-VT target plays VT4's seat (a signature: with VT4's
+#: parameters; a fitted VT: with its own).
 FILE_TARGET_VT = 4
 
 
 @dataclass(frozen=True)
 class Target:
-    """Whom the CP emulates: a paper VT, or VT4's law with a signature from a file."""
+    """Whom the CP emulates: a paper VT, VT4's law with a signature from a file, or a
+    fitted VT (``fit-vt``'s ``vt.json``: its parameters and its signature) in VT4's seat."""
 
     text: str
     vt: int
     signature: str = ""
+    fitted: str = ""  # the vt.json of a fitted VT (``signature`` is then its signature)
+    fitted_name: str = ""
 
     @property
     def name(self) -> str:
+        if self.fitted:
+            return self.fitted_name
         return f"VT{self.vt}" if not self.signature else Path(self.signature).name
+
+    @property
+    def inputs(self) -> list[str]:
+        """The files the target is read from (never overwritten by ``--out``)."""
+        return [f for f in (self.signature, self.fitted) if f]
 
 
 def parse_target(text: str) -> Target:
-    """``VTk`` (k in 1..7) or a signature file (``.npz``, a recording; ``FILE@K``: the
+    """``VTk`` (k in 1..7), a fitted VT (``fit-vt``'s ``vt.json`` or its folder, every
+    value checked), or a signature file (``.npz``, a recording; ``FILE@K``: the
     recording K of a struct ``.mat``): a one-line error for anything else."""
+    from cyberplayer.game.fitted_vt import is_vt_file, read_vt
     from cyberplayer.game.presets import parse_vt
 
     t = text.strip()
-    if t.upper().startswith("VT") and "." not in t:
+    if t.upper().startswith("VT") and "." not in t and not Path(t).is_dir():
         return Target(text, parse_vt(t))
+    if is_vt_file(t):
+        vt_path, _, sig, name = read_vt(t)
+        return Target(text, FILE_TARGET_VT, str(sig), str(vt_path), name)
     path = t.rsplit("@", 1)[0] if "@" in t else t
     if not Path(path).is_file():
         raise CyberplayerError(
-            f"unknown target {text!r}: give VT1..VT7, or a signature or recording file"
+            f"unknown target {text!r}: give VT1..VT7, a fit-vt vt.json, or a signature or "
+            "recording file"
         )
     return Target(text, FILE_TARGET_VT, t)
 
@@ -127,6 +144,7 @@ def target_config(
     base: dict[str, Any] = {
         "group": members,
         "target_signature": target.signature,
+        **({"target_vt": target.fitted} if target.fitted else {}),
         "max_neighbours": n - 1,
         "action_range": "target",
         "imitation_signature_gain": 1.0,
@@ -241,7 +259,7 @@ def train_target(
     start = time.perf_counter()
     runs: dict[str, ModeRun] = {}
     try:
-        with atomic_output_dir(out, force=force, inputs=[target.signature]) as tmp:
+        with atomic_output_dir(out, force=force, inputs=target.inputs) as tmp:
             for m in modes:
                 where = tmp / m if mode == "both" else tmp
                 runs[m] = _one_mode(
@@ -263,7 +281,7 @@ def train_target(
                 atomic_write_text(tmp / "report.md", _both_report(target, members, runs, trials))
     except CalibrationFailed as exc:
         # Nothing trained: --out holds what the calibration found, and says so.
-        with atomic_output_dir(out, force=force, inputs=[target.signature]) as tmp:
+        with atomic_output_dir(out, force=force, inputs=target.inputs) as tmp:
             where = tmp / exc.mode if mode == "both" else tmp
             where.mkdir(parents=True, exist_ok=True)
             write_calibration(where, exc.calibration)
@@ -356,7 +374,12 @@ def _one_mode(
     if not isinstance(policy, MLPPolicy):  # train writes one; anything else is a bug
         raise CyberplayerError(f"{out / 'model.pt'} is not a trained network")
     info = {
-        "target": {"text": target.text, "name": target.name, "vt": target.vt},
+        "target": {
+            "text": target.text,
+            "name": target.name,
+            "vt": target.vt,
+            **({"fitted_vt": target.fitted} if target.fitted else {}),
+        },
         "group": members,
         "mode": mode,
         "calibration": cal.to_dict(),

@@ -21,7 +21,6 @@ log-likelihood) and ``profile.png`` to ``--out``.
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,6 +29,7 @@ import numpy as np
 
 from cyberplayer.core.constants import DT
 from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.game.fitted_vt import load_vt as load_vt  # its reader, re-exported
 
 #: Format version of ``vt.json``.
 VT_FILE_VERSION = 1
@@ -245,28 +245,3 @@ def fit_participant(
         (work / "candidates.csv").write_text(csv_text(fit.evaluated, cols))
         plot_vt_fit(fit, work / "profile.png")
     return result
-
-
-def load_vt(path: str | Path) -> Any:
-    """The VirtualTrainerSpec of a ``vt.json`` written by ``fit-vt`` (its signature beside)."""
-    from cyberplayer.game.optimal_control import VTParams
-    from cyberplayer.game.presets import VirtualTrainerSpec
-    from cyberplayer.game.signature import load as load_signature
-
-    p = Path(path)
-    try:
-        doc = json.loads(p.read_text("utf-8"))
-        values = {k: float(doc[k]["estimate"]) for k in ("omega", "theta_p", "theta_s", "theta_v")}
-        values.update({k: float(v) for k, v in (doc.get("fixed") or {}).items()})
-        sig = p.parent / str(doc.get("signature", "signature.npz"))
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise CyberplayerError(f"{p}: not a fitted VT file ({exc})") from None
-    if not all(math.isfinite(v) for v in values.values()):
-        raise CyberplayerError(f"{p}: a parameter is not a finite number")
-    try:
-        params = VTParams(**values)
-    except (TypeError, ValueError) as exc:
-        raise CyberplayerError(f"{p}: {exc}") from None
-    return VirtualTrainerSpec(
-        f"VT-{doc.get('participant', p.parent.name)}", params, load_signature(sig)
-    )

@@ -53,6 +53,16 @@ def add_serve_parser(
     p.add_argument("--humans", type=_count, default=2, help="human seats (default 2)")
     p.add_argument("--cp", type=_count, default=1, help="cyber players (default 1)")
     p.add_argument("--vt", type=_count, default=1, help="virtual trainers (default 1)")
+    p.add_argument(
+        "--vt-seat",
+        action="append",
+        default=[],
+        metavar="VTk|vt.json|SIG",
+        help="what a VT seat plays, one per seat in order (then --vt is their number): a "
+        "paper VT (VT5), a fitted VT (the vt.json of fit-vt, or its folder: its parameters "
+        "and signature) or a signature file (VT4's parameters); repeatable (default: VT5, "
+        "VT6, VT7 in turn)",
+    )
     from cyberplayer.game.names import TOPOLOGIES
 
     live_topologies = [t for t in TOPOLOGIES if t != "custom"]
@@ -191,7 +201,8 @@ def config_from_args(args: argparse.Namespace) -> Any:
     config = LiveConfig(
         humans=args.humans,
         cp=args.cp,
-        vt=args.vt,
+        vt=len(args.vt_seat) or args.vt,
+        vt_seats=tuple(args.vt_seat),
         topology=args.topology,
         duration_s=args.duration,
         countdown_s=args.countdown,

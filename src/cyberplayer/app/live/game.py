@@ -29,7 +29,7 @@ import time
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -112,9 +112,10 @@ class LiveConfig:
         Participant ids of the human seats, in order (seats beyond get generated ids);
         written into the recording and carried by the join links.
     vt_seats : tuple of str
-        What each VT seat plays, in order: a paper VT (``"5"``, ``"VT5"``) or a motor
-        signature file (VT4's control parameters with that signature); empty: the VTs
-        of :data:`VT_ORDER` in turn.
+        What each VT seat plays, in order: a paper VT (``"5"``, ``"VT5"``), a fitted VT
+        (``fit-vt``'s ``vt.json`` or its folder: its parameters and its signature) or a
+        motor signature file (VT4's control parameters with that signature); empty: the
+        VTs of :data:`VT_ORDER` in turn.
     tls : bool
         The server speaks HTTPS itself (``serve --tls-cert/--tls-key``): its printed links
         say ``https://``.
@@ -172,6 +173,8 @@ class LiveConfig:
         check_format(self.record_format)
         if self.vt_seats and len(self.vt_seats) != self.vt:
             raise CyberplayerError(f"{len(self.vt_seats)} VT seat specs for {self.vt} VT seats")
+        for text in self.vt_seats:
+            vt_spec(text)  # a bad seat spec is one line before the server starts
         for pid in self.participants:
             check_participant_id(pid)
         if len(set(self.participants)) != len(self.participants):
@@ -236,14 +239,20 @@ def make_seats(config: LiveConfig) -> list[Seat]:
 
 
 def vt_spec(text: str) -> VirtualTrainerSpec:
-    """The VT of a VT seat spec: a paper VT (``"5"``, ``"VT5"``) or a signature file.
+    """The VT of a VT seat spec: a paper VT (``"5"``, ``"VT5"``), a fitted VT (a
+    ``vt.json`` or its folder, :func:`cyberplayer.game.fitted_vt.load_vt`) or a signature
+    file.
 
     A signature file gets VT4's control parameters; its VT is named after the file
-    (``VT-<stem>``).
+    (``VT-<stem>``). A fitted VT is named after its participant (``VT-<id>``).
     """
     stripped = text.strip().upper().removeprefix("VT")
     if is_decimal(stripped):
         return paper_vt(parse_vt(text))
+    from cyberplayer.game.fitted_vt import is_vt_file, load_vt
+
+    if is_vt_file(text):
+        return cast(VirtualTrainerSpec, load_vt(text))
     from cyberplayer.game.signature import load as load_signature
 
     path = Path(text)

@@ -21,7 +21,8 @@ blocks of trials with their conditions::
     model = "closed_loop"               # closed_loop, shadow, or a model file
     [[seats]]
     kind = "vt"
-    preset = 5                          # a paper VT, or: signature = "person.npz"
+    preset = 5                          # a paper VT, or: signature = "person.npz",
+                                        # or: fitted = "fit/vt.json" (fit-vt's VT)
 
     [[blocks]]
     name = "main"
@@ -220,14 +221,22 @@ def _seats(items: Any, where: str, base: Path) -> tuple[int, int, list[str], str
             models.add(_model(t.get("model", str), base, t.where))
         else:
             preset, sig = t.get("preset", int), t.get("signature", str)
+            fitted = t.get("fitted", str)
             t.done()
-            if (preset is None) == (sig is None):
+            if [preset, sig, fitted].count(None) != 2:
                 raise CyberplayerError(
-                    f"{t.where}: a vt seat needs preset = 1..7 or signature = FILE (one of them)"
+                    f"{t.where}: a vt seat needs preset = 1..7, signature = FILE or "
+                    "fitted = VT.JSON (one of them)"
                 )
             if sig is not None and not (base / sig).is_file() and not Path(sig).is_file():
                 raise CyberplayerError(f"{t.where}: signature file {sig!r} not found")
-            vts.append(str(preset) if sig is None else str(base / sig))
+            if fitted is not None:
+                from cyberplayer.game.fitted_vt import read_vt
+
+                path = base / fitted if (base / fitted).exists() else Path(fitted)
+                vts.append(str(read_vt(path)[0]))  # every value checked now
+            else:
+                vts.append(str(preset) if sig is None else str(base / sig))
         t.done()
     if len(models) > 1:
         raise CyberplayerError(f"{where}: every cp seat of a room plays one model")
