@@ -144,7 +144,7 @@ def test_serve_and_protocol_take_a_fitted_vt(tmp_path, sig):
     assert load_protocol(proto).vt_seats == (str(vt),)
 
 
-def test_train_target_vt_json_records_the_fitted_vt_in_the_model(tmp_path, sig, monkeypatch):
+def test_train_target_vt_json_records_the_fitted_vt_in_the_model(tmp_path, sig, monkeypatch, cli):
     """``train --target vt.json`` at toy sizes: the CP takes VT4's seat, its training and
     assessment group's target is the fitted VT (parameters and signature), and the model's
     metadata records its parameters."""
@@ -184,3 +184,30 @@ def test_train_target_vt_json_records_the_fitted_vt_in_the_model(tmp_path, sig, 
     assert params["omega"] == 0.55 and params["theta_s"] == 0.18 and params["theta_p"] == 0.8
     assert meta["target_vt"]["signature_sha256"] == meta["target_signature_sha256"]
     assert "VT-P7" in (out / "report.md").read_text()
+    # validate --model plays it in its own group against the fitted VT it was trained for
+    r = cli(
+        *["validate", "--model", out / "model.pt", "--trials", 2, "--duration", 10],
+        *["--out", tmp_path / "v", "--no-progress"],
+    )
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "v" / "summary.json").read_text())
+    assert summary["config"]["target"] == "VT-P7" and summary["config"]["mode"] == "closed_loop"
+    assert "VT-P7" in r.stdout
+
+
+def test_serve_vt_seat_option(tmp_path, sig):
+    import argparse
+
+    from cyberplayer.app.live.cli import add_serve_parser, config_from_args
+
+    vt = write_vt(tmp_path / "fit", sig)
+    parser = argparse.ArgumentParser()
+    add_serve_parser(parser.add_subparsers(dest="command"), argparse.ArgumentParser)
+    args = parser.parse_args(["serve", "--vt-seat", str(tmp_path / "fit"), "--vt-seat", "VT5"])
+    cfg = config_from_args(args)
+    assert cfg.vt == 2 and cfg.vt_seats == (str(tmp_path / "fit"), "VT5")
+    bad = write_vt(tmp_path / "bad", sig)
+    bad.write_text("[]")
+    with pytest.raises(CyberplayerError, match="not a JSON object"):
+        config_from_args(parser.parse_args(["serve", "--vt-seat", str(bad)]))
+    assert vt.is_file()
