@@ -113,6 +113,14 @@ def test_bad_vt_files_are_one_line_exit_2_nothing_written(tmp_path, sig, cli):
             assert r.stderr.count("\n") == 1 and words in r.stderr, r.stderr
             assert not out.exists()
     good = write_vt(tmp_path / "good", sig)
+    before = good.read_bytes()
+    for argv in (  # the fitted VT's folder is an input: never an --out, even with --force
+        ["train", "--target", str(good), "--out", str(good.parent), "--force"],
+        ["simulate", "--members", "5,4", "--vt", f"#2={good}", "--out", str(good.parent)],
+    ):
+        r = cli(*argv, "--force")
+        assert r.returncode == 2 and r.stderr.count("\n") == 1 and "input" in r.stderr, r.stderr
+    assert good.read_bytes() == before and (good.parent / "signature.npz").is_file()
     for spec, words in [
         (f"{good}", "give VTk=FILE"),
         (f"VT3={good}", "VT3 is not in the group"),

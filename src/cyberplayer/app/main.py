@@ -76,24 +76,29 @@ def _parse(argv: Sequence[str]) -> argparse.Namespace:
 
 
 #: Options naming one input file or folder.
-_INPUT_OPTIONS = ("model", "matlab_qnet", "matlab_signatures", "adjacency", "spec", "protocol")
+_INPUT_OPTIONS = (
+    *("model", "matlab_qnet", "matlab_signatures", "adjacency", "spec", "protocol", "target"),
+)
 #: ``--set`` fields naming input files (``group_signatures``: ``KEY=FILE;...``).
 _INPUT_FIELDS = ("target_signature", "target_vt", "group_signatures")
 
 
 def command_inputs(args: argparse.Namespace, config_file: str | None = None) -> list[str]:
     """Every existing file or folder the parsed command reads: its file options, its
-    positional inputs and ``--signature`` files (``[KEY=]FILE[@SEL]``), the files its
+    positional inputs, ``--signature`` files (``[KEY=]FILE[@SEL]``), ``--vt`` and
+    ``--vt-seat`` files, the files its
     ``--set`` values name, its ``--config`` file. A text that could be read two ways
     (``a=b.npz``) gives both readings; only paths that exist are kept."""
     import os
 
     texts: list[str] = [config_file or ""]
     texts += [str(getattr(args, name, None) or "") for name in _INPUT_OPTIONS]
+    fitted = getattr(args, "vt", None)  # --vt of the group options (serve's: a count)
     for spec in [
         *(getattr(args, "inputs", None) or []),
         *(getattr(args, "signature", []) or []),
-        *(getattr(args, "vt", []) or []),
+        *(fitted if isinstance(fitted, list) else []),
+        *(getattr(args, "vt_seat", None) or []),
     ]:
         for part in (spec, spec.partition("=")[2]):
             texts += [part, part.rpartition("@")[0]]
