@@ -159,8 +159,12 @@ def test_train_target_vt_json_records_the_fitted_vt_in_the_model(tmp_path, sig, 
     from cyberplayer.learn.dqn import training_members
     from cyberplayer.learn.model_io import load_policy
     from cyberplayer.pipelines import calibration as cal_mod
-    from cyberplayer.pipelines.target import parse_target, target_config, target_members
-    from cyberplayer.pipelines.target import train_target
+    from cyberplayer.pipelines.target import (
+        parse_target,
+        target_config,
+        target_members,
+        train_target,
+    )
 
     vt = write_vt(tmp_path / "fit", sig, omega=0.55, theta_s=0.18)
     target = parse_target(str(tmp_path / "fit"))

@@ -224,10 +224,10 @@ class GameConfig:
 
     def training_group(self) -> Group:
         """The group of the training trials: ``group`` parsed with ``topology``, the
-        neighbours' ``group_signatures``, the ``target_signature`` and the ``target_vt`` (the one place the
-        text becomes a :class:`~cyberplayer.game.group.Group`); a one-line error for a bad
-        member, a malformed entry, a key that is not among the target's neighbours, or a
-        missing file."""
+        neighbours' ``group_signatures``, the ``target_signature`` and the ``target_vt``
+        (the one place the text becomes a :class:`~cyberplayer.game.group.Group`); a
+        one-line error for a bad member, a malformed entry, a key that is not among the
+        target's neighbours, or a missing file."""
         return Group.parse(
             self.group,
             topology=self.topology,
