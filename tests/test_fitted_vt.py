@@ -44,6 +44,14 @@ def test_load_vt_reads_parameters_signature_and_folder(tmp_path, sig):
         assert vt.params.omega == 0.6 and vt.params.theta_s == 0.12
         assert vt.params.theta_p == paper_vt(4).params.theta_p
         assert vt.signature.name == "person"  # the fitted signature, not VT4's built-in
+    # the training configuration carries it; the target's signature is then the VT's
+    from cyberplayer.learn.dqn import preset, training_members
+
+    cfg = preset("closed_loop", target_vt=str(path), group="5,6,7,4", max_neighbours=3)
+    assert cfg.game.target_signature == str(tmp_path / "fit" / "signature.npz")
+    assert training_members(cfg)[-1].params.omega == 0.6
+    with pytest.raises(CyberplayerError, match=r"target_vt must be a vt\.json file"):
+        preset("closed_loop", target_vt=5)
     # one reader: the pipelines' name is the game layer's function
     from cyberplayer.pipelines import vt_fitting
 
@@ -223,3 +231,19 @@ def test_serve_vt_seat_option(tmp_path, sig):
     with pytest.raises(CyberplayerError, match="not a JSON object"):
         config_from_args(parser.parse_args(["serve", "--vt-seat", str(bad)]))
     assert vt.is_file()
+
+
+def test_validate_and_assess_take_a_fitted_vt_as_target(tmp_path, sig, cli):
+    vt = write_vt(tmp_path / "fit", sig, theta_s=0.2)
+    small = ["--trials", 2, "--duration", 10, "--no-progress"]
+    r = cli("validate", "--vt", f"VT4={vt}", *small, "--out", tmp_path / "v")
+    assert r.returncode == 0, r.stderr
+    assert json.loads((tmp_path / "v" / "summary.json").read_text())["config"]["target"] == (
+        "VT-P7"
+    )
+    r = cli(
+        *["assess", "--vt", f"#4={vt}", "--blocks", 1, "--modes", "closed_loop", *small],
+        *["--workers", 1, "--out", tmp_path / "a"],
+    )
+    assert r.returncode == 0, r.stderr
+    assert "VT-P7" in r.stdout

@@ -85,10 +85,10 @@ class GameConfig:
     target_vt : str
         A fitted VT (``cyberplayer fit-vt``'s ``vt.json``, or its folder) for the target:
         its parameters and its signature replace the target's
-        (:func:`cyberplayer.game.fitted_vt.load_vt`); ``train --target vt.json`` sets it,
-        with ``target_signature`` its signature file (what the CP's signature draws and
-        the model's metadata name). The model's metadata records its parameters
-        (``"target_vt"``).
+        (:func:`cyberplayer.game.fitted_vt.load_vt`); ``train --target vt.json`` sets it.
+        ``target_signature`` is then its signature file unless given (what a
+        signature-driven CP draws and the model's metadata name). The model's metadata
+        records its parameters (``"target_vt"``).
     group_signatures : str
         Person-derived VTs among the CP's neighbours: ``"VTk=FILE;VTj=FILE2"`` gives every
         member VTk of the group (not the target, the last member) the signature of FILE
@@ -175,6 +175,13 @@ class GameConfig:
 
     def __post_init__(self) -> None:
         _check_part(self, "")
+        if not isinstance(self.target_vt, str):
+            raise CyberplayerError(f"target_vt must be a vt.json file, got {self.target_vt!r}")
+        if self.target_vt and not self.target_signature:
+            # the fitted VT's signature is the target's: what a signature-driven CP draws
+            from cyberplayer.game.fitted_vt import read_vt
+
+            object.__setattr__(self, "target_signature", str(read_vt(self.target_vt)[2]))
         if not isinstance(self.group, str):
             raise CyberplayerError(
                 f"group must be a group preset or a members list, got {self.group!r}"
