@@ -24,7 +24,9 @@ def add_fit_vt_parser(
         "theta_v from the trials in which they saw others, by the synthetic likelihood of "
         "closed-loop replays of the recorded group (docs/method.md). Each parameter gets "
         "a 90 percent interval and is flagged when the data do not identify it. Writes vt.json, "
-        "signature.npz, candidates.csv and profile.png to --out.",
+        "signature.npz, candidates.csv and profile.png to --out. The fitted VT plays "
+        "wherever a VT is named: train --target OUT/vt.json, simulate/validate/assess "
+        "--vt '#i=OUT/vt.json', serve --vt-seat OUT/vt.json (OUT alone means OUT/vt.json).",
     )
     p.add_argument("recording", type=Path, metavar="RECORDING", help="recording folder")
     p.add_argument(
