@@ -52,6 +52,16 @@ def test_load_vt_reads_parameters_signature_and_folder(tmp_path, sig):
     assert training_members(cfg)[-1].params.omega == 0.6
     with pytest.raises(CyberplayerError, match=r"target_vt must be a vt\.json file"):
         preset("closed_loop", target_vt=5)
+    # a Group carries it by seat, and round-trips
+    from cyberplayer.game.group import Group
+
+    g = Group.parse("5,4,4", vts=[f"VT4={path}"])
+    assert [v.name for v in g.vt_specs()] == ["VT5", "VT-P7", "VT-P7"]
+    assert Group.from_dict(g.to_dict()) == g and g.describe()["vts"] == {
+        "#2": str(path),
+        "#3": str(path),
+    }
+    assert "vts" not in Group.parse("5,4").to_dict()  # groups without: as they were
     # one reader: the pipelines' name is the game layer's function
     from cyberplayer.pipelines import vt_fitting
 
