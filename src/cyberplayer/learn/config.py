@@ -82,6 +82,13 @@ class GameConfig:
         A signature file (fitted ``.npz``, ``.csv`` recording, ...; see
         :func:`cyberplayer.game.signature.load`) for the target VT instead of its built-in
         signature: a CP that emulates a VT built from a person's recording.
+    target_vt : str
+        A fitted VT (``cyberplayer fit-vt``'s ``vt.json``, or its folder) for the target:
+        its parameters and its signature replace the target's
+        (:func:`cyberplayer.game.fitted_vt.load_vt`); ``train --target vt.json`` sets it.
+        ``target_signature`` is then its signature file unless given (what a
+        signature-driven CP draws and the model's metadata name). The model's metadata
+        records its parameters (``"target_vt"``).
     group_signatures : str
         Person-derived VTs among the CP's neighbours: ``"VTk=FILE;VTj=FILE2"`` gives every
         member VTk of the group (not the target, the last member) the signature of FILE
@@ -150,6 +157,7 @@ class GameConfig:
     mode: str = "shadow"
     reward_weights: tuple[float, float, float] = (0.7, 0.3, 1e-4)
     target_signature: str = ""
+    target_vt: str = ""
     group_signatures: str = ""
     target_degrees: str = "graph"
     signature_input: bool = False
@@ -167,6 +175,13 @@ class GameConfig:
 
     def __post_init__(self) -> None:
         _check_part(self, "")
+        if not isinstance(self.target_vt, str):
+            raise CyberplayerError(f"target_vt must be a vt.json file, got {self.target_vt!r}")
+        if self.target_vt and not self.target_signature:
+            # the fitted VT's signature is the target's: what a signature-driven CP draws
+            from cyberplayer.game.fitted_vt import read_vt
+
+            object.__setattr__(self, "target_signature", str(read_vt(self.target_vt)[2]))
         if not isinstance(self.group, str):
             raise CyberplayerError(
                 f"group must be a group preset or a members list, got {self.group!r}"
@@ -216,15 +231,16 @@ class GameConfig:
 
     def training_group(self) -> Group:
         """The group of the training trials: ``group`` parsed with ``topology``, the
-        neighbours' ``group_signatures`` and the ``target_signature`` (the one place the
-        text becomes a :class:`~cyberplayer.game.group.Group`); a one-line error for a bad
-        member, a malformed entry, a key that is not among the target's neighbours, or a
-        missing file."""
+        neighbours' ``group_signatures``, the ``target_signature`` and the ``target_vt``
+        (the one place the text becomes a :class:`~cyberplayer.game.group.Group`); a
+        one-line error for a bad member, a malformed entry, a key that is not among the
+        target's neighbours, or a missing file."""
         return Group.parse(
             self.group,
             topology=self.topology,
             neighbour_signatures=self.group_signatures,
             target_signature=self.target_signature,
+            target_vt=self.target_vt,
         )
 
     def group_signature_files(self) -> dict[str, str]:
