@@ -22,8 +22,13 @@ from __future__ import annotations
 
 import importlib
 import sys
-from pathlib import Path
-from typing import TYPE_CHECKING, Any
+
+# Neither typing nor pathlib at run time: a command's signal handlers are installed after
+# this module runs (cyberplayer.core.interrupts), and its first hundredths of a second count.
+TYPE_CHECKING = False
+if TYPE_CHECKING:
+    from pathlib import Path
+    from typing import Any
 
 
 def numba_cache_dir(package_dir: Path, home: Path, env: dict[str, str]) -> str | None:
@@ -34,6 +39,7 @@ def numba_cache_dir(package_dir: Path, home: Path, env: dict[str, str]) -> str |
     fails at import. Then the cache goes to the temporary folder. None: leave Numba be.
     """
     import os
+    from pathlib import Path
 
     if env.get("NUMBA_CACHE_DIR") or os.access(package_dir, os.W_OK):
         return None
@@ -50,6 +56,12 @@ def numba_cache_dir(package_dir: Path, home: Path, env: dict[str, str]) -> str |
 
 def _set_numba_cache() -> None:
     import os
+
+    # The usual case without pathlib (a command's first hundredths of a second count:
+    # its signal handlers are installed after this, cyberplayer.core.interrupts).
+    if os.environ.get("NUMBA_CACHE_DIR") or os.access(os.path.dirname(__file__), os.W_OK):
+        return
+    from pathlib import Path
 
     where = numba_cache_dir(Path(__file__).parent, Path.home(), dict(os.environ))
     if where is not None:

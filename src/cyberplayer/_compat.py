@@ -11,8 +11,13 @@ from __future__ import annotations
 import importlib
 import sys
 import warnings
-from types import ModuleType
-from typing import Any
+
+# typing is not imported at run time: this module is imported by every command before its
+# signal handlers are installed (cyberplayer.core.interrupts), so its import time counts.
+TYPE_CHECKING = False
+if TYPE_CHECKING:
+    from types import ModuleType
+    from typing import Any
 
 #: Old module path -> the module that now holds it.
 OLD_PATHS: dict[str, str] = {

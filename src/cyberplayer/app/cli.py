@@ -416,7 +416,11 @@ def _cmd_train(args: argparse.Namespace) -> int:
         )
     except KeyboardInterrupt:
         ck = args.out / "checkpoint.npz"
-        msg = f"continue with --resume (checkpoint: {ck})" if ck.is_file() else "no checkpoint yet"
+        msg = (
+            f"continue with --resume (checkpoint: {ck})"
+            if ck.is_file()
+            else "no checkpoint yet (nothing kept)"
+        )
         print(f"interrupted; {msg}", file=sys.stderr)
         return 130
     tr = run.trainer

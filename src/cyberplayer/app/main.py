@@ -4,14 +4,16 @@ the run; 130: interrupted, SIGTERM included)."""
 
 from __future__ import annotations
 
-import argparse
-import contextlib
 import sys
-from collections.abc import Sequence
 
-from cyberplayer.app.parsing import EXIT_USAGE, Parser, add_config_option, parse
-from cyberplayer.core.errors import CyberplayerError, SolverError, one_line
-from cyberplayer.core.version import __version__
+# Nothing else at import (not even typing): the signal handlers come first (main), then
+# everything else.
+from cyberplayer.core import interrupts
+
+TYPE_CHECKING = False
+if TYPE_CHECKING:
+    import argparse
+    from collections.abc import Sequence
 
 #: ``build_parser(command=ALL)``: the parser of every command (the command reference's).
 ALL = "*"
@@ -28,6 +30,8 @@ def build_parser(command: str | None = ALL) -> argparse.ArgumentParser:
     import importlib
 
     from cyberplayer.app.commands import COMMANDS
+    from cyberplayer.app.parsing import Parser, add_config_option
+    from cyberplayer.core.version import __version__
 
     parser = Parser(
         prog="cyberplayer",
@@ -57,21 +61,11 @@ def chosen_command(argv: Sequence[str]) -> str | None:
     return word if word in COMMANDS else None
 
 
-def _interrupt_on_sigterm() -> None:
-    """SIGTERM (``timeout``, ``kill``) interrupts like Ctrl-C, so that temporary folders and
-    files are removed on the way out."""
-    import signal
-
-    def interrupt(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
-
-    with contextlib.suppress(ValueError):  # not the main thread (in-process callers)
-        signal.signal(signal.SIGTERM, interrupt)
-
-
 def _parse(argv: Sequence[str]) -> argparse.Namespace:
     """Parse ``argv`` with the parser of the command it names alone (``--config``
     applied, the options recorded)."""
+    from cyberplayer.app.parsing import parse
+
     return parse(build_parser(chosen_command(argv)), argv)
 
 
@@ -115,14 +109,34 @@ def _protect(args: argparse.Namespace, argv: Sequence[str]) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``cyberplayer`` command; returns the exit status."""
+    """Entry point of the ``cyberplayer`` command; returns the exit status.
+
+    First thing, SIGTERM and Ctrl-C become one interruption (:mod:`cyberplayer.core.interrupts`):
+    one during the imports that follow is reported like one during the run (130, one line),
+    not by the default silent 143. Called as the command (``argv`` None) the handlers stay
+    to the process's end; an in-process caller's (``argv`` given) are put back on return.
+    """
+    if argv is None:
+        interrupts.install()
+    try:
+        with interrupts.handled():
+            try:
+                return _main(list(sys.argv[1:] if argv is None else argv))
+            except KeyboardInterrupt:
+                print("interrupted", file=sys.stderr)
+                return 130
+    finally:
+        if argv is None:  # the status is known: the interpreter's exit is not interrupted
+            interrupts.ignore_from_now()
+
+
+def _main(argv: list[str]) -> int:
+    """:func:`main` after the signal handlers: errors become exit statuses."""
+    from cyberplayer.app.parsing import EXIT_USAGE
+    from cyberplayer.core.errors import CyberplayerError, SolverError, one_line
     from cyberplayer.core.jit import compile_notice
     from cyberplayer.io.files import protect_inputs, record_invocation
 
-    argv = list(sys.argv[1:] if argv is None else argv)
-    # First thing: a SIGTERM while the parser and the libraries are imported interrupts
-    # like one during the run (130, one line), not the default silent 143.
-    _interrupt_on_sigterm()
     try:
         args = _parse(argv)
         _protect(args, argv)
@@ -131,9 +145,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CyberplayerError as exc:
         print(f"error: {one_line(str(exc))}", file=sys.stderr)
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
     except SolverError as exc:  # parameters or a signature beyond what the solver handles
         print(f"error: {one_line(str(exc))}; the run did not complete", file=sys.stderr)
         return 1

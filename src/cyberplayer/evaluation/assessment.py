@@ -23,8 +23,10 @@ Blocks are independent validations, so the result does not depend on ``workers``
 
 from __future__ import annotations
 
+import contextlib
 import math
 import multiprocessing as mp
+import os
 import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -36,6 +38,7 @@ from numpy.typing import NDArray
 
 from cyberplayer.analysis.stats import Equivalence, equivalence_test
 from cyberplayer.core.errors import CyberplayerError
+from cyberplayer.core.interrupts import worker_signals
 from cyberplayer.envs.mirror_game import MODES
 from cyberplayer.evaluation.observer import (
     ObservedTrials,
@@ -251,6 +254,24 @@ def _run_shared_block(
     return _run_block((*shared, j))
 
 
+def _stop_workers(pool: ProcessPoolExecutor, wait_s: float = 2.0) -> None:
+    """Stop ``pool``'s workers now, on the driver's way out (an error, Ctrl-C, SIGTERM):
+    ``shutdown`` alone would wait for the blocks they are validating (tens of seconds)."""
+    # The executor has no public handle on its processes before Python 3.14
+    # (terminate_workers); its ``_processes`` maps their pids to them.
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        with contextlib.suppress(Exception):
+            process.terminate()
+    deadline = time.monotonic() + wait_s
+    for process in processes:
+        process.join(max(0.0, deadline - time.monotonic()))
+        if process.is_alive():
+            process.kill()
+            process.join(1.0)
+
+
 def _context() -> Any:
     """Fork where the platform has it (workers inherit the compiled kernels), else spawn."""
     methods = mp.get_all_start_methods()
@@ -311,11 +332,18 @@ def assess(
                 on_block(len(done))
     else:
         n = min(workers, cfg.blocks)
-        with ProcessPoolExecutor(n, mp_context=_context()) as pool:
+        pool = ProcessPoolExecutor(
+            n, mp_context=_context(), initializer=worker_signals, initargs=(os.getpid(),)
+        )
+        try:
             for item in pool.map(_run_block, jobs):
                 done.append(item)
                 if on_block:
                     on_block(len(done))
+        except BaseException:
+            _stop_workers(pool)
+            raise
+        pool.shutdown()
     result = AssessResult(config=cfg, target_name=done[0][0])
     for mode in cfg.modes:
         blocks = [blocks_by_mode[mode] for _, blocks_by_mode in done]

@@ -330,21 +330,34 @@ def remove_partials(path: str | Path) -> int:
 
 @contextlib.contextmanager
 def claimed_output_dir(
-    out: str | Path, *, force: bool, inputs: Iterable[str | Path | None] = ()
+    out: str | Path,
+    *,
+    force: bool,
+    inputs: Iterable[str | Path | None] = (),
+    resume_point: str | None = None,
 ) -> Iterator[Path]:
     """Yield the folder a run writes as it goes (``train``, ``emulate``, ``sweep``).
 
     An absent or empty ``out`` is yielded itself (what the run leaves there if it stops
-    is its checkpoint to resume). An existing file or non-empty folder is refused, or with
-    ``force`` the run is built in a new folder beside it that replaces ``out`` (by rename)
-    only when the block succeeds: a refused, failed or interrupted run leaves the earlier
-    one intact and its own folder removed. ``out`` is checked against the inputs first
+    is its checkpoint to resume). With ``resume_point`` (a file name, ``checkpoint.npz``)
+    a run that stops before writing that file leaves nothing: what it wrote is removed,
+    and the folder too if the run made it, so ``out`` is left resumable or as it was, never
+    half-written. An existing file or non-empty folder is refused, or with ``force`` the
+    run is built in a new folder beside it that replaces ``out`` (by rename) only when the
+    block succeeds: a refused, failed or interrupted run leaves the earlier one intact and
+    its own folder removed. ``out`` is checked against the inputs first
     (:func:`check_output`).
     """
     out = check_output(out, inputs, folder=True)
     if not (out.is_dir() and any(out.iterdir())):
         require_writable(out)
-        yield out
+        made = not out.exists()
+        try:
+            yield out
+        except BaseException:
+            if resume_point is not None and not (out / resume_point).is_file():
+                _empty_folder(out, remove=made)
+            raise
         write_codebook(out)
         return
     if not force:
@@ -355,6 +368,22 @@ def claimed_output_dir(
     with _built_beside(out) as tmp:
         yield tmp
         write_codebook(tmp)
+
+
+def _empty_folder(folder: Path, *, remove: bool) -> None:
+    """Remove what a run wrote into ``folder`` (absent or empty before it), and the folder
+    itself with ``remove``; what cannot be removed is left."""
+    if not folder.is_dir() or folder.is_symlink():
+        return
+    for entry in folder.iterdir():
+        with contextlib.suppress(OSError):
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry)
+            else:
+                entry.unlink()
+    if remove:
+        with contextlib.suppress(OSError):
+            folder.rmdir()
 
 
 def require_writable(folder: str | Path) -> None:

@@ -241,7 +241,8 @@ def train(
     if config.game.target_signature:
         check_input_file(config.game.target_signature, "target_signature file")
     inputs = [config.game.target_signature, *config.game.group_signature_files().values()]
-    with claimed_output_dir(out, force=force, inputs=inputs) as work:
+    # Stopped before its first checkpoint, a new run leaves nothing (resumable or absent).
+    with claimed_output_dir(out, force=force, inputs=inputs, resume_point=ckpt.name) as work:
         from cyberplayer.learn.dqn import lead_calibration, needs_lead_calibration
 
         if needs_lead_calibration(config):  # memoised: here with a bar, then the trainer's

@@ -1,0 +1,180 @@
+"""SIGTERM and Ctrl-C at any moment: exit 130, one line, no worker left, nothing partial.
+
+The handlers themselves (:mod:`cyberplayer.core.interrupts`) are tested in this process;
+the commands as real subprocesses in their own process group, whose members are read from
+``/proc`` (psutil is not a dependency).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from cyberplayer.core import interrupts
+
+needs_proc = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+
+
+def test_one_interruption_however_many_signals() -> None:
+    before = signal.getsignal(signal.SIGTERM)
+    with interrupts.handled():
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(1)  # the handler runs at the next bytecode
+        # the clean-up of the first one is not interrupted by a second or a Ctrl-C
+        os.kill(os.getpid(), signal.SIGTERM)
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)
+    assert signal.getsignal(signal.SIGTERM) is before  # an in-process caller's handler back
+
+
+class _SignalsWhenCollected:
+    def __del__(self) -> None:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.05)  # the handler runs here, inside __del__, where it cannot propagate
+
+
+def test_an_interruption_swallowed_by_a_finaliser_is_delivered_again(capfd) -> None:
+    # As in a Numba compile, whose LLVM calls back into Python: Python would print
+    # "Exception ignored ..." with a traceback and the run would carry on to exit 0.
+    with interrupts.handled():
+        started = time.monotonic()
+        with pytest.raises(KeyboardInterrupt):
+            _SignalsWhenCollected()  # collected at once
+            time.sleep(2)
+        assert time.monotonic() - started < 1
+    err = capfd.readouterr().err
+    assert "Traceback" not in err and "Exception ignored" not in err, err
+
+
+def _command() -> list[str]:
+    return [sys.executable, "-m", "cyberplayer"]  # the code of this checkout
+
+
+def _group(pgid: int) -> list[int]:
+    """Live (not zombie) processes of process group ``pgid``."""
+    alive = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{entry}/stat").read_text()
+        except OSError:
+            continue
+        fields = stat.rpartition(")")[2].split()  # after "pid (comm)": state ppid pgrp ...
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            alive.append(int(entry))
+    return alive
+
+
+def _start(argv: list[str]) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [*_command(), *argv],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # a process group of its own, as a terminal's job
+    )
+
+
+def _stderr_lines(err: str) -> list[str]:
+    """The lines of ``err`` but the first run's compile notice (core.jit, once per process)."""
+    return [line for line in err.splitlines() if not line.startswith("compiling kernels")]
+
+
+def _wait_for(condition, timeout: float = 90) -> None:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, "the command did not start its work in time"
+        time.sleep(0.05)
+
+
+@needs_proc
+@pytest.mark.parametrize(
+    ("argv", "workers", "how"),
+    [
+        (["assess", "--blocks", "4", "--workers", "2", "--no-progress"], 2, "SIGTERM"),
+        (["assess", "--blocks", "4", "--workers", "2", "--no-progress"], 2, "Ctrl-C twice"),
+        (["validate"], 0, "SIGTERM"),
+    ],
+    ids=["assess-sigterm", "assess-ctrl-c-twice", "validate-sigterm"],
+)
+def test_interrupted_command_stops_its_workers_and_leaves_nothing(
+    tmp_path, argv, workers, how
+) -> None:
+    out = tmp_path / "out"
+    proc = _start([*argv, "--trials", "4", "--duration", "30", "--out", str(out)])
+    try:
+        # work started: the output folder is being built, the workers run blocks
+        _wait_for(lambda: any(tmp_path.glob(".out.*.partial")) and len(_group(proc.pid)) > workers)
+        time.sleep(1.0)
+        if how == "SIGTERM":
+            proc.send_signal(signal.SIGTERM)
+        else:  # a terminal's Ctrl-C reaches the whole group, the workers too
+            os.killpg(proc.pid, signal.SIGINT)
+            time.sleep(0.1)
+            os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, err
+    assert _stderr_lines(err) == ["interrupted"], err
+    time.sleep(2.0)
+    assert _group(proc.pid) == []  # no worker outlives the driver
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # no .partial folder, no out
+
+
+@needs_proc
+def test_assess_workers_die_with_a_killed_driver(tmp_path) -> None:
+    # SIGKILL cannot be handled: the workers go with the driver (Linux: PR_SET_PDEATHSIG)
+    if not sys.platform.startswith("linux"):
+        pytest.skip("PR_SET_PDEATHSIG is Linux's")
+    argv = ["assess", "--blocks", "4", "--workers", "2", "--trials", "4", "--duration", "30"]
+    proc = _start([*argv, "--no-progress", "--out", str(tmp_path / "out")])
+    try:
+        _wait_for(lambda: len(_group(proc.pid)) > 2)
+        proc.kill()
+        proc.wait()
+        time.sleep(2.0)
+        assert _group(proc.pid) == []
+    finally:
+        for pid in _group(proc.pid):
+            os.kill(pid, signal.SIGKILL)
+
+
+@pytest.mark.parametrize("delay_s", [0.3, 0.6, 1.2])
+def test_sigterm_while_the_command_starts_is_an_interruption(tmp_path, delay_s) -> None:
+    # Before the parser and the libraries are imported: 130 and one line, not a silent 143.
+    proc = _start(["simulate", "--trials", "2", "--duration", "5", "--out", str(tmp_path / "o")])
+    time.sleep(delay_s)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130, err
+    assert _stderr_lines(err) == ["interrupted"], err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_training_stopped_before_its_first_checkpoint_leaves_no_folder(tmp_path) -> None:
+    out = tmp_path / "run"
+    argv = ["train", "--set", "checkpoint_every=100000", "--set", "anticipation=fixed"]
+    proc = _start([*argv, "--no-progress", "--out", str(out)])
+    try:
+        _wait_for(out.is_dir)  # training started in its folder
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, err
+    assert _stderr_lines(err) == ["interrupted; no checkpoint yet (nothing kept)"], err
+    assert list(tmp_path.iterdir()) == []  # neither a half-written folder nor a .partial
