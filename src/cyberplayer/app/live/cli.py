@@ -251,4 +251,6 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     print("press Ctrl-C to stop", flush=True)
     server = LiveServer(uvicorn_config(app, config.host, config.port))
     server.run(sockets=[sock])
+    if server.interrupted:  # the rooms are stopped, their recordings closed: 130, one line
+        raise KeyboardInterrupt
     return 0

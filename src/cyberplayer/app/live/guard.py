@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import contextlib
 import hashlib
 import ipaddress
 import json
@@ -33,7 +34,7 @@ import socket
 import struct
 import time
 from collections import OrderedDict
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from typing import Any
 from urllib.parse import urlsplit
 
@@ -210,7 +211,27 @@ _WS_GUID = b"258EAFA5-E914-47DA-95CA-C5AB0DC85B11"
 
 
 class GuardedWSProtocol(WebSocketsSansIOProtocol):
-    """uvicorn's WebSocket protocol, reporting the end of connections to the guard."""
+    """uvicorn's WebSocket protocol, reporting the end of connections to the guard.
+
+    A text message that is not UTF-8 closes its connection with 1007 as uvicorn does, with
+    one warning line in the log instead of uvicorn's traceback: a client's bad input is
+    not a fault of the server.
+    """
+
+    def send_receive_event_to_app(self) -> None:
+        if self.curr_msg_data_type == "text" and not self.close_sent:
+            try:
+                b"".join(self.frames).decode()
+            except UnicodeDecodeError:
+                self.frames = []
+                self.logger.warning(
+                    "closed the WebSocket of %s (1007): a text message that is not UTF-8",
+                    f"{self.client[0]}:{self.client[1]}" if self.client else "a client",
+                )
+                self.conn.send_close(1007)
+                self.handle_parser_exception()
+                return
+        super().send_receive_event_to_app()
 
     def connection_lost(self, exc: Exception | None) -> None:
         guard = _guard_of(self.config)
@@ -227,10 +248,44 @@ class LiveServer(uvicorn.Server):
     and once the server is up its sockets listen again with :data:`LISTEN_BACKLOG`.
     """
 
+    #: Whether a signal (Ctrl-C, SIGTERM) stopped the server (``serve`` then exits 130).
+    interrupted = False
+
     async def startup(self, sockets: list[socket.socket] | None = None) -> None:
         await super().startup(sockets=sockets)
         for sock in sockets or ():
             sock.listen(LISTEN_BACKLOG)
+
+    async def shutdown(self, sockets: list[socket.socket] | None = None) -> None:
+        """uvicorn's shutdown; a second Ctrl-C (uvicorn's force exit) skips the wait for
+        connections to close, but not the rooms' stop, which closes their recordings."""
+        lifespan = self.lifespan
+        stop = lifespan.shutdown
+        stopped = False
+
+        async def stop_once() -> None:
+            nonlocal stopped
+            if not stopped:
+                stopped = True
+                await stop()
+
+        lifespan.shutdown = stop_once
+        await super().shutdown(sockets=sockets)
+        await stop_once()
+
+    @contextlib.contextmanager
+    def capture_signals(self) -> Iterator[None]:
+        """uvicorn's signal handlers for the run; the signals it caught are not raised
+        again afterwards (inside the event loop's last steps, where a Ctrl-C pressed twice
+        gave tracebacks) but recorded in :attr:`interrupted`."""
+        with super().capture_signals():
+            try:
+                yield
+            finally:
+                captured = getattr(self, "_captured_signals", None)
+                if captured:
+                    self.interrupted = True
+                    captured.clear()
 
 
 class MessageRate:

@@ -50,6 +50,11 @@ _TIMER_SLACK_S = 0.001
 #: Queue marker of a ping: the sender stamps it with the server's clock as it goes out.
 PING = "\0ping"
 CLOSE_REPLACED = 4001
+#: Connection events (connect, disconnect, consent) ``meta.json`` lists: the first and the
+#: last ones; those between are counted (``connections_omitted``), so a participant who
+#: reconnects thousands of times cannot grow the file without bound (the counts of every
+#: seat's connects and disconnects are in its ``input``).
+EVENTS_FIRST, EVENTS_LAST = 100, 400
 
 
 async def close_ws(ws: WebSocket, code: int, reason: str) -> None:
@@ -129,6 +134,7 @@ class Room:
         self.clocks = {i: ClientClock() for i in self.game.humans}
         self.aliases = _aliases(self.game.n)
         self.events: list[dict[str, Any]] = []  # connects and disconnects, for meta.json
+        self.events_omitted = 0  # events dropped from the middle of the list (EVENTS_FIRST)
         self.phase = "waiting"  # waiting, countdown, running, ended
         self.countdown_end = 0.0
         self.started_trials = 0
@@ -242,7 +248,8 @@ class Room:
                 }
                 for s in self.summaries
             ],
-            "connections": self.events[-10_000:],
+            "connections": list(self.events),
+            "connections_omitted": self.events_omitted,
             "input": {str(k): v.as_dict() for k, v in self.game.stats.items()},
             "provenance": provenance(),
             "cyberplayer": __version__,
@@ -621,6 +628,9 @@ class Room:
                 "server_time": round(self.server_now(), 4),
             }
         )
+        if len(self.events) > EVENTS_FIRST + EVENTS_LAST:
+            del self.events[EVENTS_FIRST]
+            self.events_omitted += 1
 
     def detach(self, seat: int, client: Client) -> None:
         if self.players.get(seat) is client:
