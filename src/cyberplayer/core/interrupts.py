@@ -62,14 +62,19 @@ def _unraisable(hook_args: Any) -> None:
     if isinstance(hook_args.exc_value, KeyboardInterrupt) and _State.fired:
         import threading
 
-        # A real signal to the main thread, which also wakes it from a sleep or a wait.
         _State.fired = False
-        main = threading.main_thread().ident
-        timer = threading.Timer(REDELIVER_AFTER_S, signal.pthread_kill, (main, signal.SIGTERM))
+        timer = threading.Timer(REDELIVER_AFTER_S, _redeliver, (threading.main_thread().ident,))
         timer.daemon = True
         timer.start()
         return
     (_State.previous_hook or sys.__unraisablehook__)(hook_args)
+
+
+def _redeliver(main_thread: int) -> None:
+    """A real SIGTERM to the main thread (it also wakes it from a sleep or a wait), if the
+    handlers are still ours (an in-process caller's block may have ended meanwhile)."""
+    if installed() and not _State.fired:
+        signal.pthread_kill(main_thread, signal.SIGTERM)
 
 
 def install() -> bool:
