@@ -178,3 +178,21 @@ def test_training_stopped_before_its_first_checkpoint_leaves_no_folder(tmp_path)
     assert proc.returncode == 130, err
     assert _stderr_lines(err) == ["interrupted; no checkpoint yet (nothing kept)"], err
     assert list(tmp_path.iterdir()) == []  # neither a half-written folder nor a .partial
+
+
+def test_a_new_run_starts_in_a_folder_a_kill_left_with_a_checkpoints_partial(cli, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    # kill -9 while the first checkpoint was written: the folder holds its 0-byte temporary
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / ".checkpoint.npz.k3j2.partial").write_bytes(b"")
+    argv = ["max_trials=1", "min_trials=0", "trial_s=2", "anticipation=fixed"]
+    r = cli("train", "--no-progress", *[w for a in argv for w in ("--set", a)], "--out", out)
+    assert r.returncode == 0, r.stderr
+    assert not list(out.glob(".*.partial")) and (out / "checkpoint.npz").is_file()
+    # anything else in the folder is an earlier run's: refused as before
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / ".checkpoint.npz.k3j2.partial").write_bytes(b"")
+    (tmp_path / "other" / "notes.txt").write_text("mine")
+    r = cli("train", "--no-progress", "--out", tmp_path / "other")
+    assert r.returncode == 2 and "already exists" in r.stderr, r.stderr
+    assert (tmp_path / "other" / ".checkpoint.npz.k3j2.partial").is_file()

@@ -241,6 +241,8 @@ def train(
     if config.game.target_signature:
         check_input_file(config.game.target_signature, "target_signature file")
     inputs = [config.game.target_signature, *config.game.group_signature_files().values()]
+    if out.is_dir() and all(_stale_checkpoint(p, ckpt) for p in out.iterdir()):
+        remove_partials(ckpt)  # a run killed while writing its first checkpoint: start anew
     # Stopped before its first checkpoint, a new run leaves nothing (resumable or absent).
     with claimed_output_dir(out, force=force, inputs=inputs, resume_point=ckpt.name) as work:
         from cyberplayer.learn.dqn import lead_calibration, needs_lead_calibration
@@ -253,6 +255,11 @@ def train(
         run = _train_in(trainer, work, keeps, snapshot_every, progress, tensorboard, argv, on_trial)
     run.out = out
     return run
+
+
+def _stale_checkpoint(path: Path, ckpt: Path) -> bool:
+    """Whether ``path`` is a temporary file of ``ckpt`` (``io.files.atomic_path``'s)."""
+    return path.is_file() and path.name.startswith(f".{ckpt.name}.") and path.suffix == ".partial"
 
 
 def _check_tensorboard(path: Path) -> None:
