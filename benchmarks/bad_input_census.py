@@ -3,7 +3,8 @@ real installed command under a 4 GiB address-space cap and a time limit, classif
 
 * clean: exit status 2 and one line ``error: ...`` on stderr;
 * traceback: a Python traceback on stderr;
-* timeout: still running at the limit;
+* timeout: still running at the limit (then stopped as ``timeout`` stops a command:
+  SIGTERM, SIGKILL 20 s later, so that "files left" counts what its clean-up left);
 * accepted: exit status 0;
 * other: any other exit status without a traceback;
 
@@ -60,6 +61,19 @@ EXTRA: list[tuple[list[str], bool]] = [
     (["signature", "fit", "{tmp}/empty.npy", "--out", "{tmp}/s.npz"], False),
     (["signature", "fit", "{tmp}/nan.csv", "--states", "0", "--out", "{tmp}/s.npz"], False),
     (["signature", "compare", "{tmp}/nan.csv", "{tmp}/slow.csv"], False),
+    # found by tests/test_properties.py: k-means takes seeds below 2**32 only
+    (
+        [
+            "signature",
+            "fit",
+            "{tmp}/slow.csv",
+            "--seed",
+            "99999999999999999999",
+            "--out",
+            "{tmp}/s.npz",
+        ],
+        False,
+    ),
     (["serve", "--humans", "100000"], False),
     (["serve", "--humans", "-1"], False),
     (["serve", "--duration", "0"], False),
@@ -187,25 +201,33 @@ def main() -> int:
             before = set(tmp.rglob("*"))
             snap = S.snapshot(tmp)
             args = [x.replace("{tmp}", str(tmp)) for x in argv]
+            proc = subprocess.Popen(
+                [str(exe), *args],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+                preexec_fn=_limit,
+            )
             try:
-                r = subprocess.run(
-                    [str(exe), *args],
-                    capture_output=True,
-                    text=True,
-                    timeout=a.timeout,
-                    preexec_fn=_limit,
-                )
-                lines = r.stderr.strip().splitlines()
-                if "Traceback" in r.stderr:
+                _, err = proc.communicate(timeout=a.timeout)
+                lines = err.strip().splitlines()
+                if "Traceback" in err:
                     kind = "traceback"
-                elif r.returncode == 2 and len(lines) == 1 and lines[0].startswith("error: "):
+                elif proc.returncode == 2 and len(lines) == 1 and lines[0].startswith("error: "):
                     kind = "clean"
-                elif r.returncode == 0:
+                elif proc.returncode == 0:
                     kind = "accepted"
                 else:
                     kind = "other"
             except subprocess.TimeoutExpired:
+                # as `timeout` does: SIGTERM first (the command cleans up), SIGKILL after 20 s
                 kind = "timeout"
+                proc.terminate()
+                try:
+                    proc.communicate(timeout=20)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.communicate()
             left = set(tmp.rglob("*")) - before
             after = S.snapshot(tmp)
             changed = any(after.get(k) != v for k, v in snap.items())

@@ -73,6 +73,14 @@ DATA_LOSS = [
     (["signature", "fit", "{tmp}/D/rec.csv", "--out", "{tmp}/hard.csv", "--force"], "is the"),
     (["signature", "fit", "{tmp}/D/rec.csv", "--out", "{tmp}/fifo", "--force"], "regular"),
     (["export", "{tmp}/RUN/model.pt", "--out", "{tmp}/RUN/model.pt", "--force"], "is the"),
+    # export's second output (found by tests/test_properties.py: it replaced the model)
+    (
+        [
+            *("export", "{tmp}/RUN/model.pt", "--signature-samples", "{tmp}/RUN/model.pt"),
+            *("--out", "{tmp}/m.pt", "--force"),
+        ],
+        "another --signature-samples",
+    ),
     (["simulate", "--config", "{tmp}/D/sim.toml", "--out", "{tmp}/D", "--force"], "holds"),
     (["simulate", "--matlab-signatures", "{tmp}/D", "--out", "{tmp}/D/sub"], "lies inside"),
     # A bad option with --force: the earlier run in OLD stays.

@@ -5,8 +5,9 @@ case must keep the contract of the command line:
 
 - exit status 0 and the command's complete output at ``--out`` (no temporary file left),
 - or exit status 2, one ``error:`` line on stderr and nothing written;
-- in both, every input and every earlier run byte-identical (an earlier run may be
-  replaced only when it is ``--out`` itself, with ``--force``).
+- in both, every input of the command and every earlier run byte-identical (an earlier
+  run, or another file of the user's, may be replaced only when it is the output named,
+  with ``--force``).
 
 Anything else fails the case: a traceback (it propagates from the in-process call), any
 other status, a second line. CI runs a quick slice (a few examples per command,
@@ -18,6 +19,7 @@ every case ends in a refusal without starting Ray (its runs are ``tests/test_swe
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import shutil
@@ -131,10 +133,12 @@ def check_contract(
     recording: str = "",
     config: str = "",
     spec: str = "",
+    also_written: Sequence[str] = (),
 ) -> None:
     """Run ``cyberplayer ARGV`` (``{tmp}`` the case's folder) in a new folder of inputs
-    and an earlier run; assert the contract (module docstring). ``expected(out)``: the
-    files a successful run must have written."""
+    and an earlier run; assert the contract (module docstring). The inputs are the files
+    of :data:`INPUTS` that ``argv`` names. ``expected(out)``: the files a successful run
+    must have written; ``also_written``: outputs besides ``--out`` (``{tmp}/...``)."""
     with tempfile.TemporaryDirectory() as name:
         tmp = Path(name)
         _case_folder(tmp, recording or _recording(), config, spec)
@@ -144,7 +148,9 @@ def check_contract(
         after = snapshot(tmp)
         lines = r.stderr.strip().splitlines()
         shown = f"cyberplayer {' '.join(args)} --out {out}{' --force' * force}: {r.stderr}"
-        for key in (*INPUTS, "F.txt", "link_D", "link_rec.csv"):  # inputs: always intact
+        named = " ".join(argv)
+        inputs = [k for k in INPUTS if "{tmp}/" + k in named]  # what the command reads
+        for key in (*inputs, "link_D", "link_rec.csv"):  # always intact
             assert after.get(key) == before[key], f"{key} changed: {shown}"
         if r.returncode == 2:
             CASES[command]["refused"] += 1
@@ -158,9 +164,10 @@ def check_contract(
         assert not missing, f"incomplete output {missing}: {shown}"
         left = [k for k in after if k.rpartition("/")[2].endswith((".partial", ".tmp"))]
         assert not left, f"temporary files left {left}: {shown}"
-        replaced = out == "OLD" and force
-        for key, value in before.items():  # earlier runs and anything outside --out
-            if not (_under(key, out) or (replaced and _under(key, "OLD"))):
+        # anything outside the outputs (an earlier run replaced only as --out with --force)
+        outputs = [out, *(a.removeprefix("{tmp}/") for a in also_written)]
+        for key, value in before.items():
+            if not any(_under(key, o) for o in outputs):
                 assert after.get(key) == value, f"{key} changed: {shown}"
 
 
@@ -405,7 +412,10 @@ def test_signature_fit_keeps_the_contract(
     options=st.tuples(
         _optional("--format", st.sampled_from(["onnx", "torchscript", "tflite"])),
         _optional("--dtype", st.sampled_from(["float64", "float32", "float16"])),
-        _optional("--signature-samples", st.sampled_from(["{tmp}/D/rec.csv", "{tmp}/samples"])),
+        _optional(
+            "--signature-samples",
+            st.sampled_from(["{tmp}/D/rec.csv", "{tmp}/D/model.pt", "{tmp}/samples"]),
+        ),
         _optional("--signature-trials", _int_option(0, 2)),
         _optional("--seed", _int_option(-1, 3)),
     ),
@@ -417,7 +427,8 @@ def test_signature_fit_keeps_the_contract(
 def test_export_keeps_the_contract(options, config, use_config, out, force) -> None:  # type: ignore[no-untyped-def]
     argv = ["export", "{tmp}/D/model.pt", "--format", "torchscript", *_flat(options)]
     argv += _CONFIG if use_config else []
-    check_contract("export", argv, out, force, lambda p: [""], config=config)
+    samples = [w for f, w in itertools.pairwise(argv) if f == "--signature-samples"]
+    check_contract("export", argv, out, force, lambda p: [""], config=config, also_written=samples)
 
 
 def sweep_specs() -> st.SearchStrategy[str]:

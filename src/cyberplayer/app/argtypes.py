@@ -31,6 +31,14 @@ def non_negative_int(text: str) -> int:
     return whole_number(text, 0)
 
 
+def seed32(text: str) -> int:
+    """An integer in [0, 2**32): a seed that scikit-learn's estimators take (k-means)."""
+    value = whole_number(text, 0)
+    if value >= 2**32:
+        raise argparse.ArgumentTypeError(f"must be below 2**32 = {2**32}, got {text}")
+    return value
+
+
 def positive_int(text: str) -> int:
     """An integer ``>= 1``."""
     return whole_number(text, 1)

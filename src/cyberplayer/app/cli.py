@@ -1028,10 +1028,13 @@ def add_export_parser(sub: Any) -> None:
 
 def _signature_samples_for(args: argparse.Namespace) -> dict[str, Any]:
     """The ``--signature-samples`` document, every check done before anything is written."""
+    from cyberplayer.io.files import check_output
     from cyberplayer.learn.model_io import load_policy
     from cyberplayer.learn.signature_samples import signature_samples
 
     path: Path = args.signature_samples
+    inputs = [args.model, args.signature_from]
+    check_output(path, inputs, folder=False, option="--signature-samples")  # no device node
     if path.resolve() == Path(args.out).resolve():
         raise CyberplayerError("--signature-samples must name another file than --out")
     if path.is_dir() or (path.exists() and not args.force):

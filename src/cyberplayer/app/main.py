@@ -71,6 +71,8 @@ def _parse(argv: Sequence[str]) -> argparse.Namespace:
 
 #: Options naming one input file or folder.
 _INPUT_OPTIONS = ("model", "matlab_qnet", "matlab_signatures", "adjacency", "spec", "protocol")
+#: Options naming a file or folder the command writes (export's samples beside --out).
+_OUTPUT_OPTIONS = ("out", "record", "signature_samples")
 #: ``--set`` fields naming input files (``group_signatures``: ``KEY=FILE;...``).
 _INPUT_FIELDS = ("target_signature", "group_signatures")
 
@@ -103,9 +105,9 @@ def _protect(args: argparse.Namespace, argv: Sequence[str]) -> None:
 
     inputs = command_inputs(args, split_config_argument(argv)[1])
     protect_inputs(inputs)
-    for name in ("out", "record"):
+    for name in _OUTPUT_OPTIONS:
         if getattr(args, name, None) is not None and not getattr(args, "resume", False):
-            check_output(getattr(args, name), folder=None)
+            check_output(getattr(args, name), folder=None, option="--" + name.replace("_", "-"))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

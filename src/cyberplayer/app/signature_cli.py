@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from cyberplayer.app.argtypes import non_negative_int, positive_float, positive_int
+from cyberplayer.app.argtypes import non_negative_int, positive_float, positive_int, seed32
 from cyberplayer.app.commands import command_help
 from cyberplayer.core.errors import CyberplayerError
 
@@ -127,7 +127,7 @@ def _add_fit_parser(sub: Any) -> None:
         help="skip the spectral equalisation that gives generated motion the recordings' "
         "power spectrum (the plain codebook fit)",
     )
-    fit.add_argument("--seed", type=_nonneg_int, default=0, help="k-means / Baum-Welch seed")
+    fit.add_argument("--seed", type=seed32, default=0, help="k-means / Baum-Welch seed")
     fit.add_argument("--name", default=None, help="name stored in the model")
     fit.add_argument("--force", action="store_true", help="replace an existing MODEL")
     fit.set_defaults(func=_cmd_fit)

@@ -223,7 +223,11 @@ _shown = shown_path
 
 
 def check_output(
-    out: str | Path, inputs: Iterable[str | Path | None] = (), *, folder: bool | None
+    out: str | Path,
+    inputs: Iterable[str | Path | None] = (),
+    *,
+    folder: bool | None,
+    option: str = "--out",
 ) -> Path:
     """Refuse an output path that would destroy an input; return it absolute.
 
@@ -232,7 +236,7 @@ def check_output(
     recorded, symlinks followed and hard links seen through; when it exists and is not a
     folder (``folder=True``) or not a regular file (``folder=False``: a device node, a
     FIFO, a socket is never replaced; ``None``: either kind); and when it names no file at
-    all (``/``).
+    all (``/``). ``option``: the option that named it, for the message.
     """
     given = Path(out)
     absolute = Path(os.path.abspath(os.path.expanduser(os.fspath(given))))
@@ -245,7 +249,7 @@ def check_output(
             how = "is" if same else ("holds" if real in source.parents else "lies inside")
             raise CyberplayerError(
                 f"output path {_shown(given)} {how} the input {_shown(source)}: choose "
-                "another --out (an input is never replaced)"
+                f"another {option} (an input is never replaced)"
             )
     if folder is not None and os.path.lexists(absolute):
         import stat
