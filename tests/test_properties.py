@@ -148,7 +148,7 @@ def check_contract(
         after = snapshot(tmp)
         lines = r.stderr.strip().splitlines()
         shown = f"cyberplayer {' '.join(args)} --out {out}{' --force' * force}: {r.stderr}"
-        named = " ".join(argv)
+        named = " ".join(a for a in argv if a not in also_written)
         inputs = [k for k in INPUTS if "{tmp}/" + k in named]  # what the command reads
         for key in (*inputs, "link_D", "link_rec.csv"):  # always intact
             assert after.get(key) == before[key], f"{key} changed: {shown}"
