@@ -196,3 +196,54 @@ def test_a_new_run_starts_in_a_folder_a_kill_left_with_a_checkpoints_partial(cli
     r = cli("train", "--no-progress", "--out", tmp_path / "other")
     assert r.returncode == 2 and "already exists" in r.stderr, r.stderr
     assert (tmp_path / "other" / ".checkpoint.npz.k3j2.partial").is_file()
+
+
+_DRIVER = """
+import subprocess, sys, time
+from cyberplayer.core.reaper import reaped
+with reaped(sys.argv[1]):
+    child = subprocess.Popen(["sleep", "60"])
+    time.sleep(0.8)  # the watcher records the child
+    print(child.pid, flush=True)
+    if sys.argv[2] == "die":
+        time.sleep(60)  # killed here
+print(child.pid, flush=True)
+"""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@needs_proc
+@pytest.mark.parametrize("how", ["killed", "finished"])
+def test_what_a_killed_driver_started_is_reaped(tmp_path, how) -> None:
+    # a private Ray's agents outlive a driver killed by SIGKILL (core.reaper): the same
+    # with a child that would sleep a minute
+    folder = tmp_path / "ray-temp"
+    folder.mkdir()
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _DRIVER, str(folder), "die" if how == "killed" else "live"],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stdout is not None
+    child = int(proc.stdout.readline())
+    try:
+        if how == "killed":
+            proc.kill()
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 5
+        while _alive(child) and how == "killed" and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(0.5)
+        if how == "killed":
+            assert not _alive(child) and not folder.exists()
+        else:  # the block ended: nothing is killed, nothing removed
+            assert _alive(child) and folder.is_dir()
+    finally:
+        if _alive(child):
+            os.kill(child, signal.SIGKILL)

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from cyberplayer.core.errors import CyberplayerError, is_decimal
+from cyberplayer.core.reaper import reaped
 
 #: Times Ray re-runs a task whose worker process (or node) died.
 MAX_RETRIES = 3
@@ -181,12 +182,16 @@ def ray_session(address: str | None = None, *, num_cpus: int | None = None) -> I
 
     owned, temp_dir = False, None
     saved_env: dict[str, str | None] = {}
+    # A private Ray is watched: if this process is killed (kill -9), its processes are
+    # killed and its folder removed all the same (core.reaper).
+    watcher = contextlib.ExitStack()
     if not ray.is_initialized():
         target = None if address is None else resolve_address(address)
         handler = _sigterm_handler()
         try:
             if target is None:
                 temp_dir = tempfile.mkdtemp(prefix="cyberplayer-ray-")
+                watcher.enter_context(reaped(temp_dir))
                 saved_env = _private_token(temp_dir)
                 _start_local(num_cpus or os.cpu_count() or 1, temp_dir)
             else:
@@ -197,6 +202,7 @@ def ray_session(address: str | None = None, *, num_cpus: int | None = None) -> I
             _restore_env(saved_env)
             if temp_dir is not None:
                 shutil.rmtree(temp_dir, ignore_errors=True)
+            watcher.close()
             if not isinstance(exc, Exception):
                 raise
             where = "start a local Ray" if target is None else f"join the Ray cluster at {address}"
@@ -219,6 +225,7 @@ def ray_session(address: str | None = None, *, num_cpus: int | None = None) -> I
             _restore_env(saved_env)
             if temp_dir is not None:
                 shutil.rmtree(temp_dir, ignore_errors=True)
+            watcher.close()
 
 
 #: The environment variables by which Ray finds its authentication token.
