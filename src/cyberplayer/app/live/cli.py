@@ -334,4 +334,6 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         tls = {"ssl_certfile": str(args.tls_cert), "ssl_keyfile": str(args.tls_key)}
     server = LiveServer(uvicorn_config(app, config.host, config.port, **tls))
     server.run(sockets=[sock])
+    if server.interrupted:  # the rooms are stopped, their recordings closed: 130, one line
+        raise KeyboardInterrupt
     return 0
