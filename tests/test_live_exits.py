@@ -79,8 +79,9 @@ def test_reconnects_do_not_grow_meta_json_without_bound(tmp_path) -> None:
     assert times == sorted(times)
     # counted, every one (the seat's input statistics)
     assert meta["input"][str(seat)]["connects"] == 1500
-    # from 250 to 1,500 reconnects the file grows by the digits of the counts alone
-    assert sizes[1500] - sizes[250] < 20, sizes
+    # from 250 to 1,500 reconnects the file grows by the digits of the counts and of the
+    # kept events' times alone (unbounded, 1,250 reconnects would add about 700 KB)
+    assert sizes[1500] - sizes[250] < 1_000, sizes
     assert sizes[1500] < 100_000
 
 
