@@ -298,6 +298,21 @@ def validate(
     return validate_modes(policy, cfg, (cfg.mode,), members=members, progress=progress)[cfg.mode]
 
 
+def smallest_group(cp: Policy) -> int:
+    """The fewest players ``cp`` is validated among: its slots + 1, or, for a CP trained
+    over mixed groups (its metadata's ``trained_groups``), the smallest of them, whose
+    absent neighbours it met as ghosts in training."""
+    slots = int(getattr(cp, "max_neighbours", 0) or 0)
+    metadata = getattr(cp, "metadata", None)
+    trained = metadata.get("trained_groups") if isinstance(metadata, Mapping) else None
+    if isinstance(trained, list) and trained:
+        sizes = [t.get("players") for t in trained if isinstance(t, Mapping)]
+        whole = [n for n in sizes if isinstance(n, int) and n >= 2]
+        if whole and len(whole) == len(trained):
+            return min(min(whole), slots + 1)
+    return slots + 1
+
+
 def validate_modes(
     policy: Policy | Mapping[str, Policy],
     config: ValidationConfig,
@@ -322,11 +337,13 @@ def validate_modes(
     n_players = len(members) if members is not None else len(cfg.to_group())
     for cp in policies.values():
         slots = int(getattr(cp, "max_neighbours", 0) or 0)
-        if slots and n_players < slots + 1:
+        smallest = smallest_group(cp)
+        if slots and n_players < smallest:
+            trained = "" if smallest == slots + 1 else " (the smallest group it was trained in)"
             raise CyberplayerError(
                 f"a cyber player with {slots} neighbour slots is validated in a group of at "
-                f"least {slots + 1} players (the target and up to {slots} neighbours); this "
-                f"group has {n_players}"
+                f"least {smallest} players{trained} (the target and up to {slots} "
+                f"neighbours); this group has {n_players}"
             )
     start = time.perf_counter()
     plays = 1 + ("closed_loop" in modes)

@@ -236,6 +236,9 @@ PER_FILE: dict[str, dict[str, Column]] = {
     "training.csv": {
         "trial": Column("", "training trial, from 1", "int64"),
         "n_neighbours": Column("", "the target's neighbours in the trial", "int64"),
+        "group": Column(
+            "", "the trial's training group, from 0 in the order of the groups key", "int64"
+        ),
     },
     "selection.csv": {"trial": Column("", "the training trial of the snapshot", "int64")},
     "candidates.csv": {  # fit-vt: every candidate VT of the search

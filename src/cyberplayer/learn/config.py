@@ -89,6 +89,15 @@ class GameConfig:
         i-th member alone (1-based), so that each member can be another person. Entries
         apply in order, a later one winning. Validate and assess such a CP with the same
         ``--signature VTk=FILE`` / ``--signature '#i=FILE'`` options.
+    groups : str
+        Training over mixed groups (empty: every trial in ``group``):
+        ``"MEMBERS@GAIN;MEMBERS@GAIN;..."``, members lists or group presets, each with the
+        target (the target of ``group``) last, ``@GAIN`` the imitated law's signature weight
+        in that group (without it, ``imitation_signature_gain``). Each training trial plays
+        one of them, drawn uniformly by :func:`cyberplayer.learn.dqn.trial_group` from the
+        training seed and the trial alone; ``max_neighbours`` must give every neighbour of
+        the largest a slot. ``group`` stays the group of the lead and action-scale
+        calibrations (docs/lab/group-size.md, "One CP for groups of 4, 7 and 16").
     target_degrees : str
         How a training trial's random graph sets the target's number of neighbours
         (:data:`cyberplayer.envs.mirror_game.TARGET_DEGREES`): ``"graph"`` (default: as the
@@ -151,6 +160,7 @@ class GameConfig:
     reward_weights: tuple[float, float, float] = (0.7, 0.3, 1e-4)
     target_signature: str = ""
     group_signatures: str = ""
+    groups: str = ""
     target_degrees: str = "graph"
     signature_input: bool = False
     signature_lead: int = 0
@@ -178,6 +188,7 @@ class GameConfig:
                 f"5,6,7,4"
             )
         self.training_group()  # one-line error naming a bad member or signature entry
+        self.training_groups()  # ... and of every entry of ``groups``
         weights = tuple(self.reward_weights)
         if len(weights) != 3 or not all(_is_number(w) and 0 <= w < 1e6 for w in weights):
             raise CyberplayerError(
@@ -226,6 +237,52 @@ class GameConfig:
             neighbour_signatures=self.group_signatures,
             target_signature=self.target_signature,
         )
+
+    def training_groups(self, gain: float = 1.0) -> list[tuple[Group, float]]:
+        """The groups of the training trials with each one's signature gain (``groups``
+        parsed; without it ``[(training_group(), gain)]``): a one-line error for a bad
+        entry, a group whose last member is not the target, a group with more neighbours
+        than ``max_neighbours`` or ``groups`` with ``group_signatures``."""
+        home = self.training_group()
+        if not isinstance(self.groups, str):
+            raise CyberplayerError(
+                f"groups must be text such as 5,6,7,4@1.02;all@0.98, got {self.groups!r}"
+            )
+        if not self.groups.strip():
+            return [(home, gain)]
+        if self.group_signatures:
+            raise CyberplayerError("groups does not go with group_signatures (one group's people)")
+        out: list[tuple[Group, float]] = []
+        for entry in self.groups.split(";"):
+            text, sep, g = (
+                entry.strip().rpartition("@") if "@" in entry else (entry.strip(), "", "")
+            )
+            if not text:
+                raise CyberplayerError(f"groups: empty entry in {self.groups!r}")
+            try:
+                value = float(g) if sep else gain
+            except ValueError:
+                value = math.nan
+            if not (math.isfinite(value) and 0 < value <= 10):
+                raise CyberplayerError(
+                    f"groups entry {entry.strip()!r}: the gain after '@' must be a number "
+                    "in (0, 10]"
+                )
+            group = Group.parse(
+                text, topology=self.topology, target_signature=self.target_signature
+            )
+            if group.target_vt != home.target_vt:
+                raise CyberplayerError(
+                    f"groups entry {text!r} does not end with the target VT{home.target_vt} "
+                    f"(the last member of group {self.group!r})"
+                )
+            if len(group) - 1 > self.max_neighbours:
+                raise CyberplayerError(
+                    f"groups entry {text!r} has {len(group)} players: max_neighbours="
+                    f"{self.max_neighbours} is too small, it needs at least {len(group) - 1}"
+                )
+            out.append((group, value))
+        return out
 
     def group_signature_files(self) -> dict[str, str]:
         """``group_signatures`` as {key: file} in the order given (``"VTk"``: every copy of
@@ -459,6 +516,11 @@ class TrainingConfig:
                 "imitation_lead, imitation_extrapolation, imitation_signature_gain and "
                 "imitation_hold need imitation (algorithm=imitation, or imitation_trials > 0)"
             )
+        if not self.imitates and "@" in self.game.groups:
+            raise CyberplayerError(
+                "the gains of groups (@GAIN) need imitation (algorithm=imitation, or "
+                "imitation_trials > 0)"
+            )
 
     @property
     def imitates(self) -> bool:
@@ -472,6 +534,12 @@ class TrainingConfig:
     def training_group(self) -> Group:
         """The group of the training trials (:meth:`GameConfig.training_group`)."""
         return self.game.training_group()
+
+    def training_groups(self) -> list[tuple[Group, float]]:
+        """The groups of the training trials, each with the imitated law's signature gain
+        there (:meth:`GameConfig.training_groups`; ``imitation_signature_gain`` where
+        ``groups`` gives none)."""
+        return self.game.training_groups(self.imitation.signature_gain)
 
     def describe(self) -> str:
         """The algorithm in words (a Q-learning run's imitation warm start included)."""

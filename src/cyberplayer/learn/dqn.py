@@ -58,6 +58,7 @@ from cyberplayer.policy import ACTIONS, MinMaxScaling, MLPPolicy, action_set
 from cyberplayer.policy import observation as observation_mod
 
 if TYPE_CHECKING:
+    from cyberplayer.game.group import Group
     from cyberplayer.game.optimal_control import VTParams
     from cyberplayer.game.presets import VirtualTrainerSpec
 
@@ -93,6 +94,8 @@ class TrialLog:
     moving_gap: float
     steps_per_s: float
     wall_s: float
+    #: Index of the trial's group in ``groups`` (-1: one training group, not written).
+    group: int = -1
 
     def row(self, n_slots: int) -> dict[str, Any]:
         """Flat dictionary for CSV (missing neighbour slots as empty)."""
@@ -119,6 +122,8 @@ class TrialLog:
             steps_per_s=self.steps_per_s,
             wall_s=self.wall_s,
         )
+        if self.group >= 0:
+            d["group"] = self.group
         return d
 
 
@@ -254,11 +259,15 @@ def _check_header_fields(path: Path, header: dict[str, Any]) -> None:
         raise CyberplayerError(f"{path}: checkpoint field 'logs' must hold one mapping per trial")
 
 
-def imitated_expert(config: TrainingConfig, params: VTParams) -> VirtualTrainerPlayer:
+def imitated_expert(
+    config: TrainingConfig, params: VTParams, signature_gain: float | None = None
+) -> VirtualTrainerPlayer:
     """The control law imitation trials learn from, for a target with ``params``: the
-    target's own, or its anticipating version (``config``'s ``imitation_*`` fields)."""
+    target's own, or its anticipating version (``config``'s ``imitation_*`` fields;
+    ``signature_gain``: a group's own gain instead of ``imitation_signature_gain``)."""
+    gain = config.imitation.signature_gain if signature_gain is None else signature_gain
     return VirtualTrainerPlayer(
-        replace(params, theta_s=params.theta_s * config.imitation.signature_gain),
+        replace(params, theta_s=params.theta_s * gain),
         config.game.max_neighbours,
         lead=config.imitation.lead,
         extrapolation=(
@@ -271,6 +280,21 @@ def imitated_expert(config: TrainingConfig, params: VTParams) -> VirtualTrainerP
 def trial_seed(seed: int, trial: int) -> int:
     """Environment seed of training trial ``trial`` (independent of any other state)."""
     return int(np.random.SeedSequence([seed, trial]).generate_state(1)[0])
+
+
+#: The last word of the entropy of a trial's group draw (:func:`trial_group`), so that the
+#: draw is independent of the trial's environment seed (:func:`trial_seed`).
+GROUP_DRAW = 1
+
+
+def trial_group(seed: int, trial: int, n_groups: int) -> int:
+    """Which of ``n_groups`` training groups (``groups``) trial ``trial`` plays: uniform,
+    from its own generator of ``(seed, trial)`` alone (the same on resume, and independent
+    of every other draw); 0 for one group."""
+    if n_groups <= 1:
+        return 0
+    rng = np.random.default_rng(np.random.SeedSequence([seed, trial, GROUP_DRAW]))
+    return int(rng.integers(n_groups))
 
 
 class DQNTrainer:
@@ -344,8 +368,19 @@ class DQNTrainer:
         #: How the network's outputs move the CP (recorded in the metadata).
         self.actuation = config.game.resolved_actuation()
         self._commands = self.actuation.commands(self.actions, 1)
-        self.game = self._make_game()
-        self.expert = self._make_expert()
+        #: The training groups (``groups``, or ``group`` alone) with each one's imitated
+        #: signature gain, a game and an imitated law per group, and for a replayed sample
+        #: the group it was played in (its law's targets are that group's).
+        self.groups = config.training_groups()
+        self.games = [self._make_game(g) for g, _ in self.groups]
+        self.experts = [
+            self._make_expert(game, gain)
+            for game, (_, gain) in zip(self.games, self.groups, strict=True)
+        ]
+        self.game, self.expert = self.games[0], self.experts[0]
+        self.sample_group = (
+            np.zeros(config.learner.buffer_size, np.int8) if len(self.groups) > 1 else None
+        )
         self.epsilon = config.learner.epsilon_start
         #: Q-learning steps as one compiled call each (see :meth:`_one_call_steps`).
         self.one_call_steps = True
@@ -354,13 +389,14 @@ class DQNTrainer:
         self.logs: list[TrialLog] = []
         self.wall_s = 0.0
 
-    def _make_game(self) -> VectorMirrorGame:
-        """The one-trial training game of ``config`` (its target signature, mode, leads)."""
+    def _make_game(self, group: Group | None = None) -> VectorMirrorGame:
+        """The one-trial training game of ``config`` (its target signature, mode, leads) in
+        ``group`` (default: the training group)."""
         config = self.config
         return VectorMirrorGame(
             1,
             max_neighbours=config.game.max_neighbours,
-            group=config.training_group(),
+            group=config.training_group() if group is None else group,
             duration_s=config.game.trial_s,
             mode=config.game.mode,
             reward_weights=config.game.reward_weights,
@@ -372,10 +408,12 @@ class DQNTrainer:
             actuation=self.actuation,
         )
 
-    def _make_expert(self) -> VirtualTrainerPlayer:
-        """The control law imitation trials learn from: the target's, or its anticipating
-        version (``imitation_*`` fields)."""
-        return imitated_expert(self.config, self.game.members[self.game.target].params)
+    def _make_expert(
+        self, game: VectorMirrorGame, signature_gain: float | None = None
+    ) -> VirtualTrainerPlayer:
+        """The control law imitation trials in ``game`` learn from: the target's, or its
+        anticipating version (``imitation_*`` fields; ``signature_gain``: the group's)."""
+        return imitated_expert(self.config, game.members[game.target].params, signature_gain)
 
     # ----------------------------------------------------------------- policy
     def policy(self) -> MLPPolicy:
@@ -415,6 +453,16 @@ class DQNTrainer:
                 if self.action_calibration
                 else {}
             ),
+            **(
+                {
+                    "trained_groups": [
+                        {"members": grp.label, "players": len(grp), "signature_gain": gain}
+                        for grp, gain in self.groups
+                    ]
+                }
+                if len(self.groups) > 1
+                else {}
+            ),
             "layer_sizes": self.sizes,
             "activation": "tanh",
             "input_scaling": self.scaling.to_dict(),
@@ -448,6 +496,8 @@ class DQNTrainer:
         """Play and learn one training trial; returns its log row."""
         cfg = self.config
         t0 = time.perf_counter()
+        g = trial_group(self.seed, self.trial, len(self.groups))
+        self.game, self.expert = self.games[g], self.experts[g]
         game, learner, buf, rng = self.game, self.learner, self.buffer, self.rng
         obs, _ = game.reset(seed=trial_seed(self.seed, self.trial))
         idx, mask = game.target_neighbours
@@ -501,6 +551,8 @@ class DQNTrainer:
                 if st is not None:
                     self._check(st, k)
             else:
+                if self.sample_group is not None:
+                    self.sample_group[buf.pos] = g
                 buf.add(obs[0], a, r, next_obs[0])
                 st = self._learn(imitating, k) if len(buf) >= learn_from else None
             obs = next_obs
@@ -537,6 +589,7 @@ class DQNTrainer:
             moving_gap=float(np.mean(window)),
             steps_per_s=k / dt,
             wall_s=self.wall_s,
+            group=g if len(self.groups) > 1 else -1,
         )
         self.logs.append(log)
         self.trial += 1
@@ -548,12 +601,25 @@ class DQNTrainer:
         idx = self.buffer.indices(self.config.learner.batch_size, self.rng)
         if imitating:
             b = self.buffer.take(idx)
-            scores = expert_scores(self.expert, b.obs, self.actions)
-            st = self.learner.regression_update(b.obs, scores)
+            st = self.learner.regression_update(b.obs, self.imitation_targets(idx, b.obs))
         else:
             st = self.learner.update_from(self.buffer, idx)
         self._check(st, k)
         return st
+
+    def imitation_targets(
+        self, idx: NDArray[np.integer], obs: NDArray[np.floating]
+    ) -> NDArray[np.float32]:
+        """The imitation targets of the replayed samples ``idx`` (observations ``obs``):
+        each from the law of the group it was played in (one group: the expert's)."""
+        if self.sample_group is None:
+            return expert_scores(self.expert, obs, self.actions)
+        which = self.sample_group[idx]
+        scores = np.empty((len(idx), len(self.actions)), np.float32)
+        for j in np.unique(which):
+            rows = which == j
+            scores[rows] = expert_scores(self.experts[j], obs[rows], self.actions)
+        return scores
 
     def _check(self, st: UpdateStats, k: int) -> None:
         """Raise :class:`TrainingDiverged` on a non-finite or exploding update."""
@@ -640,6 +706,8 @@ class DQNTrainer:
             arrays[f"learner_{k}"] = np.asarray(v)
         for k, v in self.buffer.state().items():
             arrays[f"replay_{k}"] = np.asarray(v)
+        if self.sample_group is not None:
+            arrays["sample_group"] = self.sample_group.copy()
         header["sha256"] = _checkpoint_hash(arrays, header)
         arrays["header"] = np.array(json.dumps(header))
         return arrays
@@ -699,6 +767,8 @@ class DQNTrainer:
             tr.buffer.load_state(
                 {k.removeprefix("replay_"): v for k, v in data.items() if k.startswith("replay_")}
             )
+            if tr.sample_group is not None:
+                tr.sample_group[:] = data["sample_group"]
             tr.rng.bit_generator.state = header["rng"]
             tr.trial = int(header["trial"])
             tr.total_steps = int(header["total_steps"])
