@@ -154,3 +154,83 @@ def test_a_cp_trained_over_mixed_groups_is_validated_in_its_smallest_group() -> 
     )
     assert smallest_group(plain) == 16
     assert smallest_group(mixed) == 4
+
+
+def test_the_paper_groups_of_each_size_hold_the_target_last() -> None:
+    from cyberplayer.pipelines.target import parse_target, size_members
+
+    vt4, vt2 = parse_target("VT4"), parse_target("VT2")
+    assert [size_members(vt4, n) for n in (4, 7, 16)] == [
+        "5,6,7,4",
+        "1,2,3,5,6,7,4",
+        ",".join(["1"] * 2 + ["2"] * 2 + ["3"] * 2 + ["5"] * 3 + ["6"] * 3 + ["7"] * 3 + ["4"]),
+    ]
+    assert size_members(vt2, 16).endswith(",7,7,7,2") and size_members(vt2, 4) == "1,3,4,2"
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--target", "VT4", "--group-sizes", "4,5"], "unknown group size '5'"),
+        (["--target", "VT4", "--group-sizes", "4,4"], "names 4 twice"),
+        (["--target", "VT4", "--group-sizes", "7"], "give two sizes or more"),
+        (["--target", "VT4", "--group-sizes", "4,16", "--mode", "shadow"], "closed-loop CP only"),
+        (["--target", "VT4", "--group-sizes", "4,7", "--group", "all"], "does not go with --group"),
+        (
+            ["--target", "VT4", "--group-sizes", "4,16", "--set", "max_neighbours=6"],
+            "max_neighbours=6 is too small",
+        ),
+        (["--group-sizes", "4,7"], "--group-sizes needs --target"),
+    ],
+)
+def test_bad_group_sizes_are_one_line_exit_2(cli, tmp_path, args, message) -> None:
+    out = tmp_path / "run"
+    r = cli("train", *args, "--out", out)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], r.stderr
+    assert not out.exists()
+
+
+def test_a_tiny_mixed_size_run_calibrates_trains_and_assesses_every_size(
+    tmp_path, monkeypatch
+) -> None:
+    """The --group-sizes pipeline at toy sizes: a calibration per size, one training over
+    the groups with their gains, the CP (15 slots) assessed in each size."""
+    import json
+
+    from cyberplayer.learn.model_io import load_policy
+    from cyberplayer.pipelines import calibration as cal_mod
+    from cyberplayer.pipelines.target import train_target
+
+    monkeypatch.setattr(cal_mod, "MAX_CANDIDATES", 1)
+    out = tmp_path / "run"
+    run = train_target(
+        "VT4",
+        out,
+        group_sizes=(4, 16),
+        seed=1,
+        blocks=1,
+        calibration_blocks=1,
+        overrides={"max_trials": 4},
+        workers=1,
+        progress=False,
+        trials=4,
+        duration_s=10.0,
+    )
+    assert list(run.runs) == ["4 players", "16 players"]
+    meta = load_policy(out / "model.pt").metadata
+    assert meta["max_neighbours"] == 15 and meta["group"] == "5,6,7,4"
+    assert [g["players"] for g in meta["trained_groups"]] == [4, 16]
+    assert meta["config"]["groups"] == (
+        f"5,6,7,4@{meta['calibration']['4']['chosen']['gain']:g};"
+        f"{meta['group_sizes']['16']}@{meta['calibration']['16']['chosen']['gain']:g}"
+    )
+    for n in (4, 16):
+        assert (out / "calibration" / str(n) / "calibration.csv").is_file()
+        assert (out / "assess" / str(n) / "report.md").is_file()
+        assert (out / "assess_law" / str(n) / "report.md").is_file()
+    verdict = json.loads((out / "verdict.json").read_text())
+    assert set(verdict["sizes"]) == {"4", "16"}
+    assert verdict["sizes"]["4"]["group"] == "5,6,7,4"
+    assert (out / "report.md").read_text().startswith("The closed-loop CP is")

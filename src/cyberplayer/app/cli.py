@@ -318,6 +318,15 @@ def add_train_parser(sub: Any) -> None:
         "files: validation = 5,6,7,4)",
     )
     t.add_argument(
+        "--group-sizes",
+        default=None,
+        metavar="4,7,16",
+        help="with --target, closed loop: one CP with a slot for every neighbour of the "
+        "largest size, trained over the paper's groups of these sizes (4: the group of "
+        "four; 7: all seven VTs; 16: the six others twice or three times), the gain "
+        "calibrated per size, assessed in every size (--out/assess/N/)",
+    )
+    t.add_argument(
         "--mode",
         default=None,
         choices=("closed_loop", "shadow", "both"),
@@ -350,7 +359,7 @@ def add_train_parser(sub: Any) -> None:
 def _cmd_train_target(args: argparse.Namespace) -> int:
     from cyberplayer.learn.dqn import parse_overrides
     from cyberplayer.pipelines.calibration import CALIBRATION_BLOCKS
-    from cyberplayer.pipelines.target import TARGET_BLOCKS, train_target
+    from cyberplayer.pipelines.target import TARGET_BLOCKS, parse_group_sizes, train_target
 
     for flag in ("resume", "snapshot_every", "tensorboard", "max_trials"):
         if getattr(args, flag):
@@ -372,11 +381,12 @@ def _cmd_train_target(args: argparse.Namespace) -> int:
         force=args.force,
         progress=_progress(args),
         argv=sys.argv[1:],
+        group_sizes=None if args.group_sizes is None else parse_group_sizes(args.group_sizes),
     )
     for mode, r in run.runs.items():
         print(
             f"{mode}: {'equivalent' if r.equivalent else 'NOT equivalent'} to "
-            f"{run.target.name} in {run.members} (largest |90% CI bound| "
+            f"{run.target.name} in {r.members or run.members} (largest |90% CI bound| "
             f"{r.largest_bound:.2f} sd), gate {r.cp.gate_pass_fraction:.0%} vs the target's "
             f"law {r.law.gate_pass_fraction:.0%} -> {r.out / 'report.md'}"
         )
@@ -391,7 +401,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
     if args.target is not None:
         return _cmd_train_target(args)
-    for flag in ("group", "mode", "blocks", "calibration_blocks"):
+    for flag in ("group", "group_sizes", "mode", "blocks", "calibration_blocks"):
         if getattr(args, flag) is not None:
             raise CyberplayerError(f"--{flag.replace('_', '-')} needs --target")
     args.preset = args.preset or DEFAULT_PRESET

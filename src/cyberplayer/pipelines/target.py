@@ -46,7 +46,9 @@ from cyberplayer.pipelines.workflows import run_assess, say, train
 
 if TYPE_CHECKING:
     from cyberplayer.evaluation.assessment import AssessConfig, ModeAssessment
+    from cyberplayer.game.presets import VirtualTrainerSpec
     from cyberplayer.learn.config import TrainingConfig
+    from cyberplayer.policy import MLPPolicy
 
 #: ``--mode`` choices of ``train --target``.
 TARGET_MODES = ("closed_loop", "shadow", "both")
@@ -59,6 +61,11 @@ PAPER_GROUP_OF = {1: "training", 2: "training", 3: "training", 4: "validation"}
 PAPER_GROUP_OF.update({5: "validation", 6: "validation", 7: "validation"})
 #: A signature or recording target plays VT4's seat (its parameters, the file's signature).
 FILE_TARGET_VT = 4
+#: ``--group-sizes``: the sizes one CP can be trained over and assessed in, each the
+#: paper's group of that size holding the target (:func:`size_members`).
+GROUP_SIZES = (4, 7, 16)
+#: Training trials per group size of a mixed-size CP (the preset's 300 for one group).
+TRIALS_PER_SIZE = 300
 
 
 @dataclass(frozen=True)
@@ -110,6 +117,45 @@ def target_members(target: Target, group: str | None) -> str:
     return ",".join(map(str, members))
 
 
+def parse_group_sizes(text: str) -> tuple[int, ...]:
+    """``--group-sizes 4,7,16``: sizes of :data:`GROUP_SIZES`, at least two, no repeat
+    (one line for anything else)."""
+    sizes: list[int] = []
+    for word in text.split(","):
+        w = word.strip()
+        if not w.isdigit() or int(w) not in GROUP_SIZES:
+            raise CyberplayerError(
+                f"unknown group size {w!r} in --group-sizes {text!r}; choose from "
+                f"{', '.join(map(str, GROUP_SIZES))}"
+            )
+        if int(w) in sizes:
+            raise CyberplayerError(f"--group-sizes {text!r} names {w} twice")
+        sizes.append(int(w))
+    if len(sizes) < 2:
+        raise CyberplayerError(
+            f"--group-sizes {text!r}: give two sizes or more (one size is --group)"
+        )
+    return tuple(sizes)
+
+
+def size_members(target: Target, size: int) -> str:
+    """The paper's group of ``size`` players holding the target, the target last: 4, its
+    group of four (:data:`PAPER_GROUP_OF`); 7, the seven VTs; 16, the six others twice
+    (the first three) or three times (the last three), as in docs/lab/group-size.md
+    (VT4: ``1*2,2*2,3*2,5*3,6*3,7*3,4``)."""
+    if size == 4:
+        return target_members(target, None)
+    if size == 7:
+        return target_members(target, "all")
+    if size == 16:
+        others = [k for k in range(1, 8) if k != target.vt]
+        runs = [f"{k}*2" for k in others[:3]] + [f"{k}*3" for k in others[3:]]
+        return target_members(target, ",".join([*runs, str(target.vt)]))
+    raise CyberplayerError(
+        f"unknown group size {size}; choose from {', '.join(map(str, GROUP_SIZES))}"
+    )
+
+
 def target_config(
     mode: str, target: Target, members: str, overrides: dict[str, Any] | None = None
 ) -> TrainingConfig:
@@ -137,7 +183,12 @@ def target_config(
         )
     over = dict(overrides or {})
     for key in over:
-        if key.startswith("imitation_") or key in ("signature_lead", "target_lead", "group"):
+        if key.startswith("imitation_") or key in (
+            "signature_lead",
+            "target_lead",
+            "group",
+            "groups",
+        ):
             raise CyberplayerError(
                 f"--set {key} is calibrated (or set by --target/--group) on the --target path"
             )
@@ -175,6 +226,8 @@ class ModeRun:
     cp: ModeAssessment
     law: ModeAssessment
     times: dict[str, float] = field(default_factory=dict)
+    #: The group it was assessed in (target last).
+    members: str = ""
 
     @property
     def equivalent(self) -> bool:
@@ -212,8 +265,14 @@ def train_target(
     argv: Sequence[str] | None = None,
     trials: int = CALIBRATION_TRIALS,
     duration_s: float = 60.0,
+    group_sizes: Sequence[int] | None = None,
 ) -> TargetRun:
     """Calibrate, train and assess a CP for ``target_text`` (module docstring).
+
+    ``group_sizes`` (``--group-sizes 4,7,16``, closed loop only): one CP with a slot for
+    every neighbour of the largest group, trained over the paper's groups of those sizes
+    (:func:`size_members`; the ``groups`` training key), the gain calibrated per size and
+    the CP assessed in every size (:func:`_mixed_sizes`).
 
     ``mode="both"`` writes ``out/closed_loop/`` and ``out/shadow/``, each a complete
     training folder; one mode writes ``out/`` itself. Every problem with the input (an
@@ -229,7 +288,19 @@ def train_target(
             raise CyberplayerError(f"{flag} must be a whole number >= 1, got {value!r}")
     check_seed_ranges(seed, calibration_blocks * trials, blocks * trials)
     target = parse_target(target_text)
-    members = target_members(target, group)
+    if group_sizes is not None:
+        if mode != "closed_loop":
+            raise CyberplayerError(
+                "--group-sizes trains a closed-loop CP only (shadow-mode CPs for groups of 7 "
+                "and 16 are blocked, docs/lab/group-size.md)"
+            )
+        if group is not None:
+            raise CyberplayerError("--group-sizes does not go with --group")
+        sizes = {n: size_members(target, n) for n in group_sizes}
+        bases = _size_configs(target, sizes, overrides)
+        members = sizes[group_sizes[0]]
+    else:
+        members = target_members(target, group)
     modes = ("closed_loop", "shadow") if mode == "both" else (mode,)
     configs = {m: target_config(m, target, members, overrides) for m in modes}
     _check_target_fits(configs[modes[0]])
@@ -238,7 +309,24 @@ def train_target(
     runs: dict[str, ModeRun] = {}
     try:
         with atomic_output_dir(out, force=force, inputs=[target.signature]) as tmp:
-            for m in modes:
+            if group_sizes is not None:
+                runs = _mixed_sizes(
+                    bases,
+                    sizes,
+                    tmp,
+                    out,
+                    target=target,
+                    seed=seed,
+                    blocks=blocks,
+                    calibration_blocks=calibration_blocks,
+                    workers=workers,
+                    progress=progress,
+                    argv=argv,
+                    trials=trials,
+                    duration_s=duration_s,
+                    overrides=overrides,
+                )
+            for m in modes if group_sizes is None else ():
                 where = tmp / m if mode == "both" else tmp
                 runs[m] = _one_mode(
                     configs[m],
@@ -274,11 +362,279 @@ def train_target(
     return TargetRun(out, target, members, runs, time.perf_counter() - start)
 
 
+def _size_configs(
+    target: Target, sizes: dict[int, str], overrides: dict[str, Any] | None
+) -> dict[int, TrainingConfig]:
+    """The closed-loop configuration of each size before its calibration (its own
+    ``size - 1`` slots: the proxy's law reads every neighbour, and ghosts change nothing);
+    the mixed training's configuration is checked now (a ``max_neighbours`` too small
+    for the largest group is one line before any work)."""
+    over = dict(overrides or {})
+    over.pop("max_neighbours", None)
+    bases = {n: target_config("closed_loop", target, m, over) for n, m in sizes.items()}
+    _mixed_config(bases, sizes, {n: 1.0 for n in sizes}, overrides)
+    return bases
+
+
+def _mixed_config(
+    bases: dict[int, TrainingConfig],
+    sizes: dict[int, str],
+    gains: dict[int, float],
+    overrides: dict[str, Any] | None,
+) -> TrainingConfig:
+    """The training configuration over the sizes' groups (``groups``, each with its
+    calibrated gain): the first size's group the home group, a slot for every neighbour
+    of the largest and :data:`TRIALS_PER_SIZE` trials per size (unless ``overrides`` set
+    ``max_neighbours`` or ``max_trials``)."""
+    over = overrides or {}
+    first = next(iter(sizes))
+    slots = over.get("max_neighbours", max(sizes) - 1)
+    trials = over.get("max_trials", TRIALS_PER_SIZE * len(sizes))
+    groups = ";".join(f"{sizes[n]}@{gains[n]:g}" for n in sizes)
+    return bases[first].replace(
+        groups=groups, max_neighbours=slots, max_trials=trials, min_trials=trials
+    )
+
+
+def _mixed_sizes(
+    bases: dict[int, TrainingConfig],
+    sizes: dict[int, str],
+    out: Path,
+    shown: Path,
+    *,
+    target: Target,
+    seed: int,
+    blocks: int,
+    calibration_blocks: int,
+    workers: int,
+    progress: bool | None,
+    argv: Sequence[str] | None,
+    trials: int,
+    duration_s: float,
+    overrides: dict[str, Any] | None,
+) -> dict[str, ModeRun]:
+    """One closed-loop CP for every size of ``sizes`` ({players: members}): the gain
+    calibrated per size by the proxy (``calibration/N/``), one training over the groups
+    with those gains (the ``groups`` key of the one training path), and the assessment of
+    the CP and of the target's own law in every size (``assess/N/``, ``assess_law/N/``);
+    ``report.md`` and ``verdict.json`` per size and in all. The action scale and the
+    model's home group are the first size's."""
+    from cyberplayer.io.files import atomic_write_text, write_json
+    from cyberplayer.learn.dqn import training_members
+
+    cals = {
+        n: _calibrate_law(
+            bases[n],
+            m,
+            target=target,
+            seed=seed,
+            calibration_blocks=calibration_blocks,
+            workers=workers,
+            trials=trials,
+            duration_s=duration_s,
+        )
+        for n, m in sizes.items()
+    }
+    gains = {n: float(c.best.constants["gain"]) for n, c in cals.items()}
+    config = _mixed_config(bases, sizes, gains, overrides)
+    t1 = time.perf_counter()
+    train(config, out, seed=seed, progress=progress, argv=argv)
+    training_s = time.perf_counter() - t1
+    for n, cal in cals.items():
+        (out / "calibration" / str(n)).mkdir(parents=True, exist_ok=True)
+        write_calibration(out / "calibration" / str(n), cal)
+    first = next(iter(sizes))
+    info = {
+        "target": {"text": target.text, "name": target.name, "vt": target.vt},
+        "group": sizes[first],
+        "group_sizes": {str(n): m for n, m in sizes.items()},
+        "mode": "closed_loop",
+        "calibration": {str(n): c.to_dict() for n, c in cals.items()},
+    }
+    policy = _record_target(out, info)
+    runs: dict[str, ModeRun] = {}
+    verdicts = {}
+    for n, members in sizes.items():
+        t2 = time.perf_counter()
+        acfg = _assess_config(
+            members, "closed_loop", seed=seed, blocks=blocks, trials=trials, duration_s=duration_s
+        )
+        vts = training_members(bases[n])
+        cp, law = _assess_cp_and_law(
+            policy, out, str(n), acfg, vts, workers=workers, progress=progress, argv=argv
+        )
+        times = {
+            "calibration_s": cals[n].wall_s,
+            "training_s": training_s,
+            "assessment_s": time.perf_counter() - t2,
+        }
+        run = ModeRun("closed_loop", shown, cals[n], cp, law, times, members)
+        runs[f"{n} players"] = run
+        verdicts[str(n)] = _verdict_json(run, target, members, seed, acfg)
+        say(
+            f"{n} players: {'equivalent' if run.equivalent else 'NOT equivalent'} to "
+            f"{target.name} (largest |90% CI bound| {run.largest_bound:.2f} sd); gate "
+            f"{cp.gate_pass_fraction:.0%} (the target's law: {law.gate_pass_fraction:.0%})"
+        )
+    every = all(r.equivalent for r in runs.values())
+    write_json(
+        out / "verdict.json",
+        {"target": target.name, "equivalent_in_every_size": every, "sizes": verdicts},
+    )
+    atomic_write_text(out / "report.md", _sizes_report(runs, target, sizes, blocks, trials, seed))
+    return runs
+
+
 def _check_target_fits(config: TrainingConfig) -> None:
     """A signature the training cannot use is one line now, not after the calibration."""
     from cyberplayer.learn.dqn import training_members
 
     training_members(config)
+
+
+def _calibrate_law(
+    base: TrainingConfig,
+    members: str,
+    *,
+    target: Target,
+    seed: int,
+    calibration_blocks: int,
+    workers: int,
+    trials: int,
+    duration_s: float,
+) -> Calibration:
+    """The imitated law's constants for ``base`` in ``members`` by the proxy
+    (:func:`~cyberplayer.pipelines.calibration.calibrate`); :class:`CalibrationFailed`
+    when every candidate fails."""
+    from cyberplayer.learn.dqn import training_members
+
+    mode = base.game.mode
+    t0 = time.perf_counter()
+    say(
+        f"{mode}: calibrating the imitated law for {target.name} in {members} "
+        f"({calibration_blocks} blocks per candidate from seed {calibration_seed(seed)})"
+    )
+    evaluate = proxy_evaluator(
+        base,
+        training_members(base),
+        seed=seed,
+        blocks=calibration_blocks,
+        trials=trials,
+        duration_s=duration_s,
+        workers=workers,
+        group=members,
+    )
+    cal = calibrate(mode, evaluate, say=say)
+    cal.seed, cal.blocks, cal.trials = calibration_seed(seed), calibration_blocks, trials
+    cal.wall_s = time.perf_counter() - t0
+    if cal.all_failed:
+        raise CalibrationFailed(cal, mode)
+    say(f"{mode}: chosen {', '.join(f'{k} {v:g}' for k, v in cal.best.constants.items())}")
+    return cal
+
+
+def _record_target(out: Path, info: dict[str, Any]) -> MLPPolicy:
+    """``info`` (whom the model emulates, where, how it was set) added to the metadata of
+    ``out/model.pt`` and to ``out/meta.json``; the model as saved."""
+    from cyberplayer.io.files import write_json
+    from cyberplayer.learn.model_io import load_policy, save_model
+    from cyberplayer.policy import MLPPolicy
+
+    policy = load_policy(out / "model.pt")
+    if not isinstance(policy, MLPPolicy):  # train writes one; anything else is a bug
+        raise CyberplayerError(f"{out / 'model.pt'} is not a trained network")
+    save_model(out / "model.pt", policy, {**policy.metadata, **info})
+    meta_path = out / "meta.json"
+    meta = json.loads(meta_path.read_text(encoding="utf-8"))
+    write_json(meta_path, {**meta, **info})
+    policy = load_policy(out / "model.pt")
+    assert isinstance(policy, MLPPolicy)
+    return policy
+
+
+def _assess_config(
+    members: str, mode: str, *, seed: int, blocks: int, trials: int, duration_s: float
+) -> AssessConfig:
+    """The final assessment's blocks (fresh seeds, :func:`assessment_seed`) in ``members``."""
+    from cyberplayer.evaluation.assessment import AssessConfig
+
+    return AssessConfig(
+        blocks=blocks,
+        trials=trials,
+        duration_s=duration_s,
+        seed=assessment_seed(seed),
+        modes=(mode,),
+        group=members,
+    )
+
+
+def _assess_cp_and_law(
+    policy: MLPPolicy,
+    out: Path,
+    sub: str,
+    acfg: AssessConfig,
+    vts: Sequence[VirtualTrainerSpec],
+    *,
+    workers: int,
+    progress: bool | None,
+    argv: Sequence[str] | None,
+) -> tuple[ModeAssessment, ModeAssessment]:
+    """The CP (``out/assess/SUB``) and the target's own law played as the CP (the gate's
+    baseline, ``out/assess_law/SUB``) on the same fresh trials with ``vts``."""
+    from cyberplayer.learn.vt_player import VirtualTrainerPlayer
+
+    mode = acfg.modes[0]
+    say(f"{mode}: assessing the CP on {acfg.blocks} fresh blocks from seed {acfg.seed}")
+    cp = run_assess(
+        policy,
+        out / "assess" / sub,
+        acfg,
+        members=vts,
+        source=str(out / "model.pt"),
+        workers=workers,
+        progress=progress is not False,
+        argv=argv,
+    ).modes[mode]
+    # The law reads every real neighbour (ghosts change nothing): a slot per neighbour of
+    # this group, so that a CP with more slots (over mixed sizes) has its baseline here.
+    slots = min(policy.max_neighbours, len(vts) - 1)
+    law_player = VirtualTrainerPlayer(vts[-1].params, slots, name="target-law")
+    law = run_assess(
+        law_player,
+        out / "assess_law" / sub,
+        acfg,
+        members=vts,
+        source="the target's own law",
+        workers=workers,
+        progress=progress is not False,
+        argv=argv,
+    ).modes[mode]
+    return cp, law
+
+
+def _verdict_json(
+    run: ModeRun, target: Target, members: str, seed: int, acfg: AssessConfig
+) -> dict[str, Any]:
+    """``verdict.json`` of one assessed group."""
+    return {
+        "target": target.name,
+        "group": members,
+        "mode": run.mode,
+        "seed": seed,
+        "equivalent": run.equivalent,
+        "largest_abs_bound_sd": run.largest_bound,
+        "gate_pass_fraction": run.cp.gate_pass_fraction,
+        "law_gate_pass_fraction": run.law.gate_pass_fraction,
+        "assessment_seed": acfg.seed,
+        "blocks": acfg.blocks,
+        "calibration_seed": run.calibration.seed,
+        "chosen": run.calibration.best.constants,
+        "times_s": {k: round(v, 1) for k, v in run.times.items()},
+        "equivalence": {
+            k: {"diff_sd": e.diff_sd, "ci90_sd": list(e.ci90_sd), "equivalent": e.equivalent}
+            for k, e in run.cp.equivalence.items()
+        },
+    }
 
 
 def _one_mode(
@@ -296,114 +652,47 @@ def _one_mode(
     trials: int,
     duration_s: float,
 ) -> ModeRun:
-    from cyberplayer.evaluation.assessment import AssessConfig
     from cyberplayer.io.files import atomic_write_text, write_json
     from cyberplayer.learn.dqn import training_members
-    from cyberplayer.learn.model_io import load_policy, save_model
-    from cyberplayer.learn.vt_player import VirtualTrainerPlayer
-    from cyberplayer.policy import MLPPolicy
 
     mode = base.game.mode
     vts = training_members(base)
     times: dict[str, float] = {}
-    t0 = time.perf_counter()
-    say(
-        f"{mode}: calibrating the imitated law for {target.name} in {members} "
-        f"({calibration_blocks} blocks per candidate from seed {calibration_seed(seed)})"
-    )
-    evaluate = proxy_evaluator(
+    cal = _calibrate_law(
         base,
-        vts,
+        members,
+        target=target,
         seed=seed,
-        blocks=calibration_blocks,
+        calibration_blocks=calibration_blocks,
+        workers=workers,
         trials=trials,
         duration_s=duration_s,
-        workers=workers,
-        group=members,
     )
-    cal = calibrate(mode, evaluate, say=say)
-    cal.seed, cal.blocks, cal.trials = calibration_seed(seed), calibration_blocks, trials
-    cal.wall_s = time.perf_counter() - t0
     times["calibration_s"] = cal.wall_s
-    if cal.all_failed:
-        raise CalibrationFailed(cal, mode)
     config = base.replace(**cal.overrides())
-    say(f"{mode}: chosen {', '.join(f'{k} {v:g}' for k, v in cal.best.constants.items())}")
     t1 = time.perf_counter()
     train(config, out, seed=seed, progress=progress, argv=argv)
     times["training_s"] = time.perf_counter() - t1
     write_calibration(out, cal)
     # The model records whom it emulates, in which group and mode, and how it was set.
-    policy = load_policy(out / "model.pt")
-    if not isinstance(policy, MLPPolicy):  # train writes one; anything else is a bug
-        raise CyberplayerError(f"{out / 'model.pt'} is not a trained network")
     info = {
         "target": {"text": target.text, "name": target.name, "vt": target.vt},
         "group": members,
         "mode": mode,
         "calibration": cal.to_dict(),
     }
-    save_model(out / "model.pt", policy, {**policy.metadata, **info})
-    meta_path = out / "meta.json"
-    meta = json.loads(meta_path.read_text(encoding="utf-8"))
-    write_json(meta_path, {**meta, **info})
+    policy = _record_target(out, info)
     t2 = time.perf_counter()
-    acfg = AssessConfig(
-        blocks=blocks,
-        trials=trials,
-        duration_s=duration_s,
-        seed=assessment_seed(seed),
-        modes=(mode,),
-        group=members,
+    acfg = _assess_config(
+        members, mode, seed=seed, blocks=blocks, trials=trials, duration_s=duration_s
     )
-    say(f"{mode}: assessing the CP on {blocks} fresh blocks from seed {acfg.seed}")
-    policy = load_policy(out / "model.pt")
-    cp = run_assess(
-        policy,
-        out / "assess",
-        acfg,
-        members=vts,
-        source=str(out / "model.pt"),
-        workers=workers,
-        progress=progress is not False,
-        argv=argv,
-    ).modes[mode]
-    law_player = VirtualTrainerPlayer(vts[-1].params, policy.max_neighbours, name="target-law")
-    law = run_assess(
-        law_player,
-        out / "assess_law",
-        acfg,
-        members=vts,
-        source="the target's own law",
-        workers=workers,
-        progress=progress is not False,
-        argv=argv,
-    ).modes[mode]
+    cp, law = _assess_cp_and_law(
+        policy, out, "", acfg, vts, workers=workers, progress=progress, argv=argv
+    )
     times["assessment_s"] = time.perf_counter() - t2
-    run = ModeRun(mode, out, cal, cp, law, times)
+    run = ModeRun(mode, out, cal, cp, law, times, members)
     atomic_write_text(out / "report.md", _report(run, target, members, acfg, seed))
-    write_json(
-        out / "verdict.json",
-        {
-            "target": target.name,
-            "group": members,
-            "mode": mode,
-            "seed": seed,
-            "equivalent": run.equivalent,
-            "largest_abs_bound_sd": run.largest_bound,
-            "gate_pass_fraction": cp.gate_pass_fraction,
-            "law_gate_pass_fraction": law.gate_pass_fraction,
-            "assessment_seed": acfg.seed,
-            "blocks": blocks,
-            "calibration_seed": cal.seed,
-            "chosen": cal.best.constants,
-            "times_s": {k: round(v, 1) for k, v in times.items()},
-            "equivalence": {
-                k: {"diff_sd": e.diff_sd, "ci90_sd": list(e.ci90_sd), "equivalent": e.equivalent}
-                for k, e in cp.equivalence.items()
-            },
-        },
-    )
+    write_json(out / "verdict.json", _verdict_json(run, target, members, seed, acfg))
     say(
         f"{mode}: {'equivalent' if run.equivalent else 'NOT equivalent'} to {target.name} "
         f"(largest |90% CI bound| {run.largest_bound:.2f} sd); gate {cp.gate_pass_fraction:.0%}"
@@ -461,6 +750,66 @@ def _report(run: ModeRun, target: Target, members: str, acfg: AssessConfig, seed
         f"{cal.seed} (never the assessment's); chosen {chosen} (largest |90% CI bound| "
         f"{cal.best.score:.2f} sd on the calibration blocks).",
         "- Time per stage: " + ", ".join(f"{k[:-2]} {v:.0f} s" for k, v in run.times.items()) + ".",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _sizes_report(
+    runs: dict[str, ModeRun],
+    target: Target,
+    sizes: dict[int, str],
+    blocks: int,
+    trials: int,
+    seed: int,
+) -> str:
+    """``report.md`` of a CP over mixed sizes: the verdict in every size, then the table."""
+    fails = [k for k, r in runs.items() if not r.equivalent]
+    names = ", ".join(map(str, sizes))
+    if not fails:
+        head = (
+            f"The closed-loop CP is equivalent to {target.name} in every group size ({names}; "
+            f"two one-sided tests at +-{MARGIN:g} {target.name} sd on all five paper metrics, "
+            f"{blocks} fresh blocks of {trials} trials in each)."
+        )
+    else:
+        head = (
+            f"The closed-loop CP is **not** equivalent to {target.name} in every group size: "
+            f"not in {', '.join(fails)} (two one-sided tests at +-{MARGIN:g} {target.name} sd "
+            f"on all five paper metrics, {blocks} fresh blocks of {trials} trials in each)."
+        )
+    lines = [
+        head,
+        "",
+        f"# {target.name}, one CP over the group sizes {names}, training seed {seed}",
+    ]
+    lines += [
+        "",
+        "| players | group | gain | equivalent (largest bound) | gate (law) | "
+        + " | ".join(_NAMES.values())
+        + " |",
+        "| --- | --- | --- | --- | --- | " + " | ".join("---" for _ in _NAMES) + " |",
+    ]
+    for r, n in zip(runs.values(), sizes, strict=True):
+        cells = [
+            f"{e.diff_sd:+.2f} [{e.ci90_sd[0]:+.2f}, {e.ci90_sd[1]:+.2f}]"
+            + ("" if e.equivalent else "*")
+            for e in r.cp.equivalence.values()
+        ]
+        lines.append(
+            f"| {n} | {r.members} | {r.calibration.best.constants['gain']:g} | "
+            f"{'yes' if r.equivalent else 'no'} ({r.largest_bound:.2f}) | "
+            f"{r.cp.gate_pass_fraction:.0%} ({r.law.gate_pass_fraction:.0%}) | "
+            + " | ".join(cells)
+            + " |"
+        )
+    first = next(iter(runs.values()))
+    lines += [
+        "",
+        "CP - target in target sd, 90% CI (`*` outside the margin). Calibration per size: "
+        "`calibration/N/`; assessment: `assess/N/`, the target's own law on the same trials: "
+        "`assess_law/N/`. Training: "
+        f"{first.times['training_s']:.0f} s.",
         "",
     ]
     return "\n".join(lines)
