@@ -275,6 +275,9 @@ PER_FILE: dict[str, dict[str, Column]] = {
     "training.csv": {
         "trial": Column("", "training trial, from 1", "int64"),
         "n_neighbours": Column("", "the target's neighbours in the trial", "int64"),
+        "group": Column(
+            "", "the trial's training group, from 0 in the order of the groups key", "int64"
+        ),
     },
     "participants.csv": {  # an online study: one row per participant
         "participant": Column(
