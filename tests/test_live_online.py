@@ -27,7 +27,7 @@ from cyberplayer.app.live.study import study_rooms
 from cyberplayer.core.constants import n_steps
 from cyberplayer.core.errors import CyberplayerError
 
-EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "online_study.toml"
+EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "protocol_online.toml"
 
 STUDY = """
 name = "online"
