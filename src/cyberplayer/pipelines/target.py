@@ -525,9 +525,11 @@ def _calibrate_law(
     workers: int,
     trials: int,
     duration_s: float,
+    evaluate: Any = None,
 ) -> Calibration:
     """The imitated law's constants for ``base`` in ``members`` by the proxy
-    (:func:`~cyberplayer.pipelines.calibration.calibrate`); :class:`CalibrationFailed`
+    (:func:`~cyberplayer.pipelines.calibration.calibrate`; ``evaluate``: the proxy's
+    evaluator when the caller holds it, else :func:`_proxy`'s); :class:`CalibrationFailed`
     when every candidate fails."""
 
     mode = base.game.mode
@@ -536,15 +538,16 @@ def _calibrate_law(
         f"{mode}: calibrating the imitated law for {target.name} in {members} "
         f"({calibration_blocks} blocks per candidate from seed {calibration_seed(seed)})"
     )
-    evaluate = _proxy(
-        base,
-        members,
-        seed=seed,
-        calibration_blocks=calibration_blocks,
-        workers=workers,
-        trials=trials,
-        duration_s=duration_s,
-    )
+    if evaluate is None:
+        evaluate = _proxy(
+            base,
+            members,
+            seed=seed,
+            calibration_blocks=calibration_blocks,
+            workers=workers,
+            trials=trials,
+            duration_s=duration_s,
+        )
     cal = calibrate(mode, evaluate, say=say)
     cal.seed, cal.blocks, cal.trials = calibration_seed(seed), calibration_blocks, trials
     cal.wall_s = time.perf_counter() - t0
@@ -707,17 +710,7 @@ def _one_mode(
     mode = base.game.mode
     vts = training_members(base)
     times: dict[str, float] = {}
-    cal = _calibrate_law(
-        base,
-        members,
-        target=target,
-        seed=seed,
-        calibration_blocks=calibration_blocks,
-        workers=workers,
-        trials=trials,
-        duration_s=duration_s,
-    )
-    times["calibration_s"] = cal.wall_s
+    # One proxy evaluator: the calibration's candidates and the refinement's Jacobian.
     evaluate = _proxy(
         base,
         members,
@@ -727,6 +720,18 @@ def _one_mode(
         trials=trials,
         duration_s=duration_s,
     )
+    cal = _calibrate_law(
+        base,
+        members,
+        target=target,
+        seed=seed,
+        calibration_blocks=calibration_blocks,
+        workers=workers,
+        trials=trials,
+        duration_s=duration_s,
+        evaluate=evaluate,
+    )
+    times["calibration_s"] = cal.wall_s
     t1 = time.perf_counter()
     _train_and_refine(
         base,
