@@ -225,3 +225,32 @@ def test_resume_removes_the_partial_file_a_kill_left(tmp_path) -> None:
         ".other.npz.cd34.partial",
         "checkpoint.npz",
     ]
+
+
+def test_a_killed_runs_partial_is_removed_and_a_live_ones_kept(tmp_path) -> None:
+    import subprocess
+    import sys
+
+    from cyberplayer.io.files import atomic_output_dir, remove_stale_partials
+
+    out = tmp_path / "run"
+    # a process that dies inside its build (os._exit: no clean-up runs, as with kill -9)
+    code = (
+        "import os, sys\n"
+        "from cyberplayer.io.files import atomic_output_dir\n"
+        "with atomic_output_dir(sys.argv[1], force=False) as tmp:\n"
+        "    (tmp / 'half').write_text('x')\n"
+        "    os._exit(9)\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1] / "src")}
+    assert subprocess.run([sys.executable, "-c", code, str(out)], env=env).returncode == 9
+    (dead,) = tmp_path.glob(".run.*.partial")
+    legacy = tmp_path / ".run.ab12cd.partial"  # no owner in its name: never touched
+    legacy.mkdir()
+    with atomic_output_dir(out, force=False) as tmp:
+        (live,) = (p for p in tmp_path.glob(".run.*.partial") if p not in (dead, legacy))
+        assert live == tmp and not dead.exists()  # the leftover went, this build stays
+        assert remove_stale_partials(out) == 0 and tmp.is_dir()
+        (tmp / "result").write_text("done")
+    assert sorted(p.name for p in tmp_path.iterdir()) == [legacy.name, "run"]
+    assert (out / "result").read_text() == "done"

@@ -164,8 +164,9 @@ def _sibling_dir(out: Path) -> Path:
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise CyberplayerError(f"cannot create {_shown(out.parent)}: {exc.strerror}") from None
+    remove_stale_partials(out)
     try:
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+        tmp = Path(tempfile.mkdtemp(prefix=_partial_prefix(out), suffix=".partial", dir=out.parent))
     except OSError as exc:
         raise CyberplayerError(f"cannot write in {_shown(out.parent)}: {exc.strerror}") from None
     tmp.chmod(0o777 & ~_umask())  # mkdtemp makes it private; results are ordinary files
@@ -308,7 +309,8 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     at all when the block raises (the temporary file is removed).
     """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
+    remove_stale_partials(path)
+    fd, tmp = tempfile.mkstemp(prefix=_partial_prefix(path), suffix=".partial", dir=path.parent)
     os.close(fd)
     try:
         yield Path(tmp)
@@ -318,6 +320,66 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def _start_time(pid: int) -> str | None:
+    """The start time of process ``pid`` in clock ticks since boot (Linux ``/proc``), or
+    ``None`` where it cannot be read: with the pid it names one process, a reused pid
+    another."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            stat = f.read()
+    except OSError:
+        return None
+    fields = stat[stat.rfind(b")") + 2 :].split()
+    return fields[19].decode() if len(fields) > 19 else None
+
+
+def _partial_prefix(path: Path) -> str:
+    """The temporary name's prefix for ``path``: ``.NAME.PID-START-``, the writing
+    process's id and start time, so a later run can tell a leftover from a live build."""
+    pid = os.getpid()
+    return f".{path.name}.{pid}-{_start_time(pid) or 0}-"
+
+
+def _owner_alive(partial: Path, name: str) -> bool:
+    """Whether the process that made ``partial`` (named by :func:`_partial_prefix`) may
+    still run: true for a name without an owner, a live pid whose start time matches, or
+    a pid whose start time cannot be read; false only for an owner known to be gone."""
+    tag = partial.name[len(name) + 2 :].split("-")
+    if len(tag) < 3 or not tag[0].isdecimal() or not tag[1].isdecimal():
+        return True  # not ours, or from an older version: left alone
+    pid = int(tag[0])
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return True
+    started = _start_time(pid)
+    return started is None or tag[1] == "0" or started == tag[1]
+
+
+def remove_stale_partials(path: str | Path) -> int:
+    """Remove the temporary files and folders that a killed process (``kill -9``: no
+    clean-up ran) left beside ``path``, and only those: a build whose owner still runs,
+    or whose owner cannot be told, is never touched. Return how many were removed."""
+    path = Path(path)
+    removed = 0
+    try:
+        leftovers = list(path.parent.glob(f".{glob.escape(path.name)}.*.partial"))
+    except OSError:
+        return 0
+    for partial in leftovers:
+        if _owner_alive(partial, path.name):
+            continue
+        if partial.is_dir() and not partial.is_symlink():
+            shutil.rmtree(partial, ignore_errors=True)
+        else:
+            with contextlib.suppress(OSError):
+                partial.unlink()
+        removed += not os.path.lexists(partial)
+    return removed
 
 
 def remove_partials(path: str | Path) -> int:
