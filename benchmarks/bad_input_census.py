@@ -46,7 +46,7 @@ EXTRA: list[tuple[list[str], bool]] = [
     (["train", "--set", "hidden=(0,)"], True),
     (["train", "--set", "reward_weights=1"], True),
     (["train", "--set", "lr=-1"], True),
-    (["train", "--set", "imitation_extrapolation=7"], True),
+    (["train", "--set", "imitation_extrapolation=201"], True),  # in range (7) is a training
     (["train", "--set", "imitation_signature_gain=nan"], True),
     (["train", "--resume"], True),
     (["validate", "--epsilon", "nan"], True),
