@@ -167,6 +167,16 @@ def add_serve_parser(
         metavar="FILE.pem",
         help="the private key (PEM) of --tls-cert",
     )
+    p.add_argument(
+        "--workers",
+        type=_count,
+        default=1,
+        metavar="N",
+        help="with --protocol: run its rooms in N worker processes (room i in worker i mod "
+        "N) behind the one port, so the server uses N cores; a worker that dies is "
+        "restarted on the same rooms, which continue from their recordings (default 1: "
+        "one process)",
+    )
     p.set_defaults(func=_cmd_serve)
 
 
@@ -262,6 +272,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         if protocol is None or protocol.study is None:
             raise CyberplayerError("--password-file needs --protocol with a [study] section")
         password = read_password_file(args.password_file)
+    if args.workers != 1:
+        _check_workers(args, protocol)
     sock = socket.socket(socket.AF_INET6 if ":" in config.host else socket.AF_INET)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
@@ -271,6 +283,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     config = replace(config, port=sock.getsockname()[1])
+    if args.workers > 1:
+        return _serve_workers(args, config, protocol, sock)
     if protocol is not None:
         from cyberplayer.app.live.study import study_rooms
 
@@ -289,16 +303,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         config = app.state.room.config
     else:
         app = create_app(config)
-    for room in app.state.rooms.values():
-        print(f"room {room.id}:")
-        for seat, url in room.join_urls().items():
-            print(f"  seat {seat} ({room.names[seat]}, participant {room.pids[seat]}): {url}")
-        print(f"  experimenter: {room.experimenter_url()}")
-        if getattr(room, "resumed", 0):
-            print(
-                f"  continuing the protocol at trial {room.resumed + 1} (earlier sessions "
-                f"completed {room.resumed})"
-            )
+    _print_rooms(app.state.rooms.values(), {})
     print(f"study overview: {app.state.room.base_url()}/study?token={app.state.study_token}")
     if app.state.lobby is not None:
         spec = app.state.lobby.spec
@@ -335,5 +340,72 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     server = LiveServer(uvicorn_config(app, config.host, config.port, **tls))
     server.run(sockets=[sock])
     if server.interrupted:  # the rooms are stopped, their recordings closed: 130, one line
+        raise KeyboardInterrupt
+    return 0
+
+
+def _print_rooms(rooms: Any, resumed: dict[str, int]) -> None:
+    """Every room's links, and where a resumed protocol continues (``resumed``: by room,
+    else the room's own ``resumed``)."""
+    for room in rooms:
+        print(f"room {room.id}:")
+        for seat, url in room.join_urls().items():
+            print(f"  seat {seat} ({room.names[seat]}, participant {room.pids[seat]}): {url}")
+        print(f"  experimenter: {room.experimenter_url()}")
+        done = resumed.get(room.id, getattr(room, "resumed", 0))
+        if done:
+            print(
+                f"  continuing the protocol at trial {done + 1} (earlier sessions completed {done})"
+            )
+
+
+def _check_workers(args: argparse.Namespace, protocol: Any) -> None:
+    """``--workers N`` (N != 1) goes with a protocol of N rooms or more, no [study], no TLS."""
+    if args.workers < 1:
+        raise CyberplayerError("--workers must be 1 or more")
+    if protocol is None:
+        raise CyberplayerError("--workers needs --protocol (its rooms are spread over them)")
+    if protocol.study is not None:
+        raise CyberplayerError(
+            "--workers with an online study ([study]) is not supported yet: its lobby runs "
+            "in one process (use --workers 1)"
+        )
+    if args.tls_cert is not None:
+        raise CyberplayerError(
+            "--workers and --tls-cert do not go together yet: put an HTTPS reverse proxy in "
+            "front (docs/cli.md, Online studies)"
+        )
+    if args.workers > len(protocol.rooms):
+        raise CyberplayerError(
+            f"--workers {args.workers} for {len(protocol.rooms)} room(s): at most one worker "
+            "per room"
+        )
+
+
+def _serve_workers(args: argparse.Namespace, config: Any, protocol: Any, sock: Any) -> int:
+    from cyberplayer.app.live.study import study_rooms
+    from cyberplayer.app.live.workers import serve_workers
+
+    rooms = study_rooms(  # the parent's rooms: links and names only, never started
+        protocol,
+        None,
+        host=config.host,
+        port=config.port,
+        allow_origins=config.allow_origins,
+        record_format=config.record_format,
+    )
+
+    def announce(resumed: dict[str, int]) -> None:
+        _print_rooms(rooms, resumed)
+        if protocol.cp:
+            print(f"cyber player: {rooms[0].config.model or 'the shipped closed-loop CP'}")
+        if config.record is not None:
+            print(f"recording to {config.record}/<room> (each room by its worker)")
+        else:
+            print("NOT recording (--no-record)")
+        print(f"participants: {'labelled' if rooms[0].config.labels else 'blinded'}")
+        print(f"{args.workers} worker processes")
+
+    if serve_workers(args.protocol, rooms, config, args.workers, sock, announce):
         raise KeyboardInterrupt
     return 0

@@ -23,6 +23,7 @@ from __future__ import annotations
 import asyncio
 import json
 import time
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -146,6 +147,38 @@ class StudyRoom(Room):
     def consent(self, seat: int) -> None:
         super().consent(seat)
         self.consented.add(seat)
+        if self.recorder is not None:  # on disk at once: a restarted room can read it
+            self.recorder.write_meta(self.meta())
+
+    def restore_consents(self) -> list[int]:
+        """After a restart on the same folder (a worker process that crashed): the seats
+        whose participant agreed to the consent text in an earlier session of this room
+        count as agreed (a ``consent_restored`` event each); returns those seats."""
+        if self.recorder is None or self.recorder.session == 0 or not self.protocol.consent:
+            return []
+        from cyberplayer.app.live.record import session_name
+
+        agreed: set[str] = set()
+        for k in range(self.recorder.session):
+            try:
+                meta = json.loads((self.recorder.dir / session_name("meta.json", k)).read_text())
+                events = list(meta["connections"])
+            except (OSError, ValueError, KeyError, TypeError):
+                continue
+            for e in events:
+                if isinstance(e, dict) and e.get("event") in ("consent", "consent_restored"):
+                    agreed.add(str(e.get("participant")))
+        seats = [
+            s
+            for s in self.game.humans
+            if self.participant.get(s) in agreed and s not in self.consented
+        ]
+        for s in seats:
+            self.consented.add(s)
+            self._event("consent_restored", s)
+        if seats:
+            self.recorder.write_meta(self.meta())
+        return seats
 
     # ------------------------------------------------------------ online studies
 
@@ -316,17 +349,26 @@ def _trial(t: Trial) -> dict[str, Any]:
     return {"block": t.block, "block_index": t.block_index, **t.condition.describe()}
 
 
-def study_rooms(protocol: Protocol, record: Path | None, **kw: Any) -> list[StudyRoom]:
-    """One :class:`StudyRoom` per room of ``protocol``, sharing loaded policies.
+def study_rooms(
+    protocol: Protocol,
+    record: Path | None,
+    *,
+    indices: Sequence[int] | None = None,
+    policies: PolicyCache | None = None,
+    **kw: Any,
+) -> list[StudyRoom]:
+    """One :class:`StudyRoom` per room of ``protocol`` (or per room of ``indices``, the
+    rooms' places in the protocol: a worker process's share), sharing loaded policies.
 
     ``record`` is the study's recording folder (each room records in ``record/<room>``).
     """
-    policies = PolicyCache()
+    policies = PolicyCache() if policies is None else policies
     if protocol.cp:  # load every model now: not in the event loop when a trial starts
         for i in range(len(protocol.rooms)):
             for t in protocol.plan(i):
                 policies.get(model_path(t.condition.cp_model or protocol.cp_model))
+    which = range(len(protocol.rooms)) if indices is None else indices
     try:
-        return [StudyRoom(protocol, i, record, policies, **kw) for i in range(len(protocol.rooms))]
+        return [StudyRoom(protocol, i, record, policies, **kw) for i in which]
     except OSError as exc:
         raise CyberplayerError(f"cannot start the study: {exc}") from None

@@ -106,6 +106,7 @@ class ParticipantLog:
     """A synthetic participant's session: welcome, trials and message counts."""
 
     welcome: dict[str, Any] | None = None
+    welcomed_unix: float = math.nan  # when the welcome came (this machine's clock)
     consented: bool = False
     finished: bool = False
     sent: int = 0
@@ -220,8 +221,9 @@ async def play_participant(
                         await ws.send(json.dumps({"type": "pong", "s": m["s"], "c": clock()}))
                         log.pongs += 1
                     elif kind == "welcome":
-                        log.welcome = m
-                        if m.get("consent") and m.get("stage") == "consent" and not log.consented:
+                        log.welcome, log.welcomed_unix = m, time.time()
+                        asked = m.get("consent") and m.get("stage") == "consent"
+                        if asked and not m.get("consented") and not log.consented:
                             tasks.append(asyncio.create_task(agree()))
                     elif kind == "end":
                         log.ends.append(m)
@@ -269,17 +271,56 @@ def _frame(
     tl.seen.append(len(others))
 
 
-async def run_experimenter(url: str, *, timeout_s: float = 3600.0) -> list[dict[str, Any]]:
+async def play_reconnecting(
+    url: str, spec: SyntheticParticipant, *, retry_s: float = 0.3, timeout_s: float = 3600.0
+) -> list[ParticipantLog]:
+    """:func:`play_participant` again whenever its connection is lost or refused before
+    the protocol finished, ``retry_s`` later (as the participant page reconnects); the
+    logs of every connection, in order."""
+    from websockets.exceptions import InvalidHandshake
+
+    logs: list[ParticipantLog] = []
+    async with asyncio.timeout(timeout_s):
+        while not (logs and logs[-1].finished):
+            try:
+                logs.append(await play_participant(url, spec, timeout_s=timeout_s))
+            except (OSError, InvalidHandshake):
+                pass  # the server (or the room's worker) is not up: try again
+            if not logs or not logs[-1].finished:
+                await asyncio.sleep(retry_s)
+    return logs
+
+
+async def run_experimenter(
+    url: str, *, timeout_s: float = 3600.0, retry_s: float | None = None
+) -> list[dict[str, Any]]:
     """Drive a protocol room from its experimenter WebSocket ``url`` to its end.
 
     Sends ``next`` whenever the room allows it (every seat connected and agreed, no trial
     or break under way) and ``end`` once every planned trial is played; returns the
-    replies to those commands. Refused commands are not errors: the room says why.
+    replies to those commands. Refused commands are not errors: the room says why. With
+    ``retry_s``, a lost or refused connection is opened again that much later, until the
+    protocol finished.
     """
-    from websockets.asyncio.client import connect
+    from websockets.exceptions import ConnectionClosed, InvalidHandshake
 
     replies: list[dict[str, Any]] = []
-    async with connect(url) as ws, asyncio.timeout(timeout_s):
+    async with asyncio.timeout(timeout_s):
+        while True:
+            try:
+                if await _experiment(url, replies) or retry_s is None:
+                    return replies
+            except (OSError, InvalidHandshake, ConnectionClosed):
+                if retry_s is None:
+                    raise
+            await asyncio.sleep(retry_s)
+
+
+async def _experiment(url: str, replies: list[dict[str, Any]]) -> bool:
+    """One connection of :func:`run_experimenter`; True once the protocol finished."""
+    from websockets.asyncio.client import connect
+
+    async with connect(url) as ws:
         pending: str | None = None
         async for raw in ws:
             m = json.loads(raw)
@@ -291,14 +332,14 @@ async def run_experimenter(url: str, *, timeout_s: float = 3600.0) -> list[dict[
                 continue
             proto, commands = m.get("protocol") or {}, m.get("commands") or {}
             if proto.get("stage") == "finished":
-                return replies
+                return True
             if commands.get("next"):
                 pending = "next"
             elif proto.get("next") is None and proto.get("current") is None and commands.get("end"):
                 pending = "end"
             if pending is not None:
                 await ws.send(json.dumps({"type": pending}))
-    return replies
+    return False
 
 
 @dataclass
