@@ -32,6 +32,7 @@ BENCHMARKS = [
     "bench_live_attack",
     "bench_live_rooms",
     "bench_online_lobby",
+    "bench_online",
 ]
 
 

@@ -639,9 +639,12 @@ class Room:
             self.game.stats[seat].disconnects += 1
             self._event("disconnect", seat)
 
-    def stats(self) -> dict[str, Any]:
+    def stats(self, since: int = 0) -> dict[str, Any]:
+        """Tick timing (of the ticks after the first ``since``: ``ticks`` counts them all),
+        CP decisions of the trial, input counters, connections and participants."""
         iv = np.array(self.intervals)[1:]
         out: dict[str, Any] = {"ticks": int(iv.size), "phase": self.phase, "room": self.id}
+        iv = iv[max(0, since) :]
         if iv.size:
             out.update(
                 tick_p50_ms=float(np.percentile(iv, 50) * 1e3),

@@ -6,7 +6,8 @@ Routes
 ``GET /experimenter/<room>``    the experimenter page (``static/experimenter.html``)
 ``WS  /ws/<room>?seat=<k>&token=<t>[&pid=<id>]``  a human seat (contract in the README)
 ``WS  /ws/<room>/experimenter?token=<t>``       the experimenter's live view and control
-``GET /api/<room>/stats?token=<t>``             tick timing and input counters (experimenter)
+``GET /api/<room>/stats?token=<t>[&since=<n>]`` tick timing (after the first n ticks) and
+                                                input counters (experimenter)
 ``GET /study?token=<t>``, ``/api/study?token=<t>``  every room's state (the study's token)
 
 Every room (:class:`cyberplayer.app.live.room.Room`) has its own game loop, an asyncio task
@@ -318,7 +319,8 @@ async def _stats(request: Request) -> Response:
         request.path_params["room"], request.query_params.get("token")
     ):
         return PlainTextResponse("forbidden", status_code=403)
-    return JSONResponse(room.stats())
+    since = request.query_params.get("since", "0")
+    return JSONResponse(room.stats(int(since) if since.isdigit() and len(since) < 10 else 0))
 
 
 def _study_refused(request: Request) -> Response | None:
