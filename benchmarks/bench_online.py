@@ -40,6 +40,8 @@ from typing import Any
 import numpy as np
 
 HUMANS = 4
+#: Seconds between two participants' arrivals.
+STAGGER_S = 0.025
 PROTOCOL = """
 name = "bench-online"
 seed = 11
@@ -157,6 +159,9 @@ async def _scenario(lines: list[str], duration: float, clients: str) -> dict[str
     stop = asyncio.Event()
     tasks = []
     for k, url in enumerate(seats):
+        # Arrivals 25 ms apart: all from 127.0.0.1, they would otherwise meet the server's
+        # cap of pending connections per address (PER_IP_PENDING), as a storm would.
+        await asyncio.sleep(STAGGER_S)
         ws = url.replace("http://", "ws://").replace("/play/", "/ws/")
         if clients == "light":
             tasks.append(asyncio.create_task(_light(ws, stop, k)))

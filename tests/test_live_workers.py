@@ -16,6 +16,7 @@ import threading
 import time
 from pathlib import Path
 from typing import Any
+from urllib.request import urlopen
 
 import pytest
 
@@ -249,7 +250,13 @@ def test_a_worker_killed_mid_trial_is_back_within_5_s_and_its_rooms_continue(
             os.kill(pids["b"], signal.SIGKILL)
             killed = time.time()
             done = await asyncio.gather(*players.values(), *bosses)
-            return {"players": dict(zip(players, done[: len(players)], strict=True))}
+            overview = next(x for x in lines if x.startswith("study overview: "))
+            url = overview.split(": ", 1)[1].replace("/study?", "/api/study?")
+            study = await asyncio.to_thread(lambda: json.loads(urlopen(url, timeout=10).read()))
+            return {
+                "players": dict(zip(players, done[: len(players)], strict=True)),
+                "study": study,
+            }
 
         result = asyncio.run(scenario())
         proc.send_signal(signal.SIGTERM)
@@ -265,6 +272,10 @@ def test_a_worker_killed_mid_trial_is_back_within_5_s_and_its_rooms_continue(
     assert float(restarted.group(2)) < 5.0
     assert not _alive(pids["b"]) and not _alive(int(restarted.group(1)))  # stopped by pid
     assert not _alive(pids["a"])
+    study = result["study"]  # the parent's overview gathers the workers' rooms
+    assert [r["room"] for r in study["rooms"]] == ["a", "b"]
+    assert all(r["protocol"]["stage"] == "finished" for r in study["rooms"])
+    assert [w["restarts"] for w in study["workers"]] == [0, 1]
     for (room, seat), logs in result["players"].items():
         assert logs[-1].finished, (room, seat)
         if room == "a":
@@ -272,6 +283,7 @@ def test_a_worker_killed_mid_trial_is_back_within_5_s_and_its_rooms_continue(
             continue
         assert len(logs) >= 2  # cut by the kill, then played on
         back = min(log.welcomed_unix for log in logs[1:]) - killed
+        print(f"room b seat {seat}: welcomed again {back:.2f} s after the kill")  # -s: figures
         assert 0 < back < 5.0, f"room b back {back:.2f} s after the kill"
     # Room a: its two trials, every sample of every seat, in its first session's files.
     a = read_trajectories(rec / "a" / "trajectories.csv")
@@ -290,6 +302,7 @@ def test_a_worker_killed_mid_trial_is_back_within_5_s_and_its_rooms_continue(
             )
             if p == pid
         ]
+        print(f"{pid}: {killed - max(times):.3f} s of samples lost, restart {restarted[2]} s")
         assert killed - max(times) < 1.0, f"{pid}: {killed - max(times):.2f} s of samples lost"
         assert len(times) > 60  # it was mid-trial
     # ... and the next session plays the interrupted trial again, then the second one.
@@ -331,3 +344,57 @@ def test_workers_die_with_their_parent_and_options_are_checked(tmp_path: Path, c
         res = cli("serve", "--port", "0", "--no-record", *argv)
         assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
         assert res.stderr.startswith("error: ") and words in res.stderr, res.stderr
+
+
+def test_a_router_sends_each_room_to_the_server_of_its_shard(tmp_path: Path) -> None:
+    import cyberplayer
+
+    proto = _protocol(tmp_path)
+    shards = [
+        _serve_workers(tmp_path, "--protocol", str(proto), "--shard", f"{k}/2", "--record", "rec")
+        for k in range(2)
+    ]
+    src = str(Path(cyberplayer.__file__).parents[1])
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([src, os.environ.get("PYTHONPATH", "")])}
+    ports = [re.search(r"http://127.0.0.1:(\d+)/", "\n".join(lines)) for _, lines in shards]
+    assert all(ports)
+    addresses = [f"127.0.0.1:{m.group(1)}" for m in ports if m is not None]
+    cmd = [sys.executable, "-m", "cyberplayer.app.live.proxy", "--listen", "127.0.0.1:0"]
+    cmd += ["--protocol", str(proto), "--shard", addresses[0], "--shard", addresses[1]]
+    router = subprocess.Popen(
+        cmd,
+        env=env,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert router.stdout is not None
+        table = [router.stdout.readline().strip() for _ in range(3)]
+        assert table[:2] == [f"room a: {addresses[0]}", f"room b: {addresses[1]}"]
+        port = int(table[2].rsplit(":", 1)[1])
+        for k, (_, lines) in enumerate(shards):
+            rooms = [x for x in lines if x.startswith("room ")]
+            assert rooms == [f"room {'ab'[k]}:"]  # a shard serves its own rooms only
+            link = next(x for x in lines if "/play/" in x).split(": ", 1)[1]
+            url = re.sub(r"http://[^/]+/play/", f"ws://127.0.0.1:{port}/ws/", link)
+
+            async def welcome(u: str = url) -> dict[str, Any]:
+                async with connect(u) as ws:
+                    return dict(json.loads(await ws.recv()))
+
+            assert asyncio.run(welcome())["type"] == "welcome"
+        assert _raw(port, b"GET /study HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n").startswith(
+            b"HTTP/1.1 404"  # nothing but rooms behind the router
+        )
+        page = _raw(port, b"GET /play/b HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")
+        assert page.startswith(b"HTTP/1.1 200")
+    finally:
+        router.send_signal(signal.SIGINT)
+        assert router.wait(timeout=10) == 130
+        for proc, _ in shards:
+            proc.send_signal(signal.SIGTERM)
+            proc.wait(timeout=30)
+    rec = tmp_path / "rec"  # shared storage: one folder per room, each with one writer
+    assert sorted(p.name for p in rec.iterdir()) == ["a", "b"]
+    for room in "ab":
+        assert json.loads((rec / room / "meta.json").read_text())["config"]["room"] == room

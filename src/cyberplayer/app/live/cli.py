@@ -26,6 +26,13 @@ def _count(text: str) -> int:
     return value
 
 
+def _shard(text: str) -> tuple[int, int]:
+    k, slash, n = text.partition("/")
+    if not (slash and k.isdigit() and n.isdigit() and int(k) < int(n) <= 10_000):
+        raise argparse.ArgumentTypeError(f"expected K/N with 0 <= K < N, got {text!r}")
+    return int(k), int(n)
+
+
 def _seconds(text: str) -> float:
     try:
         value = float(text)
@@ -177,6 +184,15 @@ def add_serve_parser(
         "restarted on the same rooms, which continue from their recordings (default 1: "
         "one process)",
     )
+    p.add_argument(
+        "--shard",
+        type=_shard,
+        default=None,
+        metavar="K/N",
+        help="with --protocol: serve only its rooms i with i mod N = K (0 <= K < N), so that "
+        "N servers, on this machine or others, share a study behind a router (python -m "
+        "cyberplayer.app.live.proxy; docs/lab/online.md); default: every room",
+    )
     p.set_defaults(func=_cmd_serve)
 
 
@@ -272,8 +288,18 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         if protocol is None or protocol.study is None:
             raise CyberplayerError("--password-file needs --protocol with a [study] section")
         password = read_password_file(args.password_file)
+    indices = None  # every room of the protocol
+    if args.shard is not None:
+        if protocol is None:
+            raise CyberplayerError("--shard needs --protocol (its rooms are shared out)")
+        k, n = args.shard
+        indices = [i for i in range(len(protocol.rooms)) if i % n == k]
+        if not indices:
+            raise CyberplayerError(
+                f"--shard {k}/{n}: the protocol has {len(protocol.rooms)} room(s), none for it"
+            )
     if args.workers != 1:
-        _check_workers(args, protocol)
+        _check_workers(args, protocol, indices)
     sock = socket.socket(socket.AF_INET6 if ":" in config.host else socket.AF_INET)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
@@ -284,7 +310,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
     config = replace(config, port=sock.getsockname()[1])
     if args.workers > 1:
-        return _serve_workers(args, config, protocol, sock)
+        return _serve_workers(args, config, protocol, sock, indices)
     if protocol is not None:
         from cyberplayer.app.live.study import study_rooms
 
@@ -292,6 +318,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
             study_rooms(
                 protocol,
                 config.record,
+                indices=indices,
                 host=config.host,
                 port=config.port,
                 allow_origins=config.allow_origins,
@@ -359,7 +386,7 @@ def _print_rooms(rooms: Any, resumed: dict[str, int]) -> None:
             )
 
 
-def _check_workers(args: argparse.Namespace, protocol: Any) -> None:
+def _check_workers(args: argparse.Namespace, protocol: Any, indices: list[int] | None) -> None:
     """``--workers N`` (N != 1) goes with a protocol of N rooms or more, no [study], no TLS."""
     if args.workers < 1:
         raise CyberplayerError("--workers must be 1 or more")
@@ -375,20 +402,23 @@ def _check_workers(args: argparse.Namespace, protocol: Any) -> None:
             "--workers and --tls-cert do not go together yet: put an HTTPS reverse proxy in "
             "front (docs/cli.md, Online studies)"
         )
-    if args.workers > len(protocol.rooms):
+    rooms = len(protocol.rooms) if indices is None else len(indices)
+    if args.workers > rooms:
         raise CyberplayerError(
-            f"--workers {args.workers} for {len(protocol.rooms)} room(s): at most one worker "
-            "per room"
+            f"--workers {args.workers} for {rooms} room(s): at most one worker per room"
         )
 
 
-def _serve_workers(args: argparse.Namespace, config: Any, protocol: Any, sock: Any) -> int:
+def _serve_workers(
+    args: argparse.Namespace, config: Any, protocol: Any, sock: Any, indices: list[int] | None
+) -> int:
     from cyberplayer.app.live.study import study_rooms
     from cyberplayer.app.live.workers import serve_workers
 
     rooms = study_rooms(  # the parent's rooms: links and names only, never started
         protocol,
         None,
+        indices=indices,
         host=config.host,
         port=config.port,
         allow_origins=config.allow_origins,
@@ -406,6 +436,7 @@ def _serve_workers(args: argparse.Namespace, config: Any, protocol: Any, sock: A
         print(f"participants: {'labelled' if rooms[0].config.labels else 'blinded'}")
         print(f"{args.workers} worker processes")
 
-    if serve_workers(args.protocol, rooms, config, args.workers, sock, announce):
+    which = list(range(len(protocol.rooms))) if indices is None else indices
+    if serve_workers(args.protocol, rooms, which, config, args.workers, sock, announce):
         raise KeyboardInterrupt
     return 0

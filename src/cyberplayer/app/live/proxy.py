@@ -86,18 +86,23 @@ def _answer(status: str, text: str) -> bytes:
     ).encode() + body
 
 
-class Front:
-    """The proxy: ``target(room)`` gives the port of a room's worker (None: not up now,
-    answered 503; the pages retry), ``home`` the port of the parent's app."""
+#: Where a connection goes: a port on 127.0.0.1, or (host, port).
+Address = int | tuple[str, int]
 
-    def __init__(self, target: Callable[[str], int | None], home: int) -> None:
+
+class Front:
+    """The proxy: ``target(room)`` gives the address of a room's server (None: not up now,
+    answered 503; the pages retry), ``home`` the address of everything else (None: the
+    proxy answers 404 itself, as the router of :func:`router_main` does)."""
+
+    def __init__(self, target: Callable[[str], Address | None], home: Address | None) -> None:
         self.target, self.home = target, home
         self.guard = ConnectionGuard()
         self.server: asyncio.AbstractServer | None = None
         self.forwarded = 0  # connections handed to a worker or the parent's app
         self.refused = 0  # answered by the proxy itself (503, 400, 431)
 
-    def port_for(self, path: str) -> int | None:
+    def address_for(self, path: str) -> Address | None:
         room = route(path)
         return self.home if room is None else self.target(room)
 
@@ -152,21 +157,25 @@ class _Client(asyncio.Protocol):
             self._answer("400 Bad Request", "bad request\n")
             return
         path, head = parsed
-        port = self.front.port_for(path)
-        if port is None:
-            self._answer("503 Service Unavailable", "the room is restarting: retry shortly\n")
+        address = self.front.address_for(path)
+        if address is None:
+            if route(path) is None:
+                self._answer("404 Not Found", "not found\n")
+            else:
+                self._answer("503 Service Unavailable", "the room is restarting: retry shortly\n")
             return
         first = head + bytes(self.buf[end + 4 :])
         self.buf.clear()
         self.connecting = True
         assert self.transport is not None
         self.transport.pause_reading()
-        asyncio.get_running_loop().create_task(self._connect(port, first))
+        asyncio.get_running_loop().create_task(self._connect(address, first))
 
-    async def _connect(self, port: int, first: bytes) -> None:
+    async def _connect(self, address: Address, first: bytes) -> None:
         loop = asyncio.get_running_loop()
+        host, port = ("127.0.0.1", address) if isinstance(address, int) else address
         try:
-            up, _ = await loop.create_connection(lambda: _Upstream(self), "127.0.0.1", port)
+            up, _ = await loop.create_connection(lambda: _Upstream(self), host, port)
         except OSError:
             self._answer("503 Service Unavailable", "the room is restarting: retry shortly\n")
             return
@@ -246,3 +255,70 @@ class _Upstream(asyncio.Protocol):
         if t is not None:
             with contextlib.suppress(RuntimeError):
                 t.resume_reading()
+
+
+# ------------------------------------------------------------------ beyond one machine
+
+
+def shard_table(rooms: list[str], shards: list[tuple[str, int]]) -> dict[str, tuple[str, int]]:
+    """Room ``i`` of a protocol on shard ``i mod N`` (the rule of ``serve --shard K/N``).
+
+    >>> shard_table(["a", "b", "c"], [("10.0.0.1", 8000), ("10.0.0.2", 8000)])["c"]
+    ('10.0.0.1', 8000)
+    """
+    return {name: shards[i % len(shards)] for i, name in enumerate(rooms)}
+
+
+def _address(text: str, lowest: int = 1) -> tuple[str, int]:
+    host, colon, port = text.rpartition(":")
+    if not colon or not host or not port.isdigit() or not lowest <= int(port) < 65536:
+        raise ValueError(f"expected HOST:PORT, got {text!r}")
+    return host.strip("[]"), int(port)
+
+
+def router_main(argv: list[str] | None = None) -> int:
+    """``python -m cyberplayer.app.live.proxy --listen HOST:PORT --protocol P --shard
+    HOST:PORT ...``: one public port for a study whose rooms are served by N ``serve
+    --protocol P --shard K/N`` servers (the K-th ``--shard`` given runs ``--shard K/N``)."""
+    import argparse
+    import sys
+
+    ap = argparse.ArgumentParser(prog="python -m cyberplayer.app.live.proxy")
+    ap.add_argument("--listen", required=True, metavar="HOST:PORT")
+    ap.add_argument("--protocol", required=True, metavar="FILE.toml")
+    ap.add_argument("--shard", action="append", required=True, metavar="HOST:PORT")
+    args = ap.parse_args(argv)
+    from pathlib import Path
+
+    from cyberplayer.app.live.protocol import load_protocol
+    from cyberplayer.core.errors import CyberplayerError
+
+    try:
+        listen = _address(args.listen, lowest=0)  # 0: any free port
+        shards = [_address(s) for s in args.shard]
+        rooms = [name for name, _ in load_protocol(Path(args.protocol)).rooms]
+        sock = socket.socket(socket.AF_INET6 if ":" in listen[0] else socket.AF_INET)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind(listen)
+    except (ValueError, OSError, CyberplayerError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    table = shard_table(rooms, shards)
+    for name, (host, port) in table.items():
+        print(f"room {name}: {host}:{port}")
+    front = Front(lambda room: table.get(room, shards[0]), None)  # unknown: its 404
+
+    async def main() -> None:
+        await front.start(sock)
+        print(f"routing on {listen[0]}:{sock.getsockname()[1]}", flush=True)
+        await asyncio.Event().wait()
+
+    try:
+        asyncio.run(main())
+    except KeyboardInterrupt:
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(router_main())

@@ -189,13 +189,15 @@ class Supervisor:
         self,
         spec: dict[str, Any],
         names: list[str],
+        indices: list[int],
         workers: int,
         secrets: dict[str, dict[str, Any]],
         say: Callable[[str], None] = print,
     ) -> None:
+        """``names`` and ``indices``: the rooms served and their places in the protocol."""
         self.spec, self.secrets, self.say = spec, secrets, say
         self.workers = [
-            Worker(k, share, [names[i] for i in share])
+            Worker(k, [indices[i] for i in share], [names[i] for i in share])
             for k, share in enumerate(shares(len(names), workers))
         ]
         self.by_room = {name: w for w in self.workers for name in w.names}
@@ -390,12 +392,14 @@ def home_app(rooms: list[Any], study_token: str, supervisor: Supervisor) -> Any:
 def serve_workers(
     protocol_path: Path,
     rooms: list[Any],
+    indices: list[int],
     config: Any,
     workers: int,
     sock: socket.socket,
     announce: Callable[[dict[str, int]], None],
 ) -> bool:
-    """Serve ``rooms`` (made by the parent, never started) over ``workers`` processes on
+    """Serve ``rooms`` (made by the parent, never started; ``indices``: their places in
+    the protocol) over ``workers`` processes on
     the bound public socket ``sock``; ``announce(resumed)`` prints the links once every
     worker serves. Returns whether a signal stopped the server."""
     import secrets as _secrets
@@ -415,7 +419,7 @@ def serve_workers(
     }
     secrets = {r.id: room_secrets(r) for r in rooms}
     supervisor = Supervisor(
-        spec, [r.id for r in rooms], workers, secrets, lambda s: print(s, flush=True)
+        spec, [r.id for r in rooms], indices, workers, secrets, lambda s: print(s, flush=True)
     )
     home_sock = socket.socket(socket.AF_INET)
     home_sock.bind(("127.0.0.1", 0))
