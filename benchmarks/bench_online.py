@@ -12,7 +12,9 @@ An automatic experimenter starts each room's trial and leaves.
 Reported (``name: value``): per run (``w1_``, ``w2_`` ...), the largest room's tick
 interval p99 and the median room's, during the trial (``/api/<room>/stats?since=``), the
 largest CP decision p99, samples lost (every seat of every room should have the trial's
-``n_steps`` samples in its recording), human samples played by the stand-in (a client
+``n_steps`` samples in its recording; rooms whose trial never started, because a seat
+never connected, are counted in ``rooms_started``), connections made and lost by the
+clients, human samples played by the stand-in (a client
 disconnected), the recorded one-way input latency p50/p99, the CPU used by the parent
 (the proxy) and by the workers during the trial, and the load average before and after.
 
@@ -100,17 +102,30 @@ def _serve(folder: Path, protocol: Path, workers: int) -> tuple[subprocess.Popen
     return proc, lines
 
 
-async def _light(url: str, stop: asyncio.Event, seed: int) -> None:
-    """A load generator: a sine wave at 60 Hz with its send time, pings answered."""
+async def _light(url: str, stop: asyncio.Event, seed: int, log: dict[str, int]) -> None:
+    """A load generator: a sine wave at 60 Hz with its send time, pings answered; a lost
+    or refused connection is opened again 0.3 s later (as the participant page does)."""
+    from websockets.exceptions import ConnectionClosed, InvalidHandshake
+
+    while not stop.is_set():
+        try:
+            await _light_once(url, stop, seed, log)
+            return
+        except (OSError, ConnectionClosed, InvalidHandshake, TimeoutError):
+            log["lost"] += 1
+            await asyncio.sleep(0.3)
+
+
+async def _light_once(url: str, stop: asyncio.Event, seed: int, log: dict[str, int]) -> None:
     from websockets.asyncio.client import connect
 
     phase = np.random.default_rng(seed).uniform(0, 2 * math.pi)
-    async with connect(url) as ws:
+    async with connect(url, open_timeout=30) as ws:
+        log["connected"] += 1
 
         async def sender() -> None:
-            t0 = time.perf_counter()
             while True:
-                t = time.perf_counter() - t0
+                t = time.perf_counter()  # the clock of its pongs too
                 await ws.send(json.dumps({"x": 0.3 * math.sin(2.0 * t + phase), "t": t}))
                 await asyncio.sleep(1 / 60)
 
@@ -131,18 +146,28 @@ async def _light(url: str, stop: asyncio.Event, seed: int) -> None:
             task.cancel()
 
 
-async def _start_trial(url: str) -> None:
-    """The experimenter: ``next`` once the room allows it, then away."""
+async def _start_trial(url: str, timeout_s: float) -> bool:
+    """The experimenter: ``next`` once the room allows it, then away; False when the room
+    could not start within ``timeout_s`` (a seat never connected)."""
     from websockets.asyncio.client import connect
+    from websockets.exceptions import ConnectionClosed, InvalidHandshake
 
-    async with connect(url) as ws:
-        async for raw in ws:
-            m = json.loads(raw)
-            if m.get("type") == "next" and m.get("ok"):
-                return
-            if m.get("type") == "state" and (m.get("commands") or {}).get("next"):
-                await ws.send(json.dumps({"type": "next"}))
-                await asyncio.sleep(0.2)
+    try:
+        async with asyncio.timeout(timeout_s):
+            while True:
+                try:
+                    async with connect(url, open_timeout=30) as ws:
+                        async for raw in ws:
+                            m = json.loads(raw)
+                            if m.get("type") == "next" and m.get("ok"):
+                                return True
+                            if m.get("type") == "state" and (m.get("commands") or {}).get("next"):
+                                await ws.send(json.dumps({"type": "next"}))
+                                await asyncio.sleep(0.2)
+                except (OSError, ConnectionClosed, InvalidHandshake):
+                    await asyncio.sleep(0.5)
+    except TimeoutError:
+        return False
 
 
 def _get(url: str) -> dict[str, Any]:
@@ -157,6 +182,7 @@ async def _scenario(lines: list[str], duration: float, clients: str) -> dict[str
     seats = [m.group(1) for x in lines if (m := re.search(r"(http://\S+/play/\S+)", x))]
     bosses = [x.split("experimenter: ")[1] for x in lines if "experimenter: " in x]
     stop = asyncio.Event()
+    log = {"connected": 0, "lost": 0}
     tasks = []
     for k, url in enumerate(seats):
         # Arrivals 25 ms apart: all from 127.0.0.1, they would otherwise meet the server's
@@ -164,7 +190,7 @@ async def _scenario(lines: list[str], duration: float, clients: str) -> dict[str
         await asyncio.sleep(STAGGER_S)
         ws = url.replace("http://", "ws://").replace("/play/", "/ws/")
         if clients == "light":
-            tasks.append(asyncio.create_task(_light(ws, stop, k)))
+            tasks.append(asyncio.create_task(_light(ws, stop, k, log)))
         else:
             spec = SyntheticParticipant(paper_vt(4 + k % 4), seed=k)
             tasks.append(asyncio.create_task(play_participant(ws, spec, timeout_s=duration + 120)))
@@ -173,9 +199,13 @@ async def _scenario(lines: list[str], duration: float, clients: str) -> dict[str
         re.sub(r"http://([^/]+)/experimenter/([\w-]+)\?", r"ws://\1/ws/\2/experimenter?", u)
         for u in bosses
     ]
-    await asyncio.wait_for(asyncio.gather(*(_start_trial(u) for u in exp)), 120)
+    started = await asyncio.gather(*(_start_trial(u, 90.0) for u in exp))
     await asyncio.sleep(2.0)  # the countdowns (1 s) are over: every trial runs
-    stats = [u.replace("/experimenter/", "/api/").replace("?token", "/stats?token") for u in bosses]
+    stats = [
+        u.replace("/experimenter/", "/api/").replace("?token", "/stats?token")
+        for u, ok in zip(bosses, started, strict=True)
+        if ok
+    ]
     first = await asyncio.to_thread(lambda: [_get(u) for u in stats])
     t0 = time.monotonic()
     await asyncio.sleep(max(1.0, duration - 5.0))
@@ -185,7 +215,9 @@ async def _scenario(lines: list[str], duration: float, clients: str) -> dict[str
     await asyncio.sleep(4.0)  # the trials end (and their summaries)
     stop.set()
     await asyncio.wait(tasks, timeout=30)
-    return {"stats": last, "measured_s": measured}
+    for task in tasks:
+        task.cancel()
+    return {"stats": last, "measured_s": measured, "started": sum(started), **log}
 
 
 def _recordings(rec: Path, duration: float) -> dict[str, float]:
@@ -195,6 +227,8 @@ def _recordings(rec: Path, duration: float) -> dict[str, float]:
     lost = stand_in = 0
     latency: list[float] = []
     for room in sorted(p for p in rec.iterdir() if p.is_dir()):
+        if not (room / "summary.json").is_file():
+            continue  # its trial never started (a seat never connected): counted apart
         t = read_table(room / "trajectories.csv")
         names = t.column("name").to_pylist()
         controller = t.column("controller").to_pylist()
@@ -240,12 +274,15 @@ def run_one(rooms: int, workers: int, duration: float, clients: str) -> dict[str
                 proc.kill()
                 proc.wait(timeout=10)
         rec = _recordings(folder / "rec", duration)
-    ticks = [s["tick_p99_ms"] for s in res["stats"]]
-    decisions = [s.get("cp_decision_p99_ms", math.nan) for s in res["stats"]]
+    ticks = [s["tick_p99_ms"] for s in res["stats"]] or [math.nan]
+    decisions = [s.get("cp_decision_p99_ms", math.nan) for s in res["stats"]] or [math.nan]
     out = {
+        "rooms_started": float(res["started"]),
+        "client_connections": float(res["connected"]),
+        "client_connections_lost": float(res["lost"]),
         "tick_p99_max_ms": max(ticks),
         "tick_p99_median_ms": float(np.median(ticks)),
-        "tick_p50_max_ms": max(s["tick_p50_ms"] for s in res["stats"]),
+        "tick_p50_max_ms": max([s["tick_p50_ms"] for s in res["stats"]] or [math.nan]),
         "cp_decision_p99_max_ms": max(decisions),
         "measured_s": res["measured_s"],
         **rec,

@@ -350,23 +350,23 @@ def test_a_router_sends_each_room_to_the_server_of_its_shard(tmp_path: Path) -> 
     import cyberplayer
 
     proto = _protocol(tmp_path)
-    shards = [
-        _serve_workers(tmp_path, "--protocol", str(proto), "--shard", f"{k}/2", "--record", "rec")
-        for k in range(2)
-    ]
+    shards: list[tuple[subprocess.Popen[str], list[str]]] = []
+    try:
+        for k in range(2):
+            args = ("--protocol", str(proto), "--shard", f"{k}/2", "--record", "rec")
+            shards.append(_serve_workers(tmp_path, *args))
+    except BaseException:
+        for proc, _ in shards:
+            proc.kill()
+            proc.wait(timeout=10)
+        raise
     src = str(Path(cyberplayer.__file__).parents[1])
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([src, os.environ.get("PYTHONPATH", "")])}
-    ports = [re.search(r"http://127.0.0.1:(\d+)/", "\n".join(lines)) for _, lines in shards]
-    assert all(ports)
-    addresses = [f"127.0.0.1:{m.group(1)}" for m in ports if m is not None]
+    ports = [re.findall(r"http://127.0.0.1:(\d+)/", "\n".join(lines))[0] for _, lines in shards]
+    addresses = [f"127.0.0.1:{port}" for port in ports]
     cmd = [sys.executable, "-m", "cyberplayer.app.live.proxy", "--listen", "127.0.0.1:0"]
     cmd += ["--protocol", str(proto), "--shard", addresses[0], "--shard", addresses[1]]
-    router = subprocess.Popen(
-        cmd,
-        env=env,
-        stdout=subprocess.PIPE,
-        text=True,
-    )
+    router = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, text=True)
     try:
         assert router.stdout is not None
         table = [router.stdout.readline().strip() for _ in range(3)]
@@ -390,10 +390,10 @@ def test_a_router_sends_each_room_to_the_server_of_its_shard(tmp_path: Path) -> 
         assert page.startswith(b"HTTP/1.1 200")
     finally:
         router.send_signal(signal.SIGINT)
-        assert router.wait(timeout=10) == 130
-        for proc, _ in shards:
+        for proc, _ in shards:  # each stopped by its pid, whatever happened above
             proc.send_signal(signal.SIGTERM)
-            proc.wait(timeout=30)
+        codes = [p.wait(timeout=30) for p in (router, *(proc for proc, _ in shards))]
+    assert codes[0] == 130 and all(c in (0, 130) for c in codes[1:]), codes
     rec = tmp_path / "rec"  # shared storage: one folder per room, each with one writer
     assert sorted(p.name for p in rec.iterdir()) == ["a", "b"]
     for room in "ab":
