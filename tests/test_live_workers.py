@@ -340,6 +340,10 @@ def test_workers_die_with_their_parent_and_options_are_checked(tmp_path: Path, c
         (["--protocol", str(proto), "--workers", "3"], "at most one worker per room"),
         (["--protocol", str(proto), "--workers", "0"], "1 or more"),
         (["--protocol", str(online), "--workers", "2"], "online study"),
+        (["--shard", "0/2"], "needs --protocol"),
+        (["--protocol", str(proto), "--shard", "2/2"], "0 <= K < N"),
+        (["--protocol", str(proto), "--shard", "2/3"], "none for it"),
+        (["--protocol", str(online), "--shard", "0/2"], "online study"),
     ):
         res = cli("serve", "--port", "0", "--no-record", *argv)
         assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr

@@ -292,6 +292,11 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     if args.shard is not None:
         if protocol is None:
             raise CyberplayerError("--shard needs --protocol (its rooms are shared out)")
+        if protocol.study is not None:
+            raise CyberplayerError(
+                "--shard with an online study ([study]) is not supported yet: its lobby "
+                "must see every arrival"
+            )
         k, n = args.shard
         indices = [i for i in range(len(protocol.rooms)) if i % n == k]
         if not indices:
