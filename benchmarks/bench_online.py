@@ -9,14 +9,16 @@ at 60 Hz), or with ``--clients light`` by a cheaper load generator (a sine wave 
 answering the pings) for room counts whose hidden VTs would take the cores from the server.
 An automatic experimenter starts each room's trial and leaves.
 
-Reported (``name: value``): per run (``w1_``, ``w2_`` ...), the largest room's tick
-interval p99 and the median room's, during the trial (``/api/<room>/stats?since=``), the
-largest CP decision p99, samples lost (every seat of every room should have the trial's
-``n_steps`` samples in its recording; rooms whose trial never started, because a seat
-never connected, are counted in ``rooms_started``), connections made and lost by the
-clients, human samples played by the stand-in (a client
-disconnected), the recorded one-way input latency p50/p99, the CPU used by the parent
-(the proxy) and by the workers during the trial, and the load average before and after.
+Reported (``name: value``): the CPU of one room's tick without sockets
+(``room_tick_cpu_ms``: R rooms need R times that per 30 ms tick); per run (``w1_``,
+``w2_`` ...): rooms whose trial started (a seat that never connects keeps its room
+waiting), the clients' connections made and lost, the largest room's tick interval p99
+and the median room's during the trial (``/api/<room>/stats?since=``), the largest CP
+decision p99, samples lost (every seat of every started room should have the trial's
+``n_steps`` samples in its recording), human samples played by the stand-in (a client
+disconnected), the recorded one-way input latency p50/p99, the CPU used by the serve
+process (with workers: the parent and its proxy) and by the workers, and the load
+average before and after.
 
     .venv/bin/python benchmarks/bench_online.py --rooms 10                 # synthetic
     .venv/bin/python benchmarks/bench_online.py --rooms 50 --clients light
@@ -295,6 +297,48 @@ def run_one(rooms: int, workers: int, duration: float, clients: str) -> dict[str
     return out
 
 
+def room_tick_cpu_ms(ticks: int = 600) -> float:
+    """CPU per tick of one room (4 people + CP + VT, recording on, frames queued for 4
+    clients), in this process, without sockets: what R rooms cost a core before I/O."""
+    import tempfile as _tempfile
+
+    import cyberplayer
+    from cyberplayer.app.live.game import LiveConfig
+    from cyberplayer.app.live.room import Client, Room
+
+    async def main() -> float:
+        policy = cyberplayer.load_policy(cyberplayer.pretrained_policy_path("closed_loop"))
+        with _tempfile.TemporaryDirectory() as tmp:
+            config = LiveConfig(
+                humans=HUMANS,
+                cp=1,
+                vt=1,
+                topology="ring",
+                duration_s=600.0,
+                record=Path(tmp) / "r",
+                room="r",
+                auto_start=False,
+            )
+            room = Room(config, policy)
+            g = room.game
+            for s in g.humans:  # frames stay in the clients' bounded queues
+                room.attach(s, Client(None, g.stats[s], room.server_now))  # type: ignore[arg-type]
+            room.phase = "running"
+            room.history, room.stand_in = [g.x.copy()], [g.stand_in()]
+            for k in range(50 + ticks):
+                if k == 50:
+                    t0 = time.process_time()
+                for s in g.humans:
+                    g.set_input(s, 0.3 * math.sin(0.05 * k + s))
+                room.tick(time.monotonic())
+            spent = time.process_time() - t0
+            assert room.recorder is not None
+            room.recorder.close()
+        return 1e3 * spent / ticks
+
+    return asyncio.run(main())
+
+
 def run(
     quick: bool = False,
     rooms: int | None = None,
@@ -306,6 +350,7 @@ def run(
     duration = duration if duration is not None else (15.0 if quick else 30.0)
     rooms = rooms if rooms is not None else (2 if quick else 10)
     out: dict[str, float] = {"online_rooms": float(rooms), "online_duration_s": duration}
+    out["online_room_tick_cpu_ms"] = room_tick_cpu_ms()
     for n in workers:
         for key, value in run_one(rooms, n, duration, clients).items():
             out[f"online_w{n}_{key}"] = value
