@@ -26,6 +26,13 @@ def _count(text: str) -> int:
     return value
 
 
+def _shard(text: str) -> tuple[int, int]:
+    k, slash, n = text.partition("/")
+    if not (slash and k.isdigit() and n.isdigit() and int(k) < int(n) <= 10_000):
+        raise argparse.ArgumentTypeError(f"expected K/N with 0 <= K < N, got {text!r}")
+    return int(k), int(n)
+
+
 def _seconds(text: str) -> float:
     try:
         value = float(text)
@@ -167,6 +174,25 @@ def add_serve_parser(
         metavar="FILE.pem",
         help="the private key (PEM) of --tls-cert",
     )
+    p.add_argument(
+        "--workers",
+        type=_count,
+        default=1,
+        metavar="N",
+        help="with --protocol: run its rooms in N worker processes (room i in worker i mod "
+        "N) behind the one port, so the server uses N cores; a worker that dies is "
+        "restarted on the same rooms, which continue from their recordings (default 1: "
+        "one process)",
+    )
+    p.add_argument(
+        "--shard",
+        type=_shard,
+        default=None,
+        metavar="K/N",
+        help="with --protocol: serve only its rooms i with i mod N = K (0 <= K < N), so that "
+        "N servers, on this machine or others, share a study behind a router (python -m "
+        "cyberplayer.app.live.proxy; docs/lab/online.md); default: every room",
+    )
     p.set_defaults(func=_cmd_serve)
 
 
@@ -262,6 +288,23 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         if protocol is None or protocol.study is None:
             raise CyberplayerError("--password-file needs --protocol with a [study] section")
         password = read_password_file(args.password_file)
+    indices = None  # every room of the protocol
+    if args.shard is not None:
+        if protocol is None:
+            raise CyberplayerError("--shard needs --protocol (its rooms are shared out)")
+        if protocol.study is not None:
+            raise CyberplayerError(
+                "--shard with an online study ([study]) is not supported yet: its lobby "
+                "must see every arrival"
+            )
+        k, n = args.shard
+        indices = [i for i in range(len(protocol.rooms)) if i % n == k]
+        if not indices:
+            raise CyberplayerError(
+                f"--shard {k}/{n}: the protocol has {len(protocol.rooms)} room(s), none for it"
+            )
+    if args.workers != 1:
+        _check_workers(args, protocol, indices)
     sock = socket.socket(socket.AF_INET6 if ":" in config.host else socket.AF_INET)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
@@ -271,6 +314,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     config = replace(config, port=sock.getsockname()[1])
+    if args.workers > 1:
+        return _serve_workers(args, config, protocol, sock, indices)
     if protocol is not None:
         from cyberplayer.app.live.study import study_rooms
 
@@ -278,6 +323,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
             study_rooms(
                 protocol,
                 config.record,
+                indices=indices,
                 host=config.host,
                 port=config.port,
                 allow_origins=config.allow_origins,
@@ -289,16 +335,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         config = app.state.room.config
     else:
         app = create_app(config)
-    for room in app.state.rooms.values():
-        print(f"room {room.id}:")
-        for seat, url in room.join_urls().items():
-            print(f"  seat {seat} ({room.names[seat]}, participant {room.pids[seat]}): {url}")
-        print(f"  experimenter: {room.experimenter_url()}")
-        if getattr(room, "resumed", 0):
-            print(
-                f"  continuing the protocol at trial {room.resumed + 1} (earlier sessions "
-                f"completed {room.resumed})"
-            )
+    _print_rooms(app.state.rooms.values(), {})
     print(f"study overview: {app.state.room.base_url()}/study?token={app.state.study_token}")
     if app.state.lobby is not None:
         spec = app.state.lobby.spec
@@ -335,5 +372,76 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     server = LiveServer(uvicorn_config(app, config.host, config.port, **tls))
     server.run(sockets=[sock])
     if server.interrupted:  # the rooms are stopped, their recordings closed: 130, one line
+        raise KeyboardInterrupt
+    return 0
+
+
+def _print_rooms(rooms: Any, resumed: dict[str, int]) -> None:
+    """Every room's links, and where a resumed protocol continues (``resumed``: by room,
+    else the room's own ``resumed``)."""
+    for room in rooms:
+        print(f"room {room.id}:")
+        for seat, url in room.join_urls().items():
+            print(f"  seat {seat} ({room.names[seat]}, participant {room.pids[seat]}): {url}")
+        print(f"  experimenter: {room.experimenter_url()}")
+        done = resumed.get(room.id, getattr(room, "resumed", 0))
+        if done:
+            print(
+                f"  continuing the protocol at trial {done + 1} (earlier sessions completed {done})"
+            )
+
+
+def _check_workers(args: argparse.Namespace, protocol: Any, indices: list[int] | None) -> None:
+    """``--workers N`` (N != 1) goes with a protocol of N rooms or more, no [study], no TLS."""
+    if args.workers < 1:
+        raise CyberplayerError("--workers must be 1 or more")
+    if protocol is None:
+        raise CyberplayerError("--workers needs --protocol (its rooms are spread over them)")
+    if protocol.study is not None:
+        raise CyberplayerError(
+            "--workers with an online study ([study]) is not supported yet: its lobby runs "
+            "in one process (use --workers 1)"
+        )
+    if args.tls_cert is not None:
+        raise CyberplayerError(
+            "--workers and --tls-cert do not go together yet: put an HTTPS reverse proxy in "
+            "front (docs/cli.md, Online studies)"
+        )
+    rooms = len(protocol.rooms) if indices is None else len(indices)
+    if args.workers > rooms:
+        raise CyberplayerError(
+            f"--workers {args.workers} for {rooms} room(s): at most one worker per room"
+        )
+
+
+def _serve_workers(
+    args: argparse.Namespace, config: Any, protocol: Any, sock: Any, indices: list[int] | None
+) -> int:
+    from cyberplayer.app.live.study import study_rooms
+    from cyberplayer.app.live.workers import serve_workers
+
+    rooms = study_rooms(  # the parent's rooms: links and names only, never started
+        protocol,
+        None,
+        indices=indices,
+        host=config.host,
+        port=config.port,
+        allow_origins=config.allow_origins,
+        record_format=config.record_format,
+    )
+
+    def announce(resumed: dict[str, int]) -> None:
+        _print_rooms(rooms, resumed)
+        if protocol.cp:
+            print(f"cyber player: {rooms[0].config.model or 'the shipped closed-loop CP'}")
+        if config.record is not None:
+            print(f"recording to {config.record}/<room> (each room by its worker)")
+        else:
+            print("NOT recording (--no-record)")
+        print(f"participants: {'labelled' if rooms[0].config.labels else 'blinded'}")
+        print(f"{args.workers} worker processes")
+
+    which = list(range(len(protocol.rooms))) if indices is None else indices
+    if serve_workers(args.protocol, rooms, which, config, args.workers, sock, announce):
         raise KeyboardInterrupt
     return 0
