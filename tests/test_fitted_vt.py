@@ -248,12 +248,18 @@ def test_validate_and_assess_take_a_fitted_vt_as_target(tmp_path, sig, cli):
     small = ["--trials", 2, "--duration", 10, "--no-progress"]
     r = cli("validate", "--vt", f"VT4={vt}", *small, "--out", tmp_path / "v")
     assert r.returncode == 0, r.stderr
-    assert json.loads((tmp_path / "v" / "summary.json").read_text())["config"]["target"] == (
-        "VT-P7"
-    )
+    summary = json.loads((tmp_path / "v" / "summary.json").read_text())
+    assert summary["config"]["target"] == "VT-P7"
+    # the fitted VT's own parameters are recorded, not only its name (target last)
+    target = summary["players"][-1]
+    assert target["name"] == "VT-P7" and target["params"]["theta_s"] == 0.2
+    assert target["signature"] == "person"
+    assert summary["players"][0]["params"] == paper_vt(5).params.as_dict()
     r = cli(
         *["assess", "--vt", f"#4={vt}", "--blocks", 1, "--modes", "closed_loop", *small],
         *["--workers", 1, "--out", tmp_path / "a"],
     )
     assert r.returncode == 0, r.stderr
     assert "VT-P7" in r.stdout
+    players = json.loads((tmp_path / "a" / "summary.json").read_text())["players"]
+    assert players[-1]["name"] == "VT-P7" and players[-1]["params"]["theta_s"] == 0.2

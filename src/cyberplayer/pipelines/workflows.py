@@ -490,10 +490,20 @@ def run_validate(
             res,
             tmp,
             policy_info=policy_info(policy, source),
-            extra={"argv": list(argv or [])},
+            extra={"argv": list(argv or []), "players": players_record(members, res.config)},
             fmt=fmt,
         )
     return res
+
+
+def players_record(
+    members: Sequence[VirtualTrainerSpec] | None, config: ValidationConfig | AssessConfig
+) -> list[dict[str, Any]]:
+    """What ``summary.json`` records of the virtual trainers a validation or an
+    assessment played, target last: each one's name, role, every parameter and its
+    signature (a fitted VT's own values, not only its name)."""
+    specs = members if members is not None else config.to_group().vt_specs()
+    return [spec.describe() for spec in specs]
 
 
 # ----------------------------------------------------------------------------- assess
@@ -542,7 +552,9 @@ def run_assess(
             )
         info = {m: policy_info(policies[m], sources[m]) for m in cfg.modes}
         run = {"workers": workers} if address is None else {"workers": None, "address": address}
-        write_assessment(res, tmp, policy_info=info, extra={"argv": list(argv or []), **run})
+        played = {"players": players_record(members, cfg)}
+        extra = {"argv": list(argv or []), **run, **played}
+        write_assessment(res, tmp, policy_info=info, extra=extra)
     return res
 
 
