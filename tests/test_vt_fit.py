@@ -131,3 +131,64 @@ def test_fit_vt_reads_a_simulate_folder_and_refuses_in_one_line(
 
     vt = load_vt(tmp_path / "fit" / "vt.json")
     assert vt.params.theta_s == pytest.approx(doc["theta_s"]["estimate"])
+
+
+def _log(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+def test_a_text_log_is_one_trial_resampled_onto_the_games_grid(tmp_path: Path) -> None:
+    from cyberplayer.core.constants import DT
+    from cyberplayer.pipelines.vt_fitting import read_participant
+
+    rng = np.random.default_rng(5)
+    t = np.cumsum(rng.uniform(0.03, 0.15, 120))  # irregular, about 11 Hz, from t[0]
+    lines = [f"{ti:.6f} {0.01 * ti - 0.2:.6f}, {0.3 - 0.02 * ti:.6f}" for ti in t]
+    path = _log(tmp_path / "dyad.txt", "time human vp\n" + "\n".join(lines) + "\n")
+    data = read_participant(path, "vp")  # a header name, as a seat number would be
+    (trial,) = data.group
+    assert data.seat == 1 and data.participant == "vp" and not data.solo
+    grid = t[0] + DT * np.arange(trial.positions.shape[1])
+    assert grid[-1] <= t[-1] < grid[-1] + DT
+    # linear motion resampled linearly: known values on the grid (to the log's 6 digits)
+    np.testing.assert_allclose(trial.positions[0], 0.01 * grid - 0.2, atol=2e-6)
+    np.testing.assert_allclose(trial.positions[1], 0.3 - 0.02 * grid, atol=2e-6)
+    assert [m.name for m in data.members] == ["VT4", "VT4"]
+
+
+@pytest.mark.parametrize(
+    ("text", "words"),
+    [
+        ("0 0 0\n1 0.1 0.1\n2 0.1 0.1\n", "too short"),
+        ("0 0 0\n0.03 0.1\n", "all of the same length"),
+        ("0 0 0\n0.03 0.1 x\n", "line 2 is not all numbers"),
+        ("0 0 0\n0.03 0.1 ٣\n", "line 2 is not all numbers"),  # an Arabic-Indic digit
+        ("0 0 0\n0 0.1 0.1\n", "the times must increase"),
+        ("0 0 0\n0.03 nan 0.1\n", "not finite"),
+        ("0 0 0\n10 4 0.1\n", "beyond +-1 m"),
+        ("0 0\n10 0.1\n", "at least two positions"),
+    ],
+)
+def test_a_bad_text_log_is_one_line(tmp_path: Path, cli, text: str, words: str) -> None:
+    path = _log(tmp_path / "log.txt", text)
+    res = cli("fit-vt", path, "--participant", "0", "--out", tmp_path / "fit")
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert words in res.stderr and not (tmp_path / "fit").exists()
+
+
+def test_the_authors_dyadic_log_goes_through_fit_vt(tmp_path: Path, cli) -> None:
+    from .conftest import REFDATA
+
+    log = REFDATA / "mirrorgame" / "Time_HP_VP.txt"
+    if not log.is_file():
+        pytest.skip("../shared reference data not available")
+    res = cli("fit-vt", log, "--participant", "0", "--out", tmp_path / "hp", "--no-progress")
+    assert res.returncode == 0, res.stderr
+    doc = json.loads((tmp_path / "hp" / "vt.json").read_text())
+    assert doc["trials"] == {"solo": 0, "group": 1, "left_out": []}
+    assert doc["signature_from"].startswith("all trials")
+    assert not doc["theta_p"]["identified"]  # 20 s of one dyad: the scale never is
+    for k in PARAMETERS:
+        lo, hi = doc[k]["ci90"]
+        assert lo <= doc[k]["estimate"] <= hi

@@ -19,8 +19,11 @@ def add_fit_vt_parser(
         "fit-vt",
         help=command_help("fit-vt"),
         description="Fit one participant's virtual trainer from a serve recording (a room "
-        "folder) or a simulate output: the motor signature from the trials they played "
-        "alone (visibility none; else from every trial), and omega, theta_p, theta_s, "
+        "folder), a simulate output, or a plain-text log of one trial (a line per sample: "
+        "the time in s, then every player's position in m; any sampling, resampled to the "
+        "game's 0.03 s; every player sees every other, the others modelled by VT4): the "
+        "motor signature from the trials they played alone (visibility none; else from "
+        "every trial), and omega, theta_p, theta_s, "
         "theta_v from the trials in which they saw others, by the synthetic likelihood of "
         "closed-loop replays of the recorded group (docs/method.md). Each parameter gets "
         "a 90 percent interval and is flagged when the data do not identify it. Writes vt.json, "
@@ -28,7 +31,9 @@ def add_fit_vt_parser(
         "wherever a VT is named: train --target OUT/vt.json, simulate/validate/assess "
         "--vt '#i=OUT/vt.json', serve --vt-seat OUT/vt.json (OUT alone means OUT/vt.json).",
     )
-    p.add_argument("recording", type=Path, metavar="RECORDING", help="recording folder")
+    p.add_argument(
+        "recording", type=Path, metavar="RECORDING", help="recording folder, or a text log"
+    )
     p.add_argument(
         "--participant",
         required=True,

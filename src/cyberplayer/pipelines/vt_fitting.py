@@ -83,6 +83,8 @@ def read_participant(path: str | Path, participant: str) -> ParticipantData:
     from cyberplayer.game.vt_fit import GroupTrial
     from cyberplayer.io.files import read_table
 
+    if Path(path).is_file() and not Path(path).name.startswith("trajectories"):
+        return read_text_log(path, participant)
     folder = _folder(Path(path))
     traj = next(
         (
@@ -164,6 +166,77 @@ def read_participant(path: str | Path, participant: str) -> ParticipantData:
             continue
         data.group.append(GroupTrial(x, neighbour_mean_matrix(A > 0), seat))
     return data
+
+
+#: The largest text log that ``fit-vt`` reads (a 60 s trial of 16 players at 1 kHz is ~10 MiB).
+MAX_LOG_BYTES = 64 * 2**20
+
+
+def read_text_log(path: str | Path, participant: str) -> ParticipantData:
+    """One trial of a plain-text log, ``time x_0 x_1 ...`` per line (whitespace- or
+    comma-separated, seconds and metres, any sampling; a header line of names allowed),
+    as a group in which every player sees every other: the positions resampled onto the
+    game's 0.03 s grid by linear interpolation, every seat other than the participant's
+    modelled by VT4 (the log names no VT). ``participant``: a seat number (0 is the
+    first position column) or a header name."""
+    from cyberplayer.game.graphs import neighbour_mean_matrix
+    from cyberplayer.game.presets import paper_vt
+    from cyberplayer.game.vt_fit import GroupTrial
+    from cyberplayer.io.files import check_input_file, shown_path
+
+    p = check_input_file(path, "recording", max_bytes=MAX_LOG_BYTES)
+    where = shown_path(p)
+    try:
+        lines = [ln.replace(",", " ").split() for ln in p.read_text("utf-8").splitlines()]
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CyberplayerError(f"cannot read recording {where}: {exc}") from None
+    lines = [ln for ln in lines if ln]
+    names: list[str] = []
+    if lines and not _numbers(lines[0]):
+        names, lines = lines[0][1:], lines[1:]
+    widths = {len(ln) for ln in lines}
+    if len(widths) != 1 or widths.pop() < 3:
+        raise CyberplayerError(
+            f"recording {where}: expected lines of a time and at least two positions, all of "
+            "the same length"
+        )
+    rows = [_numbers(ln) for ln in lines]
+    if any(r is None for r in rows):
+        bad = next(i for i, r in enumerate(rows) if r is None)
+        raise CyberplayerError(f"recording {where}: line {bad + 1} is not all numbers")
+    a = np.asarray(rows, dtype=np.float64)
+    t, x = a[:, 0], a[:, 1:].T
+    n = x.shape[0]
+    names = names if len(names) == n else [str(i) for i in range(n)]
+    if not np.all(np.isfinite(a)):
+        raise CyberplayerError(f"recording {where}: a value is not finite")
+    if np.any(np.diff(t) <= 0):
+        raise CyberplayerError(f"recording {where}: the times must increase from line to line")
+    if t[-1] - t[0] < 6.0:
+        raise CyberplayerError(
+            f"recording {where}: {t[-1] - t[0]:.1f} s, too short (at least 6 s of play)"
+        )
+    if np.abs(x).max() > 1.0:
+        raise CyberplayerError(
+            f"recording {where}: positions beyond +-1 m: not the game's metres (+-0.5)"
+        )
+    seat = _find_seat(participant, {}, names, n)
+    grid = t[0] + DT * np.arange(int(np.floor((t[-1] - t[0]) / DT + 1e-9)) + 1)
+    xs = np.vstack([np.interp(grid, t, xi) for xi in x])
+    members = [paper_vt(4)] * n
+    complete = ~np.eye(n, dtype=bool)
+    data = ParticipantData(seat, names[seat], members)
+    data.group.append(GroupTrial(xs, neighbour_mean_matrix(complete), seat))
+    return data
+
+
+def _numbers(cells: list[str]) -> list[float] | None:
+    if not all(c.isascii() for c in cells):  # float() would read other scripts' digits
+        return None
+    try:
+        return [float(c) for c in cells]
+    except ValueError:
+        return None
 
 
 def _find_seat(participant: str, pids: dict[int, str], names: list[str], n: int) -> int:
