@@ -606,3 +606,148 @@ def test_a_room_everyone_left_ends_its_protocol(tmp_path: Path) -> None:
 
     asyncio.run(one_tick())
     assert a.stage == "finished" and a.played == []  # no trial played by stand-ins alone
+
+
+@pytest.mark.parametrize("fmt", ["csv", "parquet"])
+def test_redact_blanks_one_participant_and_keeps_every_other_row_byte_for_byte(
+    tmp_path: Path, fmt: str
+) -> None:
+    """A recording of two people and a VT, two trials; ``Gone7`` is deleted after the first:
+    their rows keep trial, t, agent, name (the file reads, their seat NaN), every other line
+    is the same bytes, and the recording goes on appending after the rewrite."""
+    import numpy as np
+
+    from cyberplayer.app.live.record import Recorder
+    from cyberplayer.io.files import read_trajectories
+
+    rec = Recorder(tmp_path / "r", fmt)
+    names = ["H0", "H1", "VT4"]
+    ones = np.ones(3)
+
+    def trial(k: int, people: list[str]) -> None:
+        for s in range(5):
+            x = np.array([0.1 * s, -0.2 * s, 0.3]) + k
+            rec.sample(
+                k,
+                s,
+                names,
+                x,
+                ones,
+                ones,
+                controller=["human", "human", "vt"],
+                server_time=1000.0 + s,
+                client_time=np.array([1.0, 2.0, np.nan]),
+                latency=np.array([0.01, 0.02, np.nan]),
+                participant=people,
+            )
+        rec.sync()
+
+    trial(0, ["Keep3", "Gone7", ""])
+    before = rec.csv_path.read_bytes().splitlines(keepends=True)
+    assert rec.redact({"Gone7"}) == 5
+    after = rec.csv_path.read_bytes().splitlines(keepends=True)
+    assert len(after) == len(before) == 1 + 3 * 5
+    kept = [line for line in before if b"Gone7" not in line]
+    assert [line for line in after if b",deleted," not in line] == kept
+    assert after[2] == b"0,0.00,1,H1,,,,deleted,1000.0000,,,,,\n"
+    trial(1, ["Keep3", "", ""])  # the seat's stand-in from now on: no id
+    rec.close()
+    path = tmp_path / "r" / f"trajectories.{fmt}"
+    assert b"Gone7" not in path.read_bytes()
+    data = read_trajectories(path)
+    assert data["x"].shape == (2, 3, 5) and data["names"] == names
+    assert np.isnan(data["x"][0, 1]).all() and np.isfinite(data["x"][1, 1]).all()
+    np.testing.assert_allclose(data["x"][0, 0], 0.1 * np.arange(5))
+    assert rec.redact({"Keep3"}) == 0  # closed: nothing rewritten
+
+
+DELETE = STUDY.replace("[study]\n", '[study]\non_withdraw = "delete"\n').replace(
+    "[[study.forms.post]]",
+    '[[study.forms.pre]]\nname = "handle"\ntype = "text"\nprompt = "A nickname?"\n'
+    "[[study.forms.post]]",
+    1,
+)
+
+
+def test_a_withdrawal_with_on_withdraw_delete_leaves_nothing_of_theirs(tmp_path: Path) -> None:
+    """Room a: Gone7 withdraws after its first trial (2 x 1 s trials); afterwards no file of
+    the study folder nor of the ZIP holds their id, their answers or their samples; the
+    others' samples and answers are all there and every table reads."""
+    import numpy as np
+    import pandas as pd
+
+    from cyberplayer.app.live.synthetic import SyntheticParticipant, join_study
+    from cyberplayer.game.presets import paper_vt
+    from cyberplayer.io.files import read_trajectories
+
+    proto = _protocol(tmp_path, DELETE)
+    assert proto.study.on_withdraw == "delete"
+    rec = tmp_path / "rec"
+    app = create_app(study_rooms(proto, rec), password="correct horse")
+    pids = ["Keep1", "Gone7", "Keep3", "Keep4"]
+    with ServerThread(app) as srv:
+
+        async def person(k: int, **how: float) -> Any:
+            await asyncio.sleep(0.2 * k)
+            spec = SyntheticParticipant(paper_vt(4), consent_s=0.1, seed=k)
+            params = {"PROLIFIC_PID": pids[k], "STUDY_ID": "S1"}
+            answers = {"handle": f"nick-{pids[k]}", "effort": 2, "computer": "no"}
+            return await join_study(srv.url, params, spec, answers=answers, timeout_s=60, **how)
+
+        async def run() -> list[Any]:
+            return await asyncio.gather(
+                person(0), person(1, withdraw_after_s=1.8), person(2), person(3)
+            )
+
+        logs = asyncio.run(run())
+        req = urllib.request.Request(
+            f"{srv.url}/api/login", data=json.dumps({"password": "correct horse"}).encode()
+        )
+        with urllib.request.urlopen(req, timeout=30) as r:
+            session = {"Cookie": r.headers["set-cookie"].split(";")[0]}
+        status, data, _ = _get(f"{srv.url}/download.zip", session)
+        status_b, board, _ = _get(f"{srv.url}/api/dashboard", session)
+    assert status == 200 and status_b == 200 and b"Gone7" not in board
+    outcomes = ["completed", "withdrew", "completed", "completed"]
+    assert [log.final["outcome"] for log in logs] == outcomes
+    z = zipfile.ZipFile(io.BytesIO(data))
+    files = [p for p in rec.rglob("*") if p.is_file()]
+    assert {p.relative_to(rec).as_posix() for p in files} == set(z.namelist())
+    for blob in [p.read_bytes() for p in files] + [z.read(n) for n in z.namelist()]:
+        assert b"Gone7" not in blob and b"nick-Gone7" not in blob
+    people = pd.read_csv(rec / "_study" / "participants.csv", keep_default_na=False)
+    assert list(people.participant) == ["Keep1", "", "Keep3", "Keep4"]
+    gone = people.iloc[1]
+    assert (gone.outcome, gone.stage, gone.room, gone.arrived_unix) == (
+        "withdrew",
+        "deleted",
+        "",
+        "",
+    )
+    forms = pd.read_csv(rec / "_study" / "forms.csv")
+    assert sorted(set(forms.participant)) == ["Keep1", "Keep3", "Keep4"] and len(forms) == 12
+    table = pd.read_csv(rec / "a" / "trajectories.csv", keep_default_na=False)
+    assert sorted(set(table.trial)) == [0, 1]
+    seat1 = table[table.agent == 1]
+    first = seat1[seat1.trial == 0]
+    assert set(first.controller) == {"deleted"} and set(first.x) == {""}
+    assert set(first.participant) == {""} and len(first) == n_steps(1.0)
+    later = seat1[seat1.trial == 1]  # withdrew ~0.4 s into it: deleted; the stand-in after
+    assert set(later.participant) == {""} and set(later.controller) <= {"deleted", "vt"}
+    keep = table[table.agent == 0]
+    assert set(keep.participant) == {"Keep1"} and len(keep) == 2 * n_steps(1.0)
+    assert (keep.controller == "human").mean() > 0.9
+    data_a = read_trajectories(rec / "a" / "trajectories.csv")
+    assert np.isnan(data_a["x"][0, 1]).all() and np.isfinite(data_a["x"][:, 0]).all()
+    summary = json.loads((rec / "a" / "summary.json").read_text())
+    players = [p for t in summary["trials"] for p in t["players"] if p["seat"] == 1]
+    assert len(players) == 2 and players[0] == {
+        "seat": 1,
+        "name": players[0]["name"],
+        "kind": "human",
+        "participant": "",
+        "deleted": True,
+    }
+    b = pd.read_csv(rec / "b" / "trajectories.csv")
+    assert set(b[b.agent == 0].participant) == {"Keep3"}
+    assert set(b[b.agent == 1].participant) == {"Keep4"}

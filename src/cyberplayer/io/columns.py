@@ -70,7 +70,10 @@ COLUMNS: dict[str, Column] = {
         "track units/s", "the player's motor-signature velocity (empty for a CP)", "float64"
     ),
     "controller": Column(
-        "", "who moved the seat at that sample: human, cp or vt (a stand-in VT)", "string"
+        "",
+        "who moved the seat at that sample: human, cp or vt (a stand-in VT); deleted: its "
+        "participant withdrew and their data were deleted (x, v, sigma_v empty)",
+        "string",
     ),
     "server_time": Column("s", "the server's clock at the sample (Unix time)", "float64"),
     "client_time": Column(
@@ -290,7 +293,11 @@ PER_FILE: dict[str, dict[str, Column]] = {
             "string",
         ),
         "stage": Column(
-            "", "where the participant is: consent, pre, lobby, playing, post, done", "string"
+            "",
+            "where the participant is: consent, pre, lobby, playing, post, done; deleted: "
+            "withdrew and their data were deleted (on_withdraw = delete: the row keeps "
+            "nothing else)",
+            "string",
         ),
         "room": Column("", "the room the lobby seated them in (empty: never seated)", "string"),
         "seat": Column("", "their seat in the room, from 0 (empty: never seated)", "int64"),

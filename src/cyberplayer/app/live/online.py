@@ -83,6 +83,7 @@ _PLACE = re.compile(r"\{(\w+)\}")
 OUTCOMES = ("completed", "timed_out", "withdrew", "declined", "dropped")
 FORM_TYPES = ("text", "choice", "likert")
 ON_TIMEOUT = ("leave", "stand_in")
+ON_WITHDRAW = ("mark", "delete")
 #: The folder of the study's own tables inside the recording (a room may not take its name).
 STUDY_DIR = "_study"
 #: A participant disconnected from their room this long (s) is dropped; a stand-in plays on.
@@ -172,6 +173,7 @@ class StudySpec:
     assignment: str = "arrival"
     rooms_for: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     drop_after_s: float = DROP_AFTER_S
+    on_withdraw: str = "mark"
     url_params: tuple[str, ...] = ()
     id_param: str | None = None
     outcomes: Mapping[str, Outcome] = field(default_factory=dict)
@@ -194,6 +196,7 @@ class StudySpec:
                 "drop_after_s": self.drop_after_s,
             },
             "recruitment": {"url_params": list(self.url_params), "id_param": self.id_param},
+            "on_withdraw": self.on_withdraw,
             "outcomes": {k: vars(self.outcome(k)) for k in OUTCOMES},
             "forms": {
                 "pre": [q.describe() for q in self.pre],
@@ -349,6 +352,7 @@ def parse_study(
     pre = _questions(forms.get("pre", list, []), f"{where}.forms.pre")
     post = _questions(forms.get("post", list, []), f"{where}.forms.post")
     forms.done()
+    on_withdraw = t.choice("on_withdraw", ON_WITHDRAW, "mark")
     spec = StudySpec(
         timeout_s=timeout,
         on_timeout=on_timeout,
@@ -356,6 +360,7 @@ def parse_study(
         assignment=assignment,
         rooms_for=rooms_for,
         drop_after_s=drop_after,
+        on_withdraw=on_withdraw,
         url_params=tuple(params),
         id_param=id_param,
         outcomes=outcomes,
@@ -390,6 +395,7 @@ class Entrant:
     seen: float = math.nan  # their page's last request (server time)
     answers: list[tuple[str, str, str, str, float]] = field(default_factory=list)
     key: str = ""  # the assignment's URL parameter value ("": by arrival)
+    deleted: bool = False  # withdrew with on_withdraw = "delete": nothing of theirs recorded
 
 
 class Lobby:
@@ -475,6 +481,10 @@ class Lobby:
         ]
         rows = []
         for e in self.entrants.values():
+            if e.deleted:  # one row saying so, with no identifying value
+                code = self.spec.outcome("withdrew").code
+                rows.append(["", "withdrew", "deleted", *[""] * 7, code, *[""] * len(params)])
+                continue
             wait = e.assigned - e.waiting_since if math.isfinite(e.assigned) else math.nan
             if e.outcome == "timed_out":
                 wait = e.ended - e.waiting_since
@@ -503,7 +513,8 @@ class Lobby:
         head, rows = self.participant_rows()
         forms = [["participant", "form", "question", "type", "answer", "answered_unix"]]
         for e in self.entrants.values():
-            forms += [[e.pid, f, q, k, a, _t(at)] for f, q, k, a, at in e.answers]
+            if not e.deleted:
+                forms += [[e.pid, f, q, k, a, _t(at)] for f, q, k, a, at in e.answers]
         try:
             atomic_write_text(paths[0], csv_rows([head, *rows]))
             atomic_write_text(paths[1], csv_rows(forms))
@@ -600,10 +611,22 @@ class Lobby:
             if e.stage == "playing":
                 self._release(e)
             self._end(e, "withdrew", now)
+            if self.spec.on_withdraw == "delete":
+                self._delete(e)
         else:
             raise CyberplayerError(f"{action!r} does not apply now (stage: {e.stage})")
         self.update()
         self.save()
+
+    def _delete(self, e: Entrant) -> None:
+        """``on_withdraw = "delete"``: ``e``'s answers go, their row in ``participants.csv``
+        keeps only that someone withdrew, and their room deletes their samples when the
+        trial under way has been recorded (:meth:`StudyRoom.forget`). Their entry stays in
+        memory only, so that the same id opening the link again sees their final page."""
+        e.deleted, e.answers = True, []
+        room = self._room(e.room)
+        if room is not None:
+            room.forget(e.pid)
 
     def _end(self, e: Entrant, outcome: str, now: float) -> None:
         e.stage, e.outcome, e.ended = "done", outcome, now
@@ -752,7 +775,7 @@ class Lobby:
             ],
             "participants": [
                 {
-                    "participant": e.pid,
+                    "participant": "" if e.deleted else e.pid,
                     "stage": e.stage,
                     "outcome": e.outcome,
                     "room": e.room,

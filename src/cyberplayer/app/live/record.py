@@ -43,6 +43,7 @@ from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.io.files import (
     TRAJECTORY_COLUMNS,
     TRAJECTORY_TYPES,
+    atomic_write_bytes,
     check_format,
     csv_rows,
     read_table,
@@ -72,6 +73,10 @@ LIVE_TYPES = {
     "client_time": "float64",
     "latency_s": "float64",
 }
+#: ``controller`` of a sample whose participant withdrew and had their data deleted.
+DELETED = "deleted"
+#: The live columns a deleted sample keeps (the server's clock and the trial's labels).
+DELETED_KEEPS = ("server_time", "block", "condition")
 _STEMS = ("trajectories.csv", "trajectories.parquet", "meta.json", "summary.json")
 
 
@@ -266,6 +271,51 @@ class Recorder:
                 write_parquet(parquet, read_table(self.csv_path, LIVE_TYPES))
             except (OSError, CyberplayerError) as exc:
                 self._fail(exc, parquet)
+
+    def redact(self, pids: set[str]) -> int:
+        """Blank the samples of the participants ``pids`` (``serve``'s ``on_withdraw =
+        "delete"``): each of their rows keeps its trial, t, agent, name, server_time, block
+        and condition (so every sample still has every player's row and the file reads
+        with :func:`cyberplayer.io.files.read_trajectories`, their seat's ``x``, ``v``,
+        ``sigma_v`` as NaN), loses ``x``, ``v``, ``sigma_v``, ``client_time``,
+        ``latency_s`` and ``participant``, and has ``controller`` = ``deleted``; every other
+        row is kept byte for byte. Call it between trials only (nothing pending): the file
+        is rewritten atomically and appended to from then on. Returns the rows blanked."""
+        if self._fd is None or not pids:
+            return 0
+        import csv
+
+        self.flush()
+        col = len(TRAJECTORY_COLUMNS) + LIVE_COLUMNS.index("participant")
+        keep = {TRAJECTORY_COLUMNS.index(c) for c in ("trial", "t", "agent", "name")}
+        keep |= {len(TRAJECTORY_COLUMNS) + LIVE_COLUMNS.index(c) for c in DELETED_KEEPS}
+        ctl = len(TRAJECTORY_COLUMNS) + LIVE_COLUMNS.index("controller")
+        try:
+            lines = self.csv_path.read_bytes()[: self._size].splitlines(keepends=True)
+            out, blanked = [lines[0]], 0
+            for line in lines[1:]:
+                if not any(p.encode() in line for p in pids):
+                    out.append(line)
+                    continue
+                cells = next(csv.reader([line.decode()]))
+                if cells[col] not in pids:
+                    out.append(line)
+                    continue
+                cells = [c if k in keep else "" for k, c in enumerate(cells)]
+                cells[ctl] = DELETED
+                out.append(csv_rows([cells]).encode())
+                blanked += 1
+            data = b"".join(out)
+            atomic_write_bytes(self.csv_path, data)
+            fd = os.open(self.csv_path, os.O_WRONLY | os.O_APPEND)
+        except OSError as exc:
+            self._fail(exc, self.csv_path)
+            return 0
+        old, self._fd, self._size = self._fd, fd, len(data)
+        with contextlib.suppress(OSError):
+            os.close(old)
+        self.sync()  # fsync, and the Parquet file rewritten from the new journal
+        return blanked
 
     def write_meta(self, meta: dict[str, Any]) -> None:
         self._write_json(session_name("meta.json", self.session), meta)

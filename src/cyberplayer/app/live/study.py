@@ -76,6 +76,7 @@ class StudyRoom(Room):
         self.online = protocol.study is not None
         self.online_free = self.online
         self.released: set[int] = set()  # seats given up to a stand-in VT for good
+        self.forgetting: set[str] = set()  # ids whose data are deleted after this trial
         config = protocol.config(index, record, **kw)
         super().__init__(config, policies.get(config.model) if config.cp else None)
         self.resumed = self._resume()
@@ -207,6 +208,51 @@ class StudyRoom(Room):
             client.push(None)
             asyncio.get_running_loop().create_task(close_ws(client.ws, CLOSE_RELEASED, "released"))
 
+    def forget(self, pid: str) -> None:
+        """Delete participant ``pid``'s data from the room (``on_withdraw = "delete"``): at
+        once between trials, else when the recording of the trial under way is closed
+        (:meth:`_finish_trial`), never while a trial is being written."""
+        self.forgetting.add(pid)
+        if self.phase not in ("countdown", "running") and self._summary_task is None:
+            self._apply_forget()
+
+    def _apply_forget(self) -> None:
+        """Blank the participants of ``forgetting`` everywhere the room keeps or writes
+        them: the seat maps, the connection events, the trials' summaries (their player
+        entries keep seat, name and kind only), ``trajectories.csv`` (and Parquet) through
+        :meth:`Recorder.redact`, then ``meta.json`` and ``summary.json`` rewritten."""
+        gone, self.forgetting = self.forgetting, set()
+        if not gone:
+            return
+        for seats in (self.pids, self.participant):
+            for k, v in seats.items():
+                if v in gone:
+                    seats[k] = ""
+        for e in self.events:
+            if e.get("participant") in gone:
+                e["participant"] = ""
+        for s in self.summaries:
+            people = s.get("participants") or {}
+            for k, v in people.items():
+                if v in gone:
+                    people[k] = ""
+            for i, p in enumerate(s.get("players", [])):
+                if p.get("participant") in gone:
+                    s["players"][i] = _deleted(p)
+        if self.recorder is None:
+            return
+        self.recorder.redact(gone)
+        if self.summaries:
+            self.recorder.write_summary(
+                {
+                    "trials": self.summaries,
+                    "names": self.names,
+                    "participants": self.participant_report(),
+                }
+            )
+        self.recorder.write_meta(self.meta())
+        self._check_recorder()
+
     def check_seat(self, room: str, seat: str | None, token: str | None) -> int | None:
         k = super().check_seat(room, seat, token)
         return None if k in self.released else k
@@ -331,6 +377,13 @@ class StudyRoom(Room):
                     self.pos += 1
         if aborted:
             summary.setdefault("notes", []).append("aborted by the experimenter")
+        # The trial's recording is closed: the withdrawals to delete are deleted now, this
+        # trial's summary included, before its files are written.
+        gone = {k for k, v in self.participant.items() if v and v in self.forgetting}
+        self._apply_forget()
+        for i, p in enumerate(summary.get("players", [])):
+            if p.get("kind") == "human" and p.get("seat") in gone:
+                summary["players"][i] = _deleted(p)
         super()._finish_trial(summary, trial, stopped, graph, x)
         self.current = None
         if self.pos >= len(self.plan):
@@ -343,6 +396,11 @@ class StudyRoom(Room):
                 c.push(msg)
         else:
             self.stage = "ready"
+
+
+def _deleted(player: dict[str, Any]) -> dict[str, Any]:
+    """A summary's player entry whose participant's data were deleted: seat, name, kind."""
+    return {**{k: player[k] for k in ("seat", "name", "kind") if k in player}, "deleted": True}
 
 
 def _trial(t: Trial) -> dict[str, Any]:
