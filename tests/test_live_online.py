@@ -111,6 +111,7 @@ def test_the_example_online_study_reads() -> None:
         (("[study.lobby]", "colour = 1\n[study.lobby]"), "unknown key 'colour'"),
         (("pid={PROLIFIC_PID}", "pid={PID}"), "redirect: {PID} is not one of url_params"),
         (("redirect_after = 2.0", "redirect_after = -1"), "redirect_after = -1.0: must be >= 0"),
+        (("[study.lobby]", 'on_withdraw = "erase"\n[study.lobby]'), "on_withdraw = 'erase'"),
     ],
 )
 def test_a_bad_study_section_is_refused_in_one_line(tmp_path, cli, change, words) -> None:
@@ -751,3 +752,36 @@ def test_a_withdrawal_with_on_withdraw_delete_leaves_nothing_of_theirs(tmp_path:
     b = pd.read_csv(rec / "b" / "trajectories.csv")
     assert set(b[b.agent == 0].participant) == {"Keep3"}
     assert set(b[b.agent == 1].participant) == {"Keep4"}
+
+
+def test_a_withdrawal_at_the_exit_form_deletes_at_once_and_another_id_stays(
+    tmp_path: Path,
+) -> None:
+    """No trial under way (the room finished, Gone7 is at the exit form, their pre-form
+    answer recorded): the deletion is done at once; Keep1's id and answers stay."""
+    proto = _protocol(tmp_path, DELETE)
+    rec = tmp_path / "rec"
+    rooms = study_rooms(proto, rec)
+    assert proto.study is not None
+    lobby = Lobby(proto.study, rooms, folder=rec / "_study", clock=Clock())
+    keep, gone = _arrive(lobby, "Keep1"), _arrive(lobby, "Gone7")
+    for e in (keep, gone):
+        lobby.act(e, "pre", {"answers": {"handle": f"nick-{e.pid}"}})
+    lobby.update()
+    assert (keep.room, keep.seat, gone.room, gone.seat) == ("a", 0, "a", 1)
+    rooms[0].stage = "finished"
+    lobby.update()
+    assert gone.stage == "post"
+    lobby.act(gone, "withdraw", {})
+    blobs = [p.read_bytes() for p in rec.rglob("*") if p.is_file()]
+    assert not any(b"Gone7" in b for b in blobs)
+    assert sum(b"Keep1" in b for b in blobs) == 3  # participants, forms, room a's meta
+    meta = json.loads((rec / "a" / "meta.json").read_text())
+    assert meta["participants"] == {"0": "Keep1", "1": ""}
+    people = list(csv.reader(io.StringIO((rec / "_study" / "participants.csv").read_text())))
+    assert people[2][:3] == ["", "withdrew", "deleted"] and set(people[2][3:]) == {""}
+    forms = list(csv.reader(io.StringIO((rec / "_study" / "forms.csv").read_text())))
+    assert [r[:5] for r in forms[1:]] == [["Keep1", "pre", "handle", "text", "nick-Keep1"]]
+    assert lobby.view(gone, {})["outcome"] == "withdrew"  # their own page: still theirs
+    with pytest.raises(CyberplayerError, match="does not apply now"):
+        lobby.act(gone, "withdraw", {})

@@ -5,6 +5,8 @@ A protocol with a ``[study]`` section (:mod:`.protocol`) is served as an online 
 
     [study]
     debrief = "Thank you! The study was about ..."
+    on_withdraw = "mark"       # mark: a withdrawn participant's data kept, marked;
+                               # delete: their samples, answers and ids deleted
 
     [study.lobby]
     timeout = 120.0            # s a participant waits at most in the lobby
@@ -52,7 +54,10 @@ exit form) -> ``done``, with one outcome: ``completed``, ``timed_out`` (the lobb
 timeout), ``withdrew``, ``declined`` or ``dropped`` (disconnected from the room for longer
 than ``drop_after`` seconds and not back). Data of people who withdraw or are dropped are
 kept and marked by their outcome in ``participants.csv``; a stand-in VT plays their seat
-from then on.
+from then on. With ``on_withdraw = "delete"`` the data of a person who withdraws are
+deleted instead: their answers, their ``participants.csv`` row's values (one row stays:
+outcome ``withdrew``, stage ``deleted``, nothing else) and, once the trial under way has
+been recorded, their samples in the room's files (:meth:`StudyRoom.forget`).
 
 The :class:`Lobby` holds every entrant and writes, in the recording's ``_study/`` folder,
 ``participants.csv`` (one row per participant: outcome, room, seat, times, the URL

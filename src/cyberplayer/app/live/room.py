@@ -506,9 +506,14 @@ class Room:
             except Exception as exc:  # pragma: no cover - metrics must not kill the room
                 summary = {"error": str(exc), "players": []}
             self._finish_trial(summary, trial, stopped, graph, x)
+            await self._after_trial()
             self._summary_task = None
 
         self._summary_task = asyncio.get_running_loop().create_task(finish())
+
+    async def _after_trial(self) -> None:
+        """More work on the closed trial's files before the next trial may start (none
+        here; a study room deletes withdrawn participants' samples)."""
 
     def _finish_trial(
         self,

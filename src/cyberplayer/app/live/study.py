@@ -77,6 +77,7 @@ class StudyRoom(Room):
         self.online_free = self.online
         self.released: set[int] = set()  # seats given up to a stand-in VT for good
         self.forgetting: set[str] = set()  # ids whose data are deleted after this trial
+        self._redacting: set[str] = set()  # ids to take out of the recording's files
         config = protocol.config(index, record, **kw)
         super().__init__(config, policies.get(config.model) if config.cp else None)
         self.resumed = self._resume()
@@ -211,23 +212,41 @@ class StudyRoom(Room):
     def forget(self, pid: str) -> None:
         """Delete participant ``pid``'s data from the room (``on_withdraw = "delete"``): at
         once between trials, else when the recording of the trial under way is closed
-        (:meth:`_finish_trial`), never while a trial is being written."""
+        (:meth:`_finish_trial`), never while a trial is being written. The rewrite of the
+        recording runs in a thread (:meth:`_after_trial`); no trial starts before it is
+        done (it holds the room as a trial's summary does)."""
         self.forgetting.add(pid)
-        if self.phase not in ("countdown", "running") and self._summary_task is None:
-            self._apply_forget()
-
-    def _apply_forget(self) -> None:
-        """Blank the participants of ``forgetting`` everywhere the room keeps or writes
-        them: the seat maps, the connection events, the trials' summaries (their player
-        entries keep seat, name and kind only), ``trajectories.csv`` (and Parquet) through
-        :meth:`Recorder.redact`, then ``meta.json`` and ``summary.json`` rewritten."""
-        gone, self.forgetting = self.forgetting, set()
-        if not gone:
+        if self.phase in ("countdown", "running") or self._summary_task is not None:
+            return  # the trial's end does it
+        self._forget_in_memory()
+        try:
+            loop = asyncio.get_running_loop()
+        except RuntimeError:  # no server loop (a script, a test): at once
+            asyncio.run(self._after_trial())
             return
-        for seats in (self.pids, self.participant):
-            for k, v in seats.items():
+
+        async def rewrite() -> None:
+            try:
+                await self._after_trial()
+            finally:
+                self._summary_task = None
+
+        self._summary_task = loop.create_task(rewrite())
+
+    def _forget_in_memory(self) -> set[int]:
+        """Blank the participants of ``forgetting`` everywhere the room keeps them: the
+        seat maps, the connection events, the trials' summaries (their player entries keep
+        seat, name and kind only). Returns their seats; their ids wait in ``_redacting``
+        for the recording's rewrite."""
+        gone, self.forgetting = self.forgetting, set()
+        seats = {k for k, v in self.participant.items() if v and v in gone}
+        if not gone:
+            return seats
+        self._redacting |= gone
+        for table in (self.pids, self.participant):
+            for k, v in table.items():
                 if v in gone:
-                    seats[k] = ""
+                    table[k] = ""
         for e in self.events:
             if e.get("participant") in gone:
                 e["participant"] = ""
@@ -239,9 +258,16 @@ class StudyRoom(Room):
             for i, p in enumerate(s.get("players", [])):
                 if p.get("participant") in gone:
                     s["players"][i] = _deleted(p)
-        if self.recorder is None:
+        return seats
+
+    async def _after_trial(self) -> None:
+        """The recording's rewrite without the forgotten participants (in a thread:
+        :meth:`Recorder.redact` reads and writes the session's whole CSV, 0.6 s for ten
+        45-s trials of six players), then ``summary.json`` and ``meta.json`` again."""
+        gone, self._redacting = self._redacting, set()
+        if not gone or self.recorder is None:
             return
-        self.recorder.redact(gone)
+        await asyncio.to_thread(self.recorder.redact, gone)
         if self.summaries:
             self.recorder.write_summary(
                 {
@@ -377,10 +403,10 @@ class StudyRoom(Room):
                     self.pos += 1
         if aborted:
             summary.setdefault("notes", []).append("aborted by the experimenter")
-        # The trial's recording is closed: the withdrawals to delete are deleted now, this
-        # trial's summary included, before its files are written.
-        gone = {k for k, v in self.participant.items() if v and v in self.forgetting}
-        self._apply_forget()
+        # The trial's samples are all written: the withdrawals to delete are taken out of
+        # memory now, this trial's summary included, before its files are written; the
+        # recording's rewrite follows in _after_trial, before the next trial may start.
+        gone = self._forget_in_memory()  # the recording's rewrite: in _after_trial
         for i, p in enumerate(summary.get("players", [])):
             if p.get("kind") == "human" and p.get("seat") in gone:
                 summary["players"][i] = _deleted(p)
