@@ -76,6 +76,8 @@ class StudyRoom(Room):
         self.online = protocol.study is not None
         self.online_free = self.online
         self.released: set[int] = set()  # seats given up to a stand-in VT for good
+        self.forgetting: set[str] = set()  # ids whose data are deleted after this trial
+        self._redacting: set[str] = set()  # ids to take out of the recording's files
         config = protocol.config(index, record, **kw)
         super().__init__(config, policies.get(config.model) if config.cp else None)
         self.resumed = self._resume()
@@ -207,6 +209,76 @@ class StudyRoom(Room):
             client.push(None)
             asyncio.get_running_loop().create_task(close_ws(client.ws, CLOSE_RELEASED, "released"))
 
+    def forget(self, pid: str) -> None:
+        """Delete participant ``pid``'s data from the room (``on_withdraw = "delete"``): at
+        once between trials, else when the recording of the trial under way is closed
+        (:meth:`_finish_trial`), never while a trial is being written. The rewrite of the
+        recording runs in a thread (:meth:`_after_trial`); no trial starts before it is
+        done (it holds the room as a trial's summary does)."""
+        self.forgetting.add(pid)
+        if self.phase in ("countdown", "running") or self._summary_task is not None:
+            return  # the trial's end does it
+        self._forget_in_memory()
+        try:
+            loop = asyncio.get_running_loop()
+        except RuntimeError:  # no server loop (a script, a test): at once
+            asyncio.run(self._after_trial())
+            return
+
+        async def rewrite() -> None:
+            try:
+                await self._after_trial()
+            finally:
+                self._summary_task = None
+
+        self._summary_task = loop.create_task(rewrite())
+
+    def _forget_in_memory(self) -> set[int]:
+        """Blank the participants of ``forgetting`` everywhere the room keeps them: the
+        seat maps, the connection events, the trials' summaries (their player entries keep
+        seat, name and kind only). Returns their seats; their ids wait in ``_redacting``
+        for the recording's rewrite."""
+        gone, self.forgetting = self.forgetting, set()
+        seats = {k for k, v in self.participant.items() if v and v in gone}
+        if not gone:
+            return seats
+        self._redacting |= gone
+        for table in (self.pids, self.participant):
+            for k, v in table.items():
+                if v in gone:
+                    table[k] = ""
+        for e in self.events:
+            if e.get("participant") in gone:
+                e["participant"] = ""
+        for s in self.summaries:
+            people = s.get("participants") or {}
+            for k, v in people.items():
+                if v in gone:
+                    people[k] = ""
+            for i, p in enumerate(s.get("players", [])):
+                if p.get("participant") in gone:
+                    s["players"][i] = _deleted(p)
+        return seats
+
+    async def _after_trial(self) -> None:
+        """The recording's rewrite without the forgotten participants (in a thread:
+        :meth:`Recorder.redact` reads and writes the session's whole CSV, 0.6 s for ten
+        45-s trials of six players), then ``summary.json`` and ``meta.json`` again."""
+        gone, self._redacting = self._redacting, set()
+        if not gone or self.recorder is None:
+            return
+        await asyncio.to_thread(self.recorder.redact, gone)
+        if self.summaries:
+            self.recorder.write_summary(
+                {
+                    "trials": self.summaries,
+                    "names": self.names,
+                    "participants": self.participant_report(),
+                }
+            )
+        self.recorder.write_meta(self.meta())
+        self._check_recorder()
+
     def check_seat(self, room: str, seat: str | None, token: str | None) -> int | None:
         k = super().check_seat(room, seat, token)
         return None if k in self.released else k
@@ -331,6 +403,13 @@ class StudyRoom(Room):
                     self.pos += 1
         if aborted:
             summary.setdefault("notes", []).append("aborted by the experimenter")
+        # The trial's samples are all written: the withdrawals to delete are taken out of
+        # memory now, this trial's summary included, before its files are written; the
+        # recording's rewrite follows in _after_trial, before the next trial may start.
+        gone = self._forget_in_memory()  # the recording's rewrite: in _after_trial
+        for i, p in enumerate(summary.get("players", [])):
+            if p.get("kind") == "human" and p.get("seat") in gone:
+                summary["players"][i] = _deleted(p)
         super()._finish_trial(summary, trial, stopped, graph, x)
         self.current = None
         if self.pos >= len(self.plan):
@@ -343,6 +422,11 @@ class StudyRoom(Room):
                 c.push(msg)
         else:
             self.stage = "ready"
+
+
+def _deleted(player: dict[str, Any]) -> dict[str, Any]:
+    """A summary's player entry whose participant's data were deleted: seat, name, kind."""
+    return {**{k: player[k] for k in ("seat", "name", "kind") if k in player}, "deleted": True}
 
 
 def _trial(t: Trial) -> dict[str, Any]:
