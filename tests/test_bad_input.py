@@ -96,6 +96,7 @@ VALIDATE = [
     (["--duration", "5"], "too short"),
     (["--mode", "open"], "invalid choice"),
     (["--epsilon", "2"], "epsilon"),
+    (["--random-actions", "big"], "invalid choice: 'big'"),
     (["--max-neighbours", "4"], "N = 3"),
     (["--seed", "-5"], "--seed"),
 ]
@@ -109,6 +110,7 @@ ASSESS = [
     (["--blocks", "0"], "--blocks"),
     (["--modes", "shadow,upside_down"], "unknown mode 'upside_down'"),
     (["--modes", "shadow,shadow"], "given twice"),
+    (["--random-actions", "scaled"], "invalid choice: 'scaled'"),
     (["--max-neighbours", "2"], "not 2"),
     (["--address", "127.0.0.1:1"], "cannot reach 127.0.0.1:1"),
     (["--address", "http://x:1"], "expected auto"),

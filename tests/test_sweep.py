@@ -211,6 +211,7 @@ def test_axes_over_assessment_and_emulation_keys_set_each_cell(tmp_path: Path) -
         ('assess.modes = ["shadow"]', "'assess.modes' cannot vary per cell .the sweep's modes"),
         ("assess.blocks = [0, 2]", r"builtin-assess.blocks0-s0: assess.blocks must be a whole"),
         ("assess.epsilon = [true]", "assess.epsilon must be a number"),
+        ('assess.random_actions = ["big"]', "assess.random_actions must be one of paper, own"),
         ("assess.topology = ['ring']", "'assess.topology' cannot vary per cell"),
         ('emulate.select = ["best"]', "emulate.select must be calibration or last"),
         ("tests.lr = [1]", "'tests.lr' is not a training key, train.KEY, assess.KEY"),
@@ -611,3 +612,22 @@ def test_resume_continues_an_interrupted_training(cluster, local_runs, tmp_path,
     meta = json.loads((cell / "train" / "meta.json").read_text())
     assert "--resume" in meta["argv"] and meta["trials"] == 2
     assert _rows(out) == _rows(local_runs[2])
+
+
+def test_an_axis_over_the_random_actions_magnitudes(tmp_path: Path) -> None:
+    from cyberplayer.app.sweep import load_spec
+
+    path = tmp_path / "s.toml"
+    path.write_text(
+        GRID_SET.replace(
+            "[grid.set]\nlr = [1e-4, 3e-4, 1e-3]\ngamma = [0.9, 0.95, 0.99]\n",
+            '[grid.set]\nassess.random_actions = ["paper", "own"]\n',
+        )
+    )
+    spec = load_spec(path)
+    assert spec.axes == ("assess.random_actions",)
+    cells = {c.id: c.assess.random_actions for c in spec.cells}
+    assert cells == {
+        "builtin-assess.random_actionspaper-s0": "paper",
+        "builtin-assess.random_actionsown-s0": "own",
+    }

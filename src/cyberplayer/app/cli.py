@@ -25,7 +25,7 @@ from cyberplayer.app.argtypes import (
 )
 from cyberplayer.app.commands import command_help
 from cyberplayer.app.parsing import Parser, add_config_option
-from cyberplayer.core.constants import MODES
+from cyberplayer.core.constants import MODES, RANDOM_ACTIONS
 from cyberplayer.core.errors import CyberplayerError
 
 if TYPE_CHECKING:
@@ -487,6 +487,7 @@ def add_validate_parser(sub: Any) -> None:
         help="probability of a random CP action (default 0.1, as the original)",
     )
     p.add_argument("--greedy", action="store_true", help="no random actions (same as --epsilon 0)")
+    _add_random_actions(p)
     p.add_argument(
         "--observer",
         action="store_true",
@@ -498,6 +499,18 @@ def add_validate_parser(sub: Any) -> None:
     _add_out(p)
     _add_format(p, "the tables (metrics and summary, .csv or .parquet)")
     p.set_defaults(func=_cmd_validate, group=None)  # None: validation, or a model's own
+
+
+def _add_random_actions(p: argparse.ArgumentParser) -> None:
+    """``--random-actions paper|own``: the magnitudes of the CP's random actions."""
+    p.add_argument(
+        "--random-actions",
+        choices=RANDOM_ACTIONS,
+        default="paper",
+        help="magnitudes of the random actions: paper (default; the paper's nine "
+        "accelerations, -4..4 units/s^2, whatever the CP's action scale) or own (the CP's "
+        "own action set, action_scale times the paper's); identical for a CP of scale 1",
+    )
 
 
 def _add_cp_options(p: argparse.ArgumentParser, default: str) -> None:
@@ -633,6 +646,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         duration_s=args.duration,
         seed=args.seed,
         epsilon=0.0 if args.greedy else args.epsilon,
+        random_actions=args.random_actions,
         mode=args.mode,
         group=args.members or args.group,
         **group.graph_options(),
@@ -724,6 +738,7 @@ def add_assess_parser(sub: Any) -> None:
     p.add_argument(
         "--epsilon", type=float, default=0.1, help="probability of a random CP action (default 0.1)"
     )
+    _add_random_actions(p)
     p.add_argument(
         "--workers",
         type=positive_int,
@@ -779,6 +794,7 @@ def _cmd_assess(args: argparse.Namespace) -> int:
         modes=modes,
         margin=args.margin,
         epsilon=args.epsilon,
+        random_actions=args.random_actions,
         group=args.members or args.group,
         observer_blocks=args.observer,
         **group.graph_options(),

@@ -13,6 +13,11 @@ X_MAX: float = 0.5
 #: target's seat, observed by the target's neighbours, as in play with people).
 MODES: tuple[str, ...] = ("shadow", "closed_loop")
 
+#: Magnitudes of a validation's random CP actions (``ValidationConfig.random_actions``):
+#: ``paper`` (the paper's nine accelerations, whatever the CP's action scale) or ``own``
+#: (the CP's own, scaled, action set).
+RANDOM_ACTIONS: tuple[str, ...] = ("paper", "own")
+
 #: Inverse-STFT layout of the original signature generator: frame length and hop (samples).
 FRAME_LEN: int = 60
 HOP: int = 15

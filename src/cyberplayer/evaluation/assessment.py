@@ -81,6 +81,7 @@ class AssessConfig:
     modes: tuple[str, ...] = MODES
     margin: float = 0.2
     epsilon: float = 0.1
+    random_actions: str = "paper"
     topology: str = "random"
     group: str = "validation"
     adjacency: tuple[tuple[bool, ...], ...] | None = None
@@ -123,6 +124,7 @@ class AssessConfig:
             duration_s=self.duration_s,
             seed=self.seed + j * self.trials,
             epsilon=self.epsilon,
+            random_actions=self.random_actions,
             topology=self.topology,
             group=self.group,
             adjacency=self.adjacency,

@@ -162,6 +162,25 @@ def policy_label(info: Mapping[str, Any]) -> str:
     return name
 
 
+def protocol_phrase(epsilon: float, random_actions: str) -> str:
+    """Which protocol a report's figures come from: greedy, or random actions with their
+    probability and magnitudes (``random_actions``: ``"paper"`` or ``"own"``).
+
+    >>> protocol_phrase(0.0, "paper")
+    'protocol greedy (epsilon 0: no random actions, as in live play)'
+    >>> protocol_phrase(0.1, "own").endswith("at the CP's own magnitudes: its action set)")
+    True
+    """
+    if float(epsilon) == 0.0:
+        return "protocol greedy (epsilon 0: no random actions, as in live play)"
+    where = (
+        "the paper's magnitudes: its nine accelerations, -4..4 units/s^2"
+        if random_actions == "paper"
+        else "the CP's own magnitudes: its action set"
+    )
+    return f"protocol epsilon {epsilon:g} (random actions with probability {epsilon:g}, at {where})"
+
+
 def report_markdown(res: ValidationResult, title: str, policy_name: str) -> str:
     """The paper's table beside this run's, and the acceptance checks."""
     s = res.summary
@@ -171,8 +190,9 @@ def report_markdown(res: ValidationResult, title: str, policy_name: str) -> str:
         "",
         f"Cyber player {policy_name} against {res.names[res.target]} in the group "
         f"{', '.join(res.names)}: {cfg.n_trials} trials of {cfg.duration_s:g} s, "
-        f"{cfg.topology} graph per trial, {cfg.mode} mode, random actions with probability "
-        f"{cfg.epsilon:g}, seed {cfg.seed}. Wall time {res.wall_time_s:.1f} s.",
+        f"{cfg.topology} graph per trial, {cfg.mode} mode, "
+        f"{protocol_phrase(cfg.epsilon, cfg.random_actions)}, seed {cfg.seed}. "
+        f"Wall time {res.wall_time_s:.1f} s.",
         "",
         "Mean ± sd over all trials; W, p (paired Wilcoxon signed-rank test, CP vs target, after "
         "removing pairs with an outlier beyond 2.5 sd) and effect size (matched-pairs "
@@ -510,8 +530,8 @@ def assessment_markdown(res: AssessResult, policy_name: str) -> str:
         "",
         f"Cyber player {policy_name} against {res.target_name}: {c.blocks} blocks of "
         f"{c.trials} trials of {c.duration_s:g} s per mode (validation seeds {c.seed}..{last}, "
-        f"block j starting at {c.seed} + {c.trials} j), {c.topology} graph per trial, random "
-        f"actions with probability {c.epsilon:g}. Wall time {res.wall_time_s:.1f} s.",
+        f"block j starting at {c.seed} + {c.trials} j), {c.topology} graph per trial, "
+        f"{protocol_phrase(c.epsilon, c.random_actions)}. Wall time {res.wall_time_s:.1f} s.",
         "",
         "Gate (per block): five paired Wilcoxon p > 0.05, CP RMS <= 0.075, K >= 0.85, group "
         "synchronisation >= 0.75. Equivalence (pooled over every paired trial): mean CP - "

@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 
 from cyberplayer.analysis import metrics as M
 from cyberplayer.analysis.stats import equivalence_test, paired_wilcoxon, power_analysis
-from cyberplayer.core.constants import DT, n_steps
+from cyberplayer.core.constants import DT, RANDOM_ACTIONS, n_steps
 from cyberplayer.core.errors import CyberplayerError
 from cyberplayer.core.limits import require_memory
 from cyberplayer.envs.mirror_game import MODES, VectorMirrorGame
@@ -41,6 +41,7 @@ from cyberplayer.game.group import Group
 from cyberplayer.game.presets import VirtualTrainerSpec
 from cyberplayer.learn.vt_player import VirtualTrainerPlayer
 from cyberplayer.policy import Policy
+from cyberplayer.policy.actions import ACTIONS
 from cyberplayer.policy.actuation import actuation_of
 
 FloatArray = NDArray[np.float64]
@@ -118,7 +119,15 @@ class ValidationConfig:
         Root seed of graphs and signatures (trial ``k`` uses seed ``seed + k``) and of the
         CP's random actions.
     epsilon : float
-        Probability of a random CP action (the original: 0.1; 0 for greedy).
+        Probability of a random CP action (the original: 0.1; 0 for greedy, as in live
+        play).
+    random_actions : str
+        Magnitudes of the random actions: ``"paper"`` (default; the paper's nine
+        accelerations, ``ACTIONS``, whatever the CP's action scale) or ``"own"`` (the CP's
+        own set, ``action_scale`` times the paper's). The same draws either way (which
+        steps, which of the nine); for a CP of action scale 1 the two are identical. A
+        paper-magnitude action outside a scaled CP's set is applied as the acceleration
+        itself (the engine takes an acceleration value).
     mode : str
         ``"shadow"`` (paper) or ``"closed_loop"``.
     topology : str
@@ -134,6 +143,7 @@ class ValidationConfig:
     duration_s: float = 60.0
     seed: int = 0
     epsilon: float = 0.1
+    random_actions: str = "paper"
     mode: str = "shadow"
     topology: str = "random"
     group: str = "validation"
@@ -151,6 +161,11 @@ class ValidationConfig:
             )
         if not 0.0 <= self.epsilon <= 1.0:
             raise CyberplayerError(f"epsilon must be in [0, 1], got {self.epsilon}")
+        if self.random_actions not in RANDOM_ACTIONS:
+            raise CyberplayerError(
+                f"unknown random actions {self.random_actions!r}; choose one of "
+                f"{', '.join(RANDOM_ACTIONS)}"
+            )
         if self.mode not in MODES:
             raise CyberplayerError(f"unknown mode {self.mode!r}; choose one of {', '.join(MODES)}")
 
@@ -251,7 +266,15 @@ def _play(
     vt_v = np.zeros((B, n, S))
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 1]))
     act = game.actuation
-    commands = act.commands(policy.actions, B) if act.plays_commands else None
+    own = np.asarray(policy.actions, dtype=np.float64)
+    paper = cfg.random_actions == "paper" and cfg.epsilon > 0 and not np.array_equal(own, ACTIONS)
+    # A scaled CP's random actions at the paper's magnitudes: commanded accelerations (the
+    # same draws as epsilon_greedy's), since they need not be in the CP's own set.
+    commands = (
+        act.commands(own, B, random_actions=ACTIONS if paper else None)
+        if act.plays_commands or paper
+        else None
+    )
     k = 0
     while game.steps_left > 0:
         if isinstance(policy, VirtualTrainerPlayer):  # moves by accelerations, no epsilon

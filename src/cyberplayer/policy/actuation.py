@@ -37,8 +37,9 @@ the **actuator** (:attr:`Actuation.tau_s`, :attr:`Actuation.order`,
     applied as it is, today's CP.
 
 Random actions (the validation protocol's ``epsilon``, 0.1, :class:`Commands`): with
-probability ``epsilon`` a step draws an acceleration uniformly from the nine of the
-action set, whatever the decoding, from the same draws as
+probability ``epsilon`` a step draws an acceleration uniformly from nine (the action set's,
+or the paper's nine ``ACTIONS`` for a scaled CP when the validation asks for
+``random_actions = "paper"``), whatever the decoding, from the same draws as
 :func:`~cyberplayer.policy.actions.epsilon_greedy`. With ``random_tau_s = 0`` (the
 paper's) it replaces the step's command; with ``random_tau_s > 0`` its deviation from the
 decoded command passes through ``random_order`` lags of that time constant: the same
@@ -152,9 +153,16 @@ class Actuation:
         """The plant of ``batch`` CPs with this actuation, at rest."""
         return Actuator(self, batch, dt)
 
-    def commands(self, actions: ArrayLike, batch: int, dt: float = DT) -> Commands:
-        """The commands of ``batch`` CPs with this actuation and action set."""
-        return Commands(self, actions, batch, dt)
+    def commands(
+        self,
+        actions: ArrayLike,
+        batch: int,
+        dt: float = DT,
+        random_actions: ArrayLike | None = None,
+    ) -> Commands:
+        """The commands of ``batch`` CPs with this actuation and action set (random actions
+        drawn from ``random_actions``, default the action set itself)."""
+        return Commands(self, actions, batch, dt, random_actions)
 
 
 #: The paper's actuation: one of nine accelerations, applied as chosen.
@@ -250,9 +258,26 @@ class Commands:
     constant as a limb spreads a sudden motor command.
     """
 
-    def __init__(self, actuation: Actuation, actions: ArrayLike, batch: int, dt: float = DT):
+    def __init__(
+        self,
+        actuation: Actuation,
+        actions: ArrayLike,
+        batch: int,
+        dt: float = DT,
+        random_actions: ArrayLike | None = None,
+    ):
         self.actuation = actuation
         self.actions = np.asarray(actions, dtype=np.float64)
+        #: The accelerations a random action draws from (default: :attr:`actions`; the
+        #: validation's ``random_actions = "paper"`` gives the paper's nine, ``ACTIONS``).
+        self.random_actions = (
+            self.actions if random_actions is None else np.asarray(random_actions, float)
+        )
+        if self.random_actions.shape != self.actions.shape:
+            raise CyberplayerError(
+                f"random actions must be {self.actions.shape[0]} accelerations, "
+                f"got {self.random_actions.shape}"
+            )
         tau = actuation.random_tau_s
         self._gain = 1.0 - math.exp(-dt / tau) if tau > 0 else 1.0
         #: The deviation of each lag stage from the decoded command ``(stages, batch)``.
@@ -296,7 +321,7 @@ class Commands:
             explore = np.zeros(qa.shape[0], dtype=bool)
             return self.mix(decoded, explore, decoded)
         explore, idx = exploration_draws(qa.shape[0], self.actions.shape[0], rng, epsilon)
-        return self.mix(decoded, explore, self.actions[idx])
+        return self.mix(decoded, explore, self.random_actions[idx])
 
 
 class Actuator:

@@ -191,6 +191,8 @@ def _assess(cell: Cell, out: Path, model: Path, signature: Path | None) -> None:
         f"{c.margin!r}",
         "--epsilon",
         f"{c.epsilon!r}",
+        "--random-actions",
+        c.random_actions,
         "--workers",
         "1",
         "--no-progress",

@@ -3,7 +3,8 @@
 A cell is one training seed x one target x one named override x one combination of the
 values of the ``[grid.set]`` axes. An axis is a training configuration key (as ``--set``;
 ``train.KEY`` is the same), an assessment key (``assess.blocks``, ``assess.trials``,
-``assess.duration``, ``assess.seed``, ``assess.margin``, ``assess.epsilon``) or an
+``assess.duration``, ``assess.seed``, ``assess.margin``, ``assess.epsilon``,
+``assess.random_actions``) or an
 emulation key (``emulate.select``, ``emulate.quick``); a named override may likewise hold
 ``assess = {...}`` and ``emulate = {...}`` tables. Its stages: ``train``
 (the built-in target VT4, :func:`cyberplayer.pipelines.workflows.train`) or ``emulate`` (a
@@ -42,6 +43,7 @@ person's recording, :func:`cyberplayer.pipelines.emulation.emulate`), then ``ass
     modes = ["shadow", "closed_loop"]
     margin = 0.2
     epsilon = 0.1
+    random_actions = "paper"                 # or "own" (the CP's scaled set)
 
 Instead of ``[grid.set]``, a ``[search]`` (with ``[search.space]``: ranges
 ``{low, high, log}`` or lists of choices) draws ``samples`` points from its ``seed`` when
@@ -64,6 +66,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from cyberplayer.core.constants import RANDOM_ACTIONS
 from cyberplayer.core.errors import CyberplayerError, is_decimal
 from cyberplayer.core.limits import MAX_SWEEP_CELLS, require_count
 from cyberplayer.evaluation.assessment import AssessConfig
@@ -74,7 +77,16 @@ SECTIONS: dict[str, tuple[str, ...]] = {
     "grid": ("seeds", "targets", "overrides", "set"),
     "train": ("preset", "set", "snapshot_every"),
     "emulate": ("select", "quick"),
-    "assess": ("blocks", "trials", "duration", "seed", "modes", "margin", "epsilon"),
+    "assess": (
+        "blocks",
+        "trials",
+        "duration",
+        "seed",
+        "modes",
+        "margin",
+        "epsilon",
+        "random_actions",
+    ),
     "search": (
         "algorithm",
         "samples",
@@ -104,7 +116,7 @@ _OVERRIDE_KEYS = ("preset", "set", "assess", "emulate")
 #: sweep's, as the columns of ``results.csv`` depend on it); training keys are any of
 #: ``--set``'s, plain or as ``train.KEY``.
 AXIS_KEYS: dict[str, tuple[str, ...]] = {
-    "assess": ("blocks", "trials", "duration", "seed", "margin", "epsilon"),
+    "assess": ("blocks", "trials", "duration", "seed", "margin", "epsilon", "random_actions"),
     "emulate": ("select", "quick"),
 }
 _STAGES = ("train", *AXIS_KEYS)
@@ -593,6 +605,14 @@ def _assess_fields(section: dict[str, Any], where: str, what: str) -> dict[str, 
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise CyberplayerError(f"{where}: {what}.{key} must be a number, got {value!r}")
             kw[_ASSESS_FIELDS.get(key, key)] = float(value)
+    if "random_actions" in section:
+        value = section["random_actions"]
+        if value not in RANDOM_ACTIONS:
+            raise CyberplayerError(
+                f"{where}: {what}.random_actions must be one of {', '.join(RANDOM_ACTIONS)}, "
+                f"got {value!r}"
+            )
+        kw["random_actions"] = value
     return kw
 
 
