@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import os
 import socket
 from collections.abc import Callable
 
@@ -309,15 +310,24 @@ def router_main(argv: list[str] | None = None) -> int:
     front = Front(lambda room: table.get(room, shards[0]), None)  # unknown: its 404
 
     async def main() -> None:
+        import signal
+        import threading
+
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
         await front.start(sock)
         print(f"routing on {listen[0]}:{sock.getsockname()[1]}", flush=True)
-        await asyncio.Event().wait()
+        await stop.wait()
+        # whatever the loop's shutdown then waits for, the router is gone within 10 s
+        watchdog = threading.Timer(10.0, os._exit, (130,))
+        watchdog.daemon = True  # a normal exit does not wait for it
+        watchdog.start()
+        front.close()
 
-    try:
-        asyncio.run(main())
-    except KeyboardInterrupt:
-        return 130
-    return 0
+    asyncio.run(main())
+    return 130
 
 
 if __name__ == "__main__":
