@@ -335,11 +335,16 @@ def _start_time(pid: int) -> str | None:
     return fields[19].decode() if len(fields) > 19 else None
 
 
+_OWN_TAG: dict[int, str] = {}  # pid -> "PID-START": read once per process (a fork: anew)
+
+
 def _partial_prefix(path: Path) -> str:
     """The temporary name's prefix for ``path``: ``.NAME.PID-START-``, the writing
     process's id and start time, so a later run can tell a leftover from a live build."""
     pid = os.getpid()
-    return f".{path.name}.{pid}-{_start_time(pid) or 0}-"
+    if pid not in _OWN_TAG:
+        _OWN_TAG[pid] = f"{pid}-{_start_time(pid) or 0}"
+    return f".{path.name}.{_OWN_TAG[pid]}-"
 
 
 def _owner_alive(partial: Path, name: str) -> bool:
