@@ -53,6 +53,69 @@ def test_an_interruption_swallowed_by_a_finaliser_is_delivered_again(capfd) -> N
     assert "Traceback" not in err and "Exception ignored" not in err, err
 
 
+def _compute(seconds: float) -> None:
+    """The run carrying on: the main thread computing for ``seconds``."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        sum(range(1000))
+
+
+@pytest.fixture
+def quick_watch(monkeypatch):  # type: ignore[no-untyped-def]
+    monkeypatch.setattr(interrupts, "UNSEEN_S", 0.3)
+    monkeypatch.setattr(interrupts, "UNSEEN_MAX_S", 0.8)
+
+
+def _signalled_and_swallowed() -> None:
+    try:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(1)
+    except BaseException:  # noqa: S110 -- a library's bare except, swallowing it
+        pass
+
+
+@pytest.mark.parametrize("then", ["computes", "waits"])
+def test_an_interruption_a_library_swallows_is_delivered_again(quick_watch, then) -> None:  # type: ignore[no-untyped-def]
+    # A bare `except:`, or C code clearing an error of the Python code it called: nothing
+    # is printed and the run would carry on to exit 0.
+    with interrupts.handled():
+        with pytest.raises(KeyboardInterrupt):
+            _signalled_and_swallowed()
+            started = time.monotonic()
+            if then == "computes":
+                _compute(10)
+            else:
+                time.sleep(10)
+        elapsed = time.monotonic() - started
+    # computing: after UNSEEN_S (0.3); waiting, the main thread's clock still: UNSEEN_MAX_S
+    assert (0.25 < elapsed < 2) if then == "computes" else (0.75 < elapsed < 3), elapsed
+
+
+def test_a_long_clean_up_is_not_interrupted_again(quick_watch) -> None:  # type: ignore[no-untyped-def]
+    second = []
+    with interrupts.handled():
+        with pytest.raises(KeyboardInterrupt):
+            try:
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(1)
+            finally:  # the clean-up, four times UNSEEN_S
+                try:
+                    _compute(1.2)
+                except KeyboardInterrupt:
+                    second.append(True)
+    assert not second
+
+
+def test_an_interruption_taken_is_not_delivered_again(quick_watch) -> None:  # type: ignore[no-untyped-def]
+    with interrupts.handled():
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(1)
+        except KeyboardInterrupt:
+            interrupts.acknowledge()  # as the command's entry point does
+        _compute(1.2)  # e.g. the interpreter's exit: nothing raised here
+
+
 def _command() -> list[str]:
     return [sys.executable, "-m", "cyberplayer"]  # the code of this checkout
 

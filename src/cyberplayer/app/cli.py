@@ -25,6 +25,7 @@ from cyberplayer.app.argtypes import (
 )
 from cyberplayer.app.commands import command_help
 from cyberplayer.app.parsing import Parser, add_config_option
+from cyberplayer.core import interrupts
 from cyberplayer.core.constants import MODES, RANDOM_ACTIONS
 from cyberplayer.core.errors import CyberplayerError
 
@@ -436,6 +437,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             argv=sys.argv[1:],
         )
     except KeyboardInterrupt:
+        interrupts.acknowledge()
         ck = args.out / "checkpoint.npz"
         msg = (
             f"continue with --resume (checkpoint: {ck})"

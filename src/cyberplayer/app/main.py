@@ -127,25 +127,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     not by the default silent 143. Called as the command (``argv`` None) the handlers stay
     to the process's end; an in-process caller's (``argv`` given) are put back on return.
     """
-    if argv is None:
-        interrupts.install()
     try:
-        with interrupts.handled():
-            try:
+        try:
+            if argv is None:
+                interrupts.install()
+            with interrupts.handled():
                 return _main(list(sys.argv[1:] if argv is None else argv))
-            except KeyboardInterrupt:
-                print("interrupted", file=sys.stderr)
-                if argv is None:
-                    # The clean-up is done and the status known: end here. The
-                    # interpreter's own finalisation, after an interruption in an import
-                    # or a compile, could still end the process by SIGINT (status -2).
-                    interrupts.ignore_from_now()
-                    sys.stdout.flush()
-                    sys.stderr.flush()
-                    import os
+        except KeyboardInterrupt:  # from the first instant the handlers are in place
+            interrupts.acknowledge()
+            print("interrupted", file=sys.stderr)
+            if argv is None:
+                # The clean-up is done and the status known: end here. The interpreter's
+                # own finalisation, after an interruption in an import or a compile, could
+                # still end the process by SIGINT (status -2).
+                interrupts.ignore_from_now()
+                sys.stdout.flush()
+                sys.stderr.flush()
+                import os
 
-                    os._exit(130)
-                return 130
+                os._exit(130)
+            return 130
     finally:
         if argv is None:  # the status is known: the interpreter's exit is not interrupted
             interrupts.ignore_from_now()

@@ -16,7 +16,12 @@ that hold "at any moment":
 - **Not lost.** An exception raised inside a finaliser or a C callback (Numba's compiler
   calls LLVM, which calls back into Python) cannot propagate: Python prints "Exception
   ignored" with a traceback and carries on. The interruption is then delivered again a
-  moment later, outside that callback (:func:`_unraisable`).
+  moment later, outside that callback (:func:`_unraisable`). Other code can swallow it
+  without a word: a library's bare ``except:``, or C code that clears any error of the
+  Python code it calls (a dictionary lookup clears one raised in a key's ``__hash__``).
+  So each interruption is watched (:func:`_watch`) until the code that ends the command
+  takes it (:func:`acknowledge`): while it is not being handled and the main thread keeps
+  working, it is taken as swallowed and delivered again.
 
 :func:`worker_signals` is the other side: what a worker process of the command does with
 the signals (the driver stops it).
@@ -24,7 +29,9 @@ the signals (the driver stops it).
 
 from __future__ import annotations
 
+import _thread
 import sys
+import time
 
 # Neither typing, contextlib nor signal's enum wrappers (the C module they wrap): this
 # module is imported before the handlers are installed, by every command, and its import
@@ -39,20 +46,80 @@ else:
 
 #: Seconds after a swallowed interruption before it is delivered again.
 REDELIVER_AFTER_S = 0.05
+#: An interruption that is not being handled for this long (wall clock) while the main
+#: thread used :data:`UNSEEN_CPU_S` of processor time is taken as swallowed; after
+#: :data:`UNSEEN_MAX_S` (the main thread waiting meanwhile) too.
+UNSEEN_S = 1.0
+UNSEEN_CPU_S = 0.05
+UNSEEN_MAX_S = 5.0
+_POLL_S = 0.005
 
 _SIGNALS = (signal.SIGTERM, signal.SIGINT)
 
 
 class _State:
     fired = False  # an interruption was raised; later signals are ignored
+    taken = False  # the code that ends the command has it (acknowledge)
+    generation = 0  # the interruptions raised so far (a watcher watches one)
     previous_hook: Any = None  # sys.unraisablehook before ours
 
 
 def _interrupt(signum: int, frame: object) -> None:
     if _State.fired:
         return
-    _State.fired = True
+    _State.fired, _State.taken = True, False
+    _State.generation += 1
+    try:
+        _thread.start_new_thread(_watch, (_State.generation, _thread.get_ident()))
+    except RuntimeError:  # no new thread now (the interpreter is ending): unwatched
+        pass
     raise KeyboardInterrupt
+
+
+def acknowledge() -> None:
+    """The interruption reached the code that ends the command (it prints the line and
+    sets the status): it is no longer watched."""
+    _State.taken = True
+
+
+def _handling(main_thread: int) -> bool:
+    """Whether the main thread is handling a :class:`KeyboardInterrupt` now (inside an
+    ``except`` or ``finally`` block or a context manager's exit: a clean-up)."""
+    current: Any = sys._current_exceptions().get(main_thread)
+    if isinstance(current, tuple):  # Python 3.11: (type, value, traceback)
+        current = current[1]
+    return isinstance(current, KeyboardInterrupt)
+
+
+def _watch(generation: int, main_thread: int) -> None:
+    """Watch interruption number ``generation`` until it is taken (:func:`acknowledge`),
+    replaced, or the handlers are no longer ours; while it is handled (a clean-up runs),
+    the clock starts again. Unhandled for :data:`UNSEEN_S` while the main thread computes
+    (or :data:`UNSEEN_MAX_S` in all), it was swallowed: deliver it again."""
+    cpu_clock = getattr(time, "pthread_getcpuclockid", None)  # not on macOS
+    clock = cpu_clock(main_thread) if cpu_clock is not None else None
+
+    def current() -> bool:
+        return _State.generation == generation and _State.fired and not _State.taken
+
+    def cpu_time(wall: float) -> float:  # without the thread's clock: as if it computes
+        return time.clock_gettime(clock) if clock is not None else wall
+
+    since = time.monotonic()
+    cpu_since = cpu_time(since)
+    while current() and installed():
+        time.sleep(_POLL_S)
+        now = time.monotonic()
+        cpu = cpu_time(now)
+        if _handling(main_thread):
+            since, cpu_since = now, cpu
+        elif (now - since >= UNSEEN_S and cpu - cpu_since >= UNSEEN_CPU_S) or (
+            now - since >= UNSEEN_MAX_S
+        ):
+            if current() and installed():
+                _State.fired = False
+                signal.pthread_kill(main_thread, signal.SIGTERM)
+            return
 
 
 def _unraisable(hook_args: Any) -> None:
@@ -98,6 +165,7 @@ def ignore_from_now() -> None:
     once its status is known. Python's finalisation resets the handlers it installed to
     the default action (a Ctrl-C then would kill the process by SIGINT, status -2, after
     "interrupted" was printed); an ignored signal stays ignored."""
+    _State.taken = True
     try:
         for sig in _SIGNALS:
             signal.signal(sig, signal.SIG_IGN)

@@ -9,6 +9,7 @@ from typing import Any
 
 from cyberplayer.app.argtypes import positive_int
 from cyberplayer.app.commands import command_help
+from cyberplayer.core import interrupts
 
 
 def add_sweep_parser(sub: Any) -> None:
@@ -79,6 +80,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             argv=sys.argv[1:],
         )
     except KeyboardInterrupt:
+        interrupts.acknowledge()
         print(
             f"interrupted; continue with: cyberplayer sweep {args.spec} --out {args.out} --resume",
             file=sys.stderr,
