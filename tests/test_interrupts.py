@@ -70,7 +70,7 @@ def _signalled_and_swallowed() -> None:
     try:
         os.kill(os.getpid(), signal.SIGTERM)
         time.sleep(1)
-    except BaseException:  # noqa: S110 -- a library's bare except, swallowing it
+    except BaseException:  # a library's bare except, swallowing it
         pass
 
 
