@@ -67,7 +67,7 @@ conditions = [{topology = "complete", duration = 2.0}, {topology = "ring", durat
 [study]
 debrief = "One of the dots was a virtual trainer."
 [study.lobby]
-timeout = 4.0
+timeout = 8.0
 on_timeout = "stand_in"
 [study.recruitment]
 url_params = ["PROLIFIC_PID", "STUDY_ID", "SESSION_ID"]
@@ -141,8 +141,8 @@ def _drive(page: Any, k: int, done: dict[int, str]) -> None:
         page.click("#submit")
         page.wait_for_function("window.__online.stage !== 'post'", timeout=10_000)
     elif stage == "done":
-        code = page.locator("#code")
-        done[k] = code.inner_text() if code.count() else ""
+        code = page.locator("#code")  # no code: the page's message says which outcome
+        done[k] = code.inner_text() if code.count() else page.locator("#message").inner_text()
 
 
 def test_an_online_study_in_browsers(tmp_path: Path) -> None:
