@@ -418,6 +418,12 @@ class ImitationOptions:
         (:data:`cyberplayer.learn.vt_player.HOLDS`): ``"start"`` (its value at the start)
         or ``"matched"`` (the constant acceleration that ends the CP's step nearest the
         VT's state; needed for fast movers).
+    smoothness : float
+        Weight of the smoothness term added to the imitation loss: the mean squared
+        difference, in (units/s^2)^2, of the accelerations the network decodes at the two
+        consecutive states of each replayed transition (the ``"regression"`` decoding's
+        linear map of the outputs, :func:`cyberplayer.learn.numpy_learner.smoothness_term`).
+        0: none (the imitation loss alone).
     """
 
     trials: int = 0
@@ -425,6 +431,7 @@ class ImitationOptions:
     extrapolation: float = -1.0
     signature_gain: float = 1.0
     hold: str = "start"
+    smoothness: float = 0.0
 
     def __post_init__(self) -> None:
         _check_part(self, "imitation_")
@@ -529,8 +536,9 @@ class TrainingConfig:
             )
         if not self.imitates and not self.imitation.is_neutral():
             raise CyberplayerError(
-                "imitation_lead, imitation_extrapolation, imitation_signature_gain and "
-                "imitation_hold need imitation (algorithm=imitation, or imitation_trials > 0)"
+                "imitation_lead, imitation_extrapolation, imitation_signature_gain, "
+                "imitation_smoothness and imitation_hold need imitation "
+                "(algorithm=imitation, or imitation_trials > 0)"
             )
         if not self.imitates and "@" in self.game.groups:
             raise CyberplayerError(
@@ -685,6 +693,7 @@ _RANGES: dict[str, tuple[float, float, str]] = {
     "imitation_lead": (0, 200, "int"),
     "imitation_extrapolation": (-1.0, 200.0, "float"),
     "imitation_signature_gain": (0.0, 10.0, "float"),
+    "imitation_smoothness": (0.0, 1000.0, "float"),
     "action_scale": (0.25, 16.0, "float"),
     "actuator_tau": (0.0, MAX_TAU_S, "float"),
     "actuator_jerk": (0.0, MAX_JERK_LIMIT, "float"),

@@ -57,6 +57,7 @@ from cyberplayer.learn.replay import ReplayBuffer
 from cyberplayer.learn.vt_player import VirtualTrainerPlayer
 from cyberplayer.policy import ACTIONS, MinMaxScaling, MLPPolicy, action_set
 from cyberplayer.policy import observation as observation_mod
+from cyberplayer.policy.actuation import regression_row
 
 if TYPE_CHECKING:
     from cyberplayer.game.group import Group
@@ -609,7 +610,18 @@ class DQNTrainer:
         idx = self.buffer.indices(self.config.learner.batch_size, self.rng)
         if imitating:
             b = self.buffer.take(idx)
-            st = self.learner.regression_update(b.obs, self.imitation_targets(idx, b.obs))
+            smoothness = self.config.imitation.smoothness
+            if smoothness > 0.0:
+                # obs and next_obs of a transition: consecutive states of one trial.
+                st = self.learner.regression_update(
+                    b.obs,
+                    self.imitation_targets(idx, b.obs),
+                    b.next_obs,
+                    smoothness,
+                    np.asarray(regression_row(self.actions)[:-1]),
+                )
+            else:
+                st = self.learner.regression_update(b.obs, self.imitation_targets(idx, b.obs))
         else:
             st = self.learner.update_from(self.buffer, idx)
         self._check(st, k)

@@ -121,6 +121,28 @@ def forward(params: FlatParams, z: F32, keep: bool = False) -> tuple[F32, list[F
     return out, hs
 
 
+def smoothness_term(o0: F32, o1: F32, row: NDArray[np.floating]) -> tuple[float, F32]:
+    """The imitation loss's smoothness term and its gradient.
+
+    ``o0`` and ``o1`` ``(batch, n)`` are the outputs at two consecutive states of each
+    row's trajectory and ``row`` ``(n,)`` the linear decoding ``u = o . row + w0``: the
+    term is ``mean_i (u(o1_i) - u(o0_i))^2``, the mean squared step-to-step change of the
+    decoded acceleration. Returns it and its gradient with respect to ``o1`` (the one
+    with respect to ``o0`` is its negative).
+
+    >>> o0 = np.zeros((2, 3), np.float32)
+    >>> o1 = np.array([[1, 0, 0], [0, 0, 2]], np.float32)
+    >>> value, g = smoothness_term(o0, o1, np.array([1.0, 0.0, 0.5]))
+    >>> value, g.tolist()
+    (1.0, [[1.0, 0.0, 0.5], [1.0, 0.0, 0.5]])
+    """
+    c = np.asarray(row, np.float32)
+    d = (o1 - o0) @ c
+    value = float(np.mean(d.astype(np.float64) ** 2))
+    grad = np.outer(d * np.float32(2.0 / d.shape[0]), c).astype(np.float32)
+    return value, grad
+
+
 class FastQLearner:
     """Online and target networks with a fused NumPy DQN update.
 
@@ -291,15 +313,48 @@ class FastQLearner:
                 g = g @ Ws[k]
                 g *= 1.0 - hs[k] * hs[k]
 
-    def regression_update(self, obs: F32, y: F32) -> UpdateStats:
+    def regression_update(
+        self,
+        obs: F32,
+        y: F32,
+        next_obs: F32 | None = None,
+        smoothness: float = 0.0,
+        row: NDArray[np.floating] | None = None,
+    ) -> UpdateStats:
         """One optimiser step of mean-squared regression of *every* output to ``y``
-        ``(batch, n_actions)`` in Q units (imitation, :mod:`cyberplayer.learn.imitation`)."""
-        o, hs = forward(self.online, self.scale_inputs(obs), keep=True)
+        ``(batch, n_actions)`` in Q units (imitation, :mod:`cyberplayer.learn.imitation`).
+
+        With ``smoothness > 0`` the loss adds ``smoothness`` times :func:`smoothness_term`
+        of the outputs at ``obs`` and at ``next_obs`` (the next state of each row's
+        trajectory), ``row`` being the decoding's weights of the outputs in Q units
+        (``u = q . row + w0``); the outputs at ``next_obs`` enter only through that term.
+        The reported loss is the sum. With ``smoothness = 0`` the step is the regression's
+        alone, the same arithmetic as without these arguments."""
+        if smoothness <= 0.0:
+            o, hs = forward(self.online, self.scale_inputs(obs), keep=True)
+            err = o - ((y - self.out_offset) * self.out_gain + self.out_ymin)
+            self._backprop(err * np.float32(2.0 / err.size), hs)
+            self.apply_gradient()
+            return UpdateStats(
+                loss=float((err * err).mean()), max_abs_q=float(np.abs(self.unscale(o)).max())
+            )
+        if next_obs is None or row is None:
+            raise ValueError("a smoothness term needs next_obs and the decoding's row")
+        B = obs.shape[0]
+        both, hs = forward(self.online, self.scale_inputs(np.concatenate([obs, next_obs])), True)
+        o = both[:B]
         err = o - ((y - self.out_offset) * self.out_gain + self.out_ymin)
-        self._backprop(err * np.float32(2.0 / err.size), hs)
+        # q = (o - ymin) / gain + offset: the row on the network's output scale.
+        c = (np.asarray(row, np.float64) / self.out_gain).astype(np.float32)
+        value, g_next = smoothness_term(o, both[B:], c)
+        g = np.empty_like(both)
+        g[B:] = np.float32(smoothness) * g_next
+        g[:B] = err * np.float32(2.0 / err.size) - g[B:]
+        self._backprop(g, hs)
         self.apply_gradient()
         return UpdateStats(
-            loss=float((err * err).mean()), max_abs_q=float(np.abs(self.unscale(o)).max())
+            loss=float((err * err).mean()) + smoothness * value,
+            max_abs_q=float(np.abs(self.unscale(o)).max()),
         )
 
     def apply_gradient(self) -> None:
