@@ -16,6 +16,10 @@ Whole training: ``cyberplayer train --seed 0`` (the default preset: 1000 trials,
 steps, lead calibration, checkpoints, model and curve written) in a fresh process, wall time
 from start to exit (the issue's target: a CP in <= 60 s); skipped by ``--quick``.
 
+Imitation: the median time of one imitation update (the closed-loop preset's network and
+batch, regression of the nine outputs) without and with the ``imitation_smoothness``
+term, which adds the forward pass at each transition's next state.
+
 Latency: one greedy decision (``policy.act`` on a batch of one) for N = 1..256 neighbour
 slots, to check the paper's O(N) claim.
 """
@@ -129,6 +133,29 @@ def _update_us(kernel: str, reps: int) -> float:
     return float(np.median(times) * 1e6)
 
 
+def _imitation_update_us(smoothness: float, reps: int) -> float:
+    """Median time of one imitation update of the closed-loop preset's network and batch
+    size, without (``smoothness`` 0) or with the smoothness term, on fixed batches."""
+    from cyberplayer.policy import ACTIONS
+    from cyberplayer.policy.actuation import regression_row
+
+    cfg = preset("closed_loop")
+    tr = DQNTrainer(cfg, seed=0)
+    rng = np.random.default_rng(1)
+    B, n_in = cfg.learner.batch_size, tr.n_inputs
+    obs = rng.normal(0, 0.3, (16, B, n_in)).astype(np.float32)
+    nxt = obs + rng.normal(0, 0.01, obs.shape).astype(np.float32)
+    y = -rng.random((16, B, len(ACTIONS))).astype(np.float32)
+    row = np.asarray(regression_row(ACTIONS)[:-1])
+    tr.learner.regression_update(obs[0], y[0], nxt[0], smoothness, row)
+    times = np.empty(reps)
+    for k in range(reps):
+        t0 = time.perf_counter()
+        tr.learner.regression_update(obs[k % 16], y[k % 16], nxt[k % 16], smoothness, row)
+        times[k] = time.perf_counter() - t0
+    return float(np.median(times) * 1e6)
+
+
 def _latency(n: int, reps: int) -> float:
     sizes = layer_sizes(4 * n, 9)
     arrays = init_params(sizes, np.random.default_rng(0))
@@ -183,12 +210,16 @@ def run(quick: bool = False) -> dict[str, float]:
         unfused = _ours("numpy", 2 if quick else 10, kernel="numpy")
         update = {k: _update_us(k, 300 if quick else 3000) for k in ("fused", "numpy")}
         lat = {n: _latency(n, 300 if quick else 3000) for n in (1, 2, 4, 8, 16, 32, 64, 128, 256)}
+        imitation = {w: _imitation_update_us(w, 300 if quick else 3000) for w in (0.0, 0.1)}
     out["dqn_numpy_env_steps_per_s"] = fast
     out["dqn_numpy_kernel_env_steps_per_s"] = unfused
     out["dqn_fused_vs_numpy_kernel"] = fast / unfused
     out["dqn_update_us_fused"] = update["fused"]
     out["dqn_update_us_numpy_kernel"] = update["numpy"]
     out["dqn_update_fused_vs_numpy_kernel_speedup"] = update["numpy"] / update["fused"]
+    out["imitation_update_us"] = imitation[0.0]
+    out["imitation_update_us_smoothness"] = imitation[0.1]
+    out["imitation_smoothness_update_cost_ratio"] = imitation[0.1] / imitation[0.0]
     out["dqn_plain_torch_env_steps_per_s"] = plain
     out["dqn_numpy_vs_plain_torch"] = fast / plain
     if sb3 is not None:
