@@ -74,6 +74,11 @@ COMMANDS: dict[str, Command] = {
         "fit a participant's VT (signature and parameters) from a group recording",
         "cyberplayer.app.fit_vt_cli:add_fit_vt_parser",
     ),
+    "study": Command(
+        "a study's recordings per participant: 'analyse' fits each one's VT, measures "
+        "their recorded play, writes a page each",
+        "cyberplayer.app.study_cli:add_study_parser",
+    ),
 }
 
 

@@ -332,6 +332,13 @@ PER_FILE: dict[str, dict[str, Column]] = {
             "1", "synthetic log-likelihood of the recording under the candidate", "float64"
         ),
     },
+    "recorded_metrics.csv": {  # study analyse: a participant's recorded group trials
+        "participant": Column("", "the participant id the recording carries", "string"),
+        "room": Column("", "the room of the recording (its folder's name)", "string"),
+        "seat": Column("", "the participant's seat in the room, from 0", "int64"),
+        "trial": Column("", "the trial's number in the room's recording", "int64"),
+        "n_neighbours": Column("", "the number of dots the participant saw in the trial", "int64"),
+    },
     "calibration.csv": {  # train --target: every candidate of the imitated law's constants
         "kind": Column(
             "",

@@ -45,6 +45,8 @@ class ParticipantData:
     solo: list[np.ndarray] = field(default_factory=list)  # own positions
     group: list[Any] = field(default_factory=list)  # GroupTrial
     left_out: list[str] = field(default_factory=list)
+    #: the recording's trial number and condition of each of ``group``, in its order
+    group_trials: list[tuple[int, str]] = field(default_factory=list)
 
 
 def _folder(path: Path) -> Path:
@@ -165,6 +167,8 @@ def read_participant(path: str | Path, participant: str) -> ParticipantData:
             data.left_out.append(f"trial {trial}: {L * DT:.1f} s, too short")
             continue
         data.group.append(GroupTrial(x, neighbour_mean_matrix(A > 0), seat))
+        condition = str(rows.condition.iloc[0]) if "condition" in rows else ""
+        data.group_trials.append((trial, "" if condition == "nan" else condition))
     return data
 
 
@@ -227,6 +231,7 @@ def read_text_log(path: str | Path, participant: str) -> ParticipantData:
     complete = ~np.eye(n, dtype=bool)
     data = ParticipantData(seat, names[seat], members)
     data.group.append(GroupTrial(xs, neighbour_mean_matrix(complete), seat))
+    data.group_trials.append((0, ""))
     return data
 
 
@@ -261,8 +266,13 @@ def fit_participant(
     seed: int = 0,
     force: bool = False,
     progress: bool | None = None,
+    budget: dict[str, int] | None = None,
 ) -> dict[str, Any]:
-    """Fit ``participant``'s signature and VT from the recording ``path``; write ``out``."""
+    """Fit ``participant``'s signature and VT from the recording ``path``; write ``out``.
+
+    ``budget``: the search's sizes (``replays``, ``first_design``, ``round_design``,
+    ``rounds`` of :func:`cyberplayer.game.vt_fit.fit_vt`; its defaults when not given).
+    """
     from cyberplayer.core.progress import bar
     from cyberplayer.evaluation.plots import plot_vt_fit
     from cyberplayer.game.signature.fit import Recording, fit_signature
@@ -292,7 +302,9 @@ def fit_participant(
                 shown.n = done
                 shown.refresh()
 
-            fit = fit_vt(data.group, data.members, fitted_sig, rng=rng, progress=tick)
+            fit = fit_vt(
+                data.group, data.members, fitted_sig, rng=rng, progress=tick, **(budget or {})
+            )
         result = {
             "version": VT_FILE_VERSION,
             "participant": data.participant,

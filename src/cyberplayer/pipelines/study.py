@@ -1,0 +1,357 @@
+"""``cyberplayer study analyse``: a study's recordings, per participant, in one command.
+
+For every participant of the recordings (``serve`` room folders, or ``pilot`` folders that
+hold them), or those chosen:
+
+1. the signature and the VT, fitted by ``fit-vt``'s own code path
+   (:func:`cyberplayer.pipelines.vt_fitting.fit_participant`, same estimator, same
+   outputs) into ``OUT/participants/<id>/``;
+2. the paper's five metrics of each group trial the participant played, their recorded
+   motion against the recorded mean of the dots they saw
+   (:func:`cyberplayer.analysis.metrics.trial_metrics`), one row per trial in
+   ``OUT/recorded_metrics.csv``;
+3. a page per participant (``participants/<id>/report.md``: the VT with its intervals, the
+   metrics per condition, one recorded trial as a figure) and ``OUT/report.md``, one row
+   per participant, with ``study.json`` (the resolved options, the seed, the versions).
+
+Every participant is read and checked before any fit starts; a refused or failed analysis
+leaves no ``OUT``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cyberplayer.core.constants import DT
+from cyberplayer.core.errors import CyberplayerError
+
+#: The paper's five metrics, as ``recorded_metrics.csv`` names them (io/columns.METRICS).
+FIVE = ("phase_error", "rms", "time_lag", "max_xcov", "group_sync")
+
+#: The columns of ``recorded_metrics.csv``.
+METRIC_COLUMNS = (
+    "participant",
+    "room",
+    "seat",
+    "trial",
+    "condition",
+    "n_neighbours",
+    *FIVE,
+    "degenerate",
+)
+
+#: The search sizes ``--set fit.KEY=N`` may change (fit_vt's keyword arguments).
+FIT_KEYS = ("replays", "first_design", "round_design", "rounds")
+
+
+@dataclass(frozen=True)
+class Seat:
+    """One participant of a recording: its room folder, id and seat."""
+
+    room: Path
+    participant: str
+    seat: int
+
+
+def is_room(folder: Path) -> bool:
+    """A ``serve`` room recording: ``trajectories.csv`` (or Parquet) and ``meta.json``."""
+    return (folder / "meta.json").is_file() and any(
+        (folder / n).is_file() for n in ("trajectories.csv", "trajectories.parquet")
+    )
+
+
+def rooms_of(path: Path) -> list[Path]:
+    """The room folders of ``path``: itself, or its sub-folders (a ``pilot`` output)."""
+    if not path.is_dir():
+        raise CyberplayerError(f"{path}: not a folder (expected a serve or pilot recording)")
+    if is_room(path):
+        return [path]
+    rooms = sorted(p for p in path.iterdir() if p.is_dir() and is_room(p))
+    if not rooms:
+        raise CyberplayerError(
+            f"{path}: not a recording (no trajectories.csv and meta.json in it or its sub-folders)"
+        )
+    return rooms
+
+
+def find_participants(recordings: list[Path]) -> list[Seat]:
+    """Every participant the recordings carry (``meta.json``'s ``participants``), in room
+    and seat order."""
+    seats: list[Seat] = []
+    for path in recordings:
+        for room in rooms_of(Path(path)):
+            try:
+                meta = json.loads((room / "meta.json").read_text("utf-8"))
+            except (OSError, ValueError) as exc:
+                raise CyberplayerError(f"{room / 'meta.json'}: cannot read it: {exc}") from None
+            if not isinstance(meta, dict) or "agents" not in meta:
+                raise CyberplayerError(f"{room}: not a serve recording (meta.json has no agents)")
+            pids = meta.get("participants") or {}
+            for key, pid in sorted(pids.items(), key=lambda kv: int(kv[0])):
+                seats.append(Seat(room, str(pid), int(key)))
+    ids = [s.participant for s in seats]
+    twice = sorted({i for i in ids if ids.count(i) > 1})
+    if twice:
+        raise CyberplayerError(
+            f"participant {twice[0]!r} is in more than one room of the recordings"
+        )
+    if not seats:
+        raise CyberplayerError("the recordings carry no participant id (no human seat)")
+    return seats
+
+
+def choose(seats: list[Seat], wanted: list[str] | None) -> list[Seat]:
+    """The seats of ``wanted`` ids (all when None), refused when one is not there."""
+    if wanted is None:
+        return seats
+    by_id = {s.participant: s for s in seats}
+    missing = [w for w in wanted if w not in by_id]
+    if missing:
+        raise CyberplayerError(
+            f"participant {missing[0]!r} is not in the recordings (they have {', '.join(by_id)})"
+        )
+    return [by_id[w] for w in dict.fromkeys(wanted)]
+
+
+def recorded_metrics(data: Any, seat: Seat) -> list[dict[str, Any]]:
+    """The five metrics of each of ``data``'s group trials (a
+    :class:`~cyberplayer.pipelines.vt_fitting.ParticipantData`): the participant's
+    recorded position against the mean of the dots they saw, the group synchronisation
+    over every seat."""
+    from cyberplayer.analysis.metrics import trial_metrics
+
+    rows = []
+    for g, (trial, condition) in zip(data.group, data.group_trials, strict=True):
+        own = g.own
+        vel = np.gradient(own, DT)
+        others = np.delete(g.positions, g.seat, axis=0)
+        m = trial_metrics(own, vel, g.seen, others, vel)
+        rows.append(
+            {
+                "participant": seat.participant,
+                "room": seat.room.name,
+                "seat": seat.seat,
+                "trial": trial,
+                "condition": condition,
+                "n_neighbours": int(np.count_nonzero(g.W[g.seat])),
+                "phase_error": float(m.relative_phase_error),
+                "rms": float(m.rms_error),
+                "time_lag": float(m.time_lag_s),
+                "max_xcov": float(m.max_cross_covariance),
+                "group_sync": float(m.group_synchronization),
+                "degenerate": int(bool(m.degenerate)),
+            }
+        )
+    return rows
+
+
+def _check(data: Any, seat: Seat) -> None:
+    """Refuse a participant whose recording was cut short or who never saw anyone."""
+    cut = [r for r in data.left_out if r.endswith("cut short")]
+    if cut:
+        raise CyberplayerError(
+            f"participant {seat.participant!r}: the recording {seat.room} was cut short "
+            f"({cut[0]}); analyse it once complete, or without that trial"
+        )
+    if not data.group:
+        raise CyberplayerError(
+            f"participant {seat.participant!r} never saw anyone in a usable group trial of "
+            "at least 6 s: no VT can be fitted"
+            + (f" ({'; '.join(data.left_out)})" if data.left_out else "")
+        )
+
+
+def analyse(
+    recordings: list[Path],
+    out: str | Path,
+    *,
+    participants: list[str] | None = None,
+    seed: int = 0,
+    fit_budget: dict[str, int] | None = None,
+    force: bool = False,
+    progress: bool | None = None,
+) -> dict[str, Any]:
+    """Analyse the recordings' participants into ``out`` (see the module docstring);
+    returns what ``study.json`` holds."""
+    from cyberplayer.core.progress import bar
+    from cyberplayer.io.files import atomic_output_dir, csv_text, provenance, write_json
+    from cyberplayer.pipelines.vt_fitting import fit_participant, read_participant
+
+    budget = dict(fit_budget or {})
+    bad = [k for k in budget if k not in FIT_KEYS]
+    if bad:
+        raise CyberplayerError(f"--set fit.{bad[0]}: expected one of {', '.join(FIT_KEYS)}")
+    if any(v < 1 for v in budget.values()):
+        raise CyberplayerError("--set fit.*: the search sizes must be at least 1")
+    recordings = [Path(r) for r in recordings]
+    with atomic_output_dir(out, force=force, inputs=recordings) as work:
+        seats = choose(find_participants(recordings), participants)
+        datas = [read_participant(s.room, s.participant) for s in seats]
+        for data, s in zip(datas, seats, strict=True):
+            _check(data, s)
+        rows: list[dict[str, Any]] = []
+        study: list[dict[str, Any]] = []
+        with bar(len(seats), "study analyse", "participant", progress) as shown:
+            for data, s in zip(datas, seats, strict=True):
+                folder = work / "participants" / s.participant
+                vt = fit_participant(
+                    s.room, s.participant, folder, seed=seed, progress=False, budget=budget
+                )
+                mine = recorded_metrics(data, s)
+                rows.extend(mine)
+                _trial_figure(data, s, folder / "trial.png")
+                (folder / "report.md").write_text(_participant_page(s, vt, mine), "utf-8")
+                study.append(_study_row(s, vt, mine, data))
+                shown.update(1)
+        (work / "recorded_metrics.csv").write_text(csv_text(rows, METRIC_COLUMNS))
+        result = {
+            "recordings": [str(r.resolve()) for r in recordings],
+            "participants": study,
+            "seed": seed,
+            "fit_budget": budget,
+            "provenance": provenance(),
+        }
+        write_json(work / "study.json", result)
+        (work / "report.md").write_text(_study_page(study), "utf-8")
+    return result
+
+
+# ------------------------------------------------------------------------------ pages
+
+
+def _num(x: float, digits: int = 3) -> str:
+    return "n/a" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+
+
+def _vt_table(vt: dict[str, Any]) -> list[str]:
+    lines = [
+        "| parameter | estimate | 90% interval | identified |",
+        "| --- | --- | --- | --- |",
+    ]
+    entries = [(k, vt[k]) for k in ("omega", "theta_p", "theta_s", "theta_v")]
+    entries += list((vt.get("ratios") or {}).items())
+    for k, p in entries:
+        lo, hi = p["ci90"]
+        lines.append(
+            f"| {k} | {_num(p['estimate'])} | [{_num(lo)}, {_num(hi)}] | "
+            f"{'yes' if p['identified'] else 'no'} |"
+        )
+    return lines
+
+
+def _per_condition(rows: list[dict[str, Any]]) -> list[str]:
+    lines = [
+        "| condition | trials | " + " | ".join(FIVE) + " |",
+        "| --- | --- | " + " | ".join("---" for _ in FIVE) + " |",
+    ]
+    for cond in dict.fromkeys(r["condition"] for r in rows):
+        mine = [r for r in rows if r["condition"] == cond]
+        cells = []
+        for m in FIVE:
+            v = np.array([r[m] for r in mine], np.float64)
+            sd = f" ({_num(float(v.std(ddof=1)))})" if len(v) > 1 else ""
+            cells.append(_num(float(v.mean())) + sd)
+        lines.append(f"| {cond or '(none)'} | {len(mine)} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _participant_page(s: Seat, vt: dict[str, Any], rows: list[dict[str, Any]]) -> str:
+    trials = vt["trials"]
+    lines = [
+        f"# Participant {s.participant}",
+        "",
+        f"Room `{s.room.name}`, seat {s.seat}; {trials['group']} group trial(s), "
+        f"{trials['solo']} solo trial(s); signature from {vt['signature_from']}.",
+        "",
+        "## The fitted VT (`vt.json`)",
+        "",
+        *_vt_table(vt),
+        "",
+        f"Estimator: {vt['estimator']}. {vt['identification']}.",
+        "",
+        "## The paper's five metrics of the recorded play",
+        "",
+        "Per condition, the mean (sd) over the participant's group trials: their recorded "
+        "motion against the recorded mean of the dots they saw (`../../recorded_metrics.csv`"
+        " has every trial).",
+        "",
+        *_per_condition(rows),
+        "",
+        "![the first group trial](trial.png)",
+        "",
+        "The search's profile: `profile.png`; every candidate: `candidates.csv`.",
+    ]
+    if trials["left_out"]:
+        lines += ["", "Left out: " + "; ".join(trials["left_out"]) + "."]
+    return "\n".join(lines) + "\n"
+
+
+def _study_row(
+    s: Seat, vt: dict[str, Any], rows: list[dict[str, Any]], data: Any
+) -> dict[str, Any]:
+    return {
+        "participant": s.participant,
+        "room": s.room.name,
+        "seat": s.seat,
+        "group_trials": len(data.group),
+        "solo_trials": len(data.solo),
+        "vt": {k: vt[k] for k in ("omega", "theta_p", "theta_s", "theta_v")},
+        "ratios": vt.get("ratios") or {},
+        "mean": {m: float(np.mean([r[m] for r in rows])) for m in FIVE},
+        "page": f"participants/{s.participant}/report.md",
+    }
+
+
+def _study_page(study: list[dict[str, Any]]) -> str:
+    lines = [
+        "# Study analysis",
+        "",
+        "One row per participant: the fitted VT (estimate, * when the data identify it) and "
+        "the mean of the five metrics over their recorded group trials.",
+        "",
+        "| participant | room | trials (group/solo) | omega | theta_s/theta_p | "
+        "theta_v/theta_p | " + " | ".join(FIVE) + " |",
+        "| --- | --- | --- | --- | --- | --- | " + " | ".join("---" for _ in FIVE) + " |",
+    ]
+    for row in study:
+
+        def est(p: dict[str, Any] | None) -> str:
+            return "n/a" if not p else _num(p["estimate"]) + ("*" if p["identified"] else "")
+
+        ratios = row["ratios"]
+        lines.append(
+            f"| [{row['participant']}]({row['page']}) | {row['room']} | "
+            f"{row['group_trials']}/{row['solo_trials']} | {est(row['vt']['omega'])} | "
+            f"{est(ratios.get('theta_s/theta_p'))} | {est(ratios.get('theta_v/theta_p'))} | "
+            + " | ".join(_num(row["mean"][m]) for m in FIVE)
+            + " |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _trial_figure(data: Any, s: Seat, path: Path) -> None:
+    """The participant's first group trial: every seat, theirs highlighted, and the mean of
+    what they saw."""
+    from cyberplayer.evaluation.plots import plot_trial
+
+    g = data.group[0]
+    n, L = g.positions.shape
+    labels = [f"seat {i}" for i in range(n)]
+    labels[g.seat] = s.participant
+    trial, condition = data.group_trials[0]
+    plot_trial(
+        DT * np.arange(L),
+        g.positions,
+        labels,
+        path,
+        title=f"{s.participant}, trial {trial}" + (f" ({condition})" if condition else ""),
+        highlight=g.seat,
+        neighbour_mean=g.seen,
+        neighbour_mean_label="what they saw (mean)",
+    )
