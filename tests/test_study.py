@@ -1,0 +1,227 @@
+"""``cyberplayer study analyse``: a tiny pilot recording (two synthetic participants over the
+real server, a solo trial and a group trial), analysed per participant; known answers and
+the refusals."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+pytest.importorskip("starlette")
+pytest.importorskip("uvicorn")
+pytest.importorskip("websockets")
+
+from cyberplayer.app.live.pilot import parse_participants, pilot
+from cyberplayer.pipelines.study import METRIC_COLUMNS
+
+PROTOCOL = """
+name = "study-test"
+seed = 3
+countdown = 0.1
+consent = "I agree."
+[[rooms]]
+name = "a"
+participants = ["S01", "S02"]
+[[seats]]
+kind = "human"
+[[seats]]
+kind = "human"
+[[seats]]
+kind = "vt"
+preset = 5
+[[blocks]]
+order = "fixed"
+break = 0.2
+conditions = [
+    {topology = "complete", duration = 1.5, visibility = "none"},
+    {topology = "complete", duration = 6.5},
+]
+"""
+
+#: A study in which the participant only ever plays alone.
+SOLO = """
+name = "solo-test"
+seed = 4
+countdown = 0.1
+consent = "I agree."
+[[rooms]]
+name = "b"
+participants = ["S09"]
+[[seats]]
+kind = "human"
+[[seats]]
+kind = "vt"
+preset = 5
+[[blocks]]
+order = "fixed"
+conditions = [{topology = "complete", duration = 1.5, visibility = "none"}]
+"""
+
+#: A small search, so that a fit takes a second or two (the estimator is fit-vt's).
+BUDGET = [
+    "--set",
+    "fit.replays=4",
+    "--set",
+    "fit.first_design=8",
+    "--set",
+    "fit.round_design=4",
+    "--set",
+    "fit.rounds=1",
+]
+
+
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("study")
+    (root / "p.toml").write_text(PROTOCOL)
+    (root / "solo.toml").write_text(SOLO)
+    run = pilot(root / "p.toml", parse_participants("VT4,VT6"), root / "rec", delay_s=0.05)
+    assert run.complete
+    solo = pilot(root / "solo.toml", parse_participants("VT4"), root / "solo", delay_s=0.05)
+    assert solo.complete
+    return root
+
+
+@pytest.fixture(scope="module")
+def analysed(recordings: Path, cli) -> Path:
+    out = recordings / "analysis"
+    res = cli("study", "analyse", recordings / "rec", "--out", out, *BUDGET, "--no-progress")
+    assert res.returncode == 0, res.stderr
+    assert "S01 (room a, seat 0)" in res.stdout
+    return out
+
+
+def test_every_participant_is_found_and_written(analysed: Path, codebook) -> None:
+    study = json.loads((analysed / "study.json").read_text())
+    assert [p["participant"] for p in study["participants"]] == ["S01", "S02"]
+    assert [p["seat"] for p in study["participants"]] == [0, 1]
+    assert study["seed"] == 0 and study["fit_budget"]["replays"] == 4
+    assert "numpy" in study["provenance"] and "invocation" in study["provenance"]
+    assert codebook(analysed) == {"recorded_metrics.csv": list(METRIC_COLUMNS)}
+    for pid in ("S01", "S02"):
+        folder = analysed / "participants" / pid
+        assert {p.name for p in folder.iterdir()} == {
+            "vt.json",
+            "signature.npz",
+            "candidates.csv",
+            "profile.png",
+            "columns.json",
+            "report.md",
+            "trial.png",
+        }
+        vt = json.loads((folder / "vt.json").read_text())
+        assert vt["participant"] == pid and vt["trials"] == {"solo": 1, "group": 1, "left_out": []}
+        assert vt["signature_from"] == "solo trials"
+        page = (folder / "report.md").read_text()
+        assert f"# Participant {pid}" in page and "| theta_s/theta_p |" in page
+        assert "](trial.png)" in page and "visibility=neighbours | 1 |" in page
+    report = (analysed / "report.md").read_text()
+    assert "[S01](participants/S01/report.md)" in report
+    assert "[S02](participants/S02/report.md)" in report
+
+
+def test_the_fit_is_fit_vts_own(analysed: Path, recordings: Path, tmp_path: Path) -> None:
+    """Same estimator, same seed, same budget: the same candidates and estimates."""
+    from cyberplayer.pipelines.vt_fitting import fit_participant
+
+    budget = {"replays": 4, "first_design": 8, "round_design": 4, "rounds": 1}
+    direct = fit_participant(
+        recordings / "rec" / "a", "S02", tmp_path / "fit", progress=False, budget=budget
+    )
+    got = json.loads((analysed / "participants" / "S02" / "vt.json").read_text())
+    for k in ("omega", "theta_s", "theta_v"):
+        assert got[k] == direct[k]
+    assert (tmp_path / "fit" / "candidates.csv").read_text() == (
+        analysed / "participants" / "S02" / "candidates.csv"
+    ).read_text()
+
+
+def test_a_trials_metrics_recomputed_from_the_recording(analysed: Path, recordings: Path) -> None:
+    rows = pd.read_csv(analysed / "recorded_metrics.csv")
+    assert list(rows.participant) == ["S01", "S02"] and list(rows.trial) == [1, 1]
+    assert set(rows.n_neighbours) == {2} and list(rows.room) == ["a", "a"]
+    # S01's group trial: seat 0 against the mean of seats 1 and 2 (a complete graph)
+    traj = pd.read_csv(recordings / "rec" / "a" / "trajectories.csv")
+    trial = traj[traj.trial == 1].sort_values(["t", "agent"])
+    x = trial.x.to_numpy().reshape(-1, 3).T
+    rms = float(np.sqrt(np.mean((x[0] - (x[1] + x[2]) / 2) ** 2)))
+    assert rows.rms[0] == pytest.approx(rms, rel=1e-5)
+    # the server's own summary of the trial gives the same RMS and lag for each seat
+    summary = json.loads((recordings / "rec" / "a" / "summary.json").read_text())
+    players = next(t for t in summary["trials"] if t["trial"] == 1)["players"]
+    for i in (0, 1):
+        assert rows.rms[i] == pytest.approx(players[i]["rms"], rel=1e-5)
+        assert rows.time_lag[i] == pytest.approx(players[i]["lag_s"], abs=1e-9)
+    assert rows.group_sync[0] == rows.group_sync[1]  # one group, one index
+
+
+def test_participants_are_chosen(recordings: Path, tmp_path: Path, cli) -> None:
+    out = tmp_path / "one"
+    res = cli(
+        "study",
+        "analyse",
+        recordings / "rec" / "a",
+        "--participants",
+        "S02",
+        "--out",
+        out,
+        *BUDGET,
+        "--no-progress",
+    )
+    assert res.returncode == 0, res.stderr
+    assert [p.name for p in (out / "participants").iterdir()] == ["S02"]
+    assert list(pd.read_csv(out / "recorded_metrics.csv").participant) == ["S02"]
+
+
+def _cut_copy(recordings: Path, tmp_path: Path) -> Path:
+    """Room a as a server stopped mid-trial leaves it: the last samples missing."""
+    cut = tmp_path / "cut"
+    shutil.copytree(recordings / "rec" / "a", cut)
+    lines = (cut / "trajectories.csv").read_text().splitlines(keepends=True)
+    (cut / "trajectories.csv").write_text("".join(lines[:-10]))
+    return cut
+
+
+@pytest.mark.parametrize(
+    "case, words",
+    [
+        ("not a recording", "not a recording"),
+        ("unknown id", "'S07' is not in the recordings"),
+        ("never saw anyone", "'S09' never saw anyone"),
+        ("out inside", "input"),
+        ("cut short", "was cut short"),
+        ("bad set", "fit.KEY=N"),
+    ],
+)
+def test_bad_input_is_one_line_and_writes_nothing(
+    recordings: Path, tmp_path: Path, cli, case: str, words: str
+) -> None:
+    rec = recordings / "rec"
+    out = tmp_path / "out"
+    extra: list[object] = []
+    if case == "not a recording":
+        (tmp_path / "notes").mkdir()
+        (tmp_path / "notes" / "readme.txt").write_text("no recording here")
+        rec = tmp_path / "notes"
+    elif case == "unknown id":
+        extra = ["--participants", "S01,S07"]
+    elif case == "never saw anyone":
+        rec = recordings / "solo"
+    elif case == "out inside":
+        out = rec / "a" / "analysis"
+    elif case == "cut short":
+        rec = _cut_copy(recordings, tmp_path)
+    else:
+        extra = ["--set", "replays=4"]
+    before = sorted(p.relative_to(rec) for p in rec.rglob("*"))
+    res = cli("study", "analyse", rec, "--out", out, *extra, *BUDGET, "--no-progress")
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert res.stderr.startswith("error:") and words in res.stderr, res.stderr
+    assert not out.exists()
+    assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]  # no partial
+    assert sorted(p.relative_to(rec) for p in rec.rglob("*")) == before  # inputs untouched
