@@ -196,6 +196,7 @@ def _cut_copy(recordings: Path, tmp_path: Path) -> Path:
         ("out inside", "input"),
         ("cut short", "was cut short"),
         ("bad set", "fit.KEY=N"),
+        ("cp sizes without --cp", "need --cp"),
     ],
 )
 def test_bad_input_is_one_line_and_writes_nothing(
@@ -216,8 +217,10 @@ def test_bad_input_is_one_line_and_writes_nothing(
         out = rec / "a" / "analysis"
     elif case == "cut short":
         rec = _cut_copy(recordings, tmp_path)
-    else:
+    elif case == "bad set":
         extra = ["--set", "replays=4"]
+    else:
+        extra = ["--set", "cp.blocks=1"]
     before = sorted(p.relative_to(rec) for p in rec.rglob("*"))
     res = cli("study", "analyse", rec, "--out", out, *extra, *BUDGET, "--no-progress")
     assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
@@ -225,3 +228,42 @@ def test_bad_input_is_one_line_and_writes_nothing(
     assert not out.exists()
     assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]  # no partial
     assert sorted(p.relative_to(rec) for p in rec.rglob("*")) == before  # inputs untouched
+
+
+def test_a_cp_per_participant_assessed_against_the_fitted_vt(
+    recordings: Path, tmp_path: Path, cli, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``--cp`` at toy sizes (test_fitted_vt's): train --target on the fitted vt.json, its
+    assessment on the page."""
+    from cyberplayer.learn.model_io import load_policy
+    from cyberplayer.pipelines import calibration as cal_mod
+
+    monkeypatch.setattr(cal_mod, "MAX_CANDIDATES", 2)
+    out = tmp_path / "cp"
+    sizes = ["cp.blocks=1", "cp.calibration_blocks=1", "cp.trials=10", "cp.duration=10"]
+    sizes += ["train.max_trials=8", "train.min_trials=8"]
+    res = cli(
+        *["study", "analyse", recordings / "rec", "--participants", "S01", "--cp"],
+        *["--out", out, *BUDGET, *(x for s in sizes for x in ("--set", s)), "--no-progress"],
+    )
+    assert res.returncode == 0, res.stderr
+    folder = out / "participants" / "S01"
+    verdict = json.loads((folder / "cp" / "verdict.json").read_text())
+    assert verdict["mode"] == "closed_loop" and verdict["blocks"] == 1
+    vt = json.loads((folder / "vt.json").read_text())
+    meta = load_policy(folder / "cp" / "model.pt").metadata
+    assert meta["target_vt"]["params"]["theta_s"] == pytest.approx(vt["theta_s"]["estimate"])
+    page = (folder / "report.md").read_text()
+    assert "## The CP against the fitted VT" in page
+    for m, e in verdict["equivalence"].items():
+        lo, hi = e["ci90_sd"]
+        assert f"| {m} | {e['diff_sd']:.2f} | [{lo:.2f}, {hi:.2f}] |" in page
+    study = json.loads((out / "study.json").read_text())
+    assert study["participants"][0]["cp_equivalent"] == verdict["equivalent"]
+    assert study["cp"]["sizes"] == {
+        "blocks": 1,
+        "calibration_blocks": 1,
+        "trials": 10,
+        "duration": 10.0,
+    }
+    assert "CP equivalent to the VT" in (out / "report.md").read_text()

@@ -61,9 +61,19 @@ def add_study_parser(
         dest="overrides",
         action="append",
         default=[],
-        metavar="fit.KEY=N",
+        metavar="KEY=VALUE",
         help="the VT search's sizes: fit.replays, fit.first_design, fit.round_design, "
-        "fit.rounds (default fit-vt's: 16, 40, 20, 3); repeatable",
+        "fit.rounds (default fit-vt's: 16, 40, 20, 3); with --cp, the sizes of train "
+        "--target's calibration and assessment: cp.blocks, cp.calibration_blocks (default "
+        "10 and train's), cp.trials, cp.duration (per block, default 60 and 60 s), and any "
+        "key of train's --set as train.KEY=VALUE; repeatable",
+    )
+    p.add_argument(
+        "--cp",
+        action="store_true",
+        help="also train a closed-loop CP per participant (train --target on the fitted "
+        "vt.json, in participants/<id>/cp/) and add its assessment against the fitted VT "
+        "to the pages (slow at the default sizes: see --set)",
     )
     p.add_argument("--seed", type=non_negative_int, default=0, help="root seed (default 0)")
     p.add_argument("--force", action="store_true", help="replace an existing --out")
@@ -71,27 +81,44 @@ def add_study_parser(
     p.set_defaults(func=_cmd_analyse)
 
 
-def fit_budget(items: list[str]) -> dict[str, int]:
-    """``fit.KEY=N`` items as the search's sizes."""
-    from cyberplayer.pipelines.study import FIT_KEYS
+def split_sets(items: list[str]) -> tuple[dict[str, int], dict[str, float], list[str]]:
+    """``--set`` items: the fit's sizes (``fit.KEY=N``), the CP's (``cp.KEY=N``) and
+    ``train``'s own ``KEY=VALUE`` items (``train.KEY=VALUE``)."""
+    from cyberplayer.pipelines.study import CP_KEYS, FIT_KEYS
 
-    out: dict[str, int] = {}
+    fit: dict[str, int] = {}
+    cp: dict[str, float] = {}
+    train: list[str] = []
     for item in items:
         key, eq, value = item.partition("=")
-        name = key.strip().removeprefix("fit.")
-        if not eq or not key.strip().startswith("fit.") or name not in FIT_KEYS:
+        scope, dot, name = key.strip().partition(".")
+        if eq and dot and scope == "train":
+            train.append(f"{name}={value}")
+            continue
+        keys = {"fit": FIT_KEYS, "cp": CP_KEYS}.get(scope, ())
+        if not eq or not dot or name not in keys:
             raise CyberplayerError(
-                f"--set {item!r}: expected fit.KEY=N with KEY one of {', '.join(FIT_KEYS)}"
+                f"--set {item!r}: expected fit.KEY=N (KEY one of {', '.join(FIT_KEYS)}), "
+                f"cp.KEY=N (one of {', '.join(CP_KEYS)}) or train.KEY=VALUE"
             )
-        if not value.strip().isdigit() or int(value) < 1:
-            raise CyberplayerError(f"--set {item!r}: N must be a whole number >= 1")
-        out[name] = int(value)
-    return out
+        try:
+            number = float(value) if name == "duration" else int(value)
+        except ValueError:
+            number = 0
+        if not number >= 1:
+            raise CyberplayerError(f"--set {item!r}: N must be a number >= 1")
+        if scope == "fit":
+            fit[name] = int(number)
+        else:
+            cp[name] = number
+    return fit, cp, train
 
 
 def _cmd_analyse(args: argparse.Namespace) -> int:
+    from cyberplayer.learn.config import parse_overrides
     from cyberplayer.pipelines.study import analyse
 
+    fit, cp_sizes, train = split_sets(args.overrides)
     wanted = None
     if args.participants is not None:
         wanted = [p for p in (s.strip() for s in args.participants.split(",")) if p]
@@ -102,7 +129,10 @@ def _cmd_analyse(args: argparse.Namespace) -> int:
         args.out,
         participants=wanted,
         seed=args.seed,
-        fit_budget=fit_budget(args.overrides),
+        fit_budget=fit,
+        cp=args.cp,
+        cp_sizes=cp_sizes,
+        train_overrides=parse_overrides(train) if train else None,
         force=args.force,
         progress=False if args.no_progress else None,
     )
@@ -110,6 +140,11 @@ def _cmd_analyse(args: argparse.Namespace) -> int:
         print(
             f"{row['participant']} (room {row['room']}, seat {row['seat']}): "
             f"{row['group_trials']} group trial(s); {row['page']}"
+            + (
+                f"; CP {'' if row['cp_equivalent'] else 'not '}equivalent to the VT"
+                if "cp_equivalent" in row
+                else ""
+            )
         )
     print(f"wrote {args.out}/report.md")
     return 0

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -48,6 +49,10 @@ METRIC_COLUMNS = (
 
 #: The search sizes ``--set fit.KEY=N`` may change (fit_vt's keyword arguments).
 FIT_KEYS = ("replays", "first_design", "round_design", "rounds")
+
+#: ``--set cp.KEY=N``: the sizes of ``train --target``'s calibration and assessment
+#: (its ``--blocks``, ``--calibration-blocks``, and the trials and seconds of every block).
+CP_KEYS = ("blocks", "calibration_blocks", "trials", "duration")
 
 
 @dataclass(frozen=True)
@@ -174,11 +179,20 @@ def analyse(
     participants: list[str] | None = None,
     seed: int = 0,
     fit_budget: dict[str, int] | None = None,
+    cp: bool = False,
+    cp_sizes: dict[str, float] | None = None,
+    train_overrides: dict[str, Any] | None = None,
     force: bool = False,
     progress: bool | None = None,
 ) -> dict[str, Any]:
     """Analyse the recordings' participants into ``out`` (see the module docstring);
-    returns what ``study.json`` holds."""
+    returns what ``study.json`` holds.
+
+    ``cp``: also train a closed-loop CP per participant for their fitted VT
+    (:func:`cyberplayer.pipelines.target.train_target`, ``train --target vt.json``) into
+    ``participants/<id>/cp/``, with its assessment against the fitted VT; ``cp_sizes``
+    (:data:`CP_KEYS`) and ``train_overrides`` (``train``'s ``--set``) make it smaller.
+    """
     from cyberplayer.core.progress import bar
     from cyberplayer.io.files import atomic_output_dir, csv_text, provenance, write_json
     from cyberplayer.pipelines.vt_fitting import fit_participant, read_participant
@@ -189,37 +203,81 @@ def analyse(
         raise CyberplayerError(f"--set fit.{bad[0]}: expected one of {', '.join(FIT_KEYS)}")
     if any(v < 1 for v in budget.values()):
         raise CyberplayerError("--set fit.*: the search sizes must be at least 1")
+    sizes = dict(cp_sizes or {})
+    bad = [k for k in sizes if k not in CP_KEYS]
+    if bad:
+        raise CyberplayerError(f"--set cp.{bad[0]}: expected one of {', '.join(CP_KEYS)}")
+    if not cp and (sizes or train_overrides):
+        raise CyberplayerError("--set cp.* and train.* need --cp")
     recordings = [Path(r) for r in recordings]
     with atomic_output_dir(out, force=force, inputs=recordings) as work:
+        start = time.perf_counter()
         seats = choose(find_participants(recordings), participants)
         datas = [read_participant(s.room, s.participant) for s in seats]
         for data, s in zip(datas, seats, strict=True):
             _check(data, s)
+        timing: dict[str, Any] = {"read": time.perf_counter() - start, "fit": {}, "pages": {}}
         rows: list[dict[str, Any]] = []
         study: list[dict[str, Any]] = []
         with bar(len(seats), "study analyse", "participant", progress) as shown:
             for data, s in zip(datas, seats, strict=True):
                 folder = work / "participants" / s.participant
+                t0 = time.perf_counter()
                 vt = fit_participant(
                     s.room, s.participant, folder, seed=seed, progress=False, budget=budget
                 )
+                t1 = time.perf_counter()
+                if cp:
+                    vt["cp"] = _train_cp(folder, seed, sizes, train_overrides)
+                    timing.setdefault("cp", {})[s.participant] = time.perf_counter() - t1
+                    t1 = time.perf_counter()
                 mine = recorded_metrics(data, s)
                 rows.extend(mine)
                 _trial_figure(data, s, folder / "trial.png")
                 (folder / "report.md").write_text(_participant_page(s, vt, mine), "utf-8")
                 study.append(_study_row(s, vt, mine, data))
+                timing["fit"][s.participant] = t1 - t0
+                timing["pages"][s.participant] = time.perf_counter() - t1
                 shown.update(1)
+        timing["total"] = time.perf_counter() - start
         (work / "recorded_metrics.csv").write_text(csv_text(rows, METRIC_COLUMNS))
         result = {
             "recordings": [str(r.resolve()) for r in recordings],
             "participants": study,
             "seed": seed,
             "fit_budget": budget,
+            "cp": {"trained": cp, "sizes": sizes, "train_overrides": dict(train_overrides or {})},
+            "timing": timing,  # wall seconds per stage (fit and pages per participant)
             "provenance": provenance(),
         }
         write_json(work / "study.json", result)
         (work / "report.md").write_text(_study_page(study), "utf-8")
     return result
+
+
+def _train_cp(
+    folder: Path, seed: int, sizes: dict[str, float], overrides: dict[str, Any] | None
+) -> dict[str, Any]:
+    """``train --target folder/vt.json --mode closed_loop`` into ``folder/cp``; what the
+    pages show of its assessment against the fitted VT (``verdict.json``)."""
+    from cyberplayer.pipelines.calibration import CALIBRATION_BLOCKS, CALIBRATION_TRIALS
+    from cyberplayer.pipelines.target import TARGET_BLOCKS, train_target
+
+    run = train_target(
+        str(folder / "vt.json"),
+        folder / "cp",
+        mode="closed_loop",
+        seed=seed,
+        blocks=int(sizes.get("blocks", TARGET_BLOCKS)),
+        calibration_blocks=int(sizes.get("calibration_blocks", CALIBRATION_BLOCKS)),
+        trials=int(sizes.get("trials", CALIBRATION_TRIALS)),
+        duration_s=float(sizes.get("duration", 60.0)),
+        overrides=overrides,
+        workers=1,
+        progress=False,
+    )
+    verdict = json.loads((folder / "cp" / "verdict.json").read_text("utf-8"))
+    return {"folder": "cp", "equivalent": run.runs["closed_loop"].equivalent, **verdict}
 
 
 # ------------------------------------------------------------------------------ pages
@@ -287,9 +345,36 @@ def _participant_page(s: Seat, vt: dict[str, Any], rows: list[dict[str, Any]]) -
         "",
         "The search's profile: `profile.png`; every candidate: `candidates.csv`.",
     ]
+    if "cp" in vt:
+        lines += ["", *_cp_section(vt["cp"])]
     if trials["left_out"]:
         lines += ["", "Left out: " + "; ".join(trials["left_out"]) + "."]
     return "\n".join(lines) + "\n"
+
+
+def _cp_section(cp: dict[str, Any]) -> list[str]:
+    """The CP against the fitted VT: ``train --target``'s own assessment (``cp/``)."""
+    verdict = "is" if cp["equivalent"] else "is not"
+    lines = [
+        "## The CP against the fitted VT",
+        "",
+        f"The closed-loop CP trained for this VT (`cp/model.pt`, `train --target vt.json`) "
+        f"{verdict} equivalent to it (TOST +-0.2 target sd on all five metrics, "
+        f"{cp['blocks']} fresh block(s) in the group {cp['group']}, the paper's 10% random "
+        f"actions); it passes the paper's gate in {cp['gate_pass_fraction']:.0%} of the "
+        f"blocks (the VT's own law: {cp['law_gate_pass_fraction']:.0%}). In full: "
+        "`cp/report.md`.",
+        "",
+        "| metric | CP - VT (target sd) | 90% interval | equivalent |",
+        "| --- | --- | --- | --- |",
+    ]
+    for m, e in cp["equivalence"].items():
+        lo, hi = e["ci90_sd"]
+        lines.append(
+            f"| {m} | {_num(e['diff_sd'], 2)} | [{_num(lo, 2)}, {_num(hi, 2)}] | "
+            f"{'yes' if e['equivalent'] else 'no'} |"
+        )
+    return lines
 
 
 def _study_row(
@@ -304,6 +389,7 @@ def _study_row(
         "vt": {k: vt[k] for k in ("omega", "theta_p", "theta_s", "theta_v")},
         "ratios": vt.get("ratios") or {},
         "mean": {m: float(np.mean([r[m] for r in rows])) for m in FIVE},
+        **({"cp_equivalent": vt["cp"]["equivalent"]} if "cp" in vt else {}),
         "page": f"participants/{s.participant}/report.md",
     }
 
@@ -319,6 +405,10 @@ def _study_page(study: list[dict[str, Any]]) -> str:
         "theta_v/theta_p | " + " | ".join(FIVE) + " |",
         "| --- | --- | --- | --- | --- | --- | " + " | ".join("---" for _ in FIVE) + " |",
     ]
+    with_cp = bool(study) and "cp_equivalent" in study[0]
+    if with_cp:
+        lines[-2] += " CP equivalent to the VT |"
+        lines[-1] += " --- |"
     for row in study:
 
         def est(p: dict[str, Any] | None) -> str:
@@ -331,6 +421,7 @@ def _study_page(study: list[dict[str, Any]]) -> str:
             f"{est(ratios.get('theta_s/theta_p'))} | {est(ratios.get('theta_v/theta_p'))} | "
             + " | ".join(_num(row["mean"][m]) for m in FIVE)
             + " |"
+            + ((" yes |" if row["cp_equivalent"] else " no |") if with_cp else "")
         )
     return "\n".join(lines) + "\n"
 
