@@ -267,3 +267,13 @@ def test_a_cp_per_participant_assessed_against_the_fitted_vt(
         "duration": 10.0,
     }
     assert "CP equivalent to the VT" in (out / "report.md").read_text()
+    # trained inside the study's temporary folder: the recorded paths are gone, and
+    # validate --model finds the fitted VT and its signature beside the model
+    assert not Path(meta["config"]["target_vt"]).exists()
+    r = cli(
+        *["validate", "--model", folder / "cp" / "model.pt", "--trials", 2, "--duration", 10],
+        *["--out", tmp_path / "v", "--no-progress"],
+    )
+    assert r.returncode == 0, r.stderr
+    players = json.loads((tmp_path / "v" / "summary.json").read_text())["players"]
+    assert players[-1]["params"]["theta_s"] == pytest.approx(vt["theta_s"]["estimate"])

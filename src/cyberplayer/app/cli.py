@@ -614,16 +614,21 @@ def _own_group(args: argparse.Namespace, policy: Policy) -> None:
     """Without ``--group``/``--members``, a ``--model`` of ``train --target`` plays in its
     own group (its metadata's ``group``), its target carrying the signature it was trained
     with unless ``--signature`` is given, and the fitted VT it was trained to emulate
-    (``config.target_vt``) unless ``--vt`` is given."""
+    (``config.target_vt``) unless ``--vt`` is given; both looked for beside the model
+    when their recorded paths are gone (a folder moved or written atomically)."""
+    from cyberplayer.learn.model_io import trained_signature_file, trained_target_vt
+
     meta = policy.metadata or {}
     own = meta.get("group")
     if args.model is None or not isinstance(own, str) or args.members or args.group:
         return
     args.members = own
     signature = (meta.get("config") or {}).get("target_signature")
+    found = trained_signature_file(meta, args.model) if signature else None
+    signature = str(found) if found is not None else signature  # a moved folder's own
     if signature and not args.signature:
         args.signature = [f"#{len(own.split(','))}={signature}"]
-    fitted = (meta.get("config") or {}).get("target_vt")
+    fitted = trained_target_vt(meta, args.model)
     if fitted and not getattr(args, "vt", None):
         args.vt = [f"#{len(own.split(','))}={fitted}"]
 

@@ -251,6 +251,53 @@ def _check_model(
             raise CyberplayerError(f"{p}: layer {k} has non-finite weights")
 
 
+def trained_target_vt(metadata: dict[str, Any], model_path: str | Path | None = None) -> str | None:
+    """The fitted VT's file (``vt.json``) a CP was trained to emulate, or ``None``.
+
+    As :func:`trained_target_signature` does for the signature: the recorded path
+    (``config.target_vt``) when it is there with the recorded SHA-256
+    (``target_vt.sha256``), else a ``vt.json`` of that content in the model's folder or its
+    parent (a folder moved, or written atomically under another name: ``study analyse``
+    trains in ``participants/<id>/cp/`` beside the ``vt.json``). When none is found, the
+    recorded path (its reader gives the one-line error)."""
+    from cyberplayer.io.files import sha256_file
+
+    recorded = str((metadata.get("config") or {}).get("target_vt") or "")
+    if not recorded:
+        return None
+    sha = (metadata.get("target_vt") or {}).get("sha256")
+    candidates = [Path(recorded)]
+    if model_path is not None:
+        here = Path(model_path).resolve().parent
+        candidates += [here / "vt.json", here.parent / "vt.json"]
+    for c in candidates:
+        if c.is_file() and (sha is None or sha256_file(c) == sha):
+            return str(c)
+    return recorded
+
+
+def trained_signature_file(
+    metadata: dict[str, Any], model_path: str | Path | None = None
+) -> Path | None:
+    """The file of the signature a CP was trained against (:func:`trained_target_signature`'s
+    search), or ``None`` when there is none or it is not found."""
+    from cyberplayer.io.files import sha256_file
+
+    recorded = metadata.get("config", {}).get("target_signature") or ""
+    if not recorded:
+        return None
+    sha = metadata.get("target_signature_sha256")
+    candidates = [Path(recorded)]
+    if model_path is not None:
+        here = Path(model_path).resolve().parent
+        for folder in (here, here.parent):
+            candidates += [folder / "signature.npz", folder / Path(recorded).name]
+    for c in candidates:
+        if c.is_file() and (sha is None or sha256_file(c) == sha):
+            return c
+    return None
+
+
 def trained_target_signature(metadata: dict[str, Any], model_path: str | Path | None = None) -> Any:
     """The motor signature a CP was trained to emulate, or ``None`` for a built-in target.
 
@@ -266,20 +313,13 @@ def trained_target_signature(metadata: dict[str, Any], model_path: str | Path | 
         If no file with the recorded content is found.
     """
     from cyberplayer.game.signature import load as load_signature
-    from cyberplayer.io.files import sha256_file
 
     recorded = metadata.get("config", {}).get("target_signature") or ""
     if not recorded:
         return None
-    sha = metadata.get("target_signature_sha256")
-    candidates = [Path(recorded)]
-    if model_path is not None:
-        here = Path(model_path).resolve().parent
-        for folder in (here, here.parent):
-            candidates += [folder / "signature.npz", folder / Path(recorded).name]
-    for c in candidates:
-        if c.is_file() and (sha is None or sha256_file(c) == sha):
-            return load_signature(c)
+    found = trained_signature_file(metadata, model_path)
+    if found is not None:
+        return load_signature(found)
     raise CyberplayerError(
         f"the cyber player was trained against the signature {recorded!r}, which is not there "
         "any more (nor, with the same content, as signature.npz beside the model): put it back "
