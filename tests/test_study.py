@@ -178,12 +178,18 @@ def test_participants_are_chosen(recordings: Path, tmp_path: Path, cli) -> None:
     assert list(pd.read_csv(out / "recorded_metrics.csv").participant) == ["S02"]
 
 
-def _cut_copy(recordings: Path, tmp_path: Path) -> Path:
-    """Room a as a server stopped mid-trial leaves it: the last samples missing."""
+def _cut_copy(recordings: Path, tmp_path: Path, whole_samples: bool = False) -> Path:
+    """Room a as a server stopped mid-trial leaves it: the last samples missing (a part of
+    a sample's rows, or whole samples, and then the trial absent from summary.json, which
+    the server writes after each trial)."""
     cut = tmp_path / "cut"
     shutil.copytree(recordings / "rec" / "a", cut)
     lines = (cut / "trajectories.csv").read_text().splitlines(keepends=True)
-    (cut / "trajectories.csv").write_text("".join(lines[:-10]))
+    (cut / "trajectories.csv").write_text("".join(lines[: -30 if whole_samples else -10]))
+    if whole_samples:
+        summary = json.loads((cut / "summary.json").read_text())
+        summary["trials"] = summary["trials"][:-1]
+        (cut / "summary.json").write_text(json.dumps(summary))
     return cut
 
 
@@ -195,6 +201,7 @@ def _cut_copy(recordings: Path, tmp_path: Path) -> Path:
         ("never saw anyone", "'S09' never saw anyone"),
         ("out inside", "input"),
         ("cut short", "was cut short"),
+        ("cut at a sample", "was cut short"),
         ("bad set", "fit.KEY=N"),
         ("cp sizes without --cp", "need --cp"),
     ],
@@ -217,6 +224,8 @@ def test_bad_input_is_one_line_and_writes_nothing(
         out = rec / "a" / "analysis"
     elif case == "cut short":
         rec = _cut_copy(recordings, tmp_path)
+    elif case == "cut at a sample":
+        rec = _cut_copy(recordings, tmp_path, whole_samples=True)
     elif case == "bad set":
         extra = ["--set", "replays=4"]
     else:

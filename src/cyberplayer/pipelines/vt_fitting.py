@@ -124,10 +124,8 @@ def read_participant(path: str | Path, participant: str) -> ParticipantData:
     n = len(kinds)
     seat = _find_seat(participant, pids, names, n)
     members = [_vt_of(d) for d in descs]
-    protocol = {
-        int(t.get("trial", i)): t.get("protocol") or {}
-        for i, t in enumerate(summary.get("trials", []))
-    }
+    summarised = {int(t.get("trial", i)): t for i, t in enumerate(summary.get("trials", []))}
+    protocol = {k: t.get("protocol") or {} for k, t in summarised.items()}
     data = ParticipantData(
         seat, pids.get(seat, names[seat] if seat < len(names) else str(seat)), members
     )
@@ -135,7 +133,12 @@ def read_participant(path: str | Path, participant: str) -> ParticipantData:
         trial = int(trial)
         rows = rows.sort_values(["t", "agent"])
         L = len(rows) // n
-        if L * n != len(rows) or L < 2:
+        # the server writes summary.json after each trial: a trial it does not list (or
+        # lists with more samples) was cut short by a server stopped during it
+        listed = summarised.get(trial)
+        unlisted = bool(summarised) and listed is None
+        fewer = listed is not None and int(listed.get("n_samples", L)) > L
+        if L * n != len(rows) or L < 2 or unlisted or fewer:
             data.left_out.append(f"trial {trial}: cut short")
             continue
         x = rows.x.to_numpy(np.float64).reshape(L, n).T
