@@ -39,9 +39,11 @@ def add_study_parser(
         "--out/recorded_metrics.csv; a page per participant (participants/<id>/report.md: "
         "the VT with its 90 percent intervals, the metrics per condition, one trial as a "
         "figure) and --out/report.md, one row per participant, with study.json (options, "
-        "seed, versions). Every participant is checked before any fit: a recording cut "
-        "short, a participant who never saw anyone or one not in the recordings is "
-        "refused, and nothing is written.",
+        "seed, versions, time per stage). With --cp, also a closed-loop CP per participant "
+        "(train --target on the fitted vt.json, in participants/<id>/cp/) and its "
+        "assessment against the fitted VT on the pages. Every participant is checked "
+        "before any fit: a recording cut short, a participant who never saw anyone or one "
+        "not in the recordings is refused, and nothing is written.",
     )
     p.add_argument(
         "recordings",
