@@ -34,12 +34,15 @@ kind = "human"
 [[seats]]
 kind = "vt"
 preset = 5
+[[seats]]
+kind = "vt"
+preset = 6
 [[blocks]]
 order = "fixed"
 break = 0.2
 conditions = [
     {topology = "complete", duration = 1.5, visibility = "none"},
-    {topology = "complete", duration = 6.5},
+    {topology = "complete", duration = 10.0},
 ]
 """
 
@@ -144,12 +147,12 @@ def test_the_fit_is_fit_vts_own(analysed: Path, recordings: Path, tmp_path: Path
 def test_a_trials_metrics_recomputed_from_the_recording(analysed: Path, recordings: Path) -> None:
     rows = pd.read_csv(analysed / "recorded_metrics.csv")
     assert list(rows.participant) == ["S01", "S02"] and list(rows.trial) == [1, 1]
-    assert set(rows.n_neighbours) == {2} and list(rows.room) == ["a", "a"]
-    # S01's group trial: seat 0 against the mean of seats 1 and 2 (a complete graph)
+    assert set(rows.n_neighbours) == {3} and list(rows.room) == ["a", "a"]
+    # S01's group trial: seat 0 against the mean of seats 1, 2 and 3 (a complete graph)
     traj = pd.read_csv(recordings / "rec" / "a" / "trajectories.csv")
     trial = traj[traj.trial == 1].sort_values(["t", "agent"])
-    x = trial.x.to_numpy().reshape(-1, 3).T
-    rms = float(np.sqrt(np.mean((x[0] - (x[1] + x[2]) / 2) ** 2)))
+    x = trial.x.to_numpy().reshape(-1, 4).T
+    rms = float(np.sqrt(np.mean((x[0] - (x[1] + x[2] + x[3]) / 3) ** 2)))
     assert rows.rms[0] == pytest.approx(rms, rel=1e-5)
     # the server's own summary of the trial gives the same RMS and lag for each seat
     summary = json.loads((recordings / "rec" / "a" / "summary.json").read_text())
@@ -185,7 +188,7 @@ def _cut_copy(recordings: Path, tmp_path: Path, whole_samples: bool = False) -> 
     cut = tmp_path / "cut"
     shutil.copytree(recordings / "rec" / "a", cut)
     lines = (cut / "trajectories.csv").read_text().splitlines(keepends=True)
-    (cut / "trajectories.csv").write_text("".join(lines[: -30 if whole_samples else -10]))
+    (cut / "trajectories.csv").write_text("".join(lines[: -40 if whole_samples else -10]))
     if whole_samples:
         summary = json.loads((cut / "summary.json").read_text())
         summary["trials"] = summary["trials"][:-1]
@@ -240,7 +243,7 @@ def test_bad_input_is_one_line_and_writes_nothing(
 
 
 def test_a_cp_per_participant_assessed_against_the_fitted_vt(
-    recordings: Path, tmp_path: Path, cli, monkeypatch: pytest.MonkeyPatch
+    recordings: Path, tmp_path: Path, cli, codebook, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """``--cp`` at toy sizes (test_fitted_vt's): train --target on the fitted vt.json, its
     assessment on the page."""
@@ -250,13 +253,14 @@ def test_a_cp_per_participant_assessed_against_the_fitted_vt(
     monkeypatch.setattr(cal_mod, "MAX_CANDIDATES", 2)
     out = tmp_path / "cp"
     sizes = ["cp.blocks=1", "cp.calibration_blocks=1", "cp.trials=10", "cp.duration=10"]
+    sizes += ["cp.replays=3"]
     sizes += ["train.max_trials=8", "train.min_trials=8"]
     res = cli(
-        *["study", "analyse", recordings / "rec", "--participants", "S01", "--cp"],
+        *["study", "analyse", recordings / "rec", "--participants", "S02", "--cp"],
         *["--out", out, *BUDGET, *(x for s in sizes for x in ("--set", s)), "--no-progress"],
     )
     assert res.returncode == 0, res.stderr
-    folder = out / "participants" / "S01"
+    folder = out / "participants" / "S02"
     verdict = json.loads((folder / "cp" / "verdict.json").read_text())
     assert verdict["mode"] == "closed_loop" and verdict["blocks"] == 1
     vt = json.loads((folder / "vt.json").read_text())
@@ -274,8 +278,23 @@ def test_a_cp_per_participant_assessed_against_the_fitted_vt(
         "calibration_blocks": 1,
         "trials": 10,
         "duration": 10.0,
+        "replays": 3,
     }
     assert "CP equivalent to the VT" in (out / "report.md").read_text()
+    # (b): the CP in S02's seat of the recorded trial, against VT4 (S01, not analysed), VT5, VT6
+    seat = pd.read_csv(out / "cp_in_seat.csv")
+    assert list(seat.metric) == ["phase_error", "rms", "time_lag", "max_xcov", "group_sync"]
+    assert set(seat.trial) == {1} and set(seat.replays) == {3}
+    recorded = pd.read_csv(out / "recorded_metrics.csv").iloc[0]
+    for _, r in seat.iterrows():
+        assert r.recorded == pytest.approx(recorded[r.metric], rel=1e-5)
+        assert r["diff"] == pytest.approx(r.cp_mean - r.recorded, abs=1e-5)
+    in_seat = study["participants"][0]["cp_in_seat"]
+    for m in in_seat:
+        assert in_seat[m]["diff"] == pytest.approx(seat["diff"][seat.metric == m].mean(), abs=1e-5)
+        assert in_seat[m]["trials"] == 1 and in_seat[m]["ci90"] == [None, None]  # one trial
+    assert "## The CP in the participant's seat" in page
+    assert codebook(out)["cp_in_seat.csv"] == list(seat.columns)
     # trained inside the study's temporary folder: the recorded paths are gone, and
     # validate --model finds the fitted VT and its signature beside the model
     assert not Path(meta["config"]["target_vt"]).exists()

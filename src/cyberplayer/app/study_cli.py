@@ -40,8 +40,11 @@ def add_study_parser(
         "the VT with its 90 percent intervals, the metrics per condition, one trial as a "
         "figure) and --out/report.md, one row per participant, with study.json (options, "
         "seed, versions, time per stage). With --cp, also a closed-loop CP per participant "
-        "(train --target on the fitted vt.json, in participants/<id>/cp/) and its "
-        "assessment against the fitted VT on the pages. Every participant is checked "
+        "(train --target on the fitted vt.json, in participants/<id>/cp/), its "
+        "assessment against the fitted VT, and the CP played greedily in the participant's "
+        "seat of each recorded group trial of at least 10 s against the recorded "
+        "neighbours' VTs (cp_in_seat.csv: the five metrics, CP - recorded, with 90 "
+        "percent intervals over the trials) on the pages. Every participant is checked "
         "before any fit: a recording cut short, a participant who never saw anyone or one "
         "not in the recordings is refused, and nothing is written.",
     )
@@ -67,7 +70,9 @@ def add_study_parser(
         help="the VT search's sizes: fit.replays, fit.first_design, fit.round_design, "
         "fit.rounds (default fit-vt's: 16, 40, 20, 3); with --cp, the sizes of train "
         "--target's calibration and assessment: cp.blocks, cp.calibration_blocks (default "
-        "10 and train's), cp.trials, cp.duration (per block, default 60 and 60 s), and any "
+        "10 and train's), cp.trials, cp.duration (per block, default 60 and 60 s), "
+        "cp.replays (the CP's plays in the participant's seat per recorded trial, default "
+        "10), and any "
         "key of train's --set as train.KEY=VALUE; repeatable",
     )
     p.add_argument(

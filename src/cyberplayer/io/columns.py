@@ -339,6 +339,18 @@ PER_FILE: dict[str, dict[str, Column]] = {
         "trial": Column("", "the trial's number in the room's recording", "int64"),
         "n_neighbours": Column("", "the number of dots the participant saw in the trial", "int64"),
     },
+    "cp_in_seat.csv": {  # study analyse --cp: the CP in the participant's recorded seat
+        "participant": Column("", "the participant id the recording carries", "string"),
+        "trial": Column("", "the recorded trial's number in its room's recording", "int64"),
+        "metric": Column("", "the paper metric of the row (a column of metrics.csv)", "string"),
+        "recorded": Column("the metric's", "the participant's recorded value", "float64"),
+        "cp_mean": Column(
+            "the metric's", "the CP's mean over its replays in the participant's seat", "float64"
+        ),
+        "cp_sd": Column("the metric's", "the sd of the CP's value over the replays", "float64"),
+        "replays": Column("", "closed-loop replays of the CP in the trial", "int64"),
+        "diff": Column("the metric's", "cp_mean - recorded", "float64"),
+    },
     "calibration.csv": {  # train --target: every candidate of the imitated law's constants
         "kind": Column(
             "",

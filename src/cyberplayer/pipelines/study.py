@@ -52,7 +52,29 @@ FIT_KEYS = ("replays", "first_design", "round_design", "rounds")
 
 #: ``--set cp.KEY=N``: the sizes of ``train --target``'s calibration and assessment
 #: (its ``--blocks``, ``--calibration-blocks``, and the trials and seconds of every block).
-CP_KEYS = ("blocks", "calibration_blocks", "trials", "duration")
+CP_KEYS = ("blocks", "calibration_blocks", "trials", "duration", "replays")
+
+#: The group a ``train --target vt.json`` CP is made for: 4 players (3 neighbour slots).
+CP_GROUP = 4
+
+#: Closed-loop plays of the CP in the participant's seat per recorded trial (``cp.replays``).
+SEAT_REPLAYS = 10
+
+#: The columns of ``cp_in_seat.csv``: one row per recorded trial and metric.
+SEAT_COLUMNS = (
+    "participant",
+    "trial",
+    "condition",
+    "metric",
+    "recorded",
+    "cp_mean",
+    "cp_sd",
+    "replays",
+    "diff",
+)
+
+#: The shortest trial the metrics of a replay are defined on (the lag and phase), s.
+MIN_REPLAY_S = 10.0
 
 
 @dataclass(frozen=True)
@@ -216,31 +238,53 @@ def analyse(
         datas = [read_participant(s.room, s.participant) for s in seats]
         for data, s in zip(datas, seats, strict=True):
             _check(data, s)
+            if cp and len(data.members) != CP_GROUP:
+                raise CyberplayerError(
+                    f"--cp: room {s.room.name} has {len(data.members)} seats; the CP "
+                    f"trained for a fitted VT plays in groups of {CP_GROUP} (train --target's "
+                    "paper group), so it cannot take a seat of this room"
+                )
         timing: dict[str, Any] = {"read": time.perf_counter() - start, "fit": {}, "pages": {}}
         rows: list[dict[str, Any]] = []
         study: list[dict[str, Any]] = []
+        vts: list[dict[str, Any]] = []
         with bar(len(seats), "study analyse", "participant", progress) as shown:
-            for data, s in zip(datas, seats, strict=True):
+            for s in seats:
                 folder = work / "participants" / s.participant
                 t0 = time.perf_counter()
-                vt = fit_participant(
-                    s.room, s.participant, folder, seed=seed, progress=False, budget=budget
+                vts.append(
+                    fit_participant(
+                        s.room, s.participant, folder, seed=seed, progress=False, budget=budget
+                    )
                 )
-                t1 = time.perf_counter()
+                timing["fit"][s.participant] = time.perf_counter() - t0
                 if cp:
-                    vt["cp"] = _train_cp(folder, seed, sizes, train_overrides)
-                    timing.setdefault("cp", {})[s.participant] = time.perf_counter() - t1
-                    t1 = time.perf_counter()
-                mine = recorded_metrics(data, s)
-                rows.extend(mine)
-                _trial_figure(data, s, folder / "trial.png")
-                (folder / "report.md").write_text(_participant_page(s, vt, mine), "utf-8")
-                study.append(_study_row(s, vt, mine, data))
-                timing["fit"][s.participant] = t1 - t0
-                timing["pages"][s.participant] = time.perf_counter() - t1
+                    t0 = time.perf_counter()
+                    vts[-1]["cp"] = _train_cp(folder, seed, sizes, train_overrides)
+                    timing.setdefault("cp", {})[s.participant] = time.perf_counter() - t0
                 shown.update(1)
+        fitted = {(s.room, s.seat): work / "participants" / s.participant for s in seats}
+        seat_rows: list[dict[str, Any]] = []
+        for data, s, vt in zip(datas, seats, vts, strict=True):
+            folder = work / "participants" / s.participant
+            t0 = time.perf_counter()
+            mine = recorded_metrics(data, s)
+            rows.extend(mine)
+            if cp:
+                replays = int(sizes.get("replays", SEAT_REPLAYS))
+                theirs = cp_in_recorded_seat(data, s, folder, fitted, mine, replays, seed)
+                seat_rows.extend(theirs)
+                vt["cp"]["in_seat"] = seat_differences(theirs)
+                timing.setdefault("in_seat", {})[s.participant] = time.perf_counter() - t0
+                t0 = time.perf_counter()
+            _trial_figure(data, s, folder / "trial.png")
+            (folder / "report.md").write_text(_participant_page(s, vt, mine), "utf-8")
+            study.append(_study_row(s, vt, mine, data))
+            timing["pages"][s.participant] = time.perf_counter() - t0
         timing["total"] = time.perf_counter() - start
         (work / "recorded_metrics.csv").write_text(csv_text(rows, METRIC_COLUMNS))
+        if cp:
+            (work / "cp_in_seat.csv").write_text(csv_text(seat_rows, SEAT_COLUMNS))
         result = {
             "recordings": [str(r.resolve()) for r in recordings],
             "participants": study,
@@ -278,6 +322,87 @@ def _train_cp(
     )
     verdict = json.loads((folder / "cp" / "verdict.json").read_text("utf-8"))
     return {"folder": "cp", "equivalent": run.runs["closed_loop"].equivalent, **verdict}
+
+
+def cp_in_recorded_seat(
+    data: Any,
+    s: Seat,
+    folder: Path,
+    fitted: dict[tuple[Path, int], Path],
+    recorded: list[dict[str, Any]],
+    replays: int,
+    seed: int,
+) -> list[dict[str, Any]]:
+    """The participant's CP in their seat of each recorded group trial (the trial's graph
+    and length), greedy as in live play, against the recorded neighbours' VTs: another
+    participant's fitted VT (when analysed), a VT seat's own, VT4 for a CP seat or a
+    participant not analysed (the recording's model of the seat); ``replays`` closed-loop
+    plays per trial (:func:`cyberplayer.evaluation.validation.validate`). One row per
+    trial and metric: the recorded value, the CP's mean and sd, their difference."""
+    from cyberplayer.evaluation.validation import ValidationConfig, validate
+    from cyberplayer.learn.model_io import load_policy
+    from cyberplayer.pipelines.vt_fitting import load_vt
+
+    policy = load_policy(folder / "cp" / "model.pt")
+    models = list(data.members)
+    for i in range(len(models)):
+        other = fitted.get((s.room, i))
+        if other is not None and i != s.seat:
+            models[i] = load_vt(other / "vt.json")
+    rows: list[dict[str, Any]] = []
+    for g, (trial, condition), rec in zip(data.group, data.group_trials, recorded, strict=True):
+        n, L = g.positions.shape
+        if L * DT < MIN_REPLAY_S:
+            continue
+        order = [i for i in range(n) if i != g.seat] + [g.seat]  # the CP's seat last
+        A = (np.asarray(g.W) > 0)[np.ix_(order, order)]
+        members = [models[i] for i in order[:-1]] + [load_vt(folder / "vt.json")]
+        config = ValidationConfig(
+            n_trials=replays,
+            duration_s=L * DT,
+            seed=(seed * 10_000 + trial) * 1_000,
+            epsilon=0.0,
+            mode="closed_loop",
+            topology="custom",
+            adjacency=tuple(tuple(bool(v) for v in row) for row in A),
+        )
+        got = validate(policy, config, members=members).metrics["cp"]
+        for m in FIVE:
+            v = np.asarray(got[m], np.float64)
+            rows.append(
+                {
+                    "participant": s.participant,
+                    "trial": trial,
+                    "condition": condition,
+                    "metric": m,
+                    "recorded": rec[m],
+                    "cp_mean": float(v.mean()),
+                    "cp_sd": float(v.std(ddof=1)) if len(v) > 1 else math.nan,
+                    "replays": len(v),
+                    "diff": float(v.mean()) - rec[m],
+                }
+            )
+    return rows
+
+
+def seat_differences(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per metric: the mean CP - recorded difference over the recorded trials with its 90%
+    t interval (none from one trial), in the metric's units."""
+    from scipy import stats
+
+    out: dict[str, Any] = {}
+    for m in FIVE:
+        d = np.array([r["diff"] for r in rows if r["metric"] == m], np.float64)
+        if not len(d):
+            continue
+        mean = float(d.mean())
+        if len(d) > 1:
+            half = float(stats.t.ppf(0.95, len(d) - 1) * d.std(ddof=1) / math.sqrt(len(d)))
+            ci = [mean - half, mean + half]
+        else:
+            ci = [math.nan, math.nan]
+        out[m] = {"diff": mean, "ci90": ci, "trials": len(d)}
+    return out
 
 
 # ------------------------------------------------------------------------------ pages
@@ -374,6 +499,27 @@ def _cp_section(cp: dict[str, Any]) -> list[str]:
             f"| {m} | {_num(e['diff_sd'], 2)} | [{_num(lo, 2)}, {_num(hi, 2)}] | "
             f"{'yes' if e['equivalent'] else 'no'} |"
         )
+    seat = cp.get("in_seat") or {}
+    lines += ["", "## The CP in the participant's seat of their recorded trials", ""]
+    if not seat:
+        lines.append(
+            f"No recorded group trial of at least {MIN_REPLAY_S:g} s: the CP was not played "
+            "in the participant's seat."
+        )
+        return lines
+    lines += [
+        "The CP played greedily (as in live play) in the participant's seat of each recorded "
+        "group trial (its graph and length), against the recorded neighbours' VTs (another "
+        "participant's fitted VT, a VT seat's own, VT4 for a CP seat), in closed loop; per "
+        "metric the mean CP - recorded difference over the trials, in the metric's units, "
+        "with its 90% t interval (`../../cp_in_seat.csv` has every trial).",
+        "",
+        "| metric | CP - recorded | 90% interval | trials |",
+        "| --- | --- | --- | --- |",
+    ]
+    for m, e in seat.items():
+        lo, hi = e["ci90"]
+        lines.append(f"| {m} | {_num(e['diff'])} | [{_num(lo)}, {_num(hi)}] | {e['trials']} |")
     return lines
 
 
@@ -389,7 +535,11 @@ def _study_row(
         "vt": {k: vt[k] for k in ("omega", "theta_p", "theta_s", "theta_v")},
         "ratios": vt.get("ratios") or {},
         "mean": {m: float(np.mean([r[m] for r in rows])) for m in FIVE},
-        **({"cp_equivalent": vt["cp"]["equivalent"]} if "cp" in vt else {}),
+        **(
+            {"cp_equivalent": vt["cp"]["equivalent"], "cp_in_seat": vt["cp"].get("in_seat")}
+            if "cp" in vt
+            else {}
+        ),
         "page": f"participants/{s.participant}/report.md",
     }
 
