@@ -163,6 +163,20 @@ def test_a_trials_metrics_recomputed_from_the_recording(analysed: Path, recordin
     assert rows.group_sync[0] == rows.group_sync[1]  # one group, one index
 
 
+def test_two_workers_fit_the_same(analysed: Path, recordings: Path, tmp_path: Path, cli) -> None:
+    out = tmp_path / "two"
+    args = ["study", "analyse", recordings / "rec", "--out", out, "--workers", "2", *BUDGET]
+    res = cli(*args, "--no-progress")
+    assert res.returncode == 0, res.stderr
+    for pid in ("S01", "S02"):
+        mine, theirs = (d / "participants" / pid / "candidates.csv" for d in (out, analysed))
+        assert mine.read_text() == theirs.read_text()
+    assert (out / "recorded_metrics.csv").read_text() == (
+        analysed / "recorded_metrics.csv"
+    ).read_text()
+    assert json.loads((out / "study.json").read_text())["workers"] == 2
+
+
 def test_participants_are_chosen(recordings: Path, tmp_path: Path, cli) -> None:
     out = tmp_path / "one"
     res = cli(

@@ -18,7 +18,7 @@ def add_study_parser(
         from cyberplayer.app.parsing import Parser
 
         parser_class = Parser
-    from cyberplayer.app.argtypes import non_negative_int
+    from cyberplayer.app.argtypes import non_negative_int, positive_int
     from cyberplayer.app.commands import command_help
 
     study = subparsers.add_parser(
@@ -82,6 +82,12 @@ def add_study_parser(
         "vt.json, in participants/<id>/cp/) and add its assessment against the fitted VT "
         "to the pages (slow at the default sizes: see --set)",
     )
+    p.add_argument(
+        "--workers",
+        type=positive_int,
+        default=1,
+        help="processes fitting participants at once (default 1; the results do not depend on it)",
+    )
     p.add_argument("--seed", type=non_negative_int, default=0, help="root seed (default 0)")
     p.add_argument("--force", action="store_true", help="replace an existing --out")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -140,6 +146,7 @@ def _cmd_analyse(args: argparse.Namespace) -> int:
         cp=args.cp,
         cp_sizes=cp_sizes,
         train_overrides=parse_overrides(train) if train else None,
+        workers=args.workers,
         force=args.force,
         progress=False if args.no_progress else None,
     )

@@ -204,6 +204,7 @@ def analyse(
     cp: bool = False,
     cp_sizes: dict[str, float] | None = None,
     train_overrides: dict[str, Any] | None = None,
+    workers: int = 1,
     force: bool = False,
     progress: bool | None = None,
 ) -> dict[str, Any]:
@@ -214,10 +215,12 @@ def analyse(
     (:func:`cyberplayer.pipelines.target.train_target`, ``train --target vt.json``) into
     ``participants/<id>/cp/``, with its assessment against the fitted VT; ``cp_sizes``
     (:data:`CP_KEYS`) and ``train_overrides`` (``train``'s ``--set``) make it smaller.
+    ``workers``: processes fitting participants at once (the results do not depend on it:
+    each participant's fit is seeded by ``seed`` alone).
     """
     from cyberplayer.core.progress import bar
     from cyberplayer.io.files import atomic_output_dir, csv_text, provenance, write_json
-    from cyberplayer.pipelines.vt_fitting import fit_participant, read_participant
+    from cyberplayer.pipelines.vt_fitting import read_participant
 
     budget = dict(fit_budget or {})
     bad = [k for k in budget if k not in FIT_KEYS]
@@ -231,6 +234,8 @@ def analyse(
         raise CyberplayerError(f"--set cp.{bad[0]}: expected one of {', '.join(CP_KEYS)}")
     if not cp and (sizes or train_overrides):
         raise CyberplayerError("--set cp.* and train.* need --cp")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise CyberplayerError(f"--workers must be a whole number >= 1, got {workers!r}")
     recordings = [Path(r) for r in recordings]
     with atomic_output_dir(out, force=force, inputs=recordings) as work:
         start = time.perf_counter()
@@ -249,20 +254,19 @@ def analyse(
         study: list[dict[str, Any]] = []
         vts: list[dict[str, Any]] = []
         with bar(len(seats), "study analyse", "participant", progress) as shown:
-            for s in seats:
-                folder = work / "participants" / s.participant
-                t0 = time.perf_counter()
-                vts.append(
-                    fit_participant(
-                        s.room, s.participant, folder, seed=seed, progress=False, budget=budget
-                    )
-                )
-                timing["fit"][s.participant] = time.perf_counter() - t0
+            jobs = [
+                (s.room, s.participant, work / "participants" / s.participant, seed, budget)
+                for s in seats
+            ]
+            for s, (vt, seconds) in zip(seats, _fits(jobs, workers, shown), strict=True):
+                vts.append(vt)
+                timing["fit"][s.participant] = seconds
+            for s, vt in zip(seats, vts, strict=True):
                 if cp:
                     t0 = time.perf_counter()
-                    vts[-1]["cp"] = _train_cp(folder, seed, sizes, train_overrides)
+                    folder = work / "participants" / s.participant
+                    vt["cp"] = _train_cp(folder, seed, sizes, train_overrides)
                     timing.setdefault("cp", {})[s.participant] = time.perf_counter() - t0
-                shown.update(1)
         fitted = {(s.room, s.seat): work / "participants" / s.participant for s in seats}
         seat_rows: list[dict[str, Any]] = []
         for data, s, vt in zip(datas, seats, vts, strict=True):
@@ -290,6 +294,7 @@ def analyse(
             "participants": study,
             "seed": seed,
             "fit_budget": budget,
+            "workers": workers,
             "cp": {"trained": cp, "sizes": sizes, "train_overrides": dict(train_overrides or {})},
             "timing": timing,  # wall seconds per stage (fit and pages per participant)
             "provenance": provenance(),
@@ -297,6 +302,50 @@ def analyse(
         write_json(work / "study.json", result)
         (work / "report.md").write_text(_study_page(study), "utf-8")
     return result
+
+
+def _fit_job(job: tuple[Path, str, Path, int, dict[str, int]]) -> tuple[dict[str, Any], float]:
+    """One participant's ``fit-vt`` fit (in a worker process or not) and its wall time."""
+    from cyberplayer.pipelines.vt_fitting import fit_participant
+
+    room, pid, folder, seed, budget = job
+    t0 = time.perf_counter()
+    vt = fit_participant(room, pid, folder, seed=seed, progress=False, budget=budget)
+    return vt, time.perf_counter() - t0
+
+
+def _fits(jobs: list[Any], workers: int, shown: Any) -> list[tuple[dict[str, Any], float]]:
+    """Every job's :func:`_fit_job`, in order, on ``workers`` processes, stopped with the
+    driver as ``assess``'s are. Spawned, not forked: a fork of a process with other
+    threads (a server's, in a test) deadlocked its workers (measured)."""
+    import multiprocessing as mp
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    from cyberplayer.core.interrupts import worker_signals
+    from cyberplayer.evaluation.assessment import _stop_workers
+
+    done: list[tuple[dict[str, Any], float]] = []
+    if workers == 1 or len(jobs) == 1:
+        for job in jobs:
+            done.append(_fit_job(job))
+            shown.update(1)
+        return done
+    pool = ProcessPoolExecutor(
+        min(workers, len(jobs)),
+        mp_context=mp.get_context("spawn"),
+        initializer=worker_signals,
+        initargs=(os.getpid(),),
+    )
+    try:
+        for item in pool.map(_fit_job, jobs):
+            done.append(item)
+            shown.update(1)
+    except BaseException:
+        _stop_workers(pool)
+        raise
+    pool.shutdown()
+    return done
 
 
 def _train_cp(
