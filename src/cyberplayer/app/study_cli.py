@@ -155,9 +155,11 @@ def _cmd_analyse(args: argparse.Namespace) -> int:
             f"{row['participant']} (room {row['room']}, seat {row['seat']}): "
             f"{row['group_trials']} group trial(s); {row['page']}"
             + (
-                f"; CP {'' if row['cp_equivalent'] else 'not '}equivalent to the VT"
-                if "cp_equivalent" in row
-                else ""
+                ""
+                if "cp_equivalent" not in row
+                else f"; no CP ({row['cp_failed']})"
+                if "cp_failed" in row
+                else f"; CP {'' if row['cp_equivalent'] else 'not '}equivalent to the VT"
             )
         )
     print(f"wrote {args.out}/report.md")

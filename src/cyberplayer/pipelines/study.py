@@ -274,7 +274,7 @@ def analyse(
             t0 = time.perf_counter()
             mine = recorded_metrics(data, s)
             rows.extend(mine)
-            if cp:
+            if cp and "failed" not in vt["cp"]:
                 replays = int(sizes.get("replays", SEAT_REPLAYS))
                 theirs = cp_in_recorded_seat(data, s, folder, fitted, mine, replays, seed)
                 seat_rows.extend(theirs)
@@ -352,11 +352,25 @@ def _train_cp(
     folder: Path, seed: int, sizes: dict[str, float], overrides: dict[str, Any] | None
 ) -> dict[str, Any]:
     """``train --target folder/vt.json --mode closed_loop`` into ``folder/cp``; what the
-    pages show of its assessment against the fitted VT (``verdict.json``)."""
+    pages show of its assessment against the fitted VT (``verdict.json``), or why it
+    failed: a fitted VT the optimal-control solver cannot play stops this CP only."""
+    from cyberplayer.core.errors import SolverError
+
+    try:
+        run = _target_run(folder, seed, sizes, overrides)
+    except SolverError as exc:  # a fitted VT the solver cannot play: this CP only
+        return {"failed": str(exc).splitlines()[0]}
+    verdict = json.loads((folder / "cp" / "verdict.json").read_text("utf-8"))
+    return {"folder": "cp", "equivalent": run.runs["closed_loop"].equivalent, **verdict}
+
+
+def _target_run(
+    folder: Path, seed: int, sizes: dict[str, float], overrides: dict[str, Any] | None
+) -> Any:
     from cyberplayer.pipelines.calibration import CALIBRATION_BLOCKS, CALIBRATION_TRIALS
     from cyberplayer.pipelines.target import TARGET_BLOCKS, train_target
 
-    run = train_target(
+    return train_target(
         str(folder / "vt.json"),
         folder / "cp",
         mode="closed_loop",
@@ -369,8 +383,6 @@ def _train_cp(
         workers=1,
         progress=False,
     )
-    verdict = json.loads((folder / "cp" / "verdict.json").read_text("utf-8"))
-    return {"folder": "cp", "equivalent": run.runs["closed_loop"].equivalent, **verdict}
 
 
 def cp_in_recorded_seat(
@@ -528,6 +540,12 @@ def _participant_page(s: Seat, vt: dict[str, Any], rows: list[dict[str, Any]]) -
 
 def _cp_section(cp: dict[str, Any]) -> list[str]:
     """The CP against the fitted VT: ``train --target``'s own assessment (``cp/``)."""
+    if "failed" in cp:
+        return [
+            "## The CP against the fitted VT",
+            "",
+            f"No CP: train --target on this fitted VT failed ({cp['failed']}).",
+        ]
     verdict = "is" if cp["equivalent"] else "is not"
     lines = [
         "## The CP against the fitted VT",
@@ -585,7 +603,11 @@ def _study_row(
         "ratios": vt.get("ratios") or {},
         "mean": {m: float(np.mean([r[m] for r in rows])) for m in FIVE},
         **(
-            {"cp_equivalent": vt["cp"]["equivalent"], "cp_in_seat": vt["cp"].get("in_seat")}
+            {
+                "cp_equivalent": vt["cp"].get("equivalent"),
+                "cp_in_seat": vt["cp"].get("in_seat"),
+                **({"cp_failed": vt["cp"]["failed"]} if "failed" in vt["cp"] else {}),
+            }
             if "cp" in vt
             else {}
         ),
@@ -620,7 +642,17 @@ def _study_page(study: list[dict[str, Any]]) -> str:
             f"{est(ratios.get('theta_s/theta_p'))} | {est(ratios.get('theta_v/theta_p'))} | "
             + " | ".join(_num(row["mean"][m]) for m in FIVE)
             + " |"
-            + ((" yes |" if row["cp_equivalent"] else " no |") if with_cp else "")
+            + (
+                (
+                    " no CP |"
+                    if row["cp_equivalent"] is None
+                    else " yes |"
+                    if row["cp_equivalent"]
+                    else " no |"
+                )
+                if with_cp
+                else ""
+            )
         )
     return "\n".join(lines) + "\n"
 
