@@ -45,6 +45,8 @@ class ParticipantData:
     solo: list[np.ndarray] = field(default_factory=list)  # own positions
     group: list[Any] = field(default_factory=list)  # GroupTrial
     left_out: list[str] = field(default_factory=list)
+    #: the recording's trial number and condition of each of ``group``, in its order
+    group_trials: list[tuple[int, str]] = field(default_factory=list)
 
 
 def _folder(path: Path) -> Path:
@@ -122,10 +124,8 @@ def read_participant(path: str | Path, participant: str) -> ParticipantData:
     n = len(kinds)
     seat = _find_seat(participant, pids, names, n)
     members = [_vt_of(d) for d in descs]
-    protocol = {
-        int(t.get("trial", i)): t.get("protocol") or {}
-        for i, t in enumerate(summary.get("trials", []))
-    }
+    summarised = {int(t.get("trial", i)): t for i, t in enumerate(summary.get("trials", []))}
+    protocol = {k: t.get("protocol") or {} for k, t in summarised.items()}
     data = ParticipantData(
         seat, pids.get(seat, names[seat] if seat < len(names) else str(seat)), members
     )
@@ -133,7 +133,12 @@ def read_participant(path: str | Path, participant: str) -> ParticipantData:
         trial = int(trial)
         rows = rows.sort_values(["t", "agent"])
         L = len(rows) // n
-        if L * n != len(rows) or L < 2:
+        # the server writes summary.json after each trial: a trial it does not list (or
+        # lists with more samples) was cut short by a server stopped during it
+        listed = summarised.get(trial)
+        unlisted = bool(summarised) and listed is None
+        fewer = listed is not None and int(listed.get("n_samples", L)) > L
+        if L * n != len(rows) or L < 2 or unlisted or fewer:
             data.left_out.append(f"trial {trial}: cut short")
             continue
         x = rows.x.to_numpy(np.float64).reshape(L, n).T
@@ -165,6 +170,8 @@ def read_participant(path: str | Path, participant: str) -> ParticipantData:
             data.left_out.append(f"trial {trial}: {L * DT:.1f} s, too short")
             continue
         data.group.append(GroupTrial(x, neighbour_mean_matrix(A > 0), seat))
+        condition = str(rows.condition.iloc[0]) if "condition" in rows else ""
+        data.group_trials.append((trial, "" if condition == "nan" else condition))
     return data
 
 
@@ -227,6 +234,7 @@ def read_text_log(path: str | Path, participant: str) -> ParticipantData:
     complete = ~np.eye(n, dtype=bool)
     data = ParticipantData(seat, names[seat], members)
     data.group.append(GroupTrial(xs, neighbour_mean_matrix(complete), seat))
+    data.group_trials.append((0, ""))
     return data
 
 
@@ -261,8 +269,13 @@ def fit_participant(
     seed: int = 0,
     force: bool = False,
     progress: bool | None = None,
+    budget: dict[str, int] | None = None,
 ) -> dict[str, Any]:
-    """Fit ``participant``'s signature and VT from the recording ``path``; write ``out``."""
+    """Fit ``participant``'s signature and VT from the recording ``path``; write ``out``.
+
+    ``budget``: the search's sizes (``replays``, ``first_design``, ``round_design``,
+    ``rounds`` of :func:`cyberplayer.game.vt_fit.fit_vt`; its defaults when not given).
+    """
     from cyberplayer.core.progress import bar
     from cyberplayer.evaluation.plots import plot_vt_fit
     from cyberplayer.game.signature.fit import Recording, fit_signature
@@ -292,7 +305,9 @@ def fit_participant(
                 shown.n = done
                 shown.refresh()
 
-            fit = fit_vt(data.group, data.members, fitted_sig, rng=rng, progress=tick)
+            fit = fit_vt(
+                data.group, data.members, fitted_sig, rng=rng, progress=tick, **(budget or {})
+            )
         result = {
             "version": VT_FILE_VERSION,
             "participant": data.participant,
