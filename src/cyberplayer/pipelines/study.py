@@ -287,7 +287,7 @@ def analyse(
             timing["pages"][s.participant] = time.perf_counter() - t0
         timing["total"] = time.perf_counter() - start
         (work / "recorded_metrics.csv").write_text(csv_text(rows, METRIC_COLUMNS))
-        if cp:
+        if seat_rows:  # --cp, and at least one CP played in its participant's seat
             (work / "cp_in_seat.csv").write_text(csv_text(seat_rows, SEAT_COLUMNS))
         result = {
             "recordings": [str(r.resolve()) for r in recordings],
