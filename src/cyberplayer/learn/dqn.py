@@ -369,6 +369,12 @@ class DQNTrainer:
             self.action_calibration = action_calibration(config)
             scale = self.action_calibration.scale
         self.actions = action_set(scale)
+        # the decoding's weights of the outputs (imitation's smoothness term), once
+        self._smooth_row = (
+            np.asarray(regression_row(self.actions)[:-1])
+            if config.imitation.smoothness > 0.0
+            else None
+        )
         #: How the network's outputs move the CP (recorded in the metadata).
         self.actuation = config.game.resolved_actuation()
         self._commands = self.actuation.commands(self.actions, 1)
@@ -618,7 +624,7 @@ class DQNTrainer:
                     self.imitation_targets(idx, b.obs),
                     b.next_obs,
                     smoothness,
-                    np.asarray(regression_row(self.actions)[:-1]),
+                    self._smooth_row,
                 )
             else:
                 st = self.learner.regression_update(b.obs, self.imitation_targets(idx, b.obs))
