@@ -15,7 +15,15 @@ from cyberplayer.game.graphs import neighbour_mean_matrix
 from cyberplayer.game.optimal_control import VTParams
 from cyberplayer.game.presets import paper_vt
 from cyberplayer.game.simulation import simulate
-from cyberplayer.game.vt_fit import PARAMETERS, GroupTrial, Replays, fit_vt, trial_statistics
+from cyberplayer.game.vt_fit import (
+    DELAY_GRID_S,
+    PARAMETERS,
+    STATISTICS,
+    GroupTrial,
+    Replays,
+    fit_vt,
+    trial_statistics,
+)
 
 HIDDEN = VTParams(omega=0.55, theta_p=0.72, theta_s=0.18, theta_v=0.05)
 W = neighbour_mean_matrix(np.ones((4, 4), bool) & ~np.eye(4, dtype=bool))
@@ -35,7 +43,9 @@ def test_statistics_of_a_follower_that_copies_its_reference() -> None:
     seen = 0.2 * np.sin(2 * np.pi * 0.5 * t)
     s = trial_statistics(seen, seen)
     assert s[0] == 0 and s[1] == pytest.approx(1.0) and s[2] == 0  # rms, K, lag
-    assert s[5] == pytest.approx(0.5, abs=0.05)  # crossings per second = the frequency
+    # a 0.5 Hz sine passes the 2 Hz filter: position sd 0.2 / sqrt 2, velocity sd x 2 pi f
+    assert s[3] == pytest.approx(0.2 / np.sqrt(2), rel=0.01)
+    assert s[4] == pytest.approx(0.2 * np.pi / np.sqrt(2), rel=0.01)
 
 
 def test_the_synthetic_likelihood_prefers_the_hidden_weights() -> None:
@@ -192,3 +202,95 @@ def test_the_authors_dyadic_log_goes_through_fit_vt(tmp_path: Path, cli) -> None
     for k in PARAMETERS:
         lo, hi = doc[k]["ci90"]
         assert lo <= doc[k]["estimate"] <= hi
+
+
+def _delayed_reference(W, sig, params, n_samples, delays):
+    """play_vts by hand: every step's neighbour means from the states ``delays`` steps back."""
+    from cyberplayer.core.constants import DT, X_MAX, X_MIN
+    from cyberplayer.game.optimal_control import optimal_control_step
+
+    B, n = W.shape[0], W.shape[1]
+    X, V = np.zeros((B, n, n_samples)), np.zeros((B, n, n_samples))
+    for k in range(n_samples - 1):
+        back = np.maximum(k - np.asarray(delays), 0)
+        mx = np.empty((B, n))
+        mv = np.empty((B, n))
+        for i in range(n):
+            mx[:, i] = np.einsum("bj,bj->b", W[:, i], X[:, :, back[i]])
+            mv[:, i] = np.einsum("bj,bj->b", W[:, i], V[:, :, back[i]])
+        x1, v1 = optimal_control_step(
+            X[:, :, k], V[:, :, k], mx + DT * mv, mv, sig[:, :, k], params
+        )
+        X[:, :, k + 1] = np.clip(x1, X_MIN, X_MAX)
+        V[:, :, k + 1] = v1
+    return X, V
+
+
+def test_a_perceptual_delay_in_the_replays_is_the_means_of_states_that_many_steps_back() -> None:
+    from cyberplayer.game.engine import play_vts
+    from cyberplayer.game.simulation import stack_params
+
+    rng = np.random.default_rng(4)
+    members = [paper_vt(4), paper_vt(5), paper_vt(6)]
+    params = stack_params(members)
+    Wd = np.broadcast_to(neighbour_mean_matrix(~np.eye(3, dtype=bool)), (2, 3, 3)).copy()
+    sig = 0.3 * rng.standard_normal((2, 3, 120))
+    delays = [5, 0, 2]
+    X, V = play_vts(Wd, sig, params, 120, delay_steps=delays)
+    Xr, Vr = _delayed_reference(Wd, sig, params, 120, delays)
+    np.testing.assert_allclose(X, Xr, atol=1e-9)
+    np.testing.assert_allclose(V, Vr, atol=1e-9)
+    X0, _ = play_vts(Wd, sig, params, 120)
+    assert np.array_equal(X0, play_vts(Wd, sig, params, 120, delay_steps=[0, 0, 0])[0])
+    assert not np.allclose(X0[:, 0], X[:, 0])  # the delayed player moved otherwise
+    with pytest.raises(CyberplayerError, match="delay_steps"):
+        play_vts(Wd, sig, params, 120, delay_steps=[1, 2])
+
+
+def test_the_profiled_delay_recovers_a_known_one() -> None:
+    """A person who sees the others 0.18 s late (6 steps): the fit's profile says so; a
+    recording of VTs without delay gives 0."""
+    from cyberplayer.game.engine import play_vts
+    from cyberplayer.game.simulation import stack_params
+
+    rng = np.random.default_rng(21)
+    person = replace(paper_vt(4), name="P", params=HIDDEN)
+    others = [paper_vt(5), paper_vt(6), paper_vt(7)]
+    L, T = 700, 3
+    Wd = np.broadcast_to(W, (T, 4, 4)).copy()
+    sig = np.stack(
+        [
+            np.stack([m.signature.generate((L + 1) * 0.03, rng)[1][:L] for m in [person, *others]])
+            for _ in range(T)
+        ]
+    )
+    found = {}
+    for true in (0, 6):
+        X, _ = play_vts(Wd, sig, stack_params([person, *others]), L, delay_steps=[true, 0, 0, 0])
+        trials = [GroupTrial(X[t], W, 0) for t in range(T)]
+        fit = fit_vt(
+            trials,
+            [paper_vt(4), *others],
+            paper_vt(4).signature,
+            rng=np.random.default_rng(2),
+            replays=16,
+            first_design=6,
+            round_design=4,
+            rounds=1,
+        )
+        found[true] = fit.delay_s
+        assert set(fit.delay_profile) == set(DELAY_GRID_S)
+    assert found[0] <= 0.03 and abs(found[6] - 0.18) <= 0.03 + 1e-9, found
+
+
+def test_the_misfit_test_flags_data_the_replays_cannot_give() -> None:
+    from cyberplayer.game.vt_fit import MISFIT_ALPHA, _misfit
+
+    rng = np.random.default_rng(8)
+    stats = rng.standard_normal((16, len(STATISTICS)))
+    inside = _misfit(stats, stats.mean(axis=0) + 0.3)
+    assert not inside["failed"] and inside["p"] > MISFIT_ALPHA
+    far = np.array(stats.mean(axis=0))
+    far[4] += 20 * stats[:, 4].std()
+    outside = _misfit(stats, far)
+    assert outside["failed"] and outside["worst"] == STATISTICS[4]

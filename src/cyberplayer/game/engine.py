@@ -305,29 +305,45 @@ def step(
 
 
 @numba.njit(cache=True)
-def _play_kernel(W, X, V, v_sigma, prm, dt, nsub, k0, k1):
+def _delayed_means(W, X, V, k, delay, mx, mv):
+    # The dense means of :func:`_dense_means` (the same products in the same order) of the
+    # states each row saw ``delay[i]`` steps before step k (the first sample before that):
+    # a perceptual delay per player. With every delay 0 they are ``_dense_means``' own.
+    B, n, _ = X.shape
+    for b in range(B):
+        for i in range(n):
+            kk = k - delay[i]
+            if kk < 0:
+                kk = 0
+            sx = 0.0
+            sv = 0.0
+            for j in range(n):
+                w = W[b, i, j]
+                sx += w * X[b, j, kk]
+                sv += w * V[b, j, kk]
+            mx[b, i] = sx
+            mv[b, i] = sv
+
+
+@numba.njit(cache=True)
+def _play_kernel(W, X, V, v_sigma, prm, dt, nsub, k0, k1, delay):
     # Steps k0 -> k1 of B groups of VTs (X, V: (B, n, S), filled in place): the step of
-    # :func:`step` for groups of VTs alone, the same means, solver and clip. Returns the
-    # first step whose solve did not converge (-1 if none).
+    # :func:`step` for groups of VTs alone, the same means, solver and clip; player i sees
+    # the others as they were ``delay[i]`` steps ago. Returns the first step whose solve
+    # did not converge (-1 if none).
     B, n, _ = X.shape
     m = B * n
-    x = np.empty((B, n))
-    v = np.empty((B, n))
     mx = np.empty((B, n))
     mv = np.empty((B, n))
     inputs = np.empty((5, m))
     out = np.empty((6, m))
     for k in range(k0, k1):
-        for b in range(B):
-            for i in range(n):
-                x[b, i] = X[b, i, k]
-                v[b, i] = V[b, i, k]
-        _dense_means(W, x, v, mx, mv)
+        _delayed_means(W, X, V, k, delay, mx, mv)
         for b in range(B):
             for i in range(n):
                 a = b * n + i
-                inputs[0, a] = x[b, i]
-                inputs[1, a] = v[b, i]
+                inputs[0, a] = X[b, i, k]
+                inputs[1, a] = V[b, i, k]
                 inputs[2, a] = mx[b, i] + dt * mv[b, i]
                 inputs[3, a] = mv[b, i]
                 inputs[4, a] = v_sigma[b, i, k]
@@ -350,6 +366,7 @@ def play_vts(
     *,
     dt: float = DT,
     progress: object = None,
+    delay_steps: Sequence[int] | NDArray[np.integer] | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """Whole trials of groups of virtual trainers alone, from rest, in one compiled loop.
 
@@ -367,6 +384,10 @@ def play_vts(
         Stacked per-player parameters, fields of shape ``(n,)``.
     progress : tqdm bar, optional
         Advanced by one per step (the loop runs in chunks of 64 steps).
+    delay_steps : sequence of int, shape (n,), optional
+        A perceptual delay per player, in steps: player ``i`` reacts to the others' mean
+        position and velocity as they were ``delay_steps[i]`` steps before (the first
+        sample until then). Default 0 for every player (what :func:`step` does).
 
     Returns
     -------
@@ -383,9 +404,12 @@ def play_vts(
     V = np.zeros((B, n, n_samples))
     sig = np.ascontiguousarray(v_sigma, dtype=np.float64)
     prm = param_rows(params, (B, n))
+    delay = np.zeros(n, np.int64) if delay_steps is None else np.asarray(delay_steps, np.int64)
+    if delay.shape != (n,) or (delay < 0).any():
+        raise CyberplayerError(f"delay_steps must be {n} steps >= 0, one per player")
     for k0 in range(0, n_samples - 1, _PLAY_CHUNK):
         k1 = min(n_samples - 1, k0 + _PLAY_CHUNK)
-        bad = _play_kernel(W, X, V, sig, prm, float(dt), DEFAULT_SUBSTEPS, k0, k1)
+        bad = _play_kernel(W, X, V, sig, prm, float(dt), DEFAULT_SUBSTEPS, k0, k1, delay)
         if bad >= 0:  # the step's own error message names the failing inputs
             step(X[:, :, bad], V[:, :, bad], W, sig[:, :, bad], params, dt=dt)
             raise SolverError(f"optimal-control BVP not solved at step {bad}")  # pragma: no cover

@@ -84,7 +84,6 @@ STATISTICS = (
     "lag_s",
     "position_sd",
     "velocity_sd",
-    "crossings_hz",
     "velocity_K",
     "velocity_lag_s",
     "velocity_rms",
@@ -94,6 +93,17 @@ REPLAYS = 16
 FIRST_DESIGN = 40
 ROUND_DESIGN = 20
 ROUNDS = 3
+#: Cut-off (Hz) of the zero-phase low-pass filter (2nd-order Butterworth) applied to the
+#: positions before any statistic, in the data and the replays alike. A live recording
+#: holds each seat's last received position at every server tick, so its sample-to-sample
+#: steps carry a hold error of up to one send interval; at 60 Hz sends and 0.4 units/s
+#: that is 0.007 units a sample, about half of the recorded velocity's sd. Mirror-game
+#: motion lies below 2 Hz.
+FILTER_HZ = 2.0
+#: Perceptual delays (s) over which a fit profiles the people's delay, a step apart.
+DELAY_GRID_S = tuple(round(k * DT, 2) for k in range(13))
+#: Significance of the misfit test (see :func:`fit_vt`).
+MISFIT_ALPHA = 0.001
 #: Shortest trial that gives the statistics (the cross-covariance window is 2 x 1.5 s).
 MIN_TRIAL_S = 6.0
 #: z of a two-sided 90 % interval.
@@ -162,6 +172,13 @@ class VTFit:
     base: VTParams | None = None
     #: What the data identify of the weights: their ratios to theta_p.
     ratios: dict[str, ParameterFit] = field(default_factory=dict)
+    #: The people's perceptual delay the replays used (s), and the profile it came from:
+    #: synthetic log-likelihood per delay of :data:`DELAY_GRID_S` at the estimate.
+    delay_s: float = 0.0
+    delay_profile: dict[float, float] = field(default_factory=dict)
+    #: The misfit test at the estimate: the data's prediction statistic against the
+    #: replays' spread (``f``, its ``p`` under F(p, R - p)), and whether it failed.
+    misfit: dict[str, Any] = field(default_factory=dict)
 
     @property
     def params(self) -> VTParams:
@@ -177,23 +194,32 @@ class VTFit:
         """The four parameters, and the ratios of the weights under ``"ratios"``."""
         out: dict[str, Any] = {k: p.to_dict() for k, p in self.parameters.items()}
         out["ratios"] = {k: p.to_dict() for k, p in self.ratios.items()}
+        out["delay_s"] = self.delay_s
+        out["delay_profile"] = {f"{d:g}": ll for d, ll in self.delay_profile.items()}
+        out["misfit"] = self.misfit
         return out
 
 
 # ------------------------------------------------------------------------------ statistics
 
 
+def _low_pass(x: FloatArray) -> FloatArray:
+    """``x`` (..., L) through the zero-phase low-pass filter of :data:`FILTER_HZ`."""
+    from scipy.signal import butter, sosfiltfilt
+
+    return np.asarray(sosfiltfilt(butter(2, FILTER_HZ, fs=1 / DT, output="sos"), x, axis=-1))
+
+
 def trial_statistics(own: FloatArray, seen: FloatArray) -> FloatArray:
-    """:data:`STATISTICS` of trials: ``own``, ``seen`` of shape (..., L) -> (..., 9)."""
+    """:data:`STATISTICS` of trials: ``own``, ``seen`` of shape (..., L) -> (..., 8), of
+    the positions low-pass filtered at :data:`FILTER_HZ`."""
     from cyberplayer.analysis.metrics import cross_covariance
 
-    own, seen = np.asarray(own, np.float64), np.asarray(seen, np.float64)
+    own, seen = _low_pass(np.asarray(own, np.float64)), _low_pass(np.asarray(seen, np.float64))
     rms = np.sqrt(np.mean((own - seen) ** 2, axis=-1))
     cc = cross_covariance(seen, own)
     v = np.diff(own, axis=-1) / DT
     seen_v = np.diff(seen, axis=-1) / DT
-    sign = np.signbit(v - v.mean(axis=-1, keepdims=True))
-    crossings = np.count_nonzero(np.diff(sign, axis=-1), axis=-1) / (own.shape[-1] * DT) / 2
     ccv = cross_covariance(seen_v, v)
     return np.stack(
         [
@@ -202,7 +228,6 @@ def trial_statistics(own: FloatArray, seen: FloatArray) -> FloatArray:
             np.asarray(cc.lag_s, np.float64),
             own.std(axis=-1),
             v.std(axis=-1),
-            crossings,
             np.asarray(ccv.K, np.float64),
             np.asarray(ccv.lag_s, np.float64),
             np.sqrt(np.mean((v - seen_v) ** 2, axis=-1)),
@@ -218,7 +243,9 @@ class Replays:
     """The recorded trials, ready to be replayed in closed loop by many candidates at once.
 
     ``members`` are the VTs that model the seats (the participant's seat gives the
-    parameters that are not fitted, and its signature is ``signature``).
+    parameters that are not fitted, and its signature is ``signature``). ``people`` are
+    the seats played by people besides the participant's: they and the participant see
+    the others ``delay`` steps late (:attr:`delay`, set between evaluations; 0 at first).
     """
 
     def __init__(
@@ -228,6 +255,7 @@ class Replays:
         signature: Signature,
         rng: np.random.Generator,
         replays: int = REPLAYS,
+        people: Sequence[int] = (),
     ) -> None:
         if not trials:
             raise CyberplayerError("no trial in which the participant saw others: nothing to fit")
@@ -237,6 +265,8 @@ class Replays:
         if len(members) != n:
             raise CyberplayerError(f"{len(members)} seat models for a group of {n}")
         self.trials, self.R, self.n, self.seat = list(trials), int(replays), n, trials[0].seat
+        self.people = sorted({self.seat, *(int(i) for i in people)})
+        self.delay = 0
         self.L = min(t.positions.shape[1] for t in self.trials)
         T = len(self.trials)
         self.base = members[self.seat].params
@@ -264,7 +294,7 @@ class Replays:
 
     def simulate(self, thetas: FloatArray) -> FloatArray:
         """Replay statistics of candidates ``thetas`` (C, 4, as :data:`PARAMETERS`):
-        shape (C, R, 9)."""
+        shape (C, R, len(STATISTICS))."""
         from cyberplayer.game.engine import play_vts
 
         C, R, T, n, L = thetas.shape[0], self.R, len(self.trials), self.n, self.L
@@ -277,14 +307,17 @@ class Replays:
             fields[name] = np.broadcast_to(col[:, None, None, :], (C, R, T, n)).reshape(B, n)
         W = np.broadcast_to(self.W, (C, R, T, n, n)).reshape(B, n, n)
         sig = np.broadcast_to(self.sigma, (C, R, T, n, L)).reshape(B, n, L)
-        X, _ = play_vts(W, sig, VTParams(**fields), L)
+        delays = np.zeros(n, np.int64)
+        delays[self.people] = self.delay
+        X, _ = play_vts(W, sig, VTParams(**fields), L, delay_steps=delays)
         own = X[:, self.seat]
         seen = np.einsum("bj,bjl->bl", W[:, self.seat], X)
-        stats = trial_statistics(own, seen)  # (B, 6)
+        stats = trial_statistics(own, seen)  # (B, len(STATISTICS))
         return stats.reshape(C, R, T, -1).mean(axis=2)
 
     def log_likelihood(self, stats: FloatArray) -> FloatArray:
-        """Synthetic log-likelihood of the data per candidate, from ``stats`` (C, R, 6)."""
+        """Synthetic log-likelihood of the data per candidate, from ``stats``
+        (C, R, len(STATISTICS))."""
         mu = stats.mean(axis=1)
         dev = stats - mu[:, None, :]
         cov = np.einsum("cri,crj->cij", dev, dev) / (stats.shape[1] - 1)
@@ -367,60 +400,76 @@ def fit_vt(
     first_design: int = FIRST_DESIGN,
     round_design: int = ROUND_DESIGN,
     rounds: int = ROUNDS,
+    people: Sequence[int] = (),
+    delay_s: float | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> VTFit:
     """Fit ``omega, theta_p, theta_s, theta_v`` to a participant's group trials.
 
     ``members`` (VirtualTrainerSpec per seat) model the group's seats; the participant's
     gives the parameters that are not fitted (eta and the HKB coefficients).
-    ``signature`` is the participant's (fitted from their solo trials). See the module
-    docstring for the estimator.
+    ``signature`` is the participant's (fitted from their solo trials). ``people``: the
+    other seats played by people. See the module docstring for the estimator; besides it:
+
+    - **Delay.** People see the others late (perception, and a live server's network and
+      tick). With ``delay_s`` None it is profiled: the synthetic log-likelihood at the
+      seat's own parameters over :data:`DELAY_GRID_S`, the best one used by the search,
+      profiled again at the estimate, and the search done once more if that moved it.
+    - **Misfit.** At the estimate the data's statistics are tested against the replays'
+      (the prediction statistic ``T^2 R/(R+1)``, scaled to F(p, R - p)); if the model
+      cannot have produced them (p < :data:`MISFIT_ALPHA`) no parameter is called
+      identified, since the curvature of a misfitting likelihood says nothing of the
+      parameters' uncertainty.
     """
-    rep = Replays(trials, members, signature, rng, replays)
-    us: list[FloatArray] = []
-    lls: list[FloatArray] = []
-    total = first_design + rounds * round_design
+    rep = Replays(trials, members, signature, rng, replays, people)
+    total = first_design + rounds * round_design + 2 * len(DELAY_GRID_S) + 1
+    done = [0]
 
-    def evaluate(u: FloatArray) -> None:
-        stats = rep.simulate(rep.thetas(_from_unit(u)))
-        us.append(u)
-        lls.append(rep.log_likelihood(stats))
+    def evaluate_thetas(thetas: FloatArray) -> tuple[FloatArray, FloatArray]:
+        stats = rep.simulate(thetas)
+        done[0] += len(thetas)
         if progress is not None:
-            progress(sum(len(x) for x in us), total)
+            progress(done[0], total)
+        return stats, rep.log_likelihood(stats)
 
-    def local_model() -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-        """The finite candidates so far, the best, and the quadratic fitted near it."""
-        U, L = np.concatenate(us), np.concatenate(lls)
-        ok = np.isfinite(L)
-        U, L = U[ok], L[ok]
-        best = U[np.argmax(L)]
-        near = np.argsort(np.linalg.norm(U - best, axis=1))[: max(30, 2 * _n_quad())]
-        g, H, _ = _fit_quadratic(U[near], L[near])
-        return U, L, best, g, H
+    def profile(theta: FloatArray) -> dict[float, float]:
+        out = {}
+        for d in DELAY_GRID_S:
+            rep.delay = round(d / DT)
+            out[d] = float(evaluate_thetas(theta[None, :])[1][0])
+        return out
 
-    evaluate(_design(first_design, rng, None, 0.5))
-    half = 0.25
-    for _ in range(rounds):
-        _, _, best, g, H = local_model()
-        centre = best
-        if np.all(np.linalg.eigvalsh(H) < 0):
-            centre = np.clip(np.linalg.solve(-H, g), 0.0, 1.0)
-        evaluate(_design(round_design, rng, centre, half))
-        half *= 0.6
-    U, L, best, g, H = local_model()
-    estimate = best
-    if np.all(np.linalg.eigvalsh(H) < 0):
-        peak: FloatArray = np.asarray(np.linalg.solve(-H, g), np.float64)
-        if np.all((peak >= 0) & (peak <= 1)):
-            estimate = peak
+    base = np.array([float(np.asarray(getattr(rep.base, k))) for k in PARAMETERS])
+    if delay_s is None:
+        first = profile(base)
+        delay = max(first, key=lambda d: first[d])
+    else:
+        delay, first = float(delay_s), {}
+    for attempt in range(2):
+        rep.delay = round(delay / DT)
+        U, L, estimate, H = _search(rep, rng, first_design, round_design, rounds, evaluate_thetas)
+        point = _from_unit(estimate[None, :])[0]
+        theta_hat = rep.thetas(point[None, :])[0]
+        if delay_s is not None:
+            at_estimate: dict[float, float] = {}
+            break
+        at_estimate = profile(theta_hat)
+        best = max(at_estimate, key=lambda d: at_estimate[d])
+        if best == delay or attempt == 1:
+            break
+        total += first_design + rounds * round_design + len(DELAY_GRID_S)
+        delay = best
+    rep.delay = round(delay / DT)
+    stats, _ = evaluate_thetas(theta_hat[None, :])
+    misfit = _misfit(stats[0], rep.observed)
     cov_u = _covariance(H)
-    point = _from_unit(estimate[None, :])[0]
     search: dict[str, ParameterFit] = {}
     for i, k in enumerate(SEARCH):
         var = cov_u[i, i]
         sd = math.sqrt(var) if np.isfinite(var) and var > 0 else math.inf
         lo_u, hi_u = estimate[i] - _Z90 * sd, estimate[i] + _Z90 * sd
         identified = bool(H[i, i] < 0 and 2 * _Z90 * sd < 0.5 and lo_u > 0 and hi_u < 1)
+        identified = identified and not misfit["failed"]
         ends = np.clip(np.array([[lo_u] * len(SEARCH), [hi_u] * len(SEARCH)]), 0.0, 1.0)
         ci = _from_unit(ends)[:, i]
         search[k] = ParameterFit(float(point[i]), (float(ci[0]), float(ci[1])), identified)
@@ -447,7 +496,87 @@ def fit_vt(
     ]
     observed = dict(zip(STATISTICS, map(float, rep.observed), strict=True))
     ratios = {"theta_s/theta_p": search["rho_s"], "theta_v/theta_p": search["rho_v"]}
-    return VTFit(fits, float(np.max(L)), observed, evaluated, rep.base, ratios)
+    return VTFit(
+        fits,
+        float(np.max(L)),
+        observed,
+        evaluated,
+        rep.base,
+        ratios,
+        delay_s=float(delay),
+        delay_profile=at_estimate or first,
+        misfit=misfit,
+    )
+
+
+def _search(
+    rep: Replays,
+    rng: np.random.Generator,
+    first_design: int,
+    round_design: int,
+    rounds: int,
+    evaluate_thetas: Callable[[FloatArray], tuple[FloatArray, FloatArray]],
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The space-filling design and the quadratic rounds at ``rep``'s delay: every
+    finite candidate (unit scale) and its log-likelihood, the estimate and the Hessian."""
+    us: list[FloatArray] = []
+    lls: list[FloatArray] = []
+
+    def evaluate(u: FloatArray) -> None:
+        us.append(u)
+        lls.append(evaluate_thetas(rep.thetas(_from_unit(u)))[1])
+
+    def local_model() -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """The finite candidates so far, the best, and the quadratic fitted near it."""
+        U, L = np.concatenate(us), np.concatenate(lls)
+        ok = np.isfinite(L)
+        U, L = U[ok], L[ok]
+        best = U[np.argmax(L)]
+        near = np.argsort(np.linalg.norm(U - best, axis=1))[: max(30, 2 * _n_quad())]
+        g, H, _ = _fit_quadratic(U[near], L[near])
+        return U, L, best, g, H
+
+    evaluate(_design(first_design, rng, None, 0.5))
+    half = 0.25
+    for _ in range(rounds):
+        _, _, best, g, H = local_model()
+        centre = best
+        if np.all(np.linalg.eigvalsh(H) < 0):
+            centre = np.clip(np.linalg.solve(-H, g), 0.0, 1.0)
+        evaluate(_design(round_design, rng, centre, half))
+        half *= 0.6
+    U, L, best, g, H = local_model()
+    estimate = best
+    if np.all(np.linalg.eigvalsh(H) < 0):
+        peak: FloatArray = np.asarray(np.linalg.solve(-H, g), np.float64)
+        if np.all((peak >= 0) & (peak <= 1)):
+            estimate = peak
+    return U, L, estimate, H
+
+
+def _misfit(stats: FloatArray, observed: FloatArray) -> dict[str, Any]:
+    """Could replays with statistics ``stats`` (R, p) have given ``observed`` (p,)?
+
+    The prediction statistic of a new draw from the replays' normal distribution,
+    ``T^2 = R/(R+1) d' S^-1 d``, scaled by ``(R - p) / (p (R - 1))``, is F(p, R - p).
+    """
+    from scipy.stats import f as f_dist
+
+    R, p = stats.shape
+    if R <= p:
+        return {"f": math.nan, "p": math.nan, "failed": False, "worst": ""}
+    mu = stats.mean(axis=0)
+    cov = np.cov(stats, rowvar=False)
+    d = observed - mu
+    try:
+        t2 = float(d @ np.linalg.solve(cov, d)) * R / (R + 1)
+    except np.linalg.LinAlgError:
+        return {"f": math.nan, "p": math.nan, "failed": False, "worst": ""}
+    fval = t2 * (R - p) / (p * (R - 1))
+    pval = float(f_dist.sf(fval, p, R - p))
+    z = d / np.sqrt(np.diag(cov))
+    worst = STATISTICS[int(np.argmax(np.abs(z)))]
+    return {"f": fval, "p": pval, "failed": bool(pval < MISFIT_ALPHA), "worst": worst}
 
 
 def _n_quad() -> int:

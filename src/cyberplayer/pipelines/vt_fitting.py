@@ -47,6 +47,8 @@ class ParticipantData:
     left_out: list[str] = field(default_factory=list)
     #: the recording's trial number and condition of each of ``group``, in its order
     group_trials: list[tuple[int, str]] = field(default_factory=list)
+    #: the other seats played by people (they see the others late, as the participant)
+    people: list[int] = field(default_factory=list)
 
 
 def _folder(path: Path) -> Path:
@@ -129,6 +131,7 @@ def read_participant(path: str | Path, participant: str) -> ParticipantData:
     data = ParticipantData(
         seat, pids.get(seat, names[seat] if seat < len(names) else str(seat)), members
     )
+    data.people = [i for i, k in enumerate(kinds) if k == "human" and i != seat]
     for trial, rows in table.groupby("trial", sort=True):
         trial = int(trial)
         rows = rows.sort_values(["t", "agent"])
@@ -306,7 +309,13 @@ def fit_participant(
                 shown.refresh()
 
             fit = fit_vt(
-                data.group, data.members, fitted_sig, rng=rng, progress=tick, **(budget or {})
+                data.group,
+                data.members,
+                fitted_sig,
+                rng=rng,
+                people=data.people,
+                progress=tick,
+                **(budget or {}),
             )
         result = {
             "version": VT_FILE_VERSION,
@@ -317,7 +326,10 @@ def fit_participant(
             "signature": "signature.npz",
             "signature_from": "solo trials" if data.solo else "all trials (no solo trial)",
             "trials": {"solo": len(data.solo), "group": len(data.group), "left_out": data.left_out},
-            "estimator": "synthetic likelihood of closed-loop replays (cyberplayer.game.vt_fit)",
+            "estimator": "synthetic likelihood of closed-loop replays (cyberplayer.game.vt_fit), "
+            "statistics of positions low-pass filtered at 2 Hz, the people's perceptual delay "
+            "profiled (delay_s), nothing called identified when the replays cannot have given "
+            "the data (misfit)",
             "identification": "theta_p is held at its seat's value: only the ratios of the three "
             "weights can be fitted (the effort weight eta is too small beside them for their "
             "scale to matter); see ratios",
