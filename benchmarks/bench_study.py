@@ -60,6 +60,7 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--set", action="append", default=[], help="passed to study analyse")
+    ap.add_argument("--workers", type=int, default=1, help="passed to study analyse")
     args = ap.parse_args()
     args.out.mkdir(parents=True)
     (args.out / "protocol.toml").write_text(protocol(args.rooms, args.duration))
@@ -71,6 +72,7 @@ def main() -> None:
     t1 = time.perf_counter()
     sets = [x for s in args.set for x in ("--set", s)]
     analyse = ["study", "analyse", args.out / "rec", "--out", args.out / "analysis", *sets]
+    analyse += ["--workers", str(args.workers)]
     subprocess.run([*cmd, *analyse, "--no-progress"], check=True)
     t2 = time.perf_counter()
     study = json.loads((args.out / "analysis" / "study.json").read_text())
