@@ -8,10 +8,10 @@ observation with :func:`observe`:
 :func:`step`
     One synchronous 0.03 s step of ``B`` groups of ``n`` rows: the neighbour means are
     computed once, from the states the players *see*; the rows played by virtual
-    trainers take one optimal-control step of paper Eq. 4 towards them
-    (:func:`cyberplayer.game.optimal_control.optimal_control_step`); the rows played by cyber
+    trainers take one optimal-control step of paper Eq. 4 towards them (the kernel of
+    :func:`cyberplayer.game.optimal_control.optimal_control_step`); the rows played by cyber
     players take one RK4 step of the HKB equation under their chosen accelerations
-    (:func:`cyberplayer.game.hkb.rk4_kernel`); every other row (a person) keeps the state the
+    (:func:`cyberplayer.game.hkb.rk4_clipped`); every other row (a person) keeps the state the
     caller gave it. Positions are clipped to the track.
 :func:`observe`
     A cyber player's observation: its neighbours in ``N`` slots padded with "ghosts"
@@ -31,6 +31,7 @@ with unweighted means over the graph neighbours (:func:`neighbour_means`).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
@@ -41,10 +42,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from cyberplayer.core.constants import DT, X_MAX, X_MIN
 from cyberplayer.core.errors import CyberplayerError, SolverError
-from cyberplayer.game.hkb import rk4_clipped, rk4_kernel
+from cyberplayer.game.hkb import rk4_clipped
 from cyberplayer.game.optimal_control import (
     _OK,
     DEFAULT_SUBSTEPS,
+    ROW_ALPHA,
+    ROW_BETA,
+    ROW_GAMMA,
+    ROW_OMEGA,
     VTParams,
     _solve_many,
     optimal_control_step,
@@ -93,6 +98,19 @@ def neighbour_means(W: FloatArray, x: FloatArray, v: FloatArray) -> tuple[FloatA
     if not isinstance(W, np.ndarray):  # sparse: the states flattened in (trial, row) order
         return (W @ x.reshape(-1)).reshape(x.shape), (W @ v.reshape(-1)).reshape(v.shape)
     x, v = np.asarray(x, dtype=np.float64), np.asarray(v, dtype=np.float64)
+    if (  # one group per matrix, as given: no broadcasting to do (a live room's step)
+        W.ndim == x.ndim + 1
+        and W.shape[:-1] == x.shape == v.shape
+        and W.dtype == np.float64
+        and W.flags.c_contiguous
+        and x.flags.c_contiguous
+        and v.flags.c_contiguous
+    ):
+        n = W.shape[-1]
+        mx, mv = np.empty(x.shape), np.empty(x.shape)
+        flat = (W.reshape(-1, n, n), x.reshape(-1, n), v.reshape(-1, n))
+        _dense_means(*flat, mx.reshape(-1, n), mv.reshape(-1, n))
+        return mx, mv
     batch = np.broadcast_shapes(W.shape[:-2], x.shape[:-1], v.shape[:-1])
     n = W.shape[-1]
     Wb = np.broadcast_to(W, (*batch, n, n)).reshape(-1, n, n)
@@ -240,6 +258,12 @@ def step(
 ) -> GroupStep:
     """One synchronous step of a mixed group (see the module docstring).
 
+    After the neighbour means, the whole step is one compiled call (:func:`_step_kernel`:
+    the VT rows' optimal control by the solver's kernel, the clip, the CP rows' RK4), with
+    the parameter rows of the VT and CP rows computed once per ``params`` object
+    (:meth:`VTParams.kernel_rows`): a live room steps its group of six this way every
+    0.03 s, and the per-call costs of NumPy on such small arrays would dominate it.
+
     Parameters
     ----------
     x, v : ndarray, shape (B, n) or (n,)
@@ -265,43 +289,131 @@ def step(
     """
     xs, vs = seen if seen is not None else (x, v)
     mean_x, mean_v = neighbour_means(W, xs, vs)
-    x_next, v_next = x.copy(), v.copy()
-    failed = np.zeros(x.shape, dtype=bool)
-    cp_rows = np.zeros(0, np.intp) if cp is None else np.asarray(cp, dtype=np.intp)
+    shape = mean_x.shape
+    n = shape[-1]
+    cp_rows = np.zeros(0, np.intp) if cp is None else np.ascontiguousarray(cp, dtype=np.intp)
     if vt is None:
-        vt = np.ones(x.shape[-1], dtype=bool)
+        vt = np.ones(n, dtype=bool)
         vt[cp_rows] = False
-    solver_failure: Literal["raise", "nan"] = "raise" if on_failure == "raise" else "nan"
-    if vt.all():
-        x_next, v_next = optimal_control_step(
-            x, v, mean_x + dt * mean_v, mean_v, v_sigma, params, dt=dt, on_failure=solver_failure
-        )
-    elif vt.any():
-        rows = np.flatnonzero(vt)
+    if cp_rows.size and cp_accel is None:
+        raise CyberplayerError("cyber-player rows need their accelerations (cp_accel)")
+    rows = np.flatnonzero(vt)
+    batch = (math.prod(shape[:-1]), n)
+    x2, v2 = _rows_of(x, shape), _rows_of(v, shape)
+    out_x, out_v = np.empty(batch), np.empty(batch)
+    failed = np.zeros(batch, dtype=bool)
+    unsolved = _step_kernel(
+        x2,
+        v2,
+        mean_x.reshape(batch),
+        mean_v.reshape(batch),
+        _rows_of(v_sigma, shape),
+        rows,
+        params.kernel_rows(rows, batch),
+        cp_rows,
+        _rows_of(0.0 if cp_accel is None else cp_accel, (batch[0], cp_rows.size)),
+        (cp_params or params).kernel_rows(cp_rows, batch),
+        float(dt),
+        DEFAULT_SUBSTEPS,
+        on_failure == "hold",
+        out_x,
+        out_v,
+        failed,
+    )
+    if unsolved and on_failure == "raise":  # the solver's own error names the inputs
         r_p = mean_x[..., rows] + dt * mean_v[..., rows]
-        xv, vv = optimal_control_step(
-            x[..., rows],
-            v[..., rows],
+        optimal_control_step(
+            x2.reshape(shape)[..., rows],
+            v2.reshape(shape)[..., rows],
             r_p,
             mean_v[..., rows],
-            v_sigma[..., rows],
+            _rows_of(v_sigma, shape).reshape(shape)[..., rows],
             params.take(rows),
             dt=dt,
-            on_failure=solver_failure,
         )
-        x_next[..., rows], v_next[..., rows] = xv, vv
-    if vt.any() and on_failure == "hold":
-        bad = ~(np.isfinite(x_next) & np.isfinite(v_next))
-        x_next = np.where(bad, x, x_next)
-        v_next = np.where(bad, 0.0, v_next)
-        failed = bad
-    if vt.any():
-        np.clip(x_next, X_MIN, X_MAX, out=x_next)
-    if cp_rows.size:
-        if cp_accel is None:
-            raise CyberplayerError("cyber-player rows need their accelerations (cp_accel)")
-        _move_cps(x, v, x_next, v_next, cp_rows, cp_accel, cp_params or params, dt)
-    return GroupStep(x_next, v_next, mean_x, mean_v, failed)
+        raise SolverError("optimal-control BVP not solved")  # pragma: no cover
+    return GroupStep(
+        out_x.reshape(shape), out_v.reshape(shape), mean_x, mean_v, failed.reshape(shape)
+    )
+
+
+def _rows_of(a: ArrayLike, shape: tuple[int, ...]) -> FloatArray:
+    """``a`` broadcast to ``shape`` as a C-contiguous float64 array of shape
+    ``(prod(shape[:-1]), shape[-1])`` (a copy only when needed)."""
+    a = np.asarray(a, dtype=np.float64)
+    if a.shape != shape:
+        a = np.broadcast_to(a, shape)
+    if not a.flags.c_contiguous:
+        a = np.ascontiguousarray(a)
+    return a.reshape(-1, shape[-1]) if a.ndim != 2 else a
+
+
+@numba.njit(cache=True)
+def _step_kernel(x, v, mx, mv, vsig, rows, prm, cp_rows, u, hkb, dt, nsub, hold, xn, vn, failed):
+    # The step of :func:`step` on B groups of n rows (all arrays (B, n) but for the rows'
+    # parameters and accelerations): VT rows by optimal control from the neighbour means
+    # (agent b * len(rows) + r, the parameter rows of :meth:`VTParams.kernel_rows`), a
+    # failed solve NaN, then held (``hold``) or counted; every row clipped; CP rows by RK4
+    # under ``u`` from their own state. Returns the VT agents not solved.
+    B, n = x.shape
+    m = rows.shape[0]
+    for b in range(B):
+        for i in range(n):
+            xn[b, i] = x[b, i]
+            vn[b, i] = v[b, i]
+    unsolved = 0
+    if m > 0:
+        inputs = np.empty((5, B * m))
+        out = np.empty((6, B * m))
+        for b in range(B):
+            for r in range(m):
+                i = rows[r]
+                a = b * m + r
+                inputs[0, a] = x[b, i]
+                inputs[1, a] = v[b, i]
+                inputs[2, a] = mx[b, i] + dt * mv[b, i]
+                inputs[3, a] = mv[b, i]
+                inputs[4, a] = vsig[b, i]
+        _solve_many(inputs[0], inputs[1], inputs[2], inputs[3], inputs[4], prm, dt, nsub, out)
+        for b in range(B):
+            for r in range(m):
+                i = rows[r]
+                a = b * m + r
+                if out[5, a] == _OK:
+                    xn[b, i] = out[0, a]
+                    vn[b, i] = out[1, a]
+                else:
+                    unsolved += 1
+                    xn[b, i] = np.nan
+                    vn[b, i] = np.nan
+        for b in range(B):
+            for i in range(n):
+                if hold and not (np.isfinite(xn[b, i]) and np.isfinite(vn[b, i])):
+                    xn[b, i] = x[b, i]
+                    vn[b, i] = 0.0
+                    failed[b, i] = True
+                if xn[b, i] < X_MIN:
+                    xn[b, i] = X_MIN
+                elif xn[b, i] > X_MAX:
+                    xn[b, i] = X_MAX
+    c = cp_rows.shape[0]
+    for b in range(B):
+        for j in range(c):
+            i = cp_rows[j]
+            k = b * c + j
+            xn[b, i], vn[b, i] = rk4_clipped(
+                x[b, i],
+                v[b, i],
+                u[b, j],
+                hkb[ROW_OMEGA, k],
+                hkb[ROW_ALPHA, k],
+                hkb[ROW_BETA, k],
+                hkb[ROW_GAMMA, k],
+                dt,
+                X_MIN,
+                X_MAX,
+            )
+    return unsolved
 
 
 @numba.njit(cache=True)
@@ -396,32 +508,6 @@ def play_vts(
 
 #: Steps per call of the compiled trial loop (between progress updates).
 _PLAY_CHUNK = 64
-
-
-def _move_cps(
-    x: FloatArray,
-    v: FloatArray,
-    x_next: FloatArray,
-    v_next: FloatArray,
-    rows: NDArray[np.intp],
-    accel: FloatArray,
-    params: VTParams,
-    dt: float,
-) -> None:
-    """RK4 steps of the CP rows under their accelerations, written into ``x_next, v_next``."""
-    xc = np.array(x[..., rows], dtype=np.float64)
-    vc = np.array(v[..., rows], dtype=np.float64)
-    shape = xc.shape
-    p = params.take(rows)
-    omega, alpha, beta, gamma = (
-        np.ascontiguousarray(np.broadcast_to(getattr(p, n), shape), dtype=np.float64).reshape(-1)
-        for n in ("omega", "alpha", "beta", "gamma")
-    )
-    u = np.ascontiguousarray(np.broadcast_to(accel, shape), dtype=np.float64).reshape(-1)
-    xf, vf = xc.reshape(-1), vc.reshape(-1)
-    rk4_kernel(xf, vf, u, omega, alpha, beta, gamma, float(dt), X_MIN, X_MAX)
-    x_next[..., rows] = xf.reshape(shape)
-    v_next[..., rows] = vf.reshape(shape)
 
 
 # ------------------------------------------------------------------ the observation

@@ -163,10 +163,36 @@ class VTParams:
         return cached
 
     def take(self, rows: Any) -> VTParams:
-        """The parameters of some VTs of a stacked object (``rows`` indexes every field)."""
-        return replace(
-            self, **{n: a[rows] for n, a in zip(self.names(), self.arrays(), strict=True)}
+        """The parameters of some VTs of a stacked object (``rows`` indexes every field).
+
+        Not validated again: a part of values checked at construction is valid."""
+        out = object.__new__(VTParams)
+        for n, a in zip(_FIELD_NAMES, self.arrays(), strict=True):
+            object.__setattr__(out, n, a[rows])
+        return out
+
+    def kernel_rows(self, rows: NDArray[np.intp], shape: tuple[int, int]) -> FloatArray:
+        """:func:`param_rows` of the agents ``(b, rows[r])`` of a ``shape = (B, n)`` batch,
+        agent ``b * len(rows) + r``: every field broadcast to ``shape``, its columns
+        ``rows`` taken; shape ``(8, B * len(rows))``.
+
+        Computed once per ``(rows, shape)`` and kept (at most :data:`_KERNEL_ROWS_KEPT`):
+        the object is frozen, and the group engine's step asks for the same rows every
+        sample. The returned array is shared: never write to it.
+        """
+        kept: dict[tuple[bytes, tuple[int, int]], FloatArray] = self.__dict__.setdefault(
+            "_kernel_rows", {}
         )
+        key = (np.asarray(rows, dtype=np.intp).tobytes(), shape)
+        out = kept.get(key)
+        if out is None:
+            out = np.empty((N_PARAM_ROWS, shape[0] * len(rows)))
+            for name, a in zip(_FIELD_NAMES, self.arrays(), strict=True):
+                out[PARAM_ROWS[name]] = np.broadcast_to(a, shape)[:, rows].reshape(-1)
+            if len(kept) >= _KERNEL_ROWS_KEPT:
+                kept.clear()
+            kept[key] = out
+        return out
 
     def append(self, row: int) -> VTParams:
         """A stacked object with VT ``row`` repeated at the end (a detached copy of it)."""
@@ -181,6 +207,9 @@ class VTParams:
 
 
 _FIELD_NAMES: tuple[str, ...] = tuple(f.name for f in fields(VTParams))
+#: Parameter rows :meth:`VTParams.kernel_rows` keeps per object (a live room asks for one
+#: set per combination of disconnected seats).
+_KERNEL_ROWS_KEPT = 32
 
 # The solver kernel's parameter rows: one row per VTParams field, one column per agent
 # (:func:`param_rows` builds them). The kernel reads row ``ROW_<FIELD>`` for a field,

@@ -270,15 +270,18 @@ def build_observation(
         )
     batch, n_slots = ya.shape
     real = np.ones(ya.shape, bool) if mask is None else np.asarray(mask, bool).reshape(ya.shape)
-    obs = np.empty((batch, observation_size(n_slots)), dtype=np.float64)
-    _assemble(xa, va, ya, vya, real, obs)
+    size = observation_size(n_slots)
+    sa = None
     if sigma is not None:
         sa = np.asarray(sigma, dtype=np.float64).reshape(-1, SIGNATURE_INPUTS)
         if sa.shape[0] != batch:
             raise CyberplayerError(
                 f"build_observation needs one signature input per row ({batch}), got {sa.shape[0]}"
             )
-        obs = np.concatenate([obs, sa], axis=1)
+    obs = np.empty((batch, size + (0 if sa is None else SIGNATURE_INPUTS)), dtype=np.float64)
+    _assemble(xa, va, ya, vya, real, obs)  # the first 4N columns
+    if sa is not None:
+        obs[:, size:] = sa
     return obs[0] if single else obs
 
 

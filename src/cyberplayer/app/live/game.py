@@ -331,6 +331,8 @@ class LiveGame:
         self.seats = make_seats(config)
         self.n = len(self.seats)
         self.kinds = np.array([s.kind for s in self.seats])
+        self._is_vt = self.kinds == "vt"
+        self._is_human = self.kinds == "human"
         self.humans = [s.index for s in self.seats if s.kind == "human"]
         self.cps = np.array([s.index for s in self.seats if s.kind == "cp"], dtype=np.intp)
         self.params = VTParams.stack([s.vt.params for s in self.seats])
@@ -430,6 +432,15 @@ class LiveGame:
             return "vt"
         return kind
 
+    def controllers(self) -> list[str]:
+        """:meth:`controller` of every seat, in seat order."""
+        away = self.stand_in().tolist()
+        return ["vt" if a else s.kind for s, a in zip(self.seats, away, strict=True)]
+
+    def vt_rows(self) -> NDArray[np.bool_]:
+        """Per seat: True where a VT moves it now (a VT seat, a human seat's stand-in)."""
+        return self._is_vt | (self._is_human & ~self.connected)
+
     # ------------------------------------------------------------------- steps
 
     @property
@@ -456,7 +467,7 @@ class LiveGame:
             raise RuntimeError("the trial is over; call new_trial()")
         k = self.k
         x, v = self.x, self.v
-        vt_rows = np.array([self.controller(i) == "vt" for i in range(self.n)])
+        vt_rows = self.vt_rows()
         accel = None
         if self.cps.size:
             assert self.policy is not None
@@ -482,30 +493,29 @@ class LiveGame:
             cp_accel=accel,
             on_failure="hold",
         )
-        self.solver_failures += int(nxt.failed.sum())
+        self.solver_failures += int(np.count_nonzero(nxt.failed))
         x_next, v_next = nxt.x[0], nxt.v[0]
+        # Python floats: the same double arithmetic as NumPy's scalars, without their cost.
+        connected, latest = self.connected.tolist(), self.latest.tolist()
+        xl, vl = x.tolist(), v.tolist()
         for i in self.humans:
-            if self.connected[i]:
-                xi = float(self.latest[i])
-                dv = (xi - x[i]) / DT
+            if connected[i]:
+                xi = latest[i]
+                dv = (xi - xl[i]) / DT
                 x_next[i] = xi
-                v_new = VELOCITY_SMOOTHING * dv + (1 - VELOCITY_SMOOTHING) * v[i]
+                v_new = VELOCITY_SMOOTHING * dv + (1 - VELOCITY_SMOOTHING) * vl[i]
                 v_next[i] = min(max(v_new, -MAX_HUMAN_SPEED), MAX_HUMAN_SPEED)
         self.x, self.v = x_next, v_next
         self.k = k + 1
 
     def stand_in(self) -> NDArray[np.bool_]:
         """Per seat: True where a human seat is played by its stand-in VT now."""
-        return np.array([s.kind == "human" and not self.connected[s.index] for s in self.seats])
+        return self._is_human & ~self.connected
 
     def sample_sigma(self) -> FloatArray:
         """Signature velocity of every seat at the current sample (NaN where none is used)."""
-        out = np.full(self.n, np.nan)
         k = min(self.k, self.n_samples - 1)
-        for i in range(self.n):
-            if self.controller(i) == "vt":
-                out[i] = self.sigma_v[i, k]
-        return out
+        return np.where(self.vt_rows(), self.sigma_v[:, k], np.nan)
 
     def describe(self) -> dict[str, Any]:
         """JSON-ready description of the room for ``meta.json``."""

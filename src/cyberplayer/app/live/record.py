@@ -31,6 +31,7 @@ the Parquet file of the trials finished before.
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import os
 from pathlib import Path
@@ -128,6 +129,20 @@ def _time(value: float) -> str:
     return f"{value:.4f}" if math.isfinite(value) else ""
 
 
+def _floats(values: Any, n: int) -> list[float]:
+    """The first ``n`` values as Python floats (one conversion per sample, not per cell)."""
+    if isinstance(values, list) and all(type(a) is float for a in values):
+        return values[:n]
+    out: list[float] = np.asarray(values, dtype=np.float64)[:n].tolist()
+    return out
+
+
+@functools.lru_cache(maxsize=4096)
+def _cell(text: str) -> str:
+    """A text cell as :func:`cyberplayer.io.files.csv_rows` writes it inside a row."""
+    return csv_rows([["", text]])[1:-1]
+
+
 class Recorder:
     """Append-only writer of one room's recording folder.
 
@@ -169,7 +184,7 @@ class Recorder:
                 f"cannot record to {str(self.csv_path)!r}: {exc.strerror}"
             ) from None
         self._size = 0  # bytes of complete samples in the file
-        self._pending: list[list[str]] = []
+        self._pending: list[str] = []  # CSV lines of samples not yet written
         self._every = max(1, round(FLUSH_EVERY_S / DT))
         self.rows = 0
         self._write(csv_rows([TRAJECTORY_COLUMNS + LIVE_COLUMNS]).encode())
@@ -187,8 +202,8 @@ class Recorder:
         *,
         controller: list[str] | None = None,
         server_time: float = math.nan,
-        client_time: np.ndarray | None = None,
-        latency: np.ndarray | None = None,
+        client_time: np.ndarray | list[float] | None = None,
+        latency: np.ndarray | list[float] | None = None,
         participant: list[str] | None = None,
         block: str = "",
         condition: str = "",
@@ -198,28 +213,23 @@ class Recorder:
         a CP or a VT), the trial's ``block`` and ``condition`` (a study's)."""
         if self._fd is None:
             return
-        t = "%.2f" % (k * DT)
-        st = _time(server_time)
-        for i, name in enumerate(names):
-            self._pending.append(
-                [
-                    str(trial),
-                    t,
-                    str(i),
-                    name,
-                    _num(x[i]),
-                    _num(v[i]),
-                    _num(sigma_v[i]),
-                    "" if controller is None else controller[i],
-                    st,
-                    "" if client_time is None else _time(client_time[i]),
-                    "" if latency is None else _num(latency[i]),
-                    "" if participant is None else participant[i],
-                    block,
-                    condition,
-                ]
-            )
-        self.rows += len(names)
+        # Each row's line as csv_rows writes it (numbers never need quotes; the text cells
+        # quoted by csv_rows itself, once per distinct text: names, ids, labels repeat).
+        head = f"{trial},{'%.2f' % (k * DT)},"
+        tail = f"{_time(server_time)},"
+        end = f",{_cell(block)},{_cell(condition)}\n"
+        n = len(names)
+        xs, vs, ss = _floats(x, n), _floats(v, n), _floats(sigma_v, n)
+        ct = [""] * n if client_time is None else [_time(c) for c in _floats(client_time, n)]
+        lat = [""] * n if latency is None else [_num(c) for c in _floats(latency, n)]
+        ctl = [""] * n if controller is None else controller
+        pid = [""] * n if participant is None else participant
+        self._pending.extend(
+            f"{head}{i},{_cell(name)},{_num(xs[i])},{_num(vs[i])},{_num(ss[i])},"
+            f"{_cell(ctl[i])},{tail}{ct[i]},{lat[i]},{_cell(pid[i])}{end}"
+            for i, name in enumerate(names)
+        )
+        self.rows += n
         if len(self._pending) >= self._every * len(names):
             self.flush()
 
@@ -252,7 +262,7 @@ class Recorder:
     def flush(self) -> None:
         """Hand the pending rows to the operating system."""
         if self._pending:
-            data = csv_rows(self._pending).encode()
+            data = "".join(self._pending).encode()
             self._pending.clear()
             self._write(data)
 

@@ -71,7 +71,11 @@ class Client:
 
     def __init__(self, ws: WebSocket, stats: InputStats | None = None, clock: Any = None) -> None:
         self.ws = ws
-        self.queue: asyncio.Queue[str | None] = asyncio.Queue(maxsize=SEND_QUEUE)
+        #: Frames not sent yet, oldest first (at most :data:`SEND_QUEUE`; None: stop). A
+        #: plain deque and one waiter: a room pushes to each client every tick, and an
+        #: ``asyncio.Queue``'s bookkeeping cost more than the frame's encoding.
+        self.queue: deque[str | None] = deque()
+        self._waiter: asyncio.Future[None] | None = None
         self.rate = MessageRate()
         self.dropped_frames = 0
         self.last_error = -math.inf
@@ -86,20 +90,30 @@ class Client:
 
     def push(self, text: str | None) -> None:
         """Queue a frame; drop the oldest one if the client is not keeping up."""
-        while True:
+        queue = self.queue
+        while len(queue) >= SEND_QUEUE:
+            queue.popleft()
+            self.dropped_frames += 1
+            if self.stats is not None:
+                self.stats.dropped_frames += 1
+        queue.append(text)
+        waiter = self._waiter
+        if waiter is not None and not waiter.done():
+            waiter.set_result(None)
+
+    async def next_frame(self) -> str | None:
+        """The oldest queued frame, waiting for one."""
+        while not self.queue:
+            self._waiter = asyncio.get_running_loop().create_future()
             try:
-                self.queue.put_nowait(text)
-                return
-            except asyncio.QueueFull:
-                with contextlib.suppress(asyncio.QueueEmpty):
-                    self.queue.get_nowait()
-                    self.dropped_frames += 1
-                    if self.stats is not None:
-                        self.stats.dropped_frames += 1
+                await self._waiter
+            finally:
+                self._waiter = None
+        return self.queue.popleft()
 
     async def sender(self) -> None:
         while True:
-            text = await self.queue.get()
+            text = await self.next_frame()
             if text is None:
                 return
             if text == PING and self.clock is not None:
@@ -406,10 +420,10 @@ class Room:
     def _record(self) -> None:
         if self.recorder is not None:
             g = self.game
-            sent = np.full(g.n, np.nan)
-            latency = np.full(g.n, np.nan)
+            sent, latency = [math.nan] * g.n, [math.nan] * g.n
+            connected = g.connected.tolist()
             for i in g.humans:
-                if g.connected[i]:
+                if connected[i]:
                     sent[i], latency[i] = self.clocks[i].last_sent, self.clocks[i].last_latency
             self.recorder.sample(
                 g.trial,
@@ -418,7 +432,7 @@ class Room:
                 g.x,
                 g.v,
                 g.sample_sigma(),
-                controller=[g.controller(i) for i in range(g.n)],
+                controller=g.controllers(),
                 server_time=self.server_now(),
                 client_time=sent,
                 latency=latency,
@@ -562,20 +576,16 @@ class Room:
     def _broadcast(self, now: float) -> None:
         g = self.game
         t = round(self._t(now), 3)
-        xs = [round(float(v), 5) for v in g.x]
+        xs = [round(v, 5) for v in g.x.tolist()]
         head = {"t": t, "ts": round(self.server_now(), 4), "phase": self.phase, "trial": g.trial}
-        labels = self.config.labels
-        for seat, client in list(self.players.items()):
-            others = [
-                {"name": self.names[i], "kind": self.kinds[i], "seat": i, "x": xs[i]}
-                if labels
-                else {"id": self.aliases[i], "x": xs[i]}
-                for i in self.visible(seat)
-            ]
-            own: dict[str, Any] = {"seat": seat, "x": xs[seat]}
-            if labels:
-                own.update(name=self.names[seat], kind=self.kinds[seat])
-            client.push(json.dumps({**head, "players": [own, *others]}))
+        if self.players:
+            # One encoding per tick: the head and each player's entries, joined per client
+            # into the text json.dumps gives the whole frame (the same bytes).
+            start = json.dumps(head)[:-1] + ', "players": ['
+            own, other = self._frame_entries(xs)
+            for seat, client in list(self.players.items()):
+                entries = [own[seat], *(other[i] for i in self.visible(seat))]
+                client.push(start + ", ".join(entries) + "]}")
         if self.experimenters:
             refused = self.can_start()
             msg = {
@@ -601,6 +611,28 @@ class Room:
             text = json.dumps(msg)
             for c in list(self.experimenters):
                 c.push(text)
+
+    def _frame_entries(self, xs: list[float]) -> tuple[list[str], list[str]]:
+        """Every seat's entry in a participant's frame as JSON text: as the participant's
+        own dot, and as another's (blinded: alias and position; with labels: name, kind,
+        seat and position)."""
+        js = [repr(x) if math.isfinite(x) else json.dumps(x) for x in xs]  # json's floats
+        if self.config.labels:
+            names = [json.dumps(n) for n in self.names]
+            kinds = [json.dumps(k) for k in self.kinds]
+            own = [
+                f'{{"seat": {i}, "x": {x}, "name": {names[i]}, "kind": {kinds[i]}}}'
+                for i, x in enumerate(js)
+            ]
+            other = [
+                f'{{"name": {names[i]}, "kind": {kinds[i]}, "seat": {i}, "x": {x}}}'
+                for i, x in enumerate(js)
+            ]
+            return own, other
+        aliases = self.aliases
+        own = [f'{{"seat": {i}, "x": {x}}}' for i, x in enumerate(js)]
+        other = [f'{{"id": {aliases[i]}, "x": {x}}}' for i, x in enumerate(js)]
+        return own, other
 
     def _latency_ms(self, seat: int) -> float | None:
         clock = self.clocks.get(seat)
