@@ -12,7 +12,7 @@ same equation has a stable limit cycle (Haken et al. 1985).
 
 :func:`hkb_acceleration` is the right-hand side, compiled with Numba; it is the one
 place the equation is written. The VT's optimal-control kernel
-(:mod:`cyberplayer.game.optimal_control`), the CP's RK4 step (:func:`rk4_kernel`, used by the
+(:mod:`cyberplayer.game.optimal_control`), the CP's RK4 step (:func:`rk4_clipped`, used by the
 group engine :mod:`cyberplayer.game.engine`) and the NumPy function :func:`acceleration` all
 call it.
 
