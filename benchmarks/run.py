@@ -33,6 +33,7 @@ BENCHMARKS = [
     "bench_live_rooms",
     "bench_online_lobby",
     "bench_online",
+    "bench_room_ticks",
     "bench_withdraw_delete",
 ]
 
