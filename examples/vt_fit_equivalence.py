@@ -38,6 +38,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--margin", type=float, default=0.2)
     ap.add_argument("--json", type=Path, help="also write every figure here")
     ap.add_argument("--workers", type=int, default=1, help="participants at once (processes)")
+    ap.add_argument("--participants", help="comma-separated ids (default: every one)")
     args = ap.parse_args(argv)
 
     pilot = json.loads((args.pilot / "pilot.json").read_text())
@@ -51,7 +52,12 @@ def main(argv: list[str] | None = None) -> int:
         "| participant | arm | verdict (largest bound) | " + " | ".join(PAPER_METRICS) + " |",
         "| --- | --- | --- | " + " | ".join("---" for _ in PAPER_METRICS) + " |",
     ]
-    jobs = [(p, seats_of_room, agents, args) for p in pilot["participants"]]
+    wanted = set(args.participants.split(",")) if args.participants else None
+    jobs = [
+        (p, seats_of_room, agents, args)
+        for p in pilot["participants"]
+        if wanted is None or p["participant"] in wanted
+    ]
     if args.workers > 1:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor

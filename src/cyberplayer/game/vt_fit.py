@@ -18,11 +18,15 @@ therefore *simulation-based*, by the synthetic likelihood of Wood (2010):
    option: they followed the participant, so a VT that plays against their recorded
    motion lags them where the participant led (measured: a replay of the true VT is
    0.26 s later and 25 % further from its neighbours than the recording it replays).
-2. **Statistics.** Each trial gives :data:`STATISTICS`: the RMS distance to ``m``, the
-   maximum normalised cross-covariance ``K`` with ``m`` and its lag, the sd of the
-   position and of the velocity, the velocity's zero-crossing rate, and of the velocity
-   against the seen mean velocity the maximum cross-covariance, its lag and the RMS
-   difference; a replay's statistics are their means over the trials, as are the data's.
+2. **Statistics.** Each trial gives :data:`STATISTICS`, of the positions low-pass
+   filtered at :data:`FILTER_HZ` (a live recording holds each seat's last received
+   position at every tick, and that hold error is about half of the raw velocity's sd):
+   the RMS distance to ``m``, the maximum normalised cross-covariance ``K`` with ``m``
+   and its lag, the sd of the position and of the velocity, and of the velocity against
+   the seen mean velocity the maximum cross-covariance, its lag and the RMS difference; a
+   replay's statistics are their means over the trials, as are the data's. (The
+   velocity's zero-crossing rate was one; it measured the signature model's fine
+   structure more than the person, and was dropped: ``docs/lab/fit-vt.md``.)
 3. **Likelihood.** The replays' statistics have a mean ``mu(theta)`` and a covariance
    ``S(theta)``; the synthetic log-likelihood of the data is the Gaussian one,
    ``l(theta) = -1/2 (s - mu)' S^-1 (s - mu) - 1/2 log det S``.
@@ -44,6 +48,11 @@ therefore *simulation-based*, by the synthetic likelihood of Wood (2010):
    down, and the estimate is reported but flagged. ``theta_p`` (held) is never identified,
    nor are ``theta_s`` and ``theta_v`` themselves: their ratios to ``theta_p`` are what
    a fit can identify (:attr:`VTFit.ratios`).
+
+6. **Delay and misfit.** People see the others late; the replays give the participant
+   and the other people a perceptual delay, profiled over :data:`DELAY_GRID_S`
+   (:func:`fit_vt`). At the estimate a misfit test asks whether the replays could have
+   given the data at all; when they could not, nothing is called identified.
 
 Everything random comes from one generator; the replays are vectorised over candidates,
 replays and trials (one group each) in :func:`cyberplayer.game.engine.play_vts`.
