@@ -431,7 +431,8 @@ def fit_vt(
       parameters' uncertainty.
     """
     rep = Replays(trials, members, signature, rng, replays, people)
-    total = first_design + rounds * round_design + 2 * len(DELAY_GRID_S) + 1
+    profiles = 2 * len(DELAY_GRID_S) if delay_s is None else 1  # or the one final play
+    total = first_design + rounds * round_design + profiles
     done = [0]
 
     def evaluate_thetas(thetas: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -441,11 +442,14 @@ def fit_vt(
             progress(done[0], total)
         return stats, rep.log_likelihood(stats)
 
+    stats_at: dict[float, FloatArray] = {}  # the last profile's replay statistics
+
     def profile(theta: FloatArray) -> dict[float, float]:
         out = {}
         for d in DELAY_GRID_S:
             rep.delay = round(d / DT)
-            out[d] = float(evaluate_thetas(theta[None, :])[1][0])
+            stats, ll = evaluate_thetas(theta[None, :])
+            stats_at[d], out[d] = stats[0], float(ll[0])
         return out
 
     base = np.array([float(np.asarray(getattr(rep.base, k))) for k in PARAMETERS])
@@ -469,8 +473,9 @@ def fit_vt(
         total += first_design + rounds * round_design + len(DELAY_GRID_S)
         delay = best
     rep.delay = round(delay / DT)
-    stats, _ = evaluate_thetas(theta_hat[None, :])
-    misfit = _misfit(stats[0], rep.observed)
+    if not at_estimate:  # a given delay: the estimate was not profiled
+        stats_at[delay] = evaluate_thetas(theta_hat[None, :])[0][0]
+    misfit = _misfit(stats_at[delay], rep.observed)
     cov_u = _covariance(H)
     search: dict[str, ParameterFit] = {}
     for i, k in enumerate(SEARCH):
